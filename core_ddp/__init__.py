@@ -1,0 +1,23 @@
+"""core_ddp: Differential Dynamic Programming and iLQR for discrete-time optimal control.
+
+    from core_ddp import LinearDynamics, QuadraticCost, solve
+    result = solve(dynamics, cost, x0, U0)          # result.X, .U, .K, .k, .reason
+
+A problem is a `Dynamics` (x_{k+1} = f(x_k, u_k) with f_x, f_u and, for DDP,
+the contraction sum_i lam_i d2 f_i) and a `Cost` (running l(x, u) and
+terminal l_f(x) with gradients and Hessians), both evaluated in batches over
+the horizon. See `Options` for every setting of `solve`.
+"""
+
+from .backward import Policy
+from .boxqp import BoxQPResult, box_qp
+from .derivcheck import assert_derivatives, check_cost, check_dynamics
+from .models import Cost, Dynamics, LinearDynamics, QuadraticCost, SumCost
+from .options import Options
+from .solver import IterationInfo, IterationRecord, Result, solve
+
+__all__ = [
+    "BoxQPResult", "Cost", "Dynamics", "IterationInfo", "IterationRecord", "LinearDynamics",
+    "Options", "Policy", "QuadraticCost", "Result", "SumCost", "assert_derivatives", "box_qp",
+    "check_cost", "check_dynamics", "solve",
+]

@@ -1,0 +1,45 @@
+"""Input checks shared by the models and the solver: each error names the
+argument and what is wrong with it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def as_finite_array(value, name, *, ndim=None, shape=None) -> np.ndarray:
+    """`value` as a float array, refusing non-numbers, NaN/inf and wrong shapes."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be numeric, got {value!r}") from exc
+    if ndim is not None and arr.ndim != ndim:
+        raise ValueError(f"{name} must be {ndim}-dimensional, got shape {arr.shape}")
+    if shape is not None and arr.shape != tuple(shape):
+        raise ValueError(f"{name} must have shape {tuple(shape)}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(f"{name} must be finite, but {name}{list(bad)} = {arr[tuple(bad)]}")
+    return arr
+
+
+def check_symmetric_block(arr, name, *, rtol=1e-9, atol=1e-12):
+    """Refuse a non-square or non-symmetric Hessian block (last two axes)."""
+    if arr.ndim < 2 or arr.shape[-1] != arr.shape[-2]:
+        raise ValueError(f"{name} must be square, got shape {arr.shape}")
+    gap = np.abs(arr - np.swapaxes(arr, -1, -2))
+    scale = atol + rtol * np.abs(arr).max(initial=0.0)
+    if gap.max(initial=0.0) > scale:
+        raise ValueError(f"{name} must be symmetric; largest asymmetry {gap.max():.3g}")
+
+
+def as_weight_matrix(value, name, *, size=None) -> np.ndarray:
+    """A square, symmetric, finite weight matrix (a vector means its diagonal)."""
+    arr = as_finite_array(value, name)
+    if arr.ndim == 1:
+        arr = np.diag(arr)
+    if arr.ndim != 2 or arr.shape[0] != arr.shape[1]:
+        raise ValueError(f"{name} must be a square matrix, got shape {arr.shape}")
+    if size is not None and arr.shape[0] != size:
+        raise ValueError(f"{name} must be {size}x{size}, got shape {arr.shape}")
+    check_symmetric_block(arr, name)
+    return arr

@@ -1,0 +1,171 @@
+"""The DDP backward pass: the Riccati-like recursion for V and the policy (K, k).
+
+The quadratic model of each step is kept in one augmented matrix indexed by
+(1, x, u), of size p = 1 + n + m:
+
+    Z_t = L_t + F_t^T Vbar_{t+1} F_t,     F_t = [[1, 0, 0], [0, f_x, f_u]],
+    Vbar = [[0, V_x^T], [V_x, V_xx]],   L_t = [[0, l_x^T, l_u^T], [l_x, l_xx, l_xu], [l_u, l_ux, l_uu]],
+
+so that Z_t holds Q_x, Q_u (row 0) and Q_xx, Q_ux, Q_uu (lower blocks) of the
+course's Q-function in one product; DDP adds sum_i V'_x,i d2 f_i to the
+(x, u) blocks. Gains solve Q_uu [k, K] = -[Q_u, Q_ux] with a Cholesky factor,
+or the box QP when controls are limited.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+
+from .boxqp import box_qp
+
+
+@dataclass
+class Expansion:
+    """Derivatives along a nominal trajectory, in augmented form.
+
+    L: [N, p, p] running-cost blocks; F: [N, 1+n, p] dynamics blocks;
+    Vx_N: [n], Vxx_N: [n, n] terminal-cost derivatives; contraction(t, lam)
+    returns the [n+m, n+m] block sum_i lam_i d2 f_i at step t (None for
+    Gauss-Newton).
+    """
+
+    L: np.ndarray
+    F: np.ndarray
+    Vx_N: np.ndarray
+    Vxx_N: np.ndarray
+    contraction: object = None
+
+
+@dataclass
+class Policy:
+    """An affine policy about a nominal trajectory: u_t = U_t + eps k_t + K_t (x_t - X_t).
+
+    X: [N+1, n], U: [N, m], K: [N, m, n], k: [N, m].
+    """
+
+    X: np.ndarray
+    U: np.ndarray
+    K: np.ndarray
+    k: np.ndarray
+
+    def shifted(self, steps: int = 1) -> "Policy":
+        """The policy `steps` steps later, the tail padded by repeating the last step.
+
+        This is the warm start of receding-horizon control: after applying the
+        first control, the rest of the plan is the next plan's guess.
+        """
+        def shift(a):
+            return np.concatenate([a[steps:], np.repeat(a[-1:], steps, axis=0)])
+        return Policy(shift(self.X), shift(self.U), shift(self.K), shift(self.k))
+
+
+@dataclass
+class BackwardResult:
+    """Outcome of one backward pass.
+
+    ok: False when some Q_uu failed the lambda_min > xi test (at step
+    `failed_at`); K: [N, m, n]; k: [N, m]; dV: (sum k^T Q_u, 0.5 sum k^T Q_uu k)
+    so the expected reduction of step size eps is -(eps dV[0] + eps^2 dV[1]);
+    Q_uu: [N, m, m] the regularised Q_uu used for the gains.
+    """
+
+    ok: bool
+    K: np.ndarray
+    k: np.ndarray
+    dV: tuple
+    Q_uu: np.ndarray
+    failed_at: int = -1
+
+
+def _is_pd_above(A, xi, eye):
+    """lambda_min(A) > xi, tested by Cholesky of A - xi I (no eigen-solve)."""
+    _, info = lapack.dpotrf(A - xi * eye, lower=0, clean=0)
+    return info == 0
+
+
+def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
+                  second_order: bool, bounds=None, U=None, k_warm=None, boxqp_options=None
+                  ) -> BackwardResult:
+    """Run the recursion from t = N-1 down to 0.
+
+    second_order: add the DDP term sum_i V'_x,i d2 f_i (needs exp.contraction);
+    regularization "control" adds mu I to Q_uu (eq. 20); "state" adds mu I to
+    V'_xx inside Q_uu and Q_ux (eqs. 21-22). bounds: (lower [N, m], upper
+    [N, m]) absolute control limits, U: [N, m] nominal controls and k_warm:
+    [N, m] warm start of the box QP.
+    """
+    L, F = exp.L, exp.F
+    N, p, _ = L.shape
+    n = F.shape[1] - 1
+    m = p - 1 - n
+    iu = slice(1 + n, p)
+    eye_m = np.eye(m)
+    K = np.empty((N, m, n))
+    k = np.empty((N, m))
+    Quu_store = np.empty((N, m, m))
+    dV1 = dV2 = 0.0
+    V = np.zeros((1 + n, 1 + n))
+    V[0, 1:] = V[1:, 0] = exp.Vx_N
+    V[1:, 1:] = exp.Vxx_N
+    boxqp_options = boxqp_options or {}
+
+    for t in range(N - 1, -1, -1):
+        Ft = F[t]
+        Z = L[t] + Ft.T @ (V @ Ft)
+        if second_order:
+            Z[1:, 1:] += exp.contraction(t, V[0, 1:])
+        Quu, Qu_rows = _regularised(Z, Ft, mu, regularization, n, iu, eye_m)
+        if not _is_pd_above(Quu, xi, eye_m):
+            return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
+        Quu_store[t] = Quu
+
+        if bounds is None:
+            chol, info = lapack.dpotrf(Quu, lower=0, clean=1)
+            if info != 0:
+                return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
+            G, _ = lapack.dpotrs(chol, Qu_rows[:, : 1 + n], lower=0)
+            G = -G
+        else:
+            G = np.zeros((m, 1 + n))
+            qp = box_qp(Quu, Z[iu, 0], bounds[0][t] - U[t], bounds[1][t] - U[t],
+                        k_warm[t], **boxqp_options)
+            if qp.result < 1:
+                return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
+            G[:, 0] = qp.x
+            if qp.chol_free is not None:
+                free = qp.free
+                Kf, _ = lapack.dpotrs(qp.chol_free, Qu_rows[free, 1 : 1 + n], lower=0)
+                G[free, 1:] = -Kf
+        k[t] = G[:, 0]
+        K[t] = G[:, 1:]
+
+        # Value update with the unregularised blocks (Tassa et al. 2014, eq. 11):
+        # Vbar = Z_top + G^T Q_uu G + G^T Q_u,rows + Q_u,rows^T G.
+        Zu = Z[iu, : 1 + n]
+        Zuu = Z[iu, iu]
+        W = Zuu @ G + Zu
+        dV1 += G[:, 0] @ Z[iu, 0]
+        dV2 += 0.5 * G[:, 0] @ (Zuu @ G[:, 0])
+        V = Z[: 1 + n, : 1 + n] + G.T @ W + Zu.T @ G
+        V = 0.5 * (V + V.T)
+        V[0, 0] = 0.0
+
+    return BackwardResult(True, K, k, (dV1, dV2), Quu_store)
+
+
+def _regularised(Z, Ft, mu, regularization, n, iu, eye_m):
+    """Regularised Q_uu: [m, m] and the u-rows [Q_u, Q_ux, Q_uu]: [m, p]."""
+    Qu_rows = Z[iu, :]
+    if mu == 0.0:
+        return Qu_rows[:, iu], Qu_rows
+    if regularization == "control":          # eq. 20
+        Qu_rows = Qu_rows.copy()
+        Qu_rows[:, iu] += mu * eye_m
+    else:                                    # eqs. 21-22: f_u^T (V'_xx + mu I) [f_x, f_u]
+        fu = Ft[1:, iu]
+        Qu_rows = Qu_rows.copy()
+        Qu_rows[:, 1:] += mu * (fu.T @ Ft[1:, 1:])
+    return Qu_rows[:, iu], Qu_rows

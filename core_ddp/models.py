@@ -1,0 +1,203 @@
+"""What a problem is made of: discrete-time dynamics and a cost.
+
+Every method is batched over the horizon: a leading axis of length B (usually
+N, the number of steps) indexes time, so numpy does the heavy lifting and only
+the backward recursion walks the steps one by one.
+
+Shapes (n states, m controls):
+
+* ``X: [B, n]``, ``U: [B, m]``;
+* dynamics ``f(X, U) -> [B, n]``, ``jacobians(X, U) -> (f_x [B, n, n], f_u [B, n, m])``,
+  ``hessian_contraction(X, U, lam) -> (f_xx [B, n, n], f_ux [B, m, n], f_uu [B, m, m])``
+  where ``lam: [B, n]`` and each block is ``sum_i lam[:, i] * d2 f_i``;
+* running cost ``running(X, U) -> [B]`` and ``running_derivatives(X, U) ->
+  (l_x [B, n], l_u [B, m], l_xx [B, n, n], l_ux [B, m, n], l_uu [B, m, m])``;
+* terminal cost ``terminal(x) -> float`` and ``terminal_derivatives(x) ->
+  (l_x [n], l_xx [n, n])``.
+
+Row b of a running evaluation is time step b of the horizon, which is how a
+cost with a time-varying reference knows the time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._checks import as_finite_array, as_weight_matrix
+
+
+class Dynamics:
+    """Base class of discrete-time dynamics x_{k+1} = f(x_k, u_k).
+
+    Subclasses set ``n`` and ``m`` and implement ``f`` and ``jacobians``; DDP
+    (``method="ddp"`` or ``"hybrid"``) also needs ``hessian_contraction``.
+    ``step`` (one unbatched transition, used by the rollout) defaults to a
+    one-row call of ``f``; override it where a scalar implementation is
+    faster.
+    """
+
+    n: int
+    m: int
+
+    def f(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """x: [n], u: [m] -> x_next: [n]."""
+        return self.f(x[None, :], u[None, :])[0]
+
+    def jacobians(self, X: np.ndarray, U: np.ndarray):
+        raise NotImplementedError
+
+    def hessian_contraction(self, X: np.ndarray, U: np.ndarray, lam: np.ndarray):
+        raise NotImplementedError(
+            f"{type(self).__name__} has no hessian_contraction; use method='ilqr'"
+        )
+
+
+class Cost:
+    """Base class of a cost J = sum_k l(x_k, u_k) + l_f(x_N).
+
+    ``total(X, U)`` with ``X: [N+1, n]``, ``U: [N, m]`` is the objective the
+    solver minimises. Costs add: ``cost_a + cost_b``.
+    """
+
+    n: int
+    m: int
+
+    def running(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def terminal(self, x: np.ndarray) -> float:
+        raise NotImplementedError
+
+    def running_derivatives(self, X: np.ndarray, U: np.ndarray):
+        raise NotImplementedError
+
+    def terminal_derivatives(self, x: np.ndarray):
+        raise NotImplementedError
+
+    def total(self, X: np.ndarray, U: np.ndarray) -> float:
+        return float(np.sum(self.running(X[:-1], U)) + self.terminal(X[-1]))
+
+    def __add__(self, other: "Cost") -> "SumCost":
+        return SumCost(self, other)
+
+
+class SumCost(Cost):
+    """The sum of two costs of the same dimensions."""
+
+    def __init__(self, a: Cost, b: Cost):
+        if (a.n, a.m) != (b.n, b.m):
+            raise ValueError(
+                f"cannot add costs of dimensions (n, m) = {(a.n, a.m)} and {(b.n, b.m)}"
+            )
+        self.a, self.b, self.n, self.m = a, b, a.n, a.m
+
+    def running(self, X, U):
+        return self.a.running(X, U) + self.b.running(X, U)
+
+    def terminal(self, x):
+        return self.a.terminal(x) + self.b.terminal(x)
+
+    def running_derivatives(self, X, U):
+        return tuple(p + q for p, q in zip(self.a.running_derivatives(X, U),
+                                           self.b.running_derivatives(X, U)))
+
+    def terminal_derivatives(self, x):
+        return tuple(p + q for p, q in zip(self.a.terminal_derivatives(x),
+                                           self.b.terminal_derivatives(x)))
+
+
+class LinearDynamics(Dynamics):
+    """Time-invariant linear dynamics x_{k+1} = A x_k + B u_k + c.
+
+    A: [n, n], B: [n, m], c: [n] (default zero).
+    """
+
+    def __init__(self, A, B, c=None):
+        A = as_finite_array(A, "A", ndim=2)
+        B = as_finite_array(B, "B", ndim=2)
+        n = A.shape[0]
+        if A.shape != (n, n):
+            raise ValueError(f"A must be square, got shape {A.shape}")
+        if B.shape[0] != n:
+            raise ValueError(f"B must have {n} rows to match A, got shape {B.shape}")
+        c = np.zeros(n) if c is None else as_finite_array(c, "c", shape=(n,))
+        self.A, self.B, self.c = A, B, c
+        self.n, self.m = n, B.shape[1]
+
+    def f(self, X, U):
+        return X @ self.A.T + U @ self.B.T + self.c
+
+    def step(self, x, u):
+        return self.A @ x + self.B @ u + self.c
+
+    def jacobians(self, X, U):
+        nb = X.shape[0]
+        return (np.broadcast_to(self.A, (nb, self.n, self.n)),
+                np.broadcast_to(self.B, (nb, self.n, self.m)))
+
+    def hessian_contraction(self, X, U, lam):
+        nb = X.shape[0]
+        return (np.zeros((nb, self.n, self.n)), np.zeros((nb, self.m, self.n)),
+                np.zeros((nb, self.m, self.m)))
+
+
+class QuadraticCost(Cost):
+    """J = sum_{k<N} [0.5 (x_k - x_ref)^T Q (x_k - x_ref) + 0.5 (u_k - u_ref)^T R (u_k - u_ref)]
+           + 0.5 (x_N - x_ref)^T Qf (x_N - x_ref).
+
+    Q, Qf: [n, n] symmetric; R: [m, m] symmetric. ``x_ref`` is [n] or, for a
+    time-varying reference, [N+1, n] (row N is the terminal reference);
+    ``u_ref`` is [m] or [N, m]. Both default to zero.
+    """
+
+    def __init__(self, Q, R, Qf, x_ref=None, u_ref=None):
+        self.Q = as_weight_matrix(Q, "Q")
+        self.R = as_weight_matrix(R, "R")
+        self.Qf = as_weight_matrix(Qf, "Qf", size=self.Q.shape[0])
+        self.n, self.m = self.Q.shape[0], self.R.shape[0]
+        self.x_ref = self._reference(x_ref, "x_ref", self.n)
+        self.u_ref = self._reference(u_ref, "u_ref", self.m)
+
+    @staticmethod
+    def _reference(ref, name, size):
+        if ref is None:
+            return np.zeros(size)
+        ref = as_finite_array(ref, name)
+        if ref.shape[-1:] != (size,) or ref.ndim > 2:
+            raise ValueError(f"{name} must have shape ({size},) or (steps, {size}), got {ref.shape}")
+        return ref
+
+    def _rows(self, ref, nb):
+        if ref.ndim == 1:
+            return ref
+        if ref.shape[0] < nb:
+            raise ValueError(f"time-varying reference has {ref.shape[0]} rows, horizon needs {nb}")
+        return ref[:nb]
+
+    def running(self, X, U):
+        dx = X - self._rows(self.x_ref, X.shape[0])
+        du = U - self._rows(self.u_ref, U.shape[0])
+        return 0.5 * (np.einsum("bi,ij,bj->b", dx, self.Q, dx)
+                      + np.einsum("bi,ij,bj->b", du, self.R, du))
+
+    def _terminal_ref(self):
+        return self.x_ref if self.x_ref.ndim == 1 else self.x_ref[-1]
+
+    def terminal(self, x):
+        dx = x - self._terminal_ref()
+        return 0.5 * float(dx @ self.Qf @ dx)
+
+    def running_derivatives(self, X, U):
+        nb = X.shape[0]
+        dx = X - self._rows(self.x_ref, nb)
+        du = U - self._rows(self.u_ref, nb)
+        return (dx @ self.Q, du @ self.R,
+                np.broadcast_to(self.Q, (nb, self.n, self.n)),
+                np.zeros((nb, self.m, self.n)),
+                np.broadcast_to(self.R, (nb, self.m, self.m)))
+
+    def terminal_derivatives(self, x):
+        return self.Qf @ (x - self._terminal_ref()), self.Qf

@@ -1,0 +1,94 @@
+"""Every threshold of the solver, in one documented defaults block.
+
+`Options` is a frozen dataclass: `solve(..., **overrides)` builds one with
+`Options(**overrides)`, which refuses unknown names and nonsensical values
+before any work starts.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+METHODS = ("hybrid", "ddp", "ilqr")
+REGULARIZATIONS = ("control", "state")
+
+
+def _default_eps() -> tuple[float, ...]:
+    # Line-search step sizes eps_1 = 1 > ... > eps_M (Algorithm 2, eq. 19).
+    return tuple(0.5**i for i in range(11))
+
+
+@dataclass(frozen=True)
+class Options:
+    """Solver settings; every field has the default given below.
+
+    Methods (what the backward pass keeps of the second-order dynamics term
+    sum_i V'_x,i d2 f_i):
+
+    * ``"ddp"``: always keeps it (true DDP, quadratic convergence near the
+      optimum).
+    * ``"ilqr"``: drops it (Gauss-Newton).  Converges only linearly where
+      V'_x f_xx is comparable to the cost Hessian, as on the quadrotor task.
+    * ``"hybrid"`` (default): a full DDP backward pass whenever every Q_uu
+      passes the lambda_min(Q_uu) > xi test at the current mu, and a
+      Gauss-Newton pass in the iterations where some Q_uu does not; mu is
+      raised only when even that fails.  This avoids the huge mu pure DDP
+      needs while the terminal gradient is large, and is pure DDP near the
+      optimum.
+    """
+
+    method: str = "hybrid"              # "hybrid" | "ddp" | "ilqr"
+    regularization: str = "control"     # "control": mu I on Q_uu (eq. 20); "state": mu I on V'_xx in Q_uu, Q_ux (eqs. 21-22)
+    max_iter: int = 200                 # outer iterations (backward pass + line search)
+    tol_cost: float = 1e-10             # converged when |J_old - J_new| <= tol_cost * |J_old| after an accepted step
+    tol_step: float = 1e-7              # converged when mean_t max_i |k_t,i| / (|u_t,i| + 1) < tol_step and mu == 0
+    xi: float = 1e-9                    # Q_uu accepted when lambda_min(Q_uu) > xi (tested by Cholesky of Q_uu - xi I)
+    mu_init: float = 0.0                # initial regularization
+    mu_min: float = 1e-6                # smallest non-zero mu; a decrease below it sets mu = 0
+    mu_max: float = 1e10                # solver stops with reason "mu_max" above this
+    mu_factor: float = 1.6              # base factor of the mu schedule (Tassa, Mansard and Todorov 2014)
+    eps: tuple[float, ...] = _default_eps()  # line-search step sizes, decreasing, eps[0] == 1
+    accept_ratio: float = 1e-4          # step accepted when actual / expected reduction > accept_ratio
+    boxqp_max_iter: int = 100           # projected-Newton iterations of the box QP
+    boxqp_tol_grad: float = 1e-10       # box QP stops when the free gradient norm is below this
+    boxqp_tol_rel: float = 1e-12        # box QP stops when its relative improvement is below this
+    boxqp_step_factor: float = 0.6      # box-QP line-search backtracking factor
+    boxqp_min_step: float = 1e-22       # box-QP line search fails below this step
+    boxqp_armijo: float = 0.1           # box-QP Armijo constant
+    verbose: bool = False               # print one line per iteration
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.regularization not in REGULARIZATIONS:
+            raise ValueError(
+                f"regularization must be one of {REGULARIZATIONS}, got {self.regularization!r}"
+            )
+        if not isinstance(self.max_iter, int) or self.max_iter < 0:
+            raise ValueError(f"max_iter must be a non-negative integer, got {self.max_iter!r}")
+        for name in ("tol_cost", "tol_step", "xi", "mu_init", "mu_min", "accept_ratio"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not (math.isfinite(self.mu_max) and self.mu_max > self.mu_min):
+            raise ValueError(f"mu_max must be finite and > mu_min, got {self.mu_max!r}")
+        if not self.mu_factor > 1:
+            raise ValueError(f"mu_factor must be > 1, got {self.mu_factor!r}")
+        eps = tuple(float(e) for e in self.eps)
+        if (
+            not eps
+            or eps[0] != 1.0
+            or any(not (0 < e <= 1) for e in eps)
+            or any(b >= a for a, b in zip(eps, eps[1:]))
+        ):
+            raise ValueError(f"eps must decrease strictly from 1 within (0, 1], got {self.eps!r}")
+        object.__setattr__(self, "eps", eps)
+
+    def updated(self, **overrides) -> "Options":
+        """A copy with `overrides` applied (validated like the constructor)."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(f"unknown solver option(s) {unknown}; known: {sorted(known)}")
+        return replace(self, **overrides)

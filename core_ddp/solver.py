@@ -1,0 +1,361 @@
+"""`solve`: DDP / iLQR with regularization, line search and box control limits.
+
+The loop (the course's Algorithm 2 with the regularization section, and the
+control-limited DDP of Tassa, Mansard and Todorov 2014):
+
+1. differentiate along the nominal trajectory (skipped after a rejected step);
+2. backward pass; where Q_uu fails lambda_min > xi, raise mu and repeat;
+3. stop if the feed-forward step is negligible;
+4. line search over eps_1 = 1 > ... > eps_M on eq. 19, accepting on the
+   ratio of actual to expected reduction;
+5. accepted: lower mu, stop on relative cost change; none accepted: raise mu
+   (stop when it passes mu_max).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._checks import as_finite_array, check_symmetric_block
+from .backward import Expansion, Policy, backward_pass
+from .models import Cost, Dynamics
+from .options import Options
+from .rollout import rollout
+
+
+@dataclass
+class IterationRecord:
+    """One line of the solver log (also what `verbose` prints)."""
+
+    iteration: int
+    cost: float            # cost after this iteration
+    expected: float        # expected reduction of the accepted (or last tried) step
+    actual: float          # actual reduction (0 when rejected)
+    eps: float             # accepted step size (0 when rejected)
+    mu: float              # regularization used by this iteration's backward pass
+    time_s: float          # wall time since solve() started
+    accepted: bool
+    gauss_newton: bool     # this iteration's backward pass dropped the second-order term
+
+
+@dataclass
+class IterationInfo:
+    """What a callback receives: the record plus the policy and regularised Q_uu: [N, m, m]."""
+
+    record: IterationRecord
+    X: np.ndarray
+    U: np.ndarray
+    K: np.ndarray
+    k: np.ndarray
+    Q_uu: np.ndarray
+
+
+@dataclass
+class Result:
+    """Outcome of `solve`.
+
+    X: [N+1, n], U: [N, m] the final trajectory; K: [N, m, n], k: [N, m] the
+    last backward pass's policy (u = U + k + K (x - X) about the previous
+    nominal, and, as a tracking controller, u = U + K (x - X)); cost: final
+    cost; costs: [iterations + 1] cost before the first and after every
+    iteration; reason: why the solver stopped; timings: seconds spent in
+    'derivatives', 'backward', 'rollout' and 'total'.
+    """
+
+    X: np.ndarray
+    U: np.ndarray
+    K: np.ndarray
+    k: np.ndarray
+    cost: float
+    costs: np.ndarray
+    iterations: int
+    converged: bool
+    reason: str
+    mu: float
+    timings: dict
+    log: list = field(default_factory=list)
+
+    @property
+    def policy(self) -> Policy:
+        """The tracking policy u_t = U_t + K_t (x_t - X_t) (feed-forward already applied)."""
+        return Policy(self.X, self.U, self.K, np.zeros_like(self.k))
+
+
+class _Mu:
+    """The regularization schedule of Tassa et al.: a growing factor delta."""
+
+    def __init__(self, opts: Options):
+        self.o = opts
+        self.value = opts.mu_init
+        self.delta = 1.0
+
+    def increase(self):
+        self.delta = max(self.o.mu_factor, self.delta * self.o.mu_factor)
+        self.value = max(self.o.mu_min, self.value * self.delta)
+
+    def decrease(self):
+        self.delta = min(1.0 / self.o.mu_factor, self.delta / self.o.mu_factor)
+        self.value = self.value * self.delta if self.value * self.delta > self.o.mu_min else 0.0
+
+    @property
+    def exhausted(self):
+        return self.value > self.o.mu_max
+
+
+def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callback=None,
+          options: Options | None = None, **overrides) -> Result:
+    """Minimise cost.total(X, U) subject to X[t+1] = dynamics.f(X[t], U[t]), X[0] = x0.
+
+    x0: [n]. U0: [N, m] initial controls, or a `Policy` (X [N+1, n], U [N, m],
+    K [N, m, n], k [N, m]) whose closed-loop rollout from x0 is the initial
+    trajectory (the warm start of IADP(x0, K, k, N) and of recursive MPC).
+    control_bounds: (lower, upper), each a scalar, [m] or [N, m]. callback:
+    called with an `IterationInfo` after every iteration; returning True stops
+    the solver. Options: an `Options`, and/or its fields as keywords
+    (method=, regularization=, max_iter=, verbose=, ...).
+    """
+    t_start = time.perf_counter()
+    opts = (options or Options()).updated(**overrides)
+    n, m = _dimensions(dynamics, cost)
+    x0 = as_finite_array(x0, "x0", shape=(n,))
+    policy0 = U0 if isinstance(U0, Policy) else None
+    if policy0 is not None:
+        U0 = _check_policy(policy0, n, m)
+    else:
+        U0 = as_finite_array(U0, "U0", ndim=2)
+        if U0.shape[1] != m or U0.shape[0] < 1:
+            raise ValueError(f"U0 must have shape (N, {m}) with N >= 1, got {U0.shape}")
+    N = U0.shape[0]
+    bounds = _check_bounds(control_bounds, N, m)
+    if opts.method != "ilqr" and type(dynamics).hessian_contraction is Dynamics.hessian_contraction:
+        raise ValueError(f"method={opts.method!r} needs {type(dynamics).__name__}.hessian_contraction; "
+                         "implement it or use method='ilqr'")
+
+    X, U, finite = rollout(dynamics, x0, U0, policy0, 1.0, bounds)
+    if not finite:
+        bad = int(np.argmax(~np.isfinite(X).all(axis=1)))
+        raise ValueError(f"the initial rollout from x0 with U0 is not finite (first at step {bad})")
+    J = cost.total(X, U)
+    if not np.isfinite(J):
+        raise ValueError(f"the cost of the initial trajectory is not finite (J = {J})")
+
+    mu = _Mu(opts)
+    timings = {"derivatives": 0.0, "backward": 0.0, "rollout": 0.0}
+    costs = [J]
+    log: list[IterationRecord] = []
+    k_warm = np.zeros((N, m))
+    K = np.zeros((N, m, n))
+    converged, reason = False, "max_iter: iteration limit reached"
+    exp = None
+    if opts.verbose:
+        print(f"{'iter':>4} {'cost':>14} {'expected':>11} {'actual':>11} {'eps':>8} "
+              f"{'mu':>9} {'pass':>4} {'time s':>8}")
+
+    for it in range(1, opts.max_iter + 1):
+        # 1. derivatives (kept after a rejected step)
+        if exp is None:
+            t0 = time.perf_counter()
+            exp = _expand(dynamics, cost, X, U, opts.method, first=(it == 1))
+            timings["derivatives"] += time.perf_counter() - t0
+
+        # 2. backward pass, raising mu until every Q_uu passes
+        t0 = time.perf_counter()
+        while True:
+            bp, gauss_newton = _backward(exp, mu.value, bounds, U, k_warm, opts)
+            if bp.ok:
+                break
+            mu.increase()
+            if mu.exhausted:
+                break
+        timings["backward"] += time.perf_counter() - t0
+        if not bp.ok:
+            reason = (f"mu_max: Q_uu stayed below lambda_min > xi at step {bp.failed_at} "
+                      f"up to mu = {opts.mu_max:g}")
+            break
+        K = bp.K
+        k_warm = bp.k
+
+        # 3. negligible feed-forward step
+        if mu.value <= opts.mu_min and _step_size(bp.k, U) < opts.tol_step:
+            converged, reason = True, "step: feed-forward step below tol_step"
+            break
+
+        # 4. line search (eq. 19)
+        t0 = time.perf_counter()
+        nominal = Policy(X, U, bp.K, bp.k)
+        accepted = False
+        for eps in opts.eps:
+            expected = -(eps * bp.dV[0] + eps**2 * bp.dV[1])
+            Xn, Un, finite = rollout(dynamics, x0, U, nominal, eps, bounds)
+            Jn = cost.total(Xn, Un) if finite else np.inf
+            if not np.isfinite(Jn):
+                continue
+            actual = J - Jn
+            ratio = actual / expected if expected > 0 else np.sign(actual)
+            if ratio > opts.accept_ratio:
+                accepted = True
+                break
+        timings["rollout"] += time.perf_counter() - t0
+
+        # 5. accept or reject
+        mu_used = mu.value
+        if accepted:
+            J_old, X, U, J = J, Xn, Un, Jn
+            exp = None
+            mu.decrease()
+        else:
+            mu.increase()
+        record = IterationRecord(it, J, expected, actual if accepted else 0.0,
+                                 eps if accepted else 0.0, mu_used,
+                                 time.perf_counter() - t_start, accepted, gauss_newton)
+        log.append(record)
+        costs.append(J)
+        if opts.verbose:
+            print(f"{it:4d} {J:14.8g} {expected:11.4g} {record.actual:11.4g} {record.eps:8.4g} "
+                  f"{mu_used:9.3g} {'GN' if gauss_newton else 'DDP':>4} {record.time_s:8.3f}")
+        if callback is not None and callback(IterationInfo(record, X, U, bp.K, bp.k, bp.Q_uu)):
+            reason = "callback: stopped by the callback"
+            break
+        if accepted and abs(J_old - J) <= opts.tol_cost * abs(J_old):
+            converged, reason = True, "cost: relative cost change below tol_cost"
+            break
+        if not accepted and mu.exhausted:
+            reason = (f"mu_max: line search found no decrease (or only non-finite rollouts) "
+                      f"up to mu = {opts.mu_max:g}")
+            break
+
+    timings["total"] = time.perf_counter() - t_start
+    return Result(X=X, U=U, K=K, k=k_warm, cost=J, costs=np.array(costs), iterations=len(log),
+                  converged=converged, reason=reason, mu=mu.value, timings=timings, log=log)
+
+
+def _backward(exp, mu, bounds, U, k_warm, o: Options):
+    """One backward pass by the chosen method; returns (BackwardResult, Gauss-Newton used).
+
+    "hybrid" tries the full DDP pass and, where some Q_uu fails the test at
+    this mu, takes the Gauss-Newton pass for this iteration instead.
+    """
+    args = dict(mu=mu, regularization=o.regularization, xi=o.xi, bounds=bounds, U=U,
+                k_warm=k_warm, boxqp_options=_boxqp_options(o))
+    if o.method == "ilqr":
+        return backward_pass(exp, second_order=False, **args), True
+    bp = backward_pass(exp, second_order=True, **args)
+    if bp.ok or o.method == "ddp":
+        return bp, False
+    return backward_pass(exp, second_order=False, **args), True
+
+
+def _boxqp_options(o: Options) -> dict:
+    return dict(max_iter=o.boxqp_max_iter, tol_grad=o.boxqp_tol_grad, tol_rel=o.boxqp_tol_rel,
+                step_factor=o.boxqp_step_factor, min_step=o.boxqp_min_step,
+                armijo=o.boxqp_armijo)
+
+
+def _step_size(k, U):
+    """Tassa's measure of the feed-forward step: mean_t max_i |k_t,i| / (|u_t,i| + 1)."""
+    return float(np.mean(np.max(np.abs(k) / (np.abs(U) + 1.0), axis=1)))
+
+
+def _expand(dynamics, cost, X, U, method, first=False) -> Expansion:
+    """Evaluate all derivatives along (X, U), batched over the horizon."""
+    N, m = U.shape
+    n = X.shape[1]
+    p = 1 + n + m
+    Xr = X[:-1]
+    f_x, f_u = dynamics.jacobians(Xr, U)
+    l_x, l_u, l_xx, l_ux, l_uu = cost.running_derivatives(Xr, U)
+    lN_x, lN_xx = cost.terminal_derivatives(X[-1])
+    if first:
+        _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx)
+    ix, iu = slice(1, 1 + n), slice(1 + n, p)
+    L = np.zeros((N, p, p))
+    L[:, 0, ix] = L[:, ix, 0] = l_x
+    L[:, 0, iu] = L[:, iu, 0] = l_u
+    L[:, ix, ix] = l_xx
+    L[:, iu, ix] = l_ux
+    L[:, ix, iu] = np.swapaxes(l_ux, 1, 2)
+    L[:, iu, iu] = l_uu
+    F = np.zeros((N, 1 + n, p))
+    F[:, 0, 0] = 1.0
+    F[:, 1:, ix] = f_x
+    F[:, 1:, iu] = f_u
+    contraction = None
+    if method != "ilqr":
+        contract = dynamics.hessian_contraction
+        H = np.empty((n + m, n + m))
+
+        def contraction(t, lam):
+            f_xx, f_ux, f_uu = contract(Xr[t : t + 1], U[t : t + 1], lam[None, :])
+            H[:n, :n] = f_xx[0]
+            H[n:, :n] = f_ux[0]
+            H[:n, n:] = f_ux[0].T
+            H[n:, n:] = f_uu[0]
+            return H
+
+    return Expansion(L, F, np.asarray(lN_x, float), np.asarray(lN_xx, float), contraction)
+
+
+def _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx):
+    expected = {"f_x": (N, n, n), "f_u": (N, n, m), "l_x": (N, n), "l_u": (N, m),
+                "l_xx": (N, n, n), "l_ux": (N, m, n), "l_uu": (N, m, m),
+                "terminal l_x": (n,), "terminal l_xx": (n, n)}
+    got = dict(zip(expected, (f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx)))
+    for name, shape in expected.items():
+        arr = np.asarray(got[name])
+        if arr.shape != shape:
+            raise ValueError(f"{name} from the model has shape {arr.shape}, expected {shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} from the model is not finite along the initial trajectory")
+    for name in ("l_xx", "l_uu", "terminal l_xx"):
+        check_symmetric_block(np.asarray(got[name]), name, rtol=1e-7, atol=1e-10)
+
+
+def _dimensions(dynamics, cost):
+    for obj, what in ((dynamics, "dynamics"), (cost, "cost")):
+        for attr in ("n", "m"):
+            if not isinstance(getattr(obj, attr, None), (int, np.integer)) or getattr(obj, attr) < 1:
+                raise ValueError(f"{what}.{attr} must be a positive integer, "
+                                 f"got {getattr(obj, attr, None)!r}")
+    if (dynamics.n, dynamics.m) != (cost.n, cost.m):
+        raise ValueError(f"dynamics (n, m) = {(dynamics.n, dynamics.m)} does not match "
+                         f"cost (n, m) = {(cost.n, cost.m)}")
+    return int(dynamics.n), int(dynamics.m)
+
+
+def _check_policy(policy, n, m):
+    U = as_finite_array(policy.U, "U0.U", ndim=2)
+    N = U.shape[0]
+    if U.shape[1] != m or N < 1:
+        raise ValueError(f"U0.U must have shape (N, {m}), got {U.shape}")
+    policy.X = as_finite_array(policy.X, "U0.X", shape=(N + 1, n))
+    policy.K = as_finite_array(policy.K, "U0.K", shape=(N, m, n))
+    policy.k = as_finite_array(policy.k, "U0.k", shape=(N, m))
+    policy.U = U
+    return U
+
+
+def _check_bounds(control_bounds, N, m):
+    """(lower, upper) broadcast to [N, m] each, or None."""
+    if control_bounds is None:
+        return None
+    if not (isinstance(control_bounds, (tuple, list)) and len(control_bounds) == 2):
+        raise ValueError(f"control_bounds must be a pair (lower, upper), got {control_bounds!r}")
+    out = []
+    for name, b in zip(("lower", "upper"), control_bounds):
+        arr = np.array(b, dtype=float)
+        if np.isnan(arr).any():
+            raise ValueError(f"control_bounds {name} contains NaN: {arr}")
+        try:
+            out.append(np.array(np.broadcast_to(arr, (N, m))))
+        except ValueError:
+            raise ValueError(f"control_bounds {name} must be a scalar, ({m},) or ({N}, {m}); "
+                             f"got shape {arr.shape}") from None
+    lower, upper = out
+    if np.any(lower > upper):
+        i = np.argwhere(lower > upper)[0]
+        raise ValueError(f"control_bounds lower > upper at step {i[0]}, control {i[1]}: "
+                         f"{lower[tuple(i)]} > {upper[tuple(i)]}")
+    return lower, upper
