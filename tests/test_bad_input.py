@@ -1,0 +1,132 @@
+"""Bad input is refused before any iteration, with the argument named; a
+non-finite rollout is rejected by the line search and never returned."""
+
+import numpy as np
+import pytest
+
+from core_ddp import Dynamics, LinearDynamics, Options, Policy, QuadraticCost, solve
+
+A, B = np.eye(2), np.array([[0.0], [1.0]])
+DYN = LinearDynamics(A, B)
+COST = QuadraticCost(np.eye(2), [[1.0]], np.eye(2))
+X0 = np.array([1.0, 0.0])
+U0 = np.zeros((10, 1))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(x0=np.zeros(3)), "x0 must have shape"),
+    (dict(x0=np.array([np.nan, 0.0])), "x0 must be finite"),
+    (dict(U0=np.zeros((10, 2))), r"U0 must have shape \(N, 1\)"),
+    (dict(U0=np.zeros(10)), "U0 must be 2-dimensional"),
+    (dict(U0=np.full((10, 1), np.inf)), "U0 must be finite"),
+    (dict(U0=np.zeros((0, 1))), "U0 must have shape"),
+    (dict(control_bounds=(1.0, -1.0)), "lower > upper"),
+    (dict(control_bounds=(np.nan, 1.0)), "contains NaN"),
+    (dict(control_bounds=(np.zeros(3), 1.0)), "control_bounds lower must be"),
+    (dict(control_bounds=1.0), "must be a pair"),
+    (dict(method="newton"), "method must be one of"),
+    (dict(regularization="both"), "regularization must be one of"),
+    (dict(eps=(0.5, 0.25)), "eps must decrease strictly from 1"),
+    (dict(max_iter=-1), "max_iter"),
+    (dict(xi=np.nan), "xi must be a finite number"),
+    (dict(mu_factor=1.0), "mu_factor must be > 1"),
+    (dict(toleranse=1e-3), "unknown solver option"),
+])
+def test_bad_solver_input_is_refused(kwargs, match):
+    args = dict(x0=X0, U0=U0)
+    args.update({k: kwargs.pop(k) for k in list(kwargs) if k in args})
+    with pytest.raises(ValueError, match=match):
+        solve(DYN, COST, args["x0"], args["U0"], **kwargs)
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: QuadraticCost(np.ones((2, 3)), [[1.0]], np.eye(2)), "Q must be a square matrix"),
+    (lambda: QuadraticCost([[1.0, 2.0], [0.0, 1.0]], [[1.0]], np.eye(2)), "Q must be symmetric"),
+    (lambda: QuadraticCost(np.eye(2), [[np.nan]], np.eye(2)), "R must be finite"),
+    (lambda: QuadraticCost(np.eye(2), [[1.0]], np.eye(3)), "Qf must be 2x2"),
+    (lambda: QuadraticCost(np.eye(2), [[1.0]], np.eye(2), x_ref=np.zeros(3)), "x_ref must have shape"),
+    (lambda: LinearDynamics(np.ones((2, 3)), B), "A must be square"),
+    (lambda: LinearDynamics(A, np.ones((3, 1))), "B must have 2 rows"),
+    (lambda: LinearDynamics(A, B, c=[np.inf, 0.0]), "c must be finite"),
+])
+def test_bad_model_input_is_refused(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
+
+
+def test_mismatched_dimensions_are_refused():
+    with pytest.raises(ValueError, match=r"dynamics \(n, m\) = \(2, 1\) does not match"):
+        solve(DYN, QuadraticCost(np.eye(3), [[1.0]], np.eye(3)), X0, U0)
+
+
+def test_bad_policy_warm_start_is_refused():
+    bad = Policy(np.zeros((11, 2)), U0, np.zeros((10, 1, 3)), np.zeros((10, 1)))
+    with pytest.raises(ValueError, match=r"U0.K must have shape \(10, 1, 2\)"):
+        solve(DYN, COST, X0, bad)
+
+
+class AsymmetricHessianCost(QuadraticCost):
+    def running_derivatives(self, X, U):
+        l_x, l_u, l_xx, l_ux, l_uu = super().running_derivatives(X, U)
+        return l_x, l_u, l_xx + np.array([[0.0, 1.0], [0.0, 0.0]]), l_ux, l_uu
+
+
+def test_a_model_returning_a_non_symmetric_hessian_is_refused():
+    with pytest.raises(ValueError, match="l_xx must be symmetric"):
+        solve(DYN, AsymmetricHessianCost(np.eye(2), [[1.0]], np.eye(2)), X0, U0)
+
+
+def test_ddp_without_second_order_model_is_refused_before_work():
+    class FirstOrderOnly(Dynamics):
+        n, m = 2, 1
+
+        def f(self, X, U):
+            return DYN.f(X, U)
+
+        def jacobians(self, X, U):
+            return DYN.jacobians(X, U)
+
+    with pytest.raises(ValueError, match="needs FirstOrderOnly.hessian_contraction"):
+        solve(FirstOrderOnly(), COST, X0, U0, method="ddp")
+    assert solve(FirstOrderOnly(), COST, X0, U0, method="ilqr").converged
+
+
+class Cliff(Dynamics):
+    """x+ = x + u, but the state becomes NaN beyond x = 1.5 (say, a model
+    leaving its domain). The goal x = 3 lies beyond the cliff."""
+
+    n, m = 1, 1
+
+    def f(self, X, U):
+        Xn = X + U
+        return np.where(Xn > 1.5, np.nan, Xn)
+
+    def jacobians(self, X, U):
+        b = X.shape[0]
+        return np.ones((b, 1, 1)), np.ones((b, 1, 1))
+
+    def hessian_contraction(self, X, U, lam):
+        b = X.shape[0]
+        return np.zeros((b, 1, 1)), np.zeros((b, 1, 1)), np.zeros((b, 1, 1))
+
+
+def test_non_finite_rollouts_are_rejected_never_returned():
+    cost = QuadraticCost([[0.0]], [[0.01]], [[100.0]], x_ref=np.array([3.0]))
+    res = solve(Cliff(), cost, np.zeros(1), np.zeros((5, 1)), max_iter=50)
+    assert np.all(np.isfinite(res.X)) and np.all(np.isfinite(res.U))
+    assert np.isfinite(res.cost)
+    assert res.X.max() <= 1.5
+    assert np.all(np.diff(res.costs) <= 0)
+    assert res.reason
+
+
+def test_a_non_finite_initial_rollout_is_refused():
+    cost = QuadraticCost([[0.0]], [[0.01]], [[100.0]])
+    with pytest.raises(ValueError, match="initial rollout .* not finite"):
+        solve(Cliff(), cost, np.zeros(1), np.full((5, 1), 2.0))
+
+
+def test_options_object_and_overrides_combine():
+    opts = Options(method="ilqr", max_iter=3)
+    res = solve(DYN, COST, X0, U0, options=opts, verbose=False)
+    assert res.iterations <= 3
