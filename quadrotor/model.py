@@ -1,0 +1,290 @@
+"""The quadrotor of the course sheet (eqs. 4-10), as continuous dynamics xdot = F(x, u).
+
+State x = (x, y, z, xd, yd, zd, phi, theta, psi, p, q, r) [12], controls
+u = (u1, u2, u3, u4) rotor thrusts [4] (N). Inertial frame NWU (z up).
+
+Rotation (see README, "Model notes"): the sheet's matrix is
+C = R1(phi) R2(theta) R3(psi), which maps inertial to body coordinates, with a
+typo in row 3, column 2. The body-to-inertial R of eq. 6 is C^T (typo fixed),
+so the thrust direction is b = R e3 = C^T e3 =
+(cphi stheta cpsi + sphi spsi, cphi stheta spsi - sphi cpsi, cphi ctheta):
+``rotation="transposed"`` (default). ``rotation="printed"`` uses the matrix as
+printed, untransposed: b = C e3 = (-stheta, sphi ctheta, cphi ctheta),
+independent of psi, as many public solutions of this task did.
+
+Both readings are products of single-axis rotations applied to e3, so the
+derivatives of b follow from those of the factors (`_thrust_direction`).
+
+Near the Euler-angle singularity (|theta| > theta_max) eq. 10 is undefined in
+practice: F returns NaN there, which the solver's line search rejects, and
+`check_state` raises a ValueError naming the angle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from core_ddp.discretize import ContinuousDynamics
+
+ROTATIONS = ("transposed", "printed")
+STATE_NAMES = ("x", "y", "z", "xd", "yd", "zd", "phi", "theta", "psi", "p", "q", "r")
+S2 = math.sqrt(2.0) / 2.0
+
+
+@dataclass(frozen=True)
+class Params:
+    """Physical parameters of the sheet (SI units)."""
+
+    m: float = 0.5          # mass, kg
+    Ixx: float = 0.0032     # kg m^2
+    Iyy: float = 0.0032     # kg m^2
+    Izz: float = 0.0055     # kg m^2
+    kt: float = 0.01691     # rotor torque constant, m
+    l: float = 0.17         # rotor moment arm, m
+    g: float = 9.81         # m / s^2
+
+    def __post_init__(self):
+        for name in ("m", "Ixx", "Iyy", "Izz", "kt", "l", "g"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"quadrotor parameter {name} must be a positive number, got {v!r}")
+
+    @property
+    def hover_thrust(self) -> float:
+        """m g / 4 per rotor."""
+        return self.m * self.g / 4.0
+
+    def mixing(self) -> np.ndarray:
+        """Body angular accelerations per unit rotor thrust, eqs. 7-9: [3, 4]."""
+        return np.array([
+            [S2 * self.l / self.Ixx * s for s in (1, -1, 1, -1)],
+            [S2 * self.l / self.Iyy * s for s in (-1, -1, 1, 1)],
+            [self.kt / self.Izz * s for s in (1, -1, -1, 1)],
+        ])
+
+
+def _axis(k, a):
+    """Passive rotation about axis k (1, 2, 3) by angles a [B]: R, R', R'' each [B, 3, 3]."""
+    c, s = np.cos(a), np.sin(a)
+    B = a.shape[0]
+    R, dR, ddR = (np.zeros((B, 3, 3)) for _ in range(3))
+    i, j = [(1, 2), (2, 0), (0, 1)][k - 1]   # R1: rows y,z; R2: z,x; R3: x,y
+    R[:, k - 1, k - 1] = 1.0
+    R[:, i, i] = R[:, j, j] = c
+    R[:, i, j], R[:, j, i] = s, -s
+    dR[:, i, i] = dR[:, j, j] = -s
+    dR[:, i, j], dR[:, j, i] = c, -c
+    ddR[:, i, i] = ddR[:, j, j] = -c
+    ddR[:, i, j], ddR[:, j, i] = -s, s
+    return R, dR, ddR
+
+
+def _factors(eta, rotation):
+    """The three factors of b = P_a P_b P_c e3, each (angle index, R, R', R'')."""
+    r = {k: _axis(k, eta[:, k - 1]) for k in (1, 2, 3)}
+    if rotation == "transposed":     # b = C^T e3 = R3^T R2^T R1^T e3
+        order = (3, 2, 1)
+        tr = lambda M: np.swapaxes(M, 1, 2)  # noqa: E731
+        return [(k - 1, *(tr(M) for M in r[k])) for k in order]
+    return [(k - 1, *r[k]) for k in (1, 2, 3)]  # printed: b = C e3 = R1 R2 R3 e3
+
+
+def _thrust_direction(eta, rotation, order=2):
+    """b [B, 3], db [B, 3, 3] (d b_i / d eta_k) and d2b [B, 3, 3, 3] (d2 b_i / d eta_k d eta_l)."""
+    fac = _factors(eta, rotation)
+    B = eta.shape[0]
+    e3 = np.array([0.0, 0.0, 1.0])
+
+    def product(which):  # which[j] = derivative order of factor j
+        M = fac[0][1 + which[0]] @ fac[1][1 + which[1]] @ fac[2][1 + which[2]]
+        return M @ e3
+
+    b = product((0, 0, 0))
+    db = np.zeros((B, 3, 3))
+    d2b = np.zeros((B, 3, 3, 3))
+    for j, (kj, *_) in enumerate(fac):
+        w = [0, 0, 0]
+        w[j] = 1
+        db[:, :, kj] = product(w)
+        if order < 2:
+            continue
+        for l, (kl, *_) in enumerate(fac):
+            w2 = [0, 0, 0]
+            w2[j] += 1
+            w2[l] += 1
+            d2b[:, :, kj, kl] = product(w2)
+    return b, db, d2b
+
+
+def rotation_matrix(phi, theta, psi, rotation="transposed"):
+    """The body-to-inertial matrix R of eq. 6 for one attitude: [3, 3].
+
+    "transposed": C^T with the typo fixed (orthonormal). "printed": the
+    sheet's matrix exactly as printed, typo included (not orthonormal).
+    """
+    eta = np.array([[phi, theta, psi]], dtype=float)
+    if rotation == "transposed":
+        R1, R2, R3 = (_axis(k, eta[:, k - 1])[0][0] for k in (1, 2, 3))
+        return (R1 @ R2 @ R3).T
+    cf, sf, ct, st, cp, sp = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta),
+                              math.cos(psi), math.sin(psi))
+    return np.array([
+        [ct * cp, ct * sp, -st],
+        [st * sf * cp - cf * sp, st * sf * sp + cf * cp, sf * ct],
+        [sf * sp + cf * st * cp, st * sp * cf - sf * sp, ct * cf],
+    ])
+
+
+def euler_rate_matrix(phi, theta):
+    """W of eq. 10: d(phi, theta, psi)/dt = W (p, q, r). [3, 3]."""
+    cf, sf, ct, tt = math.cos(phi), math.sin(phi), math.cos(theta), math.tan(theta)
+    return np.array([[1.0, tt * sf, tt * cf], [0.0, cf, -sf], [0.0, sf / ct, cf / ct]])
+
+
+class Quadrotor(ContinuousDynamics):
+    """xdot = F(x, u) of eqs. 6-10, optionally with a constant external force.
+
+    params: `Params`; rotation: "transposed" (default) or "printed";
+    force: [3] constant inertial force (N) added to eq. 6 (wind for a plant,
+    an estimate of it for an offset-free controller); theta_max: the largest
+    |theta| (rad) where the model is trusted.
+    """
+
+    n, m = 12, 4
+
+    def __init__(self, params: Params = Params(), rotation: str = "transposed",
+                 force=(0.0, 0.0, 0.0), theta_max: float = math.radians(85.0)):
+        if rotation not in ROTATIONS:
+            raise ValueError(f"rotation must be one of {ROTATIONS}, got {rotation!r}")
+        force = np.asarray(force, dtype=float)
+        if force.shape != (3,) or not np.all(np.isfinite(force)):
+            raise ValueError(f"force must be 3 finite numbers, got {force!r}")
+        if not 0 < theta_max < math.pi / 2:
+            raise ValueError(f"theta_max must be in (0, pi/2), got {theta_max!r}")
+        self.params, self.rotation, self.force = params, rotation, force
+        self.theta_max = theta_max
+        self._cos_min = math.cos(theta_max)
+        self._M = params.mixing()
+        p = params
+        self._c1 = (p.Izz - p.Iyy) / p.Ixx   # eq. 7 gyroscopic coefficient
+        self._c2 = (p.Izz - p.Ixx) / p.Iyy   # eq. 8
+
+    def check_state(self, x, name="x"):
+        """Raise ValueError when x is not 12 finite numbers or is near the singularity."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (12,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"{name} must be 12 finite numbers, got {x!r}")
+        if abs(math.cos(x[7])) < self._cos_min:
+            raise ValueError(f"{name} has pitch theta = {x[7]:.4f} rad, beyond theta_max = "
+                             f"{self.theta_max:.4f}: eq. 10 is singular at |theta| = pi/2")
+
+    # ---- values -------------------------------------------------------------------
+    def F(self, X, U):
+        p = self.params
+        phi, theta = X[:, 6], X[:, 7]
+        P, Qr, Rr = X[:, 9], X[:, 10], X[:, 11]
+        b = _thrust_direction(X[:, 6:9], self.rotation, order=0)[0]
+        T = U.sum(axis=1)
+        cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
+        a = sf * Qr + cf * Rr
+        out = np.empty_like(X)
+        out[:, 0:3] = X[:, 3:6]
+        out[:, 3:6] = (T / p.m)[:, None] * b + self.force / p.m
+        out[:, 5] -= p.g
+        out[:, 6] = P + st / ct * a                       # eq. 10
+        out[:, 7] = cf * Qr - sf * Rr
+        out[:, 8] = a / ct
+        out[:, 9:12] = U @ self._M.T                      # eqs. 7-9
+        out[:, 9] -= self._c1 * Qr * Rr
+        out[:, 10] += self._c2 * P * Rr
+        out[np.abs(ct) < self._cos_min] = np.nan
+        return out
+
+    def F_point(self, x, u):
+        """F for one state with Python floats (the rollout's hot path)."""
+        p = self.params
+        _, _, _, vx, vy, vz, phi, theta, psi, P, Qr, Rr = x.tolist()
+        u1, u2, u3, u4 = u.tolist()
+        cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+        if abs(ct) < self._cos_min:
+            return np.full(12, np.nan)
+        cp, sp = math.cos(psi), math.sin(psi)
+        if self.rotation == "transposed":
+            b = (cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct)
+        else:
+            b = (-st, sf * ct, cf * ct)
+        Tm = (u1 + u2 + u3 + u4) / p.m
+        fx, fy, fz = self.force / p.m
+        a = sf * Qr + cf * Rr
+        M = self._M
+        return np.array([
+            vx, vy, vz,
+            Tm * b[0] + fx, Tm * b[1] + fy, Tm * b[2] + fz - p.g,
+            P + st / ct * a, cf * Qr - sf * Rr, a / ct,
+            M[0, 0] * (u1 - u2 + u3 - u4) - self._c1 * Qr * Rr,
+            M[1, 2] * (u3 + u4 - u1 - u2) + self._c2 * P * Rr,
+            M[2, 0] * (u1 - u2 - u3 + u4),
+        ])
+
+    # ---- derivatives --------------------------------------------------------------
+    def jacobians(self, X, U):
+        p = self.params
+        B = X.shape[0]
+        phi, theta = X[:, 6], X[:, 7]
+        P, Qr, Rr = X[:, 9], X[:, 10], X[:, 11]
+        b, db, _ = _thrust_direction(X[:, 6:9], self.rotation, order=1)
+        T = U.sum(axis=1)
+        cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
+        a, a_phi = sf * Qr + cf * Rr, cf * Qr - sf * Rr
+        F_x = np.zeros((B, 12, 12))
+        F_x[:, 0, 3] = F_x[:, 1, 4] = F_x[:, 2, 5] = 1.0
+        F_x[:, 3:6, 6:9] = (T / p.m)[:, None, None] * db
+        # eq. 10: d(W w)/d(phi, theta) and W
+        F_x[:, 6, 6], F_x[:, 6, 7] = st / ct * a_phi, a / ct**2
+        F_x[:, 7, 6] = -a
+        F_x[:, 8, 6], F_x[:, 8, 7] = a_phi / ct, a * st / ct**2
+        F_x[:, 6, 9], F_x[:, 6, 10], F_x[:, 6, 11] = 1.0, st / ct * sf, st / ct * cf
+        F_x[:, 7, 10], F_x[:, 7, 11] = cf, -sf
+        F_x[:, 8, 10], F_x[:, 8, 11] = sf / ct, cf / ct
+        # eqs. 7-8 gyroscopic terms
+        F_x[:, 9, 10], F_x[:, 9, 11] = -self._c1 * Rr, -self._c1 * Qr
+        F_x[:, 10, 9], F_x[:, 10, 11] = self._c2 * Rr, self._c2 * P
+        F_u = np.zeros((B, 12, 4))
+        F_u[:, 3:6, :] = (b / p.m)[:, :, None]
+        F_u[:, 9:12, :] = self._M
+        return F_x, F_u
+
+    def hessian_contraction(self, X, U, lam):
+        p = self.params
+        B = X.shape[0]
+        phi, theta = X[:, 6], X[:, 7]
+        Qr, Rr = X[:, 10], X[:, 11]
+        _, db, d2b = _thrust_direction(X[:, 6:9], self.rotation, order=2)
+        T = U.sum(axis=1)
+        cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
+        a, a_phi = sf * Qr + cf * Rr, cf * Qr - sf * Rr
+        lv, (l0, l1, l2), (lp, lq) = lam[:, 3:6], lam[:, 6:9].T, lam[:, 9:11].T
+        F_xx = np.zeros((B, 12, 12))
+        # eq. 6: (T/m) sum_i lv_i d2 b_i over the angles
+        F_xx[:, 6:9, 6:9] = (T / p.m)[:, None, None] * np.einsum("bi,bikl->bkl", lv, d2b)
+        # eq. 10 second derivatives over (phi, theta) and (angles, rates)
+        pp = -l0 * st / ct * a - l1 * a_phi - l2 * a / ct
+        pt = (l0 + l2 * st) * a_phi / ct**2
+        tt = (2 * l0 * st + l2 * (1 + st**2)) * a / ct**3
+        F_xx[:, 6, 6] += pp
+        F_xx[:, 6, 7] += pt
+        F_xx[:, 7, 6] += pt
+        F_xx[:, 7, 7] += tt
+        phi_q = l0 * st / ct * cf - l1 * sf + l2 * cf / ct
+        phi_r = -l0 * st / ct * sf - l1 * cf - l2 * sf / ct
+        th_q = (l0 + l2 * st) * sf / ct**2
+        th_r = (l0 + l2 * st) * cf / ct**2
+        for i, j, v in ((6, 10, phi_q), (6, 11, phi_r), (7, 10, th_q), (7, 11, th_r),
+                        (10, 11, -self._c1 * lp), (9, 11, self._c2 * lq)):
+            F_xx[:, i, j] = F_xx[:, j, i] = v
+        F_ux = np.zeros((B, 4, 12))
+        F_ux[:, :, 6:9] = (np.einsum("bi,bik->bk", lv, db) / p.m)[:, None, :]
+        return F_xx, F_ux, np.zeros((B, 4, 4))
