@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .models import Dynamics
+from .models import Dynamics, tensor_from_contraction
 
 
 class ContinuousDynamics:
@@ -41,6 +41,10 @@ class ContinuousDynamics:
 
     def hessian_contraction(self, X, U, lam):
         raise NotImplementedError
+
+    def hessian_tensor(self, X, U):
+        """[B, n, n+m, n+m]: d2 F_i / dz2 (see `core_ddp.models.Dynamics.hessian_tensor`)."""
+        return tensor_from_contraction(self.hessian_contraction, X, U, self.n, self.m)
 
 
 def _blocks(f_xx, f_ux, f_uu):
@@ -78,6 +82,9 @@ class Euler(_Discretized):
     def hessian_contraction(self, X, U, lam):
         F_xx, F_ux, F_uu = self.model.hessian_contraction(X, U, lam)
         return self.dt * F_xx, self.dt * F_ux, self.dt * F_uu
+
+    def hessian_tensor(self, X, U):
+        return self.dt * self.model.hessian_tensor(X, U)
 
 
 class RK4(_Discretized):

@@ -54,6 +54,28 @@ class Dynamics:
             f"{type(self).__name__} has no hessian_contraction; use method='ilqr'"
         )
 
+    def hessian_tensor(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """T: [B, n, n+m, n+m], T[b, i] = d2 f_i / dz2 at z = (X[b], U[b]).
+
+        The backward pass contracts it with V'_x at one mat-vec per step.
+        Default: `hessian_contraction` at each basis vector (it is linear in
+        lam); override where the model computes it more cheaply.
+        """
+        return tensor_from_contraction(self.hessian_contraction, X, U, self.n, self.m)
+
+
+def tensor_from_contraction(contract, X, U, n, m) -> np.ndarray:
+    """[B, n, n+m, n+m] from a contraction, batched over the n basis vectors."""
+    B = X.shape[0]
+    f_xx, f_ux, f_uu = contract(np.repeat(X, n, axis=0), np.repeat(U, n, axis=0),
+                                np.tile(np.eye(n), (B, 1)))
+    T = np.empty((B * n, n + m, n + m))
+    T[:, :n, :n] = f_xx
+    T[:, n:, :n] = f_ux
+    T[:, :n, n:] = np.swapaxes(f_ux, 1, 2)
+    T[:, n:, n:] = f_uu
+    return T.reshape(B, n, n + m, n + m)
+
 
 class Cost:
     """Base class of a cost J = sum_k l(x_k, u_k) + l_f(x_N).

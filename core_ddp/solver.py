@@ -284,20 +284,10 @@ def _expand(dynamics, cost, X, U, method, first=False) -> Expansion:
     F[:, 1:, iu] = f_u
     contraction = None
     if method != "ilqr":
-        # The contraction is linear in lam: evaluate it once per basis vector,
-        # batched, so the backward pass contracts with one mat-vec per step.
-        lam = np.tile(np.eye(n), (N, 1))
-        f_xx, f_ux, f_uu = dynamics.hessian_contraction(np.repeat(Xr, n, axis=0),
-                                                        np.repeat(U, n, axis=0), lam)
-        T = np.empty((N * n, n + m, n + m))
-        T[:, :n, :n] = f_xx
-        T[:, n:, :n] = f_ux
-        T[:, :n, n:] = np.swapaxes(f_ux, 1, 2)
-        T[:, n:, n:] = f_uu
-        T = T.reshape(N, n, (n + m) ** 2)
+        T = dynamics.hessian_tensor(Xr, U).reshape(N, n, (n + m) ** 2)
         shape = (n + m, n + m)
 
-        def contraction(t, lam_t):
+        def contraction(t, lam_t):  # sum_i lam_i d2 f_i at step t: one mat-vec
             return (lam_t @ T[t]).reshape(shape)
 
     return Expansion(L, F, np.asarray(lN_x, float), np.asarray(lN_xx, float), contraction)

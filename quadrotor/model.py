@@ -93,29 +93,30 @@ def _factors(eta, rotation):
 
 
 def _thrust_direction(eta, rotation, order=2):
-    """b [B, 3], db [B, 3, 3] (d b_i / d eta_k) and d2b [B, 3, 3, 3] (d2 b_i / d eta_k d eta_l)."""
-    fac = _factors(eta, rotation)
+    """b [B, 3], db [B, 3, 3] (d b_i / d eta_k) and d2b [B, 3, 3, 3] (d2 b_i / d eta_k d eta_l).
+
+    b = P_a P_b P_c e3; a derivative replaces a factor by its own derivative,
+    so every term is a product of factor derivatives of total order <= 2,
+    evaluated right to left as mat-vecs.
+    """
+    (ka, *Pa), (kb, *Pb), (kc, *Pc) = _factors(eta, rotation)
     B = eta.shape[0]
-    e3 = np.array([0.0, 0.0, 1.0])
-
-    def product(which):  # which[j] = derivative order of factor j
-        M = fac[0][1 + which[0]] @ fac[1][1 + which[1]] @ fac[2][1 + which[2]]
-        return M @ e3
-
-    b = product((0, 0, 0))
+    vc = [P[:, :, 2] for P in Pc]                      # P_c^(w) e3
+    vb = {(i, j): np.einsum("bij,bj->bi", Pb[i], vc[j])
+          for i in range(3) for j in range(3) if i + j <= order}
+    prod = {(h, i, j): np.einsum("bij,bj->bi", Pa[h], v)
+            for (i, j), v in vb.items() for h in range(3) if h + i + j <= order}
+    b = prod[(0, 0, 0)]
     db = np.zeros((B, 3, 3))
     d2b = np.zeros((B, 3, 3, 3))
-    for j, (kj, *_) in enumerate(fac):
-        w = [0, 0, 0]
-        w[j] = 1
-        db[:, :, kj] = product(w)
-        if order < 2:
-            continue
-        for l, (kl, *_) in enumerate(fac):
-            w2 = [0, 0, 0]
-            w2[j] += 1
-            w2[l] += 1
-            d2b[:, :, kj, kl] = product(w2)
+    ks = (ka, kb, kc)
+    for w, v in prod.items():
+        if sum(w) == 1:
+            db[:, :, ks[w.index(1)]] = v
+        elif sum(w) == 2:
+            hit = [f for f in range(3) for _ in range(w[f])]   # factors differentiated
+            d2b[:, :, ks[hit[0]], ks[hit[1]]] = v
+            d2b[:, :, ks[hit[1]], ks[hit[0]]] = v
     return b, db, d2b
 
 
@@ -180,6 +181,10 @@ class Quadrotor(ContinuousDynamics):
         if abs(math.cos(x[7])) < self._cos_min:
             raise ValueError(f"{name} has pitch theta = {x[7]:.4f} rad, beyond theta_max = "
                              f"{self.theta_max:.4f}: eq. 10 is singular at |theta| = pi/2")
+
+    def thrust_direction(self, x) -> np.ndarray:
+        """b = R e3 [3] for one state x [12]: the inertial direction of the thrust."""
+        return _thrust_direction(np.asarray(x, float)[None, 6:9], self.rotation, order=0)[0][0]
 
     # ---- values -------------------------------------------------------------------
     def F(self, X, U):
@@ -257,34 +262,38 @@ class Quadrotor(ContinuousDynamics):
         F_u[:, 9:12, :] = self._M
         return F_x, F_u
 
-    def hessian_contraction(self, X, U, lam):
+    def hessian_tensor(self, X, U):
+        """T [B, 12, 16, 16]: T[b, i] = d2 F_i / dz2, z = (x, u); one evaluation per row."""
         p = self.params
         B = X.shape[0]
         phi, theta = X[:, 6], X[:, 7]
         Qr, Rr = X[:, 10], X[:, 11]
         _, db, d2b = _thrust_direction(X[:, 6:9], self.rotation, order=2)
-        T = U.sum(axis=1)
         cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
         a, a_phi = sf * Qr + cf * Rr, cf * Qr - sf * Rr
-        lv, (l0, l1, l2), (lp, lq) = lam[:, 3:6], lam[:, 6:9].T, lam[:, 9:11].T
-        F_xx = np.zeros((B, 12, 12))
-        # eq. 6: (T/m) sum_i lv_i d2 b_i over the angles
-        F_xx[:, 6:9, 6:9] = (T / p.m)[:, None, None] * np.einsum("bi,bikl->bkl", lv, d2b)
-        # eq. 10 second derivatives over (phi, theta) and (angles, rates)
-        pp = -l0 * st / ct * a - l1 * a_phi - l2 * a / ct
-        pt = (l0 + l2 * st) * a_phi / ct**2
-        tt = (2 * l0 * st + l2 * (1 + st**2)) * a / ct**3
-        F_xx[:, 6, 6] += pp
-        F_xx[:, 6, 7] += pt
-        F_xx[:, 7, 6] += pt
-        F_xx[:, 7, 7] += tt
-        phi_q = l0 * st / ct * cf - l1 * sf + l2 * cf / ct
-        phi_r = -l0 * st / ct * sf - l1 * cf - l2 * sf / ct
-        th_q = (l0 + l2 * st) * sf / ct**2
-        th_r = (l0 + l2 * st) * cf / ct**2
-        for i, j, v in ((6, 10, phi_q), (6, 11, phi_r), (7, 10, th_q), (7, 11, th_r),
-                        (10, 11, -self._c1 * lp), (9, 11, self._c2 * lq)):
-            F_xx[:, i, j] = F_xx[:, j, i] = v
-        F_ux = np.zeros((B, 4, 12))
-        F_ux[:, :, 6:9] = (np.einsum("bi,bik->bk", lv, db) / p.m)[:, None, :]
-        return F_xx, F_ux, np.zeros((B, 4, 4))
+        T = np.zeros((B, 12, 16, 16))
+        # eq. 6: (sum u / m) d2 b_i over the angles; d b_i / m between u_j and the angles
+        T[:, 3:6, 6:9, 6:9] = (U.sum(axis=1) / p.m)[:, None, None, None] * d2b
+        T[:, 3:6, 12:16, 6:9] = (db / p.m)[:, :, None, :]
+        T[:, 3:6, 6:9, 12:16] = np.swapaxes(T[:, 3:6, 12:16, 6:9], 2, 3)
+        # eq. 10, over (phi, theta) and (angles, body rates q, r); phi=6, theta=7, q=10, r=11
+        tt, c2_ = st / ct, ct**2
+        entries = {
+            6: {(6, 6): -tt * a, (6, 7): a_phi / c2_, (7, 7): 2 * a * st / ct**3,
+                (6, 10): tt * cf, (6, 11): -tt * sf, (7, 10): sf / c2_, (7, 11): cf / c2_},
+            7: {(6, 6): -a_phi, (6, 10): -sf, (6, 11): -cf},
+            8: {(6, 6): -a / ct, (6, 7): a_phi * st / c2_, (7, 7): a * (1 + st**2) / ct**3,
+                (6, 10): cf / ct, (6, 11): -sf / ct, (7, 10): sf * st / c2_,
+                (7, 11): cf * st / c2_},
+            9: {(10, 11): -self._c1},     # eq. 7: -(Izz - Iyy)/Ixx q r
+            10: {(9, 11): self._c2},      # eq. 8: (Izz - Ixx)/Iyy p r
+        }
+        for i, pairs in entries.items():
+            for (j, k), v in pairs.items():
+                T[:, i, j, k] = T[:, i, k, j] = v
+        return T
+
+    def hessian_contraction(self, X, U, lam):
+        """(F_xx [B,12,12], F_ux [B,4,12], F_uu [B,4,4]) = sum_i lam_i d2 F_i."""
+        H = np.einsum("bi,bijk->bjk", lam, self.hessian_tensor(X, U))
+        return H[:, :12, :12], H[:, 12:, :12], H[:, 12:, 12:]
