@@ -1,0 +1,141 @@
+"""Parts 1 and 2: the goal is reached, MPC beats open loop under a disturbance,
+re-plan failures are counted, bad configs are refused with the key named."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from quadrotor import config, mpc, part1
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_part1_default_problem_reaches_the_goal():
+    prob, res, s = part1.run(config.load())
+    assert res.converged, res.reason
+    assert prob.U0.shape == (800, 4) and prob.dt == 0.01
+    assert s["final_position_error_m"] < 0.01
+    assert s["final_speed_mps"] < 0.01
+    # The plan is dynamically consistent: replaying U open loop reproduces X.
+    x = prob.x0
+    for u in res.U:
+        x = prob.dynamics.step(x, u)
+    np.testing.assert_allclose(x, res.X[-1], atol=1e-9)
+
+
+def test_part1_shortened_coarser_horizon_with_the_printed_rotation():
+    cfg = config.load(overrides={"part1": {"N": 200}, "model": {"dt": 0.02, "rotation": "printed"}})
+    prob, res, s = part1.run(cfg)
+    assert res.converged
+    assert s["final_position_error_m"] < 0.01 and s["final_speed_mps"] < 0.01
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    cfg = config.load(overrides={"part1": {"N": 200}, "model": {"dt": 0.02},
+                                 "part2": {"horizon": 40, "wind": [0.0, 0.3, 0.0]}})
+    prob, plan, _ = part1.run(cfg)
+    return cfg, prob, plan
+
+
+def test_mpc_beats_open_loop_and_feedback_under_a_disturbance(short_run):
+    cfg, prob, plan = short_run
+    runs, s, stats = mpc.run(cfg, prob, plan, progress=False)
+    assert s["mpc"]["final_position_error_m"] < 0.02
+    assert s["mpc"]["final_position_error_m"] < 0.1 * s["open_loop"]["final_position_error_m"]
+    assert s["mpc"]["final_position_error_m"] < s["feedback"]["final_position_error_m"]
+    assert s["mpc"]["replan_failures"] == 0
+    # The offset-free estimator finds the plant's mass (model 0.5 kg, plant x1.1).
+    assert abs(s["mpc"]["estimated_mass_kg"] - 0.55) < 0.02
+
+
+def test_without_disturbances_all_three_controllers_reach_the_goal(short_run):
+    cfg, prob, plan = short_run
+    cfg = config.apply(cfg, {"part2": {"disturbances": False}})
+    runs, s, _ = mpc.run(cfg, prob, plan, progress=False)
+    for k in ("open_loop", "feedback", "mpc"):
+        assert s[k]["final_position_error_m"] < 0.01, k
+
+
+def test_failed_replans_keep_the_previous_policy_and_are_counted(short_run, monkeypatch):
+    cfg, prob, plan = short_run
+    real_solve = mpc.solve
+    calls = {"n": 0}
+
+    def flaky_solve(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] % 10 == 0:
+            raise ValueError("injected failure")
+        return real_solve(*args, **kwargs)
+
+    monkeypatch.setattr(mpc, "solve", flaky_solve)
+    controller = mpc.RecursiveMPC(cfg, prob, plan, progress=False)
+    X, U, diverged = mpc.simulate(controller, mpc.make_plant(cfg), prob.x0, plan.U.shape[0])
+    assert diverged is None
+    assert controller.stats.failures == plan.U.shape[0] // 10
+    assert "injected failure" in controller.stats.failure_reasons[0]
+    assert np.linalg.norm(X[-1, :3] - prob.goal[:3]) < 0.05
+
+
+@pytest.mark.parametrize("data, match", [
+    ({"part1": {"horizon": 3}}, "unknown key part1.horizon"),
+    ({"part4": {}}, r"unknown section \[part4\]"),
+    ({"part1": {"x0": [1.0, 2.0]}}, "part1.x0 must be a list of 3 or 12 numbers"),
+    ({"part1": {"Qf": [1.0] * 11}}, "part1.Qf must be a list of 12 numbers"),
+    ({"model": {"dt": 0.0}}, "model.dt must be positive"),
+    ({"model": {"dt": float("nan")}}, "model.dt must be a finite number"),
+    ({"part2": {"horizon": -5}}, "part2.horizon must be positive"),
+    ({"part1": {"R": [1.0, float("nan"), 1.0, 1.0]}}, "part1.R must hold finite numbers"),
+    ({"part1": {"N": 2.5}}, "part1.N must be an integer"),
+    ({"model": {"rotation": "euler"}}, "model.rotation must be one of"),
+    ({"part2": {"estimator_forgetting": 1.5}}, r"estimator_forgetting must be in \(0, 1\]"),
+])
+def test_bad_config_is_refused_naming_the_key(data, match):
+    with pytest.raises(ValueError, match=match):
+        config.apply(config.Config(), data)
+
+
+def test_cli_refuses_a_bad_config_file_before_running(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[part2]\nhorizon = 0\n")
+    proc = subprocess.run([sys.executable, "-m", "quadrotor", "part1", "--config", str(bad),
+                           "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                          cwd=ROOT)
+    assert proc.returncode == 2
+    assert "part2.horizon must be positive" in proc.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_writes_every_promised_file_and_key(tmp_path):
+    cfg = tmp_path / "small.toml"
+    cfg.write_text("[model]\ndt = 0.02\n[part1]\nN = 150\n[part2]\nhorizon = 30\n")
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "quadrotor", "all", "--config", str(cfg),
+                           "--out", str(out)], capture_output=True, text=True, cwd=ROOT,
+                          env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stderr
+    for name in ("report.pdf", "summary.json", "trajectory_part1.npz", "trajectory_part2.npz",
+                 "part1_states.png", "part1_thrusts.png", "part1_path3d.png",
+                 "part1_convergence.png", "part2_path3d.png", "part2_positions.png",
+                 "part2_tracking_error.png", "part2_controls.png", "part2_step_times.png"):
+        assert (out / name).stat().st_size > 1000, name
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("cost", "iterations", "converged", "solve_time_s", "final_state",
+                "final_position_error_m", "final_speed_mps"):
+        assert key in s["part1"], key
+    assert len(s["part1"]["final_state"]) == 12
+    for ctrl in ("open_loop", "feedback", "mpc"):
+        assert {"final_position_error_m", "final_speed_mps"} <= set(s["part2"][ctrl])
+    assert {"p50", "p99", "max"} <= set(s["part2"]["mpc"]["step_time_ms"])
+    assert s["part2"]["mpc"]["realtime_factor"] > 0
+    assert s["part2"]["disturbances"]["mass_scale"] == 1.1
+    with np.load(out / "trajectory_part1.npz") as z:
+        assert z["X"].shape == (151, 12) and z["K"].shape == (150, 4, 12)
+        assert z["t"][-1] == pytest.approx(3.0)
+    with np.load(out / "trajectory_part2.npz") as z:
+        assert z["X_mpc"].shape == (151, 12)
+    assert (out / "report.pdf").read_bytes()[:4] == b"%PDF"
