@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	MPLBACKEND=Agg $(PY) -m quadrotor all --out results
+	MPLBACKEND=Agg $(PY) -m quadrotor all --mpc --out results
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -q

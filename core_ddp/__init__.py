@@ -10,6 +10,8 @@ the horizon. See `Options` for every setting of `solve`.
 """
 
 from .backward import Policy
+from .barrier import (Ball, BarrierDynamics, BarrierStateCost, HalfSpace, LiftedCost,
+                      SafetyFunction, barrier_problem)
 from .boxqp import BoxQPResult, box_qp
 from .derivcheck import assert_derivatives, check_cost, check_dynamics
 from .models import Cost, Dynamics, LinearDynamics, QuadraticCost, SumCost
@@ -17,7 +19,8 @@ from .options import Options
 from .solver import IterationInfo, IterationRecord, Result, solve
 
 __all__ = [
-    "BoxQPResult", "Cost", "Dynamics", "IterationInfo", "IterationRecord", "LinearDynamics",
+    "Ball", "BarrierDynamics", "BarrierStateCost", "HalfSpace", "LiftedCost", "SafetyFunction",
+    "barrier_problem", "BoxQPResult", "Cost", "Dynamics", "IterationInfo", "IterationRecord", "LinearDynamics",
     "Options", "Policy", "QuadraticCost", "Result", "SumCost", "assert_derivatives", "box_qp",
     "check_cost", "check_dynamics", "solve",
 ]

@@ -62,7 +62,9 @@ class Result:
     nominal, and, as a tracking controller, u = U + K (x - X)); cost: final
     cost; costs: [iterations + 1] cost before the first and after every
     iteration; reason: why the solver stopped; timings: seconds spent in
-    'derivatives', 'backward', 'rollout' and 'total'.
+    'derivatives', 'backward', 'rollout' and 'total'; info: what the dynamics'
+    optional ``summary(X, U)`` reports of the final trajectory (for barrier
+    states: the minimum of every h_i).
     """
 
     X: np.ndarray
@@ -77,6 +79,7 @@ class Result:
     mu: float
     timings: dict
     log: list = field(default_factory=list)
+    info: dict = field(default_factory=dict)
 
     @property
     def policy(self) -> Policy:
@@ -227,9 +230,11 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
                       f"up to mu = {opts.mu_max:g}")
             break
 
+    info = dynamics.summary(X, U) if hasattr(dynamics, "summary") else {}
     timings["total"] = time.perf_counter() - t_start
     return Result(X=X, U=U, K=K, k=k_warm, cost=J, costs=np.array(costs), iterations=len(log),
-                  converged=converged, reason=reason, mu=mu.value, timings=timings, log=log)
+                  converged=converged, reason=reason, mu=mu.value, timings=timings, log=log,
+                  info=info)
 
 
 def _backward(exp, mu, bounds, U, k_warm, o: Options):

@@ -8,7 +8,7 @@ the key named) before anything runs.
     [part1]   N, x0, goal, Q, R, Qf, method, max_iter
     [part2]   horizon, iterations, shrink, disturbances, mass_scale, inertia_scale,
               wind, noise_std, seed, estimate_mass, estimator_forgetting
-    [part3]   barrier, combine, alpha, mpc      (the obstacle task)
+    [part3]   barrier, combine, alpha, method, regularization, max_iter, compare, mpc
 
 Vectors: x0 and goal take 3 numbers (a position, the rest zero) or 12; Q and
 Qf are 12 diagonal weights, R 4.
@@ -65,10 +65,14 @@ class Part2Config:
 
 @dataclass(frozen=True)
 class Part3Config:
-    barrier: str = "log"             # "log" (-log h), "inverse" (1/h), "log-ratio" (-log(h/(h+1)))
-    combine: str = "each"            # "product" (one barrier state on prod h_i) or "each"
-    alpha: float = 1.0               # barrier-state cost d(w) = alpha ||w||^2
-    mpc: bool = False                # also run recursive MPC with barrier states
+    barrier: str = "inverse"         # "log" (-log h), "inverse" (1/h), "log-ratio" (-log(h/(h+1)))
+    combine: str = "product"         # "product" (one barrier state on prod h_i) or "each" (one per h_i)
+    alpha: float = 1.0               # barrier-state cost d(w) = alpha ||w||^2 (running and terminal)
+    method: str = "ddp"              # core_ddp method for the barrier problem
+    regularization: str = "control"  # "control" or "state"; a solve that stops at mu_max is repeated once with the other
+    max_iter: int = 300
+    compare: bool = True             # also solve with the other `combine`, for the report
+    mpc: bool = False                # also run recursive MPC with barrier states (part3 --mpc)
 
 
 @dataclass(frozen=True)
@@ -88,6 +92,8 @@ CHOICES = {
     ("part1", "method"): ("hybrid", "ddp", "ilqr"),
     ("part3", "barrier"): ("log", "inverse", "log-ratio"),
     ("part3", "combine"): ("product", "each"),
+    ("part3", "method"): ("hybrid", "ddp", "ilqr"),
+    ("part3", "regularization"): ("state", "control"),
 }
 LENGTHS = {("part1", "x0"): (3, 12), ("part1", "goal"): (3, 12), ("part1", "Q"): (12,),
            ("part1", "R"): (4,), ("part1", "Qf"): (12,), ("part2", "wind"): (3,),

@@ -211,8 +211,10 @@ class Quadrotor(ContinuousDynamics):
     def F_point(self, x, u):
         """F for one state with Python floats (the rollout's hot path)."""
         p = self.params
-        _, _, _, vx, vy, vz, phi, theta, psi, P, Qr, Rr = x.tolist()
-        u1, u2, u3, u4 = u.tolist()
+        _, _, _, vx, vy, vz, phi, theta, psi, P, Qr, Rr = xs = x.tolist()
+        u1, u2, u3, u4 = us = u.tolist()
+        if not math.isfinite(sum(xs) + sum(us)):   # NaN or inf anywhere
+            return np.full(12, np.nan)
         cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
         if abs(ct) < self._cos_min:
             return np.full(12, np.nan)

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from core_ddp import Policy, QuadraticCost, Result, solve
+from core_ddp import BarrierStateCost, LiftedCost, Policy, QuadraticCost, Result, solve
 
 from .config import Config
 from .model import Params, Quadrotor
@@ -143,7 +143,9 @@ class RecursiveMPC:
     """Algorithm 1 with warm starts and an offset-free disturbance estimate."""
 
     def __init__(self, config: Config, problem: Problem, plan: Result, progress=True,
-                 extra_cost=None, augment=None):
+                 augment=None, alpha=None):
+        """augment: None, or base dynamics -> `core_ddp.BarrierDynamics` (part 3), whose
+        barrier states are then costed alpha ||w||^2 and lifted from each measurement."""
         self.c = config.part2
         self.config = config
         self.problem = problem
@@ -160,7 +162,8 @@ class RecursiveMPC:
         c1 = config.part1
         self.Q, self.R, self.Qf = np.diag(c1.Q), np.diag(c1.R), np.diag(c1.Qf)
         # Reference: the plan, then the goal held after tf.
-        self.X_ref = np.vstack([plan.X, np.repeat(problem.goal[None], self.c.horizon, axis=0)])
+        self.augment, self.alpha = augment, alpha
+        self.X_ref = np.vstack([plan.X[:, :12], np.repeat(problem.goal[None], self.c.horizon, axis=0)])
         self.X_ref[self.N:] = problem.goal
 
     def _window(self, t):
@@ -190,9 +193,16 @@ class RecursiveMPC:
         u_h = np.full(4, max(params.m * params.g - force[2], 0.0) / 4.0)
         cost = QuadraticCost(self.Q, self.R, self.Qf, x_ref=self.X_ref[t + H], u_ref=u_h)
         guess = self._guess(H)
+        method, regularization = self.config.part1.method, "control"
         try:
-            res = solve(dynamics, cost, x_meas, guess, max_iter=self.c.iterations,
-                        method=self.config.part1.method)
+            z = x_meas
+            if self.augment is not None:
+                dynamics = self.augment(dynamics)
+                cost = LiftedCost(cost, dynamics.q) + BarrierStateCost(12, dynamics.q, 4, self.alpha)
+                z = dynamics.lift(x_meas, "the measured state")
+                method, regularization = self.config.part3.method, self.config.part3.regularization
+            res = solve(dynamics, cost, z, guess, max_iter=self.c.iterations,
+                        method=method, regularization=regularization)
             failed = res.iterations > 0 and not any(r.accepted for r in res.log) \
                 and res.reason.startswith("mu_max")
         except ValueError as exc:
@@ -202,7 +212,7 @@ class RecursiveMPC:
             self.stats.failures += 1
             self.stats.failure_reasons.append(f"t={t}: {res.reason if res else reason}")
             P = guess
-            u = P.U[0] + P.K[0] @ (x_meas - P.X[0])
+            u = P.U[0] + P.K[0][:, :12] @ (x_meas - P.X[0][:12])
             self.prev = P
         else:
             self.prev = res.policy
@@ -229,6 +239,27 @@ def _progress(done, total, width=40):
     sys.stderr.flush()
 
 
+def run_mpc_only(config: Config, problem: Problem, plan: Result, progress=True, **kw):
+    """Recursive MPC alone on the disturbed plant: (X, U, diverged_at, controller, wall s)."""
+    controller = RecursiveMPC(config, problem, plan, progress, **kw)
+    t0 = time.perf_counter()
+    X, U, diverged_at = simulate(controller, make_plant(config), problem.x0, plan.U.shape[0])
+    return X, U, diverged_at, controller, time.perf_counter() - t0
+
+
+def mpc_summary(config, problem, X, diverged_at, controller, wall, N) -> dict:
+    st = np.array(controller.stats.step_time_s) * 1e3
+    params, force = controller.estimator.model_params()
+    return {**final_errors(X, problem.goal),
+            "diverged_at_s": None if diverged_at is None else diverged_at * config.model.dt,
+            "step_time_ms": {"p50": float(np.percentile(st, 50)),
+                             "p99": float(np.percentile(st, 99)), "max": float(st.max())},
+            "realtime_factor": float(N * config.model.dt / wall),
+            "replan_failures": controller.stats.failures,
+            "replan_failure_examples": controller.stats.failure_reasons[:5],
+            "estimated_mass_kg": float(params.m), "estimated_force_N": force.tolist()}
+
+
 def run(config: Config, problem: Problem, plan: Result, progress=True):
     """The three controllers on the same disturbed plant (same noise seed).
 
@@ -238,28 +269,16 @@ def run(config: Config, problem: Problem, plan: Result, progress=True):
     N = plan.U.shape[0]
     out, summary = {}, {}
     for name, make in (("open_loop", lambda: OpenLoop(plan)),
-                       ("feedback", lambda: PlanFeedback(plan)),
-                       ("mpc", lambda: RecursiveMPC(config, problem, plan, progress))):
-        controller = make()
-        plant = make_plant(config)
-        t0 = time.perf_counter()
-        X, U, diverged_at = simulate(controller, plant, problem.x0, N)
-        wall = time.perf_counter() - t0
+                       ("feedback", lambda: PlanFeedback(plan))):
+        X, U, diverged_at = simulate(make(), make_plant(config), problem.x0, N)
         out[name] = (X, U)
-        summary[name] = final_errors(X, problem.goal)
-        summary[name]["diverged_at_s"] = (None if diverged_at is None
-                                          else diverged_at * config.model.dt)
-        if name == "mpc":
-            st = np.array(controller.stats.step_time_s) * 1e3
-            summary[name].update({
-                "step_time_ms": {"p50": float(np.percentile(st, 50)),
-                                 "p99": float(np.percentile(st, 99)), "max": float(st.max())},
-                "realtime_factor": float(N * config.model.dt / wall),
-                "replan_failures": controller.stats.failures,
-                "estimated_mass_kg": float(controller.estimator.model_params()[0].m),
-                "estimated_force_N": controller.estimator.model_params()[1].tolist(),
-            })
-            mpc_stats = controller.stats
+        summary[name] = {**final_errors(X, problem.goal),
+                         "diverged_at_s": None if diverged_at is None
+                         else diverged_at * config.model.dt}
+    X, U, diverged_at, controller, wall = run_mpc_only(config, problem, plan, progress)
+    out["mpc"] = (X, U)
+    summary["mpc"] = mpc_summary(config, problem, X, diverged_at, controller, wall, N)
+    mpc_stats = controller.stats
     c = config.part2
     summary["disturbances"] = {
         "enabled": c.disturbances, "mass_scale": c.mass_scale, "inertia_scale": c.inertia_scale,

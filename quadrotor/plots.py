@@ -185,3 +185,36 @@ def step_times(step_time_s, dt, title, name="part2_step_times", caption=""):
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return name, fig, caption
+
+
+def sphere_distances(t, runs, spheres, title, name="part3_distances", caption=""):
+    """Distance of the position to each sphere's surface, ||p - c|| - r; runs: {label: X}."""
+    fig, axes = plt.subplots(len(spheres), 1, figsize=(10, 2.4 * len(spheres)), sharex=True)
+    for ax, (c, r, hname) in zip(axes, spheres):
+        for j, (label, X) in enumerate(runs.items()):
+            d = np.linalg.norm(X[:, :3] - np.asarray(c), axis=1) - r
+            ax.plot(t[: X.shape[0]], d, color=f"C{j}", label=label)
+        ax.axhline(0.0, color="k", lw=1.5, label="sphere surface")
+        ax.set_ylabel(f"distance to {hname} (m)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    return name, fig, caption
+
+
+def barrier_states(t, W_runs, title, name="part3_barrier_states", caption=""):
+    """W_runs: {label: W [T, q]}, one line per barrier state."""
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    for j, (label, W) in enumerate(W_runs.items()):
+        for i in range(W.shape[1]):
+            ax.plot(t[: W.shape[0]], W[:, i], color=f"C{j}", ls=("-", "--", ":")[i % 3],
+                    label=f"{label}: w{i + 1}" if W.shape[1] > 1 else f"{label}: w")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("barrier state w = B(h(x)) - B(h(x_eq))")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return name, fig, caption

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import mpc, part1, plots, report
+from . import mpc, part1, part3, plots, report
 from .config import Config
 
 
@@ -69,6 +69,68 @@ def part2_figures(cfg, prob, plan, runs, summary, stats):
     ]
 
 
+def part3_figures(cfg, prob, plan1, res, s3, other, mpc_run):
+    t = prob.t
+    c = s3
+    tag = (f"Barrier {c['barrier']}, combine {c['combine']} ({c['barrier_states']} barrier "
+           f"state(s)), alpha = {c['alpha']}, method {c['method']} with {c['regularization']} "
+           f"regularization; {_reading(cfg)}.")
+    mh = ", ".join(f"{v:.3f}" for v in c["min_h"])
+    p1 = ", ".join(f"{v:.3f}" for v in c["part1_min_h"])
+    X = res.X[:, :12]
+    paths = {f"DBaS DDP ({c['combine']})": (X, {"color": "tab:blue", "lw": 2}),
+             "part 1 (no obstacles)": (plan1.X, {"color": "0.5", "ls": "--"})}
+    dist_runs = {f"DBaS DDP ({c['combine']})": X, "part 1": plan1.X}
+    W_runs = {c["combine"]: res.X[:, 12:]}
+    if other is not None:
+        paths[f"DBaS DDP ({s3['comparison']['combine']})"] = (other[1].X[:, :12],
+                                                             {"color": "tab:green"})
+        dist_runs[f"DBaS DDP ({s3['comparison']['combine']})"] = other[1].X[:, :12]
+        W_runs[s3["comparison"]["combine"]] = other[1].X[:, 12:]
+    if mpc_run is not None:
+        paths["recursive MPC with DBaS (disturbed plant)"] = (mpc_run[0], {"color": "tab:red"})
+        dist_runs["MPC with DBaS"] = mpc_run[0]
+    spheres = [(np.array(cc), r) for cc, r, _ in part3.SPHERES]
+    cmp = ""
+    if other is not None:
+        o = s3["comparison"]
+        cmp = (f" Comparison, combine {o['combine']} ({o['regularization']} regularization): "
+               f"cost {o['cost']:.4g}, {o['iterations']} "
+               f"iterations, {o['solve_time_s']:.2f} s, min h ({', '.join(f'{v:.3f}' for v in o['min_h'])}).")
+    return [
+        plots.path3d(paths, prob.x0, prob.goal, "Part 3: obstacle avoidance with barrier states",
+                     "part3_path3d", f"Paths around the spheres h1, h2, h3 (surfaces). Minimum h "
+                     f"along the DBaS path: ({mh}); part 1's path has ({p1}), so it crosses "
+                     f"obstacles wherever a value is negative.{cmp} {tag}", spheres=spheres),
+        plots.sphere_distances(t, dist_runs, part3.SPHERES, "Part 3: distance to each sphere",
+                               "part3_distances", f"||p - c_i|| - 1 against time; below zero "
+                               f"is inside sphere i. {tag}"),
+        plots.barrier_states(t, W_runs, "Part 3: barrier states", "part3_barrier_states",
+                             f"The barrier states w of eq. 15 along the solutions. {tag}"),
+        plots.states(t, X, "Part 3: states of the DBaS trajectory", "part3_states",
+                     f"The 12 quadrotor states. Final position error "
+                     f"{c['final_position_error_m'] * 100:.3f} cm, final speed "
+                     f"{c['final_speed_mps'] * 100:.3f} cm/s. {tag}"),
+        plots.thrusts(t, res.U, prob.model.params.hover_thrust, "Part 3: rotor thrusts",
+                      "part3_thrusts", f"Rotor thrusts of the DBaS solution. {tag}"),
+        plots.convergence(res, "Part 3: convergence history", "part3_convergence",
+                          f"{c['iterations']} iterations, {c['solve_time_s']:.2f} s, stop "
+                          f"reason: {c['reason']}. {tag}"),
+    ]
+
+
+def print_part3(s):
+    print(f"part 3: {s['iterations']} iterations, {s['solve_time_s']:.3f} s, cost {s['cost']:.6g}, "
+          f"converged {s['converged']} ({s['reason']})")
+    print(f"        final position error {s['final_position_error_m'] * 100:.3f} cm, final speed "
+          f"{s['final_speed_mps'] * 100:.3f} cm/s; min h {[round(v, 4) for v in s['min_h']]} "
+          f"(part 1: {[round(v, 4) for v in s['part1_min_h']]})")
+    if "comparison" in s:
+        o = s["comparison"]
+        print(f"        combine {o['combine']}: cost {o['cost']:.6g}, {o['iterations']} iterations, "
+              f"{o['solve_time_s']:.3f} s, min h {[round(v, 4) for v in o['min_h']]}")
+
+
 def print_part1(s):
     print(f"part 1: {s['iterations']} iterations, {s['solve_time_s']:.3f} s, cost {s['cost']:.6g}, "
           f"converged {s['converged']} ({s['reason']})")
@@ -110,6 +172,28 @@ def run_tasks(cfg: Config, task: str, out: Path, verbose=False, keep_figures=Fal
         arrays["mpc_step_time_s"] = np.array(stats.step_time_s)
         np.savez(out / "trajectory_part2.npz", **arrays)
         sections.append(("Part 2", part2_figures(cfg, prob, plan, runs, s2, stats)))
+    if task in ("part3", "all"):
+        prob3, g, res3, s3, other = part3.run(cfg, plan.X, verbose=verbose)
+        summary["part3"] = s3
+        print_part3(s3)
+        if not s3["strictly_safe"] or not s3["converged"]:
+            print(f"warning: part 3 converged {s3['converged']}, strictly safe {s3['strictly_safe']}")
+        np.savez(out / "trajectory_part3.npz", t=prob3.t, X=res3.X[:, :12], W=res3.X[:, 12:],
+                 U=res3.U)
+        mpc_run = None
+        if cfg.part3.mpc:
+            X, U, diverged_at, ctrl, wall = mpc.run_mpc_only(
+                cfg, prob3, res3, augment=part3.augmenter(cfg, prob3.goal), alpha=cfg.part3.alpha)
+            s3m = mpc.mpc_summary(cfg, prob3, X, diverged_at, ctrl, wall, res3.U.shape[0])
+            s3m["min_h"] = part3.min_h(X)
+            s3m["strictly_safe"] = bool(min(s3m["min_h"]) > 0)
+            summary["part3_mpc"] = s3m
+            print(f"part 3 MPC: final error {s3m['final_position_error_m'] * 100:.3f} cm, "
+                  f"min h {[round(v, 4) for v in s3m['min_h']]}, step time p50 "
+                  f"{s3m['step_time_ms']['p50']:.2f} ms, re-plan failures {s3m['replan_failures']}")
+            np.savez(out / "trajectory_part3_mpc.npz", t=prob3.t[: X.shape[0]], X=X, U=U)
+            mpc_run = (X, U)
+        sections.append(("Part 3", part3_figures(cfg, prob3, plan, res3, s3, other, mpc_run)))
     for _, figures in sections:
         for name, fig, _ in figures:
             fig.savefig(out / f"{name}.png", dpi=110)

@@ -1,0 +1,315 @@
+"""Discrete barrier states (DBaS): obstacle avoidance as augmented dynamics.
+
+Given dynamics x+ = f(x, u) and safety functions h_i(x) (safe where h_i > 0),
+the augmented system of the course's eq. 16 is
+
+    z = (x, w),   x+ = f(x, u),   w+ = beta(f(x, u)) - beta(x_eq),
+
+with one barrier state per obstacle (``combine="each"``, beta_i = B(h_i)) or
+one on the product (``combine="product"``, beta = B(prod_i h_i), the sheet's
+construction). B is one of the sheet's barrier functions:
+
+    "log": -log h,   "inverse": 1 / h,   "log-ratio": -log(h / (h + 1)).
+
+Derivatives follow from the chain rule: with J = [f_x, f_u] and the gradient
+and Hessian of beta at y = f(x, u),
+
+    d w+ / dz = beta_y J,
+    d2 (lam . z+) = sum_i (lam_x + sum_j lam_w,j beta_j,y)_i d2 f_i + J^T (sum_j lam_w,j beta_j,yy) J.
+
+A state with some h_i <= 0 (where B is undefined, or where a product could
+turn positive again) has NaN barrier states, so the solver's line search
+rejects any rollout that leaves the safe set.  The cost of the barrier states
+is `BarrierStateCost`, d(w) = alpha ||w||^2 (eq. 17), added to the original
+cost lifted with `LiftedCost`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._checks import as_finite_array
+from .models import Cost, Dynamics
+
+BARRIERS = ("log", "inverse", "log-ratio")
+COMBINES = ("product", "each")
+
+
+# ---- safety functions ---------------------------------------------------------------
+class SafetyFunction:
+    """h(x) > 0 on the safe set. Batched: h(X) [B], gradient(X) [B, n], hessian(X) [B, n, n]."""
+
+    name = "h"
+
+    def h(self, X):
+        raise NotImplementedError
+
+    def gradient(self, X):
+        raise NotImplementedError
+
+    def hessian(self, X):
+        raise NotImplementedError
+
+
+class Ball(SafetyFunction):
+    """Outside a ball: h = sum_k (x[indices[k]] - center[k])^2 - radius^2."""
+
+    def __init__(self, center, radius, indices, n, name="ball"):
+        self.center = as_finite_array(center, f"{name} center", ndim=1)
+        self.indices = np.asarray(indices, dtype=int)
+        if self.indices.shape != self.center.shape:
+            raise ValueError(f"{name}: indices {self.indices} must match center {self.center}")
+        if not (np.isfinite(radius) and radius > 0):
+            raise ValueError(f"{name}: radius must be positive, got {radius!r}")
+        if self.indices.min() < 0 or self.indices.max() >= n:
+            raise ValueError(f"{name}: indices {self.indices} outside the state of size {n}")
+        self.radius, self.n, self.name = float(radius), n, name
+
+    def h(self, X):
+        d = X[:, self.indices] - self.center
+        return np.einsum("bi,bi->b", d, d) - self.radius**2
+
+    def gradient(self, X):
+        G = np.zeros((X.shape[0], self.n))
+        G[:, self.indices] = 2.0 * (X[:, self.indices] - self.center)
+        return G
+
+    def hessian(self, X):
+        H = np.zeros((X.shape[0], self.n, self.n))
+        H[:, self.indices, self.indices] = 2.0
+        return H
+
+
+class HalfSpace(SafetyFunction):
+    """h = a . x - b (safe on the side a points to)."""
+
+    def __init__(self, a, b, name="half-space"):
+        self.a = as_finite_array(a, f"{name} a", ndim=1)
+        self.b = float(b)
+        self.n, self.name = self.a.shape[0], name
+
+    def h(self, X):
+        return X @ self.a - self.b
+
+    def gradient(self, X):
+        return np.broadcast_to(self.a, (X.shape[0], self.n))
+
+    def hessian(self, X):
+        return np.zeros((X.shape[0], self.n, self.n))
+
+
+# ---- barrier functions B(h) with B', B'' ----------------------------------------------
+def barrier_function(kind):
+    """(B, B', B'') of the named barrier, each a function of h > 0."""
+    if kind == "log":
+        return (lambda h: -np.log(h), lambda h: -1.0 / h, lambda h: 1.0 / h**2)
+    if kind == "inverse":
+        return (lambda h: 1.0 / h, lambda h: -1.0 / h**2, lambda h: 2.0 / h**3)
+    if kind == "log-ratio":
+        return (lambda h: np.log1p(1.0 / h), lambda h: -1.0 / h + 1.0 / (h + 1.0),
+                lambda h: 1.0 / h**2 - 1.0 / (h + 1.0) ** 2)
+    raise ValueError(f"barrier must be one of {BARRIERS}, got {kind!r}")
+
+
+class BarrierDynamics(Dynamics):
+    """The augmented system z = (x, w) of eq. 16 around `base` dynamics.
+
+    safety: list of `SafetyFunction`; x_eq: [n] target equilibrium (must be
+    safe); barrier: "log" | "inverse" | "log-ratio"; combine: "each" (one
+    state per h_i) or "product" (one state on prod h_i).
+    """
+
+    def __init__(self, base: Dynamics, safety, x_eq, barrier="log", combine="each"):
+        if combine not in COMBINES:
+            raise ValueError(f"combine must be one of {COMBINES}, got {combine!r}")
+        self.B, self.dB, self.ddB = barrier_function(barrier)
+        if not safety:
+            raise ValueError("safety must hold at least one safety function")
+        self.base, self.safety = base, list(safety)
+        self.barrier, self.combine = barrier, combine
+        self.nx, self.m = base.n, base.m
+        self.q = len(self.safety) if combine == "each" else 1
+        self.n = self.nx + self.q
+        x_eq = as_finite_array(x_eq, "x_eq", shape=(self.nx,))
+        h_eq = self._h(x_eq[None])[0]
+        if np.any(h_eq <= 0):
+            i = int(np.argmin(h_eq))
+            raise ValueError(f"x_eq is not strictly safe: {self.safety[i].name} = {h_eq[i]:.6g}")
+        self.x_eq = x_eq
+        self.beta_eq = self._beta(x_eq[None])[0]
+
+    # -- barrier of the combined safety functions -----------------------------------
+    def _h(self, X):
+        return np.stack([s.h(X) for s in self.safety], axis=1)          # [B, p]
+
+    def _beta(self, X):
+        """beta(x) [B, q]; NaN wherever some h_i <= 0."""
+        h = self._h(X)
+        H = h if self.combine == "each" else np.prod(h, axis=1, keepdims=True)
+        with np.errstate(all="ignore"):
+            beta = self.B(H)
+        beta[np.any(h <= 0, axis=1)] = np.nan
+        return beta
+
+    def _beta_derivatives(self, X):
+        """beta [B, q], beta_y [B, q, n], beta_yy [B, q, n, n] at X [B, n]."""
+        h = self._h(X)
+        G = np.stack([s.gradient(X) for s in self.safety], axis=1)       # [B, p, n]
+        Hh = np.stack([s.hessian(X) for s in self.safety], axis=1)       # [B, p, n, n]
+        if self.combine == "product":
+            p = h.shape[1]
+            others = np.stack([np.prod(np.delete(h, i, axis=1), axis=1) for i in range(p)], 1)
+            H = np.prod(h, axis=1)
+            gH = np.einsum("bi,bin->bn", others, G)
+            hH = np.einsum("bi,binm->bnm", others, Hh)
+            for i in range(p):
+                for j in range(p):
+                    if i != j:
+                        rest = np.prod(np.delete(h, [i, j], axis=1), axis=1)
+                        hH += rest[:, None, None] * np.einsum("bn,bm->bnm", G[:, i], G[:, j])
+            h, G, Hh = H[:, None], gH[:, None], hH[:, None]
+        with np.errstate(all="ignore"):
+            beta, d1, d2 = self.B(h), self.dB(h), self.ddB(h)
+        beta_y = d1[:, :, None] * G
+        beta_yy = d2[:, :, None, None] * np.einsum("bjn,bjm->bjnm", G, G) + d1[:, :, None, None] * Hh
+        return beta, beta_y, beta_yy
+
+    # -- public helpers -------------------------------------------------------------
+    def lift(self, x, name="x0") -> np.ndarray:
+        """z = (x, w) [n] for a state x [nx]; ValueError naming a violated h_i."""
+        x = as_finite_array(x, name, shape=(self.nx,))
+        h = self._h(x[None])[0]
+        if np.any(h <= 0):
+            i = int(np.argmin(h))
+            raise ValueError(f"{name} is not strictly safe: {self.safety[i].name}({name}) = "
+                             f"{h[i]:.6g} <= 0")
+        return np.concatenate([x, self._beta(x[None])[0] - self.beta_eq])
+
+    def min_h(self, Z) -> np.ndarray:
+        """The minimum of every h_i over the states Z [T, n] (or [T, nx]): [p]."""
+        return self._h(Z[:, : self.nx]).min(axis=0)
+
+    def summary(self, Z, U) -> dict:
+        """What `solve` reports in `result.info`."""
+        return {"min_h": self.min_h(Z).tolist(),
+                "safety_functions": [s.name for s in self.safety]}
+
+    # -- Dynamics interface -------------------------------------------------------
+    def f(self, Z, U):
+        Y = self.base.f(Z[:, : self.nx], U)
+        return np.concatenate([Y, self._beta(Y) - self.beta_eq], axis=1)
+
+    def step(self, z, u):
+        y = self.base.step(z[: self.nx], u)
+        return np.concatenate([y, self._beta(y[None])[0] - self.beta_eq])
+
+    def jacobians(self, Z, U):
+        X = Z[:, : self.nx]
+        f_x, f_u = self.base.jacobians(X, U)
+        _, beta_y, _ = self._beta_derivatives(self.base.f(X, U))
+        B, nx, q = X.shape[0], self.nx, self.q
+        g_x = np.zeros((B, self.n, self.n))
+        g_x[:, :nx, :nx] = f_x
+        g_x[:, nx:, :nx] = beta_y @ f_x
+        g_u = np.concatenate([f_u, beta_y @ f_u], axis=1)
+        return g_x, g_u
+
+    def hessian_tensor(self, Z, U):
+        """[B, n, n+m, n+m]; rows and columns of w are zero (w+ does not depend on w)."""
+        X = Z[:, : self.nx]
+        nx, n, m = self.nx, self.n, self.m
+        f_x, f_u = self.base.jacobians(X, U)
+        T_f = self.base.hessian_tensor(X, U)                      # [B, nx, nx+m, nx+m]
+        _, beta_y, beta_yy = self._beta_derivatives(self.base.f(X, U))
+        J = np.concatenate([f_x, f_u], axis=2)                    # [B, nx, nx+m]
+        Jt = np.swapaxes(J, 1, 2)[:, None]                        # [B, 1, nx+m, nx]
+        T_w = (np.einsum("bjn,bnpq->bjpq", beta_y, T_f)
+               + Jt @ (beta_yy @ J[:, None]))                     # [B, q, nx+m, nx+m]
+        T = np.zeros((X.shape[0], n, n + m, n + m))
+        zi = np.r_[0:nx, n : n + m]                               # z-indices of (x, u)
+        T[:, :nx][:, :, zi[:, None], zi] = T_f
+        T[:, nx:][:, :, zi[:, None], zi] = T_w
+        return T
+
+    def hessian_contraction(self, Z, U, lam):
+        H = np.einsum("bi,bijk->bjk", lam, self.hessian_tensor(Z, U))
+        n = self.n
+        return H[:, :n, :n], H[:, n:, :n], H[:, n:, n:]
+
+
+class LiftedCost(Cost):
+    """A cost of x used on z = (x, w): derivatives padded with zeros for w."""
+
+    def __init__(self, cost: Cost, q: int):
+        self.cost, self.q = cost, q
+        self.nx, self.m = cost.n, cost.m
+        self.n = cost.n + q
+
+    def running(self, Z, U):
+        return self.cost.running(Z[:, : self.nx], U)
+
+    def terminal(self, z):
+        return self.cost.terminal(z[: self.nx])
+
+    def running_derivatives(self, Z, U):
+        l_x, l_u, l_xx, l_ux, l_uu = self.cost.running_derivatives(Z[:, : self.nx], U)
+        B, q = Z.shape[0], self.q
+        L_x = np.concatenate([l_x, np.zeros((B, q))], axis=1)
+        L_xx = np.zeros((B, self.n, self.n))
+        L_xx[:, : self.nx, : self.nx] = l_xx
+        L_ux = np.concatenate([l_ux, np.zeros((B, self.m, q))], axis=2)
+        return L_x, l_u, L_xx, L_ux, l_uu
+
+    def terminal_derivatives(self, z):
+        l_x, l_xx = self.cost.terminal_derivatives(z[: self.nx])
+        L_xx = np.zeros((self.n, self.n))
+        L_xx[: self.nx, : self.nx] = l_xx
+        return np.concatenate([l_x, np.zeros(self.q)]), L_xx
+
+
+class BarrierStateCost(Cost):
+    """d(w) = alpha ||w||^2 on every running step and alpha_f ||w_N||^2 at the end (eq. 17).
+
+    nx: size of x; q: number of barrier states; m: number of controls.
+    """
+
+    def __init__(self, nx, q, m, alpha, alpha_f=None):
+        alpha_f = alpha if alpha_f is None else alpha_f
+        for name, v in (("alpha", alpha), ("alpha_f", alpha_f)):
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        self.nx, self.q, self.m, self.n = nx, q, m, nx + q
+        self.alpha, self.alpha_f = float(alpha), float(alpha_f)
+
+    def running(self, Z, U):
+        W = Z[:, self.nx :]
+        return self.alpha * np.einsum("bi,bi->b", W, W)
+
+    def terminal(self, z):
+        w = z[self.nx :]
+        return self.alpha_f * float(w @ w)
+
+    def running_derivatives(self, Z, U):
+        B = Z.shape[0]
+        l_x = np.zeros((B, self.n))
+        l_x[:, self.nx :] = 2.0 * self.alpha * Z[:, self.nx :]
+        l_xx = np.zeros((B, self.n, self.n))
+        idx = np.arange(self.nx, self.n)
+        l_xx[:, idx, idx] = 2.0 * self.alpha
+        return l_x, np.zeros((B, self.m)), l_xx, np.zeros((B, self.m, self.n)), np.zeros((B, self.m, self.m))
+
+    def terminal_derivatives(self, z):
+        l_x = np.zeros(self.n)
+        l_x[self.nx :] = 2.0 * self.alpha_f * z[self.nx :]
+        l_xx = np.zeros((self.n, self.n))
+        idx = np.arange(self.nx, self.n)
+        l_xx[idx, idx] = 2.0 * self.alpha_f
+        return l_x, l_xx
+
+
+def barrier_problem(dynamics: Dynamics, cost: Cost, safety, x0, x_eq, alpha, *,
+                    barrier="log", combine="each", alpha_f=None):
+    """(augmented dynamics, cost + d(w), z0) for `solve`; z0 checks that x0 is safe."""
+    g = BarrierDynamics(dynamics, safety, x_eq, barrier, combine)
+    total = LiftedCost(cost, g.q) + BarrierStateCost(g.nx, g.q, g.m, alpha, alpha_f)
+    return g, total, g.lift(x0)

@@ -1,0 +1,126 @@
+"""Discrete barrier states: augmented derivatives, a small avoidance problem
+with a known unconstrained crossing, unsafe rollouts rejected, unsafe starts refused."""
+
+import numpy as np
+import pytest
+
+from core_ddp import (Ball, BarrierDynamics, BarrierStateCost, HalfSpace, LinearDynamics,
+                      LiftedCost, QuadraticCost, assert_derivatives, barrier_problem,
+                      check_cost, check_dynamics, solve)
+from tests.problems import Pendulum
+
+DT = 0.1
+A = np.block([[np.eye(2), DT * np.eye(2)], [np.zeros((2, 2)), np.eye(2)]])
+B = np.vstack([0.5 * DT**2 * np.eye(2), DT * np.eye(2)])
+POINT_MASS = LinearDynamics(A, B)
+X0 = np.array([-2.0, 0.05, 0.0, 0.0])
+GOAL = np.array([2.0, 0.0, 0.0, 0.0])
+DISC = Ball((0.0, 0.0), 0.5, (0, 1), 4, name="disc")
+COST = QuadraticCost(np.zeros((4, 4)), 0.1 * np.eye(2), 100.0 * np.eye(4), x_ref=GOAL)
+N = 40
+rng = np.random.default_rng(3)
+
+
+def test_safety_function_derivatives():
+    X = rng.standard_normal((6, 4))
+    for s in (DISC, HalfSpace([1.0, -2.0, 0.0, 0.5], 0.3)):
+        h = lambda Z: s.h(Z)  # noqa: E731
+        for j in range(4):
+            e = np.zeros(4)
+            e[j] = 1e-6
+            np.testing.assert_allclose(s.gradient(X)[:, j], (h(X + e) - h(X - e)) / 2e-6, atol=1e-6)
+            np.testing.assert_allclose(s.hessian(X)[:, :, j],
+                                       (s.gradient(X + e) - s.gradient(X - e)) / 2e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("barrier", ["log", "inverse", "log-ratio"])
+@pytest.mark.parametrize("combine", ["product", "each"])
+@pytest.mark.parametrize("base", ["point_mass", "pendulum"])
+def test_augmented_derivatives_match_central_differences(barrier, combine, base):
+    if base == "point_mass":
+        dyn, safety = POINT_MASS, [DISC, Ball((1.0, 1.0), 0.3, (0, 1), 4, "disc2"),
+                                   HalfSpace([0.0, -1.0, 0.0, 0.0], -3.0, "wall")]
+        X = np.column_stack([rng.uniform(-3, -1, 8), rng.uniform(-2, 2, 8),
+                             rng.standard_normal((8, 2))])
+        x_eq = GOAL
+    else:
+        dyn, safety = Pendulum(), [Ball((1.0, 0.0), 0.5, (0, 1), 2, "b"),
+                                   HalfSpace([1.0, 0.2], -2.0, "hs")]
+        X = np.column_stack([rng.uniform(-0.4, 0.3, 8), rng.uniform(-1, 1, 8)])
+        x_eq = np.array([0.0, 0.0])
+    g = BarrierDynamics(dyn, safety, x_eq, barrier, combine)
+    U = 0.3 * rng.standard_normal((8, dyn.m))
+    Z = np.hstack([X, rng.standard_normal((8, g.q))])
+    assert np.all(np.isfinite(g.f(Z, U)))
+    assert_derivatives(check_dynamics(g, Z, U, h=1e-6), tol=1e-6)
+
+
+def test_barrier_costs_have_exact_derivatives():
+    Z = rng.standard_normal((5, 6))
+    U = rng.standard_normal((5, 2))
+    cost = LiftedCost(COST, 2) + BarrierStateCost(4, 2, 2, alpha=0.7, alpha_f=3.0)
+    assert_derivatives(check_cost(cost, Z, U))
+    assert cost.running(Z, U)[0] == pytest.approx(COST.running(Z[:1, :4], U[:1])[0]
+                                                  + 0.7 * Z[0, 4:] @ Z[0, 4:])
+
+
+def test_unconstrained_optimum_crosses_the_disc_and_the_barrier_solution_does_not():
+    free = solve(POINT_MASS, COST, X0, np.zeros((N, 2)))
+    assert DISC.h(free.X).min() < 0, "the problem must be real: the free optimum crosses"
+    accepted = []
+    g, cost, z0 = barrier_problem(POINT_MASS, COST, [DISC], X0, GOAL, alpha=0.1, barrier="log")
+    res = solve(g, cost, z0, np.zeros((N, 2)), method="ddp",
+                callback=lambda info: accepted.append(DISC.h(info.X).min()))
+    assert res.converged, res.reason
+    assert res.info["min_h"][0] > 0 and min(accepted) > 0
+    assert np.linalg.norm(res.X[-1, :2] - GOAL[:2]) < 0.05
+    # The full first step (the straight line) would have crossed: the line
+    # search had to reject it.
+    assert res.log[0].eps < 1.0
+
+
+@pytest.mark.parametrize("barrier", ["inverse", "log-ratio"])
+def test_every_barrier_function_avoids_the_disc(barrier):
+    g, cost, z0 = barrier_problem(POINT_MASS, COST, [DISC], X0, GOAL, alpha=0.1, barrier=barrier)
+    res = solve(g, cost, z0, np.zeros((N, 2)), method="ddp")
+    assert res.converged, res.reason
+    assert res.info["min_h"][0] > 0
+    assert np.linalg.norm(res.X[-1, :2] - GOAL[:2]) < 0.05
+
+
+def test_a_rollout_into_the_obstacle_has_non_finite_barrier_states():
+    g = BarrierDynamics(POINT_MASS, [DISC], GOAL)
+    z = g.lift(np.array([-0.6, 0.0, 1.0, 0.0]))
+    z_next = g.step(z, np.array([10.0, 0.0]))     # into the disc
+    assert DISC.h(z_next[None, :4])[0] < 0 and np.isnan(z_next[4])
+
+
+def test_product_with_two_violations_is_still_unsafe():
+    s1 = HalfSpace([1.0, 0, 0, 0], 0.0, "x>0")
+    s2 = HalfSpace([0, 1.0, 0, 0], 0.0, "y>0")
+    g = BarrierDynamics(POINT_MASS, [s1, s2], np.array([1.0, 1.0, 0, 0]), combine="product")
+    Z = np.array([[-1.0, -1.0, 0, 0, 0]])               # both h < 0: product > 0
+    assert np.isnan(g.f(Z, np.zeros((1, 2)))[0, 4])
+
+
+def test_unsafe_start_is_refused_naming_the_function():
+    with pytest.raises(ValueError, match=r"x0 is not strictly safe: disc\(x0\) = -0.25"):
+        barrier_problem(POINT_MASS, COST, [DISC], np.zeros(4), GOAL, alpha=1.0)
+    with pytest.raises(ValueError, match="x_eq is not strictly safe: disc"):
+        BarrierDynamics(POINT_MASS, [DISC], np.zeros(4))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(barrier="exp"), "barrier must be one of"),
+    (dict(combine="sum"), "combine must be one of"),
+])
+def test_bad_barrier_options(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        BarrierDynamics(POINT_MASS, [DISC], GOAL, **kwargs)
+
+
+def test_bad_ball_is_refused():
+    with pytest.raises(ValueError, match="radius must be positive"):
+        Ball((0.0, 0.0), -1.0, (0, 1), 4)
+    with pytest.raises(ValueError, match="outside the state"):
+        Ball((0.0, 0.0), 1.0, (3, 4), 4)

@@ -1,0 +1,72 @@
+"""Part 3: the quadrotor around the three spheres, strictly safe, on a coarser horizon."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core_ddp import BarrierDynamics, assert_derivatives, check_dynamics
+from quadrotor import config, part1, part3
+
+ROOT = Path(__file__).resolve().parents[1]
+COARSE = {"part1": {"N": 200}, "model": {"dt": 0.04}}
+
+
+@pytest.mark.parametrize("combine", ["product", "each"])
+def test_quadrotor_barrier_derivatives(combine):
+    prob = part1.build(config.load())
+    g = BarrierDynamics(prob.dynamics, part3.safety_functions(), prob.goal, "inverse", combine)
+    rng = np.random.default_rng(0)
+    X = np.hstack([rng.uniform(-3, -1, (5, 3)), rng.standard_normal((5, 3)),
+                   rng.uniform(-0.5, 0.5, (5, 3)), rng.standard_normal((5, 3))])
+    Z = np.hstack([X, np.zeros((5, g.q))])
+    assert_derivatives(check_dynamics(g, Z, rng.uniform(0.5, 2, (5, 4))), tol=1e-6)
+
+
+def test_sheet_obstacles():
+    h1, h2, h3 = part3.safety_functions()
+    x = np.zeros((1, 12))
+    x[0, :3] = (1.0, 2.0, 3.0)
+    assert h1.h(x)[0] == pytest.approx((1 - 2.2) ** 2 + (2 - 2.2) ** 2 + (3 - 1) ** 2 - 1)
+    assert h2.h(x)[0] == pytest.approx(1 + 2.2**2 + 9 - 1)
+    assert h3.h(x)[0] == pytest.approx(4 + 4 + 2.5**2 - 1)
+
+
+def test_part3_on_a_coarser_horizon_is_strictly_safe_and_reaches_the_goal():
+    cfg = config.load(overrides={**COARSE, "part3": {"compare": False}})
+    _, plan1, _ = part1.run(cfg)
+    prob, g, res, s, _ = part3.run(cfg, plan1.X)
+    assert min(s["part1_min_h"]) < 0, "part 1's path must cross an obstacle"
+    assert res.converged, res.reason
+    # Strictly safe at every time step, checked independently of the solver's report.
+    for sf in part3.safety_functions():
+        assert sf.h(res.X[:, :12]).min() > 0
+    assert s["final_position_error_m"] < 0.05 and s["final_speed_mps"] < 0.05
+
+
+def test_cli_part3_with_mpc_writes_its_files_and_keys(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[model]\ndt = 0.04\n[part1]\nN = 200\n[part2]\nhorizon = 25\n"
+                   "[part3]\ncompare = false\n")
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "quadrotor", "part3", "--mpc", "--barrier",
+                           "inverse", "--combine", "product", "--alpha", "1.0", "--config",
+                           str(cfg), "--out", str(out)], capture_output=True, text=True,
+                          cwd=ROOT, env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("cost", "iterations", "converged", "solve_time_s", "final_state",
+                "final_position_error_m", "final_speed_mps", "min_h", "barrier", "combine",
+                "alpha", "part1_min_h"):
+        assert key in s["part3"], key
+    assert len(s["part3"]["min_h"]) == 3 and min(s["part3"]["min_h"]) > 0
+    assert min(s["part3_mpc"]["min_h"]) > 0
+    assert "final_position_error_m" in s["part3_mpc"]
+    with np.load(out / "trajectory_part3.npz") as z:
+        assert z["X"].shape == (201, 12) and z["W"].shape == (201, 1) and z["U"].shape == (200, 4)
+    for name in ("part3_path3d", "part3_distances", "part3_barrier_states", "part3_states",
+                 "part3_thrusts", "part3_convergence"):
+        assert (out / f"{name}.png").stat().st_size > 1000
