@@ -14,6 +14,7 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m quadrotor all --mpc --out results
+	MPLBACKEND=Agg $(PY) -m robotarium_app --out results
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -q

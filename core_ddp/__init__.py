@@ -11,7 +11,7 @@ the horizon. See `Options` for every setting of `solve`.
 
 from .backward import Policy
 from .barrier import (Ball, BarrierDynamics, BarrierStateCost, HalfSpace, LiftedCost,
-                      SafetyFunction, barrier_problem)
+                      QuadraticSafety, SafetyFunction, barrier_problem)
 from .boxqp import BoxQPResult, box_qp
 from .derivcheck import assert_derivatives, check_cost, check_dynamics
 from .models import Cost, Dynamics, LinearDynamics, QuadraticCost, SumCost
@@ -19,7 +19,7 @@ from .options import Options
 from .solver import IterationInfo, IterationRecord, Result, solve
 
 __all__ = [
-    "Ball", "BarrierDynamics", "BarrierStateCost", "HalfSpace", "LiftedCost", "SafetyFunction",
+    "Ball", "BarrierDynamics", "BarrierStateCost", "HalfSpace", "LiftedCost", "QuadraticSafety", "SafetyFunction",
     "barrier_problem", "BoxQPResult", "Cost", "Dynamics", "IterationInfo", "IterationRecord", "LinearDynamics",
     "Options", "Policy", "QuadraticCost", "Result", "SumCost", "assert_derivatives", "box_qp",
     "check_cost", "check_dynamics", "solve",

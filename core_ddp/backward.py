@@ -122,13 +122,15 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
             return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
         Quu_store[t] = Quu
 
-        if bounds is None:
-            chol, info = lapack.dpotrf(Quu, lower=0, clean=1)
-            if info != 0:
-                return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
-            G, _ = lapack.dpotrs(chol, Qu_rows[:, : 1 + n], lower=0)
-            G = -G
-        else:
+        chol, info = lapack.dpotrf(Quu, lower=0, clean=1)
+        if info != 0:
+            return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
+        G, _ = lapack.dpotrs(chol, Qu_rows[:, : 1 + n], lower=0)
+        G = -G
+        # With limits, the unconstrained minimiser is the box QP's when it lies
+        # inside the box; otherwise solve the box QP.
+        if bounds is not None and not (np.all(U[t] + G[:, 0] >= bounds[0][t])
+                                       and np.all(U[t] + G[:, 0] <= bounds[1][t])):
             G = np.zeros((m, 1 + n))
             qp = box_qp(Quu, Z[iu, 0], bounds[0][t] - U[t], bounds[1][t] - U[t],
                         k_warm[t], **boxqp_options)

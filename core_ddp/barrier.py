@@ -51,51 +51,59 @@ class SafetyFunction:
         raise NotImplementedError
 
 
-class Ball(SafetyFunction):
+class QuadraticSafety(SafetyFunction):
+    """h = x^T A x + b^T x + c (A symmetric): balls, half-spaces, ellipsoids, slabs.
+
+    The barrier dynamics evaluate all quadratic safety functions of a problem
+    together, in one batched expression.
+    """
+
+    def __init__(self, A, b, c, name="h"):
+        self.A = as_finite_array(A, f"{name} A", ndim=2)
+        self.b = as_finite_array(b, f"{name} b", ndim=1)
+        self.c = float(c)
+        self.n, self.name = self.b.shape[0], name
+        if self.A.shape != (self.n, self.n) or not np.allclose(self.A, self.A.T):
+            raise ValueError(f"{name}: A must be symmetric {self.n}x{self.n}, got {self.A.shape}")
+
+    def h(self, X):
+        """X: [B, >= n]; extra columns (barrier states) are ignored."""
+        X = X[:, : self.n]
+        return np.einsum("bi,ij,bj->b", X, self.A, X) + X @ self.b + self.c
+
+    def gradient(self, X):
+        return 2.0 * X[:, : self.n] @ self.A + self.b
+
+    def hessian(self, X):
+        return np.broadcast_to(2.0 * self.A, (X.shape[0], self.n, self.n))
+
+
+class Ball(QuadraticSafety):
     """Outside a ball: h = sum_k (x[indices[k]] - center[k])^2 - radius^2."""
 
     def __init__(self, center, radius, indices, n, name="ball"):
-        self.center = as_finite_array(center, f"{name} center", ndim=1)
-        self.indices = np.asarray(indices, dtype=int)
-        if self.indices.shape != self.center.shape:
-            raise ValueError(f"{name}: indices {self.indices} must match center {self.center}")
+        center = as_finite_array(center, f"{name} center", ndim=1)
+        indices = np.asarray(indices, dtype=int)
+        if indices.shape != center.shape:
+            raise ValueError(f"{name}: indices {indices} must match center {center}")
         if not (np.isfinite(radius) and radius > 0):
             raise ValueError(f"{name}: radius must be positive, got {radius!r}")
-        if self.indices.min() < 0 or self.indices.max() >= n:
-            raise ValueError(f"{name}: indices {self.indices} outside the state of size {n}")
-        self.radius, self.n, self.name = float(radius), n, name
-
-    def h(self, X):
-        d = X[:, self.indices] - self.center
-        return np.einsum("bi,bi->b", d, d) - self.radius**2
-
-    def gradient(self, X):
-        G = np.zeros((X.shape[0], self.n))
-        G[:, self.indices] = 2.0 * (X[:, self.indices] - self.center)
-        return G
-
-    def hessian(self, X):
-        H = np.zeros((X.shape[0], self.n, self.n))
-        H[:, self.indices, self.indices] = 2.0
-        return H
+        if indices.min() < 0 or indices.max() >= n:
+            raise ValueError(f"{name}: indices {indices} outside the state of size {n}")
+        A = np.zeros((n, n))
+        A[indices, indices] = 1.0
+        b = np.zeros(n)
+        b[indices] = -2.0 * center
+        super().__init__(A, b, center @ center - radius**2, name)
+        self.center, self.radius, self.indices = center, float(radius), indices
 
 
-class HalfSpace(SafetyFunction):
+class HalfSpace(QuadraticSafety):
     """h = a . x - b (safe on the side a points to)."""
 
     def __init__(self, a, b, name="half-space"):
-        self.a = as_finite_array(a, f"{name} a", ndim=1)
-        self.b = float(b)
-        self.n, self.name = self.a.shape[0], name
-
-    def h(self, X):
-        return X @ self.a - self.b
-
-    def gradient(self, X):
-        return np.broadcast_to(self.a, (X.shape[0], self.n))
-
-    def hessian(self, X):
-        return np.zeros((X.shape[0], self.n, self.n))
+        a = as_finite_array(a, f"{name} a", ndim=1)
+        super().__init__(np.zeros((a.shape[0], a.shape[0])), a, -float(b), name)
 
 
 # ---- barrier functions B(h) with B', B'' ----------------------------------------------
@@ -128,6 +136,12 @@ class BarrierDynamics(Dynamics):
         self.base, self.safety = base, list(safety)
         self.barrier, self.combine = barrier, combine
         self.nx, self.m = base.n, base.m
+        if all(isinstance(s, QuadraticSafety) for s in self.safety):
+            self._A = np.stack([s.A for s in self.safety])          # [p, nx, nx]
+            self._b = np.stack([s.b for s in self.safety])          # [p, nx]
+            self._c = np.array([s.c for s in self.safety])          # [p]
+        else:
+            self._A = None
         self.q = len(self.safety) if combine == "each" else 1
         self.n = self.nx + self.q
         x_eq = as_finite_array(x_eq, "x_eq", shape=(self.nx,))
@@ -140,7 +154,10 @@ class BarrierDynamics(Dynamics):
 
     # -- barrier of the combined safety functions -----------------------------------
     def _h(self, X):
-        return np.stack([s.h(X) for s in self.safety], axis=1)          # [B, p]
+        """h_i(X) [B, p]."""
+        if self._A is not None:
+            return np.einsum("bi,pij,bj->bp", X, self._A, X) + X @ self._b.T + self._c
+        return np.stack([s.h(X) for s in self.safety], axis=1)
 
     def _beta(self, X):
         """beta(x) [B, q]; NaN wherever some h_i <= 0."""
@@ -154,8 +171,12 @@ class BarrierDynamics(Dynamics):
     def _beta_derivatives(self, X):
         """beta [B, q], beta_y [B, q, n], beta_yy [B, q, n, n] at X [B, n]."""
         h = self._h(X)
-        G = np.stack([s.gradient(X) for s in self.safety], axis=1)       # [B, p, n]
-        Hh = np.stack([s.hessian(X) for s in self.safety], axis=1)       # [B, p, n, n]
+        if self._A is not None:
+            G = 2.0 * np.einsum("pij,bj->bpi", self._A, X) + self._b      # [B, p, n]
+            Hh = np.broadcast_to(2.0 * self._A, (X.shape[0],) + self._A.shape)
+        else:
+            G = np.stack([s.gradient(X) for s in self.safety], axis=1)   # [B, p, n]
+            Hh = np.stack([s.hessian(X) for s in self.safety], axis=1)   # [B, p, n, n]
         if self.combine == "product":
             p = h.shape[1]
             others = np.stack([np.prod(np.delete(h, i, axis=1), axis=1) for i in range(p)], 1)
@@ -201,6 +222,13 @@ class BarrierDynamics(Dynamics):
 
     def step(self, z, u):
         y = self.base.step(z[: self.nx], u)
+        if self._A is not None and self.combine == "each":   # the rollout's hot path
+            h = (self._A @ y) @ y + self._b @ y + self._c
+            with np.errstate(all="ignore"):
+                w = self.B(h) - self.beta_eq
+            if not (h > 0).all():
+                w[:] = np.nan
+            return np.concatenate([y, w])
         return np.concatenate([y, self._beta(y[None])[0] - self.beta_eq])
 
     def jacobians(self, Z, U):

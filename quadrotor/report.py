@@ -1,4 +1,11 @@
-"""One PDF with every figure, a caption each, the results and the settings used."""
+"""One PDF from every part that has run into the same folder.
+
+Each command saves its figures as PNG and a section manifest
+(`report_sections/<key>.json`: title, settings, figures with captions); the
+PDF is rebuilt from all manifests present, in a fixed order, with the
+results page taken from `summary.json`. So `python -m quadrotor all` and
+`python -m robotarium_app` writing into one folder give one report.
+"""
 
 from __future__ import annotations
 
@@ -9,13 +16,19 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 from matplotlib.backends.backend_pdf import PdfPages
 
+ORDER = ("part1", "part2", "part3", "robotarium")
 
-def _text_page(pdf, title, lines, fontsize=8.5):
-    fig = plt.figure(figsize=(8.27, 11.69))
-    fig.text(0.06, 0.96, title, fontsize=14, weight="bold", va="top")
-    fig.text(0.06, 0.93, "\n".join(lines), family="monospace", fontsize=fontsize, va="top")
-    pdf.savefig(fig)
-    plt.close(fig)
+
+def _text_page(pdf, title, lines, fontsize=8.0):
+    per_page = 100
+    for i in range(0, max(len(lines), 1), per_page):
+        fig = plt.figure(figsize=(8.27, 11.69))
+        fig.text(0.06, 0.965, title if i == 0 else f"{title} (continued)", fontsize=14,
+                 weight="bold", va="top")
+        fig.text(0.06, 0.94, "\n".join(lines[i : i + per_page]), family="monospace",
+                 fontsize=fontsize, va="top")
+        pdf.savefig(fig)
+        plt.close(fig)
 
 
 def _flatten(prefix, value, out):
@@ -30,9 +43,11 @@ def _flatten(prefix, value, out):
     return out
 
 
-def table(d: dict, width=110) -> list[str]:
+def table(d: dict, width=105) -> list[str]:
     rows = _flatten("", d, [])
-    key_w = min(max(len(k) for k, _ in rows), 48)
+    if not rows:
+        return []
+    key_w = min(max(len(k) for k, _ in rows), 50)
     lines = []
     for k, v in rows:
         wrapped = textwrap.wrap(v, width - key_w - 3) or [""]
@@ -41,24 +56,61 @@ def table(d: dict, width=110) -> list[str]:
     return lines
 
 
-def write(path: Path, sections: list, summary: dict, settings: dict, close=True):
-    """sections: [(section title, [(name, figure, caption), ...])]."""
-    with PdfPages(path) as pdf:
-        _text_page(pdf, "DDP for the quadrotor: results", table(summary))
-        _text_page(pdf, "Settings used", table(settings))
-        for title, figures in sections:
-            for i, (name, fig, caption) in enumerate(figures, 1):
-                w, h = fig.get_size_inches()
-                lines = textwrap.wrap(f"{title}, figure {i} ({name}.png): {caption}", 120)
-                extra = 0.2 * len(lines) + 0.3
-                fig.set_size_inches(w, h + extra)
-                fig.subplots_adjust(bottom=(extra + 0.5) / (h + extra))
-                fig.text(0.03, 0.01, "\n".join(lines), fontsize=8, va="bottom")
+def save_section(out: Path, key: str, title: str, figures, settings: dict, dpi=110):
+    """Write the figures [(name, figure, caption)] as PNG and the section manifest."""
+    out = Path(out)
+    (out / "report_sections").mkdir(parents=True, exist_ok=True)
+    entries = []
+    for name, fig, caption in figures:
+        fig.savefig(out / f"{name}.png", dpi=dpi)
+        entries.append({"png": f"{name}.png", "caption": caption})
+    manifest = {"title": title, "settings": settings, "figures": entries}
+    (out / "report_sections" / f"{key}.json").write_text(json.dumps(manifest, indent=1) + "\n")
+
+
+def build(out: Path) -> Path:
+    """Rebuild out/report.pdf from the manifests and summary.json in `out`."""
+    out = Path(out)
+    summary = load_json(out / "summary.json")
+    sections = []
+    for key in ORDER:
+        path = out / "report_sections" / f"{key}.json"
+        if path.exists():
+            sections.append(json.loads(path.read_text()))
+    pdf_path = out / "report.pdf"
+    with PdfPages(pdf_path) as pdf:
+        _text_page(pdf, "DDP with core_ddp: results", table(summary))
+        for sec in sections:
+            _text_page(pdf, f"{sec['title']}: settings used", table(sec["settings"]))
+            for i, entry in enumerate(sec["figures"], 1):
+                img = plt.imread(out / entry["png"])
+                h, w = img.shape[:2]
+                lines = textwrap.wrap(f"{sec['title']}, figure {i} ({entry['png']}): "
+                                      f"{entry['caption']}", 125)
+                fig_w = 11.0
+                img_h = fig_w * h / w
+                text_h = 0.16 * len(lines) + 0.3
+                fig = plt.figure(figsize=(fig_w, img_h + text_h))
+                ax = fig.add_axes([0, text_h / (img_h + text_h), 1, img_h / (img_h + text_h)])
+                ax.imshow(img)
+                ax.set_axis_off()
+                fig.text(0.02, 0.1 * text_h / (img_h + text_h), "\n".join(lines), fontsize=8,
+                         va="bottom")
                 pdf.savefig(fig)
-                if close:
-                    plt.close(fig)
-    return path
+                plt.close(fig)
+    return pdf_path
 
 
-def save_json(path: Path, data: dict):
+def load_json(path: Path) -> dict:
+    path = Path(path)
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def update_summary(out: Path, entries: dict, remove=()):
+    """Merge `entries` (top-level keys) into out/summary.json; drop the keys in `remove`."""
+    path = Path(out) / "summary.json"
+    data = load_json(path)
+    data.update(entries)
+    for key in remove:
+        data.pop(key, None)
     path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 
 from . import mpc, part1, part3, plots, report
@@ -194,11 +195,20 @@ def run_tasks(cfg: Config, task: str, out: Path, verbose=False, keep_figures=Fal
             np.savez(out / "trajectory_part3_mpc.npz", t=prob3.t[: X.shape[0]], X=X, U=U)
             mpc_run = (X, U)
         sections.append(("Part 3", part3_figures(cfg, prob3, plan, res3, s3, other, mpc_run)))
-    for _, figures in sections:
-        for name, fig, _ in figures:
-            fig.savefig(out / f"{name}.png", dpi=110)
-    report.save_json(out / "summary.json", summary)
-    report.write(out / "report.pdf", sections, summary, cfg.as_dict(), close=not keep_figures)
+    settings = cfg.as_dict()
+    keys = {"Part 1": "part1", "Part 2": "part2", "Part 3": "part3"}
+    for title, figures in sections:
+        section_settings = {"model": settings["model"], "part1": settings["part1"]}
+        if keys[title] != "part1":
+            section_settings[keys[title]] = settings[keys[title]]
+        report.save_section(out, keys[title], title, figures, section_settings)
+        if not keep_figures:
+            for _, fig, _ in figures:
+                plt.close(fig)
+    # This run's parts replace their earlier entries; other parts' entries stay.
+    remove = ["part3_mpc"] if task in ("part3", "all") and not cfg.part3.mpc else []
+    report.update_summary(out, summary, remove)
+    report.build(out)
     print(f"wrote {out}/: report.pdf, summary.json, trajectory npz files and "
           f"{sum(len(f) for _, f in sections)} figures")
     return summary

@@ -1,0 +1,103 @@
+"""Every difference between the two generations of the Robotarium Python API, in one place.
+
+| what | 2020 release (package registry, 0.0.0) | 2.1.0 (the testbed now) |
+| --- | --- | --- |
+| constructor | positional or keyword | keyword only (+ skip_initialization); drives the robots to initial_conditions first |
+| end of script | call_at_scripts_end() | debug() |
+| figure, axes | r.figure, r.axes | r._fig, r._axes_handle |
+| time step | r.time_step | r.TIME_STEP |
+| arena | r.boundaries = [x0, y0, width, height] | r.BOUNDARIES = [xmin, xmax, ymin, ymax] |
+
+The 2020 release's figure code fails under matplotlib >= 3.8 (it passes
+positional arguments to RegularPolygon); `open_robotarium` then carries on
+without a figure and says so.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .planner import Arena
+
+
+class Robot:
+    """One robot of a Robotarium object, with the API differences hidden."""
+
+    def __init__(self, r, figure_note=""):
+        self.r = r
+        self.figure_note = figure_note
+        self._pose = None      # get_poses() may be called once per step(): cached
+
+    # -- constants ---------------------------------------------------------------
+    @property
+    def time_step(self) -> float:
+        return float(getattr(self.r, "TIME_STEP", None) or self.r.time_step)
+
+    @property
+    def arena(self) -> Arena:
+        if hasattr(self.r, "BOUNDARIES"):
+            xmin, xmax, ymin, ymax = self.r.BOUNDARIES
+        else:
+            x0, y0, w, h = self.r.boundaries
+            xmin, xmax, ymin, ymax = x0, x0 + w, y0, y0 + h
+        return Arena(float(xmin), float(xmax), float(ymin), float(ymax))
+
+    @property
+    def axes(self):
+        """The simulator's axes (projected on the arena floor), or None without a figure."""
+        if not getattr(self.r, "show_figure", False):
+            return None
+        ax = getattr(self.r, "_axes_handle", None)
+        if ax is None:
+            ax = getattr(self.r, "axes", None)
+        return ax if hasattr(ax, "plot") else None
+
+    # -- the loop ----------------------------------------------------------------
+    def pose(self) -> np.ndarray:
+        """The pose of robot 0 [3] since the last step (get_poses() once per step)."""
+        if self._pose is None:
+            self._pose = np.array(self.r.get_poses()[:, 0], dtype=float)
+        return self._pose.copy()
+
+    def command(self, v, omega):
+        self.r.set_velocities(np.arange(1), np.array([[float(v)], [float(omega)]]))
+
+    def step(self):
+        if self._pose is None:      # the API wants get_poses() before every step()
+            self.pose()
+        self.r.step()
+        self._pose = None
+
+    def error_counts(self) -> dict:
+        """The simulator's own error counts so far (boundary, collision, actuator)."""
+        errors = getattr(self.r, "_errors", {}) or {}
+        return {k: int(errors.get(k, 0)) for k in ("boundary", "collision", "actuator")}
+
+    def finish(self):
+        """The end-of-script call of this API generation."""
+        if hasattr(self.r, "debug"):
+            self.r.debug()
+        else:
+            self.r.call_at_scripts_end()
+
+
+def open_robotarium(initial_pose, show_figure=True, sim_in_real_time=False, module=None) -> Robot:
+    """Create the Robotarium object for one robot at `initial_pose` [3] on either API.
+
+    module: the `rps.robotarium` module (default: imported here).
+    """
+    if module is None:
+        import rps.robotarium as module
+    ic = np.array(initial_pose, dtype=float).reshape(3, 1).copy()
+    kwargs = dict(number_of_robots=1, sim_in_real_time=sim_in_real_time, initial_conditions=ic)
+    try:
+        return Robot(module.Robotarium(show_figure=show_figure, **kwargs))
+    except TypeError as exc:
+        if not show_figure:
+            raise
+        import matplotlib.pyplot as plt
+        plt.close("all")
+        note = (f"the simulator could not build its figure ({type(exc).__name__}: {exc}); "
+                f"carrying on without a figure")
+        print(f"note: {note}")
+        return Robot(module.Robotarium(show_figure=False, **kwargs), note)
