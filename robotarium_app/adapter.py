@@ -10,7 +10,9 @@
 
 The 2020 release's figure code fails under matplotlib >= 3.8 (it passes
 positional arguments to RegularPolygon); `open_robotarium` then carries on
-without a figure and says so.
+without a figure and says so. Its error counts also live in a dict that is the
+mutable default argument of `_validate`, shared by every Robotarium object of
+the process: counts are reported relative to those at this object's start.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ class Robot:
         self.r = r
         self.figure_note = figure_note
         self._pose = None      # get_poses() may be called once per step(): cached
+        self._baseline = self._raw_counts(shared=True)
 
     # -- constants ---------------------------------------------------------------
     @property
@@ -68,10 +71,18 @@ class Robot:
         self.r.step()
         self._pose = None
 
-    def error_counts(self) -> dict:
-        """The simulator's own error counts so far (boundary, collision, actuator)."""
-        errors = getattr(self.r, "_errors", {}) or {}
+    def _raw_counts(self, shared=False) -> dict:
+        errors = getattr(self.r, "_errors", None) or {}
+        if shared:   # the 2020 release: the counts every object of the process adds to
+            defaults = getattr(getattr(self.r, "_validate", None), "__defaults__", None) or ()
+            errors = next((d for d in defaults if isinstance(d, dict)), errors)
         return {k: int(errors.get(k, 0)) for k in ("boundary", "collision", "actuator")}
+
+    def error_counts(self) -> dict:
+        """The simulator's own error counts since this object was opened."""
+        now = self._raw_counts()
+        return {k: now[k] - self._baseline[k] if now[k] >= self._baseline[k] else now[k]
+                for k in now}
 
     def finish(self):
         """The end-of-script call of this API generation."""

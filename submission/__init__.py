@@ -1,0 +1,1 @@
+"""Builds the single-file Robotarium upload (see `submission.build`)."""

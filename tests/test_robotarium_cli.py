@@ -1,0 +1,40 @@
+"""python -m robotarium_app writes its figures, video, data files and summary entry."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_cli_writes_every_promised_file_and_key(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "robotarium_app", "--mode", "both", "--out",
+                           str(out)], cwd=ROOT, capture_output=True, text=True,
+                          env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"}, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    for name in ("robotarium_paths.png", "robotarium_tracking_error.png",
+                 "robotarium_commands.png", "robotarium.gif", "robotarium_ff.npz",
+                 "robotarium_ffb.npz", "robotarium_return.npz", "report.pdf"):
+        assert (out / name).stat().st_size > 1000, name
+    s = json.loads((out / "summary.json").read_text())["robotarium"]
+    assert {"plan_time_s", "plan_cost"} <= set(s)
+    for exp in ("ff", "ffb"):
+        for key in ("final_position_error_m", "final_heading_error_rad", "rms_tracking_error_m",
+                    "max_tracking_error_m", "simulator_errors", "loop_time_ms"):
+            assert key in s[exp], (exp, key)
+        assert s[exp]["simulator_errors"] == {"boundary": 0, "collision": 0, "actuator": 0}
+        assert {"p50", "p99", "max"} <= set(s[exp]["loop_time_ms"])
+    assert s["ffb"]["final_position_error_m"] < 0.05
+    assert s["ff"]["final_position_error_m"] > 5 * s["ffb"]["final_position_error_m"]
+
+
+def test_cli_refuses_a_bad_start(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[plan]\nstart = [0.0, 0.0, 0.0]\n")
+    proc = subprocess.run([sys.executable, "-m", "robotarium_app", "--config", str(cfg), "--out",
+                           str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True,
+                          env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 2
+    assert "plan.start (0.000, 0.000) is not safe: obstacle 1" in proc.stderr
