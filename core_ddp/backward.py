@@ -80,12 +80,6 @@ class BackwardResult:
     failed_at: int = -1
 
 
-def _is_pd_above(A, xi, eye):
-    """lambda_min(A) > xi, tested by Cholesky of A - xi I (no eigen-solve)."""
-    _, info = lapack.dpotrf(A - xi * eye, lower=0, clean=0)
-    return info == 0
-
-
 def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
                   second_order: bool, bounds=None, U=None, k_warm=None, boxqp_options=None
                   ) -> BackwardResult:
@@ -112,20 +106,27 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
     V[1:, 1:] = exp.Vxx_N
     boxqp_options = boxqp_options or {}
 
+    xi_eye = xi * eye_m
+    top = slice(0, 1 + n)
+    plain = mu == 0.0 and bounds is None   # then W = Q_uu G + Q_u,rows = 0 below
     for t in range(N - 1, -1, -1):
         Ft = F[t]
         Z = L[t] + Ft.T @ (V @ Ft)
         if second_order:
             Z[1:, 1:] += exp.contraction(t, V[0, 1:])
-        Quu, Qu_rows = _regularised(Z, Ft, mu, regularization, n, iu, eye_m)
-        if not _is_pd_above(Quu, xi, eye_m):
+        if mu == 0.0:
+            Qu_rows = Z[iu, :]
+            Quu = Qu_rows[:, iu]
+        else:
+            Quu, Qu_rows = _regularised(Z, Ft, mu, regularization, n, iu, eye_m)
+        # lambda_min(Q_uu) > xi, tested by a Cholesky factorisation of Q_uu - xi I
+        if lapack.dpotrf(Quu - xi_eye, lower=0, clean=0)[1] != 0:
             return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
         Quu_store[t] = Quu
-
         chol, info = lapack.dpotrf(Quu, lower=0, clean=1)
         if info != 0:
             return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
-        G, _ = lapack.dpotrs(chol, Qu_rows[:, : 1 + n], lower=0)
+        G, _ = lapack.dpotrs(chol, Qu_rows[:, top], lower=0)
         G = -G
         # With limits, the unconstrained minimiser is the box QP's when it lies
         # inside the box; otherwise solve the box QP.
@@ -146,12 +147,18 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
 
         # Value update with the unregularised blocks (Tassa et al. 2014, eq. 11):
         # Vbar = Z_top + G^T Q_uu G + G^T Q_u,rows + Q_u,rows^T G.
-        Zu = Z[iu, : 1 + n]
-        Zuu = Z[iu, iu]
-        W = Zuu @ G + Zu
-        dV1 += G[:, 0] @ Z[iu, 0]
-        dV2 += 0.5 * G[:, 0] @ (Zuu @ G[:, 0])
-        V = Z[: 1 + n, : 1 + n] + G.T @ W + Zu.T @ G
+        Zu = Z[iu, top]
+        g0 = G[:, 0]
+        if plain:    # G = -Q_uu^-1 Q_u,rows: the two middle terms cancel the last one
+            dV1 += g0 @ Z[iu, 0]
+            dV2 -= 0.5 * (g0 @ Z[iu, 0])
+            V = Z[top, top] + Zu.T @ G
+        else:
+            Zuu = Z[iu, iu]
+            W = Zuu @ G + Zu
+            dV1 += g0 @ Z[iu, 0]
+            dV2 += 0.5 * g0 @ (Zuu @ g0)
+            V = Z[top, top] + G.T @ W + Zu.T @ G
         V = 0.5 * (V + V.T)
         V[0, 0] = 0.0
 

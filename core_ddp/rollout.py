@@ -20,14 +20,18 @@ def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None):
     U = np.empty_like(U_bar)
     X[0] = x = x0
     step = dynamics.step
+    if policy is not None:
+        U_ff = policy.U + eps * policy.k   # feed-forward part of eq. 19, batched
+        K, X_bar = policy.K, policy.X
+    lower, upper = bounds if bounds is not None else (None, None)
     with np.errstate(all="ignore"):
         for t in range(N):
             if policy is None:
                 u = U_bar[t]
             else:
-                u = policy.U[t] + eps * policy.k[t] + policy.K[t] @ (x - policy.X[t])
-            if bounds is not None:
-                u = np.minimum(np.maximum(u, bounds[0][t]), bounds[1][t])
+                u = U_ff[t] + K[t] @ (x - X_bar[t])
+            if lower is not None:
+                u = np.minimum(np.maximum(u, lower[t]), upper[t])
             x = step(x, u)
             U[t] = u
             X[t + 1] = x

@@ -94,7 +94,7 @@ def commands(logs, cfg, caption):
     return "robotarium_commands", fig, caption
 
 
-def video(logs, arena, cfg, path, every=12, fps=10, dpi=55):
+def video(logs, arena, cfg, path, every=12, fps=10, dpi=75):
     """A GIF (or MP4, by the file's suffix, if ffmpeg exists) of the session, planned paths drawn."""
     from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
     order = [n for n in ("ff", "return", "ffb") if n in logs]

@@ -1,0 +1,105 @@
+"""python -m benchmarks [--quick] [--out FILE]: speed, side by side with IPOPT and Crocoddyl."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+from pathlib import Path
+
+from . import cases
+
+
+def machine() -> dict:
+    info = {"python": platform.python_version(), "platform": platform.platform(),
+            "cpus": os.cpu_count()}
+    try:
+        import numpy as np
+        info["numpy"] = np.__version__
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    info["cpu"] = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return info
+
+
+def fmt(t):
+    return f"{t['median'] * 1e3:9.1f} ms [{t['min'] * 1e3:.1f}, {t['max'] * 1e3:.1f}]"
+
+
+def report(r):
+    lines = []
+    p1 = r["part1"]
+    lines.append("1. Part 1 (N = 800)            time (median [min, max])        iters  cost")
+    for m in ("hybrid", "ddp", "ilqr"):
+        if m in p1:
+            s = p1[m]
+            sp = s["per_iteration_s"]
+            lines.append(f"   core_ddp {m:<8} {fmt(s['time_s'])}  {s['iterations']:5d}  "
+                         f"{s['cost']:.10g}   per iteration: derivatives {sp['derivatives'] * 1e3:.1f} "
+                         f"ms, backward {sp['backward'] * 1e3:.1f} ms, rollouts {sp['rollout'] * 1e3:.1f} ms")
+    ip = p1["ipopt"]
+    if "skipped" in ip:
+        lines.append(f"   IPOPT: skipped ({ip['skipped']})")
+    else:
+        lines.append(f"   CasADi+IPOPT     {fmt(ip['time_s'])}  {ip['iterations']:5d}  "
+                     f"{ip['cost']:.10g}   IPOPT / ours = {ip['time_ratio_ipopt_over_ours']:.2f}, "
+                     f"cost gap {ip['cost_gap_rel']:.2e} (setup {ip['setup_s']:.2f} s)")
+    sc = r["scaling"]
+    lines.append("2. Scaling: " + ", ".join(f"N={row['N']}: {row['time_per_iteration_s'] * 1e3:.1f} ms/it"
+                                          for row in sc["rows"])
+                 + f"; fitted exponent {sc['fitted_exponent']:.2f}")
+    for name, m in r["mpc"].items():
+        lines.append(f"3. MPC {name} (horizon {m['horizon']}, {m['iterations']} it/step): p50 "
+                     f"{m['step_ms']['p50']:.2f} ms, p99 {m['step_ms']['p99']:.2f} ms, max "
+                     f"{m['step_ms']['max']:.2f} ms, real-time factor {m['realtime_factor']:.2f}")
+    p3 = r["part3"]
+    lines.append(f"4. Part 3: {fmt(p3['time_s'])}, {p3['iterations']} iterations, "
+                 f"{p3['multiple_of_part1']:.1f} x part 1")
+    u = r["unicycle"]
+    line = (f"5. Unicycle (N = 300): core_ddp ddp {fmt(u['ddp']['time_s'])}, {u['ddp']['iterations']} "
+            f"it, J = {u['ddp']['cost']:.10g}")
+    if "skipped" in u["crocoddyl"]:
+        line += f"; Crocoddyl skipped ({u['crocoddyl']['skipped']})"
+    else:
+        c = u["crocoddyl"]
+        line += (f"; Crocoddyl {fmt(c['time_s'])}, {c['iterations']} it, J = {c['cost']:.10g}; "
+                 f"ours / Crocoddyl = {c['time_ratio_ours_over_crocoddyl']:.1f}, cost gap "
+                 f"{c['cost_gap_rel']:.1e}")
+    lines.append(line)
+    rb = r["robotarium"]
+    lines.append(f"6. Robotarium: plan {fmt(rb['plan_time_s'])} ({rb['plan_iterations']} it), ffb loop "
+                 f"compute p50 {rb['ffb_loop_ms']['p50']:.3f} ms, p99 {rb['ffb_loop_ms']['p99']:.3f} ms")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__)
+    ap.add_argument("--quick", action="store_true", help="fewer runs and cases (a smoke test)")
+    ap.add_argument("--runs", type=int, default=None, help="timed runs per figure (default 5)")
+    ap.add_argument("--out", type=Path, default=Path("results/benchmarks.json"))
+    args = ap.parse_args(argv)
+    runs = args.runs or (2 if args.quick else 5)
+    r = {"machine": machine(), "runs": runs, "quick": args.quick}
+    for key, fn in (("part1", cases.quadrotor_part1), ("scaling", cases.scaling),
+                    ("mpc", cases.mpc), ("unicycle", cases.unicycle),
+                    ("robotarium", cases.robotarium)):
+        print(f"running {key} ...", file=sys.stderr, flush=True)
+        r[key] = fn(runs, args.quick)
+    print("running part3 ...", file=sys.stderr, flush=True)
+    r["part3"] = cases.part3(runs, args.quick, r["part1"]["hybrid"]["time_s"]["median"])
+    text = report(r)
+    print(text)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(r, indent=2) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

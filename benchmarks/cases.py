@@ -1,0 +1,178 @@
+"""The benchmark cases. Each returns a dict of measured numbers (seconds unless named)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from core_ddp import Dynamics, QuadraticCost, solve
+
+from . import peers
+
+
+def measure(fn, runs, warmup=1):
+    """Run fn warmup + runs times; (median, min, max) of the timed runs and the last result."""
+    for _ in range(warmup):
+        out = fn()
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return {"median": float(np.median(times)), "min": float(np.min(times)),
+            "max": float(np.max(times)), "runs": runs}, out
+
+
+def _split(res):
+    it = max(res.iterations, 1)
+    return {k: res.timings[k] / it for k in ("derivatives", "backward", "rollout")}
+
+
+def quadrotor_part1(runs, quick):
+    from quadrotor import config, part1
+    t0 = time.perf_counter()
+    prob = part1.build(config.load())
+    setup = time.perf_counter() - t0
+    out = {"setup_s": setup}
+    methods = ("hybrid", "ddp") if quick else ("hybrid", "ddp", "ilqr")
+    for method in methods:
+        n = 1 if method == "ilqr" else runs
+        t, res = measure(lambda: solve(prob.dynamics, prob.cost, prob.x0, prob.U0, method=method,
+                                       max_iter=1000), n, warmup=0 if method == "ilqr" else 1)
+        out[method] = {"time_s": t, "iterations": res.iterations, "cost": res.cost,
+                       "converged": res.converged, "per_iteration_s": _split(res),
+                       "time_per_iteration_s": t["median"] / max(res.iterations, 1)}
+    peer = peers.quadrotor_ipopt(prob)
+    if peer is None:
+        out["ipopt"] = {"skipped": f"casadi is not installed: {peers.INSTALL}"}
+    else:
+        setup_ip, run = peer
+        t, r = measure(run, runs)
+        ours = out["hybrid"]
+        out["ipopt"] = {"setup_s": setup_ip, "time_s": t, "iterations": r["iterations"],
+                        "cost": r["cost"], "success": r["success"],
+                        "time_ratio_ipopt_over_ours": t["median"] / ours["time_s"]["median"],
+                        "cost_gap_rel": (ours["cost"] - r["cost"]) / abs(r["cost"])}
+    return out
+
+
+def scaling(runs, quick):
+    from quadrotor import config, part1
+    Ns = (200, 400, 800) if quick else (200, 400, 800, 1600, 3200)
+    rows = []
+    for N in Ns:
+        prob = part1.build(config.load(overrides={"part1": {"N": N}}))
+        t, res = measure(lambda: solve(prob.dynamics, prob.cost, prob.x0, prob.U0, max_iter=3),
+                         runs)
+        rows.append({"N": N, "time_per_iteration_s": t["median"] / res.iterations,
+                     "min": t["min"] / res.iterations, "max": t["max"] / res.iterations})
+    x = np.log([r["N"] for r in rows])
+    y = np.log([r["time_per_iteration_s"] for r in rows])
+    return {"rows": rows, "fitted_exponent": float(np.polyfit(x, y, 1)[0])}
+
+
+def mpc(runs, quick):
+    from quadrotor import config, mpc as mpc_mod, part1
+    out = {}
+    settings = {"default": {"horizon": 100, "iterations": 1},
+                "heavy": {"horizon": 200, "iterations": 3}}
+    for name, p2 in settings.items():
+        cfg = config.load(overrides={"part2": p2})
+        prob, plan, _ = part1.run(cfg)
+        X, U, div, ctrl, wall = mpc_mod.run_mpc_only(cfg, prob, plan, progress=False)
+        st = 1e3 * np.array(ctrl.stats.step_time_s)
+        out[name] = {**p2, "steps": len(st), "step_ms": {"p50": float(np.percentile(st, 50)),
+                                                          "p99": float(np.percentile(st, 99)),
+                                                          "max": float(st.max())},
+                     "realtime_factor": float(len(st) * cfg.model.dt / wall),
+                     "final_position_error_m": float(np.linalg.norm(X[-1, :3] - prob.goal[:3]))}
+        if quick:
+            break
+    return out
+
+
+def part3(runs, quick, part1_time):
+    from quadrotor import config, part1, part3 as p3
+    cfg = config.load()
+    prob = part1.build(cfg)
+    t, (g, res, _, reg) = measure(lambda: p3.solve_barrier(cfg, prob), 1 if quick else max(runs // 2, 1))
+    return {"time_s": t, "iterations": res.iterations, "cost": res.cost,
+            "converged": res.converged, "regularization": reg,
+            "multiple_of_part1": t["median"] / part1_time}
+
+
+class VUnicycle(Dynamics):
+    """x+ = x + dt (v cos theta, v sin theta, omega), u = (v, omega) (Crocoddyl's unicycle)."""
+
+    n, m = 3, 2
+
+    def __init__(self, dt):
+        self.dt = dt
+
+    def f(self, X, U):
+        c, s = np.cos(X[:, 2]), np.sin(X[:, 2])
+        return X + self.dt * np.stack([U[:, 0] * c, U[:, 0] * s, U[:, 1]], axis=1)
+
+    def step(self, x, u):
+        import math
+        return np.array([x[0] + self.dt * u[0] * math.cos(x[2]),
+                         x[1] + self.dt * u[0] * math.sin(x[2]), x[2] + self.dt * u[1]])
+
+    def jacobians(self, X, U):
+        B, dt = X.shape[0], self.dt
+        c, s = np.cos(X[:, 2]), np.sin(X[:, 2])
+        f_x = np.broadcast_to(np.eye(3), (B, 3, 3)).copy()
+        f_x[:, 0, 2], f_x[:, 1, 2] = -dt * U[:, 0] * s, dt * U[:, 0] * c
+        f_u = np.zeros((B, 3, 2))
+        f_u[:, 0, 0], f_u[:, 1, 0], f_u[:, 2, 1] = dt * c, dt * s, dt
+        return f_x, f_u
+
+    def hessian_tensor(self, X, U):
+        B, dt = X.shape[0], self.dt
+        c, s = np.cos(X[:, 2]), np.sin(X[:, 2])
+        T = np.zeros((B, 3, 5, 5))
+        T[:, 0, 2, 2], T[:, 1, 2, 2] = -dt * U[:, 0] * c, -dt * U[:, 0] * s
+        T[:, 0, 2, 3] = T[:, 0, 3, 2] = -dt * s
+        T[:, 1, 2, 3] = T[:, 1, 3, 2] = dt * c
+        return T
+
+    def hessian_contraction(self, X, U, lam):
+        H = np.einsum("bi,bijk->bjk", lam, self.hessian_tensor(X, U))
+        return H[:, :3, :3], H[:, 3:, :3], H[:, 3:, 3:]
+
+
+def unicycle(runs, quick):
+    x0, N, dt = np.array([-1.2, -0.6, 0.0]), 300, 0.033
+    dyn = VUnicycle(dt)
+    cost = QuadraticCost(np.eye(3), np.eye(2), 100.0**2 * np.eye(3))
+    out = {}
+    for method in ("ddp", "hybrid"):
+        t, res = measure(lambda: solve(dyn, cost, x0, np.zeros((N, 2)), method=method,
+                                       tol_cost=1e-14), runs)
+        out[method] = {"time_s": t, "iterations": res.iterations, "cost": res.cost}
+    peer = peers.unicycle_crocoddyl(x0, N, dt)
+    if peer is None:
+        out["crocoddyl"] = {"skipped": f"crocoddyl is not installed: {peers.INSTALL}"}
+    else:
+        _, run = peer
+        t, r = measure(run, runs)
+        ours = out["ddp"]
+        out["crocoddyl"] = {"time_s": t, "iterations": r["iterations"], "cost": r["cost"],
+                            "time_ratio_ours_over_crocoddyl": ours["time_s"]["median"] / t["median"],
+                            "cost_gap_rel": (ours["cost"] - r["cost"]) / abs(r["cost"])}
+    return out
+
+
+def robotarium(runs, quick):
+    from robotarium_app import config, experiment, planner
+    from robotarium_app.adapter import open_robotarium
+    cfg = config.load()
+    t, p = measure(lambda: planner.plan(cfg.plan.start, cfg.plan.goal, cfg.plan),
+                   1 if quick else max(runs // 2, 1))
+    robot = open_robotarium(np.array(cfg.plan.start), show_figure=False)
+    log = experiment.track(robot, p, "ffb", True)
+    ms = log.loop_ms
+    return {"plan_time_s": t, "plan_iterations": p.iterations,
+            "ffb_loop_ms": {"p50": float(np.percentile(ms, 50)),
+                            "p99": float(np.percentile(ms, 99)), "max": float(ms.max())}}
