@@ -36,6 +36,10 @@ class ContinuousDynamics:
     def F_point(self, x, u):
         return self.F(x[None, :], u[None, :])[0]
 
+    def euler_point(self, x, u, dt):
+        """x + dt F(x, u) for one state (override with a scalar version for speed)."""
+        return x + dt * self.F_point(x, u)
+
     def jacobians(self, X, U):
         raise NotImplementedError
 
@@ -73,7 +77,7 @@ class Euler(_Discretized):
         return X + self.dt * self.model.F(X, U)
 
     def step(self, x, u):
-        return x + self.dt * self.model.F_point(x, u)
+        return self.model.euler_point(x, u, self.dt)
 
     def jacobians(self, X, U):
         F_x, F_u = self.model.jacobians(X, U)

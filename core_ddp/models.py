@@ -183,6 +183,14 @@ class QuadraticCost(Cost):
         self.x_ref = self._reference(x_ref, "x_ref", self.n)
         self.u_ref = self._reference(u_ref, "u_ref", self.m)
 
+    def with_reference(self, x_ref=None, u_ref=None) -> "QuadraticCost":
+        """The same weights about new references (re-checks only the references)."""
+        new = object.__new__(QuadraticCost)
+        new.Q, new.R, new.Qf, new.n, new.m = self.Q, self.R, self.Qf, self.n, self.m
+        new.x_ref = self._reference(x_ref, "x_ref", self.n)
+        new.u_ref = self._reference(u_ref, "u_ref", self.m)
+        return new
+
     @staticmethod
     def _reference(ref, name, size):
         if ref is None:

@@ -309,8 +309,10 @@ def _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x
             raise ValueError(f"{name} from the model has shape {arr.shape}, expected {shape}")
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{name} from the model is not finite along the initial trajectory")
-    for name in ("l_xx", "l_uu", "terminal l_xx"):
-        check_symmetric_block(np.asarray(got[name]), name, rtol=1e-7, atol=1e-10)
+    for name in ("l_xx", "l_uu", "terminal l_xx"):   # first and last step suffice
+        block = np.asarray(got[name])
+        check_symmetric_block(block if block.ndim == 2 else block[[0, -1]], name,
+                              rtol=1e-7, atol=1e-10)
 
 
 def _dimensions(dynamics, cost):

@@ -172,6 +172,8 @@ class Quadrotor(ContinuousDynamics):
         p = params
         self._c1 = (p.Izz - p.Iyy) / p.Ixx   # eq. 7 gyroscopic coefficient
         self._c2 = (p.Izz - p.Ixx) / p.Iyy   # eq. 8
+        self._m_p, self._m_q, self._m_r = self._M[0, 0], self._M[1, 2], self._M[2, 0]
+        self._force_m = (self.force / p.m).tolist()
 
     def check_state(self, x, name="x"):
         """Raise ValueError when x is not 12 finite numbers or is near the singularity."""
@@ -210,31 +212,36 @@ class Quadrotor(ContinuousDynamics):
 
     def F_point(self, x, u):
         """F for one state with Python floats (the rollout's hot path)."""
+        return np.array(self._F_floats(x.tolist(), u.tolist()))
+
+    def euler_point(self, x, u, dt):
+        """x + dt F(x, u) in Python floats: one array built per step."""
+        xs = x.tolist()
+        return np.array([a + dt * b for a, b in zip(xs, self._F_floats(xs, u.tolist()))])
+
+    def _F_floats(self, xs, us):
         p = self.params
-        _, _, _, vx, vy, vz, phi, theta, psi, P, Qr, Rr = xs = x.tolist()
-        u1, u2, u3, u4 = us = u.tolist()
+        _, _, _, vx, vy, vz, phi, theta, psi, P, Qr, Rr = xs
+        u1, u2, u3, u4 = us
         if not math.isfinite(sum(xs) + sum(us)):   # NaN or inf anywhere
-            return np.full(12, np.nan)
+            return [math.nan] * 12
         cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
         if abs(ct) < self._cos_min:
-            return np.full(12, np.nan)
+            return [math.nan] * 12
         cp, sp = math.cos(psi), math.sin(psi)
         if self.rotation == "transposed":
-            b = (cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct)
+            b0, b1, b2 = cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct
         else:
-            b = (-st, sf * ct, cf * ct)
+            b0, b1, b2 = -st, sf * ct, cf * ct
         Tm = (u1 + u2 + u3 + u4) / p.m
-        fx, fy, fz = self.force / p.m
+        fx, fy, fz = self._force_m
         a = sf * Qr + cf * Rr
-        M = self._M
-        return np.array([
-            vx, vy, vz,
-            Tm * b[0] + fx, Tm * b[1] + fy, Tm * b[2] + fz - p.g,
-            P + st / ct * a, cf * Qr - sf * Rr, a / ct,
-            M[0, 0] * (u1 - u2 + u3 - u4) - self._c1 * Qr * Rr,
-            M[1, 2] * (u3 + u4 - u1 - u2) + self._c2 * P * Rr,
-            M[2, 0] * (u1 - u2 - u3 + u4),
-        ])
+        return [vx, vy, vz,
+                Tm * b0 + fx, Tm * b1 + fy, Tm * b2 + fz - p.g,
+                P + st / ct * a, cf * Qr - sf * Rr, a / ct,
+                self._m_p * (u1 - u2 + u3 - u4) - self._c1 * Qr * Rr,
+                self._m_q * (u3 + u4 - u1 - u2) + self._c2 * P * Rr,
+                self._m_r * (u1 - u2 - u3 + u4)]
 
     # ---- derivatives --------------------------------------------------------------
     def jacobians(self, X, U):

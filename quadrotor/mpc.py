@@ -160,7 +160,7 @@ class RecursiveMPC:
         self.stats = MPCStats()
         self.progress = progress
         c1 = config.part1
-        self.Q, self.R, self.Qf = np.diag(c1.Q), np.diag(c1.R), np.diag(c1.Qf)
+        self.cost = QuadraticCost(np.diag(c1.Q), np.diag(c1.R), np.diag(c1.Qf))
         # Reference: the plan, then the goal held after tf.
         self.augment, self.alpha = augment, alpha
         self.X_ref = np.vstack([plan.X[:, :12], np.repeat(problem.goal[None], self.c.horizon, axis=0)])
@@ -191,7 +191,7 @@ class RecursiveMPC:
         dynamics = discretize(make_model(self.config, params, force), self.config)
         # Controls are penalised about the estimated hover thrust (no steady offset).
         u_h = np.full(4, max(params.m * params.g - force[2], 0.0) / 4.0)
-        cost = QuadraticCost(self.Q, self.R, self.Qf, x_ref=self.X_ref[t + H], u_ref=u_h)
+        cost = self.cost.with_reference(self.X_ref[t + H], u_h)
         guess = self._guess(H)
         method, regularization = self.config.part1.method, "control"
         try:
