@@ -187,3 +187,36 @@ def test_adapter_on_the_2020_release_without_a_figure():
     a = robot.arena
     assert (a.xmin, a.xmax, a.ymin, a.ymax) == (-1.6, 1.6, -1.0, 1.0)
     robot.finish()
+
+
+class RobotWithFloor(Robot):
+    """The real 2020 simulator, with a real matplotlib Axes standing for the floor figure."""
+
+    def __init__(self, r, ax):
+        super().__init__(r)
+        self._ax = ax
+
+    @property
+    def axes(self):
+        return self._ax
+
+
+def test_the_plan_and_the_executed_path_are_drawn_on_the_axes(tmp_path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots()
+    r = rps_robotarium.Robotarium(number_of_robots=1, show_figure=False, sim_in_real_time=False,
+                                  initial_conditions=np.array(CFG.plan.start, float).reshape(3, 1))
+    robot = RobotWithFloor(r, ax)
+    logs = experiment.run_session(robot, CFG, "both", folder=tmp_path, say=lambda s: None)
+    lines = {tuple(np.round(l.get_xydata()[-1], 6)) for l in ax.lines if len(l.get_xydata())}
+    # The last experiment's planned path and its executed path end at the goal; the
+    # return leg's drawing was removed.
+    goal = tuple(np.round(logs["ffb"].plan.X[-1, :2], 6))
+    assert goal in lines
+    executed = [l for l in ax.lines if l.get_color() == "tab:orange"]
+    assert len(executed) == 2          # ff and ffb (the return leg's was removed)
+    np.testing.assert_allclose(executed[-1].get_xydata(), logs["ffb"].X[:, :2])
+    assert len(ax.patches) == 2 * len(CFG.plan.obstacles)
+    plt.close(fig)
