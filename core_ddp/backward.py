@@ -21,22 +21,27 @@ from scipy.linalg import lapack
 
 from .boxqp import box_qp
 
+try:  # the compiled recursion, where numba is installed (not in the Robotarium upload)
+    from ._compiled import backward_compiled
+except ImportError:
+    backward_compiled = None
+
 
 @dataclass
 class Expansion:
     """Derivatives along a nominal trajectory, in augmented form.
 
     L: [N, p, p] running-cost blocks; F: [N, 1+n, p] dynamics blocks;
-    Vx_N: [n], Vxx_N: [n, n] terminal-cost derivatives; contraction(t, lam)
-    returns the [n+m, n+m] block sum_i lam_i d2 f_i at step t (None for
-    Gauss-Newton).
+    Vx_N: [n], Vxx_N: [n, n] terminal-cost derivatives; T: [N, n, (n+m)^2]
+    the second derivatives of every f_i at every step (None for
+    Gauss-Newton), so that sum_i lam_i d2 f_i at step t is lam @ T[t].
     """
 
     L: np.ndarray
     F: np.ndarray
     Vx_N: np.ndarray
     Vxx_N: np.ndarray
-    contraction: object = None
+    T: np.ndarray | None = None
 
 
 @dataclass
@@ -81,15 +86,16 @@ class BackwardResult:
 
 
 def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
-                  second_order: bool, bounds=None, U=None, k_warm=None, boxqp_options=None
-                  ) -> BackwardResult:
+                  second_order: bool, bounds=None, U=None, k_warm=None, boxqp_options=None,
+                  compiled=True) -> BackwardResult:
     """Run the recursion from t = N-1 down to 0.
 
-    second_order: add the DDP term sum_i V'_x,i d2 f_i (needs exp.contraction);
+    second_order: add the DDP term sum_i V'_x,i d2 f_i (needs exp.T);
     regularization "control" adds mu I to Q_uu (eq. 20); "state" adds mu I to
     V'_xx inside Q_uu and Q_ux (eqs. 21-22). bounds: (lower [N, m], upper
     [N, m]) absolute control limits, U: [N, m] nominal controls and k_warm:
-    [N, m] warm start of the box QP.
+    [N, m] warm start of the box QP. compiled: use the numba recursion
+    (`core_ddp._compiled`) when it is installed and there are no bounds.
     """
     L, F = exp.L, exp.F
     N, p, _ = L.shape
@@ -105,6 +111,13 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
     V[0, 1:] = V[1:, 0] = exp.Vx_N
     V[1:, 1:] = exp.Vxx_N
     boxqp_options = boxqp_options or {}
+    if compiled and bounds is None and backward_compiled is not None:
+        T = exp.T if second_order else np.zeros((1, 1, 1))
+        ok, failed_at, dV1, dV2 = backward_compiled(
+            np.ascontiguousarray(L), np.ascontiguousarray(F), np.ascontiguousarray(T),
+            np.ascontiguousarray(exp.Vx_N, dtype=float), np.ascontiguousarray(exp.Vxx_N, dtype=float),
+            float(mu), regularization == "state", float(xi), bool(second_order), K, k, Quu_store)
+        return BackwardResult(bool(ok), K, k, (dV1, dV2), Quu_store, int(failed_at))
 
     xi_eye = xi * eye_m
     top = slice(0, 1 + n)
@@ -112,8 +125,8 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
     for t in range(N - 1, -1, -1):
         Ft = F[t]
         Z = L[t] + Ft.T @ (V @ Ft)
-        if second_order:
-            Z[1:, 1:] += exp.contraction(t, V[0, 1:])
+        if second_order:   # sum_i V'_x,i d2 f_i
+            Z[1:, 1:] += (V[0, 1:] @ exp.T[t]).reshape(n + m, n + m)
         if mu == 0.0:
             Qu_rows = Z[iu, :]
             Quu = Qu_rows[:, iu]

@@ -244,7 +244,7 @@ def _backward(exp, mu, bounds, U, k_warm, o: Options):
     this mu, takes the Gauss-Newton pass for this iteration instead.
     """
     args = dict(mu=mu, regularization=o.regularization, xi=o.xi, bounds=bounds, U=U,
-                k_warm=k_warm, boxqp_options=_boxqp_options(o))
+                k_warm=k_warm, boxqp_options=_boxqp_options(o), compiled=o.compiled)
     if o.method == "ilqr":
         return backward_pass(exp, second_order=False, **args), True
     bp = backward_pass(exp, second_order=True, **args)
@@ -287,15 +287,10 @@ def _expand(dynamics, cost, X, U, method, first=False) -> Expansion:
     F[:, 0, 0] = 1.0
     F[:, 1:, ix] = f_x
     F[:, 1:, iu] = f_u
-    contraction = None
+    T = None
     if method != "ilqr":
-        T = dynamics.hessian_tensor(Xr, U).reshape(N, n, (n + m) ** 2)
-        shape = (n + m, n + m)
-
-        def contraction(t, lam_t):  # sum_i lam_i d2 f_i at step t: one mat-vec
-            return (lam_t @ T[t]).reshape(shape)
-
-    return Expansion(L, F, np.asarray(lN_x, float), np.asarray(lN_xx, float), contraction)
+        T = np.ascontiguousarray(dynamics.hessian_tensor(Xr, U)).reshape(N, n, (n + m) ** 2)
+    return Expansion(L, F, np.asarray(lN_x, float), np.asarray(lN_xx, float), T)
 
 
 def _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx):
