@@ -58,15 +58,29 @@ def quadrotor_part1(runs, quick):
 
 
 def scaling(runs, quick):
+    """Time of one iteration's fixed work (derivatives, one backward pass, one rollout)
+    against N, along each N's own solution (so every N does the same work per step)."""
+    from core_ddp import Options
+    from core_ddp.rollout import rollout
+    from core_ddp.solver import _backward, _expand
     from quadrotor import config, part1
     Ns = (200, 400, 800) if quick else (200, 400, 800, 1600, 3200)
     rows = []
+    opts = Options()
     for N in Ns:
         prob = part1.build(config.load(overrides={"part1": {"N": N}}))
-        t, res = measure(lambda: solve(prob.dynamics, prob.cost, prob.x0, prob.U0, max_iter=3),
-                         runs)
-        rows.append({"N": N, "time_per_iteration_s": t["median"] / res.iterations,
-                     "min": t["min"] / res.iterations, "max": t["max"] / res.iterations})
+        res = solve(prob.dynamics, prob.cost, prob.x0, prob.U0)
+        k0 = np.zeros_like(res.U)
+
+        def iteration():
+            exp = _expand(prob.dynamics, prob.cost, res.X, res.U, "hybrid")
+            bp, _ = _backward(exp, 0.0, None, res.U, k0, opts)
+            rollout(prob.dynamics, prob.x0, res.U, res.policy, 1.0, None)
+            return bp
+
+        t, _ = measure(iteration, runs)
+        rows.append({"N": N, "time_per_iteration_s": t["median"], "min": t["min"],
+                     "max": t["max"]})
     x = np.log([r["N"] for r in rows])
     y = np.log([r["time_per_iteration_s"] for r in rows])
     return {"rows": rows, "fitted_exponent": float(np.polyfit(x, y, 1)[0])}

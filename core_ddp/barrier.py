@@ -26,6 +26,8 @@ cost lifted with `LiftedCost`.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ._checks import as_finite_array
@@ -151,6 +153,7 @@ class BarrierDynamics(Dynamics):
             raise ValueError(f"x_eq is not strictly safe: {self.safety[i].name} = {h_eq[i]:.6g}")
         self.x_eq = x_eq
         self.beta_eq = self._beta(x_eq[None])[0]
+        self._cache = None
 
     # -- barrier of the combined safety functions -----------------------------------
     def _h(self, X):
@@ -222,19 +225,30 @@ class BarrierDynamics(Dynamics):
 
     def step(self, z, u):
         y = self.base.step(z[: self.nx], u)
-        if self._A is not None and self.combine == "each":   # the rollout's hot path
+        if self._A is not None:   # the rollout's hot path
             h = (self._A @ y) @ y + self._b @ y + self._c
+            H = h if self.combine == "each" else np.array([math.prod(h.tolist())])
             with np.errstate(all="ignore"):
-                w = self.B(h) - self.beta_eq
+                w = self.B(H) - self.beta_eq
             if not (h > 0).all():
                 w[:] = np.nan
             return np.concatenate([y, w])
         return np.concatenate([y, self._beta(y[None])[0] - self.beta_eq])
 
-    def jacobians(self, Z, U):
+    def _first_order(self, Z, U):
+        """(f_x, f_u, beta_y, beta_yy) along (Z, U), kept for the hessian_tensor call that
+        follows jacobians on the same arrays (the solver's order)."""
+        if self._cache is not None and self._cache[0] is Z and self._cache[1] is U:
+            return self._cache[2]
         X = Z[:, : self.nx]
         f_x, f_u = self.base.jacobians(X, U)
-        _, beta_y, _ = self._beta_derivatives(self.base.f(X, U))
+        _, beta_y, beta_yy = self._beta_derivatives(self.base.f(X, U))
+        self._cache = (Z, U, (f_x, f_u, beta_y, beta_yy))
+        return self._cache[2]
+
+    def jacobians(self, Z, U):
+        X = Z[:, : self.nx]
+        f_x, f_u, beta_y, _ = self._first_order(Z, U)
         B, nx, q = X.shape[0], self.nx, self.q
         g_x = np.zeros((B, self.n, self.n))
         g_x[:, :nx, :nx] = f_x
@@ -246,17 +260,19 @@ class BarrierDynamics(Dynamics):
         """[B, n, n+m, n+m]; rows and columns of w are zero (w+ does not depend on w)."""
         X = Z[:, : self.nx]
         nx, n, m = self.nx, self.n, self.m
-        f_x, f_u = self.base.jacobians(X, U)
+        f_x, f_u, beta_y, beta_yy = self._first_order(Z, U)
         T_f = self.base.hessian_tensor(X, U)                      # [B, nx, nx+m, nx+m]
-        _, beta_y, beta_yy = self._beta_derivatives(self.base.f(X, U))
         J = np.concatenate([f_x, f_u], axis=2)                    # [B, nx, nx+m]
         Jt = np.swapaxes(J, 1, 2)[:, None]                        # [B, 1, nx+m, nx]
         T_w = (np.einsum("bjn,bnpq->bjpq", beta_y, T_f)
                + Jt @ (beta_yy @ J[:, None]))                     # [B, q, nx+m, nx+m]
         T = np.zeros((X.shape[0], n, n + m, n + m))
-        zi = np.r_[0:nx, n : n + m]                               # z-indices of (x, u)
-        T[:, :nx][:, :, zi[:, None], zi] = T_f
-        T[:, nx:][:, :, zi[:, None], zi] = T_w
+        # z = (x, w, u): place the (x, u) blocks of T_f and T_w, w rows/columns stay zero.
+        for rows, src in ((slice(0, nx), T_f), (slice(nx, n), T_w)):
+            T[:, rows, :nx, :nx] = src[:, :, :nx, :nx]
+            T[:, rows, :nx, n:] = src[:, :, :nx, nx:]
+            T[:, rows, n:, :nx] = src[:, :, nx:, :nx]
+            T[:, rows, n:, n:] = src[:, :, nx:, nx:]
         return T
 
     def hessian_contraction(self, Z, U, lam):
