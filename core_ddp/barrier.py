@@ -249,7 +249,7 @@ class BarrierDynamics(Dynamics):
     def jacobians(self, Z, U):
         X = Z[:, : self.nx]
         f_x, f_u, beta_y, _ = self._first_order(Z, U)
-        B, nx, q = X.shape[0], self.nx, self.q
+        B, nx = X.shape[0], self.nx
         g_x = np.zeros((B, self.n, self.n))
         g_x[:, :nx, :nx] = f_x
         g_x[:, nx:, :nx] = beta_y @ f_x

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
 from core_ddp import Ball, BarrierDynamics, barrier_problem, solve
 
 from .config import Config
