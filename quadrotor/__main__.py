@@ -18,6 +18,9 @@ def parse(argv):
     ap.add_argument("--out", type=Path, default=Path("results"), help="output folder (results/)")
     ap.add_argument("--method", choices=("hybrid", "ddp", "ilqr"),
                     help="core_ddp method (default: part1.method of the config, hybrid)")
+    ap.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                    help="override one setting, e.g. --set part1.N=400 --set model.integrator=rk4 "
+                         "(repeatable; applied after --config)")
     ap.add_argument("--show", action="store_true", help="also open the figures in windows")
     ap.add_argument("--verbose", action="store_true", help="print the solver's iteration table")
     p3 = ap.add_argument_group("part 3")
@@ -37,11 +40,13 @@ def main(argv=None):
         matplotlib.use("Agg")
     from . import config as config_mod
     try:
-        overrides = {"part1": {"method": args.method}} if args.method else {}
+        overrides = config_mod.parse_set(args.set)
+        if args.method:
+            overrides.setdefault("part1", {})["method"] = args.method
         p3 = {k: v for k, v in (("barrier", args.barrier), ("combine", args.combine),
                                 ("alpha", args.alpha), ("mpc", args.mpc or None)) if v is not None}
         if p3:
-            overrides["part3"] = p3
+            overrides.setdefault("part3", {}).update(p3)
         cfg = config_mod.load(args.config, overrides)
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -171,3 +171,20 @@ def load(path=None, overrides: dict | None = None) -> Config:
     if overrides:
         config = apply(config, overrides, source="command line")
     return config
+
+
+def parse_set(items) -> dict:
+    """["section.key=VALUE", ...] (VALUE in TOML syntax: 400, 0.02, [5, 3, 2], "rk4", true)
+    -> {section: {key: value}}, for the command line's --set."""
+    out: dict = {}
+    for item in items or ():
+        name, sep, text = item.partition("=")
+        section, dot, key = name.strip().partition(".")
+        if not sep or not dot or not section or not key:
+            raise ValueError(f"--set takes section.key=VALUE, got {item!r}")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()       # a bare word: a string
+        out.setdefault(section, {})[key] = value
+    return out

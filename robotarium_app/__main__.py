@@ -28,6 +28,8 @@ def parse(argv):
     ap.add_argument("--video", type=Path, help="video file (.gif, or .mp4 with ffmpeg); "
                     "default OUT/robotarium.gif")
     ap.add_argument("--no-video", action="store_true", help="skip the video")
+    ap.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                    help="override one setting, e.g. --set plan.N=700 (repeatable)")
     ap.add_argument("--show", action="store_true", help="let the simulator open its figure")
     return ap.parse_args(argv)
 
@@ -42,8 +44,11 @@ def main(argv=None):
     from .experiment import Disturbance, run_session
     from .planner import PlanError, check_pose, Arena
     try:
-        cfg = config_mod.load(args.config,
-                              {"experiment": {"mode": args.mode}} if args.mode else None)
+        from quadrotor.config import parse_set
+        overrides = parse_set(args.set)
+        if args.mode:
+            overrides.setdefault("experiment", {})["mode"] = args.mode
+        cfg = config_mod.load(args.config, overrides)
         d = cfg.disturbance
         if args.disturbance == "none" or not d.enabled:
             d = replace(d, enabled=False)

@@ -139,3 +139,15 @@ def test_cli_writes_every_promised_file_and_key(tmp_path):
     with np.load(out / "trajectory_part2.npz") as z:
         assert z["X_mpc"].shape == (151, 12)
     assert (out / "report.pdf").read_bytes()[:4] == b"%PDF"
+
+
+def test_set_overrides_parse_toml_values_and_refuse_bad_keys():
+    data = config.parse_set(["part1.N=400", "part1.goal=[1, 2, 3]", "model.integrator=rk4",
+                             "part2.shrink=false", "model.dt=0.02"])
+    cfg = config.apply(config.Config(), data)
+    assert cfg.part1.N == 400 and cfg.part1.goal == (1.0, 2.0, 3.0)
+    assert cfg.model.integrator == "rk4" and cfg.part2.shrink is False and cfg.model.dt == 0.02
+    with pytest.raises(ValueError, match="--set takes section.key=VALUE"):
+        config.parse_set(["N=3"])
+    with pytest.raises(ValueError, match="unknown key part1.steps"):
+        config.apply(config.Config(), config.parse_set(["part1.steps=3"]))
