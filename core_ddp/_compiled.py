@@ -1,12 +1,13 @@
 """The backward pass compiled with numba (used when numba is installed).
 
-The same recursion as `core_ddp.backward.backward_pass` for problems without
-control limits (limits need the box QP, which stays in Python): augmented Q
-matrix per step, optional second-order term from the tensor T, control or
-state regularization, the lambda_min(Q_uu) > xi test by Cholesky of
-Q_uu - xi I, gains from a Cholesky solve, value update with the
-unregularised blocks. numba removes the per-call overhead of the ~35 small
-numpy / LAPACK calls a step costs in Python.
+The same recursion as `core_ddp.backward.backward_pass`: augmented Q matrix
+per step, optional second-order term from the tensor T, control or state
+regularization, the lambda_min(Q_uu) > xi test by Cholesky of Q_uu - xi I,
+gains from a Cholesky solve or, where the unconstrained step leaves the box,
+from the projected-Newton box QP of `core_ddp.boxqp` (same steps and result
+codes), value update with the unregularised blocks. numba removes the
+per-call overhead of the ~35 small numpy / LAPACK calls a step costs in
+Python.
 """
 
 from __future__ import annotations
@@ -57,8 +58,144 @@ def _solve_into(Lo, B, X):
 
 
 @numba.njit(cache=True)
-def backward_compiled(L, F, T, Vx_N, Vxx_N, mu, state_reg, xi, second_order, K, k, Quu_store):
-    """Returns (ok, failed_at, dV1, dV2); fills K [N, m, n], k [N, m], Quu_store [N, m, m]."""
+def _free_factor(H, free, Lf):
+    """Cholesky of H[free][:, free] into Lf[:nf, :nf]; returns (ok, nf)."""
+    m = H.shape[0]
+    nf = 0
+    for i in range(m):
+        if free[i]:
+            nf += 1
+    Hf = np.empty((nf, nf))
+    a = 0
+    for i in range(m):
+        if free[i]:
+            b = 0
+            for j in range(m):
+                if free[j]:
+                    Hf[a, b] = H[i, j]
+                    b += 1
+            a += 1
+    return _cholesky(Hf, Lf[:nf, :nf]), nf
+
+
+@numba.njit(cache=True)
+def _clamped(x, grad, lo, hi, out):
+    m = x.shape[0]
+    n_clamped = 0
+    for i in range(m):
+        out[i] = (x[i] <= lo[i] and grad[i] > 0.0) or (x[i] >= hi[i] and grad[i] < 0.0)
+        if out[i]:
+            n_clamped += 1
+    return n_clamped
+
+
+@numba.njit(cache=True)
+def box_qp_compiled(H, g, lo, hi, x0, max_iter, tol_grad, tol_rel, step_factor, min_step,
+                    armijo, x, free, Lf):
+    """`core_ddp.boxqp.box_qp` in numba: fills x, free and the factor Lf of the free block;
+    returns the result code (see boxqp.RESULT_MESSAGES)."""
+    m = g.shape[0]
+    for i in range(m):
+        x[i] = min(max(x0[i], lo[i]), hi[i])
+    value = x @ g + 0.5 * (x @ (H @ x))
+    clamped = np.zeros(m, dtype=np.bool_)
+    old = np.zeros(m, dtype=np.bool_)
+    search = np.empty(m)
+    cand = np.empty(m)
+    rhs = np.empty((m, 1))
+    sol = np.empty((m, 1))
+    result = 1
+    first = True
+    for _ in range(max_iter):
+        grad = g + H @ x
+        nc = _clamped(x, grad, lo, hi, clamped)
+        if nc == m:
+            result = 5
+            break
+        changed = first
+        for i in range(m):
+            if clamped[i] != old[i]:
+                changed = True
+        if changed:
+            for i in range(m):
+                free[i] = not clamped[i]
+            ok, nf = _free_factor(H, free, Lf)
+            if not ok:
+                return -1
+        first = False
+        for i in range(m):
+            old[i] = clamped[i]
+        gn = 0.0
+        for i in range(m):
+            if free[i]:
+                gn += grad[i] * grad[i]
+        if math.sqrt(gn) < tol_grad:
+            result = 4
+            break
+        xc = np.zeros(m)
+        for i in range(m):
+            if clamped[i]:
+                xc[i] = x[i]
+        gc = g + H @ xc
+        a = 0
+        for i in range(m):
+            if free[i]:
+                rhs[a, 0] = gc[i]
+                a += 1
+        _solve_into(Lf[:nf, :nf], rhs[:nf], sol[:nf])        # sol = -Hff^-1 gc_free
+        a = 0
+        for i in range(m):
+            if free[i]:
+                search[i] = sol[a, 0] - x[i]
+                a += 1
+            else:
+                search[i] = 0.0
+        sdotg = search @ grad
+        if sdotg >= 0.0:
+            result = 0
+            break
+        step = 1.0
+        while True:
+            for i in range(m):
+                cand[i] = min(max(x[i] + step * search[i], lo[i]), hi[i])
+            vc = cand @ g + 0.5 * (cand @ (H @ cand))
+            if (vc - value) / (step * sdotg) > armijo:
+                break
+            step *= step_factor
+            if step < min_step:
+                return 2
+        improvement = value - vc
+        for i in range(m):
+            x[i] = cand[i]
+        value = vc
+        if improvement < tol_rel * abs(value):
+            result = 3
+            break
+    grad = g + H @ x
+    _clamped(x, grad, lo, hi, clamped)
+    changed = False
+    for i in range(m):
+        if clamped[i] != old[i]:
+            changed = True
+    if changed:
+        for i in range(m):
+            free[i] = not clamped[i]
+        if m - _clamped(x, grad, lo, hi, clamped) > 0:
+            ok, nf = _free_factor(H, free, Lf)
+            if not ok:
+                return -1
+    return result
+
+
+@numba.njit(cache=True)
+def backward_compiled(L, F, T, Vx_N, Vxx_N, mu, state_reg, xi, second_order, K, k, Quu_store,
+                      has_bounds, lower, upper, U, k_warm, qp):
+    """Returns (ok, failed_at, dV1, dV2); fills K [N, m, n], k [N, m], Quu_store [N, m, m].
+
+    has_bounds: lower, upper, U, k_warm are [N, m] (absolute limits, nominal
+    controls, box-QP warm start); qp: (max_iter, tol_grad, tol_rel,
+    step_factor, min_step, armijo).
+    """
     N, p, _ = L.shape
     n = F.shape[1] - 1
     m = p - 1 - n
@@ -74,6 +211,13 @@ def backward_compiled(L, F, T, Vx_N, Vxx_N, mu, state_reg, xi, second_order, K, 
     Lo = np.zeros((m, m))
     A = np.empty((m, m))
     G = np.empty((m, a))
+    xq = np.empty(m)
+    free = np.ones(m, dtype=np.bool_)
+    Lf = np.zeros((m, m))
+    lo = np.empty(m)
+    hi = np.empty(m)
+    rows = np.empty((m, n))
+    Kf = np.empty((m, n))
     dV1 = 0.0
     dV2 = 0.0
     for t in range(N - 1, -1, -1):
@@ -109,6 +253,36 @@ def backward_compiled(L, F, T, Vx_N, Vxx_N, mu, state_reg, xi, second_order, K, 
         if not _cholesky(Quu, Lo):
             return False, t, 0.0, 0.0
         _solve_into(Lo, Qur, G)
+        if has_bounds:
+            inside = True
+            for i in range(m):
+                ui = U[t, i] + G[i, 0]
+                if ui < lower[t, i] or ui > upper[t, i]:
+                    inside = False
+            if not inside:
+                for i in range(m):
+                    lo[i] = lower[t, i] - U[t, i]
+                    hi[i] = upper[t, i] - U[t, i]
+                code = box_qp_compiled(Quu, Z[a:, 0].copy(), lo, hi, k_warm[t], int(qp[0]),
+                                       qp[1], qp[2], qp[3], qp[4], qp[5], xq, free, Lf)
+                if code < 1:
+                    return False, t, 0.0, 0.0
+                G[:, :] = 0.0
+                nf = 0
+                for i in range(m):
+                    G[i, 0] = xq[i]
+                    if free[i] and code != 5:
+                        for j in range(n):
+                            rows[nf, j] = Qur[i, 1 + j]
+                        nf += 1
+                if nf > 0:
+                    _solve_into(Lf[:nf, :nf], rows[:nf], Kf[:nf])
+                    r = 0
+                    for i in range(m):
+                        if free[i]:
+                            for j in range(n):
+                                G[i, 1 + j] = Kf[r, j]
+                            r += 1
         for i in range(m):
             k[t, i] = G[i, 0]
             for j in range(n):

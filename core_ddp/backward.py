@@ -95,7 +95,7 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
     V'_xx inside Q_uu and Q_ux (eqs. 21-22). bounds: (lower [N, m], upper
     [N, m]) absolute control limits, U: [N, m] nominal controls and k_warm:
     [N, m] warm start of the box QP. compiled: use the numba recursion
-    (`core_ddp._compiled`) when it is installed and there are no bounds.
+    (`core_ddp._compiled`) when it is installed.
     """
     L, F = exp.L, exp.F
     N, p, _ = L.shape
@@ -111,12 +111,22 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
     V[0, 1:] = V[1:, 0] = exp.Vx_N
     V[1:, 1:] = exp.Vxx_N
     boxqp_options = boxqp_options or {}
-    if compiled and bounds is None and backward_compiled is not None:
+    if compiled and backward_compiled is not None:
         T = exp.T if second_order else np.zeros((1, 1, 1))
+        if bounds is None:
+            lower = upper = U_ = kw = np.zeros((1, m))
+        else:
+            lower, upper = (np.ascontiguousarray(b, dtype=float) for b in bounds)
+            U_, kw = np.ascontiguousarray(U, dtype=float), np.ascontiguousarray(k_warm, dtype=float)
+        o = {"max_iter": 100, "tol_grad": 1e-10, "tol_rel": 1e-12, "step_factor": 0.6,
+             "min_step": 1e-22, "armijo": 0.1, **boxqp_options}
+        qp = np.array([o["max_iter"], o["tol_grad"], o["tol_rel"], o["step_factor"],
+                       o["min_step"], o["armijo"]], dtype=float)
         ok, failed_at, dV1, dV2 = backward_compiled(
             np.ascontiguousarray(L), np.ascontiguousarray(F), np.ascontiguousarray(T),
             np.ascontiguousarray(exp.Vx_N, dtype=float), np.ascontiguousarray(exp.Vxx_N, dtype=float),
-            float(mu), regularization == "state", float(xi), bool(second_order), K, k, Quu_store)
+            float(mu), regularization == "state", float(xi), bool(second_order), K, k, Quu_store,
+            bounds is not None, lower, upper, U_, kw, qp)
         return BackwardResult(bool(ok), K, k, (dV1, dV2), Quu_store, int(failed_at))
 
     xi_eye = xi * eye_m

@@ -43,3 +43,24 @@ def test_compiled_equals_numpy(name, exp, mu, reg, second_order):
         np.testing.assert_allclose(fast.k, slow.k, rtol=1e-9, atol=1e-10)
         np.testing.assert_allclose(fast.dV, slow.dV, rtol=1e-9, atol=1e-10)
         np.testing.assert_allclose(fast.Q_uu, slow.Q_uu, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("mu", [0.0, 0.5])
+def test_compiled_box_qp_path_equals_numpy(seed, mu):
+    rng = np.random.default_rng(seed)
+    A, B, Q, R, Qf, x0, N = random_lq(rng, 4, 3, 25)
+    X = 3 * rng.standard_normal((N + 1, 4))
+    U = 0.2 * rng.standard_normal((N, 3))
+    exp = _expand(LinearDynamics(A, B), QuadraticCost(Q, R, Qf), X, U, "ddp")
+    lim = rng.uniform(0.1, 0.5)
+    bounds = (np.full((N, 3), -lim), np.full((N, 3), lim))
+    k_warm = np.zeros((N, 3))
+    args = dict(bounds=bounds, U=U, k_warm=k_warm)
+    fast = backward_pass(exp, mu, "control", 1e-9, True, compiled=True, **args)
+    slow = backward_pass(exp, mu, "control", 1e-9, True, compiled=False, **args)
+    assert fast.ok == slow.ok
+    assert np.any(np.isclose(np.abs(U + slow.k), lim)), "the box must be active somewhere"
+    np.testing.assert_allclose(fast.k, slow.k, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(fast.K, slow.K, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(fast.dV, slow.dV, rtol=1e-8, atol=1e-10)
