@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import platform
@@ -90,8 +91,12 @@ def main(argv=None):
                     ("mpc", cases.mpc), ("unicycle", cases.unicycle),
                     ("robotarium", cases.robotarium)):
         print(f"running {key} ...", file=sys.stderr, flush=True)
+        gc.collect()
+        gc.freeze()   # earlier cases' objects out of the collector's way
         r[key] = fn(runs, args.quick)
     print("running part3 ...", file=sys.stderr, flush=True)
+    gc.collect()
+    gc.freeze()
     r["part3"] = cases.part3(runs, args.quick, r["part1"]["hybrid"]["time_s"]["median"])
     text = report(r)
     print(text)
