@@ -90,6 +90,22 @@ def _clamped(x, grad, lo, hi, out):
 
 
 @numba.njit(cache=True)
+def _refresh_free(H, clamped, old, free, Lf, force):
+    """When the clamped set changed (or force): free = not clamped, re-factor the free block."""
+    changed = force
+    for i in range(clamped.shape[0]):
+        if clamped[i] != old[i]:
+            changed = True
+    if not changed:
+        return True
+    any_free = False
+    for i in range(clamped.shape[0]):
+        free[i] = not clamped[i]
+        any_free = any_free or free[i]
+    return _free_factor(H, free, Lf)[0] if any_free else True
+
+
+@numba.njit(cache=True)
 def box_qp_compiled(H, g, lo, hi, x0, max_iter, tol_grad, tol_rel, step_factor, min_step,
                     armijo, x, free, Lf):
     """`core_ddp.boxqp.box_qp` in numba: fills x, free and the factor Lf of the free block;
@@ -112,16 +128,9 @@ def box_qp_compiled(H, g, lo, hi, x0, max_iter, tol_grad, tol_rel, step_factor, 
         if nc == m:
             result = 5
             break
-        changed = first
-        for i in range(m):
-            if clamped[i] != old[i]:
-                changed = True
-        if changed:
-            for i in range(m):
-                free[i] = not clamped[i]
-            ok, nf = _free_factor(H, free, Lf)
-            if not ok:
-                return -1
+        if not _refresh_free(H, clamped, old, free, Lf, first):
+            return -1
+        nf = m - nc
         first = False
         for i in range(m):
             old[i] = clamped[i]
@@ -171,19 +180,10 @@ def box_qp_compiled(H, g, lo, hi, x0, max_iter, tol_grad, tol_rel, step_factor, 
         if improvement < tol_rel * abs(value):
             result = 3
             break
-    grad = g + H @ x
+    grad = g + H @ x        # the factor must describe the free set at the returned x
     _clamped(x, grad, lo, hi, clamped)
-    changed = False
-    for i in range(m):
-        if clamped[i] != old[i]:
-            changed = True
-    if changed:
-        for i in range(m):
-            free[i] = not clamped[i]
-        if m - _clamped(x, grad, lo, hi, clamped) > 0:
-            ok, nf = _free_factor(H, free, Lf)
-            if not ok:
-                return -1
+    if not _refresh_free(H, clamped, old, free, Lf, False):
+        return -1
     return result
 
 
