@@ -26,6 +26,24 @@ try:  # the compiled recursion, where numba is installed (not in the Robotarium 
 except ImportError:
     backward_compiled = None
 
+_compiled_ready = backward_compiled is None
+
+
+def ensure_compiled() -> float:
+    """Compile (or load from numba's cache) the compiled backward pass once per process,
+    on a one-step problem; returns the seconds it took (0 after the first call)."""
+    global _compiled_ready
+    if _compiled_ready:
+        return 0.0
+    import time
+    t0 = time.perf_counter()
+    one = np.ones((1, 1))
+    exp = Expansion(np.eye(3)[None], np.eye(2, 3)[None], np.ones(1), one, np.zeros((1, 1, 4)))
+    backward_pass(exp, 0.0, "control", 1e-9, True, bounds=(-one, one), U=np.zeros((1, 1)),
+                  k_warm=np.zeros((1, 1)))
+    _compiled_ready = True
+    return time.perf_counter() - t0
+
 
 @dataclass
 class Expansion:

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._checks import as_finite_array, check_symmetric_block
-from .backward import Expansion, Policy, backward_pass
+from .backward import Expansion, Policy, backward_pass, ensure_compiled
 from .models import Cost, Dynamics
 from .options import Options
 from .rollout import rollout
@@ -62,7 +62,9 @@ class Result:
     nominal, and, as a tracking controller, u = U + K (x - X)); cost: final
     cost; costs: [iterations + 1] cost before the first and after every
     iteration; reason: why the solver stopped; timings: seconds spent in
-    'derivatives', 'backward', 'rollout' and 'total'; info: what the dynamics'
+    'derivatives', 'backward', 'rollout' and 'total' (and 'compile': the
+    one-time compilation of the numba backward pass before the clock started,
+    0 after the first solve of a process); info: what the dynamics'
     optional ``summary(X, U)`` reports of the final trajectory (for barrier
     states: the minimum of every h_i).
     """
@@ -120,8 +122,9 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
     the solver. Options: an `Options`, and/or its fields as keywords
     (method=, regularization=, max_iter=, verbose=, ...).
     """
-    t_start = time.perf_counter()
     opts = (options or Options()).updated(**overrides)
+    compile_s = ensure_compiled() if opts.compiled else 0.0   # not counted in the timings
+    t_start = time.perf_counter()
     n, m = _dimensions(dynamics, cost)
     x0 = as_finite_array(x0, "x0", shape=(n,))
     policy0 = U0 if isinstance(U0, Policy) else None
@@ -146,7 +149,7 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
         raise ValueError(f"the cost of the initial trajectory is not finite (J = {J})")
 
     mu = _Mu(opts)
-    timings = {"derivatives": 0.0, "backward": 0.0, "rollout": 0.0}
+    timings = {"derivatives": 0.0, "backward": 0.0, "rollout": 0.0, "compile": compile_s}
     costs = [J]
     log: list[IterationRecord] = []
     k_warm = np.zeros((N, m))

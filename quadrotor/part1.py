@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core_ddp import QuadraticCost, Result, solve
+from core_ddp.backward import ensure_compiled
 from core_ddp.discretize import RK4, Euler
 
 from .config import Config
@@ -82,12 +83,13 @@ def run(config: Config, method: str | None = None, verbose=False):
     """Solve part 1; returns (Problem, core_ddp.Result, summary dict)."""
     prob = build(config)
     method = method or config.part1.method
+    compile_s = ensure_compiled()        # numba's one-time compilation, outside the clock
     t0 = time.perf_counter()
     res: Result = solve(prob.dynamics, prob.cost, prob.x0, prob.U0, method=method,
                         max_iter=config.part1.max_iter, verbose=verbose)
     elapsed = time.perf_counter() - t0
     summary = {"cost": res.cost, "iterations": res.iterations, "converged": res.converged,
-               "reason": res.reason, "method": method, "solve_time_s": elapsed,
+               "reason": res.reason, "method": method, "solve_time_s": elapsed, "compile_s": compile_s,
                "final_state": res.X[-1].tolist(), **final_errors(res.X, prob.goal),
                "rotation": config.model.rotation, "integrator": config.model.integrator}
     return prob, res, summary

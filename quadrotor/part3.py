@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 
 from core_ddp import Ball, BarrierDynamics, barrier_problem, solve
+from core_ddp.backward import ensure_compiled
 
 from .config import Config
 from .part1 import Problem, build, final_errors
@@ -39,6 +40,7 @@ def solve_barrier(config: Config, prob: Problem, combine=None, verbose=False):
     g, cost, z0 = barrier_problem(prob.dynamics, prob.cost, safety_functions(), prob.x0,
                                   prob.goal, c.alpha, barrier=c.barrier,
                                   combine=combine or c.combine)
+    ensure_compiled()                    # numba's one-time compilation, outside the clock
     t0 = time.perf_counter()
     regularization = c.regularization
     res = solve(g, cost, z0, prob.U0, method=c.method, regularization=regularization,

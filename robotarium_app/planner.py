@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core_ddp import Ball, HalfSpace, QuadraticCost, barrier_problem, solve
+from core_ddp.backward import ensure_compiled
 
 from .config import PlanConfig
 from .model import ROBOT_RADIUS, WHEEL_LIMIT, WheelUnicycle, wheels_to_unicycle, wrap
@@ -92,6 +93,7 @@ def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = 0.033
     dyn = WheelUnicycle(dt)
     safety = safety_functions(cfg, arena)
     limit = cfg.wheel_margin * WHEEL_LIMIT
+    ensure_compiled()        # numba's one-time compilation (a no-op without numba), unclocked
     t0 = time.perf_counter()
     # Warm-up: Gauss-Newton on a softer terminal cost finds the way around the
     # obstacles robustly; DDP then converges on the full cost from there.
