@@ -209,6 +209,17 @@ class BarrierDynamics(Dynamics):
                              f"{h[i]:.6g} <= 0")
         return np.concatenate([x, self._beta(x[None])[0] - self.beta_eq])
 
+    def gains_on_x(self, K, Z) -> np.ndarray:
+        """Feedback gains on x alone, K_x + K_w beta_x(x): [N, m, nx].
+
+        K: [N, m, n] gains on z = (x, w) about Z: [>= N, n]. Since w = beta(x) -
+        beta(x_eq) is a function of x, a controller that measures only x
+        feeds back through both blocks (chain rule).
+        """
+        N = K.shape[0]
+        _, beta_y, _ = self._beta_derivatives(Z[:N, : self.nx])     # [N, q, nx]
+        return K[:, :, : self.nx] + K[:, :, self.nx :] @ beta_y
+
     def min_h(self, Z) -> np.ndarray:
         """The minimum of every h_i over the states Z [T, n] (or [T, nx]): [p]."""
         return self._h(Z[:, : self.nx]).min(axis=0)

@@ -189,6 +189,7 @@ class RecursiveMPC:
         H = self._window(t)
         params, force = self.estimator.model_params()
         dynamics = discretize(make_model(self.config, params, force), self.config)
+        barrier = self.augment(dynamics) if self.augment is not None else None
         # Controls are penalised about the estimated hover thrust (no steady offset).
         u_h = np.full(4, max(params.m * params.g - force[2], 0.0) / 4.0)
         cost = self.cost.with_reference(self.X_ref[t + H], u_h)
@@ -196,10 +197,10 @@ class RecursiveMPC:
         method, regularization = self.config.part1.method, "control"
         try:
             z = x_meas
-            if self.augment is not None:
-                dynamics = self.augment(dynamics)
-                cost = LiftedCost(cost, dynamics.q) + BarrierStateCost(12, dynamics.q, 4, self.alpha)
-                z = dynamics.lift(x_meas, "the measured state")
+            if barrier is not None:
+                dynamics = barrier
+                cost = LiftedCost(cost, barrier.q) + BarrierStateCost(12, barrier.q, 4, self.alpha)
+                z = barrier.lift(x_meas, "the measured state")
                 method, regularization = self.config.part3.method, self.config.part3.regularization
             res = solve(dynamics, cost, z, guess, max_iter=self.c.iterations,
                         method=method, regularization=regularization)
@@ -212,7 +213,8 @@ class RecursiveMPC:
             self.stats.failures += 1
             self.stats.failure_reasons.append(f"t={t}: {res.reason if res else reason}")
             P = guess
-            u = P.U[0] + P.K[0][:, :12] @ (x_meas - P.X[0][:12])
+            K0 = P.K[:1] if barrier is None else barrier.gains_on_x(P.K[:1], P.X[:1])
+            u = P.U[0] + K0[0] @ (x_meas - P.X[0][:12])
             self.prev = P
         else:
             self.prev = res.policy

@@ -113,7 +113,7 @@ def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = 0.033
     elapsed = time.perf_counter() - t0
     X = res.X[:, :3]
     err = np.hypot(*(X[-1, :2] - goal[:2]))
-    p = Plan(X, res.U, res.K[:, :, :3], res.cost, iterations_total, res.converged, res.reason,
+    p = Plan(X, res.U, g.gains_on_x(res.K, res.X), res.cost, iterations_total, res.converged, res.reason,
              elapsed, res.info["min_h"], [s.name for s in safety])
     if not res.converged or err > 0.02 or abs(wrap(X[-1, 2] - goal[2])) > 0.05:
         raise PlanError(f"the plan did not reach the goal (converged {res.converged}: "

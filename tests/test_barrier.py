@@ -124,3 +124,21 @@ def test_bad_ball_is_refused():
         Ball((0.0, 0.0), -1.0, (0, 1), 4)
     with pytest.raises(ValueError, match="outside the state"):
         Ball((0.0, 0.0), 1.0, (3, 4), 4)
+
+
+def test_gains_on_x_are_the_chain_rule_of_the_z_policy():
+    """u(x) = K (z(x) - z_bar) with z(x) = (x, beta(x) - beta_eq): its Jacobian in x,
+    by central differences, is what gains_on_x returns."""
+    g = BarrierDynamics(POINT_MASS, [DISC, HalfSpace([0, 1.0, 0, 0], -1.0, "wall")], GOAL,
+                        "inverse", "each")
+    rng = np.random.default_rng(5)
+    K = rng.standard_normal((1, 2, g.n))
+    x_bar = np.array([-1.0, 0.3, 0.2, -0.1])
+    z_bar = g.lift(x_bar)
+    G = g.gains_on_x(K, z_bar[None])[0]
+    fd = np.empty((2, 4))
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = 1e-6
+        fd[:, j] = (K[0] @ (g.lift(x_bar + e) - z_bar) - K[0] @ (g.lift(x_bar - e) - z_bar)) / 2e-6
+    np.testing.assert_allclose(G, fd, rtol=1e-6, atol=1e-8)
