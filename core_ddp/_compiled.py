@@ -297,3 +297,85 @@ def backward_compiled(L, F, T, Vx_N, Vxx_N, mu, state_reg, xi, second_order, K, 
         V = 0.5 * (V + V.T)
         V[0, 0] = 0.0
     return True, -1, dV1, dV2
+
+
+# ---- the rollout ---------------------------------------------------------------------
+_V = numba.types.float64[::1]
+_M = numba.types.float64[:, ::1]
+_T3 = numba.types.float64[:, :, ::1]
+_BOOL = numba.types.boolean
+STEP_SIGNATURE = numba.types.void(_V, _V, _V, _V)   # step(x, u, p, out), see `models.CompiledStep`
+
+
+def compile_step(func):
+    """A model's step(x, u, p, out) compiled (or loaded from numba's cache) for `rollout_compiled`."""
+    return numba.njit(STEP_SIGNATURE, cache=True)(func)
+
+
+@numba.njit(numba.types.Tuple((_M, _M, _BOOL))(
+    numba.types.FunctionType(STEP_SIGNATURE), _V, numba.float64, _V, _M, _T3, _M, _M, _M,
+    _BOOL, _BOOL, numba.int64, _T3, _M, _V, numba.int64, _BOOL, _V), cache=True)
+def rollout_compiled(step, p, dt, x0, U_ff, K, X_bar, lower, upper, feedback, bounded,
+                     nx, A, b, c, barrier, product, beta_eq):
+    """`core_ddp.rollout.rollout` for a model with a compiled step.
+
+    u_t = U_ff_t + K_t (x_t - X_bar_t) (eq. 19; feedback only if `feedback`),
+    clipped into [lower_t, upper_t] if `bounded`; x_{t+1} = step(x_t, u_t)
+    (dt = 0) or x_t + dt step(x_t, u_t) (Euler, dt > 0) on the first nx
+    states. Barrier states (eq. 16), when A: [p, nx, nx] has p > 0: h_i =
+    y^T A_i y + b_i . y + c_i at y = x_{t+1}, w = B(h) - beta_eq per h_i or
+    on prod h_i, B coded 0 log, 1 inverse, 2 log-ratio (`barrier.BARRIERS`).
+    Stops at the first non-finite or unsafe state (the rest stays NaN) and
+    returns (X [N+1, n], U [N, m], all finite).
+    """
+    N, m = U_ff.shape
+    n = x0.shape[0]
+    n_h = A.shape[0]
+    X = np.full((N + 1, n), np.nan)
+    U = np.full((N, m), np.nan)
+    X[0] = x0
+    h = np.empty(max(n_h, 1))
+    for t in range(N):
+        x, u, y = X[t], U[t], X[t + 1]
+        for i in range(m):
+            v = U_ff[t, i]
+            if feedback:
+                for j in range(n):
+                    v += K[t, i, j] * (x[j] - X_bar[t, j])
+            if bounded:
+                v = min(max(v, lower[t, i]), upper[t, i])
+            u[i] = v
+        step(x[:nx], u, p, y[:nx])
+        if dt > 0.0:
+            for j in range(nx):
+                y[j] = x[j] + dt * y[j]
+        for j in range(nx):
+            if not math.isfinite(y[j]):
+                return X, U, False
+        if n_h == 0:
+            continue
+        for i in range(n_h):
+            s = c[i]
+            for j in range(nx):
+                s += b[i, j] * y[j]
+                for q in range(nx):
+                    s += A[i, j, q] * y[j] * y[q]
+            if not s > 0.0:
+                y[nx:] = np.nan
+                return X, U, False
+            h[i] = s
+        if product:
+            H = 1.0
+            for i in range(n_h):
+                H *= h[i]
+            h[0] = H
+        for i in range(n - nx):
+            H = h[i]
+            if barrier == 0:
+                w = -math.log(H)
+            elif barrier == 1:
+                w = 1.0 / H
+            else:
+                w = math.log1p(1.0 / H)
+            y[nx + i] = w - beta_eq[i]
+    return X, U, True

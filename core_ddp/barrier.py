@@ -246,6 +246,14 @@ class BarrierDynamics(Dynamics):
             return np.concatenate([y, w])
         return np.concatenate([y, self._beta(y[None])[0] - self.beta_eq])
 
+    def compiled_step(self):
+        """The base model's compiled step with the quadratic safety functions, or None."""
+        base = self.base.compiled_step()
+        if base is None or base.barrier is not None or self._A is None:
+            return None
+        return base._replace(barrier=(self._A, self._b, self._c, BARRIERS.index(self.barrier),
+                                      self.combine == "product", self.beta_eq))
+
     def _first_order(self, Z, U):
         """(f_x, f_u, beta_y, beta_yy) along (Z, U), kept for the hessian_tensor call that
         follows jacobians on the same arrays (the solver's order)."""

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .models import Dynamics, tensor_from_contraction
+from .models import CompiledStep, Dynamics, tensor_from_contraction
 
 
 class ContinuousDynamics:
@@ -39,6 +39,11 @@ class ContinuousDynamics:
     def euler_point(self, x, u, dt):
         """x + dt F(x, u) for one state (override with a scalar version for speed)."""
         return x + dt * self.F_point(x, u)
+
+    def compiled_F(self):
+        """(fn, params): F for the compiled rollout, fn(x, u, p, xdot) made with
+        `core_ddp.rollout.step_kernel`; or None (the default)."""
+        return None
 
     def jacobians(self, X, U):
         raise NotImplementedError
@@ -78,6 +83,10 @@ class Euler(_Discretized):
 
     def step(self, x, u):
         return self.model.euler_point(x, u, self.dt)
+
+    def compiled_step(self):
+        spec = self.model.compiled_F()
+        return None if spec is None else CompiledStep(spec[0], spec[1], self.dt)
 
     def jacobians(self, X, U):
         F_x, F_u = self.model.jacobians(X, U)

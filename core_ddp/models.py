@@ -21,9 +21,28 @@ cost with a time-varying reference knows the time.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ._checks import as_finite_array, as_weight_matrix
+from .rollout import step_kernel
+
+
+class CompiledStep(NamedTuple):
+    """A model's step for the compiled rollout (`core_ddp.rollout`).
+
+    fn(x [nx], u [m], p, out [nx]), made with `step_kernel`, writes x+ into
+    out (dt = 0) or, for a continuous model under Euler (dt > 0), xdot; it
+    writes NaN where the model is undefined. params: p [P], the model's
+    numbers. barrier: the quadratic safety functions of `BarrierDynamics`
+    (A [p, nx, nx], b [p, nx], c [p], barrier code, product, beta_eq [q]) or None.
+    """
+
+    fn: object
+    params: np.ndarray
+    dt: float = 0.0
+    barrier: tuple | None = None
 
 
 class Dynamics:
@@ -45,6 +64,10 @@ class Dynamics:
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """x: [n], u: [m] -> x_next: [n]."""
         return self.f(x[None, :], u[None, :])[0]
+
+    def compiled_step(self) -> CompiledStep | None:
+        """The step for the compiled rollout, or None (default: the rollout calls `step`)."""
+        return None
 
     def jacobians(self, X: np.ndarray, U: np.ndarray):
         raise NotImplementedError
@@ -155,6 +178,11 @@ class LinearDynamics(Dynamics):
     def step(self, x, u):
         return self.A @ x + self.B @ u + self.c
 
+    def compiled_step(self):
+        if _linear_step is None:
+            return None
+        return CompiledStep(_linear_step, np.concatenate([self.A.ravel(), self.B.ravel(), self.c]))
+
     def jacobians(self, X, U):
         nb = X.shape[0]
         return (np.broadcast_to(self.A, (nb, self.n, self.n)),
@@ -164,6 +192,19 @@ class LinearDynamics(Dynamics):
         nb = X.shape[0]
         return (np.zeros((nb, self.n, self.n)), np.zeros((nb, self.m, self.n)),
                 np.zeros((nb, self.m, self.m)))
+
+
+@step_kernel
+def _linear_step(x, u, p, out):
+    """out = A x + B u + c with p = (A row-major, B row-major, c)."""
+    n, m = x.shape[0], u.shape[0]
+    for i in range(n):
+        s = p[n * n + n * m + i]
+        for j in range(n):
+            s += p[i * n + j] * x[j]
+        for j in range(m):
+            s += p[n * n + i * m + j] * u[j]
+        out[i] = s
 
 
 class QuadraticCost(Cost):

@@ -56,7 +56,7 @@ class Options:
     boxqp_step_factor: float = 0.6      # box-QP line-search backtracking factor
     boxqp_min_step: float = 1e-22       # box-QP line search fails below this step
     boxqp_armijo: float = 0.1           # box-QP Armijo constant
-    compiled: bool = True               # use the numba backward pass (core_ddp/_compiled.py) when numba is installed
+    compiled: bool = True               # use the numba backward pass and rollout (core_ddp/_compiled.py) when numba is installed
     verbose: bool = False               # print one line per iteration
 
     def __post_init__(self):

@@ -4,35 +4,72 @@ from __future__ import annotations
 
 import numpy as np
 
+try:  # the compiled rollout, where numba is installed (not in the Robotarium upload)
+    from ._compiled import compile_step, rollout_compiled
+except ImportError:
+    compile_step = rollout_compiled = None
 
-def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None):
+_EMPTY3, _EMPTY2, _EMPTY1 = np.zeros((0, 0, 0)), np.zeros((0, 0)), np.zeros(0)
+
+
+def step_kernel(func):
+    """Decorator for a model's step function(x, u, p, out) (see `models.CompiledStep`).
+
+    Returns it compiled with numba, or None where numba is not installed;
+    a model's ``compiled_step`` then returns None and the rollout calls its
+    Python ``step``.
+    """
+    return compile_step(func) if compile_step is not None else None
+
+
+def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=True):
     """Simulate x_{t+1} = f(x_t, u_t) from x0.
 
     Without `policy` the controls are U_bar: [N, m]. With a `Policy` (X, U, K, k)
     they are eq. 19, u_t = U_t + eps k_t + K_t (x_t - X_t): the feed-forward
     term is scaled, the feedback acts on the deviation from the nominal
     trajectory. bounds: (lower [N, m], upper [N, m]); every applied control is
-    clipped into the box. Returns X: [N+1, n], U: [N, m] and whether every
-    state is finite.
+    clipped into the box. compiled: use the model's `compiled_step` where it
+    has one and numba is installed. Returns X: [N+1, n], U: [N, m] and
+    whether every state is finite (the compiled rollout stops at the first
+    state that is not: the rest stays NaN).
     """
+    if policy is not None:
+        U_ff = policy.U + eps * policy.k   # feed-forward part of eq. 19, batched
+    else:
+        U_ff = U_bar
+    spec = dynamics.compiled_step() if compiled and rollout_compiled is not None else None
+    if spec is not None:
+        return _rollout_compiled(spec, dynamics, x0, U_ff, policy, bounds)
     N = U_bar.shape[0]
     X = np.empty((N + 1, x0.shape[0]))
     U = np.empty_like(U_bar)
     X[0] = x = x0
     step = dynamics.step
     if policy is not None:
-        U_ff = policy.U + eps * policy.k   # feed-forward part of eq. 19, batched
         K, X_bar = policy.K, policy.X
     lower, upper = bounds if bounds is not None else (None, None)
     with np.errstate(all="ignore"):
         for t in range(N):
-            if policy is None:
-                u = U_bar[t]
-            else:
-                u = U_ff[t] + K[t] @ (x - X_bar[t])
+            u = U_ff[t] if policy is None else U_ff[t] + K[t] @ (x - X_bar[t])
             if lower is not None:
                 u = np.minimum(np.maximum(u, lower[t]), upper[t])
             x = step(x, u)
             U[t] = u
             X[t + 1] = x
     return X, U, bool(np.isfinite(X).all())
+
+
+def _rollout_compiled(spec, dynamics, x0, U_ff, policy, bounds):
+    c = np.ascontiguousarray
+    f = lambda a: c(a, dtype=float)  # noqa: E731
+    if spec.barrier is None:
+        nx, barrier = dynamics.n, (_EMPTY3, _EMPTY2, _EMPTY1, 0, False, _EMPTY1)
+    else:
+        nx, barrier = spec.barrier[0].shape[1], spec.barrier
+    A, b, h0, kind, product, beta_eq = barrier
+    K, X_bar = (f(policy.K), f(policy.X)) if policy is not None else (_EMPTY3, _EMPTY2)
+    lower, upper = (f(bounds[0]), f(bounds[1])) if bounds is not None else (_EMPTY2, _EMPTY2)
+    return rollout_compiled(spec.fn, f(spec.params), float(spec.dt), f(x0), f(U_ff), K, X_bar,
+                            lower, upper, policy is not None, bounds is not None, nx,
+                            f(A), f(b), f(h0), int(kind), bool(product), f(beta_eq))

@@ -140,7 +140,7 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
         raise ValueError(f"method={opts.method!r} needs {type(dynamics).__name__}.hessian_contraction; "
                          "implement it or use method='ilqr'")
 
-    X, U, finite = rollout(dynamics, x0, U0, policy0, 1.0, bounds)
+    X, U, finite = rollout(dynamics, x0, U0, policy0, 1.0, bounds, opts.compiled)
     if not finite:
         bad = int(np.argmax(~np.isfinite(X).all(axis=1)))
         raise ValueError(f"the initial rollout from x0 with U0 is not finite (first at step {bad})")
@@ -195,7 +195,7 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
         accepted = False
         for eps in opts.eps:
             expected = -(eps * bp.dV[0] + eps**2 * bp.dV[1])
-            Xn, Un, finite = rollout(dynamics, x0, U, nominal, eps, bounds)
+            Xn, Un, finite = rollout(dynamics, x0, U, nominal, eps, bounds, opts.compiled)
             Jn = cost.total(Xn, Un) if finite else np.inf
             if not np.isfinite(Jn):
                 continue

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core_ddp.discretize import ContinuousDynamics
+from core_ddp.rollout import step_kernel
 
 ROTATIONS = ("transposed", "printed")
 STATE_NAMES = ("x", "y", "z", "xd", "yd", "zd", "phi", "theta", "psi", "p", "q", "r")
@@ -174,6 +175,9 @@ class Quadrotor(ContinuousDynamics):
         self._c2 = (p.Izz - p.Ixx) / p.Iyy   # eq. 8
         self._m_p, self._m_q, self._m_r = self._M[0, 0], self._M[1, 2], self._M[2, 0]
         self._force_m = (self.force / p.m).tolist()
+        self._kernel_params = np.array([p.m, p.g, self._cos_min, rotation == "transposed",
+                                        self._m_p, self._m_q, self._m_r, self._c1, self._c2,
+                                        *self._force_m])
 
     def check_state(self, x, name="x"):
         """Raise ValueError when x is not 12 finite numbers or is near the singularity."""
@@ -218,6 +222,10 @@ class Quadrotor(ContinuousDynamics):
         """x + dt F(x, u) in Python floats: one array built per step."""
         xs = x.tolist()
         return np.array([a + dt * b for a, b in zip(xs, self._F_floats(xs, u.tolist()))])
+
+    def compiled_F(self):
+        """F for the compiled rollout (`_F_kernel`), or None without numba."""
+        return None if _F_kernel is None else (_F_kernel, self._kernel_params)
 
     def _F_floats(self, xs, us):
         p = self.params
@@ -306,3 +314,32 @@ class Quadrotor(ContinuousDynamics):
         """(F_xx [B,12,12], F_ux [B,4,12], F_uu [B,4,4]) = sum_i lam_i d2 F_i."""
         H = np.einsum("bi,bijk->bjk", lam, self.hessian_tensor(X, U))
         return H[:, :12, :12], H[:, 12:, :12], H[:, 12:, 12:]
+
+
+@step_kernel
+def _F_kernel(x, u, p, out):
+    """`Quadrotor._F_floats` compiled: out = F(x, u), p = `Quadrotor._kernel_params`."""
+    mass, g, cos_min, transposed = p[0], p[1], p[2], p[3]
+    phi, theta, psi, P, Qr, Rr = x[6], x[7], x[8], x[9], x[10], x[11]
+    cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+    if abs(ct) < cos_min:
+        out[:] = math.nan
+        return
+    cp, sp = math.cos(psi), math.sin(psi)
+    if transposed > 0.0:
+        b0, b1, b2 = cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct
+    else:
+        b0, b1, b2 = -st, sf * ct, cf * ct
+    u1, u2, u3, u4 = u[0], u[1], u[2], u[3]
+    Tm = (u1 + u2 + u3 + u4) / mass
+    a = sf * Qr + cf * Rr
+    out[0], out[1], out[2] = x[3], x[4], x[5]
+    out[3] = Tm * b0 + p[9]
+    out[4] = Tm * b1 + p[10]
+    out[5] = Tm * b2 + p[11] - g
+    out[6] = P + st / ct * a                                  # eq. 10
+    out[7] = cf * Qr - sf * Rr
+    out[8] = a / ct
+    out[9] = p[4] * (u1 - u2 + u3 - u4) - p[7] * Qr * Rr     # eqs. 7-9
+    out[10] = p[5] * (u3 + u4 - u1 - u2) + p[8] * P * Rr
+    out[11] = p[6] * (u1 - u2 - u3 + u4)

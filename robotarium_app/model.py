@@ -19,6 +19,8 @@ import math
 import numpy as np
 
 from core_ddp import Dynamics
+from core_ddp.models import CompiledStep
+from core_ddp.rollout import step_kernel
 
 WHEEL_RADIUS = 0.016     # m
 AXLE_LENGTH = 0.11       # m (the testbed's 2.1.0 value; the 2020 release says 0.105)
@@ -68,6 +70,11 @@ class WheelUnicycle(Dynamics):
         dt = self.dt
         return np.array([xs + dt * v * math.cos(th), ys + dt * v * math.sin(th), th + dt * w])
 
+    def compiled_step(self):
+        if _step_kernel is None:
+            return None
+        return CompiledStep(_step_kernel, np.array([self.dt, self.W[0, 0], self.W[1, 1]]))
+
     def jacobians(self, X, U):
         B = X.shape[0]
         v = U @ self.W[0]
@@ -96,3 +103,12 @@ class WheelUnicycle(Dynamics):
     def hessian_contraction(self, X, U, lam):
         H = np.einsum("bi,bijk->bjk", lam, self.hessian_tensor(X, U))
         return H[:, :3, :3], H[:, 3:, :3], H[:, 3:, 3:]
+
+
+@step_kernel
+def _step_kernel(x, u, p, out):
+    """`WheelUnicycle.step` compiled, p = (dt, r / 2, r / L)."""
+    dt, v, w = p[0], p[1] * (u[0] + u[1]), p[2] * (u[1] - u[0])
+    out[0] = x[0] + dt * v * math.cos(x[2])
+    out[1] = x[1] + dt * v * math.sin(x[2])
+    out[2] = x[2] + dt * w

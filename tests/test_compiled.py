@@ -64,3 +64,77 @@ def test_compiled_box_qp_path_equals_numpy(seed, mu):
     np.testing.assert_allclose(fast.k, slow.k, rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(fast.K, slow.K, rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(fast.dV, slow.dV, rtol=1e-8, atol=1e-10)
+
+
+# ---- the compiled rollout against the Python one and the batched f ---------------------
+def _rollout_cases():
+    from core_ddp.discretize import Euler
+    from quadrotor.model import Params, Quadrotor
+    from robotarium_app.model import WheelUnicycle
+    from core_ddp import HalfSpace
+    rng = np.random.default_rng(3)
+    hover = Params().hover_thrust
+    for rotation in ("transposed", "printed"):
+        quad = Euler(Quadrotor(Params(m=0.55), rotation, force=(0.3, -0.1, 0.05)), 0.01)
+        x0 = np.concatenate([[-3, -2, -1], 0.3 * rng.standard_normal(9)])
+        yield f"quadrotor-{rotation}", quad, x0, hover + 0.3 * rng.standard_normal((60, 4)), None
+    yield "unicycle", WheelUnicycle(), np.array([-1.2, -0.6, 0.3]), rng.uniform(-8, 8, (80, 2)), 6.0
+    A, B, *_ = random_lq(rng, 4, 2, 30)
+    yield "linear", LinearDynamics(A, B, rng.standard_normal(4)), rng.standard_normal(4), \
+        rng.standard_normal((30, 2)), None
+    quad = Euler(Quadrotor(), 0.01)
+    spheres = [Ball(c, r, (0, 1, 2), 12) for c, r in (((1, 1, 1), 0.5), ((0, 2, 3), 1.0))]
+    for barrier, combine in (("inverse", "product"), ("log", "each"), ("log-ratio", "each")):
+        g, _, z0 = barrier_problem(quad, QuadraticCost(np.eye(12), np.eye(4), np.eye(12)), spheres,
+                                   np.r_[-3, -2, -1, np.zeros(9)], np.r_[5, 3, 2, np.zeros(9)],
+                                   1.0, barrier=barrier, combine=combine)
+        yield f"quadrotor-{barrier}-{combine}", g, z0, hover + 0.2 * rng.standard_normal((60, 4)), None
+    walls = [HalfSpace([1.0, 0, 0], -1.5), HalfSpace([-1.0, 0, 0], -1.5),
+             Ball((0.0, 0.0), 0.3, (0, 1), 3)]
+    g, _, z0 = barrier_problem(WheelUnicycle(), QuadraticCost(np.eye(3), np.eye(2), np.eye(3)),
+                               walls, np.array([-1.2, -0.6, 0.0]), np.array([1.0, 0.5, 0.0]), 1.0)
+    yield "unicycle-barrier", g, z0, rng.uniform(-3, 3, (80, 2)), 2.5
+
+
+@pytest.mark.parametrize("name, dyn, x0, U, limit", list(_rollout_cases()),
+                         ids=[c[0] for c in _rollout_cases()])
+@pytest.mark.parametrize("with_policy", [False, True])
+def test_compiled_rollout_equals_python_and_f(name, dyn, x0, U, limit, with_policy):
+    from core_ddp.backward import Policy
+    from core_ddp.rollout import rollout
+    assert dyn.compiled_step() is not None, f"{name} should have a compiled step"
+    rng = np.random.default_rng(7)
+    N, m, n = U.shape[0], dyn.m, dyn.n
+    bounds = None if limit is None else (np.full((N, m), -limit), np.full((N, m), limit))
+    policy = None
+    if with_policy:
+        X_bar, _, _ = rollout(dyn, x0, U, compiled=False)
+        policy = Policy(X_bar + 0.01 * rng.standard_normal(X_bar.shape), U,
+                        0.05 * rng.standard_normal((N, m, n)), rng.standard_normal((N, m)))
+    fast = rollout(dyn, x0, U, policy, 0.5, bounds, compiled=True)
+    slow = rollout(dyn, x0, U, policy, 0.5, bounds, compiled=False)
+    assert fast[2] and slow[2]
+    np.testing.assert_allclose(fast[0], slow[0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fast[1], slow[1], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fast[0][1:], dyn.f(fast[0][:-1], fast[1]), rtol=1e-12, atol=1e-12)
+    if limit is not None:
+        assert np.abs(fast[1]).max() == limit, "the box must clip somewhere"
+
+
+def test_compiled_rollout_stops_where_the_python_one_fails():
+    from core_ddp.rollout import rollout
+    cases = {c[0]: c for c in _rollout_cases()}
+    # a pitch beyond theta_max (the model's NaN) and a path into a sphere (barrier NaN)
+    _, quad, x0, U, _ = cases["quadrotor-transposed"]
+    U_flip = U.copy()
+    U_flip[:, [2, 3]] += 3.0
+    _, g, z0, Ub, _ = cases["quadrotor-inverse-product"]
+    z_close = g.lift(np.r_[0.2, 0.2, 0.2, 2.0, 2.0, 2.0, np.zeros(6)])   # flying into (1, 1, 1)
+    for dyn, start, controls in ((quad, x0, U_flip), (g, z_close, Ub)):
+        fast = rollout(dyn, start, controls, compiled=True)
+        slow = rollout(dyn, start, controls, compiled=False)
+        assert not fast[2] and not slow[2]
+        first_fast = np.argmax(~np.isfinite(fast[0]).all(axis=1))
+        first_slow = np.argmax(~np.isfinite(slow[0]).all(axis=1))
+        assert first_fast == first_slow > 0
+        np.testing.assert_allclose(fast[0][:first_fast], slow[0][:first_slow], rtol=1e-12)
