@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 
 from core_ddp import Dynamics, QuadraticCost, solve
+from core_ddp.models import CompiledStep
+from core_ddp.rollout import step_kernel
 
 from . import peers
 
@@ -129,9 +132,11 @@ class VUnicycle(Dynamics):
         return X + self.dt * np.stack([U[:, 0] * c, U[:, 0] * s, U[:, 1]], axis=1)
 
     def step(self, x, u):
-        import math
         return np.array([x[0] + self.dt * u[0] * math.cos(x[2]),
                          x[1] + self.dt * u[0] * math.sin(x[2]), x[2] + self.dt * u[1]])
+
+    def compiled_step(self):
+        return None if _vunicycle_step is None else CompiledStep(_vunicycle_step, np.array([self.dt]))
 
     def jacobians(self, X, U):
         B, dt = X.shape[0], self.dt
@@ -142,18 +147,17 @@ class VUnicycle(Dynamics):
         f_u[:, 0, 0], f_u[:, 1, 0], f_u[:, 2, 1] = dt * c, dt * s, dt
         return f_x, f_u
 
-    def hessian_tensor(self, X, U):
-        B, dt = X.shape[0], self.dt
-        c, s = np.cos(X[:, 2]), np.sin(X[:, 2])
-        T = np.zeros((B, 3, 5, 5))
-        T[:, 0, 2, 2], T[:, 1, 2, 2] = -dt * U[:, 0] * c, -dt * U[:, 0] * s
-        T[:, 0, 2, 3] = T[:, 0, 3, 2] = -dt * s
-        T[:, 1, 2, 3] = T[:, 1, 3, 2] = dt * c
-        return T
+    def hessian_entries(self, X, U):
+        dc, ds = self.dt * np.cos(X[:, 2]), self.dt * np.sin(X[:, 2])
+        index = np.array([(0, 2, 2), (1, 2, 2), (0, 2, 3), (1, 2, 3)])
+        return index, np.stack([-U[:, 0] * dc, -U[:, 0] * ds, -ds, dc], axis=1)
 
-    def hessian_contraction(self, X, U, lam):
-        H = np.einsum("bi,bijk->bjk", lam, self.hessian_tensor(X, U))
-        return H[:, :3, :3], H[:, 3:, :3], H[:, 3:, 3:]
+
+@step_kernel
+def _vunicycle_step(x, u, p, out):
+    out[0] = x[0] + p[0] * u[0] * math.cos(x[2])
+    out[1] = x[1] + p[0] * u[0] * math.sin(x[2])
+    out[2] = x[2] + p[0] * u[1]
 
 
 def unicycle(runs, quick):

@@ -188,7 +188,8 @@ def box_qp_compiled(H, g, lo, hi, x0, max_iter, tol_grad, tol_rel, step_factor, 
 
 
 @numba.njit(cache=True)
-def backward_compiled(L, F, T, Vx_N, Vxx_N, mu, state_reg, xi, second_order, K, k, Quu_store,
+def backward_compiled(L, F, T_index, T_values, Vx_N, Vxx_N, mu, state_reg, xi, second_order, K, k,
+                      Quu_store,
                       has_bounds, lower, upper, U, k_warm, qp):
     """Returns (ok, failed_at, dV1, dV2); fills K [N, m, n], k [N, m], Quu_store [N, m, m].
 
@@ -223,9 +224,13 @@ def backward_compiled(L, F, T, Vx_N, Vxx_N, mu, state_reg, xi, second_order, K, 
     for t in range(N - 1, -1, -1):
         Ft = F[t]
         Z = L[t] + Ft.T @ (V @ Ft)
-        if second_order:
-            H = (V[0, 1:].copy() @ T[t]).reshape((n + m, n + m))
-            Z[1:, 1:] += H
+        if second_order:   # sum_i V'_x,i d2 f_i from the model's hessian_entries
+            for e in range(T_index.shape[0]):
+                v = V[0, 1 + T_index[e, 0]] * T_values[t, e]
+                j, q = 1 + T_index[e, 1], 1 + T_index[e, 2]
+                Z[j, q] += v
+                if j != q:
+                    Z[q, j] += v
         for i in range(m):
             for j in range(m):
                 Quu[i, j] = Z[a + i, a + j]

@@ -20,6 +20,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from .boxqp import box_qp
+from .models import dense_tensor
 
 try:  # the compiled recursion, where numba is installed (not in the Robotarium upload)
     from ._compiled import backward_compiled
@@ -38,7 +39,8 @@ def ensure_compiled() -> float:
     import time
     t0 = time.perf_counter()
     one = np.ones((1, 1))
-    exp = Expansion(np.eye(3)[None], np.eye(2, 3)[None], np.ones(1), one, np.zeros((1, 1, 4)))
+    exp = Expansion(np.eye(3)[None], np.eye(2, 3)[None], np.ones(1), one,
+                    np.array([[0, 0, 1]]), np.ones((1, 1)))
     backward_pass(exp, 0.0, "control", 1e-9, True, bounds=(-one, one), U=np.zeros((1, 1)),
                   k_warm=np.zeros((1, 1)))
     _compiled_ready = True
@@ -50,16 +52,19 @@ class Expansion:
     """Derivatives along a nominal trajectory, in augmented form.
 
     L: [N, p, p] running-cost blocks; F: [N, 1+n, p] dynamics blocks;
-    Vx_N: [n], Vxx_N: [n, n] terminal-cost derivatives; T: [N, n, (n+m)^2]
-    the second derivatives of every f_i at every step (None for
-    Gauss-Newton), so that sum_i lam_i d2 f_i at step t is lam @ T[t].
+    Vx_N: [n], Vxx_N: [n, n] terminal-cost derivatives; T_index: [E, 3] and
+    T_values: [N, E] the second derivatives of every f_i at every step as
+    the model's `hessian_entries` (None for Gauss-Newton): sum_i lam_i d2 f_i
+    at step t has lam_i T_values[t, e] at (j, k) and (k, j) for (i, j, k) =
+    T_index[e].
     """
 
     L: np.ndarray
     F: np.ndarray
     Vx_N: np.ndarray
     Vxx_N: np.ndarray
-    T: np.ndarray | None = None
+    T_index: np.ndarray | None = None
+    T_values: np.ndarray | None = None
 
 
 @dataclass
@@ -108,7 +113,7 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
                   compiled=True) -> BackwardResult:
     """Run the recursion from t = N-1 down to 0.
 
-    second_order: add the DDP term sum_i V'_x,i d2 f_i (needs exp.T);
+    second_order: add the DDP term sum_i V'_x,i d2 f_i (needs exp.T_index, T_values);
     regularization "control" adds mu I to Q_uu (eq. 20); "state" adds mu I to
     V'_xx inside Q_uu and Q_ux (eqs. 21-22). bounds: (lower [N, m], upper
     [N, m]) absolute control limits, U: [N, m] nominal controls and k_warm:
@@ -130,7 +135,10 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
     V[1:, 1:] = exp.Vxx_N
     boxqp_options = boxqp_options or {}
     if compiled and backward_compiled is not None:
-        T = exp.T if second_order else np.zeros((1, 1, 1))
+        if second_order:
+            T_index, T_values = np.ascontiguousarray(exp.T_index), np.ascontiguousarray(exp.T_values)
+        else:
+            T_index, T_values = np.zeros((0, 3), dtype=np.int64), np.zeros((N, 0))
         if bounds is None:
             lower = upper = U_ = kw = np.zeros((1, m))
         else:
@@ -141,7 +149,7 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
         qp = np.array([o["max_iter"], o["tol_grad"], o["tol_rel"], o["step_factor"],
                        o["min_step"], o["armijo"]], dtype=float)
         ok, failed_at, dV1, dV2 = backward_compiled(
-            np.ascontiguousarray(L), np.ascontiguousarray(F), np.ascontiguousarray(T),
+            np.ascontiguousarray(L), np.ascontiguousarray(F), T_index, T_values,
             np.ascontiguousarray(exp.Vx_N, dtype=float), np.ascontiguousarray(exp.Vxx_N, dtype=float),
             float(mu), regularization == "state", float(xi), bool(second_order), K, k, Quu_store,
             bounds is not None, lower, upper, U_, kw, qp)
@@ -149,12 +157,14 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
 
     xi_eye = xi * eye_m
     top = slice(0, 1 + n)
+    if second_order:   # T [N, n, (n+m)^2], so that sum_i lam_i d2 f_i = lam @ T[t]
+        T = dense_tensor(exp.T_index, exp.T_values, n, m).reshape(N, n, (n + m) ** 2)
     plain = mu == 0.0 and bounds is None   # then W = Q_uu G + Q_u,rows = 0 below
     for t in range(N - 1, -1, -1):
         Ft = F[t]
         Z = L[t] + Ft.T @ (V @ Ft)
         if second_order:   # sum_i V'_x,i d2 f_i
-            Z[1:, 1:] += (V[0, 1:] @ exp.T[t]).reshape(n + m, n + m)
+            Z[1:, 1:] += (V[0, 1:] @ T[t]).reshape(n + m, n + m)
         if mu == 0.0:
             Qu_rows = Z[iu, :]
             Quu = Qu_rows[:, iu]

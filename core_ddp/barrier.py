@@ -31,7 +31,7 @@ import math
 import numpy as np
 
 from ._checks import as_finite_array
-from .models import Cost, Dynamics
+from .models import Cost, Dynamics, contract_entries
 
 BARRIERS = ("log", "inverse", "log-ratio")
 COMBINES = ("product", "each")
@@ -255,7 +255,7 @@ class BarrierDynamics(Dynamics):
                                       self.combine == "product", self.beta_eq))
 
     def _first_order(self, Z, U):
-        """(f_x, f_u, beta_y, beta_yy) along (Z, U), kept for the hessian_tensor call that
+        """(f_x, f_u, beta_y, beta_yy) along (Z, U), kept for the hessian_entries call that
         follows jacobians on the same arrays (the solver's order)."""
         if self._cache is not None and self._cache[0] is Z and self._cache[1] is U:
             return self._cache[2]
@@ -275,29 +275,24 @@ class BarrierDynamics(Dynamics):
         g_u = np.concatenate([f_u, beta_y @ f_u], axis=1)
         return g_x, g_u
 
-    def hessian_tensor(self, Z, U):
-        """[B, n, n+m, n+m]; rows and columns of w are zero (w+ does not depend on w)."""
-        X = Z[:, : self.nx]
-        nx, n, m = self.nx, self.n, self.m
+    def hessian_entries(self, Z, U):
+        """The base model's entries on the x rows; on each barrier row the (x, u) block
+        beta_y . d2 f + J^T beta_yy J (dense). w rows and columns stay zero: w+ does not
+        depend on w. Indices are in z = (x, w, u)."""
+        nx, q, P = self.nx, self.q, self.nx + self.m
         f_x, f_u, beta_y, beta_yy = self._first_order(Z, U)
-        T_f = self.base.hessian_tensor(X, U)                      # [B, nx, nx+m, nx+m]
-        J = np.concatenate([f_x, f_u], axis=2)                    # [B, nx, nx+m]
-        Jt = np.swapaxes(J, 1, 2)[:, None]                        # [B, 1, nx+m, nx]
-        T_w = (np.einsum("bjn,bnpq->bjpq", beta_y, T_f)
-               + Jt @ (beta_yy @ J[:, None]))                     # [B, q, nx+m, nx+m]
-        T = np.zeros((X.shape[0], n, n + m, n + m))
-        # z = (x, w, u): place the (x, u) blocks of T_f and T_w, w rows/columns stay zero.
-        for rows, src in ((slice(0, nx), T_f), (slice(nx, n), T_w)):
-            T[:, rows, :nx, :nx] = src[:, :, :nx, :nx]
-            T[:, rows, :nx, n:] = src[:, :, :nx, nx:]
-            T[:, rows, n:, :nx] = src[:, :, nx:, :nx]
-            T[:, rows, n:, n:] = src[:, :, nx:, nx:]
-        return T
-
-    def hessian_contraction(self, Z, U, lam):
-        H = np.einsum("bi,bijk->bjk", lam, self.hessian_tensor(Z, U))
-        n = self.n
-        return H[:, :n, :n], H[:, n:, :n], H[:, n:, n:]
+        index_f, values_f = self.base.hessian_entries(Z[:, :nx], U)
+        J = np.concatenate([f_x, f_u], axis=2)                     # [B, nx, P]
+        j, k = np.triu_indices(P)
+        index, values = [np.asarray(index_f)], [values_f]
+        for r in range(q):
+            H = contract_entries(index_f, values_f, beta_y[:, r], P) + \
+                np.swapaxes(J, 1, 2) @ beta_yy[:, r] @ J            # [B, P, P]
+            index.append(np.stack([np.full_like(j, nx + r), j, k], axis=1))
+            values.append(H[:, j, k])
+        index = np.concatenate(index).astype(np.int64)
+        index[:, 1:] += q * (index[:, 1:] >= nx)                  # (x, u) -> (x, w, u)
+        return index, np.concatenate(values, axis=1)
 
 
 class LiftedCost(Cost):

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .models import contraction_from_entries
+
 
 def _central(fun, Z, h):
     """d fun / d Z by central differences, per row: Z [B, d] -> [B, *out, d]."""
@@ -28,7 +30,9 @@ def _err(a, b):
 
 
 def check_dynamics(dynamics, X, U, h=1e-6, second_order=True, seed=0) -> dict:
-    """Errors of f_x, f_u and (optionally) of the contraction blocks f_xx, f_ux, f_uu.
+    """Errors of f_x, f_u and (optionally) of the contraction blocks f_xx, f_ux, f_uu,
+    from both forms of the second derivatives: ``hessian_contraction`` and
+    ``hessian_entries`` (the one the backward pass uses; "entries f_xx", ...).
 
     X: [B, n], U: [B, m] points to check at; the contraction is checked with a
     random lam: [B, n] (seeded).
@@ -49,11 +53,15 @@ def check_dynamics(dynamics, X, U, h=1e-6, second_order=True, seed=0) -> dict:
         def grad_u(Xp, Up):  # d (lam . f) / du: [B, m]
             return np.einsum("bi,bij->bj", lam, dynamics.jacobians(Xp, Up)[1])
 
-        f_xx, f_ux, f_uu = dynamics.hessian_contraction(X, U, lam)
-        out["f_xx"] = _err(f_xx, _central(lambda Z: grad_x(Z, U), X, h))
-        # f_ux[b, i, j] = d2 / du_i dx_j: differentiate grad_u by x.
-        out["f_ux"] = _err(f_ux, _central(lambda Z: grad_u(Z, U), X, h))
-        out["f_uu"] = _err(f_uu, _central(lambda Z: grad_u(X, Z), U, h))
+        fd = (_central(lambda Z: grad_x(Z, U), X, h),
+              _central(lambda Z: grad_u(Z, U), X, h),   # f_ux[b, i, j] = d2 / du_i dx_j
+              _central(lambda Z: grad_u(X, Z), U, h))
+        m = U.shape[1]
+        for prefix, blocks in (
+                ("", dynamics.hessian_contraction(X, U, lam)),
+                ("entries ", contraction_from_entries(*dynamics.hessian_entries(X, U), lam, n, m))):
+            for name, block, ref in zip(("f_xx", "f_ux", "f_uu"), blocks, fd):
+                out[prefix + name] = _err(block, ref)
     return out
 
 

@@ -3,9 +3,9 @@ with exact first derivatives and the exact second-order contraction.
 
 A continuous model xdot = F(x, u) is a `ContinuousDynamics`: batched
 ``F(X, U) -> [B, n]``, ``jacobians(X, U) -> (F_x [B, n, n], F_u [B, n, m])``
-and ``hessian_contraction(X, U, lam) -> (F_xx, F_ux, F_uu)`` as in
-`core_ddp.models`, plus an optional fast unbatched ``F_point(x, u) -> [n]``
-for the rollout.
+and ``hessian_contraction(X, U, lam) -> (F_xx, F_ux, F_uu)`` or
+``hessian_entries(X, U)`` as in `core_ddp.models`, plus an optional fast
+unbatched ``F_point(x, u) -> [n]`` and ``compiled_F()`` for the rollout.
 
 RK4 second order: with z = (x, u), stage inputs y_s = x + c_s h k_{s-1},
 Y_s = d(y_s, u)/dz, and f = x + h sum_s w_s k_s, the contraction is
@@ -21,11 +21,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .models import CompiledStep, Dynamics, tensor_from_contraction
+from .models import CompiledStep, Dynamics, SecondOrder
 
 
-class ContinuousDynamics:
-    """Base class of xdot = F(x, u); see the module docstring for the methods."""
+class ContinuousDynamics(SecondOrder):
+    """Base class of xdot = F(x, u); see the module docstring for the methods
+    (second derivatives of F in either form of `core_ddp.models.SecondOrder`)."""
 
     n: int
     m: int
@@ -47,13 +48,6 @@ class ContinuousDynamics:
 
     def jacobians(self, X, U):
         raise NotImplementedError
-
-    def hessian_contraction(self, X, U, lam):
-        raise NotImplementedError
-
-    def hessian_tensor(self, X, U):
-        """[B, n, n+m, n+m]: d2 F_i / dz2 (see `core_ddp.models.Dynamics.hessian_tensor`)."""
-        return tensor_from_contraction(self.hessian_contraction, X, U, self.n, self.m)
 
 
 def _blocks(f_xx, f_ux, f_uu):
@@ -96,8 +90,9 @@ class Euler(_Discretized):
         F_xx, F_ux, F_uu = self.model.hessian_contraction(X, U, lam)
         return self.dt * F_xx, self.dt * F_ux, self.dt * F_uu
 
-    def hessian_tensor(self, X, U):
-        return self.dt * self.model.hessian_tensor(X, U)
+    def hessian_entries(self, X, U):
+        index, values = self.model.hessian_entries(X, U)
+        return index, self.dt * values
 
 
 class RK4(_Discretized):

@@ -9,7 +9,9 @@ Shapes (n states, m controls):
 * ``X: [B, n]``, ``U: [B, m]``;
 * dynamics ``f(X, U) -> [B, n]``, ``jacobians(X, U) -> (f_x [B, n, n], f_u [B, n, m])``,
   ``hessian_contraction(X, U, lam) -> (f_xx [B, n, n], f_ux [B, m, n], f_uu [B, m, m])``
-  where ``lam: [B, n]`` and each block is ``sum_i lam[:, i] * d2 f_i``;
+  where ``lam: [B, n]`` and each block is ``sum_i lam[:, i] * d2 f_i``, or
+  ``hessian_entries(X, U) -> (index [E, 3], values [B, E])``, its sparse
+  entries (`SecondOrder`);
 * running cost ``running(X, U) -> [B]`` and ``running_derivatives(X, U) ->
   (l_x [B, n], l_u [B, m], l_xx [B, n, n], l_ux [B, m, n], l_uu [B, m, m])``;
 * terminal cost ``terminal(x) -> float`` and ``terminal_derivatives(x) ->
@@ -45,11 +47,85 @@ class CompiledStep(NamedTuple):
     barrier: tuple | None = None
 
 
-class Dynamics:
+class SecondOrder:
+    """The second derivatives of a model, in either of two forms; implement one.
+
+    ``hessian_contraction(X, U, lam)``: (f_xx [B, n, n], f_ux [B, m, n],
+    f_uu [B, m, m]) = sum_i lam[:, i] d2 f_i, for lam: [B, n].
+
+    ``hessian_entries(X, U)``: (index [E, 3] of int, values [B, E]), the
+    entries of d2 f_i / dz2 at z = (x, u) that the model knows can be
+    nonzero: T[b, i, j, k] = T[b, i, k, j] = values[b, e] for (i, j, k) =
+    index[e], each listed once with j <= k, every other entry zero. The
+    backward pass contracts these with V'_x at each step, so a sparse list
+    is what makes the DDP term cheap.
+
+    Each defaults to the other: the entries from the contraction at every
+    basis vector (dense), the contraction from the entries.
+    """
+
+    def hessian_contraction(self, X: np.ndarray, U: np.ndarray, lam: np.ndarray):
+        if type(self).hessian_entries is SecondOrder.hessian_entries:
+            raise NotImplementedError(
+                f"{type(self).__name__} has neither hessian_contraction nor hessian_entries; "
+                "use method='ilqr'")
+        return contraction_from_entries(*self.hessian_entries(X, U), lam, self.n, self.m)
+
+    def hessian_entries(self, X: np.ndarray, U: np.ndarray):
+        return entries_from_contraction(self.hessian_contraction, X, U, self.n, self.m)
+
+
+def has_second_order(model) -> bool:
+    """Whether the model implements either form of `SecondOrder`."""
+    return (type(model).hessian_contraction is not SecondOrder.hessian_contraction
+            or type(model).hessian_entries is not SecondOrder.hessian_entries)
+
+
+def dense_tensor(index, values, n, m) -> np.ndarray:
+    """T [B, n, n+m, n+m] from `hessian_entries` (index [E, 3], values [B, E])."""
+    p = n + m
+    T = np.zeros((values.shape[0], n, p, p))
+    i, j, k = np.asarray(index).T
+    T[:, i, j, k] = values
+    T[:, i, k, j] = values
+    return T
+
+
+def contract_entries(index, values, lam, p) -> np.ndarray:
+    """H [B, p, p] = sum_i lam[:, i] d2 f_i / dz2 from `hessian_entries`; p = n + m."""
+    i, j, k = np.asarray(index).T
+    scatter = np.zeros((len(i), p * p))            # entry e -> its (j, k) and (k, j) cells
+    scatter[np.arange(len(i)), j * p + k] = 1.0
+    scatter[np.arange(len(i)), k * p + j] = 1.0
+    return ((lam[:, i] * values) @ scatter).reshape(-1, p, p)
+
+
+def contraction_from_entries(index, values, lam, n, m):
+    """(f_xx, f_ux, f_uu) = sum_i lam_i d2 f_i from `hessian_entries`."""
+    H = contract_entries(index, values, lam, n + m)
+    return H[:, :n, :n], H[:, n:, :n], H[:, n:, n:]
+
+
+def entries_from_contraction(contract, X, U, n, m):
+    """Every entry (i, j <= k) of d2 f_i / dz2, from a contraction at the n basis vectors."""
+    B, p = X.shape[0], n + m
+    f_xx, f_ux, f_uu = contract(np.repeat(X, n, axis=0), np.repeat(U, n, axis=0),
+                                np.tile(np.eye(n), (B, 1)))
+    T = np.empty((B * n, p, p))
+    T[:, :n, :n] = f_xx
+    T[:, n:, :n] = f_ux
+    T[:, :n, n:] = np.swapaxes(f_ux, 1, 2)
+    T[:, n:, n:] = f_uu
+    j, k = np.triu_indices(p)
+    index = np.array([(i, a, b) for i in range(n) for a, b in zip(j, k)], dtype=np.int64)
+    return index, T.reshape(B, n, p, p)[:, index[:, 0], index[:, 1], index[:, 2]]
+
+
+class Dynamics(SecondOrder):
     """Base class of discrete-time dynamics x_{k+1} = f(x_k, u_k).
 
     Subclasses set ``n`` and ``m`` and implement ``f`` and ``jacobians``; DDP
-    (``method="ddp"`` or ``"hybrid"``) also needs ``hessian_contraction``.
+    (``method="ddp"`` or ``"hybrid"``) also needs one form of `SecondOrder`.
     ``step`` (one unbatched transition, used by the rollout) defaults to a
     one-row call of ``f``; override it where a scalar implementation is
     faster.
@@ -71,34 +147,6 @@ class Dynamics:
 
     def jacobians(self, X: np.ndarray, U: np.ndarray):
         raise NotImplementedError
-
-    def hessian_contraction(self, X: np.ndarray, U: np.ndarray, lam: np.ndarray):
-        raise NotImplementedError(
-            f"{type(self).__name__} has no hessian_contraction; use method='ilqr'"
-        )
-
-    def hessian_tensor(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """T: [B, n, n+m, n+m], T[b, i] = d2 f_i / dz2 at z = (X[b], U[b]).
-
-        The backward pass contracts it with V'_x at one mat-vec per step.
-        Default: `hessian_contraction` at each basis vector (it is linear in
-        lam); override where the model computes it more cheaply.
-        """
-        return tensor_from_contraction(self.hessian_contraction, X, U, self.n, self.m)
-
-
-def tensor_from_contraction(contract, X, U, n, m) -> np.ndarray:
-    """[B, n, n+m, n+m] from a contraction, batched over the n basis vectors."""
-    B = X.shape[0]
-    f_xx, f_ux, f_uu = contract(np.repeat(X, n, axis=0), np.repeat(U, n, axis=0),
-                                np.tile(np.eye(n), (B, 1)))
-    T = np.empty((B * n, n + m, n + m))
-    T[:, :n, :n] = f_xx
-    T[:, n:, :n] = f_ux
-    T[:, :n, n:] = np.swapaxes(f_ux, 1, 2)
-    T[:, n:, n:] = f_uu
-    return T.reshape(B, n, n + m, n + m)
-
 
 class Cost:
     """Base class of a cost J = sum_k l(x_k, u_k) + l_f(x_N).
@@ -188,10 +236,8 @@ class LinearDynamics(Dynamics):
         return (np.broadcast_to(self.A, (nb, self.n, self.n)),
                 np.broadcast_to(self.B, (nb, self.n, self.m)))
 
-    def hessian_contraction(self, X, U, lam):
-        nb = X.shape[0]
-        return (np.zeros((nb, self.n, self.n)), np.zeros((nb, self.m, self.n)),
-                np.zeros((nb, self.m, self.m)))
+    def hessian_entries(self, X, U):
+        return np.zeros((0, 3), dtype=np.int64), np.zeros((X.shape[0], 0))
 
 
 @step_kernel

@@ -21,7 +21,7 @@ import numpy as np
 
 from ._checks import as_finite_array, check_symmetric_block
 from .backward import Expansion, Policy, backward_pass, ensure_compiled
-from .models import Cost, Dynamics
+from .models import Cost, Dynamics, has_second_order
 from .options import Options
 from .rollout import rollout
 
@@ -136,9 +136,9 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
             raise ValueError(f"U0 must have shape (N, {m}) with N >= 1, got {U0.shape}")
     N = U0.shape[0]
     bounds = _check_bounds(control_bounds, N, m)
-    if opts.method != "ilqr" and type(dynamics).hessian_contraction is Dynamics.hessian_contraction:
-        raise ValueError(f"method={opts.method!r} needs {type(dynamics).__name__}.hessian_contraction; "
-                         "implement it or use method='ilqr'")
+    if opts.method != "ilqr" and not has_second_order(dynamics):
+        raise ValueError(f"method={opts.method!r} needs {type(dynamics).__name__}.hessian_contraction "
+                         "or hessian_entries; implement one or use method='ilqr'")
 
     X, U, finite = rollout(dynamics, x0, U0, policy0, 1.0, bounds, opts.compiled)
     if not finite:
@@ -290,10 +290,13 @@ def _expand(dynamics, cost, X, U, method, first=False) -> Expansion:
     F[:, 0, 0] = 1.0
     F[:, 1:, ix] = f_x
     F[:, 1:, iu] = f_u
-    T = None
+    T_index = T_values = None
     if method != "ilqr":
-        T = np.ascontiguousarray(dynamics.hessian_tensor(Xr, U)).reshape(N, n, (n + m) ** 2)
-    return Expansion(L, F, np.asarray(lN_x, float), np.asarray(lN_xx, float), T)
+        T_index, T_values = dynamics.hessian_entries(Xr, U)
+        if first:
+            _check_entries(T_index, T_values, N, n, m)
+        T_index, T_values = np.asarray(T_index, dtype=np.int64), np.asarray(T_values, dtype=float)
+    return Expansion(L, F, np.asarray(lN_x, float), np.asarray(lN_xx, float), T_index, T_values)
 
 
 def _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx):
@@ -311,6 +314,22 @@ def _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x
         block = np.asarray(got[name])
         check_symmetric_block(block if block.ndim == 2 else block[[0, -1]], name,
                               rtol=1e-7, atol=1e-10)
+
+
+def _check_entries(index, values, N, n, m):
+    index, values = np.asarray(index), np.asarray(values)
+    if index.ndim != 2 or index.shape[1:] != (3,) or values.shape != (N, index.shape[0]):
+        raise ValueError(f"hessian_entries from the model must be index (E, 3) and values ({N}, E), "
+                         f"got {index.shape} and {values.shape}")
+    i, j, k = index.T
+    if not (np.all((0 <= i) & (i < n)) and np.all((0 <= j) & (j <= k) & (k < n + m))):
+        raise ValueError(f"hessian_entries index must hold (i, j, k) with 0 <= i < {n} and "
+                         f"0 <= j <= k < {n + m}")
+    if len(np.unique(index, axis=0)) != len(index):
+        raise ValueError("hessian_entries index lists some (i, j, k) more than once")
+    if not np.all(np.isfinite(values)):
+        raise ValueError("hessian_entries values from the model are not finite along the initial "
+                         "trajectory")
 
 
 def _dimensions(dynamics, cost):

@@ -279,42 +279,41 @@ class Quadrotor(ContinuousDynamics):
         F_u[:, 9:12, :] = self._M
         return F_x, F_u
 
-    def hessian_tensor(self, X, U):
-        """T [B, 12, 16, 16]: T[b, i] = d2 F_i / dz2, z = (x, u); one evaluation per row."""
+    def hessian_entries(self, X, U):
+        """The nonzero second derivatives of F (`core_ddp.models.SecondOrder`), z = (x, u):
+
+        eq. 6: (sum u / m) d2 b / d eta2 and d b / d eta / m between each u_j
+        and the angles; eq. 10 over (phi, theta) and the body rates q, r;
+        eqs. 7-8: the gyroscopic products. index [73, 3], values [B, 73].
+        """
         p = self.params
-        B = X.shape[0]
         phi, theta = X[:, 6], X[:, 7]
         Qr, Rr = X[:, 10], X[:, 11]
         _, db, d2b = _thrust_direction(X[:, 6:9], self.rotation, order=2)
         cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
         a, a_phi = sf * Qr + cf * Rr, cf * Qr - sf * Rr
-        T = np.zeros((B, 12, 16, 16))
-        # eq. 6: (sum u / m) d2 b_i over the angles; d b_i / m between u_j and the angles
-        T[:, 3:6, 6:9, 6:9] = (U.sum(axis=1) / p.m)[:, None, None, None] * d2b
-        T[:, 3:6, 12:16, 6:9] = (db / p.m)[:, :, None, :]
-        T[:, 3:6, 6:9, 12:16] = np.swapaxes(T[:, 3:6, 12:16, 6:9], 2, 3)
-        # eq. 10, over (phi, theta) and (angles, body rates q, r); phi=6, theta=7, q=10, r=11
+        T_m = U.sum(axis=1) / p.m
         tt, c2_ = st / ct, ct**2
-        entries = {
-            6: {(6, 6): -tt * a, (6, 7): a_phi / c2_, (7, 7): 2 * a * st / ct**3,
-                (6, 10): tt * cf, (6, 11): -tt * sf, (7, 10): sf / c2_, (7, 11): cf / c2_},
-            7: {(6, 6): -a_phi, (6, 10): -sf, (6, 11): -cf},
-            8: {(6, 6): -a / ct, (6, 7): a_phi * st / c2_, (7, 7): a * (1 + st**2) / ct**3,
-                (6, 10): cf / ct, (6, 11): -sf / ct, (7, 10): sf * st / c2_,
-                (7, 11): cf * st / c2_},
-            9: {(10, 11): -self._c1},     # eq. 7: -(Izz - Iyy)/Ixx q r
-            10: {(9, 11): self._c2},      # eq. 8: (Izz - Ixx)/Iyy p r
-        }
-        for i, pairs in entries.items():
-            for (j, k), v in pairs.items():
-                T[:, i, j, k] = T[:, i, k, j] = v
-        return T
-
-    def hessian_contraction(self, X, U, lam):
-        """(F_xx [B,12,12], F_ux [B,4,12], F_uu [B,4,4]) = sum_i lam_i d2 F_i."""
-        H = np.einsum("bi,bijk->bjk", lam, self.hessian_tensor(X, U))
-        return H[:, :12, :12], H[:, 12:, :12], H[:, 12:, 12:]
-
+        entries = {}
+        for i in range(3):                      # rows xd, yd, zd of eq. 6
+            for k in range(3):
+                for l in range(k, 3):
+                    entries[(3 + i, 6 + k, 6 + l)] = T_m * d2b[:, i, k, l]
+                for j in range(4):
+                    entries[(3 + i, 6 + k, 12 + j)] = db[:, i, k] / p.m
+        # eq. 10 (phi = 6, theta = 7, q = 10, r = 11)
+        entries.update({
+            (6, 6, 6): -tt * a, (6, 6, 7): a_phi / c2_, (6, 7, 7): 2 * a * st / ct**3,
+            (6, 6, 10): tt * cf, (6, 6, 11): -tt * sf, (6, 7, 10): sf / c2_, (6, 7, 11): cf / c2_,
+            (7, 6, 6): -a_phi, (7, 6, 10): -sf, (7, 6, 11): -cf,
+            (8, 6, 6): -a / ct, (8, 6, 7): a_phi * st / c2_, (8, 7, 7): a * (1 + st**2) / ct**3,
+            (8, 6, 10): cf / ct, (8, 6, 11): -sf / ct, (8, 7, 10): sf * st / c2_,
+            (8, 7, 11): cf * st / c2_,
+        })
+        ones = np.ones(X.shape[0])
+        entries[(9, 10, 11)] = -self._c1 * ones   # eq. 7: -(Izz - Iyy)/Ixx q r
+        entries[(10, 9, 11)] = self._c2 * ones    # eq. 8: (Izz - Ixx)/Iyy p r
+        return np.array(list(entries), dtype=np.int64), np.stack(list(entries.values()), axis=1)
 
 @step_kernel
 def _F_kernel(x, u, p, out):

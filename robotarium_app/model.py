@@ -88,22 +88,14 @@ class WheelUnicycle(Dynamics):
         f_u[:, 2, :] = self.dt * self.W[1]
         return f_x, f_u
 
-    def hessian_tensor(self, X, U):
-        """[B, 3, 5, 5]: second derivatives of x+ and y+ in (theta, theta) and (u, theta)."""
-        B = X.shape[0]
+    def hessian_entries(self, X, U):
+        """x+ and y+ in (theta, theta) and (theta, u_j) (`core_ddp.models.SecondOrder`)."""
         v = U @ self.W[0]
-        c, s = np.cos(X[:, 2]), np.sin(X[:, 2])
-        T = np.zeros((B, 3, 5, 5))
-        T[:, 0, 2, 2] = -self.dt * v * c
-        T[:, 1, 2, 2] = -self.dt * v * s
-        T[:, 0, 3:, 2] = T[:, 0, 2, 3:] = -self.dt * s[:, None] * self.W[0]
-        T[:, 1, 3:, 2] = T[:, 1, 2, 3:] = self.dt * c[:, None] * self.W[0]
-        return T
-
-    def hessian_contraction(self, X, U, lam):
-        H = np.einsum("bi,bijk->bjk", lam, self.hessian_tensor(X, U))
-        return H[:, :3, :3], H[:, 3:, :3], H[:, 3:, 3:]
-
+        dc, ds = self.dt * np.cos(X[:, 2]), self.dt * np.sin(X[:, 2])
+        index = np.array([(0, 2, 2), (1, 2, 2), (0, 2, 3), (0, 2, 4), (1, 2, 3), (1, 2, 4)])
+        values = np.stack([-v * dc, -v * ds, -ds * self.W[0, 0], -ds * self.W[0, 1],
+                           dc * self.W[0, 0], dc * self.W[0, 1]], axis=1)
+        return index, values
 
 @step_kernel
 def _step_kernel(x, u, p, out):

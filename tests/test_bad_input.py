@@ -86,9 +86,39 @@ def test_ddp_without_second_order_model_is_refused_before_work():
         def jacobians(self, X, U):
             return DYN.jacobians(X, U)
 
-    with pytest.raises(ValueError, match="needs FirstOrderOnly.hessian_contraction"):
+    with pytest.raises(ValueError, match="needs FirstOrderOnly.hessian_contraction or hessian_entries"):
         solve(FirstOrderOnly(), COST, X0, U0, method="ddp")
     assert solve(FirstOrderOnly(), COST, X0, U0, method="ilqr").converged
+
+
+class BadEntries(Dynamics):
+    """A linear model that returns the given second-derivative entries."""
+
+    n, m = 2, 1
+
+    def __init__(self, index, values):
+        self.index, self.values = np.array(index), values
+
+    def f(self, X, U):
+        return DYN.f(X, U)
+
+    def jacobians(self, X, U):
+        return DYN.jacobians(X, U)
+
+    def hessian_entries(self, X, U):
+        return self.index, self.values(X.shape[0])
+
+
+@pytest.mark.parametrize("index, values, match", [
+    ([[0, 1, 0]], lambda B: np.zeros((B, 1)), r"0 <= j <= k < 3"),        # j > k
+    ([[2, 0, 0]], lambda B: np.zeros((B, 1)), r"0 <= i < 2"),            # no f_2
+    ([[0, 0, 1], [0, 0, 1]], lambda B: np.zeros((B, 2)), "more than once"),
+    ([[0, 0, 1]], lambda B: np.zeros((B, 2)), r"values \(10, E\)"),
+    ([[0, 0, 1]], lambda B: np.full((B, 1), np.nan), "not finite"),
+])
+def test_bad_hessian_entries_are_refused(index, values, match):
+    with pytest.raises(ValueError, match=match):
+        solve(BadEntries(index, values), COST, X0, U0, method="ddp")
 
 
 class Cliff(Dynamics):
