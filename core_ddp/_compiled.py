@@ -188,9 +188,34 @@ def box_qp_compiled(H, g, lo, hi, x0, max_iter, tol_grad, tol_rel, step_factor, 
 
 
 @numba.njit(cache=True)
+def _q_matrix(Lt, Ft, V, W, Z, rows, cols, vals):
+    """Z = L_t + F_t^T Vbar F_t (the augmented Q matrix), using only F_t's nonzeros.
+
+    Lt, Z: [p, p]; Ft: [a, p]; V: [a, a] symmetric; W: [a, p] and rows, cols,
+    vals: [a * p] scratch. F_t (1, f_x, f_u) is mostly zeros for most models.
+    """
+    a, p = Ft.shape
+    nnz = 0
+    for r in range(a):
+        for c in range(p):
+            if Ft[r, c] != 0.0:
+                rows[nnz], cols[nnz], vals[nnz] = r, c, Ft[r, c]
+                nnz += 1
+    W[:, :] = 0.0
+    for e in range(nnz):                   # W = V F_t
+        r, c, v = rows[e], cols[e], vals[e]
+        for i in range(a):
+            W[i, c] += V[r, i] * v
+    Z[:, :] = Lt
+    for e in range(nnz):                   # Z += F_t^T W
+        r, c, v = rows[e], cols[e], vals[e]
+        for j in range(p):
+            Z[c, j] += v * W[r, j]
+
+
+@numba.njit(cache=True)
 def backward_compiled(L, F, T_index, T_values, Vx_N, Vxx_N, mu, state_reg, xi, second_order, K, k,
-                      Quu_store,
-                      has_bounds, lower, upper, U, k_warm, qp):
+                      Quu_store, has_bounds, lower, upper, U, k_warm, qp):
     """Returns (ok, failed_at, dV1, dV2); fills K [N, m, n], k [N, m], Quu_store [N, m, m].
 
     has_bounds: lower, upper, U, k_warm are [N, m] (absolute limits, nominal
@@ -207,23 +232,30 @@ def backward_compiled(L, F, T_index, T_values, Vx_N, Vxx_N, mu, state_reg, xi, s
         V[1 + i, 0] = Vx_N[i]
         for j in range(n):
             V[1 + i, 1 + j] = Vxx_N[i, j]
+    Z = np.empty((p, p))
+    Wq = np.empty((a, p))
+    rows = np.empty(a * p, dtype=np.int64)
+    cols = np.empty(a * p, dtype=np.int64)
+    vals = np.empty(a * p)
     Quu = np.empty((m, m))
     Qur = np.empty((m, a))
     Lo = np.zeros((m, m))
     A = np.empty((m, m))
     G = np.empty((m, a))
+    Wv = np.empty((m, a))
     xq = np.empty(m)
+    gq = np.empty(m)
     free = np.ones(m, dtype=np.bool_)
     Lf = np.zeros((m, m))
     lo = np.empty(m)
     hi = np.empty(m)
-    rows = np.empty((m, n))
+    rows_k = np.empty((m, n))
     Kf = np.empty((m, n))
     dV1 = 0.0
     dV2 = 0.0
     for t in range(N - 1, -1, -1):
         Ft = F[t]
-        Z = L[t] + Ft.T @ (V @ Ft)
+        _q_matrix(L[t], Ft, V, Wq, Z, rows, cols, vals)
         if second_order:   # sum_i V'_x,i d2 f_i from the model's hessian_entries
             for e in range(T_index.shape[0]):
                 v = V[0, 1 + T_index[e, 0]] * T_values[t, e]
@@ -238,13 +270,15 @@ def backward_compiled(L, F, T_index, T_values, Vx_N, Vxx_N, mu, state_reg, xi, s
                 Qur[i, j] = Z[a + i, j]
         if mu != 0.0:
             if state_reg:      # eqs. 21-22: f_u^T (V'_xx + mu I) [f_x, f_u]
-                fu = np.ascontiguousarray(Ft[1:, a:])
-                R = mu * (fu.T @ np.ascontiguousarray(Ft[1:, 1:]))
                 for i in range(m):
-                    for j in range(m):
-                        Quu[i, j] += R[i, n + j]
-                    for j in range(n):
-                        Qur[i, 1 + j] += R[i, j]
+                    for j in range(1, p):
+                        s = 0.0
+                        for r in range(1, a):
+                            s += Ft[r, a + i] * Ft[r, j]
+                        if j >= a:
+                            Quu[i, j - a] += mu * s
+                        else:
+                            Qur[i, j] += mu * s
             else:              # eq. 20
                 for i in range(m):
                     Quu[i, i] += mu
@@ -268,7 +302,8 @@ def backward_compiled(L, F, T_index, T_values, Vx_N, Vxx_N, mu, state_reg, xi, s
                 for i in range(m):
                     lo[i] = lower[t, i] - U[t, i]
                     hi[i] = upper[t, i] - U[t, i]
-                code = box_qp_compiled(Quu, Z[a:, 0].copy(), lo, hi, k_warm[t], int(qp[0]),
+                    gq[i] = Z[a + i, 0]
+                code = box_qp_compiled(Quu, gq, lo, hi, k_warm[t], int(qp[0]),
                                        qp[1], qp[2], qp[3], qp[4], qp[5], xq, free, Lf)
                 if code < 1:
                     return False, t, 0.0, 0.0
@@ -278,10 +313,10 @@ def backward_compiled(L, F, T_index, T_values, Vx_N, Vxx_N, mu, state_reg, xi, s
                     G[i, 0] = xq[i]
                     if free[i] and code != 5:
                         for j in range(n):
-                            rows[nf, j] = Qur[i, 1 + j]
+                            rows_k[nf, j] = Qur[i, 1 + j]
                         nf += 1
                 if nf > 0:
-                    _solve_into(Lf[:nf, :nf], rows[:nf], Kf[:nf])
+                    _solve_into(Lf[:nf, :nf], rows_k[:nf], Kf[:nf])
                     r = 0
                     for i in range(m):
                         if free[i]:
@@ -292,14 +327,26 @@ def backward_compiled(L, F, T_index, T_values, Vx_N, Vxx_N, mu, state_reg, xi, s
             k[t, i] = G[i, 0]
             for j in range(n):
                 K[t, i, j] = G[i, 1 + j]
-        Zu = np.ascontiguousarray(Z[a:, :a])
-        Zuu = np.ascontiguousarray(Z[a:, a:])
-        g0 = G[:, 0].copy()
-        W = Zuu @ G + Zu
-        dV1 += g0 @ Z[a:, 0].copy()
-        dV2 += 0.5 * (g0 @ (Zuu @ g0))
-        V = np.ascontiguousarray(Z[:a, :a]) + G.T @ W + Zu.T @ G
-        V = 0.5 * (V + V.T)
+        # Value update with the unregularised blocks (Tassa et al. 2014, eq. 11):
+        # Vbar = Z_top + G^T (Z_uu G + Z_u) + Z_u^T G, and the expected reduction terms.
+        for i in range(m):
+            for j in range(a):
+                s = Z[a + i, j]
+                for q in range(m):
+                    s += Z[a + i, a + q] * G[q, j]
+                Wv[i, j] = s
+        for i in range(m):
+            dV1 += G[i, 0] * Z[a + i, 0]
+            dV2 += 0.5 * G[i, 0] * (Wv[i, 0] - Z[a + i, 0])
+        for i in range(a):
+            for j in range(i, a):
+                s = Z[i, j]
+                for q in range(m):
+                    s += G[q, i] * Wv[q, j] + Z[a + q, i] * G[q, j]
+                V[i, j] = s
+        for i in range(a):
+            for j in range(i):
+                V[i, j] = V[j, i]      # V is symmetric: G^T Z_uu G + G^T Z_u + Z_u^T G
         V[0, 0] = 0.0
     return True, -1, dV1, dV2
 

@@ -159,8 +159,14 @@ class BarrierDynamics(Dynamics):
     def _h(self, X):
         """h_i(X) [B, p]."""
         if self._A is not None:
-            return np.einsum("bi,pij,bj->bp", X, self._A, X) + X @ self._b.T + self._c
+            return self._quadratic(X)[0]
         return np.stack([s.h(X) for s in self.safety], axis=1)
+
+    def _quadratic(self, X):
+        """h [B, p] and G = dh/dx [B, p, n] of the quadratic safety functions at X [B, n]."""
+        p, n = self._b.shape
+        AX = (X @ self._A.reshape(p * n, n).T).reshape(X.shape[0], p, n)   # A_i x
+        return np.einsum("bpi,bi->bp", AX, X) + X @ self._b.T + self._c, 2.0 * AX + self._b
 
     def _beta(self, X):
         """beta(x) [B, q]; NaN wherever some h_i <= 0."""
@@ -173,29 +179,36 @@ class BarrierDynamics(Dynamics):
 
     def _beta_derivatives(self, X):
         """beta [B, q], beta_y [B, q, n], beta_yy [B, q, n, n] at X [B, n]."""
-        h = self._h(X)
         if self._A is not None:
-            G = 2.0 * np.einsum("pij,bj->bpi", self._A, X) + self._b      # [B, p, n]
-            Hh = np.broadcast_to(2.0 * self._A, (X.shape[0],) + self._A.shape)
+            h, G = self._quadratic(X)                                     # [B, p], [B, p, n]
+            Hh = np.broadcast_to(2.0 * self._A, (X.shape[0],) + self._A.shape)  # [B, p, n, n]
         else:
+            h = self._h(X)
             G = np.stack([s.gradient(X) for s in self.safety], axis=1)   # [B, p, n]
             Hh = np.stack([s.hessian(X) for s in self.safety], axis=1)   # [B, p, n, n]
+        B, p = h.shape
         if self.combine == "product":
-            p = h.shape[1]
+            # H = prod_i h_i: H_y = sum_i o_i G_i and H_yy = sum_i o_i Hh_i + G^T R G, with
+            # o_i = prod_{l != i} h_l and R_ij = prod_{l != i, j} h_l (i != j), R_ii = 0.
             others = np.stack([np.prod(np.delete(h, i, axis=1), axis=1) for i in range(p)], 1)
-            H = np.prod(h, axis=1)
-            gH = np.einsum("bi,bin->bn", others, G)
-            hH = np.einsum("bi,binm->bnm", others, Hh)
+            R = np.zeros((B, p, p))
             for i in range(p):
                 for j in range(p):
                     if i != j:
-                        rest = np.prod(np.delete(h, [i, j], axis=1), axis=1)
-                        hH += rest[:, None, None] * np.einsum("bn,bm->bnm", G[:, i], G[:, j])
-            h, G, Hh = H[:, None], gH[:, None], hH[:, None]
+                        R[:, i, j] = np.prod(np.delete(h, [i, j], axis=1), axis=1)
+            gH = np.einsum("bi,bin->bn", others, G)
+            n = X.shape[1]
+            if self._A is not None:     # constant Hh: one [B, p] x [p, n*n] product
+                hH = (others @ (2.0 * self._A).reshape(p, n * n)).reshape(B, n, n)
+            else:
+                hH = np.einsum("bi,binm->bnm", others, Hh)
+            hH = hH + np.swapaxes(G, 1, 2) @ (R @ G)
+            h, G, Hh = np.prod(h, axis=1)[:, None], gH[:, None], hH[:, None]
         with np.errstate(all="ignore"):
             beta, d1, d2 = self.B(h), self.dB(h), self.ddB(h)
         beta_y = d1[:, :, None] * G
-        beta_yy = d2[:, :, None, None] * np.einsum("bjn,bjm->bjnm", G, G) + d1[:, :, None, None] * Hh
+        beta_yy = d2[:, :, None, None] * (G[:, :, :, None] * G[:, :, None, :]) \
+            + d1[:, :, None, None] * Hh
         return beta, beta_y, beta_yy
 
     # -- public helpers -------------------------------------------------------------

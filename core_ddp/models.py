@@ -94,10 +94,14 @@ def dense_tensor(index, values, n, m) -> np.ndarray:
 def contract_entries(index, values, lam, p) -> np.ndarray:
     """H [B, p, p] = sum_i lam[:, i] d2 f_i / dz2 from `hessian_entries`; p = n + m."""
     i, j, k = np.asarray(index).T
-    scatter = np.zeros((len(i), p * p))            # entry e -> its (j, k) and (k, j) cells
-    scatter[np.arange(len(i)), j * p + k] = 1.0
-    scatter[np.arange(len(i)), k * p + j] = 1.0
-    return ((lam[:, i] * values) @ scatter).reshape(-1, p, p)
+    cells, pair = np.unique(j * p + k, return_inverse=True)   # the distinct (j, k) cells
+    gather = np.zeros((len(i), len(cells)))                    # entry e -> its cell
+    gather[np.arange(len(i)), pair] = 1.0
+    summed = (lam[:, i] * values) @ gather                     # [B, cells]
+    H = np.zeros((lam.shape[0], p * p))
+    H[:, cells] = summed
+    H[:, (cells % p) * p + cells // p] = summed                # (k, j), the same for j = k
+    return H.reshape(-1, p, p)
 
 
 def contraction_from_entries(index, values, lam, n, m):
