@@ -40,9 +40,8 @@ def quadrotor_part1(runs, quick):
     out = {"setup_s": setup}
     methods = ("hybrid", "ddp") if quick else ("hybrid", "ddp", "ilqr")
     for method in methods:
-        n = 1 if method == "ilqr" else runs
         t, res = measure(lambda: solve(prob.dynamics, prob.cost, prob.x0, prob.U0, method=method,
-                                       max_iter=1000), n, warmup=0 if method == "ilqr" else 1)
+                                       max_iter=1000), runs)
         out[method] = {"time_s": t, "iterations": res.iterations, "cost": res.cost,
                        "converged": res.converged, "per_iteration_s": _split(res),
                        "time_per_iteration_s": t["median"] / max(res.iterations, 1)}
@@ -113,7 +112,7 @@ def part3(runs, quick, part1_time):
     from quadrotor import config, part1, part3 as p3
     cfg = config.load()
     prob = part1.build(cfg)
-    t, (g, res, _, reg) = measure(lambda: p3.solve_barrier(cfg, prob), 1 if quick else max(runs // 2, 1))
+    t, (g, res, _, reg) = measure(lambda: p3.solve_barrier(cfg, prob), runs)
     return {"time_s": t, "iterations": res.iterations, "cost": res.cost,
             "converged": res.converged, "regularization": reg,
             "multiple_of_part1": t["median"] / part1_time}
@@ -186,8 +185,7 @@ def robotarium(runs, quick):
     from robotarium_app import config, experiment, planner
     from robotarium_app.adapter import open_robotarium
     cfg = config.load()
-    t, p = measure(lambda: planner.plan(cfg.plan.start, cfg.plan.goal, cfg.plan),
-                   1 if quick else max(runs // 2, 1))
+    t, p = measure(lambda: planner.plan(cfg.plan.start, cfg.plan.goal, cfg.plan), runs)
     robot = open_robotarium(np.array(cfg.plan.start), show_figure=False)
     log = experiment.track(robot, p, "ffb", True)
     ms = log.loop_ms

@@ -39,6 +39,7 @@ def main(argv=None):
     import matplotlib
     if not args.show:
         matplotlib.use("Agg")
+    from core_ddp import tune_allocator
     from . import config as config_mod
     from .adapter import open_robotarium
     from .experiment import Disturbance, run_session
@@ -63,6 +64,7 @@ def main(argv=None):
         return 2
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
+    tune_allocator()           # fewer page faults per solver iteration (core_ddp/allocator.py)
     offset = np.array(d.pose_offset) if d.enabled else np.zeros(3)
     robot = open_robotarium(start + offset, show_figure=args.show)
     disturbance = Disturbance(d, np.random.default_rng(d.seed)) if d.enabled else None
