@@ -85,10 +85,10 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=None, help="timed runs per figure (default 5)")
     ap.add_argument("--out", type=Path, default=Path("results/benchmarks.json"))
     ap.add_argument("--plain-allocator", action="store_true",
-                    help="skip core_ddp.tune_allocator() (which the project's CLIs call)")
+                    help="skip core_ddp.allocator.tune_allocator() (which the project's CLIs call)")
     args = ap.parse_args(argv)
     runs = args.runs or (2 if args.quick else 5)
-    from core_ddp import tune_allocator
+    from core_ddp.allocator import tune_allocator
     tuned = False if args.plain_allocator else tune_allocator()
     r = {"machine": machine(), "runs": runs, "quick": args.quick, "allocator_tuned": tuned}
     for key, fn in (("part1", cases.quadrotor_part1), ("scaling", cases.scaling),
@@ -104,7 +104,7 @@ def main(argv=None):
     r["part3"] = cases.part3(runs, args.quick, r["part1"]["hybrid"]["time_s"]["median"])
     text = report(r)
     print(text)
-    print(f"allocator tuned (core_ddp.tune_allocator): {tuned}")
+    print(f"allocator tuned (core_ddp.allocator.tune_allocator): {tuned}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(r, indent=2) + "\n")
     print(f"wrote {args.out}")

@@ -9,7 +9,6 @@ terminal l_f(x) with gradients and Hessians), both evaluated in batches over
 the horizon. See `Options` for every setting of `solve`.
 """
 
-from .allocator import tune_allocator
 from .backward import Policy
 from .barrier import (Ball, BarrierDynamics, BarrierStateCost, HalfSpace, LiftedCost,
                       QuadraticSafety, SafetyFunction, barrier_problem)
@@ -23,5 +22,5 @@ __all__ = [
     "Ball", "BarrierDynamics", "BarrierStateCost", "HalfSpace", "LiftedCost", "QuadraticSafety", "SafetyFunction",
     "barrier_problem", "BoxQPResult", "Cost", "Dynamics", "IterationInfo", "IterationRecord", "LinearDynamics",
     "Options", "Policy", "QuadraticCost", "Result", "SumCost", "assert_derivatives", "box_qp",
-    "check_cost", "check_dynamics", "solve", "tune_allocator",
+    "check_cost", "check_dynamics", "solve",
 ]

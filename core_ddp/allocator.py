@@ -7,9 +7,10 @@ thousands of page faults: about 13 000 per part-1 solve and 65 000 per
 part-3 solve on this project's machine (counted with getrusage). Raising the
 mmap and trim thresholds keeps freed blocks in the heap for reuse.
 
-The setting is process-wide, so importing core_ddp never changes it: the
-project's command-line tools and benchmarks call `tune_allocator()`, and so
-can any program that solves many problems.
+The setting is process-wide, so importing core_ddp never changes it (nor
+imports this module: the Robotarium upload carries no ctypes): the project's
+command-line tools and benchmarks call `tune_allocator()`, and so can any
+program that solves many problems.
 """
 
 from __future__ import annotations

@@ -51,7 +51,7 @@ def main(argv=None):
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    from core_ddp import tune_allocator
+    from core_ddp.allocator import tune_allocator
     from .tasks import run_tasks
     tune_allocator()           # fewer page faults per solver iteration (core_ddp/allocator.py)
     try:

@@ -39,7 +39,7 @@ def main(argv=None):
     import matplotlib
     if not args.show:
         matplotlib.use("Agg")
-    from core_ddp import tune_allocator
+    from core_ddp.allocator import tune_allocator
     from . import config as config_mod
     from .adapter import open_robotarium
     from .experiment import Disturbance, run_session

@@ -14,7 +14,6 @@ ROOT = Path(__file__).resolve().parents[1]
 MODULES = [  # (module name, file) carried into main.py
     ("core_ddp", "core_ddp/__init__.py"),
     ("core_ddp._checks", "core_ddp/_checks.py"),
-    ("core_ddp.allocator", "core_ddp/allocator.py"),
     ("core_ddp.backward", "core_ddp/backward.py"),
     ("core_ddp.barrier", "core_ddp/barrier.py"),
     ("core_ddp.boxqp", "core_ddp/boxqp.py"),
