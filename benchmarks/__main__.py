@@ -82,12 +82,12 @@ def report(r):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__)
     ap.add_argument("--quick", action="store_true", help="fewer runs and cases (a smoke test)")
-    ap.add_argument("--runs", type=int, default=None, help="timed runs per figure (default 5)")
+    ap.add_argument("--runs", type=int, default=None, help="timed runs per figure (default 9)")
     ap.add_argument("--out", type=Path, default=Path("results/benchmarks.json"))
     ap.add_argument("--plain-allocator", action="store_true",
                     help="skip core_ddp.allocator.tune_allocator() (which the project's CLIs call)")
     args = ap.parse_args(argv)
-    runs = args.runs or (2 if args.quick else 5)
+    runs = args.runs or (2 if args.quick else 9)
     from core_ddp.allocator import tune_allocator
     tuned = False if args.plain_allocator else tune_allocator()
     r = {"machine": machine(), "runs": runs, "quick": args.quick, "allocator_tuned": tuned}

@@ -1,13 +1,20 @@
-"""The backward pass compiled with numba (used when numba is installed).
+"""The backward pass and the rollout compiled with numba (used when numba is installed).
 
-The same recursion as `core_ddp.backward.backward_pass`: augmented Q matrix
-per step, optional second-order term from the tensor T, control or state
-regularization, the lambda_min(Q_uu) > xi test by Cholesky of Q_uu - xi I,
-gains from a Cholesky solve or, where the unconstrained step leaves the box,
-from the projected-Newton box QP of `core_ddp.boxqp` (same steps and result
-codes), value update with the unregularised blocks. numba removes the
-per-call overhead of the ~35 small numpy / LAPACK calls a step costs in
-Python.
+`backward_compiled` is the same recursion as `core_ddp.backward.backward_pass`:
+augmented Q matrix per step (products over the nonzeros of F_t only),
+optional second-order term from the model's sparse `hessian_entries`,
+control or state regularization, the lambda_min(Q_uu) > xi test by Cholesky
+of Q_uu - xi I, gains from a Cholesky solve or, where the unconstrained step
+leaves the box, from the projected-Newton box QP of `core_ddp.boxqp` (same
+steps and result codes), value update with the unregularised blocks. numba
+removes the per-call overhead of the ~35 small numpy / LAPACK calls a step
+costs in Python.
+
+`rollout_compiled` is `core_ddp.rollout.rollout` for models with a
+`compiled_step`, barrier states included. It and the models' steps have
+explicit signatures, so numba compiles them (or loads them from its cache)
+when they are imported; the step is passed as a first-class function, which
+keeps one cached kernel for every model.
 """
 
 from __future__ import annotations

@@ -64,7 +64,8 @@ class Result:
     iteration; reason: why the solver stopped; timings: seconds spent in
     'derivatives', 'backward', 'rollout' and 'total' (and 'compile': the
     one-time compilation of the numba backward pass before the clock started,
-    0 after the first solve of a process); info: what the dynamics'
+    0 after the first solve of a process; the compiled rollout is compiled
+    when core_ddp is imported); info: what the dynamics'
     optional ``summary(X, U)`` reports of the final trajectory (for barrier
     states: the minimum of every h_i).
     """
