@@ -30,7 +30,8 @@ def machine() -> dict:
 
 
 def fmt(t):
-    return f"{t['median'] * 1e3:9.1f} ms [{t['min'] * 1e3:.1f}, {t['max'] * 1e3:.1f}]"
+    return (f"{t['median'] * 1e3:9.1f} ms [{t['min'] * 1e3:.1f}, {t['max'] * 1e3:.1f}] "
+            f"({t['page_faults_per_run']:.0f} page faults)")
 
 
 def report(r):

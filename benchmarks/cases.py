@@ -14,17 +14,28 @@ from core_ddp.rollout import step_kernel
 from . import peers
 
 
+def _minor_faults():
+    try:
+        import resource
+    except ImportError:        # not on this platform
+        return 0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+
+
 def measure(fn, runs, warmup=1):
-    """Run fn warmup + runs times; (median, min, max) of the timed runs and the last result."""
+    """Run fn warmup + runs times; (median, min, max) of the timed runs, the mean number of
+    minor page faults per timed run, and the last result."""
     for _ in range(warmup):
         out = fn()
     times = []
+    faults = _minor_faults()
     for _ in range(runs):
         t0 = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t0)
+    faults = (_minor_faults() - faults) / runs
     return {"median": float(np.median(times)), "min": float(np.min(times)),
-            "max": float(np.max(times)), "runs": runs}, out
+            "max": float(np.max(times)), "runs": runs, "page_faults_per_run": faults}, out
 
 
 def _split(res):
