@@ -65,7 +65,8 @@ def report(r):
                  f"{p3['multiple_of_part1']:.1f} x part 1")
     u = r["unicycle"]
     line = (f"5. Unicycle (N = 300): core_ddp ddp {fmt(u['ddp']['time_s'])}, {u['ddp']['iterations']} "
-            f"it, J = {u['ddp']['cost']:.10g}")
+            f"it, J = {u['ddp']['cost']:.10g} (hybrid {u['hybrid']['time_s']['median'] * 1e3:.1f} ms, "
+            f"{u['hybrid']['iterations']} it)")
     if "skipped" in u["crocoddyl"]:
         line += f"; Crocoddyl skipped ({u['crocoddyl']['skipped']})"
     else:

@@ -142,8 +142,13 @@ class BarrierDynamics(Dynamics):
             self._A = np.stack([s.A for s in self.safety])          # [p, nx, nx]
             self._b = np.stack([s.b for s in self.safety])          # [p, nx]
             self._c = np.array([s.c for s in self.safety])          # [p]
+            # the support S: the states some h_i depends on (positions, for balls)
+            self._S = np.flatnonzero(np.any(self._A != 0, axis=(0, 2)) | np.any(self._b != 0, axis=0))
+            self._A_S = np.ascontiguousarray(self._A[:, self._S][:, :, self._S])   # [p, s, s]
+            self._b_S = np.ascontiguousarray(self._b[:, self._S])                  # [p, s]
         else:
             self._A = None
+            self._S = np.arange(self.nx)
         self.q = len(self.safety) if combine == "each" else 1
         self.n = self.nx + self.q
         x_eq = as_finite_array(x_eq, "x_eq", shape=(self.nx,))
@@ -159,14 +164,15 @@ class BarrierDynamics(Dynamics):
     def _h(self, X):
         """h_i(X) [B, p]."""
         if self._A is not None:
-            return self._quadratic(X)[0]
+            return self._quadratic(X[:, self._S])[0]
         return np.stack([s.h(X) for s in self.safety], axis=1)
 
-    def _quadratic(self, X):
-        """h [B, p] and G = dh/dx [B, p, n] of the quadratic safety functions at X [B, n]."""
-        p, n = self._b.shape
-        AX = (X @ self._A.reshape(p * n, n).T).reshape(X.shape[0], p, n)   # A_i x
-        return np.einsum("bpi,bi->bp", AX, X) + X @ self._b.T + self._c, 2.0 * AX + self._b
+    def _quadratic(self, XS):
+        """h [B, p] and G = dh/dx_S [B, p, s] of the quadratic safety functions, from the
+        support of the states XS = X[:, S] [B, s] (A and b are zero outside it)."""
+        p, n = self._b_S.shape
+        AX = (XS @ self._A_S.reshape(p * n, n).T).reshape(XS.shape[0], p, n)   # A_i x
+        return np.einsum("bpi,bi->bp", AX, XS) + XS @ self._b_S.T + self._c, 2.0 * AX + self._b_S
 
     def _beta(self, X):
         """beta(x) [B, q]; NaN wherever some h_i <= 0."""
@@ -178,10 +184,11 @@ class BarrierDynamics(Dynamics):
         return beta
 
     def _beta_derivatives(self, X):
-        """beta [B, q], beta_y [B, q, n], beta_yy [B, q, n, n] at X [B, n]."""
+        """beta [B, q], beta_y [B, q, s], beta_yy [B, q, s, s] at X [B, nx]: derivatives
+        with respect to the support x_S, the s states the safety functions depend on."""
         if self._A is not None:
-            h, G = self._quadratic(X)                                     # [B, p], [B, p, n]
-            Hh = np.broadcast_to(2.0 * self._A, (X.shape[0],) + self._A.shape)  # [B, p, n, n]
+            h, G = self._quadratic(X[:, self._S])                         # [B, p], [B, p, s]
+            Hh = np.broadcast_to(2.0 * self._A_S, (X.shape[0],) + self._A_S.shape)  # [B, p, s, s]
         else:
             h = self._h(X)
             G = np.stack([s.gradient(X) for s in self.safety], axis=1)   # [B, p, n]
@@ -197,9 +204,9 @@ class BarrierDynamics(Dynamics):
                     if i != j:
                         R[:, i, j] = np.prod(np.delete(h, [i, j], axis=1), axis=1)
             gH = np.einsum("bi,bin->bn", others, G)
-            n = X.shape[1]
-            if self._A is not None:     # constant Hh: one [B, p] x [p, n*n] product
-                hH = (others @ (2.0 * self._A).reshape(p, n * n)).reshape(B, n, n)
+            n = G.shape[2]
+            if self._A is not None:     # constant Hh: one [B, p] x [p, s*s] product
+                hH = (others @ (2.0 * self._A_S).reshape(p, n * n)).reshape(B, n, n)
             else:
                 hH = np.einsum("bi,binm->bnm", others, Hh)
             hH = hH + np.swapaxes(G, 1, 2) @ (R @ G)
@@ -230,8 +237,10 @@ class BarrierDynamics(Dynamics):
         feeds back through both blocks (chain rule).
         """
         N = K.shape[0]
-        _, beta_y, _ = self._beta_derivatives(Z[:N, : self.nx])     # [N, q, nx]
-        return K[:, :, : self.nx] + K[:, :, self.nx :] @ beta_y
+        _, beta_y, _ = self._beta_derivatives(Z[:N, : self.nx])     # [N, q, s]
+        K_x = K[:, :, : self.nx].copy()
+        K_x[:, :, self._S] += K[:, :, self.nx :] @ beta_y
+        return K_x
 
     def min_h(self, Z) -> np.ndarray:
         """The minimum of every h_i over the states Z [T, n] (or [T, nx]): [p]."""
@@ -284,24 +293,34 @@ class BarrierDynamics(Dynamics):
         B, nx = X.shape[0], self.nx
         g_x = np.zeros((B, self.n, self.n))
         g_x[:, :nx, :nx] = f_x
-        g_x[:, nx:, :nx] = beta_y @ f_x
-        g_u = np.concatenate([f_u, beta_y @ f_u], axis=1)
+        g_x[:, nx:, :nx] = beta_y @ f_x[:, self._S]
+        g_u = np.concatenate([f_u, beta_y @ f_u[:, self._S]], axis=1)
         return g_x, g_u
 
     def hessian_entries(self, Z, U):
-        """The base model's entries on the x rows; on each barrier row the (x, u) block
-        beta_y . d2 f + J^T beta_yy J (dense). w rows and columns stay zero: w+ does not
-        depend on w. Indices are in z = (x, w, u)."""
-        nx, q, P = self.nx, self.q, self.nx + self.m
+        """The base model's entries on the x rows; on each barrier row
+        beta_y . d2 f_S + J_S^T beta_yy J_S, J_S = d f_S / d(x, u) the rows of the
+        support, dense over the (x, u) columns it touches (for balls around a
+        position: the positions and velocities). w rows and columns stay zero:
+        w+ does not depend on w. Indices are in z = (x, w, u)."""
+        nx, q, S = self.nx, self.q, self._S
         f_x, f_u, beta_y, beta_yy = self._first_order(Z, U)
         index_f, values_f = self.base.hessian_entries(Z[:, :nx], U)
-        J = np.concatenate([f_x, f_u], axis=2)                     # [B, nx, P]
-        j, k = np.triu_indices(P)
-        index, values = [np.asarray(index_f)], [values_f]
+        index_f = np.asarray(index_f)
+        J_S = np.concatenate([f_x[:, S], f_u[:, S]], axis=2)        # [B, s, nx + m]
+        on_S = np.isin(index_f[:, 0], S)                            # entries of the rows f_S
+        cols = np.union1d(np.flatnonzero(np.any(J_S != 0, axis=(0, 1))),
+                          index_f[on_S, 1:].ravel())                # the (x, u) columns touched
+        J_C = J_S[:, :, cols]                                       # [B, s, c]
+        local = np.stack([np.searchsorted(S, index_f[on_S, 0]),
+                          np.searchsorted(cols, index_f[on_S, 1]),
+                          np.searchsorted(cols, index_f[on_S, 2])], axis=1)
+        j, k = np.triu_indices(len(cols))
+        index, values = [index_f], [values_f]
         for r in range(q):
-            H = contract_entries(index_f, values_f, beta_y[:, r], P) + \
-                np.swapaxes(J, 1, 2) @ beta_yy[:, r] @ J            # [B, P, P]
-            index.append(np.stack([np.full_like(j, nx + r), j, k], axis=1))
+            H = contract_entries(local, values_f[:, on_S], beta_y[:, r], len(cols)) + \
+                np.swapaxes(J_C, 1, 2) @ beta_yy[:, r] @ J_C       # [B, c, c]
+            index.append(np.stack([np.full_like(j, nx + r), cols[j], cols[k]], axis=1))
             values.append(H[:, j, k])
         index = np.concatenate(index).astype(np.int64)
         index[:, 1:] += q * (index[:, 1:] >= nx)                  # (x, u) -> (x, w, u)
