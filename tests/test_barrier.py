@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from core_ddp import (Ball, BarrierDynamics, BarrierStateCost, HalfSpace, LinearDynamics,
-                      LiftedCost, QuadraticCost, assert_derivatives, barrier_problem,
-                      check_cost, check_dynamics, solve)
+                      LiftedCost, QuadraticCost, QuadraticSafety, assert_derivatives,
+                      barrier_problem, check_cost, check_dynamics, solve)
 from tests.problems import Pendulum
 
 DT = 0.1
@@ -35,9 +35,16 @@ def test_safety_function_derivatives():
 
 @pytest.mark.parametrize("barrier", ["log", "inverse", "log-ratio"])
 @pytest.mark.parametrize("combine", ["product", "each"])
-@pytest.mark.parametrize("base", ["point_mass", "pendulum"])
+@pytest.mark.parametrize("base", ["point_mass", "pendulum", "unicycle"])
 def test_augmented_derivatives_match_central_differences(barrier, combine, base):
-    if base == "point_mass":
+    if base == "unicycle":   # the support {y, theta}: one of two rows with curvature, and theta
+        from robotarium_app.model import WheelUnicycle
+        dyn = WheelUnicycle()
+        safety = [HalfSpace([0.0, -1.0, 0.0], -1.0, "y < 1"),
+                  QuadraticSafety(np.diag([0.0, 0.0, -1.0]), np.zeros(3), 4.0, "|theta| < 2")]
+        X = np.column_stack([rng.uniform(-1, 1, 8), rng.uniform(-1, 0.5, 8), rng.uniform(-1, 1, 8)])
+        x_eq = np.zeros(3)
+    elif base == "point_mass":
         dyn, safety = POINT_MASS, [DISC, Ball((1.0, 1.0), 0.3, (0, 1), 4, "disc2"),
                                    HalfSpace([0.0, -1.0, 0.0, 0.0], -3.0, "wall")]
         X = np.column_stack([rng.uniform(-3, -1, 8), rng.uniform(-2, 2, 8),
