@@ -31,7 +31,7 @@ import math
 import numpy as np
 
 from ._checks import as_finite_array
-from .models import Cost, Dynamics, contract_entries
+from .models import BarrierStage, Cost, Dynamics, contract_entries
 
 BARRIERS = ("log", "inverse", "log-ratio")
 COMBINES = ("product", "each")
@@ -273,8 +273,9 @@ class BarrierDynamics(Dynamics):
         base = self.base.compiled_step()
         if base is None or base.barrier is not None or self._A is None:
             return None
-        return base._replace(barrier=(self._A, self._b, self._c, BARRIERS.index(self.barrier),
-                                      self.combine == "product", self.beta_eq))
+        return base._replace(barrier=BarrierStage(self._A, self._b, self._c,
+                                                  BARRIERS.index(self.barrier),
+                                                  self.combine == "product", self.beta_eq))
 
     def _first_order(self, Z, U):
         """(f_x, f_u, beta_y, beta_yy) along (Z, U), kept for the hessian_entries call that

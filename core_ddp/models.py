@@ -31,20 +31,35 @@ from ._checks import as_finite_array, as_weight_matrix
 from .rollout import step_kernel
 
 
+class BarrierStage(NamedTuple):
+    """Barrier states appended by the compiled rollout (eq. 16): h_i = y^T A_i y + b_i . y + c_i
+    at y = x+, w = B(h) - beta_eq per h_i, or on prod h_i if `product`.
+
+    A: [p, nx, nx], b: [p, nx], c: [p]; barrier: index of B in
+    `core_ddp.barrier.BARRIERS`; beta_eq: [q].
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    barrier: int
+    product: bool
+    beta_eq: np.ndarray
+
+
 class CompiledStep(NamedTuple):
     """A model's step for the compiled rollout (`core_ddp.rollout`).
 
     fn(x [nx], u [m], p, out [nx]), made with `step_kernel`, writes x+ into
     out (dt = 0) or, for a continuous model under Euler (dt > 0), xdot; it
     writes NaN where the model is undefined. params: p [P], the model's
-    numbers. barrier: the quadratic safety functions of `BarrierDynamics`
-    (A [p, nx, nx], b [p, nx], c [p], barrier code, product, beta_eq [q]) or None.
+    numbers. barrier: what `BarrierDynamics` adds, or None.
     """
 
     fn: object
     params: np.ndarray
     dt: float = 0.0
-    barrier: tuple | None = None
+    barrier: BarrierStage | None = None
 
 
 class SecondOrder:

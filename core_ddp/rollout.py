@@ -10,6 +10,7 @@ except ImportError:
     compile_step = rollout_compiled = None
 
 _EMPTY3, _EMPTY2, _EMPTY1 = np.zeros((0, 0, 0)), np.zeros((0, 0)), np.zeros(0)
+_NO_BARRIER = (_EMPTY3, _EMPTY2, _EMPTY1, 0, False, _EMPTY1)   # the fields of a BarrierStage
 
 
 def step_kernel(func):
@@ -61,15 +62,14 @@ def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=Tru
 
 
 def _rollout_compiled(spec, dynamics, x0, U_ff, policy, bounds):
-    c = np.ascontiguousarray
-    f = lambda a: c(a, dtype=float)  # noqa: E731
-    if spec.barrier is None:
-        nx, barrier = dynamics.n, (_EMPTY3, _EMPTY2, _EMPTY1, 0, False, _EMPTY1)
-    else:
-        nx, barrier = spec.barrier[0].shape[1], spec.barrier
-    A, b, h0, kind, product, beta_eq = barrier
+    def f(a):
+        return np.ascontiguousarray(a, dtype=float)
+
+    stage = spec.barrier
+    nx = dynamics.n if stage is None else stage.A.shape[1]
+    A, b, c, kind, product, beta_eq = (_NO_BARRIER if stage is None else stage)
     K, X_bar = (f(policy.K), f(policy.X)) if policy is not None else (_EMPTY3, _EMPTY2)
     lower, upper = (f(bounds[0]), f(bounds[1])) if bounds is not None else (_EMPTY2, _EMPTY2)
     return rollout_compiled(spec.fn, f(spec.params), float(spec.dt), f(x0), f(U_ff), K, X_bar,
                             lower, upper, policy is not None, bounds is not None, nx,
-                            f(A), f(b), f(h0), int(kind), bool(product), f(beta_eq))
+                            f(A), f(b), f(c), int(kind), bool(product), f(beta_eq))
