@@ -367,8 +367,17 @@ STEP_SIGNATURE = numba.types.void(_V, _V, _V, _V)   # step(x, u, p, out), see `m
 
 
 def compile_step(func):
-    """A model's step(x, u, p, out) compiled (or loaded from numba's cache) for `rollout_compiled`."""
-    return numba.njit(STEP_SIGNATURE, cache=True)(func)
+    """A model's step(x, u, p, out) compiled (or loaded from numba's cache) for `rollout_compiled`.
+
+    A function with no source file to cache against (defined in exec'd text)
+    is compiled without the cache.
+    """
+    try:
+        return numba.njit(STEP_SIGNATURE, cache=True)(func)
+    except RuntimeError as exc:
+        if "no locator available" not in str(exc):
+            raise
+        return numba.njit(STEP_SIGNATURE)(func)
 
 
 @numba.njit(numba.types.Tuple((_M, _M, _BOOL))(

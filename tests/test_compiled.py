@@ -138,3 +138,21 @@ def test_compiled_rollout_stops_where_the_python_one_fails():
         first_slow = np.argmax(~np.isfinite(slow[0]).all(axis=1))
         assert first_fast == first_slow > 0
         np.testing.assert_allclose(fast[0][:first_fast], slow[0][:first_slow], rtol=1e-12)
+
+
+def test_a_step_defined_in_executed_text_compiles_without_the_cache():
+    from core_ddp.models import CompiledStep
+    from core_ddp.rollout import rollout, step_kernel
+    namespace = {}
+    exec(compile("def step(x, u, p, out):\n    out[0] = p[0] * x[0] + u[0]\n", "<notebook>", "exec"),
+         namespace)
+    kernel = step_kernel(namespace["step"])
+
+    class Scalar(LinearDynamics):
+        def compiled_step(self):
+            return CompiledStep(kernel, np.array([0.9]))
+
+    dyn = Scalar([[0.9]], [[1.0]])
+    U = np.random.default_rng(0).standard_normal((20, 1))
+    fast, slow = rollout(dyn, np.ones(1), U), rollout(dyn, np.ones(1), U, compiled=False)
+    np.testing.assert_allclose(fast[0], slow[0], rtol=1e-14)
