@@ -14,7 +14,7 @@ or the box QP when controls are limited.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import lapack
@@ -65,6 +65,17 @@ class Expansion:
     Vxx_N: np.ndarray
     T_index: np.ndarray | None = None
     T_values: np.ndarray | None = None
+    _T_dense: np.ndarray | None = field(default=None, repr=False)
+
+    def dense_T(self) -> np.ndarray:
+        """T [N, n, (n+m)^2] with sum_i lam_i d2 f_i = lam @ T[t], for the numpy recursion;
+        built once per expansion (the backward pass may run several times on it)."""
+        if self._T_dense is None:
+            N, p, _ = self.L.shape
+            n = self.F.shape[1] - 1
+            self._T_dense = dense_tensor(self.T_index, self.T_values, n, p - 1 - n).reshape(
+                N, n, (p - 1) ** 2)
+        return self._T_dense
 
 
 @dataclass
@@ -157,8 +168,8 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
 
     xi_eye = xi * eye_m
     top = slice(0, 1 + n)
-    if second_order:   # T [N, n, (n+m)^2], so that sum_i lam_i d2 f_i = lam @ T[t]
-        T = dense_tensor(exp.T_index, exp.T_values, n, m).reshape(N, n, (n + m) ** 2)
+    if second_order:
+        T = exp.dense_T()
     plain = mu == 0.0 and bounds is None   # then W = Q_uu G + Q_u,rows = 0 below
     for t in range(N - 1, -1, -1):
         Ft = F[t]
