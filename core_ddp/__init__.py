@@ -19,8 +19,8 @@ from .options import Options
 from .solver import IterationInfo, IterationRecord, Result, solve
 
 __all__ = [
-    "Ball", "BarrierDynamics", "BarrierStateCost", "HalfSpace", "LiftedCost", "QuadraticSafety", "SafetyFunction",
-    "barrier_problem", "BoxQPResult", "Cost", "Dynamics", "IterationInfo", "IterationRecord", "LinearDynamics",
-    "Options", "Policy", "QuadraticCost", "Result", "SumCost", "assert_derivatives", "box_qp",
-    "check_cost", "check_dynamics", "solve",
+    "Ball", "BarrierDynamics", "BarrierStateCost", "HalfSpace", "LiftedCost", "QuadraticSafety",
+    "SafetyFunction", "barrier_problem", "BoxQPResult", "Cost", "Dynamics", "IterationInfo",
+    "IterationRecord", "LinearDynamics", "Options", "Policy", "QuadraticCost", "Result", "SumCost",
+    "assert_derivatives", "box_qp", "check_cost", "check_dynamics", "solve",
 ]

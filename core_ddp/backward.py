@@ -4,7 +4,8 @@ The quadratic model of each step is kept in one augmented matrix indexed by
 (1, x, u), of size p = 1 + n + m:
 
     Z_t = L_t + F_t^T Vbar_{t+1} F_t,     F_t = [[1, 0, 0], [0, f_x, f_u]],
-    Vbar = [[0, V_x^T], [V_x, V_xx]],   L_t = [[0, l_x^T, l_u^T], [l_x, l_xx, l_xu], [l_u, l_ux, l_uu]],
+    Vbar = [[0, V_x^T], [V_x, V_xx]],
+    L_t = [[0, l_x^T, l_u^T], [l_x, l_xx, l_xu], [l_u, l_ux, l_uu]],
 
 so that Z_t holds Q_x, Q_u (row 0) and Q_xx, Q_ux, Q_uu (lower blocks) of the
 course's Q-function in one product; DDP adds sum_i V'_x,i d2 f_i to the
@@ -147,7 +148,8 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
     boxqp_options = boxqp_options or {}
     if compiled and backward_compiled is not None:
         if second_order:
-            T_index, T_values = np.ascontiguousarray(exp.T_index), np.ascontiguousarray(exp.T_values)
+            T_index = np.ascontiguousarray(exp.T_index)
+            T_values = np.ascontiguousarray(exp.T_values)
         else:
             T_index, T_values = np.zeros((0, 3), dtype=np.int64), np.zeros((N, 0))
         if bounds is None:
@@ -161,7 +163,8 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
                        o["min_step"], o["armijo"]], dtype=float)
         ok, failed_at, dV1, dV2 = backward_compiled(
             np.ascontiguousarray(L), np.ascontiguousarray(F), T_index, T_values,
-            np.ascontiguousarray(exp.Vx_N, dtype=float), np.ascontiguousarray(exp.Vxx_N, dtype=float),
+            np.ascontiguousarray(exp.Vx_N, dtype=float),
+            np.ascontiguousarray(exp.Vxx_N, dtype=float),
             float(mu), regularization == "state", float(xi), bool(second_order), K, k, Quu_store,
             bounds is not None, lower, upper, U_, kw, qp)
         return BackwardResult(bool(ok), K, k, (dV1, dV2), Quu_store, int(failed_at))

@@ -15,7 +15,8 @@ Derivatives follow from the chain rule: with J = [f_x, f_u] and the gradient
 and Hessian of beta at y = f(x, u),
 
     d w+ / dz = beta_y J,
-    d2 (lam . z+) = sum_i (lam_x + sum_j lam_w,j beta_j,y)_i d2 f_i + J^T (sum_j lam_w,j beta_j,yy) J.
+    d2 (lam . z+) = sum_i (lam_x + sum_j lam_w,j beta_j,y)_i d2 f_i
+                    + J^T (sum_j lam_w,j beta_j,yy) J.
 
 A state with some h_i <= 0 (where B is undefined, or where a product could
 turn positive again) has NaN barrier states, so the solver's line search
@@ -143,7 +144,8 @@ class BarrierDynamics(Dynamics):
             self._b = np.stack([s.b for s in self.safety])          # [p, nx]
             self._c = np.array([s.c for s in self.safety])          # [p]
             # the support S: the states some h_i depends on (positions, for balls)
-            self._S = np.flatnonzero(np.any(self._A != 0, axis=(0, 2)) | np.any(self._b != 0, axis=0))
+            self._S = np.flatnonzero(np.any(self._A != 0, axis=(0, 2))
+                                     | np.any(self._b != 0, axis=0))
             self._A_S = np.ascontiguousarray(self._A[:, self._S][:, :, self._S])   # [p, s, s]
             self._b_S = np.ascontiguousarray(self._b[:, self._S])                  # [p, s]
         else:
@@ -387,7 +389,8 @@ class BarrierStateCost(Cost):
         l_xx = np.zeros((B, self.n, self.n))
         idx = np.arange(self.nx, self.n)
         l_xx[:, idx, idx] = 2.0 * self.alpha
-        return l_x, np.zeros((B, self.m)), l_xx, np.zeros((B, self.m, self.n)), np.zeros((B, self.m, self.m))
+        return (l_x, np.zeros((B, self.m)), l_xx, np.zeros((B, self.m, self.n)),
+                np.zeros((B, self.m, self.m)))
 
     def terminal_derivatives(self, z):
         l_x = np.zeros(self.n)

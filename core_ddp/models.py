@@ -167,6 +167,7 @@ class Dynamics(SecondOrder):
     def jacobians(self, X: np.ndarray, U: np.ndarray):
         raise NotImplementedError
 
+
 class Cost:
     """Base class of a cost J = sum_k l(x_k, u_k) + l_f(x_N).
 
@@ -303,7 +304,8 @@ class QuadraticCost(Cost):
             return np.zeros(size)
         ref = as_finite_array(ref, name)
         if ref.shape[-1:] != (size,) or ref.ndim > 2:
-            raise ValueError(f"{name} must have shape ({size},) or (steps, {size}), got {ref.shape}")
+            raise ValueError(f"{name} must have shape ({size},) or (steps, {size}), "
+                             f"got {ref.shape}")
         return ref
 
     def _rows(self, ref, nb):

@@ -36,27 +36,32 @@ class Options:
       raised only when even that fails.  This avoids the huge mu pure DDP
       needs while the terminal gradient is large, and is pure DDP near the
       optimum.
+
+    Regularization: ``"control"`` adds mu I to Q_uu; ``"state"`` adds mu I to
+    V'_xx inside Q_uu and Q_ux (penalising state deviations; Tassa, Erez and
+    Todorov 2012). Either way Q_uu must pass lambda_min(Q_uu) > xi, tested by a
+    Cholesky factorisation of Q_uu - xi I, or mu rises.
     """
 
     method: str = "hybrid"              # "hybrid" | "ddp" | "ilqr"
-    regularization: str = "control"     # "control": mu I on Q_uu (eq. 20); "state": mu I on V'_xx in Q_uu, Q_ux (eqs. 21-22)
+    regularization: str = "control"     # "control": mu I on Q_uu; "state": on V'_xx in Q_uu, Q_ux
     max_iter: int = 200                 # outer iterations (backward pass + line search)
-    tol_cost: float = 1e-10             # converged when |J_old - J_new| <= tol_cost * |J_old| after an accepted step
-    tol_step: float = 1e-7              # converged when mean_t max_i |k_t,i| / (|u_t,i| + 1) < tol_step and mu == 0
-    xi: float = 1e-9                    # Q_uu accepted when lambda_min(Q_uu) > xi (tested by Cholesky of Q_uu - xi I)
+    tol_cost: float = 1e-10             # converged: |J_old - J_new| <= tol_cost |J_old|
+    tol_step: float = 1e-7              # converged: mean_t max_i |k_t,i| / (|u_t,i| + 1) < this
+    xi: float = 1e-9                    # Q_uu accepted when lambda_min(Q_uu) > xi (Cholesky)
     mu_init: float = 0.0                # initial regularization
     mu_min: float = 1e-6                # smallest non-zero mu; a decrease below it sets mu = 0
     mu_max: float = 1e10                # solver stops with reason "mu_max" above this
-    mu_factor: float = 1.6              # base factor of the mu schedule (Tassa, Mansard and Todorov 2014)
+    mu_factor: float = 1.6              # base factor of the mu schedule (Tassa et al. 2014)
     eps: tuple[float, ...] = _default_eps()  # line-search step sizes, decreasing, eps[0] == 1
-    accept_ratio: float = 1e-4          # step accepted when actual / expected reduction > accept_ratio
+    accept_ratio: float = 1e-4          # step accepted when actual / expected reduction > this
     boxqp_max_iter: int = 100           # projected-Newton iterations of the box QP
     boxqp_tol_grad: float = 1e-10       # box QP stops when the free gradient norm is below this
     boxqp_tol_rel: float = 1e-12        # box QP stops when its relative improvement is below this
     boxqp_step_factor: float = 0.6      # box-QP line-search backtracking factor
     boxqp_min_step: float = 1e-22       # box-QP line search fails below this step
     boxqp_armijo: float = 0.1           # box-QP Armijo constant
-    compiled: bool = True               # use the numba backward pass and rollout (core_ddp/_compiled.py) when numba is installed
+    compiled: bool = True               # numba backward pass and rollout where installed
     verbose: bool = False               # print one line per iteration
 
     def __post_init__(self):

@@ -39,9 +39,10 @@ def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=Tru
         U_ff = policy.U + eps * policy.k   # feed-forward part of eq. 19, batched
     else:
         U_ff = U_bar
-    spec = dynamics.compiled_step() if compiled and rollout_compiled is not None else None
-    if spec is not None:
-        return _rollout_compiled(spec, dynamics, x0, U_ff, policy, bounds)
+    if compiled and rollout_compiled is not None:
+        spec = dynamics.compiled_step()
+        if spec is not None:
+            return _rollout_compiled(spec, dynamics, x0, U_ff, policy, bounds)
     N = U_bar.shape[0]
     X = np.empty((N + 1, x0.shape[0]))
     U = np.empty_like(U_bar)

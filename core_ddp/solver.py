@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._checks import as_finite_array, check_symmetric_block
-from .backward import Expansion, Policy, backward_pass, ensure_compiled
+from .backward import Expansion, Policy, backward_compiled, backward_pass, ensure_compiled
 from .models import Cost, Dynamics, has_second_order
 from .options import Options
 from .rollout import rollout
@@ -124,7 +124,9 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
     (method=, regularization=, max_iter=, verbose=, ...).
     """
     opts = (options or Options()).updated(**overrides)
-    compile_s = ensure_compiled() if opts.compiled else 0.0   # not counted in the timings
+    compile_s = 0.0   # numba's one-time compilation of the backward pass: not in the timings
+    if opts.compiled and backward_compiled is not None:
+        compile_s = ensure_compiled()
     t_start = time.perf_counter()
     n, m = _dimensions(dynamics, cost)
     x0 = as_finite_array(x0, "x0", shape=(n,))
@@ -138,7 +140,8 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
     N = U0.shape[0]
     bounds = _check_bounds(control_bounds, N, m)
     if opts.method != "ilqr" and not has_second_order(dynamics):
-        raise ValueError(f"method={opts.method!r} needs {type(dynamics).__name__}.hessian_contraction "
+        raise ValueError(f"method={opts.method!r} needs "
+                         f"{type(dynamics).__name__}.hessian_contraction "
                          "or hessian_entries; implement one or use method='ilqr'")
 
     X, U, finite = rollout(dynamics, x0, U0, policy0, 1.0, bounds, opts.compiled)
@@ -320,8 +323,8 @@ def _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x
 def _check_entries(index, values, N, n, m):
     index, values = np.asarray(index), np.asarray(values)
     if index.ndim != 2 or index.shape[1:] != (3,) or values.shape != (N, index.shape[0]):
-        raise ValueError(f"hessian_entries from the model must be index (E, 3) and values ({N}, E), "
-                         f"got {index.shape} and {values.shape}")
+        raise ValueError(f"hessian_entries from the model must be index (E, 3) and values "
+                         f"({N}, E), got {index.shape} and {values.shape}")
     i, j, k = index.T
     if not (np.all((0 <= i) & (i < n)) and np.all((0 <= j) & (j <= k) & (k < n + m))):
         raise ValueError(f"hessian_entries index must hold (i, j, k) with 0 <= i < {n} and "
@@ -336,9 +339,10 @@ def _check_entries(index, values, N, n, m):
 def _dimensions(dynamics, cost):
     for obj, what in ((dynamics, "dynamics"), (cost, "cost")):
         for attr in ("n", "m"):
-            if not isinstance(getattr(obj, attr, None), (int, np.integer)) or getattr(obj, attr) < 1:
+            value = getattr(obj, attr, None)
+            if not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{what}.{attr} must be a positive integer, "
-                                 f"got {getattr(obj, attr, None)!r}")
+                                 f"got {value!r}")
     if (dynamics.n, dynamics.m) != (cost.n, cost.m):
         raise ValueError(f"dynamics (n, m) = {(dynamics.n, dynamics.m)} does not match "
                          f"cost (n, m) = {(cost.n, cost.m)}")

@@ -43,7 +43,7 @@ def main(argv=None):
     from . import config as config_mod
     from .adapter import open_robotarium
     from .experiment import Disturbance, run_session
-    from .planner import PlanError, check_pose, Arena
+    from .planner import PlanError, check_settings
     try:
         from quadrotor.config import parse_set
         overrides = parse_set(args.set)
@@ -57,8 +57,7 @@ def main(argv=None):
             d = replace(d, wheel_scale=tuple(1 + 3 * (s - 1) for s in d.wheel_scale),
                         wheel_bias=tuple(3 * b for b in d.wheel_bias),
                         velocity_noise=tuple(3 * v for v in d.velocity_noise))
-        start = check_pose(cfg.plan.start, "plan.start", cfg.plan, Arena())
-        check_pose(cfg.plan.goal, "plan.goal", cfg.plan, Arena())
+        check_settings(cfg)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -66,7 +65,7 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     tune_allocator()           # fewer page faults per solver iteration (core_ddp/allocator.py)
     offset = np.array(d.pose_offset) if d.enabled else np.zeros(3)
-    robot = open_robotarium(start + offset, show_figure=args.show)
+    robot = open_robotarium(np.array(cfg.plan.start) + offset, show_figure=args.show)
     disturbance = Disturbance(d, np.random.default_rng(d.seed)) if d.enabled else None
     t0 = time.perf_counter()
     try:

@@ -1,12 +1,15 @@
-"""Every difference between the two generations of the Robotarium Python API, in one place.
+"""Every difference between the generations of the Robotarium Python API, in one place.
 
-| what | 2020 release (package registry, 0.0.0) | 2.1.0 (the testbed now) |
+| what | 2020 release (package registry) | 2.1.0 (the testbed now) |
 | --- | --- | --- |
-| constructor | positional or keyword | keyword only (+ skip_initialization); drives the robots to initial_conditions first |
+| constructor | positional or keyword | keyword only (+ skip_initialization); drives |
+| | | the robots to initial_conditions first |
 | end of script | call_at_scripts_end() | debug() |
 | figure, axes | r.figure, r.axes | r._fig, r._axes_handle |
 | time step | r.time_step | r.TIME_STEP |
 | arena | r.boundaries = [x0, y0, width, height] | r.BOUNDARIES = [xmin, xmax, ymin, ymax] |
+| error counts | r._errors[kind]: an int | an int, or {robot: count} for boundary and |
+| | | collision in later releases (their end-of-script call reports the largest) |
 
 The 2020 release's figure code fails under matplotlib >= 3.8 (it passes
 positional arguments to RegularPolygon); `open_robotarium` then carries on
@@ -76,7 +79,7 @@ class Robot:
         if shared:   # the 2020 release: the counts every object of the process adds to
             defaults = getattr(getattr(self.r, "_validate", None), "__defaults__", None) or ()
             errors = next((d for d in defaults if isinstance(d, dict)), errors)
-        return {k: int(errors.get(k, 0)) for k in ("boundary", "collision", "actuator")}
+        return {k: _count(errors.get(k, 0)) for k in ("boundary", "collision", "actuator")}
 
     def error_counts(self) -> dict:
         """The simulator's own error counts since this object was opened."""
@@ -90,6 +93,13 @@ class Robot:
             self.r.debug()
         else:
             self.r.call_at_scripts_end()
+
+
+def _count(value) -> int:
+    """One error count: an int, or the largest of a {robot: count} dict."""
+    if isinstance(value, dict):
+        return int(max(value.values(), default=0))
+    return int(value)
 
 
 def open_robotarium(initial_pose, show_figure=True, sim_in_real_time=False, module=None) -> Robot:

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 @dataclass(frozen=True)
 class PlanConfig:
-    start: tuple = (-1.2, -0.6, 0.0)       # start pose (x m, y m, theta rad) of local runs
+    start: tuple = (-1.2, -0.6, 0.0)       # start pose (x m, y m, theta rad); the robot starts here
     goal: tuple = (1.1, 0.55, 0.0)         # goal pose
     N: int = 600                           # steps of TIME_STEP (0.033 s): 19.8 s
     Q: tuple = (0.0, 0.0, 0.0)             # running weights on x - goal
@@ -62,6 +62,7 @@ LENGTHS = {"start": 3, "goal": 3, "Q": 3, "R": 2, "Qf": 3, "wheel_scale": 2, "wh
            "velocity_noise": 2, "pose_offset": 3}
 CHOICES = {"barrier": ("log", "inverse", "log-ratio"), "mode": ("ff", "ffb", "both")}
 POSITIVE = {"N", "return_N", "wheel_margin", "max_iter", "alpha", "warmup_scale"}
+NONNEGATIVE = {"wall_clearance", "obstacle_clearance", "warmup_iterations"}
 
 
 def _finite(v):
@@ -87,7 +88,8 @@ def _check(section, key, default, value):
         if not isinstance(value, (list, tuple)) or any(
                 not isinstance(o, (list, tuple)) or len(o) != 3 or not all(map(_finite, o))
                 or o[2] <= 0 for o in value):
-            raise ValueError(f"{name} must be a list of [x, y, radius] with radius > 0, got {value!r}")
+            raise ValueError(f"{name} must be a list of [x, y, radius] with radius > 0, "
+                             f"got {value!r}")
         value = tuple(tuple(float(v) for v in o) for o in value)
     elif isinstance(default, tuple):
         if not isinstance(value, (list, tuple)) or len(value) != LENGTHS[key] \
@@ -96,6 +98,8 @@ def _check(section, key, default, value):
         value = tuple(float(v) for v in value)
     if key in POSITIVE and not value > 0:
         raise ValueError(f"{name} must be positive, got {value!r}")
+    if key in NONNEGATIVE and not value >= 0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
     if key == "wheel_margin" and value > 1:
         raise ValueError(f"{name} must be in (0, 1], got {value!r}")
     return value
@@ -104,9 +108,14 @@ def _check(section, key, default, value):
 def apply(config: AppConfig, data: dict, source="config") -> AppConfig:
     sections = {f.name for f in fields(config)}
     new = {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{source} must map sections to settings, got {data!r}")
     for section, values in data.items():
-        if section not in sections or not isinstance(values, dict):
+        if section not in sections:
             raise ValueError(f"unknown section [{section}] in {source}; known: {sorted(sections)}")
+        if not isinstance(values, dict):
+            raise ValueError(f"[{section}] in {source} must map keys to values, "
+                             f"got {values!r}")
         current = getattr(config, section)
         known = {f.name: getattr(current, f.name) for f in fields(current)}
         for key in values:

@@ -10,10 +10,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from core_ddp import Ball, HalfSpace, QuadraticCost, barrier_problem, solve
-from core_ddp.backward import ensure_compiled
 
-from .config import PlanConfig
-from .model import ROBOT_RADIUS, WHEEL_LIMIT, WheelUnicycle, wheels_to_unicycle, wrap
+from .config import AppConfig, PlanConfig
+from .model import (ROBOT_RADIUS, TIME_STEP, WHEEL_LIMIT, WHEEL_RADIUS, WheelUnicycle,
+                    wheels_to_unicycle, wrap)
 
 
 class PlanError(RuntimeError):
@@ -77,24 +77,40 @@ def check_pose(pose, name, cfg: PlanConfig, arena: Arena) -> np.ndarray:
     return pose
 
 
-def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = 0.033,
+def check_horizon(start, goal, N, cfg: PlanConfig, dt: float = TIME_STEP, name="plan.N"):
+    """Refuse a horizon of N steps too short to cover start -> goal at the planning speed."""
+    v_max = cfg.wheel_margin * WHEEL_LIMIT * WHEEL_RADIUS
+    distance = float(np.hypot(goal[0] - start[0], goal[1] - start[1]))
+    if distance > v_max * N * dt:
+        raise ValueError(f"{name} = {N} ({N * dt:.1f} s) is too short: {distance:.2f} m at "
+                         f"most {v_max:.3f} m/s needs at least "
+                         f"{math.ceil(distance / v_max / dt)} steps")
+
+
+def check_settings(cfg: AppConfig, arena: Arena = Arena(), dt: float = TIME_STEP):
+    """Everything that can be checked before a robot exists: start and goal safe, both
+    horizons long enough (the drive back of mode "both" too). ValueError naming the key."""
+    start = check_pose(cfg.plan.start, "plan.start", cfg.plan, arena)
+    goal = check_pose(cfg.plan.goal, "plan.goal", cfg.plan, arena)
+    check_horizon(start, goal, cfg.plan.N, cfg.plan, dt)
+    if cfg.experiment.mode == "both":
+        check_horizon(goal, start, cfg.experiment.return_N, cfg.plan, dt, "experiment.return_N")
+
+
+def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_STEP,
          N: int | None = None, verbose=False) -> Plan:
     """DDP from `start` to `goal` (poses [3]); raises ValueError or PlanError before any motion."""
     N = cfg.N if N is None else N
     start = check_pose(start, "start", cfg, arena)
     goal = check_pose(goal, "goal", cfg, arena)
-    v_max = cfg.wheel_margin * WHEEL_LIMIT * 0.016
-    distance = float(np.hypot(*(goal[:2] - start[:2])))
-    if distance > v_max * N * dt:
-        raise ValueError(f"horizon N = {N} ({N * dt:.1f} s) is too short: {distance:.2f} m at "
-                         f"most {v_max:.3f} m/s needs at least {math.ceil(distance / v_max / dt)} steps")
+    check_horizon(start, goal, N, cfg, dt, "horizon N")
     goal = goal.copy()
     goal[2] = start[2] + wrap(goal[2] - start[2])   # the shorter turn
     dyn = WheelUnicycle(dt)
     safety = safety_functions(cfg, arena)
     limit = cfg.wheel_margin * WHEEL_LIMIT
-    ensure_compiled()        # numba's one-time compilation (a no-op without numba), unclocked
     t0 = time.perf_counter()
+    compile_s = 0.0          # numba's one-time compilation (in the first solve), not clocked
     # Warm-up: Gauss-Newton on a softer terminal cost finds the way around the
     # obstacles robustly; DDP then converges on the full cost from there.
     guess = np.zeros((N, 2))
@@ -110,11 +126,12 @@ def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = 0.033
                     method=method, regularization="state", verbose=verbose)
         guess = res.policy
         iterations_total += res.iterations
-    elapsed = time.perf_counter() - t0
+        compile_s += res.timings["compile"]
+    elapsed = time.perf_counter() - t0 - compile_s
     X = res.X[:, :3]
     err = np.hypot(*(X[-1, :2] - goal[:2]))
-    p = Plan(X, res.U, g.gains_on_x(res.K, res.X), res.cost, iterations_total, res.converged, res.reason,
-             elapsed, res.info["min_h"], [s.name for s in safety])
+    p = Plan(X, res.U, g.gains_on_x(res.K, res.X), res.cost, iterations_total, res.converged,
+             res.reason, elapsed, res.info["min_h"], [s.name for s in safety])
     if not res.converged or err > 0.02 or abs(wrap(X[-1, 2] - goal[2])) > 0.05:
         raise PlanError(f"the plan did not reach the goal (converged {res.converged}: "
                         f"{res.reason}; final error {err * 100:.1f} cm, "

@@ -220,3 +220,21 @@ def test_the_plan_and_the_executed_path_are_drawn_on_the_axes(tmp_path):
     np.testing.assert_allclose(executed[-1].get_xydata(), logs["ffb"].X[:, :2])
     assert len(ax.patches) == 2 * len(CFG.plan.obstacles)
     plt.close(fig)
+
+
+def test_error_counts_of_both_formats():
+    # The 2020 release counts ints; later releases count {robot: n} for boundary and collision
+    # and report the largest in their end-of-script call (rps/robotarium.py upstream).
+    robot = sim([0.0, 0.0, 0.0])
+    robot._baseline = dict.fromkeys(robot._baseline, 0)
+    robot.r._errors = {"boundary": {0: 3}, "collision": {}, "actuator": 2}
+    assert robot.error_counts() == {"boundary": 3, "collision": 0, "actuator": 2}
+
+
+def test_settings_are_checked_before_a_robot_exists():
+    cfg = config.apply(CFG, {"experiment": {"return_N": 20}})
+    with pytest.raises(ValueError, match="experiment.return_N = 20 .* is too short"):
+        planner.check_settings(cfg)
+    with pytest.raises(ValueError, match="plan.wall_clearance must be >= 0"):
+        config.apply(CFG, {"plan": {"wall_clearance": -1.0}})
+    planner.check_settings(CFG)
