@@ -10,17 +10,35 @@ from __future__ import annotations
 import sys
 
 from .adapter import open_robotarium
-from .config import AppConfig
+from .config import AppConfig, apply
 from .experiment import run_session
-from .planner import PlanError
+from .model import TIME_STEP
+from .planner import PlanError, check_settings
 
 
-def run(mode: str = "both", config: AppConfig = AppConfig(), module=None) -> int:
-    """Run `mode` ("ff", "ffb" or "both"); returns 0, or 1 when a plan failed (robots idle)."""
-    print(f"DDP unicycle on the Robotarium: mode {mode}, start {config.plan.start}, "
-          f"goal {config.plan.goal}, {config.plan.N} steps per experiment", flush=True)
-    robot = open_robotarium(config.plan.start, show_figure=True, sim_in_real_time=True,
-                            module=module)
+def main(settings: dict, module=None) -> int:
+    """Run the experiments of `settings` ({"experiment": {...}, "plan": {...}}, the
+    SETTINGS block of main.py); returns 0, 1 when a plan failed (robots idle), or 2
+    with one line on stderr when a setting is wrong (checked before any robot exists).
+
+    module: the `rps.robotarium` module (default: imported when the robot opens).
+    """
+    try:
+        config = apply(AppConfig(), settings, "SETTINGS")
+        check_settings(config)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return run(config, module)
+
+
+def run(config: AppConfig, module=None) -> int:
+    """Open the robot at config.plan.start and run config.experiment.mode ("ff", "ffb" or
+    "both"); returns 0, or 1 when a plan failed (the robots did not move)."""
+    p, mode = config.plan, config.experiment.mode
+    print(f"DDP unicycle on the Robotarium: mode {mode}, start {p.start}, goal {p.goal}, "
+          f"{p.N} steps ({p.N * TIME_STEP:.1f} s) per experiment", flush=True)
+    robot = open_robotarium(p.start, show_figure=True, sim_in_real_time=True, module=module)
     code = 0
     try:
         run_session(robot, config, mode, disturbance=None, folder=".",
@@ -31,7 +49,3 @@ def run(mode: str = "both", config: AppConfig = AppConfig(), module=None) -> int
     finally:
         robot.finish()
     return code
-
-
-if __name__ == "__main__":
-    sys.exit(run(sys.argv[1] if len(sys.argv) > 1 else "both"))

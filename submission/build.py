@@ -1,100 +1,136 @@
-"""Build the single-file upload for the Robotarium: submission/main.py.
+"""Build the Robotarium upload, submission/main.py: one plain, readable Python module.
 
-The file carries the source of core_ddp and of the app's robot-side modules
-as strings and serves them to `import` through a small in-memory module
-finder, so the code that runs on the testbed is exactly the tested package
-code; it needs only the standard library, numpy, scipy, matplotlib and rps.
+`build(mode)` flattens what `robotarium_app.testbed.main` needs of the packages
+core_ddp and robotarium_app into real code (`submission.flatten`: one section
+per source file, no import hooks, nothing held in strings), under a docstring
+that says what the file does and how to run it, and a SETTINGS block with the
+app's defaults (`robotarium_app.config`, the [experiment] and [plan]
+sections) that a user edits before uploading. The text is checked
+(`flatten.check`) before it is written.
 """
 
 from __future__ import annotations
 
+import ast
+import io
+import json
+import os
+import textwrap
+import tokenize
+from dataclasses import fields
 from pathlib import Path
 
+from robotarium_app import config
+
+from .flatten import Flat, Line, check, flatten
+
 ROOT = Path(__file__).resolve().parents[1]
-MODULES = [  # (module name, file) carried into main.py
-    ("core_ddp", "core_ddp/__init__.py"),
-    ("core_ddp._checks", "core_ddp/_checks.py"),
-    ("core_ddp.backward", "core_ddp/backward.py"),
-    ("core_ddp.barrier", "core_ddp/barrier.py"),
-    ("core_ddp.boxqp", "core_ddp/boxqp.py"),
-    ("core_ddp.derivcheck", "core_ddp/derivcheck.py"),
-    ("core_ddp.models", "core_ddp/models.py"),
-    ("core_ddp.options", "core_ddp/options.py"),
-    ("core_ddp.rollout", "core_ddp/rollout.py"),
-    ("core_ddp.solver", "core_ddp/solver.py"),
-    ("robotarium_app", "robotarium_app/__init__.py"),
-    ("robotarium_app.adapter", "robotarium_app/adapter.py"),
-    ("robotarium_app.config", "robotarium_app/config.py"),
-    ("robotarium_app.experiment", "robotarium_app/experiment.py"),
-    ("robotarium_app.model", "robotarium_app/model.py"),
-    ("robotarium_app.planner", "robotarium_app/planner.py"),
-    ("robotarium_app.testbed", "robotarium_app/testbed.py"),
-]
 PACKAGES = ("core_ddp", "robotarium_app")
-MODES = ("ff", "ffb", "both")
+ENTRY = "robotarium_app.testbed"        # its main(SETTINGS) runs the experiments
+MODES = config.CHOICES["mode"]
+SECTIONS = {"experiment": config.ExperimentConfig, "plan": config.PlanConfig}   # not [disturbance]
+ENTRY_CODE = 'if __name__ == "__main__":\n    sys.exit(main(SETTINGS))\n'
 
-HEADER = '''"""Robotarium upload: a DDP-planned unicycle path, feed-forward vs feed-forward + feedback.
+WHAT = {"ff": "feed-forward only (the planned wheel speeds)",
+        "ffb": "feed-forward + feedback (u = u_plan + K (x - x_plan))",
+        "both": "feed-forward, a planned drive back, then feed-forward + feedback"}
 
-Built by `python -m submission --mode {mode}` from the project's core_ddp and
-robotarium_app packages; do not edit by hand. Mode "{mode}": {what}.
-The planned path, start, goal and obstacle are drawn on the figure (projected
-on the arena floor); data files robotarium_<experiment>.npz are saved in the
-working directory.
+DOCSTRING = '''"""Robotarium: a unicycle path planned with DDP, run without and with feedback.
+
+{summary}
+
+    pip install numpy scipy matplotlib cvxopt robotarium-python-simulator
+    python main.py
 """
 
-import importlib.abc
-import importlib.util
-import sys
+from __future__ import annotations
 
-MODE = "{mode}"
-
+# One robot drives from the start pose of SETTINGS to its goal pose, around the floor
+# obstacles, on a path planned with Differential Dynamic Programming (core_ddp, below);
+# each experiment is planned from the pose measured at its start, before the robot moves.
+# The planned path, start, goal and obstacles are drawn on the figure that the testbed
+# projects on the floor. Built by `python -m submission --mode {mode}` from the packages
+# core_ddp and robotarium_app: after SETTINGS comes their code, one section per source file
+# in one namespace, only what this run needs.
 '''
 
-FOOTER = '''
-
-class _InlineModules(importlib.abc.MetaPathFinder, importlib.abc.Loader):
-    """Serves the modules carried in _SOURCES to `import`."""
-
-    def find_spec(self, name, path=None, target=None):
-        if name in _SOURCES:
-            return importlib.util.spec_from_loader(name, self, is_package=name in _PACKAGES)
-        return None
-
-    def create_module(self, spec):
-        return None
-
-    def exec_module(self, module):
-        name = module.__name__
-        if name in _PACKAGES:
-            module.__path__ = []
-        exec(compile(_SOURCES[name], f"<main.py: {name}>", "exec"), module.__dict__)
+SETTINGS_INTRO = """
+# ---- SETTINGS: the experiment ------------------------------------------------------------
+# Poses are (x m, y m, theta rad) in the arena x in [-1.6, 1.6] m, y in [-1.0, 1.0] m; one
+# step is 0.033 s. Every value is checked when the file starts, with the errors of
+# `python -m robotarium_app`, before any robot moves. The defaults are the app's own
+# (robotarium_app/config.py).
+"""
 
 
-if __name__ == "__main__":
-    sys.meta_path.insert(0, _InlineModules())
-    from robotarium_app.testbed import run
-    sys.exit(run(MODE))
-'''
+def _literal(value) -> str:
+    """A settings value as Python source: tuples as lists (they read as editable)."""
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_literal(v) for v in value) + "]"
+    if isinstance(value, str):
+        return json.dumps(value)
+    return repr(value)
 
-WHAT = {"ff": "the feed-forward experiment", "ffb": "the feed-forward + feedback experiment",
-        "both": "feed-forward, a planned drive back to the start, then feed-forward + feedback"}
+
+def field_comments(path: Path, class_name: str) -> dict[str, str]:
+    """{field: its trailing comment} of the dataclass `class_name` in the file `path`."""
+    text = Path(path).read_text()
+    tree = ast.parse(text)
+    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == class_name)
+    comments = {}
+    for tok in tokenize.generate_tokens(io.StringIO(text).readline):
+        if tok.type == tokenize.COMMENT:
+            comments[tok.start[0]] = tok.string.lstrip("#").strip()
+    return {n.target.id: comments.get(n.end_lineno, "") for n in cls.body
+            if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
+
+
+def settings_block(mode: str) -> list[str]:
+    """SETTINGS = {section: {key: default}}, each key with its comment from config.py."""
+    lines = SETTINGS_INTRO.strip("\n").splitlines() + ["SETTINGS = {"]
+    for section, cls in SECTIONS.items():
+        comments = field_comments(ROOT / "robotarium_app" / "config.py", cls.__name__)
+        rows = [(f'        "{f.name}": {_literal(mode if f.name == "mode" else f.default)},',
+                 comments[f.name]) for f in fields(cls)]
+        width = max(len(code) for code, _ in rows) + 2
+        lines.append(f'    "{section}": {{')
+        lines += [f"{code:<{width}}# {comment}".rstrip(" #") for code, comment in rows]
+        lines.append("    },")
+    return lines + ["}"]
 
 
 def build(mode: str = "both") -> str:
-    """The text of main.py for `mode`."""
+    """The text of main.py for `mode` ("ff", "ffb" or "both")."""
+    lines, _ = build_lines(mode)
+    return "\n".join(line.text for line in lines) + "\n"
+
+
+def build_lines(mode: str = "both") -> tuple[list[Line], Flat]:
+    """The lines of main.py (each with its origin) and what `flatten` made of the sources."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    parts = [HEADER.format(mode=mode, what=WHAT[mode]), "_SOURCES = {\n"]
-    for name, rel in MODULES:
-        src = (ROOT / rel).read_text()
-        parts.append(f"    {name!r}: {src!r},\n")
-    parts.append("}\n")
-    parts.append(f"_PACKAGES = {PACKAGES!r}\n")
-    parts.append(FOOTER)
-    return "".join(parts)
+    flat = flatten(ENTRY, ROOT, PACKAGES, reserved={"SETTINGS": "the SETTINGS block"},
+                   entry_code=ENTRY_CODE)
+    summary = textwrap.fill(
+        f'Mode "{mode}": {WHAT[mode]}. The planned path is drawn on the arena floor; each '
+        f"experiment saves robotarium_<name>.npz in the working directory. Edit SETTINGS "
+        f"below, then upload this file as it is. To run it locally in the Robotarium "
+        f"simulator:", 90)
+    head = DOCSTRING.format(mode=mode, summary=summary).splitlines() + [""]
+    lines = [Line(t, "docstring") for t in head]
+    lines += [Line(t, "SETTINGS") for t in settings_block(mode)] + [Line("", ""), Line("", "")]
+    lines += flat.imports + [Line("", "")]
+    lines += flat.body + [Line("", ""), Line("", ""), Line("# --- entry point ---", "entry")]
+    lines += [Line(t, "entry") for t in ENTRY_CODE.splitlines()]
+    check(lines)
+    return lines, flat
 
 
-def write(path: Path, mode: str = "both") -> Path:
+def write(path: Path, mode: str = "both") -> Flat:
+    """Build and write `path` in one step (a temporary file renamed over it)."""
     path = Path(path)
-    path.write_text(build(mode))
-    return path
+    lines, flat = build_lines(mode)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text("\n".join(line.text for line in lines) + "\n")
+    os.replace(tmp, path)
+    return flat

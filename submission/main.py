@@ -1,59 +1,2139 @@
-"""Robotarium upload: a DDP-planned unicycle path, feed-forward vs feed-forward + feedback.
+"""Robotarium: a unicycle path planned with DDP, run without and with feedback.
 
-Built by `python -m submission --mode both` from the project's core_ddp and
-robotarium_app packages; do not edit by hand. Mode "both": feed-forward, a planned drive back to the start, then feed-forward + feedback.
-The planned path, start, goal and obstacle are drawn on the figure (projected
-on the arena floor); data files robotarium_<experiment>.npz are saved in the
-working directory.
+Mode "both": feed-forward, a planned drive back, then feed-forward + feedback. The planned
+path is drawn on the arena floor; each experiment saves robotarium_<name>.npz in the
+working directory. Edit SETTINGS below, then upload this file as it is. To run it locally
+in the Robotarium simulator:
+
+    pip install numpy scipy matplotlib cvxopt robotarium-python-simulator
+    python main.py
 """
 
-import importlib.abc
-import importlib.util
-import sys
+from __future__ import annotations
 
-MODE = "both"
+# One robot drives from the start pose of SETTINGS to its goal pose, around the floor
+# obstacles, on a path planned with Differential Dynamic Programming (core_ddp, below);
+# each experiment is planned from the pose measured at its start, before the robot moves.
+# The planned path, start, goal and obstacles are drawn on the figure that the testbed
+# projects on the floor. Built by `python -m submission --mode both` from the packages
+# core_ddp and robotarium_app: after SETTINGS comes their code, one section per source file
+# in one namespace, only what this run needs.
 
-_SOURCES = {
-    'core_ddp': '"""core_ddp: Differential Dynamic Programming and iLQR for discrete-time optimal control.\n\n    from core_ddp import LinearDynamics, QuadraticCost, solve\n    result = solve(dynamics, cost, x0, U0)          # result.X, .U, .K, .k, .reason\n\nA problem is a `Dynamics` (x_{k+1} = f(x_k, u_k) with f_x, f_u and, for DDP,\nthe contraction sum_i lam_i d2 f_i) and a `Cost` (running l(x, u) and\nterminal l_f(x) with gradients and Hessians), both evaluated in batches over\nthe horizon. See `Options` for every setting of `solve`.\n"""\n\nfrom .backward import Policy\nfrom .barrier import (Ball, BarrierDynamics, BarrierStateCost, HalfSpace, LiftedCost,\n                      QuadraticSafety, SafetyFunction, barrier_problem)\nfrom .boxqp import BoxQPResult, box_qp\nfrom .derivcheck import assert_derivatives, check_cost, check_dynamics\nfrom .models import Cost, Dynamics, LinearDynamics, QuadraticCost, SumCost\nfrom .options import Options\nfrom .solver import IterationInfo, IterationRecord, Result, solve\n\n__all__ = [\n    "Ball", "BarrierDynamics", "BarrierStateCost", "HalfSpace", "LiftedCost", "QuadraticSafety", "SafetyFunction",\n    "barrier_problem", "BoxQPResult", "Cost", "Dynamics", "IterationInfo", "IterationRecord", "LinearDynamics",\n    "Options", "Policy", "QuadraticCost", "Result", "SumCost", "assert_derivatives", "box_qp",\n    "check_cost", "check_dynamics", "solve",\n]\n',
-    'core_ddp._checks': '"""Input checks shared by the models and the solver: each error names the\nargument and what is wrong with it."""\n\nfrom __future__ import annotations\n\nimport numpy as np\n\n\ndef as_finite_array(value, name, *, ndim=None, shape=None) -> np.ndarray:\n    """`value` as a float array, refusing non-numbers, NaN/inf and wrong shapes."""\n    try:\n        arr = np.array(value, dtype=float)\n    except (TypeError, ValueError) as exc:\n        raise ValueError(f"{name} must be numeric, got {value!r}") from exc\n    if ndim is not None and arr.ndim != ndim:\n        raise ValueError(f"{name} must be {ndim}-dimensional, got shape {arr.shape}")\n    if shape is not None and arr.shape != tuple(shape):\n        raise ValueError(f"{name} must have shape {tuple(shape)}, got {arr.shape}")\n    if not np.all(np.isfinite(arr)):\n        bad = np.argwhere(~np.isfinite(arr))[0]\n        raise ValueError(f"{name} must be finite, but {name}{list(bad)} = {arr[tuple(bad)]}")\n    return arr\n\n\ndef check_symmetric_block(arr, name, *, rtol=1e-9, atol=1e-12):\n    """Refuse a non-square or non-symmetric Hessian block (last two axes)."""\n    if arr.ndim < 2 or arr.shape[-1] != arr.shape[-2]:\n        raise ValueError(f"{name} must be square, got shape {arr.shape}")\n    gap = np.abs(arr - np.swapaxes(arr, -1, -2))\n    scale = atol + rtol * np.abs(arr).max(initial=0.0)\n    if gap.max(initial=0.0) > scale:\n        raise ValueError(f"{name} must be symmetric; largest asymmetry {gap.max():.3g}")\n\n\ndef as_weight_matrix(value, name, *, size=None) -> np.ndarray:\n    """A square, symmetric, finite weight matrix (a vector means its diagonal)."""\n    arr = as_finite_array(value, name)\n    if arr.ndim == 1:\n        arr = np.diag(arr)\n    if arr.ndim != 2 or arr.shape[0] != arr.shape[1]:\n        raise ValueError(f"{name} must be a square matrix, got shape {arr.shape}")\n    if size is not None and arr.shape[0] != size:\n        raise ValueError(f"{name} must be {size}x{size}, got shape {arr.shape}")\n    check_symmetric_block(arr, name)\n    return arr\n',
-    'core_ddp.backward': '"""The DDP backward pass: the Riccati-like recursion for V and the policy (K, k).\n\nThe quadratic model of each step is kept in one augmented matrix indexed by\n(1, x, u), of size p = 1 + n + m:\n\n    Z_t = L_t + F_t^T Vbar_{t+1} F_t,     F_t = [[1, 0, 0], [0, f_x, f_u]],\n    Vbar = [[0, V_x^T], [V_x, V_xx]],   L_t = [[0, l_x^T, l_u^T], [l_x, l_xx, l_xu], [l_u, l_ux, l_uu]],\n\nso that Z_t holds Q_x, Q_u (row 0) and Q_xx, Q_ux, Q_uu (lower blocks) of the\ncourse\'s Q-function in one product; DDP adds sum_i V\'_x,i d2 f_i to the\n(x, u) blocks. Gains solve Q_uu [k, K] = -[Q_u, Q_ux] with a Cholesky factor,\nor the box QP when controls are limited.\n"""\n\nfrom __future__ import annotations\n\nfrom dataclasses import dataclass, field\n\nimport numpy as np\nfrom scipy.linalg import lapack\n\nfrom .boxqp import box_qp\nfrom .models import dense_tensor\n\ntry:  # the compiled recursion, where numba is installed (not in the Robotarium upload)\n    from ._compiled import backward_compiled\nexcept ImportError:\n    backward_compiled = None\n\n_compiled_ready = backward_compiled is None\n\n\ndef ensure_compiled() -> float:\n    """Compile (or load from numba\'s cache) the compiled backward pass once per process,\n    on a one-step problem; returns the seconds it took (0 after the first call)."""\n    global _compiled_ready\n    if _compiled_ready:\n        return 0.0\n    import time\n    t0 = time.perf_counter()\n    one = np.ones((1, 1))\n    exp = Expansion(np.eye(3)[None], np.eye(2, 3)[None], np.ones(1), one,\n                    np.array([[0, 0, 1]]), np.ones((1, 1)))\n    backward_pass(exp, 0.0, "control", 1e-9, True, bounds=(-one, one), U=np.zeros((1, 1)),\n                  k_warm=np.zeros((1, 1)))\n    _compiled_ready = True\n    return time.perf_counter() - t0\n\n\n@dataclass\nclass Expansion:\n    """Derivatives along a nominal trajectory, in augmented form.\n\n    L: [N, p, p] running-cost blocks; F: [N, 1+n, p] dynamics blocks;\n    Vx_N: [n], Vxx_N: [n, n] terminal-cost derivatives; T_index: [E, 3] and\n    T_values: [N, E] the second derivatives of every f_i at every step as\n    the model\'s `hessian_entries` (None for Gauss-Newton): sum_i lam_i d2 f_i\n    at step t has lam_i T_values[t, e] at (j, k) and (k, j) for (i, j, k) =\n    T_index[e].\n    """\n\n    L: np.ndarray\n    F: np.ndarray\n    Vx_N: np.ndarray\n    Vxx_N: np.ndarray\n    T_index: np.ndarray | None = None\n    T_values: np.ndarray | None = None\n    _T_dense: np.ndarray | None = field(default=None, repr=False)\n\n    def dense_T(self) -> np.ndarray:\n        """T [N, n, (n+m)^2] with sum_i lam_i d2 f_i = lam @ T[t], for the numpy recursion;\n        built once per expansion (the backward pass may run several times on it)."""\n        if self._T_dense is None:\n            N, p, _ = self.L.shape\n            n = self.F.shape[1] - 1\n            self._T_dense = dense_tensor(self.T_index, self.T_values, n, p - 1 - n).reshape(\n                N, n, (p - 1) ** 2)\n        return self._T_dense\n\n\n@dataclass\nclass Policy:\n    """An affine policy about a nominal trajectory: u_t = U_t + eps k_t + K_t (x_t - X_t).\n\n    X: [N+1, n], U: [N, m], K: [N, m, n], k: [N, m].\n    """\n\n    X: np.ndarray\n    U: np.ndarray\n    K: np.ndarray\n    k: np.ndarray\n\n    def shifted(self, steps: int = 1) -> "Policy":\n        """The policy `steps` steps later, the tail padded by repeating the last step.\n\n        This is the warm start of receding-horizon control: after applying the\n        first control, the rest of the plan is the next plan\'s guess.\n        """\n        def shift(a):\n            return np.concatenate([a[steps:], np.repeat(a[-1:], steps, axis=0)])\n        return Policy(shift(self.X), shift(self.U), shift(self.K), shift(self.k))\n\n\n@dataclass\nclass BackwardResult:\n    """Outcome of one backward pass.\n\n    ok: False when some Q_uu failed the lambda_min > xi test (at step\n    `failed_at`); K: [N, m, n]; k: [N, m]; dV: (sum k^T Q_u, 0.5 sum k^T Q_uu k)\n    so the expected reduction of step size eps is -(eps dV[0] + eps^2 dV[1]);\n    Q_uu: [N, m, m] the regularised Q_uu used for the gains.\n    """\n\n    ok: bool\n    K: np.ndarray\n    k: np.ndarray\n    dV: tuple\n    Q_uu: np.ndarray\n    failed_at: int = -1\n\n\ndef backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,\n                  second_order: bool, bounds=None, U=None, k_warm=None, boxqp_options=None,\n                  compiled=True) -> BackwardResult:\n    """Run the recursion from t = N-1 down to 0.\n\n    second_order: add the DDP term sum_i V\'_x,i d2 f_i (needs exp.T_index, T_values);\n    regularization "control" adds mu I to Q_uu (eq. 20); "state" adds mu I to\n    V\'_xx inside Q_uu and Q_ux (eqs. 21-22). bounds: (lower [N, m], upper\n    [N, m]) absolute control limits, U: [N, m] nominal controls and k_warm:\n    [N, m] warm start of the box QP. compiled: use the numba recursion\n    (`core_ddp._compiled`) when it is installed.\n    """\n    L, F = exp.L, exp.F\n    N, p, _ = L.shape\n    n = F.shape[1] - 1\n    m = p - 1 - n\n    iu = slice(1 + n, p)\n    eye_m = np.eye(m)\n    K = np.empty((N, m, n))\n    k = np.empty((N, m))\n    Quu_store = np.empty((N, m, m))\n    dV1 = dV2 = 0.0\n    V = np.zeros((1 + n, 1 + n))\n    V[0, 1:] = V[1:, 0] = exp.Vx_N\n    V[1:, 1:] = exp.Vxx_N\n    boxqp_options = boxqp_options or {}\n    if compiled and backward_compiled is not None:\n        if second_order:\n            T_index, T_values = np.ascontiguousarray(exp.T_index), np.ascontiguousarray(exp.T_values)\n        else:\n            T_index, T_values = np.zeros((0, 3), dtype=np.int64), np.zeros((N, 0))\n        if bounds is None:\n            lower = upper = U_ = kw = np.zeros((1, m))\n        else:\n            lower, upper = (np.ascontiguousarray(b, dtype=float) for b in bounds)\n            U_, kw = np.ascontiguousarray(U, dtype=float), np.ascontiguousarray(k_warm, dtype=float)\n        o = {"max_iter": 100, "tol_grad": 1e-10, "tol_rel": 1e-12, "step_factor": 0.6,\n             "min_step": 1e-22, "armijo": 0.1, **boxqp_options}\n        qp = np.array([o["max_iter"], o["tol_grad"], o["tol_rel"], o["step_factor"],\n                       o["min_step"], o["armijo"]], dtype=float)\n        ok, failed_at, dV1, dV2 = backward_compiled(\n            np.ascontiguousarray(L), np.ascontiguousarray(F), T_index, T_values,\n            np.ascontiguousarray(exp.Vx_N, dtype=float), np.ascontiguousarray(exp.Vxx_N, dtype=float),\n            float(mu), regularization == "state", float(xi), bool(second_order), K, k, Quu_store,\n            bounds is not None, lower, upper, U_, kw, qp)\n        return BackwardResult(bool(ok), K, k, (dV1, dV2), Quu_store, int(failed_at))\n\n    xi_eye = xi * eye_m\n    top = slice(0, 1 + n)\n    if second_order:\n        T = exp.dense_T()\n    plain = mu == 0.0 and bounds is None   # then W = Q_uu G + Q_u,rows = 0 below\n    for t in range(N - 1, -1, -1):\n        Ft = F[t]\n        Z = L[t] + Ft.T @ (V @ Ft)\n        if second_order:   # sum_i V\'_x,i d2 f_i\n            Z[1:, 1:] += (V[0, 1:] @ T[t]).reshape(n + m, n + m)\n        if mu == 0.0:\n            Qu_rows = Z[iu, :]\n            Quu = Qu_rows[:, iu]\n        else:\n            Quu, Qu_rows = _regularised(Z, Ft, mu, regularization, n, iu, eye_m)\n        # lambda_min(Q_uu) > xi, tested by a Cholesky factorisation of Q_uu - xi I\n        if lapack.dpotrf(Quu - xi_eye, lower=0, clean=0)[1] != 0:\n            return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)\n        Quu_store[t] = Quu\n        chol, info = lapack.dpotrf(Quu, lower=0, clean=1)\n        if info != 0:\n            return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)\n        G, _ = lapack.dpotrs(chol, Qu_rows[:, top], lower=0)\n        G = -G\n        # With limits, the unconstrained minimiser is the box QP\'s when it lies\n        # inside the box; otherwise solve the box QP.\n        if bounds is not None and not (np.all(U[t] + G[:, 0] >= bounds[0][t])\n                                       and np.all(U[t] + G[:, 0] <= bounds[1][t])):\n            G = np.zeros((m, 1 + n))\n            qp = box_qp(Quu, Z[iu, 0], bounds[0][t] - U[t], bounds[1][t] - U[t],\n                        k_warm[t], **boxqp_options)\n            if qp.result < 1:\n                return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)\n            G[:, 0] = qp.x\n            if qp.chol_free is not None:\n                free = qp.free\n                Kf, _ = lapack.dpotrs(qp.chol_free, Qu_rows[free, 1 : 1 + n], lower=0)\n                G[free, 1:] = -Kf\n        k[t] = G[:, 0]\n        K[t] = G[:, 1:]\n\n        # Value update with the unregularised blocks (Tassa et al. 2014, eq. 11):\n        # Vbar = Z_top + G^T Q_uu G + G^T Q_u,rows + Q_u,rows^T G.\n        Zu = Z[iu, top]\n        g0 = G[:, 0]\n        if plain:    # G = -Q_uu^-1 Q_u,rows: the two middle terms cancel the last one\n            dV1 += g0 @ Z[iu, 0]\n            dV2 -= 0.5 * (g0 @ Z[iu, 0])\n            V = Z[top, top] + Zu.T @ G\n        else:\n            Zuu = Z[iu, iu]\n            W = Zuu @ G + Zu\n            dV1 += g0 @ Z[iu, 0]\n            dV2 += 0.5 * g0 @ (Zuu @ g0)\n            V = Z[top, top] + G.T @ W + Zu.T @ G\n        V = 0.5 * (V + V.T)\n        V[0, 0] = 0.0\n\n    return BackwardResult(True, K, k, (dV1, dV2), Quu_store)\n\n\ndef _regularised(Z, Ft, mu, regularization, n, iu, eye_m):\n    """Regularised Q_uu: [m, m] and the u-rows [Q_u, Q_ux, Q_uu]: [m, p]."""\n    Qu_rows = Z[iu, :]\n    if mu == 0.0:\n        return Qu_rows[:, iu], Qu_rows\n    if regularization == "control":          # eq. 20\n        Qu_rows = Qu_rows.copy()\n        Qu_rows[:, iu] += mu * eye_m\n    else:                                    # eqs. 21-22: f_u^T (V\'_xx + mu I) [f_x, f_u]\n        fu = Ft[1:, iu]\n        Qu_rows = Qu_rows.copy()\n        Qu_rows[:, 1:] += mu * (fu.T @ Ft[1:, 1:])\n    return Qu_rows[:, iu], Qu_rows\n',
-    'core_ddp.barrier': '"""Discrete barrier states (DBaS): obstacle avoidance as augmented dynamics.\n\nGiven dynamics x+ = f(x, u) and safety functions h_i(x) (safe where h_i > 0),\nthe augmented system of the course\'s eq. 16 is\n\n    z = (x, w),   x+ = f(x, u),   w+ = beta(f(x, u)) - beta(x_eq),\n\nwith one barrier state per obstacle (``combine="each"``, beta_i = B(h_i)) or\none on the product (``combine="product"``, beta = B(prod_i h_i), the sheet\'s\nconstruction). B is one of the sheet\'s barrier functions:\n\n    "log": -log h,   "inverse": 1 / h,   "log-ratio": -log(h / (h + 1)).\n\nDerivatives follow from the chain rule: with J = [f_x, f_u] and the gradient\nand Hessian of beta at y = f(x, u),\n\n    d w+ / dz = beta_y J,\n    d2 (lam . z+) = sum_i (lam_x + sum_j lam_w,j beta_j,y)_i d2 f_i + J^T (sum_j lam_w,j beta_j,yy) J.\n\nA state with some h_i <= 0 (where B is undefined, or where a product could\nturn positive again) has NaN barrier states, so the solver\'s line search\nrejects any rollout that leaves the safe set.  The cost of the barrier states\nis `BarrierStateCost`, d(w) = alpha ||w||^2 (eq. 17), added to the original\ncost lifted with `LiftedCost`.\n"""\n\nfrom __future__ import annotations\n\nimport math\n\nimport numpy as np\n\nfrom ._checks import as_finite_array\nfrom .models import BarrierStage, Cost, Dynamics, contract_entries\n\nBARRIERS = ("log", "inverse", "log-ratio")\nCOMBINES = ("product", "each")\n\n\n# ---- safety functions ---------------------------------------------------------------\nclass SafetyFunction:\n    """h(x) > 0 on the safe set. Batched: h(X) [B], gradient(X) [B, n], hessian(X) [B, n, n]."""\n\n    name = "h"\n\n    def h(self, X):\n        raise NotImplementedError\n\n    def gradient(self, X):\n        raise NotImplementedError\n\n    def hessian(self, X):\n        raise NotImplementedError\n\n\nclass QuadraticSafety(SafetyFunction):\n    """h = x^T A x + b^T x + c (A symmetric): balls, half-spaces, ellipsoids, slabs.\n\n    The barrier dynamics evaluate all quadratic safety functions of a problem\n    together, in one batched expression.\n    """\n\n    def __init__(self, A, b, c, name="h"):\n        self.A = as_finite_array(A, f"{name} A", ndim=2)\n        self.b = as_finite_array(b, f"{name} b", ndim=1)\n        self.c = float(c)\n        self.n, self.name = self.b.shape[0], name\n        if self.A.shape != (self.n, self.n) or not np.allclose(self.A, self.A.T):\n            raise ValueError(f"{name}: A must be symmetric {self.n}x{self.n}, got {self.A.shape}")\n\n    def h(self, X):\n        """X: [B, >= n]; extra columns (barrier states) are ignored."""\n        X = X[:, : self.n]\n        return np.einsum("bi,ij,bj->b", X, self.A, X) + X @ self.b + self.c\n\n    def gradient(self, X):\n        return 2.0 * X[:, : self.n] @ self.A + self.b\n\n    def hessian(self, X):\n        return np.broadcast_to(2.0 * self.A, (X.shape[0], self.n, self.n))\n\n\nclass Ball(QuadraticSafety):\n    """Outside a ball: h = sum_k (x[indices[k]] - center[k])^2 - radius^2."""\n\n    def __init__(self, center, radius, indices, n, name="ball"):\n        center = as_finite_array(center, f"{name} center", ndim=1)\n        indices = np.asarray(indices, dtype=int)\n        if indices.shape != center.shape:\n            raise ValueError(f"{name}: indices {indices} must match center {center}")\n        if not (np.isfinite(radius) and radius > 0):\n            raise ValueError(f"{name}: radius must be positive, got {radius!r}")\n        if indices.min() < 0 or indices.max() >= n:\n            raise ValueError(f"{name}: indices {indices} outside the state of size {n}")\n        A = np.zeros((n, n))\n        A[indices, indices] = 1.0\n        b = np.zeros(n)\n        b[indices] = -2.0 * center\n        super().__init__(A, b, center @ center - radius**2, name)\n        self.center, self.radius, self.indices = center, float(radius), indices\n\n\nclass HalfSpace(QuadraticSafety):\n    """h = a . x - b (safe on the side a points to)."""\n\n    def __init__(self, a, b, name="half-space"):\n        a = as_finite_array(a, f"{name} a", ndim=1)\n        super().__init__(np.zeros((a.shape[0], a.shape[0])), a, -float(b), name)\n\n\n# ---- barrier functions B(h) with B\', B\'\' ----------------------------------------------\ndef barrier_function(kind):\n    """(B, B\', B\'\') of the named barrier, each a function of h > 0."""\n    if kind == "log":\n        return (lambda h: -np.log(h), lambda h: -1.0 / h, lambda h: 1.0 / h**2)\n    if kind == "inverse":\n        return (lambda h: 1.0 / h, lambda h: -1.0 / h**2, lambda h: 2.0 / h**3)\n    if kind == "log-ratio":\n        return (lambda h: np.log1p(1.0 / h), lambda h: -1.0 / h + 1.0 / (h + 1.0),\n                lambda h: 1.0 / h**2 - 1.0 / (h + 1.0) ** 2)\n    raise ValueError(f"barrier must be one of {BARRIERS}, got {kind!r}")\n\n\nclass BarrierDynamics(Dynamics):\n    """The augmented system z = (x, w) of eq. 16 around `base` dynamics.\n\n    safety: list of `SafetyFunction`; x_eq: [n] target equilibrium (must be\n    safe); barrier: "log" | "inverse" | "log-ratio"; combine: "each" (one\n    state per h_i) or "product" (one state on prod h_i).\n    """\n\n    def __init__(self, base: Dynamics, safety, x_eq, barrier="log", combine="each"):\n        if combine not in COMBINES:\n            raise ValueError(f"combine must be one of {COMBINES}, got {combine!r}")\n        self.B, self.dB, self.ddB = barrier_function(barrier)\n        if not safety:\n            raise ValueError("safety must hold at least one safety function")\n        self.base, self.safety = base, list(safety)\n        self.barrier, self.combine = barrier, combine\n        self.nx, self.m = base.n, base.m\n        if all(isinstance(s, QuadraticSafety) for s in self.safety):\n            self._A = np.stack([s.A for s in self.safety])          # [p, nx, nx]\n            self._b = np.stack([s.b for s in self.safety])          # [p, nx]\n            self._c = np.array([s.c for s in self.safety])          # [p]\n            # the support S: the states some h_i depends on (positions, for balls)\n            self._S = np.flatnonzero(np.any(self._A != 0, axis=(0, 2)) | np.any(self._b != 0, axis=0))\n            self._A_S = np.ascontiguousarray(self._A[:, self._S][:, :, self._S])   # [p, s, s]\n            self._b_S = np.ascontiguousarray(self._b[:, self._S])                  # [p, s]\n        else:\n            self._A = None\n            self._S = np.arange(self.nx)\n        self.q = len(self.safety) if combine == "each" else 1\n        self.n = self.nx + self.q\n        x_eq = as_finite_array(x_eq, "x_eq", shape=(self.nx,))\n        h_eq = self._h(x_eq[None])[0]\n        if np.any(h_eq <= 0):\n            i = int(np.argmin(h_eq))\n            raise ValueError(f"x_eq is not strictly safe: {self.safety[i].name} = {h_eq[i]:.6g}")\n        self.x_eq = x_eq\n        self.beta_eq = self._beta(x_eq[None])[0]\n        self._cache = None\n\n    # -- barrier of the combined safety functions -----------------------------------\n    def _h(self, X):\n        """h_i(X) [B, p]."""\n        if self._A is not None:\n            return self._quadratic(X[:, self._S])[0]\n        return np.stack([s.h(X) for s in self.safety], axis=1)\n\n    def _quadratic(self, XS):\n        """h [B, p] and G = dh/dx_S [B, p, s] of the quadratic safety functions, from the\n        support of the states XS = X[:, S] [B, s] (A and b are zero outside it)."""\n        p, n = self._b_S.shape\n        AX = (XS @ self._A_S.reshape(p * n, n).T).reshape(XS.shape[0], p, n)   # A_i x\n        return np.einsum("bpi,bi->bp", AX, XS) + XS @ self._b_S.T + self._c, 2.0 * AX + self._b_S\n\n    def _beta(self, X):\n        """beta(x) [B, q]; NaN wherever some h_i <= 0."""\n        h = self._h(X)\n        H = h if self.combine == "each" else np.prod(h, axis=1, keepdims=True)\n        with np.errstate(all="ignore"):\n            beta = self.B(H)\n        beta[np.any(h <= 0, axis=1)] = np.nan\n        return beta\n\n    def _beta_derivatives(self, X):\n        """beta [B, q], beta_y [B, q, s], beta_yy [B, q, s, s] at X [B, nx]: derivatives\n        with respect to the support x_S, the s states the safety functions depend on."""\n        if self._A is not None:\n            h, G = self._quadratic(X[:, self._S])                         # [B, p], [B, p, s]\n            Hh = np.broadcast_to(2.0 * self._A_S, (X.shape[0],) + self._A_S.shape)  # [B, p, s, s]\n        else:\n            h = self._h(X)\n            G = np.stack([s.gradient(X) for s in self.safety], axis=1)   # [B, p, n]\n            Hh = np.stack([s.hessian(X) for s in self.safety], axis=1)   # [B, p, n, n]\n        B, p = h.shape\n        if self.combine == "product":\n            # H = prod_i h_i: H_y = sum_i o_i G_i and H_yy = sum_i o_i Hh_i + G^T R G, with\n            # o_i = prod_{l != i} h_l and R_ij = prod_{l != i, j} h_l (i != j), R_ii = 0.\n            others = np.stack([np.prod(np.delete(h, i, axis=1), axis=1) for i in range(p)], 1)\n            R = np.zeros((B, p, p))\n            for i in range(p):\n                for j in range(p):\n                    if i != j:\n                        R[:, i, j] = np.prod(np.delete(h, [i, j], axis=1), axis=1)\n            gH = np.einsum("bi,bin->bn", others, G)\n            n = G.shape[2]\n            if self._A is not None:     # constant Hh: one [B, p] x [p, s*s] product\n                hH = (others @ (2.0 * self._A_S).reshape(p, n * n)).reshape(B, n, n)\n            else:\n                hH = np.einsum("bi,binm->bnm", others, Hh)\n            hH = hH + np.swapaxes(G, 1, 2) @ (R @ G)\n            h, G, Hh = np.prod(h, axis=1)[:, None], gH[:, None], hH[:, None]\n        with np.errstate(all="ignore"):\n            beta, d1, d2 = self.B(h), self.dB(h), self.ddB(h)\n        beta_y = d1[:, :, None] * G\n        beta_yy = d2[:, :, None, None] * (G[:, :, :, None] * G[:, :, None, :]) \\\n            + d1[:, :, None, None] * Hh\n        return beta, beta_y, beta_yy\n\n    # -- public helpers -------------------------------------------------------------\n    def lift(self, x, name="x0") -> np.ndarray:\n        """z = (x, w) [n] for a state x [nx]; ValueError naming a violated h_i."""\n        x = as_finite_array(x, name, shape=(self.nx,))\n        h = self._h(x[None])[0]\n        if np.any(h <= 0):\n            i = int(np.argmin(h))\n            raise ValueError(f"{name} is not strictly safe: {self.safety[i].name}({name}) = "\n                             f"{h[i]:.6g} <= 0")\n        return np.concatenate([x, self._beta(x[None])[0] - self.beta_eq])\n\n    def gains_on_x(self, K, Z) -> np.ndarray:\n        """Feedback gains on x alone, K_x + K_w beta_x(x): [N, m, nx].\n\n        K: [N, m, n] gains on z = (x, w) about Z: [>= N, n]. Since w = beta(x) -\n        beta(x_eq) is a function of x, a controller that measures only x\n        feeds back through both blocks (chain rule).\n        """\n        N = K.shape[0]\n        _, beta_y, _ = self._beta_derivatives(Z[:N, : self.nx])     # [N, q, s]\n        K_x = K[:, :, : self.nx].copy()\n        K_x[:, :, self._S] += K[:, :, self.nx :] @ beta_y\n        return K_x\n\n    def min_h(self, Z) -> np.ndarray:\n        """The minimum of every h_i over the states Z [T, n] (or [T, nx]): [p]."""\n        return self._h(Z[:, : self.nx]).min(axis=0)\n\n    def summary(self, Z, U) -> dict:\n        """What `solve` reports in `result.info`."""\n        return {"min_h": self.min_h(Z).tolist(),\n                "safety_functions": [s.name for s in self.safety]}\n\n    # -- Dynamics interface -------------------------------------------------------\n    def f(self, Z, U):\n        Y = self.base.f(Z[:, : self.nx], U)\n        return np.concatenate([Y, self._beta(Y) - self.beta_eq], axis=1)\n\n    def step(self, z, u):\n        y = self.base.step(z[: self.nx], u)\n        if self._A is not None:   # the rollout\'s hot path\n            h = (self._A @ y) @ y + self._b @ y + self._c\n            H = h if self.combine == "each" else np.array([math.prod(h.tolist())])\n            with np.errstate(all="ignore"):\n                w = self.B(H) - self.beta_eq\n            if not (h > 0).all():\n                w[:] = np.nan\n            return np.concatenate([y, w])\n        return np.concatenate([y, self._beta(y[None])[0] - self.beta_eq])\n\n    def compiled_step(self):\n        """The base model\'s compiled step with the quadratic safety functions, or None."""\n        base = self.base.compiled_step()\n        if base is None or base.barrier is not None or self._A is None:\n            return None\n        return base._replace(barrier=BarrierStage(self._A, self._b, self._c,\n                                                  BARRIERS.index(self.barrier),\n                                                  self.combine == "product", self.beta_eq))\n\n    def _first_order(self, Z, U):\n        """(f_x, f_u, beta_y, beta_yy) along (Z, U), kept for the hessian_entries call that\n        follows jacobians on the same arrays (the solver\'s order)."""\n        if self._cache is not None and self._cache[0] is Z and self._cache[1] is U:\n            return self._cache[2]\n        X = Z[:, : self.nx]\n        f_x, f_u = self.base.jacobians(X, U)\n        _, beta_y, beta_yy = self._beta_derivatives(self.base.f(X, U))\n        self._cache = (Z, U, (f_x, f_u, beta_y, beta_yy))\n        return self._cache[2]\n\n    def jacobians(self, Z, U):\n        X = Z[:, : self.nx]\n        f_x, f_u, beta_y, _ = self._first_order(Z, U)\n        B, nx = X.shape[0], self.nx\n        g_x = np.zeros((B, self.n, self.n))\n        g_x[:, :nx, :nx] = f_x\n        g_x[:, nx:, :nx] = beta_y @ f_x[:, self._S]\n        g_u = np.concatenate([f_u, beta_y @ f_u[:, self._S]], axis=1)\n        return g_x, g_u\n\n    def hessian_entries(self, Z, U):\n        """The base model\'s entries on the x rows; on each barrier row\n        beta_y . d2 f_S + J_S^T beta_yy J_S, J_S = d f_S / d(x, u) the rows of the\n        support, dense over the (x, u) columns it touches (for balls around a\n        position: the positions and velocities). w rows and columns stay zero:\n        w+ does not depend on w. Indices are in z = (x, w, u)."""\n        nx, q, S = self.nx, self.q, self._S\n        f_x, f_u, beta_y, beta_yy = self._first_order(Z, U)\n        index_f, values_f = self.base.hessian_entries(Z[:, :nx], U)\n        index_f = np.asarray(index_f)\n        J_S = np.concatenate([f_x[:, S], f_u[:, S]], axis=2)        # [B, s, nx + m]\n        on_S = np.isin(index_f[:, 0], S)                            # entries of the rows f_S\n        cols = np.union1d(np.flatnonzero(np.any(J_S != 0, axis=(0, 1))),\n                          index_f[on_S, 1:].ravel())                # the (x, u) columns touched\n        J_C = J_S[:, :, cols]                                       # [B, s, c]\n        local = np.stack([np.searchsorted(S, index_f[on_S, 0]),\n                          np.searchsorted(cols, index_f[on_S, 1]),\n                          np.searchsorted(cols, index_f[on_S, 2])], axis=1)\n        j, k = np.triu_indices(len(cols))\n        index, values = [index_f], [values_f]\n        for r in range(q):\n            H = contract_entries(local, values_f[:, on_S], beta_y[:, r], len(cols)) + \\\n                np.swapaxes(J_C, 1, 2) @ beta_yy[:, r] @ J_C       # [B, c, c]\n            index.append(np.stack([np.full_like(j, nx + r), cols[j], cols[k]], axis=1))\n            values.append(H[:, j, k])\n        index = np.concatenate(index).astype(np.int64)\n        index[:, 1:] += q * (index[:, 1:] >= nx)                  # (x, u) -> (x, w, u)\n        return index, np.concatenate(values, axis=1)\n\n\nclass LiftedCost(Cost):\n    """A cost of x used on z = (x, w): derivatives padded with zeros for w."""\n\n    def __init__(self, cost: Cost, q: int):\n        self.cost, self.q = cost, q\n        self.nx, self.m = cost.n, cost.m\n        self.n = cost.n + q\n\n    def running(self, Z, U):\n        return self.cost.running(Z[:, : self.nx], U)\n\n    def terminal(self, z):\n        return self.cost.terminal(z[: self.nx])\n\n    def running_derivatives(self, Z, U):\n        l_x, l_u, l_xx, l_ux, l_uu = self.cost.running_derivatives(Z[:, : self.nx], U)\n        B, q = Z.shape[0], self.q\n        L_x = np.concatenate([l_x, np.zeros((B, q))], axis=1)\n        L_xx = np.zeros((B, self.n, self.n))\n        L_xx[:, : self.nx, : self.nx] = l_xx\n        L_ux = np.concatenate([l_ux, np.zeros((B, self.m, q))], axis=2)\n        return L_x, l_u, L_xx, L_ux, l_uu\n\n    def terminal_derivatives(self, z):\n        l_x, l_xx = self.cost.terminal_derivatives(z[: self.nx])\n        L_xx = np.zeros((self.n, self.n))\n        L_xx[: self.nx, : self.nx] = l_xx\n        return np.concatenate([l_x, np.zeros(self.q)]), L_xx\n\n\nclass BarrierStateCost(Cost):\n    """d(w) = alpha ||w||^2 on every running step and alpha_f ||w_N||^2 at the end (eq. 17).\n\n    nx: size of x; q: number of barrier states; m: number of controls.\n    """\n\n    def __init__(self, nx, q, m, alpha, alpha_f=None):\n        alpha_f = alpha if alpha_f is None else alpha_f\n        for name, v in (("alpha", alpha), ("alpha_f", alpha_f)):\n            if not (np.isfinite(v) and v >= 0):\n                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")\n        self.nx, self.q, self.m, self.n = nx, q, m, nx + q\n        self.alpha, self.alpha_f = float(alpha), float(alpha_f)\n\n    def running(self, Z, U):\n        W = Z[:, self.nx :]\n        return self.alpha * np.einsum("bi,bi->b", W, W)\n\n    def terminal(self, z):\n        w = z[self.nx :]\n        return self.alpha_f * float(w @ w)\n\n    def running_derivatives(self, Z, U):\n        B = Z.shape[0]\n        l_x = np.zeros((B, self.n))\n        l_x[:, self.nx :] = 2.0 * self.alpha * Z[:, self.nx :]\n        l_xx = np.zeros((B, self.n, self.n))\n        idx = np.arange(self.nx, self.n)\n        l_xx[:, idx, idx] = 2.0 * self.alpha\n        return l_x, np.zeros((B, self.m)), l_xx, np.zeros((B, self.m, self.n)), np.zeros((B, self.m, self.m))\n\n    def terminal_derivatives(self, z):\n        l_x = np.zeros(self.n)\n        l_x[self.nx :] = 2.0 * self.alpha_f * z[self.nx :]\n        l_xx = np.zeros((self.n, self.n))\n        idx = np.arange(self.nx, self.n)\n        l_xx[idx, idx] = 2.0 * self.alpha_f\n        return l_x, l_xx\n\n\ndef barrier_problem(dynamics: Dynamics, cost: Cost, safety, x0, x_eq, alpha, *,\n                    barrier="log", combine="each", alpha_f=None):\n    """(augmented dynamics, cost + d(w), z0) for `solve`; z0 checks that x0 is safe."""\n    g = BarrierDynamics(dynamics, safety, x_eq, barrier, combine)\n    total = LiftedCost(cost, g.q) + BarrierStateCost(g.nx, g.q, g.m, alpha, alpha_f)\n    return g, total, g.lift(x0)\n',
-    'core_ddp.boxqp': '"""Projected-Newton box QP: minimise 0.5 x^T H x + g^T x subject to lower <= x <= upper.\n\nThe algorithm of Tassa, Mansard and Todorov, "Control-Limited Differential\nDynamic Programming" (ICRA 2014), Algorithm 3: Newton steps on the free set,\na projected Armijo line search, and a re-factorisation whenever the clamped\nset changes.  The control-limited backward pass takes its feed-forward term\nfrom ``x`` and its feedback gains from ``chol_free`` on the ``free`` set.\n"""\n\nfrom __future__ import annotations\n\nfrom dataclasses import dataclass\n\nimport numpy as np\nfrom scipy.linalg import lapack\n\nRESULT_MESSAGES = {\n    -1: "Hessian of the free subspace is not positive definite",\n    0: "no descent direction found",\n    1: "maximum number of iterations reached",\n    2: "line search failed (step below minimum)",\n    3: "improvement smaller than tolerance",\n    4: "gradient norm smaller than tolerance",\n    5: "all dimensions are clamped",\n}\n\n\n@dataclass\nclass BoxQPResult:\n    """x: [m] minimiser; free: [m] bool; chol_free: upper Cholesky factor of H[free][:, free]."""\n\n    x: np.ndarray\n    result: int\n    free: np.ndarray\n    chol_free: np.ndarray | None\n    iterations: int\n\n    @property\n    def message(self) -> str:\n        return RESULT_MESSAGES[self.result]\n\n\ndef box_qp(H, g, lower, upper, x0, *, max_iter=100, tol_grad=1e-10, tol_rel=1e-12,\n           step_factor=0.6, min_step=1e-22, armijo=0.1) -> BoxQPResult:\n    """Solve the box QP from the warm start x0 (clipped into the box).\n\n    H: [m, m] symmetric positive definite; g, lower, upper, x0: [m].\n    """\n    x = np.clip(x0, lower, upper)\n    value = x @ g + 0.5 * x @ H @ x\n    old_clamped = None\n    chol = None\n    result = 1\n    it = 0\n    for it in range(1, max_iter + 1):\n        grad = g + H @ x\n        clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))\n        free = ~clamped\n        if clamped.all():\n            result = 5\n            break\n        if old_clamped is None or np.any(clamped != old_clamped):\n            idx = np.flatnonzero(free)\n            chol, info = lapack.dpotrf(H[np.ix_(idx, idx)], lower=0, clean=1)\n            if info != 0:\n                return BoxQPResult(x, -1, free, None, it)\n        old_clamped = clamped\n        if np.linalg.norm(grad[free]) < tol_grad:\n            result = 4\n            break\n        # Newton step on the free set with the clamped coordinates held fixed.\n        grad_clamped = g + H @ (x * clamped)\n        search = np.zeros_like(x)\n        newton, _ = lapack.dpotrs(chol, grad_clamped[free], lower=0)\n        search[free] = -newton - x[free]\n        sdotg = search @ grad\n        if sdotg >= 0:\n            result = 0\n            break\n        step = 1.0\n        while True:\n            candidate = np.clip(x + step * search, lower, upper)\n            new_value = candidate @ g + 0.5 * candidate @ H @ candidate\n            if (new_value - value) / (step * sdotg) > armijo:\n                break\n            step *= step_factor\n            if step < min_step:\n                return BoxQPResult(x, 2, free, chol, it)\n        improvement = value - new_value\n        x, value = candidate, new_value\n        if improvement < tol_rel * abs(value):\n            result = 3\n            break\n    else:\n        result = 1\n    # The factor must describe the free set at the returned x.\n    grad = g + H @ x\n    clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))\n    free = ~clamped\n    if old_clamped is None or np.any(clamped != old_clamped):\n        idx = np.flatnonzero(free)\n        if idx.size:\n            chol, info = lapack.dpotrf(H[np.ix_(idx, idx)], lower=0, clean=1)\n            if info != 0:\n                return BoxQPResult(x, -1, free, None, it)\n        else:\n            chol = None\n    return BoxQPResult(x, result, free, chol, it)\n',
-    'core_ddp.derivcheck': '"""Compare a model\'s supplied derivatives with central finite differences.\n\n`check_dynamics` and `check_cost` return a dict {block name: largest error},\nwhere the error of a block is max |supplied - finite difference| divided by\n(1 + max |finite difference|); `assert_derivatives` raises when any exceeds\na tolerance.  The finite differences are central, of step h, taken of the\nmodel\'s own values (f, l) and first derivatives (for the second-order blocks).\n"""\n\nfrom __future__ import annotations\n\nimport numpy as np\n\nfrom .models import contraction_from_entries\n\n\ndef _central(fun, Z, h):\n    """d fun / d Z by central differences, per row: Z [B, d] -> [B, *out, d]."""\n    cols = []\n    for j in range(Z.shape[1]):\n        dz = np.zeros_like(Z)\n        dz[:, j] = h\n        cols.append((np.asarray(fun(Z + dz)) - np.asarray(fun(Z - dz))) / (2 * h))\n    return np.stack(cols, axis=-1)\n\n\ndef _err(a, b):\n    a, b = np.asarray(a, float), np.asarray(b, float)\n    return float(np.max(np.abs(a - b), initial=0.0) / (1.0 + np.max(np.abs(b), initial=0.0)))\n\n\ndef check_dynamics(dynamics, X, U, h=1e-6, second_order=True, seed=0) -> dict:\n    """Errors of f_x, f_u and (optionally) of the contraction blocks f_xx, f_ux, f_uu,\n    from both forms of the second derivatives: ``hessian_contraction`` and\n    ``hessian_entries`` (the one the backward pass uses; "entries f_xx", ...).\n\n    X: [B, n], U: [B, m] points to check at; the contraction is checked with a\n    random lam: [B, n] (seeded).\n    """\n    X, U = np.asarray(X, float), np.asarray(U, float)\n    n = X.shape[1]\n    f_x, f_u = dynamics.jacobians(X, U)\n    out = {\n        "f_x": _err(f_x, _central(lambda Z: dynamics.f(Z, U), X, h)),\n        "f_u": _err(f_u, _central(lambda Z: dynamics.f(X, Z), U, h)),\n    }\n    if second_order:\n        lam = np.random.default_rng(seed).standard_normal((X.shape[0], n))\n\n        def grad_x(Xp, Up):  # d (lam . f) / dx: [B, n]\n            return np.einsum("bi,bij->bj", lam, dynamics.jacobians(Xp, Up)[0])\n\n        def grad_u(Xp, Up):  # d (lam . f) / du: [B, m]\n            return np.einsum("bi,bij->bj", lam, dynamics.jacobians(Xp, Up)[1])\n\n        fd = (_central(lambda Z: grad_x(Z, U), X, h),\n              _central(lambda Z: grad_u(Z, U), X, h),   # f_ux[b, i, j] = d2 / du_i dx_j\n              _central(lambda Z: grad_u(X, Z), U, h))\n        m = U.shape[1]\n        for prefix, blocks in (\n                ("", dynamics.hessian_contraction(X, U, lam)),\n                ("entries ", contraction_from_entries(*dynamics.hessian_entries(X, U), lam, n, m))):\n            for name, block, ref in zip(("f_xx", "f_ux", "f_uu"), blocks, fd):\n                out[prefix + name] = _err(block, ref)\n    return out\n\n\ndef check_cost(cost, X, U, h=1e-6) -> dict:\n    """Errors of the running (l_x, l_u, l_xx, l_ux, l_uu) and terminal (lf_x, lf_xx) derivatives.\n\n    X: [B, n], U: [B, m]; the terminal derivatives are checked at X[-1].\n    """\n    X, U = np.asarray(X, float), np.asarray(U, float)\n    l_x, l_u, l_xx, l_ux, l_uu = cost.running_derivatives(X, U)\n    out = {\n        "l_x": _err(l_x, _central(lambda Z: cost.running(Z, U), X, h)),\n        "l_u": _err(l_u, _central(lambda Z: cost.running(X, Z), U, h)),\n        "l_xx": _err(l_xx, _central(lambda Z: cost.running_derivatives(Z, U)[0], X, h)),\n        "l_ux": _err(l_ux, _central(lambda Z: cost.running_derivatives(Z, U)[1], X, h)),\n        "l_uu": _err(l_uu, _central(lambda Z: cost.running_derivatives(X, Z)[1], U, h)),\n    }\n    x = X[-1:]\n    lf_x, lf_xx = cost.terminal_derivatives(x[0])\n    out["lf_x"] = _err(lf_x, _central(lambda Z: np.array([cost.terminal(z) for z in Z]), x, h)[0])\n    out["lf_xx"] = _err(lf_xx, _central(lambda Z: np.array([cost.terminal_derivatives(z)[0]\n                                                             for z in Z]), x, h)[0])\n    return out\n\n\ndef assert_derivatives(errors: dict, tol=1e-6):\n    """Raise AssertionError naming every block whose error exceeds tol."""\n    bad = {k: v for k, v in errors.items() if not v <= tol}\n    if bad:\n        raise AssertionError(f"derivatives disagree with central differences (tol {tol:g}): {bad}")\n',
-    'core_ddp.models': '"""What a problem is made of: discrete-time dynamics and a cost.\n\nEvery method is batched over the horizon: a leading axis of length B (usually\nN, the number of steps) indexes time, so numpy does the heavy lifting and only\nthe backward recursion walks the steps one by one.\n\nShapes (n states, m controls):\n\n* ``X: [B, n]``, ``U: [B, m]``;\n* dynamics ``f(X, U) -> [B, n]``, ``jacobians(X, U) -> (f_x [B, n, n], f_u [B, n, m])``,\n  ``hessian_contraction(X, U, lam) -> (f_xx [B, n, n], f_ux [B, m, n], f_uu [B, m, m])``\n  where ``lam: [B, n]`` and each block is ``sum_i lam[:, i] * d2 f_i``, or\n  ``hessian_entries(X, U) -> (index [E, 3], values [B, E])``, its sparse\n  entries (`SecondOrder`);\n* running cost ``running(X, U) -> [B]`` and ``running_derivatives(X, U) ->\n  (l_x [B, n], l_u [B, m], l_xx [B, n, n], l_ux [B, m, n], l_uu [B, m, m])``;\n* terminal cost ``terminal(x) -> float`` and ``terminal_derivatives(x) ->\n  (l_x [n], l_xx [n, n])``.\n\nRow b of a running evaluation is time step b of the horizon, which is how a\ncost with a time-varying reference knows the time.\n"""\n\nfrom __future__ import annotations\n\nfrom typing import NamedTuple\n\nimport numpy as np\n\nfrom ._checks import as_finite_array, as_weight_matrix\nfrom .rollout import step_kernel\n\n\nclass BarrierStage(NamedTuple):\n    """Barrier states appended by the compiled rollout (eq. 16): h_i = y^T A_i y + b_i . y + c_i\n    at y = x+, w = B(h) - beta_eq per h_i, or on prod h_i if `product`.\n\n    A: [p, nx, nx], b: [p, nx], c: [p]; barrier: index of B in\n    `core_ddp.barrier.BARRIERS`; beta_eq: [q].\n    """\n\n    A: np.ndarray\n    b: np.ndarray\n    c: np.ndarray\n    barrier: int\n    product: bool\n    beta_eq: np.ndarray\n\n\nclass CompiledStep(NamedTuple):\n    """A model\'s step for the compiled rollout (`core_ddp.rollout`).\n\n    fn(x [nx], u [m], p, out [nx]), made with `step_kernel`, writes x+ into\n    out (dt = 0) or, for a continuous model under Euler (dt > 0), xdot; it\n    writes NaN where the model is undefined. params: p [P], the model\'s\n    numbers. barrier: what `BarrierDynamics` adds, or None.\n    """\n\n    fn: object\n    params: np.ndarray\n    dt: float = 0.0\n    barrier: BarrierStage | None = None\n\n\nclass SecondOrder:\n    """The second derivatives of a model, in either of two forms; implement one.\n\n    ``hessian_contraction(X, U, lam)``: (f_xx [B, n, n], f_ux [B, m, n],\n    f_uu [B, m, m]) = sum_i lam[:, i] d2 f_i, for lam: [B, n].\n\n    ``hessian_entries(X, U)``: (index [E, 3] of int, values [B, E]), the\n    entries of d2 f_i / dz2 at z = (x, u) that the model knows can be\n    nonzero: T[b, i, j, k] = T[b, i, k, j] = values[b, e] for (i, j, k) =\n    index[e], each listed once with j <= k, every other entry zero. The\n    backward pass contracts these with V\'_x at each step, so a sparse list\n    is what makes the DDP term cheap.\n\n    Each defaults to the other: the entries from the contraction at every\n    basis vector (dense), the contraction from the entries.\n    """\n\n    def hessian_contraction(self, X: np.ndarray, U: np.ndarray, lam: np.ndarray):\n        if type(self).hessian_entries is SecondOrder.hessian_entries:\n            raise NotImplementedError(\n                f"{type(self).__name__} has neither hessian_contraction nor hessian_entries; "\n                "use method=\'ilqr\'")\n        return contraction_from_entries(*self.hessian_entries(X, U), lam, self.n, self.m)\n\n    def hessian_entries(self, X: np.ndarray, U: np.ndarray):\n        return entries_from_contraction(self.hessian_contraction, X, U, self.n, self.m)\n\n\ndef has_second_order(model) -> bool:\n    """Whether the model implements either form of `SecondOrder`."""\n    return (type(model).hessian_contraction is not SecondOrder.hessian_contraction\n            or type(model).hessian_entries is not SecondOrder.hessian_entries)\n\n\ndef dense_tensor(index, values, n, m) -> np.ndarray:\n    """T [B, n, n+m, n+m] from `hessian_entries` (index [E, 3], values [B, E])."""\n    p = n + m\n    T = np.zeros((values.shape[0], n, p, p))\n    i, j, k = np.asarray(index).T\n    T[:, i, j, k] = values\n    T[:, i, k, j] = values\n    return T\n\n\ndef contract_entries(index, values, lam, p) -> np.ndarray:\n    """H [B, p, p] = sum_i lam[:, i] d2 f_i / dz2 from `hessian_entries`; p = n + m."""\n    i, j, k = np.asarray(index).T\n    cells, pair = np.unique(j * p + k, return_inverse=True)   # the distinct (j, k) cells\n    gather = np.zeros((len(i), len(cells)))                    # entry e -> its cell\n    gather[np.arange(len(i)), pair] = 1.0\n    summed = (lam[:, i] * values) @ gather                     # [B, cells]\n    H = np.zeros((lam.shape[0], p * p))\n    H[:, cells] = summed\n    H[:, (cells % p) * p + cells // p] = summed                # (k, j), the same for j = k\n    return H.reshape(-1, p, p)\n\n\ndef contraction_from_entries(index, values, lam, n, m):\n    """(f_xx, f_ux, f_uu) = sum_i lam_i d2 f_i from `hessian_entries`."""\n    H = contract_entries(index, values, lam, n + m)\n    return H[:, :n, :n], H[:, n:, :n], H[:, n:, n:]\n\n\ndef entries_from_contraction(contract, X, U, n, m):\n    """Every entry (i, j <= k) of d2 f_i / dz2, from a contraction at the n basis vectors."""\n    B, p = X.shape[0], n + m\n    f_xx, f_ux, f_uu = contract(np.repeat(X, n, axis=0), np.repeat(U, n, axis=0),\n                                np.tile(np.eye(n), (B, 1)))\n    T = np.empty((B * n, p, p))\n    T[:, :n, :n] = f_xx\n    T[:, n:, :n] = f_ux\n    T[:, :n, n:] = np.swapaxes(f_ux, 1, 2)\n    T[:, n:, n:] = f_uu\n    j, k = np.triu_indices(p)\n    index = np.array([(i, a, b) for i in range(n) for a, b in zip(j, k)], dtype=np.int64)\n    return index, T.reshape(B, n, p, p)[:, index[:, 0], index[:, 1], index[:, 2]]\n\n\nclass Dynamics(SecondOrder):\n    """Base class of discrete-time dynamics x_{k+1} = f(x_k, u_k).\n\n    Subclasses set ``n`` and ``m`` and implement ``f`` and ``jacobians``; DDP\n    (``method="ddp"`` or ``"hybrid"``) also needs one form of `SecondOrder`.\n    ``step`` (one unbatched transition, used by the rollout) defaults to a\n    one-row call of ``f``; override it where a scalar implementation is\n    faster.\n    """\n\n    n: int\n    m: int\n\n    def f(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:\n        raise NotImplementedError\n\n    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:\n        """x: [n], u: [m] -> x_next: [n]."""\n        return self.f(x[None, :], u[None, :])[0]\n\n    def compiled_step(self) -> CompiledStep | None:\n        """The step for the compiled rollout, or None (default: the rollout calls `step`)."""\n        return None\n\n    def jacobians(self, X: np.ndarray, U: np.ndarray):\n        raise NotImplementedError\n\nclass Cost:\n    """Base class of a cost J = sum_k l(x_k, u_k) + l_f(x_N).\n\n    ``total(X, U)`` with ``X: [N+1, n]``, ``U: [N, m]`` is the objective the\n    solver minimises. Costs add: ``cost_a + cost_b``.\n    """\n\n    n: int\n    m: int\n\n    def running(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:\n        raise NotImplementedError\n\n    def terminal(self, x: np.ndarray) -> float:\n        raise NotImplementedError\n\n    def running_derivatives(self, X: np.ndarray, U: np.ndarray):\n        raise NotImplementedError\n\n    def terminal_derivatives(self, x: np.ndarray):\n        raise NotImplementedError\n\n    def total(self, X: np.ndarray, U: np.ndarray) -> float:\n        return float(np.sum(self.running(X[:-1], U)) + self.terminal(X[-1]))\n\n    def __add__(self, other: "Cost") -> "SumCost":\n        return SumCost(self, other)\n\n\nclass SumCost(Cost):\n    """The sum of two costs of the same dimensions."""\n\n    def __init__(self, a: Cost, b: Cost):\n        if (a.n, a.m) != (b.n, b.m):\n            raise ValueError(\n                f"cannot add costs of dimensions (n, m) = {(a.n, a.m)} and {(b.n, b.m)}"\n            )\n        self.a, self.b, self.n, self.m = a, b, a.n, a.m\n\n    def running(self, X, U):\n        return self.a.running(X, U) + self.b.running(X, U)\n\n    def terminal(self, x):\n        return self.a.terminal(x) + self.b.terminal(x)\n\n    def running_derivatives(self, X, U):\n        return tuple(p + q for p, q in zip(self.a.running_derivatives(X, U),\n                                           self.b.running_derivatives(X, U)))\n\n    def terminal_derivatives(self, x):\n        return tuple(p + q for p, q in zip(self.a.terminal_derivatives(x),\n                                           self.b.terminal_derivatives(x)))\n\n\nclass LinearDynamics(Dynamics):\n    """Time-invariant linear dynamics x_{k+1} = A x_k + B u_k + c.\n\n    A: [n, n], B: [n, m], c: [n] (default zero).\n    """\n\n    def __init__(self, A, B, c=None):\n        A = as_finite_array(A, "A", ndim=2)\n        B = as_finite_array(B, "B", ndim=2)\n        n = A.shape[0]\n        if A.shape != (n, n):\n            raise ValueError(f"A must be square, got shape {A.shape}")\n        if B.shape[0] != n:\n            raise ValueError(f"B must have {n} rows to match A, got shape {B.shape}")\n        c = np.zeros(n) if c is None else as_finite_array(c, "c", shape=(n,))\n        self.A, self.B, self.c = A, B, c\n        self.n, self.m = n, B.shape[1]\n\n    def f(self, X, U):\n        return X @ self.A.T + U @ self.B.T + self.c\n\n    def step(self, x, u):\n        return self.A @ x + self.B @ u + self.c\n\n    def compiled_step(self):\n        if _linear_step is None:\n            return None\n        return CompiledStep(_linear_step, np.concatenate([self.A.ravel(), self.B.ravel(), self.c]))\n\n    def jacobians(self, X, U):\n        nb = X.shape[0]\n        return (np.broadcast_to(self.A, (nb, self.n, self.n)),\n                np.broadcast_to(self.B, (nb, self.n, self.m)))\n\n    def hessian_entries(self, X, U):\n        return np.zeros((0, 3), dtype=np.int64), np.zeros((X.shape[0], 0))\n\n\n@step_kernel\ndef _linear_step(x, u, p, out):\n    """out = A x + B u + c with p = (A row-major, B row-major, c)."""\n    n, m = x.shape[0], u.shape[0]\n    for i in range(n):\n        s = p[n * n + n * m + i]\n        for j in range(n):\n            s += p[i * n + j] * x[j]\n        for j in range(m):\n            s += p[n * n + i * m + j] * u[j]\n        out[i] = s\n\n\nclass QuadraticCost(Cost):\n    """J = sum_{k<N} [0.5 (x_k - x_ref)^T Q (x_k - x_ref) + 0.5 (u_k - u_ref)^T R (u_k - u_ref)]\n           + 0.5 (x_N - x_ref)^T Qf (x_N - x_ref).\n\n    Q, Qf: [n, n] symmetric; R: [m, m] symmetric. ``x_ref`` is [n] or, for a\n    time-varying reference, [N+1, n] (row N is the terminal reference);\n    ``u_ref`` is [m] or [N, m]. Both default to zero.\n    """\n\n    def __init__(self, Q, R, Qf, x_ref=None, u_ref=None):\n        self.Q = as_weight_matrix(Q, "Q")\n        self.R = as_weight_matrix(R, "R")\n        self.Qf = as_weight_matrix(Qf, "Qf", size=self.Q.shape[0])\n        self.n, self.m = self.Q.shape[0], self.R.shape[0]\n        self.x_ref = self._reference(x_ref, "x_ref", self.n)\n        self.u_ref = self._reference(u_ref, "u_ref", self.m)\n\n    def with_reference(self, x_ref=None, u_ref=None) -> "QuadraticCost":\n        """The same weights about new references (re-checks only the references)."""\n        new = object.__new__(QuadraticCost)\n        new.Q, new.R, new.Qf, new.n, new.m = self.Q, self.R, self.Qf, self.n, self.m\n        new.x_ref = self._reference(x_ref, "x_ref", self.n)\n        new.u_ref = self._reference(u_ref, "u_ref", self.m)\n        return new\n\n    @staticmethod\n    def _reference(ref, name, size):\n        if ref is None:\n            return np.zeros(size)\n        ref = as_finite_array(ref, name)\n        if ref.shape[-1:] != (size,) or ref.ndim > 2:\n            raise ValueError(f"{name} must have shape ({size},) or (steps, {size}), got {ref.shape}")\n        return ref\n\n    def _rows(self, ref, nb):\n        if ref.ndim == 1:\n            return ref\n        if ref.shape[0] < nb:\n            raise ValueError(f"time-varying reference has {ref.shape[0]} rows, horizon needs {nb}")\n        return ref[:nb]\n\n    def running(self, X, U):\n        dx = X - self._rows(self.x_ref, X.shape[0])\n        du = U - self._rows(self.u_ref, U.shape[0])\n        return 0.5 * (np.einsum("bi,ij,bj->b", dx, self.Q, dx)\n                      + np.einsum("bi,ij,bj->b", du, self.R, du))\n\n    def _terminal_ref(self):\n        return self.x_ref if self.x_ref.ndim == 1 else self.x_ref[-1]\n\n    def terminal(self, x):\n        dx = x - self._terminal_ref()\n        return 0.5 * float(dx @ self.Qf @ dx)\n\n    def running_derivatives(self, X, U):\n        nb = X.shape[0]\n        dx = X - self._rows(self.x_ref, nb)\n        du = U - self._rows(self.u_ref, nb)\n        return (dx @ self.Q, du @ self.R,\n                np.broadcast_to(self.Q, (nb, self.n, self.n)),\n                np.zeros((nb, self.m, self.n)),\n                np.broadcast_to(self.R, (nb, self.m, self.m)))\n\n    def terminal_derivatives(self, x):\n        return self.Qf @ (x - self._terminal_ref()), self.Qf\n',
-    'core_ddp.options': '"""Every threshold of the solver, in one documented defaults block.\n\n`Options` is a frozen dataclass: `solve(..., **overrides)` builds one with\n`Options(**overrides)`, which refuses unknown names and nonsensical values\nbefore any work starts.\n"""\n\nfrom __future__ import annotations\n\nimport math\nfrom dataclasses import dataclass, fields, replace\n\nMETHODS = ("hybrid", "ddp", "ilqr")\nREGULARIZATIONS = ("control", "state")\n\n\ndef _default_eps() -> tuple[float, ...]:\n    # Line-search step sizes eps_1 = 1 > ... > eps_M (Algorithm 2, eq. 19).\n    return tuple(0.5**i for i in range(11))\n\n\n@dataclass(frozen=True)\nclass Options:\n    """Solver settings; every field has the default given below.\n\n    Methods (what the backward pass keeps of the second-order dynamics term\n    sum_i V\'_x,i d2 f_i):\n\n    * ``"ddp"``: always keeps it (true DDP, quadratic convergence near the\n      optimum).\n    * ``"ilqr"``: drops it (Gauss-Newton).  Converges only linearly where\n      V\'_x f_xx is comparable to the cost Hessian, as on the quadrotor task.\n    * ``"hybrid"`` (default): a full DDP backward pass whenever every Q_uu\n      passes the lambda_min(Q_uu) > xi test at the current mu, and a\n      Gauss-Newton pass in the iterations where some Q_uu does not; mu is\n      raised only when even that fails.  This avoids the huge mu pure DDP\n      needs while the terminal gradient is large, and is pure DDP near the\n      optimum.\n    """\n\n    method: str = "hybrid"              # "hybrid" | "ddp" | "ilqr"\n    regularization: str = "control"     # "control": mu I on Q_uu (eq. 20); "state": mu I on V\'_xx in Q_uu, Q_ux (eqs. 21-22)\n    max_iter: int = 200                 # outer iterations (backward pass + line search)\n    tol_cost: float = 1e-10             # converged when |J_old - J_new| <= tol_cost * |J_old| after an accepted step\n    tol_step: float = 1e-7              # converged when mean_t max_i |k_t,i| / (|u_t,i| + 1) < tol_step and mu == 0\n    xi: float = 1e-9                    # Q_uu accepted when lambda_min(Q_uu) > xi (tested by Cholesky of Q_uu - xi I)\n    mu_init: float = 0.0                # initial regularization\n    mu_min: float = 1e-6                # smallest non-zero mu; a decrease below it sets mu = 0\n    mu_max: float = 1e10                # solver stops with reason "mu_max" above this\n    mu_factor: float = 1.6              # base factor of the mu schedule (Tassa, Mansard and Todorov 2014)\n    eps: tuple[float, ...] = _default_eps()  # line-search step sizes, decreasing, eps[0] == 1\n    accept_ratio: float = 1e-4          # step accepted when actual / expected reduction > accept_ratio\n    boxqp_max_iter: int = 100           # projected-Newton iterations of the box QP\n    boxqp_tol_grad: float = 1e-10       # box QP stops when the free gradient norm is below this\n    boxqp_tol_rel: float = 1e-12        # box QP stops when its relative improvement is below this\n    boxqp_step_factor: float = 0.6      # box-QP line-search backtracking factor\n    boxqp_min_step: float = 1e-22       # box-QP line search fails below this step\n    boxqp_armijo: float = 0.1           # box-QP Armijo constant\n    compiled: bool = True               # use the numba backward pass and rollout (core_ddp/_compiled.py) when numba is installed\n    verbose: bool = False               # print one line per iteration\n\n    def __post_init__(self):\n        if self.method not in METHODS:\n            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")\n        if self.regularization not in REGULARIZATIONS:\n            raise ValueError(\n                f"regularization must be one of {REGULARIZATIONS}, got {self.regularization!r}"\n            )\n        if not isinstance(self.max_iter, int) or self.max_iter < 0:\n            raise ValueError(f"max_iter must be a non-negative integer, got {self.max_iter!r}")\n        for name in ("tol_cost", "tol_step", "xi", "mu_init", "mu_min", "accept_ratio"):\n            value = getattr(self, name)\n            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):\n                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")\n        if not (math.isfinite(self.mu_max) and self.mu_max > self.mu_min):\n            raise ValueError(f"mu_max must be finite and > mu_min, got {self.mu_max!r}")\n        if not self.mu_factor > 1:\n            raise ValueError(f"mu_factor must be > 1, got {self.mu_factor!r}")\n        eps = tuple(float(e) for e in self.eps)\n        if (\n            not eps\n            or eps[0] != 1.0\n            or any(not (0 < e <= 1) for e in eps)\n            or any(b >= a for a, b in zip(eps, eps[1:]))\n        ):\n            raise ValueError(f"eps must decrease strictly from 1 within (0, 1], got {self.eps!r}")\n        object.__setattr__(self, "eps", eps)\n\n    def updated(self, **overrides) -> "Options":\n        """A copy with `overrides` applied (validated like the constructor)."""\n        known = {f.name for f in fields(self)}\n        unknown = sorted(set(overrides) - known)\n        if unknown:\n            raise ValueError(f"unknown solver option(s) {unknown}; known: {sorted(known)}")\n        return replace(self, **overrides)\n',
-    'core_ddp.rollout': '"""Forward passes: simulate the dynamics under a control sequence or a policy."""\n\nfrom __future__ import annotations\n\nimport numpy as np\n\ntry:  # the compiled rollout, where numba is installed (not in the Robotarium upload)\n    from ._compiled import compile_step, rollout_compiled\nexcept ImportError:\n    compile_step = rollout_compiled = None\n\n_EMPTY3, _EMPTY2, _EMPTY1 = np.zeros((0, 0, 0)), np.zeros((0, 0)), np.zeros(0)\n_NO_BARRIER = (_EMPTY3, _EMPTY2, _EMPTY1, 0, False, _EMPTY1)   # the fields of a BarrierStage\n\n\ndef step_kernel(func):\n    """Decorator for a model\'s step function(x, u, p, out) (see `models.CompiledStep`).\n\n    Returns it compiled with numba, or None where numba is not installed;\n    a model\'s ``compiled_step`` then returns None and the rollout calls its\n    Python ``step``.\n    """\n    return compile_step(func) if compile_step is not None else None\n\n\ndef rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=True):\n    """Simulate x_{t+1} = f(x_t, u_t) from x0.\n\n    Without `policy` the controls are U_bar: [N, m]. With a `Policy` (X, U, K, k)\n    they are eq. 19, u_t = U_t + eps k_t + K_t (x_t - X_t): the feed-forward\n    term is scaled, the feedback acts on the deviation from the nominal\n    trajectory. bounds: (lower [N, m], upper [N, m]); every applied control is\n    clipped into the box. compiled: use the model\'s `compiled_step` where it\n    has one and numba is installed. Returns X: [N+1, n], U: [N, m] and\n    whether every state is finite (the compiled rollout stops at the first\n    state that is not: the rest stays NaN).\n    """\n    if policy is not None:\n        U_ff = policy.U + eps * policy.k   # feed-forward part of eq. 19, batched\n    else:\n        U_ff = U_bar\n    spec = dynamics.compiled_step() if compiled and rollout_compiled is not None else None\n    if spec is not None:\n        return _rollout_compiled(spec, dynamics, x0, U_ff, policy, bounds)\n    N = U_bar.shape[0]\n    X = np.empty((N + 1, x0.shape[0]))\n    U = np.empty_like(U_bar)\n    X[0] = x = x0\n    step = dynamics.step\n    if policy is not None:\n        K, X_bar = policy.K, policy.X\n    lower, upper = bounds if bounds is not None else (None, None)\n    with np.errstate(all="ignore"):\n        for t in range(N):\n            u = U_ff[t] if policy is None else U_ff[t] + K[t] @ (x - X_bar[t])\n            if lower is not None:\n                u = np.minimum(np.maximum(u, lower[t]), upper[t])\n            x = step(x, u)\n            U[t] = u\n            X[t + 1] = x\n    return X, U, bool(np.isfinite(X).all())\n\n\ndef _rollout_compiled(spec, dynamics, x0, U_ff, policy, bounds):\n    def f(a):\n        return np.ascontiguousarray(a, dtype=float)\n\n    stage = spec.barrier\n    nx = dynamics.n if stage is None else stage.A.shape[1]\n    A, b, c, kind, product, beta_eq = (_NO_BARRIER if stage is None else stage)\n    K, X_bar = (f(policy.K), f(policy.X)) if policy is not None else (_EMPTY3, _EMPTY2)\n    lower, upper = (f(bounds[0]), f(bounds[1])) if bounds is not None else (_EMPTY2, _EMPTY2)\n    return rollout_compiled(spec.fn, f(spec.params), float(spec.dt), f(x0), f(U_ff), K, X_bar,\n                            lower, upper, policy is not None, bounds is not None, nx,\n                            f(A), f(b), f(c), int(kind), bool(product), f(beta_eq))\n',
-    'core_ddp.solver': '"""`solve`: DDP / iLQR with regularization, line search and box control limits.\n\nThe loop (the course\'s Algorithm 2 with the regularization section, and the\ncontrol-limited DDP of Tassa, Mansard and Todorov 2014):\n\n1. differentiate along the nominal trajectory (skipped after a rejected step);\n2. backward pass; where Q_uu fails lambda_min > xi, raise mu and repeat;\n3. stop if the feed-forward step is negligible;\n4. line search over eps_1 = 1 > ... > eps_M on eq. 19, accepting on the\n   ratio of actual to expected reduction;\n5. accepted: lower mu, stop on relative cost change; none accepted: raise mu\n   (stop when it passes mu_max).\n"""\n\nfrom __future__ import annotations\n\nimport time\nfrom dataclasses import dataclass, field\n\nimport numpy as np\n\nfrom ._checks import as_finite_array, check_symmetric_block\nfrom .backward import Expansion, Policy, backward_pass, ensure_compiled\nfrom .models import Cost, Dynamics, has_second_order\nfrom .options import Options\nfrom .rollout import rollout\n\n\n@dataclass\nclass IterationRecord:\n    """One line of the solver log (also what `verbose` prints)."""\n\n    iteration: int\n    cost: float            # cost after this iteration\n    expected: float        # expected reduction of the accepted (or last tried) step\n    actual: float          # actual reduction (0 when rejected)\n    eps: float             # accepted step size (0 when rejected)\n    mu: float              # regularization used by this iteration\'s backward pass\n    time_s: float          # wall time since solve() started\n    accepted: bool\n    gauss_newton: bool     # this iteration\'s backward pass dropped the second-order term\n\n\n@dataclass\nclass IterationInfo:\n    """What a callback receives: the record plus the policy and regularised Q_uu: [N, m, m]."""\n\n    record: IterationRecord\n    X: np.ndarray\n    U: np.ndarray\n    K: np.ndarray\n    k: np.ndarray\n    Q_uu: np.ndarray\n\n\n@dataclass\nclass Result:\n    """Outcome of `solve`.\n\n    X: [N+1, n], U: [N, m] the final trajectory; K: [N, m, n], k: [N, m] the\n    last backward pass\'s policy (u = U + k + K (x - X) about the previous\n    nominal, and, as a tracking controller, u = U + K (x - X)); cost: final\n    cost; costs: [iterations + 1] cost before the first and after every\n    iteration; reason: why the solver stopped; timings: seconds spent in\n    \'derivatives\', \'backward\', \'rollout\' and \'total\' (and \'compile\': the\n    one-time compilation of the numba backward pass before the clock started,\n    0 after the first solve of a process; the compiled rollout is compiled\n    when core_ddp is imported); info: what the dynamics\'\n    optional ``summary(X, U)`` reports of the final trajectory (for barrier\n    states: the minimum of every h_i).\n    """\n\n    X: np.ndarray\n    U: np.ndarray\n    K: np.ndarray\n    k: np.ndarray\n    cost: float\n    costs: np.ndarray\n    iterations: int\n    converged: bool\n    reason: str\n    mu: float\n    timings: dict\n    log: list = field(default_factory=list)\n    info: dict = field(default_factory=dict)\n\n    @property\n    def policy(self) -> Policy:\n        """The tracking policy u_t = U_t + K_t (x_t - X_t) (feed-forward already applied)."""\n        return Policy(self.X, self.U, self.K, np.zeros_like(self.k))\n\n\nclass _Mu:\n    """The regularization schedule of Tassa et al.: a growing factor delta."""\n\n    def __init__(self, opts: Options):\n        self.o = opts\n        self.value = opts.mu_init\n        self.delta = 1.0\n\n    def increase(self):\n        self.delta = max(self.o.mu_factor, self.delta * self.o.mu_factor)\n        self.value = max(self.o.mu_min, self.value * self.delta)\n\n    def decrease(self):\n        self.delta = min(1.0 / self.o.mu_factor, self.delta / self.o.mu_factor)\n        self.value = self.value * self.delta if self.value * self.delta > self.o.mu_min else 0.0\n\n    @property\n    def exhausted(self):\n        return self.value > self.o.mu_max\n\n\ndef solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callback=None,\n          options: Options | None = None, **overrides) -> Result:\n    """Minimise cost.total(X, U) subject to X[t+1] = dynamics.f(X[t], U[t]), X[0] = x0.\n\n    x0: [n]. U0: [N, m] initial controls, or a `Policy` (X [N+1, n], U [N, m],\n    K [N, m, n], k [N, m]) whose closed-loop rollout from x0 is the initial\n    trajectory (the warm start of IADP(x0, K, k, N) and of recursive MPC).\n    control_bounds: (lower, upper), each a scalar, [m] or [N, m]. callback:\n    called with an `IterationInfo` after every iteration; returning True stops\n    the solver. Options: an `Options`, and/or its fields as keywords\n    (method=, regularization=, max_iter=, verbose=, ...).\n    """\n    opts = (options or Options()).updated(**overrides)\n    compile_s = ensure_compiled() if opts.compiled else 0.0   # not counted in the timings\n    t_start = time.perf_counter()\n    n, m = _dimensions(dynamics, cost)\n    x0 = as_finite_array(x0, "x0", shape=(n,))\n    policy0 = U0 if isinstance(U0, Policy) else None\n    if policy0 is not None:\n        U0 = _check_policy(policy0, n, m)\n    else:\n        U0 = as_finite_array(U0, "U0", ndim=2)\n        if U0.shape[1] != m or U0.shape[0] < 1:\n            raise ValueError(f"U0 must have shape (N, {m}) with N >= 1, got {U0.shape}")\n    N = U0.shape[0]\n    bounds = _check_bounds(control_bounds, N, m)\n    if opts.method != "ilqr" and not has_second_order(dynamics):\n        raise ValueError(f"method={opts.method!r} needs {type(dynamics).__name__}.hessian_contraction "\n                         "or hessian_entries; implement one or use method=\'ilqr\'")\n\n    X, U, finite = rollout(dynamics, x0, U0, policy0, 1.0, bounds, opts.compiled)\n    if not finite:\n        bad = int(np.argmax(~np.isfinite(X).all(axis=1)))\n        raise ValueError(f"the initial rollout from x0 with U0 is not finite (first at step {bad})")\n    J = cost.total(X, U)\n    if not np.isfinite(J):\n        raise ValueError(f"the cost of the initial trajectory is not finite (J = {J})")\n\n    mu = _Mu(opts)\n    timings = {"derivatives": 0.0, "backward": 0.0, "rollout": 0.0, "compile": compile_s}\n    costs = [J]\n    log: list[IterationRecord] = []\n    k_warm = np.zeros((N, m))\n    K = np.zeros((N, m, n))\n    converged, reason = False, "max_iter: iteration limit reached"\n    exp = None\n    if opts.verbose:\n        print(f"{\'iter\':>4} {\'cost\':>14} {\'expected\':>11} {\'actual\':>11} {\'eps\':>8} "\n              f"{\'mu\':>9} {\'pass\':>4} {\'time s\':>8}")\n\n    for it in range(1, opts.max_iter + 1):\n        # 1. derivatives (kept after a rejected step)\n        if exp is None:\n            t0 = time.perf_counter()\n            exp = _expand(dynamics, cost, X, U, opts.method, first=(it == 1))\n            timings["derivatives"] += time.perf_counter() - t0\n\n        # 2. backward pass, raising mu until every Q_uu passes\n        t0 = time.perf_counter()\n        while True:\n            bp, gauss_newton = _backward(exp, mu.value, bounds, U, k_warm, opts)\n            if bp.ok:\n                break\n            mu.increase()\n            if mu.exhausted:\n                break\n        timings["backward"] += time.perf_counter() - t0\n        if not bp.ok:\n            reason = (f"mu_max: Q_uu stayed below lambda_min > xi at step {bp.failed_at} "\n                      f"up to mu = {opts.mu_max:g}")\n            break\n        K = bp.K\n        k_warm = bp.k\n\n        # 3. negligible feed-forward step\n        if mu.value <= opts.mu_min and _step_size(bp.k, U) < opts.tol_step:\n            converged, reason = True, "step: feed-forward step below tol_step"\n            break\n\n        # 4. line search (eq. 19)\n        t0 = time.perf_counter()\n        nominal = Policy(X, U, bp.K, bp.k)\n        accepted = False\n        for eps in opts.eps:\n            expected = -(eps * bp.dV[0] + eps**2 * bp.dV[1])\n            Xn, Un, finite = rollout(dynamics, x0, U, nominal, eps, bounds, opts.compiled)\n            Jn = cost.total(Xn, Un) if finite else np.inf\n            if not np.isfinite(Jn):\n                continue\n            actual = J - Jn\n            ratio = actual / expected if expected > 0 else np.sign(actual)\n            if ratio > opts.accept_ratio:\n                accepted = True\n                break\n        timings["rollout"] += time.perf_counter() - t0\n\n        # 5. accept or reject\n        mu_used = mu.value\n        if accepted:\n            J_old, X, U, J = J, Xn, Un, Jn\n            exp = None\n            mu.decrease()\n        else:\n            mu.increase()\n        record = IterationRecord(it, J, expected, actual if accepted else 0.0,\n                                 eps if accepted else 0.0, mu_used,\n                                 time.perf_counter() - t_start, accepted, gauss_newton)\n        log.append(record)\n        costs.append(J)\n        if opts.verbose:\n            print(f"{it:4d} {J:14.8g} {expected:11.4g} {record.actual:11.4g} {record.eps:8.4g} "\n                  f"{mu_used:9.3g} {\'GN\' if gauss_newton else \'DDP\':>4} {record.time_s:8.3f}")\n        if callback is not None and callback(IterationInfo(record, X, U, bp.K, bp.k, bp.Q_uu)):\n            reason = "callback: stopped by the callback"\n            break\n        if accepted and abs(J_old - J) <= opts.tol_cost * abs(J_old):\n            converged, reason = True, "cost: relative cost change below tol_cost"\n            break\n        if not accepted and mu.exhausted:\n            reason = (f"mu_max: line search found no decrease (or only non-finite rollouts) "\n                      f"up to mu = {opts.mu_max:g}")\n            break\n\n    info = dynamics.summary(X, U) if hasattr(dynamics, "summary") else {}\n    timings["total"] = time.perf_counter() - t_start\n    return Result(X=X, U=U, K=K, k=k_warm, cost=J, costs=np.array(costs), iterations=len(log),\n                  converged=converged, reason=reason, mu=mu.value, timings=timings, log=log,\n                  info=info)\n\n\ndef _backward(exp, mu, bounds, U, k_warm, o: Options):\n    """One backward pass by the chosen method; returns (BackwardResult, Gauss-Newton used).\n\n    "hybrid" tries the full DDP pass and, where some Q_uu fails the test at\n    this mu, takes the Gauss-Newton pass for this iteration instead.\n    """\n    args = dict(mu=mu, regularization=o.regularization, xi=o.xi, bounds=bounds, U=U,\n                k_warm=k_warm, boxqp_options=_boxqp_options(o), compiled=o.compiled)\n    if o.method == "ilqr":\n        return backward_pass(exp, second_order=False, **args), True\n    bp = backward_pass(exp, second_order=True, **args)\n    if bp.ok or o.method == "ddp":\n        return bp, False\n    return backward_pass(exp, second_order=False, **args), True\n\n\ndef _boxqp_options(o: Options) -> dict:\n    return dict(max_iter=o.boxqp_max_iter, tol_grad=o.boxqp_tol_grad, tol_rel=o.boxqp_tol_rel,\n                step_factor=o.boxqp_step_factor, min_step=o.boxqp_min_step,\n                armijo=o.boxqp_armijo)\n\n\ndef _step_size(k, U):\n    """Tassa\'s measure of the feed-forward step: mean_t max_i |k_t,i| / (|u_t,i| + 1)."""\n    return float(np.mean(np.max(np.abs(k) / (np.abs(U) + 1.0), axis=1)))\n\n\ndef _expand(dynamics, cost, X, U, method, first=False) -> Expansion:\n    """Evaluate all derivatives along (X, U), batched over the horizon."""\n    N, m = U.shape\n    n = X.shape[1]\n    p = 1 + n + m\n    Xr = X[:-1]\n    f_x, f_u = dynamics.jacobians(Xr, U)\n    l_x, l_u, l_xx, l_ux, l_uu = cost.running_derivatives(Xr, U)\n    lN_x, lN_xx = cost.terminal_derivatives(X[-1])\n    if first:\n        _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx)\n    ix, iu = slice(1, 1 + n), slice(1 + n, p)\n    L = np.zeros((N, p, p))\n    L[:, 0, ix] = L[:, ix, 0] = l_x\n    L[:, 0, iu] = L[:, iu, 0] = l_u\n    L[:, ix, ix] = l_xx\n    L[:, iu, ix] = l_ux\n    L[:, ix, iu] = np.swapaxes(l_ux, 1, 2)\n    L[:, iu, iu] = l_uu\n    F = np.zeros((N, 1 + n, p))\n    F[:, 0, 0] = 1.0\n    F[:, 1:, ix] = f_x\n    F[:, 1:, iu] = f_u\n    T_index = T_values = None\n    if method != "ilqr":\n        T_index, T_values = dynamics.hessian_entries(Xr, U)\n        if first:\n            _check_entries(T_index, T_values, N, n, m)\n        T_index, T_values = np.asarray(T_index, dtype=np.int64), np.asarray(T_values, dtype=float)\n    return Expansion(L, F, np.asarray(lN_x, float), np.asarray(lN_xx, float), T_index, T_values)\n\n\ndef _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx):\n    expected = {"f_x": (N, n, n), "f_u": (N, n, m), "l_x": (N, n), "l_u": (N, m),\n                "l_xx": (N, n, n), "l_ux": (N, m, n), "l_uu": (N, m, m),\n                "terminal l_x": (n,), "terminal l_xx": (n, n)}\n    got = dict(zip(expected, (f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx)))\n    for name, shape in expected.items():\n        arr = np.asarray(got[name])\n        if arr.shape != shape:\n            raise ValueError(f"{name} from the model has shape {arr.shape}, expected {shape}")\n        if not np.all(np.isfinite(arr)):\n            raise ValueError(f"{name} from the model is not finite along the initial trajectory")\n    for name in ("l_xx", "l_uu", "terminal l_xx"):   # first and last step suffice\n        block = np.asarray(got[name])\n        check_symmetric_block(block if block.ndim == 2 else block[[0, -1]], name,\n                              rtol=1e-7, atol=1e-10)\n\n\ndef _check_entries(index, values, N, n, m):\n    index, values = np.asarray(index), np.asarray(values)\n    if index.ndim != 2 or index.shape[1:] != (3,) or values.shape != (N, index.shape[0]):\n        raise ValueError(f"hessian_entries from the model must be index (E, 3) and values ({N}, E), "\n                         f"got {index.shape} and {values.shape}")\n    i, j, k = index.T\n    if not (np.all((0 <= i) & (i < n)) and np.all((0 <= j) & (j <= k) & (k < n + m))):\n        raise ValueError(f"hessian_entries index must hold (i, j, k) with 0 <= i < {n} and "\n                         f"0 <= j <= k < {n + m}")\n    if len(np.unique(index, axis=0)) != len(index):\n        raise ValueError("hessian_entries index lists some (i, j, k) more than once")\n    if not np.all(np.isfinite(values)):\n        raise ValueError("hessian_entries values from the model are not finite along the initial "\n                         "trajectory")\n\n\ndef _dimensions(dynamics, cost):\n    for obj, what in ((dynamics, "dynamics"), (cost, "cost")):\n        for attr in ("n", "m"):\n            if not isinstance(getattr(obj, attr, None), (int, np.integer)) or getattr(obj, attr) < 1:\n                raise ValueError(f"{what}.{attr} must be a positive integer, "\n                                 f"got {getattr(obj, attr, None)!r}")\n    if (dynamics.n, dynamics.m) != (cost.n, cost.m):\n        raise ValueError(f"dynamics (n, m) = {(dynamics.n, dynamics.m)} does not match "\n                         f"cost (n, m) = {(cost.n, cost.m)}")\n    return int(dynamics.n), int(dynamics.m)\n\n\ndef _check_policy(policy, n, m):\n    U = as_finite_array(policy.U, "U0.U", ndim=2)\n    N = U.shape[0]\n    if U.shape[1] != m or N < 1:\n        raise ValueError(f"U0.U must have shape (N, {m}), got {U.shape}")\n    policy.X = as_finite_array(policy.X, "U0.X", shape=(N + 1, n))\n    policy.K = as_finite_array(policy.K, "U0.K", shape=(N, m, n))\n    policy.k = as_finite_array(policy.k, "U0.k", shape=(N, m))\n    policy.U = U\n    return U\n\n\ndef _check_bounds(control_bounds, N, m):\n    """(lower, upper) broadcast to [N, m] each, or None."""\n    if control_bounds is None:\n        return None\n    if not (isinstance(control_bounds, (tuple, list)) and len(control_bounds) == 2):\n        raise ValueError(f"control_bounds must be a pair (lower, upper), got {control_bounds!r}")\n    out = []\n    for name, b in zip(("lower", "upper"), control_bounds):\n        arr = np.array(b, dtype=float)\n        if np.isnan(arr).any():\n            raise ValueError(f"control_bounds {name} contains NaN: {arr}")\n        try:\n            out.append(np.array(np.broadcast_to(arr, (N, m))))\n        except ValueError:\n            raise ValueError(f"control_bounds {name} must be a scalar, ({m},) or ({N}, {m}); "\n                             f"got shape {arr.shape}") from None\n    lower, upper = out\n    if np.any(lower > upper):\n        i = np.argwhere(lower > upper)[0]\n        raise ValueError(f"control_bounds lower > upper at step {i[0]}, control {i[1]}: "\n                         f"{lower[tuple(i)]} > {upper[tuple(i)]}")\n    return lower, upper\n',
-    'robotarium_app': '',
-    'robotarium_app.adapter': '"""Every difference between the two generations of the Robotarium Python API, in one place.\n\n| what | 2020 release (package registry, 0.0.0) | 2.1.0 (the testbed now) |\n| --- | --- | --- |\n| constructor | positional or keyword | keyword only (+ skip_initialization); drives the robots to initial_conditions first |\n| end of script | call_at_scripts_end() | debug() |\n| figure, axes | r.figure, r.axes | r._fig, r._axes_handle |\n| time step | r.time_step | r.TIME_STEP |\n| arena | r.boundaries = [x0, y0, width, height] | r.BOUNDARIES = [xmin, xmax, ymin, ymax] |\n\nThe 2020 release\'s figure code fails under matplotlib >= 3.8 (it passes\npositional arguments to RegularPolygon); `open_robotarium` then carries on\nwithout a figure and says so. Its error counts also live in a dict that is the\nmutable default argument of `_validate`, shared by every Robotarium object of\nthe process: counts are reported relative to those at this object\'s start.\n"""\n\nfrom __future__ import annotations\n\nimport numpy as np\n\nfrom .planner import Arena\n\n\nclass Robot:\n    """One robot of a Robotarium object, with the API differences hidden."""\n\n    def __init__(self, r, figure_note=""):\n        self.r = r\n        self.figure_note = figure_note\n        self._pose = None      # get_poses() may be called once per step(): cached\n        self._baseline = self._raw_counts(shared=True)\n\n    # -- constants ---------------------------------------------------------------\n    @property\n    def time_step(self) -> float:\n        return float(getattr(self.r, "TIME_STEP", None) or self.r.time_step)\n\n    @property\n    def arena(self) -> Arena:\n        if hasattr(self.r, "BOUNDARIES"):\n            xmin, xmax, ymin, ymax = self.r.BOUNDARIES\n        else:\n            x0, y0, w, h = self.r.boundaries\n            xmin, xmax, ymin, ymax = x0, x0 + w, y0, y0 + h\n        return Arena(float(xmin), float(xmax), float(ymin), float(ymax))\n\n    @property\n    def axes(self):\n        """The simulator\'s axes (projected on the arena floor), or None without a figure."""\n        if not getattr(self.r, "show_figure", False):\n            return None\n        ax = getattr(self.r, "_axes_handle", None)\n        if ax is None:\n            ax = getattr(self.r, "axes", None)\n        return ax if hasattr(ax, "plot") else None\n\n    # -- the loop ----------------------------------------------------------------\n    def pose(self) -> np.ndarray:\n        """The pose of robot 0 [3] since the last step (get_poses() once per step)."""\n        if self._pose is None:\n            self._pose = np.array(self.r.get_poses()[:, 0], dtype=float)\n        return self._pose.copy()\n\n    def command(self, v, omega):\n        self.r.set_velocities(np.arange(1), np.array([[float(v)], [float(omega)]]))\n\n    def step(self):\n        if self._pose is None:      # the API wants get_poses() before every step()\n            self.pose()\n        self.r.step()\n        self._pose = None\n\n    def _raw_counts(self, shared=False) -> dict:\n        errors = getattr(self.r, "_errors", None) or {}\n        if shared:   # the 2020 release: the counts every object of the process adds to\n            defaults = getattr(getattr(self.r, "_validate", None), "__defaults__", None) or ()\n            errors = next((d for d in defaults if isinstance(d, dict)), errors)\n        return {k: int(errors.get(k, 0)) for k in ("boundary", "collision", "actuator")}\n\n    def error_counts(self) -> dict:\n        """The simulator\'s own error counts since this object was opened."""\n        now = self._raw_counts()\n        return {k: now[k] - self._baseline[k] if now[k] >= self._baseline[k] else now[k]\n                for k in now}\n\n    def finish(self):\n        """The end-of-script call of this API generation."""\n        if hasattr(self.r, "debug"):\n            self.r.debug()\n        else:\n            self.r.call_at_scripts_end()\n\n\ndef open_robotarium(initial_pose, show_figure=True, sim_in_real_time=False, module=None) -> Robot:\n    """Create the Robotarium object for one robot at `initial_pose` [3] on either API.\n\n    module: the `rps.robotarium` module (default: imported here).\n    """\n    if module is None:\n        import rps.robotarium as module\n    ic = np.array(initial_pose, dtype=float).reshape(3, 1).copy()\n    kwargs = dict(number_of_robots=1, sim_in_real_time=sim_in_real_time, initial_conditions=ic)\n    try:\n        return Robot(module.Robotarium(show_figure=show_figure, **kwargs))\n    except TypeError as exc:\n        if not show_figure:\n            raise\n        import matplotlib.pyplot as plt\n        plt.close("all")\n        note = (f"the simulator could not build its figure ({type(exc).__name__}: {exc}); "\n                f"carrying on without a figure")\n        print(f"note: {note}")\n        return Robot(module.Robotarium(show_figure=False, **kwargs), note)\n',
-    'robotarium_app.config': '"""Settings of the Robotarium app: one documented defaults block per section.\n\nTOML files (`python -m robotarium_app --config FILE`) have the sections\n[plan], [experiment] and [disturbance]; unknown keys, wrong lengths and\nnon-finite values are refused with the key named.\n"""\n\nfrom __future__ import annotations\n\nimport math\nfrom dataclasses import asdict, dataclass, field, fields, replace\n\n\n@dataclass(frozen=True)\nclass PlanConfig:\n    start: tuple = (-1.2, -0.6, 0.0)       # start pose (x m, y m, theta rad) of local runs\n    goal: tuple = (1.1, 0.55, 0.0)         # goal pose\n    N: int = 600                           # steps of TIME_STEP (0.033 s): 19.8 s\n    Q: tuple = (0.0, 0.0, 0.0)             # running weights on x - goal\n    R: tuple = (1e-3, 1e-3)                # weights on the wheel speeds (rad/s)^2\n    Qf: tuple = (1e4, 1e4, 1e3)            # terminal weights on x_N - goal\n    wheel_margin: float = 0.9              # plan within this fraction of the wheel-speed limit\n    wall_clearance: float = 0.05           # m kept from the walls beyond the robot radius\n    obstacles: tuple = ((0.0, 0.0, 0.25),) # discs (x, y, radius m) drawn on the floor, avoided\n    obstacle_clearance: float = 0.03       # m kept from an obstacle beyond the robot radius\n    barrier: str = "inverse"               # barrier function of the barrier states\n    alpha: float = 1e-3                    # barrier-state cost weight\n    warmup_scale: float = 0.1              # warm-up solve: terminal weights Qf scaled by this ...\n    warmup_iterations: int = 30            # ... for this many Gauss-Newton (iLQR) iterations\n    max_iter: int = 300                    # then DDP ("hybrid") on the full cost, warm started\n\n\n@dataclass(frozen=True)\nclass ExperimentConfig:\n    mode: str = "both"          # "ff", "ffb" or "both" (ff, drive back to the start, ffb)\n    return_N: int = 500         # steps of the planned drive back to the start (mode both)\n\n\n@dataclass(frozen=True)\nclass DisturbanceConfig:\n    """A local simulator is ideal: these make it imperfect (never used in the upload)."""\n\n    enabled: bool = True\n    wheel_scale: tuple = (1.0, 0.995)    # executed / commanded wheel speed, left and right\n    wheel_bias: tuple = (0.01, -0.01)    # rad/s added to each wheel\n    velocity_noise: tuple = (0.004, 0.04)  # std of noise on (v m/s, omega rad/s) per step\n    pose_offset: tuple = (0.03, -0.04, 0.08)  # initial pose offset of local runs\n    seed: int = 0\n\n\n@dataclass(frozen=True)\nclass AppConfig:\n    plan: PlanConfig = field(default_factory=PlanConfig)\n    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)\n    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)\n\n    def as_dict(self):\n        return asdict(self)\n\n\nLENGTHS = {"start": 3, "goal": 3, "Q": 3, "R": 2, "Qf": 3, "wheel_scale": 2, "wheel_bias": 2,\n           "velocity_noise": 2, "pose_offset": 3}\nCHOICES = {"barrier": ("log", "inverse", "log-ratio"), "mode": ("ff", "ffb", "both")}\nPOSITIVE = {"N", "return_N", "wheel_margin", "max_iter", "alpha", "warmup_scale"}\n\n\ndef _finite(v):\n    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)\n\n\ndef _check(section, key, default, value):\n    name = f"{section}.{key}"\n    if isinstance(default, bool):\n        if not isinstance(value, bool):\n            raise ValueError(f"{name} must be true or false, got {value!r}")\n    elif isinstance(default, int):\n        if isinstance(value, bool) or not isinstance(value, int):\n            raise ValueError(f"{name} must be an integer, got {value!r}")\n    elif isinstance(default, float):\n        if not _finite(value):\n            raise ValueError(f"{name} must be a finite number, got {value!r}")\n        value = float(value)\n    elif isinstance(default, str):\n        if value not in CHOICES[key]:\n            raise ValueError(f"{name} must be one of {CHOICES[key]}, got {value!r}")\n    elif key == "obstacles":\n        if not isinstance(value, (list, tuple)) or any(\n                not isinstance(o, (list, tuple)) or len(o) != 3 or not all(map(_finite, o))\n                or o[2] <= 0 for o in value):\n            raise ValueError(f"{name} must be a list of [x, y, radius] with radius > 0, got {value!r}")\n        value = tuple(tuple(float(v) for v in o) for o in value)\n    elif isinstance(default, tuple):\n        if not isinstance(value, (list, tuple)) or len(value) != LENGTHS[key] \\\n                or not all(map(_finite, value)):\n            raise ValueError(f"{name} must be {LENGTHS[key]} finite numbers, got {value!r}")\n        value = tuple(float(v) for v in value)\n    if key in POSITIVE and not value > 0:\n        raise ValueError(f"{name} must be positive, got {value!r}")\n    if key == "wheel_margin" and value > 1:\n        raise ValueError(f"{name} must be in (0, 1], got {value!r}")\n    return value\n\n\ndef apply(config: AppConfig, data: dict, source="config") -> AppConfig:\n    sections = {f.name for f in fields(config)}\n    new = {}\n    for section, values in data.items():\n        if section not in sections or not isinstance(values, dict):\n            raise ValueError(f"unknown section [{section}] in {source}; known: {sorted(sections)}")\n        current = getattr(config, section)\n        known = {f.name: getattr(current, f.name) for f in fields(current)}\n        for key in values:\n            if key not in known:\n                raise ValueError(f"unknown key {section}.{key} in {source}; known: {sorted(known)}")\n        new[section] = replace(current, **{k: _check(section, k, known[k], v)\n                                           for k, v in values.items()})\n    return replace(config, **new)\n\n\ndef load(path=None, overrides=None) -> AppConfig:\n    config = AppConfig()\n    if path is not None:\n        try:\n            import tomllib\n        except ImportError:  # Python 3.10\n            import tomli as tomllib\n        with open(path, "rb") as fh:\n            try:\n                data = tomllib.load(fh)\n            except tomllib.TOMLDecodeError as exc:\n                raise ValueError(f"{path} is not valid TOML: {exc}") from None\n        config = apply(config, data, str(path))\n    if overrides:\n        config = apply(config, overrides, "command line")\n    return config\n',
-    'robotarium_app.experiment': '"""The experiments on a robot: feed-forward ("ff"), feed-forward + DDP feedback\n("ffb"), and mode "both" (ff, drive back to the start, ffb) in one session."""\n\nfrom __future__ import annotations\n\nimport time\nfrom dataclasses import dataclass, field\nfrom pathlib import Path\n\nimport numpy as np\n\nfrom .config import AppConfig\nfrom .model import WHEEL_LIMIT, unicycle_to_wheels, wheels_to_unicycle, wrap\nfrom .planner import Plan, plan\n\nCOMMAND_LIMIT = 0.99 * WHEEL_LIMIT   # wheel speeds sent are clipped here (rad/s)\n\n\nclass Disturbance:\n    """What an ideal simulator lacks: wheel-speed asymmetry and bias, velocity noise."""\n\n    def __init__(self, cfg, rng):\n        self.scale = np.array(cfg.wheel_scale)\n        self.bias = np.array(cfg.wheel_bias)\n        self.noise = np.array(cfg.velocity_noise)\n        self.rng = rng\n\n    def __call__(self, wheels):\n        """Commanded wheel speeds [2] -> executed (v, omega) [2], within the wheel limit."""\n        executed = np.clip(self.scale * wheels + self.bias, -COMMAND_LIMIT, COMMAND_LIMIT)\n        V = wheels_to_unicycle(executed) + self.noise * self.rng.standard_normal(2)\n        return wheels_to_unicycle(np.clip(unicycle_to_wheels(V), -COMMAND_LIMIT, COMMAND_LIMIT))\n\n\nclass FloorDrawing:\n    """The planned path, start, goal, obstacles and the executed path on the simulator\'s axes\n    (the testbed projects them on the arena floor). A no-op without axes."""\n\n    def __init__(self, axes, cfg, plan_: Plan, label):\n        self.ax = axes\n        self.line = None\n        if axes is None:\n            return\n        import matplotlib.patches as patches\n        self.artists = []\n        for x, y, r in cfg.plan.obstacles:\n            self.artists.append(axes.add_patch(patches.Circle((x, y), r, color="tab:red",\n                                                              alpha=0.4, zorder=0)))\n        X = plan_.X\n        self.artists += axes.plot(X[:, 0], X[:, 1], "--", color="tab:blue", lw=2, zorder=1)\n        self.artists += axes.plot(X[0, 0], X[0, 1], "o", color="tab:green", ms=10, zorder=1)\n        self.artists += axes.plot(X[-1, 0], X[-1, 1], "*", color="tab:red", ms=16, zorder=1)\n        self.artists.append(axes.text(-1.55, 0.92, label, fontsize=12, zorder=1))\n        self.line, = axes.plot([], [], "-", color="tab:orange", lw=2, zorder=1)\n        self.artists.append(self.line)\n\n    def update(self, X_exec):\n        if self.line is not None:\n            self.line.set_data(X_exec[:, 0], X_exec[:, 1])\n\n    def remove(self):\n        if self.ax is not None:\n            for a in self.artists:\n                a.remove()\n\n\n@dataclass\nclass ExperimentLog:\n    """One experiment: the plan and what was executed (poses measured before each command)."""\n\n    name: str\n    plan: Plan\n    t: np.ndarray = None             # [N+1] s\n    X: np.ndarray = None             # [N+1, 3] measured poses\n    wheels: np.ndarray = None        # [N, 2] commanded wheel speeds\n    V: np.ndarray = None             # [N, 2] commanded (v, omega)\n    loop_ms: np.ndarray = None       # [N] this code\'s compute per loop iteration\n    errors: dict = field(default_factory=dict)   # the simulator\'s counts during this experiment\n\n    def summary(self) -> dict:\n        goal = self.plan.X[-1]\n        err = np.linalg.norm(self.X[:, :2] - self.plan.X[:, :2], axis=1)\n        ms = self.loop_ms\n        return {"final_position_error_m": float(np.hypot(*(self.X[-1, :2] - goal[:2]))),\n                "final_heading_error_rad": float(abs(wrap(self.X[-1, 2] - goal[2]))),\n                "rms_tracking_error_m": float(np.sqrt(np.mean(err**2))),\n                "max_tracking_error_m": float(err.max()),\n                "simulator_errors": dict(self.errors),\n                "loop_time_ms": {"p50": float(np.percentile(ms, 50)),\n                                 "p99": float(np.percentile(ms, 99)), "max": float(ms.max())},\n                "plan_time_s": self.plan.plan_time_s, "plan_cost": self.plan.cost,\n                "plan_iterations": self.plan.iterations}\n\n    def save(self, folder: Path):\n        np.savez(Path(folder) / f"robotarium_{self.name}.npz", t=self.t, X_plan=self.plan.X,\n                 U_plan_wheels=self.plan.U, V_plan=self.plan.V, K=self.plan.K, X=self.X,\n                 wheels=self.wheels, V=self.V, loop_ms=self.loop_ms)\n\n\ndef track(robot, plan_: Plan, name: str, feedback: bool, disturbance=None, drawing=None):\n    """Run one plan on the robot: u = U_k (ff) or U_k + K_k (x_k - X_k) (ffb), wheel-limited."""\n    N = plan_.U.shape[0]\n    X = np.empty((N + 1, 3))\n    wheels = np.empty((N, 2))\n    V = np.empty((N, 2))\n    loop_ms = np.empty(N)\n    before = robot.error_counts()\n    dt = robot.time_step\n    for k in range(N):\n        x = robot.pose()\n        t0 = time.perf_counter()\n        u = plan_.U[k]\n        if feedback:\n            dx = x - plan_.X[k]\n            dx[2] = wrap(dx[2])\n            u = u + plan_.K[k] @ dx\n        u = np.clip(u, -COMMAND_LIMIT, COMMAND_LIMIT)\n        v = wheels_to_unicycle(u) if disturbance is None else disturbance(u)\n        X[k], wheels[k], V[k] = x, u, wheels_to_unicycle(u)\n        if drawing is not None and k % 3 == 0:\n            drawing.update(X[: k + 1])\n        loop_ms[k] = 1e3 * (time.perf_counter() - t0)\n        robot.command(v[0], v[1])\n        robot.step()\n    X[N] = robot.pose()\n    after = robot.error_counts()\n    log = ExperimentLog(name, plan_, dt * np.arange(N + 1), X, wheels, V, loop_ms,\n                        {k: after[k] - before[k] for k in after})\n    if drawing is not None:\n        drawing.update(X)\n    return log\n\n\ndef _plan_from_here(robot, goal, cfg: AppConfig, N, say):\n    here = robot.pose()\n    p = plan(here, goal, cfg.plan, robot.arena, robot.time_step, N=N)\n    say(f"planned from ({here[0]:.3f}, {here[1]:.3f}, {here[2]:.3f}) to ({goal[0]:.3f}, "\n        f"{goal[1]:.3f}, {goal[2]:.3f}) in {p.plan_time_s:.2f} s: {p.iterations} iterations, "\n        f"cost {p.cost:.4g}, {N} steps ({N * robot.time_step:.1f} s)")\n    return p\n\n\ndef run_session(robot, cfg: AppConfig, mode="both", disturbance=None, folder=".", say=print):\n    """Plan and run the experiments of `mode`; returns {name: ExperimentLog}.\n\n    Each experiment is planned from the pose measured at its start; a plan\n    that fails raises before the robot moves.\n    """\n    start = np.array(robot.pose())\n    goal = np.array(cfg.plan.goal)\n    logs = {}\n    order = {"ff": [("ff", False)], "ffb": [("ffb", True)],\n             "both": [("ff", False), ("return", True), ("ffb", True)]}[mode]\n    for name, feedback in order:\n        target, N = (start, cfg.experiment.return_N) if name == "return" else (goal, cfg.plan.N)\n        p = _plan_from_here(robot, target, cfg, N, say)\n        label = {"ff": "feed-forward only", "ffb": "feed-forward + feedback",\n                 "return": "driving back to the start"}[name]\n        drawing = FloorDrawing(robot.axes, cfg, p, label)\n        say(f"experiment {name} ({label}) starts")\n        log = track(robot, p, name, feedback, disturbance, drawing)\n        s = log.summary()\n        say(f"experiment {name} ends: final error {s[\'final_position_error_m\'] * 100:.2f} cm, "\n            f"{s[\'final_heading_error_rad\']:.3f} rad; RMS tracking error "\n            f"{s[\'rms_tracking_error_m\'] * 100:.2f} cm; simulator errors {s[\'simulator_errors\']}; "\n            f"loop compute p99 {s[\'loop_time_ms\'][\'p99\']:.3f} ms")\n        log.save(folder)\n        logs[name] = log\n        if name == "return":\n            drawing.remove()\n    return logs\n',
-    'robotarium_app.model': '"""The Robotarium robot as a unicycle driven by its wheel speeds.\n\nState x = (x, y, theta) [3] (m, m, rad); control u = (omega_l, omega_r) [2],\nthe left and right wheel speeds (rad/s). Body velocities\n(v, omega) = (r/2 (omega_l + omega_r), r/L (omega_r - omega_l)), and the\nsimulator\'s own Euler step at its TIME_STEP:\n\n    x+ = x + dt (v cos theta, v sin theta, omega).\n\nPlanning in wheel speeds makes the wheel-speed limit |omega_l|, |omega_r| <=\nlimit a box, which is exactly the coupled (v, omega) limit of the robot\n((2 v -+ L omega) / (2 r) within +-limit).\n"""\n\nfrom __future__ import annotations\n\nimport math\n\nimport numpy as np\n\nfrom core_ddp import Dynamics\nfrom core_ddp.models import CompiledStep\nfrom core_ddp.rollout import step_kernel\n\nWHEEL_RADIUS = 0.016     # m\nAXLE_LENGTH = 0.11       # m (the testbed\'s 2.1.0 value; the 2020 release says 0.105)\nWHEEL_LIMIT = 12.5       # rad/s\nROBOT_RADIUS = 0.055     # m (robot diameter 0.11)\nTIME_STEP = 0.033        # s\n\n\ndef wheels_to_unicycle(U, r=WHEEL_RADIUS, L=AXLE_LENGTH):\n    """U [..., 2] wheel speeds -> [..., 2] (v, omega)."""\n    U = np.asarray(U, dtype=float)\n    return np.stack([0.5 * r * (U[..., 0] + U[..., 1]), r / L * (U[..., 1] - U[..., 0])], axis=-1)\n\n\ndef unicycle_to_wheels(V, r=WHEEL_RADIUS, L=AXLE_LENGTH):\n    """V [..., 2] (v, omega) -> [..., 2] wheel speeds (omega_l, omega_r)."""\n    V = np.asarray(V, dtype=float)\n    return np.stack([(2 * V[..., 0] - L * V[..., 1]) / (2 * r),\n                     (2 * V[..., 0] + L * V[..., 1]) / (2 * r)], axis=-1)\n\n\ndef wrap(a):\n    """Angles to (-pi, pi]."""\n    return -np.remainder(-np.asarray(a) + math.pi, 2 * math.pi) + math.pi\n\n\nclass WheelUnicycle(Dynamics):\n    """x+ = x + dt (v cos theta, v sin theta, omega) with (v, omega) from wheel speeds."""\n\n    n, m = 3, 2\n\n    def __init__(self, dt=TIME_STEP, r=WHEEL_RADIUS, L=AXLE_LENGTH):\n        if not (np.isfinite(dt) and dt > 0):\n            raise ValueError(f"dt must be positive, got {dt!r}")\n        self.dt, self.r, self.L = float(dt), float(r), float(L)\n        self.W = np.array([[0.5 * r, 0.5 * r], [-r / L, r / L]])   # (v, omega) = W u\n\n    def f(self, X, U):\n        V = U @ self.W.T\n        c, s = np.cos(X[:, 2]), np.sin(X[:, 2])\n        return X + self.dt * np.stack([V[:, 0] * c, V[:, 0] * s, V[:, 1]], axis=1)\n\n    def step(self, x, u):\n        xs, ys, th = x.tolist()\n        v = self.W[0, 0] * (u[0] + u[1])\n        w = self.W[1, 1] * (u[1] - u[0])\n        dt = self.dt\n        return np.array([xs + dt * v * math.cos(th), ys + dt * v * math.sin(th), th + dt * w])\n\n    def compiled_step(self):\n        if _step_kernel is None:\n            return None\n        return CompiledStep(_step_kernel, np.array([self.dt, self.W[0, 0], self.W[1, 1]]))\n\n    def jacobians(self, X, U):\n        B = X.shape[0]\n        v = U @ self.W[0]\n        c, s = np.cos(X[:, 2]), np.sin(X[:, 2])\n        f_x = np.broadcast_to(np.eye(3), (B, 3, 3)).copy()\n        f_x[:, 0, 2] = -self.dt * v * s\n        f_x[:, 1, 2] = self.dt * v * c\n        f_u = np.zeros((B, 3, 2))\n        f_u[:, 0, :] = self.dt * c[:, None] * self.W[0]\n        f_u[:, 1, :] = self.dt * s[:, None] * self.W[0]\n        f_u[:, 2, :] = self.dt * self.W[1]\n        return f_x, f_u\n\n    def hessian_entries(self, X, U):\n        """x+ and y+ in (theta, theta) and (theta, u_j) (`core_ddp.models.SecondOrder`)."""\n        v = U @ self.W[0]\n        dc, ds = self.dt * np.cos(X[:, 2]), self.dt * np.sin(X[:, 2])\n        index = np.array([(0, 2, 2), (1, 2, 2), (0, 2, 3), (0, 2, 4), (1, 2, 3), (1, 2, 4)])\n        values = np.stack([-v * dc, -v * ds, -ds * self.W[0, 0], -ds * self.W[0, 1],\n                           dc * self.W[0, 0], dc * self.W[0, 1]], axis=1)\n        return index, values\n\n@step_kernel\ndef _step_kernel(x, u, p, out):\n    """`WheelUnicycle.step` compiled, p = (dt, r / 2, r / L)."""\n    dt, v, w = p[0], p[1] * (u[0] + u[1]), p[2] * (u[1] - u[0])\n    out[0] = x[0] + dt * v * math.cos(x[2])\n    out[1] = x[1] + dt * v * math.sin(x[2])\n    out[2] = x[2] + dt * w\n',
-    'robotarium_app.planner': '"""Plan a unicycle path with core_ddp: wheel-speed box limits, barrier states for\nthe arena walls and the floor obstacles."""\n\nfrom __future__ import annotations\n\nimport math\nimport time\nfrom dataclasses import dataclass\n\nimport numpy as np\n\nfrom core_ddp import Ball, HalfSpace, QuadraticCost, barrier_problem, solve\nfrom core_ddp.backward import ensure_compiled\n\nfrom .config import PlanConfig\nfrom .model import ROBOT_RADIUS, WHEEL_LIMIT, WheelUnicycle, wheels_to_unicycle, wrap\n\n\nclass PlanError(RuntimeError):\n    """The plan did not converge or is unsafe: the run must not start."""\n\n\n@dataclass(frozen=True)\nclass Arena:\n    """x in [xmin, xmax], y in [ymin, ymax] (m)."""\n\n    xmin: float = -1.6\n    xmax: float = 1.6\n    ymin: float = -1.0\n    ymax: float = 1.0\n\n\n@dataclass\nclass Plan:\n    """X [N+1, 3] poses, U [N, 2] wheel speeds, K [N, 2, 3] feedback gains."""\n\n    X: np.ndarray\n    U: np.ndarray\n    K: np.ndarray\n    cost: float\n    iterations: int\n    converged: bool\n    reason: str\n    plan_time_s: float\n    min_h: list\n    safety_names: list\n\n    @property\n    def V(self):\n        """Planned body velocities (v, omega) [N, 2]."""\n        return wheels_to_unicycle(self.U)\n\n\ndef safety_functions(cfg: PlanConfig, arena: Arena):\n    """Walls at the robot radius plus clearance, and the discs grown by the robot radius."""\n    m = ROBOT_RADIUS + cfg.wall_clearance\n    walls = [HalfSpace([1.0, 0, 0], arena.xmin + m, "left wall"),\n             HalfSpace([-1.0, 0, 0], -(arena.xmax - m), "right wall"),\n             HalfSpace([0, 1.0, 0], arena.ymin + m, "bottom wall"),\n             HalfSpace([0, -1.0, 0], -(arena.ymax - m), "top wall")]\n    discs = [Ball((x, y), r + ROBOT_RADIUS + cfg.obstacle_clearance, (0, 1), 3,\n                  f"obstacle {i + 1}") for i, (x, y, r) in enumerate(cfg.obstacles)]\n    return walls + discs\n\n\ndef check_pose(pose, name, cfg: PlanConfig, arena: Arena) -> np.ndarray:\n    """A finite pose [3] strictly inside the safe set, or a ValueError naming it."""\n    pose = np.asarray(pose, dtype=float)\n    if pose.shape != (3,) or not np.all(np.isfinite(pose)):\n        raise ValueError(f"{name} must be 3 finite numbers (x, y, theta), got {pose!r}")\n    for s in safety_functions(cfg, arena):\n        h = float(s.h(pose[None])[0])\n        if h <= 0:\n            raise ValueError(f"{name} ({pose[0]:.3f}, {pose[1]:.3f}) is not safe: {s.name} "\n                             f"(h = {h:.4f}; keep the robot radius {ROBOT_RADIUS} m plus the "\n                             f"clearance away)")\n    return pose\n\n\ndef plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = 0.033,\n         N: int | None = None, verbose=False) -> Plan:\n    """DDP from `start` to `goal` (poses [3]); raises ValueError or PlanError before any motion."""\n    N = cfg.N if N is None else N\n    start = check_pose(start, "start", cfg, arena)\n    goal = check_pose(goal, "goal", cfg, arena)\n    v_max = cfg.wheel_margin * WHEEL_LIMIT * 0.016\n    distance = float(np.hypot(*(goal[:2] - start[:2])))\n    if distance > v_max * N * dt:\n        raise ValueError(f"horizon N = {N} ({N * dt:.1f} s) is too short: {distance:.2f} m at "\n                         f"most {v_max:.3f} m/s needs at least {math.ceil(distance / v_max / dt)} steps")\n    goal = goal.copy()\n    goal[2] = start[2] + wrap(goal[2] - start[2])   # the shorter turn\n    dyn = WheelUnicycle(dt)\n    safety = safety_functions(cfg, arena)\n    limit = cfg.wheel_margin * WHEEL_LIMIT\n    ensure_compiled()        # numba\'s one-time compilation (a no-op without numba), unclocked\n    t0 = time.perf_counter()\n    # Warm-up: Gauss-Newton on a softer terminal cost finds the way around the\n    # obstacles robustly; DDP then converges on the full cost from there.\n    guess = np.zeros((N, 2))\n    iterations_total = 0\n    stages = [(cfg.warmup_scale, "ilqr", cfg.warmup_iterations), (1.0, "hybrid", cfg.max_iter)]\n    for scale, method, iterations in stages:\n        if iterations == 0:\n            continue\n        cost = QuadraticCost(np.diag(cfg.Q), np.diag(cfg.R), scale * np.diag(cfg.Qf), x_ref=goal)\n        g, total, z0 = barrier_problem(dyn, cost, safety, start, goal, cfg.alpha,\n                                       barrier=cfg.barrier, combine="each")\n        res = solve(g, total, z0, guess, control_bounds=(-limit, limit), max_iter=iterations,\n                    method=method, regularization="state", verbose=verbose)\n        guess = res.policy\n        iterations_total += res.iterations\n    elapsed = time.perf_counter() - t0\n    X = res.X[:, :3]\n    err = np.hypot(*(X[-1, :2] - goal[:2]))\n    p = Plan(X, res.U, g.gains_on_x(res.K, res.X), res.cost, iterations_total, res.converged, res.reason,\n             elapsed, res.info["min_h"], [s.name for s in safety])\n    if not res.converged or err > 0.02 or abs(wrap(X[-1, 2] - goal[2])) > 0.05:\n        raise PlanError(f"the plan did not reach the goal (converged {res.converged}: "\n                        f"{res.reason}; final error {err * 100:.1f} cm, "\n                        f"{abs(wrap(X[-1, 2] - goal[2])):.3f} rad)")\n    return p\n',
-    'robotarium_app.testbed': '"""The entry point of the uploaded main.py: the experiments on the real testbed.\n\nNo disturbances (the testbed has real ones), the figure shown (the testbed\nprojects it on the arena floor), data files in the working directory, and the\nend-of-script call of the API generation at hand, also when a plan fails.\n"""\n\nfrom __future__ import annotations\n\nimport sys\n\nfrom .adapter import open_robotarium\nfrom .config import AppConfig\nfrom .experiment import run_session\nfrom .planner import PlanError\n\n\ndef run(mode: str = "both", config: AppConfig = AppConfig(), module=None) -> int:\n    """Run `mode` ("ff", "ffb" or "both"); returns 0, or 1 when a plan failed (robots idle)."""\n    print(f"DDP unicycle on the Robotarium: mode {mode}, start {config.plan.start}, "\n          f"goal {config.plan.goal}, {config.plan.N} steps per experiment", flush=True)\n    robot = open_robotarium(config.plan.start, show_figure=True, sim_in_real_time=True,\n                            module=module)\n    code = 0\n    try:\n        run_session(robot, config, mode, disturbance=None, folder=".",\n                    say=lambda s: print(s, flush=True))\n    except (PlanError, ValueError) as exc:\n        print(f"not run: {exc}", flush=True)\n        code = 1\n    finally:\n        robot.finish()\n    return code\n\n\nif __name__ == "__main__":\n    sys.exit(run(sys.argv[1] if len(sys.argv) > 1 else "both"))\n',
+# ---- SETTINGS: the experiment ------------------------------------------------------------
+# Poses are (x m, y m, theta rad) in the arena x in [-1.6, 1.6] m, y in [-1.0, 1.0] m; one
+# step is 0.033 s. Every value is checked when the file starts, with the errors of
+# `python -m robotarium_app`, before any robot moves. The defaults are the app's own
+# (robotarium_app/config.py).
+SETTINGS = {
+    "experiment": {
+        "mode": "both",   # "ff", "ffb" or "both" (ff, drive back to the start, ffb)
+        "return_N": 500,  # steps of the planned drive back to the start (mode both)
+    },
+    "plan": {
+        "start": [-1.2, -0.6, 0.0],        # start pose (x m, y m, theta rad); the robot starts here
+        "goal": [1.1, 0.55, 0.0],          # goal pose
+        "N": 600,                          # steps of TIME_STEP (0.033 s): 19.8 s
+        "Q": [0.0, 0.0, 0.0],              # running weights on x - goal
+        "R": [0.001, 0.001],               # weights on the wheel speeds (rad/s)^2
+        "Qf": [10000.0, 10000.0, 1000.0],  # terminal weights on x_N - goal
+        "wheel_margin": 0.9,               # plan within this fraction of the wheel-speed limit
+        "wall_clearance": 0.05,            # m kept from the walls beyond the robot radius
+        "obstacles": [[0.0, 0.0, 0.25]],   # discs (x, y, radius m) drawn on the floor, avoided
+        "obstacle_clearance": 0.03,        # m kept from an obstacle beyond the robot radius
+        "barrier": "inverse",              # barrier function of the barrier states
+        "alpha": 0.001,                    # barrier-state cost weight
+        "warmup_scale": 0.1,               # warm-up solve: terminal weights Qf scaled by this ...
+        "warmup_iterations": 30,           # ... for this many Gauss-Newton (iLQR) iterations
+        "max_iter": 300,                   # then DDP ("hybrid") on the full cost, warm started
+    },
 }
-_PACKAGES = ('core_ddp', 'robotarium_app')
 
 
-class _InlineModules(importlib.abc.MetaPathFinder, importlib.abc.Loader):
-    """Serves the modules carried in _SOURCES to `import`."""
+import math
+import sys
+import time
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
 
-    def find_spec(self, name, path=None, target=None):
-        if name in _SOURCES:
-            return importlib.util.spec_from_loader(name, self, is_package=name in _PACKAGES)
+import numpy as np
+from scipy.linalg import lapack
+
+
+# --- core_ddp/_checks.py ---
+# Input checks shared by the models and the solver: each error names the
+# argument and what is wrong with it.
+
+def as_finite_array(value, name, *, ndim=None, shape=None) -> np.ndarray:
+    """`value` as a float array, refusing non-numbers, NaN/inf and wrong shapes."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be numeric, got {value!r}") from exc
+    if ndim is not None and arr.ndim != ndim:
+        raise ValueError(f"{name} must be {ndim}-dimensional, got shape {arr.shape}")
+    if shape is not None and arr.shape != tuple(shape):
+        raise ValueError(f"{name} must have shape {tuple(shape)}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(f"{name} must be finite, but {name}{list(bad)} = {arr[tuple(bad)]}")
+    return arr
+
+
+def check_symmetric_block(arr, name, *, rtol=1e-9, atol=1e-12):
+    """Refuse a non-square or non-symmetric Hessian block (last two axes)."""
+    if arr.ndim < 2 or arr.shape[-1] != arr.shape[-2]:
+        raise ValueError(f"{name} must be square, got shape {arr.shape}")
+    gap = np.abs(arr - np.swapaxes(arr, -1, -2))
+    scale = atol + rtol * np.abs(arr).max(initial=0.0)
+    if gap.max(initial=0.0) > scale:
+        raise ValueError(f"{name} must be symmetric; largest asymmetry {gap.max():.3g}")
+
+
+def as_weight_matrix(value, name, *, size=None) -> np.ndarray:
+    """A square, symmetric, finite weight matrix (a vector means its diagonal)."""
+    arr = as_finite_array(value, name)
+    if arr.ndim == 1:
+        arr = np.diag(arr)
+    if arr.ndim != 2 or arr.shape[0] != arr.shape[1]:
+        raise ValueError(f"{name} must be a square matrix, got shape {arr.shape}")
+    if size is not None and arr.shape[0] != size:
+        raise ValueError(f"{name} must be {size}x{size}, got shape {arr.shape}")
+    check_symmetric_block(arr, name)
+    return arr
+
+
+# --- core_ddp/rollout.py ---
+# Forward passes: simulate the dynamics under a control sequence or a policy.
+
+def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=True):
+    # Simulate x_{t+1} = f(x_t, u_t) from x0.
+    #
+    # Without `policy` the controls are U_bar: [N, m]. With a `Policy` (X, U, K, k)
+    # they are eq. 19, u_t = U_t + eps k_t + K_t (x_t - X_t): the feed-forward
+    # term is scaled, the feedback acts on the deviation from the nominal
+    # trajectory. bounds: (lower [N, m], upper [N, m]); every applied control is
+    # clipped into the box. compiled: use the model's `compiled_step` where it
+    # has one and numba is installed. Returns X: [N+1, n], U: [N, m] and
+    # whether every state is finite (the compiled rollout stops at the first
+    # state that is not: the rest stays NaN).
+    if policy is not None:
+        U_ff = policy.U + eps * policy.k   # feed-forward part of eq. 19, batched
+    else:
+        U_ff = U_bar
+    N = U_bar.shape[0]
+    X = np.empty((N + 1, x0.shape[0]))
+    U = np.empty_like(U_bar)
+    X[0] = x = x0
+    step = dynamics.step
+    if policy is not None:
+        K, X_bar = policy.K, policy.X
+    lower, upper = bounds if bounds is not None else (None, None)
+    with np.errstate(all="ignore"):
+        for t in range(N):
+            u = U_ff[t] if policy is None else U_ff[t] + K[t] @ (x - X_bar[t])
+            if lower is not None:
+                u = np.minimum(np.maximum(u, lower[t]), upper[t])
+            x = step(x, u)
+            U[t] = u
+            X[t + 1] = x
+    return X, U, bool(np.isfinite(X).all())
+
+
+# --- core_ddp/models.py ---
+# What a problem is made of: discrete-time dynamics and a cost.
+#
+# Every method is batched over the horizon: a leading axis of length B (usually
+# N, the number of steps) indexes time, so numpy does the heavy lifting and only
+# the backward recursion walks the steps one by one.
+#
+# Shapes (n states, m controls):
+#
+# * ``X: [B, n]``, ``U: [B, m]``;
+# * dynamics ``f(X, U) -> [B, n]``, ``jacobians(X, U) -> (f_x [B, n, n], f_u [B, n, m])``,
+#   ``hessian_contraction(X, U, lam) -> (f_xx [B, n, n], f_ux [B, m, n], f_uu [B, m, m])``
+#   where ``lam: [B, n]`` and each block is ``sum_i lam[:, i] * d2 f_i``, or
+#   ``hessian_entries(X, U) -> (index [E, 3], values [B, E])``, its sparse
+#   entries (`SecondOrder`);
+# * running cost ``running(X, U) -> [B]`` and ``running_derivatives(X, U) ->
+#   (l_x [B, n], l_u [B, m], l_xx [B, n, n], l_ux [B, m, n], l_uu [B, m, m])``;
+# * terminal cost ``terminal(x) -> float`` and ``terminal_derivatives(x) ->
+#   (l_x [n], l_xx [n, n])``.
+#
+# Row b of a running evaluation is time step b of the horizon, which is how a
+# cost with a time-varying reference knows the time.
+
+class SecondOrder:
+    # The second derivatives of a model, in either of two forms; implement one.
+    #
+    # ``hessian_contraction(X, U, lam)``: (f_xx [B, n, n], f_ux [B, m, n],
+    # f_uu [B, m, m]) = sum_i lam[:, i] d2 f_i, for lam: [B, n].
+    #
+    # ``hessian_entries(X, U)``: (index [E, 3] of int, values [B, E]), the
+    # entries of d2 f_i / dz2 at z = (x, u) that the model knows can be
+    # nonzero: T[b, i, j, k] = T[b, i, k, j] = values[b, e] for (i, j, k) =
+    # index[e], each listed once with j <= k, every other entry zero. The
+    # backward pass contracts these with V'_x at each step, so a sparse list
+    # is what makes the DDP term cheap.
+    #
+    # Each defaults to the other: the entries from the contraction at every
+    # basis vector (dense), the contraction from the entries.
+
+    def hessian_contraction(self, X: np.ndarray, U: np.ndarray, lam: np.ndarray):
+        if type(self).hessian_entries is SecondOrder.hessian_entries:
+            raise NotImplementedError(
+                f"{type(self).__name__} has neither hessian_contraction nor hessian_entries; "
+                "use method='ilqr'")
+        return contraction_from_entries(*self.hessian_entries(X, U), lam, self.n, self.m)
+
+    def hessian_entries(self, X: np.ndarray, U: np.ndarray):
+        return entries_from_contraction(self.hessian_contraction, X, U, self.n, self.m)
+
+
+def has_second_order(model) -> bool:
+    """Whether the model implements either form of `SecondOrder`."""
+    return (type(model).hessian_contraction is not SecondOrder.hessian_contraction
+            or type(model).hessian_entries is not SecondOrder.hessian_entries)
+
+
+def dense_tensor(index, values, n, m) -> np.ndarray:
+    """T [B, n, n+m, n+m] from `hessian_entries` (index [E, 3], values [B, E])."""
+    p = n + m
+    T = np.zeros((values.shape[0], n, p, p))
+    i, j, k = np.asarray(index).T
+    T[:, i, j, k] = values
+    T[:, i, k, j] = values
+    return T
+
+
+def contract_entries(index, values, lam, p) -> np.ndarray:
+    """H [B, p, p] = sum_i lam[:, i] d2 f_i / dz2 from `hessian_entries`; p = n + m."""
+    i, j, k = np.asarray(index).T
+    cells, pair = np.unique(j * p + k, return_inverse=True)   # the distinct (j, k) cells
+    gather = np.zeros((len(i), len(cells)))                    # entry e -> its cell
+    gather[np.arange(len(i)), pair] = 1.0
+    summed = (lam[:, i] * values) @ gather                     # [B, cells]
+    H = np.zeros((lam.shape[0], p * p))
+    H[:, cells] = summed
+    H[:, (cells % p) * p + cells // p] = summed                # (k, j), the same for j = k
+    return H.reshape(-1, p, p)
+
+
+def contraction_from_entries(index, values, lam, n, m):
+    """(f_xx, f_ux, f_uu) = sum_i lam_i d2 f_i from `hessian_entries`."""
+    H = contract_entries(index, values, lam, n + m)
+    return H[:, :n, :n], H[:, n:, :n], H[:, n:, n:]
+
+
+def entries_from_contraction(contract, X, U, n, m):
+    """Every entry (i, j <= k) of d2 f_i / dz2, from a contraction at the n basis vectors."""
+    B, p = X.shape[0], n + m
+    f_xx, f_ux, f_uu = contract(np.repeat(X, n, axis=0), np.repeat(U, n, axis=0),
+                                np.tile(np.eye(n), (B, 1)))
+    T = np.empty((B * n, p, p))
+    T[:, :n, :n] = f_xx
+    T[:, n:, :n] = f_ux
+    T[:, :n, n:] = np.swapaxes(f_ux, 1, 2)
+    T[:, n:, n:] = f_uu
+    j, k = np.triu_indices(p)
+    index = np.array([(i, a, b) for i in range(n) for a, b in zip(j, k)], dtype=np.int64)
+    return index, T.reshape(B, n, p, p)[:, index[:, 0], index[:, 1], index[:, 2]]
+
+
+class Dynamics(SecondOrder):
+    """Base class of discrete-time dynamics x_{k+1} = f(x_k, u_k).
+
+    Subclasses set ``n`` and ``m`` and implement ``f`` and ``jacobians``; DDP
+    (``method="ddp"`` or ``"hybrid"``) also needs one form of `SecondOrder`.
+    ``step`` (one unbatched transition, used by the rollout) defaults to a
+    one-row call of ``f``; override it where a scalar implementation is
+    faster.
+    """
+
+    n: int
+    m: int
+
+    def f(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """x: [n], u: [m] -> x_next: [n]."""
+        return self.f(x[None, :], u[None, :])[0]
+
+    def jacobians(self, X: np.ndarray, U: np.ndarray):
+        raise NotImplementedError
+
+
+class Cost:
+    """Base class of a cost J = sum_k l(x_k, u_k) + l_f(x_N).
+
+    ``total(X, U)`` with ``X: [N+1, n]``, ``U: [N, m]`` is the objective the
+    solver minimises. Costs add: ``cost_a + cost_b``.
+    """
+
+    n: int
+    m: int
+
+    def running(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def terminal(self, x: np.ndarray) -> float:
+        raise NotImplementedError
+
+    def running_derivatives(self, X: np.ndarray, U: np.ndarray):
+        raise NotImplementedError
+
+    def terminal_derivatives(self, x: np.ndarray):
+        raise NotImplementedError
+
+    def total(self, X: np.ndarray, U: np.ndarray) -> float:
+        return float(np.sum(self.running(X[:-1], U)) + self.terminal(X[-1]))
+
+    def __add__(self, other: "Cost") -> "SumCost":
+        return SumCost(self, other)
+
+
+class SumCost(Cost):
+    """The sum of two costs of the same dimensions."""
+
+    def __init__(self, a: Cost, b: Cost):
+        if (a.n, a.m) != (b.n, b.m):
+            raise ValueError(
+                f"cannot add costs of dimensions (n, m) = {(a.n, a.m)} and {(b.n, b.m)}"
+            )
+        self.a, self.b, self.n, self.m = a, b, a.n, a.m
+
+    def running(self, X, U):
+        return self.a.running(X, U) + self.b.running(X, U)
+
+    def terminal(self, x):
+        return self.a.terminal(x) + self.b.terminal(x)
+
+    def running_derivatives(self, X, U):
+        return tuple(p + q for p, q in zip(self.a.running_derivatives(X, U),
+                                           self.b.running_derivatives(X, U)))
+
+    def terminal_derivatives(self, x):
+        return tuple(p + q for p, q in zip(self.a.terminal_derivatives(x),
+                                           self.b.terminal_derivatives(x)))
+
+
+class QuadraticCost(Cost):
+    """J = sum_{k<N} [0.5 (x_k - x_ref)^T Q (x_k - x_ref) + 0.5 (u_k - u_ref)^T R (u_k - u_ref)]
+           + 0.5 (x_N - x_ref)^T Qf (x_N - x_ref).
+
+    Q, Qf: [n, n] symmetric; R: [m, m] symmetric. ``x_ref`` is [n] or, for a
+    time-varying reference, [N+1, n] (row N is the terminal reference);
+    ``u_ref`` is [m] or [N, m]. Both default to zero.
+    """
+
+    def __init__(self, Q, R, Qf, x_ref=None, u_ref=None):
+        self.Q = as_weight_matrix(Q, "Q")
+        self.R = as_weight_matrix(R, "R")
+        self.Qf = as_weight_matrix(Qf, "Qf", size=self.Q.shape[0])
+        self.n, self.m = self.Q.shape[0], self.R.shape[0]
+        self.x_ref = self._reference(x_ref, "x_ref", self.n)
+        self.u_ref = self._reference(u_ref, "u_ref", self.m)
+
+    @staticmethod
+    def _reference(ref, name, size):
+        if ref is None:
+            return np.zeros(size)
+        ref = as_finite_array(ref, name)
+        if ref.shape[-1:] != (size,) or ref.ndim > 2:
+            raise ValueError(f"{name} must have shape ({size},) or (steps, {size}), "
+                             f"got {ref.shape}")
+        return ref
+
+    def _rows(self, ref, nb):
+        if ref.ndim == 1:
+            return ref
+        if ref.shape[0] < nb:
+            raise ValueError(f"time-varying reference has {ref.shape[0]} rows, horizon needs {nb}")
+        return ref[:nb]
+
+    def running(self, X, U):
+        dx = X - self._rows(self.x_ref, X.shape[0])
+        du = U - self._rows(self.u_ref, U.shape[0])
+        return 0.5 * (np.einsum("bi,ij,bj->b", dx, self.Q, dx)
+                      + np.einsum("bi,ij,bj->b", du, self.R, du))
+
+    def _terminal_ref(self):
+        return self.x_ref if self.x_ref.ndim == 1 else self.x_ref[-1]
+
+    def terminal(self, x):
+        dx = x - self._terminal_ref()
+        return 0.5 * float(dx @ self.Qf @ dx)
+
+    def running_derivatives(self, X, U):
+        nb = X.shape[0]
+        dx = X - self._rows(self.x_ref, nb)
+        du = U - self._rows(self.u_ref, nb)
+        return (dx @ self.Q, du @ self.R,
+                np.broadcast_to(self.Q, (nb, self.n, self.n)),
+                np.zeros((nb, self.m, self.n)),
+                np.broadcast_to(self.R, (nb, self.m, self.m)))
+
+    def terminal_derivatives(self, x):
+        return self.Qf @ (x - self._terminal_ref()), self.Qf
+
+
+# --- core_ddp/barrier.py ---
+# Discrete barrier states (DBaS): obstacle avoidance as augmented dynamics.
+#
+# Given dynamics x+ = f(x, u) and safety functions h_i(x) (safe where h_i > 0),
+# the augmented system of the course's eq. 16 is
+#
+#     z = (x, w),   x+ = f(x, u),   w+ = beta(f(x, u)) - beta(x_eq),
+#
+# with one barrier state per obstacle (``combine="each"``, beta_i = B(h_i)) or
+# one on the product (``combine="product"``, beta = B(prod_i h_i), the sheet's
+# construction). B is one of the sheet's barrier functions:
+#
+#     "log": -log h,   "inverse": 1 / h,   "log-ratio": -log(h / (h + 1)).
+#
+# Derivatives follow from the chain rule: with J = [f_x, f_u] and the gradient
+# and Hessian of beta at y = f(x, u),
+#
+#     d w+ / dz = beta_y J,
+#     d2 (lam . z+) = sum_i (lam_x + sum_j lam_w,j beta_j,y)_i d2 f_i
+#                     + J^T (sum_j lam_w,j beta_j,yy) J.
+#
+# A state with some h_i <= 0 (where B is undefined, or where a product could
+# turn positive again) has NaN barrier states, so the solver's line search
+# rejects any rollout that leaves the safe set.  The cost of the barrier states
+# is `BarrierStateCost`, d(w) = alpha ||w||^2 (eq. 17), added to the original
+# cost lifted with `LiftedCost`.
+
+BARRIERS = ("log", "inverse", "log-ratio")
+COMBINES = ("product", "each")
+
+
+# ---- safety functions ---------------------------------------------------------------
+class SafetyFunction:
+    """h(x) > 0 on the safe set. Batched: h(X) [B], gradient(X) [B, n], hessian(X) [B, n, n]."""
+
+    name = "h"
+
+    def h(self, X):
+        raise NotImplementedError
+
+    def gradient(self, X):
+        raise NotImplementedError
+
+    def hessian(self, X):
+        raise NotImplementedError
+
+
+class QuadraticSafety(SafetyFunction):
+    """h = x^T A x + b^T x + c (A symmetric): balls, half-spaces, ellipsoids, slabs.
+
+    The barrier dynamics evaluate all quadratic safety functions of a problem
+    together, in one batched expression.
+    """
+
+    def __init__(self, A, b, c, name="h"):
+        self.A = as_finite_array(A, f"{name} A", ndim=2)
+        self.b = as_finite_array(b, f"{name} b", ndim=1)
+        self.c = float(c)
+        self.n, self.name = self.b.shape[0], name
+        if self.A.shape != (self.n, self.n) or not np.allclose(self.A, self.A.T):
+            raise ValueError(f"{name}: A must be symmetric {self.n}x{self.n}, got {self.A.shape}")
+
+    def h(self, X):
+        """X: [B, >= n]; extra columns (barrier states) are ignored."""
+        X = X[:, : self.n]
+        return np.einsum("bi,ij,bj->b", X, self.A, X) + X @ self.b + self.c
+
+    def gradient(self, X):
+        return 2.0 * X[:, : self.n] @ self.A + self.b
+
+    def hessian(self, X):
+        return np.broadcast_to(2.0 * self.A, (X.shape[0], self.n, self.n))
+
+
+class Ball(QuadraticSafety):
+    """Outside a ball: h = sum_k (x[indices[k]] - center[k])^2 - radius^2."""
+
+    def __init__(self, center, radius, indices, n, name="ball"):
+        center = as_finite_array(center, f"{name} center", ndim=1)
+        indices = np.asarray(indices, dtype=int)
+        if indices.shape != center.shape:
+            raise ValueError(f"{name}: indices {indices} must match center {center}")
+        if not (np.isfinite(radius) and radius > 0):
+            raise ValueError(f"{name}: radius must be positive, got {radius!r}")
+        if indices.min() < 0 or indices.max() >= n:
+            raise ValueError(f"{name}: indices {indices} outside the state of size {n}")
+        A = np.zeros((n, n))
+        A[indices, indices] = 1.0
+        b = np.zeros(n)
+        b[indices] = -2.0 * center
+        super().__init__(A, b, center @ center - radius**2, name)
+        self.center, self.radius, self.indices = center, float(radius), indices
+
+
+class HalfSpace(QuadraticSafety):
+    """h = a . x - b (safe on the side a points to)."""
+
+    def __init__(self, a, b, name="half-space"):
+        a = as_finite_array(a, f"{name} a", ndim=1)
+        super().__init__(np.zeros((a.shape[0], a.shape[0])), a, -float(b), name)
+
+
+# ---- barrier functions B(h) with B', B'' ----------------------------------------------
+def barrier_function(kind):
+    """(B, B', B'') of the named barrier, each a function of h > 0."""
+    if kind == "log":
+        return (lambda h: -np.log(h), lambda h: -1.0 / h, lambda h: 1.0 / h**2)
+    if kind == "inverse":
+        return (lambda h: 1.0 / h, lambda h: -1.0 / h**2, lambda h: 2.0 / h**3)
+    if kind == "log-ratio":
+        return (lambda h: np.log1p(1.0 / h), lambda h: -1.0 / h + 1.0 / (h + 1.0),
+                lambda h: 1.0 / h**2 - 1.0 / (h + 1.0) ** 2)
+    raise ValueError(f"barrier must be one of {BARRIERS}, got {kind!r}")
+
+
+class BarrierDynamics(Dynamics):
+    """The augmented system z = (x, w) of eq. 16 around `base` dynamics.
+
+    safety: list of `SafetyFunction`; x_eq: [n] target equilibrium (must be
+    safe); barrier: "log" | "inverse" | "log-ratio"; combine: "each" (one
+    state per h_i) or "product" (one state on prod h_i).
+    """
+
+    def __init__(self, base: Dynamics, safety, x_eq, barrier="log", combine="each"):
+        if combine not in COMBINES:
+            raise ValueError(f"combine must be one of {COMBINES}, got {combine!r}")
+        self.B, self.dB, self.ddB = barrier_function(barrier)
+        if not safety:
+            raise ValueError("safety must hold at least one safety function")
+        self.base, self.safety = base, list(safety)
+        self.barrier, self.combine = barrier, combine
+        self.nx, self.m = base.n, base.m
+        if all(isinstance(s, QuadraticSafety) for s in self.safety):
+            self._A = np.stack([s.A for s in self.safety])          # [p, nx, nx]
+            self._b = np.stack([s.b for s in self.safety])          # [p, nx]
+            self._c = np.array([s.c for s in self.safety])          # [p]
+            # the support S: the states some h_i depends on (positions, for balls)
+            self._S = np.flatnonzero(np.any(self._A != 0, axis=(0, 2))
+                                     | np.any(self._b != 0, axis=0))
+            self._A_S = np.ascontiguousarray(self._A[:, self._S][:, :, self._S])   # [p, s, s]
+            self._b_S = np.ascontiguousarray(self._b[:, self._S])                  # [p, s]
+        else:
+            self._A = None
+            self._S = np.arange(self.nx)
+        self.q = len(self.safety) if combine == "each" else 1
+        self.n = self.nx + self.q
+        x_eq = as_finite_array(x_eq, "x_eq", shape=(self.nx,))
+        h_eq = self._h(x_eq[None])[0]
+        if np.any(h_eq <= 0):
+            i = int(np.argmin(h_eq))
+            raise ValueError(f"x_eq is not strictly safe: {self.safety[i].name} = {h_eq[i]:.6g}")
+        self.x_eq = x_eq
+        self.beta_eq = self._beta(x_eq[None])[0]
+        self._cache = None
+
+    # -- barrier of the combined safety functions -----------------------------------
+    def _h(self, X):
+        """h_i(X) [B, p]."""
+        if self._A is not None:
+            return self._quadratic(X[:, self._S])[0]
+        return np.stack([s.h(X) for s in self.safety], axis=1)
+
+    def _quadratic(self, XS):
+        """h [B, p] and G = dh/dx_S [B, p, s] of the quadratic safety functions, from the
+        support of the states XS = X[:, S] [B, s] (A and b are zero outside it)."""
+        p, n = self._b_S.shape
+        AX = (XS @ self._A_S.reshape(p * n, n).T).reshape(XS.shape[0], p, n)   # A_i x
+        return np.einsum("bpi,bi->bp", AX, XS) + XS @ self._b_S.T + self._c, 2.0 * AX + self._b_S
+
+    def _beta(self, X):
+        """beta(x) [B, q]; NaN wherever some h_i <= 0."""
+        h = self._h(X)
+        H = h if self.combine == "each" else np.prod(h, axis=1, keepdims=True)
+        with np.errstate(all="ignore"):
+            beta = self.B(H)
+        beta[np.any(h <= 0, axis=1)] = np.nan
+        return beta
+
+    def _beta_derivatives(self, X):
+        """beta [B, q], beta_y [B, q, s], beta_yy [B, q, s, s] at X [B, nx]: derivatives
+        with respect to the support x_S, the s states the safety functions depend on."""
+        if self._A is not None:
+            h, G = self._quadratic(X[:, self._S])                         # [B, p], [B, p, s]
+            Hh = np.broadcast_to(2.0 * self._A_S, (X.shape[0],) + self._A_S.shape)  # [B, p, s, s]
+        else:
+            h = self._h(X)
+            G = np.stack([s.gradient(X) for s in self.safety], axis=1)   # [B, p, n]
+            Hh = np.stack([s.hessian(X) for s in self.safety], axis=1)   # [B, p, n, n]
+        B, p = h.shape
+        if self.combine == "product":
+            # H = prod_i h_i: H_y = sum_i o_i G_i and H_yy = sum_i o_i Hh_i + G^T R G, with
+            # o_i = prod_{l != i} h_l and R_ij = prod_{l != i, j} h_l (i != j), R_ii = 0.
+            others = np.stack([np.prod(np.delete(h, i, axis=1), axis=1) for i in range(p)], 1)
+            R = np.zeros((B, p, p))
+            for i in range(p):
+                for j in range(p):
+                    if i != j:
+                        R[:, i, j] = np.prod(np.delete(h, [i, j], axis=1), axis=1)
+            gH = np.einsum("bi,bin->bn", others, G)
+            n = G.shape[2]
+            if self._A is not None:     # constant Hh: one [B, p] x [p, s*s] product
+                hH = (others @ (2.0 * self._A_S).reshape(p, n * n)).reshape(B, n, n)
+            else:
+                hH = np.einsum("bi,binm->bnm", others, Hh)
+            hH = hH + np.swapaxes(G, 1, 2) @ (R @ G)
+            h, G, Hh = np.prod(h, axis=1)[:, None], gH[:, None], hH[:, None]
+        with np.errstate(all="ignore"):
+            beta, d1, d2 = self.B(h), self.dB(h), self.ddB(h)
+        beta_y = d1[:, :, None] * G
+        beta_yy = d2[:, :, None, None] * (G[:, :, :, None] * G[:, :, None, :]) \
+            + d1[:, :, None, None] * Hh
+        return beta, beta_y, beta_yy
+
+    # -- public helpers -------------------------------------------------------------
+    def lift(self, x, name="x0") -> np.ndarray:
+        """z = (x, w) [n] for a state x [nx]; ValueError naming a violated h_i."""
+        x = as_finite_array(x, name, shape=(self.nx,))
+        h = self._h(x[None])[0]
+        if np.any(h <= 0):
+            i = int(np.argmin(h))
+            raise ValueError(f"{name} is not strictly safe: {self.safety[i].name}({name}) = "
+                             f"{h[i]:.6g} <= 0")
+        return np.concatenate([x, self._beta(x[None])[0] - self.beta_eq])
+
+    def gains_on_x(self, K, Z) -> np.ndarray:
+        """Feedback gains on x alone, K_x + K_w beta_x(x): [N, m, nx].
+
+        K: [N, m, n] gains on z = (x, w) about Z: [>= N, n]. Since w = beta(x) -
+        beta(x_eq) is a function of x, a controller that measures only x
+        feeds back through both blocks (chain rule).
+        """
+        N = K.shape[0]
+        _, beta_y, _ = self._beta_derivatives(Z[:N, : self.nx])     # [N, q, s]
+        K_x = K[:, :, : self.nx].copy()
+        K_x[:, :, self._S] += K[:, :, self.nx :] @ beta_y
+        return K_x
+
+    def min_h(self, Z) -> np.ndarray:
+        """The minimum of every h_i over the states Z [T, n] (or [T, nx]): [p]."""
+        return self._h(Z[:, : self.nx]).min(axis=0)
+
+    def summary(self, Z, U) -> dict:
+        """What `solve` reports in `result.info`."""
+        return {"min_h": self.min_h(Z).tolist(),
+                "safety_functions": [s.name for s in self.safety]}
+
+    # -- Dynamics interface -------------------------------------------------------
+    def f(self, Z, U):
+        Y = self.base.f(Z[:, : self.nx], U)
+        return np.concatenate([Y, self._beta(Y) - self.beta_eq], axis=1)
+
+    def step(self, z, u):
+        y = self.base.step(z[: self.nx], u)
+        if self._A is not None:   # the rollout's hot path
+            h = (self._A @ y) @ y + self._b @ y + self._c
+            H = h if self.combine == "each" else np.array([math.prod(h.tolist())])
+            with np.errstate(all="ignore"):
+                w = self.B(H) - self.beta_eq
+            if not (h > 0).all():
+                w[:] = np.nan
+            return np.concatenate([y, w])
+        return np.concatenate([y, self._beta(y[None])[0] - self.beta_eq])
+
+    def _first_order(self, Z, U):
+        """(f_x, f_u, beta_y, beta_yy) along (Z, U), kept for the hessian_entries call that
+        follows jacobians on the same arrays (the solver's order)."""
+        if self._cache is not None and self._cache[0] is Z and self._cache[1] is U:
+            return self._cache[2]
+        X = Z[:, : self.nx]
+        f_x, f_u = self.base.jacobians(X, U)
+        _, beta_y, beta_yy = self._beta_derivatives(self.base.f(X, U))
+        self._cache = (Z, U, (f_x, f_u, beta_y, beta_yy))
+        return self._cache[2]
+
+    def jacobians(self, Z, U):
+        X = Z[:, : self.nx]
+        f_x, f_u, beta_y, _ = self._first_order(Z, U)
+        B, nx = X.shape[0], self.nx
+        g_x = np.zeros((B, self.n, self.n))
+        g_x[:, :nx, :nx] = f_x
+        g_x[:, nx:, :nx] = beta_y @ f_x[:, self._S]
+        g_u = np.concatenate([f_u, beta_y @ f_u[:, self._S]], axis=1)
+        return g_x, g_u
+
+    def hessian_entries(self, Z, U):
+        """The base model's entries on the x rows; on each barrier row
+        beta_y . d2 f_S + J_S^T beta_yy J_S, J_S = d f_S / d(x, u) the rows of the
+        support, dense over the (x, u) columns it touches (for balls around a
+        position: the positions and velocities). w rows and columns stay zero:
+        w+ does not depend on w. Indices are in z = (x, w, u)."""
+        nx, q, S = self.nx, self.q, self._S
+        f_x, f_u, beta_y, beta_yy = self._first_order(Z, U)
+        index_f, values_f = self.base.hessian_entries(Z[:, :nx], U)
+        index_f = np.asarray(index_f)
+        J_S = np.concatenate([f_x[:, S], f_u[:, S]], axis=2)        # [B, s, nx + m]
+        on_S = np.isin(index_f[:, 0], S)                            # entries of the rows f_S
+        cols = np.union1d(np.flatnonzero(np.any(J_S != 0, axis=(0, 1))),
+                          index_f[on_S, 1:].ravel())                # the (x, u) columns touched
+        J_C = J_S[:, :, cols]                                       # [B, s, c]
+        local = np.stack([np.searchsorted(S, index_f[on_S, 0]),
+                          np.searchsorted(cols, index_f[on_S, 1]),
+                          np.searchsorted(cols, index_f[on_S, 2])], axis=1)
+        j, k = np.triu_indices(len(cols))
+        index, values = [index_f], [values_f]
+        for r in range(q):
+            H = contract_entries(local, values_f[:, on_S], beta_y[:, r], len(cols)) + \
+                np.swapaxes(J_C, 1, 2) @ beta_yy[:, r] @ J_C       # [B, c, c]
+            index.append(np.stack([np.full_like(j, nx + r), cols[j], cols[k]], axis=1))
+            values.append(H[:, j, k])
+        index = np.concatenate(index).astype(np.int64)
+        index[:, 1:] += q * (index[:, 1:] >= nx)                  # (x, u) -> (x, w, u)
+        return index, np.concatenate(values, axis=1)
+
+
+class LiftedCost(Cost):
+    """A cost of x used on z = (x, w): derivatives padded with zeros for w."""
+
+    def __init__(self, cost: Cost, q: int):
+        self.cost, self.q = cost, q
+        self.nx, self.m = cost.n, cost.m
+        self.n = cost.n + q
+
+    def running(self, Z, U):
+        return self.cost.running(Z[:, : self.nx], U)
+
+    def terminal(self, z):
+        return self.cost.terminal(z[: self.nx])
+
+    def running_derivatives(self, Z, U):
+        l_x, l_u, l_xx, l_ux, l_uu = self.cost.running_derivatives(Z[:, : self.nx], U)
+        B, q = Z.shape[0], self.q
+        L_x = np.concatenate([l_x, np.zeros((B, q))], axis=1)
+        L_xx = np.zeros((B, self.n, self.n))
+        L_xx[:, : self.nx, : self.nx] = l_xx
+        L_ux = np.concatenate([l_ux, np.zeros((B, self.m, q))], axis=2)
+        return L_x, l_u, L_xx, L_ux, l_uu
+
+    def terminal_derivatives(self, z):
+        l_x, l_xx = self.cost.terminal_derivatives(z[: self.nx])
+        L_xx = np.zeros((self.n, self.n))
+        L_xx[: self.nx, : self.nx] = l_xx
+        return np.concatenate([l_x, np.zeros(self.q)]), L_xx
+
+
+class BarrierStateCost(Cost):
+    """d(w) = alpha ||w||^2 on every running step and alpha_f ||w_N||^2 at the end (eq. 17).
+
+    nx: size of x; q: number of barrier states; m: number of controls.
+    """
+
+    def __init__(self, nx, q, m, alpha, alpha_f=None):
+        alpha_f = alpha if alpha_f is None else alpha_f
+        for name, v in (("alpha", alpha), ("alpha_f", alpha_f)):
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        self.nx, self.q, self.m, self.n = nx, q, m, nx + q
+        self.alpha, self.alpha_f = float(alpha), float(alpha_f)
+
+    def running(self, Z, U):
+        W = Z[:, self.nx :]
+        return self.alpha * np.einsum("bi,bi->b", W, W)
+
+    def terminal(self, z):
+        w = z[self.nx :]
+        return self.alpha_f * float(w @ w)
+
+    def running_derivatives(self, Z, U):
+        B = Z.shape[0]
+        l_x = np.zeros((B, self.n))
+        l_x[:, self.nx :] = 2.0 * self.alpha * Z[:, self.nx :]
+        l_xx = np.zeros((B, self.n, self.n))
+        idx = np.arange(self.nx, self.n)
+        l_xx[:, idx, idx] = 2.0 * self.alpha
+        return (l_x, np.zeros((B, self.m)), l_xx, np.zeros((B, self.m, self.n)),
+                np.zeros((B, self.m, self.m)))
+
+    def terminal_derivatives(self, z):
+        l_x = np.zeros(self.n)
+        l_x[self.nx :] = 2.0 * self.alpha_f * z[self.nx :]
+        l_xx = np.zeros((self.n, self.n))
+        idx = np.arange(self.nx, self.n)
+        l_xx[idx, idx] = 2.0 * self.alpha_f
+        return l_x, l_xx
+
+
+def barrier_problem(dynamics: Dynamics, cost: Cost, safety, x0, x_eq, alpha, *,
+                    barrier="log", combine="each", alpha_f=None):
+    """(augmented dynamics, cost + d(w), z0) for `solve`; z0 checks that x0 is safe."""
+    g = BarrierDynamics(dynamics, safety, x_eq, barrier, combine)
+    total = LiftedCost(cost, g.q) + BarrierStateCost(g.nx, g.q, g.m, alpha, alpha_f)
+    return g, total, g.lift(x0)
+
+
+# --- core_ddp/boxqp.py ---
+# Projected-Newton box QP: minimise 0.5 x^T H x + g^T x subject to lower <= x <= upper.
+#
+# The algorithm of Tassa, Mansard and Todorov, "Control-Limited Differential
+# Dynamic Programming" (ICRA 2014), Algorithm 3: Newton steps on the free set,
+# a projected Armijo line search, and a re-factorisation whenever the clamped
+# set changes.  The control-limited backward pass takes its feed-forward term
+# from ``x`` and its feedback gains from ``chol_free`` on the ``free`` set.
+
+@dataclass
+class BoxQPResult:
+    """x: [m] minimiser; free: [m] bool; chol_free: upper Cholesky factor of H[free][:, free]."""
+
+    x: np.ndarray
+    result: int
+    free: np.ndarray
+    chol_free: np.ndarray | None
+    iterations: int
+
+
+def box_qp(H, g, lower, upper, x0, *, max_iter=100, tol_grad=1e-10, tol_rel=1e-12,
+           step_factor=0.6, min_step=1e-22, armijo=0.1) -> BoxQPResult:
+    """Solve the box QP from the warm start x0 (clipped into the box).
+
+    H: [m, m] symmetric positive definite; g, lower, upper, x0: [m].
+    """
+    x = np.clip(x0, lower, upper)
+    value = x @ g + 0.5 * x @ H @ x
+    old_clamped = None
+    chol = None
+    result = 1
+    it = 0
+    for it in range(1, max_iter + 1):
+        grad = g + H @ x
+        clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
+        free = ~clamped
+        if clamped.all():
+            result = 5
+            break
+        if old_clamped is None or np.any(clamped != old_clamped):
+            idx = np.flatnonzero(free)
+            chol, info = lapack.dpotrf(H[np.ix_(idx, idx)], lower=0, clean=1)
+            if info != 0:
+                return BoxQPResult(x, -1, free, None, it)
+        old_clamped = clamped
+        if np.linalg.norm(grad[free]) < tol_grad:
+            result = 4
+            break
+        # Newton step on the free set with the clamped coordinates held fixed.
+        grad_clamped = g + H @ (x * clamped)
+        search = np.zeros_like(x)
+        newton, _ = lapack.dpotrs(chol, grad_clamped[free], lower=0)
+        search[free] = -newton - x[free]
+        sdotg = search @ grad
+        if sdotg >= 0:
+            result = 0
+            break
+        step = 1.0
+        while True:
+            candidate = np.clip(x + step * search, lower, upper)
+            new_value = candidate @ g + 0.5 * candidate @ H @ candidate
+            if (new_value - value) / (step * sdotg) > armijo:
+                break
+            step *= step_factor
+            if step < min_step:
+                return BoxQPResult(x, 2, free, chol, it)
+        improvement = value - new_value
+        x, value = candidate, new_value
+        if improvement < tol_rel * abs(value):
+            result = 3
+            break
+    else:
+        result = 1
+    # The factor must describe the free set at the returned x.
+    grad = g + H @ x
+    clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
+    free = ~clamped
+    if old_clamped is None or np.any(clamped != old_clamped):
+        idx = np.flatnonzero(free)
+        if idx.size:
+            chol, info = lapack.dpotrf(H[np.ix_(idx, idx)], lower=0, clean=1)
+            if info != 0:
+                return BoxQPResult(x, -1, free, None, it)
+        else:
+            chol = None
+    return BoxQPResult(x, result, free, chol, it)
+
+
+# --- core_ddp/backward.py ---
+# The DDP backward pass: the Riccati-like recursion for V and the policy (K, k).
+#
+# The quadratic model of each step is kept in one augmented matrix indexed by
+# (1, x, u), of size p = 1 + n + m:
+#
+#     Z_t = L_t + F_t^T Vbar_{t+1} F_t,     F_t = [[1, 0, 0], [0, f_x, f_u]],
+#     Vbar = [[0, V_x^T], [V_x, V_xx]],
+#     L_t = [[0, l_x^T, l_u^T], [l_x, l_xx, l_xu], [l_u, l_ux, l_uu]],
+#
+# so that Z_t holds Q_x, Q_u (row 0) and Q_xx, Q_ux, Q_uu (lower blocks) of the
+# course's Q-function in one product; DDP adds sum_i V'_x,i d2 f_i to the
+# (x, u) blocks. Gains solve Q_uu [k, K] = -[Q_u, Q_ux] with a Cholesky factor,
+# or the box QP when controls are limited.
+
+@dataclass
+class Expansion:
+    """Derivatives along a nominal trajectory, in augmented form.
+
+    L: [N, p, p] running-cost blocks; F: [N, 1+n, p] dynamics blocks;
+    Vx_N: [n], Vxx_N: [n, n] terminal-cost derivatives; T_index: [E, 3] and
+    T_values: [N, E] the second derivatives of every f_i at every step as
+    the model's `hessian_entries` (None for Gauss-Newton): sum_i lam_i d2 f_i
+    at step t has lam_i T_values[t, e] at (j, k) and (k, j) for (i, j, k) =
+    T_index[e].
+    """
+
+    L: np.ndarray
+    F: np.ndarray
+    Vx_N: np.ndarray
+    Vxx_N: np.ndarray
+    T_index: np.ndarray | None = None
+    T_values: np.ndarray | None = None
+    _T_dense: np.ndarray | None = field(default=None, repr=False)
+
+    def dense_T(self) -> np.ndarray:
+        """T [N, n, (n+m)^2] with sum_i lam_i d2 f_i = lam @ T[t], for the numpy recursion;
+        built once per expansion (the backward pass may run several times on it)."""
+        if self._T_dense is None:
+            N, p, _ = self.L.shape
+            n = self.F.shape[1] - 1
+            self._T_dense = dense_tensor(self.T_index, self.T_values, n, p - 1 - n).reshape(
+                N, n, (p - 1) ** 2)
+        return self._T_dense
+
+
+@dataclass
+class Policy:
+    """An affine policy about a nominal trajectory: u_t = U_t + eps k_t + K_t (x_t - X_t).
+
+    X: [N+1, n], U: [N, m], K: [N, m, n], k: [N, m].
+    """
+
+    X: np.ndarray
+    U: np.ndarray
+    K: np.ndarray
+    k: np.ndarray
+
+
+@dataclass
+class BackwardResult:
+    """Outcome of one backward pass.
+
+    ok: False when some Q_uu failed the lambda_min > xi test (at step
+    `failed_at`); K: [N, m, n]; k: [N, m]; dV: (sum k^T Q_u, 0.5 sum k^T Q_uu k)
+    so the expected reduction of step size eps is -(eps dV[0] + eps^2 dV[1]);
+    Q_uu: [N, m, m] the regularised Q_uu used for the gains.
+    """
+
+    ok: bool
+    K: np.ndarray
+    k: np.ndarray
+    dV: tuple
+    Q_uu: np.ndarray
+    failed_at: int = -1
+
+
+def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
+                  second_order: bool, bounds=None, U=None, k_warm=None, boxqp_options=None,
+                  compiled=True) -> BackwardResult:
+    """Run the recursion from t = N-1 down to 0.
+
+    second_order: add the DDP term sum_i V'_x,i d2 f_i (needs exp.T_index, T_values);
+    regularization "control" adds mu I to Q_uu (eq. 20); "state" adds mu I to
+    V'_xx inside Q_uu and Q_ux (eqs. 21-22). bounds: (lower [N, m], upper
+    [N, m]) absolute control limits, U: [N, m] nominal controls and k_warm:
+    [N, m] warm start of the box QP. compiled: use the numba recursion
+    (`core_ddp._compiled`) when it is installed.
+    """
+    L, F = exp.L, exp.F
+    N, p, _ = L.shape
+    n = F.shape[1] - 1
+    m = p - 1 - n
+    iu = slice(1 + n, p)
+    eye_m = np.eye(m)
+    K = np.empty((N, m, n))
+    k = np.empty((N, m))
+    Quu_store = np.empty((N, m, m))
+    dV1 = dV2 = 0.0
+    V = np.zeros((1 + n, 1 + n))
+    V[0, 1:] = V[1:, 0] = exp.Vx_N
+    V[1:, 1:] = exp.Vxx_N
+    boxqp_options = boxqp_options or {}
+
+    xi_eye = xi * eye_m
+    top = slice(0, 1 + n)
+    if second_order:
+        T = exp.dense_T()
+    plain = mu == 0.0 and bounds is None   # then W = Q_uu G + Q_u,rows = 0 below
+    for t in range(N - 1, -1, -1):
+        Ft = F[t]
+        Z = L[t] + Ft.T @ (V @ Ft)
+        if second_order:   # sum_i V'_x,i d2 f_i
+            Z[1:, 1:] += (V[0, 1:] @ T[t]).reshape(n + m, n + m)
+        if mu == 0.0:
+            Qu_rows = Z[iu, :]
+            Quu = Qu_rows[:, iu]
+        else:
+            Quu, Qu_rows = _regularised(Z, Ft, mu, regularization, n, iu, eye_m)
+        # lambda_min(Q_uu) > xi, tested by a Cholesky factorisation of Q_uu - xi I
+        if lapack.dpotrf(Quu - xi_eye, lower=0, clean=0)[1] != 0:
+            return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
+        Quu_store[t] = Quu
+        chol, info = lapack.dpotrf(Quu, lower=0, clean=1)
+        if info != 0:
+            return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
+        G, _ = lapack.dpotrs(chol, Qu_rows[:, top], lower=0)
+        G = -G
+        # With limits, the unconstrained minimiser is the box QP's when it lies
+        # inside the box; otherwise solve the box QP.
+        if bounds is not None and not (np.all(U[t] + G[:, 0] >= bounds[0][t])
+                                       and np.all(U[t] + G[:, 0] <= bounds[1][t])):
+            G = np.zeros((m, 1 + n))
+            qp = box_qp(Quu, Z[iu, 0], bounds[0][t] - U[t], bounds[1][t] - U[t],
+                        k_warm[t], **boxqp_options)
+            if qp.result < 1:
+                return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
+            G[:, 0] = qp.x
+            if qp.chol_free is not None:
+                free = qp.free
+                Kf, _ = lapack.dpotrs(qp.chol_free, Qu_rows[free, 1 : 1 + n], lower=0)
+                G[free, 1:] = -Kf
+        k[t] = G[:, 0]
+        K[t] = G[:, 1:]
+
+        # Value update with the unregularised blocks (Tassa et al. 2014, eq. 11):
+        # Vbar = Z_top + G^T Q_uu G + G^T Q_u,rows + Q_u,rows^T G.
+        Zu = Z[iu, top]
+        g0 = G[:, 0]
+        if plain:    # G = -Q_uu^-1 Q_u,rows: the two middle terms cancel the last one
+            dV1 += g0 @ Z[iu, 0]
+            dV2 -= 0.5 * (g0 @ Z[iu, 0])
+            V = Z[top, top] + Zu.T @ G
+        else:
+            Zuu = Z[iu, iu]
+            W = Zuu @ G + Zu
+            dV1 += g0 @ Z[iu, 0]
+            dV2 += 0.5 * g0 @ (Zuu @ g0)
+            V = Z[top, top] + G.T @ W + Zu.T @ G
+        V = 0.5 * (V + V.T)
+        V[0, 0] = 0.0
+
+    return BackwardResult(True, K, k, (dV1, dV2), Quu_store)
+
+
+def _regularised(Z, Ft, mu, regularization, n, iu, eye_m):
+    """Regularised Q_uu: [m, m] and the u-rows [Q_u, Q_ux, Q_uu]: [m, p]."""
+    Qu_rows = Z[iu, :]
+    if mu == 0.0:
+        return Qu_rows[:, iu], Qu_rows
+    if regularization == "control":          # eq. 20
+        Qu_rows = Qu_rows.copy()
+        Qu_rows[:, iu] += mu * eye_m
+    else:                                    # eqs. 21-22: f_u^T (V'_xx + mu I) [f_x, f_u]
+        fu = Ft[1:, iu]
+        Qu_rows = Qu_rows.copy()
+        Qu_rows[:, 1:] += mu * (fu.T @ Ft[1:, 1:])
+    return Qu_rows[:, iu], Qu_rows
+
+
+# --- core_ddp/options.py ---
+# Every threshold of the solver, in one documented defaults block.
+#
+# `Options` is a frozen dataclass: `solve(..., **overrides)` builds one with
+# `Options(**overrides)`, which refuses unknown names and nonsensical values
+# before any work starts.
+
+METHODS = ("hybrid", "ddp", "ilqr")
+REGULARIZATIONS = ("control", "state")
+
+
+def _default_eps() -> tuple[float, ...]:
+    # Line-search step sizes eps_1 = 1 > ... > eps_M (Algorithm 2, eq. 19).
+    return tuple(0.5**i for i in range(11))
+
+
+@dataclass(frozen=True)
+class Options:
+    # Solver settings; every field has the default given below.
+    #
+    # Methods (what the backward pass keeps of the second-order dynamics term
+    # sum_i V'_x,i d2 f_i):
+    #
+    # * ``"ddp"``: always keeps it (true DDP, quadratic convergence near the
+    #   optimum).
+    # * ``"ilqr"``: drops it (Gauss-Newton).  Converges only linearly where
+    #   V'_x f_xx is comparable to the cost Hessian, as on the quadrotor task.
+    # * ``"hybrid"`` (default): a full DDP backward pass whenever every Q_uu
+    #   passes the lambda_min(Q_uu) > xi test at the current mu, and a
+    #   Gauss-Newton pass in the iterations where some Q_uu does not; mu is
+    #   raised only when even that fails.  This avoids the huge mu pure DDP
+    #   needs while the terminal gradient is large, and is pure DDP near the
+    #   optimum.
+    #
+    # Regularization: ``"control"`` adds mu I to Q_uu; ``"state"`` adds mu I to
+    # V'_xx inside Q_uu and Q_ux (penalising state deviations; Tassa, Erez and
+    # Todorov 2012). Either way Q_uu must pass lambda_min(Q_uu) > xi, tested by a
+    # Cholesky factorisation of Q_uu - xi I, or mu rises.
+
+    method: str = "hybrid"              # "hybrid" | "ddp" | "ilqr"
+    regularization: str = "control"     # "control": mu I on Q_uu; "state": on V'_xx in Q_uu, Q_ux
+    max_iter: int = 200                 # outer iterations (backward pass + line search)
+    tol_cost: float = 1e-10             # converged: |J_old - J_new| <= tol_cost |J_old|
+    tol_step: float = 1e-7              # converged: mean_t max_i |k_t,i| / (|u_t,i| + 1) < this
+    xi: float = 1e-9                    # Q_uu accepted when lambda_min(Q_uu) > xi (Cholesky)
+    mu_init: float = 0.0                # initial regularization
+    mu_min: float = 1e-6                # smallest non-zero mu; a decrease below it sets mu = 0
+    mu_max: float = 1e10                # solver stops with reason "mu_max" above this
+    mu_factor: float = 1.6              # base factor of the mu schedule (Tassa et al. 2014)
+    eps: tuple[float, ...] = _default_eps()  # line-search step sizes, decreasing, eps[0] == 1
+    accept_ratio: float = 1e-4          # step accepted when actual / expected reduction > this
+    boxqp_max_iter: int = 100           # projected-Newton iterations of the box QP
+    boxqp_tol_grad: float = 1e-10       # box QP stops when the free gradient norm is below this
+    boxqp_tol_rel: float = 1e-12        # box QP stops when its relative improvement is below this
+    boxqp_step_factor: float = 0.6      # box-QP line-search backtracking factor
+    boxqp_min_step: float = 1e-22       # box-QP line search fails below this step
+    boxqp_armijo: float = 0.1           # box-QP Armijo constant
+    compiled: bool = True               # numba backward pass and rollout where installed
+    verbose: bool = False               # print one line per iteration
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.regularization not in REGULARIZATIONS:
+            raise ValueError(
+                f"regularization must be one of {REGULARIZATIONS}, got {self.regularization!r}"
+            )
+        if not isinstance(self.max_iter, int) or self.max_iter < 0:
+            raise ValueError(f"max_iter must be a non-negative integer, got {self.max_iter!r}")
+        for name in ("tol_cost", "tol_step", "xi", "mu_init", "mu_min", "accept_ratio"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not (math.isfinite(self.mu_max) and self.mu_max > self.mu_min):
+            raise ValueError(f"mu_max must be finite and > mu_min, got {self.mu_max!r}")
+        if not self.mu_factor > 1:
+            raise ValueError(f"mu_factor must be > 1, got {self.mu_factor!r}")
+        eps = tuple(float(e) for e in self.eps)
+        if (
+            not eps
+            or eps[0] != 1.0
+            or any(not (0 < e <= 1) for e in eps)
+            or any(b >= a for a, b in zip(eps, eps[1:]))
+        ):
+            raise ValueError(f"eps must decrease strictly from 1 within (0, 1], got {self.eps!r}")
+        object.__setattr__(self, "eps", eps)
+
+    def updated(self, **overrides) -> "Options":
+        """A copy with `overrides` applied (validated like the constructor)."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(f"unknown solver option(s) {unknown}; known: {sorted(known)}")
+        return replace(self, **overrides)
+
+
+# --- core_ddp/solver.py ---
+# `solve`: DDP / iLQR with regularization, line search and box control limits.
+#
+# The loop (the course's Algorithm 2 with the regularization section, and the
+# control-limited DDP of Tassa, Mansard and Todorov 2014):
+#
+# 1. differentiate along the nominal trajectory (skipped after a rejected step);
+# 2. backward pass; where Q_uu fails lambda_min > xi, raise mu and repeat;
+# 3. stop if the feed-forward step is negligible;
+# 4. line search over eps_1 = 1 > ... > eps_M on eq. 19, accepting on the
+#    ratio of actual to expected reduction;
+# 5. accepted: lower mu, stop on relative cost change; none accepted: raise mu
+#    (stop when it passes mu_max).
+
+@dataclass
+class IterationRecord:
+    """One line of the solver log (also what `verbose` prints)."""
+
+    iteration: int
+    cost: float            # cost after this iteration
+    expected: float        # expected reduction of the accepted (or last tried) step
+    actual: float          # actual reduction (0 when rejected)
+    eps: float             # accepted step size (0 when rejected)
+    mu: float              # regularization used by this iteration's backward pass
+    time_s: float          # wall time since solve() started
+    accepted: bool
+    gauss_newton: bool     # this iteration's backward pass dropped the second-order term
+
+
+@dataclass
+class IterationInfo:
+    """What a callback receives: the record plus the policy and regularised Q_uu: [N, m, m]."""
+
+    record: IterationRecord
+    X: np.ndarray
+    U: np.ndarray
+    K: np.ndarray
+    k: np.ndarray
+    Q_uu: np.ndarray
+
+
+@dataclass
+class Result:
+    # Outcome of `solve`.
+    #
+    # X: [N+1, n], U: [N, m] the final trajectory; K: [N, m, n], k: [N, m] the
+    # last backward pass's policy (u = U + k + K (x - X) about the previous
+    # nominal, and, as a tracking controller, u = U + K (x - X)); cost: final
+    # cost; costs: [iterations + 1] cost before the first and after every
+    # iteration; reason: why the solver stopped; timings: seconds spent in
+    # 'derivatives', 'backward', 'rollout' and 'total' (and 'compile': the
+    # one-time compilation of the numba backward pass before the clock started,
+    # 0 after the first solve of a process; the compiled rollout is compiled
+    # when core_ddp is imported); info: what the dynamics'
+    # optional ``summary(X, U)`` reports of the final trajectory (for barrier
+    # states: the minimum of every h_i).
+
+    X: np.ndarray
+    U: np.ndarray
+    K: np.ndarray
+    k: np.ndarray
+    cost: float
+    costs: np.ndarray
+    iterations: int
+    converged: bool
+    reason: str
+    mu: float
+    timings: dict
+    log: list = field(default_factory=list)
+    info: dict = field(default_factory=dict)
+
+    @property
+    def policy(self) -> Policy:
+        """The tracking policy u_t = U_t + K_t (x_t - X_t) (feed-forward already applied)."""
+        return Policy(self.X, self.U, self.K, np.zeros_like(self.k))
+
+
+class _Mu:
+    """The regularization schedule of Tassa et al.: a growing factor delta."""
+
+    def __init__(self, opts: Options):
+        self.o = opts
+        self.value = opts.mu_init
+        self.delta = 1.0
+
+    def increase(self):
+        self.delta = max(self.o.mu_factor, self.delta * self.o.mu_factor)
+        self.value = max(self.o.mu_min, self.value * self.delta)
+
+    def decrease(self):
+        self.delta = min(1.0 / self.o.mu_factor, self.delta / self.o.mu_factor)
+        self.value = self.value * self.delta if self.value * self.delta > self.o.mu_min else 0.0
+
+    @property
+    def exhausted(self):
+        return self.value > self.o.mu_max
+
+
+def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callback=None,
+          options: Options | None = None, **overrides) -> Result:
+    # Minimise cost.total(X, U) subject to X[t+1] = dynamics.f(X[t], U[t]), X[0] = x0.
+    #
+    # x0: [n]. U0: [N, m] initial controls, or a `Policy` (X [N+1, n], U [N, m],
+    # K [N, m, n], k [N, m]) whose closed-loop rollout from x0 is the initial
+    # trajectory (the warm start of IADP(x0, K, k, N) and of recursive MPC).
+    # control_bounds: (lower, upper), each a scalar, [m] or [N, m]. callback:
+    # called with an `IterationInfo` after every iteration; returning True stops
+    # the solver. Options: an `Options`, and/or its fields as keywords
+    # (method=, regularization=, max_iter=, verbose=, ...).
+    opts = (options or Options()).updated(**overrides)
+    compile_s = 0.0   # numba's one-time compilation of the backward pass: not in the timings
+    t_start = time.perf_counter()
+    n, m = _dimensions(dynamics, cost)
+    x0 = as_finite_array(x0, "x0", shape=(n,))
+    policy0 = U0 if isinstance(U0, Policy) else None
+    if policy0 is not None:
+        U0 = _check_policy(policy0, n, m)
+    else:
+        U0 = as_finite_array(U0, "U0", ndim=2)
+        if U0.shape[1] != m or U0.shape[0] < 1:
+            raise ValueError(f"U0 must have shape (N, {m}) with N >= 1, got {U0.shape}")
+    N = U0.shape[0]
+    bounds = _check_bounds(control_bounds, N, m)
+    if opts.method != "ilqr" and not has_second_order(dynamics):
+        raise ValueError(f"method={opts.method!r} needs "
+                         f"{type(dynamics).__name__}.hessian_contraction "
+                         "or hessian_entries; implement one or use method='ilqr'")
+
+    X, U, finite = rollout(dynamics, x0, U0, policy0, 1.0, bounds, opts.compiled)
+    if not finite:
+        bad = int(np.argmax(~np.isfinite(X).all(axis=1)))
+        raise ValueError(f"the initial rollout from x0 with U0 is not finite (first at step {bad})")
+    J = cost.total(X, U)
+    if not np.isfinite(J):
+        raise ValueError(f"the cost of the initial trajectory is not finite (J = {J})")
+
+    mu = _Mu(opts)
+    timings = {"derivatives": 0.0, "backward": 0.0, "rollout": 0.0, "compile": compile_s}
+    costs = [J]
+    log: list[IterationRecord] = []
+    k_warm = np.zeros((N, m))
+    K = np.zeros((N, m, n))
+    converged, reason = False, "max_iter: iteration limit reached"
+    exp = None
+    if opts.verbose:
+        print(f"{'iter':>4} {'cost':>14} {'expected':>11} {'actual':>11} {'eps':>8} "
+              f"{'mu':>9} {'pass':>4} {'time s':>8}")
+
+    for it in range(1, opts.max_iter + 1):
+        # 1. derivatives (kept after a rejected step)
+        if exp is None:
+            t0 = time.perf_counter()
+            exp = _expand(dynamics, cost, X, U, opts.method, first=(it == 1))
+            timings["derivatives"] += time.perf_counter() - t0
+
+        # 2. backward pass, raising mu until every Q_uu passes
+        t0 = time.perf_counter()
+        while True:
+            bp, gauss_newton = _backward(exp, mu.value, bounds, U, k_warm, opts)
+            if bp.ok:
+                break
+            mu.increase()
+            if mu.exhausted:
+                break
+        timings["backward"] += time.perf_counter() - t0
+        if not bp.ok:
+            reason = (f"mu_max: Q_uu stayed below lambda_min > xi at step {bp.failed_at} "
+                      f"up to mu = {opts.mu_max:g}")
+            break
+        K = bp.K
+        k_warm = bp.k
+
+        # 3. negligible feed-forward step
+        if mu.value <= opts.mu_min and _step_size(bp.k, U) < opts.tol_step:
+            converged, reason = True, "step: feed-forward step below tol_step"
+            break
+
+        # 4. line search (eq. 19)
+        t0 = time.perf_counter()
+        nominal = Policy(X, U, bp.K, bp.k)
+        accepted = False
+        for eps in opts.eps:
+            expected = -(eps * bp.dV[0] + eps**2 * bp.dV[1])
+            Xn, Un, finite = rollout(dynamics, x0, U, nominal, eps, bounds, opts.compiled)
+            Jn = cost.total(Xn, Un) if finite else np.inf
+            if not np.isfinite(Jn):
+                continue
+            actual = J - Jn
+            ratio = actual / expected if expected > 0 else np.sign(actual)
+            if ratio > opts.accept_ratio:
+                accepted = True
+                break
+        timings["rollout"] += time.perf_counter() - t0
+
+        # 5. accept or reject
+        mu_used = mu.value
+        if accepted:
+            J_old, X, U, J = J, Xn, Un, Jn
+            exp = None
+            mu.decrease()
+        else:
+            mu.increase()
+        record = IterationRecord(it, J, expected, actual if accepted else 0.0,
+                                 eps if accepted else 0.0, mu_used,
+                                 time.perf_counter() - t_start, accepted, gauss_newton)
+        log.append(record)
+        costs.append(J)
+        if opts.verbose:
+            print(f"{it:4d} {J:14.8g} {expected:11.4g} {record.actual:11.4g} {record.eps:8.4g} "
+                  f"{mu_used:9.3g} {'GN' if gauss_newton else 'DDP':>4} {record.time_s:8.3f}")
+        if callback is not None and callback(IterationInfo(record, X, U, bp.K, bp.k, bp.Q_uu)):
+            reason = "callback: stopped by the callback"
+            break
+        if accepted and abs(J_old - J) <= opts.tol_cost * abs(J_old):
+            converged, reason = True, "cost: relative cost change below tol_cost"
+            break
+        if not accepted and mu.exhausted:
+            reason = (f"mu_max: line search found no decrease (or only non-finite rollouts) "
+                      f"up to mu = {opts.mu_max:g}")
+            break
+
+    info = dynamics.summary(X, U) if hasattr(dynamics, "summary") else {}
+    timings["total"] = time.perf_counter() - t_start
+    return Result(X=X, U=U, K=K, k=k_warm, cost=J, costs=np.array(costs), iterations=len(log),
+                  converged=converged, reason=reason, mu=mu.value, timings=timings, log=log,
+                  info=info)
+
+
+def _backward(exp, mu, bounds, U, k_warm, o: Options):
+    """One backward pass by the chosen method; returns (BackwardResult, Gauss-Newton used).
+
+    "hybrid" tries the full DDP pass and, where some Q_uu fails the test at
+    this mu, takes the Gauss-Newton pass for this iteration instead.
+    """
+    args = dict(mu=mu, regularization=o.regularization, xi=o.xi, bounds=bounds, U=U,
+                k_warm=k_warm, boxqp_options=_boxqp_options(o), compiled=o.compiled)
+    if o.method == "ilqr":
+        return backward_pass(exp, second_order=False, **args), True
+    bp = backward_pass(exp, second_order=True, **args)
+    if bp.ok or o.method == "ddp":
+        return bp, False
+    return backward_pass(exp, second_order=False, **args), True
+
+
+def _boxqp_options(o: Options) -> dict:
+    return dict(max_iter=o.boxqp_max_iter, tol_grad=o.boxqp_tol_grad, tol_rel=o.boxqp_tol_rel,
+                step_factor=o.boxqp_step_factor, min_step=o.boxqp_min_step,
+                armijo=o.boxqp_armijo)
+
+
+def _step_size(k, U):
+    """Tassa's measure of the feed-forward step: mean_t max_i |k_t,i| / (|u_t,i| + 1)."""
+    return float(np.mean(np.max(np.abs(k) / (np.abs(U) + 1.0), axis=1)))
+
+
+def _expand(dynamics, cost, X, U, method, first=False) -> Expansion:
+    """Evaluate all derivatives along (X, U), batched over the horizon."""
+    N, m = U.shape
+    n = X.shape[1]
+    p = 1 + n + m
+    Xr = X[:-1]
+    f_x, f_u = dynamics.jacobians(Xr, U)
+    l_x, l_u, l_xx, l_ux, l_uu = cost.running_derivatives(Xr, U)
+    lN_x, lN_xx = cost.terminal_derivatives(X[-1])
+    if first:
+        _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx)
+    ix, iu = slice(1, 1 + n), slice(1 + n, p)
+    L = np.zeros((N, p, p))
+    L[:, 0, ix] = L[:, ix, 0] = l_x
+    L[:, 0, iu] = L[:, iu, 0] = l_u
+    L[:, ix, ix] = l_xx
+    L[:, iu, ix] = l_ux
+    L[:, ix, iu] = np.swapaxes(l_ux, 1, 2)
+    L[:, iu, iu] = l_uu
+    F = np.zeros((N, 1 + n, p))
+    F[:, 0, 0] = 1.0
+    F[:, 1:, ix] = f_x
+    F[:, 1:, iu] = f_u
+    T_index = T_values = None
+    if method != "ilqr":
+        T_index, T_values = dynamics.hessian_entries(Xr, U)
+        if first:
+            _check_entries(T_index, T_values, N, n, m)
+        T_index, T_values = np.asarray(T_index, dtype=np.int64), np.asarray(T_values, dtype=float)
+    return Expansion(L, F, np.asarray(lN_x, float), np.asarray(lN_xx, float), T_index, T_values)
+
+
+def _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx):
+    expected = {"f_x": (N, n, n), "f_u": (N, n, m), "l_x": (N, n), "l_u": (N, m),
+                "l_xx": (N, n, n), "l_ux": (N, m, n), "l_uu": (N, m, m),
+                "terminal l_x": (n,), "terminal l_xx": (n, n)}
+    got = dict(zip(expected, (f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx)))
+    for name, shape in expected.items():
+        arr = np.asarray(got[name])
+        if arr.shape != shape:
+            raise ValueError(f"{name} from the model has shape {arr.shape}, expected {shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} from the model is not finite along the initial trajectory")
+    for name in ("l_xx", "l_uu", "terminal l_xx"):   # first and last step suffice
+        block = np.asarray(got[name])
+        check_symmetric_block(block if block.ndim == 2 else block[[0, -1]], name,
+                              rtol=1e-7, atol=1e-10)
+
+
+def _check_entries(index, values, N, n, m):
+    index, values = np.asarray(index), np.asarray(values)
+    if index.ndim != 2 or index.shape[1:] != (3,) or values.shape != (N, index.shape[0]):
+        raise ValueError(f"hessian_entries from the model must be index (E, 3) and values "
+                         f"({N}, E), got {index.shape} and {values.shape}")
+    i, j, k = index.T
+    if not (np.all((0 <= i) & (i < n)) and np.all((0 <= j) & (j <= k) & (k < n + m))):
+        raise ValueError(f"hessian_entries index must hold (i, j, k) with 0 <= i < {n} and "
+                         f"0 <= j <= k < {n + m}")
+    if len(np.unique(index, axis=0)) != len(index):
+        raise ValueError("hessian_entries index lists some (i, j, k) more than once")
+    if not np.all(np.isfinite(values)):
+        raise ValueError("hessian_entries values from the model are not finite along the initial "
+                         "trajectory")
+
+
+def _dimensions(dynamics, cost):
+    for obj, what in ((dynamics, "dynamics"), (cost, "cost")):
+        for attr in ("n", "m"):
+            value = getattr(obj, attr, None)
+            if not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{what}.{attr} must be a positive integer, "
+                                 f"got {value!r}")
+    if (dynamics.n, dynamics.m) != (cost.n, cost.m):
+        raise ValueError(f"dynamics (n, m) = {(dynamics.n, dynamics.m)} does not match "
+                         f"cost (n, m) = {(cost.n, cost.m)}")
+    return int(dynamics.n), int(dynamics.m)
+
+
+def _check_policy(policy, n, m):
+    U = as_finite_array(policy.U, "U0.U", ndim=2)
+    N = U.shape[0]
+    if U.shape[1] != m or N < 1:
+        raise ValueError(f"U0.U must have shape (N, {m}), got {U.shape}")
+    policy.X = as_finite_array(policy.X, "U0.X", shape=(N + 1, n))
+    policy.K = as_finite_array(policy.K, "U0.K", shape=(N, m, n))
+    policy.k = as_finite_array(policy.k, "U0.k", shape=(N, m))
+    policy.U = U
+    return U
+
+
+def _check_bounds(control_bounds, N, m):
+    """(lower, upper) broadcast to [N, m] each, or None."""
+    if control_bounds is None:
         return None
+    if not (isinstance(control_bounds, (tuple, list)) and len(control_bounds) == 2):
+        raise ValueError(f"control_bounds must be a pair (lower, upper), got {control_bounds!r}")
+    out = []
+    for name, b in zip(("lower", "upper"), control_bounds):
+        arr = np.array(b, dtype=float)
+        if np.isnan(arr).any():
+            raise ValueError(f"control_bounds {name} contains NaN: {arr}")
+        try:
+            out.append(np.array(np.broadcast_to(arr, (N, m))))
+        except ValueError:
+            raise ValueError(f"control_bounds {name} must be a scalar, ({m},) or ({N}, {m}); "
+                             f"got shape {arr.shape}") from None
+    lower, upper = out
+    if np.any(lower > upper):
+        i = np.argwhere(lower > upper)[0]
+        raise ValueError(f"control_bounds lower > upper at step {i[0]}, control {i[1]}: "
+                         f"{lower[tuple(i)]} > {upper[tuple(i)]}")
+    return lower, upper
 
-    def create_module(self, spec):
-        return None
 
-    def exec_module(self, module):
-        name = module.__name__
-        if name in _PACKAGES:
-            module.__path__ = []
-        exec(compile(_SOURCES[name], f"<main.py: {name}>", "exec"), module.__dict__)
+# --- robotarium_app/config.py ---
+# Settings of the Robotarium app: one documented defaults block per section.
+#
+# TOML files (`python -m robotarium_app --config FILE`) have the sections
+# [plan], [experiment] and [disturbance]; unknown keys, wrong lengths and
+# non-finite values are refused with the key named.
+
+@dataclass(frozen=True)
+class PlanConfig:
+    start: tuple = (-1.2, -0.6, 0.0)       # start pose (x m, y m, theta rad); the robot starts here
+    goal: tuple = (1.1, 0.55, 0.0)         # goal pose
+    N: int = 600                           # steps of TIME_STEP (0.033 s): 19.8 s
+    Q: tuple = (0.0, 0.0, 0.0)             # running weights on x - goal
+    R: tuple = (1e-3, 1e-3)                # weights on the wheel speeds (rad/s)^2
+    Qf: tuple = (1e4, 1e4, 1e3)            # terminal weights on x_N - goal
+    wheel_margin: float = 0.9              # plan within this fraction of the wheel-speed limit
+    wall_clearance: float = 0.05           # m kept from the walls beyond the robot radius
+    obstacles: tuple = ((0.0, 0.0, 0.25),) # discs (x, y, radius m) drawn on the floor, avoided
+    obstacle_clearance: float = 0.03       # m kept from an obstacle beyond the robot radius
+    barrier: str = "inverse"               # barrier function of the barrier states
+    alpha: float = 1e-3                    # barrier-state cost weight
+    warmup_scale: float = 0.1              # warm-up solve: terminal weights Qf scaled by this ...
+    warmup_iterations: int = 30            # ... for this many Gauss-Newton (iLQR) iterations
+    max_iter: int = 300                    # then DDP ("hybrid") on the full cost, warm started
 
 
+@dataclass(frozen=True)
+class ExperimentConfig:
+    mode: str = "both"          # "ff", "ffb" or "both" (ff, drive back to the start, ffb)
+    return_N: int = 500         # steps of the planned drive back to the start (mode both)
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """A local simulator is ideal: these make it imperfect (never used in the upload)."""
+
+    enabled: bool = True
+    wheel_scale: tuple = (1.0, 0.995)    # executed / commanded wheel speed, left and right
+    wheel_bias: tuple = (0.01, -0.01)    # rad/s added to each wheel
+    velocity_noise: tuple = (0.004, 0.04)  # std of noise on (v m/s, omega rad/s) per step
+    pose_offset: tuple = (0.03, -0.04, 0.08)  # initial pose offset of local runs
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class AppConfig:
+    plan: PlanConfig = field(default_factory=PlanConfig)
+    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+
+
+LENGTHS = {"start": 3, "goal": 3, "Q": 3, "R": 2, "Qf": 3, "wheel_scale": 2, "wheel_bias": 2,
+           "velocity_noise": 2, "pose_offset": 3}
+CHOICES = {"barrier": ("log", "inverse", "log-ratio"), "mode": ("ff", "ffb", "both")}
+POSITIVE = {"N", "return_N", "wheel_margin", "max_iter", "alpha", "warmup_scale"}
+NONNEGATIVE = {"wall_clearance", "obstacle_clearance", "warmup_iterations"}
+
+
+def _finite(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check(section, key, default, value):
+    name = f"{section}.{key}"
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"{name} must be true or false, got {value!r}")
+    elif isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"{name} must be an integer, got {value!r}")
+    elif isinstance(default, float):
+        if not _finite(value):
+            raise ValueError(f"{name} must be a finite number, got {value!r}")
+        value = float(value)
+    elif isinstance(default, str):
+        if value not in CHOICES[key]:
+            raise ValueError(f"{name} must be one of {CHOICES[key]}, got {value!r}")
+    elif key == "obstacles":
+        if not isinstance(value, (list, tuple)) or any(
+                not isinstance(o, (list, tuple)) or len(o) != 3 or not all(map(_finite, o))
+                or o[2] <= 0 for o in value):
+            raise ValueError(f"{name} must be a list of [x, y, radius] with radius > 0, "
+                             f"got {value!r}")
+        value = tuple(tuple(float(v) for v in o) for o in value)
+    elif isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)) or len(value) != LENGTHS[key] \
+                or not all(map(_finite, value)):
+            raise ValueError(f"{name} must be {LENGTHS[key]} finite numbers, got {value!r}")
+        value = tuple(float(v) for v in value)
+    if key in POSITIVE and not value > 0:
+        raise ValueError(f"{name} must be positive, got {value!r}")
+    if key in NONNEGATIVE and not value >= 0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    if key == "wheel_margin" and value > 1:
+        raise ValueError(f"{name} must be in (0, 1], got {value!r}")
+    return value
+
+
+def apply(config: AppConfig, data: dict, source="config") -> AppConfig:
+    sections = {f.name for f in fields(config)}
+    new = {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{source} must map sections to settings, got {data!r}")
+    for section, values in data.items():
+        if section not in sections:
+            raise ValueError(f"unknown section [{section}] in {source}; known: {sorted(sections)}")
+        if not isinstance(values, dict):
+            raise ValueError(f"[{section}] in {source} must map keys to values, "
+                             f"got {values!r}")
+        current = getattr(config, section)
+        known = {f.name: getattr(current, f.name) for f in fields(current)}
+        for key in values:
+            if key not in known:
+                raise ValueError(f"unknown key {section}.{key} in {source}; known: {sorted(known)}")
+        new[section] = replace(current, **{k: _check(section, k, known[k], v)
+                                           for k, v in values.items()})
+    return replace(config, **new)
+
+
+# --- robotarium_app/model.py ---
+# The Robotarium robot as a unicycle driven by its wheel speeds.
+#
+# State x = (x, y, theta) [3] (m, m, rad); control u = (omega_l, omega_r) [2],
+# the left and right wheel speeds (rad/s). Body velocities
+# (v, omega) = (r/2 (omega_l + omega_r), r/L (omega_r - omega_l)), and the
+# simulator's own Euler step at its TIME_STEP:
+#
+#     x+ = x + dt (v cos theta, v sin theta, omega).
+#
+# Planning in wheel speeds makes the wheel-speed limit |omega_l|, |omega_r| <=
+# limit a box, which is exactly the coupled (v, omega) limit of the robot
+# ((2 v -+ L omega) / (2 r) within +-limit).
+
+WHEEL_RADIUS = 0.016     # m
+AXLE_LENGTH = 0.11       # m (the testbed's 2.1.0 value; the 2020 release says 0.105)
+WHEEL_LIMIT = 12.5       # rad/s
+ROBOT_RADIUS = 0.055     # m (robot diameter 0.11)
+TIME_STEP = 0.033        # s
+
+
+def wheels_to_unicycle(U, r=WHEEL_RADIUS, L=AXLE_LENGTH):
+    """U [..., 2] wheel speeds -> [..., 2] (v, omega)."""
+    U = np.asarray(U, dtype=float)
+    return np.stack([0.5 * r * (U[..., 0] + U[..., 1]), r / L * (U[..., 1] - U[..., 0])], axis=-1)
+
+
+def wrap(a):
+    """Angles to (-pi, pi]."""
+    return -np.remainder(-np.asarray(a) + math.pi, 2 * math.pi) + math.pi
+
+
+class WheelUnicycle(Dynamics):
+    """x+ = x + dt (v cos theta, v sin theta, omega) with (v, omega) from wheel speeds."""
+
+    n, m = 3, 2
+
+    def __init__(self, dt=TIME_STEP, r=WHEEL_RADIUS, L=AXLE_LENGTH):
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be positive, got {dt!r}")
+        self.dt, self.r, self.L = float(dt), float(r), float(L)
+        self.W = np.array([[0.5 * r, 0.5 * r], [-r / L, r / L]])   # (v, omega) = W u
+
+    def f(self, X, U):
+        V = U @ self.W.T
+        c, s = np.cos(X[:, 2]), np.sin(X[:, 2])
+        return X + self.dt * np.stack([V[:, 0] * c, V[:, 0] * s, V[:, 1]], axis=1)
+
+    def step(self, x, u):
+        xs, ys, th = x.tolist()
+        v = self.W[0, 0] * (u[0] + u[1])
+        w = self.W[1, 1] * (u[1] - u[0])
+        dt = self.dt
+        return np.array([xs + dt * v * math.cos(th), ys + dt * v * math.sin(th), th + dt * w])
+
+    def jacobians(self, X, U):
+        B = X.shape[0]
+        v = U @ self.W[0]
+        c, s = np.cos(X[:, 2]), np.sin(X[:, 2])
+        f_x = np.broadcast_to(np.eye(3), (B, 3, 3)).copy()
+        f_x[:, 0, 2] = -self.dt * v * s
+        f_x[:, 1, 2] = self.dt * v * c
+        f_u = np.zeros((B, 3, 2))
+        f_u[:, 0, :] = self.dt * c[:, None] * self.W[0]
+        f_u[:, 1, :] = self.dt * s[:, None] * self.W[0]
+        f_u[:, 2, :] = self.dt * self.W[1]
+        return f_x, f_u
+
+    def hessian_entries(self, X, U):
+        """x+ and y+ in (theta, theta) and (theta, u_j) (`core_ddp.models.SecondOrder`)."""
+        v = U @ self.W[0]
+        dc, ds = self.dt * np.cos(X[:, 2]), self.dt * np.sin(X[:, 2])
+        index = np.array([(0, 2, 2), (1, 2, 2), (0, 2, 3), (0, 2, 4), (1, 2, 3), (1, 2, 4)])
+        values = np.stack([-v * dc, -v * ds, -ds * self.W[0, 0], -ds * self.W[0, 1],
+                           dc * self.W[0, 0], dc * self.W[0, 1]], axis=1)
+        return index, values
+
+
+# --- robotarium_app/planner.py ---
+# Plan a unicycle path with core_ddp: wheel-speed box limits, barrier states for
+# the arena walls and the floor obstacles.
+
+class PlanError(RuntimeError):
+    """The plan did not converge or is unsafe: the run must not start."""
+
+
+@dataclass(frozen=True)
+class Arena:
+    """x in [xmin, xmax], y in [ymin, ymax] (m)."""
+
+    xmin: float = -1.6
+    xmax: float = 1.6
+    ymin: float = -1.0
+    ymax: float = 1.0
+
+
+@dataclass
+class Plan:
+    """X [N+1, 3] poses, U [N, 2] wheel speeds, K [N, 2, 3] feedback gains."""
+
+    X: np.ndarray
+    U: np.ndarray
+    K: np.ndarray
+    cost: float
+    iterations: int
+    converged: bool
+    reason: str
+    plan_time_s: float
+    min_h: list
+    safety_names: list
+
+    @property
+    def V(self):
+        """Planned body velocities (v, omega) [N, 2]."""
+        return wheels_to_unicycle(self.U)
+
+
+def safety_functions(cfg: PlanConfig, arena: Arena):
+    """Walls at the robot radius plus clearance, and the discs grown by the robot radius."""
+    m = ROBOT_RADIUS + cfg.wall_clearance
+    walls = [HalfSpace([1.0, 0, 0], arena.xmin + m, "left wall"),
+             HalfSpace([-1.0, 0, 0], -(arena.xmax - m), "right wall"),
+             HalfSpace([0, 1.0, 0], arena.ymin + m, "bottom wall"),
+             HalfSpace([0, -1.0, 0], -(arena.ymax - m), "top wall")]
+    discs = [Ball((x, y), r + ROBOT_RADIUS + cfg.obstacle_clearance, (0, 1), 3,
+                  f"obstacle {i + 1}") for i, (x, y, r) in enumerate(cfg.obstacles)]
+    return walls + discs
+
+
+def check_pose(pose, name, cfg: PlanConfig, arena: Arena) -> np.ndarray:
+    """A finite pose [3] strictly inside the safe set, or a ValueError naming it."""
+    pose = np.asarray(pose, dtype=float)
+    if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+        raise ValueError(f"{name} must be 3 finite numbers (x, y, theta), got {pose!r}")
+    for s in safety_functions(cfg, arena):
+        h = float(s.h(pose[None])[0])
+        if h <= 0:
+            raise ValueError(f"{name} ({pose[0]:.3f}, {pose[1]:.3f}) is not safe: {s.name} "
+                             f"(h = {h:.4f}; keep the robot radius {ROBOT_RADIUS} m plus the "
+                             f"clearance away)")
+    return pose
+
+
+def check_horizon(start, goal, N, cfg: PlanConfig, dt: float = TIME_STEP, name="plan.N"):
+    """Refuse a horizon of N steps too short to cover start -> goal at the planning speed."""
+    v_max = cfg.wheel_margin * WHEEL_LIMIT * WHEEL_RADIUS
+    distance = float(np.hypot(goal[0] - start[0], goal[1] - start[1]))
+    if distance > v_max * N * dt:
+        raise ValueError(f"{name} = {N} ({N * dt:.1f} s) is too short: {distance:.2f} m at "
+                         f"most {v_max:.3f} m/s needs at least "
+                         f"{math.ceil(distance / v_max / dt)} steps")
+
+
+def check_settings(cfg: AppConfig, arena: Arena = Arena(), dt: float = TIME_STEP):
+    """Everything that can be checked before a robot exists: start and goal safe, both
+    horizons long enough (the drive back of mode "both" too). ValueError naming the key."""
+    start = check_pose(cfg.plan.start, "plan.start", cfg.plan, arena)
+    goal = check_pose(cfg.plan.goal, "plan.goal", cfg.plan, arena)
+    check_horizon(start, goal, cfg.plan.N, cfg.plan, dt)
+    if cfg.experiment.mode == "both":
+        check_horizon(goal, start, cfg.experiment.return_N, cfg.plan, dt, "experiment.return_N")
+
+
+def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_STEP,
+         N: int | None = None, verbose=False) -> Plan:
+    """DDP from `start` to `goal` (poses [3]); raises ValueError or PlanError before any motion."""
+    N = cfg.N if N is None else N
+    start = check_pose(start, "start", cfg, arena)
+    goal = check_pose(goal, "goal", cfg, arena)
+    check_horizon(start, goal, N, cfg, dt, "horizon N")
+    goal = goal.copy()
+    goal[2] = start[2] + wrap(goal[2] - start[2])   # the shorter turn
+    dyn = WheelUnicycle(dt)
+    safety = safety_functions(cfg, arena)
+    limit = cfg.wheel_margin * WHEEL_LIMIT
+    t0 = time.perf_counter()
+    compile_s = 0.0          # numba's one-time compilation (in the first solve), not clocked
+    # Warm-up: Gauss-Newton on a softer terminal cost finds the way around the
+    # obstacles robustly; DDP then converges on the full cost from there.
+    guess = np.zeros((N, 2))
+    iterations_total = 0
+    stages = [(cfg.warmup_scale, "ilqr", cfg.warmup_iterations), (1.0, "hybrid", cfg.max_iter)]
+    for scale, method, iterations in stages:
+        if iterations == 0:
+            continue
+        cost = QuadraticCost(np.diag(cfg.Q), np.diag(cfg.R), scale * np.diag(cfg.Qf), x_ref=goal)
+        g, total, z0 = barrier_problem(dyn, cost, safety, start, goal, cfg.alpha,
+                                       barrier=cfg.barrier, combine="each")
+        res = solve(g, total, z0, guess, control_bounds=(-limit, limit), max_iter=iterations,
+                    method=method, regularization="state", verbose=verbose)
+        guess = res.policy
+        iterations_total += res.iterations
+        compile_s += res.timings["compile"]
+    elapsed = time.perf_counter() - t0 - compile_s
+    X = res.X[:, :3]
+    err = np.hypot(*(X[-1, :2] - goal[:2]))
+    p = Plan(X, res.U, g.gains_on_x(res.K, res.X), res.cost, iterations_total, res.converged,
+             res.reason, elapsed, res.info["min_h"], [s.name for s in safety])
+    if not res.converged or err > 0.02 or abs(wrap(X[-1, 2] - goal[2])) > 0.05:
+        raise PlanError(f"the plan did not reach the goal (converged {res.converged}: "
+                        f"{res.reason}; final error {err * 100:.1f} cm, "
+                        f"{abs(wrap(X[-1, 2] - goal[2])):.3f} rad)")
+    return p
+
+
+# --- robotarium_app/adapter.py ---
+# Every difference between the generations of the Robotarium Python API, in one place.
+#
+# | what | 2020 release (package registry) | 2.1.0 (the testbed now) |
+# | --- | --- | --- |
+# | constructor | positional or keyword | keyword only (+ skip_initialization); drives |
+# | | | the robots to initial_conditions first |
+# | end of script | call_at_scripts_end() | debug() |
+# | figure, axes | r.figure, r.axes | r._fig, r._axes_handle |
+# | time step | r.time_step | r.TIME_STEP |
+# | arena | r.boundaries = [x0, y0, width, height] | r.BOUNDARIES = [xmin, xmax, ymin, ymax] |
+# | error counts | r._errors[kind]: an int | an int, or {robot: count} for boundary and |
+# | | | collision in later releases (their end-of-script call reports the largest) |
+#
+# The 2020 release's figure code fails under matplotlib >= 3.8 (it passes
+# positional arguments to RegularPolygon); `open_robotarium` then carries on
+# without a figure and says so. Its error counts also live in a dict that is the
+# mutable default argument of `_validate`, shared by every Robotarium object of
+# the process: counts are reported relative to those at this object's start.
+
+class Robot:
+    """One robot of a Robotarium object, with the API differences hidden."""
+
+    def __init__(self, r, figure_note=""):
+        self.r = r
+        self.figure_note = figure_note
+        self._pose = None      # get_poses() may be called once per step(): cached
+        self._baseline = self._raw_counts(shared=True)
+
+    # -- constants ---------------------------------------------------------------
+    @property
+    def time_step(self) -> float:
+        return float(getattr(self.r, "TIME_STEP", None) or self.r.time_step)
+
+    @property
+    def arena(self) -> Arena:
+        if hasattr(self.r, "BOUNDARIES"):
+            xmin, xmax, ymin, ymax = self.r.BOUNDARIES
+        else:
+            x0, y0, w, h = self.r.boundaries
+            xmin, xmax, ymin, ymax = x0, x0 + w, y0, y0 + h
+        return Arena(float(xmin), float(xmax), float(ymin), float(ymax))
+
+    @property
+    def axes(self):
+        """The simulator's axes (projected on the arena floor), or None without a figure."""
+        if not getattr(self.r, "show_figure", False):
+            return None
+        ax = getattr(self.r, "_axes_handle", None)
+        if ax is None:
+            ax = getattr(self.r, "axes", None)
+        return ax if hasattr(ax, "plot") else None
+
+    # -- the loop ----------------------------------------------------------------
+    def pose(self) -> np.ndarray:
+        """The pose of robot 0 [3] since the last step (get_poses() once per step)."""
+        if self._pose is None:
+            self._pose = np.array(self.r.get_poses()[:, 0], dtype=float)
+        return self._pose.copy()
+
+    def command(self, v, omega):
+        self.r.set_velocities(np.arange(1), np.array([[float(v)], [float(omega)]]))
+
+    def step(self):
+        if self._pose is None:      # the API wants get_poses() before every step()
+            self.pose()
+        self.r.step()
+        self._pose = None
+
+    def _raw_counts(self, shared=False) -> dict:
+        errors = getattr(self.r, "_errors", None) or {}
+        if shared:   # the 2020 release: the counts every object of the process adds to
+            defaults = getattr(getattr(self.r, "_validate", None), "__defaults__", None) or ()
+            errors = next((d for d in defaults if isinstance(d, dict)), errors)
+        return {k: _count(errors.get(k, 0)) for k in ("boundary", "collision", "actuator")}
+
+    def error_counts(self) -> dict:
+        """The simulator's own error counts since this object was opened."""
+        now = self._raw_counts()
+        return {k: now[k] - self._baseline[k] if now[k] >= self._baseline[k] else now[k]
+                for k in now}
+
+    def finish(self):
+        """The end-of-script call of this API generation."""
+        if hasattr(self.r, "debug"):
+            self.r.debug()
+        else:
+            self.r.call_at_scripts_end()
+
+
+def _count(value) -> int:
+    """One error count: an int, or the largest of a {robot: count} dict."""
+    if isinstance(value, dict):
+        return int(max(value.values(), default=0))
+    return int(value)
+
+
+def open_robotarium(initial_pose, show_figure=True, sim_in_real_time=False, module=None) -> Robot:
+    """Create the Robotarium object for one robot at `initial_pose` [3] on either API.
+
+    module: the `rps.robotarium` module (default: imported here).
+    """
+    if module is None:
+        import rps.robotarium as module
+    ic = np.array(initial_pose, dtype=float).reshape(3, 1).copy()
+    kwargs = dict(number_of_robots=1, sim_in_real_time=sim_in_real_time, initial_conditions=ic)
+    try:
+        return Robot(module.Robotarium(show_figure=show_figure, **kwargs))
+    except TypeError as exc:
+        if not show_figure:
+            raise
+        import matplotlib.pyplot as plt
+        plt.close("all")
+        note = (f"the simulator could not build its figure ({type(exc).__name__}: {exc}); "
+                f"carrying on without a figure")
+        print(f"note: {note}")
+        return Robot(module.Robotarium(show_figure=False, **kwargs), note)
+
+
+# --- robotarium_app/experiment.py ---
+# The experiments on a robot: feed-forward ("ff"), feed-forward + DDP feedback
+# ("ffb"), and mode "both" (ff, drive back to the start, ffb) in one session.
+
+COMMAND_LIMIT = 0.99 * WHEEL_LIMIT   # wheel speeds sent are clipped here (rad/s)
+
+
+class FloorDrawing:
+    """The planned path, start, goal, obstacles and the executed path on the simulator's axes
+    (the testbed projects them on the arena floor). A no-op without axes."""
+
+    def __init__(self, axes, cfg, plan_: Plan, label):
+        self.ax = axes
+        self.line = None
+        if axes is None:
+            return
+        import matplotlib.patches as patches
+        self.artists = []
+        for x, y, r in cfg.plan.obstacles:
+            self.artists.append(axes.add_patch(patches.Circle((x, y), r, color="tab:red",
+                                                              alpha=0.4, zorder=0)))
+        X = plan_.X
+        self.artists += axes.plot(X[:, 0], X[:, 1], "--", color="tab:blue", lw=2, zorder=1)
+        self.artists += axes.plot(X[0, 0], X[0, 1], "o", color="tab:green", ms=10, zorder=1)
+        self.artists += axes.plot(X[-1, 0], X[-1, 1], "*", color="tab:red", ms=16, zorder=1)
+        self.artists.append(axes.text(-1.55, 0.92, label, fontsize=12, zorder=1))
+        self.line, = axes.plot([], [], "-", color="tab:orange", lw=2, zorder=1)
+        self.artists.append(self.line)
+
+    def update(self, X_exec):
+        if self.line is not None:
+            self.line.set_data(X_exec[:, 0], X_exec[:, 1])
+
+    def remove(self):
+        if self.ax is not None:
+            for a in self.artists:
+                a.remove()
+
+
+@dataclass
+class ExperimentLog:
+    """One experiment: the plan and what was executed (poses measured before each command)."""
+
+    name: str
+    plan: Plan
+    t: np.ndarray = None             # [N+1] s
+    X: np.ndarray = None             # [N+1, 3] measured poses
+    wheels: np.ndarray = None        # [N, 2] commanded wheel speeds
+    V: np.ndarray = None             # [N, 2] commanded (v, omega)
+    loop_ms: np.ndarray = None       # [N] this code's compute per loop iteration
+    errors: dict = field(default_factory=dict)   # the simulator's counts during this experiment
+
+    def summary(self) -> dict:
+        goal = self.plan.X[-1]
+        err = np.linalg.norm(self.X[:, :2] - self.plan.X[:, :2], axis=1)
+        ms = self.loop_ms
+        return {"final_position_error_m": float(np.hypot(*(self.X[-1, :2] - goal[:2]))),
+                "final_heading_error_rad": float(abs(wrap(self.X[-1, 2] - goal[2]))),
+                "rms_tracking_error_m": float(np.sqrt(np.mean(err**2))),
+                "max_tracking_error_m": float(err.max()),
+                "simulator_errors": dict(self.errors),
+                "loop_time_ms": {"p50": float(np.percentile(ms, 50)),
+                                 "p99": float(np.percentile(ms, 99)), "max": float(ms.max())},
+                "plan_time_s": self.plan.plan_time_s, "plan_cost": self.plan.cost,
+                "plan_iterations": self.plan.iterations}
+
+    def save(self, folder: Path):
+        np.savez(Path(folder) / f"robotarium_{self.name}.npz", t=self.t, X_plan=self.plan.X,
+                 U_plan_wheels=self.plan.U, V_plan=self.plan.V, K=self.plan.K, X=self.X,
+                 wheels=self.wheels, V=self.V, loop_ms=self.loop_ms)
+
+
+def track(robot, plan_: Plan, name: str, feedback: bool, disturbance=None, drawing=None):
+    """Run one plan on the robot: u = U_k (ff) or U_k + K_k (x_k - X_k) (ffb), wheel-limited."""
+    N = plan_.U.shape[0]
+    X = np.empty((N + 1, 3))
+    wheels = np.empty((N, 2))
+    V = np.empty((N, 2))
+    loop_ms = np.empty(N)
+    before = robot.error_counts()
+    dt = robot.time_step
+    for k in range(N):
+        x = robot.pose()
+        t0 = time.perf_counter()
+        u = plan_.U[k]
+        if feedback:
+            dx = x - plan_.X[k]
+            dx[2] = wrap(dx[2])
+            u = u + plan_.K[k] @ dx
+        u = np.clip(u, -COMMAND_LIMIT, COMMAND_LIMIT)
+        v = wheels_to_unicycle(u) if disturbance is None else disturbance(u)
+        X[k], wheels[k], V[k] = x, u, wheels_to_unicycle(u)
+        if drawing is not None and k % 3 == 0:
+            drawing.update(X[: k + 1])
+        loop_ms[k] = 1e3 * (time.perf_counter() - t0)
+        robot.command(v[0], v[1])
+        robot.step()
+    X[N] = robot.pose()
+    after = robot.error_counts()
+    log = ExperimentLog(name, plan_, dt * np.arange(N + 1), X, wheels, V, loop_ms,
+                        {k: after[k] - before[k] for k in after})
+    if drawing is not None:
+        drawing.update(X)
+    return log
+
+
+def _plan_from_here(robot, goal, cfg: AppConfig, N, say):
+    here = robot.pose()
+    p = plan(here, goal, cfg.plan, robot.arena, robot.time_step, N=N)
+    say(f"planned from ({here[0]:.3f}, {here[1]:.3f}, {here[2]:.3f}) to ({goal[0]:.3f}, "
+        f"{goal[1]:.3f}, {goal[2]:.3f}) in {p.plan_time_s:.2f} s: {p.iterations} iterations, "
+        f"cost {p.cost:.4g}, {N} steps ({N * robot.time_step:.1f} s)")
+    return p
+
+
+def run_session(robot, cfg: AppConfig, mode="both", disturbance=None, folder=".", say=print):
+    """Plan and run the experiments of `mode`; returns {name: ExperimentLog}.
+
+    Each experiment is planned from the pose measured at its start; a plan
+    that fails raises before the robot moves.
+    """
+    start = np.array(robot.pose())
+    goal = np.array(cfg.plan.goal)
+    logs = {}
+    order = {"ff": [("ff", False)], "ffb": [("ffb", True)],
+             "both": [("ff", False), ("return", True), ("ffb", True)]}[mode]
+    for name, feedback in order:
+        target, N = (start, cfg.experiment.return_N) if name == "return" else (goal, cfg.plan.N)
+        p = _plan_from_here(robot, target, cfg, N, say)
+        label = {"ff": "feed-forward only", "ffb": "feed-forward + feedback",
+                 "return": "driving back to the start"}[name]
+        drawing = FloorDrawing(robot.axes, cfg, p, label)
+        say(f"experiment {name} ({label}) starts")
+        log = track(robot, p, name, feedback, disturbance, drawing)
+        s = log.summary()
+        say(f"experiment {name} ends: final error {s['final_position_error_m'] * 100:.2f} cm, "
+            f"{s['final_heading_error_rad']:.3f} rad; RMS tracking error "
+            f"{s['rms_tracking_error_m'] * 100:.2f} cm; simulator errors {s['simulator_errors']}; "
+            f"loop compute p99 {s['loop_time_ms']['p99']:.3f} ms")
+        log.save(folder)
+        logs[name] = log
+        if name == "return":
+            drawing.remove()
+    return logs
+
+
+# --- robotarium_app/testbed.py ---
+# The entry point of the uploaded main.py: the experiments on the real testbed.
+#
+# No disturbances (the testbed has real ones), the figure shown (the testbed
+# projects it on the arena floor), data files in the working directory, and the
+# end-of-script call of the API generation at hand, also when a plan fails.
+
+def main(settings: dict, module=None) -> int:
+    """Run the experiments of `settings` ({"experiment": {...}, "plan": {...}}, the
+    SETTINGS block of main.py); returns 0, 1 when a plan failed (robots idle), or 2
+    with one line on stderr when a setting is wrong (checked before any robot exists).
+
+    module: the `rps.robotarium` module (default: imported when the robot opens).
+    """
+    try:
+        config = apply(AppConfig(), settings, "SETTINGS")
+        check_settings(config)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return run(config, module)
+
+
+def run(config: AppConfig, module=None) -> int:
+    """Open the robot at config.plan.start and run config.experiment.mode ("ff", "ffb" or
+    "both"); returns 0, or 1 when a plan failed (the robots did not move)."""
+    p, mode = config.plan, config.experiment.mode
+    print(f"DDP unicycle on the Robotarium: mode {mode}, start {p.start}, goal {p.goal}, "
+          f"{p.N} steps ({p.N * TIME_STEP:.1f} s) per experiment", flush=True)
+    robot = open_robotarium(p.start, show_figure=True, sim_in_real_time=True, module=module)
+    code = 0
+    try:
+        run_session(robot, config, mode, disturbance=None, folder=".",
+                    say=lambda s: print(s, flush=True))
+    except (PlanError, ValueError) as exc:
+        print(f"not run: {exc}", flush=True)
+        code = 1
+    finally:
+        robot.finish()
+    return code
+
+
+# --- entry point ---
 if __name__ == "__main__":
-    sys.meta_path.insert(0, _InlineModules())
-    from robotarium_app.testbed import run
-    sys.exit(run(MODE))
+    sys.exit(main(SETTINGS))

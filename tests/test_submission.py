@@ -1,15 +1,20 @@
-"""The single-file upload: fresh, self-contained, and it runs to completion
-against the installed simulator with zero simulator errors."""
+"""The single-file upload: plain code, fresh, editable, and it runs alone against the
+installed simulator with zero simulator errors (the simulator's own counts and output)."""
 
+import ast
+import json
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from submission.build import build
 
 ROOT = Path(__file__).resolve().parents[1]
+MAIN = (ROOT / "submission" / "main.py").read_text()
+ALLOWED = {"numpy", "scipy", "matplotlib", "rps"} | set(sys.stdlib_module_names)
 
 RUNNER = '''
 import runpy, sys
@@ -22,44 +27,77 @@ class RefuseProjectPackages:
         return None
 
 sys.meta_path.insert(0, RefuseProjectPackages())
+sys.path.insert(0, ".")             # the script's folder, as `python main.py` has it
+import rps.robotarium
+_Robotarium = rps.robotarium.Robotarium
+def robotarium(*args, **kwargs):   # says when the robot object (which moves robots) is made
+    print("ROBOTARIUM OBJECT CREATED", flush=True)
+    return _Robotarium(*args, **kwargs)
+rps.robotarium.Robotarium = robotarium
 runpy.run_path("main.py", run_name="__main__")
 '''
 
 
+def run_main(folder, text, timeout=300):
+    (folder / "main.py").write_text(text)
+    (folder / "runner.py").write_text(RUNNER)
+    return subprocess.run([sys.executable, "-I", "runner.py"], cwd=folder, capture_output=True,
+                          text=True, env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"},
+                          timeout=timeout)
+
+
+def edited(text, old, new):
+    assert text.count(old) == 1, old
+    return text.replace(old, new)
+
+
 def test_committed_main_py_is_the_default_build():
-    committed = (ROOT / "submission" / "main.py").read_text()
-    assert committed == build("both"), \
+    assert MAIN == build("both"), \
         "submission/main.py is stale: run `python -m submission` and commit it"
 
 
-def test_main_py_imports_only_the_allowed_libraries():
-    import ast
-    tree = ast.parse(build("both"))
-    allowed = {"importlib", "sys", "numpy", "scipy", "matplotlib", "rps", "math", "time",
-               "dataclasses", "pathlib", "__future__", "tomllib", "tomli", "typing"}
-    sources = [tree] + [ast.parse(v.value) for node in ast.walk(tree) if isinstance(node, ast.Dict)
-                        for v in node.values if isinstance(v, ast.Constant)
-                        and isinstance(v.value, str) and "\n" in v.value]
-    assert len(sources) > 10
-    for t in sources:
-        for node in ast.walk(t):
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0:
-                names = [node.module]
-            else:
-                continue
-            for name in names:
-                root = name.split(".")[0]
-                assert root in allowed or root in ("core_ddp", "robotarium_app"), name
+def test_main_py_is_plain_code():
+    tree = ast.parse(MAIN)
+    imported = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
+            assert node.func.id not in ("exec", "eval", "compile", "__import__"), node.lineno
+        if isinstance(node, ast.Attribute):
+            assert node.attr != "meta_path", node.lineno
+        if isinstance(node, ast.Constant) and isinstance(node.value, str):
+            assert len(node.value) <= 500, node.lineno
+        if isinstance(node, (ast.Name, ast.Attribute)):    # no numba path is carried
+            assert "numba" not in getattr(node, "id", getattr(node, "attr", "")), node.lineno
+        if isinstance(node, ast.Import):
+            imported |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            assert node.level == 0, node.lineno
+            imported.add(node.module.split(".")[0])
+    assert imported <= ALLOWED, imported - ALLOWED
+    assert "importlib" not in imported
+    for rel in ("core_ddp/solver.py", "core_ddp/backward.py", "robotarium_app/planner.py",
+                "robotarium_app/testbed.py"):
+        assert f"# --- {rel} ---" in MAIN
+    assert max(len(line) for line in MAIN.splitlines()) <= 100
+    assert len(MAIN.splitlines()) < 3000
+    # The first screen after the docstring is the settings block.
+    body = tree.body
+    assert isinstance(body[0], ast.Expr) and isinstance(body[1], ast.ImportFrom)
+    assert isinstance(body[2], ast.Assign) and body[2].targets[0].id == "SETTINGS"
+    assert body[2].lineno < 60
+
+
+def test_main_py_passes_py_compile_and_pyflakes(tmp_path):
+    (tmp_path / "main.py").write_text(MAIN)
+    subprocess.run([sys.executable, "-m", "py_compile", str(tmp_path / "main.py")], check=True)
+    proc = subprocess.run([sys.executable, "-m", "ruff", "check", "--isolated", "--no-cache",
+                           "--select", "F", str(tmp_path / "main.py")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout
 
 
 def test_main_py_runs_alone_against_the_simulator(tmp_path):
-    (tmp_path / "main.py").write_text((ROOT / "submission" / "main.py").read_text())
-    (tmp_path / "runner.py").write_text(RUNNER)
-    proc = subprocess.run([sys.executable, "-I", "runner.py"], cwd=tmp_path, capture_output=True,
-                          text=True, env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"},
-                          timeout=300)
+    proc = run_main(tmp_path, MAIN)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     out = proc.stdout
     for line in ("experiment ff (feed-forward only) starts", "experiment ff ends",
@@ -67,6 +105,7 @@ def test_main_py_runs_alone_against_the_simulator(tmp_path):
                  "No errors in your simulation!"):
         assert line in out, line
     assert "carrying on without a figure" in out    # 2020 release under matplotlib >= 3.8
+    assert "Traceback" not in proc.stderr
     with np.load(tmp_path / "robotarium_ffb.npz") as z:
         goal = z["X_plan"][-1]
         assert np.hypot(*(z["X"][-1, :2] - goal[:2])) < 0.05
@@ -74,9 +113,140 @@ def test_main_py_runs_alone_against_the_simulator(tmp_path):
         assert (tmp_path / f"robotarium_{name}.npz").exists()
 
 
+def test_an_edited_settings_block_runs_another_experiment(tmp_path):
+    text = edited(MAIN, '"mode": "both",', '"mode": "ffb",')
+    text = edited(text, '"goal": [1.1, 0.55, 0.0],', '"goal": [1.2, -0.5, 1.0],')
+    text = edited(text, '"obstacles": [[0.0, 0.0, 0.25]],', '"obstacles": [[0.0, -0.55, 0.2]],')
+    proc = run_main(tmp_path, text)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "No errors in your simulation!" in proc.stdout
+    assert "experiment ff " not in proc.stdout and not (tmp_path / "robotarium_ff.npz").exists()
+    with np.load(tmp_path / "robotarium_ffb.npz") as z:
+        X, X_plan = z["X"], z["X_plan"]
+    assert np.hypot(X[-1, 0] - 1.2, X[-1, 1] + 0.5) < 0.05           # the new goal
+    # The new obstacle (grown by the robot radius, 0.055 m) was avoided by the plan and the run.
+    for path in (X, X_plan):
+        assert np.min(np.hypot(path[:, 0], path[:, 1] + 0.55)) > 0.2 + 0.055
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ('"goal": [1.1, 0.55, 0.0],', '"goal": [1.9, 0.0, 0.0],',
+     "error: plan.goal (1.900, 0.000) is not safe: right wall"),
+    ('"start": [-1.2, -0.6, 0.0],', '"start": [float("nan"), -0.6, 0.0],',
+     "error: plan.start must be 3 finite numbers, got [nan, -0.6, 0.0]"),
+    ('"obstacles": [[0.0, 0.0, 0.25]],', '"obstacles": [[0.0, 0.0, -0.25]],',
+     "error: plan.obstacles must be a list of [x, y, radius] with radius > 0"),
+    ('"N": 600,', '"N": 60,', "error: plan.N = 60 (2.0 s) is too short"),
+    ('"return_N": 500,', '"return_N": 10,', "error: experiment.return_N = 10 (0.3 s) is too short"),
+])
+def test_a_bad_setting_stops_the_file_before_the_robot_moves(tmp_path, old, new, message):
+    proc = run_main(tmp_path, edited(MAIN, old, new), timeout=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert proc.stderr.startswith(message) and proc.stderr.count("\n") == 1, proc.stderr
+    assert "ROBOTARIUM OBJECT CREATED" not in proc.stdout
+    assert not list(tmp_path.glob("robotarium_*.npz"))
+
+
+# The 2.1.0 surface (keyword-only constructor, TIME_STEP, BOUNDARIES, _fig / _axes_handle,
+# debug()) over the real 2020 simulator's dynamics and error counts, with a working figure:
+# a stand-in for the API generation the registry does not carry (as in test_robotarium).
+RPS_210 = '''
+import importlib.util, json, sys
+from pathlib import Path
+import matplotlib.pyplot as plt
+import numpy as np
+
+REAL = Path({real!r})
+__path__.append(str(REAL))          # rps.robotarium_abc and rps.utilities: the real ones
+'''
+
+ROBOTARIUM_210 = '''
+import importlib.util, json
+import matplotlib.pyplot as plt
+import numpy as np
+import rps
+
+spec = importlib.util.spec_from_file_location("rps._robotarium_2020",
+                                              rps.__path__[-1] + "/robotarium.py")
+_real = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(_real)
+
+
+class Robotarium(_real.Robotarium):
+    TIME_STEP = 0.033
+    BOUNDARIES = [-1.6, 1.6, -1.0, 1.0]
+
+    def __init__(self, *, number_of_robots=-1, show_figure=True, sim_in_real_time=True,
+                 initial_conditions=np.array([]), skip_initialization=False):
+        super().__init__(number_of_robots, False, False, initial_conditions)
+        self._fig, self._axes_handle = plt.subplots()
+        self._show = show_figure
+
+    @property
+    def time_step(self):
+        return self.TIME_STEP
+
+    @time_step.setter
+    def time_step(self, value):
+        pass
+
+    @property
+    def boundaries(self):           # what the real 2020 validation reads
+        return [-1.6, -1.0, 3.2, 2.0]
+
+    @boundaries.setter
+    def boundaries(self, value):
+        pass
+
+    @property
+    def show_figure(self):
+        return getattr(self, "_show", False) and not getattr(self, "_stepping", False)
+
+    @show_figure.setter
+    def show_figure(self, value):
+        pass
+
+    def step(self):
+        self._stepping = True       # the real step draws its own 2020 patches otherwise
+        try:
+            super().step()
+        finally:
+            self._stepping = False
+
+    def debug(self):
+        self.call_at_scripts_end()
+        lines = [l.get_xydata().tolist() for l in self._axes_handle.lines]
+        json.dump({{"lines": lines, "patches": len(self._axes_handle.patches)}},
+                  open("floor.json", "w"))
+        self._fig.savefig("floor.png")
+'''
+
+
+def test_main_py_on_the_210_api_surface_draws_on_the_floor(tmp_path):
+    import rps
+    real = Path(rps.__file__).parent
+    (tmp_path / "rps").mkdir()
+    (tmp_path / "rps" / "__init__.py").write_text(RPS_210.format(real=str(real)))
+    (tmp_path / "rps" / "robotarium.py").write_text(ROBOTARIUM_210.format())
+    proc = run_main(tmp_path, edited(MAIN, '"mode": "both",', '"mode": "ffb",'))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "No errors in your simulation!" in proc.stdout           # via debug()
+    assert "without a figure" not in proc.stdout
+    floor = json.loads((tmp_path / "floor.json").read_text())
+    with np.load(tmp_path / "robotarium_ffb.npz") as z:
+        X_plan, X = z["X_plan"], z["X"]
+    drawn = [np.array(line) for line in floor["lines"] if len(line) > 1]
+    # The planned path and the executed path are on the floor figure, the obstacle too.
+    assert any(np.allclose(d, X_plan[:, :2]) for d in drawn)
+    assert any(np.allclose(d, X[:, :2]) for d in drawn)
+    assert floor["patches"] >= 1
+    assert np.hypot(*(X[-1, :2] - X_plan[-1, :2])) < 0.05
+
+
 def test_cli_builds_other_modes(tmp_path):
     out = tmp_path / "m.py"
     proc = subprocess.run([sys.executable, "-m", "submission", "--mode", "ffb", "--out", str(out)],
                           cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    assert 'MODE = "ffb"' in out.read_text()
+    assert '"mode": "ffb",' in out.read_text()
+    assert out.read_text() == build("ffb")

@@ -1,0 +1,138 @@
+"""The flattener on small fixture packages: the flattened file behaves as the package does
+(Python itself is the oracle), and every refusal names its places."""
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from submission.flatten import BuildError, check, flatten
+
+
+def package(tmp_path, files):
+    """Write {relative path: source} under tmp_path; returns tmp_path."""
+    for rel, text in files.items():
+        path = tmp_path / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(textwrap.dedent(text).lstrip())
+    return tmp_path
+
+
+def flat_text(root, entry="pkg.entry", code="print(main())\n"):
+    flat = flatten(entry, root, ("pkg",), entry_code=code)
+    lines = flat.imports + flat.body
+    check(lines)
+    return "\n".join(line.text for line in lines) + "\n" + code, flat
+
+
+def run(cwd, *args):
+    proc = subprocess.run([sys.executable, "-I", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+FAST_ABSENT = {
+    "pkg/__init__.py": "from .core import main\n",
+    "pkg/_fast.py": """
+        import not_a_real_accelerator      # outside the allowed set: the file cannot carry it
+
+        def double(x):
+            return 2 * x
+        """,
+    "pkg/core.py": '''
+        """The core: uses the fast path where it exists."""
+        import math
+
+        try:
+            from ._fast import double
+        except ImportError:
+            double = None
+
+        from .helpers import describe
+
+
+        def main():
+            # comments survive
+            if double is not None:
+                value = double(21)
+            else:
+                value = int(math.sqrt(1764))
+            return describe(value)
+
+
+        def unused():
+            return double(1)
+        ''',
+    "pkg/helpers.py": '''
+        class Shape:
+            def describe(self, v):
+                return f"value {v}"
+
+            def never_called(self):
+                return self.secret()
+
+
+        def describe(value):
+            return Shape().describe(value)
+
+
+        def _unused_helper():
+            return 1
+        ''',
+    "pkg/entry.py": "from pkg import main\n",
+}
+
+
+def test_the_flattened_file_does_what_the_package_does(tmp_path):
+    root = package(tmp_path / "src", FAST_ABSENT)
+    expected = run(root, "-c", "import sys; sys.path.insert(0, '.')\n"   # no accelerator here
+                   "from pkg.entry import main; print(main())")
+    text, flat = flat_text(root)
+    (tmp_path / "main.py").write_text(text)
+    assert run(tmp_path, "main.py") == expected == "value 42\n"
+    # The optional branch, the accelerator and what nobody calls are gone; comments stay.
+    assert "double" not in text and "_fast" not in text and "not_a_real" not in text
+    assert "unused" not in text and "never_called" not in text and "_unused_helper" not in text
+    assert "# comments survive" in text and "# --- pkg/core.py ---" in text
+    assert "# The core: uses the fast path where it exists." in text     # docstring as comment
+    assert flat.modules == ["pkg/helpers.py", "pkg/core.py"]
+    assert "pkg/entry.py" in flat.omitted and "pkg/_fast.py" not in flat.modules
+
+
+def test_a_name_defined_in_two_modules_fails_with_both_places(tmp_path):
+    root = package(tmp_path, {
+        "pkg/__init__.py": "",
+        "pkg/a.py": "def _helper():\n    return 'a'\n\n\ndef fa():\n    return _helper()\n",
+        "pkg/b.py": "X = 1\n\n\ndef _helper():\n    return 'b'\n\n\n"
+                    "def fb():\n    return _helper()\n",
+        "pkg/entry.py": "from .a import fa\nfrom .b import fb\n\n\ndef main():\n"
+                        "    return fa() + fb()\n",
+    })
+    with pytest.raises(BuildError) as info:
+        flatten("pkg.entry", root, ("pkg",), entry_code="main()\n")
+    message = str(info.value)
+    assert "`_helper`" in message and "pkg/a.py:1" in message and "pkg/b.py:4" in message
+
+
+@pytest.mark.parametrize("source, expected", [
+    ("import not_a_real_accelerator\n\n\ndef main():\n    return not_a_real_accelerator.f()\n",
+     "imports not_a_real_accelerator"),
+    ("def main():\n    return undefined_name\n", "Undefined name `undefined_name`"),
+    ("def main():\n    return '" + "x" * 120 + "'\n", "characters (at most 100)"),
+    ("def main():\n    return eval('1')\n", "calls eval()"),
+])
+def test_the_build_refuses_a_wrong_file_and_names_the_line(tmp_path, source, expected):
+    root = package(tmp_path, {"pkg/__init__.py": "", "pkg/entry.py": source})
+    with pytest.raises(BuildError, match="pkg/entry.py:") as info:
+        flat_text(root)
+    assert expected in str(info.value)
+
+
+def test_renaming_a_project_import_is_refused(tmp_path):
+    root = package(tmp_path, {"pkg/__init__.py": "", "pkg/a.py": "def f():\n    return 1\n",
+                              "pkg/entry.py": "from .a import f as g\n\n\ndef main():\n"
+                                              "    return g()\n"})
+    with pytest.raises(BuildError, match=r"pkg/entry.py:1: .*renaming"):
+        flatten("pkg.entry", root, ("pkg",), entry_code="main()\n")
