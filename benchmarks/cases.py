@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 
-from core_ddp import Dynamics, QuadraticCost, solve
-from core_ddp.models import CompiledStep
-from core_ddp.rollout import step_kernel
+from core_ddp import QuadraticCost, solve
+from core_ddp.define import continuous, sym
 
 from . import peers
 
@@ -129,50 +127,16 @@ def part3(runs, quick, part1_time):
             "multiple_of_part1": t["median"] / part1_time}
 
 
-class VUnicycle(Dynamics):
-    """x+ = x + dt (v cos theta, v sin theta, omega), u = (v, omega) (Crocoddyl's unicycle)."""
-
-    n, m = 3, 2
-
-    def __init__(self, dt):
-        self.dt = dt
-
-    def f(self, X, U):
-        c, s = np.cos(X[:, 2]), np.sin(X[:, 2])
-        return X + self.dt * np.stack([U[:, 0] * c, U[:, 0] * s, U[:, 1]], axis=1)
-
-    def step(self, x, u):
-        return np.array([x[0] + self.dt * u[0] * math.cos(x[2]),
-                         x[1] + self.dt * u[0] * math.sin(x[2]), x[2] + self.dt * u[1]])
-
-    def compiled_step(self):
-        return None if _vunicycle_step is None else CompiledStep(_vunicycle_step, np.array([self.dt]))
-
-    def jacobians(self, X, U):
-        B, dt = X.shape[0], self.dt
-        c, s = np.cos(X[:, 2]), np.sin(X[:, 2])
-        f_x = np.broadcast_to(np.eye(3), (B, 3, 3)).copy()
-        f_x[:, 0, 2], f_x[:, 1, 2] = -dt * U[:, 0] * s, dt * U[:, 0] * c
-        f_u = np.zeros((B, 3, 2))
-        f_u[:, 0, 0], f_u[:, 1, 0], f_u[:, 2, 1] = dt * c, dt * s, dt
-        return f_x, f_u
-
-    def hessian_entries(self, X, U):
-        dc, ds = self.dt * np.cos(X[:, 2]), self.dt * np.sin(X[:, 2])
-        index = np.array([(0, 2, 2), (1, 2, 2), (0, 2, 3), (1, 2, 3)])
-        return index, np.stack([-U[:, 0] * dc, -U[:, 0] * ds, -ds, dc], axis=1)
-
-
-@step_kernel
-def _vunicycle_step(x, u, p, out):
-    out[0] = x[0] + p[0] * u[0] * math.cos(x[2])
-    out[1] = x[1] + p[0] * u[0] * math.sin(x[2])
-    out[2] = x[2] + p[0] * u[1]
+@continuous(states=("x", "y", "theta"), controls=("v", "omega"))
+def v_unicycle(x, u, p):
+    """xdot = (v cos theta, v sin theta, omega), u = (v, omega): Crocoddyl's unicycle, whose
+    step is explicit Euler."""
+    return [u.v * sym.cos(x.theta), u.v * sym.sin(x.theta), u.omega]
 
 
 def unicycle(runs, quick):
     x0, N, dt = np.array([-1.2, -0.6, 0.0]), 300, 0.033
-    dyn = VUnicycle(dt)
+    dyn = v_unicycle.discretize("euler", dt)
     cost = QuadraticCost(np.eye(3), np.eye(2), 100.0**2 * np.eye(3))
     out = {}
     for method in ("ddp", "hybrid"):

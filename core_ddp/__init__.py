@@ -14,7 +14,8 @@ from .barrier import (Ball, BarrierDynamics, BarrierStateCost, HalfSpace, Lifted
                       QuadraticSafety, SafetyFunction, barrier_problem)
 from .boxqp import BoxQPResult, box_qp
 from .derivcheck import assert_derivatives, check_cost, check_dynamics
-from .models import Cost, Dynamics, LinearDynamics, QuadraticCost, SumCost
+from .linear import LinearDynamics
+from .models import Cost, Dynamics, QuadraticCost, SumCost
 from .options import Options
 from .solver import IterationInfo, IterationRecord, Result, solve
 

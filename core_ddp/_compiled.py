@@ -11,15 +11,17 @@ removes the per-call overhead of the ~35 small numpy / LAPACK calls a step
 costs in Python.
 
 `rollout_compiled` is `core_ddp.rollout.rollout` for models with a
-`compiled_step`, barrier states included. It and the models' steps have
+`compiled_step`, barrier states included; `compile_generated` compiles a
+generated model's step and derivatives (`core_ddp.codegen`). They have
 explicit signatures, so numba compiles them (or loads them from its cache)
-when they are imported; the step is passed as a first-class function, which
-keeps one cached kernel for every model.
+once; the step is passed as a first-class function, which keeps one cached
+rollout kernel for every model.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -358,43 +360,60 @@ def backward_compiled(L, F, T_index, T_values, Vx_N, Vxx_N, mu, state_reg, xi, s
     return True, -1, dV1, dV2
 
 
-# ---- the rollout ---------------------------------------------------------------------
+# ---- generated models and the rollout ------------------------------------------------------
 _V = numba.types.float64[::1]
 _M = numba.types.float64[:, ::1]
 _T3 = numba.types.float64[:, :, ::1]
 _BOOL = numba.types.boolean
-STEP_SIGNATURE = numba.types.void(_V, _V, _V, _V)   # step(x, u, p, out), see `models.CompiledStep`
+STEP_SIGNATURE = numba.types.void(_V, _V, _V, numba.float64, _V)   # step(x, u, p, t, out)
+DERIVATIVES_SIGNATURE = numba.types.void(_M, _M, _V, _V, _T3, _T3, _M)
 
 
-def compile_step(func):
-    """A model's step(x, u, p, out) compiled (or loaded from numba's cache) for `rollout_compiled`.
+@dataclass(frozen=True)
+class Kernels:
+    """A generated model's functions compiled: step(x, u, p, t, out) and
+    derivatives(X, U, P, T, f_x, f_u, values) (see `core_ddp.codegen`)."""
 
-    A function with no source file to cache against (defined in exec'd text)
-    is compiled without the cache.
-    """
+    step: object
+    derivatives: object
+
+
+_kernels: dict = {}
+
+
+def compile_generated(code) -> Kernels:
+    """The compiled kernels of a `core_ddp.generated.Code` (compiled, or loaded from numba's
+    cache beside the generated module, once per process)."""
+    if code.key not in _kernels:
+        _kernels[code.key] = Kernels(_jit(code.step, STEP_SIGNATURE),
+                                     _jit(code.derivatives_loop, DERIVATIVES_SIGNATURE))
+    return _kernels[code.key]
+
+
+def _jit(func, signature):
+    """func compiled for `signature`; without numba's cache where it has no source file."""
     try:
-        return numba.njit(STEP_SIGNATURE, cache=True)(func)
+        return numba.njit(signature, cache=True)(func)
     except RuntimeError as exc:
         if "no locator available" not in str(exc):
             raise
-        return numba.njit(STEP_SIGNATURE)(func)
+        return numba.njit(signature)(func)
 
 
 @numba.njit(numba.types.Tuple((_M, _M, _BOOL))(
-    numba.types.FunctionType(STEP_SIGNATURE), _V, numba.float64, _V, _M, _T3, _M, _M, _M,
-    _BOOL, _BOOL, numba.int64, _T3, _M, _V, numba.int64, _BOOL, _V), cache=True)
-def rollout_compiled(step, p, dt, x0, U_ff, K, X_bar, lower, upper, feedback, bounded,
+    numba.types.FunctionType(STEP_SIGNATURE), _V, numba.float64, numba.float64, _V, _M, _T3,
+    _M, _M, _M, _BOOL, _BOOL, numba.int64, _T3, _M, _V, numba.int64, _BOOL, _V), cache=True)
+def rollout_compiled(step, p, t0, t_step, x0, U_ff, K, X_bar, lower, upper, feedback, bounded,
                      nx, A, b, c, barrier, product, beta_eq):
     """`core_ddp.rollout.rollout` for a model with a compiled step.
 
     u_t = U_ff_t + K_t (x_t - X_bar_t) (eq. 19; feedback only if `feedback`),
-    clipped into [lower_t, upper_t] if `bounded`; x_{t+1} = step(x_t, u_t)
-    (dt = 0) or x_t + dt step(x_t, u_t) (Euler, dt > 0) on the first nx
-    states. Barrier states (eq. 16), when A: [p, nx, nx] has p > 0: h_i =
-    y^T A_i y + b_i . y + c_i at y = x_{t+1}, w = B(h) - beta_eq per h_i or
-    on prod h_i, B coded 0 log, 1 inverse, 2 log-ratio (`barrier.BARRIERS`).
-    Stops at the first non-finite or unsafe state (the rest stays NaN) and
-    returns (X [N+1, n], U [N, m], all finite).
+    clipped into [lower_t, upper_t] if `bounded`; x_{t+1} = step(x_t, u_t) at
+    time t0 + t t_step on the first nx states. Barrier states (eq. 16), when A:
+    [p, nx, nx] has p > 0: h_i = y^T A_i y + b_i . y + c_i at y = x_{t+1},
+    w = B(h) - beta_eq per h_i or on prod h_i, B coded 0 log, 1 inverse, 2
+    log-ratio (`barrier.BARRIERS`). Stops at the first non-finite or unsafe
+    state (the rest stays NaN) and returns (X [N+1, n], U [N, m], all finite).
     """
     N, m = U_ff.shape
     n = x0.shape[0]
@@ -413,10 +432,7 @@ def rollout_compiled(step, p, dt, x0, U_ff, K, X_bar, lower, upper, feedback, bo
             if bounded:
                 v = min(max(v, lower[t, i]), upper[t, i])
             u[i] = v
-        step(x[:nx], u, p, y[:nx])
-        if dt > 0.0:
-            for j in range(nx):
-                y[j] = x[j] + dt * y[j]
+        step(x[:nx], u, p, t0 + t * t_step, y[:nx])
         for j in range(nx):
             if not math.isfinite(y[j]):
                 return X, U, False

@@ -160,7 +160,10 @@ class BarrierDynamics(Dynamics):
             raise ValueError(f"x_eq is not strictly safe: {self.safety[i].name} = {h_eq[i]:.6g}")
         self.x_eq = x_eq
         self.beta_eq = self._beta(x_eq[None])[0]
-        self._cache = None
+        self.name = f"{getattr(base, 'name', type(base).__name__)} with barrier states"
+        names = getattr(base, "state_names", None) or [f"x{i}" for i in range(base.n)]
+        self.state_names = tuple(names) + (tuple(f"w ({s.name})" for s in self.safety)
+                                           if combine == "each" else ("w",))
 
     # -- barrier of the combined safety functions -----------------------------------
     def _h(self, X):
@@ -279,37 +282,36 @@ class BarrierDynamics(Dynamics):
                                                   BARRIERS.index(self.barrier),
                                                   self.combine == "product", self.beta_eq))
 
-    def _first_order(self, Z, U):
-        """(f_x, f_u, beta_y, beta_yy) along (Z, U), kept for the hessian_entries call that
-        follows jacobians on the same arrays (the solver's order)."""
-        if self._cache is not None and self._cache[0] is Z and self._cache[1] is U:
-            return self._cache[2]
-        X = Z[:, : self.nx]
-        f_x, f_u = self.base.jacobians(X, U)
+    def derivatives(self, Z, U, second_order: bool = True):
+        """(g_x, g_u, index, values) of the augmented system along (Z, U), from one
+        evaluation of the base model's derivatives (`Dynamics.derivatives`)."""
+        nx, S = self.nx, self._S
+        X = Z[:, :nx]
+        f_x, f_u, index_f, values_f = self.base.derivatives(X, U, second_order)
         _, beta_y, beta_yy = self._beta_derivatives(self.base.f(X, U))
-        self._cache = (Z, U, (f_x, f_u, beta_y, beta_yy))
-        return self._cache[2]
-
-    def jacobians(self, Z, U):
-        X = Z[:, : self.nx]
-        f_x, f_u, beta_y, _ = self._first_order(Z, U)
-        B, nx = X.shape[0], self.nx
+        B = X.shape[0]
         g_x = np.zeros((B, self.n, self.n))
         g_x[:, :nx, :nx] = f_x
-        g_x[:, nx:, :nx] = beta_y @ f_x[:, self._S]
-        g_u = np.concatenate([f_u, beta_y @ f_u[:, self._S]], axis=1)
-        return g_x, g_u
+        g_x[:, nx:, :nx] = beta_y @ f_x[:, S]
+        g_u = np.concatenate([f_u, beta_y @ f_u[:, S]], axis=1)
+        if not second_order:
+            return g_x, g_u, None, None
+        index, values = self._entries(f_x, f_u, np.asarray(index_f), values_f, beta_y, beta_yy)
+        return g_x, g_u, index, values
+
+    def jacobians(self, Z, U):
+        return self.derivatives(Z, U, second_order=False)[:2]
 
     def hessian_entries(self, Z, U):
+        return self.derivatives(Z, U)[2:]
+
+    def _entries(self, f_x, f_u, index_f, values_f, beta_y, beta_yy):
         """The base model's entries on the x rows; on each barrier row
         beta_y . d2 f_S + J_S^T beta_yy J_S, J_S = d f_S / d(x, u) the rows of the
         support, dense over the (x, u) columns it touches (for balls around a
         position: the positions and velocities). w rows and columns stay zero:
         w+ does not depend on w. Indices are in z = (x, w, u)."""
         nx, q, S = self.nx, self.q, self._S
-        f_x, f_u, beta_y, beta_yy = self._first_order(Z, U)
-        index_f, values_f = self.base.hessian_entries(Z[:, :nx], U)
-        index_f = np.asarray(index_f)
         J_S = np.concatenate([f_x[:, S], f_u[:, S]], axis=2)        # [B, s, nx + m]
         on_S = np.isin(index_f[:, 0], S)                            # entries of the rows f_S
         cols = np.union1d(np.flatnonzero(np.any(J_S != 0, axis=(0, 1))),

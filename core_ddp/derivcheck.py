@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .models import contraction_from_entries
+from .models import check_contraction, check_entries, contraction_from_entries
 
 
 def _central(fun, Z, h):
@@ -56,10 +56,13 @@ def check_dynamics(dynamics, X, U, h=1e-6, second_order=True, seed=0) -> dict:
         fd = (_central(lambda Z: grad_x(Z, U), X, h),
               _central(lambda Z: grad_u(Z, U), X, h),   # f_ux[b, i, j] = d2 / du_i dx_j
               _central(lambda Z: grad_u(X, Z), U, h))
-        m = U.shape[1]
-        for prefix, blocks in (
-                ("", dynamics.hessian_contraction(X, U, lam)),
-                ("entries ", contraction_from_entries(*dynamics.hessian_entries(X, U), lam, n, m))):
+        m, B, who = U.shape[1], X.shape[0], type(dynamics).__name__
+        contraction = dynamics.hessian_contraction(X, U, lam)
+        check_contraction(contraction, B, n, m, who)
+        index, values = dynamics.hessian_entries(X, U)
+        check_entries(index, values, B, n, m, who)
+        for prefix, blocks in (("", contraction),
+                               ("entries ", contraction_from_entries(index, values, lam, n, m))):
             for name, block, ref in zip(("f_xx", "f_ux", "f_uu"), blocks, fd):
                 out[prefix + name] = _err(block, ref)
     return out

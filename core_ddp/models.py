@@ -23,12 +23,12 @@ cost with a time-varying reference knows the time.
 
 from __future__ import annotations
 
+import warnings
 from typing import NamedTuple
 
 import numpy as np
 
 from ._checks import as_finite_array, as_weight_matrix
-from .rollout import step_kernel
 
 
 class BarrierStage(NamedTuple):
@@ -50,16 +50,52 @@ class BarrierStage(NamedTuple):
 class CompiledStep(NamedTuple):
     """A model's step for the compiled rollout (`core_ddp.rollout`).
 
-    fn(x [nx], u [m], p, out [nx]), made with `step_kernel`, writes x+ into
-    out (dt = 0) or, for a continuous model under Euler (dt > 0), xdot; it
-    writes NaN where the model is undefined. params: p [P], the model's
-    numbers. barrier: what `BarrierDynamics` adds, or None.
+    fn(x [nx], u [m], p, t, out [nx]), compiled by `core_ddp._compiled`, writes
+    x+ into out, NaN where the model is undefined; params: p [P], the model's
+    numbers; t0, t_step: the time of step k is t0 + k t_step; barrier: what
+    `BarrierDynamics` adds, or None.
     """
 
     fn: object
     params: np.ndarray
-    dt: float = 0.0
+    t0: float = 0.0
+    t_step: float = 1.0
     barrier: BarrierStage | None = None
+
+
+class FiniteDifferenceWarning(UserWarning):
+    """A model without exact derivatives: central finite differences are used (slower)."""
+
+
+_warned: set = set()
+
+
+def _warn_once(model, what: str):
+    name = type(model).__name__
+    if (name, what) in _warned:
+        return
+    _warned.add((name, what))
+    warnings.warn(f"{name} has no {what}: core_ddp takes central finite differences of "
+                  f"{'f' if what == 'jacobians' else 'its jacobians'} ({2 * (model.n + model.m)} "
+                  f"evaluations per step, and less accurate); core_ddp.define gives exact "
+                  f"derivatives from one definition", FiniteDifferenceWarning, stacklevel=4)
+
+
+def _central(fun, Z, h):
+    """d fun / d Z per row by central differences of relative step h: Z [B, d] -> [B, *, d]."""
+    cols = []
+    for j in range(Z.shape[1]):
+        step = h * np.maximum(1.0, np.abs(Z[:, j]))
+        dz = np.zeros_like(Z)
+        dz[:, j] = step
+        diff = np.asarray(fun(Z + dz)) - np.asarray(fun(Z - dz))
+        cols.append(diff / (2.0 * step.reshape((-1,) + (1,) * (diff.ndim - 1))))
+    return np.stack(cols, axis=-1)
+
+
+def finite_difference_jacobians(f, X, U, h=6e-6):
+    """(f_x [B, n, n], f_u [B, n, m]) of f(X, U) by central differences."""
+    return _central(lambda Z: f(Z, U), X, h), _central(lambda Z: f(X, Z), U, h)
 
 
 class SecondOrder:
@@ -76,24 +112,73 @@ class SecondOrder:
     is what makes the DDP term cheap.
 
     Each defaults to the other: the entries from the contraction at every
-    basis vector (dense), the contraction from the entries.
+    basis vector (dense), the contraction from the entries. A model with
+    neither gets every entry by central differences of its jacobians (dense,
+    with a `FiniteDifferenceWarning` once).
     """
 
     def hessian_contraction(self, X: np.ndarray, U: np.ndarray, lam: np.ndarray):
-        if type(self).hessian_entries is SecondOrder.hessian_entries:
-            raise NotImplementedError(
-                f"{type(self).__name__} has neither hessian_contraction nor hessian_entries; "
-                "use method='ilqr'")
         return contraction_from_entries(*self.hessian_entries(X, U), lam, self.n, self.m)
 
     def hessian_entries(self, X: np.ndarray, U: np.ndarray):
-        return entries_from_contraction(self.hessian_contraction, X, U, self.n, self.m)
+        if type(self).hessian_contraction is not SecondOrder.hessian_contraction:
+            return entries_from_contraction(self.hessian_contraction, X, U, self.n, self.m,
+                                            type(self).__name__)
+        _warn_once(self, "second derivatives")
+        return finite_difference_entries(self, X, U)
 
 
 def has_second_order(model) -> bool:
-    """Whether the model implements either form of `SecondOrder`."""
+    """Whether the model implements either form of `SecondOrder` (else: finite differences)."""
     return (type(model).hessian_contraction is not SecondOrder.hessian_contraction
             or type(model).hessian_entries is not SecondOrder.hessian_entries)
+
+
+def finite_difference_entries(model, X, U, h=1e-4):
+    """Every entry (i, j <= k) of d2 f_i / dz2 by central differences of model.jacobians."""
+    n, m = model.n, model.m
+
+    def jac(Z):
+        f_x, f_u = model.jacobians(Z[:, :n], Z[:, n:])
+        return np.concatenate([f_x, f_u], axis=2)
+
+    T = _central(jac, np.concatenate([X, U], axis=1), h)          # [B, n, n+m, n+m]
+    T = 0.5 * (T + np.swapaxes(T, 2, 3))
+    j, k = np.triu_indices(n + m)
+    index = np.array([(i, a, b) for i in range(n) for a, b in zip(j, k)], dtype=np.int64)
+    return index, T[:, index[:, 0], index[:, 1], index[:, 2]]
+
+
+def check_contraction(blocks, B, n, m, who):
+    """Refuse (f_xx, f_ux, f_uu) of the wrong shapes, naming the block (f_ux is d2 / du dx:
+    rows u, columns x)."""
+    expected = {"f_xx": (B, n, n), "f_ux": (B, m, n), "f_uu": (B, m, m)}
+    if not (isinstance(blocks, (tuple, list)) and len(blocks) == 3):
+        raise ValueError(f"hessian_contraction of {who} must return (f_xx, f_ux, f_uu), "
+                         f"got {type(blocks).__name__}")
+    for (name, shape), block in zip(expected.items(), blocks):
+        got = np.shape(block)
+        if got != shape:
+            hint = " (that is f_xu: rows x, columns u; transpose it)" \
+                if name == "f_ux" and got == (B, n, m) and n != m else ""
+            raise ValueError(f"hessian_contraction of {who} returned {name} of shape {got}, "
+                             f"expected {shape}{hint}")
+
+
+def check_entries(index, values, B, n, m, who):
+    """Refuse `hessian_entries` that the backward pass cannot use, naming what is wrong."""
+    index, values = np.asarray(index), np.asarray(values)
+    if index.ndim != 2 or index.shape[1:] != (3,) or values.shape != (B, index.shape[0]):
+        raise ValueError(f"hessian_entries of {who} must be index (E, 3) and values ({B}, E), "
+                         f"got {index.shape} and {values.shape}")
+    i, j, k = index.T if index.size else (np.zeros(0),) * 3
+    bad = ~((0 <= i) & (i < n) & (0 <= j) & (j <= k) & (k < n + m))
+    if np.any(bad):
+        e = int(np.argmax(bad))
+        raise ValueError(f"hessian_entries of {who}: entry {e} is {tuple(index[e])}; each must "
+                         f"be (i, j, k) with 0 <= i < {n} and 0 <= j <= k < {n + m}")
+    if len(np.unique(index, axis=0)) != len(index):
+        raise ValueError(f"hessian_entries of {who} lists some (i, j, k) more than once")
 
 
 def dense_tensor(index, values, n, m) -> np.ndarray:
@@ -125,11 +210,13 @@ def contraction_from_entries(index, values, lam, n, m):
     return H[:, :n, :n], H[:, n:, :n], H[:, n:, n:]
 
 
-def entries_from_contraction(contract, X, U, n, m):
+def entries_from_contraction(contract, X, U, n, m, who="the model"):
     """Every entry (i, j <= k) of d2 f_i / dz2, from a contraction at the n basis vectors."""
     B, p = X.shape[0], n + m
-    f_xx, f_ux, f_uu = contract(np.repeat(X, n, axis=0), np.repeat(U, n, axis=0),
-                                np.tile(np.eye(n), (B, 1)))
+    blocks = contract(np.repeat(X, n, axis=0), np.repeat(U, n, axis=0),
+                      np.tile(np.eye(n), (B, 1)))
+    check_contraction(blocks, B * n, n, m, who)
+    f_xx, f_ux, f_uu = blocks
     T = np.empty((B * n, p, p))
     T[:, :n, :n] = f_xx
     T[:, n:, :n] = f_ux
@@ -143,11 +230,13 @@ def entries_from_contraction(contract, X, U, n, m):
 class Dynamics(SecondOrder):
     """Base class of discrete-time dynamics x_{k+1} = f(x_k, u_k).
 
-    Subclasses set ``n`` and ``m`` and implement ``f`` and ``jacobians``; DDP
-    (``method="ddp"`` or ``"hybrid"``) also needs one form of `SecondOrder`.
-    ``step`` (one unbatched transition, used by the rollout) defaults to a
-    one-row call of ``f``; override it where a scalar implementation is
-    faster.
+    Subclasses set ``n`` and ``m`` and implement ``f``, and for speed and
+    accuracy ``jacobians`` and one form of `SecondOrder` (without them central
+    finite differences are taken, with a `FiniteDifferenceWarning` once);
+    `core_ddp.define` generates all of it from one definition. ``step`` (one
+    unbatched transition, used by the rollout) defaults to a one-row call of
+    ``f``. ``derivatives`` returns everything the solver needs in one call;
+    override it where the parts share work.
     """
 
     n: int
@@ -165,7 +254,18 @@ class Dynamics(SecondOrder):
         return None
 
     def jacobians(self, X: np.ndarray, U: np.ndarray):
-        raise NotImplementedError
+        """(f_x [B, n, n], f_u [B, n, m]); default: central finite differences of f."""
+        _warn_once(self, "jacobians")
+        return finite_difference_jacobians(self.f, X, U)
+
+    def derivatives(self, X: np.ndarray, U: np.ndarray, second_order: bool = True):
+        """(f_x [B, n, n], f_u [B, n, m], index [E, 3], values [B, E]) along the rows of X,
+        U; index and values (the `hessian_entries`) are None when not second_order."""
+        f_x, f_u = self.jacobians(X, U)
+        if not second_order:
+            return f_x, f_u, None, None
+        index, values = self.hessian_entries(X, U)
+        return f_x, f_u, index, values
 
 
 class Cost:
@@ -220,57 +320,6 @@ class SumCost(Cost):
     def terminal_derivatives(self, x):
         return tuple(p + q for p, q in zip(self.a.terminal_derivatives(x),
                                            self.b.terminal_derivatives(x)))
-
-
-class LinearDynamics(Dynamics):
-    """Time-invariant linear dynamics x_{k+1} = A x_k + B u_k + c.
-
-    A: [n, n], B: [n, m], c: [n] (default zero).
-    """
-
-    def __init__(self, A, B, c=None):
-        A = as_finite_array(A, "A", ndim=2)
-        B = as_finite_array(B, "B", ndim=2)
-        n = A.shape[0]
-        if A.shape != (n, n):
-            raise ValueError(f"A must be square, got shape {A.shape}")
-        if B.shape[0] != n:
-            raise ValueError(f"B must have {n} rows to match A, got shape {B.shape}")
-        c = np.zeros(n) if c is None else as_finite_array(c, "c", shape=(n,))
-        self.A, self.B, self.c = A, B, c
-        self.n, self.m = n, B.shape[1]
-
-    def f(self, X, U):
-        return X @ self.A.T + U @ self.B.T + self.c
-
-    def step(self, x, u):
-        return self.A @ x + self.B @ u + self.c
-
-    def compiled_step(self):
-        if _linear_step is None:
-            return None
-        return CompiledStep(_linear_step, np.concatenate([self.A.ravel(), self.B.ravel(), self.c]))
-
-    def jacobians(self, X, U):
-        nb = X.shape[0]
-        return (np.broadcast_to(self.A, (nb, self.n, self.n)),
-                np.broadcast_to(self.B, (nb, self.n, self.m)))
-
-    def hessian_entries(self, X, U):
-        return np.zeros((0, 3), dtype=np.int64), np.zeros((X.shape[0], 0))
-
-
-@step_kernel
-def _linear_step(x, u, p, out):
-    """out = A x + B u + c with p = (A row-major, B row-major, c)."""
-    n, m = x.shape[0], u.shape[0]
-    for i in range(n):
-        s = p[n * n + n * m + i]
-        for j in range(n):
-            s += p[i * n + j] * x[j]
-        for j in range(m):
-            s += p[n * n + i * m + j] * u[j]
-        out[i] = s
 
 
 class QuadraticCost(Cost):

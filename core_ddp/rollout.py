@@ -5,22 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 try:  # the compiled rollout, where numba is installed (not in the Robotarium upload)
-    from ._compiled import compile_step, rollout_compiled
+    from ._compiled import rollout_compiled
 except ImportError:
-    compile_step = rollout_compiled = None
+    rollout_compiled = None
 
 _EMPTY3, _EMPTY2, _EMPTY1 = np.zeros((0, 0, 0)), np.zeros((0, 0)), np.zeros(0)
 _NO_BARRIER = (_EMPTY3, _EMPTY2, _EMPTY1, 0, False, _EMPTY1)   # the fields of a BarrierStage
-
-
-def step_kernel(func):
-    """Decorator for a model's step function(x, u, p, out) (see `models.CompiledStep`).
-
-    Returns it compiled with numba, or None where numba is not installed;
-    a model's ``compiled_step`` then returns None and the rollout calls its
-    Python ``step``.
-    """
-    return compile_step(func) if compile_step is not None else None
 
 
 def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=True):
@@ -47,7 +37,7 @@ def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=Tru
     X = np.empty((N + 1, x0.shape[0]))
     U = np.empty_like(U_bar)
     X[0] = x = x0
-    step = dynamics.step
+    step, timed = dynamics.step, getattr(dynamics, "timed", False)
     if policy is not None:
         K, X_bar = policy.K, policy.X
     lower, upper = bounds if bounds is not None else (None, None)
@@ -56,7 +46,7 @@ def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=Tru
             u = U_ff[t] if policy is None else U_ff[t] + K[t] @ (x - X_bar[t])
             if lower is not None:
                 u = np.minimum(np.maximum(u, lower[t]), upper[t])
-            x = step(x, u)
+            x = step(x, u, t) if timed else step(x, u)
             U[t] = u
             X[t + 1] = x
     return X, U, bool(np.isfinite(X).all())
@@ -71,6 +61,7 @@ def _rollout_compiled(spec, dynamics, x0, U_ff, policy, bounds):
     A, b, c, kind, product, beta_eq = (_NO_BARRIER if stage is None else stage)
     K, X_bar = (f(policy.K), f(policy.X)) if policy is not None else (_EMPTY3, _EMPTY2)
     lower, upper = (f(bounds[0]), f(bounds[1])) if bounds is not None else (_EMPTY2, _EMPTY2)
-    return rollout_compiled(spec.fn, f(spec.params), float(spec.dt), f(x0), f(U_ff), K, X_bar,
-                            lower, upper, policy is not None, bounds is not None, nx,
-                            f(A), f(b), f(c), int(kind), bool(product), f(beta_eq))
+    return rollout_compiled(spec.fn, f(spec.params), float(spec.t0), float(spec.t_step), f(x0),
+                            f(U_ff), K, X_bar, lower, upper, policy is not None,
+                            bounds is not None, nx, f(A), f(b), f(c), int(kind), bool(product),
+                            f(beta_eq))

@@ -21,7 +21,7 @@ import numpy as np
 
 from ._checks import as_finite_array, check_symmetric_block
 from .backward import Expansion, Policy, backward_compiled, backward_pass, ensure_compiled
-from .models import Cost, Dynamics, has_second_order
+from .models import Cost, Dynamics, check_entries
 from .options import Options
 from .rollout import rollout
 
@@ -139,10 +139,6 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
             raise ValueError(f"U0 must have shape (N, {m}) with N >= 1, got {U0.shape}")
     N = U0.shape[0]
     bounds = _check_bounds(control_bounds, N, m)
-    if opts.method != "ilqr" and not has_second_order(dynamics):
-        raise ValueError(f"method={opts.method!r} needs "
-                         f"{type(dynamics).__name__}.hessian_contraction "
-                         "or hessian_entries; implement one or use method='ilqr'")
 
     X, U, finite = rollout(dynamics, x0, U0, policy0, 1.0, bounds, opts.compiled)
     if not finite:
@@ -182,8 +178,9 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
                 break
         timings["backward"] += time.perf_counter() - t0
         if not bp.ok:
-            reason = (f"mu_max: Q_uu stayed below lambda_min > xi at step {bp.failed_at} "
-                      f"up to mu = {opts.mu_max:g}")
+            reason = _not_finite(exp, dynamics) or (
+                f"mu_max: Q_uu stayed below lambda_min > xi at step {bp.failed_at} "
+                f"up to mu = {opts.mu_max:g}")
             break
         K = bp.K
         k_warm = bp.k
@@ -200,7 +197,8 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
         for eps in opts.eps:
             expected = -(eps * bp.dV[0] + eps**2 * bp.dV[1])
             Xn, Un, finite = rollout(dynamics, x0, U, nominal, eps, bounds, opts.compiled)
-            Jn = cost.total(Xn, Un) if finite else np.inf
+            with np.errstate(over="ignore", invalid="ignore"):   # a trial that blows up: rejected
+                Jn = cost.total(Xn, Un) if finite else np.inf
             if not np.isfinite(Jn):
                 continue
             actual = J - Jn
@@ -277,11 +275,11 @@ def _expand(dynamics, cost, X, U, method, first=False) -> Expansion:
     n = X.shape[1]
     p = 1 + n + m
     Xr = X[:-1]
-    f_x, f_u = dynamics.jacobians(Xr, U)
+    f_x, f_u, T_index, T_values = dynamics.derivatives(Xr, U, second_order=method != "ilqr")
     l_x, l_u, l_xx, l_ux, l_uu = cost.running_derivatives(Xr, U)
     lN_x, lN_xx = cost.terminal_derivatives(X[-1])
     if first:
-        _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx)
+        _check_derivatives(dynamics, N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx)
     ix, iu = slice(1, 1 + n), slice(1 + n, p)
     L = np.zeros((N, p, p))
     L[:, 0, ix] = L[:, ix, 0] = l_x
@@ -294,16 +292,42 @@ def _expand(dynamics, cost, X, U, method, first=False) -> Expansion:
     F[:, 0, 0] = 1.0
     F[:, 1:, ix] = f_x
     F[:, 1:, iu] = f_u
-    T_index = T_values = None
     if method != "ilqr":
-        T_index, T_values = dynamics.hessian_entries(Xr, U)
         if first:
-            _check_entries(T_index, T_values, N, n, m)
+            check_entries(T_index, T_values, N, n, m, _name(dynamics))
+            if not np.all(np.isfinite(T_values)):
+                raise ValueError(_not_finite_message(dynamics, "the second derivatives",
+                                                     T_values, T_index))
         T_index, T_values = np.asarray(T_index, dtype=np.int64), np.asarray(T_values, dtype=float)
     return Expansion(L, F, np.asarray(lN_x, float), np.asarray(lN_xx, float), T_index, T_values)
 
 
-def _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx):
+def _name(dynamics) -> str:
+    return getattr(dynamics, "name", None) or type(dynamics).__name__
+
+
+def _not_finite_message(dynamics, what, values, index=None) -> str:
+    """Where `values` [N, ...] first is not finite, said with the model's state names."""
+    bad = np.argwhere(~np.isfinite(values))[0]
+    names = getattr(dynamics, "state_names", None)
+    row = int(index[bad[1]][0]) if index is not None else (int(bad[1]) if len(bad) > 1 else None)
+    where = f", output {row}" + (f" ({names[row]})" if names and row is not None else "") \
+        if row is not None else ""
+    return (f"{what} of {_name(dynamics)}: not finite at step {bad[0]}{where}; the model is not "
+            f"differentiable there (or overflows)")
+
+
+def _not_finite(exp: Expansion, dynamics) -> str | None:
+    """A reason naming the derivatives that are not finite, or None when all are."""
+    for what, values, index in (("the first derivatives", exp.F[:, 1:], None),
+                                ("the second derivatives", exp.T_values, exp.T_index),
+                                ("the cost derivatives", exp.L, None)):
+        if values is not None and not np.all(np.isfinite(values)):
+            return "derivatives: " + _not_finite_message(dynamics, what, values, index)
+    return None
+
+
+def _check_derivatives(dynamics, N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx):
     expected = {"f_x": (N, n, n), "f_u": (N, n, m), "l_x": (N, n), "l_u": (N, m),
                 "l_xx": (N, n, n), "l_ux": (N, m, n), "l_uu": (N, m, m),
                 "terminal l_x": (n,), "terminal l_xx": (n, n)}
@@ -313,27 +337,13 @@ def _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x
         if arr.shape != shape:
             raise ValueError(f"{name} from the model has shape {arr.shape}, expected {shape}")
         if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} from the model is not finite along the initial trajectory")
+            if name in ("f_x", "f_u"):
+                raise ValueError(_not_finite_message(dynamics, name, arr))
+            raise ValueError(f"{name} from the cost is not finite along the initial trajectory")
     for name in ("l_xx", "l_uu", "terminal l_xx"):   # first and last step suffice
         block = np.asarray(got[name])
         check_symmetric_block(block if block.ndim == 2 else block[[0, -1]], name,
                               rtol=1e-7, atol=1e-10)
-
-
-def _check_entries(index, values, N, n, m):
-    index, values = np.asarray(index), np.asarray(values)
-    if index.ndim != 2 or index.shape[1:] != (3,) or values.shape != (N, index.shape[0]):
-        raise ValueError(f"hessian_entries from the model must be index (E, 3) and values "
-                         f"({N}, E), got {index.shape} and {values.shape}")
-    i, j, k = index.T
-    if not (np.all((0 <= i) & (i < n)) and np.all((0 <= j) & (j <= k) & (k < n + m))):
-        raise ValueError(f"hessian_entries index must hold (i, j, k) with 0 <= i < {n} and "
-                         f"0 <= j <= k < {n + m}")
-    if len(np.unique(index, axis=0)) != len(index):
-        raise ValueError("hessian_entries index lists some (i, j, k) more than once")
-    if not np.all(np.isfinite(values)):
-        raise ValueError("hessian_entries values from the model are not finite along the initial "
-                         "trajectory")
 
 
 def _dimensions(dynamics, cost):

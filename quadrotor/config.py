@@ -31,7 +31,7 @@ QF_DEFAULT = (1e3, 1e3, 1e3, 1e2, 1e2, 1e2, 1e2, 1e2, 1e2, 1e1, 1e1, 1e1)
 @dataclass(frozen=True)
 class ModelConfig:
     rotation: str = "transposed"    # "transposed" (C^T, typo fixed) or "printed" (see model.py)
-    integrator: str = "euler"       # "euler" or "rk4"
+    integrator: str = "euler"       # "euler", "semi-implicit" (symplectic) or "rk4"
     dt: float = 0.01                # s
     theta_max_deg: float = 85.0     # the model refuses |theta| beyond this
 
@@ -88,7 +88,7 @@ class Config:
 
 CHOICES = {
     ("model", "rotation"): ("transposed", "printed"),
-    ("model", "integrator"): ("euler", "rk4"),
+    ("model", "integrator"): ("euler", "semi-implicit", "rk4"),
     ("part1", "method"): ("hybrid", "ddp", "ilqr"),
     ("part3", "barrier"): ("log", "inverse", "log-ratio"),
     ("part3", "combine"): ("product", "each"),

@@ -28,8 +28,9 @@ import numpy as np
 from core_ddp import BarrierStateCost, LiftedCost, Policy, QuadraticCost, Result, solve
 
 from .config import Config
-from .model import Params, Quadrotor
-from .part1 import Problem, discretize, final_errors, make_model
+from . import model as quad
+from .model import Params
+from .part1 import Problem, final_errors, make_dynamics
 
 
 @dataclass
@@ -54,8 +55,8 @@ def make_plant(config: Config, seed_offset=0) -> Plant:
         noise = np.repeat(np.array(c.noise_std), 3)
     else:
         wind, noise = np.zeros(3), np.zeros(12)
-    model = make_model(config, p, force=wind)
-    return Plant(discretize(model, config), noise, np.random.default_rng(c.seed + seed_offset))
+    return Plant(make_dynamics(config, p, force=wind), noise,
+                 np.random.default_rng(c.seed + seed_offset))
 
 
 def simulate(controller, plant: Plant, x0, N):
@@ -120,11 +121,11 @@ class DisturbanceEstimator:
         self.P = np.diag([(0.2 / params.m) ** 2, 1.0, 1.0, 1.0])
         self.mask = np.array([1.0 if estimate_mass else 0.0, 1.0, 1.0, 1.0])
         self.P *= np.outer(self.mask, self.mask)
-        self._model = Quadrotor(params, rotation=rotation)
+        self.rotation = rotation
 
     def update(self, x_prev, u_prev, x_now):
         p = self.params
-        Tb = u_prev.sum() * self._model.thrust_direction(x_prev)
+        Tb = u_prev.sum() * quad.thrust_direction(x_prev, self.rotation)
         a_res = (x_now[3:6] - x_prev[3:6]) / self.dt - Tb / p.m + np.array([0.0, 0.0, p.g])
         phi = np.hstack([Tb[:, None], np.eye(3)]) * self.mask   # [3, 4]
         S = self.lam * np.eye(3) + phi @ self.P @ phi.T
@@ -152,7 +153,7 @@ class RecursiveMPC:
         self.plan = plan
         self.N = plan.U.shape[0]
         self.dt = config.model.dt
-        self.params = problem.model.params
+        self.params = problem.params
         self.estimator = DisturbanceEstimator(self.params, self.dt, self.c.estimator_forgetting,
                                               self.c.estimate_mass, config.model.rotation)
         self.prev = None       # previous plan as a Policy (k = 0)
@@ -188,7 +189,7 @@ class RecursiveMPC:
             self.estimator.update(self.prev_x, self.prev_u, x_meas)
         H = self._window(t)
         params, force = self.estimator.model_params()
-        dynamics = discretize(make_model(self.config, params, force), self.config)
+        dynamics = quad.with_params(self.problem.dynamics, params, force)
         barrier = self.augment(dynamics) if self.augment is not None else None
         # Controls are penalised about the estimated hover thrust (no steady offset).
         u_h = np.full(4, max(params.m * params.g - force[2], 0.0) / 4.0)

@@ -14,10 +14,11 @@ import numpy as np
 
 from core_ddp import QuadraticCost, Result, solve
 from core_ddp.backward import ensure_compiled
-from core_ddp.discretize import RK4, Euler
+from core_ddp.generated import GeneratedDynamics
 
+from . import model as quad
 from .config import Config
-from .model import Params, Quadrotor
+from .model import Params
 
 
 def full_state(v, name) -> np.ndarray:
@@ -33,22 +34,20 @@ def full_state(v, name) -> np.ndarray:
     return x
 
 
-def make_model(config: Config, params: Params = Params(), force=(0.0, 0.0, 0.0)) -> Quadrotor:
-    return Quadrotor(params, rotation=config.model.rotation, force=force,
-                     theta_max=math.radians(config.model.theta_max_deg))
-
-
-def discretize(model: Quadrotor, config: Config):
-    scheme = {"euler": Euler, "rk4": RK4}[config.model.integrator]
-    return scheme(model, config.model.dt)
+def make_dynamics(config: Config, params: Params = Params(),
+                  force=(0.0, 0.0, 0.0)) -> GeneratedDynamics:
+    """The quadrotor of `config.model` (rotation, integrator, dt, theta_max)."""
+    m = config.model
+    return quad.dynamics(m.rotation, m.integrator, m.dt, params, force,
+                         math.radians(m.theta_max_deg))
 
 
 @dataclass
 class Problem:
     """Everything `solve` needs, plus the goal: x0, goal [12]; U0 [N, 4]."""
 
-    model: Quadrotor
-    dynamics: object
+    params: Params
+    dynamics: GeneratedDynamics
     cost: QuadraticCost
     x0: np.ndarray
     goal: np.ndarray
@@ -62,15 +61,16 @@ class Problem:
 
 def build(config: Config) -> Problem:
     c = config.part1
-    model = make_model(config)
+    params = Params()
     x0, goal = full_state(c.x0, "part1.x0"), full_state(c.goal, "part1.goal")
-    model.check_state(x0, "part1.x0")
-    model.check_state(goal, "part1.goal")
-    u_h = model.params.hover_thrust
+    theta_max = math.radians(config.model.theta_max_deg)
+    quad.check_state(x0, "part1.x0", theta_max)
+    quad.check_state(goal, "part1.goal", theta_max)
+    u_h = params.hover_thrust
     cost = QuadraticCost(np.diag(c.Q), np.diag(c.R), np.diag(c.Qf), x_ref=goal,
                          u_ref=np.full(4, u_h))
     U0 = np.full((c.N, 4), u_h)
-    return Problem(model, discretize(model, config), cost, x0, goal, U0, config.model.dt)
+    return Problem(params, make_dynamics(config), cost, x0, goal, U0, config.model.dt)
 
 
 def final_errors(X, goal) -> dict:

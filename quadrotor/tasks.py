@@ -24,7 +24,7 @@ def part1_figures(cfg, prob, res, summary):
                      f"The 12 states against time. Final position error "
                      f"{summary['final_position_error_m'] * 100:.3f} cm, final speed "
                      f"{summary['final_speed_mps'] * 100:.3f} cm/s. {tag}."),
-        plots.thrusts(t, U, prob.model.params.hover_thrust, "Part 1: rotor thrusts",
+        plots.thrusts(t, U, prob.params.hover_thrust, "Part 1: rotor thrusts",
                       "part1_thrusts", f"The four rotor thrusts u1..u4 against time; the dotted "
                       f"line is the hover thrust m g / 4. {tag}."),
         plots.path3d({"DDP path": (X, {"color": "tab:blue"})}, prob.x0, prob.goal,
@@ -61,7 +61,7 @@ def part2_figures(cfg, prob, plan, runs, summary, stats):
         plots.tracking_error(t, runs, plan.X, prob.goal, "Part 2: tracking error",
                              "part2_tracking_error",
                              f"Distance of the true position to the part-1 plan and to the goal. {tag}"),
-        plots.compare_controls(t, runs, prob.model.params.hover_thrust, "Part 2: controls",
+        plots.compare_controls(t, runs, prob.params.hover_thrust, "Part 2: controls",
                                "part2_controls", f"Rotor thrusts applied by each controller. {tag}"),
         plots.step_times(stats.step_time_s, cfg.model.dt, "Part 2: MPC planning time per step",
                          "part2_step_times",
@@ -112,7 +112,7 @@ def part3_figures(cfg, prob, plan1, res, s3, other, mpc_run):
                      f"The 12 quadrotor states. Final position error "
                      f"{c['final_position_error_m'] * 100:.3f} cm, final speed "
                      f"{c['final_speed_mps'] * 100:.3f} cm/s. {tag}"),
-        plots.thrusts(t, res.U, prob.model.params.hover_thrust, "Part 3: rotor thrusts",
+        plots.thrusts(t, res.U, prob.params.hover_thrust, "Part 3: rotor thrusts",
                       "part3_thrusts", f"Rotor thrusts of the DBaS solution. {tag}"),
         plots.convergence(res, "Part 3: convergence history", "part3_convergence",
                           f"{c['iterations']} iterations, {c['solve_time_s']:.2f} s, stop "

@@ -16,8 +16,9 @@ module under a header `# --- core_ddp/solver.py ---`:
   its fallback: the names are None, and every `if` whose test that decides is
   reduced to the branch that runs;
 - only what the entry needs goes in: top-level definitions that no kept code
-  names, and methods whose name no kept code uses as an attribute (or as a
-  string, for getattr and hasattr), are left out; so is a module left empty;
+  names, and methods whose name no kept code uses as an attribute (or names
+  in getattr, hasattr, setattr or delattr), are left out; so is a module left
+  empty;
 - module docstrings become comments under the section header, and so do
   docstrings over `MAX_STRING` characters.
 
@@ -39,7 +40,6 @@ from pathlib import Path
 MAX_STRING = 500          # characters: longer string constants (docstrings) become comments
 MAX_LINE = 100            # characters per line of the output
 FORBIDDEN_CALLS = ("exec", "eval", "compile", "__import__")
-IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
 class BuildError(ValueError):
@@ -236,16 +236,12 @@ class _Refs:
     def add(self, node, skip=frozenset()):
         """Every name and attribute `node` refers to (not descending into the node ids
         in `skip`)."""
-        docstrings = set()
         stack = [node]
         while stack:
             n = stack.pop()
             if id(n) in skip:
                 continue
-            if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
-                doc = _docstring_node(n.body)
-                if doc is not None:
-                    docstrings.add(id(doc.value))
+            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 for ann in _annotation_nodes(n):
                     self._annotation(ann)
             if isinstance(n, ast.AnnAssign):
@@ -254,10 +250,11 @@ class _Refs:
                 self.names.add(n.id)
             elif isinstance(n, ast.Attribute):
                 self.attrs.add(n.attr)
-            elif isinstance(n, ast.Constant) and isinstance(n.value, str) \
-                    and id(n) not in docstrings and IDENTIFIER.fullmatch(n.value):
-                self.names.add(n.value)      # getattr(obj, "name"), hasattr(...), "Policy"
-                self.attrs.add(n.value)
+            elif isinstance(n, ast.Call) and isinstance(n.func, ast.Name) \
+                    and n.func.id in ("getattr", "hasattr", "setattr", "delattr") \
+                    and len(n.args) > 1 and isinstance(n.args[1], ast.Constant) \
+                    and isinstance(n.args[1].value, str):
+                self.attrs.add(n.args[1].value)          # getattr(obj, "name")
             stack.extend(ast.iter_child_nodes(n))
 
     def _annotation(self, ann):

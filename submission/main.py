@@ -52,8 +52,10 @@ SETTINGS = {
 import math
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from scipy.linalg import lapack
@@ -102,43 +104,6 @@ def as_weight_matrix(value, name, *, size=None) -> np.ndarray:
     return arr
 
 
-# --- core_ddp/rollout.py ---
-# Forward passes: simulate the dynamics under a control sequence or a policy.
-
-def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=True):
-    # Simulate x_{t+1} = f(x_t, u_t) from x0.
-    #
-    # Without `policy` the controls are U_bar: [N, m]. With a `Policy` (X, U, K, k)
-    # they are eq. 19, u_t = U_t + eps k_t + K_t (x_t - X_t): the feed-forward
-    # term is scaled, the feedback acts on the deviation from the nominal
-    # trajectory. bounds: (lower [N, m], upper [N, m]); every applied control is
-    # clipped into the box. compiled: use the model's `compiled_step` where it
-    # has one and numba is installed. Returns X: [N+1, n], U: [N, m] and
-    # whether every state is finite (the compiled rollout stops at the first
-    # state that is not: the rest stays NaN).
-    if policy is not None:
-        U_ff = policy.U + eps * policy.k   # feed-forward part of eq. 19, batched
-    else:
-        U_ff = U_bar
-    N = U_bar.shape[0]
-    X = np.empty((N + 1, x0.shape[0]))
-    U = np.empty_like(U_bar)
-    X[0] = x = x0
-    step = dynamics.step
-    if policy is not None:
-        K, X_bar = policy.K, policy.X
-    lower, upper = bounds if bounds is not None else (None, None)
-    with np.errstate(all="ignore"):
-        for t in range(N):
-            u = U_ff[t] if policy is None else U_ff[t] + K[t] @ (x - X_bar[t])
-            if lower is not None:
-                u = np.minimum(np.maximum(u, lower[t]), upper[t])
-            x = step(x, u)
-            U[t] = u
-            X[t + 1] = x
-    return X, U, bool(np.isfinite(X).all())
-
-
 # --- core_ddp/models.py ---
 # What a problem is made of: discrete-time dynamics and a cost.
 #
@@ -162,6 +127,41 @@ def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=Tru
 # Row b of a running evaluation is time step b of the horizon, which is how a
 # cost with a time-varying reference knows the time.
 
+class FiniteDifferenceWarning(UserWarning):
+    """A model without exact derivatives: central finite differences are used (slower)."""
+
+
+_warned: set = set()
+
+
+def _warn_once(model, what: str):
+    name = type(model).__name__
+    if (name, what) in _warned:
+        return
+    _warned.add((name, what))
+    warnings.warn(f"{name} has no {what}: core_ddp takes central finite differences of "
+                  f"{'f' if what == 'jacobians' else 'its jacobians'} ({2 * (model.n + model.m)} "
+                  f"evaluations per step, and less accurate); core_ddp.define gives exact "
+                  f"derivatives from one definition", FiniteDifferenceWarning, stacklevel=4)
+
+
+def _central(fun, Z, h):
+    """d fun / d Z per row by central differences of relative step h: Z [B, d] -> [B, *, d]."""
+    cols = []
+    for j in range(Z.shape[1]):
+        step = h * np.maximum(1.0, np.abs(Z[:, j]))
+        dz = np.zeros_like(Z)
+        dz[:, j] = step
+        diff = np.asarray(fun(Z + dz)) - np.asarray(fun(Z - dz))
+        cols.append(diff / (2.0 * step.reshape((-1,) + (1,) * (diff.ndim - 1))))
+    return np.stack(cols, axis=-1)
+
+
+def finite_difference_jacobians(f, X, U, h=6e-6):
+    """(f_x [B, n, n], f_u [B, n, m]) of f(X, U) by central differences."""
+    return _central(lambda Z: f(Z, U), X, h), _central(lambda Z: f(X, Z), U, h)
+
+
 class SecondOrder:
     # The second derivatives of a model, in either of two forms; implement one.
     #
@@ -176,23 +176,66 @@ class SecondOrder:
     # is what makes the DDP term cheap.
     #
     # Each defaults to the other: the entries from the contraction at every
-    # basis vector (dense), the contraction from the entries.
+    # basis vector (dense), the contraction from the entries. A model with
+    # neither gets every entry by central differences of its jacobians (dense,
+    # with a `FiniteDifferenceWarning` once).
 
     def hessian_contraction(self, X: np.ndarray, U: np.ndarray, lam: np.ndarray):
-        if type(self).hessian_entries is SecondOrder.hessian_entries:
-            raise NotImplementedError(
-                f"{type(self).__name__} has neither hessian_contraction nor hessian_entries; "
-                "use method='ilqr'")
         return contraction_from_entries(*self.hessian_entries(X, U), lam, self.n, self.m)
 
     def hessian_entries(self, X: np.ndarray, U: np.ndarray):
-        return entries_from_contraction(self.hessian_contraction, X, U, self.n, self.m)
+        if type(self).hessian_contraction is not SecondOrder.hessian_contraction:
+            return entries_from_contraction(self.hessian_contraction, X, U, self.n, self.m,
+                                            type(self).__name__)
+        _warn_once(self, "second derivatives")
+        return finite_difference_entries(self, X, U)
 
 
-def has_second_order(model) -> bool:
-    """Whether the model implements either form of `SecondOrder`."""
-    return (type(model).hessian_contraction is not SecondOrder.hessian_contraction
-            or type(model).hessian_entries is not SecondOrder.hessian_entries)
+def finite_difference_entries(model, X, U, h=1e-4):
+    """Every entry (i, j <= k) of d2 f_i / dz2 by central differences of model.jacobians."""
+    n, m = model.n, model.m
+
+    def jac(Z):
+        f_x, f_u = model.jacobians(Z[:, :n], Z[:, n:])
+        return np.concatenate([f_x, f_u], axis=2)
+
+    T = _central(jac, np.concatenate([X, U], axis=1), h)          # [B, n, n+m, n+m]
+    T = 0.5 * (T + np.swapaxes(T, 2, 3))
+    j, k = np.triu_indices(n + m)
+    index = np.array([(i, a, b) for i in range(n) for a, b in zip(j, k)], dtype=np.int64)
+    return index, T[:, index[:, 0], index[:, 1], index[:, 2]]
+
+
+def check_contraction(blocks, B, n, m, who):
+    """Refuse (f_xx, f_ux, f_uu) of the wrong shapes, naming the block (f_ux is d2 / du dx:
+    rows u, columns x)."""
+    expected = {"f_xx": (B, n, n), "f_ux": (B, m, n), "f_uu": (B, m, m)}
+    if not (isinstance(blocks, (tuple, list)) and len(blocks) == 3):
+        raise ValueError(f"hessian_contraction of {who} must return (f_xx, f_ux, f_uu), "
+                         f"got {type(blocks).__name__}")
+    for (name, shape), block in zip(expected.items(), blocks):
+        got = np.shape(block)
+        if got != shape:
+            hint = " (that is f_xu: rows x, columns u; transpose it)" \
+                if name == "f_ux" and got == (B, n, m) and n != m else ""
+            raise ValueError(f"hessian_contraction of {who} returned {name} of shape {got}, "
+                             f"expected {shape}{hint}")
+
+
+def check_entries(index, values, B, n, m, who):
+    """Refuse `hessian_entries` that the backward pass cannot use, naming what is wrong."""
+    index, values = np.asarray(index), np.asarray(values)
+    if index.ndim != 2 or index.shape[1:] != (3,) or values.shape != (B, index.shape[0]):
+        raise ValueError(f"hessian_entries of {who} must be index (E, 3) and values ({B}, E), "
+                         f"got {index.shape} and {values.shape}")
+    i, j, k = index.T if index.size else (np.zeros(0),) * 3
+    bad = ~((0 <= i) & (i < n) & (0 <= j) & (j <= k) & (k < n + m))
+    if np.any(bad):
+        e = int(np.argmax(bad))
+        raise ValueError(f"hessian_entries of {who}: entry {e} is {tuple(index[e])}; each must "
+                         f"be (i, j, k) with 0 <= i < {n} and 0 <= j <= k < {n + m}")
+    if len(np.unique(index, axis=0)) != len(index):
+        raise ValueError(f"hessian_entries of {who} lists some (i, j, k) more than once")
 
 
 def dense_tensor(index, values, n, m) -> np.ndarray:
@@ -224,11 +267,13 @@ def contraction_from_entries(index, values, lam, n, m):
     return H[:, :n, :n], H[:, n:, :n], H[:, n:, n:]
 
 
-def entries_from_contraction(contract, X, U, n, m):
+def entries_from_contraction(contract, X, U, n, m, who="the model"):
     """Every entry (i, j <= k) of d2 f_i / dz2, from a contraction at the n basis vectors."""
     B, p = X.shape[0], n + m
-    f_xx, f_ux, f_uu = contract(np.repeat(X, n, axis=0), np.repeat(U, n, axis=0),
-                                np.tile(np.eye(n), (B, 1)))
+    blocks = contract(np.repeat(X, n, axis=0), np.repeat(U, n, axis=0),
+                      np.tile(np.eye(n), (B, 1)))
+    check_contraction(blocks, B * n, n, m, who)
+    f_xx, f_ux, f_uu = blocks
     T = np.empty((B * n, p, p))
     T[:, :n, :n] = f_xx
     T[:, n:, :n] = f_ux
@@ -240,14 +285,15 @@ def entries_from_contraction(contract, X, U, n, m):
 
 
 class Dynamics(SecondOrder):
-    """Base class of discrete-time dynamics x_{k+1} = f(x_k, u_k).
-
-    Subclasses set ``n`` and ``m`` and implement ``f`` and ``jacobians``; DDP
-    (``method="ddp"`` or ``"hybrid"``) also needs one form of `SecondOrder`.
-    ``step`` (one unbatched transition, used by the rollout) defaults to a
-    one-row call of ``f``; override it where a scalar implementation is
-    faster.
-    """
+    # Base class of discrete-time dynamics x_{k+1} = f(x_k, u_k).
+    #
+    # Subclasses set ``n`` and ``m`` and implement ``f``, and for speed and
+    # accuracy ``jacobians`` and one form of `SecondOrder` (without them central
+    # finite differences are taken, with a `FiniteDifferenceWarning` once);
+    # `core_ddp.define` generates all of it from one definition. ``step`` (one
+    # unbatched transition, used by the rollout) defaults to a one-row call of
+    # ``f``. ``derivatives`` returns everything the solver needs in one call;
+    # override it where the parts share work.
 
     n: int
     m: int
@@ -260,7 +306,18 @@ class Dynamics(SecondOrder):
         return self.f(x[None, :], u[None, :])[0]
 
     def jacobians(self, X: np.ndarray, U: np.ndarray):
-        raise NotImplementedError
+        """(f_x [B, n, n], f_u [B, n, m]); default: central finite differences of f."""
+        _warn_once(self, "jacobians")
+        return finite_difference_jacobians(self.f, X, U)
+
+    def derivatives(self, X: np.ndarray, U: np.ndarray, second_order: bool = True):
+        """(f_x [B, n, n], f_u [B, n, m], index [E, 3], values [B, E]) along the rows of X,
+        U; index and values (the `hessian_entries`) are None when not second_order."""
+        f_x, f_u = self.jacobians(X, U)
+        if not second_order:
+            return f_x, f_u, None, None
+        index, values = self.hessian_entries(X, U)
+        return f_x, f_u, index, values
 
 
 class Cost:
@@ -530,7 +587,10 @@ class BarrierDynamics(Dynamics):
             raise ValueError(f"x_eq is not strictly safe: {self.safety[i].name} = {h_eq[i]:.6g}")
         self.x_eq = x_eq
         self.beta_eq = self._beta(x_eq[None])[0]
-        self._cache = None
+        self.name = f"{getattr(base, 'name', type(base).__name__)} with barrier states"
+        names = getattr(base, "state_names", None) or [f"x{i}" for i in range(base.n)]
+        self.state_names = tuple(names) + (tuple(f"w ({s.name})" for s in self.safety)
+                                           if combine == "each" else ("w",))
 
     # -- barrier of the combined safety functions -----------------------------------
     def _h(self, X):
@@ -640,37 +700,36 @@ class BarrierDynamics(Dynamics):
             return np.concatenate([y, w])
         return np.concatenate([y, self._beta(y[None])[0] - self.beta_eq])
 
-    def _first_order(self, Z, U):
-        """(f_x, f_u, beta_y, beta_yy) along (Z, U), kept for the hessian_entries call that
-        follows jacobians on the same arrays (the solver's order)."""
-        if self._cache is not None and self._cache[0] is Z and self._cache[1] is U:
-            return self._cache[2]
-        X = Z[:, : self.nx]
-        f_x, f_u = self.base.jacobians(X, U)
+    def derivatives(self, Z, U, second_order: bool = True):
+        """(g_x, g_u, index, values) of the augmented system along (Z, U), from one
+        evaluation of the base model's derivatives (`Dynamics.derivatives`)."""
+        nx, S = self.nx, self._S
+        X = Z[:, :nx]
+        f_x, f_u, index_f, values_f = self.base.derivatives(X, U, second_order)
         _, beta_y, beta_yy = self._beta_derivatives(self.base.f(X, U))
-        self._cache = (Z, U, (f_x, f_u, beta_y, beta_yy))
-        return self._cache[2]
-
-    def jacobians(self, Z, U):
-        X = Z[:, : self.nx]
-        f_x, f_u, beta_y, _ = self._first_order(Z, U)
-        B, nx = X.shape[0], self.nx
+        B = X.shape[0]
         g_x = np.zeros((B, self.n, self.n))
         g_x[:, :nx, :nx] = f_x
-        g_x[:, nx:, :nx] = beta_y @ f_x[:, self._S]
-        g_u = np.concatenate([f_u, beta_y @ f_u[:, self._S]], axis=1)
-        return g_x, g_u
+        g_x[:, nx:, :nx] = beta_y @ f_x[:, S]
+        g_u = np.concatenate([f_u, beta_y @ f_u[:, S]], axis=1)
+        if not second_order:
+            return g_x, g_u, None, None
+        index, values = self._entries(f_x, f_u, np.asarray(index_f), values_f, beta_y, beta_yy)
+        return g_x, g_u, index, values
+
+    def jacobians(self, Z, U):
+        return self.derivatives(Z, U, second_order=False)[:2]
 
     def hessian_entries(self, Z, U):
+        return self.derivatives(Z, U)[2:]
+
+    def _entries(self, f_x, f_u, index_f, values_f, beta_y, beta_yy):
         """The base model's entries on the x rows; on each barrier row
         beta_y . d2 f_S + J_S^T beta_yy J_S, J_S = d f_S / d(x, u) the rows of the
         support, dense over the (x, u) columns it touches (for balls around a
         position: the positions and velocities). w rows and columns stay zero:
         w+ does not depend on w. Indices are in z = (x, w, u)."""
         nx, q, S = self.nx, self.q, self._S
-        f_x, f_u, beta_y, beta_yy = self._first_order(Z, U)
-        index_f, values_f = self.base.hessian_entries(Z[:, :nx], U)
-        index_f = np.asarray(index_f)
         J_S = np.concatenate([f_x[:, S], f_u[:, S]], axis=2)        # [B, s, nx + m]
         on_S = np.isin(index_f[:, 0], S)                            # entries of the rows f_S
         cols = np.union1d(np.flatnonzero(np.any(J_S != 0, axis=(0, 1))),
@@ -1134,6 +1193,43 @@ class Options:
         return replace(self, **overrides)
 
 
+# --- core_ddp/rollout.py ---
+# Forward passes: simulate the dynamics under a control sequence or a policy.
+
+def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=True):
+    # Simulate x_{t+1} = f(x_t, u_t) from x0.
+    #
+    # Without `policy` the controls are U_bar: [N, m]. With a `Policy` (X, U, K, k)
+    # they are eq. 19, u_t = U_t + eps k_t + K_t (x_t - X_t): the feed-forward
+    # term is scaled, the feedback acts on the deviation from the nominal
+    # trajectory. bounds: (lower [N, m], upper [N, m]); every applied control is
+    # clipped into the box. compiled: use the model's `compiled_step` where it
+    # has one and numba is installed. Returns X: [N+1, n], U: [N, m] and
+    # whether every state is finite (the compiled rollout stops at the first
+    # state that is not: the rest stays NaN).
+    if policy is not None:
+        U_ff = policy.U + eps * policy.k   # feed-forward part of eq. 19, batched
+    else:
+        U_ff = U_bar
+    N = U_bar.shape[0]
+    X = np.empty((N + 1, x0.shape[0]))
+    U = np.empty_like(U_bar)
+    X[0] = x = x0
+    step, timed = dynamics.step, getattr(dynamics, "timed", False)
+    if policy is not None:
+        K, X_bar = policy.K, policy.X
+    lower, upper = bounds if bounds is not None else (None, None)
+    with np.errstate(all="ignore"):
+        for t in range(N):
+            u = U_ff[t] if policy is None else U_ff[t] + K[t] @ (x - X_bar[t])
+            if lower is not None:
+                u = np.minimum(np.maximum(u, lower[t]), upper[t])
+            x = step(x, u, t) if timed else step(x, u)
+            U[t] = u
+            X[t + 1] = x
+    return X, U, bool(np.isfinite(X).all())
+
+
 # --- core_ddp/solver.py ---
 # `solve`: DDP / iLQR with regularization, line search and box control limits.
 #
@@ -1257,10 +1353,6 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
             raise ValueError(f"U0 must have shape (N, {m}) with N >= 1, got {U0.shape}")
     N = U0.shape[0]
     bounds = _check_bounds(control_bounds, N, m)
-    if opts.method != "ilqr" and not has_second_order(dynamics):
-        raise ValueError(f"method={opts.method!r} needs "
-                         f"{type(dynamics).__name__}.hessian_contraction "
-                         "or hessian_entries; implement one or use method='ilqr'")
 
     X, U, finite = rollout(dynamics, x0, U0, policy0, 1.0, bounds, opts.compiled)
     if not finite:
@@ -1300,8 +1392,9 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
                 break
         timings["backward"] += time.perf_counter() - t0
         if not bp.ok:
-            reason = (f"mu_max: Q_uu stayed below lambda_min > xi at step {bp.failed_at} "
-                      f"up to mu = {opts.mu_max:g}")
+            reason = _not_finite(exp, dynamics) or (
+                f"mu_max: Q_uu stayed below lambda_min > xi at step {bp.failed_at} "
+                f"up to mu = {opts.mu_max:g}")
             break
         K = bp.K
         k_warm = bp.k
@@ -1318,7 +1411,8 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
         for eps in opts.eps:
             expected = -(eps * bp.dV[0] + eps**2 * bp.dV[1])
             Xn, Un, finite = rollout(dynamics, x0, U, nominal, eps, bounds, opts.compiled)
-            Jn = cost.total(Xn, Un) if finite else np.inf
+            with np.errstate(over="ignore", invalid="ignore"):   # a trial that blows up: rejected
+                Jn = cost.total(Xn, Un) if finite else np.inf
             if not np.isfinite(Jn):
                 continue
             actual = J - Jn
@@ -1395,11 +1489,11 @@ def _expand(dynamics, cost, X, U, method, first=False) -> Expansion:
     n = X.shape[1]
     p = 1 + n + m
     Xr = X[:-1]
-    f_x, f_u = dynamics.jacobians(Xr, U)
+    f_x, f_u, T_index, T_values = dynamics.derivatives(Xr, U, second_order=method != "ilqr")
     l_x, l_u, l_xx, l_ux, l_uu = cost.running_derivatives(Xr, U)
     lN_x, lN_xx = cost.terminal_derivatives(X[-1])
     if first:
-        _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx)
+        _check_derivatives(dynamics, N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx)
     ix, iu = slice(1, 1 + n), slice(1 + n, p)
     L = np.zeros((N, p, p))
     L[:, 0, ix] = L[:, ix, 0] = l_x
@@ -1412,16 +1506,42 @@ def _expand(dynamics, cost, X, U, method, first=False) -> Expansion:
     F[:, 0, 0] = 1.0
     F[:, 1:, ix] = f_x
     F[:, 1:, iu] = f_u
-    T_index = T_values = None
     if method != "ilqr":
-        T_index, T_values = dynamics.hessian_entries(Xr, U)
         if first:
-            _check_entries(T_index, T_values, N, n, m)
+            check_entries(T_index, T_values, N, n, m, _name(dynamics))
+            if not np.all(np.isfinite(T_values)):
+                raise ValueError(_not_finite_message(dynamics, "the second derivatives",
+                                                     T_values, T_index))
         T_index, T_values = np.asarray(T_index, dtype=np.int64), np.asarray(T_values, dtype=float)
     return Expansion(L, F, np.asarray(lN_x, float), np.asarray(lN_xx, float), T_index, T_values)
 
 
-def _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx):
+def _name(dynamics) -> str:
+    return getattr(dynamics, "name", None) or type(dynamics).__name__
+
+
+def _not_finite_message(dynamics, what, values, index=None) -> str:
+    """Where `values` [N, ...] first is not finite, said with the model's state names."""
+    bad = np.argwhere(~np.isfinite(values))[0]
+    names = getattr(dynamics, "state_names", None)
+    row = int(index[bad[1]][0]) if index is not None else (int(bad[1]) if len(bad) > 1 else None)
+    where = f", output {row}" + (f" ({names[row]})" if names and row is not None else "") \
+        if row is not None else ""
+    return (f"{what} of {_name(dynamics)}: not finite at step {bad[0]}{where}; the model is not "
+            f"differentiable there (or overflows)")
+
+
+def _not_finite(exp: Expansion, dynamics) -> str | None:
+    """A reason naming the derivatives that are not finite, or None when all are."""
+    for what, values, index in (("the first derivatives", exp.F[:, 1:], None),
+                                ("the second derivatives", exp.T_values, exp.T_index),
+                                ("the cost derivatives", exp.L, None)):
+        if values is not None and not np.all(np.isfinite(values)):
+            return "derivatives: " + _not_finite_message(dynamics, what, values, index)
+    return None
+
+
+def _check_derivatives(dynamics, N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx):
     expected = {"f_x": (N, n, n), "f_u": (N, n, m), "l_x": (N, n), "l_u": (N, m),
                 "l_xx": (N, n, n), "l_ux": (N, m, n), "l_uu": (N, m, m),
                 "terminal l_x": (n,), "terminal l_xx": (n, n)}
@@ -1431,27 +1551,13 @@ def _check_derivative_shapes(N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x
         if arr.shape != shape:
             raise ValueError(f"{name} from the model has shape {arr.shape}, expected {shape}")
         if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} from the model is not finite along the initial trajectory")
+            if name in ("f_x", "f_u"):
+                raise ValueError(_not_finite_message(dynamics, name, arr))
+            raise ValueError(f"{name} from the cost is not finite along the initial trajectory")
     for name in ("l_xx", "l_uu", "terminal l_xx"):   # first and last step suffice
         block = np.asarray(got[name])
         check_symmetric_block(block if block.ndim == 2 else block[[0, -1]], name,
                               rtol=1e-7, atol=1e-10)
-
-
-def _check_entries(index, values, N, n, m):
-    index, values = np.asarray(index), np.asarray(values)
-    if index.ndim != 2 or index.shape[1:] != (3,) or values.shape != (N, index.shape[0]):
-        raise ValueError(f"hessian_entries from the model must be index (E, 3) and values "
-                         f"({N}, E), got {index.shape} and {values.shape}")
-    i, j, k = index.T
-    if not (np.all((0 <= i) & (i < n)) and np.all((0 <= j) & (j <= k) & (k < n + m))):
-        raise ValueError(f"hessian_entries index must hold (i, j, k) with 0 <= i < {n} and "
-                         f"0 <= j <= k < {n + m}")
-    if len(np.unique(index, axis=0)) != len(index):
-        raise ValueError("hessian_entries index lists some (i, j, k) more than once")
-    if not np.all(np.isfinite(values)):
-        raise ValueError("hessian_entries values from the model are not finite along the initial "
-                         "trajectory")
 
 
 def _dimensions(dynamics, cost):
@@ -1622,6 +1728,237 @@ def apply(config: AppConfig, data: dict, source="config") -> AppConfig:
     return replace(config, **new)
 
 
+# --- core_ddp/generated.py ---
+# Dynamics made of generated code (`core_ddp.codegen`): a `Code` and its parameter values.
+
+@dataclass(frozen=True, eq=False)
+class Code:
+    """The generated functions of one model and scheme (see `core_ddp.codegen`).
+
+    params: ((name, shape), ...) in the order of the parameter vector p
+    (a discretization's dt last); defaults: the definition's parameter values
+    (flat, dt not among them); hess_index:
+    [E, 3] of (i, j, k), j <= k, the second derivatives the model has;
+    time_step: "dt" (continuous: t advances by dt a step) or "1" (discrete).
+    """
+
+    name: str
+    kind: str
+    scheme: str
+    key: str
+    states: tuple
+    controls: tuple
+    outputs: tuple
+    params: tuple
+    defaults: tuple
+    timed: bool
+    time_step: str
+    hess_index: tuple
+    step: Callable
+    f: Callable
+    derivatives: Callable
+    derivatives_loop: Callable
+
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    @property
+    def m(self) -> int:
+        return len(self.controls)
+
+    def parameters(self, overrides=None, dt=None) -> np.ndarray:
+        """p: the defaults with `overrides` {name: value} applied (checked by name and
+        shape), then dt for a discretized model."""
+        names = [name for name, _ in self.params if name != "dt"]
+        shapes = dict(self.params)
+        sizes = [int(np.prod(shapes[name])) for name in names]
+        flat = np.array(self.defaults, dtype=float)
+        values = dict(zip(names, np.split(flat, np.cumsum(sizes)[:-1]) if names else []))
+        for name, value in (overrides or {}).items():
+            if name not in values:
+                raise ValueError(f"{self.name} has no parameter {name!r}; it has {names}")
+            values[name] = as_finite_array(value, f"parameter {name} of {self.name}",
+                                           shape=shapes[name]).ravel()
+        parts = [values[name] for name in names]
+        if self.time_step == "dt":
+            if dt is None or not (np.isfinite(dt) and dt > 0):
+                raise ValueError(f"{self.name} ({self.scheme}) needs a step dt > 0, got {dt!r}")
+            parts.append(np.array([float(dt)]))
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+
+class GeneratedDynamics(Dynamics):
+    """x+ = f(x, u) from generated code: exact f_x, f_u and sparse second derivatives.
+
+    code: a `Code`; p: its parameter vector (`Code.parameters`); t0: the time (or
+    step) of row 0, for a model that depends on t. `with_params(name=value)`
+    gives the same model with other parameter values (no new code).
+    """
+
+    def __init__(self, code: Code, p, t0: float = 0.0):
+        self.code = code
+        self.n, self.m = code.n, code.m
+        size = sum(int(np.prod(shape)) for _, shape in code.params)
+        self.p = np.ascontiguousarray(as_finite_array(p, f"parameters of {code.name}",
+                                                      shape=(size,)))
+        self.t0 = float(t0)
+        self.timed = code.timed
+        self.state_names = code.states
+        self.name = f"{code.name} ({code.scheme})"
+        self._dt = self.p[-1] if code.time_step == "dt" else 1.0
+        self._index = np.array(code.hess_index, dtype=np.int64).reshape(-1, 3)
+        self._out = np.empty(self.n)
+
+    def times(self, B: int):
+        """The time of each of B rows (row b is step b)."""
+        return self.t0 + self._dt * np.arange(B) if self.timed else np.zeros(B)
+
+    # -- Dynamics ----------------------------------------------------------------------------
+    def f(self, X, U):
+        return self.code.f(X, U, self.p, self.times(X.shape[0]))
+
+    def step(self, x, u, t_index: int = 0):
+        out = np.empty(self.n)
+        self.code.step(x, u, self.p, self.t0 + self._dt * t_index, out)
+        return out
+
+    def jacobians(self, X, U):
+        f_x, f_u, _, _ = self.derivatives(X, U)
+        return f_x, f_u
+
+    def hessian_entries(self, X, U):
+        _, _, index, values = self.derivatives(X, U)
+        return index, values
+
+    def derivatives(self, X, U, second_order: bool = True):
+        """(f_x [B, n, n], f_u [B, n, m], hess_index [E, 3], values [B, E]) in one pass."""
+        T = self.times(X.shape[0])
+        f_x, f_u, values = self.code.derivatives(X, U, self.p, T)
+        return f_x, f_u, self._index, values
+
+
+# --- robotarium_app/generated_unicycle.py ---
+# Generated by core_ddp.codegen from the definition wheel_unicycle (continuous, euler).
+#
+# Do not edit: change the definition and generate again (core_ddp.codegen).
+# key: 60661fdfc407c14e67a124ba5798e53e61acdf6bc5eb28413cf9e7b369c82fe7
+
+def wheel_unicycle_euler_step(x, u, p, t, out):
+    """x+ = f(x, u) of one state (euler)."""
+    x_x, x_y, x_theta = x[0], x[1], x[2]
+    u_omega_l, u_omega_r = u[0], u[1]
+    p_r, p_L, p_dt = p[0], p[1], p[2]
+    _s0 = u_omega_l + u_omega_r
+    out[0] = (1/2)*_s0*p_dt*p_r*math.cos(x_theta) + x_x
+    out[1] = (1/2)*_s0*p_dt*p_r*math.sin(x_theta) + x_y
+    out[2] = x_theta - p_dt*p_r*(u_omega_l - u_omega_r)/p_L
+
+
+def wheel_unicycle_euler_f(X, U, P, T):
+    """x+ for the rows of X [B, 3], U [B, 2] at times T [B] (euler)."""
+    x_x, x_y, x_theta = X[:, 0], X[:, 1], X[:, 2]
+    u_omega_l, u_omega_r = U[:, 0], U[:, 1]
+    p_r, p_L, p_dt = P[0], P[1], P[2]
+    out = np.empty((X.shape[0], 3))
+    _s0 = u_omega_l + u_omega_r
+    out[:, 0] = (1/2)*_s0*p_dt*p_r*np.cos(x_theta) + x_x
+    out[:, 1] = (1/2)*_s0*p_dt*p_r*np.sin(x_theta) + x_y
+    out[:, 2] = x_theta - p_dt*p_r*(u_omega_l - u_omega_r)/p_L
+    return out
+
+
+def wheel_unicycle_euler_derivatives(X, U, P, T):
+    """(f_x [B, 3, 3], f_u [B, 3, 2], second derivatives [B, 6] at
+    WHEEL_UNICYCLE_EULER.hess_index) for the rows of X, U at times T."""
+    x_theta = X[:, 2]
+    u_omega_l, u_omega_r = U[:, 0], U[:, 1]
+    p_r, p_L, p_dt = P[0], P[1], P[2]
+    B = X.shape[0]
+    f_x, f_u = np.zeros((B, 3, 3)), np.zeros((B, 3, 2))
+    h = np.empty((B, 6))
+    _s0 = u_omega_l + u_omega_r
+    _s1 = (1/2)*p_r*np.cos(x_theta)
+    _s2 = _s0*_s1
+    _s3 = (1/2)*p_r*np.sin(x_theta)
+    _s5 = p_r/p_L
+    _f8 = -_s0*_s3*p_dt
+    _f9 = _s1*p_dt
+    _f11 = -_s3*p_dt
+    _f14 = _s3*p_dt
+    f_x[:, 0, 0] = 1
+    f_x[:, 0, 2] = _f8
+    f_u[:, 0, 0] = _f9
+    f_u[:, 0, 1] = _f9
+    f_x[:, 1, 1] = 1
+    f_x[:, 1, 2] = _s2*p_dt
+    f_u[:, 1, 0] = _f14
+    f_u[:, 1, 1] = _f14
+    f_x[:, 2, 2] = 1
+    f_u[:, 2, 0] = -_s5*p_dt
+    f_u[:, 2, 1] = _s5*p_dt
+    h[:, 0] = -_s2*p_dt
+    h[:, 1] = _f11
+    h[:, 2] = _f11
+    h[:, 3] = _f8
+    h[:, 4] = _f9
+    h[:, 5] = _f9
+    return f_x, f_u, h
+
+
+def wheel_unicycle_euler_derivatives_loop(X, U, P, T, f_x, f_u, h):
+    """wheel_unicycle_euler_derivatives row by row into zeroed f_x, f_u and h."""
+    p_r, p_L, p_dt = P[0], P[1], P[2]
+    for b in range(X.shape[0]):
+        x_theta = X[b, 2]
+        u_omega_l, u_omega_r = U[b, 0], U[b, 1]
+        _s0 = u_omega_l + u_omega_r
+        _s1 = (1/2)*p_r*math.cos(x_theta)
+        _s2 = _s0*_s1
+        _s3 = (1/2)*p_r*math.sin(x_theta)
+        _s5 = p_r/p_L
+        _f8 = -_s0*_s3*p_dt
+        _f9 = _s1*p_dt
+        _f11 = -_s3*p_dt
+        _f14 = _s3*p_dt
+        f_x[b, 0, 0] = 1
+        f_x[b, 0, 2] = _f8
+        f_u[b, 0, 0] = _f9
+        f_u[b, 0, 1] = _f9
+        f_x[b, 1, 1] = 1
+        f_x[b, 1, 2] = _s2*p_dt
+        f_u[b, 1, 0] = _f14
+        f_u[b, 1, 1] = _f14
+        f_x[b, 2, 2] = 1
+        f_u[b, 2, 0] = -_s5*p_dt
+        f_u[b, 2, 1] = _s5*p_dt
+        h[b, 0] = -_s2*p_dt
+        h[b, 1] = _f11
+        h[b, 2] = _f11
+        h[b, 3] = _f8
+        h[b, 4] = _f9
+        h[b, 5] = _f9
+
+
+WHEEL_UNICYCLE_EULER = Code(
+    name='wheel_unicycle', kind='continuous', scheme='euler',
+    key='60661fdfc407c14e67a124ba5798e53e61acdf6bc5eb28413cf9e7b369c82fe7',
+    states=('x', 'y', 'theta'),
+    controls=('omega_l', 'omega_r'),
+    outputs=('x', 'y', 'theta'),
+    params=(('r', ()), ('L', ()), ('dt', ())),
+    defaults=(0.016, 0.11),
+    timed=False, time_step='dt',
+    hess_index=(
+        (0, 2, 2), (0, 2, 3), (0, 2, 4), (1, 2, 2), (1, 2, 3), (1, 2, 4),
+    ),
+    step=wheel_unicycle_euler_step,
+    f=wheel_unicycle_euler_f,
+    derivatives=wheel_unicycle_euler_derivatives,
+    derivatives_loop=wheel_unicycle_euler_derivatives_loop,
+)
+
+
 # --- robotarium_app/model.py ---
 # The Robotarium robot as a unicycle driven by its wheel speeds.
 #
@@ -1635,6 +1972,11 @@ def apply(config: AppConfig, data: dict, source="config") -> AppConfig:
 # Planning in wheel speeds makes the wheel-speed limit |omega_l|, |omega_r| <=
 # limit a box, which is exactly the coupled (v, omega) limit of the robot
 # ((2 v -+ L omega) / (2 r) within +-limit).
+#
+# The model is written once, `wheel_unicycle`; its code (step, exact
+# derivatives) is generated into `generated_unicycle.py`, committed so that the
+# Robotarium upload carries it (`python -m core_ddp.codegen write
+# robotarium_app.model` regenerates it; a test fails when it is stale).
 
 WHEEL_RADIUS = 0.016     # m
 AXLE_LENGTH = 0.11       # m (the testbed's 2.1.0 value; the 2020 release says 0.105)
@@ -1654,50 +1996,14 @@ def wrap(a):
     return -np.remainder(-np.asarray(a) + math.pi, 2 * math.pi) + math.pi
 
 
-class WheelUnicycle(Dynamics):
-    """x+ = x + dt (v cos theta, v sin theta, omega) with (v, omega) from wheel speeds."""
-
-    n, m = 3, 2
+class WheelUnicycle(GeneratedDynamics):
+    """`wheel_unicycle` under the simulator's Euler step of dt (s), wheel radius r, axle L (m)."""
 
     def __init__(self, dt=TIME_STEP, r=WHEEL_RADIUS, L=AXLE_LENGTH):
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be positive, got {dt!r}")
-        self.dt, self.r, self.L = float(dt), float(r), float(L)
-        self.W = np.array([[0.5 * r, 0.5 * r], [-r / L, r / L]])   # (v, omega) = W u
-
-    def f(self, X, U):
-        V = U @ self.W.T
-        c, s = np.cos(X[:, 2]), np.sin(X[:, 2])
-        return X + self.dt * np.stack([V[:, 0] * c, V[:, 0] * s, V[:, 1]], axis=1)
-
-    def step(self, x, u):
-        xs, ys, th = x.tolist()
-        v = self.W[0, 0] * (u[0] + u[1])
-        w = self.W[1, 1] * (u[1] - u[0])
-        dt = self.dt
-        return np.array([xs + dt * v * math.cos(th), ys + dt * v * math.sin(th), th + dt * w])
-
-    def jacobians(self, X, U):
-        B = X.shape[0]
-        v = U @ self.W[0]
-        c, s = np.cos(X[:, 2]), np.sin(X[:, 2])
-        f_x = np.broadcast_to(np.eye(3), (B, 3, 3)).copy()
-        f_x[:, 0, 2] = -self.dt * v * s
-        f_x[:, 1, 2] = self.dt * v * c
-        f_u = np.zeros((B, 3, 2))
-        f_u[:, 0, :] = self.dt * c[:, None] * self.W[0]
-        f_u[:, 1, :] = self.dt * s[:, None] * self.W[0]
-        f_u[:, 2, :] = self.dt * self.W[1]
-        return f_x, f_u
-
-    def hessian_entries(self, X, U):
-        """x+ and y+ in (theta, theta) and (theta, u_j) (`core_ddp.models.SecondOrder`)."""
-        v = U @ self.W[0]
-        dc, ds = self.dt * np.cos(X[:, 2]), self.dt * np.sin(X[:, 2])
-        index = np.array([(0, 2, 2), (1, 2, 2), (0, 2, 3), (0, 2, 4), (1, 2, 3), (1, 2, 4)])
-        values = np.stack([-v * dc, -v * ds, -ds * self.W[0, 0], -ds * self.W[0, 1],
-                           dc * self.W[0, 0], dc * self.W[0, 1]], axis=1)
-        return index, values
+        super().__init__(WHEEL_UNICYCLE_EULER,
+                         WHEEL_UNICYCLE_EULER.parameters({"r": r, "L": L}, dt))
 
 
 # --- robotarium_app/planner.py ---

@@ -4,7 +4,9 @@ non-finite rollout is rejected by the line search and never returned."""
 import numpy as np
 import pytest
 
-from core_ddp import Dynamics, LinearDynamics, Options, Policy, QuadraticCost, solve
+from core_ddp import (Dynamics, LinearDynamics, Options, Policy, QuadraticCost, check_dynamics,
+                      solve)
+from core_ddp.models import FiniteDifferenceWarning
 
 A, B = np.eye(2), np.array([[0.0], [1.0]])
 DYN = LinearDynamics(A, B)
@@ -76,19 +78,53 @@ def test_a_model_returning_a_non_symmetric_hessian_is_refused():
         solve(DYN, AsymmetricHessianCost(np.eye(2), [[1.0]], np.eye(2)), X0, U0)
 
 
-def test_ddp_without_second_order_model_is_refused_before_work():
-    class FirstOrderOnly(Dynamics):
+def test_a_model_with_only_f_is_solved_by_finite_differences_with_one_warning():
+    from tests.problems import Pendulum
+    exact = Pendulum()
+
+    class OnlyF(Dynamics):
         n, m = 2, 1
 
         def f(self, X, U):
-            return DYN.f(X, U)
+            return exact.f(X, U)
 
-        def jacobians(self, X, U):
-            return DYN.jacobians(X, U)
+    cost = QuadraticCost(np.diag([0.1, 0.0]), [[0.01]], np.diag([1000.0, 100.0]),
+                         x_ref=np.array([np.pi, 0.0]))
+    U = np.zeros((60, 1))
+    with pytest.warns(FiniteDifferenceWarning) as caught:
+        fd = solve(OnlyF(), cost, np.zeros(2), U, method="hybrid")
+        solve(OnlyF(), cost, np.zeros(2), U, method="ddp", max_iter=3)
+    assert len(caught) == 2            # jacobians and second derivatives, each said once
+    ref = solve(exact, cost, np.zeros(2), U, method="hybrid")
+    assert fd.converged and ref.converged
+    assert fd.cost == pytest.approx(ref.cost, rel=1e-7)
+    np.testing.assert_allclose(fd.U, ref.U, atol=1e-4)
 
-    with pytest.raises(ValueError, match="needs FirstOrderOnly.hessian_contraction or hessian_entries"):
-        solve(FirstOrderOnly(), COST, X0, U0, method="ddp")
-    assert solve(FirstOrderOnly(), COST, X0, U0, method="ilqr").converged
+
+class Transposed(Dynamics):
+    """A model whose hessian_contraction returns f_xu (rows x) instead of f_ux (rows u)."""
+
+    n, m = 3, 1
+
+    def f(self, X, U):
+        return X + U
+
+    def jacobians(self, X, U):
+        B = X.shape[0]
+        return np.broadcast_to(np.eye(3), (B, 3, 3)), np.ones((B, 3, 1))
+
+    def hessian_contraction(self, X, U, lam):
+        B = X.shape[0]
+        return np.zeros((B, 3, 3)), np.zeros((B, 3, 1)), np.zeros((B, 1, 1))
+
+
+def test_a_transposed_f_ux_is_named_in_solve_and_check_dynamics():
+    cost = QuadraticCost(np.eye(3), [[1.0]], np.eye(3))
+    for call in (lambda: solve(Transposed(), cost, np.ones(3), np.zeros((5, 1)), method="ddp"),
+                 lambda: check_dynamics(Transposed(), np.ones((4, 3)), np.zeros((4, 1)))):
+        with pytest.raises(ValueError, match=r"f_ux of shape \(\d+, 3, 1\), expected \(\d+, 1, 3\) "
+                                             r"\(that is f_xu"):
+            call()
 
 
 class BadEntries(Dynamics):

@@ -68,24 +68,24 @@ def test_compiled_box_qp_path_equals_numpy(seed, mu):
 
 # ---- the compiled rollout against the Python one and the batched f ---------------------
 def _rollout_cases():
-    from core_ddp.discretize import Euler
-    from quadrotor.model import Params, Quadrotor
-    from robotarium_app.model import WheelUnicycle
     from core_ddp import HalfSpace
+    from quadrotor import model as quad
+    from quadrotor.model import Params
+    from robotarium_app.model import WheelUnicycle
     rng = np.random.default_rng(3)
     hover = Params().hover_thrust
     for rotation in ("transposed", "printed"):
-        quad = Euler(Quadrotor(Params(m=0.55), rotation, force=(0.3, -0.1, 0.05)), 0.01)
+        dyn = quad.dynamics(rotation, "euler", 0.01, Params(m=0.55), force=(0.3, -0.1, 0.05))
         x0 = np.concatenate([[-3, -2, -1], 0.3 * rng.standard_normal(9)])
-        yield f"quadrotor-{rotation}", quad, x0, hover + 0.3 * rng.standard_normal((60, 4)), None
+        yield f"quadrotor-{rotation}", dyn, x0, hover + 0.3 * rng.standard_normal((60, 4)), None
     yield "unicycle", WheelUnicycle(), np.array([-1.2, -0.6, 0.3]), rng.uniform(-8, 8, (80, 2)), 6.0
     A, B, *_ = random_lq(rng, 4, 2, 30)
     yield "linear", LinearDynamics(A, B, rng.standard_normal(4)), rng.standard_normal(4), \
         rng.standard_normal((30, 2)), None
-    quad = Euler(Quadrotor(), 0.01)
+    dyn = quad.dynamics()
     spheres = [Ball(c, r, (0, 1, 2), 12) for c, r in (((1, 1, 1), 0.5), ((0, 2, 3), 1.0))]
     for barrier, combine in (("inverse", "product"), ("log", "each"), ("log-ratio", "each")):
-        g, _, z0 = barrier_problem(quad, QuadraticCost(np.eye(12), np.eye(4), np.eye(12)), spheres,
+        g, _, z0 = barrier_problem(dyn, QuadraticCost(np.eye(12), np.eye(4), np.eye(12)), spheres,
                                    np.r_[-3, -2, -1, np.zeros(9)], np.r_[5, 3, 2, np.zeros(9)],
                                    1.0, barrier=barrier, combine=combine)
         yield f"quadrotor-{barrier}-{combine}", g, z0, hover + 0.2 * rng.standard_normal((60, 4)), None
@@ -94,6 +94,8 @@ def _rollout_cases():
     g, _, z0 = barrier_problem(WheelUnicycle(), QuadraticCost(np.eye(3), np.eye(2), np.eye(3)),
                                walls, np.array([-1.2, -0.6, 0.0]), np.array([1.0, 0.5, 0.0]), 1.0)
     yield "unicycle-barrier", g, z0, rng.uniform(-3, 3, (80, 2)), 2.5
+    yield "quadrotor-semi-implicit", quad.dynamics(integrator="semi-implicit"), x0, \
+        hover + 0.3 * rng.standard_normal((60, 4)), None
 
 
 @pytest.mark.parametrize("name, dyn, x0, U, limit", list(_rollout_cases()),
@@ -138,21 +140,3 @@ def test_compiled_rollout_stops_where_the_python_one_fails():
         first_slow = np.argmax(~np.isfinite(slow[0]).all(axis=1))
         assert first_fast == first_slow > 0
         np.testing.assert_allclose(fast[0][:first_fast], slow[0][:first_slow], rtol=1e-12)
-
-
-def test_a_step_defined_in_executed_text_compiles_without_the_cache():
-    from core_ddp.models import CompiledStep
-    from core_ddp.rollout import rollout, step_kernel
-    namespace = {}
-    exec(compile("def step(x, u, p, out):\n    out[0] = p[0] * x[0] + u[0]\n", "<notebook>", "exec"),
-         namespace)
-    kernel = step_kernel(namespace["step"])
-
-    class Scalar(LinearDynamics):
-        def compiled_step(self):
-            return CompiledStep(kernel, np.array([0.9]))
-
-    dyn = Scalar([[0.9]], [[1.0]])
-    U = np.random.default_rng(0).standard_normal((20, 1))
-    fast, slow = rollout(dyn, np.ones(1), U), rollout(dyn, np.ones(1), U, compiled=False)
-    np.testing.assert_allclose(fast[0], slow[0], rtol=1e-14)

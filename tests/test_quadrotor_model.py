@@ -1,4 +1,4 @@
-"""The quadrotor model: rotation readings, kinematics, equilibrium, derivatives."""
+"""The quadrotor model: rotation readings, kinematics, equilibrium, derivatives, integrators."""
 
 import math
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from core_ddp import QuadraticCost, assert_derivatives, check_dynamics, solve
-from core_ddp.discretize import RK4, Euler
-from quadrotor.model import Params, Quadrotor, euler_rate_matrix, rotation_matrix
+from quadrotor import model as quad
+from quadrotor.model import Params, euler_rate_matrix, rotation_matrix
 
 rng = np.random.default_rng(7)
 ANGLES = rng.uniform([-1.2, -1.2, -math.pi], [1.2, 1.2, math.pi], (20, 3))
@@ -15,6 +15,11 @@ ANGLES = rng.uniform([-1.2, -1.2, -math.pi], [1.2, 1.2, math.pi], (20, 3))
 
 def skew(w):
     return np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+
+
+def states(B):
+    return np.hstack([rng.standard_normal((B, 6)), rng.uniform(-1, 1, (B, 3)),
+                      rng.standard_normal((B, 3))])
 
 
 @pytest.mark.parametrize("angles", ANGLES)
@@ -28,8 +33,7 @@ def test_the_printed_matrix_is_not_orthonormal_but_its_third_column_is_the_print
     phi, theta, psi = 0.4, -0.3, 1.0
     C = rotation_matrix(phi, theta, psi, "printed")
     assert np.abs(C.T @ C - np.eye(3)).max() > 1e-2          # the typo in row 3, column 2
-    b = Quadrotor(rotation="printed").thrust_direction(np.r_[np.zeros(6), phi, theta, psi, 0, 0, 0])
-    np.testing.assert_allclose(b, C[:, 2], atol=1e-15)
+    b = quad.thrust_direction(np.r_[np.zeros(6), phi, theta, psi, 0, 0, 0], "printed")
     np.testing.assert_allclose(b, [-math.sin(theta), math.sin(phi) * math.cos(theta),
                                    math.cos(phi) * math.cos(theta)], atol=1e-15)
     # The transposed reading is the printed matrix, typo fixed, transposed.
@@ -40,88 +44,107 @@ def test_the_printed_matrix_is_not_orthonormal_but_its_third_column_is_the_print
 
 
 @pytest.mark.parametrize("angles", ANGLES[:8])
-def test_thrust_direction_is_R_e3(angles):
-    x = np.r_[np.zeros(6), angles, np.zeros(3)]
-    np.testing.assert_allclose(Quadrotor().thrust_direction(x), rotation_matrix(*angles)[:, 2],
-                               atol=1e-15)
-
-
-@pytest.mark.parametrize("angles", ANGLES[:8])
 def test_euler_rates_of_eq10_give_dR_dt_equal_R_times_skew_omega(angles):
     omega = rng.standard_normal(3)
     eta_dot = euler_rate_matrix(angles[0], angles[1]) @ omega
     h = 1e-6
-    dR = (rotation_matrix(*(angles + h * eta_dot)) - rotation_matrix(*(angles - h * eta_dot))) / (2 * h)
+    dR = (rotation_matrix(*(angles + h * eta_dot))
+          - rotation_matrix(*(angles - h * eta_dot))) / (2 * h)
     np.testing.assert_allclose(dR, rotation_matrix(*angles) @ skew(omega), atol=1e-8)
+
+
+@pytest.mark.parametrize("rotation", ["transposed", "printed"])
+def test_the_generated_step_is_the_definition_and_the_thrust_is_R_e3(rotation):
+    # Oracle: the definition evaluated in floats (no generated code), and R e3 for eq. 6.
+    model = quad.dynamics(rotation, "euler", 0.01, force=(0.1, -0.2, 0.05))
+    X, U = states(6), rng.uniform(0.5, 2.0, (6, 4))
+    F = np.array([quad.quadrotor(rotation).value(x, u, {"force": (0.1, -0.2, 0.05)})
+                  for x, u in zip(X, U)])
+    np.testing.assert_allclose(model.f(X, U), X + 0.01 * F, rtol=1e-13, atol=1e-13)
+    for x, u, row in zip(X, U, F):
+        b = rotation_matrix(*x[6:9], rotation)[:, 2]
+        np.testing.assert_allclose(row[3:6], u.sum() / 0.5 * b + np.array([0.2, -0.4, 0.1])
+                                   - [0, 0, 9.81], atol=1e-12)
+        np.testing.assert_allclose(model.step(x, u), x + 0.01 * row, rtol=1e-13, atol=1e-13)
 
 
 @pytest.mark.parametrize("rotation", ["transposed", "printed"])
 def test_hover_thrust_is_an_equilibrium(rotation):
     p = Params()
-    model = Quadrotor(p, rotation)
     X = np.zeros((5, 12))
     X[:, :3] = rng.standard_normal((5, 3))
     X[:, 8] = rng.uniform(-3, 3, 5)   # any yaw
     U = np.full((5, 4), p.m * p.g / 4)
-    np.testing.assert_allclose(model.F(X, U), 0.0, atol=1e-14)
+    for integrator in ("euler", "semi-implicit"):
+        np.testing.assert_allclose(quad.dynamics(rotation, integrator).f(X, U), X, atol=1e-14)
 
 
 @pytest.mark.parametrize("rotation", ["transposed", "printed"])
-@pytest.mark.parametrize("scheme, dt", [(Euler, 0.01), (RK4, 0.05)])
-def test_derivatives_match_central_differences(rotation, scheme, dt):
-    X = np.hstack([rng.standard_normal((6, 6)), rng.uniform(-1, 1, (6, 3)), rng.standard_normal((6, 3))])
-    U = rng.uniform(0.5, 2.0, (6, 4))
-    dyn = scheme(Quadrotor(rotation=rotation, force=(0.1, -0.2, 0.05)), dt)
+@pytest.mark.parametrize("integrator, dt", [("euler", 0.01), ("semi-implicit", 0.02),
+                                            ("rk4", 0.05)])
+def test_derivatives_match_central_differences(rotation, integrator, dt):
+    X, U = states(6), rng.uniform(0.5, 2.0, (6, 4))
+    dyn = quad.dynamics(rotation, integrator, dt, force=(0.1, -0.2, 0.05))
     assert_derivatives(check_dynamics(dyn, X, U), tol=1e-7)
 
 
-def test_scalar_and_batched_dynamics_agree():
-    model = Quadrotor(force=(0.1, 0.2, -0.3))
-    X = np.hstack([rng.standard_normal((6, 6)), rng.uniform(-1, 1, (6, 3)), rng.standard_normal((6, 3))])
-    U = rng.uniform(0.5, 2.0, (6, 4))
-    for x, u, F in zip(X, U, model.F(X, U)):
-        np.testing.assert_allclose(model.F_point(x, u), F, rtol=1e-13, atol=1e-13)
+def test_semi_implicit_euler_steps_the_velocities_first():
+    x, u = states(1)[0], rng.uniform(0.5, 2.0, 4)
+    dt = 0.02
+    F = quad.quadrotor().value(x, u)
+    v = np.r_[x[3:6], x[9:12]] + dt * np.r_[F[3:6], F[9:12]]      # velocities and rates first
+    y = x.copy()
+    y[3:6], y[9:12] = v[:3], v[3:]
+    G = quad.quadrotor().value(y, u)                               # then the rest, with them
+    expected = y.copy()
+    expected[0:3] = x[0:3] + dt * G[0:3]
+    expected[6:9] = x[6:9] + dt * G[6:9]
+    np.testing.assert_allclose(quad.dynamics(integrator="semi-implicit", dt=dt).step(x, u),
+                               expected, rtol=1e-13, atol=1e-13)
 
 
-def test_rk4_is_fourth_order_against_scipy():
+@pytest.mark.parametrize("integrator, order", [("rk4", 4), ("euler", 1), ("semi-implicit", 1)])
+def test_integrators_have_their_order_against_scipy(integrator, order):
     from scipy.integrate import solve_ivp
-    model = Quadrotor()
+    d = quad.quadrotor()
     x = np.r_[0, 0, 0, 1, -1, 0.5, 0.3, -0.2, 0.5, 1.0, -0.5, 0.2]
     u = np.array([1.3, 1.1, 1.4, 1.2])
-    ref = solve_ivp(lambda t, y: model.F_point(y, u), (0, 0.1), x, method="DOP853",
+    ref = solve_ivp(lambda t, y: d.value(y, u), (0, 0.1), x, method="DOP853",
                     rtol=1e-13, atol=1e-13).y[:, -1]
 
     def error(h):
-        y = x.copy()
+        model, y = quad.dynamics(integrator=integrator, dt=h), x.copy()
         for _ in range(round(0.1 / h)):
-            y = RK4(model, h).step(y, u)
+            y = model.step(y, u)
         return np.linalg.norm(y - ref)
 
-    ratio = error(0.05) / error(0.025)
-    assert 12 < ratio < 20      # 2^4 = 16 for a fourth-order method
+    ratio = error(0.05 / 4) / error(0.05 / 8)
+    assert 2 ** order * 0.75 < ratio < 2 ** order * 1.25
 
 
 def test_near_the_singularity_the_model_refuses():
-    model = Quadrotor()
     x = np.zeros(12)
     x[7] = math.radians(89.0)
     with pytest.raises(ValueError, match="theta = 1.5533 rad, beyond theta_max"):
-        model.check_state(x, "x0")
-    assert np.all(np.isnan(model.F(x[None], np.ones((1, 4)))))
-    assert np.all(np.isnan(model.F_point(x, np.ones(4))))
+        quad.check_state(x, "x0")
+    model = quad.dynamics()
+    assert np.all(np.isnan(model.f(x[None], np.ones((1, 4)))))
+    assert np.all(np.isnan(model.step(x, np.ones(4))))
     cost = QuadraticCost(np.zeros((12, 12)), np.eye(4), np.eye(12))
     with pytest.raises(ValueError, match="initial rollout"):
-        solve(Euler(model, 0.01), cost, x, np.ones((5, 4)))
+        solve(model, cost, x, np.ones((5, 4)))
 
 
 @pytest.mark.parametrize("bad, match", [
     (dict(rotation="R"), "rotation must be one of"),
+    (dict(integrator="leapfrog"), "integrator must be one of"),
     (dict(force=(1.0, 2.0)), "force must be 3 finite numbers"),
     (dict(theta_max=2.0), "theta_max"),
+    (dict(dt=-0.01), "dt must be a positive"),
 ])
 def test_bad_model_arguments(bad, match):
     with pytest.raises(ValueError, match=match):
-        Quadrotor(**bad)
+        quad.dynamics(**bad)
 
 
 def test_bad_parameters():

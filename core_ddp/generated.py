@@ -1,0 +1,152 @@
+"""Dynamics made of generated code (`core_ddp.codegen`): a `Code` and its parameter values."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ._checks import as_finite_array
+from .models import CompiledStep, Dynamics
+
+try:  # numba's compiled kernels, where it is installed (not in the Robotarium upload)
+    from ._compiled import compile_generated
+except ImportError:
+    compile_generated = None
+
+
+@dataclass(frozen=True, eq=False)
+class Code:
+    """The generated functions of one model and scheme (see `core_ddp.codegen`).
+
+    params: ((name, shape), ...) in the order of the parameter vector p
+    (a discretization's dt last); defaults: the definition's parameter values
+    (flat, dt not among them); hess_index:
+    [E, 3] of (i, j, k), j <= k, the second derivatives the model has;
+    time_step: "dt" (continuous: t advances by dt a step) or "1" (discrete).
+    """
+
+    name: str
+    kind: str
+    scheme: str
+    key: str
+    states: tuple
+    controls: tuple
+    outputs: tuple
+    params: tuple
+    defaults: tuple
+    timed: bool
+    time_step: str
+    hess_index: tuple
+    step: Callable
+    f: Callable
+    derivatives: Callable
+    derivatives_loop: Callable
+
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    @property
+    def m(self) -> int:
+        return len(self.controls)
+
+    def parameters(self, overrides=None, dt=None) -> np.ndarray:
+        """p: the defaults with `overrides` {name: value} applied (checked by name and
+        shape), then dt for a discretized model."""
+        names = [name for name, _ in self.params if name != "dt"]
+        shapes = dict(self.params)
+        sizes = [int(np.prod(shapes[name])) for name in names]
+        flat = np.array(self.defaults, dtype=float)
+        values = dict(zip(names, np.split(flat, np.cumsum(sizes)[:-1]) if names else []))
+        for name, value in (overrides or {}).items():
+            if name not in values:
+                raise ValueError(f"{self.name} has no parameter {name!r}; it has {names}")
+            values[name] = as_finite_array(value, f"parameter {name} of {self.name}",
+                                           shape=shapes[name]).ravel()
+        parts = [values[name] for name in names]
+        if self.time_step == "dt":
+            if dt is None or not (np.isfinite(dt) and dt > 0):
+                raise ValueError(f"{self.name} ({self.scheme}) needs a step dt > 0, got {dt!r}")
+            parts.append(np.array([float(dt)]))
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+
+class GeneratedDynamics(Dynamics):
+    """x+ = f(x, u) from generated code: exact f_x, f_u and sparse second derivatives.
+
+    code: a `Code`; p: its parameter vector (`Code.parameters`); t0: the time (or
+    step) of row 0, for a model that depends on t. `with_params(name=value)`
+    gives the same model with other parameter values (no new code).
+    """
+
+    def __init__(self, code: Code, p, t0: float = 0.0):
+        self.code = code
+        self.n, self.m = code.n, code.m
+        size = sum(int(np.prod(shape)) for _, shape in code.params)
+        self.p = np.ascontiguousarray(as_finite_array(p, f"parameters of {code.name}",
+                                                      shape=(size,)))
+        self.t0 = float(t0)
+        self.timed = code.timed
+        self.state_names = code.states
+        self.name = f"{code.name} ({code.scheme})"
+        self._dt = self.p[-1] if code.time_step == "dt" else 1.0
+        self._index = np.array(code.hess_index, dtype=np.int64).reshape(-1, 3)
+        self._out = np.empty(self.n)
+
+    def with_params(self, **overrides) -> "GeneratedDynamics":
+        dt = overrides.pop("dt", self._dt if self.code.time_step == "dt" else None)
+        names = [name for name, _ in self.code.params if name != "dt"]
+        current, start = {}, 0
+        for name, shape in self.code.params:
+            size = int(np.prod(shape))
+            current[name] = self.p[start: start + size].reshape(shape)
+            start += size
+        merged = {name: current[name] for name in names}
+        merged.update(overrides)
+        return GeneratedDynamics(self.code, self.code.parameters(merged, dt), self.t0)
+
+    def times(self, B: int):
+        """The time of each of B rows (row b is step b)."""
+        return self.t0 + self._dt * np.arange(B) if self.timed else np.zeros(B)
+
+    # -- Dynamics ----------------------------------------------------------------------------
+    def f(self, X, U):
+        return self.code.f(X, U, self.p, self.times(X.shape[0]))
+
+    def step(self, x, u, t_index: int = 0):
+        out = np.empty(self.n)
+        self.code.step(x, u, self.p, self.t0 + self._dt * t_index, out)
+        return out
+
+    def jacobians(self, X, U):
+        f_x, f_u, _, _ = self.derivatives(X, U)
+        return f_x, f_u
+
+    def hessian_entries(self, X, U):
+        _, _, index, values = self.derivatives(X, U)
+        return index, values
+
+    def derivatives(self, X, U, second_order: bool = True):
+        """(f_x [B, n, n], f_u [B, n, m], hess_index [E, 3], values [B, E]) in one pass."""
+        T = self.times(X.shape[0])
+        if compile_generated is not None:
+            return self._derivatives_compiled(X, U, T)
+        f_x, f_u, values = self.code.derivatives(X, U, self.p, T)
+        return f_x, f_u, self._index, values
+
+    def _derivatives_compiled(self, X, U, T):
+        B = X.shape[0]
+        f_x, f_u = np.zeros((B, self.n, self.n)), np.zeros((B, self.n, self.m))
+        values = np.empty((B, len(self._index)))
+        compile_generated(self.code).derivatives(np.ascontiguousarray(X, dtype=float),
+                                                 np.ascontiguousarray(U, dtype=float), self.p,
+                                                 T, f_x, f_u, values)
+        return f_x, f_u, self._index, values
+
+    def compiled_step(self):
+        if compile_generated is None:
+            return None
+        return CompiledStep(compile_generated(self.code).step, self.p, t0=self.t0,
+                            t_step=float(self._dt))
