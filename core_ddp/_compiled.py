@@ -391,13 +391,14 @@ def compile_generated(code) -> Kernels:
 
 
 def _jit(func, signature):
-    """func compiled for `signature`; without numba's cache where it has no source file."""
+    """func compiled for `signature`, with numpy's float semantics (1/0 is inf, not an
+    exception); without numba's cache where it has no source file."""
     try:
-        return numba.njit(signature, cache=True)(func)
+        return numba.njit(signature, cache=True, error_model="numpy")(func)
     except RuntimeError as exc:
         if "no locator available" not in str(exc):
             raise
-        return numba.njit(signature)(func)
+        return numba.njit(signature, error_model="numpy")(func)
 
 
 @numba.njit(numba.types.Tuple((_M, _M, _BOOL))(

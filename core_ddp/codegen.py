@@ -42,7 +42,7 @@ from pathlib import Path
 
 from .define import Definition, ModelError, Symbols
 
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"
 CACHE_DIR = Path(os.environ.get("CORE_DDP_CACHE", Path.home() / ".cache" / "core_ddp"))
 RK4_C = (0, 1, 1, 2)      # stage offsets c_s, in halves of dt
 RK4_B = (1, 2, 2, 1)      # stage weights w_s, in sixths of dt
@@ -235,9 +235,15 @@ def _printers():
                 return "(" + "*".join([self.parenthesize(expr.base, 100)] * int(expr.exp)) + ")"
             return super()._print_Pow(expr, rational)
 
+        def _print_DiracDelta(self, expr):   # d2|x|/dx2: 0, and undefined (NaN) at 0
+            return f"(0.0 if {self._print(expr.args[0])} != 0 else math.nan)"
+
     class Batched(NumPyPrinter):
         def _module_format(self, fqn, register=True):
             return super()._module_format(fqn, register).replace("numpy.", "np.")
+
+        def _print_DiracDelta(self, expr):
+            return f"np.where({self._print(expr.args[0])} != 0, 0.0, np.nan)"
 
     return Scalar({"standard": "python3"}), Batched({"standard": "python3"})
 

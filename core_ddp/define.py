@@ -160,8 +160,6 @@ def _params(params) -> tuple[Param, ...]:
     for name, value in (params or {}).items():
         if not (isinstance(name, str) and name.isidentifier()):
             raise ModelError(f"parameter names must be identifiers, got {name!r}")
-        if name in RESERVED:
-            raise ModelError(f"parameter name {name!r} is reserved (the step of a discretization)")
         try:
             arr = np.array(value, dtype=float)
         except (TypeError, ValueError):
@@ -273,6 +271,10 @@ def _definition(kind, fn, states, controls, params, outputs, domain, name):
     if arity not in (3, 4):
         raise ModelError(f"{name or fn.__name__}: a definition takes (x, u, p) or (x, u, p, t), "
                          f"this one takes {arity} arguments")
+    reserved = [name for name in (params or {}) if name in RESERVED and kind == "continuous"]
+    if reserved:
+        raise ModelError(f"parameter name {reserved[0]!r} is reserved: a discretization adds "
+                         f"the step dt")
     states = _names(states, "x")
     controls = _names(controls, "u")
     outputs = states if outputs is None else _names(outputs, "y")

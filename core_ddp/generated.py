@@ -55,8 +55,9 @@ class Code:
     def parameters(self, overrides=None, dt=None) -> np.ndarray:
         """p: the defaults with `overrides` {name: value} applied (checked by name and
         shape), then dt for a discretized model."""
-        names = [name for name, _ in self.params if name != "dt"]
-        shapes = dict(self.params)
+        own = self.params[:-1] if self.time_step == "dt" else self.params   # dt comes last
+        names = [name for name, _ in own]
+        shapes = dict(own)
         sizes = [int(np.prod(shapes[name])) for name in names]
         flat = np.array(self.defaults, dtype=float)
         values = dict(zip(names, np.split(flat, np.cumsum(sizes)[:-1]) if names else []))
@@ -96,8 +97,10 @@ class GeneratedDynamics(Dynamics):
         self._out = np.empty(self.n)
 
     def with_params(self, **overrides) -> "GeneratedDynamics":
-        dt = overrides.pop("dt", self._dt if self.code.time_step == "dt" else None)
-        names = [name for name, _ in self.code.params if name != "dt"]
+        stepped = self.code.time_step == "dt"
+        dt = overrides.pop("dt", self._dt) if stepped else None
+        own = self.code.params[:-1] if stepped else self.code.params
+        names = [name for name, _ in own]
         current, start = {}, 0
         for name, shape in self.code.params:
             size = int(np.prod(shape))
