@@ -16,7 +16,6 @@ from .boxqp import BoxQPResult, box_qp
 from .derivcheck import assert_derivatives, check_cost, check_dynamics
 from .linear import LinearDynamics
 from .models import Cost, Dynamics, QuadraticCost, SumCost
-from . import codegen
 from .options import Options
 from .solver import IterationInfo, IterationRecord, Result, solve
 

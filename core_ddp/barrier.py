@@ -282,12 +282,12 @@ class BarrierDynamics(Dynamics):
                                                   BARRIERS.index(self.barrier),
                                                   self.combine == "product", self.beta_eq))
 
-    def derivatives(self, Z, U, second_order: bool = True):
+    def derivatives(self, Z, U, second_order: bool = True, compiled: bool = True):
         """(g_x, g_u, index, values) of the augmented system along (Z, U), from one
         evaluation of the base model's derivatives (`Dynamics.derivatives`)."""
         nx, S = self.nx, self._S
         X = Z[:, :nx]
-        f_x, f_u, index_f, values_f = self.base.derivatives(X, U, second_order)
+        f_x, f_u, index_f, values_f = self.base.derivatives(X, U, second_order, compiled)
         _, beta_y, beta_yy = self._beta_derivatives(self.base.f(X, U))
         B = X.shape[0]
         g_x = np.zeros((B, self.n, self.n))

@@ -78,17 +78,20 @@ class GeneratedDynamics(Dynamics):
     """x+ = f(x, u) from generated code: exact f_x, f_u and sparse second derivatives.
 
     code: a `Code`; p: its parameter vector (`Code.parameters`); t0: the time (or
-    step) of row 0, for a model that depends on t. `with_params(name=value)`
+    step) of row 0, for a model that depends on t; compiled: use the kernels numba
+    compiles from the code (where numba is installed; a large model's first
+    compilation takes a while, then numba's cache serves it). `with_params(name=value)`
     gives the same model with other parameter values (no new code).
     """
 
-    def __init__(self, code: Code, p, t0: float = 0.0):
+    def __init__(self, code: Code, p, t0: float = 0.0, compiled: bool = True):
         self.code = code
         self.n, self.m = code.n, code.m
         size = sum(int(np.prod(shape)) for _, shape in code.params)
         self.p = np.ascontiguousarray(as_finite_array(p, f"parameters of {code.name}",
                                                       shape=(size,)))
         self.t0 = float(t0)
+        self.compiled = bool(compiled)
         self.timed = code.timed
         self.state_names = code.states
         self.name = f"{code.name} ({code.scheme})"
@@ -108,7 +111,8 @@ class GeneratedDynamics(Dynamics):
             start += size
         merged = {name: current[name] for name in names}
         merged.update(overrides)
-        return GeneratedDynamics(self.code, self.code.parameters(merged, dt), self.t0)
+        return GeneratedDynamics(self.code, self.code.parameters(merged, dt), self.t0,
+                                 self.compiled)
 
     def times(self, B: int):
         """The time of each of B rows (row b is step b)."""
@@ -131,10 +135,10 @@ class GeneratedDynamics(Dynamics):
         _, _, index, values = self.derivatives(X, U)
         return index, values
 
-    def derivatives(self, X, U, second_order: bool = True):
+    def derivatives(self, X, U, second_order: bool = True, compiled: bool = True):
         """(f_x [B, n, n], f_u [B, n, m], hess_index [E, 3], values [B, E]) in one pass."""
         T = self.times(X.shape[0])
-        if compile_generated is not None:
+        if compile_generated is not None and compiled and self.compiled:
             return self._derivatives_compiled(X, U, T)
         f_x, f_u, values = self.code.derivatives(X, U, self.p, T)
         return f_x, f_u, self._index, values
@@ -149,7 +153,7 @@ class GeneratedDynamics(Dynamics):
         return f_x, f_u, self._index, values
 
     def compiled_step(self):
-        if compile_generated is None:
+        if compile_generated is None or not self.compiled:
             return None
         return CompiledStep(compile_generated(self.code).step, self.p, t0=self.t0,
                             t_step=float(self._dt))

@@ -258,9 +258,11 @@ class Dynamics(SecondOrder):
         _warn_once(self, "jacobians")
         return finite_difference_jacobians(self.f, X, U)
 
-    def derivatives(self, X: np.ndarray, U: np.ndarray, second_order: bool = True):
+    def derivatives(self, X: np.ndarray, U: np.ndarray, second_order: bool = True,
+                    compiled: bool = True):
         """(f_x [B, n, n], f_u [B, n, m], index [E, 3], values [B, E]) along the rows of X,
-        U; index and values (the `hessian_entries`) are None when not second_order."""
+        U; index and values (the `hessian_entries`) are None when not second_order;
+        compiled: a model with compiled code may use it."""
         f_x, f_u = self.jacobians(X, U)
         if not second_order:
             return f_x, f_u, None, None

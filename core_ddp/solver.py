@@ -164,7 +164,8 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
         # 1. derivatives (kept after a rejected step)
         if exp is None:
             t0 = time.perf_counter()
-            exp = _expand(dynamics, cost, X, U, opts.method, first=(it == 1))
+            exp = _expand(dynamics, cost, X, U, opts.method, first=(it == 1),
+                          compiled=opts.compiled)
             timings["derivatives"] += time.perf_counter() - t0
 
         # 2. backward pass, raising mu until every Q_uu passes
@@ -269,13 +270,13 @@ def _step_size(k, U):
     return float(np.mean(np.max(np.abs(k) / (np.abs(U) + 1.0), axis=1)))
 
 
-def _expand(dynamics, cost, X, U, method, first=False) -> Expansion:
+def _expand(dynamics, cost, X, U, method, first=False, compiled=True) -> Expansion:
     """Evaluate all derivatives along (X, U), batched over the horizon."""
     N, m = U.shape
     n = X.shape[1]
     p = 1 + n + m
     Xr = X[:-1]
-    f_x, f_u, T_index, T_values = dynamics.derivatives(Xr, U, second_order=method != "ilqr")
+    f_x, f_u, T_index, T_values = dynamics.derivatives(Xr, U, method != "ilqr", compiled)
     l_x, l_u, l_xx, l_ux, l_uu = cost.running_derivatives(Xr, U)
     lN_x, lN_xx = cost.terminal_derivatives(X[-1])
     if first:

@@ -85,7 +85,20 @@ def test_hover_thrust_is_an_equilibrium(rotation):
 def test_derivatives_match_central_differences(rotation, integrator, dt):
     X, U = states(6), rng.uniform(0.5, 2.0, (6, 4))
     dyn = quad.dynamics(rotation, integrator, dt, force=(0.1, -0.2, 0.05))
+    if integrator == "rk4" and rotation == "printed":   # numba's first RK4 compile takes ~40 s:
+        dyn.compiled = False                           # one reading is enough in the tests
     assert_derivatives(check_dynamics(dyn, X, U), tol=1e-7)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "semi-implicit", "rk4"])
+def test_compiled_derivatives_equal_the_numpy_ones(integrator):
+    pytest.importorskip("numba")
+    X, U = states(50), rng.uniform(0.5, 2.0, (50, 4))
+    dyn = quad.dynamics("transposed", integrator, 0.02, force=(0.1, -0.2, 0.05))
+    fast = dyn.derivatives(X, U, compiled=True)
+    slow = dyn.derivatives(X, U, compiled=False)
+    for a, b in zip(fast, slow):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)
 
 
 def test_semi_implicit_euler_steps_the_velocities_first():
