@@ -349,7 +349,8 @@ class _Parts:
 def _module_text(d: Definition, scheme: str, ident: str, key: str, prog: _Program, parts: _Parts,
                  symbols, time_step: str) -> str:
     scalar, batched = _printers()
-    n, m, E = d.n, d.m, len(parts.hess)
+    n, m, E, k_out = d.n, d.m, len(parts.hess), len(parts.f)
+    what = "x+" if d.kind != "function" else "y"
 
     def section(header, doc, targets, printer, guard_lines=None, batched_io=False):
         code, used = _code(prog, targets, printer, "    ")
@@ -371,7 +372,7 @@ def _module_text(d: Definition, scheme: str, ident: str, key: str, prog: _Progra
         split = next(k for k, ln in enumerate(code) if ln.lstrip().startswith("out[")) \
             if targets else len(code)
         lines += [f"def {ident}_step(x, u, p, t, out):",
-                  f'    """x+ = f(x, u) of one state ({scheme}); NaN outside the domain."""']
+                  f'    """{what} = f(x, u) of one state ({scheme}); NaN outside the domain."""']
         lines += ["    " + ln for ln in _unpack(symbols, used, False)]
         lines += code[:split]
         lines += _wrap("inside = " + " and ".join(f"_g{i} > 0" for i in range(len(guard))),
@@ -380,16 +381,16 @@ def _module_text(d: Definition, scheme: str, ident: str, key: str, prog: _Progra
         lines += code[split:]
     else:
         lines += section(f"def {ident}_step(x, u, p, t, out):",
-                         f"x+ = f(x, u) of one state ({scheme}).", targets, scalar)
+                         f"{what} = f(x, u) of one state ({scheme}).", targets, scalar)
     lines += ["", ""]
     # f, batched over rows
     targets = [(f"out[:, {i}]", e) for i, e in enumerate(parts.f)]
     gtargets = [(f"_g{i}", g) for i, g in enumerate(guard)]
     code, used = _code(prog, gtargets + targets, batched, "    ")
     lines += [f"def {ident}_f(X, U, P, T):",
-              f'    """x+ for the rows of X [B, {n}], U [B, {m}] at times T [B] ({scheme})."""']
+              f'    """{what} for the rows of X [B, {n}], U [B, {m}] at times T [B] ({scheme})."""']
     lines += ["    " + ln for ln in _unpack(symbols, used, True)]
-    lines.append(f"    out = np.empty((X.shape[0], {n}))")
+    lines.append(f"    out = np.empty((X.shape[0], {k_out}))")
     lines += code
     if guard:
         lines += _wrap("out[" + " | ".join(f"~(_g{i} > 0)" for i in range(len(guard)))
@@ -403,11 +404,11 @@ def _module_text(d: Definition, scheme: str, ident: str, key: str, prog: _Progra
         [(f"h[:, {k}]", e) for k, (*_, e) in enumerate(parts.hess)]
     code, used = _code(prog, dtargets, batched, "    ")
     lines += [f"def {ident}_derivatives(X, U, P, T):",
-              f'    """(f_x [B, {n}, {n}], f_u [B, {n}, {m}], second derivatives [B, {E}] at',
+              f'    """(f_x [B, {k_out}, {n}], f_u [B, {k_out}, {m}], second derivatives [B, {E}] at',
               f'    {ident.upper()}.hess_index) for the rows of X, U at times T."""']
     lines += ["    " + ln for ln in _unpack(symbols, used, True)]
     lines += ["    B = X.shape[0]",
-              f"    f_x, f_u = np.zeros((B, {n}, {n})), np.zeros((B, {n}, {m}))",
+              f"    f_x, f_u = np.zeros((B, {k_out}, {n})), np.zeros((B, {k_out}, {m}))",
               f"    h = np.empty((B, {E}))"]
     lines += code + ["    return f_x, f_u, h", "", ""]
     # derivatives, row by row (for numba)

@@ -157,3 +157,57 @@ class GeneratedDynamics(Dynamics):
             return None
         return CompiledStep(compile_generated(self.code).step, self.p, t0=self.t0,
                             t_step=float(self._dt))
+
+
+class GeneratedFunction:
+    """y = g(x, u) from generated code (a `core_ddp.define.function` definition): values,
+    Jacobians and second derivatives, batched over rows (row b at time t0 + b t_step).
+
+    code: a `Code` of kind "function"; p: its parameter vector (`Code.parameters`).
+    """
+
+    def __init__(self, code: Code, p, t0: float = 0.0, t_step: float = 1.0,
+                 compiled: bool = True):
+        if code.kind != "function":
+            raise ValueError(f"{code.name} is a {code.kind} model, not a function")
+        self.code, self.n, self.m, self.k = code, code.n, code.m, len(code.outputs)
+        size = sum(int(np.prod(shape)) for _, shape in code.params)
+        self.p = np.ascontiguousarray(as_finite_array(p, f"parameters of {code.name}",
+                                                      shape=(size,)))
+        self.t0, self.t_step, self.compiled = float(t0), float(t_step), bool(compiled)
+        self.name = code.name
+        self.index = np.array(code.hess_index, dtype=np.int64).reshape(-1, 3)
+
+    def _inputs(self, X, U):
+        X = np.ascontiguousarray(X, dtype=float)
+        U = np.zeros((X.shape[0], 0)) if U is None else np.ascontiguousarray(U, dtype=float)
+        T = self.t0 + self.t_step * np.arange(X.shape[0]) if self.code.timed \
+            else np.zeros(X.shape[0])
+        return X, U, T
+
+    def values(self, X, U=None) -> np.ndarray:
+        """y [B, k]."""
+        X, U, T = self._inputs(X, U)
+        return self.code.f(X, U, self.p, T)
+
+    def derivatives(self, X, U=None):
+        """(y_x [B, k, n], y_u [B, k, m], index [E, 3], values [B, E]) with index rows
+        (output, j, k) over z = (x, u), j <= k."""
+        X, U, T = self._inputs(X, U)
+        B = X.shape[0]
+        if compile_generated is not None and self.compiled:
+            y_x, y_u = np.zeros((B, self.k, self.n)), np.zeros((B, self.k, self.m))
+            values = np.empty((B, len(self.index)))
+            compile_generated(self.code).derivatives(X, U, self.p, T, y_x, y_u, values)
+        else:
+            y_x, y_u, values = self.code.derivatives(X, U, self.p, T)
+        return y_x, y_u, self.index, values
+
+    def hessians(self, X, U=None) -> np.ndarray:
+        """d2 y_i / dz2 [B, k, n+m, n+m]."""
+        _, _, index, values = self.derivatives(X, U)
+        H = np.zeros((values.shape[0], self.k, self.n + self.m, self.n + self.m))
+        i, a, b = index.T
+        H[:, i, a, b] = values
+        H[:, i, b, a] = values
+        return H

@@ -325,26 +325,31 @@ class SumCost(Cost):
 
 
 class QuadraticCost(Cost):
-    """J = sum_{k<N} [0.5 (x_k - x_ref)^T Q (x_k - x_ref) + 0.5 (u_k - u_ref)^T R (u_k - u_ref)]
-           + 0.5 (x_N - x_ref)^T Qf (x_N - x_ref).
+    """J = sum_{k<N} [0.5 dx_k^T Q dx_k + 0.5 du_k^T R du_k + dx_k^T S du_k + q^T dx_k + r^T du_k]
+           + 0.5 dx_N^T Qf dx_N + qf^T dx_N,   dx = x - x_ref, du = u - u_ref.
 
-    Q, Qf: [n, n] symmetric; R: [m, m] symmetric. ``x_ref`` is [n] or, for a
-    time-varying reference, [N+1, n] (row N is the terminal reference);
-    ``u_ref`` is [m] or [N, m]. Both default to zero.
+    Q, Qf: [n, n] symmetric; R: [m, m] symmetric; S: [n, m] cross term; q, qf:
+    [n] and r: [m] linear terms (S, q, r, qf default to zero). ``x_ref`` is [n]
+    or, for a time-varying reference, [N+1, n] (row N is the terminal
+    reference); ``u_ref`` is [m] or [N, m]. Both default to zero.
     """
 
-    def __init__(self, Q, R, Qf, x_ref=None, u_ref=None):
+    def __init__(self, Q, R, Qf, x_ref=None, u_ref=None, *, S=None, q=None, r=None, qf=None):
         self.Q = as_weight_matrix(Q, "Q")
         self.R = as_weight_matrix(R, "R")
         self.Qf = as_weight_matrix(Qf, "Qf", size=self.Q.shape[0])
-        self.n, self.m = self.Q.shape[0], self.R.shape[0]
+        self.n, self.m = n, m = self.Q.shape[0], self.R.shape[0]
+        self.S = np.zeros((n, m)) if S is None else as_finite_array(S, "S", shape=(n, m))
+        self.q = np.zeros(n) if q is None else as_finite_array(q, "q", shape=(n,))
+        self.r = np.zeros(m) if r is None else as_finite_array(r, "r", shape=(m,))
+        self.qf = np.zeros(n) if qf is None else as_finite_array(qf, "qf", shape=(n,))
         self.x_ref = self._reference(x_ref, "x_ref", self.n)
         self.u_ref = self._reference(u_ref, "u_ref", self.m)
 
     def with_reference(self, x_ref=None, u_ref=None) -> "QuadraticCost":
         """The same weights about new references (re-checks only the references)."""
         new = object.__new__(QuadraticCost)
-        new.Q, new.R, new.Qf, new.n, new.m = self.Q, self.R, self.Qf, self.n, self.m
+        new.__dict__.update(self.__dict__)
         new.x_ref = self._reference(x_ref, "x_ref", self.n)
         new.u_ref = self._reference(u_ref, "u_ref", self.m)
         return new
@@ -369,24 +374,25 @@ class QuadraticCost(Cost):
     def running(self, X, U):
         dx = X - self._rows(self.x_ref, X.shape[0])
         du = U - self._rows(self.u_ref, U.shape[0])
-        return 0.5 * (np.einsum("bi,ij,bj->b", dx, self.Q, dx)
-                      + np.einsum("bi,ij,bj->b", du, self.R, du))
+        return (0.5 * (np.einsum("bi,ij,bj->b", dx, self.Q, dx)
+                       + np.einsum("bi,ij,bj->b", du, self.R, du))
+                + np.einsum("bi,ij,bj->b", dx, self.S, du) + dx @ self.q + du @ self.r)
 
     def _terminal_ref(self):
         return self.x_ref if self.x_ref.ndim == 1 else self.x_ref[-1]
 
     def terminal(self, x):
         dx = x - self._terminal_ref()
-        return 0.5 * float(dx @ self.Qf @ dx)
+        return 0.5 * float(dx @ self.Qf @ dx) + float(self.qf @ dx)
 
     def running_derivatives(self, X, U):
         nb = X.shape[0]
         dx = X - self._rows(self.x_ref, nb)
         du = U - self._rows(self.u_ref, nb)
-        return (dx @ self.Q, du @ self.R,
+        return (dx @ self.Q + du @ self.S.T + self.q, du @ self.R + dx @ self.S + self.r,
                 np.broadcast_to(self.Q, (nb, self.n, self.n)),
-                np.zeros((nb, self.m, self.n)),
+                np.broadcast_to(self.S.T, (nb, self.m, self.n)),
                 np.broadcast_to(self.R, (nb, self.m, self.m)))
 
     def terminal_derivatives(self, x):
-        return self.Qf @ (x - self._terminal_ref()), self.Qf
+        return self.Qf @ (x - self._terminal_ref()) + self.qf, self.Qf
