@@ -106,3 +106,90 @@ def unicycle_crocoddyl(x0, N, dt):
                 "X": np.array(solver.xs), "U": np.array(solver.us)}
 
     return setup, solve
+
+
+def ipopt(problem, tol=1e-9, max_iter=3000, warm=None):
+    """A `benchmarks.problems.Problem` as a multiple-shooting NLP solved by IPOPT (exact
+    Hessian), from the same definitions and the same discrete steps: the dynamics (and a
+    defined cost) evaluated on CasADi symbols through core_ddp.define.sym.
+
+    warm: (X [N+1, n], U [N, m]) to start from (default: the rollout of problem.guess()).
+    Returns (setup_s, solve() -> dict(iterations, cost, success, X, U)) or None without casadi.
+    """
+    if not have("casadi"):
+        return None
+    import casadi as ca
+
+    from core_ddp.define import Params, Vec
+    from core_ddp.rollout import rollout
+
+    t0 = time.perf_counter()
+    d, N, dt = problem.definition, problem.N, problem.dt
+    n, m = d.n, d.m
+
+    def values(defn, overrides):
+        v = {p.name: p.default for p in defn.params}
+        v.update({k: np.asarray(val, dtype=float) for k, val in (overrides or {}).items()})
+        return Params({k: (float(a) if np.ndim(a) == 0 else np.asarray(a)) for k, a in v.items()})
+
+    def call(defn, x, u, overrides=None):
+        xs = Vec([x[i] for i in range(defn.n)], defn.states)
+        us = Vec([u[j] for j in range(defn.m)], defn.controls)
+        args = (xs, us, values(defn, overrides)) + ((0.0,) if defn.timed else ())
+        return ca.vertcat(*list(defn.fn(*args)))
+
+    x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
+    if problem.scheme == "discrete":
+        nxt = call(d, x, u, problem.params)
+    else:
+        def F(y):
+            return call(d, y, u, problem.params)
+        if problem.scheme == "euler":
+            nxt = x + dt * F(x)
+        elif problem.scheme == "rk4":
+            k1 = F(x)
+            k2 = F(x + dt / 2 * k1)
+            k3 = F(x + dt / 2 * k2)
+            k4 = F(x + dt * k3)
+            nxt = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        else:
+            raise ValueError(f"no IPOPT step for scheme {problem.scheme!r}")
+    step = ca.Function("step", [x, u], [nxt]).map(N)
+    X, U = ca.SX.sym("X", n, N + 1), ca.SX.sym("U", m, N)
+    c = problem.cost
+    if problem.cost_definitions:
+        running, terminal = problem.cost_definitions
+        lr = ca.Function("l", [x, u], [call(running, x, u)]).map(N)
+        J = ca.sum2(lr(X[:, :N], U)) + call(terminal, X[:, N], ca.SX.zeros(0))
+    else:
+        dX = X[:, :N] - ca.repmat(ca.DM(c.x_ref), 1, N)
+        du = U - ca.repmat(ca.DM(c.u_ref), 1, N)
+        dxN = X[:, N] - ca.DM(c.x_ref)
+        J = 0.5 * ca.sum2(ca.sum1(du * ca.mtimes(ca.DM(c.R), du))) \
+            + 0.5 * ca.sum2(ca.sum1(dX * ca.mtimes(ca.DM(c.Q), dX))) \
+            + 0.5 * ca.mtimes(dxN.T, ca.mtimes(ca.DM(c.Qf), dxN))
+    g = ca.vertcat(ca.vec(X[:, 0] - ca.DM(problem.x0)), ca.vec(X[:, 1:] - step(X[:, :N], U)))
+    w = ca.vertcat(ca.vec(X), ca.vec(U))
+    solver = ca.nlpsol("ipopt", "ipopt", {"x": w, "f": J, "g": g},
+                       {"ipopt.tol": tol, "ipopt.max_iter": max_iter, "ipopt.print_level": 0,
+                        "print_time": False, "ipopt.sb": "yes"})
+    if warm is None:
+        Xw, Uw, _ = rollout(problem.dynamics(), problem.x0, problem.guess(), compiled=False)
+    else:
+        Xw, Uw = warm
+    w0 = np.concatenate([Xw.reshape(-1), Uw.reshape(-1)])
+    lbw, ubw = np.full(w0.size, -np.inf), np.full(w0.size, np.inf)
+    if problem.bounds is not None:
+        lbw[n * (N + 1):] = np.tile(problem.bounds[0], N)
+        ubw[n * (N + 1):] = np.tile(problem.bounds[1], N)
+    setup = time.perf_counter() - t0
+
+    def solve():
+        sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0, ubg=0)
+        st = solver.stats()
+        wv = np.array(sol["x"]).ravel()
+        return {"iterations": int(st["iter_count"]), "cost": float(sol["f"]),
+                "success": bool(st["success"]), "status": st["return_status"],
+                "X": wv[: n * (N + 1)].reshape(N + 1, n), "U": wv[n * (N + 1):].reshape(N, m)}
+
+    return setup, solve

@@ -55,6 +55,7 @@ class Options:
     mu_factor: float = 1.6              # base factor of the mu schedule (Tassa et al. 2014)
     eps: tuple[float, ...] = _default_eps()  # line-search step sizes, decreasing, eps[0] == 1
     accept_ratio: float = 1e-4          # step accepted when actual / expected reduction > this
+    hybrid_progress: float = 1e-3       # hybrid: no more Gauss-Newton passes once one cuts J less
     boxqp_max_iter: int = 100           # projected-Newton iterations of the box QP
     boxqp_tol_grad: float = 1e-10       # box QP stops when the free gradient norm is below this
     boxqp_tol_rel: float = 1e-12        # box QP stops when its relative improvement is below this
@@ -73,7 +74,8 @@ class Options:
             )
         if not isinstance(self.max_iter, int) or self.max_iter < 0:
             raise ValueError(f"max_iter must be a non-negative integer, got {self.max_iter!r}")
-        for name in ("tol_cost", "tol_step", "xi", "mu_init", "mu_min", "accept_ratio"):
+        for name in ("tol_cost", "tol_step", "xi", "mu_init", "mu_min", "accept_ratio",
+                     "hybrid_progress"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")

@@ -156,6 +156,7 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
     K = np.zeros((N, m, n))
     converged, reason = False, "max_iter: iteration limit reached"
     exp = None
+    use_gn = opts.method != "ddp"   # hybrid: a Gauss-Newton pass where Q_uu fails, while it pays
     if opts.verbose:
         print(f"{'iter':>4} {'cost':>14} {'expected':>11} {'actual':>11} {'eps':>8} "
               f"{'mu':>9} {'pass':>4} {'time s':>8}")
@@ -171,7 +172,7 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
         # 2. backward pass, raising mu until every Q_uu passes
         t0 = time.perf_counter()
         while True:
-            bp, gauss_newton = _backward(exp, mu.value, bounds, U, k_warm, opts)
+            bp, gauss_newton = _backward(exp, mu.value, bounds, U, k_warm, opts, use_gn)
             if bp.ok:
                 break
             mu.increase()
@@ -217,6 +218,9 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
             mu.decrease()
         else:
             mu.increase()
+        if gauss_newton and opts.method == "hybrid" and (
+                not accepted or J_old - J < opts.hybrid_progress * abs(J_old)):
+            use_gn = False       # Gauss-Newton stalls: DDP with regularization from here on
         record = IterationRecord(it, J, expected, actual if accepted else 0.0,
                                  eps if accepted else 0.0, mu_used,
                                  time.perf_counter() - t_start, accepted, gauss_newton)
@@ -243,18 +247,19 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
                   info=info)
 
 
-def _backward(exp, mu, bounds, U, k_warm, o: Options):
+def _backward(exp, mu, bounds, U, k_warm, o: Options, use_gn=True):
     """One backward pass by the chosen method; returns (BackwardResult, Gauss-Newton used).
 
     "hybrid" tries the full DDP pass and, where some Q_uu fails the test at
-    this mu, takes the Gauss-Newton pass for this iteration instead.
+    this mu, takes the Gauss-Newton pass for this iteration instead (while
+    `use_gn`).
     """
     args = dict(mu=mu, regularization=o.regularization, xi=o.xi, bounds=bounds, U=U,
                 k_warm=k_warm, boxqp_options=_boxqp_options(o), compiled=o.compiled)
     if o.method == "ilqr":
         return backward_pass(exp, second_order=False, **args), True
     bp = backward_pass(exp, second_order=True, **args)
-    if bp.ok or o.method == "ddp":
+    if bp.ok or o.method == "ddp" or not use_gn:
         return bp, False
     return backward_pass(exp, second_order=False, **args), True
 

@@ -310,9 +310,11 @@ class Dynamics(SecondOrder):
         _warn_once(self, "jacobians")
         return finite_difference_jacobians(self.f, X, U)
 
-    def derivatives(self, X: np.ndarray, U: np.ndarray, second_order: bool = True):
+    def derivatives(self, X: np.ndarray, U: np.ndarray, second_order: bool = True,
+                    compiled: bool = True):
         """(f_x [B, n, n], f_u [B, n, m], index [E, 3], values [B, E]) along the rows of X,
-        U; index and values (the `hessian_entries`) are None when not second_order."""
+        U; index and values (the `hessian_entries`) are None when not second_order;
+        compiled: a model with compiled code may use it."""
         f_x, f_u = self.jacobians(X, U)
         if not second_order:
             return f_x, f_u, None, None
@@ -375,19 +377,24 @@ class SumCost(Cost):
 
 
 class QuadraticCost(Cost):
-    """J = sum_{k<N} [0.5 (x_k - x_ref)^T Q (x_k - x_ref) + 0.5 (u_k - u_ref)^T R (u_k - u_ref)]
-           + 0.5 (x_N - x_ref)^T Qf (x_N - x_ref).
+    """J = sum_{k<N} [0.5 dx_k^T Q dx_k + 0.5 du_k^T R du_k + dx_k^T S du_k + q^T dx_k + r^T du_k]
+           + 0.5 dx_N^T Qf dx_N + qf^T dx_N,   dx = x - x_ref, du = u - u_ref.
 
-    Q, Qf: [n, n] symmetric; R: [m, m] symmetric. ``x_ref`` is [n] or, for a
-    time-varying reference, [N+1, n] (row N is the terminal reference);
-    ``u_ref`` is [m] or [N, m]. Both default to zero.
+    Q, Qf: [n, n] symmetric; R: [m, m] symmetric; S: [n, m] cross term; q, qf:
+    [n] and r: [m] linear terms (S, q, r, qf default to zero). ``x_ref`` is [n]
+    or, for a time-varying reference, [N+1, n] (row N is the terminal
+    reference); ``u_ref`` is [m] or [N, m]. Both default to zero.
     """
 
-    def __init__(self, Q, R, Qf, x_ref=None, u_ref=None):
+    def __init__(self, Q, R, Qf, x_ref=None, u_ref=None, *, S=None, q=None, r=None, qf=None):
         self.Q = as_weight_matrix(Q, "Q")
         self.R = as_weight_matrix(R, "R")
         self.Qf = as_weight_matrix(Qf, "Qf", size=self.Q.shape[0])
-        self.n, self.m = self.Q.shape[0], self.R.shape[0]
+        self.n, self.m = n, m = self.Q.shape[0], self.R.shape[0]
+        self.S = np.zeros((n, m)) if S is None else as_finite_array(S, "S", shape=(n, m))
+        self.q = np.zeros(n) if q is None else as_finite_array(q, "q", shape=(n,))
+        self.r = np.zeros(m) if r is None else as_finite_array(r, "r", shape=(m,))
+        self.qf = np.zeros(n) if qf is None else as_finite_array(qf, "qf", shape=(n,))
         self.x_ref = self._reference(x_ref, "x_ref", self.n)
         self.u_ref = self._reference(u_ref, "u_ref", self.m)
 
@@ -411,27 +418,28 @@ class QuadraticCost(Cost):
     def running(self, X, U):
         dx = X - self._rows(self.x_ref, X.shape[0])
         du = U - self._rows(self.u_ref, U.shape[0])
-        return 0.5 * (np.einsum("bi,ij,bj->b", dx, self.Q, dx)
-                      + np.einsum("bi,ij,bj->b", du, self.R, du))
+        return (0.5 * (np.einsum("bi,ij,bj->b", dx, self.Q, dx)
+                       + np.einsum("bi,ij,bj->b", du, self.R, du))
+                + np.einsum("bi,ij,bj->b", dx, self.S, du) + dx @ self.q + du @ self.r)
 
     def _terminal_ref(self):
         return self.x_ref if self.x_ref.ndim == 1 else self.x_ref[-1]
 
     def terminal(self, x):
         dx = x - self._terminal_ref()
-        return 0.5 * float(dx @ self.Qf @ dx)
+        return 0.5 * float(dx @ self.Qf @ dx) + float(self.qf @ dx)
 
     def running_derivatives(self, X, U):
         nb = X.shape[0]
         dx = X - self._rows(self.x_ref, nb)
         du = U - self._rows(self.u_ref, nb)
-        return (dx @ self.Q, du @ self.R,
+        return (dx @ self.Q + du @ self.S.T + self.q, du @ self.R + dx @ self.S + self.r,
                 np.broadcast_to(self.Q, (nb, self.n, self.n)),
-                np.zeros((nb, self.m, self.n)),
+                np.broadcast_to(self.S.T, (nb, self.m, self.n)),
                 np.broadcast_to(self.R, (nb, self.m, self.m)))
 
     def terminal_derivatives(self, x):
-        return self.Qf @ (x - self._terminal_ref()), self.Qf
+        return self.Qf @ (x - self._terminal_ref()) + self.qf, self.Qf
 
 
 # --- core_ddp/barrier.py ---
@@ -700,12 +708,12 @@ class BarrierDynamics(Dynamics):
             return np.concatenate([y, w])
         return np.concatenate([y, self._beta(y[None])[0] - self.beta_eq])
 
-    def derivatives(self, Z, U, second_order: bool = True):
+    def derivatives(self, Z, U, second_order: bool = True, compiled: bool = True):
         """(g_x, g_u, index, values) of the augmented system along (Z, U), from one
         evaluation of the base model's derivatives (`Dynamics.derivatives`)."""
         nx, S = self.nx, self._S
         X = Z[:, :nx]
-        f_x, f_u, index_f, values_f = self.base.derivatives(X, U, second_order)
+        f_x, f_u, index_f, values_f = self.base.derivatives(X, U, second_order, compiled)
         _, beta_y, beta_yy = self._beta_derivatives(self.base.f(X, U))
         B = X.shape[0]
         g_x = np.zeros((B, self.n, self.n))
@@ -1148,6 +1156,7 @@ class Options:
     mu_factor: float = 1.6              # base factor of the mu schedule (Tassa et al. 2014)
     eps: tuple[float, ...] = _default_eps()  # line-search step sizes, decreasing, eps[0] == 1
     accept_ratio: float = 1e-4          # step accepted when actual / expected reduction > this
+    hybrid_progress: float = 1e-3       # hybrid: no more Gauss-Newton passes once one cuts J less
     boxqp_max_iter: int = 100           # projected-Newton iterations of the box QP
     boxqp_tol_grad: float = 1e-10       # box QP stops when the free gradient norm is below this
     boxqp_tol_rel: float = 1e-12        # box QP stops when its relative improvement is below this
@@ -1166,7 +1175,8 @@ class Options:
             )
         if not isinstance(self.max_iter, int) or self.max_iter < 0:
             raise ValueError(f"max_iter must be a non-negative integer, got {self.max_iter!r}")
-        for name in ("tol_cost", "tol_step", "xi", "mu_init", "mu_min", "accept_ratio"):
+        for name in ("tol_cost", "tol_step", "xi", "mu_init", "mu_min", "accept_ratio",
+                     "hybrid_progress"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
@@ -1370,6 +1380,7 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
     K = np.zeros((N, m, n))
     converged, reason = False, "max_iter: iteration limit reached"
     exp = None
+    use_gn = opts.method != "ddp"   # hybrid: a Gauss-Newton pass where Q_uu fails, while it pays
     if opts.verbose:
         print(f"{'iter':>4} {'cost':>14} {'expected':>11} {'actual':>11} {'eps':>8} "
               f"{'mu':>9} {'pass':>4} {'time s':>8}")
@@ -1378,13 +1389,14 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
         # 1. derivatives (kept after a rejected step)
         if exp is None:
             t0 = time.perf_counter()
-            exp = _expand(dynamics, cost, X, U, opts.method, first=(it == 1))
+            exp = _expand(dynamics, cost, X, U, opts.method, first=(it == 1),
+                          compiled=opts.compiled)
             timings["derivatives"] += time.perf_counter() - t0
 
         # 2. backward pass, raising mu until every Q_uu passes
         t0 = time.perf_counter()
         while True:
-            bp, gauss_newton = _backward(exp, mu.value, bounds, U, k_warm, opts)
+            bp, gauss_newton = _backward(exp, mu.value, bounds, U, k_warm, opts, use_gn)
             if bp.ok:
                 break
             mu.increase()
@@ -1430,6 +1442,9 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
             mu.decrease()
         else:
             mu.increase()
+        if gauss_newton and opts.method == "hybrid" and (
+                not accepted or J_old - J < opts.hybrid_progress * abs(J_old)):
+            use_gn = False       # Gauss-Newton stalls: DDP with regularization from here on
         record = IterationRecord(it, J, expected, actual if accepted else 0.0,
                                  eps if accepted else 0.0, mu_used,
                                  time.perf_counter() - t_start, accepted, gauss_newton)
@@ -1456,18 +1471,19 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
                   info=info)
 
 
-def _backward(exp, mu, bounds, U, k_warm, o: Options):
+def _backward(exp, mu, bounds, U, k_warm, o: Options, use_gn=True):
     """One backward pass by the chosen method; returns (BackwardResult, Gauss-Newton used).
 
     "hybrid" tries the full DDP pass and, where some Q_uu fails the test at
-    this mu, takes the Gauss-Newton pass for this iteration instead.
+    this mu, takes the Gauss-Newton pass for this iteration instead (while
+    `use_gn`).
     """
     args = dict(mu=mu, regularization=o.regularization, xi=o.xi, bounds=bounds, U=U,
                 k_warm=k_warm, boxqp_options=_boxqp_options(o), compiled=o.compiled)
     if o.method == "ilqr":
         return backward_pass(exp, second_order=False, **args), True
     bp = backward_pass(exp, second_order=True, **args)
-    if bp.ok or o.method == "ddp":
+    if bp.ok or o.method == "ddp" or not use_gn:
         return bp, False
     return backward_pass(exp, second_order=False, **args), True
 
@@ -1483,13 +1499,13 @@ def _step_size(k, U):
     return float(np.mean(np.max(np.abs(k) / (np.abs(U) + 1.0), axis=1)))
 
 
-def _expand(dynamics, cost, X, U, method, first=False) -> Expansion:
+def _expand(dynamics, cost, X, U, method, first=False, compiled=True) -> Expansion:
     """Evaluate all derivatives along (X, U), batched over the horizon."""
     N, m = U.shape
     n = X.shape[1]
     p = 1 + n + m
     Xr = X[:-1]
-    f_x, f_u, T_index, T_values = dynamics.derivatives(Xr, U, second_order=method != "ilqr")
+    f_x, f_u, T_index, T_values = dynamics.derivatives(Xr, U, method != "ilqr", compiled)
     l_x, l_u, l_xx, l_ux, l_uu = cost.running_derivatives(Xr, U)
     lN_x, lN_xx = cost.terminal_derivatives(X[-1])
     if first:
@@ -1793,17 +1809,20 @@ class GeneratedDynamics(Dynamics):
     """x+ = f(x, u) from generated code: exact f_x, f_u and sparse second derivatives.
 
     code: a `Code`; p: its parameter vector (`Code.parameters`); t0: the time (or
-    step) of row 0, for a model that depends on t. `with_params(name=value)`
+    step) of row 0, for a model that depends on t; compiled: use the kernels numba
+    compiles from the code (where numba is installed; a large model's first
+    compilation takes a while, then numba's cache serves it). `with_params(name=value)`
     gives the same model with other parameter values (no new code).
     """
 
-    def __init__(self, code: Code, p, t0: float = 0.0):
+    def __init__(self, code: Code, p, t0: float = 0.0, compiled: bool = True):
         self.code = code
         self.n, self.m = code.n, code.m
         size = sum(int(np.prod(shape)) for _, shape in code.params)
         self.p = np.ascontiguousarray(as_finite_array(p, f"parameters of {code.name}",
                                                       shape=(size,)))
         self.t0 = float(t0)
+        self.compiled = bool(compiled)
         self.timed = code.timed
         self.state_names = code.states
         self.name = f"{code.name} ({code.scheme})"
@@ -1832,7 +1851,7 @@ class GeneratedDynamics(Dynamics):
         _, _, index, values = self.derivatives(X, U)
         return index, values
 
-    def derivatives(self, X, U, second_order: bool = True):
+    def derivatives(self, X, U, second_order: bool = True, compiled: bool = True):
         """(f_x [B, n, n], f_u [B, n, m], hess_index [E, 3], values [B, E]) in one pass."""
         T = self.times(X.shape[0])
         f_x, f_u, values = self.code.derivatives(X, U, self.p, T)
