@@ -10,8 +10,8 @@ the horizon. See `Options` for every setting of `solve`.
 """
 
 from .backward import Policy
-from .barrier import (Ball, BarrierDynamics, BarrierStateCost, HalfSpace, LiftedCost,
-                      QuadraticSafety, SafetyFunction, barrier_problem)
+from .barrier import (Ball, BarrierDynamics, BarrierStateCost, DefinedSafety, HalfSpace,
+                      LiftedCost, QuadraticSafety, SafetyFunction, barrier_problem)
 from .boxqp import BoxQPResult, box_qp
 from .derivcheck import assert_derivatives, check_cost, check_dynamics
 from .linear import LinearDynamics
@@ -20,7 +20,8 @@ from .options import Options
 from .solver import IterationInfo, IterationRecord, Result, solve
 
 __all__ = [
-    "Ball", "BarrierDynamics", "BarrierStateCost", "HalfSpace", "LiftedCost", "QuadraticSafety",
+    "Ball", "BarrierDynamics", "BarrierStateCost", "DefinedSafety", "HalfSpace", "LiftedCost",
+    "QuadraticSafety",
     "SafetyFunction", "barrier_problem", "BoxQPResult", "Cost", "Dynamics", "IterationInfo",
     "IterationRecord", "LinearDynamics", "Options", "Policy", "QuadraticCost", "Result", "SumCost",
     "assert_derivatives", "box_qp", "check_cost", "check_dynamics", "solve",

@@ -109,6 +109,36 @@ class HalfSpace(QuadraticSafety):
         super().__init__(np.zeros((a.shape[0], a.shape[0])), a, -float(b), name)
 
 
+class DefinedSafety(SafetyFunction):
+    """h(x) > 0 written once as a definition (`core_ddp.define.function` of the states, one
+    output), with its exact gradient and Hessian from generated code. For an obstacle
+    that is not a quadric (a superellipse, a smoothed box); balls, half-spaces and other
+    quadrics are `QuadraticSafety`, which the compiled rollout also evaluates.
+
+    params: parameter overrides by name (a centre, a size, ...).
+    """
+
+    def __init__(self, definition, params=None, name=None):
+        from .codegen import generate
+        from .generated import GeneratedFunction
+        if getattr(definition, "kind", None) != "function" or definition.m or \
+                len(definition.outputs) != 1:
+            raise ValueError(f"a DefinedSafety needs a function definition of x with one output, "
+                             f"got {definition!r}")
+        code = generate(definition, "function")
+        self.g = GeneratedFunction(code, code.parameters(params))
+        self.n, self.name = definition.n, name or definition.name
+
+    def h(self, X):
+        return self.g.values(X[:, : self.n])[:, 0]
+
+    def gradient(self, X):
+        return self.g.derivatives(X[:, : self.n])[0][:, 0]
+
+    def hessian(self, X):
+        return self.g.hessians(X[:, : self.n])[:, 0]
+
+
 # ---- barrier functions B(h) with B', B'' ----------------------------------------------
 def barrier_function(kind):
     """(B, B', B'') of the named barrier, each a function of h > 0."""

@@ -149,3 +149,34 @@ def test_gains_on_x_are_the_chain_rule_of_the_z_policy():
         e[j] = 1e-6
         fd[:, j] = (K[0] @ (g.lift(x_bar + e) - z_bar) - K[0] @ (g.lift(x_bar - e) - z_bar)) / 2e-6
     np.testing.assert_allclose(G, fd, rtol=1e-6, atol=1e-8)
+
+
+def test_a_defined_safety_function_has_exact_derivatives_and_is_avoided():
+    from core_ddp import DefinedSafety
+    from core_ddp.define import function
+
+    @function(inputs=("px", "py", "vx", "vy"), params={"r": 0.5, "c": (0.0, 0.0)})
+    def superellipse(x, u, p):
+        """Outside a rounded square around c: (x - cx)^4 + (y - cy)^4 > r^4."""
+        return [(x.px - p.c[0]) ** 4 + (x.py - p.c[1]) ** 4 - p.r ** 4]
+
+    s = DefinedSafety(superellipse, {"r": 0.6, "c": (0.0, -0.3)})
+    X = rng.standard_normal((6, 4))
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = 1e-6
+        np.testing.assert_allclose(s.gradient(X)[:, j], (s.h(X + e) - s.h(X - e)) / 2e-6,
+                                   rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(s.hessian(X)[:, :, j],
+                                   (s.gradient(X + e) - s.gradient(X - e)) / 2e-6,
+                                   rtol=1e-6, atol=1e-6)
+    start = np.array([-2.0, 0.05, 0.0, 0.0])
+    g, cost, z0 = barrier_problem(POINT_MASS, COST, [s], start, GOAL, alpha=0.1,
+                                  barrier="inverse")
+    Z = np.tile(z0, (5, 1)) + 0.01 * rng.standard_normal((5, g.n))
+    assert_derivatives(check_dynamics(g, Z, rng.standard_normal((5, 2))), tol=1e-6)
+    res = solve(g, cost, z0, np.zeros((N, 2)), method="ddp")
+    assert res.converged
+    P = res.X[:, :2]
+    assert np.min(P[:, 0] ** 4 + (P[:, 1] + 0.3) ** 4) > 0.6 ** 4    # the square was avoided
+    assert np.linalg.norm(res.X[-1, :2] - GOAL[:2]) < 0.05
