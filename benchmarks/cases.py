@@ -9,7 +9,7 @@ import numpy as np
 from core_ddp import QuadraticCost, solve
 from core_ddp.define import continuous, sym
 
-from . import peers
+from . import peers, problems
 
 
 def _minor_faults():
@@ -54,7 +54,7 @@ def quadrotor_part1(runs, quick):
         out[method] = {"time_s": t, "iterations": res.iterations, "cost": res.cost,
                        "converged": res.converged, "per_iteration_s": _split(res),
                        "time_per_iteration_s": t["median"] / max(res.iterations, 1)}
-    peer = peers.quadrotor_ipopt(prob)
+    peer = peers.ipopt(problems.quadrotor_part1(), tol=1e-10)
     if peer is None:
         out["ipopt"] = {"skipped": f"casadi is not installed: {peers.INSTALL}"}
     else:

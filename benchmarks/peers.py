@@ -21,69 +21,6 @@ def have(module: str) -> bool:
         return False
 
 
-def quadrotor_ipopt(prob, tol=1e-10):
-    """Part 1 as a multiple-shooting NLP over the same Euler steps, exact Hessian.
-
-    Returns (setup_s, solve() -> (iterations, cost, X, U)) or None without casadi.
-    """
-    if not have("casadi"):
-        return None
-    import casadi as ca
-    t0 = time.perf_counter()
-    p = prob.model.params
-    dt, N = prob.dt, prob.U0.shape[0]
-    x = ca.SX.sym("x", 12)
-    u = ca.SX.sym("u", 4)
-    phi, th, psi = x[6], x[7], x[8]
-    P, Q, R = x[9], x[10], x[11]
-    cf, sf, ct, st, cp, sp = ca.cos(phi), ca.sin(phi), ca.cos(th), ca.sin(th), ca.cos(psi), ca.sin(psi)
-    if prob.model.rotation == "transposed":
-        b = ca.vertcat(cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct)
-    else:
-        b = ca.vertcat(-st, sf * ct, cf * ct)
-    T = ca.sum1(u)
-    M = p.mixing()
-    a = sf * Q + cf * R
-    F = ca.vertcat(x[3], x[4], x[5],
-                   T / p.m * b[0] + prob.model.force[0] / p.m,
-                   T / p.m * b[1] + prob.model.force[1] / p.m,
-                   T / p.m * b[2] + prob.model.force[2] / p.m - p.g,
-                   P + st / ct * a, cf * Q - sf * R, a / ct,
-                   ca.mtimes(ca.DM(M[0:1]), u) - (p.Izz - p.Iyy) / p.Ixx * Q * R,
-                   ca.mtimes(ca.DM(M[1:2]), u) + (p.Izz - p.Ixx) / p.Iyy * P * R,
-                   ca.mtimes(ca.DM(M[2:3]), u))
-    step = ca.Function("step", [x, u], [x + dt * F]).map(N)
-    X = ca.SX.sym("X", 12, N + 1)
-    U = ca.SX.sym("U", 4, N)
-    c = prob.cost
-    du = U - ca.repmat(ca.DM(c.u_ref), 1, N)
-    dxN = X[:, N] - ca.DM(c.x_ref)
-    J = 0.5 * ca.sum2(ca.sum1(du * ca.mtimes(ca.DM(c.R), du))) \
-        + 0.5 * ca.mtimes(dxN.T, ca.mtimes(ca.DM(c.Qf), dxN))
-    if np.any(c.Q):
-        dX = X[:, :N] - ca.repmat(ca.DM(c.x_ref), 1, N)
-        J += 0.5 * ca.sum2(ca.sum1(dX * ca.mtimes(ca.DM(c.Q), dX)))
-    g = ca.vertcat(ca.vec(X[:, 0] - ca.DM(prob.x0)), ca.vec(X[:, 1:] - step(X[:, :N], U)))
-    w = ca.vertcat(ca.vec(X), ca.vec(U))
-    solver = ca.nlpsol("ipopt", "ipopt", {"x": w, "f": J, "g": g},
-                       {"ipopt.tol": tol, "ipopt.print_level": 0, "print_time": False,
-                        "ipopt.sb": "yes"})
-    X0 = np.repeat(prob.x0[None], N + 1, axis=0)
-    w0 = np.concatenate([X0.T.reshape(-1, order="F"), prob.U0.T.reshape(-1, order="F")])
-    setup = time.perf_counter() - t0
-
-    def solve():
-        sol = solver(x0=w0, lbg=0, ubg=0)
-        st = solver.stats()
-        wv = np.array(sol["x"]).ravel()
-        Xs = wv[: 12 * (N + 1)].reshape(N + 1, 12)
-        Us = wv[12 * (N + 1):].reshape(N, 4)
-        return {"iterations": int(st["iter_count"]), "cost": float(sol["f"]),
-                "success": bool(st["success"]), "X": Xs, "U": Us}
-
-    return setup, solve
-
-
 def unicycle_crocoddyl(x0, N, dt):
     """Crocoddyl's own C++ unicycle with the running/terminal weights of the benchmark."""
     if not have("crocoddyl"):
@@ -120,23 +57,29 @@ def ipopt(problem, tol=1e-9, max_iter=3000, warm=None):
         return None
     import casadi as ca
 
-    from core_ddp.define import Params, Vec
+    import sympy
+
     from core_ddp.rollout import rollout
 
     t0 = time.perf_counter()
     d, N, dt = problem.definition, problem.N, problem.dt
     n, m = d.n, d.m
-
-    def values(defn, overrides):
-        v = {p.name: p.default for p in defn.params}
-        v.update({k: np.asarray(val, dtype=float) for k, val in (overrides or {}).items()})
-        return Params({k: (float(a) if np.ndim(a) == 0 else np.asarray(a)) for k, a in v.items()})
+    casadi_math = {name: getattr(ca, name) for name in (
+        "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp",
+        "log", "sqrt")}
+    casadi_math["Abs"] = ca.fabs
 
     def call(defn, x, u, overrides=None):
-        xs = Vec([x[i] for i in range(defn.n)], defn.states)
-        us = Vec([u[j] for j in range(defn.m)], defn.controls)
-        args = (xs, us, values(defn, overrides)) + ((0.0,) if defn.timed else ())
-        return ca.vertcat(*list(defn.fn(*args)))
+        """The definition's traced expressions evaluated on CasADi symbols x, u."""
+        outputs, _, s = defn.trace()
+        values = {p.name: np.asarray(p.default, dtype=float) for p in defn.params}
+        values.update({k: np.asarray(v, dtype=float) for k, v in (overrides or {}).items()})
+        pv = np.concatenate([values[p.name].ravel() for p in defn.params]) if defn.params \
+            else np.zeros(0)
+        fn = sympy.lambdify([list(s.x), list(s.u), list(s.p), s.t], outputs,
+                            modules=[casadi_math, "math"])
+        out = fn([x[i] for i in range(defn.n)], [u[j] for j in range(defn.m)], list(pv), 0.0)
+        return ca.vertcat(*[ca.SX(o) if isinstance(o, (int, float)) else o for o in out])
 
     x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
     if problem.scheme == "discrete":

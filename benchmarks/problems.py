@@ -161,3 +161,17 @@ def all_problems(short: bool = False) -> list[Problem]:
                 car_parking(N=200)]
     return [pendulum_swing_up(1.5), pendulum_swing_up(None), cart_pole_swing_up(),
             acrobot_swing_up(), car_parking()]
+
+
+def quadrotor_part1(config=None) -> Problem:
+    """Part 1 of the course task (quadrotor/part1.py) as a benchmark problem."""
+    from dataclasses import asdict
+
+    from quadrotor import config as qconfig, part1
+    from quadrotor import model as quad
+    cfg = config or qconfig.load()
+    prob = part1.build(cfg)
+    params = {**asdict(prob.params), "force": np.zeros(3),
+              "cos_max": math.cos(math.radians(cfg.model.theta_max_deg))}
+    return Problem("quadrotor part 1", quad.quadrotor(cfg.model.rotation), cfg.model.integrator,
+                   cfg.model.dt, prob.U0.shape[0], prob.x0, prob.cost, None, prob.U0, params)

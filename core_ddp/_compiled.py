@@ -1,7 +1,7 @@
 """The backward pass and the rollout compiled with numba (used when numba is installed).
 
-`backward_compiled` is the same recursion as `core_ddp.backward.backward_pass`:
-augmented Q matrix per step (products over the nonzeros of F_t only),
+`backward_compiled` is the same recursion as `core_ddp.backward.backward_pass`,
+read from the derivative blocks (products over the nonzeros of f_x, f_u only),
 optional second-order term from the model's sparse `hessian_entries`,
 control or state regularization, the lambda_min(Q_uu) > xi test by Cholesky
 of Q_uu - xi I, gains from a Cholesky solve or, where the unconstrained step
@@ -197,61 +197,84 @@ def box_qp_compiled(H, g, lo, hi, x0, max_iter, tol_grad, tol_rel, step_factor, 
 
 
 @numba.njit(cache=True)
-def _q_matrix(Lt, Ft, V, W, Z, rows, cols, vals):
-    """Z = L_t + F_t^T Vbar F_t (the augmented Q matrix), using only F_t's nonzeros.
-
-    Lt, Z: [p, p]; Ft: [a, p]; V: [a, a] symmetric; W: [a, p] and rows, cols,
-    vals: [a * p] scratch. F_t (1, f_x, f_u) is mostly zeros for most models.
-    """
-    a, p = Ft.shape
+def _q_blocks(lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz, M, rows, cols, vals):
+    """The Q-function of one step from the blocks, over z = (x, u) (p = n + m):
+    Qz [p] = l_z + J^T V'_x, Qzz [p, p] = l_zz + J^T V'_xx J with J = [f_x, f_u], using
+    only J's nonzeros (M [n, p], rows, cols, vals [n p] scratch); Qzz full, symmetric."""
+    n, m = fu.shape
+    p = n + m
     nnz = 0
-    for r in range(a):
-        for c in range(p):
-            if Ft[r, c] != 0.0:
-                rows[nnz], cols[nnz], vals[nnz] = r, c, Ft[r, c]
+    for r in range(n):
+        for c in range(n):
+            if fx[r, c] != 0.0:
+                rows[nnz], cols[nnz], vals[nnz] = r, c, fx[r, c]
                 nnz += 1
-    W[:, :] = 0.0
-    for e in range(nnz):                   # W = V F_t
+        for c in range(m):
+            if fu[r, c] != 0.0:
+                rows[nnz], cols[nnz], vals[nnz] = r, n + c, fu[r, c]
+                nnz += 1
+    for c in range(n):
+        Qz[c] = lx[c]
+    for c in range(m):
+        Qz[n + c] = lu[c]
+    M[:, :] = 0.0
+    for e in range(nnz):                   # Qz += J^T V'_x, M = V'_xx J
         r, c, v = rows[e], cols[e], vals[e]
-        for i in range(a):
-            W[i, c] += V[r, i] * v
-    Z[:, :] = Lt
-    for e in range(nnz):                   # Z += F_t^T W
+        Qz[c] += v * Vx[r]
+        for i in range(n):
+            M[i, c] += Vxx[r, i] * v
+    for a in range(n):                     # Qzz = l_zz (upper triangle)
+        for b in range(a, n):
+            Qzz[a, b] = lxx[a, b]
+        for b in range(m):
+            Qzz[a, n + b] = lux[b, a]
+    for a in range(m):
+        for b in range(a, m):
+            Qzz[n + a, n + b] = luu[a, b]
+    for e in range(nnz):                   # Qzz += J^T M, upper triangle
         r, c, v = rows[e], cols[e], vals[e]
-        for j in range(p):
-            Z[c, j] += v * W[r, j]
+        for b in range(c, p):
+            Qzz[c, b] += v * M[r, b]
+    for a in range(p):
+        for b in range(a):
+            Qzz[a, b] = Qzz[b, a]
 
 
-@numba.njit(cache=True)
-def backward_compiled(L, F, T_index, T_values, Vx_N, Vxx_N, mu, state_reg, xi, second_order, K, k,
-                      Quu_store, has_bounds, lower, upper, U, k_warm, qp):
+_A1, _A2, _A3 = (numba.types.Array(numba.float64, d, "A") for d in (1, 2, 3))
+_R1, _R2, _R3 = (numba.types.Array(numba.float64, d, "A", readonly=True) for d in (1, 2, 3))
+_I2 = numba.types.Array(numba.int64, 2, "A", readonly=True)
+BACKWARD_SIGNATURE = numba.types.Tuple((numba.boolean, numba.int64, numba.float64, numba.float64))(
+    _R2, _R2, _R3, _R3, _R3, _R3, _R3, _I2, _R2, _R1, _R2, numba.float64, numba.boolean,
+    numba.float64, numba.boolean, _A3, _A2, _A3, numba.boolean, _R2, _R2, _R2, _R2, _R1)
+
+
+@numba.njit(BACKWARD_SIGNATURE, cache=True)
+def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, Vx_N, Vxx_N, mu,
+                      state_reg, xi, second_order, K, k, Quu_store, has_bounds, lower, upper, U,
+                      k_warm, qp):
     """Returns (ok, failed_at, dV1, dV2); fills K [N, m, n], k [N, m], Quu_store [N, m, m].
 
-    has_bounds: lower, upper, U, k_warm are [N, m] (absolute limits, nominal
-    controls, box-QP warm start); qp: (max_iter, tol_grad, tol_rel,
+    The blocks are those of `core_ddp.backward.Expansion` (any strides: broadcast views
+    of a constant Hessian work). has_bounds: lower, upper, U, k_warm are [N, m] (absolute
+    limits, nominal controls, box-QP warm start); qp: (max_iter, tol_grad, tol_rel,
     step_factor, min_step, armijo).
     """
-    N, p, _ = L.shape
-    n = F.shape[1] - 1
-    m = p - 1 - n
-    a = 1 + n
-    V = np.zeros((a, a))
-    for i in range(n):
-        V[0, 1 + i] = Vx_N[i]
-        V[1 + i, 0] = Vx_N[i]
-        for j in range(n):
-            V[1 + i, 1 + j] = Vxx_N[i, j]
-    Z = np.empty((p, p))
-    Wq = np.empty((a, p))
-    rows = np.empty(a * p, dtype=np.int64)
-    cols = np.empty(a * p, dtype=np.int64)
-    vals = np.empty(a * p)
+    N, n, m = f_u.shape
+    p = n + m
+    Vx = Vx_N.copy()
+    Vxx = Vxx_N.copy()
+    Qz = np.empty(p)
+    Qzz = np.empty((p, p))
+    M = np.empty((n, p))
+    rows = np.empty(n * p, dtype=np.int64)
+    cols = np.empty(n * p, dtype=np.int64)
+    vals = np.empty(n * p)
     Quu = np.empty((m, m))
-    Qur = np.empty((m, a))
+    Qur = np.empty((m, 1 + n))        # [Q_u, Q_ux]
     Lo = np.zeros((m, m))
     A = np.empty((m, m))
-    G = np.empty((m, a))
-    Wv = np.empty((m, a))
+    G = np.empty((m, 1 + n))          # [k, K]
+    W = np.empty((m, 1 + n))          # Q_uu G + [Q_u, Q_ux], unregularised
     xq = np.empty(m)
     gq = np.empty(m)
     free = np.ones(m, dtype=np.bool_)
@@ -263,32 +286,34 @@ def backward_compiled(L, F, T_index, T_values, Vx_N, Vxx_N, mu, state_reg, xi, s
     dV1 = 0.0
     dV2 = 0.0
     for t in range(N - 1, -1, -1):
-        Ft = F[t]
-        _q_matrix(L[t], Ft, V, Wq, Z, rows, cols, vals)
+        fx, fu = f_x[t], f_u[t]
+        _q_blocks(l_x[t], l_u[t], l_xx[t], l_ux[t], l_uu[t], fx, fu, Vx, Vxx, Qz, Qzz, M,
+                  rows, cols, vals)
         if second_order:   # sum_i V'_x,i d2 f_i from the model's hessian_entries
             for e in range(T_index.shape[0]):
-                v = V[0, 1 + T_index[e, 0]] * T_values[t, e]
-                j, q = 1 + T_index[e, 1], 1 + T_index[e, 2]
-                Z[j, q] += v
-                if j != q:
-                    Z[q, j] += v
+                v = Vx[T_index[e, 0]] * T_values[t, e]
+                a, b = T_index[e, 1], T_index[e, 2]
+                Qzz[a, b] += v
+                if a != b:
+                    Qzz[b, a] += v
         for i in range(m):
+            Qur[i, 0] = Qz[n + i]
+            for j in range(n):
+                Qur[i, 1 + j] = Qzz[n + i, j]
             for j in range(m):
-                Quu[i, j] = Z[a + i, a + j]
-            for j in range(a):
-                Qur[i, j] = Z[a + i, j]
+                Quu[i, j] = Qzz[n + i, n + j]
         if mu != 0.0:
-            if state_reg:      # eqs. 21-22: f_u^T (V'_xx + mu I) [f_x, f_u]
+            if state_reg:      # mu I on V'_xx: f_u^T (V'_xx + mu I) [f_x, f_u]
                 for i in range(m):
-                    for j in range(1, p):
+                    for j in range(p):
                         s = 0.0
-                        for r in range(1, a):
-                            s += Ft[r, a + i] * Ft[r, j]
-                        if j >= a:
-                            Quu[i, j - a] += mu * s
+                        for r in range(n):
+                            s += fu[r, i] * (fx[r, j] if j < n else fu[r, j - n])
+                        if j >= n:
+                            Quu[i, j - n] += mu * s
                         else:
-                            Qur[i, j] += mu * s
-            else:              # eq. 20
+                            Qur[i, 1 + j] += mu * s
+            else:              # mu I on Q_uu
                 for i in range(m):
                     Quu[i, i] += mu
         for i in range(m):
@@ -311,7 +336,7 @@ def backward_compiled(L, F, T_index, T_values, Vx_N, Vxx_N, mu, state_reg, xi, s
                 for i in range(m):
                     lo[i] = lower[t, i] - U[t, i]
                     hi[i] = upper[t, i] - U[t, i]
-                    gq[i] = Z[a + i, 0]
+                    gq[i] = Qz[n + i]
                 code = box_qp_compiled(Quu, gq, lo, hi, k_warm[t], int(qp[0]),
                                        qp[1], qp[2], qp[3], qp[4], qp[5], xq, free, Lf)
                 if code < 1:
@@ -337,26 +362,28 @@ def backward_compiled(L, F, T_index, T_values, Vx_N, Vxx_N, mu, state_reg, xi, s
             for j in range(n):
                 K[t, i, j] = G[i, 1 + j]
         # Value update with the unregularised blocks (Tassa et al. 2014, eq. 11):
-        # Vbar = Z_top + G^T (Z_uu G + Z_u) + Z_u^T G, and the expected reduction terms.
-        for i in range(m):
-            for j in range(a):
-                s = Z[a + i, j]
+        # V_x = Q_x + K^T Q_uu k + K^T Q_u + Q_ux^T k,
+        # V_xx = Q_xx + K^T Q_uu K + K^T Q_ux + Q_ux^T K.
+        for i in range(m):                 # W = Q_uu [k, K] + [Q_u, Q_ux]
+            for j in range(1 + n):
+                s = Qz[n + i] if j == 0 else Qzz[n + i, j - 1]
                 for q in range(m):
-                    s += Z[a + i, a + q] * G[q, j]
-                Wv[i, j] = s
-        for i in range(m):
-            dV1 += G[i, 0] * Z[a + i, 0]
-            dV2 += 0.5 * G[i, 0] * (Wv[i, 0] - Z[a + i, 0])
-        for i in range(a):
-            for j in range(i, a):
-                s = Z[i, j]
-                for q in range(m):
-                    s += G[q, i] * Wv[q, j] + Z[a + q, i] * G[q, j]
-                V[i, j] = s
-        for i in range(a):
-            for j in range(i):
-                V[i, j] = V[j, i]      # V is symmetric: G^T Z_uu G + G^T Z_u + Z_u^T G
-        V[0, 0] = 0.0
+                    s += Qzz[n + i, n + q] * G[q, j]
+                W[i, j] = s
+            dV1 += G[i, 0] * Qz[n + i]
+            dV2 += 0.5 * G[i, 0] * (W[i, 0] - Qz[n + i])
+        for a in range(n):
+            s = Qz[a]
+            for i in range(m):
+                s += G[i, 1 + a] * W[i, 0] + Qzz[n + i, a] * G[i, 0]
+            Vx[a] = s
+        for a in range(n):
+            for b in range(a, n):
+                s = Qzz[a, b]
+                for i in range(m):
+                    s += G[i, 1 + a] * W[i, 1 + b] + Qzz[n + i, a] * G[i, 1 + b]
+                Vxx[a, b] = s
+                Vxx[b, a] = s
     return True, -1, dV1, dV2
 
 
@@ -385,20 +412,22 @@ def compile_generated(code) -> Kernels:
     """The compiled kernels of a `core_ddp.generated.Code` (compiled, or loaded from numba's
     cache beside the generated module, once per process)."""
     if code.key not in _kernels:
-        _kernels[code.key] = Kernels(_jit(code.step, STEP_SIGNATURE),
+        _kernels[code.key] = Kernels(_jit(code.step, STEP_SIGNATURE, cfunc=True),
                                      _jit(code.derivatives_loop, DERIVATIVES_SIGNATURE))
     return _kernels[code.key]
 
 
-def _jit(func, signature):
+def _jit(func, signature, cfunc=False):
     """func compiled for `signature`, with numpy's float semantics (1/0 is inf, not an
-    exception); without numba's cache where it has no source file."""
+    exception); a C callback where `cfunc` (a step passed to the rollout: no dispatch on
+    each call); without numba's cache where it has no source file."""
+    make = numba.cfunc if cfunc else numba.njit
     try:
-        return numba.njit(signature, cache=True, error_model="numpy")(func)
+        return make(signature, cache=True, error_model="numpy")(func)
     except RuntimeError as exc:
         if "no locator available" not in str(exc):
             raise
-        return numba.njit(signature, error_model="numpy")(func)
+        return make(signature, error_model="numpy")(func)
 
 
 @numba.njit(numba.types.Tuple((_M, _M, _BOOL))(

@@ -40,43 +40,90 @@ def ensure_compiled() -> float:
     import time
     t0 = time.perf_counter()
     one = np.ones((1, 1))
-    exp = Expansion(np.eye(3)[None], np.eye(2, 3)[None], np.ones(1), one,
-                    np.array([[0, 0, 1]]), np.ones((1, 1)))
-    backward_pass(exp, 0.0, "control", 1e-9, True, bounds=(-one, one), U=np.zeros((1, 1)),
-                  k_warm=np.zeros((1, 1)))
+    exp = Expansion(np.ones((1, 2)), np.ones((1, 1)), np.eye(2)[None], np.zeros((1, 1, 2)),
+                    one[None], np.eye(2)[None], np.ones((1, 2, 1)), np.ones(2), np.eye(2),
+                    np.array([[0, 0, 2]]), np.ones((1, 1)))
+    for second_order in (True, False):
+        backward_pass(exp, 0.0, "control", 1e-9, second_order, bounds=(-one, one),
+                      U=np.zeros((1, 1)), k_warm=np.zeros((1, 1)))
     _compiled_ready = True
     return time.perf_counter() - t0
 
 
 @dataclass
 class Expansion:
-    """Derivatives along a nominal trajectory, in augmented form.
+    """Derivatives along a nominal trajectory (N steps, n states, m controls).
 
-    L: [N, p, p] running-cost blocks; F: [N, 1+n, p] dynamics blocks;
-    Vx_N: [n], Vxx_N: [n, n] terminal-cost derivatives; T_index: [E, 3] and
-    T_values: [N, E] the second derivatives of every f_i at every step as
-    the model's `hessian_entries` (None for Gauss-Newton): sum_i lam_i d2 f_i
-    at step t has lam_i T_values[t, e] at (j, k) and (k, j) for (i, j, k) =
-    T_index[e].
+    Running cost l_x [N, n], l_u [N, m], l_xx [N, n, n], l_ux [N, m, n], l_uu
+    [N, m, m]; dynamics f_x [N, n, n], f_u [N, n, m]; terminal cost Vx_N [n],
+    Vxx_N [n, n]; T_index [E, 3] and T_values [N, E]: the second derivatives
+    of every f_i at every step as the model's `hessian_entries` (None for
+    Gauss-Newton): sum_i lam_i d2 f_i at step t has lam_i T_values[t, e] at
+    (j, k) and (k, j) for (i, j, k) = T_index[e]. Blocks may be broadcast
+    views (a constant Hessian is not copied N times).
+
+    The numpy recursion works on augmented matrices indexed by (1, x, u), of
+    size p = 1 + n + m, built from the blocks on first use:
+
+        L_t = [[0, l_x^T, l_u^T], [l_x, l_xx, l_xu], [l_u, l_ux, l_uu]],
+        F_t = [[1, 0, 0], [0, f_x, f_u]].
     """
 
-    L: np.ndarray
-    F: np.ndarray
+    l_x: np.ndarray
+    l_u: np.ndarray
+    l_xx: np.ndarray
+    l_ux: np.ndarray
+    l_uu: np.ndarray
+    f_x: np.ndarray
+    f_u: np.ndarray
     Vx_N: np.ndarray
     Vxx_N: np.ndarray
     T_index: np.ndarray | None = None
     T_values: np.ndarray | None = None
-    _T_dense: np.ndarray | None = field(default=None, repr=False)
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(N, n, m)."""
+        return self.f_u.shape[0], self.f_u.shape[1], self.f_u.shape[2]
+
+    @property
+    def L(self) -> np.ndarray:
+        """[N, p, p] the augmented running-cost blocks (numpy recursion)."""
+        if "L" not in self._cache:
+            N, n, m = self.shape
+            p = 1 + n + m
+            ix, iu = slice(1, 1 + n), slice(1 + n, p)
+            L = np.zeros((N, p, p))
+            L[:, 0, ix] = L[:, ix, 0] = self.l_x
+            L[:, 0, iu] = L[:, iu, 0] = self.l_u
+            L[:, ix, ix] = self.l_xx
+            L[:, iu, ix] = self.l_ux
+            L[:, ix, iu] = np.swapaxes(self.l_ux, 1, 2)
+            L[:, iu, iu] = self.l_uu
+            self._cache["L"] = L
+        return self._cache["L"]
+
+    @property
+    def F(self) -> np.ndarray:
+        """[N, 1+n, p] the augmented dynamics blocks (numpy recursion)."""
+        if "F" not in self._cache:
+            N, n, m = self.shape
+            F = np.zeros((N, 1 + n, 1 + n + m))
+            F[:, 0, 0] = 1.0
+            F[:, 1:, 1: 1 + n] = self.f_x
+            F[:, 1:, 1 + n:] = self.f_u
+            self._cache["F"] = F
+        return self._cache["F"]
 
     def dense_T(self) -> np.ndarray:
         """T [N, n, (n+m)^2] with sum_i lam_i d2 f_i = lam @ T[t], for the numpy recursion;
         built once per expansion (the backward pass may run several times on it)."""
-        if self._T_dense is None:
-            N, p, _ = self.L.shape
-            n = self.F.shape[1] - 1
-            self._T_dense = dense_tensor(self.T_index, self.T_values, n, p - 1 - n).reshape(
-                N, n, (p - 1) ** 2)
-        return self._T_dense
+        if "T" not in self._cache:
+            N, n, m = self.shape
+            self._cache["T"] = dense_tensor(self.T_index, self.T_values, n, m).reshape(
+                N, n, (n + m) ** 2)
+        return self._cache["T"]
 
 
 @dataclass
@@ -132,19 +179,10 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
     [N, m] warm start of the box QP. compiled: use the numba recursion
     (`core_ddp._compiled`) when it is installed.
     """
-    L, F = exp.L, exp.F
-    N, p, _ = L.shape
-    n = F.shape[1] - 1
-    m = p - 1 - n
-    iu = slice(1 + n, p)
-    eye_m = np.eye(m)
+    N, n, m = exp.shape
     K = np.empty((N, m, n))
     k = np.empty((N, m))
     Quu_store = np.empty((N, m, m))
-    dV1 = dV2 = 0.0
-    V = np.zeros((1 + n, 1 + n))
-    V[0, 1:] = V[1:, 0] = exp.Vx_N
-    V[1:, 1:] = exp.Vxx_N
     boxqp_options = boxqp_options or {}
     if compiled and backward_compiled is not None:
         if second_order:
@@ -161,14 +199,24 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
              "min_step": 1e-22, "armijo": 0.1, **boxqp_options}
         qp = np.array([o["max_iter"], o["tol_grad"], o["tol_rel"], o["step_factor"],
                        o["min_step"], o["armijo"]], dtype=float)
+        f = np.asarray
         ok, failed_at, dV1, dV2 = backward_compiled(
-            np.ascontiguousarray(L), np.ascontiguousarray(F), T_index, T_values,
+            f(exp.l_x, float), f(exp.l_u, float), f(exp.l_xx, float), f(exp.l_ux, float),
+            f(exp.l_uu, float), f(exp.f_x, float), f(exp.f_u, float), T_index, T_values,
             np.ascontiguousarray(exp.Vx_N, dtype=float),
             np.ascontiguousarray(exp.Vxx_N, dtype=float),
             float(mu), regularization == "state", float(xi), bool(second_order), K, k, Quu_store,
             bounds is not None, lower, upper, U_, kw, qp)
         return BackwardResult(bool(ok), K, k, (dV1, dV2), Quu_store, int(failed_at))
 
+    L, F = exp.L, exp.F
+    p = 1 + n + m
+    iu = slice(1 + n, p)
+    eye_m = np.eye(m)
+    dV1 = dV2 = 0.0
+    V = np.zeros((1 + n, 1 + n))
+    V[0, 1:] = V[1:, 0] = exp.Vx_N
+    V[1:, 1:] = exp.Vxx_N
     xi_eye = xi * eye_m
     top = slice(0, 1 + n)
     if second_order:

@@ -100,19 +100,30 @@ class GeneratedDynamics(Dynamics):
         self._out = np.empty(self.n)
 
     def with_params(self, **overrides) -> "GeneratedDynamics":
-        stepped = self.code.time_step == "dt"
-        dt = overrides.pop("dt", self._dt) if stepped else None
-        own = self.code.params[:-1] if stepped else self.code.params
-        names = [name for name, _ in own]
-        current, start = {}, 0
+        """The same model with other parameter values {name: value} (dt too, if stepped)."""
+        p = self.p.copy()
+        start, spans = 0, {}
         for name, shape in self.code.params:
             size = int(np.prod(shape))
-            current[name] = self.p[start: start + size].reshape(shape)
+            spans[name] = (start, start + size, shape)
             start += size
-        merged = {name: current[name] for name in names}
-        merged.update(overrides)
-        return GeneratedDynamics(self.code, self.code.parameters(merged, dt), self.t0,
-                                 self.compiled)
+        for name, value in overrides.items():
+            if name not in spans:
+                raise ValueError(f"{self.code.name} has no parameter {name!r}; it has "
+                                 f"{list(spans)}")
+            a, b, shape = spans[name]
+            v = np.asarray(value, dtype=float)
+            if v.shape != shape or not np.all(np.isfinite(v)):
+                raise ValueError(f"parameter {name} of {self.code.name} must be finite with "
+                                 f"shape {shape}, got {value!r}")
+            if name == "dt" and not v > 0:
+                raise ValueError(f"dt of {self.code.name} must be > 0, got {value!r}")
+            p[a:b] = v.ravel()
+        new = object.__new__(GeneratedDynamics)
+        new.__dict__.update(self.__dict__)
+        new.p = p
+        new._dt = p[-1] if self.code.time_step == "dt" else 1.0
+        return new
 
     def times(self, B: int):
         """The time of each of B rows (row b is step b)."""

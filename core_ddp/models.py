@@ -165,9 +165,16 @@ def check_contraction(blocks, B, n, m, who):
                              f"expected {shape}{hint}")
 
 
+_checked_index: list = [None, None]     # the last index checked, and its (n, m)
+
+
 def check_entries(index, values, B, n, m, who):
     """Refuse `hessian_entries` that the backward pass cannot use, naming what is wrong."""
-    index, values = np.asarray(index), np.asarray(values)
+    values = np.asarray(values)
+    if index is _checked_index[0] and _checked_index[1] == (n, m) and \
+            values.shape == (B, len(index)):
+        return              # the same index array as last time (a model's own constant)
+    index = np.asarray(index)
     if index.ndim != 2 or index.shape[1:] != (3,) or values.shape != (B, index.shape[0]):
         raise ValueError(f"hessian_entries of {who} must be index (E, 3) and values ({B}, E), "
                          f"got {index.shape} and {values.shape}")
@@ -177,8 +184,10 @@ def check_entries(index, values, B, n, m, who):
         e = int(np.argmax(bad))
         raise ValueError(f"hessian_entries of {who}: entry {e} is {tuple(index[e])}; each must "
                          f"be (i, j, k) with 0 <= i < {n} and 0 <= j <= k < {n + m}")
-    if len(np.unique(index, axis=0)) != len(index):
+    p = n + m
+    if len(np.unique((i * p + j) * p + k)) != len(index):
         raise ValueError(f"hessian_entries of {who} lists some (i, j, k) more than once")
+    _checked_index[:] = [index, (n, m)]
 
 
 def dense_tensor(index, values, n, m) -> np.ndarray:
@@ -345,6 +354,7 @@ class QuadraticCost(Cost):
         self.qf = np.zeros(n) if qf is None else as_finite_array(qf, "qf", shape=(n,))
         self.x_ref = self._reference(x_ref, "x_ref", self.n)
         self.u_ref = self._reference(u_ref, "u_ref", self.m)
+        self._linear_terms = bool(np.any(self.S) or np.any(self.q) or np.any(self.r))
 
     def with_reference(self, x_ref=None, u_ref=None) -> "QuadraticCost":
         """The same weights about new references (re-checks only the references)."""
@@ -374,9 +384,13 @@ class QuadraticCost(Cost):
     def running(self, X, U):
         dx = X - self._rows(self.x_ref, X.shape[0])
         du = U - self._rows(self.u_ref, U.shape[0])
-        return (0.5 * (np.einsum("bi,ij,bj->b", dx, self.Q, dx)
-                       + np.einsum("bi,ij,bj->b", du, self.R, du))
-                + np.einsum("bi,ij,bj->b", dx, self.S, du) + dx @ self.q + du @ self.r)
+        out = 0.5 * (((dx @ self.Q) * dx).sum(axis=1) + ((du @ self.R) * du).sum(axis=1))
+        if self._linear_terms:
+            out += ((dx @ self.S) * du).sum(axis=1) + dx @ self.q + du @ self.r
+        return out
+
+    def total(self, X, U):
+        return float(np.sum(self.running(X[:-1], U)) + self.terminal(X[-1]))
 
     def _terminal_ref(self):
         return self.x_ref if self.x_ref.ndim == 1 else self.x_ref[-1]
@@ -389,8 +403,10 @@ class QuadraticCost(Cost):
         nb = X.shape[0]
         dx = X - self._rows(self.x_ref, nb)
         du = U - self._rows(self.u_ref, nb)
-        return (dx @ self.Q + du @ self.S.T + self.q, du @ self.R + dx @ self.S + self.r,
-                np.broadcast_to(self.Q, (nb, self.n, self.n)),
+        l_x, l_u = dx @ self.Q, du @ self.R
+        if self._linear_terms:
+            l_x, l_u = l_x + du @ self.S.T + self.q, l_u + dx @ self.S + self.r
+        return (l_x, l_u, np.broadcast_to(self.Q, (nb, self.n, self.n)),
                 np.broadcast_to(self.S.T, (nb, self.m, self.n)),
                 np.broadcast_to(self.R, (nb, self.m, self.m)))
 

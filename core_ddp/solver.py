@@ -123,7 +123,9 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
     the solver. Options: an `Options`, and/or its fields as keywords
     (method=, regularization=, max_iter=, verbose=, ...).
     """
-    opts = (options or Options()).updated(**overrides)
+    opts = options or Options()
+    if overrides:
+        opts = opts.updated(**overrides)
     compile_s = 0.0   # numba's one-time compilation of the backward pass: not in the timings
     if opts.compiled and backward_compiled is not None:
         compile_s = ensure_compiled()
@@ -279,25 +281,12 @@ def _expand(dynamics, cost, X, U, method, first=False, compiled=True) -> Expansi
     """Evaluate all derivatives along (X, U), batched over the horizon."""
     N, m = U.shape
     n = X.shape[1]
-    p = 1 + n + m
     Xr = X[:-1]
     f_x, f_u, T_index, T_values = dynamics.derivatives(Xr, U, method != "ilqr", compiled)
     l_x, l_u, l_xx, l_ux, l_uu = cost.running_derivatives(Xr, U)
     lN_x, lN_xx = cost.terminal_derivatives(X[-1])
     if first:
         _check_derivatives(dynamics, N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx)
-    ix, iu = slice(1, 1 + n), slice(1 + n, p)
-    L = np.zeros((N, p, p))
-    L[:, 0, ix] = L[:, ix, 0] = l_x
-    L[:, 0, iu] = L[:, iu, 0] = l_u
-    L[:, ix, ix] = l_xx
-    L[:, iu, ix] = l_ux
-    L[:, ix, iu] = np.swapaxes(l_ux, 1, 2)
-    L[:, iu, iu] = l_uu
-    F = np.zeros((N, 1 + n, p))
-    F[:, 0, 0] = 1.0
-    F[:, 1:, ix] = f_x
-    F[:, 1:, iu] = f_u
     if method != "ilqr":
         if first:
             check_entries(T_index, T_values, N, n, m, _name(dynamics))
@@ -305,7 +294,8 @@ def _expand(dynamics, cost, X, U, method, first=False, compiled=True) -> Expansi
                 raise ValueError(_not_finite_message(dynamics, "the second derivatives",
                                                      T_values, T_index))
         T_index, T_values = np.asarray(T_index, dtype=np.int64), np.asarray(T_values, dtype=float)
-    return Expansion(L, F, np.asarray(lN_x, float), np.asarray(lN_xx, float), T_index, T_values)
+    return Expansion(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, np.asarray(lN_x, float),
+                     np.asarray(lN_xx, float), T_index, T_values)
 
 
 def _name(dynamics) -> str:
@@ -325,9 +315,10 @@ def _not_finite_message(dynamics, what, values, index=None) -> str:
 
 def _not_finite(exp: Expansion, dynamics) -> str | None:
     """A reason naming the derivatives that are not finite, or None when all are."""
-    for what, values, index in (("the first derivatives", exp.F[:, 1:], None),
+    for what, values, index in (("f_x", exp.f_x, None), ("f_u", exp.f_u, None),
                                 ("the second derivatives", exp.T_values, exp.T_index),
-                                ("the cost derivatives", exp.L, None)):
+                                ("the cost derivatives", exp.l_x, None),
+                                ("the cost derivatives", exp.l_u, None)):
         if values is not None and not np.all(np.isfinite(values)):
             return "derivatives: " + _not_finite_message(dynamics, what, values, index)
     return None

@@ -131,7 +131,7 @@ def dynamics(rotation="transposed", integrator="euler", dt=0.01, params: Params 
 
 def with_params(model: GeneratedDynamics, params: Params, force) -> GeneratedDynamics:
     """`model` with other physical parameters and force (the same code)."""
-    return model.with_params(**asdict(params), force=np.asarray(force, dtype=float))
+    return model.with_params(**vars(params), force=force)
 
 
 def thrust_direction(x, rotation="transposed") -> np.ndarray:

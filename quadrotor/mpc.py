@@ -25,7 +25,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from core_ddp import BarrierStateCost, LiftedCost, Policy, QuadraticCost, Result, solve
+from core_ddp import (BarrierStateCost, LiftedCost, Options, Policy, QuadraticCost, Result,
+                      solve)
 
 from .config import Config
 from . import model as quad
@@ -164,6 +165,10 @@ class RecursiveMPC:
         self.cost = QuadraticCost(np.diag(c1.Q), np.diag(c1.R), np.diag(c1.Qf))
         # Reference: the plan, then the goal held after tf.
         self.augment, self.alpha = augment, alpha
+        self.options = Options(max_iter=self.c.iterations, method=config.part1.method,
+                               regularization="control")
+        self.barrier_options = Options(max_iter=self.c.iterations, method=config.part3.method,
+                                       regularization=config.part3.regularization)
         self.X_ref = np.vstack([plan.X[:, :12], np.repeat(problem.goal[None], self.c.horizon, axis=0)])
         self.X_ref[self.N:] = problem.goal
 
@@ -195,16 +200,15 @@ class RecursiveMPC:
         u_h = np.full(4, max(params.m * params.g - force[2], 0.0) / 4.0)
         cost = self.cost.with_reference(self.X_ref[t + H], u_h)
         guess = self._guess(H)
-        method, regularization = self.config.part1.method, "control"
+        options = self.options
         try:
             z = x_meas
             if barrier is not None:
                 dynamics = barrier
                 cost = LiftedCost(cost, barrier.q) + BarrierStateCost(12, barrier.q, 4, self.alpha)
                 z = barrier.lift(x_meas, "the measured state")
-                method, regularization = self.config.part3.method, self.config.part3.regularization
-            res = solve(dynamics, cost, z, guess, max_iter=self.c.iterations,
-                        method=method, regularization=regularization)
+                options = self.barrier_options
+            res = solve(dynamics, cost, z, guess, options=options)
             failed = res.iterations > 0 and not any(r.accepted for r in res.log) \
                 and res.reason.startswith("mu_max")
         except ValueError as exc:

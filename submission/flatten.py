@@ -376,10 +376,11 @@ class _Flattener:
             stack.pop()
             seen.add(name)
             self.order.append(name)
-            for dep in sorted(mod.deps - mod.top_deps):   # used inside functions only
-                visit(dep)
+            pending.extend(sorted(mod.deps - mod.top_deps))   # used inside functions only
 
-        visit(self.entry)
+        pending = [self.entry]
+        while pending:                   # the lazily imported modules after the others
+            visit(pending.pop(0))
 
     def _scan_imports(self, mod: Module):
         top_level = {id(n) for n in mod.tree.body}

@@ -222,9 +222,16 @@ def check_contraction(blocks, B, n, m, who):
                              f"expected {shape}{hint}")
 
 
+_checked_index: list = [None, None]     # the last index checked, and its (n, m)
+
+
 def check_entries(index, values, B, n, m, who):
     """Refuse `hessian_entries` that the backward pass cannot use, naming what is wrong."""
-    index, values = np.asarray(index), np.asarray(values)
+    values = np.asarray(values)
+    if index is _checked_index[0] and _checked_index[1] == (n, m) and \
+            values.shape == (B, len(index)):
+        return              # the same index array as last time (a model's own constant)
+    index = np.asarray(index)
     if index.ndim != 2 or index.shape[1:] != (3,) or values.shape != (B, index.shape[0]):
         raise ValueError(f"hessian_entries of {who} must be index (E, 3) and values ({B}, E), "
                          f"got {index.shape} and {values.shape}")
@@ -234,8 +241,10 @@ def check_entries(index, values, B, n, m, who):
         e = int(np.argmax(bad))
         raise ValueError(f"hessian_entries of {who}: entry {e} is {tuple(index[e])}; each must "
                          f"be (i, j, k) with 0 <= i < {n} and 0 <= j <= k < {n + m}")
-    if len(np.unique(index, axis=0)) != len(index):
+    p = n + m
+    if len(np.unique((i * p + j) * p + k)) != len(index):
         raise ValueError(f"hessian_entries of {who} lists some (i, j, k) more than once")
+    _checked_index[:] = [index, (n, m)]
 
 
 def dense_tensor(index, values, n, m) -> np.ndarray:
@@ -397,6 +406,7 @@ class QuadraticCost(Cost):
         self.qf = np.zeros(n) if qf is None else as_finite_array(qf, "qf", shape=(n,))
         self.x_ref = self._reference(x_ref, "x_ref", self.n)
         self.u_ref = self._reference(u_ref, "u_ref", self.m)
+        self._linear_terms = bool(np.any(self.S) or np.any(self.q) or np.any(self.r))
 
     @staticmethod
     def _reference(ref, name, size):
@@ -418,9 +428,13 @@ class QuadraticCost(Cost):
     def running(self, X, U):
         dx = X - self._rows(self.x_ref, X.shape[0])
         du = U - self._rows(self.u_ref, U.shape[0])
-        return (0.5 * (np.einsum("bi,ij,bj->b", dx, self.Q, dx)
-                       + np.einsum("bi,ij,bj->b", du, self.R, du))
-                + np.einsum("bi,ij,bj->b", dx, self.S, du) + dx @ self.q + du @ self.r)
+        out = 0.5 * (((dx @ self.Q) * dx).sum(axis=1) + ((du @ self.R) * du).sum(axis=1))
+        if self._linear_terms:
+            out += ((dx @ self.S) * du).sum(axis=1) + dx @ self.q + du @ self.r
+        return out
+
+    def total(self, X, U):
+        return float(np.sum(self.running(X[:-1], U)) + self.terminal(X[-1]))
 
     def _terminal_ref(self):
         return self.x_ref if self.x_ref.ndim == 1 else self.x_ref[-1]
@@ -433,8 +447,10 @@ class QuadraticCost(Cost):
         nb = X.shape[0]
         dx = X - self._rows(self.x_ref, nb)
         du = U - self._rows(self.u_ref, nb)
-        return (dx @ self.Q + du @ self.S.T + self.q, du @ self.R + dx @ self.S + self.r,
-                np.broadcast_to(self.Q, (nb, self.n, self.n)),
+        l_x, l_u = dx @ self.Q, du @ self.R
+        if self._linear_terms:
+            l_x, l_u = l_x + du @ self.S.T + self.q, l_u + dx @ self.S + self.r
+        return (l_x, l_u, np.broadcast_to(self.Q, (nb, self.n, self.n)),
                 np.broadcast_to(self.S.T, (nb, self.m, self.n)),
                 np.broadcast_to(self.R, (nb, self.m, self.m)))
 
@@ -942,33 +958,77 @@ def box_qp(H, g, lower, upper, x0, *, max_iter=100, tol_grad=1e-10, tol_rel=1e-1
 
 @dataclass
 class Expansion:
-    """Derivatives along a nominal trajectory, in augmented form.
+    # Derivatives along a nominal trajectory (N steps, n states, m controls).
+    #
+    # Running cost l_x [N, n], l_u [N, m], l_xx [N, n, n], l_ux [N, m, n], l_uu
+    # [N, m, m]; dynamics f_x [N, n, n], f_u [N, n, m]; terminal cost Vx_N [n],
+    # Vxx_N [n, n]; T_index [E, 3] and T_values [N, E]: the second derivatives
+    # of every f_i at every step as the model's `hessian_entries` (None for
+    # Gauss-Newton): sum_i lam_i d2 f_i at step t has lam_i T_values[t, e] at
+    # (j, k) and (k, j) for (i, j, k) = T_index[e]. Blocks may be broadcast
+    # views (a constant Hessian is not copied N times).
+    #
+    # The numpy recursion works on augmented matrices indexed by (1, x, u), of
+    # size p = 1 + n + m, built from the blocks on first use:
+    #
+    #     L_t = [[0, l_x^T, l_u^T], [l_x, l_xx, l_xu], [l_u, l_ux, l_uu]],
+    #     F_t = [[1, 0, 0], [0, f_x, f_u]].
 
-    L: [N, p, p] running-cost blocks; F: [N, 1+n, p] dynamics blocks;
-    Vx_N: [n], Vxx_N: [n, n] terminal-cost derivatives; T_index: [E, 3] and
-    T_values: [N, E] the second derivatives of every f_i at every step as
-    the model's `hessian_entries` (None for Gauss-Newton): sum_i lam_i d2 f_i
-    at step t has lam_i T_values[t, e] at (j, k) and (k, j) for (i, j, k) =
-    T_index[e].
-    """
-
-    L: np.ndarray
-    F: np.ndarray
+    l_x: np.ndarray
+    l_u: np.ndarray
+    l_xx: np.ndarray
+    l_ux: np.ndarray
+    l_uu: np.ndarray
+    f_x: np.ndarray
+    f_u: np.ndarray
     Vx_N: np.ndarray
     Vxx_N: np.ndarray
     T_index: np.ndarray | None = None
     T_values: np.ndarray | None = None
-    _T_dense: np.ndarray | None = field(default=None, repr=False)
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(N, n, m)."""
+        return self.f_u.shape[0], self.f_u.shape[1], self.f_u.shape[2]
+
+    @property
+    def L(self) -> np.ndarray:
+        """[N, p, p] the augmented running-cost blocks (numpy recursion)."""
+        if "L" not in self._cache:
+            N, n, m = self.shape
+            p = 1 + n + m
+            ix, iu = slice(1, 1 + n), slice(1 + n, p)
+            L = np.zeros((N, p, p))
+            L[:, 0, ix] = L[:, ix, 0] = self.l_x
+            L[:, 0, iu] = L[:, iu, 0] = self.l_u
+            L[:, ix, ix] = self.l_xx
+            L[:, iu, ix] = self.l_ux
+            L[:, ix, iu] = np.swapaxes(self.l_ux, 1, 2)
+            L[:, iu, iu] = self.l_uu
+            self._cache["L"] = L
+        return self._cache["L"]
+
+    @property
+    def F(self) -> np.ndarray:
+        """[N, 1+n, p] the augmented dynamics blocks (numpy recursion)."""
+        if "F" not in self._cache:
+            N, n, m = self.shape
+            F = np.zeros((N, 1 + n, 1 + n + m))
+            F[:, 0, 0] = 1.0
+            F[:, 1:, 1: 1 + n] = self.f_x
+            F[:, 1:, 1 + n:] = self.f_u
+            self._cache["F"] = F
+        return self._cache["F"]
 
     def dense_T(self) -> np.ndarray:
         """T [N, n, (n+m)^2] with sum_i lam_i d2 f_i = lam @ T[t], for the numpy recursion;
         built once per expansion (the backward pass may run several times on it)."""
-        if self._T_dense is None:
-            N, p, _ = self.L.shape
-            n = self.F.shape[1] - 1
-            self._T_dense = dense_tensor(self.T_index, self.T_values, n, p - 1 - n).reshape(
-                N, n, (p - 1) ** 2)
-        return self._T_dense
+        if "T" not in self._cache:
+            N, n, m = self.shape
+            self._cache["T"] = dense_tensor(self.T_index, self.T_values, n, m).reshape(
+                N, n, (n + m) ** 2)
+        return self._cache["T"]
 
 
 @dataclass
@@ -1014,21 +1074,20 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
     [N, m] warm start of the box QP. compiled: use the numba recursion
     (`core_ddp._compiled`) when it is installed.
     """
-    L, F = exp.L, exp.F
-    N, p, _ = L.shape
-    n = F.shape[1] - 1
-    m = p - 1 - n
-    iu = slice(1 + n, p)
-    eye_m = np.eye(m)
+    N, n, m = exp.shape
     K = np.empty((N, m, n))
     k = np.empty((N, m))
     Quu_store = np.empty((N, m, m))
+    boxqp_options = boxqp_options or {}
+
+    L, F = exp.L, exp.F
+    p = 1 + n + m
+    iu = slice(1 + n, p)
+    eye_m = np.eye(m)
     dV1 = dV2 = 0.0
     V = np.zeros((1 + n, 1 + n))
     V[0, 1:] = V[1:, 0] = exp.Vx_N
     V[1:, 1:] = exp.Vxx_N
-    boxqp_options = boxqp_options or {}
-
     xi_eye = xi * eye_m
     top = slice(0, 1 + n)
     if second_order:
@@ -1349,7 +1408,9 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
     # called with an `IterationInfo` after every iteration; returning True stops
     # the solver. Options: an `Options`, and/or its fields as keywords
     # (method=, regularization=, max_iter=, verbose=, ...).
-    opts = (options or Options()).updated(**overrides)
+    opts = options or Options()
+    if overrides:
+        opts = opts.updated(**overrides)
     compile_s = 0.0   # numba's one-time compilation of the backward pass: not in the timings
     t_start = time.perf_counter()
     n, m = _dimensions(dynamics, cost)
@@ -1503,25 +1564,12 @@ def _expand(dynamics, cost, X, U, method, first=False, compiled=True) -> Expansi
     """Evaluate all derivatives along (X, U), batched over the horizon."""
     N, m = U.shape
     n = X.shape[1]
-    p = 1 + n + m
     Xr = X[:-1]
     f_x, f_u, T_index, T_values = dynamics.derivatives(Xr, U, method != "ilqr", compiled)
     l_x, l_u, l_xx, l_ux, l_uu = cost.running_derivatives(Xr, U)
     lN_x, lN_xx = cost.terminal_derivatives(X[-1])
     if first:
         _check_derivatives(dynamics, N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx)
-    ix, iu = slice(1, 1 + n), slice(1 + n, p)
-    L = np.zeros((N, p, p))
-    L[:, 0, ix] = L[:, ix, 0] = l_x
-    L[:, 0, iu] = L[:, iu, 0] = l_u
-    L[:, ix, ix] = l_xx
-    L[:, iu, ix] = l_ux
-    L[:, ix, iu] = np.swapaxes(l_ux, 1, 2)
-    L[:, iu, iu] = l_uu
-    F = np.zeros((N, 1 + n, p))
-    F[:, 0, 0] = 1.0
-    F[:, 1:, ix] = f_x
-    F[:, 1:, iu] = f_u
     if method != "ilqr":
         if first:
             check_entries(T_index, T_values, N, n, m, _name(dynamics))
@@ -1529,7 +1577,8 @@ def _expand(dynamics, cost, X, U, method, first=False, compiled=True) -> Expansi
                 raise ValueError(_not_finite_message(dynamics, "the second derivatives",
                                                      T_values, T_index))
         T_index, T_values = np.asarray(T_index, dtype=np.int64), np.asarray(T_values, dtype=float)
-    return Expansion(L, F, np.asarray(lN_x, float), np.asarray(lN_xx, float), T_index, T_values)
+    return Expansion(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, np.asarray(lN_x, float),
+                     np.asarray(lN_xx, float), T_index, T_values)
 
 
 def _name(dynamics) -> str:
@@ -1549,9 +1598,10 @@ def _not_finite_message(dynamics, what, values, index=None) -> str:
 
 def _not_finite(exp: Expansion, dynamics) -> str | None:
     """A reason naming the derivatives that are not finite, or None when all are."""
-    for what, values, index in (("the first derivatives", exp.F[:, 1:], None),
+    for what, values, index in (("f_x", exp.f_x, None), ("f_u", exp.f_u, None),
                                 ("the second derivatives", exp.T_values, exp.T_index),
-                                ("the cost derivatives", exp.L, None)):
+                                ("the cost derivatives", exp.l_x, None),
+                                ("the cost derivatives", exp.l_u, None)):
         if values is not None and not np.all(np.isfinite(values)):
             return "derivatives: " + _not_finite_message(dynamics, what, values, index)
     return None

@@ -136,3 +136,19 @@ def test_renaming_a_project_import_is_refused(tmp_path):
                                               "    return g()\n"})
     with pytest.raises(BuildError, match=r"pkg/entry.py:1: .*renaming"):
         flatten("pkg.entry", root, ("pkg",), entry_code="main()\n")
+
+
+def test_a_lazy_import_back_is_not_a_cycle(tmp_path):
+    # a imports b at module level; b imports a inside a function (as core_ddp.define and
+    # core_ddp.codegen do): fine, and a comes first.
+    root = package(tmp_path / "src", {
+        "pkg/__init__.py": "",
+        "pkg/a.py": "from .b import twice\n\n\ndef base():\n    return 21\n\n\n"
+                    "def main():\n    return twice()\n",
+        "pkg/b.py": "def twice():\n    from .a import base\n    return 2 * base()\n",
+        "pkg/entry.py": "from .a import main\n",
+    })
+    text, flat = flat_text(root)
+    assert flat.modules == ["pkg/b.py", "pkg/a.py"]
+    (tmp_path / "main.py").write_text(text)
+    assert run(tmp_path, "main.py") == "42\n"
