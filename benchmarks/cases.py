@@ -118,13 +118,31 @@ def mpc(runs, quick):
 
 
 def part3(runs, quick, part1_time):
+    """Part 3 (barrier states) against IPOPT on the constrained NLP, h_i(x_k) >= 0 at every
+    state and no barrier, warm started from the barrier-state solution (from the hover guess
+    IPOPT does not find a feasible answer in 3000 iterations: not run)."""
     from quadrotor import config, part1, part3 as p3
     cfg = config.load()
     prob = part1.build(cfg)
     t, (g, res, _, reg) = measure(lambda: p3.solve_barrier(cfg, prob), runs)
-    return {"time_s": t, "iterations": res.iterations, "cost": res.cost,
-            "converged": res.converged, "regularization": reg,
-            "multiple_of_part1": t["median"] / part1_time}
+    X, U = res.X[:, :12], res.U
+    out = {"time_s": t, "iterations": res.iterations, "cost": res.cost,
+           "part1_cost": prob.cost.total(X, U), "min_h": res.info["min_h"],
+           "converged": res.converged, "regularization": reg,
+           "multiple_of_part1": t["median"] / part1_time}
+    peer = peers.ipopt(problems.quadrotor_part1(cfg), tol=1e-9, warm=(X, U),
+                       state_constraints=p3.safety_functions())
+    if peer is None:
+        out["ipopt_warm"] = {"skipped": f"casadi is not installed: {peers.INSTALL}"}
+        return out
+    _, run = peer
+    ti, r = measure(run, max(1, runs // 3))
+    Xi = r["X"]
+    out["ipopt_warm"] = {"time_s": ti, "iterations": r["iterations"], "cost": r["cost"],
+                         "success": r["success"], "min_h": p3.min_h(Xi),
+                         "ratio_ipopt_over_ours": ti["median"] / t["median"],
+                         "dbas_above_constrained_optimum": out["part1_cost"] / r["cost"] - 1}
+    return out
 
 
 @continuous(states=("x", "y", "theta"), controls=("v", "omega"))

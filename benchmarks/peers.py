@@ -45,12 +45,14 @@ def unicycle_crocoddyl(x0, N, dt):
     return setup, solve
 
 
-def ipopt(problem, tol=1e-9, max_iter=3000, warm=None):
+def ipopt(problem, tol=1e-9, max_iter=3000, warm=None, state_constraints=()):
     """A `benchmarks.problems.Problem` as a multiple-shooting NLP solved by IPOPT (exact
     Hessian), from the same definitions and the same discrete steps: the dynamics (and a
     defined cost) evaluated on CasADi symbols through core_ddp.define.sym.
 
-    warm: (X [N+1, n], U [N, m]) to start from (default: the rollout of problem.guess()).
+    warm: (X [N+1, n], U [N, m]) to start from (default: the rollout of problem.guess());
+    state_constraints: `core_ddp.QuadraticSafety` functions h with h(x_k) >= 0 imposed at
+    every state after the first (part 3's spheres as plain constraints, no barrier).
     Returns (setup_s, solve() -> dict(iterations, cost, success, X, U)) or None without casadi.
     """
     if not have("casadi"):
@@ -112,6 +114,13 @@ def ipopt(problem, tol=1e-9, max_iter=3000, warm=None):
             + 0.5 * ca.sum2(ca.sum1(dX * ca.mtimes(ca.DM(c.Q), dX))) \
             + 0.5 * ca.mtimes(dxN.T, ca.mtimes(ca.DM(c.Qf), dxN))
     g = ca.vertcat(ca.vec(X[:, 0] - ca.DM(problem.x0)), ca.vec(X[:, 1:] - step(X[:, :N], U)))
+    n_eq = g.shape[0]
+    for s_ in state_constraints:            # h = x^T A x + b^T x + c >= 0 at x_1 ... x_N
+        Xs = X[: s_.n, 1:]
+        h = ca.sum1(Xs * ca.mtimes(ca.DM(s_.A), Xs)) + ca.mtimes(ca.DM(s_.b).T, Xs) + s_.c
+        g = ca.vertcat(g, ca.vec(h))
+    lbg = np.zeros(g.shape[0])
+    ubg = np.concatenate([np.zeros(n_eq), np.full(g.shape[0] - n_eq, np.inf)])
     w = ca.vertcat(ca.vec(X), ca.vec(U))
     solver = ca.nlpsol("ipopt", "ipopt", {"x": w, "f": J, "g": g},
                        {"ipopt.tol": tol, "ipopt.max_iter": max_iter, "ipopt.print_level": 0,
@@ -128,7 +137,7 @@ def ipopt(problem, tol=1e-9, max_iter=3000, warm=None):
     setup = time.perf_counter() - t0
 
     def solve():
-        sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0, ubg=0)
+        sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
         st = solver.stats()
         wv = np.array(sol["x"]).ravel()
         return {"iterations": int(st["iter_count"]), "cost": float(sol["f"]),

@@ -32,7 +32,7 @@ import math
 import numpy as np
 
 from ._checks import as_finite_array
-from .models import BarrierStage, Cost, Dynamics, contract_entries
+from .models import BarrierStage, Cost, Dynamics, constant_rows, contract_entries
 
 BARRIERS = ("log", "inverse", "log-ratio")
 COMBINES = ("product", "each")
@@ -380,6 +380,12 @@ class LiftedCost(Cost):
         l_x, l_u, l_xx, l_ux, l_uu = self.cost.running_derivatives(Z[:, : self.nx], U)
         B, q = Z.shape[0], self.q
         L_x = np.concatenate([l_x, np.zeros((B, q))], axis=1)
+        if constant_rows(l_xx) and constant_rows(l_ux):    # a constant Hessian stays one
+            L_xx = np.zeros((self.n, self.n))
+            L_xx[: self.nx, : self.nx] = l_xx[0]
+            L_ux = np.concatenate([l_ux[0], np.zeros((self.m, q))], axis=1)
+            return (L_x, l_u, np.broadcast_to(L_xx, (B, self.n, self.n)),
+                    np.broadcast_to(L_ux, (B, self.m, self.n)), l_uu)
         L_xx = np.zeros((B, self.n, self.n))
         L_xx[:, : self.nx, : self.nx] = l_xx
         L_ux = np.concatenate([l_ux, np.zeros((B, self.m, q))], axis=2)
@@ -418,11 +424,12 @@ class BarrierStateCost(Cost):
         B = Z.shape[0]
         l_x = np.zeros((B, self.n))
         l_x[:, self.nx :] = 2.0 * self.alpha * Z[:, self.nx :]
-        l_xx = np.zeros((B, self.n, self.n))
+        l_xx = np.zeros((self.n, self.n))
         idx = np.arange(self.nx, self.n)
-        l_xx[:, idx, idx] = 2.0 * self.alpha
-        return (l_x, np.zeros((B, self.m)), l_xx, np.zeros((B, self.m, self.n)),
-                np.zeros((B, self.m, self.m)))
+        l_xx[idx, idx] = 2.0 * self.alpha
+        return (l_x, np.zeros((B, self.m)), np.broadcast_to(l_xx, (B, self.n, self.n)),
+                np.broadcast_to(np.zeros((self.m, self.n)), (B, self.m, self.n)),
+                np.broadcast_to(np.zeros((self.m, self.m)), (B, self.m, self.m)))
 
     def terminal_derivatives(self, z):
         l_x = np.zeros(self.n)

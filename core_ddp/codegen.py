@@ -42,7 +42,7 @@ from pathlib import Path
 
 from .define import Definition, ModelError, Symbols
 
-GENERATOR_VERSION = "2"
+GENERATOR_VERSION = "3"
 CACHE_DIR = Path(os.environ.get("CORE_DDP_CACHE", Path.home() / ".cache" / "core_ddp"))
 RK4_C = (0, 1, 1, 2)      # stage offsets c_s, in halves of dt
 RK4_B = (1, 2, 2, 1)      # stage weights w_s, in sixths of dt
@@ -162,17 +162,26 @@ def _evaluate(prog: _Program, tpl: _Template, w: list, t, rows, stage: str):
                 _add(d, a, e * da)
         dd = {}
         if prog.second_order:
+            # d2 F_i / dz_a dz_b = sum_l dw_l/dz_a A_l[b] + sum_l J_il d2 w_l / dz_a dz_b with
+            # A_l[b] = sum_q H_ilq dw_q/dz_b (H_i full, symmetric): fewer products than
+            # summing H_ilq dw_l/dz_a dw_q/dz_b entry by entry.
+            H = {}
             for (r, l_, q), e in tpl.H.items():
-                if r != i:
-                    continue
-                e = e.xreplace(sub)
-                for a, da in w[l_].d.items():
+                if r == i:
+                    e = e.xreplace(sub)
+                    H.setdefault(l_, {})[q] = e
+                    if l_ != q:
+                        H.setdefault(q, {})[l_] = e
+            for l_, row in H.items():
+                A = {}
+                for q, e in row.items():
                     for b, db in w[q].d.items():
-                        if l_ == q and a > b:
-                            continue
-                        key = (min(a, b), max(a, b))
-                        factor = 2 if (l_ != q and a == b) else 1
-                        _add(dd, key, factor * e * da * db)
+                        _add(A, b, e * db)
+                A = {b: prog.name(v, f"_{stage}a") for b, v in A.items()}
+                for a, da in w[l_].d.items():
+                    for b, Ab in A.items():
+                        if a <= b:
+                            _add(dd, (a, b), da * Ab)
             for l_, e in Ji.items():
                 for ab, dda in w[l_].dd.items():
                     _add(dd, ab, e * dda)

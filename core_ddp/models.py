@@ -308,6 +308,18 @@ class Cost:
         return SumCost(self, other)
 
 
+def constant_rows(a) -> bool:
+    """Whether every row of a [B, ...] is the same array (a broadcast view, stride 0)."""
+    return isinstance(a, np.ndarray) and a.ndim >= 1 and a.strides[0] == 0
+
+
+def add_blocks(a, b):
+    """a + b for derivative blocks [B, ...], kept a broadcast view when both are constant."""
+    if constant_rows(a) and constant_rows(b):
+        return np.broadcast_to(a[0] + b[0], np.broadcast_shapes(a.shape, b.shape))
+    return a + b
+
+
 class SumCost(Cost):
     """The sum of two costs of the same dimensions."""
 
@@ -325,8 +337,8 @@ class SumCost(Cost):
         return self.a.terminal(x) + self.b.terminal(x)
 
     def running_derivatives(self, X, U):
-        return tuple(p + q for p, q in zip(self.a.running_derivatives(X, U),
-                                           self.b.running_derivatives(X, U)))
+        return tuple(add_blocks(p, q) for p, q in zip(self.a.running_derivatives(X, U),
+                                                      self.b.running_derivatives(X, U)))
 
     def terminal_derivatives(self, x):
         return tuple(p + q for p, q in zip(self.a.terminal_derivatives(x),
