@@ -75,6 +75,35 @@ def report(r):
                  f"ours / Crocoddyl = {c['time_ratio_ours_over_crocoddyl']:.1f}, cost gap "
                  f"{c['cost_gap_rel']:.1e}")
     lines.append(line)
+    ig = r["integrators"]
+    lines.append("7. Part 1 by integrator: " + ", ".join(
+        f"{k} {v['time_s']['median'] * 1e3:.1f} ms ({v['iterations']} it)"
+        for k, v in ig.items() if isinstance(v, dict))
+        + f"; RK4 / Euler = {ig['rk4_over_euler']:.2f}")
+    hg = r["hand_vs_generated"]
+    lines.append(f"8. Part 1, generated model {hg['generated']['time_s']['median'] * 1e3:.1f} ms "
+                 f"against the former hand-written one {hg['hand']['time_s']['median'] * 1e3:.1f} "
+                 f"ms: generated / hand = {hg['generated_over_hand']:.2f}")
+    lines.append("9. Standard problems (core_ddp hybrid | IPOPT from the same guess | IPOPT "
+                 "from ours):")
+    for name, row in r["standard_problems"].items():
+        ip = row["ipopt"]
+        if "skipped" in ip:
+            lines.append(f"   {name}: {row['time_s']['median'] * 1e3:.1f} ms, J = "
+                         f"{row['cost']:.10g}; IPOPT skipped")
+            continue
+        lines.append(f"   {name:<20} {row['time_s']['median'] * 1e3:8.1f} ms {row['iterations']:4d} it "
+                     f"J = {row['cost']:.10g} | {ip['time_s']['median'] * 1e3:8.1f} ms "
+                     f"{ip['iterations']:4d} it J = {ip['cost']:.10g} ({ip['status']}) | "
+                     f"J = {row['ipopt_from_ours']['cost']:.10g}")
+    p3 = r["part3"]
+    if "time_s" in p3.get("ipopt_warm", {}):
+        w = p3["ipopt_warm"]
+        lines.append(f"10. Part 3 against IPOPT on the constrained NLP (warm started from ours): "
+                     f"{w['time_s']['median'] * 1e3:.0f} ms, {w['iterations']} it, J = "
+                     f"{w['cost']:.6g}; IPOPT / ours = {w['ratio_ipopt_over_ours']:.2f}; our "
+                     f"part-1 cost {p3['part1_cost']:.6g} is "
+                     f"{100 * w['dbas_above_constrained_optimum']:.1f} % above its optimum")
     rb = r["robotarium"]
     lines.append(f"6. Robotarium: plan {fmt(rb['plan_time_s'])} ({rb['plan_iterations']} it), ffb loop "
                  f"compute p50 {rb['ffb_loop_ms']['p50']:.3f} ms, p99 {rb['ffb_loop_ms']['p99']:.3f} ms")
@@ -95,7 +124,9 @@ def main(argv=None):
     r = {"machine": machine(), "runs": runs, "quick": args.quick, "allocator_tuned": tuned}
     for key, fn in (("part1", cases.quadrotor_part1), ("scaling", cases.scaling),
                     ("mpc", cases.mpc), ("unicycle", cases.unicycle),
-                    ("robotarium", cases.robotarium)):
+                    ("robotarium", cases.robotarium), ("integrators", cases.integrators),
+                    ("hand_vs_generated", cases.hand_vs_generated),
+                    ("standard_problems", cases.standard_problems)):
         print(f"running {key} ...", file=sys.stderr, flush=True)
         gc.collect()
         gc.freeze()   # earlier cases' objects out of the collector's way

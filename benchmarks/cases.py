@@ -185,3 +185,62 @@ def robotarium(runs, quick):
     return {"plan_time_s": t, "plan_iterations": p.iterations,
             "ffb_loop_ms": {"p50": float(np.percentile(ms, 50)),
                             "p99": float(np.percentile(ms, 99)), "max": float(ms.max())}}
+
+
+def standard_problems(runs, quick):
+    """The literature set (benchmarks/problems.py) against IPOPT on the same discrete problem:
+    from the same guess, and IPOPT started at our answer (a local optimum stays put)."""
+    from core_ddp.rollout import rollout
+    out = {}
+    for prob in problems.all_problems(short=quick):
+        dyn = prob.dynamics()
+        t, res = measure(lambda: solve(dyn, prob.cost, prob.x0, prob.guess(),
+                                       control_bounds=prob.bounds, max_iter=3000), runs)
+        row = {"time_s": t, "iterations": res.iterations, "cost": res.cost,
+               "converged": res.converged, "reason": res.reason}
+        peer = peers.ipopt(prob)
+        if peer is None:
+            row["ipopt"] = {"skipped": f"casadi is not installed: {peers.INSTALL}"}
+        else:
+            ti, r = measure(peer[1], max(1, runs // 3))
+            X, U, ok = rollout(dyn, prob.x0, r["U"], compiled=False)
+            row["ipopt"] = {"time_s": ti, "iterations": r["iterations"], "cost": r["cost"],
+                            "status": r["status"],
+                            "our_cost_of_its_controls": prob.cost.total(X, U) if ok else None,
+                            "time_ratio_ipopt_over_ours": ti["median"] / t["median"]}
+            warm = peers.ipopt(prob, warm=(res.X, res.U))[1]()
+            row["ipopt_from_ours"] = {"cost": warm["cost"], "iterations": warm["iterations"],
+                                      "status": warm["status"]}
+        out[prob.name] = row
+    return out
+
+
+def integrators(runs, quick):
+    """Part 1 under each discretization of the one quadrotor definition."""
+    from quadrotor import config, part1
+    out = {}
+    for integrator in ("euler", "semi-implicit", "rk4"):
+        prob = part1.build(config.load(overrides={"model": {"integrator": integrator}}))
+        t, res = measure(lambda: solve(prob.dynamics, prob.cost, prob.x0, prob.U0, max_iter=500),
+                         runs)
+        out[integrator] = {"time_s": t, "iterations": res.iterations, "cost": res.cost,
+                           "per_iteration_s": _split(res)}
+    out["rk4_over_euler"] = out["rk4"]["time_s"]["median"] / out["euler"]["time_s"]["median"]
+    return out
+
+
+def hand_vs_generated(runs, quick):
+    """Part 1 with the generated model against the project's former hand-written one (numpy
+    derivatives by hand, a numba step by hand: benchmarks/hand_quadrotor.py)."""
+    from quadrotor import config, part1
+
+    from .hand_quadrotor import HandEuler, HandQuadrotor
+    prob = part1.build(config.load())
+    out = {}
+    for name, dyn in (("generated", prob.dynamics), ("hand", HandEuler(HandQuadrotor(), prob.dt))):
+        t, res = measure(lambda: solve(dyn, prob.cost, prob.x0, prob.U0), runs)
+        out[name] = {"time_s": t, "iterations": res.iterations, "cost": res.cost,
+                     "per_iteration_s": _split(res)}
+    out["generated_over_hand"] = (out["generated"]["time_s"]["median"]
+                                  / out["hand"]["time_s"]["median"])
+    return out
