@@ -303,6 +303,9 @@ class BarrierDynamics(Dynamics):
             return np.concatenate([y, w])
         return np.concatenate([y, self._beta(y[None])[0] - self.beta_eq])
 
+    def prepare(self) -> float:
+        return self.base.prepare()
+
     def compiled_step(self):
         """The base model's compiled step with the quadratic safety functions, or None."""
         base = self.base.compiled_step()

@@ -37,6 +37,7 @@ import importlib.util
 import os
 import re
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -47,6 +48,7 @@ CACHE_DIR = Path(os.environ.get("CORE_DDP_CACHE", Path.home() / ".cache" / "core
 RK4_C = (0, 1, 1, 2)      # stage offsets c_s, in halves of dt
 RK4_B = (1, 2, 2, 1)      # stage weights w_s, in sixths of dt
 _memory: dict[str, object] = {}
+GENERATION_SECONDS: dict[str, float] = {}    # key -> seconds this process spent generating
 
 
 # ---- a value with its sparse first and second derivatives with respect to z = (x, u) -----
@@ -525,7 +527,9 @@ def generate(d: Definition, scheme: str, velocities=()):
     name = f"{ident}_{key[:16]}"
     path = CACHE_DIR / f"{name}.py"
     if not path.is_file():
+        t0 = time.perf_counter()
         text = module_text(d, scheme, velocities, ident)
+        GENERATION_SECONDS[key] = time.perf_counter() - t0
         try:
             CACHE_DIR.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")

@@ -163,6 +163,21 @@ class GeneratedDynamics(Dynamics):
                                                  T, f_x, f_u, values)
         return f_x, f_u, self._index, values
 
+    @property
+    def generation_s(self) -> float:
+        """The seconds this process spent generating the model's code (0: from a cache)."""
+        from .codegen import GENERATION_SECONDS
+        return GENERATION_SECONDS.get(self.code.key, 0.0)
+
+    def prepare(self) -> float:
+        """Compile the kernels (or load them from numba's cache); the seconds it took."""
+        if compile_generated is None or not self.compiled:
+            return 0.0
+        import time
+        t0 = time.perf_counter()
+        compile_generated(self.code)
+        return time.perf_counter() - t0
+
     def compiled_step(self):
         if compile_generated is None or not self.compiled:
             return None

@@ -262,6 +262,11 @@ class Dynamics(SecondOrder):
         """The step for the compiled rollout, or None (default: the rollout calls `step`)."""
         return None
 
+    def prepare(self) -> float:
+        """Compile (or load) what the model runs compiled, before `solve` starts its clock;
+        returns the seconds it took (default: nothing to do)."""
+        return 0.0
+
     def jacobians(self, X: np.ndarray, U: np.ndarray):
         """(f_x [B, n, n], f_u [B, n, m]); default: central finite differences of f."""
         _warn_once(self, "jacobians")

@@ -7,13 +7,11 @@ Cost: sum_k 0.5 (u_k - u_h)^T R (u_k - u_h) + 0.5 (x_k - x_g)^T Q (x_k - x_g)
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from core_ddp import QuadraticCost, Result, solve
-from core_ddp.backward import ensure_compiled
 from core_ddp.generated import GeneratedDynamics
 
 from . import model as quad
@@ -83,13 +81,11 @@ def run(config: Config, method: str | None = None, verbose=False):
     """Solve part 1; returns (Problem, core_ddp.Result, summary dict)."""
     prob = build(config)
     method = method or config.part1.method
-    compile_s = ensure_compiled()        # numba's one-time compilation, outside the clock
-    t0 = time.perf_counter()
     res: Result = solve(prob.dynamics, prob.cost, prob.x0, prob.U0, method=method,
                         max_iter=config.part1.max_iter, verbose=verbose)
-    elapsed = time.perf_counter() - t0
     summary = {"cost": res.cost, "iterations": res.iterations, "converged": res.converged,
-               "reason": res.reason, "method": method, "solve_time_s": elapsed, "compile_s": compile_s,
+               "reason": res.reason, "method": method, "solve_time_s": res.timings["total"],
+               "compile_s": res.timings["compile"], "generation_s": prob.dynamics.generation_s,
                "final_state": res.X[-1].tolist(), **final_errors(res.X, prob.goal),
                "rotation": config.model.rotation, "integrator": config.model.integrator}
     return prob, res, summary

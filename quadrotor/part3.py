@@ -9,10 +9,7 @@ Same start, goal, horizon and dt as part 1; cost: part 1's plus alpha ||w||^2.
 
 from __future__ import annotations
 
-import time
-
 from core_ddp import Ball, BarrierDynamics, barrier_problem, solve
-from core_ddp.backward import ensure_compiled
 
 from .config import Config
 from .part1 import Problem, build, final_errors
@@ -40,18 +37,18 @@ def solve_barrier(config: Config, prob: Problem, combine=None, verbose=False):
     g, cost, z0 = barrier_problem(prob.dynamics, prob.cost, safety_functions(), prob.x0,
                                   prob.goal, c.alpha, barrier=c.barrier,
                                   combine=combine or c.combine)
-    ensure_compiled()                    # numba's one-time compilation, outside the clock
-    t0 = time.perf_counter()
     regularization = c.regularization
     res = solve(g, cost, z0, prob.U0, method=c.method, regularization=regularization,
                 max_iter=c.max_iter, verbose=verbose)
+    elapsed = res.timings["total"]
     if res.reason.startswith("mu_max"):
         regularization = "state" if regularization == "control" else "control"
         print(f"part 3 ({combine or c.combine}): {res.reason}; repeating with "
               f"{regularization} regularization")
         res = solve(g, cost, z0, prob.U0, method=c.method, regularization=regularization,
                     max_iter=c.max_iter, verbose=verbose)
-    return g, res, time.perf_counter() - t0, regularization
+        elapsed += res.timings["total"]
+    return g, res, elapsed, regularization
 
 
 def run(config: Config, part1_X, verbose=False):

@@ -135,9 +135,10 @@ def print_part3(s):
 def print_part1(s):
     print(f"part 1: {s['iterations']} iterations, {s['solve_time_s']:.3f} s, cost {s['cost']:.6g}, "
           f"converged {s['converged']} ({s['reason']})")
-    if s.get("compile_s", 0.0) > 0.5:
-        print(f"        (before that, numba compiled the backward pass once: {s['compile_s']:.1f} s; "
-              f"later runs load it from its cache)")
+    if s.get("compile_s", 0.0) + s.get("generation_s", 0.0) > 0.5:
+        print(f"        (before that, once per machine: model code generated in "
+              f"{s.get('generation_s', 0.0):.1f} s, compiled by numba in {s['compile_s']:.1f} s; "
+              f"later runs load both from their caches)")
     print(f"        final position error {s['final_position_error_m'] * 100:.3f} cm, "
           f"final speed {s['final_speed_mps'] * 100:.3f} cm/s")
 

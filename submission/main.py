@@ -1369,9 +1369,9 @@ class Result:
     # cost; costs: [iterations + 1] cost before the first and after every
     # iteration; reason: why the solver stopped; timings: seconds spent in
     # 'derivatives', 'backward', 'rollout' and 'total' (and 'compile': the
-    # one-time compilation of the numba backward pass before the clock started,
-    # 0 after the first solve of a process; the compiled rollout is compiled
-    # when core_ddp is imported); info: what the dynamics'
+    # compilation, or loading from numba's cache, of the backward pass and of the
+    # model's kernels before the clock started, near 0 after the first solve of a
+    # process); info: what the dynamics'
     # optional ``summary(X, U)`` reports of the final trajectory (for barrier
     # states: the minimum of every h_i).
 
@@ -1430,7 +1430,7 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
     opts = options or Options()
     if overrides:
         opts = opts.updated(**overrides)
-    compile_s = 0.0   # numba's one-time compilation of the backward pass: not in the timings
+    compile_s = 0.0   # numba's one-time compilation (backward pass, model): not in the timings
     t_start = time.perf_counter()
     n, m = _dimensions(dynamics, cost)
     x0 = as_finite_array(x0, "x0", shape=(n,))

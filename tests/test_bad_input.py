@@ -196,3 +196,55 @@ def test_options_object_and_overrides_combine():
     opts = Options(method="ilqr", max_iter=3)
     res = solve(DYN, COST, X0, U0, options=opts, verbose=False)
     assert res.iterations <= 3
+
+
+def test_check_dynamics_refuses_the_entries_that_solve_refuses():
+    bad = BadEntries([[0, 1, 0]], lambda B: np.zeros((B, 1)))       # j > k
+    with pytest.raises(ValueError, match=r"0 <= j <= k < 3"):
+        check_dynamics(bad, np.ones((4, 2)), np.zeros((4, 1)))
+
+
+class SteepCost(QuadraticCost):
+    """0.5 u^2 R, and 0.5 (x_N - 2000)^2 + exp(x_N) at the end: the first Newton step (to
+    x_N near 1000) makes exp overflow in a trial the line search must reject quietly."""
+
+    def terminal(self, x):
+        return super().terminal(x) + float(np.exp(x[0]))
+
+    def terminal_derivatives(self, x):
+        l_x, l_xx = super().terminal_derivatives(x)
+        e = np.exp(x[0])
+        return l_x + e, l_xx + e
+
+
+def test_rejected_line_search_trials_do_not_leak_overflow_warnings():
+    import warnings
+    cost = SteepCost([[0.0]], [[1e-3]], [[1.0]], x_ref=np.array([2000.0]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                  # any RuntimeWarning fails the test
+        res = solve(LinearDynamics([[1.0]], [[1.0]]), cost, np.array([0.0]), np.zeros((5, 1)),
+                    max_iter=50)
+    assert np.isfinite(res.cost) and res.log[0].eps < 1.0   # the full first step was rejected
+
+
+class NaNLater(Dynamics):
+    """x+ = x + u whose Jacobians turn NaN once x passes 0.5 (a model bug)."""
+
+    n, m = 1, 1
+
+    def f(self, X, U):
+        return X + U
+
+    def jacobians(self, X, U):
+        f_x = np.where(X[:, :, None] > 0.5, np.nan, 1.0)
+        return f_x, np.ones((X.shape[0], 1, 1))
+
+    def hessian_entries(self, X, U):
+        return np.zeros((0, 3), dtype=np.int64), np.zeros((X.shape[0], 0))
+
+
+def test_nan_jacobians_after_the_first_iteration_are_named():
+    cost = QuadraticCost([[1.0]], [[1.0]], [[100.0]], x_ref=np.array([1.0]))
+    res = solve(NaNLater(), cost, np.array([0.0]), np.zeros((5, 1)))
+    assert not res.converged
+    assert res.reason.startswith("derivatives: f_x of NaNLater: not finite at step"), res.reason
