@@ -6,23 +6,35 @@
 A problem is a `Dynamics` (x_{k+1} = f(x_k, u_k) with f_x, f_u and, for DDP,
 the contraction sum_i lam_i d2 f_i) and a `Cost` (running l(x, u) and
 terminal l_f(x) with gradients and Hessians), both evaluated in batches over
-the horizon. See `Options` for every setting of `solve`.
+the horizon; `core_ddp.define` writes a model once and generates both. See
+`Options` for every setting of `solve`. DDP as in Jacobson and Mayne (1970),
+with the regularization and line search of Tassa, Erez and Todorov (2012) and
+the control limits of Tassa, Mansard and Todorov (2014).
 """
 
 from .backward import Policy
-from .barrier import (Ball, BarrierDynamics, BarrierStateCost, DefinedSafety, HalfSpace,
-                      LiftedCost, QuadraticSafety, SafetyFunction, barrier_problem)
+from .barrier import (
+    Ball,
+    BarrierDynamics,
+    BarrierStateCost,
+    DefinedSafety,
+    HalfSpace,
+    LiftedCost,
+    QuadraticSafety,
+    SafetyFunction,
+    barrier_problem,
+)
 from .boxqp import BoxQPResult, box_qp
 from .derivcheck import assert_derivatives, check_cost, check_dynamics
 from .linear import LinearDynamics
 from .models import Cost, Dynamics, QuadraticCost, SumCost
-from .options import Options
+from .options import BoxQPOptions, Options
 from .solver import IterationInfo, IterationRecord, Result, solve
 
 __all__ = [
     "Ball", "BarrierDynamics", "BarrierStateCost", "DefinedSafety", "HalfSpace", "LiftedCost",
-    "QuadraticSafety",
-    "SafetyFunction", "barrier_problem", "BoxQPResult", "Cost", "Dynamics", "IterationInfo",
-    "IterationRecord", "LinearDynamics", "Options", "Policy", "QuadraticCost", "Result", "SumCost",
-    "assert_derivatives", "box_qp", "check_cost", "check_dynamics", "solve",
+    "QuadraticSafety", "SafetyFunction", "barrier_problem", "BoxQPOptions", "BoxQPResult",
+    "Cost", "Dynamics", "IterationInfo", "IterationRecord", "LinearDynamics", "Options",
+    "Policy", "QuadraticCost", "Result", "SumCost", "assert_derivatives", "box_qp",
+    "check_cost", "check_dynamics", "solve",
 ]

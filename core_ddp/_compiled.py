@@ -21,10 +21,38 @@ rollout kernel for every model.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
+
+from .options import BoxQPOptions, Options
+
+# ---- what crosses into numba ----------------------------------------------------------------
+# The solver's settings enter the compiled backward pass as one float array, by these
+# indices (`backward_settings`); the rollout's as another (`rollout_settings`). Nothing else
+# is packed: the arrays keep their names.
+BACKWARD_SETTINGS = ("mu", "xi", "state_regularization", "second_order") + tuple(
+    f"boxqp_{f.name}" for f in fields(BoxQPOptions))
+(MU, XI, STATE_REG, SECOND_ORDER, QP_MAX_ITER, QP_TOL_GRAD, QP_TOL_REL, QP_STEP_FACTOR,
+ QP_MIN_STEP, QP_ARMIJO) = range(len(BACKWARD_SETTINGS))
+ROLLOUT_SETTINGS = ("t0", "t_step", "barrier", "product")
+R_T0, R_T_STEP, R_BARRIER, R_PRODUCT = range(len(ROLLOUT_SETTINGS))
+
+
+def backward_settings(mu: float, options: Options, second_order: bool) -> np.ndarray:
+    """[len(BACKWARD_SETTINGS)] the settings of one backward pass, in that order."""
+    q = options.boxqp
+    return np.array([mu, options.xi, options.regularization == "state", second_order,
+                     q.max_iter, q.tol_grad, q.tol_rel, q.step_factor, q.min_step, q.armijo],
+                    dtype=float)
+
+
+def rollout_settings(t0: float, t_step: float, barrier: int = -1,
+                     product: bool = False) -> np.ndarray:
+    """[len(ROLLOUT_SETTINGS)]: the time of step k is t0 + k t_step; barrier: the index of
+    B in `core_ddp.barrier.BARRIERS` (-1: no barrier states); product: one state on prod h_i."""
+    return np.array([t0, t_step, barrier, product], dtype=float)
 
 
 @numba.njit(cache=True)
@@ -115,10 +143,13 @@ def _refresh_free(H, clamped, old, free, Lf, force):
 
 
 @numba.njit(cache=True)
-def box_qp_compiled(H, g, lo, hi, x0, max_iter, tol_grad, tol_rel, step_factor, min_step,
-                    armijo, x, free, Lf):
+def box_qp_compiled(H, g, lo, hi, x0, settings, x, free, Lf):
     """`core_ddp.boxqp.box_qp` in numba: fills x, free and the factor Lf of the free block;
-    returns the result code (see boxqp.RESULT_MESSAGES)."""
+    returns the result code (see boxqp.RESULT_MESSAGES). settings: BACKWARD_SETTINGS."""
+    max_iter, tol_grad, tol_rel = int(settings[QP_MAX_ITER]), settings[QP_TOL_GRAD], \
+        settings[QP_TOL_REL]
+    step_factor, min_step, armijo = settings[QP_STEP_FACTOR], settings[QP_MIN_STEP], \
+        settings[QP_ARMIJO]
     m = g.shape[0]
     for i in range(m):
         x[i] = min(max(x0[i], lo[i]), hi[i])
@@ -243,24 +274,30 @@ def _q_blocks(lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz, M, rows, cols, va
 _A1, _A2, _A3 = (numba.types.Array(numba.float64, d, "A") for d in (1, 2, 3))
 _R1, _R2, _R3 = (numba.types.Array(numba.float64, d, "A", readonly=True) for d in (1, 2, 3))
 _I2 = numba.types.Array(numba.int64, 2, "A", readonly=True)
-BACKWARD_SIGNATURE = numba.types.Tuple((numba.boolean, numba.int64, numba.float64, numba.float64))(
-    _R2, _R2, _R3, _R3, _R3, _R3, _R3, _I2, _R2, _R1, _R2, numba.float64, numba.boolean,
-    numba.float64, numba.boolean, _A3, _A2, _A3, numba.boolean, _R2, _R2, _R2, _R2, _R1)
+BACKWARD_SIGNATURE = numba.types.Tuple((numba.boolean, numba.int64, numba.float64, numba.float64,
+                                        _A3, _A2, _A3))(
+    _R2, _R2, _R3, _R3, _R3, _R3, _R3, _I2, _R2, _R1, _R2, _R1, _R3)
 
 
 @numba.njit(BACKWARD_SIGNATURE, cache=True)
-def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, Vx_N, Vxx_N, mu,
-                      state_reg, xi, second_order, K, k, Quu_store, has_bounds, lower, upper, U,
-                      k_warm, qp):
-    """Returns (ok, failed_at, dV1, dV2); fills K [N, m, n], k [N, m], Quu_store [N, m, m].
+def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, Vx_N, Vxx_N,
+                      settings, box):
+    """Returns (ok, failed_at, dV1, dV2, K [N, m, n], k [N, m], Q_uu [N, m, m]).
 
     The blocks are those of `core_ddp.backward.Expansion` (any strides: broadcast views
-    of a constant Hessian work). has_bounds: lower, upper, U, k_warm are [N, m] (absolute
-    limits, nominal controls, box-QP warm start); qp: (max_iter, tol_grad, tol_rel,
-    step_factor, min_step, armijo).
+    of a constant Hessian work); settings: BACKWARD_SETTINGS (`backward_settings`); box:
+    [4, N, m] the absolute limits lower, upper, the nominal controls U and the box QP's
+    warm start, or [4, 0, m] without limits.
     """
+    mu, xi = settings[MU], settings[XI]
+    state_reg, second_order = settings[STATE_REG] != 0.0, settings[SECOND_ORDER] != 0.0
+    has_bounds = box.shape[1] > 0
+    lower, upper, U, k_warm = box[0], box[1], box[2], box[3]
     N, n, m = f_u.shape
     p = n + m
+    K = np.empty((N, m, n))
+    k = np.empty((N, m))
+    Quu_store = np.empty((N, m, m))
     Vx = Vx_N.copy()
     Vxx = Vxx_N.copy()
     Qz = np.empty(p)
@@ -321,10 +358,10 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
                 A[i, j] = Quu[i, j]
             A[i, i] -= xi
         if not _cholesky(A, Lo):
-            return False, t, 0.0, 0.0
+            return False, t, 0.0, 0.0, K, k, Quu_store
         Quu_store[t] = Quu
         if not _cholesky(Quu, Lo):
-            return False, t, 0.0, 0.0
+            return False, t, 0.0, 0.0, K, k, Quu_store
         _solve_into(Lo, Qur, G)
         if has_bounds:
             inside = True
@@ -337,10 +374,9 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
                     lo[i] = lower[t, i] - U[t, i]
                     hi[i] = upper[t, i] - U[t, i]
                     gq[i] = Qz[n + i]
-                code = box_qp_compiled(Quu, gq, lo, hi, k_warm[t], int(qp[0]),
-                                       qp[1], qp[2], qp[3], qp[4], qp[5], xq, free, Lf)
+                code = box_qp_compiled(Quu, gq, lo, hi, k_warm[t], settings, xq, free, Lf)
                 if code < 1:
-                    return False, t, 0.0, 0.0
+                    return False, t, 0.0, 0.0, K, k, Quu_store
                 G[:, :] = 0.0
                 nf = 0
                 for i in range(m):
@@ -361,7 +397,7 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
             k[t, i] = G[i, 0]
             for j in range(n):
                 K[t, i, j] = G[i, 1 + j]
-        # Value update with the unregularised blocks (Tassa et al. 2014, eq. 11):
+        # Value update with the unregularised blocks (Tassa, Erez and Todorov 2012, II-F):
         # V_x = Q_x + K^T Q_uu k + K^T Q_u + Q_ux^T k,
         # V_xx = Q_xx + K^T Q_uu K + K^T Q_ux + Q_ux^T K.
         for i in range(m):                 # W = Q_uu [k, K] + [Q_u, Q_ux]
@@ -384,7 +420,7 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
                     s += G[i, 1 + a] * W[i, 1 + b] + Qzz[n + i, a] * G[i, 1 + b]
                 Vxx[a, b] = s
                 Vxx[b, a] = s
-    return True, -1, dV1, dV2
+    return True, -1, dV1, dV2, K, k, Quu_store
 
 
 # ---- generated models and the rollout ------------------------------------------------------
@@ -431,20 +467,25 @@ def _jit(func, signature, cfunc=False):
 
 
 @numba.njit(numba.types.Tuple((_M, _M, _BOOL))(
-    numba.types.FunctionType(STEP_SIGNATURE), _V, numba.float64, numba.float64, _V, _M, _T3,
-    _M, _M, _M, _BOOL, _BOOL, numba.int64, _T3, _M, _V, numba.int64, _BOOL, _V), cache=True)
-def rollout_compiled(step, p, t0, t_step, x0, U_ff, K, X_bar, lower, upper, feedback, bounded,
-                     nx, A, b, c, barrier, product, beta_eq):
+    numba.types.FunctionType(STEP_SIGNATURE), _V, _V, _V, _M, _T3, _M, _T3, _T3, _M, _V, _V),
+    cache=True)
+def rollout_compiled(step, p, settings, x0, U_ff, K, X_bar, box, A, b, c, beta_eq):
     """`core_ddp.rollout.rollout` for a model with a compiled step.
 
-    u_t = U_ff_t + K_t (x_t - X_bar_t) (eq. 19; feedback only if `feedback`),
-    clipped into [lower_t, upper_t] if `bounded`; x_{t+1} = step(x_t, u_t) at
-    time t0 + t t_step on the first nx states. Barrier states (eq. 16), when A:
-    [p, nx, nx] has p > 0: h_i = y^T A_i y + b_i . y + c_i at y = x_{t+1},
-    w = B(h) - beta_eq per h_i or on prod h_i, B coded 0 log, 1 inverse, 2
-    log-ratio (`barrier.BARRIERS`). Stops at the first non-finite or unsafe
-    state (the rest stays NaN) and returns (X [N+1, n], U [N, m], all finite).
+    u_t = U_ff_t + K_t (x_t - X_bar_t) (the feedback only when K: [N, m, n] is not
+    empty), clipped into [box[0, t], box[1, t]] when box: [2, N, m] is not empty;
+    x_{t+1} = step(x_t, u_t, p, time) on the first nx = n - len(beta_eq) states, at
+    time t0 + t t_step (settings: ROLLOUT_SETTINGS, `rollout_settings`). Barrier
+    states (Almubarak, Sadegh and Theodorou 2022), when A: [p, nx, nx] has p > 0:
+    h_i = y^T A_i y + b_i . y + c_i at y = x_{t+1}, w = B(h) - beta_eq per h_i or
+    on prod h_i, B coded 0 log, 1 inverse, 2 log-ratio (`barrier.BARRIERS`). Stops
+    at the first non-finite or unsafe state (the rest stays NaN) and returns
+    (X [N+1, n], U [N, m], all finite).
     """
+    t0, t_step = settings[R_T0], settings[R_T_STEP]
+    barrier, product = int(settings[R_BARRIER]), settings[R_PRODUCT] != 0.0
+    feedback, bounded = K.shape[0] > 0, box.shape[1] > 0
+    nx = x0.shape[0] - beta_eq.shape[0]
     N, m = U_ff.shape
     n = x0.shape[0]
     n_h = A.shape[0]
@@ -460,7 +501,7 @@ def rollout_compiled(step, p, t0, t_step, x0, U_ff, K, X_bar, lower, upper, feed
                 for j in range(n):
                     v += K[t, i, j] * (x[j] - X_bar[t, j])
             if bounded:
-                v = min(max(v, lower[t, i]), upper[t, i])
+                v = min(max(v, box[0, t, i]), box[1, t, i])
             u[i] = v
         step(x[:nx], u, p, t0 + t * t_step, y[:nx])
         for j in range(nx):

@@ -8,9 +8,13 @@ The quadratic model of each step is kept in one augmented matrix indexed by
     L_t = [[0, l_x^T, l_u^T], [l_x, l_xx, l_xu], [l_u, l_ux, l_uu]],
 
 so that Z_t holds Q_x, Q_u (row 0) and Q_xx, Q_ux, Q_uu (lower blocks) of the
-course's Q-function in one product; DDP adds sum_i V'_x,i d2 f_i to the
-(x, u) blocks. Gains solve Q_uu [k, K] = -[Q_u, Q_ux] with a Cholesky factor,
-or the box QP when controls are limited.
+Q-function of Jacobson and Mayne ("Differential Dynamic Programming", 1970) in one
+product; DDP adds sum_i V'_x,i d2 f_i to the (x, u) blocks. Gains solve
+Q_uu [k, K] = -[Q_u, Q_ux] with a Cholesky factor, or the box QP when controls
+are limited (Tassa, Mansard and Todorov, "Control-Limited Differential Dynamic
+Programming", ICRA 2014). Regularization as in Tassa, Erez and Todorov,
+"Synthesis and Stabilization of Complex Behaviors through Online Trajectory
+Optimization" (IROS 2012), section II-F.
 """
 
 from __future__ import annotations
@@ -22,11 +26,12 @@ from scipy.linalg import lapack
 
 from .boxqp import box_qp
 from .models import dense_tensor
+from .options import Options
 
 try:  # the compiled recursion, where numba is installed (not in the Robotarium upload)
-    from ._compiled import backward_compiled
+    from ._compiled import backward_compiled, backward_settings
 except ImportError:
-    backward_compiled = None
+    backward_compiled = backward_settings = None
 
 _compiled_ready = backward_compiled is None
 
@@ -43,9 +48,8 @@ def ensure_compiled() -> float:
     exp = Expansion(np.ones((1, 2)), np.ones((1, 1)), np.eye(2)[None], np.zeros((1, 1, 2)),
                     one[None], np.eye(2)[None], np.ones((1, 2, 1)), np.ones(2), np.eye(2),
                     np.array([[0, 0, 2]]), np.ones((1, 1)))
-    for second_order in (True, False):
-        backward_pass(exp, 0.0, "control", 1e-9, second_order, bounds=(-one, one),
-                      U=np.zeros((1, 1)), k_warm=np.zeros((1, 1)))
+    backward_pass(exp, 0.0, Options(), True, bounds=(-one, one), U=np.zeros((1, 1)),
+                  k_warm=np.zeros((1, 1)))
     _compiled_ready = True
     return time.perf_counter() - t0
 
@@ -167,48 +171,41 @@ class BackwardResult:
     failed_at: int = -1
 
 
-def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
-                  second_order: bool, bounds=None, U=None, k_warm=None, boxqp_options=None,
-                  compiled=True) -> BackwardResult:
-    """Run the recursion from t = N-1 down to 0.
+def backward_pass(exp: Expansion, mu: float, options: Options, second_order: bool,
+                  bounds=None, U=None, k_warm=None) -> BackwardResult:
+    """Run the recursion from t = N-1 down to 0 at regularization mu.
 
-    second_order: add the DDP term sum_i V'_x,i d2 f_i (needs exp.T_index, T_values);
-    regularization "control" adds mu I to Q_uu (eq. 20); "state" adds mu I to
-    V'_xx inside Q_uu and Q_ux (eqs. 21-22). bounds: (lower [N, m], upper
-    [N, m]) absolute control limits, U: [N, m] nominal controls and k_warm:
-    [N, m] warm start of the box QP. compiled: use the numba recursion
-    (`core_ddp._compiled`) when it is installed.
+    options: what it reads of the solver's `Options` (regularization, xi, boxqp,
+    compiled). second_order: add the DDP term sum_i V'_x,i d2 f_i (needs
+    exp.T_index, T_values). Regularization "control" adds mu I to Q_uu; "state"
+    adds mu I to V'_xx inside Q_uu and Q_ux (Tassa, Erez and Todorov 2012, section II-F).
+    bounds: (lower [N, m], upper [N, m]) absolute control limits, U: [N, m]
+    nominal controls and k_warm: [N, m] warm start of the box QP. The numba
+    recursion (`core_ddp._compiled`) runs where it is installed and
+    options.compiled is set.
     """
     N, n, m = exp.shape
-    K = np.empty((N, m, n))
-    k = np.empty((N, m))
-    Quu_store = np.empty((N, m, m))
-    boxqp_options = boxqp_options or {}
-    if compiled and backward_compiled is not None:
+    regularization, xi = options.regularization, options.xi
+    if options.compiled and backward_compiled is not None:
         if second_order:
             T_index = np.ascontiguousarray(exp.T_index)
             T_values = np.ascontiguousarray(exp.T_values)
         else:
             T_index, T_values = np.zeros((0, 3), dtype=np.int64), np.zeros((N, 0))
-        if bounds is None:
-            lower = upper = U_ = kw = np.zeros((1, m))
-        else:
-            lower, upper = (np.ascontiguousarray(b, dtype=float) for b in bounds)
-            U_, kw = np.ascontiguousarray(U, dtype=float), np.ascontiguousarray(k_warm, dtype=float)
-        o = {"max_iter": 100, "tol_grad": 1e-10, "tol_rel": 1e-12, "step_factor": 0.6,
-             "min_step": 1e-22, "armijo": 0.1, **boxqp_options}
-        qp = np.array([o["max_iter"], o["tol_grad"], o["tol_rel"], o["step_factor"],
-                       o["min_step"], o["armijo"]], dtype=float)
+        box = np.zeros((4, 0, m)) if bounds is None else \
+            np.stack([bounds[0], bounds[1], U, k_warm]).astype(float, copy=False)
         f = np.asarray
-        ok, failed_at, dV1, dV2 = backward_compiled(
+        ok, failed_at, dV1, dV2, K, k, Quu = backward_compiled(
             f(exp.l_x, float), f(exp.l_u, float), f(exp.l_xx, float), f(exp.l_ux, float),
             f(exp.l_uu, float), f(exp.f_x, float), f(exp.f_u, float), T_index, T_values,
             np.ascontiguousarray(exp.Vx_N, dtype=float),
             np.ascontiguousarray(exp.Vxx_N, dtype=float),
-            float(mu), regularization == "state", float(xi), bool(second_order), K, k, Quu_store,
-            bounds is not None, lower, upper, U_, kw, qp)
-        return BackwardResult(bool(ok), K, k, (dV1, dV2), Quu_store, int(failed_at))
+            backward_settings(mu, options, second_order), box)
+        return BackwardResult(bool(ok), K, k, (dV1, dV2), Quu, int(failed_at))
 
+    K = np.empty((N, m, n))
+    k = np.empty((N, m))
+    Quu_store = np.empty((N, m, m))
     L, F = exp.L, exp.F
     p = 1 + n + m
     iu = slice(1 + n, p)
@@ -247,7 +244,7 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
                                        and np.all(U[t] + G[:, 0] <= bounds[1][t])):
             G = np.zeros((m, 1 + n))
             qp = box_qp(Quu, Z[iu, 0], bounds[0][t] - U[t], bounds[1][t] - U[t],
-                        k_warm[t], **boxqp_options)
+                        k_warm[t], options.boxqp)
             if qp.result < 1:
                 return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
             G[:, 0] = qp.x
@@ -258,7 +255,7 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
         k[t] = G[:, 0]
         K[t] = G[:, 1:]
 
-        # Value update with the unregularised blocks (Tassa et al. 2014, eq. 11):
+        # Value update with the unregularised blocks (Tassa, Erez and Todorov 2012, II-F):
         # Vbar = Z_top + G^T Q_uu G + G^T Q_u,rows + Q_u,rows^T G.
         Zu = Z[iu, top]
         g0 = G[:, 0]
@@ -283,10 +280,10 @@ def _regularised(Z, Ft, mu, regularization, n, iu, eye_m):
     Qu_rows = Z[iu, :]
     if mu == 0.0:
         return Qu_rows[:, iu], Qu_rows
-    if regularization == "control":          # eq. 20
+    if regularization == "control":          # mu I on Q_uu
         Qu_rows = Qu_rows.copy()
         Qu_rows[:, iu] += mu * eye_m
-    else:                                    # eqs. 21-22: f_u^T (V'_xx + mu I) [f_x, f_u]
+    else:                                    # f_u^T (V'_xx + mu I) [f_x, f_u]
         fu = Ft[1:, iu]
         Qu_rows = Qu_rows.copy()
         Qu_rows[:, 1:] += mu * (fu.T @ Ft[1:, 1:])

@@ -1,13 +1,15 @@
 """Discrete barrier states (DBaS): obstacle avoidance as augmented dynamics.
 
-Given dynamics x+ = f(x, u) and safety functions h_i(x) (safe where h_i > 0),
-the augmented system of the course's eq. 16 is
+Almubarak, Stachowicz, Sadegh and Theodorou, "Safety Embedded Differential
+Dynamic Programming using Discrete Barrier States" (IEEE RA-L 2022). Given
+dynamics x+ = f(x, u) and safety functions h_i(x) (safe where h_i > 0), the
+augmented system is
 
     z = (x, w),   x+ = f(x, u),   w+ = beta(f(x, u)) - beta(x_eq),
 
 with one barrier state per obstacle (``combine="each"``, beta_i = B(h_i)) or
-one on the product (``combine="product"``, beta = B(prod_i h_i), the sheet's
-construction). B is one of the sheet's barrier functions:
+one on the product of the h_i (``combine="product"``, beta = B(prod_i h_i), one
+state for all). B is a barrier function:
 
     "log": -log h,   "inverse": 1 / h,   "log-ratio": -log(h / (h + 1)).
 
@@ -21,21 +23,38 @@ and Hessian of beta at y = f(x, u),
 A state with some h_i <= 0 (where B is undefined, or where a product could
 turn positive again) has NaN barrier states, so the solver's line search
 rejects any rollout that leaves the safe set.  The cost of the barrier states
-is `BarrierStateCost`, d(w) = alpha ||w||^2 (eq. 17), added to the original
+is `BarrierStateCost`, d(w) = alpha ||w||^2, added to the original
 cost lifted with `LiftedCost`.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from ._checks import as_finite_array
-from .models import BarrierStage, Cost, Dynamics, constant_rows, contract_entries
+from .models import Cost, Dynamics, constant_rows, contract_entries
 
 BARRIERS = ("log", "inverse", "log-ratio")
 COMBINES = ("product", "each")
+
+
+class BarrierStage(NamedTuple):
+    """What the compiled rollout needs of `BarrierDynamics` to append the barrier states:
+    h_i = y^T A_i y + b_i . y + c_i at y = x+, w = B(h) - beta_eq per h_i, or on
+    prod h_i if `product`.
+
+    A: [p, nx, nx], b: [p, nx], c: [p]; barrier: index of B in BARRIERS; beta_eq: [q].
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    barrier: int
+    product: bool
+    beta_eq: np.ndarray
 
 
 # ---- safety functions ---------------------------------------------------------------
@@ -153,7 +172,7 @@ def barrier_function(kind):
 
 
 class BarrierDynamics(Dynamics):
-    """The augmented system z = (x, w) of eq. 16 around `base` dynamics.
+    """The augmented system z = (x, w) around `base` dynamics (see the module docstring).
 
     safety: list of `SafetyFunction`; x_eq: [n] target equilibrium (must be
     safe); barrier: "log" | "inverse" | "log-ratio"; combine: "each" (one
@@ -402,7 +421,7 @@ class LiftedCost(Cost):
 
 
 class BarrierStateCost(Cost):
-    """d(w) = alpha ||w||^2 on every running step and alpha_f ||w_N||^2 at the end (eq. 17).
+    """d(w) = alpha ||w||^2 on every running step and alpha_f ||w_N||^2 at the end.
 
     nx: size of x; q: number of barrier states; m: number of controls.
     """

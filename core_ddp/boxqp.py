@@ -1,7 +1,7 @@
 """Projected-Newton box QP: minimise 0.5 x^T H x + g^T x subject to lower <= x <= upper.
 
 The algorithm of Tassa, Mansard and Todorov, "Control-Limited Differential
-Dynamic Programming" (ICRA 2014), Algorithm 3: Newton steps on the free set,
+Dynamic Programming" (ICRA 2014), its projected-Newton QP: Newton steps on the free set,
 a projected Armijo line search, and a re-factorisation whenever the clamped
 set changes.  The control-limited backward pass takes its feed-forward term
 from ``x`` and its feedback gains from ``chol_free`` on the ``free`` set.
@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import lapack
+
+from .options import BoxQPOptions
 
 RESULT_MESSAGES = {
     -1: "Hessian of the free subspace is not positive definite",
@@ -40,19 +42,20 @@ class BoxQPResult:
         return RESULT_MESSAGES[self.result]
 
 
-def box_qp(H, g, lower, upper, x0, *, max_iter=100, tol_grad=1e-10, tol_rel=1e-12,
-           step_factor=0.6, min_step=1e-22, armijo=0.1) -> BoxQPResult:
+def box_qp(H, g, lower, upper, x0, options: BoxQPOptions = BoxQPOptions()) -> BoxQPResult:
     """Solve the box QP from the warm start x0 (clipped into the box).
 
-    H: [m, m] symmetric positive definite; g, lower, upper, x0: [m].
+    H: [m, m] symmetric positive definite; g, lower, upper, x0: [m]; options: its
+    iteration limit, tolerances and line search.
     """
+    o = options
     x = np.clip(x0, lower, upper)
     value = x @ g + 0.5 * x @ H @ x
     old_clamped = None
     chol = None
     result = 1
     it = 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, o.max_iter + 1):
         grad = g + H @ x
         clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
         free = ~clamped
@@ -65,7 +68,7 @@ def box_qp(H, g, lower, upper, x0, *, max_iter=100, tol_grad=1e-10, tol_rel=1e-1
             if info != 0:
                 return BoxQPResult(x, -1, free, None, it)
         old_clamped = clamped
-        if np.linalg.norm(grad[free]) < tol_grad:
+        if np.linalg.norm(grad[free]) < o.tol_grad:
             result = 4
             break
         # Newton step on the free set with the clamped coordinates held fixed.
@@ -81,14 +84,14 @@ def box_qp(H, g, lower, upper, x0, *, max_iter=100, tol_grad=1e-10, tol_rel=1e-1
         while True:
             candidate = np.clip(x + step * search, lower, upper)
             new_value = candidate @ g + 0.5 * candidate @ H @ candidate
-            if (new_value - value) / (step * sdotg) > armijo:
+            if (new_value - value) / (step * sdotg) > o.armijo:
                 break
-            step *= step_factor
-            if step < min_step:
+            step *= o.step_factor
+            if step < o.min_step:
                 return BoxQPResult(x, 2, free, chol, it)
         improvement = value - new_value
         x, value = candidate, new_value
-        if improvement < tol_rel * abs(value):
+        if improvement < o.tol_rel * abs(value):
             result = 3
             break
     else:

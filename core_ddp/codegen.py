@@ -197,7 +197,7 @@ def _program(d: Definition, scheme: str, velocities=(), second_order=True):
     tpl = _template(d, second_order)
     _, _, s = d.trace()
     prog = _Program(second_order)
-    n, m = d.n, d.m
+    n = d.n
     x = [_Dual(xi, {i: sympy.Integer(1)}) for i, xi in enumerate(s.x)]
     u = [_Dual(uj, {n + j: sympy.Integer(1)}) for j, uj in enumerate(s.u)]
     t = s.t
@@ -415,7 +415,8 @@ def _module_text(d: Definition, scheme: str, ident: str, key: str, prog: _Progra
         [(f"h[:, {k}]", e) for k, (*_, e) in enumerate(parts.hess)]
     code, used = _code(prog, dtargets, batched, "    ")
     lines += [f"def {ident}_derivatives(X, U, P, T):",
-              f'    """(f_x [B, {k_out}, {n}], f_u [B, {k_out}, {m}], second derivatives [B, {E}] at',
+              f'    """(f_x [B, {k_out}, {n}], f_u [B, {k_out}, {m}], second derivatives '
+              f'[B, {E}] at',
               f'    {ident.upper()}.hess_index) for the rows of X, U at times T."""']
     lines += ["    " + ln for ln in _unpack(symbols, used, True)]
     lines += ["    B = X.shape[0]",

@@ -31,36 +31,20 @@ import numpy as np
 from ._checks import as_finite_array, as_weight_matrix
 
 
-class BarrierStage(NamedTuple):
-    """Barrier states appended by the compiled rollout (eq. 16): h_i = y^T A_i y + b_i . y + c_i
-    at y = x+, w = B(h) - beta_eq per h_i, or on prod h_i if `product`.
-
-    A: [p, nx, nx], b: [p, nx], c: [p]; barrier: index of B in
-    `core_ddp.barrier.BARRIERS`; beta_eq: [q].
-    """
-
-    A: np.ndarray
-    b: np.ndarray
-    c: np.ndarray
-    barrier: int
-    product: bool
-    beta_eq: np.ndarray
-
-
 class CompiledStep(NamedTuple):
     """A model's step for the compiled rollout (`core_ddp.rollout`).
 
     fn(x [nx], u [m], p, t, out [nx]), compiled by `core_ddp._compiled`, writes
     x+ into out, NaN where the model is undefined; params: p [P], the model's
-    numbers; t0, t_step: the time of step k is t0 + k t_step; barrier: what
-    `BarrierDynamics` adds, or None.
+    numbers; t0, t_step: the time of step k is t0 + k t_step; barrier: the
+    `core_ddp.barrier.BarrierStage` that `BarrierDynamics` adds, or None.
     """
 
     fn: object
     params: np.ndarray
     t0: float = 0.0
     t_step: float = 1.0
-    barrier: BarrierStage | None = None
+    barrier: object = None
 
 
 class FiniteDifferenceWarning(UserWarning):

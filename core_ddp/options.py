@@ -2,21 +2,49 @@
 
 `Options` is a frozen dataclass: `solve(..., **overrides)` builds one with
 `Options(**overrides)`, which refuses unknown names and nonsensical values
-before any work starts.
+before any work starts. The box QP's settings are its own block,
+`Options.boxqp` (`BoxQPOptions`), passed down whole to `core_ddp.boxqp`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 
 METHODS = ("hybrid", "ddp", "ilqr")
 REGULARIZATIONS = ("control", "state")
 
 
 def _default_eps() -> tuple[float, ...]:
-    # Line-search step sizes eps_1 = 1 > ... > eps_M (Algorithm 2, eq. 19).
+    # Line-search step sizes 1 > 1/2 > ... > 2^-10 on the feed-forward term.
     return tuple(0.5**i for i in range(11))
+
+
+@dataclass(frozen=True)
+class BoxQPOptions:
+    """The projected-Newton box QP of the control-limited backward pass (Tassa, Mansard
+    and Todorov 2014). step_factor, min_step and armijo are those of the
+    authors' boxQP.m; the two tolerances are tighter than its 1e-8, so that the
+    feed-forward step converges with the solver's tol_step."""
+
+    max_iter: int = 100                 # projected-Newton iterations
+    tol_grad: float = 1e-10             # stop when the free gradient norm is below this
+    tol_rel: float = 1e-12              # stop when the relative improvement is below this
+    step_factor: float = 0.6            # line-search backtracking factor, in (0, 1)
+    min_step: float = 1e-22             # the line search fails below this step
+    armijo: float = 0.1                 # Armijo constant, in (0, 1)
+
+    def __post_init__(self):
+        if not isinstance(self.max_iter, int) or self.max_iter < 1:
+            raise ValueError(f"boxqp.max_iter must be a positive integer, got {self.max_iter!r}")
+        for name in ("tol_grad", "tol_rel", "min_step"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"boxqp.{name} must be a finite number >= 0, got {value!r}")
+        for name in ("step_factor", "armijo"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0 < value < 1):
+                raise ValueError(f"boxqp.{name} must be in (0, 1), got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -52,16 +80,12 @@ class Options:
     mu_init: float = 0.0                # initial regularization
     mu_min: float = 1e-6                # smallest non-zero mu; a decrease below it sets mu = 0
     mu_max: float = 1e10                # solver stops with reason "mu_max" above this
-    mu_factor: float = 1.6              # base factor of the mu schedule (Tassa et al. 2014)
+    mu_factor: float = 1.6              # base factor of the mu schedule (Tassa et al. 2012)
     eps: tuple[float, ...] = _default_eps()  # line-search step sizes, decreasing, eps[0] == 1
     accept_ratio: float = 1e-4          # step accepted when actual / expected reduction > this
     hybrid_progress: float = 1e-3       # hybrid: no more Gauss-Newton passes once one cuts J less
-    boxqp_max_iter: int = 100           # projected-Newton iterations of the box QP
-    boxqp_tol_grad: float = 1e-10       # box QP stops when the free gradient norm is below this
-    boxqp_tol_rel: float = 1e-12        # box QP stops when its relative improvement is below this
-    boxqp_step_factor: float = 0.6      # box-QP line-search backtracking factor
-    boxqp_min_step: float = 1e-22       # box-QP line search fails below this step
-    boxqp_armijo: float = 0.1           # box-QP Armijo constant
+    boxqp: BoxQPOptions = field(default_factory=BoxQPOptions)   # control limits' QP; a
+                                        # dict of its fields is accepted
     compiled: bool = True               # numba backward pass and rollout where installed
     verbose: bool = False               # print one line per iteration
 
@@ -92,6 +116,15 @@ class Options:
         ):
             raise ValueError(f"eps must decrease strictly from 1 within (0, 1], got {self.eps!r}")
         object.__setattr__(self, "eps", eps)
+        if isinstance(self.boxqp, dict):
+            unknown = sorted(set(self.boxqp) - {f.name for f in fields(BoxQPOptions)})
+            if unknown:
+                raise ValueError(f"unknown box-QP option(s) {unknown}; known: "
+                                 f"{[f.name for f in fields(BoxQPOptions)]}")
+            object.__setattr__(self, "boxqp", BoxQPOptions(**self.boxqp))
+        elif not isinstance(self.boxqp, BoxQPOptions):
+            raise ValueError(f"boxqp must be a BoxQPOptions or a dict of its fields, got "
+                             f"{self.boxqp!r}")
 
     def updated(self, **overrides) -> "Options":
         """A copy with `overrides` applied (validated like the constructor)."""

@@ -5,28 +5,27 @@ from __future__ import annotations
 import numpy as np
 
 try:  # the compiled rollout, where numba is installed (not in the Robotarium upload)
-    from ._compiled import rollout_compiled
+    from ._compiled import rollout_compiled, rollout_settings
 except ImportError:
-    rollout_compiled = None
+    rollout_compiled = rollout_settings = None
 
 _EMPTY3, _EMPTY2, _EMPTY1 = np.zeros((0, 0, 0)), np.zeros((0, 0)), np.zeros(0)
-_NO_BARRIER = (_EMPTY3, _EMPTY2, _EMPTY1, 0, False, _EMPTY1)   # the fields of a BarrierStage
 
 
 def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=True):
     """Simulate x_{t+1} = f(x_t, u_t) from x0.
 
     Without `policy` the controls are U_bar: [N, m]. With a `Policy` (X, U, K, k)
-    they are eq. 19, u_t = U_t + eps k_t + K_t (x_t - X_t): the feed-forward
-    term is scaled, the feedback acts on the deviation from the nominal
-    trajectory. bounds: (lower [N, m], upper [N, m]); every applied control is
+    they are u_t = U_t + eps k_t + K_t (x_t - X_t), the line search of DDP: the
+    feed-forward term is scaled, the feedback acts on the deviation from the
+    nominal trajectory. bounds: (lower [N, m], upper [N, m]); every applied control is
     clipped into the box. compiled: use the model's `compiled_step` where it
     has one and numba is installed. Returns X: [N+1, n], U: [N, m] and
     whether every state is finite (the compiled rollout stops at the first
     state that is not: the rest stays NaN).
     """
     if policy is not None:
-        U_ff = policy.U + eps * policy.k   # feed-forward part of eq. 19, batched
+        U_ff = policy.U + eps * policy.k   # the feed-forward part, batched
     else:
         U_ff = U_bar
     if compiled and rollout_compiled is not None:
@@ -56,12 +55,14 @@ def _rollout_compiled(spec, dynamics, x0, U_ff, policy, bounds):
     def f(a):
         return np.ascontiguousarray(a, dtype=float)
 
-    stage = spec.barrier
-    nx = dynamics.n if stage is None else stage.A.shape[1]
-    A, b, c, kind, product, beta_eq = (_NO_BARRIER if stage is None else stage)
     K, X_bar = (f(policy.K), f(policy.X)) if policy is not None else (_EMPTY3, _EMPTY2)
-    lower, upper = (f(bounds[0]), f(bounds[1])) if bounds is not None else (_EMPTY2, _EMPTY2)
-    return rollout_compiled(spec.fn, f(spec.params), float(spec.t0), float(spec.t_step), f(x0),
-                            f(U_ff), K, X_bar, lower, upper, policy is not None,
-                            bounds is not None, nx, f(A), f(b), f(c), int(kind), bool(product),
-                            f(beta_eq))
+    box = np.stack([f(bounds[0]), f(bounds[1])]) if bounds is not None else _EMPTY3
+    stage = spec.barrier
+    if stage is None:
+        settings = rollout_settings(spec.t0, spec.t_step)
+        A, b, c, beta_eq = _EMPTY3, _EMPTY2, _EMPTY1, _EMPTY1
+    else:
+        settings = rollout_settings(spec.t0, spec.t_step, stage.barrier, stage.product)
+        A, b, c, beta_eq = f(stage.A), f(stage.b), f(stage.c), f(stage.beta_eq)
+    return rollout_compiled(spec.fn, f(spec.params), settings, f(x0), f(U_ff), K, X_bar, box,
+                            A, b, c, beta_eq)

@@ -1,13 +1,18 @@
 """`solve`: DDP / iLQR with regularization, line search and box control limits.
 
-The loop (the course's Algorithm 2 with the regularization section, and the
-control-limited DDP of Tassa, Mansard and Todorov 2014):
+DDP is Jacobson and Mayne's ("Differential Dynamic Programming", 1970); the
+regularization schedule, the line search and the stopping tests follow Tassa,
+Erez and Todorov (IROS 2012), the control limits Tassa, Mansard and Todorov
+("Control-Limited Differential Dynamic Programming", ICRA 2014). The loop:
 
-1. differentiate along the nominal trajectory (skipped after a rejected step);
-2. backward pass; where Q_uu fails lambda_min > xi, raise mu and repeat;
+1. `expand`: the derivatives along the nominal trajectory (kept after a
+   rejected step);
+2. `backward`: the backward pass; where Q_uu fails lambda_min > xi, raise mu
+   and repeat;
 3. stop if the feed-forward step is negligible;
-4. line search over eps_1 = 1 > ... > eps_M on eq. 19, accepting on the
-   ratio of actual to expected reduction;
+4. line search: roll out u_t = U_t + eps k_t + K_t (x_t - X_t) for
+   eps = 1 > ... > eps_M, accepting on the ratio of actual to expected
+   reduction;
 5. accepted: lower mu, stop on relative cost change; none accepted: raise mu
    (stop when it passes mu_max).
 """
@@ -20,7 +25,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._checks import as_finite_array, check_symmetric_block
-from .backward import Expansion, Policy, backward_compiled, backward_pass, ensure_compiled
+from .backward import (
+    BackwardResult,
+    Expansion,
+    Policy,
+    backward_compiled,
+    backward_pass,
+    ensure_compiled,
+)
 from .models import Cost, Dynamics, check_entries
 from .options import Options
 from .rollout import rollout
@@ -132,9 +144,9 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
     t_start = time.perf_counter()
     n, m = _dimensions(dynamics, cost)
     x0 = as_finite_array(x0, "x0", shape=(n,))
-    policy0 = U0 if isinstance(U0, Policy) else None
+    policy0 = _checked_policy(U0, n, m) if isinstance(U0, Policy) else None
     if policy0 is not None:
-        U0 = _check_policy(policy0, n, m)
+        U0 = policy0.U
     else:
         U0 = as_finite_array(U0, "U0", ndim=2)
         if U0.shape[1] != m or U0.shape[0] < 1:
@@ -167,14 +179,14 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
         # 1. derivatives (kept after a rejected step)
         if exp is None:
             t0 = time.perf_counter()
-            exp = _expand(dynamics, cost, X, U, opts.method, first=(it == 1),
-                          compiled=opts.compiled)
+            exp = expand(dynamics, cost, X, U, opts.method, first=(it == 1),
+                         compiled=opts.compiled)
             timings["derivatives"] += time.perf_counter() - t0
 
         # 2. backward pass, raising mu until every Q_uu passes
         t0 = time.perf_counter()
         while True:
-            bp, gauss_newton = _backward(exp, mu.value, bounds, U, k_warm, opts, use_gn)
+            bp, gauss_newton = backward(exp, mu.value, opts, bounds, U, k_warm, use_gn)
             if bp.ok:
                 break
             mu.increase()
@@ -194,7 +206,7 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
             converged, reason = True, "step: feed-forward step below tol_step"
             break
 
-        # 4. line search (eq. 19)
+        # 4. line search on the feed-forward step eps k
         t0 = time.perf_counter()
         nominal = Policy(X, U, bp.K, bp.k)
         accepted = False
@@ -249,27 +261,23 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
                   info=info)
 
 
-def _backward(exp, mu, bounds, U, k_warm, o: Options, use_gn=True):
-    """One backward pass by the chosen method; returns (BackwardResult, Gauss-Newton used).
+def backward(exp: Expansion, mu: float, options: Options, bounds=None, U=None, k_warm=None,
+             use_gn=True) -> tuple[BackwardResult, bool]:
+    """One backward pass by options.method; returns (BackwardResult, Gauss-Newton used).
 
     "hybrid" tries the full DDP pass and, where some Q_uu fails the test at
     this mu, takes the Gauss-Newton pass for this iteration instead (while
-    `use_gn`).
+    `use_gn`). bounds, U, k_warm: as `backward_pass`.
     """
-    args = dict(mu=mu, regularization=o.regularization, xi=o.xi, bounds=bounds, U=U,
-                k_warm=k_warm, boxqp_options=_boxqp_options(o), compiled=o.compiled)
-    if o.method == "ilqr":
-        return backward_pass(exp, second_order=False, **args), True
-    bp = backward_pass(exp, second_order=True, **args)
-    if bp.ok or o.method == "ddp" or not use_gn:
+    def run(second_order):
+        return backward_pass(exp, mu, options, second_order, bounds, U, k_warm)
+
+    if options.method == "ilqr":
+        return run(False), True
+    bp = run(True)
+    if bp.ok or options.method == "ddp" or not use_gn:
         return bp, False
-    return backward_pass(exp, second_order=False, **args), True
-
-
-def _boxqp_options(o: Options) -> dict:
-    return dict(max_iter=o.boxqp_max_iter, tol_grad=o.boxqp_tol_grad, tol_rel=o.boxqp_tol_rel,
-                step_factor=o.boxqp_step_factor, min_step=o.boxqp_min_step,
-                armijo=o.boxqp_armijo)
+    return run(False), True
 
 
 def _step_size(k, U):
@@ -277,8 +285,11 @@ def _step_size(k, U):
     return float(np.mean(np.max(np.abs(k) / (np.abs(U) + 1.0), axis=1)))
 
 
-def _expand(dynamics, cost, X, U, method, first=False, compiled=True) -> Expansion:
-    """Evaluate all derivatives along (X, U), batched over the horizon."""
+def expand(dynamics: Dynamics, cost: Cost, X, U, method: str, first=False,
+           compiled=True) -> Expansion:
+    """All derivatives along X [N+1, n], U [N, m], batched over the horizon; the second
+    derivatives of the dynamics unless method is "ilqr". first: also check their shapes
+    and that they are finite (the first iteration)."""
     N, m = U.shape
     n = X.shape[1]
     Xr = X[:-1]
@@ -356,16 +367,15 @@ def _dimensions(dynamics, cost):
     return int(dynamics.n), int(dynamics.m)
 
 
-def _check_policy(policy, n, m):
+def _checked_policy(policy: Policy, n, m) -> Policy:
+    """A checked float copy of the warm-start policy (the caller's is left as it is)."""
     U = as_finite_array(policy.U, "U0.U", ndim=2)
     N = U.shape[0]
     if U.shape[1] != m or N < 1:
         raise ValueError(f"U0.U must have shape (N, {m}), got {U.shape}")
-    policy.X = as_finite_array(policy.X, "U0.X", shape=(N + 1, n))
-    policy.K = as_finite_array(policy.K, "U0.K", shape=(N, m, n))
-    policy.k = as_finite_array(policy.k, "U0.k", shape=(N, m))
-    policy.U = U
-    return U
+    return Policy(as_finite_array(policy.X, "U0.X", shape=(N + 1, n)), U,
+                  as_finite_array(policy.K, "U0.K", shape=(N, m, n)),
+                  as_finite_array(policy.k, "U0.k", shape=(N, m)))
 
 
 def _check_bounds(control_bounds, N, m):

@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from core_ddp import QuadraticCost, barrier_problem, Ball, LinearDynamics
+from core_ddp import Ball, LinearDynamics, QuadraticCost, barrier_problem
 from core_ddp.backward import backward_pass
-from core_ddp.solver import _expand
+from core_ddp.options import Options
+from core_ddp.solver import expand
 from tests.problems import BentInput, Pendulum, random_lq
 
 pytest.importorskip("numba")
@@ -17,17 +18,17 @@ def expansions():
     cost = QuadraticCost(np.diag([0.1, 0.0]), [[0.01]], np.diag([1000.0, 100.0]),
                          x_ref=np.array([np.pi, 0.0]))
     X = np.cumsum(0.05 * rng.standard_normal((41, 2)), axis=0)
-    yield "pendulum", _expand(pend, cost, X, 0.3 * rng.standard_normal((40, 1)), "ddp")
+    yield "pendulum", expand(pend, cost, X, 0.3 * rng.standard_normal((40, 1)), "ddp")
     A, B, Q, R, Qf, x0, N = random_lq(rng, 4, 2, 30)
-    yield "lq", _expand(LinearDynamics(A, B), QuadraticCost(Q, R, Qf),
+    yield "lq", expand(LinearDynamics(A, B), QuadraticCost(Q, R, Qf),
                         rng.standard_normal((31, 4)), rng.standard_normal((30, 2)), "ddp")
-    yield "bent", _expand(BentInput(), QuadraticCost(np.zeros((2, 2)), 0.1 * np.eye(2),
+    yield "bent", expand(BentInput(), QuadraticCost(np.zeros((2, 2)), 0.1 * np.eye(2),
                                                      100 * np.eye(2)),
                           np.tile([10.0, -10.0], (6, 1)), np.zeros((5, 2)), "ddp")
     g, c, z0 = barrier_problem(Pendulum(), cost, [Ball((1.0, 0.0), 0.4, (0, 1), 2)], np.zeros(2),
                                np.array([0.0, 0.1]), 0.5)
     Z = np.tile(z0, (41, 1))
-    yield "barrier", _expand(g, c, Z, np.zeros((40, 1)), "ddp")
+    yield "barrier", expand(g, c, Z, np.zeros((40, 1)), "ddp")
 
 
 @pytest.mark.parametrize("name, exp", list(expansions()))
@@ -35,8 +36,9 @@ def expansions():
                                      (2e3, "state")])
 @pytest.mark.parametrize("second_order", [True, False])
 def test_compiled_equals_numpy(name, exp, mu, reg, second_order):
-    fast = backward_pass(exp, mu, reg, 1e-9, second_order, compiled=True)
-    slow = backward_pass(exp, mu, reg, 1e-9, second_order, compiled=False)
+    opts = Options(regularization=reg, xi=1e-9)
+    fast = backward_pass(exp, mu, opts, second_order)
+    slow = backward_pass(exp, mu, opts.updated(compiled=False), second_order)
     assert fast.ok == slow.ok and fast.failed_at == slow.failed_at
     if slow.ok:
         np.testing.assert_allclose(fast.K, slow.K, rtol=1e-9, atol=1e-10)
@@ -52,13 +54,13 @@ def test_compiled_box_qp_path_equals_numpy(seed, mu):
     A, B, Q, R, Qf, x0, N = random_lq(rng, 4, 3, 25)
     X = 3 * rng.standard_normal((N + 1, 4))
     U = 0.2 * rng.standard_normal((N, 3))
-    exp = _expand(LinearDynamics(A, B), QuadraticCost(Q, R, Qf), X, U, "ddp")
+    exp = expand(LinearDynamics(A, B), QuadraticCost(Q, R, Qf), X, U, "ddp")
     lim = rng.uniform(0.1, 0.5)
     bounds = (np.full((N, 3), -lim), np.full((N, 3), lim))
     k_warm = np.zeros((N, 3))
     args = dict(bounds=bounds, U=U, k_warm=k_warm)
-    fast = backward_pass(exp, mu, "control", 1e-9, True, compiled=True, **args)
-    slow = backward_pass(exp, mu, "control", 1e-9, True, compiled=False, **args)
+    fast = backward_pass(exp, mu, Options(), True, **args)
+    slow = backward_pass(exp, mu, Options(compiled=False), True, **args)
     assert fast.ok == slow.ok
     assert np.any(np.isclose(np.abs(U + slow.k), lim)), "the box must be active somewhere"
     np.testing.assert_allclose(fast.k, slow.k, rtol=1e-8, atol=1e-10)
@@ -88,7 +90,8 @@ def _rollout_cases():
         g, _, z0 = barrier_problem(dyn, QuadraticCost(np.eye(12), np.eye(4), np.eye(12)), spheres,
                                    np.r_[-3, -2, -1, np.zeros(9)], np.r_[5, 3, 2, np.zeros(9)],
                                    1.0, barrier=barrier, combine=combine)
-        yield f"quadrotor-{barrier}-{combine}", g, z0, hover + 0.2 * rng.standard_normal((60, 4)), None
+        U = hover + 0.2 * rng.standard_normal((60, 4))
+        yield f"quadrotor-{barrier}-{combine}", g, z0, U, None
     walls = [HalfSpace([1.0, 0, 0], -1.5), HalfSpace([-1.0, 0, 0], -1.5),
              Ball((0.0, 0.0), 0.3, (0, 1), 3)]
     g, _, z0 = barrier_problem(WheelUnicycle(), QuadraticCost(np.eye(3), np.eye(2), np.eye(3)),
