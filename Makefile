@@ -17,6 +17,7 @@ demo: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m robotarium_app --out results
 
 test: $(STAMP)
+	$(PY) -m ruff check .
 	MPLBACKEND=Agg $(PY) -m pytest -q
 
 bench: $(STAMP)

@@ -4,7 +4,9 @@ Each command saves its figures as PNG and a section manifest
 (`report_sections/<key>.json`: title, settings, figures with captions); the
 PDF is rebuilt from all manifests present, in a fixed order, with the
 results page taken from `summary.json`. So `python -m quadrotor all` and
-`python -m robotarium_app` writing into one folder give one report.
+`python -m robotarium_app` writing into one folder give one report. Every
+file goes through an `appkit.output.Run`: the new sections of a run, and
+the earlier ones it keeps, land together or not at all.
 """
 
 from __future__ import annotations
@@ -56,34 +58,41 @@ def table(d: dict, width=105) -> list[str]:
     return lines
 
 
-def save_section(out: Path, key: str, title: str, figures, settings: dict, dpi=110):
+def save_section(run, key: str, title: str, figures, settings: dict, dpi=110):
     """Write the figures [(name, figure, caption)] as PNG and the section manifest."""
-    out = Path(out)
-    (out / "report_sections").mkdir(parents=True, exist_ok=True)
     entries = []
     for name, fig, caption in figures:
-        fig.savefig(out / f"{name}.png", dpi=dpi)
+        fig.savefig(run.path(f"{name}.png"), dpi=dpi)
         entries.append({"png": f"{name}.png", "caption": caption})
     manifest = {"title": title, "settings": settings, "figures": entries}
-    (out / "report_sections" / f"{key}.json").write_text(json.dumps(manifest, indent=1) + "\n")
+    run.path(f"report_sections/{key}.json").write_text(json.dumps(manifest, indent=1) + "\n")
 
 
-def build(out: Path) -> Path:
-    """Rebuild out/report.pdf from the manifests and summary.json in `out`."""
-    out = Path(out)
-    summary = load_json(out / "summary.json")
+def _staged_or_committed(run, name) -> Path | None:
+    for p in (run.staging / name, run.existing(name)):
+        if p.exists():
+            return p
+    return None
+
+
+def build(run) -> Path:
+    """Write report.pdf from the manifests and summary.json of this run and earlier ones."""
+    summary = load_json(_staged_or_committed(run, "summary.json"))
     sections = []
     for key in ORDER:
-        path = out / "report_sections" / f"{key}.json"
-        if path.exists():
+        path = _staged_or_committed(run, f"report_sections/{key}.json")
+        if path is not None:
             sections.append(json.loads(path.read_text()))
-    pdf_path = out / "report.pdf"
+    pdf_path = run.path("report.pdf")
     with PdfPages(pdf_path) as pdf:
         _text_page(pdf, "DDP with core_ddp: results", table(summary))
         for sec in sections:
             _text_page(pdf, f"{sec['title']}: settings used", table(sec["settings"]))
             for i, entry in enumerate(sec["figures"], 1):
-                img = plt.imread(out / entry["png"])
+                png = _staged_or_committed(run, entry["png"])
+                if png is None:
+                    continue
+                img = plt.imread(png)
                 h, w = img.shape[:2]
                 lines = textwrap.wrap(f"{sec['title']}, figure {i} ({entry['png']}): "
                                       f"{entry['caption']}", 125)
@@ -101,16 +110,14 @@ def build(out: Path) -> Path:
     return pdf_path
 
 
-def load_json(path: Path) -> dict:
-    path = Path(path)
-    return json.loads(path.read_text()) if path.exists() else {}
+def load_json(path) -> dict:
+    return json.loads(Path(path).read_text()) if path is not None and Path(path).exists() else {}
 
 
-def update_summary(out: Path, entries: dict, remove=()):
-    """Merge `entries` (top-level keys) into out/summary.json; drop the keys in `remove`."""
-    path = Path(out) / "summary.json"
-    data = load_json(path)
+def update_summary(run, entries: dict, remove=()):
+    """Merge `entries` (top-level keys) into summary.json; drop the keys in `remove`."""
+    data = load_json(_staged_or_committed(run, "summary.json"))
     data.update(entries)
     for key in remove:
         data.pop(key, None)
-    path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+    run.path("summary.json").write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")

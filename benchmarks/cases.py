@@ -73,7 +73,7 @@ def scaling(runs, quick):
     against N, along each N's own solution (so every N does the same work per step)."""
     from core_ddp import Options
     from core_ddp.rollout import rollout
-    from core_ddp.solver import _backward, _expand
+    from core_ddp.solver import backward, expand
     from quadrotor import config, part1
     Ns = (200, 400, 800) if quick else (200, 400, 800, 1600, 3200)
     rows = []
@@ -84,8 +84,8 @@ def scaling(runs, quick):
         k0 = np.zeros_like(res.U)
 
         def iteration():
-            exp = _expand(prob.dynamics, prob.cost, res.X, res.U, "hybrid")
-            bp, _ = _backward(exp, 0.0, None, res.U, k0, opts)
+            exp = expand(prob.dynamics, prob.cost, res.X, res.U, "hybrid")
+            bp, _ = backward(exp, 0.0, opts, None, res.U, k0)
             rollout(prob.dynamics, prob.x0, res.U, res.policy, 1.0, None)
             return bp
 
@@ -98,7 +98,8 @@ def scaling(runs, quick):
 
 
 def mpc(runs, quick):
-    from quadrotor import config, mpc as mpc_mod, part1
+    from quadrotor import config, part1
+    from quadrotor import mpc as mpc_mod
     out = {}
     settings = {"default": {"horizon": 100, "iterations": 1},
                 "heavy": {"horizon": 200, "iterations": 3}}
@@ -121,10 +122,12 @@ def part3(runs, quick, part1_time):
     """Part 3 (barrier states) against IPOPT on the constrained NLP, h_i(x_k) >= 0 at every
     state and no barrier, warm started from the barrier-state solution (from the hover guess
     IPOPT does not find a feasible answer in 3000 iterations: not run)."""
-    from quadrotor import config, part1, part3 as p3
+    from quadrotor import config, part1
+    from quadrotor import part3 as p3
     cfg = config.load()
     prob = part1.build(cfg)
-    t, (g, res, _, reg) = measure(lambda: p3.solve_barrier(cfg, prob), runs)
+    t, b = measure(lambda: p3.solve_barrier(cfg, prob), runs)
+    res, reg = b.result, b.regularization
     X, U = res.X[:, :12], res.U
     out = {"time_s": t, "iterations": res.iterations, "cost": res.cost,
            "part1_cost": prob.cost.total(X, U), "min_h": res.info["min_h"],
@@ -169,7 +172,8 @@ def unicycle(runs, quick):
         t, r = measure(run, runs)
         ours = out["ddp"]
         out["crocoddyl"] = {"time_s": t, "iterations": r["iterations"], "cost": r["cost"],
-                            "time_ratio_ours_over_crocoddyl": ours["time_s"]["median"] / t["median"],
+                            "time_ratio_ours_over_crocoddyl":
+                                ours["time_s"]["median"] / t["median"],
                             "cost_gap_rel": (ours["cost"] - r["cost"]) / abs(r["cost"])}
     return out
 

@@ -58,7 +58,6 @@ def ipopt(problem, tol=1e-9, max_iter=3000, warm=None, state_constraints=()):
     if not have("casadi"):
         return None
     import casadi as ca
-
     import sympy
 
     from core_ddp.rollout import rollout

@@ -148,7 +148,8 @@ def car_final(x, u, p):
 
 def car_parking(N=500) -> Problem:
     cost = DefinedCost(car_running, car_final)
-    return Problem("car parking", car, "discrete", 0.03, N, np.array([1.0, 1.0, 1.5 * math.pi, 0.0]),
+    x0 = np.array([1.0, 1.0, 1.5 * math.pi, 0.0])
+    return Problem("car parking", car, "discrete", 0.03, N, x0,
                    cost, (np.array([-0.5, -2.0]), np.array([0.5, 2.0])),
                    cost_definitions=(car_running, car_final))
 
@@ -167,8 +168,9 @@ def quadrotor_part1(config=None) -> Problem:
     """Part 1 of the course task (quadrotor/part1.py) as a benchmark problem."""
     from dataclasses import asdict
 
-    from quadrotor import config as qconfig, part1
+    from quadrotor import config as qconfig
     from quadrotor import model as quad
+    from quadrotor import part1
     cfg = config or qconfig.load()
     prob = part1.build(cfg)
     params = {**asdict(prob.params), "force": np.zeros(3),

@@ -1,5 +1,5 @@
-"""Part 2: recursive MPC (the course's Algorithm 1) on a disturbed plant, against
-the part-1 plan applied open loop and with its DDP feedback gains.
+"""Recursive MPC (the course's Algorithm 1) with warm starts and an offset-free
+disturbance estimate, and the plant it runs on (part 2, and part 3 with --mpc).
 
 Each step t: measure x_hat_t, re-plan with DDP over a window of `horizon`
 steps from it (warm started from the previous plan shifted by one step, with
@@ -19,17 +19,15 @@ mass 1 / (1/m + c) and the force (that mass) * d added to its model.
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from core_ddp import (BarrierStateCost, LiftedCost, Options, Policy, QuadraticCost, Result,
-                      solve)
+from core_ddp import BarrierStateCost, LiftedCost, Options, Policy, QuadraticCost, Result, solve
 
-from .config import Config
 from . import model as quad
+from .config import Config
 from .model import Params
 from .part1 import Problem, final_errors, make_dynamics
 
@@ -60,8 +58,9 @@ def make_plant(config: Config, seed_offset=0) -> Plant:
                  np.random.default_rng(c.seed + seed_offset))
 
 
-def simulate(controller, plant: Plant, x0, N):
-    """Run `controller(t, x_meas) -> u` on the plant for up to N steps.
+def simulate(controller, plant: Plant, x0, N, bar=None):
+    """Run `controller(t, x_meas) -> u` on the plant for up to N steps (`bar`: a progress
+    bar to advance each step).
 
     Returns X [T+1, 12], U [T, 4] and `diverged_at`: None, or the step T < N at
     which the plant left the model's domain (non-finite state or |theta| past
@@ -74,6 +73,8 @@ def simulate(controller, plant: Plant, x0, N):
     for t in range(N):
         U[t] = controller(t, plant.measure(X[t]))
         X[t + 1] = plant.dynamics.step(X[t], U[t])
+        if bar is not None:
+            bar.update()
         if not np.all(np.isfinite(X[t + 1])):
             return X[: t + 1], U[:t], t
     return X, U, None
@@ -105,7 +106,6 @@ class MPCStats:
     step_time_s: list = field(default_factory=list)
     failures: int = 0
     failure_reasons: list = field(default_factory=list)
-    theta_hat: list = field(default_factory=list)   # (c, d) estimates per step
 
 
 class DisturbanceEstimator:
@@ -144,8 +144,8 @@ class DisturbanceEstimator:
 class RecursiveMPC:
     """Algorithm 1 with warm starts and an offset-free disturbance estimate."""
 
-    def __init__(self, config: Config, problem: Problem, plan: Result, progress=True,
-                 augment=None, alpha=None):
+    def __init__(self, config: Config, problem: Problem, plan: Result, augment=None,
+                 alpha=None):
         """augment: None, or base dynamics -> `core_ddp.BarrierDynamics` (part 3), whose
         barrier states are then costed alpha ||w||^2 and lifted from each measurement."""
         self.c = config.part2
@@ -160,7 +160,6 @@ class RecursiveMPC:
         self.prev = None       # previous plan as a Policy (k = 0)
         self.prev_x = self.prev_u = None
         self.stats = MPCStats()
-        self.progress = progress
         c1 = config.part1
         self.cost = QuadraticCost(np.diag(c1.Q), np.diag(c1.R), np.diag(c1.Qf))
         # Reference: the plan, then the goal held after tf.
@@ -169,7 +168,8 @@ class RecursiveMPC:
                                regularization="control")
         self.barrier_options = Options(max_iter=self.c.iterations, method=config.part3.method,
                                        regularization=config.part3.regularization)
-        self.X_ref = np.vstack([plan.X[:, :12], np.repeat(problem.goal[None], self.c.horizon, axis=0)])
+        self.X_ref = np.vstack([plan.X[:, :12],
+                                np.repeat(problem.goal[None], self.c.horizon, axis=0)])
         self.X_ref[self.N:] = problem.goal
 
     def _window(self, t):
@@ -179,10 +179,8 @@ class RecursiveMPC:
     def _guess(self, H):
         """Warm start: the previous plan shifted by one step, cut or padded to H."""
         if self.prev is None:
-            t0 = 0
-            P = Policy(self.plan.X[t0 : t0 + H + 1].copy(), self.plan.U[t0 : t0 + H].copy(),
-                       self.plan.K[t0 : t0 + H].copy(), np.zeros((H, 4)))
-            return P
+            return Policy(self.plan.X[: H + 1].copy(), self.plan.U[:H].copy(),
+                          self.plan.K[:H].copy(), np.zeros((H, 4)))
         P = self.prev.shifted(1)
         if P.U.shape[0] > H:
             P = Policy(P.X[: H + 1], P.U[:H], P.K[:H], P.k[:H])
@@ -226,69 +224,54 @@ class RecursiveMPC:
             u = res.U[0]
         self.prev_x, self.prev_u = x_meas, u
         self.stats.step_time_s.append(time.perf_counter() - t_start)
-        self.stats.theta_hat.append(self.estimator.theta.copy())
-        if self.progress:
-            _progress(t + 1, self.N)
         return u
 
 
-def _progress(done, total, width=40):
-    """A progress bar on stderr: redrawn in place on a terminal, every 10 % elsewhere."""
-    tty = sys.stderr.isatty()
-    every = max(1, total // (100 if tty else 10))
-    if done % every and done != total:
-        return
-    filled = int(width * done / total)
-    bar = f"recursive MPC [{'#' * filled}{'.' * (width - filled)}] {done}/{total} steps"
-    sys.stderr.write(("\r" + bar) if tty else (bar + "\n"))
-    if tty and done == total:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
+@dataclass
+class MPCSummary:
+    """summary.json's entry of one recursive-MPC run."""
+
+    final_position_error_m: float
+    final_speed_mps: float
+    diverged_at_s: float | None
+    step_time_ms: dict          # p50, p99, max
+    realtime_factor: float
+    replan_failures: int
+    replan_failure_examples: list
+    estimated_mass_kg: float
+    estimated_force_N: list
 
 
-def run_mpc_only(config: Config, problem: Problem, plan: Result, progress=True, **kw):
-    """Recursive MPC alone on the disturbed plant: (X, U, diverged_at, controller, wall s)."""
-    controller = RecursiveMPC(config, problem, plan, progress, **kw)
-    t0 = time.perf_counter()
-    X, U, diverged_at = simulate(controller, make_plant(config), problem.x0, plan.U.shape[0])
-    return X, U, diverged_at, controller, time.perf_counter() - t0
+@dataclass
+class MPCRun:
+    """One recursive-MPC run on the disturbed plant."""
+
+    X: np.ndarray               # [T+1, 12] true states
+    U: np.ndarray               # [T, 4] applied controls
+    diverged_at: int | None
+    controller: RecursiveMPC
+    wall_s: float
+
+    def summary(self, config: Config, goal, N: int) -> MPCSummary:
+        st = np.array(self.controller.stats.step_time_s) * 1e3
+        params, force = self.controller.estimator.model_params()
+        err = final_errors(self.X, goal)
+        return MPCSummary(
+            err.final_position_error_m, err.final_speed_mps,
+            None if self.diverged_at is None else self.diverged_at * config.model.dt,
+            {"p50": float(np.percentile(st, 50)), "p99": float(np.percentile(st, 99)),
+             "max": float(st.max())}, float(N * config.model.dt / self.wall_s),
+            self.controller.stats.failures, self.controller.stats.failure_reasons[:5],
+            float(params.m), force.tolist())
 
 
-def mpc_summary(config, problem, X, diverged_at, controller, wall, N) -> dict:
-    st = np.array(controller.stats.step_time_s) * 1e3
-    params, force = controller.estimator.model_params()
-    return {**final_errors(X, problem.goal),
-            "diverged_at_s": None if diverged_at is None else diverged_at * config.model.dt,
-            "step_time_ms": {"p50": float(np.percentile(st, 50)),
-                             "p99": float(np.percentile(st, 99)), "max": float(st.max())},
-            "realtime_factor": float(N * config.model.dt / wall),
-            "replan_failures": controller.stats.failures,
-            "replan_failure_examples": controller.stats.failure_reasons[:5],
-            "estimated_mass_kg": float(params.m), "estimated_force_N": force.tolist()}
-
-
-def run(config: Config, problem: Problem, plan: Result, progress=True):
-    """The three controllers on the same disturbed plant (same noise seed).
-
-    Returns (trajectories {name: (X, U)}, summary dict, MPC stats). A run that
-    diverged reports its errors at its last valid state and `diverged_at_s`.
-    """
+def run_mpc(config: Config, problem: Problem, plan: Result, progress=True, **kw) -> MPCRun:
+    """Recursive MPC alone on the disturbed plant (kw: `augment`, `alpha` for barrier
+    states); a progress bar on a terminal."""
+    from appkit.progress import progress as bar
+    controller = RecursiveMPC(config, problem, plan, **kw)
     N = plan.U.shape[0]
-    out, summary = {}, {}
-    for name, make in (("open_loop", lambda: OpenLoop(plan)),
-                       ("feedback", lambda: PlanFeedback(plan))):
-        X, U, diverged_at = simulate(make(), make_plant(config), problem.x0, N)
-        out[name] = (X, U)
-        summary[name] = {**final_errors(X, problem.goal),
-                         "diverged_at_s": None if diverged_at is None
-                         else diverged_at * config.model.dt}
-    X, U, diverged_at, controller, wall = run_mpc_only(config, problem, plan, progress)
-    out["mpc"] = (X, U)
-    summary["mpc"] = mpc_summary(config, problem, X, diverged_at, controller, wall, N)
-    mpc_stats = controller.stats
-    c = config.part2
-    summary["disturbances"] = {
-        "enabled": c.disturbances, "mass_scale": c.mass_scale, "inertia_scale": c.inertia_scale,
-        "wind_N": list(c.wind), "noise_std": list(c.noise_std), "seed": c.seed}
-    summary["horizon"], summary["iterations"], summary["shrink"] = c.horizon, c.iterations, c.shrink
-    return out, summary, mpc_stats
+    t0 = time.perf_counter()
+    with bar(N, "recursive MPC", enabled=progress) as b:
+        X, U, diverged_at = simulate(controller, make_plant(config), problem.x0, N, b)
+    return MPCRun(X, U, diverged_at, controller, time.perf_counter() - t0)

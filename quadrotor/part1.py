@@ -11,10 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from appkit.results import PartResult
+from appkit.settings import as_dict
 from core_ddp import QuadraticCost, Result, solve
 from core_ddp.generated import GeneratedDynamics
 
 from . import model as quad
+from . import plots
 from .config import Config
 from .model import Params
 
@@ -58,6 +61,7 @@ class Problem:
 
 
 def build(config: Config) -> Problem:
+    """Part 1's problem; ValueError naming part1.x0 / part1.goal when they are unusable."""
     c = config.part1
     params = Params()
     x0, goal = full_state(c.x0, "part1.x0"), full_state(c.goal, "part1.goal")
@@ -71,21 +75,93 @@ def build(config: Config) -> Problem:
     return Problem(params, make_dynamics(config), cost, x0, goal, U0, config.model.dt)
 
 
-def final_errors(X, goal) -> dict:
+@dataclass
+class FinalErrors:
+    final_position_error_m: float
+    final_speed_mps: float
+
+
+def final_errors(X, goal) -> FinalErrors:
     """Distance of the last position to the goal (m) and the last speed (m/s)."""
-    return {"final_position_error_m": float(np.linalg.norm(X[-1, :3] - goal[:3])),
-            "final_speed_mps": float(np.linalg.norm(X[-1, 3:6]))}
+    return FinalErrors(float(np.linalg.norm(X[-1, :3] - goal[:3])),
+                       float(np.linalg.norm(X[-1, 3:6])))
 
 
-def run(config: Config, method: str | None = None, verbose=False):
-    """Solve part 1; returns (Problem, core_ddp.Result, summary dict)."""
+@dataclass
+class Part1Summary:
+    """summary.json's part1 entry."""
+
+    cost: float
+    iterations: int
+    converged: bool
+    reason: str
+    method: str
+    solve_time_s: float
+    compile_s: float
+    generation_s: float
+    final_state: list
+    final_position_error_m: float
+    final_speed_mps: float
+    rotation: str
+    integrator: str
+
+
+@dataclass
+class Part1Result(PartResult):
+    problem: Problem = None
+    plan: Result = None                # the DDP solution: X, U, K, k
+
+
+def reading(config: Config) -> str:
+    return {"transposed": "rotation: C^T with the sheet's typo fixed (body-to-inertial, default)",
+            "printed": "rotation: the sheet's matrix as printed, untransposed"
+            }[config.model.rotation]
+
+
+def run(config: Config, verbose=False) -> Part1Result:
+    """Solve part 1: its summary, figures, trajectory and printed lines."""
     prob = build(config)
-    method = method or config.part1.method
-    res: Result = solve(prob.dynamics, prob.cost, prob.x0, prob.U0, method=method,
-                        max_iter=config.part1.max_iter, verbose=verbose)
-    summary = {"cost": res.cost, "iterations": res.iterations, "converged": res.converged,
-               "reason": res.reason, "method": method, "solve_time_s": res.timings["total"],
-               "compile_s": res.timings["compile"], "generation_s": prob.dynamics.generation_s,
-               "final_state": res.X[-1].tolist(), **final_errors(res.X, prob.goal),
-               "rotation": config.model.rotation, "integrator": config.model.integrator}
-    return prob, res, summary
+    method = config.part1.method
+    res = solve(prob.dynamics, prob.cost, prob.x0, prob.U0, method=method,
+                max_iter=config.part1.max_iter, verbose=verbose)
+    err = final_errors(res.X, prob.goal)
+    s = Part1Summary(res.cost, res.iterations, res.converged, res.reason, method,
+                     res.timings["total"], res.timings["compile"], prob.dynamics.generation_s,
+                     res.X[-1].tolist(), err.final_position_error_m, err.final_speed_mps,
+                     config.model.rotation, config.model.integrator)
+    settings = as_dict(config)
+    lines = [f"part 1: {s.iterations} iterations, {s.solve_time_s:.3f} s, cost {s.cost:.6g}, "
+             f"converged {s.converged} ({s.reason})"]
+    if s.compile_s + s.generation_s > 0.5:
+        lines.append(f"        (before that, once per machine: model code generated in "
+                     f"{s.generation_s:.1f} s, compiled by numba in {s.compile_s:.1f} s; "
+                     f"later runs load both from their caches)")
+    lines.append(f"        final position error {s.final_position_error_m * 100:.3f} cm, "
+                 f"final speed {s.final_speed_mps * 100:.3f} cm/s")
+    return Part1Result(
+        "part1", "Part 1", {"part1": s}, figures(config, prob, res, s),
+        {"trajectory_part1.npz": dict(t=prob.t, X=res.X, U=res.U, K=res.K, k=res.k)},
+        {"model": settings["model"], "part1": settings["part1"]}, lines,
+        [] if s.converged else [f"part 1 did not converge: {s.reason}"], problem=prob, plan=res)
+
+
+def figures(config, prob, res, s: Part1Summary):
+    t, X, U = prob.t, res.X, res.U
+    tag = (f"{reading(config)}; {config.model.integrator} dt = {config.model.dt} s; "
+           f"method {s.method}")
+    return [
+        plots.states(t, X, "Part 1: states of the DDP trajectory", "part1_states",
+                     f"The 12 states against time. Final position error "
+                     f"{s.final_position_error_m * 100:.3f} cm, final speed "
+                     f"{s.final_speed_mps * 100:.3f} cm/s. {tag}."),
+        plots.thrusts(t, U, prob.params.hover_thrust, "Part 1: rotor thrusts",
+                      "part1_thrusts", f"The four rotor thrusts u1..u4 against time; the dotted "
+                      f"line is the hover thrust m g / 4. {tag}."),
+        plots.path3d({"DDP path": (X, {"color": "tab:blue"})}, prob.x0, prob.goal,
+                     "Part 1: 3D position trajectory", "part1_path3d",
+                     f"Position from (-3, -2, -1) to the goal (5, 3, 2) in {t[-1]:.2f} s. {tag}."),
+        plots.convergence(res, "Part 1: convergence history", "part1_convergence",
+                          f"Cost per iteration (log scale), accepted line-search step size and "
+                          f"regularization mu; {s.iterations} iterations, "
+                          f"{s.solve_time_s:.2f} s, stop reason: {s.reason}. {tag}."),
+    ]

@@ -76,16 +76,18 @@ def path3d(paths, start, goal, title, name="path3d", caption="", spheres=(), zoo
     """
     panels = 1 if zoom_on is None else 2
     fig = plt.figure(figsize=(8 * panels, 7))
-    everything = np.vstack([X[:, :3] for X, _ in paths.values()] + [start[None, :3], goal[None, :3]])
+    everything = np.vstack([X[:, :3] for X, _ in paths.values()]
+                           + [start[None, :3], goal[None, :3]])
     lim_all = [(lo - 0.1, hi + 0.1) for lo, hi in zip(everything.min(0), everything.max(0))]
     ax = fig.add_subplot(1, panels, 1, projection="3d")
     _draw3d(ax, paths, start, goal, spheres, lim_all)
     ax.set_title(title if panels == 1 else f"{title}: all paths")
     ax.legend(loc="upper left", fontsize=8)
     if zoom_on is not None:
-        lim = [(lo - 1.0, hi + 1.0) for lo, hi in zip(zoom_on[:, :3].min(0), zoom_on[:, :3].max(0))]
-        clipped = {k: (X[np.all((X[:, :3] >= [a for a, _ in lim]) & (X[:, :3] <= [b for _, b in lim]),
-                                axis=1)], st) for k, (X, st) in paths.items()}
+        lo, hi = zoom_on[:, :3].min(0) - 1.0, zoom_on[:, :3].max(0) + 1.0
+        lim = list(zip(lo, hi))
+        clipped = {k: (X[np.all((X[:, :3] >= lo) & (X[:, :3] <= hi), axis=1)], st)
+                   for k, (X, st) in paths.items()}
         ax2 = fig.add_subplot(1, 2, 2, projection="3d")
         _draw3d(ax2, clipped, start, goal, spheres, lim)
         ax2.set_title("zoom on the plan (paths clipped to the box)")
@@ -176,7 +178,8 @@ def step_times(step_time_s, dt, title, name="part2_step_times", caption=""):
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.hist(ms, bins=50, color="tab:blue", alpha=0.8)
     for q, ls in ((50, "--"), (99, ":")):
-        ax.axvline(np.percentile(ms, q), color="k", ls=ls, label=f"p{q} = {np.percentile(ms, q):.2f} ms")
+        ax.axvline(np.percentile(ms, q), color="k", ls=ls,
+                   label=f"p{q} = {np.percentile(ms, q):.2f} ms")
     ax.axvline(1e3 * dt, color="tab:red", label=f"real-time budget dt = {1e3 * dt:.0f} ms")
     ax.set_xlabel("planning time per MPC step (ms)")
     ax.set_ylabel("steps")

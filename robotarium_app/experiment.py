@@ -64,6 +64,30 @@ class FloorDrawing:
                 a.remove()
 
 
+@dataclass(frozen=True)
+class LoopTime:
+    """This code's compute per loop iteration (ms): median, 99th percentile, maximum."""
+
+    p50: float
+    p99: float
+    max: float
+
+
+@dataclass(frozen=True)
+class ExperimentSummary:
+    """How one experiment went (the numbers of its summary.json entry)."""
+
+    final_position_error_m: float
+    final_heading_error_rad: float
+    rms_tracking_error_m: float
+    max_tracking_error_m: float
+    simulator_errors: dict          # {"boundary": n, "collision": n, "actuator": n}
+    loop_time_ms: LoopTime
+    plan_time_s: float
+    plan_cost: float
+    plan_iterations: int
+
+
 @dataclass
 class ExperimentLog:
     """One experiment: the plan and what was executed (poses measured before each command)."""
@@ -77,24 +101,32 @@ class ExperimentLog:
     loop_ms: np.ndarray = None       # [N] this code's compute per loop iteration
     errors: dict = field(default_factory=dict)   # the simulator's counts during this experiment
 
-    def summary(self) -> dict:
+    def summary(self) -> ExperimentSummary:
         goal = self.plan.X[-1]
         err = np.linalg.norm(self.X[:, :2] - self.plan.X[:, :2], axis=1)
         ms = self.loop_ms
-        return {"final_position_error_m": float(np.hypot(*(self.X[-1, :2] - goal[:2]))),
-                "final_heading_error_rad": float(abs(wrap(self.X[-1, 2] - goal[2]))),
-                "rms_tracking_error_m": float(np.sqrt(np.mean(err**2))),
-                "max_tracking_error_m": float(err.max()),
-                "simulator_errors": dict(self.errors),
-                "loop_time_ms": {"p50": float(np.percentile(ms, 50)),
-                                 "p99": float(np.percentile(ms, 99)), "max": float(ms.max())},
-                "plan_time_s": self.plan.plan_time_s, "plan_cost": self.plan.cost,
-                "plan_iterations": self.plan.iterations}
+        return ExperimentSummary(
+            final_position_error_m=float(np.hypot(*(self.X[-1, :2] - goal[:2]))),
+            final_heading_error_rad=float(abs(wrap(self.X[-1, 2] - goal[2]))),
+            rms_tracking_error_m=float(np.sqrt(np.mean(err**2))),
+            max_tracking_error_m=float(err.max()),
+            simulator_errors=dict(self.errors),
+            loop_time_ms=LoopTime(float(np.percentile(ms, 50)), float(np.percentile(ms, 99)),
+                                  float(ms.max())),
+            plan_time_s=self.plan.plan_time_s, plan_cost=self.plan.cost,
+            plan_iterations=self.plan.iterations)
+
+    @property
+    def file_name(self) -> str:
+        return f"robotarium_{self.name}.npz"
+
+    def arrays(self) -> dict:
+        """What robotarium_<name>.npz holds: {array name: array}."""
+        return dict(t=self.t, X_plan=self.plan.X, U_plan_wheels=self.plan.U, V_plan=self.plan.V,
+                    K=self.plan.K, X=self.X, wheels=self.wheels, V=self.V, loop_ms=self.loop_ms)
 
     def save(self, folder: Path):
-        np.savez(Path(folder) / f"robotarium_{self.name}.npz", t=self.t, X_plan=self.plan.X,
-                 U_plan_wheels=self.plan.U, V_plan=self.plan.V, K=self.plan.K, X=self.X,
-                 wheels=self.wheels, V=self.V, loop_ms=self.loop_ms)
+        np.savez(Path(folder) / self.file_name, **self.arrays())
 
 
 def track(robot, plan_: Plan, name: str, feedback: bool, disturbance=None, drawing=None):
@@ -140,11 +172,13 @@ def _plan_from_here(robot, goal, cfg: AppConfig, N, say):
     return p
 
 
-def run_session(robot, cfg: AppConfig, mode="both", disturbance=None, folder=".", say=print):
-    """Plan and run the experiments of `mode`; returns {name: ExperimentLog}.
+def run_session(robot, cfg: AppConfig, mode="both", disturbance=None, folder=None, say=print):
+    """Plan and run the experiments of `mode`; returns {name: ExperimentLog} in run order.
 
     Each experiment is planned from the pose measured at its start; a plan
-    that fails raises before the robot moves.
+    that fails raises PlanError before the robot moves. folder: where each
+    experiment's robotarium_<name>.npz is saved as soon as it ends (the testbed
+    run: the working directory), or None (the caller writes `log.arrays()`).
     """
     start = np.array(robot.pose())
     goal = np.array(cfg.plan.goal)
@@ -160,11 +194,12 @@ def run_session(robot, cfg: AppConfig, mode="both", disturbance=None, folder="."
         say(f"experiment {name} ({label}) starts")
         log = track(robot, p, name, feedback, disturbance, drawing)
         s = log.summary()
-        say(f"experiment {name} ends: final error {s['final_position_error_m'] * 100:.2f} cm, "
-            f"{s['final_heading_error_rad']:.3f} rad; RMS tracking error "
-            f"{s['rms_tracking_error_m'] * 100:.2f} cm; simulator errors {s['simulator_errors']}; "
-            f"loop compute p99 {s['loop_time_ms']['p99']:.3f} ms")
-        log.save(folder)
+        say(f"experiment {name} ends: final error {s.final_position_error_m * 100:.2f} cm, "
+            f"{s.final_heading_error_rad:.3f} rad; RMS tracking error "
+            f"{s.rms_tracking_error_m * 100:.2f} cm; simulator errors {s.simulator_errors}; "
+            f"loop compute p99 {s.loop_time_ms.p99:.3f} ms")
+        if folder is not None:
+            log.save(folder)
         logs[name] = log
         if name == "return":
             drawing.remove()

@@ -95,7 +95,7 @@ def commands(logs, cfg, caption):
 
 
 def video(logs, arena, cfg, path, every=12, fps=10, dpi=75):
-    """A GIF (or MP4, by the file's suffix, if ffmpeg exists) of the session, planned paths drawn."""
+    """A GIF (or MP4, by the suffix of `path`, with ffmpeg) of the session, plans drawn."""
     from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
     order = [n for n in ("ff", "return", "ffb") if n in logs]
     frames = [(n, k) for n in order for k in range(0, logs[n].X.shape[0], every)]

@@ -12,8 +12,15 @@ import numpy as np
 from core_ddp import Ball, HalfSpace, QuadraticCost, barrier_problem, solve
 
 from .config import AppConfig, PlanConfig
-from .model import (ROBOT_RADIUS, TIME_STEP, WHEEL_LIMIT, WHEEL_RADIUS, WheelUnicycle,
-                    wheels_to_unicycle, wrap)
+from .model import (
+    ROBOT_RADIUS,
+    TIME_STEP,
+    WHEEL_LIMIT,
+    WHEEL_RADIUS,
+    WheelUnicycle,
+    wheels_to_unicycle,
+    wrap,
+)
 
 
 class PlanError(RuntimeError):

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import sys
 
+from appkit.settings import apply
+
 from .adapter import open_robotarium
-from .config import AppConfig, apply
+from .config import AppConfig
 from .experiment import run_session
 from .model import TIME_STEP
 from .planner import PlanError, check_settings

@@ -5,30 +5,27 @@ core_ddp and robotarium_app into real code (`submission.flatten`: one section
 per source file, no import hooks, nothing held in strings), under a docstring
 that says what the file does and how to run it, and a SETTINGS block with the
 app's defaults (`robotarium_app.config`, the [experiment] and [plan]
-sections) that a user edits before uploading. The text is checked
+sections, with their help texts) that a user edits before uploading. The text is checked
 (`flatten.check`) before it is written.
 """
 
 from __future__ import annotations
 
-import ast
-import io
 import json
 import os
 import textwrap
-import tokenize
-from dataclasses import fields
 from pathlib import Path
 
+from appkit.settings import describe
 from robotarium_app import config
 
 from .flatten import Flat, Line, check, flatten
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("core_ddp", "robotarium_app")
+PACKAGES = ("core_ddp", "appkit", "robotarium_app")
 ENTRY = "robotarium_app.testbed"        # its main(SETTINGS) runs the experiments
-MODES = config.CHOICES["mode"]
-SECTIONS = {"experiment": config.ExperimentConfig, "plan": config.PlanConfig}   # not [disturbance]
+MODES = config.MODES
+SECTIONS = ("experiment", "plan")        # not [disturbance]: the testbed has real ones
 ENTRY_CODE = 'if __name__ == "__main__":\n    sys.exit(main(SETTINGS))\n'
 
 WHAT = {"ff": "feed-forward only (the planned wheel speeds)",
@@ -72,26 +69,12 @@ def _literal(value) -> str:
     return repr(value)
 
 
-def field_comments(path: Path, class_name: str) -> dict[str, str]:
-    """{field: its trailing comment} of the dataclass `class_name` in the file `path`."""
-    text = Path(path).read_text()
-    tree = ast.parse(text)
-    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == class_name)
-    comments = {}
-    for tok in tokenize.generate_tokens(io.StringIO(text).readline):
-        if tok.type == tokenize.COMMENT:
-            comments[tok.start[0]] = tok.string.lstrip("#").strip()
-    return {n.target.id: comments.get(n.end_lineno, "") for n in cls.body
-            if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
-
-
 def settings_block(mode: str) -> list[str]:
-    """SETTINGS = {section: {key: default}}, each key with its comment from config.py."""
+    """SETTINGS = {section: {key: default}}, each key with its help from config.py."""
     lines = SETTINGS_INTRO.strip("\n").splitlines() + ["SETTINGS = {"]
-    for section, cls in SECTIONS.items():
-        comments = field_comments(ROOT / "robotarium_app" / "config.py", cls.__name__)
-        rows = [(f'        "{f.name}": {_literal(mode if f.name == "mode" else f.default)},',
-                 comments[f.name]) for f in fields(cls)]
+    for section in SECTIONS:
+        rows = [(f'        "{d.key}": {_literal(mode if d.key == "mode" else d.default)},', d.help)
+                for d in describe(config.AppConfig, [section])]
         width = max(len(code) for code, _ in rows) + 2
         lines.append(f'    "{section}": {{')
         lines += [f"{code:<{width}}# {comment}".rstrip(" #") for code, comment in rows]
@@ -119,7 +102,7 @@ def build_lines(mode: str = "both") -> tuple[list[Line], Flat]:
     head = DOCSTRING.format(mode=mode, summary=summary).splitlines() + [""]
     lines = [Line(t, "docstring") for t in head]
     lines += [Line(t, "SETTINGS") for t in settings_block(mode)] + [Line("", ""), Line("", "")]
-    lines += flat.imports + [Line("", "")]
+    lines += flat.imports
     lines += flat.body + [Line("", ""), Line("", ""), Line("# --- entry point ---", "entry")]
     lines += [Line(t, "entry") for t in ENTRY_CODE.splitlines()]
     check(lines)

@@ -60,6 +60,106 @@ from typing import Callable
 import numpy as np
 from scipy.linalg import lapack
 
+# --- appkit/settings.py ---
+# Settings as frozen dataclasses whose fields carry their checks: one loader for both apps.
+#
+#     @dataclass(frozen=True)
+#     class PlanConfig:
+#         N: int = setting(600, "steps of 0.033 s", positive=True)
+#         goal: tuple = setting((1.1, 0.55, 0.0), "goal pose", length=3)
+#         barrier: str = setting("inverse", "barrier function", choices=BARRIERS)
+#
+# A config is a frozen dataclass of such sections. `load(Config, path, overrides)`
+# reads the defaults, then a TOML file, then `--set section.key=VALUE` overrides
+# (`parse_set`); every value is checked against its field before anything runs,
+# and an error names `section.key` and the value. `describe` lists the settings
+# with their help (for a settings block, a docs page or `--help`).
+
+def setting(default, help: str = "", *, choices=None, length=None, positive=False,
+            nonnegative=False, at_most=None, check: Callable | None = None):
+    """A dataclass field with its default, its help and its checks.
+
+    choices: the allowed values of a string; length: the length (or the tuple of
+    allowed lengths) of a vector of numbers; positive / nonnegative / at_most: bounds
+    on a number (every entry of a vector); check: value -> checked value, raising
+    ValueError(reason) for anything else (lists of obstacles, say).
+    """
+    meta = {"help": help, "choices": None if choices is None else tuple(choices),
+            "length": (length,) if isinstance(length, int) else length, "positive": positive,
+            "nonnegative": nonnegative, "at_most": at_most, "check": check}
+    return field(default=default, metadata=meta)
+
+
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def check_value(name: str, f, value):
+    """`value` checked against the field `f` of a section; ValueError naming `name`."""
+    default, meta = f.default, f.metadata
+    if meta.get("check") is not None:
+        try:
+            return meta["check"](value)
+        except ValueError as exc:
+            raise ValueError(f"{name} {exc}, got {value!r}") from None
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"{name} must be true or false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"{name} must be an integer, got {value!r}")
+    elif isinstance(default, float):
+        if not _number(value):
+            raise ValueError(f"{name} must be a finite number, got {value!r}")
+        value = float(value)
+    elif isinstance(default, str):
+        if value not in meta.get("choices", ()):
+            raise ValueError(f"{name} must be one of {meta['choices']}, got {value!r}")
+        return value
+    elif isinstance(default, tuple):
+        lengths = meta.get("length")
+        if not isinstance(value, (list, tuple)) or (lengths and len(value) not in lengths):
+            what = " or ".join(map(str, lengths)) if lengths else "some"
+            raise ValueError(f"{name} must be a list of {what} numbers, got {value!r}")
+        if not all(_number(v) for v in value):
+            raise ValueError(f"{name} must hold finite numbers, got {value!r}")
+        value = tuple(float(v) for v in value)
+    _bounds(name, meta, value)
+    return value
+
+
+def _bounds(name, meta, value):
+    values = value if isinstance(value, tuple) else (value,)
+    if meta.get("positive") and not all(v > 0 for v in values):
+        raise ValueError(f"{name} must be positive, got {value!r}")
+    if meta.get("nonnegative") and not all(v >= 0 for v in values):
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    if meta.get("at_most") is not None and not all(v <= meta["at_most"] for v in values):
+        raise ValueError(f"{name} must be at most {meta['at_most']}, got {value!r}")
+
+
+def apply(config, data, source: str = "config"):
+    """A copy of `config` with the nested {section: {key: value}} `data` applied."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{source} must map sections to settings, got {data!r}")
+    sections = {f.name for f in fields(config)}
+    updated = {}
+    for section, values in data.items():
+        if section not in sections:
+            raise ValueError(f"unknown section [{section}] in {source}; known: {sorted(sections)}")
+        if not isinstance(values, dict):
+            raise ValueError(f"[{section}] in {source} must map keys to values, got {values!r}")
+        current = getattr(config, section)
+        known = {f.name: f for f in fields(current)}
+        for key in values:
+            if key not in known:
+                raise ValueError(f"unknown key {section}.{key} in {source}; known: "
+                                 f"{sorted(known)}")
+        updated[section] = replace(current, **{k: check_value(f"{section}.{k}", known[k], v)
+                                               for k, v in values.items()})
+    return replace(config, **updated)
+
 
 # --- core_ddp/_checks.py ---
 # Input checks shared by the models and the solver: each error names the
@@ -473,14 +573,16 @@ class QuadraticCost(Cost):
 # --- core_ddp/barrier.py ---
 # Discrete barrier states (DBaS): obstacle avoidance as augmented dynamics.
 #
-# Given dynamics x+ = f(x, u) and safety functions h_i(x) (safe where h_i > 0),
-# the augmented system of the course's eq. 16 is
+# Almubarak, Stachowicz, Sadegh and Theodorou, "Safety Embedded Differential
+# Dynamic Programming using Discrete Barrier States" (IEEE RA-L 2022). Given
+# dynamics x+ = f(x, u) and safety functions h_i(x) (safe where h_i > 0), the
+# augmented system is
 #
 #     z = (x, w),   x+ = f(x, u),   w+ = beta(f(x, u)) - beta(x_eq),
 #
 # with one barrier state per obstacle (``combine="each"``, beta_i = B(h_i)) or
-# one on the product (``combine="product"``, beta = B(prod_i h_i), the sheet's
-# construction). B is one of the sheet's barrier functions:
+# one on the product of the h_i (``combine="product"``, beta = B(prod_i h_i), one
+# state for all). B is a barrier function:
 #
 #     "log": -log h,   "inverse": 1 / h,   "log-ratio": -log(h / (h + 1)).
 #
@@ -494,7 +596,7 @@ class QuadraticCost(Cost):
 # A state with some h_i <= 0 (where B is undefined, or where a product could
 # turn positive again) has NaN barrier states, so the solver's line search
 # rejects any rollout that leaves the safe set.  The cost of the barrier states
-# is `BarrierStateCost`, d(w) = alpha ||w||^2 (eq. 17), added to the original
+# is `BarrierStateCost`, d(w) = alpha ||w||^2, added to the original
 # cost lifted with `LiftedCost`.
 
 BARRIERS = ("log", "inverse", "log-ratio")
@@ -586,7 +688,7 @@ def barrier_function(kind):
 
 
 class BarrierDynamics(Dynamics):
-    """The augmented system z = (x, w) of eq. 16 around `base` dynamics.
+    """The augmented system z = (x, w) around `base` dynamics (see the module docstring).
 
     safety: list of `SafetyFunction`; x_eq: [n] target equilibrium (must be
     safe); barrier: "log" | "inverse" | "log-ratio"; combine: "each" (one
@@ -823,7 +925,7 @@ class LiftedCost(Cost):
 
 
 class BarrierStateCost(Cost):
-    """d(w) = alpha ||w||^2 on every running step and alpha_f ||w_N||^2 at the end (eq. 17).
+    """d(w) = alpha ||w||^2 on every running step and alpha_f ||w_N||^2 at the end.
 
     nx: size of x; q: number of barrier states; m: number of controls.
     """
@@ -872,11 +974,142 @@ def barrier_problem(dynamics: Dynamics, cost: Cost, safety, x0, x_eq, alpha, *,
     return g, total, g.lift(x0)
 
 
+# --- core_ddp/options.py ---
+# Every threshold of the solver, in one documented defaults block.
+#
+# `Options` is a frozen dataclass: `solve(..., **overrides)` builds one with
+# `Options(**overrides)`, which refuses unknown names and nonsensical values
+# before any work starts. The box QP's settings are its own block,
+# `Options.boxqp` (`BoxQPOptions`), passed down whole to `core_ddp.boxqp`.
+
+METHODS = ("hybrid", "ddp", "ilqr")
+REGULARIZATIONS = ("control", "state")
+
+
+def _default_eps() -> tuple[float, ...]:
+    # Line-search step sizes 1 > 1/2 > ... > 2^-10 on the feed-forward term.
+    return tuple(0.5**i for i in range(11))
+
+
+@dataclass(frozen=True)
+class BoxQPOptions:
+    """The projected-Newton box QP of the control-limited backward pass (Tassa, Mansard
+    and Todorov 2014). step_factor, min_step and armijo are those of the
+    authors' boxQP.m; the two tolerances are tighter than its 1e-8, so that the
+    feed-forward step converges with the solver's tol_step."""
+
+    max_iter: int = 100                 # projected-Newton iterations
+    tol_grad: float = 1e-10             # stop when the free gradient norm is below this
+    tol_rel: float = 1e-12              # stop when the relative improvement is below this
+    step_factor: float = 0.6            # line-search backtracking factor, in (0, 1)
+    min_step: float = 1e-22             # the line search fails below this step
+    armijo: float = 0.1                 # Armijo constant, in (0, 1)
+
+    def __post_init__(self):
+        if not isinstance(self.max_iter, int) or self.max_iter < 1:
+            raise ValueError(f"boxqp.max_iter must be a positive integer, got {self.max_iter!r}")
+        for name in ("tol_grad", "tol_rel", "min_step"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"boxqp.{name} must be a finite number >= 0, got {value!r}")
+        for name in ("step_factor", "armijo"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0 < value < 1):
+                raise ValueError(f"boxqp.{name} must be in (0, 1), got {value!r}")
+
+
+@dataclass(frozen=True)
+class Options:
+    # Solver settings; every field has the default given below.
+    #
+    # Methods (what the backward pass keeps of the second-order dynamics term
+    # sum_i V'_x,i d2 f_i):
+    #
+    # * ``"ddp"``: always keeps it (true DDP, quadratic convergence near the
+    #   optimum).
+    # * ``"ilqr"``: drops it (Gauss-Newton).  Converges only linearly where
+    #   V'_x f_xx is comparable to the cost Hessian, as on the quadrotor task.
+    # * ``"hybrid"`` (default): a full DDP backward pass whenever every Q_uu
+    #   passes the lambda_min(Q_uu) > xi test at the current mu, and a
+    #   Gauss-Newton pass in the iterations where some Q_uu does not; mu is
+    #   raised only when even that fails.  This avoids the huge mu pure DDP
+    #   needs while the terminal gradient is large, and is pure DDP near the
+    #   optimum.
+    #
+    # Regularization: ``"control"`` adds mu I to Q_uu; ``"state"`` adds mu I to
+    # V'_xx inside Q_uu and Q_ux (penalising state deviations; Tassa, Erez and
+    # Todorov 2012). Either way Q_uu must pass lambda_min(Q_uu) > xi, tested by a
+    # Cholesky factorisation of Q_uu - xi I, or mu rises.
+
+    method: str = "hybrid"              # "hybrid" | "ddp" | "ilqr"
+    regularization: str = "control"     # "control": mu I on Q_uu; "state": on V'_xx in Q_uu, Q_ux
+    max_iter: int = 200                 # outer iterations (backward pass + line search)
+    tol_cost: float = 1e-10             # converged: |J_old - J_new| <= tol_cost |J_old|
+    tol_step: float = 1e-7              # converged: mean_t max_i |k_t,i| / (|u_t,i| + 1) < this
+    xi: float = 1e-9                    # Q_uu accepted when lambda_min(Q_uu) > xi (Cholesky)
+    mu_init: float = 0.0                # initial regularization
+    mu_min: float = 1e-6                # smallest non-zero mu; a decrease below it sets mu = 0
+    mu_max: float = 1e10                # solver stops with reason "mu_max" above this
+    mu_factor: float = 1.6              # base factor of the mu schedule (Tassa et al. 2012)
+    eps: tuple[float, ...] = _default_eps()  # line-search step sizes, decreasing, eps[0] == 1
+    accept_ratio: float = 1e-4          # step accepted when actual / expected reduction > this
+    hybrid_progress: float = 1e-3       # hybrid: no more Gauss-Newton passes once one cuts J less
+    boxqp: BoxQPOptions = field(default_factory=BoxQPOptions)   # control limits' QP; a
+                                        # dict of its fields is accepted
+    compiled: bool = True               # numba backward pass and rollout where installed
+    verbose: bool = False               # print one line per iteration
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.regularization not in REGULARIZATIONS:
+            raise ValueError(
+                f"regularization must be one of {REGULARIZATIONS}, got {self.regularization!r}"
+            )
+        if not isinstance(self.max_iter, int) or self.max_iter < 0:
+            raise ValueError(f"max_iter must be a non-negative integer, got {self.max_iter!r}")
+        for name in ("tol_cost", "tol_step", "xi", "mu_init", "mu_min", "accept_ratio",
+                     "hybrid_progress"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not (math.isfinite(self.mu_max) and self.mu_max > self.mu_min):
+            raise ValueError(f"mu_max must be finite and > mu_min, got {self.mu_max!r}")
+        if not self.mu_factor > 1:
+            raise ValueError(f"mu_factor must be > 1, got {self.mu_factor!r}")
+        eps = tuple(float(e) for e in self.eps)
+        if (
+            not eps
+            or eps[0] != 1.0
+            or any(not (0 < e <= 1) for e in eps)
+            or any(b >= a for a, b in zip(eps, eps[1:]))
+        ):
+            raise ValueError(f"eps must decrease strictly from 1 within (0, 1], got {self.eps!r}")
+        object.__setattr__(self, "eps", eps)
+        if isinstance(self.boxqp, dict):
+            unknown = sorted(set(self.boxqp) - {f.name for f in fields(BoxQPOptions)})
+            if unknown:
+                raise ValueError(f"unknown box-QP option(s) {unknown}; known: "
+                                 f"{[f.name for f in fields(BoxQPOptions)]}")
+            object.__setattr__(self, "boxqp", BoxQPOptions(**self.boxqp))
+        elif not isinstance(self.boxqp, BoxQPOptions):
+            raise ValueError(f"boxqp must be a BoxQPOptions or a dict of its fields, got "
+                             f"{self.boxqp!r}")
+
+    def updated(self, **overrides) -> "Options":
+        """A copy with `overrides` applied (validated like the constructor)."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(f"unknown solver option(s) {unknown}; known: {sorted(known)}")
+        return replace(self, **overrides)
+
+
 # --- core_ddp/boxqp.py ---
 # Projected-Newton box QP: minimise 0.5 x^T H x + g^T x subject to lower <= x <= upper.
 #
 # The algorithm of Tassa, Mansard and Todorov, "Control-Limited Differential
-# Dynamic Programming" (ICRA 2014), Algorithm 3: Newton steps on the free set,
+# Dynamic Programming" (ICRA 2014), its projected-Newton QP: Newton steps on the free set,
 # a projected Armijo line search, and a re-factorisation whenever the clamped
 # set changes.  The control-limited backward pass takes its feed-forward term
 # from ``x`` and its feedback gains from ``chol_free`` on the ``free`` set.
@@ -892,19 +1125,20 @@ class BoxQPResult:
     iterations: int
 
 
-def box_qp(H, g, lower, upper, x0, *, max_iter=100, tol_grad=1e-10, tol_rel=1e-12,
-           step_factor=0.6, min_step=1e-22, armijo=0.1) -> BoxQPResult:
+def box_qp(H, g, lower, upper, x0, options: BoxQPOptions = BoxQPOptions()) -> BoxQPResult:
     """Solve the box QP from the warm start x0 (clipped into the box).
 
-    H: [m, m] symmetric positive definite; g, lower, upper, x0: [m].
+    H: [m, m] symmetric positive definite; g, lower, upper, x0: [m]; options: its
+    iteration limit, tolerances and line search.
     """
+    o = options
     x = np.clip(x0, lower, upper)
     value = x @ g + 0.5 * x @ H @ x
     old_clamped = None
     chol = None
     result = 1
     it = 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, o.max_iter + 1):
         grad = g + H @ x
         clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
         free = ~clamped
@@ -917,7 +1151,7 @@ def box_qp(H, g, lower, upper, x0, *, max_iter=100, tol_grad=1e-10, tol_rel=1e-1
             if info != 0:
                 return BoxQPResult(x, -1, free, None, it)
         old_clamped = clamped
-        if np.linalg.norm(grad[free]) < tol_grad:
+        if np.linalg.norm(grad[free]) < o.tol_grad:
             result = 4
             break
         # Newton step on the free set with the clamped coordinates held fixed.
@@ -933,14 +1167,14 @@ def box_qp(H, g, lower, upper, x0, *, max_iter=100, tol_grad=1e-10, tol_rel=1e-1
         while True:
             candidate = np.clip(x + step * search, lower, upper)
             new_value = candidate @ g + 0.5 * candidate @ H @ candidate
-            if (new_value - value) / (step * sdotg) > armijo:
+            if (new_value - value) / (step * sdotg) > o.armijo:
                 break
-            step *= step_factor
-            if step < min_step:
+            step *= o.step_factor
+            if step < o.min_step:
                 return BoxQPResult(x, 2, free, chol, it)
         improvement = value - new_value
         x, value = candidate, new_value
-        if improvement < tol_rel * abs(value):
+        if improvement < o.tol_rel * abs(value):
             result = 3
             break
     else:
@@ -971,9 +1205,13 @@ def box_qp(H, g, lower, upper, x0, *, max_iter=100, tol_grad=1e-10, tol_rel=1e-1
 #     L_t = [[0, l_x^T, l_u^T], [l_x, l_xx, l_xu], [l_u, l_ux, l_uu]],
 #
 # so that Z_t holds Q_x, Q_u (row 0) and Q_xx, Q_ux, Q_uu (lower blocks) of the
-# course's Q-function in one product; DDP adds sum_i V'_x,i d2 f_i to the
-# (x, u) blocks. Gains solve Q_uu [k, K] = -[Q_u, Q_ux] with a Cholesky factor,
-# or the box QP when controls are limited.
+# Q-function of Jacobson and Mayne ("Differential Dynamic Programming", 1970) in one
+# product; DDP adds sum_i V'_x,i d2 f_i to the (x, u) blocks. Gains solve
+# Q_uu [k, K] = -[Q_u, Q_ux] with a Cholesky factor, or the box QP when controls
+# are limited (Tassa, Mansard and Todorov, "Control-Limited Differential Dynamic
+# Programming", ICRA 2014). Regularization as in Tassa, Erez and Todorov,
+# "Synthesis and Stabilization of Complex Behaviors through Online Trajectory
+# Optimization" (IROS 2012), section II-F.
 
 @dataclass
 class Expansion:
@@ -1081,24 +1319,24 @@ class BackwardResult:
     failed_at: int = -1
 
 
-def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
-                  second_order: bool, bounds=None, U=None, k_warm=None, boxqp_options=None,
-                  compiled=True) -> BackwardResult:
-    """Run the recursion from t = N-1 down to 0.
-
-    second_order: add the DDP term sum_i V'_x,i d2 f_i (needs exp.T_index, T_values);
-    regularization "control" adds mu I to Q_uu (eq. 20); "state" adds mu I to
-    V'_xx inside Q_uu and Q_ux (eqs. 21-22). bounds: (lower [N, m], upper
-    [N, m]) absolute control limits, U: [N, m] nominal controls and k_warm:
-    [N, m] warm start of the box QP. compiled: use the numba recursion
-    (`core_ddp._compiled`) when it is installed.
-    """
+def backward_pass(exp: Expansion, mu: float, options: Options, second_order: bool,
+                  bounds=None, U=None, k_warm=None) -> BackwardResult:
+    # Run the recursion from t = N-1 down to 0 at regularization mu.
+    #
+    # options: what it reads of the solver's `Options` (regularization, xi, boxqp,
+    # compiled). second_order: add the DDP term sum_i V'_x,i d2 f_i (needs
+    # exp.T_index, T_values). Regularization "control" adds mu I to Q_uu; "state"
+    # adds mu I to V'_xx inside Q_uu and Q_ux (Tassa, Erez and Todorov 2012, section II-F).
+    # bounds: (lower [N, m], upper [N, m]) absolute control limits, U: [N, m]
+    # nominal controls and k_warm: [N, m] warm start of the box QP. The numba
+    # recursion (`core_ddp._compiled`) runs where it is installed and
+    # options.compiled is set.
     N, n, m = exp.shape
+    regularization, xi = options.regularization, options.xi
+
     K = np.empty((N, m, n))
     k = np.empty((N, m))
     Quu_store = np.empty((N, m, m))
-    boxqp_options = boxqp_options or {}
-
     L, F = exp.L, exp.F
     p = 1 + n + m
     iu = slice(1 + n, p)
@@ -1137,7 +1375,7 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
                                        and np.all(U[t] + G[:, 0] <= bounds[1][t])):
             G = np.zeros((m, 1 + n))
             qp = box_qp(Quu, Z[iu, 0], bounds[0][t] - U[t], bounds[1][t] - U[t],
-                        k_warm[t], **boxqp_options)
+                        k_warm[t], options.boxqp)
             if qp.result < 1:
                 return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
             G[:, 0] = qp.x
@@ -1148,7 +1386,7 @@ def backward_pass(exp: Expansion, mu: float, regularization: str, xi: float,
         k[t] = G[:, 0]
         K[t] = G[:, 1:]
 
-        # Value update with the unregularised blocks (Tassa et al. 2014, eq. 11):
+        # Value update with the unregularised blocks (Tassa, Erez and Todorov 2012, II-F):
         # Vbar = Z_top + G^T Q_uu G + G^T Q_u,rows + Q_u,rows^T G.
         Zu = Z[iu, top]
         g0 = G[:, 0]
@@ -1173,112 +1411,14 @@ def _regularised(Z, Ft, mu, regularization, n, iu, eye_m):
     Qu_rows = Z[iu, :]
     if mu == 0.0:
         return Qu_rows[:, iu], Qu_rows
-    if regularization == "control":          # eq. 20
+    if regularization == "control":          # mu I on Q_uu
         Qu_rows = Qu_rows.copy()
         Qu_rows[:, iu] += mu * eye_m
-    else:                                    # eqs. 21-22: f_u^T (V'_xx + mu I) [f_x, f_u]
+    else:                                    # f_u^T (V'_xx + mu I) [f_x, f_u]
         fu = Ft[1:, iu]
         Qu_rows = Qu_rows.copy()
         Qu_rows[:, 1:] += mu * (fu.T @ Ft[1:, 1:])
     return Qu_rows[:, iu], Qu_rows
-
-
-# --- core_ddp/options.py ---
-# Every threshold of the solver, in one documented defaults block.
-#
-# `Options` is a frozen dataclass: `solve(..., **overrides)` builds one with
-# `Options(**overrides)`, which refuses unknown names and nonsensical values
-# before any work starts.
-
-METHODS = ("hybrid", "ddp", "ilqr")
-REGULARIZATIONS = ("control", "state")
-
-
-def _default_eps() -> tuple[float, ...]:
-    # Line-search step sizes eps_1 = 1 > ... > eps_M (Algorithm 2, eq. 19).
-    return tuple(0.5**i for i in range(11))
-
-
-@dataclass(frozen=True)
-class Options:
-    # Solver settings; every field has the default given below.
-    #
-    # Methods (what the backward pass keeps of the second-order dynamics term
-    # sum_i V'_x,i d2 f_i):
-    #
-    # * ``"ddp"``: always keeps it (true DDP, quadratic convergence near the
-    #   optimum).
-    # * ``"ilqr"``: drops it (Gauss-Newton).  Converges only linearly where
-    #   V'_x f_xx is comparable to the cost Hessian, as on the quadrotor task.
-    # * ``"hybrid"`` (default): a full DDP backward pass whenever every Q_uu
-    #   passes the lambda_min(Q_uu) > xi test at the current mu, and a
-    #   Gauss-Newton pass in the iterations where some Q_uu does not; mu is
-    #   raised only when even that fails.  This avoids the huge mu pure DDP
-    #   needs while the terminal gradient is large, and is pure DDP near the
-    #   optimum.
-    #
-    # Regularization: ``"control"`` adds mu I to Q_uu; ``"state"`` adds mu I to
-    # V'_xx inside Q_uu and Q_ux (penalising state deviations; Tassa, Erez and
-    # Todorov 2012). Either way Q_uu must pass lambda_min(Q_uu) > xi, tested by a
-    # Cholesky factorisation of Q_uu - xi I, or mu rises.
-
-    method: str = "hybrid"              # "hybrid" | "ddp" | "ilqr"
-    regularization: str = "control"     # "control": mu I on Q_uu; "state": on V'_xx in Q_uu, Q_ux
-    max_iter: int = 200                 # outer iterations (backward pass + line search)
-    tol_cost: float = 1e-10             # converged: |J_old - J_new| <= tol_cost |J_old|
-    tol_step: float = 1e-7              # converged: mean_t max_i |k_t,i| / (|u_t,i| + 1) < this
-    xi: float = 1e-9                    # Q_uu accepted when lambda_min(Q_uu) > xi (Cholesky)
-    mu_init: float = 0.0                # initial regularization
-    mu_min: float = 1e-6                # smallest non-zero mu; a decrease below it sets mu = 0
-    mu_max: float = 1e10                # solver stops with reason "mu_max" above this
-    mu_factor: float = 1.6              # base factor of the mu schedule (Tassa et al. 2014)
-    eps: tuple[float, ...] = _default_eps()  # line-search step sizes, decreasing, eps[0] == 1
-    accept_ratio: float = 1e-4          # step accepted when actual / expected reduction > this
-    hybrid_progress: float = 1e-3       # hybrid: no more Gauss-Newton passes once one cuts J less
-    boxqp_max_iter: int = 100           # projected-Newton iterations of the box QP
-    boxqp_tol_grad: float = 1e-10       # box QP stops when the free gradient norm is below this
-    boxqp_tol_rel: float = 1e-12        # box QP stops when its relative improvement is below this
-    boxqp_step_factor: float = 0.6      # box-QP line-search backtracking factor
-    boxqp_min_step: float = 1e-22       # box-QP line search fails below this step
-    boxqp_armijo: float = 0.1           # box-QP Armijo constant
-    compiled: bool = True               # numba backward pass and rollout where installed
-    verbose: bool = False               # print one line per iteration
-
-    def __post_init__(self):
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
-        if self.regularization not in REGULARIZATIONS:
-            raise ValueError(
-                f"regularization must be one of {REGULARIZATIONS}, got {self.regularization!r}"
-            )
-        if not isinstance(self.max_iter, int) or self.max_iter < 0:
-            raise ValueError(f"max_iter must be a non-negative integer, got {self.max_iter!r}")
-        for name in ("tol_cost", "tol_step", "xi", "mu_init", "mu_min", "accept_ratio",
-                     "hybrid_progress"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        if not (math.isfinite(self.mu_max) and self.mu_max > self.mu_min):
-            raise ValueError(f"mu_max must be finite and > mu_min, got {self.mu_max!r}")
-        if not self.mu_factor > 1:
-            raise ValueError(f"mu_factor must be > 1, got {self.mu_factor!r}")
-        eps = tuple(float(e) for e in self.eps)
-        if (
-            not eps
-            or eps[0] != 1.0
-            or any(not (0 < e <= 1) for e in eps)
-            or any(b >= a for a, b in zip(eps, eps[1:]))
-        ):
-            raise ValueError(f"eps must decrease strictly from 1 within (0, 1], got {self.eps!r}")
-        object.__setattr__(self, "eps", eps)
-
-    def updated(self, **overrides) -> "Options":
-        """A copy with `overrides` applied (validated like the constructor)."""
-        known = {f.name for f in fields(self)}
-        unknown = sorted(set(overrides) - known)
-        if unknown:
-            raise ValueError(f"unknown solver option(s) {unknown}; known: {sorted(known)}")
-        return replace(self, **overrides)
 
 
 # --- core_ddp/rollout.py ---
@@ -1288,15 +1428,15 @@ def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=Tru
     # Simulate x_{t+1} = f(x_t, u_t) from x0.
     #
     # Without `policy` the controls are U_bar: [N, m]. With a `Policy` (X, U, K, k)
-    # they are eq. 19, u_t = U_t + eps k_t + K_t (x_t - X_t): the feed-forward
-    # term is scaled, the feedback acts on the deviation from the nominal
-    # trajectory. bounds: (lower [N, m], upper [N, m]); every applied control is
+    # they are u_t = U_t + eps k_t + K_t (x_t - X_t), the line search of DDP: the
+    # feed-forward term is scaled, the feedback acts on the deviation from the
+    # nominal trajectory. bounds: (lower [N, m], upper [N, m]); every applied control is
     # clipped into the box. compiled: use the model's `compiled_step` where it
     # has one and numba is installed. Returns X: [N+1, n], U: [N, m] and
     # whether every state is finite (the compiled rollout stops at the first
     # state that is not: the rest stays NaN).
     if policy is not None:
-        U_ff = policy.U + eps * policy.k   # feed-forward part of eq. 19, batched
+        U_ff = policy.U + eps * policy.k   # the feed-forward part, batched
     else:
         U_ff = U_bar
     N = U_bar.shape[0]
@@ -1321,14 +1461,19 @@ def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=Tru
 # --- core_ddp/solver.py ---
 # `solve`: DDP / iLQR with regularization, line search and box control limits.
 #
-# The loop (the course's Algorithm 2 with the regularization section, and the
-# control-limited DDP of Tassa, Mansard and Todorov 2014):
+# DDP is Jacobson and Mayne's ("Differential Dynamic Programming", 1970); the
+# regularization schedule, the line search and the stopping tests follow Tassa,
+# Erez and Todorov (IROS 2012), the control limits Tassa, Mansard and Todorov
+# ("Control-Limited Differential Dynamic Programming", ICRA 2014). The loop:
 #
-# 1. differentiate along the nominal trajectory (skipped after a rejected step);
-# 2. backward pass; where Q_uu fails lambda_min > xi, raise mu and repeat;
+# 1. `expand`: the derivatives along the nominal trajectory (kept after a
+#    rejected step);
+# 2. `backward`: the backward pass; where Q_uu fails lambda_min > xi, raise mu
+#    and repeat;
 # 3. stop if the feed-forward step is negligible;
-# 4. line search over eps_1 = 1 > ... > eps_M on eq. 19, accepting on the
-#    ratio of actual to expected reduction;
+# 4. line search: roll out u_t = U_t + eps k_t + K_t (x_t - X_t) for
+#    eps = 1 > ... > eps_M, accepting on the ratio of actual to expected
+#    reduction;
 # 5. accepted: lower mu, stop on relative cost change; none accepted: raise mu
 #    (stop when it passes mu_max).
 
@@ -1434,9 +1579,9 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
     t_start = time.perf_counter()
     n, m = _dimensions(dynamics, cost)
     x0 = as_finite_array(x0, "x0", shape=(n,))
-    policy0 = U0 if isinstance(U0, Policy) else None
+    policy0 = _checked_policy(U0, n, m) if isinstance(U0, Policy) else None
     if policy0 is not None:
-        U0 = _check_policy(policy0, n, m)
+        U0 = policy0.U
     else:
         U0 = as_finite_array(U0, "U0", ndim=2)
         if U0.shape[1] != m or U0.shape[0] < 1:
@@ -1469,14 +1614,14 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
         # 1. derivatives (kept after a rejected step)
         if exp is None:
             t0 = time.perf_counter()
-            exp = _expand(dynamics, cost, X, U, opts.method, first=(it == 1),
-                          compiled=opts.compiled)
+            exp = expand(dynamics, cost, X, U, opts.method, first=(it == 1),
+                         compiled=opts.compiled)
             timings["derivatives"] += time.perf_counter() - t0
 
         # 2. backward pass, raising mu until every Q_uu passes
         t0 = time.perf_counter()
         while True:
-            bp, gauss_newton = _backward(exp, mu.value, bounds, U, k_warm, opts, use_gn)
+            bp, gauss_newton = backward(exp, mu.value, opts, bounds, U, k_warm, use_gn)
             if bp.ok:
                 break
             mu.increase()
@@ -1496,7 +1641,7 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
             converged, reason = True, "step: feed-forward step below tol_step"
             break
 
-        # 4. line search (eq. 19)
+        # 4. line search on the feed-forward step eps k
         t0 = time.perf_counter()
         nominal = Policy(X, U, bp.K, bp.k)
         accepted = False
@@ -1551,27 +1696,23 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
                   info=info)
 
 
-def _backward(exp, mu, bounds, U, k_warm, o: Options, use_gn=True):
-    """One backward pass by the chosen method; returns (BackwardResult, Gauss-Newton used).
+def backward(exp: Expansion, mu: float, options: Options, bounds=None, U=None, k_warm=None,
+             use_gn=True) -> tuple[BackwardResult, bool]:
+    """One backward pass by options.method; returns (BackwardResult, Gauss-Newton used).
 
     "hybrid" tries the full DDP pass and, where some Q_uu fails the test at
     this mu, takes the Gauss-Newton pass for this iteration instead (while
-    `use_gn`).
+    `use_gn`). bounds, U, k_warm: as `backward_pass`.
     """
-    args = dict(mu=mu, regularization=o.regularization, xi=o.xi, bounds=bounds, U=U,
-                k_warm=k_warm, boxqp_options=_boxqp_options(o), compiled=o.compiled)
-    if o.method == "ilqr":
-        return backward_pass(exp, second_order=False, **args), True
-    bp = backward_pass(exp, second_order=True, **args)
-    if bp.ok or o.method == "ddp" or not use_gn:
+    def run(second_order):
+        return backward_pass(exp, mu, options, second_order, bounds, U, k_warm)
+
+    if options.method == "ilqr":
+        return run(False), True
+    bp = run(True)
+    if bp.ok or options.method == "ddp" or not use_gn:
         return bp, False
-    return backward_pass(exp, second_order=False, **args), True
-
-
-def _boxqp_options(o: Options) -> dict:
-    return dict(max_iter=o.boxqp_max_iter, tol_grad=o.boxqp_tol_grad, tol_rel=o.boxqp_tol_rel,
-                step_factor=o.boxqp_step_factor, min_step=o.boxqp_min_step,
-                armijo=o.boxqp_armijo)
+    return run(False), True
 
 
 def _step_size(k, U):
@@ -1579,8 +1720,11 @@ def _step_size(k, U):
     return float(np.mean(np.max(np.abs(k) / (np.abs(U) + 1.0), axis=1)))
 
 
-def _expand(dynamics, cost, X, U, method, first=False, compiled=True) -> Expansion:
-    """Evaluate all derivatives along (X, U), batched over the horizon."""
+def expand(dynamics: Dynamics, cost: Cost, X, U, method: str, first=False,
+           compiled=True) -> Expansion:
+    """All derivatives along X [N+1, n], U [N, m], batched over the horizon; the second
+    derivatives of the dynamics unless method is "ilqr". first: also check their shapes
+    and that they are finite (the first iteration)."""
     N, m = U.shape
     n = X.shape[1]
     Xr = X[:-1]
@@ -1658,16 +1802,15 @@ def _dimensions(dynamics, cost):
     return int(dynamics.n), int(dynamics.m)
 
 
-def _check_policy(policy, n, m):
+def _checked_policy(policy: Policy, n, m) -> Policy:
+    """A checked float copy of the warm-start policy (the caller's is left as it is)."""
     U = as_finite_array(policy.U, "U0.U", ndim=2)
     N = U.shape[0]
     if U.shape[1] != m or N < 1:
         raise ValueError(f"U0.U must have shape (N, {m}), got {U.shape}")
-    policy.X = as_finite_array(policy.X, "U0.X", shape=(N + 1, n))
-    policy.K = as_finite_array(policy.K, "U0.K", shape=(N, m, n))
-    policy.k = as_finite_array(policy.k, "U0.k", shape=(N, m))
-    policy.U = U
-    return U
+    return Policy(as_finite_array(policy.X, "U0.X", shape=(N + 1, n)), U,
+                  as_finite_array(policy.K, "U0.K", shape=(N, m, n)),
+                  as_finite_array(policy.k, "U0.k", shape=(N, m)))
 
 
 def _check_bounds(control_bounds, N, m):
@@ -1695,47 +1838,80 @@ def _check_bounds(control_bounds, N, m):
 
 
 # --- robotarium_app/config.py ---
-# Settings of the Robotarium app: one documented defaults block per section.
+# Settings of the Robotarium app: one documented, checked field per setting.
 #
-# TOML files (`python -m robotarium_app --config FILE`) have the sections
-# [plan], [experiment] and [disturbance]; unknown keys, wrong lengths and
-# non-finite values are refused with the key named.
+# A config file (`python -m robotarium_app --config FILE`, TOML) has the sections
+# [plan], [experiment] and [disturbance], each optional; `--set section.key=VALUE`
+# changes one setting. Every value is checked before anything runs (unknown keys,
+# wrong lengths, NaN, out-of-range values are refused with the key named;
+# `appkit.settings`; load with `appkit.settings.load(AppConfig, path, overrides)`).
+# The upload's SETTINGS block lists [experiment] and [plan] with the help texts below.
+
+MODES = ("ff", "ffb", "both")
+
+
+def _discs(value) -> tuple:
+    """Obstacles as ((x, y, radius), ...) with finite numbers and radius > 0."""
+    if not isinstance(value, (list, tuple)) or any(
+            not isinstance(o, (list, tuple)) or len(o) != 3
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                       and math.isfinite(v) for v in o) or o[2] <= 0 for o in value):
+        raise ValueError("must be a list of [x, y, radius] with radius > 0")
+    return tuple(tuple(float(v) for v in o) for o in value)
+
 
 @dataclass(frozen=True)
 class PlanConfig:
-    start: tuple = (-1.2, -0.6, 0.0)       # start pose (x m, y m, theta rad); the robot starts here
-    goal: tuple = (1.1, 0.55, 0.0)         # goal pose
-    N: int = 600                           # steps of TIME_STEP (0.033 s): 19.8 s
-    Q: tuple = (0.0, 0.0, 0.0)             # running weights on x - goal
-    R: tuple = (1e-3, 1e-3)                # weights on the wheel speeds (rad/s)^2
-    Qf: tuple = (1e4, 1e4, 1e3)            # terminal weights on x_N - goal
-    wheel_margin: float = 0.9              # plan within this fraction of the wheel-speed limit
-    wall_clearance: float = 0.05           # m kept from the walls beyond the robot radius
-    obstacles: tuple = ((0.0, 0.0, 0.25),) # discs (x, y, radius m) drawn on the floor, avoided
-    obstacle_clearance: float = 0.03       # m kept from an obstacle beyond the robot radius
-    barrier: str = "inverse"               # barrier function of the barrier states
-    alpha: float = 1e-3                    # barrier-state cost weight
-    warmup_scale: float = 0.1              # warm-up solve: terminal weights Qf scaled by this ...
-    warmup_iterations: int = 30            # ... for this many Gauss-Newton (iLQR) iterations
-    max_iter: int = 300                    # then DDP ("hybrid") on the full cost, warm started
+    start: tuple = setting((-1.2, -0.6, 0.0), "start pose (x m, y m, theta rad); the robot "
+                           "starts here", length=3)
+    goal: tuple = setting((1.1, 0.55, 0.0), "goal pose", length=3)
+    N: int = setting(600, "steps of TIME_STEP (0.033 s): 19.8 s", positive=True)
+    Q: tuple = setting((0.0, 0.0, 0.0), "running weights on x - goal", length=3,
+                       nonnegative=True)
+    R: tuple = setting((1e-3, 1e-3), "weights on the wheel speeds (rad/s)^2", length=2,
+                       nonnegative=True)
+    Qf: tuple = setting((1e4, 1e4, 1e3), "terminal weights on x_N - goal", length=3,
+                        nonnegative=True)
+    wheel_margin: float = setting(0.9, "plan within this fraction of the wheel-speed limit",
+                                  positive=True, at_most=1.0)
+    wall_clearance: float = setting(0.05, "m kept from the walls beyond the robot radius",
+                                    nonnegative=True)
+    obstacles: tuple = setting(((0.0, 0.0, 0.25),), "discs (x, y, radius m) drawn on the "
+                               "floor, avoided", check=_discs)
+    obstacle_clearance: float = setting(0.03, "m kept from an obstacle beyond the robot "
+                                        "radius", nonnegative=True)
+    barrier: str = setting("inverse", "barrier function of the barrier states",
+                           choices=BARRIERS)
+    alpha: float = setting(1e-3, "barrier-state cost weight", positive=True)
+    warmup_scale: float = setting(0.1, "warm-up solve: terminal weights Qf scaled by this ...",
+                                  positive=True)
+    warmup_iterations: int = setting(30, "... for this many Gauss-Newton (iLQR) iterations",
+                                     nonnegative=True)
+    max_iter: int = setting(300, "then DDP (\"hybrid\") on the full cost, warm started",
+                            positive=True)
 
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    mode: str = "both"          # "ff", "ffb" or "both" (ff, drive back to the start, ffb)
-    return_N: int = 500         # steps of the planned drive back to the start (mode both)
+    mode: str = setting("both", "\"ff\", \"ffb\" or \"both\" (ff, drive back to the start, "
+                        "ffb)", choices=MODES)
+    return_N: int = setting(500, "steps of the planned drive back to the start (mode both)",
+                            positive=True)
 
 
 @dataclass(frozen=True)
 class DisturbanceConfig:
     """A local simulator is ideal: these make it imperfect (never used in the upload)."""
 
-    enabled: bool = True
-    wheel_scale: tuple = (1.0, 0.995)    # executed / commanded wheel speed, left and right
-    wheel_bias: tuple = (0.01, -0.01)    # rad/s added to each wheel
-    velocity_noise: tuple = (0.004, 0.04)  # std of noise on (v m/s, omega rad/s) per step
-    pose_offset: tuple = (0.03, -0.04, 0.08)  # initial pose offset of local runs
-    seed: int = 0
+    enabled: bool = setting(True, "apply the imperfections below")
+    wheel_scale: tuple = setting((1.0, 0.995), "executed / commanded wheel speed, left and "
+                                 "right", length=2, positive=True)
+    wheel_bias: tuple = setting((0.01, -0.01), "rad/s added to each wheel", length=2)
+    velocity_noise: tuple = setting((0.004, 0.04), "std of noise on (v m/s, omega rad/s) per "
+                                    "step", length=2, nonnegative=True)
+    pose_offset: tuple = setting((0.03, -0.04, 0.08), "initial pose offset of local runs",
+                                 length=3)
+    seed: int = setting(0, "of the velocity noise")
 
 
 @dataclass(frozen=True)
@@ -1743,74 +1919,6 @@ class AppConfig:
     plan: PlanConfig = field(default_factory=PlanConfig)
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
-
-
-LENGTHS = {"start": 3, "goal": 3, "Q": 3, "R": 2, "Qf": 3, "wheel_scale": 2, "wheel_bias": 2,
-           "velocity_noise": 2, "pose_offset": 3}
-CHOICES = {"barrier": ("log", "inverse", "log-ratio"), "mode": ("ff", "ffb", "both")}
-POSITIVE = {"N", "return_N", "wheel_margin", "max_iter", "alpha", "warmup_scale"}
-NONNEGATIVE = {"wall_clearance", "obstacle_clearance", "warmup_iterations"}
-
-
-def _finite(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _check(section, key, default, value):
-    name = f"{section}.{key}"
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise ValueError(f"{name} must be true or false, got {value!r}")
-    elif isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{name} must be an integer, got {value!r}")
-    elif isinstance(default, float):
-        if not _finite(value):
-            raise ValueError(f"{name} must be a finite number, got {value!r}")
-        value = float(value)
-    elif isinstance(default, str):
-        if value not in CHOICES[key]:
-            raise ValueError(f"{name} must be one of {CHOICES[key]}, got {value!r}")
-    elif key == "obstacles":
-        if not isinstance(value, (list, tuple)) or any(
-                not isinstance(o, (list, tuple)) or len(o) != 3 or not all(map(_finite, o))
-                or o[2] <= 0 for o in value):
-            raise ValueError(f"{name} must be a list of [x, y, radius] with radius > 0, "
-                             f"got {value!r}")
-        value = tuple(tuple(float(v) for v in o) for o in value)
-    elif isinstance(default, tuple):
-        if not isinstance(value, (list, tuple)) or len(value) != LENGTHS[key] \
-                or not all(map(_finite, value)):
-            raise ValueError(f"{name} must be {LENGTHS[key]} finite numbers, got {value!r}")
-        value = tuple(float(v) for v in value)
-    if key in POSITIVE and not value > 0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
-    if key in NONNEGATIVE and not value >= 0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
-    if key == "wheel_margin" and value > 1:
-        raise ValueError(f"{name} must be in (0, 1], got {value!r}")
-    return value
-
-
-def apply(config: AppConfig, data: dict, source="config") -> AppConfig:
-    sections = {f.name for f in fields(config)}
-    new = {}
-    if not isinstance(data, dict):
-        raise ValueError(f"{source} must map sections to settings, got {data!r}")
-    for section, values in data.items():
-        if section not in sections:
-            raise ValueError(f"unknown section [{section}] in {source}; known: {sorted(sections)}")
-        if not isinstance(values, dict):
-            raise ValueError(f"[{section}] in {source} must map keys to values, "
-                             f"got {values!r}")
-        current = getattr(config, section)
-        known = {f.name: getattr(current, f.name) for f in fields(current)}
-        for key in values:
-            if key not in known:
-                raise ValueError(f"unknown key {section}.{key} in {source}; known: {sorted(known)}")
-        new[section] = replace(current, **{k: _check(section, k, known[k], v)
-                                           for k, v in values.items()})
-    return replace(config, **new)
 
 
 # --- core_ddp/generated.py ---
@@ -2380,6 +2488,30 @@ class FloorDrawing:
                 a.remove()
 
 
+@dataclass(frozen=True)
+class LoopTime:
+    """This code's compute per loop iteration (ms): median, 99th percentile, maximum."""
+
+    p50: float
+    p99: float
+    max: float
+
+
+@dataclass(frozen=True)
+class ExperimentSummary:
+    """How one experiment went (the numbers of its summary.json entry)."""
+
+    final_position_error_m: float
+    final_heading_error_rad: float
+    rms_tracking_error_m: float
+    max_tracking_error_m: float
+    simulator_errors: dict          # {"boundary": n, "collision": n, "actuator": n}
+    loop_time_ms: LoopTime
+    plan_time_s: float
+    plan_cost: float
+    plan_iterations: int
+
+
 @dataclass
 class ExperimentLog:
     """One experiment: the plan and what was executed (poses measured before each command)."""
@@ -2393,24 +2525,32 @@ class ExperimentLog:
     loop_ms: np.ndarray = None       # [N] this code's compute per loop iteration
     errors: dict = field(default_factory=dict)   # the simulator's counts during this experiment
 
-    def summary(self) -> dict:
+    def summary(self) -> ExperimentSummary:
         goal = self.plan.X[-1]
         err = np.linalg.norm(self.X[:, :2] - self.plan.X[:, :2], axis=1)
         ms = self.loop_ms
-        return {"final_position_error_m": float(np.hypot(*(self.X[-1, :2] - goal[:2]))),
-                "final_heading_error_rad": float(abs(wrap(self.X[-1, 2] - goal[2]))),
-                "rms_tracking_error_m": float(np.sqrt(np.mean(err**2))),
-                "max_tracking_error_m": float(err.max()),
-                "simulator_errors": dict(self.errors),
-                "loop_time_ms": {"p50": float(np.percentile(ms, 50)),
-                                 "p99": float(np.percentile(ms, 99)), "max": float(ms.max())},
-                "plan_time_s": self.plan.plan_time_s, "plan_cost": self.plan.cost,
-                "plan_iterations": self.plan.iterations}
+        return ExperimentSummary(
+            final_position_error_m=float(np.hypot(*(self.X[-1, :2] - goal[:2]))),
+            final_heading_error_rad=float(abs(wrap(self.X[-1, 2] - goal[2]))),
+            rms_tracking_error_m=float(np.sqrt(np.mean(err**2))),
+            max_tracking_error_m=float(err.max()),
+            simulator_errors=dict(self.errors),
+            loop_time_ms=LoopTime(float(np.percentile(ms, 50)), float(np.percentile(ms, 99)),
+                                  float(ms.max())),
+            plan_time_s=self.plan.plan_time_s, plan_cost=self.plan.cost,
+            plan_iterations=self.plan.iterations)
+
+    @property
+    def file_name(self) -> str:
+        return f"robotarium_{self.name}.npz"
+
+    def arrays(self) -> dict:
+        """What robotarium_<name>.npz holds: {array name: array}."""
+        return dict(t=self.t, X_plan=self.plan.X, U_plan_wheels=self.plan.U, V_plan=self.plan.V,
+                    K=self.plan.K, X=self.X, wheels=self.wheels, V=self.V, loop_ms=self.loop_ms)
 
     def save(self, folder: Path):
-        np.savez(Path(folder) / f"robotarium_{self.name}.npz", t=self.t, X_plan=self.plan.X,
-                 U_plan_wheels=self.plan.U, V_plan=self.plan.V, K=self.plan.K, X=self.X,
-                 wheels=self.wheels, V=self.V, loop_ms=self.loop_ms)
+        np.savez(Path(folder) / self.file_name, **self.arrays())
 
 
 def track(robot, plan_: Plan, name: str, feedback: bool, disturbance=None, drawing=None):
@@ -2456,11 +2596,13 @@ def _plan_from_here(robot, goal, cfg: AppConfig, N, say):
     return p
 
 
-def run_session(robot, cfg: AppConfig, mode="both", disturbance=None, folder=".", say=print):
-    """Plan and run the experiments of `mode`; returns {name: ExperimentLog}.
+def run_session(robot, cfg: AppConfig, mode="both", disturbance=None, folder=None, say=print):
+    """Plan and run the experiments of `mode`; returns {name: ExperimentLog} in run order.
 
     Each experiment is planned from the pose measured at its start; a plan
-    that fails raises before the robot moves.
+    that fails raises PlanError before the robot moves. folder: where each
+    experiment's robotarium_<name>.npz is saved as soon as it ends (the testbed
+    run: the working directory), or None (the caller writes `log.arrays()`).
     """
     start = np.array(robot.pose())
     goal = np.array(cfg.plan.goal)
@@ -2476,11 +2618,12 @@ def run_session(robot, cfg: AppConfig, mode="both", disturbance=None, folder="."
         say(f"experiment {name} ({label}) starts")
         log = track(robot, p, name, feedback, disturbance, drawing)
         s = log.summary()
-        say(f"experiment {name} ends: final error {s['final_position_error_m'] * 100:.2f} cm, "
-            f"{s['final_heading_error_rad']:.3f} rad; RMS tracking error "
-            f"{s['rms_tracking_error_m'] * 100:.2f} cm; simulator errors {s['simulator_errors']}; "
-            f"loop compute p99 {s['loop_time_ms']['p99']:.3f} ms")
-        log.save(folder)
+        say(f"experiment {name} ends: final error {s.final_position_error_m * 100:.2f} cm, "
+            f"{s.final_heading_error_rad:.3f} rad; RMS tracking error "
+            f"{s.rms_tracking_error_m * 100:.2f} cm; simulator errors {s.simulator_errors}; "
+            f"loop compute p99 {s.loop_time_ms.p99:.3f} ms")
+        if folder is not None:
+            log.save(folder)
         logs[name] = log
         if name == "return":
             drawing.remove()

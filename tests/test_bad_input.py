@@ -4,8 +4,7 @@ non-finite rollout is rejected by the line search and never returned."""
 import numpy as np
 import pytest
 
-from core_ddp import (Dynamics, LinearDynamics, Options, Policy, QuadraticCost, check_dynamics,
-                      solve)
+from core_ddp import Dynamics, LinearDynamics, Options, Policy, QuadraticCost, check_dynamics, solve
 from core_ddp.models import FiniteDifferenceWarning
 
 A, B = np.eye(2), np.array([[0.0], [1.0]])
@@ -46,7 +45,8 @@ def test_bad_solver_input_is_refused(kwargs, match):
     (lambda: QuadraticCost([[1.0, 2.0], [0.0, 1.0]], [[1.0]], np.eye(2)), "Q must be symmetric"),
     (lambda: QuadraticCost(np.eye(2), [[np.nan]], np.eye(2)), "R must be finite"),
     (lambda: QuadraticCost(np.eye(2), [[1.0]], np.eye(3)), "Qf must be 2x2"),
-    (lambda: QuadraticCost(np.eye(2), [[1.0]], np.eye(2), x_ref=np.zeros(3)), "x_ref must have shape"),
+    (lambda: QuadraticCost(np.eye(2), [[1.0]], np.eye(2), x_ref=np.zeros(3)),
+     "x_ref must have shape"),
     (lambda: LinearDynamics(np.ones((2, 3)), B), "A must be square"),
     (lambda: LinearDynamics(A, np.ones((3, 1))), "B must have 2 rows"),
     (lambda: LinearDynamics(A, B, c=[np.inf, 0.0]), "c must be finite"),

@@ -4,9 +4,21 @@ with a known unconstrained crossing, unsafe rollouts rejected, unsafe starts ref
 import numpy as np
 import pytest
 
-from core_ddp import (Ball, BarrierDynamics, BarrierStateCost, HalfSpace, LinearDynamics,
-                      LiftedCost, QuadraticCost, QuadraticSafety, assert_derivatives,
-                      barrier_problem, check_cost, check_dynamics, solve)
+from core_ddp import (
+    Ball,
+    BarrierDynamics,
+    BarrierStateCost,
+    HalfSpace,
+    LiftedCost,
+    LinearDynamics,
+    QuadraticCost,
+    QuadraticSafety,
+    assert_derivatives,
+    barrier_problem,
+    check_cost,
+    check_dynamics,
+    solve,
+)
 from tests.problems import Pendulum
 
 DT = 0.1

@@ -19,7 +19,8 @@ rng = np.random.default_rng(11)
             params={"g": 9.81, "l": 0.5, "m": 1.0, "b": 0.1})
 def pendulum(x, u, p):
     """m l^2 theta'' = tau - b theta' - m g l sin theta (Tedrake, Underactuated Robotics, ch. 2)."""
-    return [x.omega, (u.tau - p.b * x.omega - p.m * p.g * p.l * sym.sin(x.theta)) / (p.m * p.l ** 2)]
+    return [x.omega,
+            (u.tau - p.b * x.omega - p.m * p.g * p.l * sym.sin(x.theta)) / (p.m * p.l ** 2)]
 
 
 @continuous(states=("a", "b", "c"), controls=("v", "w"), params={"k": (0.5, -1.0)},

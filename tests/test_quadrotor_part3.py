@@ -37,14 +37,14 @@ def test_sheet_obstacles():
 
 def test_part3_on_a_coarser_horizon_is_strictly_safe_and_reaches_the_goal():
     cfg = config.load(overrides={**COARSE, "part3": {"compare": False}})
-    _, plan1, _ = part1.run(cfg)
-    prob, g, res, s, _ = part3.run(cfg, plan1.X)
-    assert min(s["part1_min_h"]) < 0, "part 1's path must cross an obstacle"
-    assert res.converged, res.reason
+    r = part3.run(cfg, part1.run(cfg), progress=False)
+    s, X = r.summaries["part3"], r.arrays["trajectory_part3.npz"]["X"]
+    assert min(s.part1_min_h) < 0, "part 1's path must cross an obstacle"
+    assert s.converged, s.reason
     # Strictly safe at every time step, checked independently of the solver's report.
     for sf in part3.safety_functions():
-        assert sf.h(res.X[:, :12]).min() > 0
-    assert s["final_position_error_m"] < 0.05 and s["final_speed_mps"] < 0.05
+        assert sf.h(X).min() > 0
+    assert s.final_position_error_m < 0.05 and s.final_speed_mps < 0.05
 
 
 def test_cli_part3_with_mpc_writes_its_files_and_keys(tmp_path):

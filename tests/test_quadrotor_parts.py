@@ -9,17 +9,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadrotor import config, mpc, part1
+from appkit.settings import apply, parse_set
+from quadrotor import config, mpc, part1, part2
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_part1_default_problem_reaches_the_goal():
-    prob, res, s = part1.run(config.load())
+    r = part1.run(config.load())
+    prob, res, s = r.problem, r.plan, r.summaries["part1"]
     assert res.converged, res.reason
     assert prob.U0.shape == (800, 4) and prob.dt == 0.01
-    assert s["final_position_error_m"] < 0.01
-    assert s["final_speed_mps"] < 0.01
+    assert s.final_position_error_m < 0.01
+    assert s.final_speed_mps < 0.01
     # The plan is dynamically consistent: replaying U open loop reproduces X.
     x = prob.x0
     for u in res.U:
@@ -29,40 +31,41 @@ def test_part1_default_problem_reaches_the_goal():
 
 def test_part1_shortened_coarser_horizon_with_the_printed_rotation():
     cfg = config.load(overrides={"part1": {"N": 200}, "model": {"dt": 0.02, "rotation": "printed"}})
-    prob, res, s = part1.run(cfg)
-    assert res.converged
-    assert s["final_position_error_m"] < 0.01 and s["final_speed_mps"] < 0.01
+    r = part1.run(cfg)
+    s = r.summaries["part1"]
+    assert r.plan.converged
+    assert s.final_position_error_m < 0.01 and s.final_speed_mps < 0.01
 
 
 @pytest.fixture(scope="module")
 def short_run():
     cfg = config.load(overrides={"part1": {"N": 200}, "model": {"dt": 0.02},
                                  "part2": {"horizon": 40, "wind": [0.0, 0.3, 0.0]}})
-    prob, plan, _ = part1.run(cfg)
-    return cfg, prob, plan
+    return cfg, part1.run(cfg)
 
 
 def test_mpc_beats_open_loop_and_feedback_under_a_disturbance(short_run):
-    cfg, prob, plan = short_run
-    runs, s, stats = mpc.run(cfg, prob, plan, progress=False)
-    assert s["mpc"]["final_position_error_m"] < 0.02
-    assert s["mpc"]["final_position_error_m"] < 0.1 * s["open_loop"]["final_position_error_m"]
-    assert s["mpc"]["final_position_error_m"] < s["feedback"]["final_position_error_m"]
-    assert s["mpc"]["replan_failures"] == 0
+    cfg, p1 = short_run
+    s = part2.run(cfg, p1, progress=False).summaries["part2"]
+    assert s.mpc.final_position_error_m < 0.02
+    assert s.mpc.final_position_error_m < 0.1 * s.open_loop.final_position_error_m
+    assert s.mpc.final_position_error_m < s.feedback.final_position_error_m
+    assert s.mpc.replan_failures == 0
     # The offset-free estimator finds the plant's mass (model 0.5 kg, plant x1.1).
-    assert abs(s["mpc"]["estimated_mass_kg"] - 0.55) < 0.02
+    assert abs(s.mpc.estimated_mass_kg - 0.55) < 0.02
 
 
 def test_without_disturbances_all_three_controllers_reach_the_goal(short_run):
-    cfg, prob, plan = short_run
-    cfg = config.apply(cfg, {"part2": {"disturbances": False}})
-    runs, s, _ = mpc.run(cfg, prob, plan, progress=False)
+    cfg, p1 = short_run
+    cfg = apply(cfg, {"part2": {"disturbances": False}})
+    s = part2.run(cfg, p1, progress=False).summaries["part2"]
     for k in ("open_loop", "feedback", "mpc"):
-        assert s[k]["final_position_error_m"] < 0.01, k
+        assert getattr(s, k).final_position_error_m < 0.01, k
 
 
 def test_failed_replans_keep_the_previous_policy_and_are_counted(short_run, monkeypatch):
-    cfg, prob, plan = short_run
+    cfg, p1 = short_run
+    prob, plan = p1.problem, p1.plan
     real_solve = mpc.solve
     calls = {"n": 0}
 
@@ -73,7 +76,7 @@ def test_failed_replans_keep_the_previous_policy_and_are_counted(short_run, monk
         return real_solve(*args, **kwargs)
 
     monkeypatch.setattr(mpc, "solve", flaky_solve)
-    controller = mpc.RecursiveMPC(cfg, prob, plan, progress=False)
+    controller = mpc.RecursiveMPC(cfg, prob, plan)
     X, U, diverged = mpc.simulate(controller, mpc.make_plant(cfg), prob.x0, plan.U.shape[0])
     assert diverged is None
     assert controller.stats.failures == plan.U.shape[0] // 10
@@ -92,11 +95,11 @@ def test_failed_replans_keep_the_previous_policy_and_are_counted(short_run, monk
     ({"part1": {"R": [1.0, float("nan"), 1.0, 1.0]}}, "part1.R must hold finite numbers"),
     ({"part1": {"N": 2.5}}, "part1.N must be an integer"),
     ({"model": {"rotation": "euler"}}, "model.rotation must be one of"),
-    ({"part2": {"estimator_forgetting": 1.5}}, r"estimator_forgetting must be in \(0, 1\]"),
+    ({"part2": {"estimator_forgetting": 1.5}}, r"estimator_forgetting must be at most 1.0"),
 ])
 def test_bad_config_is_refused_naming_the_key(data, match):
     with pytest.raises(ValueError, match=match):
-        config.apply(config.Config(), data)
+        apply(config.Config(), data)
 
 
 def test_cli_refuses_a_bad_config_file_before_running(tmp_path):
@@ -142,12 +145,12 @@ def test_cli_writes_every_promised_file_and_key(tmp_path):
 
 
 def test_set_overrides_parse_toml_values_and_refuse_bad_keys():
-    data = config.parse_set(["part1.N=400", "part1.goal=[1, 2, 3]", "model.integrator=rk4",
+    data = parse_set(["part1.N=400", "part1.goal=[1, 2, 3]", "model.integrator=rk4",
                              "part2.shrink=false", "model.dt=0.02"])
-    cfg = config.apply(config.Config(), data)
+    cfg = apply(config.Config(), data)
     assert cfg.part1.N == 400 and cfg.part1.goal == (1.0, 2.0, 3.0)
     assert cfg.model.integrator == "rk4" and cfg.part2.shrink is False and cfg.model.dt == 0.02
     with pytest.raises(ValueError, match="--set takes section.key=VALUE"):
-        config.parse_set(["N=3"])
+        parse_set(["N=3"])
     with pytest.raises(ValueError, match="unknown key part1.steps"):
-        config.apply(config.Config(), config.parse_set(["part1.steps=3"]))
+        apply(config.Config(), parse_set(["part1.steps=3"]))

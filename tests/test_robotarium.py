@@ -6,15 +6,21 @@ import types
 
 import numpy as np
 import pytest
-
 import rps.robotarium as rps_robotarium
+
+from appkit.settings import apply
 from core_ddp import assert_derivatives, check_dynamics
 from robotarium_app import config, experiment, planner
 from robotarium_app.adapter import Robot, open_robotarium
-from robotarium_app.model import (AXLE_LENGTH, WHEEL_LIMIT, WheelUnicycle, unicycle_to_wheels,
-                                  wheels_to_unicycle)
+from robotarium_app.model import (
+    AXLE_LENGTH,
+    WHEEL_LIMIT,
+    WheelUnicycle,
+    unicycle_to_wheels,
+    wheels_to_unicycle,
+)
 
-CFG = config.load()
+CFG = config.AppConfig()
 
 
 def sim(pose):
@@ -107,7 +113,7 @@ def test_unreachable_horizon_is_refused():
 
 
 def test_a_plan_that_does_not_converge_stops_the_run():
-    cfg = config.apply(CFG, {"plan": {"max_iter": 1, "warmup_iterations": 1}})
+    cfg = apply(CFG, {"plan": {"max_iter": 1, "warmup_iterations": 1}})
     robot = sim(cfg.plan.start)
     with pytest.raises(planner.PlanError, match="did not reach the goal"):
         experiment.run_session(robot, cfg, "ff", folder="/tmp")
@@ -116,11 +122,11 @@ def test_a_plan_that_does_not_converge_stops_the_run():
 
 def test_bad_app_config_is_refused():
     with pytest.raises(ValueError, match="unknown key plan.speed"):
-        config.apply(CFG, {"plan": {"speed": 1}})
-    with pytest.raises(ValueError, match=r"plan.wheel_margin must be in \(0, 1\]"):
-        config.apply(CFG, {"plan": {"wheel_margin": 1.2}})
+        apply(CFG, {"plan": {"speed": 1}})
+    with pytest.raises(ValueError, match=r"plan.wheel_margin must be at most 1.0"):
+        apply(CFG, {"plan": {"wheel_margin": 1.2}})
     with pytest.raises(ValueError, match="plan.obstacles must be a list"):
-        config.apply(CFG, {"plan": {"obstacles": [[0, 0]]}})
+        apply(CFG, {"plan": {"obstacles": [[0, 0]]}})
 
 
 def test_session_ffb_beats_ff_under_the_default_disturbances(tmp_path):
@@ -129,9 +135,9 @@ def test_session_ffb_beats_ff_under_the_default_disturbances(tmp_path):
     dist = experiment.Disturbance(d, np.random.default_rng(d.seed))
     logs = experiment.run_session(robot, CFG, "both", dist, tmp_path, say=lambda s: None)
     ff, ffb = logs["ff"].summary(), logs["ffb"].summary()
-    assert ffb["final_position_error_m"] < 0.05
-    assert ff["final_position_error_m"] > 5 * ffb["final_position_error_m"]
-    assert ff["rms_tracking_error_m"] > 3 * ffb["rms_tracking_error_m"]
+    assert ffb.final_position_error_m < 0.05
+    assert ff.final_position_error_m > 5 * ffb.final_position_error_m
+    assert ff.rms_tracking_error_m > 3 * ffb.rms_tracking_error_m
     for log in logs.values():
         assert log.errors == {"boundary": 0, "collision": 0, "actuator": 0}
         # The wheel limit is never exceeded by what was sent.
@@ -210,12 +216,13 @@ def test_the_plan_and_the_executed_path_are_drawn_on_the_axes(tmp_path):
                                   initial_conditions=np.array(CFG.plan.start, float).reshape(3, 1))
     robot = RobotWithFloor(r, ax)
     logs = experiment.run_session(robot, CFG, "both", folder=tmp_path, say=lambda s: None)
-    lines = {tuple(np.round(l.get_xydata()[-1], 6)) for l in ax.lines if len(l.get_xydata())}
+    lines = {tuple(np.round(line.get_xydata()[-1], 6)) for line in ax.lines
+             if len(line.get_xydata())}
     # The last experiment's planned path and its executed path end at the goal; the
     # return leg's drawing was removed.
     goal = tuple(np.round(logs["ffb"].plan.X[-1, :2], 6))
     assert goal in lines
-    executed = [l for l in ax.lines if l.get_color() == "tab:orange"]
+    executed = [line for line in ax.lines if line.get_color() == "tab:orange"]
     assert len(executed) == 2          # ff and ffb (the return leg's was removed)
     np.testing.assert_allclose(executed[-1].get_xydata(), logs["ffb"].X[:, :2])
     assert len(ax.patches) == 2 * len(CFG.plan.obstacles)
@@ -232,9 +239,9 @@ def test_error_counts_of_both_formats():
 
 
 def test_settings_are_checked_before_a_robot_exists():
-    cfg = config.apply(CFG, {"experiment": {"return_N": 20}})
+    cfg = apply(CFG, {"experiment": {"return_N": 20}})
     with pytest.raises(ValueError, match="experiment.return_N = 20 .* is too short"):
         planner.check_settings(cfg)
     with pytest.raises(ValueError, match="plan.wall_clearance must be >= 0"):
-        config.apply(CFG, {"plan": {"wall_clearance": -1.0}})
+        apply(CFG, {"plan": {"wall_clearance": -1.0}})
     planner.check_settings(CFG)

@@ -133,7 +133,7 @@ def test_an_edited_settings_block_runs_another_experiment(tmp_path):
     ('"goal": [1.1, 0.55, 0.0],', '"goal": [1.9, 0.0, 0.0],',
      "error: plan.goal (1.900, 0.000) is not safe: right wall"),
     ('"start": [-1.2, -0.6, 0.0],', '"start": [float("nan"), -0.6, 0.0],',
-     "error: plan.start must be 3 finite numbers, got [nan, -0.6, 0.0]"),
+     "error: plan.start must hold finite numbers, got [nan, -0.6, 0.0]"),
     ('"obstacles": [[0.0, 0.0, 0.25]],', '"obstacles": [[0.0, 0.0, -0.25]],',
      "error: plan.obstacles must be a list of [x, y, radius] with radius > 0"),
     ('"N": 600,', '"N": 60,', "error: plan.N = 60 (2.0 s) is too short"),
