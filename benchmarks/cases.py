@@ -105,14 +105,16 @@ def mpc(runs, quick):
                 "heavy": {"horizon": 200, "iterations": 3}}
     for name, p2 in settings.items():
         cfg = config.load(overrides={"part2": p2})
-        prob, plan, _ = part1.run(cfg)
-        X, U, div, ctrl, wall = mpc_mod.run_mpc_only(cfg, prob, plan, progress=False)
-        st = 1e3 * np.array(ctrl.stats.step_time_s)
+        p1 = part1.run(cfg)
+        prob = p1.problem
+        m = mpc_mod.run_mpc(cfg, prob, p1.plan, progress=False)
+        st = 1e3 * np.array(m.controller.stats.step_time_s)
         out[name] = {**p2, "steps": len(st), "step_ms": {"p50": float(np.percentile(st, 50)),
                                                           "p99": float(np.percentile(st, 99)),
                                                           "max": float(st.max())},
-                     "realtime_factor": float(len(st) * cfg.model.dt / wall),
-                     "final_position_error_m": float(np.linalg.norm(X[-1, :3] - prob.goal[:3]))}
+                     "realtime_factor": float(len(st) * cfg.model.dt / m.wall_s),
+                     "final_position_error_m": float(np.linalg.norm(m.X[-1, :3]
+                                                                    - prob.goal[:3]))}
         if quick:
             break
     return out
@@ -181,7 +183,7 @@ def unicycle(runs, quick):
 def robotarium(runs, quick):
     from robotarium_app import config, experiment, planner
     from robotarium_app.adapter import open_robotarium
-    cfg = config.load()
+    cfg = config.AppConfig()
     t, p = measure(lambda: planner.plan(cfg.plan.start, cfg.plan.goal, cfg.plan), runs)
     robot = open_robotarium(np.array(cfg.plan.start), show_figure=False)
     log = experiment.track(robot, p, "ffb", True)

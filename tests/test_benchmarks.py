@@ -1,0 +1,33 @@
+"""python -m benchmarks --quick runs every case and renders docs/performance.md's page; its
+part-1 optimum agrees with IPOPT's (where casadi is installed)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_quick_benchmarks_run_every_case_and_render_the_page(tmp_path):
+    out, page = tmp_path / "b.json", tmp_path / "p.md"
+    proc = subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--runs", "1",
+                           "--out", str(out), "--page", str(page)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600,
+                          env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    r = json.loads(out.read_text())
+    text = page.read_text()
+    for header in ("## Part 1", "## One iteration", "## Part 2", "## Part 3", "## Unicycle",
+                   "## Robotarium", "## Part 1 by integrator", "## Generated model",
+                   "## Standard problems"):
+        assert header in text, header
+    ipopt = r["part1"]["ipopt"]
+    if "skipped" not in ipopt:
+        assert abs(r["part1"]["hybrid"]["cost"] - ipopt["cost"]) < 1e-8 * ipopt["cost"]
+    # Rendering again from the JSON alone gives the same tables.
+    again = tmp_path / "again.md"
+    proc = subprocess.run([sys.executable, "-m", "benchmarks", "--page-from", str(out),
+                           "--page", str(again)], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert again.read_text() == text
