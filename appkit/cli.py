@@ -1,56 +1,86 @@
-"""The skeleton both command lines share: common options, one-line errors, the backend.
+"""The skeleton the command lines share: common options, one-line errors, the backend.
 
     def main(argv=None):
         return cli.run(parser(), body, argv)
 
 `run` parses, sets matplotlib's backend (Agg unless --show), tunes the allocator, calls
-`body(args)`, and turns what a user can cause (ValueError, OSError, Ctrl-C) into one line
-on stderr and an exit code: 2 for a bad setting, 130 for an interruption.
+`body(args)`, and turns what a user can cause (ValueError, OSError, MemoryError, Ctrl-C
+or SIGTERM) into one line on stderr and an exit code: 2 for a bad setting or file, 130
+for an interruption. --debug shows the traceback instead.
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from pathlib import Path
 
 
+def folder(text: str) -> Path:
+    """An --out value: a folder name, not empty."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must name a folder, got ''")
+    return Path(text)
+
+
 def add_common(ap: argparse.ArgumentParser, out_default="results",
                show_help="also open the figures in windows"):
-    """--config, --set, --out and --show, the options of every command."""
+    """--config, --set, --out, --show and --debug, the options of every command."""
     ap.add_argument("--config", type=Path, help="TOML file overriding the defaults")
     ap.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                     help="override one setting (repeatable; after --config), e.g. "
                          "--set part1.N=400")
-    ap.add_argument("--out", type=Path, default=Path(out_default),
+    ap.add_argument("--out", type=folder, default=Path(out_default),
                     help=f"output folder (default {out_default}/)")
     ap.add_argument("--show", action="store_true", help=show_help)
+    add_debug(ap)
 
 
-def run(ap: argparse.ArgumentParser, body, argv=None) -> int:
+def add_debug(ap: argparse.ArgumentParser):
+    ap.add_argument("--debug", action="store_true",
+                    help="show the traceback of an error instead of one line")
+
+
+def run(ap: argparse.ArgumentParser, body, argv=None, backend=True) -> int:
+    """Parse `argv`, run `body(args)`; one line on stderr and an exit code for what a user
+    can cause. backend: set matplotlib's backend and tune the allocator first."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = ap.parse_args(argv)
-    import matplotlib
-    if not getattr(args, "show", False):
-        matplotlib.use("Agg")
-    from core_ddp.allocator import tune_allocator
-    tune_allocator()           # fewer page faults per solver iteration (core_ddp/allocator.py)
+    args.command = f"{ap.prog} {shlex.join(argv)}".strip()
+    if backend:
+        import matplotlib
+        if not getattr(args, "show", False):
+            matplotlib.use("Agg")
+        from core_ddp.allocator import tune_allocator
+        tune_allocator()       # fewer page faults per solver iteration (core_ddp/allocator.py)
     try:
         try:
             return body(args) or 0
         except SystemError as exc:     # Ctrl-C inside a numba kernel arrives wrapped
-            if _interrupted(exc):
-                raise KeyboardInterrupt from None
+            if not _interrupted(exc):
+                raise
+            interrupt = KeyboardInterrupt()
+            interrupt.run_state = getattr(exc, "run_state", None)
+            raise interrupt from None
+    except (ValueError, OSError, MemoryError, KeyboardInterrupt) as exc:
+        if getattr(args, "debug", False):
             raise
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"error: {exc.strerror or exc}{f': {exc.filename}' if exc.filename else ''}",
-              file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: nothing of this run was written", file=sys.stderr)
-        return 130
+        code, line = _one_line(exc)
+        print(line, file=sys.stderr)
+        return code
+
+
+def _one_line(exc) -> tuple[int, str]:
+    if isinstance(exc, KeyboardInterrupt):
+        return 130, f"interrupted: {getattr(exc, 'run_state', None) or 'nothing was written'}"
+    if isinstance(exc, MemoryError):
+        return 2, (f"error: out of memory{f' ({exc})' if str(exc) else ''}; a smaller horizon "
+                   f"or fewer steps would fit")
+    if isinstance(exc, OSError):
+        where = f": {exc.filename}" if exc.filename else ""
+        return 2, f"error: {exc.strerror or exc}{where}"
+    return 2, f"error: {exc}"
 
 
 def _interrupted(exc: BaseException) -> bool:

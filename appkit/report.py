@@ -58,13 +58,14 @@ def table(d: dict, width=105) -> list[str]:
     return lines
 
 
-def save_section(run, key: str, title: str, figures, settings: dict, dpi=110):
+def save_section(run, key: str, title: str, figures, settings: dict, run_id: str = "",
+                 dpi=110):
     """Write the figures [(name, figure, caption)] as PNG and the section manifest."""
     entries = []
     for name, fig, caption in figures:
         fig.savefig(run.path(f"{name}.png"), dpi=dpi)
         entries.append({"png": f"{name}.png", "caption": caption})
-    manifest = {"title": title, "settings": settings, "figures": entries}
+    manifest = {"title": title, "run": run_id, "settings": settings, "figures": entries}
     run.path(f"report_sections/{key}.json").write_text(json.dumps(manifest, indent=1) + "\n")
 
 
@@ -85,9 +86,11 @@ def build(run) -> Path:
             sections.append(json.loads(path.read_text()))
     pdf_path = run.path("report.pdf")
     with PdfPages(pdf_path) as pdf:
-        _text_page(pdf, "DDP with core_ddp: results", table(summary))
+        _text_page(pdf, "DDP with core_ddp: results",
+                   table({k: v for k, v in summary.items() if k != "runs"}))
         for sec in sections:
-            _text_page(pdf, f"{sec['title']}: settings used", table(sec["settings"]))
+            run_line = [f"run {sec['run']}", ""] if sec.get("run") else []
+            _text_page(pdf, f"{sec['title']}: settings used", run_line + table(sec["settings"]))
             for i, entry in enumerate(sec["figures"], 1):
                 png = _staged_or_committed(run, entry["png"])
                 if png is None:
@@ -114,10 +117,16 @@ def load_json(path) -> dict:
     return json.loads(Path(path).read_text()) if path is not None and Path(path).exists() else {}
 
 
-def update_summary(run, entries: dict, remove=()):
-    """Merge `entries` (top-level keys) into summary.json; drop the keys in `remove`."""
+def update_summary(run, entries: dict, remove=(), run_id: str = "", info: dict | None = None):
+    """Merge `entries` (top-level keys) into summary.json; drop the keys in `remove`; record
+    `info` under "runs"[run_id] and keep only the runs an entry still names."""
     data = load_json(_staged_or_committed(run, "summary.json"))
+    runs = data.pop("runs", {})
     data.update(entries)
     for key in remove:
         data.pop(key, None)
+    if info is not None:
+        runs[run_id] = info
+    named = {v.get("run") for v in data.values() if isinstance(v, dict)}
+    data["runs"] = {k: v for k, v in runs.items() if k in named}
     run.path("summary.json").write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")

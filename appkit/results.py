@@ -4,6 +4,8 @@ arrays and the report, through one `appkit.output.Run`."""
 from __future__ import annotations
 
 import dataclasses
+import platform
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,7 +20,8 @@ class PartResult:
     key, title: its report section ("part1", "Part 1"); summaries: {summary.json key:
     a dataclass}; figures: [(name, matplotlib figure, caption)]; arrays: {file name:
     {array name: array}} written as .npz; settings: what its report section lists;
-    lines: what the command prints; warnings: printed as "warning: ...".
+    lines: what the command prints; warnings: printed as "warning: ..."; errors: what
+    makes the command fail (exit 1) once its results are written, "error: ...".
     """
 
     key: str
@@ -29,6 +32,7 @@ class PartResult:
     settings: dict = field(default_factory=dict)
     lines: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
+    errors: list = field(default_factory=list)
 
 
 def omit_if_none(default=None):
@@ -61,18 +65,56 @@ def summary_dict(obj):
     return out
 
 
-def write(run, results, remove=(), close_figures=True):
+def write(run, results, command: str, settings: dict, remove=(), close_figures=True):
     """Arrays, figures and report sections of `results`, summary.json (their entries
-    merged with earlier ones; `remove` dropped) and report.pdf, into `run`."""
+    merged with earlier ones; the keys in `remove` dropped with their files) and
+    report.pdf, into `run`.
+
+    Every entry and report section carries run.id; summary.json's "runs" describes each
+    run still present: the `command` line, its `settings`, the versions, start and end.
+    """
     import matplotlib.pyplot as plt
     entries = {}
     for r in results:
         for name, arrays in r.arrays.items():
             np.savez(run.path(name), **arrays)
-        report.save_section(run, r.key, r.title, r.figures, r.settings)
-        entries.update({k: summary_dict(v) for k, v in r.summaries.items()})
+        report.save_section(run, r.key, r.title, r.figures, r.settings, run.id)
+        entries.update({k: {**summary_dict(v), "run": run.id} for k, v in r.summaries.items()})
         if close_figures:
             for _, fig, _ in r.figures:
                 plt.close(fig)
-    report.update_summary(run, entries, remove)
+    info = {"command": command, "settings": settings,
+            "versions": versions(), "started": _iso(run.started), "ended": _iso(time.time()),
+            "parts": [r.key for r in results]}
+    report.update_summary(run, entries, remove, run.id, info)
     report.build(run)
+
+
+def check_existing(run):
+    """The summary.json and report sections already in the output folder are readable (a
+    run merges with them): ValueError naming the file before any work otherwise."""
+    for path in [run.existing("summary.json")] + sorted(
+            run.existing("report_sections").glob("*.json")):
+        if path.exists():
+            try:
+                report.load_json(path)
+            except (ValueError, OSError) as exc:
+                raise ValueError(f"{path} is not readable JSON ({exc}); move it away or "
+                                 f"choose another --out") from None
+
+
+def versions() -> dict:
+    """Python's and the packages' versions that made the results."""
+    from importlib import metadata
+    out = {"python": platform.python_version()}
+    for name in ("core-ddp", "numpy", "scipy", "matplotlib", "sympy", "numba",
+                 "robotarium-python-simulator"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def _iso(t: float) -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(t))

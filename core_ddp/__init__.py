@@ -12,6 +12,7 @@ with the regularization and line search of Tassa, Erez and Todorov (2012) and
 the control limits of Tassa, Mansard and Todorov (2014).
 """
 
+from ._checks import InfeasibleStart, check_memory
 from .backward import Policy
 from .barrier import (
     Ball,
@@ -34,7 +35,7 @@ from .solver import IterationInfo, IterationRecord, Result, solve
 __all__ = [
     "Ball", "BarrierDynamics", "BarrierStateCost", "DefinedSafety", "HalfSpace", "LiftedCost",
     "QuadraticSafety", "SafetyFunction", "barrier_problem", "BoxQPOptions", "BoxQPResult",
-    "Cost", "Dynamics", "IterationInfo", "IterationRecord", "LinearDynamics", "Options",
-    "Policy", "QuadraticCost", "Result", "SumCost", "assert_derivatives", "box_qp",
-    "check_cost", "check_dynamics", "solve",
+    "Cost", "Dynamics", "InfeasibleStart", "IterationInfo", "IterationRecord", "LinearDynamics",
+    "Options", "Policy", "QuadraticCost", "Result", "SumCost", "assert_derivatives", "box_qp",
+    "check_cost", "check_dynamics", "check_memory", "solve",
 ]

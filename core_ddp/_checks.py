@@ -3,7 +3,15 @@ argument and what is wrong with it."""
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
+
+
+class InfeasibleStart(ValueError):
+    """The problem is well formed but cannot start: the first rollout from x0 is not
+    finite, or x0 is not strictly safe. (A receding-horizon controller counts it as a
+    failed re-plan; any other ValueError is a wrong argument.)"""
 
 
 def as_finite_array(value, name, *, ndim=None, shape=None) -> np.ndarray:
@@ -43,3 +51,35 @@ def as_weight_matrix(value, name, *, size=None) -> np.ndarray:
         raise ValueError(f"{name} must be {size}x{size}, got shape {arr.shape}")
     check_symmetric_block(arr, name)
     return arr
+
+
+def memory_estimate(N: int, n: int, m: int) -> int:
+    """Bytes a solve of N steps, n states and m controls holds at once, roughly: the
+    trajectories and a trial, the derivative blocks, the gains and (numpy recursion) the
+    augmented matrices, per step."""
+    p = 1 + n + m
+    per_step = 4 * n * n + 4 * n * m + 2 * m * m + 4 * (n + m) + p * p + (1 + n) * p
+    return 8 * int(N) * per_step
+
+
+def physical_memory() -> int | None:
+    """This machine's physical memory in bytes, where the system says."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_memory(N: int, n: int, m: int, name: str):
+    """ValueError naming `name` when N steps cannot fit in this machine's memory."""
+    need, have = memory_estimate(N, n, m), physical_memory()
+    if have is not None and need > have:
+        raise ValueError(f"{name} = {N} steps (n = {n}, m = {m}) need about "
+                         f"{_size(need)} of memory; this machine has {_size(have)}")
+
+
+def _size(b: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB"):
+        if b < 1024 or unit == "TB":
+            return f"{b:.0f} {unit}" if unit == "B" else f"{b:.1f} {unit}"
+        b /= 1024

@@ -34,7 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._checks import as_finite_array
+from ._checks import InfeasibleStart, as_finite_array
 from .models import Cost, Dynamics, constant_rows, contract_entries
 
 BARRIERS = ("log", "inverse", "log-ratio")
@@ -274,13 +274,13 @@ class BarrierDynamics(Dynamics):
 
     # -- public helpers -------------------------------------------------------------
     def lift(self, x, name="x0") -> np.ndarray:
-        """z = (x, w) [n] for a state x [nx]; ValueError naming a violated h_i."""
+        """z = (x, w) [n] for a state x [nx]; InfeasibleStart naming a violated h_i."""
         x = as_finite_array(x, name, shape=(self.nx,))
         h = self._h(x[None])[0]
         if np.any(h <= 0):
             i = int(np.argmin(h))
-            raise ValueError(f"{name} is not strictly safe: {self.safety[i].name}({name}) = "
-                             f"{h[i]:.6g} <= 0")
+            raise InfeasibleStart(f"{name} is not strictly safe: {self.safety[i].name}({name}) "
+                                  f"= {h[i]:.6g} <= 0")
         return np.concatenate([x, self._beta(x[None])[0] - self.beta_eq])
 
     def gains_on_x(self, K, Z) -> np.ndarray:

@@ -11,7 +11,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._checks import as_finite_array
 from .models import check_contraction, check_entries, contraction_from_entries
+
+
+def _points(obj, X, U):
+    """X [B, n], U [B, m] checked against obj.n, obj.m; ValueError naming X or U."""
+    X, U = as_finite_array(X, "X", ndim=2), as_finite_array(U, "U", ndim=2)
+    n, m = getattr(obj, "n", X.shape[1]), getattr(obj, "m", U.shape[1])
+    if X.shape[1] != n or U.shape != (X.shape[0], m):
+        raise ValueError(f"X and U must be batches of points, [B, {n}] and [B, {m}]; got "
+                         f"{X.shape} and {U.shape}")
+    return X, U
 
 
 def _central(fun, Z, h):
@@ -37,7 +48,7 @@ def check_dynamics(dynamics, X, U, h=1e-6, second_order=True, seed=0) -> dict:
     X: [B, n], U: [B, m] points to check at; the contraction is checked with a
     random lam: [B, n] (seeded).
     """
-    X, U = np.asarray(X, float), np.asarray(U, float)
+    X, U = _points(dynamics, X, U)
     n = X.shape[1]
     f_x, f_u = dynamics.jacobians(X, U)
     out = {
@@ -73,7 +84,7 @@ def check_cost(cost, X, U, h=1e-6) -> dict:
 
     X: [B, n], U: [B, m]; the terminal derivatives are checked at X[-1].
     """
-    X, U = np.asarray(X, float), np.asarray(U, float)
+    X, U = _points(cost, X, U)
     l_x, l_u, l_xx, l_ux, l_uu = cost.running_derivatives(X, U)
     out = {
         "l_x": _err(l_x, _central(lambda Z: cost.running(Z, U), X, h)),

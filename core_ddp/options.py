@@ -9,10 +9,16 @@ before any work starts. The box QP's settings are its own block,
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field, fields, replace
 
 METHODS = ("hybrid", "ddp", "ilqr")
 REGULARIZATIONS = ("control", "state")
+
+
+def _integer(v) -> bool:
+    """An int of any kind (numpy's included), not a bool."""
+    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
 
 
 def _default_eps() -> tuple[float, ...]:
@@ -35,8 +41,9 @@ class BoxQPOptions:
     armijo: float = 0.1                 # Armijo constant, in (0, 1)
 
     def __post_init__(self):
-        if not isinstance(self.max_iter, int) or self.max_iter < 1:
+        if not _integer(self.max_iter) or self.max_iter < 1:
             raise ValueError(f"boxqp.max_iter must be a positive integer, got {self.max_iter!r}")
+        object.__setattr__(self, "max_iter", int(self.max_iter))
         for name in ("tol_grad", "tol_rel", "min_step"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
@@ -96,8 +103,9 @@ class Options:
             raise ValueError(
                 f"regularization must be one of {REGULARIZATIONS}, got {self.regularization!r}"
             )
-        if not isinstance(self.max_iter, int) or self.max_iter < 0:
+        if not _integer(self.max_iter) or self.max_iter < 0:
             raise ValueError(f"max_iter must be a non-negative integer, got {self.max_iter!r}")
+        object.__setattr__(self, "max_iter", int(self.max_iter))
         for name in ("tol_cost", "tol_step", "xi", "mu_init", "mu_min", "accept_ratio",
                      "hybrid_progress"):
             value = getattr(self, name)

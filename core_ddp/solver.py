@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._checks import as_finite_array, check_symmetric_block
+from ._checks import InfeasibleStart, as_finite_array, check_memory, check_symmetric_block
 from .backward import (
     BackwardResult,
     Expansion,
@@ -152,15 +152,17 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
         if U0.shape[1] != m or U0.shape[0] < 1:
             raise ValueError(f"U0 must have shape (N, {m}) with N >= 1, got {U0.shape}")
     N = U0.shape[0]
+    check_memory(N, n, m, "the horizon of U0")
     bounds = _check_bounds(control_bounds, N, m)
 
     X, U, finite = rollout(dynamics, x0, U0, policy0, 1.0, bounds, opts.compiled)
     if not finite:
         bad = int(np.argmax(~np.isfinite(X).all(axis=1)))
-        raise ValueError(f"the initial rollout from x0 with U0 is not finite (first at step {bad})")
+        raise InfeasibleStart(f"the initial rollout from x0 with U0 is not finite (first at "
+                              f"step {bad})")
     J = cost.total(X, U)
     if not np.isfinite(J):
-        raise ValueError(f"the cost of the initial trajectory is not finite (J = {J})")
+        raise InfeasibleStart(f"the cost of the initial trajectory is not finite (J = {J})")
 
     mu = _Mu(opts)
     timings = {"derivatives": 0.0, "backward": 0.0, "rollout": 0.0, "compile": compile_s}

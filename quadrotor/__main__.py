@@ -46,18 +46,27 @@ def body(args) -> int:
     if p3:
         overrides.setdefault("part3", {}).update(p3)
     cfg = config_mod.load(args.config, overrides)
+    tasks.check(cfg, args.task)
     with Run(args.out) as run:
+        results.check_existing(run)
         parts = tasks.run(cfg, args.task, verbose=args.verbose)
         # This run's parts replace their earlier entries; other parts' entries stay.
-        remove = ["part3_mpc"] if args.task in ("part3", "all") and not cfg.part3.mpc else []
-        results.write(run, parts, remove, close_figures=not args.show)
+        remove = []
+        if args.task in ("part3", "all") and not cfg.part3.mpc:
+            remove = ["part3_mpc"]
+            run.remove("trajectory_part3_mpc.npz")
+        results.write(run, parts, args.command, settings.as_dict(cfg), remove,
+                      close_figures=not args.show)
         run.commit()
     print(f"wrote {args.out}/: report.pdf, summary.json, trajectory npz files and "
           f"{sum(len(p.figures) for p in parts)} figures")
+    errors = [e for p in parts for e in p.errors]
+    for line in errors:
+        print(f"error: {line}", file=sys.stderr)
     if args.show:
         import matplotlib.pyplot as plt
         plt.show()
-    return 0
+    return 1 if errors else 0
 
 
 def main(argv=None) -> int:

@@ -66,11 +66,13 @@ class Part2Config:
     noise_std: tuple = setting((0.002, 0.005, 0.002, 0.005), "measurement noise std: position "
                                "m, velocity m/s, angles rad, rates rad/s", length=4,
                                nonnegative=True)
-    seed: int = setting(0, "of the measurement noise")
+    seed: int = setting(0, "of the measurement noise", nonnegative=True)
     estimate_mass: bool = setting(True, "offset-free MPC: estimate the mass error besides a "
                                   "constant force")
     estimator_forgetting: float = setting(0.995, "RLS forgetting factor of the disturbance "
                                           "estimate, (0, 1]", positive=True, at_most=1.0)
+    max_failed_share: float = setting(0.01, "the command fails (exit 1) when a larger share "
+                                      "of re-plans fails", nonnegative=True, at_most=1.0)
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,16 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from core_ddp import BarrierStateCost, LiftedCost, Options, Policy, QuadraticCost, Result, solve
+from core_ddp import (
+    BarrierStateCost,
+    InfeasibleStart,
+    LiftedCost,
+    Options,
+    Policy,
+    QuadraticCost,
+    Result,
+    solve,
+)
 
 from . import model as quad
 from .config import Config
@@ -177,14 +186,18 @@ class RecursiveMPC:
         return min(H, self.N - t) if self.c.shrink else H
 
     def _guess(self, H):
-        """Warm start: the previous plan shifted by one step, cut or padded to H."""
+        """Warm start: the previous plan shifted by one step (the part-1 plan at first), cut
+        to H steps or padded by repeating its last step (as `Policy.shifted` does)."""
         if self.prev is None:
-            return Policy(self.plan.X[: H + 1].copy(), self.plan.U[:H].copy(),
-                          self.plan.K[:H].copy(), np.zeros((H, 4)))
-        P = self.prev.shifted(1)
-        if P.U.shape[0] > H:
-            P = Policy(P.X[: H + 1], P.U[:H], P.K[:H], P.k[:H])
-        return P
+            P = Policy(self.plan.X, self.plan.U, self.plan.K, np.zeros_like(self.plan.U))
+        else:
+            P = self.prev.shifted(1)
+        extra = H - P.U.shape[0]
+        if extra > 0:
+            def pad(a):
+                return np.concatenate([a, np.repeat(a[-1:], extra, axis=0)])
+            return Policy(pad(P.X), pad(P.U), pad(P.K), pad(P.k))
+        return Policy(P.X[: H + 1], P.U[:H], P.K[:H], P.k[:H])
 
     def __call__(self, t, x_meas):
         t_start = time.perf_counter()
@@ -209,7 +222,7 @@ class RecursiveMPC:
             res = solve(dynamics, cost, z, guess, options=options)
             failed = res.iterations > 0 and not any(r.accepted for r in res.log) \
                 and res.reason.startswith("mu_max")
-        except ValueError as exc:
+        except InfeasibleStart as exc:     # a noisy measurement inside an obstacle, a blow-up
             res, failed = None, True
             reason = str(exc)
         if failed:
@@ -251,6 +264,16 @@ class MPCRun:
     diverged_at: int | None
     controller: RecursiveMPC
     wall_s: float
+
+    def failure(self, config: Config, what: str) -> str | None:
+        """A one-line error when more re-plans failed than part2.max_failed_share allows."""
+        stats, steps = self.controller.stats, len(self.controller.stats.step_time_s)
+        share = config.part2.max_failed_share
+        if steps == 0 or stats.failures <= share * steps:
+            return None
+        return (f"{what}: {stats.failures} of {steps} re-plans failed "
+                f"({100 * stats.failures / steps:.1f} % > part2.max_failed_share = "
+                f"{100 * share:g} %); first: {stats.failure_reasons[0]}")
 
     def summary(self, config: Config, goal, N: int) -> MPCSummary:
         st = np.array(self.controller.stats.step_time_s) * 1e3

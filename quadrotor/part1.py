@@ -13,7 +13,7 @@ import numpy as np
 
 from appkit.results import PartResult
 from appkit.settings import as_dict
-from core_ddp import QuadraticCost, Result, solve
+from core_ddp import QuadraticCost, Result, check_memory, solve
 from core_ddp.generated import GeneratedDynamics
 
 from . import model as quad
@@ -60,14 +60,27 @@ class Problem:
         return self.dt * np.arange(self.U0.shape[0] + 1)
 
 
-def build(config: Config) -> Problem:
-    """Part 1's problem; ValueError naming part1.x0 / part1.goal when they are unusable."""
+def endpoints(config: Config) -> tuple[np.ndarray, np.ndarray]:
+    """(x0, goal) [12] each; ValueError naming part1.x0 / part1.goal when unusable."""
     c = config.part1
-    params = Params()
     x0, goal = full_state(c.x0, "part1.x0"), full_state(c.goal, "part1.goal")
     theta_max = math.radians(config.model.theta_max_deg)
     quad.check_state(x0, "part1.x0", theta_max)
     quad.check_state(goal, "part1.goal", theta_max)
+    return x0, goal
+
+
+def check(config: Config):
+    """Everything of part 1 that can be refused before any work, naming the key."""
+    endpoints(config)
+    check_memory(config.part1.N, 12, 4, "part1.N")
+
+
+def build(config: Config) -> Problem:
+    """Part 1's problem; ValueError naming part1.x0 / part1.goal when they are unusable."""
+    c = config.part1
+    params = Params()
+    x0, goal = endpoints(config)
     u_h = params.hover_thrust
     cost = QuadraticCost(np.diag(c.Q), np.diag(c.R), np.diag(c.Qf), x_ref=goal,
                          u_ref=np.full(4, u_h))

@@ -16,6 +16,7 @@ import numpy as np
 
 from appkit.results import PartResult
 from appkit.settings import as_dict
+from core_ddp import check_memory
 
 from . import mpc, plots
 from .config import Config
@@ -54,6 +55,17 @@ class Part2Summary:
     shrink: bool
 
 
+def check(config: Config):
+    """Everything of part 2 that can be refused before any work, naming the key."""
+    c, N = config.part2, config.part1.N
+    if not c.shrink and c.horizon > N:
+        raise ValueError(f"part2.horizon = {c.horizon} is longer than part1.N = {N}: with "
+                         f"part2.shrink = false every window would reach past tf by more "
+                         f"than the whole part-1 plan that warm-starts it; use a horizon of "
+                         f"at most {N}, or part2.shrink = true")
+    check_memory(c.horizon, 12, 4, "part2.horizon")
+
+
 def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
     """The three controllers on the same disturbed plant (same noise seed)."""
     prob, plan = part1.problem, part1.plan
@@ -77,10 +89,12 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
         arrays[f"X_{k}"], arrays[f"U_{k}"] = X, U
     arrays["mpc_step_time_s"] = np.array(m.controller.stats.step_time_s)
     settings = as_dict(config)
+    failure = m.failure(config, "part 2")
     return PartResult("part2", "Part 2", {"part2": s},
                       figures(config, part1, runs, s, m.controller.stats),
                       {"trajectory_part2.npz": arrays},
-                      {k: settings[k] for k in ("model", "part1", "part2")}, lines(s))
+                      {k: settings[k] for k in ("model", "part1", "part2")}, lines(s),
+                      errors=[failure] if failure else [])
 
 
 def lines(s: Part2Summary) -> list[str]:

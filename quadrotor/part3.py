@@ -15,11 +15,11 @@ import numpy as np
 
 from appkit.results import PartResult, omit_if_none
 from appkit.settings import as_dict
-from core_ddp import Ball, BarrierDynamics, Result, barrier_problem, solve
+from core_ddp import Ball, BarrierDynamics, Result, barrier_problem, check_memory, solve
 
 from . import mpc, plots
 from .config import Config
-from .part1 import Part1Result, Problem, build, final_errors, reading
+from .part1 import Part1Result, Problem, build, endpoints, final_errors, reading
 
 SPHERES = (((2.2, 2.2, 1.0), 1.0, "h1"), ((0.0, -0.2, 0.0), 1.0, "h2"),
            ((3.0, 0.0, 0.5), 1.0, "h3"))
@@ -117,6 +117,21 @@ class Part3MPCSummary(mpc.MPCSummary):
     strictly_safe: bool = None
 
 
+def check(config: Config):
+    """Everything of part 3 that can be refused before any work: the start and the goal
+    strictly outside the spheres (naming part1.x0 / part1.goal), the memory."""
+    x0, goal = endpoints(config)
+    for name, x in (("part1.x0", x0), ("part1.goal", goal)):
+        for s in safety_functions():
+            h = float(s.h(x[None])[0])
+            if h <= 0:
+                raise ValueError(f"{name} ({x[0]:g}, {x[1]:g}, {x[2]:g}) is inside sphere "
+                                 f"{s.name} ({s.name} = {h:.4g}); part 3 needs it strictly "
+                                 f"outside every sphere")
+    q = len(SPHERES) if config.part3.combine == "each" else 1
+    check_memory(config.part1.N, 12 + q, 4, "part1.N")
+
+
 def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> PartResult:
     """Part 3, the other combination if `compare`, and recursive MPC with barrier states
     if `mpc`."""
@@ -146,7 +161,7 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
     summaries = {"part3": s}
     arrays = {"trajectory_part3.npz": dict(t=prob.t, X=X, W=res.X[:, 12:], U=res.U)}
     out = [n for n in notes if n] + lines(s)
-    mpc_run = None
+    mpc_run = failure = None
     if c.mpc:
         m = mpc.run_mpc(config, prob, res, progress, augment=augmenter(config, prob.goal),
                         alpha=c.alpha)
@@ -160,12 +175,14 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
                    f"min h {[round(v, 4) for v in h]}, step time p50 "
                    f"{sm.step_time_ms['p50']:.2f} ms, re-plan failures {sm.replan_failures}")
         mpc_run = m.X
+        failure = m.failure(config, "part 3 MPC")
     warnings = [] if s.strictly_safe and s.converged else \
         [f"part 3 converged {s.converged}, strictly safe {s.strictly_safe}"]
     settings = as_dict(config)
     return PartResult("part3", "Part 3", summaries,
                       figures(config, prob, part1.plan, res, s, other, mpc_run), arrays,
-                      {k: settings[k] for k in ("model", "part1", "part3")}, out, warnings)
+                      {k: settings[k] for k in ("model", "part1", "part3")}, out, warnings,
+                      [failure] if failure else [])
 
 
 def lines(s: Part3Summary) -> list[str]:

@@ -40,6 +40,7 @@ def body(args) -> int:
     from appkit.output import Run
 
     from . import config, local
+    from .experiment import SESSIONS
     from .planner import PlanError, check_settings
     overrides = settings.parse_set(args.set)
     if args.mode:
@@ -47,10 +48,18 @@ def body(args) -> int:
     cfg = settings.load(config.AppConfig, args.config, overrides)
     cfg = replace(cfg, disturbance=local.disturbance(cfg.disturbance, args.disturbance))
     check_settings(cfg)
+    video = None if args.no_video else (args.video or Path("robotarium.gif"))
+    if video is not None:
+        check_video(video)
     with Run(args.out) as run:
-        video = None if args.no_video else (args.video.resolve() if args.video
-                                            else Path("robotarium.gif"))
-        video_path = None if video is None else run.path(video)   # its folder checked now
+        results.check_existing(run)
+        video_path = None if video is None else run.path(
+            video.resolve() if args.video else video)            # its folder checked now
+        this = {name for name, _ in SESSIONS[cfg.experiment.mode]}
+        for name in {name for name, _ in SESSIONS["both"]} - this:
+            run.remove(f"robotarium_{name}.npz")                # an earlier run's, not this one's
+        if video is None:
+            run.remove("robotarium.gif")
         try:
             part = local.run(cfg, show=args.show, video=video_path)
         except PlanError as exc:
@@ -58,7 +67,7 @@ def body(args) -> int:
             return 1
         if video is not None:
             part.summaries["robotarium"].video = str(args.video or args.out / video)
-        results.write(run, [part])
+        results.write(run, [part], args.command, settings.as_dict(cfg))
         run.commit()
     for line in part.lines:
         print(line)
@@ -67,6 +76,18 @@ def body(args) -> int:
     print(f"wrote {args.out}/: robotarium figures, data files robotarium_*.npz, summary.json, "
           f"report.pdf")
     return 0
+
+
+def check_video(path: Path):
+    """A .gif, or an .mp4 where ffmpeg is installed; ValueError naming --video otherwise."""
+    suffix = path.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise ValueError(f"--video must end in .gif or .mp4, got {str(path)!r}")
+    if suffix == ".mp4":
+        from matplotlib.animation import FFMpegWriter
+        if not FFMpegWriter.isAvailable():
+            raise ValueError(f"--video {path}: an .mp4 needs ffmpeg, which is not installed "
+                             f"(a .gif needs nothing)")
 
 
 def main(argv=None) -> int:

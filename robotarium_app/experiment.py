@@ -14,6 +14,9 @@ from .model import WHEEL_LIMIT, unicycle_to_wheels, wheels_to_unicycle, wrap
 from .planner import Plan, plan
 
 COMMAND_LIMIT = 0.99 * WHEEL_LIMIT   # wheel speeds sent are clipped here (rad/s)
+# The experiments of each mode, in order: (name, with feedback).
+SESSIONS = {"ff": (("ff", False),), "ffb": (("ffb", True),),
+            "both": (("ff", False), ("return", True), ("ffb", True))}
 
 
 class Disturbance:
@@ -183,8 +186,7 @@ def run_session(robot, cfg: AppConfig, mode="both", disturbance=None, folder=Non
     start = np.array(robot.pose())
     goal = np.array(cfg.plan.goal)
     logs = {}
-    order = {"ff": [("ff", False)], "ffb": [("ffb", True)],
-             "both": [("ff", False), ("return", True), ("ffb", True)]}[mode]
+    order = SESSIONS[mode]
     for name, feedback in order:
         target, N = (start, cfg.experiment.return_N) if name == "return" else (goal, cfg.plan.N)
         p = _plan_from_here(robot, target, cfg, N, say)

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core_ddp import Ball, HalfSpace, QuadraticCost, barrier_problem, solve
+from core_ddp import Ball, HalfSpace, QuadraticCost, barrier_problem, check_memory, solve
 
 from .config import AppConfig, PlanConfig
 from .model import (
@@ -100,8 +100,11 @@ def check_settings(cfg: AppConfig, arena: Arena = Arena(), dt: float = TIME_STEP
     start = check_pose(cfg.plan.start, "plan.start", cfg.plan, arena)
     goal = check_pose(cfg.plan.goal, "plan.goal", cfg.plan, arena)
     check_horizon(start, goal, cfg.plan.N, cfg.plan, dt)
+    n = 3 + len(safety_functions(cfg.plan, arena))        # the pose and its barrier states
+    check_memory(cfg.plan.N, n, 2, "plan.N")
     if cfg.experiment.mode == "both":
         check_horizon(goal, start, cfg.experiment.return_N, cfg.plan, dt, "experiment.return_N")
+        check_memory(cfg.experiment.return_N, n, 2, "experiment.return_N")
 
 
 def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_STEP,

@@ -50,6 +50,8 @@ SETTINGS = {
 
 
 import math
+import numbers
+import os
 import sys
 import time
 import warnings
@@ -165,6 +167,12 @@ def apply(config, data, source: str = "config"):
 # Input checks shared by the models and the solver: each error names the
 # argument and what is wrong with it.
 
+class InfeasibleStart(ValueError):
+    """The problem is well formed but cannot start: the first rollout from x0 is not
+    finite, or x0 is not strictly safe. (A receding-horizon controller counts it as a
+    failed re-plan; any other ValueError is a wrong argument.)"""
+
+
 def as_finite_array(value, name, *, ndim=None, shape=None) -> np.ndarray:
     """`value` as a float array, refusing non-numbers, NaN/inf and wrong shapes."""
     try:
@@ -202,6 +210,38 @@ def as_weight_matrix(value, name, *, size=None) -> np.ndarray:
         raise ValueError(f"{name} must be {size}x{size}, got shape {arr.shape}")
     check_symmetric_block(arr, name)
     return arr
+
+
+def memory_estimate(N: int, n: int, m: int) -> int:
+    """Bytes a solve of N steps, n states and m controls holds at once, roughly: the
+    trajectories and a trial, the derivative blocks, the gains and (numpy recursion) the
+    augmented matrices, per step."""
+    p = 1 + n + m
+    per_step = 4 * n * n + 4 * n * m + 2 * m * m + 4 * (n + m) + p * p + (1 + n) * p
+    return 8 * int(N) * per_step
+
+
+def physical_memory() -> int | None:
+    """This machine's physical memory in bytes, where the system says."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_memory(N: int, n: int, m: int, name: str):
+    """ValueError naming `name` when N steps cannot fit in this machine's memory."""
+    need, have = memory_estimate(N, n, m), physical_memory()
+    if have is not None and need > have:
+        raise ValueError(f"{name} = {N} steps (n = {n}, m = {m}) need about "
+                         f"{_size(need)} of memory; this machine has {_size(have)}")
+
+
+def _size(b: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB"):
+        if b < 1024 or unit == "TB":
+            return f"{b:.0f} {unit}" if unit == "B" else f"{b:.1f} {unit}"
+        b /= 1024
 
 
 # --- core_ddp/models.py ---
@@ -790,13 +830,13 @@ class BarrierDynamics(Dynamics):
 
     # -- public helpers -------------------------------------------------------------
     def lift(self, x, name="x0") -> np.ndarray:
-        """z = (x, w) [n] for a state x [nx]; ValueError naming a violated h_i."""
+        """z = (x, w) [n] for a state x [nx]; InfeasibleStart naming a violated h_i."""
         x = as_finite_array(x, name, shape=(self.nx,))
         h = self._h(x[None])[0]
         if np.any(h <= 0):
             i = int(np.argmin(h))
-            raise ValueError(f"{name} is not strictly safe: {self.safety[i].name}({name}) = "
-                             f"{h[i]:.6g} <= 0")
+            raise InfeasibleStart(f"{name} is not strictly safe: {self.safety[i].name}({name}) "
+                                  f"= {h[i]:.6g} <= 0")
         return np.concatenate([x, self._beta(x[None])[0] - self.beta_eq])
 
     def gains_on_x(self, K, Z) -> np.ndarray:
@@ -986,6 +1026,11 @@ METHODS = ("hybrid", "ddp", "ilqr")
 REGULARIZATIONS = ("control", "state")
 
 
+def _integer(v) -> bool:
+    """An int of any kind (numpy's included), not a bool."""
+    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+
 def _default_eps() -> tuple[float, ...]:
     # Line-search step sizes 1 > 1/2 > ... > 2^-10 on the feed-forward term.
     return tuple(0.5**i for i in range(11))
@@ -1006,8 +1051,9 @@ class BoxQPOptions:
     armijo: float = 0.1                 # Armijo constant, in (0, 1)
 
     def __post_init__(self):
-        if not isinstance(self.max_iter, int) or self.max_iter < 1:
+        if not _integer(self.max_iter) or self.max_iter < 1:
             raise ValueError(f"boxqp.max_iter must be a positive integer, got {self.max_iter!r}")
+        object.__setattr__(self, "max_iter", int(self.max_iter))
         for name in ("tol_grad", "tol_rel", "min_step"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
@@ -1066,8 +1112,9 @@ class Options:
             raise ValueError(
                 f"regularization must be one of {REGULARIZATIONS}, got {self.regularization!r}"
             )
-        if not isinstance(self.max_iter, int) or self.max_iter < 0:
+        if not _integer(self.max_iter) or self.max_iter < 0:
             raise ValueError(f"max_iter must be a non-negative integer, got {self.max_iter!r}")
+        object.__setattr__(self, "max_iter", int(self.max_iter))
         for name in ("tol_cost", "tol_step", "xi", "mu_init", "mu_min", "accept_ratio",
                      "hybrid_progress"):
             value = getattr(self, name)
@@ -1587,15 +1634,17 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
         if U0.shape[1] != m or U0.shape[0] < 1:
             raise ValueError(f"U0 must have shape (N, {m}) with N >= 1, got {U0.shape}")
     N = U0.shape[0]
+    check_memory(N, n, m, "the horizon of U0")
     bounds = _check_bounds(control_bounds, N, m)
 
     X, U, finite = rollout(dynamics, x0, U0, policy0, 1.0, bounds, opts.compiled)
     if not finite:
         bad = int(np.argmax(~np.isfinite(X).all(axis=1)))
-        raise ValueError(f"the initial rollout from x0 with U0 is not finite (first at step {bad})")
+        raise InfeasibleStart(f"the initial rollout from x0 with U0 is not finite (first at "
+                              f"step {bad})")
     J = cost.total(X, U)
     if not np.isfinite(J):
-        raise ValueError(f"the cost of the initial trajectory is not finite (J = {J})")
+        raise InfeasibleStart(f"the cost of the initial trajectory is not finite (J = {J})")
 
     mu = _Mu(opts)
     timings = {"derivatives": 0.0, "backward": 0.0, "rollout": 0.0, "compile": compile_s}
@@ -2284,8 +2333,11 @@ def check_settings(cfg: AppConfig, arena: Arena = Arena(), dt: float = TIME_STEP
     start = check_pose(cfg.plan.start, "plan.start", cfg.plan, arena)
     goal = check_pose(cfg.plan.goal, "plan.goal", cfg.plan, arena)
     check_horizon(start, goal, cfg.plan.N, cfg.plan, dt)
+    n = 3 + len(safety_functions(cfg.plan, arena))        # the pose and its barrier states
+    check_memory(cfg.plan.N, n, 2, "plan.N")
     if cfg.experiment.mode == "both":
         check_horizon(goal, start, cfg.experiment.return_N, cfg.plan, dt, "experiment.return_N")
+        check_memory(cfg.experiment.return_N, n, 2, "experiment.return_N")
 
 
 def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_STEP,
@@ -2454,6 +2506,9 @@ def open_robotarium(initial_pose, show_figure=True, sim_in_real_time=False, modu
 # ("ffb"), and mode "both" (ff, drive back to the start, ffb) in one session.
 
 COMMAND_LIMIT = 0.99 * WHEEL_LIMIT   # wheel speeds sent are clipped here (rad/s)
+# The experiments of each mode, in order: (name, with feedback).
+SESSIONS = {"ff": (("ff", False),), "ffb": (("ffb", True),),
+            "both": (("ff", False), ("return", True), ("ffb", True))}
 
 
 class FloorDrawing:
@@ -2607,8 +2662,7 @@ def run_session(robot, cfg: AppConfig, mode="both", disturbance=None, folder=Non
     start = np.array(robot.pose())
     goal = np.array(cfg.plan.goal)
     logs = {}
-    order = {"ff": [("ff", False)], "ffb": [("ffb", True)],
-             "both": [("ff", False), ("return", True), ("ffb", True)]}[mode]
+    order = SESSIONS[mode]
     for name, feedback in order:
         target, N = (start, cfg.experiment.return_N) if name == "return" else (goal, cfg.plan.N)
         p = _plan_from_here(robot, target, cfg, N, say)

@@ -94,6 +94,21 @@ def test_a_committed_run_moves_every_file_into_place(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["b.txt", "sub"]      # no staging left
 
 
+def test_a_run_removes_what_it_replaces_by_nothing_and_what_killed_runs_left(tmp_path):
+    (tmp_path / "old_mpc.npz").write_text("stale")
+    (tmp_path / "kept.npz").write_text("kept")
+    dead = tmp_path / ".staging-999999999"          # no such process
+    dead.mkdir()
+    (dead / "half.png").write_text("")
+    with Run(tmp_path) as run:
+        run.remove("old_mpc.npz")
+        run.remove("kept.npz")
+        run.path("kept.npz").write_text("new")          # written again: not removed
+        run.commit()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept.npz"]
+    assert (tmp_path / "kept.npz").read_text() == "new"
+
+
 def test_an_unwritable_folder_is_named_before_anything_runs(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")
@@ -115,7 +130,8 @@ def test_ctrl_c_inside_a_compiled_kernel_is_one_line_and_nothing_written(tmp_pat
                 raise SystemError("returned a result with an exception set") from exc
 
     assert cli.run(argparse.ArgumentParser(), body, []) == 130
-    assert capsys.readouterr().err == "interrupted: nothing of this run was written\n"
+    assert capsys.readouterr().err == (f"interrupted: nothing of this run was written; "
+                                       f"{tmp_path} is as it was\n")
     assert not list(tmp_path.iterdir())
 
 

@@ -248,3 +248,31 @@ def test_nan_jacobians_after_the_first_iteration_are_named():
     res = solve(NaNLater(), cost, np.array([0.0]), np.zeros((5, 1)))
     assert not res.converged
     assert res.reason.startswith("derivatives: f_x of NaNLater: not finite at step"), res.reason
+
+
+def test_unbatched_points_for_the_derivative_checks_are_refused_by_name():
+    from core_ddp import check_cost
+    dyn = LinearDynamics(np.eye(2), np.ones((2, 1)))
+    with pytest.raises(ValueError, match="X must be 2-dimensional, got shape"):
+        check_dynamics(dyn, np.zeros(2), np.zeros(1))
+    with pytest.raises(ValueError, match=r"X and U must be batches of points, \[B, 2\] and"):
+        check_cost(QuadraticCost(np.eye(2), [[1.0]], np.eye(2)), np.zeros((3, 2)),
+                   np.zeros((4, 1)))
+
+
+def test_integer_options_of_any_kind_are_taken_and_bools_are_not():
+    assert Options(max_iter=np.int64(5)).max_iter == 5
+    assert Options(boxqp={"max_iter": np.int32(7)}).boxqp.max_iter == 7
+    with pytest.raises(ValueError, match="max_iter must be a non-negative integer, got True"):
+        Options(max_iter=True)
+
+
+def test_a_horizon_that_cannot_fit_in_memory_is_refused_with_the_estimate():
+    from core_ddp import check_memory
+    from core_ddp._checks import physical_memory
+    if physical_memory() is None:
+        pytest.skip("this system does not say its memory size")
+    with pytest.raises(ValueError, match=r"part1.N = 1000000000000 steps \(n = 12, m = 4\) "
+                                         r"need about .* TB of memory; this machine has"):
+        check_memory(10**12, 12, 4, "part1.N")
+    check_memory(800, 12, 4, "part1.N")

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from appkit.settings import apply, parse_set
+from core_ddp import InfeasibleStart
 from quadrotor import config, mpc, part1, part2
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,7 +73,7 @@ def test_failed_replans_keep_the_previous_policy_and_are_counted(short_run, monk
     def flaky_solve(*args, **kwargs):
         calls["n"] += 1
         if calls["n"] % 10 == 0:
-            raise ValueError("injected failure")
+            raise InfeasibleStart("injected failure")
         return real_solve(*args, **kwargs)
 
     monkeypatch.setattr(mpc, "solve", flaky_solve)
@@ -82,6 +83,36 @@ def test_failed_replans_keep_the_previous_policy_and_are_counted(short_run, monk
     assert controller.stats.failures == plan.U.shape[0] // 10
     assert "injected failure" in controller.stats.failure_reasons[0]
     assert np.linalg.norm(X[-1, :3] - prob.goal[:3]) < 0.05
+
+
+def test_a_bug_in_a_replan_stops_the_run_and_too_many_failures_fail_the_part(short_run,
+                                                                             monkeypatch):
+    cfg, p1 = short_run
+    real_solve = mpc.solve
+
+    def broken(*args, **kwargs):            # a wrong argument is a bug, not a failed re-plan
+        raise ValueError("U0.k must have shape (40, 4), got (500, 4)")
+
+    monkeypatch.setattr(mpc, "solve", broken)
+    with pytest.raises(ValueError, match="U0.k must have shape"):
+        part2.run(cfg, p1, progress=False)
+
+    calls = {"n": 0}
+
+    def infeasible_every_20th(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] % 20 == 0:
+            raise InfeasibleStart("the initial rollout from x0 with U0 is not finite")
+        return real_solve(*args, **kwargs)
+
+    monkeypatch.setattr(mpc, "solve", infeasible_every_20th)
+    r = part2.run(cfg, p1, progress=False)             # 5 % of re-plans fail: above 1 %
+    assert r.summaries["part2"].mpc.replan_failures == p1.plan.U.shape[0] // 20
+    assert len(r.errors) == 1 and "re-plans failed (5.0 % > part2.max_failed_share = 1 %)" \
+        in r.errors[0]
+    calls["n"] = 0
+    relaxed = apply(cfg, {"part2": {"max_failed_share": 0.1}})
+    assert part2.run(relaxed, p1, progress=False).errors == []
 
 
 @pytest.mark.parametrize("data, match", [

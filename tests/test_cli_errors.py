@@ -1,0 +1,159 @@
+"""The three commands as a hostile user drives them: every mistake is one line and exit
+code 2 before any work, Ctrl-C and SIGTERM part-way leave the previous results byte for
+byte, and --debug shows the traceback."""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"}
+SHORT = ["--set", "part1.N=200", "--set", "model.dt=0.04", "--set", "part2.horizon=25"]
+
+
+def run(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True,
+                          text=True, env=ENV, timeout=timeout)
+
+
+def one_line_error(proc, expected, code=2):
+    assert proc.returncode == code, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert proc.stderr.count("\n") == 1 and expected in proc.stderr, proc.stderr
+
+
+def snapshot(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture
+def files(tmp_path):
+    (tmp_path / "a_file").write_text("")
+    bad_utf8 = tmp_path / "latin1.toml"
+    bad_utf8.write_bytes(b"[part1]\nN = 200 # \xe9\n")
+    section = tmp_path / "section.toml"
+    section.write_text("plan = 3\n")
+    corrupt = tmp_path / "corrupt"
+    corrupt.mkdir()
+    (corrupt / "summary.json").write_text('{"part1": ')
+    return tmp_path
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["quadrotor", "part1", "--out", "{tmp}/a_file"], "cannot write to the output folder"),
+    (["quadrotor", "part1", "--set", "part1.N=1000000000", "--out", "{tmp}/o"],
+     "part1.N = 1000000000 steps (n = 12, m = 4) need about"),
+    (["quadrotor", "part3", "--set", "part1.x0=[2.2, 2.2, 1.0]", "--out", "{tmp}/o"],
+     "part1.x0 (2.2, 2.2, 1) is inside sphere h1"),
+    (["quadrotor", "all", "--set", "part1.goal=[0.0, -0.2, 0.5]", "--out", "{tmp}/o"],
+     "part1.goal (0, -0.2, 0.5) is inside sphere h2"),
+    (["quadrotor", "part2", "--set", "part1.N=200", "--set", "part2.horizon=500", "--set",
+      "part2.shrink=false", "--out", "{tmp}/o"], "part2.horizon = 500 is longer than part1.N"),
+    (["quadrotor", "part1", "--config", "{tmp}/latin1.toml", "--out", "{tmp}/o"],
+     "latin1.toml is not UTF-8 text"),
+    (["quadrotor", "part1", "--out", "{tmp}/corrupt"], "corrupt/summary.json is not readable"),
+    (["quadrotor", "part1", "--set", "model.theta_max_deg=100", "--out", "{tmp}/o"],
+     "model.theta_max_deg must be at most 89.9, got 100"),
+    (["quadrotor", "part2", "--set", "part2.seed=-1", "--out", "{tmp}/o"],
+     "part2.seed must be >= 0, got -1"),
+    (["robotarium_app", "--mode", "ff", "--video", "{tmp}/a_file/v.gif", "--out",
+      "{tmp}/o"], "cannot write to the folder {tmp}/a_file of {tmp}/a_file/v.gif"),
+    (["robotarium_app", "--video", "{tmp}/v.txt", "--out", "{tmp}/o"],
+     "--video must end in .gif or .mp4"),
+    (["robotarium_app", "--set", "plan.wall_clearance=-1.0", "--set", "plan.start=[2.0, 0, 0]",
+      "--out", "{tmp}/o"], "plan.wall_clearance must be >= 0, got -1.0"),
+    (["robotarium_app", "--set", "plan.start=[2.0, 0, 0]", "--out", "{tmp}/o"],
+     "plan.start (2.000, 0.000) is not safe: right wall"),
+    (["robotarium_app", "--set", "plan.warmup_iterations=-5", "--out", "{tmp}/o"],
+     "plan.warmup_iterations must be >= 0, got -5"),
+    (["robotarium_app", "--mode", "both", "--set", "experiment.return_N=10", "--out",
+      "{tmp}/o"], "experiment.return_N = 10 (0.3 s) is too short"),
+    (["robotarium_app", "--config", "{tmp}/nope.toml", "--out", "{tmp}/o"], "cannot read"),
+    (["robotarium_app", "--config", "{tmp}/section.toml", "--out", "{tmp}/o"],
+     "[plan] in {tmp}/section.toml must map keys to values, got 3"),
+    (["robotarium_app", "--out", "{tmp}/a_file"], "cannot write to the output folder"),
+    (["submission", "--out", "{tmp}/nope/main.py"], "the folder {tmp}/nope does not exist"),
+])
+def test_a_mistake_is_one_line_before_any_work(files, args, expected):
+    tmp = str(files)
+    proc = run(*[a.replace("{tmp}", tmp) for a in args])
+    one_line_error(proc, expected.replace("{tmp}", tmp))
+    assert not (files / "o").exists() or not any((files / "o").iterdir())
+    assert "part 1:" not in proc.stdout and "planned from" not in proc.stdout
+
+
+def test_an_empty_out_is_refused_and_debug_shows_the_traceback(tmp_path):
+    proc = run("quadrotor", "part1", "--out", "")
+    assert proc.returncode == 2 and "--out: must name a folder" in proc.stderr
+    proc = run("quadrotor", "part1", "--set", "part1.N=0", "--debug")
+    assert proc.returncode == 1 and "Traceback" in proc.stderr
+    assert "ValueError: part1.N must be positive, got 0" in proc.stderr
+
+
+def test_submission_into_a_folder_writes_main_py_there(tmp_path):
+    proc = run("submission", "--mode", "ff", "--out", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    assert '"mode": "ff",' in (tmp_path / "main.py").read_text()
+
+
+def interrupt_after(args, marker, sig, delay=0.3):
+    """Start `python -m args`, send `sig` `delay` s after `marker` appears on stdout."""
+    proc = subprocess.Popen([sys.executable, "-u", "-m", *args], cwd=ROOT, env=ENV,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    seen = ""
+    for line in proc.stdout:
+        seen += line
+        if marker in line:
+            time.sleep(delay)
+            proc.send_signal(sig)
+            break
+    out, err = proc.communicate(timeout=120)
+    return proc.returncode, seen + out, err
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_run_leaves_the_previous_results_byte_for_byte(tmp_path, sig):
+    good = tmp_path / "good"
+    first = run("quadrotor", "all", *SHORT, "--out", str(good), timeout=300)
+    assert first.returncode == 0, first.stderr
+    before = snapshot(good)
+    code, out, err = interrupt_after(["quadrotor", "all", *SHORT, "--set", "part1.N=250",
+                                      "--out", str(good)], "part 1:", sig)
+    assert code == 130, (out, err)
+    assert err.strip() == f"interrupted: nothing of this run was written; {good} is as it was"
+    assert snapshot(good) == before
+    assert not [p for p in os.listdir(good) if p.startswith(".staging")]
+
+
+def test_an_interrupted_robotarium_session_leaves_the_folder_as_it_was(tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "summary.json").write_text(json.dumps({"part1": {"cost": 1.0}}))
+    before = snapshot(out)
+    code, stdout, err = interrupt_after(["robotarium_app", "--mode", "ff", "--no-video",
+                                         "--out", str(out)], "experiment ff", signal.SIGINT)
+    assert code == 130, (stdout, err)
+    assert err.strip() == f"interrupted: nothing of this run was written; {out} is as it was"
+    assert snapshot(out) == before
+
+
+def test_a_complete_run_records_its_command_settings_versions_and_times(tmp_path):
+    out = tmp_path / "o"
+    proc = run("quadrotor", "part1", *SHORT, "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads((out / "summary.json").read_text())
+    info = s["runs"][s["part1"]["run"]]
+    assert info["command"].startswith("python -m quadrotor part1 --set part1.N=200")
+    assert info["settings"]["part1"]["N"] == 200 and info["parts"] == ["part1"]
+    assert {"python", "numpy", "core-ddp"} <= set(info["versions"])
+    assert info["started"] <= info["ended"]
+    manifest = json.loads((out / "report_sections" / "part1.json").read_text())
+    assert manifest["run"] == s["part1"]["run"]
