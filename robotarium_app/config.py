@@ -80,7 +80,7 @@ class DisturbanceConfig:
                                     "step", length=2, nonnegative=True)
     pose_offset: tuple = setting((0.03, -0.04, 0.08), "initial pose offset of local runs",
                                  length=3)
-    seed: int = setting(0, "of the velocity noise")
+    seed: int = setting(0, "of the velocity noise", nonnegative=True)
 
 
 @dataclass(frozen=True)
