@@ -22,6 +22,10 @@ class PartResult:
     {array name: array}} written as .npz; settings: what its report section lists;
     lines: what the command prints; warnings: printed as "warning: ..."; errors: what
     makes the command fail (exit 1) once its results are written, "error: ...".
+    text, tables, discussion: the report section's paragraphs before the figures, its
+    tables (`appkit.document.Table`) and its paragraphs after them, as templates quoting
+    summary.json; videos: {file name: function(path) that writes it}.
+    Captions are templates too.
     """
 
     key: str
@@ -33,6 +37,10 @@ class PartResult:
     lines: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
     errors: list = field(default_factory=list)
+    text: list = field(default_factory=list)
+    tables: list = field(default_factory=list)
+    discussion: list = field(default_factory=list)
+    videos: dict = field(default_factory=dict)
 
 
 def omit_if_none(default=None):
@@ -51,6 +59,8 @@ def summary_dict(obj):
     dicts of them converted, optional blocks left out, inline fields merged in."""
     if isinstance(obj, dict):
         return {k: summary_dict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [summary_dict(v) for v in obj]
     if not dataclasses.is_dataclass(obj):
         return obj
     out = {}
@@ -65,20 +75,29 @@ def summary_dict(obj):
     return out
 
 
-def write(run, results, command: str, settings: dict, remove=(), close_figures=True):
-    """Arrays, figures and report sections of `results`, summary.json (their entries
-    merged with earlier ones; the keys in `remove` dropped with their files) and
-    report.pdf, into `run`.
+def write(run, results, command: str, settings: dict, remove=(), close_figures=True,
+          report_config=None, say=None):
+    """Arrays, videos, figures and report sections of `results`, summary.json (their
+    entries merged with earlier ones; the keys in `remove` dropped) and report.pdf, into
+    `run`; report_config: the run's `appkit.document.ReportConfig` (its set fields kept
+    for later runs); say: called with a line per video written.
 
     Every entry and report section carries run.id; summary.json's "runs" describes each
     run still present: the `command` line, its `settings`, the versions, start and end.
     """
     import matplotlib.pyplot as plt
     entries = {}
+    if report_config is not None:
+        report.save_report_config(run, report_config)
     for r in results:
         for name, arrays in r.arrays.items():
             np.savez(run.path(name), **arrays)
-        report.save_section(run, r.key, r.title, r.figures, r.settings, run.id)
+        for name, make in r.videos.items():
+            make(run.path(name))
+            if say is not None:
+                say(f"wrote the video {run.out / name}")
+        report.save_section(run, r.key, r.title, r.figures, r.settings, run.id, r.text,
+                            r.tables, r.discussion, list(r.videos))
         entries.update({k: {**summary_dict(v), "run": run.id} for k, v in r.summaries.items()})
         if close_figures:
             for _, fig, _ in r.figures:

@@ -22,6 +22,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--method", choices=METHODS,
                     help="core_ddp method of part 1 (default: part1.method, hybrid)")
     ap.add_argument("--verbose", action="store_true", help="print the solver's iteration table")
+    ap.add_argument("--no-video", action="store_true",
+                    help="skip the videos quadrotor_part*.mp4 (a few seconds each)")
     p3 = ap.add_argument_group("part 3")
     p3.add_argument("--barrier", choices=BARRIERS,
                     help="barrier function B(h): -log h, 1/h or -log(h/(h+1)) (default inverse)")
@@ -50,13 +52,18 @@ def body(args) -> int:
     with Run(args.out) as run:
         results.check_existing(run)
         parts = tasks.run(cfg, args.task, verbose=args.verbose)
+        if args.no_video:
+            for p in parts:
+                for name in p.videos:
+                    run.remove(name)                 # an earlier run's video of this part
+                p.videos = {}
         # This run's parts replace their earlier entries; other parts' entries stay.
         remove = []
         if args.task in ("part3", "all") and not cfg.part3.mpc:
             remove = ["part3_mpc"]
             run.remove("trajectory_part3_mpc.npz")
         results.write(run, parts, args.command, settings.as_dict(cfg), remove,
-                      close_figures=not args.show)
+                      close_figures=not args.show, report_config=cfg.report, say=print)
         run.commit()
     print(f"wrote {args.out}/: report.pdf, summary.json, trajectory npz files and "
           f"{sum(len(p.figures) for p in parts)} figures")

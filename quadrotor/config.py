@@ -10,6 +10,7 @@ refused with the key named; `appkit.settings`).
     [part2]   horizon, iterations, shrink, disturbances, mass_scale, inertia_scale,
               wind, noise_std, seed, estimate_mass, estimator_forgetting
     [part3]   barrier, combine, alpha, method, regularization, max_iter, compare, mpc
+    [report]  title, course, team, page_size (the cover page of report.pdf)
 
 Vectors: x0 and goal take 3 numbers (a position, the rest zero) or 12; Q and
 Qf are 12 diagonal weights, R 4.
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from appkit.document import ReportConfig
 from appkit.settings import setting
 from core_ddp.barrier import BARRIERS, COMBINES
 from core_ddp.options import METHODS, REGULARIZATIONS
@@ -86,7 +88,8 @@ class Part3Config:
     regularization: str = setting("control", "control or state; a solve that stops at mu_max "
                                   "is repeated once with the other", choices=REGULARIZATIONS)
     max_iter: int = setting(300, "iteration limit", positive=True)
-    compare: bool = setting(True, "also solve with the other `combine`, for the report")
+    compare: bool = setting(True, "also solve every other barrier function and combine, "
+                            "for the report's comparison")
     mpc: bool = setting(False, "also run recursive MPC with barrier states (part3 --mpc)")
 
 
@@ -96,6 +99,7 @@ class Config:
     part1: Part1Config = field(default_factory=Part1Config)
     part2: Part2Config = field(default_factory=Part2Config)
     part3: Part3Config = field(default_factory=Part3Config)
+    report: ReportConfig = field(default_factory=ReportConfig)
 
 
 def load(path=None, overrides: dict | None = None) -> Config:

@@ -16,8 +16,8 @@ from appkit.settings import as_dict
 from core_ddp import QuadraticCost, Result, check_memory, solve
 from core_ddp.generated import GeneratedDynamics
 
+from . import animation, plots
 from . import model as quad
-from . import plots
 from .config import Config
 from .model import Params
 
@@ -101,6 +101,23 @@ def final_errors(X, goal) -> FinalErrors:
 
 
 @dataclass
+class ProblemSummary:
+    """What was solved: horizon, endpoints, weights (diagonals), model."""
+
+    N: int
+    dt: float
+    tf_s: float
+    x0: list
+    goal: list
+    Q: list
+    R: list
+    Qf: list
+    hover_thrust_N: float
+    rotation: str
+    integrator: str
+
+
+@dataclass
 class Part1Summary:
     """summary.json's part1 entry."""
 
@@ -117,6 +134,7 @@ class Part1Summary:
     final_speed_mps: float
     rotation: str
     integrator: str
+    problem: ProblemSummary = None
 
 
 @dataclass
@@ -131,8 +149,16 @@ def reading(config: Config) -> str:
             }[config.model.rotation]
 
 
+def problem_summary(config: Config, prob: Problem) -> ProblemSummary:
+    c = config.part1
+    return ProblemSummary(c.N, config.model.dt, c.N * config.model.dt, prob.x0[:3].tolist(),
+                          prob.goal[:3].tolist(), list(c.Q), list(c.R), list(c.Qf),
+                          prob.params.hover_thrust, config.model.rotation,
+                          config.model.integrator)
+
+
 def run(config: Config, verbose=False) -> Part1Result:
-    """Solve part 1: its summary, figures, trajectory and printed lines."""
+    """Solve part 1: its summary, figures, trajectory, report text and printed lines."""
     prob = build(config)
     method = config.part1.method
     res = solve(prob.dynamics, prob.cost, prob.x0, prob.U0, method=method,
@@ -141,7 +167,8 @@ def run(config: Config, verbose=False) -> Part1Result:
     s = Part1Summary(res.cost, res.iterations, res.converged, res.reason, method,
                      res.timings["total"], res.timings["compile"], prob.dynamics.generation_s,
                      res.X[-1].tolist(), err.final_position_error_m, err.final_speed_mps,
-                     config.model.rotation, config.model.integrator)
+                     config.model.rotation, config.model.integrator,
+                     problem_summary(config, prob))
     settings = as_dict(config)
     lines = [f"part 1: {s.iterations} iterations, {s.solve_time_s:.3f} s, cost {s.cost:.6g}, "
              f"converged {s.converged} ({s.reason})"]
@@ -152,10 +179,65 @@ def run(config: Config, verbose=False) -> Part1Result:
     lines.append(f"        final position error {s.final_position_error_m * 100:.3f} cm, "
                  f"final speed {s.final_speed_mps * 100:.3f} cm/s")
     return Part1Result(
-        "part1", "Part 1", {"part1": s}, figures(config, prob, res, s),
+        "part1", "Part 1: DDP to the goal", {"part1": s}, figures(config, prob, res, s),
         {"trajectory_part1.npz": dict(t=prob.t, X=res.X, U=res.U, K=res.K, k=res.k)},
         {"model": settings["model"], "part1": settings["part1"]}, lines,
-        [] if s.converged else [f"part 1 did not converge: {s.reason}"], problem=prob, plan=res)
+        [] if s.converged else [f"part 1 did not converge: {s.reason}"],
+        text=TEXT, tables=tables("part1"), discussion=DISCUSSION,
+        videos={"quadrotor_part1.mp4": lambda path: animation.animate(
+            path, prob.t, res.X, "plan", "Part 1: the DDP plan", rotation=config.model.rotation,
+            params=prob.params)},
+        problem=prob, plan=res)
+
+
+TEXT = [
+    "The quadrotor of the course sheet (12 states: position, velocity, Euler angles "
+    "phi, theta, psi and body rates; 4 rotor thrusts) flies from x0 = ({part1.problem.x0}) to "
+    "the goal ({part1.problem.goal}) and must arrive at rest at tf = {part1.problem.tf_s} s: "
+    "N = {part1.problem.N} steps of dt = {part1.problem.dt} s, {part1.problem.integrator} "
+    "integration, {part1.problem.rotation} rotation (docs/models.md explains the two "
+    "readings of the sheet's rotation matrix).",
+    "The cost is J = sum_k 0.5 (u_k - u_h)' R (u_k - u_h) + 0.5 (x_k - x_g)' Q (x_k - x_g) + "
+    "0.5 (x_N - x_g)' Qf (x_N - x_g), with the hover thrust u_h = m g / 4 = "
+    "{part1.problem.hover_thrust_N:.4f} N per rotor as the control reference; the guess is "
+    "hover thrust at every step.",
+    "Method: Differential Dynamic Programming (Jacobson and Mayne) with the sheet's line "
+    "search (Algorithm 2: step sizes eps = 1, 1/2, ..., accepted on the ratio of actual to "
+    "expected reduction) and regularization (mu I added to Q_uu, eq. 20, until "
+    "lambda_min(Q_uu) > xi). Method '{part1.method}': where some Q_uu fails that test at the "
+    "current mu, the iteration takes a Gauss-Newton pass (the second-order dynamics term "
+    "dropped) instead of raising mu; near the optimum every pass is full DDP.",
+]
+
+DISCUSSION = [
+    "The solver stopped after {part1.iterations} iterations ({part1.reason}) in "
+    "{part1.solve_time_s:.3f} s with J = {part1.cost:.6g}. The plan ends "
+    "{part1.final_position_error_m:.3cm} from the goal at {part1.final_speed_mps:.3cm}/s: "
+    "the terminal weights Qf trade the last millimetres against the thrust effort. "
+    "The convergence figure shows the cost gap J - J* falling by orders of magnitude per "
+    "iteration at the end, the quadratic convergence of full DDP steps.",
+]
+
+
+def tables(key: str):
+    from appkit.document import Table
+    p = f"{key}.problem"
+    return [
+        Table("The problem of part 1", ["quantity", "value"], [
+            ["horizon", f"N = {{{p}.N}} steps of dt = {{{p}.dt}} s, tf = {{{p}.tf_s}} s"],
+            ["start, goal (m)", f"({{{p}.x0}}) to ({{{p}.goal}}), at rest"],
+            ["R (diagonal)", f"{{{p}.R}}"],
+            ["Q (diagonal)", f"{{{p}.Q}}"],
+            ["Qf (diagonal)", f"{{{p}.Qf}}"],
+            ["model", f"{{{p}.integrator}} integration, {{{p}.rotation}} rotation"]]),
+        Table("What the solver did", ["quantity", "value"], [
+            ["method", f"{{{key}.method}}"],
+            ["iterations", f"{{{key}.iterations}} ({{{key}.reason}})"],
+            ["cost J", f"{{{key}.cost:.10g}}"],
+            ["solve time", f"{{{key}.solve_time_s:.3f}} s"],
+            ["final position error", f"{{{key}.final_position_error_m:.3cm}}"],
+            ["final speed", f"{{{key}.final_speed_mps:.3cm}}/s"]]),
+    ]
 
 
 def figures(config, prob, res, s: Part1Summary):
@@ -163,18 +245,20 @@ def figures(config, prob, res, s: Part1Summary):
     tag = (f"{reading(config)}; {config.model.integrator} dt = {config.model.dt} s; "
            f"method {s.method}")
     return [
-        plots.states(t, X, "Part 1: states of the DDP trajectory", "part1_states",
-                     f"The 12 states against time. Final position error "
-                     f"{s.final_position_error_m * 100:.3f} cm, final speed "
-                     f"{s.final_speed_mps * 100:.3f} cm/s. {tag}."),
-        plots.thrusts(t, U, prob.params.hover_thrust, "Part 1: rotor thrusts",
-                      "part1_thrusts", f"The four rotor thrusts u1..u4 against time; the dotted "
-                      f"line is the hover thrust m g / 4. {tag}."),
-        plots.path3d({"DDP path": (X, {"color": "tab:blue"})}, prob.x0, prob.goal,
-                     "Part 1: 3D position trajectory", "part1_path3d",
-                     f"Position from (-3, -2, -1) to the goal (5, 3, 2) in {t[-1]:.2f} s. {tag}."),
-        plots.convergence(res, "Part 1: convergence history", "part1_convergence",
-                          f"Cost per iteration (log scale), accepted line-search step size and "
-                          f"regularization mu; {s.iterations} iterations, "
-                          f"{s.solve_time_s:.2f} s, stop reason: {s.reason}. {tag}."),
+        plots.states(t, {"plan": X}, "Part 1: the 12 states of the DDP plan", "part1_states",
+                     "The states against time, in four panels; the three components of each "
+                     "by line style. It ends {part1.final_position_error_m:.3cm} from the "
+                     f"goal at {{part1.final_speed_mps:.3cm}}/s. {tag}."),
+        plots.thrusts(t, {"plan": U}, prob.params.hover_thrust, "Part 1: rotor thrusts",
+                      "part1_thrusts", "The four rotor thrusts u1..u4 (line styles) against "
+                      f"time; the dotted line is the hover thrust m g / 4. {tag}."),
+        plots.paths({"plan": X}, prob.x0, prob.goal, "Part 1: the path",
+                    "part1_path3d", f"The position from the start to the goal in "
+                    f"{t[-1]:.2f} s, in 3D, from the top and from the side. {tag}."),
+        plots.convergence({"plan": res}, "Part 1: convergence", "part1_convergence",
+                          "Per iteration: the cost above the final cost J*, the accepted step "
+                          "size and the regularization mu; circles are full DDP passes, "
+                          "crosses Gauss-Newton passes. {part1.iterations} iterations, "
+                          f"{{part1.solve_time_s:.2f}} s, stop reason: {{part1.reason}}. "
+                          f"{tag}."),
     ]

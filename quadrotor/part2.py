@@ -10,15 +10,16 @@ noisy measurements (`[part2]` of the config).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from appkit.document import Table
 from appkit.results import PartResult
 from appkit.settings import as_dict
 from core_ddp import check_memory
 
-from . import mpc, plots
+from . import animation, mpc, plots
 from .config import Config
 from .part1 import Part1Result, final_errors, reading
 
@@ -44,7 +45,8 @@ class Disturbances:
 
 @dataclass
 class Part2Summary:
-    """summary.json's part2 entry."""
+    """summary.json's part2 entry. diverged_at_s: when the plant left the model's domain
+    (a non-finite state or |theta| past theta_max; null: it did not)."""
 
     open_loop: RunSummary
     feedback: RunSummary
@@ -53,6 +55,7 @@ class Part2Summary:
     horizon: int
     iterations: int
     shrink: bool
+    mpc_nominal: mpc.MPCSummary = None      # the same MPC on the undisturbed plant
 
 
 def check(config: Config):
@@ -67,7 +70,8 @@ def check(config: Config):
 
 
 def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
-    """The three controllers on the same disturbed plant (same noise seed)."""
+    """The three controllers on the same disturbed plant (same noise seed), and the MPC on
+    the undisturbed plant."""
     prob, plan = part1.problem, part1.plan
     N, dt = plan.U.shape[0], config.model.dt
     runs, ends = {}, {}
@@ -80,21 +84,30 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                                 None if diverged_at is None else diverged_at * dt)
     m = mpc.run_mpc(config, prob, plan, progress)
     runs["mpc"] = (m.X, m.U)
+    nominal = replace(config, part2=replace(config.part2, disturbances=False))
+    m0 = mpc.run_mpc(nominal, prob, plan, progress)
+    runs["mpc_nominal"] = (m0.X, m0.U)
     c = config.part2
     s = Part2Summary(ends["open_loop"], ends["feedback"], m.summary(config, prob.goal, N),
                      Disturbances(c.disturbances, c.mass_scale, c.inertia_scale, list(c.wind),
-                                  list(c.noise_std), c.seed), c.horizon, c.iterations, c.shrink)
+                                  list(c.noise_std), c.seed), c.horizon, c.iterations, c.shrink,
+                     m0.summary(nominal, prob.goal, N))
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
     for k, (X, U) in runs.items():
         arrays[f"X_{k}"], arrays[f"U_{k}"] = X, U
     arrays["mpc_step_time_s"] = np.array(m.controller.stats.step_time_s)
     settings = as_dict(config)
-    failure = m.failure(config, "part 2")
-    return PartResult("part2", "Part 2", {"part2": s},
+    failures = [f for f in (m.failure(config, "part 2"),
+                            m0.failure(nominal, "part 2, undisturbed")) if f]
+    return PartResult("part2", "Part 2: recursive MPC", {"part2": s},
                       figures(config, part1, runs, s, m.controller.stats),
                       {"trajectory_part2.npz": arrays},
                       {k: settings[k] for k in ("model", "part1", "part2")}, lines(s),
-                      errors=[failure] if failure else [])
+                      errors=failures, text=TEXT, tables=TABLES, discussion=DISCUSSION,
+                      videos={"quadrotor_part2.mp4": lambda path: animation.animate(
+                          path, prob.t, m.X, "mpc", "Part 2: recursive MPC on the disturbed "
+                          "plant", others={"plan": plan.X}, rotation=config.model.rotation,
+                          params=prob.params)})
 
 
 def lines(s: Part2Summary) -> list[str]:
@@ -102,13 +115,78 @@ def lines(s: Part2Summary) -> list[str]:
     for k in ("open_loop", "feedback", "mpc"):
         r = getattr(s, k)
         note = f"diverged at {r.diverged_at_s:.2f} s" if r.diverged_at_s is not None else ""
-        out.append(f"  {plots.LABELS[k]:<28} {r.final_position_error_m * 100:>16.3f} "
+        out.append(f"  {LINE_LABELS[k]:<28} {r.final_position_error_m * 100:>16.3f} "
                    f"{r.final_speed_mps * 100:>20.3f}   {note}")
     t = s.mpc.step_time_ms
     out.append(f"  MPC step time p50 {t['p50']:.2f} ms, p99 {t['p99']:.2f} ms, max "
                f"{t['max']:.2f} ms; real-time factor {s.mpc.realtime_factor:.2f}; "
                f"re-plan failures {s.mpc.replan_failures}")
+    out.append(f"  recursive MPC, undisturbed plant: final error "
+               f"{s.mpc_nominal.final_position_error_m * 100:.3f} cm")
     return out
+
+
+LINE_LABELS = {"open_loop": "open loop", "feedback": "plan + DDP feedback",
+               "mpc": "recursive MPC"}
+
+TEXT = [
+    "Part 2 flies part 1's task again, with a controller that re-plans: recursive MPC (the "
+    "sheet's Algorithm 1). At every step t it measures the state, solves the DDP problem "
+    "over a window of {part2.horizon} steps from it ({part2.iterations} DDP iteration(s), "
+    "warm started from the previous plan shifted by one step, with its feedback policy), "
+    "applies the first control and repeats. A window ending before tf aims, through the "
+    "terminal cost, at the part-1 plan's state at its end; the last windows shrink onto the "
+    "goal at tf (shrink: {part2.shrink}).",
+    "The plant is not the model (disturbances: {part2.disturbances.enabled}): its mass is "
+    "{part2.disturbances.mass_scale} times the model's, a constant wind of "
+    "({part2.disturbances.wind_N}) N pushes it and the measured state carries noise of "
+    "standard deviations ({part2.disturbances.noise_std}) (position m, velocity m/s, angles "
+    "rad, rates rad/s; seed {part2.disturbances.seed}). The MPC is offset-free: a recursive "
+    "least-squares estimate of the mass error and of a constant force, from the residual "
+    "between the measured and the predicted velocity, enters its model. It is compared with "
+    "the part-1 plan applied open loop and with the plan's own DDP feedback gains, "
+    "u = U_k + K_k (x - X_k), on the same plant and noise, and run once more on the "
+    "undisturbed plant, which repeats part 1 under feedback.",
+]
+
+TABLES = [
+    Table("The controllers on the plant (final errors at tf, or at the last valid state of "
+          "a run that diverged)", ["controller", "final position error", "final speed",
+                                   "diverged at (s)"], [
+        ["part-1 plan, open loop", "{part2.open_loop.final_position_error_m:.2m}",
+         "{part2.open_loop.final_speed_mps:.2m}/s", "{part2.open_loop.diverged_at_s}"],
+        ["plan + its DDP gains", "{part2.feedback.final_position_error_m:.2m}",
+         "{part2.feedback.final_speed_mps:.2m}/s", "{part2.feedback.diverged_at_s}"],
+        ["recursive MPC", "{part2.mpc.final_position_error_m:.3cm}",
+         "{part2.mpc.final_speed_mps:.3cm}/s", "{part2.mpc.diverged_at_s}"],
+        ["recursive MPC, undisturbed plant", "{part2.mpc_nominal.final_position_error_m:.3cm}",
+         "{part2.mpc_nominal.final_speed_mps:.3cm}/s", "{part2.mpc_nominal.diverged_at_s}"]]),
+    Table("The MPC in numbers", ["quantity", "value"], [
+        ["time per re-plan", "p50 {part2.mpc.step_time_ms.p50:.2f} ms, p99 "
+         "{part2.mpc.step_time_ms.p99:.2f} ms, max {part2.mpc.step_time_ms.max:.2f} ms"],
+        ["real-time factor", "{part2.mpc.realtime_factor:.1f} (dt over the time per step)"],
+        ["failed re-plans", "{part2.mpc.replan_failures} (each keeps the previous policy)"],
+        ["estimated mass", "{part2.mpc.estimated_mass_kg:.4f} kg (model 0.5 kg, plant x "
+         "{part2.disturbances.mass_scale})"],
+        ["estimated force", "({part2.mpc.estimated_force_N:.3f}) N"]]),
+]
+
+DISCUSSION = [
+    "Open loop, the plan's thrust is sized for the model's mass: on a plant "
+    "{part2.disturbances.mass_scale} times heavier it falls, and ends "
+    "{part2.open_loop.final_position_error_m:.1m} from the goal.",
+    "The plan's own DDP gains do not save it: with Q = 0 the running cost does not penalise "
+    "leaving the path, so the gains K_k are weak until the terminal cost takes over near tf; "
+    "they are also the gains of the nominal model, linearised along a path the disturbed "
+    "plant leaves. The run tilts, the correction comes late and too large, and it flips "
+    "over: the state leaves the model's domain (|theta| past theta_max) at "
+    "{part2.feedback.diverged_at_s:.2f} s. This is the expected behaviour of a fixed "
+    "feedback law designed for another plant, not a solver error.",
+    "Recursive MPC re-plans from every measurement and learns the disturbance: it ends "
+    "{part2.mpc.final_position_error_m:.3cm} from the goal on the disturbed plant and "
+    "{part2.mpc_nominal.final_position_error_m:.3cm} on the undisturbed one, within the "
+    "real-time budget (factor {part2.mpc.realtime_factor:.1f}).",
+]
 
 
 def figures(config, part1, runs, s: Part2Summary, stats):
@@ -119,30 +197,37 @@ def figures(config, part1, runs, s: Part2Summary, stats):
            f"noise std {d.noise_std}, seed {d.seed} (disturbances "
            f"{'on' if d.enabled else 'off'}); MPC horizon {s.horizon} steps, "
            f"{s.iterations} iteration(s) per step, shrink {s.shrink}; {reading(config)}.")
-    errs = ", ".join(
-        f"{plots.LABELS[k]} {getattr(s, k).final_position_error_m * 100:.2f} cm"
-        + (f" (diverged at {getattr(s, k).diverged_at_s:.2f} s)"
-           if getattr(s, k).diverged_at_s is not None else "")
-        for k in runs)
-    paths = {"part-1 plan": (plan.X, {"color": plots.COLORS["plan"], "lw": 3, "alpha": 0.5})}
-    paths.update({plots.LABELS[k]: (X, {"color": plots.COLORS[k]}) for k, (X, _) in runs.items()})
+    diverged = {k: getattr(s, k).diverged_at_s for k in ("open_loop", "feedback", "mpc")}
+    X = {k: X for k, (X, _) in runs.items()}
     return [
-        plots.path3d(paths, prob.x0, prob.goal, "Part 2: paths on the disturbed plant",
-                     "part2_path3d",
-                     f"3D paths of the three controllers. Final errors: {errs}. {tag}",
-                     zoom_on=plan.X),
-        plots.compare_positions(t, runs, plan.X, "Part 2: positions against time",
-                                "part2_positions",
-                                f"x, y, z of each controller and the plan. {tag}"),
-        plots.tracking_error(t, runs, plan.X, prob.goal, "Part 2: tracking error",
-                             "part2_tracking_error",
-                             f"Distance of the true position to the part-1 plan and to the "
-                             f"goal. {tag}"),
-        plots.compare_controls(t, runs, prob.params.hover_thrust, "Part 2: controls",
-                               "part2_controls",
-                               f"Rotor thrusts applied by each controller. {tag}"),
-        plots.step_times(stats.step_time_s, config.model.dt, "Part 2: MPC planning time per step",
-                         "part2_step_times",
-                         f"Wall time of each re-plan (estimate, warm start, DDP, first control); "
-                         f"real-time factor {s.mpc.realtime_factor:.2f}. {tag}"),
+        plots.paths({"plan": plan.X, **X}, prob.x0, prob.goal,
+                    "Part 2: paths on the disturbed plant", "part2_path3d",
+                    "The paths of the controllers; the axes follow the plan and the MPC "
+                    f"runs, the others are clipped where they leave them. {tag}",
+                    focus=["plan", "mpc", "mpc_nominal"], diverged=diverged, margin=1.5),
+        plots.compare_positions(t, X, plan.X, "Part 2: positions against time",
+                                "part2_positions", "x, y, z of each controller and of the "
+                                "plan; the axes follow the plan (2 m margin) and a run that "
+                                f"leaves them is clipped with a marker. {tag}",
+                                diverged=diverged),
+        plots.states(t, {"plan": plan.X, "mpc_nominal": X["mpc_nominal"], "mpc": X["mpc"]},
+                     "Part 2: the 12 states under recursive MPC", "part2_states",
+                     "The states of the MPC runs on the undisturbed and on the disturbed "
+                     "plant, with the part-1 plan: the figure of part 1 repeated under "
+                     f"feedback. {tag}"),
+        plots.thrusts(t, {"mpc_nominal": runs["mpc_nominal"][1], "mpc": runs["mpc"][1],
+                          "feedback": runs["feedback"][1]}, prob.params.hover_thrust,
+                      "Part 2: rotor thrusts", "part2_thrusts",
+                      "The thrusts the MPC applies on the undisturbed and on the disturbed "
+                      "plant, and those of the plan with its DDP gains until it diverges; "
+                      f"the open loop applies the plan's (part 1). {tag}"),
+        plots.tracking_error(t, X, plan.X, prob.goal, "Part 2: tracking error",
+                             "part2_tracking_error", "Distance of the true position to the "
+                             f"part-1 plan and to the goal (log scale). {tag}",
+                             diverged=diverged),
+        plots.step_times(stats.step_time_s, config.model.dt,
+                         "Part 2: MPC planning time per step", "part2_step_times",
+                         "Wall time of each re-plan on the disturbed plant (estimate, warm "
+                         "start, DDP, first control); real-time factor "
+                         f"{{part2.mpc.realtime_factor:.2f}}. {tag}"),
     ]

@@ -16,8 +16,9 @@ import numpy as np
 from appkit.results import PartResult, omit_if_none
 from appkit.settings import as_dict
 from core_ddp import Ball, BarrierDynamics, Result, barrier_problem, check_memory, solve
+from core_ddp.barrier import BARRIERS, COMBINES
 
-from . import mpc, plots
+from . import animation, mpc, plots
 from .config import Config
 from .part1 import Part1Result, Problem, build, endpoints, final_errors, reading
 
@@ -45,23 +46,25 @@ class BarrierSolve:
     note: str = ""                # why it was repeated, if it was
 
 
-def solve_barrier(config: Config, prob: Problem, combine=None, verbose=False) -> BarrierSolve:
-    """Solve the barrier-state problem with part 3's settings (`combine` overriding its own).
+def solve_barrier(config: Config, prob: Problem, combine=None, verbose=False,
+                  barrier=None) -> BarrierSolve:
+    """Solve the barrier-state problem with part 3's settings (`combine` and `barrier`
+    overriding its own).
 
     A solve that stops at mu_max (Q_uu not positive definite up to mu_max) is
     repeated once with the other regularization kind.
     """
     c = config.part3
+    combine, barrier = combine or c.combine, barrier or c.barrier
     g, cost, z0 = barrier_problem(prob.dynamics, prob.cost, safety_functions(), prob.x0,
-                                  prob.goal, c.alpha, barrier=c.barrier,
-                                  combine=combine or c.combine)
+                                  prob.goal, c.alpha, barrier=barrier, combine=combine)
     regularization = c.regularization
     res = solve(g, cost, z0, prob.U0, method=c.method, regularization=regularization,
                 max_iter=c.max_iter, verbose=verbose)
     elapsed, note = res.timings["total"], ""
     if res.reason.startswith("mu_max"):
         regularization = "state" if regularization == "control" else "control"
-        note = (f"part 3 ({combine or c.combine}): {res.reason}; repeating with "
+        note = (f"part 3 ({barrier}, {combine}): {res.reason}; repeating with "
                 f"{regularization} regularization")
         res = solve(g, cost, z0, prob.U0, method=c.method, regularization=regularization,
                     max_iter=c.max_iter, verbose=verbose)
@@ -70,19 +73,20 @@ def solve_barrier(config: Config, prob: Problem, combine=None, verbose=False) ->
 
 
 @dataclass
-class Comparison:
-    """The other way of combining the spheres, solved for the report."""
+class Variant:
+    """One barrier function and way of combining the spheres, solved for the comparison."""
 
+    barrier: str
     combine: str
-    regularization: str
-    cost: float
+    cost: float                  # with the barrier-state cost
+    part1_cost: float            # part 1's cost of the same path
     iterations: int
     converged: bool
     reason: str
     solve_time_s: float
+    regularization: str
     min_h: list
     final_position_error_m: float
-    final_speed_mps: float
 
 
 @dataclass
@@ -106,7 +110,10 @@ class Part3Summary:
     regularization: str
     barrier_states: int
     part1_min_h: list
-    comparison: Comparison | None = omit_if_none()
+    part1_cost: float            # part 1's cost of this path
+    part1_plan_cost: float       # part 1's optimum, through the spheres
+    spheres: list                # [{"name", "center", "radius"}]
+    variants: list | None = omit_if_none()
 
 
 @dataclass
@@ -133,8 +140,8 @@ def check(config: Config):
 
 
 def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> PartResult:
-    """Part 3, the other combination if `compare`, and recursive MPC with barrier states
-    if `mpc`."""
+    """Part 3; with `compare`, every other barrier function and combination too; with
+    `mpc`, recursive MPC with barrier states on part 2's disturbed plant."""
     c = config.part3
     prob = build(config)
     main = solve_barrier(config, prob, verbose=verbose)
@@ -144,20 +151,22 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
     s = Part3Summary(res.cost, res.iterations, res.converged, res.reason, main.solve_time_s,
                      X[-1].tolist(), err.final_position_error_m, err.final_speed_mps,
                      res.info["min_h"], bool(min(res.info["min_h"]) > 0), c.barrier, c.combine,
-                     c.alpha, c.method, main.regularization, g.q, min_h(part1.plan.X))
+                     c.alpha, c.method, main.regularization, g.q, min_h(part1.plan.X),
+                     float(prob.cost.total(X, res.U)), float(part1.plan.cost),
+                     [{"name": n, "center": list(cc), "radius": r} for cc, r, n in SPHERES])
     notes = [main.note]
-    other = None
+    solved = {variant_key(c.barrier, c.combine): res}
     if c.compare:
-        comb = "each" if c.combine == "product" else "product"
-        second = solve_barrier(config, prob, combine=comb)
-        res2 = second.result
-        e2 = final_errors(res2.X[:, :12], prob.goal)
-        s.comparison = Comparison(comb, second.regularization, res2.cost, res2.iterations,
-                                  res2.converged, res2.reason, second.solve_time_s,
-                                  res2.info["min_h"], e2.final_position_error_m,
-                                  e2.final_speed_mps)
-        notes.append(second.note)
-        other = res2
+        s.variants = []
+        for barrier in BARRIERS:
+            for combine in COMBINES:
+                key = variant_key(barrier, combine)
+                b = main if key in solved else solve_barrier(config, prob, combine=combine,
+                                                             barrier=barrier)
+                if key not in solved:
+                    notes.append(b.note)
+                solved[key] = b.result
+                s.variants.append(_variant(b, barrier, combine, prob))
     summaries = {"part3": s}
     arrays = {"trajectory_part3.npz": dict(t=prob.t, X=X, W=res.X[:, 12:], U=res.U)}
     out = [n for n in notes if n] + lines(s)
@@ -179,10 +188,31 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
     warnings = [] if s.strictly_safe and s.converged else \
         [f"part 3 converged {s.converged}, strictly safe {s.strictly_safe}"]
     settings = as_dict(config)
-    return PartResult("part3", "Part 3", summaries,
-                      figures(config, prob, part1.plan, res, s, other, mpc_run), arrays,
-                      {k: settings[k] for k in ("model", "part1", "part3")}, out, warnings,
-                      [failure] if failure else [])
+    main_key = variant_key(c.barrier, c.combine)
+    others = {"plan": part1.plan.X} | ({"part3_mpc": mpc_run} if mpc_run is not None else {})
+    return PartResult(
+        "part3", "Part 3: obstacle avoidance with barrier states", summaries,
+        figures(config, prob, part1.plan, solved, s, mpc_run), arrays,
+        {k: settings[k] for k in ("model", "part1", "part3")}, out, warnings,
+        [failure] if failure else [], text=TEXT, tables=tables(s, c.mpc),
+        discussion=DISCUSSION + (VARIANT_DISCUSSION if c.compare else [])
+        + (MPC_DISCUSSION if c.mpc else []),
+        videos={"quadrotor_part3.mp4": lambda path: animation.animate(
+            path, prob.t, X, main_key, "Part 3: around the spheres with barrier states",
+            spheres=SPHERES, others=others, rotation=config.model.rotation,
+            params=prob.params)})
+
+
+def variant_key(barrier: str, combine: str) -> str:
+    """The run's key in `plots.RUNS`: "inverse-product", ..."""
+    return f"{barrier}-{combine}"
+
+
+def _variant(b: BarrierSolve, barrier, combine, prob) -> Variant:
+    r = b.result
+    return Variant(barrier, combine, float(r.cost), float(prob.cost.total(r.X[:, :12], r.U)),
+                   r.iterations, r.converged, r.reason, b.solve_time_s, b.regularization,
+                   r.info["min_h"], final_errors(r.X[:, :12], prob.goal).final_position_error_m)
 
 
 def lines(s: Part3Summary) -> list[str]:
@@ -191,58 +221,139 @@ def lines(s: Part3Summary) -> list[str]:
            f"        final position error {s.final_position_error_m * 100:.3f} cm, final speed "
            f"{s.final_speed_mps * 100:.3f} cm/s; min h {[round(v, 4) for v in s.min_h]} "
            f"(part 1: {[round(v, 4) for v in s.part1_min_h]})"]
-    if s.comparison is not None:
-        o = s.comparison
-        out.append(f"        combine {o.combine}: cost {o.cost:.6g}, {o.iterations} iterations, "
-                   f"{o.solve_time_s:.3f} s, min h {[round(v, 4) for v in o.min_h]}")
+    for v in s.variants or []:
+        if (v.barrier, v.combine) != (s.barrier, s.combine):
+            out.append(f"        {v.barrier}, {v.combine}: cost {v.cost:.6g} (part-1 cost "
+                       f"{v.part1_cost:.4g}), {v.iterations} iterations, {v.solve_time_s:.3f} "
+                       f"s, min h {[round(h, 4) for h in v.min_h]}")
     return out
 
 
-def figures(config, prob, plan1, res, s: Part3Summary, other, mpc_X):
+TEXT = [
+    "Part 3 flies part 1's task (same start, goal, horizon and dt) around the sheet's three "
+    "spheres, h_i(p) = ||p - c_i||^2 - r_i^2 > 0 outside sphere i, with discrete barrier "
+    "states (DBaS; Almubarak et al. 2022, the sheet's eqs. 15-17). A barrier state "
+    "w = B(h(x)) - B(h(x_goal)) is appended to the state and propagated with the dynamics, "
+    "w_(k+1) = B(h(f(x_k, u_k))) - B(h(x_goal)); the cost adds alpha ||w||^2 with alpha = "
+    "{part3.alpha}. B blows up at the surface (h -> 0), so a DDP step that would enter a "
+    "sphere meets a rising cost, and a rollout that does enter one is undefined and rejected "
+    "by the line search: every accepted path is strictly safe.",
+    "The sheet's three barrier functions are B = -log h ('log'), B = 1/h ('inverse') and "
+    "B = -log(h/(h+1)) ('log-ratio'); the spheres enter through one barrier state on the "
+    "product h1 h2 h3 ('product') or one state per sphere ('each'). This run's main solution "
+    "uses '{part3.barrier}' on '{part3.combine}' ({part3.barrier_states} barrier state(s)), "
+    "method {part3.method} with {part3.regularization} regularization (a solve that stops at "
+    "mu_max is repeated with the other kind).",
+]
+
+DISCUSSION = [
+    "The part-1 path crosses the spheres wherever its h is negative (minimum h "
+    "({part3.part1_min_h:.3f})); the barrier-state path keeps every h positive (minimum "
+    "({part3.min_h:.3f}), strictly safe: {part3.strictly_safe}) and still ends "
+    "{part3.final_position_error_m:.3cm} from the goal. Safety costs little: measured by "
+    "part 1's cost, the safe path costs {part3.part1_cost:.4f} against the unconstrained "
+    "optimum {part3.part1_plan_cost:.4f}.",
+    "The h plotted is the one quoted, ||p - c||^2 - r^2 in m^2 (not the distance to the "
+    "surface): the minimum h of a sphere is the narrowest passage of the path.",
+]
+
+VARIANT_DISCUSSION = [
+    "The barrier functions differ far from the spheres (Table above, last figure). 1/h and "
+    "-log(h/(h+1)) tend to 0 as h grows: their barrier states only act near a sphere, and "
+    "on the product both give nearly the same path (part-1 cost "
+    "{part3.variants.2.part1_cost:.4f} and {part3.variants.4.part1_cost:.4f}). -log h has no "
+    "such floor: its state log(h(x_goal)/h(x)) is zero only where h equals its value at the "
+    "goal and grows both towards and away from the spheres, so with alpha = {part3.alpha} "
+    "the path is pulled to keep h near the goal's values: a long detour (part-1 cost "
+    "{part3.variants.0.part1_cost:.4g} on the product, {part3.variants.1.part1_cost:.4g} per "
+    "sphere). One state per sphere keeps every sphere's h near its goal value separately "
+    "and detours more than the product with each B (part-1 cost "
+    "{part3.variants.3.part1_cost:.4f} for 1/h against {part3.variants.2.part1_cost:.4f}).",
+]
+
+MPC_DISCUSSION = [
+    "Run as recursive MPC on part 2's disturbed plant (the barrier states lifted from every "
+    "measurement), the path stays safe (minimum h ({part3_mpc.min_h:.3f}), strictly safe: "
+    "{part3_mpc.strictly_safe}) and ends {part3_mpc.final_position_error_m:.3cm} from the "
+    "goal; {part3_mpc.replan_failures} re-plans failed.",
+]
+
+
+def tables(s: Part3Summary, with_mpc: bool):
+    from appkit.document import Table
+    out = [Table("The spheres (h_i = ||p - c_i||^2 - r_i^2) and the minimum of each h along "
+                 "each path (negative: the path enters the sphere)",
+                 ["sphere", "centre (m), radius (m)", "part-1 path", "DBaS path"]
+                 + (["MPC with DBaS"] if with_mpc else []),
+                 [[f"{{part3.spheres.{i}.name}}",
+                   f"({{part3.spheres.{i}.center}}), {{part3.spheres.{i}.radius}}",
+                   f"{{part3.part1_min_h.{i}:.3f}}", f"{{part3.min_h.{i}:.3f}}"]
+                  + ([f"{{part3_mpc.min_h.{i}:.3f}}"] if with_mpc else [])
+                  for i in range(len(SPHERES))])]
+    if s.variants:
+        out.append(Table(
+            "The three barrier functions, each with one state on the product of the h_i and "
+            "with one state per sphere: part 1's cost of the path (the price of safety; part "
+            "1's own optimum: {part3.part1_plan_cost:.4f}), the DBaS cost, iterations, solve "
+            "time and the smallest h",
+            ["B, combination", "part-1 cost", "DBaS cost", "iterations", "time (s)",
+             "min h (h1, h2, h3)"],
+            [[f"{{part3.variants.{i}.barrier}}, {{part3.variants.{i}.combine}}",
+              f"{{part3.variants.{i}.part1_cost:.4f}}", f"{{part3.variants.{i}.cost:.4g}}",
+              f"{{part3.variants.{i}.iterations}}", f"{{part3.variants.{i}.solve_time_s:.2f}}",
+              f"{{part3.variants.{i}.min_h:.2f}}"] for i in range(len(s.variants))]))
+    return out
+
+
+def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X):
     t = prob.t
+    c = config.part3
+    main = variant_key(c.barrier, c.combine)
+    other = variant_key(c.barrier, "each" if c.combine == "product" else "product")
+    res = solved[main]
     tag = (f"Barrier {s.barrier}, combine {s.combine} ({s.barrier_states} barrier "
            f"state(s)), alpha = {s.alpha}, method {s.method} with {s.regularization} "
            f"regularization; {reading(config)}.")
-    mh = ", ".join(f"{v:.3f}" for v in s.min_h)
-    p1 = ", ".join(f"{v:.3f}" for v in s.part1_min_h)
     X = res.X[:, :12]
-    paths = {f"DBaS DDP ({s.combine})": (X, {"color": "tab:blue", "lw": 2}),
-             "part 1 (no obstacles)": (plan1.X, {"color": "0.5", "ls": "--"})}
-    dist_runs = {f"DBaS DDP ({s.combine})": X, "part 1": plan1.X}
-    W_runs = {s.combine: res.X[:, 12:]}
-    cmp = ""
-    if other is not None:
-        o = s.comparison
-        paths[f"DBaS DDP ({o.combine})"] = (other.X[:, :12], {"color": "tab:green"})
-        dist_runs[f"DBaS DDP ({o.combine})"] = other.X[:, :12]
-        W_runs[o.combine] = other.X[:, 12:]
-        cmp = (f" Comparison, combine {o.combine} ({o.regularization} regularization): "
-               f"cost {o.cost:.4g}, {o.iterations} iterations, {o.solve_time_s:.2f} s, "
-               f"min h ({', '.join(f'{v:.3f}' for v in o.min_h)}).")
+    spheres = [(np.array(cc), r, n) for cc, r, n in SPHERES]
+    runs = {"plan": plan1.X, main: X}
+    if other in solved:
+        runs[other] = solved[other].X[:, :12]
     if mpc_X is not None:
-        paths["recursive MPC with DBaS (disturbed plant)"] = (mpc_X, {"color": "tab:red"})
-        dist_runs["MPC with DBaS"] = mpc_X
-    spheres = [(np.array(cc), r) for cc, r, _ in SPHERES]
-    return [
-        plots.path3d(paths, prob.x0, prob.goal, "Part 3: obstacle avoidance with barrier states",
-                     "part3_path3d", f"Paths around the spheres h1, h2, h3 (surfaces). Minimum h "
-                     f"along the DBaS path: ({mh}); part 1's path has ({p1}), so it crosses "
-                     f"obstacles wherever a value is negative.{cmp} {tag}", spheres=spheres),
-        plots.sphere_distances(t, dist_runs, SPHERES, "Part 3: distance to each sphere",
-                               "part3_distances", f"||p - c_i|| - 1 against time; below zero "
-                               f"is inside sphere i. {tag}"),
-        plots.barrier_states(t, W_runs, "Part 3: barrier states", "part3_barrier_states",
-                             f"The barrier states w of eq. 15 along the solutions. {tag}"),
-        plots.states(t, X, "Part 3: states of the DBaS trajectory", "part3_states",
-                     f"The 12 quadrotor states. Final position error "
-                     f"{s.final_position_error_m * 100:.3f} cm, final speed "
-                     f"{s.final_speed_mps * 100:.3f} cm/s. {tag}"),
-        plots.thrusts(t, res.U, prob.params.hover_thrust, "Part 3: rotor thrusts",
-                      "part3_thrusts", f"Rotor thrusts of the DBaS solution. {tag}"),
-        plots.convergence(res, "Part 3: convergence history", "part3_convergence",
-                          f"{s.iterations} iterations, {s.solve_time_s:.2f} s, stop "
-                          f"reason: {s.reason}. {tag}"),
+        runs["part3_mpc"] = mpc_X
+    figs = [
+        plots.paths(runs, prob.x0, prob.goal, "Part 3: around the spheres", "part3_path3d",
+                    "The part-1 path, the barrier-state paths and (with --mpc) the MPC path "
+                    f"around the spheres h1, h2, h3, in 3D, from the top and the side. {tag}",
+                    spheres=spheres),
+        plots.safety(t, runs, SPHERES, "Part 3: the safety functions h_i along each path",
+                     "part3_safety", "h_i = ||p - c_i||^2 - r_i^2 of each sphere against time "
+                     "(symmetric log scale); the shaded band h < 0 is inside the sphere, a dot "
+                     f"marks each run's minimum. {tag}"),
+        plots.barrier_states(t, {k: solved[k].X[:, 12:] for k in (main, other) if k in solved},
+                             "Part 3: barrier states", "part3_barrier_states",
+                             "The barrier states w along the solutions, the main one and "
+                             f"the other combination. {tag}"),
+        plots.states(t, {main: X}, "Part 3: the 12 states of the barrier-state path",
+                     "part3_states", "The states against time; the components of each panel "
+                     f"by line style. {tag}"),
+        plots.thrusts(t, {main: res.U}, prob.params.hover_thrust, "Part 3: rotor thrusts",
+                      "part3_thrusts", f"Rotor thrusts of the barrier-state solution. {tag}"),
+        plots.convergence({k: solved[k] for k in (main, other) if k in solved},
+                          "Part 3: convergence", "part3_convergence",
+                          "Per iteration: cost above J*, accepted step and mu; circles are "
+                          f"full DDP passes, crosses Gauss-Newton passes. {tag}"),
     ]
+    if s.variants:
+        rows = [(variant_key(v.barrier, v.combine), v.part1_cost, min(v.min_h))
+                for v in s.variants]
+        figs.append(plots.barrier_comparison(
+            {k: solved[k].X[:, :12] for k, _, _ in rows}, rows, prob.x0, prob.goal, spheres,
+            "Part 3: the three barrier functions, product and per sphere", "part3_barriers",
+            "Left: the paths of every barrier function and combination from the top. Right: "
+            "part 1's cost of each path (log scale) and its smallest h. alpha = "
+            f"{s.alpha}. {tag}"))
+    return figs
 
 
 def augmenter(config: Config, goal):

@@ -1,186 +1,327 @@
-"""Figures of parts 1 and 2. Each function returns (name, figure, caption)."""
+"""Figures of parts 1 to 3. Each function returns (name, figure, caption).
+
+One colour per run in every figure (`RUNS`), obstacles in one neutral grey, the
+components of a vector told apart by line style, one legend per figure. A run that
+leaves a plot's useful range is clipped there with a marker and says so in the legend;
+a run that diverged ends in a marker with the time.
+"""
 
 from __future__ import annotations
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.lines import Line2D
 
+RUNS = {   # key: (label, colour[, line style of its paths; default solid])
+    "plan": ("part 1: DDP plan", "#1f77b4"),
+    "open_loop": ("plan, open loop", "#8c564b"),
+    "feedback": ("plan + its DDP gains", "#ff7f0e"),
+    "mpc": ("recursive MPC, disturbed plant", "#2ca02c"),
+    "mpc_nominal": ("recursive MPC, undisturbed plant", "#bcbd22", "--"),
+    "inverse-product": ("DBaS, B = 1/h, one state on prod h", "#9467bd"),
+    "inverse-each": ("DBaS, B = 1/h, one state per sphere", "#e377c2"),
+    "log-product": ("DBaS, B = -log h, product", "#17becf"),
+    "log-each": ("DBaS, B = -log h, per sphere", "#0b5563"),
+    "log-ratio-product": ("DBaS, B = -log(h/(h+1)), product", "#d62728"),
+    "log-ratio-each": ("DBaS, B = -log(h/(h+1)), per sphere", "#f4a582"),
+    "part3_mpc": ("recursive MPC with DBaS, disturbed plant", "#393b79", "--"),
+}
+OBSTACLE = "0.55"
+COMPONENT_STYLES = ("-", "--", ":")
+ROTOR_STYLES = ("-", "--", "-.", ":")
 GROUPS = (
     ("Position", (0, 1, 2), ("x", "y", "z"), "m"),
     ("Velocity", (3, 4, 5), (r"$\dot x$", r"$\dot y$", r"$\dot z$"), "m/s"),
     ("Euler angles", (6, 7, 8), (r"$\phi$", r"$\theta$", r"$\psi$"), "rad"),
     ("Body rates", (9, 10, 11), ("p", "q", "r"), "rad/s"),
 )
-COLORS = {"plan": "0.55", "open_loop": "tab:red", "feedback": "tab:orange", "mpc": "tab:blue"}
-LABELS = {"plan": "part-1 plan", "open_loop": "open loop", "feedback": "plan + DDP feedback",
-          "mpc": "recursive MPC"}
 
 
-def states(t, X, title, name="states", caption="", extra=None):
-    """The 12 states against time in four groups; extra: {label: (t, X)} drawn dashed."""
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-    for ax, (group, idx, labels, unit) in zip(axes.flat, GROUPS):
-        for i, lab in zip(idx, labels):
-            line, = ax.plot(t, X[:, i], label=lab)
-            for elab, (te, Xe) in (extra or {}).items():
-                ax.plot(te, Xe[:, i], "--", color=line.get_color(), lw=1, alpha=0.7)
-        ax.set_title(group)
-        ax.set_ylabel(f"{group.lower()} ({unit})")
+def label(key) -> str:
+    return RUNS[key][0]
+
+
+def color(key) -> str:
+    return RUNS[key][1]
+
+
+def style(key) -> str:
+    return RUNS[key][2] if len(RUNS[key]) > 2 else "-"
+
+
+def _run_handles(keys, extra=(), styled=True):
+    """Legend entries of the runs; styled: with their path line styles (not where line
+    styles tell components apart)."""
+    handles = [Line2D([], [], color=color(k), ls=style(k) if styled else "-", lw=2,
+                      label=label(k)) for k in keys]
+    return handles + list(extra)
+
+
+def _legend(fig, handles, ncol=3):
+    fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+
+
+def _end_markers(ax, t, X_by_key, i, diverged, lo=None, hi=None):
+    """Mark where a run diverged (its last sample) or leaves [lo, hi] (clipped there)."""
+    notes = {}
+    for key, X in X_by_key.items():
+        n = X.shape[0]
+        y = X[:, i]
+        if lo is not None:
+            out = np.flatnonzero((y < lo) | (y > hi))
+            if out.size:
+                k = out[0]
+                yk = np.clip(y[k], lo, hi)
+                ax.plot(t[k], yk, marker="^" if y[k] > hi else "v", color=color(key), ms=8,
+                        zorder=5)
+                notes[key] = f"leaves the range at {t[k]:.2f} s"
+        if diverged.get(key) is not None:
+            ax.plot(t[n - 1], np.clip(y[-1], lo, hi) if lo is not None else y[-1], marker="X",
+                    color=color(key), ms=9, mec="k", zorder=6)
+            notes[key] = f"diverged at {diverged[key]:.2f} s"
+    return notes
+
+
+def states(t, runs: dict, title, name, caption="", diverged=None):
+    """The 12 states in four panels; runs: {key: X [T, >=12]}, one colour each, the
+    components by line style."""
+    diverged = diverged or {}
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.6), sharex=True)
+    for ax, (group, idx, names, unit) in zip(axes.flat, GROUPS):
+        for key, X in runs.items():
+            for i, ls in zip(idx, COMPONENT_STYLES):
+                ax.plot(t[: X.shape[0]], X[:, i], ls, color=color(key), lw=1.4)
+            for i in idx:
+                _end_markers(ax, t, {key: X}, i, diverged)
+        ax.set_title(f"{group}: {', '.join(names)}", fontsize=10)
+        ax.set_ylabel(unit)
         ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
     for ax in axes[1]:
         ax.set_xlabel("time (s)")
+    comps = [Line2D([], [], color="k", ls=ls, label=names)
+             for ls, names in zip(COMPONENT_STYLES, (r"x, $\dot x$, $\phi$, p",
+                                                     r"y, $\dot y$, $\theta$, q",
+                                                     r"z, $\dot z$, $\psi$, r"))]
+    _legend(fig, _run_handles(runs, styled=False) + comps, ncol=3)
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.08, 1, 0.97))
     return name, fig, caption
 
 
-def thrusts(t, U, hover, title, name="thrusts", caption="", limits=None):
-    fig, ax = plt.subplots(figsize=(10, 4.5))
-    for j in range(U.shape[1]):
-        ax.plot(t[: U.shape[0]], U[:, j], label=f"$u_{j + 1}$")
-    ax.axhline(hover, color="k", ls=":", label=f"hover thrust m g / 4 = {hover:.4f} N")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("rotor thrust (N)")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8, ncol=5)
-    fig.tight_layout()
+def thrusts(t, runs: dict, hover, title, name, caption=""):
+    """Rotor thrusts, one panel per run (its colour), rotors by line style; runs: {key: U}."""
+    fig, axes = plt.subplots(len(runs), 1, figsize=(10, 1.2 + 2.4 * len(runs)), sharex=True,
+                             squeeze=False)
+    for ax, (key, U) in zip(axes[:, 0], runs.items()):
+        for j, ls in enumerate(ROTOR_STYLES):
+            ax.plot(t[: U.shape[0]], U[:, j], ls, color=color(key), lw=1.3)
+        ax.axhline(hover, color="0.4", lw=0.9)
+        ax.set_ylabel("thrust (N)")
+        ax.set_title(label(key), fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time (s)")
+    rotors = [Line2D([], [], color="k", ls=ls, label=f"$u_{j + 1}$")
+              for j, ls in enumerate(ROTOR_STYLES)]
+    hov = Line2D([], [], color="0.4", lw=0.9, label=f"hover thrust m g / 4 = {hover:.4f} N")
+    _legend(fig, _run_handles(runs, styled=False) + rotors + [hov], ncol=4)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.1 if len(runs) == 1 else 0.06, 1, 0.96))
     return name, fig, caption
 
 
-def _draw3d(ax, paths, start, goal, spheres, limits=None):
-    for label, (X, style) in paths.items():
-        ax.plot(X[:, 0], X[:, 1], X[:, 2], label=label, **style)
-    ax.scatter(*start[:3], color="green", s=60, marker="o", label="start", depthshade=False)
-    ax.scatter(*goal[:3], color="red", s=90, marker="*", label="goal", depthshade=False)
-    uu, vv = np.meshgrid(np.linspace(0, 2 * np.pi, 30), np.linspace(0, np.pi, 16))
-    for i, (c, r) in enumerate(spheres):
-        ax.plot_surface(c[0] + r * np.cos(uu) * np.sin(vv), c[1] + r * np.sin(uu) * np.sin(vv),
-                        c[2] + r * np.cos(vv), color=f"C{i + 3}", alpha=0.35, linewidth=0)
-    if limits is not None:
-        ax.set_xlim(*limits[0])
-        ax.set_ylim(*limits[1])
-        ax.set_zlim(*limits[2])
-        ax.set_box_aspect([hi - lo for lo, hi in limits])
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
+def sphere_wire(ax, c, r, name):
+    uu, vv = np.meshgrid(np.linspace(0, 2 * np.pi, 25), np.linspace(0, np.pi, 13))
+    ax.plot_wireframe(c[0] + r * np.cos(uu) * np.sin(vv), c[1] + r * np.sin(uu) * np.sin(vv),
+                      c[2] + r * np.cos(vv), color=OBSTACLE, lw=0.5, alpha=0.45)
+    ax.text(c[0], c[1], c[2] + r + 0.15, name, color="k", fontsize=10, ha="center")
 
 
-def path3d(paths, start, goal, title, name="path3d", caption="", spheres=(), zoom_on=None):
-    """paths: {label: (X, style dict)}; spheres: [(center [3], radius)] drawn as surfaces.
+def limits(arrays, margin=0.3):
+    allp = np.vstack(arrays)
+    return [(lo - margin, hi + margin) for lo, hi in zip(allp.min(0), allp.max(0))]
 
-    zoom_on: a trajectory [T, >=3]; when given, a second panel zooms on its
-    bounding box (1 m margin), for paths that wander far away.
-    """
-    panels = 1 if zoom_on is None else 2
-    fig = plt.figure(figsize=(8 * panels, 7))
-    everything = np.vstack([X[:, :3] for X, _ in paths.values()]
-                           + [start[None, :3], goal[None, :3]])
-    lim_all = [(lo - 0.1, hi + 0.1) for lo, hi in zip(everything.min(0), everything.max(0))]
-    ax = fig.add_subplot(1, panels, 1, projection="3d")
-    _draw3d(ax, paths, start, goal, spheres, lim_all)
-    ax.set_title(title if panels == 1 else f"{title}: all paths")
-    ax.legend(loc="upper left", fontsize=8)
-    if zoom_on is not None:
-        lo, hi = zoom_on[:, :3].min(0) - 1.0, zoom_on[:, :3].max(0) + 1.0
-        lim = list(zip(lo, hi))
-        clipped = {k: (X[np.all((X[:, :3] >= lo) & (X[:, :3] <= hi), axis=1)], st)
-                   for k, (X, st) in paths.items()}
-        ax2 = fig.add_subplot(1, 2, 2, projection="3d")
-        _draw3d(ax2, clipped, start, goal, spheres, lim)
-        ax2.set_title("zoom on the plan (paths clipped to the box)")
-    fig.tight_layout()
+
+def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=None,
+          diverged=None, margin=0.3):
+    """Positions in three views: 3D, top (x, y) and side (x, z); runs: {key: X}; spheres:
+    [(centre [3], radius, name)]; focus: the keys whose paths set the axes (default all):
+    another run is clipped where it leaves them, with a marker."""
+    diverged = diverged or {}
+    focus = list(runs) if focus is None else focus
+    lim = limits([runs[k][:, :3] for k in focus] + [start[None, :3], goal[None, :3]]
+                 + [np.array(c)[None] + r * np.array([[1, 1, 1], [-1, -1, -1]])
+                    for c, r, _ in spheres], margin)
+    lo, hi = np.array([a for a, _ in lim]), np.array([b for _, b in lim])
+    fig = plt.figure(figsize=(14, 5.8))
+    grid = fig.add_gridspec(1, 3, width_ratios=(1.5, 1, 1))
+    ax3 = fig.add_subplot(grid[0], projection="3d")
+    top, side = fig.add_subplot(grid[1]), fig.add_subplot(grid[2])
+    notes = {}
+
+    def within(P, axes_):                 # the samples before P first leaves these axes
+        inside = np.all((P[:, axes_] >= lo[axes_]) & (P[:, axes_] <= hi[axes_]), axis=1)
+        return int(np.argmin(inside)) if not inside.all() else P.shape[0]
+
+    for key, X in runs.items():
+        P = X[:, :3]
+        kw = dict(color=color(key), ls=style(key), lw=2.2 if key in focus else 1.4)
+        k3 = within(P, [0, 1, 2])
+        ax3.plot(P[:k3, 0], P[:k3, 1], P[:k3, 2], **kw)
+        clipped = k3 < P.shape[0]
+        for ax, (a, b) in ((top, (0, 1)), (side, (0, 2))):
+            k = within(P, [a, b])
+            ax.plot(P[:k, a], P[:k, b], **kw)
+            if k < P.shape[0]:
+                ax.plot(P[k - 1, a], P[k - 1, b], marker="^", color=color(key), ms=9, mec="k")
+            elif diverged.get(key) is not None:
+                ax.plot(P[-1, a], P[-1, b], marker="X", color=color(key), ms=9, mec="k")
+        if clipped:
+            notes[key] = "clipped where it leaves the axes"
+        if diverged.get(key) is not None:
+            notes[key] = f"diverged at {diverged[key]:.2f} s" + \
+                (", clipped where it leaves the axes" if clipped else "")
+    for c, r, nm in spheres:
+        sphere_wire(ax3, c, r, nm)
+        for ax, (a, b) in ((top, (0, 1)), (side, (0, 2))):
+            ax.add_patch(plt.Circle((c[a], c[b]), r, color=OBSTACLE, alpha=0.35, lw=0))
+            ax.text(c[a], c[b], nm, ha="center", va="center", fontsize=10)
+    for ax, (a, b) in ((top, (0, 1)), (side, (0, 2))):
+        ax.plot(start[a], start[b], "o", color="k", mfc="w", ms=8, zorder=6)
+        ax.plot(goal[a], goal[b], "*", color="k", ms=13, zorder=6)
+        ax.set_xlim(*lim[a])
+        ax.set_ylim(*lim[b])
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+        ax.set_xlabel(f"{'xyz'[a]} (m)")
+        ax.set_ylabel(f"{'xyz'[b]} (m)")
+    top.set_title("top view (x, y)", fontsize=10)
+    side.set_title("side view (x, z)", fontsize=10)
+    ax3.scatter(*start[:3], color="w", edgecolor="k", s=50, depthshade=False)
+    ax3.scatter(*goal[:3], color="k", marker="*", s=110, depthshade=False)
+    ax3.set_xlim(*lim[0])
+    ax3.set_ylim(*lim[1])
+    ax3.set_zlim(*lim[2])
+    ax3.set_box_aspect([b - a for a, b in lim])
+    ax3.set_xlabel("x (m)")
+    ax3.set_ylabel("y (m)")
+    ax3.set_zlabel("z (m)")
+    ax3.set_title("3D", fontsize=10)
+    handles = [Line2D([], [], color=color(k), ls=style(k), lw=2, label=label(k)
+                      + (f" ({notes[k]})" if k in notes else "")) for k in runs]
+    handles += [Line2D([], [], marker="o", color="k", mfc="w", ls="", label="start"),
+                Line2D([], [], marker="*", color="k", ms=10, ls="", label="goal")]
+    if spheres:
+        handles.append(Line2D([], [], color=OBSTACLE, lw=6, alpha=0.5,
+                              label="obstacles (spheres h1, h2, h3)"))
+    _legend(fig, handles, ncol=3)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.1, 1, 0.95))
     return name, fig, caption
 
 
-def convergence(result, title, name="convergence", caption=""):
-    """Cost per iteration (log scale), accepted step size eps and mu."""
-    log = result.log
-    it = np.arange(len(result.costs))
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-    axes[0].semilogy(it, result.costs, "o-")
-    axes[0].set_ylabel("cost J")
-    axes[0].set_title(title)
-    iters = [r.iteration for r in log]
-    axes[1].semilogy(iters, [max(r.eps, 1e-4) for r in log], "s-", color="tab:green")
-    axes[1].set_ylabel(r"step size $\epsilon$")
+def compare_positions(t, runs: dict, plan_X, title, name, caption="", diverged=None):
+    """x, y, z against time; the axes follow the plan (2 m margin); runs that leave them
+    are clipped with a marker."""
+    diverged = diverged or {}
+    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    notes = {}
+    for i, (ax, nm) in enumerate(zip(axes, "xyz")):
+        lo, hi = plan_X[:, i].min() - 2.0, plan_X[:, i].max() + 2.0
+        ax.plot(t, plan_X[:, i], color=color("plan"), lw=3, alpha=0.6)
+        for key, X in runs.items():
+            y = X[:, i].copy()
+            out = np.flatnonzero((y < lo) | (y > hi))
+            if out.size:                       # drawn up to where it leaves the range
+                y[out[0]:] = np.nan
+            ax.plot(t[: X.shape[0]], y, color=color(key), ls=style(key), lw=1.5)
+        notes.update(_end_markers(ax, t, runs, i, diverged, lo, hi))
+        ax.set_ylim(lo - 0.1, hi + 0.1)
+        ax.set_ylabel(f"{nm} (m)")
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    handles = [Line2D([], [], color=color("plan"), lw=3, alpha=0.6, label=label("plan"))]
+    handles += [Line2D([], [], color=color(k), ls=style(k), lw=2, label=label(k)
+                       + (f" ({notes[k]})" if k in notes else "")) for k in runs]
+    handles += [Line2D([], [], marker="^", color="k", ls="", label="leaves the range"),
+                Line2D([], [], marker="X", color="k", ls="", label="diverged")]
+    _legend(fig, handles, ncol=2)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.1, 1, 0.96))
+    return name, fig, caption
+
+
+def tracking_error(t, runs: dict, plan_X, goal, title, name, caption="", diverged=None):
+    diverged = diverged or {}
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6.4), sharex=True)
+    for key, X in runs.items():
+        n = X.shape[0]
+        e_plan = np.linalg.norm(X[:, :3] - plan_X[:n, :3], axis=1) + 1e-6
+        e_goal = np.linalg.norm(X[:, :3] - goal[:3], axis=1) + 1e-6
+        for ax, e in ((axes[0], e_plan), (axes[1], e_goal)):
+            ax.semilogy(t[:n], e, color=color(key), ls=style(key), lw=1.5)
+            if diverged.get(key) is not None:
+                ax.plot(t[n - 1], e[-1], "X", color=color(key), ms=9, mec="k")
+    axes[0].set_ylabel("distance to the plan (m)")
+    axes[1].set_ylabel("distance to the goal (m)")
+    axes[1].set_xlabel("time (s)")
+    for ax in axes:
+        ax.grid(alpha=0.3, which="both")
+    handles = [Line2D([], [], color=color(k), ls=style(k), lw=2, label=label(k)
+                      + (f" (diverged at {diverged[k]:.2f} s)" if diverged.get(k) is not None
+                         else "")) for k in runs]
+    _legend(fig, handles, ncol=2)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.08, 1, 0.96))
+    return name, fig, caption
+
+
+def convergence(results: dict, title, name, caption=""):
+    """Per iteration: J - J* (J* the lowest final cost of the runs shown), the accepted
+    step size and mu, each run in its colour; the pass kind as the marker."""
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7.8), sharex=True)
+    J_star = min(r.cost for r in results.values())
+    floor = max(1e-14 * abs(J_star), 1e-300)
+    any_zero_mu = False
+    for key, res in results.items():
+        c = color(key)
+        it = np.arange(len(res.costs))
+        axes[0].semilogy(it, np.maximum(np.asarray(res.costs) - J_star, floor), "-", color=c)
+        log = res.log
+        iters = np.array([r.iteration for r in log])
+        gn = np.array([r.gauss_newton for r in log], dtype=bool)
+        eps = np.array([r.eps for r in log])
+        mu = np.array([r.mu for r in log])
+        axes[1].semilogy(iters, np.where(eps > 0, eps, np.nan), "-", color=c, lw=1)
+        axes[2].semilogy(iters, np.where(mu > 0, mu, np.nan), "-", color=c, lw=1)
+        for ax, y in ((axes[1], np.where(eps > 0, eps, 1e-4)),
+                      (axes[2], np.where(mu > 0, mu, 1e-9))):
+            ax.plot(iters[gn], y[gn], "x", color=c, ms=6)
+            ax.plot(iters[~gn], y[~gn], "o", color=c, ms=4, mfc="none")
+        any_zero_mu |= bool(np.any(mu == 0))
+    axes[0].set_ylabel(r"$J - J^*$")
+    axes[1].set_ylabel(r"accepted step $\epsilon$" "\n(rejected at 1e-4)")
     axes[1].set_ylim(5e-5, 2)
-    mus = [r.mu for r in log]
-    axes[2].semilogy(iters, [max(m, 1e-8) for m in mus], "^-", color="tab:purple")
-    axes[2].set_ylabel(r"regularization $\mu$ (0 shown as 1e-8)")
-    gn = [r.iteration for r in log if r.gauss_newton]
-    if gn:
-        axes[2].scatter(gn, [1e-8] * len(gn), marker="x", color="k",
-                        label="Gauss-Newton pass", zorder=3)
-        axes[2].legend(loc="best", fontsize=8)
+    axes[2].set_ylabel(r"regularization $\mu$" + ("\n(mu = 0 at 1e-9)" if any_zero_mu else ""))
     axes[2].set_xlabel("iteration")
     for ax in axes:
         ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
+    handles = _run_handles(results) + [
+        Line2D([], [], marker="o", mfc="none", color="k", ls="", label="full DDP pass"),
+        Line2D([], [], marker="x", color="k", ls="", label="Gauss-Newton pass")]
+    _legend(fig, handles, ncol=2)
+    fig.suptitle(title + f"  (J* = {J_star:.8g})")
+    fig.tight_layout(rect=(0, 0.08, 1, 0.96))
     return name, fig, caption
 
 
-def compare_positions(t, runs, plan_X, title, name="part2_positions", caption=""):
-    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
-    for i, (ax, lab) in enumerate(zip(axes, ("x", "y", "z"))):
-        ax.plot(t, plan_X[:, i], color=COLORS["plan"], lw=3, alpha=0.6, label=LABELS["plan"])
-        for key, (X, _) in runs.items():
-            ax.plot(t[: X.shape[0]], X[:, i], color=COLORS[key], label=LABELS[key])
-        ax.set_ylabel(f"{lab} (m)")
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
-    axes[0].set_title(title)
-    axes[-1].set_xlabel("time (s)")
-    fig.tight_layout()
-    return name, fig, caption
-
-
-def tracking_error(t, runs, plan_X, goal, title, name="part2_tracking_error", caption=""):
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    for key, (X, _) in runs.items():
-        n = X.shape[0]
-        axes[0].semilogy(t[:n], np.linalg.norm(X[:, :3] - plan_X[:n, :3], axis=1) + 1e-6,
-                         color=COLORS[key], label=LABELS[key])
-        axes[1].semilogy(t[:n], np.linalg.norm(X[:, :3] - goal[:3], axis=1) + 1e-6,
-                         color=COLORS[key], label=LABELS[key])
-    axes[0].set_ylabel("distance to plan (m)")
-    axes[1].set_ylabel("distance to goal (m)")
-    axes[1].set_xlabel("time (s)")
-    axes[0].set_title(title)
-    for ax in axes:
-        ax.grid(alpha=0.3, which="both")
-        ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    return name, fig, caption
-
-
-def compare_controls(t, runs, hover, title, name="part2_controls", caption=""):
-    fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.6 * len(runs)), sharex=True,
-                             squeeze=False)
-    for ax, (key, (_, U)) in zip(axes[:, 0], runs.items()):
-        for j in range(4):
-            ax.plot(t[: U.shape[0]], U[:, j], lw=1, label=f"$u_{j + 1}$")
-        ax.axhline(hover, color="k", ls=":", lw=1, label="nominal hover")
-        ax.set_ylabel("thrust (N)")
-        ax.set_title(LABELS[key], fontsize=10)
-        ax.grid(alpha=0.3)
-    axes[0, 0].legend(loc="best", fontsize=8, ncol=5)
-    axes[-1, 0].set_xlabel("time (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return name, fig, caption
-
-
-def step_times(step_time_s, dt, title, name="part2_step_times", caption=""):
+def step_times(step_time_s, dt, title, name, caption="", key="mpc"):
     ms = 1e3 * np.asarray(step_time_s)
-    fig, ax = plt.subplots(figsize=(8, 4))
-    ax.hist(ms, bins=50, color="tab:blue", alpha=0.8)
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    ax.hist(ms, bins=50, color=color(key), alpha=0.8, label=label(key))
     for q, ls in ((50, "--"), (99, ":")):
         ax.axvline(np.percentile(ms, q), color="k", ls=ls,
                    label=f"p{q} = {np.percentile(ms, q):.2f} ms")
-    ax.axvline(1e3 * dt, color="tab:red", label=f"real-time budget dt = {1e3 * dt:.0f} ms")
+    ax.axvline(1e3 * dt, color="k", lw=2, label=f"real-time budget dt = {1e3 * dt:.0f} ms")
     ax.set_xlabel("planning time per MPC step (ms)")
     ax.set_ylabel("steps")
     ax.set_title(title)
@@ -190,34 +331,81 @@ def step_times(step_time_s, dt, title, name="part2_step_times", caption=""):
     return name, fig, caption
 
 
-def sphere_distances(t, runs, spheres, title, name="part3_distances", caption=""):
-    """Distance of the position to each sphere's surface, ||p - c|| - r; runs: {label: X}."""
-    fig, axes = plt.subplots(len(spheres), 1, figsize=(10, 2.4 * len(spheres)), sharex=True)
-    for ax, (c, r, hname) in zip(axes, spheres):
-        for j, (label, X) in enumerate(runs.items()):
-            d = np.linalg.norm(X[:, :3] - np.asarray(c), axis=1) - r
-            ax.plot(t[: X.shape[0]], d, color=f"C{j}", label=label)
-        ax.axhline(0.0, color="k", lw=1.5, label="sphere surface")
-        ax.set_ylabel(f"distance to {hname} (m)")
+def safety(t, runs: dict, spheres, title, name, caption=""):
+    """h_i(p) = ||p - c_i||^2 - r_i^2 (the quantity the barrier acts on, h < 0 inside)
+    against time, one panel per sphere; runs: {key: X}."""
+    fig, axes = plt.subplots(len(spheres), 1, figsize=(10, 1.6 + 2.2 * len(spheres)),
+                             sharex=True)
+    for ax, (c, r, nm) in zip(axes, spheres):
+        for key, X in runs.items():
+            h = np.sum((X[:, :3] - np.asarray(c)) ** 2, axis=1) - r**2
+            ax.plot(t[: X.shape[0]], h, color=color(key), ls=style(key), lw=1.6)
+            k = int(np.argmin(h))
+            ax.plot(t[k], h[k], "o", color=color(key), ms=5)
+        ax.axhspan(min(ax.get_ylim()[0], -0.1), 0.0, color=OBSTACLE, alpha=0.3)
+        ax.axhline(0.0, color="k", lw=1)
+        ax.set_ylabel(f"{nm} (m$^2$)")
+        ax.set_yscale("symlog", linthresh=1.0)
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
-    axes[0].set_title(title)
     axes[-1].set_xlabel("time (s)")
+    handles = _run_handles(runs) + [
+        Line2D([], [], marker="o", color="k", ls="", ms=5, label="minimum of the run"),
+        Line2D([], [], color=OBSTACLE, lw=6, alpha=0.5, label="inside the sphere (h < 0)")]
+    _legend(fig, handles, ncol=2)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.09, 1, 0.96))
+    return name, fig, caption
+
+
+def barrier_states(t, W_runs: dict, title, name, caption=""):
+    """W_runs: {key: W [T, q]}, each run in its colour, its states by line style."""
+    fig, ax = plt.subplots(figsize=(10, 4.8))
+    for key, W in W_runs.items():
+        for i in range(W.shape[1]):
+            ax.plot(t[: W.shape[0]], W[:, i], COMPONENT_STYLES[i % 3], color=color(key))
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("w = B(h(x)) - B(h(x_goal))")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    handles = _run_handles(W_runs) + [
+        Line2D([], [], color="k", ls=ls, label=f"state w{i + 1} (sphere h{i + 1}, per sphere)")
+        for i, ls in enumerate(COMPONENT_STYLES)]
+    ax.legend(handles=handles, fontsize=8, loc="best")
     fig.tight_layout()
     return name, fig, caption
 
 
-def barrier_states(t, W_runs, title, name="part3_barrier_states", caption=""):
-    """W_runs: {label: W [T, q]}, one line per barrier state."""
-    fig, ax = plt.subplots(figsize=(10, 4.5))
-    for j, (label, W) in enumerate(W_runs.items()):
-        for i in range(W.shape[1]):
-            ax.plot(t[: W.shape[0]], W[:, i], color=f"C{j}", ls=("-", "--", ":")[i % 3],
-                    label=f"{label}: w{i + 1}" if W.shape[1] > 1 else f"{label}: w")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("barrier state w = B(h(x)) - B(h(x_eq))")
-    ax.set_title(title)
+def barrier_comparison(runs: dict, rows: list, start, goal, spheres, title, name, caption=""):
+    """The barrier variants side by side: their paths seen from the top, and bars of the
+    part-1 cost of each path and of its smallest h; runs: {key: X}, rows: [(key, part-1
+    cost, min h over the spheres)]."""
+    fig, (ax, bars) = plt.subplots(1, 2, figsize=(13, 5.4),
+                                   gridspec_kw={"width_ratios": [1.3, 1]})
+    for c, r, nm in spheres:
+        ax.add_patch(plt.Circle((c[0], c[1]), r, color=OBSTACLE, alpha=0.35, lw=0))
+        ax.text(c[0], c[1], nm, ha="center", va="center")
+    for key, X in runs.items():
+        ax.plot(X[:, 0], X[:, 1], color=color(key), lw=1.8)
+    ax.plot(start[0], start[1], "o", color="k", mfc="w", ms=8)
+    ax.plot(goal[0], goal[1], "*", color="k", ms=13)
+    ax.set_aspect("equal")
     ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title("paths, top view", fontsize=10)
+    keys = [k for k, _, _ in rows]
+    y = np.arange(len(rows))
+    bars.barh(y, [c for _, c, _ in rows], color=[color(k) for k in keys])
+    for yi, (_, c, h) in zip(y, rows):
+        bars.text(c, yi, f"  J1 = {c:.4g}, min h = {h:.3g}", va="center", fontsize=8)
+    bars.set_yticks(y, [k for k in keys], fontsize=8)
+    bars.invert_yaxis()
+    bars.set_xscale("log")
+    bars.set_xlabel("part-1 cost of the path (log scale)")
+    bars.set_xlim(min(c for _, c, _ in rows) * 0.8, max(c for _, c, _ in rows) * 40)
+    bars.set_title("cost of avoiding the spheres", fontsize=10)
+    bars.grid(alpha=0.3, axis="x")
+    _legend(fig, _run_handles(keys), ncol=3)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.1, 1, 0.95))
     return name, fig, caption

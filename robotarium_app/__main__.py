@@ -27,8 +27,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--disturbance", choices=STRENGTHS, default="default",
                     help="local imperfections: the defaults of [disturbance], none, or 3x "
                          "stronger")
-    ap.add_argument("--video", type=Path, help="video file (.gif, or .mp4 with ffmpeg); "
-                    "default OUT/robotarium.gif")
+    ap.add_argument("--video", type=Path, help="video file, .mp4 (default OUT/robotarium.mp4) "
+                    "or .gif")
     ap.add_argument("--no-video", action="store_true", help="skip the video")
     return ap
 
@@ -48,46 +48,47 @@ def body(args) -> int:
     cfg = settings.load(config.AppConfig, args.config, overrides)
     cfg = replace(cfg, disturbance=local.disturbance(cfg.disturbance, args.disturbance))
     check_settings(cfg)
-    video = None if args.no_video else (args.video or Path("robotarium.gif"))
-    if video is not None:
-        check_video(video)
+    video = None if args.no_video else video_name(args.video, args.out)
     with Run(args.out) as run:
         results.check_existing(run)
-        video_path = None if video is None else run.path(
-            video.resolve() if args.video else video)            # its folder checked now
+        if video is not None:
+            run.path(video)                                       # its folder checked now
         this = {name for name, _ in SESSIONS[cfg.experiment.mode]}
         for name in {name for name, _ in SESSIONS["both"]} - this:
             run.remove(f"robotarium_{name}.npz")                # an earlier run's, not this one's
-        if video is None:
-            run.remove("robotarium.gif")
+        for old in ("robotarium.gif", "robotarium.mp4"):
+            if old != video:
+                run.remove(old)
         try:
-            part = local.run(cfg, show=args.show, video=video_path)
+            part = local.run(cfg, show=args.show, video=video)
         except PlanError as exc:
             print(f"error: the run did not start or could not go on: {exc}", file=sys.stderr)
             return 1
-        if video is not None:
-            part.summaries["robotarium"].video = str(args.video or args.out / video)
-        results.write(run, [part], args.command, settings.as_dict(cfg))
+        results.write(run, [part], args.command, settings.as_dict(cfg),
+                      report_config=cfg.report, say=print)
         run.commit()
     for line in part.lines:
         print(line)
-    if video is not None:
-        print(f"wrote the video {part.summaries['robotarium'].video}")
     print(f"wrote {args.out}/: robotarium figures, data files robotarium_*.npz, summary.json, "
           f"report.pdf")
     return 0
 
 
-def check_video(path: Path):
-    """A .gif, or an .mp4 where ffmpeg is installed; ValueError naming --video otherwise."""
-    suffix = path.suffix.lower()
-    if suffix not in (".gif", ".mp4"):
-        raise ValueError(f"--video must end in .gif or .mp4, got {str(path)!r}")
-    if suffix == ".mp4":
-        from matplotlib.animation import FFMpegWriter
-        if not FFMpegWriter.isAvailable():
-            raise ValueError(f"--video {path}: an .mp4 needs ffmpeg, which is not installed "
-                             f"(a .gif needs nothing)")
+def video_name(video: Path | None, out: Path) -> str:
+    """The video's name for the run: relative to the output folder when inside it (the
+    default, robotarium.mp4), else absolute; ValueError naming --video for a bad suffix."""
+    if video is None:
+        return "robotarium.mp4"
+    from appkit.video import check_path
+    try:
+        check_path(video)
+    except ValueError:
+        raise ValueError(f"--video must end in .mp4 or .gif, got {str(video)!r}") from None
+    path = video.resolve()
+    try:
+        return str(path.relative_to(out.resolve()))
+    except ValueError:
+        return str(path)
 
 
 def main(argv=None) -> int:

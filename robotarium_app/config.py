@@ -1,9 +1,10 @@
 """Settings of the Robotarium app: one documented, checked field per setting.
 
 A config file (`python -m robotarium_app --config FILE`, TOML) has the sections
-[plan], [experiment] and [disturbance], each optional; `--set section.key=VALUE`
-changes one setting. Every value is checked before anything runs (unknown keys,
-wrong lengths, NaN, out-of-range values are refused with the key named;
+[plan], [experiment], [disturbance] and [report] (the cover of report.pdf), each
+optional; `--set section.key=VALUE` changes one setting. Every value is checked
+before anything runs (unknown keys, wrong lengths, NaN, out-of-range values are
+refused with the key named;
 `appkit.settings`; load with `appkit.settings.load(AppConfig, path, overrides)`).
 The upload's SETTINGS block lists [experiment] and [plan] with the help texts below.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from appkit.document import ReportConfig
 from appkit.settings import setting
 from core_ddp.barrier import BARRIERS
 
@@ -88,4 +90,5 @@ class AppConfig:
     plan: PlanConfig = field(default_factory=PlanConfig)
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    report: ReportConfig = field(default_factory=ReportConfig)
 

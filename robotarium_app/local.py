@@ -27,10 +27,8 @@ class RobotariumSummary:
     figure: str                   # "shown", "off" or why the figure could not be drawn
     disturbance: dict             # DisturbanceConfig as used
     session_wall_time_s: float
-    plan_time_s: float            # of the first experiment
-    plan_cost: float
     experiments: dict = inline()  # {"ff" | "return" | "ffb": ExperimentSummary}
-    video: str | None = omit_if_none()
+    video: str | None = omit_if_none()    # the file, relative to the output folder
 
 
 def disturbance(d: DisturbanceConfig, strength: str = "default") -> DisturbanceConfig:
@@ -46,10 +44,10 @@ def disturbance(d: DisturbanceConfig, strength: str = "default") -> DisturbanceC
     return d
 
 
-def run(cfg: AppConfig, show=False, video=None, say=print) -> PartResult:
+def run(cfg: AppConfig, show=False, video: str | None = None, say=print) -> PartResult:
     """Open the simulator at cfg.plan.start (plus the pose offset), run the experiments of
-    cfg.experiment.mode with cfg.disturbance, and draw the session's video into the file
-    `video` (.gif, or .mp4 with ffmpeg; None: no video). Raises PlanError before the robot
+    cfg.experiment.mode with cfg.disturbance; the result carries the session's video as
+    `video` (a file name, .mp4 or .gif; None: no video). Raises PlanError before the robot
     moves when a plan fails; the simulator's end-of-script call runs either way."""
     d = cfg.disturbance
     offset = np.array(d.pose_offset) if d.enabled else np.zeros(3)
@@ -61,51 +59,109 @@ def run(cfg: AppConfig, show=False, video=None, say=print) -> PartResult:
     finally:
         robot.finish()
     wall = time.perf_counter() - t0
+    part = result(cfg, robot, logs, wall)
     if video is not None:
         from . import figures
-        figures.video(logs, robot.arena, cfg, video)
-    return result(cfg, robot, logs, wall)
+        part.videos[video] = lambda path: figures.video(logs, robot.arena, cfg, path,
+                                                        robot.time_step)
+        part.summaries["robotarium"].video = video
+    return part
 
 
 def result(cfg: AppConfig, robot, logs: dict, wall: float) -> PartResult:
-    """The session's summary, its three figures with captions, its arrays and printout."""
+    """The session's summary, its figures with captions, report text, arrays and printout."""
+    from appkit.settings import as_dict
+
     from . import figures
     d = cfg.disturbance
-    first = logs.get("ff") or logs.get("ffb")
     shown = robot.figure_note or ("shown" if robot.axes is not None else "off")
     summary = RobotariumSummary(
         mode=cfg.experiment.mode, api=type(robot.r).__module__, figure=shown,
         disturbance={k: list(v) if isinstance(v, tuple) else v for k, v in asdict(d).items()},
-        session_wall_time_s=wall, plan_time_s=first.plan.plan_time_s,
-        plan_cost=first.plan.cost,
+        session_wall_time_s=wall,
         experiments={name: log.summary() for name, log in logs.items()})
     s = summary.experiments
-    tag = (f"Disturbance {'on' if d.enabled else 'off'} (wheel scale {list(d.wheel_scale)}, "
-           f"bias {list(d.wheel_bias)} rad/s, velocity noise {list(d.velocity_noise)}, seed "
-           f"{d.seed}); wheel speeds planned within {cfg.plan.wheel_margin:.0%} of "
-           f"12.5 rad/s; {cfg.plan.N} steps of {robot.time_step} s.")
-    res = ", ".join(f"{n}: final {s[n].final_position_error_m * 100:.2f} cm, RMS "
-                    f"{s[n].rms_tracking_error_m * 100:.2f} cm, simulator errors "
-                    f"{s[n].simulator_errors}" for n in ("ff", "ffb") if n in logs)
+    names = [n for n in ("ff", "ffb") if n in logs]
+    tag = ("Disturbance {robotarium.disturbance.enabled} (wheel scale "
+           "{robotarium.disturbance.wheel_scale}, bias {robotarium.disturbance.wheel_bias} "
+           "rad/s, velocity noise {robotarium.disturbance.velocity_noise}, seed "
+           f"{{robotarium.disturbance.seed}}); wheel speeds planned within "
+           f"{cfg.plan.wheel_margin:.0%} of 12.5 rad/s; {cfg.plan.N} steps of "
+           f"{robot.time_step} s.")
+    res = "; ".join(f"{n}: final {{robotarium.{n}.final_position_error_m:.2cm}}, RMS "
+                    f"{{robotarium.{n}.rms_tracking_error_m:.2cm}}" for n in names)
     figs = [
-        figures.paths(logs, robot.arena, cfg, f"Planned (dashed) and executed paths in the "
-                      f"arena; dotted: the walls and obstacle kept at the robot radius plus "
-                      f"clearance. {res}. {tag}"),
-        figures.tracking_error(logs, f"Distance between the measured and the planned position. "
-                               f"{res}. {tag}"),
-        figures.commands(logs, cfg, f"Commanded v, omega and wheel speeds with the limits; "
+        figures.paths(logs, robot.arena, cfg, "Planned (black, dashed) and executed paths in "
+                      "the arena; dotted grey: the walls and the obstacle kept at the robot "
+                      f"radius plus the clearance. {res}. {tag}"),
+        figures.tracking_error(logs, "Distance between the measured and the planned "
+                               f"position. {res}. {tag}"),
+        figures.commands(logs, cfg, "Commanded v, omega and wheel speeds with the limits; "
                          f"feedback corrections are clipped in wheel-speed space. {tag}"),
     ]
     lines = ["robotarium:            final error (cm)  heading (rad)  RMS (cm)  max (cm)  "
              "sim errors"]
-    for n in ("ff", "ffb"):
-        if n in s:
-            e = s[n]
-            lines.append(f"  {n:<4} {e.final_position_error_m * 100:>26.2f} "
-                         f"{e.final_heading_error_rad:>14.3f} "
-                         f"{e.rms_tracking_error_m * 100:>9.2f} "
-                         f"{e.max_tracking_error_m * 100:>9.2f}  {e.simulator_errors}")
-    from appkit.settings import as_dict
-    return PartResult("robotarium", "Robotarium", {"robotarium": summary}, figs,
+    for n in names:
+        e = s[n]
+        lines.append(f"  {n:<4} {e.final_position_error_m * 100:>26.2f} "
+                     f"{e.final_heading_error_rad:>14.3f} "
+                     f"{e.rms_tracking_error_m * 100:>9.2f} "
+                     f"{e.max_tracking_error_m * 100:>9.2f}  {e.simulator_errors}")
+    return PartResult("robotarium", "Robotarium: a unicycle planned with DDP",
+                      {"robotarium": summary}, figs,
                       {log.file_name: log.arrays() for log in logs.values()},
-                      as_dict(cfg), lines)
+                      as_dict(cfg), lines, text=TEXT, tables=[_table(list(s))],
+                      discussion=DISCUSSION if {"ff", "ffb"} <= set(s) else [])
+
+
+TEXT = [
+    "One Robotarium robot, a unicycle driven by its two wheel speeds, drives from its start "
+    "pose to a goal pose around a disc on the arena floor. The path is planned with the same "
+    "DDP core as the quadrotor: state (x, y, theta), controls the wheel speeds (so the "
+    "wheel-speed limit is a box, handled by the control-limited backward pass), the "
+    "simulator's own Euler step, and barrier states for the four walls and the obstacle. "
+    "Each experiment is planned from the pose measured at its start, before the robot "
+    "moves; the planned path, the start, the goal and the obstacle are drawn on the figure "
+    "the testbed projects on the floor.",
+    "Two experiments: feed-forward only (ff) replays the planned wheel speeds; feed-forward "
+    "plus feedback (ffb) adds the DDP gains, u = u_k + K_k (x - x_k). Mode both runs ff, "
+    "drives back to the start with feedback, then ffb, in one session. This run is the "
+    "local simulator (API {robotarium.api}); a simulator is ideal, so the local run adds "
+    "seeded imperfections: wheel-speed scale {robotarium.disturbance.wheel_scale}, bias "
+    "{robotarium.disturbance.wheel_bias} rad/s, noise on (v, omega) of "
+    "{robotarium.disturbance.velocity_noise} and an initial pose offset "
+    "({robotarium.disturbance.pose_offset}) (on: {robotarium.disturbance.enabled}).",
+]
+
+DISCUSSION = [
+    "Feed-forward alone cannot correct anything: the small wheel asymmetry and bias turn "
+    "the heading a little at every step, the error grows along the path (RMS "
+    "{robotarium.ff.rms_tracking_error_m:.2cm}) and the robot ends "
+    "{robotarium.ff.final_position_error_m:.2cm} from the goal. With the DDP feedback gains "
+    "the same disturbances are corrected as they arise: the tracking error stays at "
+    "{robotarium.ffb.rms_tracking_error_m:.2cm} RMS and the robot ends "
+    "{robotarium.ffb.final_position_error_m:.2cm} from the goal. The simulator's own error "
+    "counts (boundary, collision, actuator) are {robotarium.ff.simulator_errors.boundary}, "
+    "{robotarium.ff.simulator_errors.collision}, {robotarium.ff.simulator_errors.actuator} "
+    "for ff and {robotarium.ffb.simulator_errors.boundary}, "
+    "{robotarium.ffb.simulator_errors.collision}, {robotarium.ffb.simulator_errors.actuator} "
+    "for ffb; zeros mean the wheel speeds stayed inside their limit and the robot inside "
+    "the arena and off the obstacle.",
+]
+
+
+def _table(names):
+    from appkit.document import Table
+    rows = []
+    for n in [m for m in ("ff", "return", "ffb") if m in names]:
+        e = f"robotarium.{n}"
+        rows.append([n, f"{{{e}.final_position_error_m:.2cm}}",
+                     f"{{{e}.final_heading_error_rad:.3f}} rad",
+                     f"{{{e}.rms_tracking_error_m:.2cm}}", f"{{{e}.max_tracking_error_m:.2cm}}",
+                     f"{{{e}.simulator_errors.boundary}}, {{{e}.simulator_errors.collision}}, "
+                     f"{{{e}.simulator_errors.actuator}}",
+                     f"{{{e}.plan_iterations}} it, {{{e}.plan_time_s:.2f}} s"])
+    return Table("The experiments (the drive back is planned and tracked with feedback)",
+                 ["experiment", "final position error", "final heading error", "RMS tracking",
+                  "max tracking", "simulator errors (boundary, collision, actuator)",
+                  "plan"], rows)

@@ -1886,13 +1886,58 @@ def _check_bounds(control_bounds, N, m):
     return lower, upper
 
 
+# --- appkit/document.py ---
+# What a part puts in the report besides figures: text and tables whose numbers are
+# quoted from summary.json, and the report's own settings (the [report] section).
+#
+# Text and table cells are templates: "{part1.iterations} iterations" quotes the entry
+# part1.iterations of summary.json; after a colon comes a format ("{part1.cost:.6g}") or
+# a unit: "m", "cm" and "mm" (a value in m), "ms" (a value in s), "pct" (a fraction), each
+# optionally after a number of decimals (".1cm"). A list is formatted entry by entry; a missing key
+# is an error naming it, so the report never quotes what summary.json does not hold.
+
+PAGE_SIZES = ("A4", "Letter")
+
+
+def _team(value) -> tuple:
+    if not isinstance(value, (list, tuple)) or not all(
+            isinstance(m, (list, tuple)) and len(m) == 2 and all(isinstance(s, str) for s in m)
+            for m in value):
+        raise ValueError('must be a list of ["name", "role"] pairs')
+    return tuple((name, role) for name, role in value)
+
+
+def _text(value) -> str:
+    if not isinstance(value, str):
+        raise ValueError("must be a string")
+    return value
+
+
+def _page(value) -> str:
+    if value not in PAGE_SIZES:
+        raise ValueError(f"must be one of {PAGE_SIZES}")
+    return value
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """The cover page and the page size of report.pdf. Unset (empty) fields keep what an
+    earlier run into the same folder set; the cover says which are still missing."""
+
+    title: str = setting("", "the report's title (default: the project's)", check=_text)
+    course: str = setting("", "course name and term, under the title", check=_text)
+    team: tuple = setting((), 'the team: [["name", "role"], ...]', check=_team)
+    page_size: str = setting("", '"A4" (default) or "Letter"', check=_page)
+
+
 # --- robotarium_app/config.py ---
 # Settings of the Robotarium app: one documented, checked field per setting.
 #
 # A config file (`python -m robotarium_app --config FILE`, TOML) has the sections
-# [plan], [experiment] and [disturbance], each optional; `--set section.key=VALUE`
-# changes one setting. Every value is checked before anything runs (unknown keys,
-# wrong lengths, NaN, out-of-range values are refused with the key named;
+# [plan], [experiment], [disturbance] and [report] (the cover of report.pdf), each
+# optional; `--set section.key=VALUE` changes one setting. Every value is checked
+# before anything runs (unknown keys, wrong lengths, NaN, out-of-range values are
+# refused with the key named;
 # `appkit.settings`; load with `appkit.settings.load(AppConfig, path, overrides)`).
 # The upload's SETTINGS block lists [experiment] and [plan] with the help texts below.
 
@@ -1968,6 +2013,7 @@ class AppConfig:
     plan: PlanConfig = field(default_factory=PlanConfig)
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    report: ReportConfig = field(default_factory=ReportConfig)
 
 
 # --- core_ddp/generated.py ---

@@ -15,7 +15,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"}
-SHORT = ["--set", "part1.N=200", "--set", "model.dt=0.04", "--set", "part2.horizon=25"]
+SHORT = ["--set", "part1.N=200", "--set", "model.dt=0.04", "--set", "part2.horizon=25",
+         "--no-video"]
 
 
 def run(*args, timeout=120):
@@ -67,7 +68,7 @@ def files(tmp_path):
     (["robotarium_app", "--mode", "ff", "--video", "{tmp}/a_file/v.gif", "--out",
       "{tmp}/o"], "cannot write to the folder {tmp}/a_file of {tmp}/a_file/v.gif"),
     (["robotarium_app", "--video", "{tmp}/v.txt", "--out", "{tmp}/o"],
-     "--video must end in .gif or .mp4"),
+     "--video must end in .mp4 or .gif"),
     (["robotarium_app", "--set", "plan.wall_clearance=-1.0", "--set", "plan.start=[2.0, 0, 0]",
       "--out", "{tmp}/o"], "plan.wall_clearance must be >= 0, got -1.0"),
     (["robotarium_app", "--set", "plan.start=[2.0, 0, 0]", "--out", "{tmp}/o"],
@@ -152,6 +153,7 @@ def test_a_complete_run_records_its_command_settings_versions_and_times(tmp_path
     s = json.loads((out / "summary.json").read_text())
     info = s["runs"][s["part1"]["run"]]
     assert info["command"].startswith("python -m quadrotor part1 --set part1.N=200")
+    assert not list(out.glob("*.mp4"))                          # --no-video
     assert info["settings"]["part1"]["N"] == 200 and info["parts"] == ["part1"]
     assert {"python", "numpy", "core-ddp"} <= set(info["versions"])
     assert info["started"] <= info["ended"]

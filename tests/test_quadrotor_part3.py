@@ -52,7 +52,8 @@ def test_cli_part3_with_mpc_writes_its_files_and_keys(tmp_path):
     cfg.write_text("[model]\ndt = 0.04\n[part1]\nN = 200\n[part2]\nhorizon = 25\n"
                    "[part3]\ncompare = false\n")
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "quadrotor", "part3", "--mpc", "--barrier",
+    proc = subprocess.run([sys.executable, "-m", "quadrotor", "part3", "--mpc", "--no-video",
+                           "--barrier",
                            "inverse", "--combine", "product", "--alpha", "1.0", "--config",
                            str(cfg), "--out", str(out)], capture_output=True, text=True,
                           cwd=ROOT, env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"})
@@ -67,6 +68,6 @@ def test_cli_part3_with_mpc_writes_its_files_and_keys(tmp_path):
     assert "final_position_error_m" in s["part3_mpc"]
     with np.load(out / "trajectory_part3.npz") as z:
         assert z["X"].shape == (201, 12) and z["W"].shape == (201, 1) and z["U"].shape == (200, 4)
-    for name in ("part3_path3d", "part3_distances", "part3_barrier_states", "part3_states",
+    for name in ("part3_path3d", "part3_safety", "part3_barrier_states", "part3_states",
                  "part3_thrusts", "part3_convergence"):
         assert (out / f"{name}.png").stat().st_size > 1000

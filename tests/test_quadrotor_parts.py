@@ -108,8 +108,9 @@ def test_a_bug_in_a_replan_stops_the_run_and_too_many_failures_fail_the_part(sho
     monkeypatch.setattr(mpc, "solve", infeasible_every_20th)
     r = part2.run(cfg, p1, progress=False)             # 5 % of re-plans fail: above 1 %
     assert r.summaries["part2"].mpc.replan_failures == p1.plan.U.shape[0] // 20
-    assert len(r.errors) == 1 and "re-plans failed (5.0 % > part2.max_failed_share = 1 %)" \
-        in r.errors[0]
+    # Both MPC runs (disturbed and undisturbed plant) fail 5 % of their re-plans.
+    assert len(r.errors) == 2 and all("re-plans failed (5.0 % > part2.max_failed_share = 1 %)"
+                                      in e for e in r.errors)
     calls["n"] = 0
     relaxed = apply(cfg, {"part2": {"max_failed_share": 0.1}})
     assert part2.run(relaxed, p1, progress=False).errors == []
@@ -155,7 +156,8 @@ def test_cli_writes_every_promised_file_and_key(tmp_path):
     for name in ("report.pdf", "summary.json", "trajectory_part1.npz", "trajectory_part2.npz",
                  "part1_states.png", "part1_thrusts.png", "part1_path3d.png",
                  "part1_convergence.png", "part2_path3d.png", "part2_positions.png",
-                 "part2_tracking_error.png", "part2_controls.png", "part2_step_times.png"):
+                 "part2_tracking_error.png", "part2_states.png", "part2_thrusts.png",
+                 "part2_step_times.png", "quadrotor_part1.mp4", "quadrotor_part2.mp4"):
         assert (out / name).stat().st_size > 1000, name
     s = json.loads((out / "summary.json").read_text())
     for key in ("cost", "iterations", "converged", "solve_time_s", "final_state",

@@ -15,11 +15,11 @@ def test_cli_writes_every_promised_file_and_key(tmp_path):
                           env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"}, timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     for name in ("robotarium_paths.png", "robotarium_tracking_error.png",
-                 "robotarium_commands.png", "robotarium.gif", "robotarium_ff.npz",
+                 "robotarium_commands.png", "robotarium.mp4", "robotarium_ff.npz",
                  "robotarium_ffb.npz", "robotarium_return.npz", "report.pdf"):
         assert (out / name).stat().st_size > 1000, name
     s = json.loads((out / "summary.json").read_text())["robotarium"]
-    assert {"plan_time_s", "plan_cost"} <= set(s)
+    assert s["video"] == "robotarium.mp4"
     for exp in ("ff", "ffb"):
         for key in ("final_position_error_m", "final_heading_error_rad", "rms_tracking_error_m",
                     "max_tracking_error_m", "simulator_errors", "loop_time_ms"):

@@ -1,0 +1,110 @@
+"""What a part puts in the report besides figures: text and tables whose numbers are
+quoted from summary.json, and the report's own settings (the [report] section).
+
+Text and table cells are templates: "{part1.iterations} iterations" quotes the entry
+part1.iterations of summary.json; after a colon comes a format ("{part1.cost:.6g}") or
+a unit: "m", "cm" and "mm" (a value in m), "ms" (a value in s), "pct" (a fraction), each
+optionally after a number of decimals (".1cm"). A list is formatted entry by entry; a missing key
+is an error naming it, so the report never quotes what summary.json does not hold.
+"""
+
+from __future__ import annotations
+
+import math
+import string
+from dataclasses import dataclass, field
+
+from .settings import setting
+
+PAGE_SIZES = ("A4", "Letter")
+UNITS = {"cm": (100.0, " cm", ".2f"), "mm": (1000.0, " mm", ".1f"), "ms": (1000.0, " ms", ".1f"),
+         "pct": (100.0, " %", ".1f"), "m": (1.0, " m", ".2f")}
+
+
+def _team(value) -> tuple:
+    if not isinstance(value, (list, tuple)) or not all(
+            isinstance(m, (list, tuple)) and len(m) == 2 and all(isinstance(s, str) for s in m)
+            for m in value):
+        raise ValueError('must be a list of ["name", "role"] pairs')
+    return tuple((name, role) for name, role in value)
+
+
+def _text(value) -> str:
+    if not isinstance(value, str):
+        raise ValueError("must be a string")
+    return value
+
+
+def _page(value) -> str:
+    if value not in PAGE_SIZES:
+        raise ValueError(f"must be one of {PAGE_SIZES}")
+    return value
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """The cover page and the page size of report.pdf. Unset (empty) fields keep what an
+    earlier run into the same folder set; the cover says which are still missing."""
+
+    title: str = setting("", "the report's title (default: the project's)", check=_text)
+    course: str = setting("", "course name and term, under the title", check=_text)
+    team: tuple = setting((), 'the team: [["name", "role"], ...]', check=_team)
+    page_size: str = setting("", '"A4" (default) or "Letter"', check=_page)
+
+
+@dataclass
+class Table:
+    """A table of the report: its caption, header and rows of cell templates."""
+
+    caption: str
+    header: list
+    rows: list = field(default_factory=list)
+
+
+class Quoting(string.Formatter):
+    """Fills templates from a summary dict; `quoted` collects every key it used."""
+
+    def __init__(self, summary: dict):
+        self.summary, self.quoted = summary, set()
+
+    def get_field(self, field_name, args, kwargs):
+        value = self.summary
+        for part in field_name.split("."):
+            if isinstance(value, list) and part.isdigit() and int(part) < len(value):
+                value = value[int(part)]             # "part3.variants.0.cost"
+            elif isinstance(value, dict) and part in value:
+                value = value[part]
+            else:
+                raise KeyError(f"the report quotes {field_name}, which summary.json does not "
+                               f"hold")
+        self.quoted.add(field_name)
+        return value, field_name
+
+    def format_field(self, value, spec):
+        if isinstance(value, (list, tuple)):
+            return ", ".join(self.format_field(v, spec) for v in value)
+        if value is None:
+            return "none"
+        if isinstance(value, bool):
+            return "yes" if value else "no"
+        for unit, (scale, suffix, default) in UNITS.items():
+            if spec.endswith(unit) and isinstance(value, (int, float)):
+                num = spec[: -len(unit)] or default
+                num += "f" if num[-1].isdigit() else ""            # ".3cm": 3 decimals
+                return format(value * scale, num) + suffix
+        if isinstance(value, float) and not spec:
+            return f"{value:.4g}" if math.isfinite(value) else str(value)
+        return format(value, spec)
+
+
+def fill(template: str, summary: dict) -> str:
+    """`template` with its quotes of summary.json filled in."""
+    return Quoting(summary).format(template)
+
+
+def quoted_keys(templates, summary: dict) -> set:
+    """The summary.json keys the templates quote (KeyError for one it lacks)."""
+    q = Quoting(summary)
+    for t in templates:
+        q.format(t)
+    return q.quoted

@@ -1,0 +1,129 @@
+"""report.pdf as a document, read back with pdfplumber: one page size, nothing outside a
+page, the cover's team, every number it quotes present in summary.json; and the videos,
+read back frame by frame with imageio."""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pdfplumber
+import pytest
+
+from appkit import results
+from appkit.document import ReportConfig, fill, quoted_keys
+from appkit.output import Run
+from appkit.settings import as_dict
+from quadrotor import config, part1, part2, part3
+
+SHORT = {"part1": {"N": 200}, "model": {"dt": 0.04}, "part2": {"horizon": 25}}
+
+
+@pytest.fixture(scope="module")
+def parts():
+    cfg = config.load(overrides=SHORT)
+    p1 = part1.run(cfg)
+    return cfg, [p1, part2.run(cfg, p1, progress=False), part3.run(cfg, p1, progress=False)]
+
+
+def write(folder, cfg, parts, report_config=None):
+    for p in parts:
+        p.videos = {}
+    with Run(folder) as run:
+        results.write(run, parts, "python -m quadrotor all", as_dict(cfg),
+                      close_figures=False, report_config=report_config)
+        run.commit()
+    return folder / "report.pdf"
+
+
+def test_every_page_is_one_size_and_holds_its_text(tmp_path, parts):
+    cfg, ps = parts
+    pdf_path = write(tmp_path, cfg, ps)
+    with pdfplumber.open(pdf_path) as pdf:
+        sizes = {(round(p.width), round(p.height)) for p in pdf.pages}
+        assert sizes == {(595, 842)}                         # A4, every page
+        assert len(pdf.pages) >= 10
+        for page in pdf.pages:
+            for ch in page.chars:
+                assert 0 <= ch["x0"] and ch["x1"] <= page.width, (page.page_number, ch["text"])
+                assert 0 <= ch["top"] and ch["bottom"] <= page.height, (page.page_number,
+                                                                         ch["text"])
+        text = "\n".join(p.extract_text() or "" for p in pdf.pages)
+    assert "Team: not set" in text and "Contents" in text and "Appendix A. Settings" in text
+    for title in ("1. Part 1: DDP to the goal", "2. Part 2: recursive MPC",
+                  "3. Part 3: obstacle avoidance with barrier states"):
+        assert title in text
+    # The numbers of this run, as summary.json holds them.
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert f"The solver stopped after {s['part1']['iterations']} iterations" in text
+    assert f"{s['part2']['mpc']['final_position_error_m'] * 100:.3f} cm" in text
+
+
+def test_the_report_quotes_only_what_summary_json_holds(tmp_path, parts):
+    cfg, ps = parts
+    write(tmp_path, cfg, ps)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    templates = []
+    for key in ("part1", "part2", "part3"):
+        m = json.loads((tmp_path / "report_sections" / f"{key}.json").read_text())
+        templates += m["text"] + m["discussion"] + [f["caption"] for f in m["figures"]]
+        for t in m["tables"]:
+            templates += [t["caption"], *t["header"], *(c for row in t["rows"] for c in row)]
+    keys = quoted_keys(templates, summary)
+    assert {"part1.iterations", "part2.feedback.diverged_at_s", "part3.variants.0.part1_cost"
+            } <= keys
+    with pytest.raises(KeyError, match="the report quotes part9.cost"):
+        fill("{part9.cost}", summary)
+
+
+def test_the_cover_has_the_team_and_the_page_size_is_a_setting(tmp_path, parts):
+    cfg, ps = parts
+    team = ReportConfig(title="Group 7: DDP", course="AE 8803, fall 2026",
+                        team=(("Ada Example", "solver and report"), ("Bo Sample", "Robotarium")),
+                        page_size="Letter")
+    pdf_path = write(tmp_path, cfg, ps, team)
+    with pdfplumber.open(pdf_path) as pdf:
+        assert {(round(p.width), round(p.height)) for p in pdf.pages} == {(612, 792)}
+        cover = pdf.pages[0].extract_text()
+    for words in ("Group 7: DDP", "AE 8803, fall 2026", "Ada Example", "solver and report",
+                  "Bo Sample"):
+        assert words in cover
+    # A later run that sets nothing keeps the cover; one that sets a field replaces it.
+    write(tmp_path, cfg, ps[:1], ReportConfig())
+    with pdfplumber.open(pdf_path) as pdf:
+        assert "Ada Example" in pdf.pages[0].extract_text()
+
+
+def test_the_quadrotor_video_has_its_frames(tmp_path, parts):
+    import imageio.v2 as imageio
+
+    from quadrotor import animation
+    cfg, ps = parts
+    p1 = ps[0]
+    path = animation.animate(tmp_path / "q.mp4", p1.problem.t, p1.plan.X, "plan", "part 1",
+                             seconds=2.0, fps=10)
+    reader = imageio.get_reader(path)
+    frames = [f for f in reader]
+    assert len(frames) == 20 and reader.get_meta_data()["fps"] == 10
+    assert frames[0].shape[2] == 3 and frames[0].shape[0] % 2 == 0
+    # The body moves along the path: the first and last frames differ.
+    assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 0.5
+    gif = animation.animate(tmp_path / "q.gif", p1.problem.t, p1.plan.X, "plan", "part 1",
+                            seconds=1.0, fps=5)
+    assert len(imageio.mimread(gif)) == 5
+
+
+def test_part3_compares_every_barrier_function(parts):
+    cfg, ps = parts
+    s = ps[2].summaries["part3"]
+    assert {(v.barrier, v.combine) for v in s.variants} == {
+        (b, c) for b in ("log", "inverse", "log-ratio") for c in ("product", "each")}
+    main = next(v for v in s.variants if (v.barrier, v.combine) == (s.barrier, s.combine))
+    assert main.cost == s.cost
+
+
+def test_no_compare_means_no_variants(parts):
+    cfg, _ = parts
+    cfg = replace(cfg, part3=replace(cfg.part3, compare=False))
+    r = part3.run(cfg, part1.run(cfg), progress=False)
+    assert r.summaries["part3"].variants is None
+    assert not any("variants" in t for t in r.discussion)
