@@ -19,7 +19,7 @@ from xml.sax.saxutils import escape
 
 from .document import Quoting
 
-ORDER = ("part1", "part2", "part3", "robotarium")
+ORDER = ("part1", "part2", "part3", "robotarium", "fleet")
 DEFAULT_TITLE = "Trajectory optimisation with Differential Dynamic Programming"
 SUBTITLE = ("The quadrotor tasks (parts 1 to 3) and a unicycle on the Robotarium, solved "
             "with core_ddp")

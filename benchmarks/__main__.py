@@ -68,7 +68,8 @@ def main(argv=None):
          "quick": args.quick, "allocator_tuned": tuned}
     for key, fn in (("part1", cases.quadrotor_part1), ("scaling", cases.scaling),
                     ("mpc", cases.mpc), ("unicycle", cases.unicycle),
-                    ("robotarium", cases.robotarium), ("integrators", cases.integrators),
+                    ("robotarium", cases.robotarium), ("fleet", cases.fleet),
+                    ("integrators", cases.integrators),
                     ("hand_vs_generated", cases.hand_vs_generated),
                     ("standard_problems", cases.standard_problems)):
         print(f"running {key} ...", file=sys.stderr, flush=True)

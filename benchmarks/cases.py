@@ -193,6 +193,26 @@ def robotarium(runs, quick):
                             "p99": float(np.percentile(ms, 99)), "max": float(ms.max())}}
 
 
+def fleet(runs, quick):
+    """Joint plan time of M robots (the default layout, 600 steps) against M, with the
+    fitted exponent of time against M."""
+    from robotarium_app import config, planner
+    from robotarium_app.fleet import layout
+    cfg = config.AppConfig()
+    rows = []
+    for M in (1, 2, 4) if quick else (1, 2, 4, 8):
+        starts, goals = layout(M) if M > 1 else (np.array(cfg.plan.start), np.array(cfg.plan.goal))
+        reps = max(1, runs // 3) if M == 8 else runs
+        t, p = measure(lambda: planner.plan(starts, goals, cfg.plan, margin=cfg.fleet.margin),
+                       reps)
+        row = {"M": M, "states": 3 * M, "controls": 2 * M, "plan_time_s": t,
+               "iterations": p.iterations, "min_pair_distance_m": p.min_pair_distance()}
+        rows.append(row)
+    x = np.log([r["M"] for r in rows])
+    y = np.log([r["plan_time_s"]["median"] for r in rows])
+    return {"N": cfg.plan.N, "rows": rows, "fitted_exponent": float(np.polyfit(x, y, 1)[0])}
+
+
 def standard_problems(runs, quick):
     """The literature set (benchmarks/problems.py) against IPOPT on the same discrete problem:
     from the same guess, and IPOPT started at our answer (a local optimum stays put)."""

@@ -35,6 +35,7 @@ def render(r: dict, source: str = "results/benchmarks.json") -> str:
              ""]
     lines += _part1(r["part1"]) + _scaling(r["scaling"]) + _mpc(r["mpc"])
     lines += _part3(r["part3"]) + _unicycle(r["unicycle"]) + _robotarium(r["robotarium"])
+    lines += _fleet(r["fleet"]) if "fleet" in r else []
     lines += _integrators(r["integrators"]) + _hand(r["hand_vs_generated"])
     lines += _standard(r["standard_problems"])
     return "\n".join(lines).rstrip() + "\n"
@@ -121,6 +122,16 @@ def _robotarium(rb):
             f"{ms(rb['plan_time_s'])} ms, {rb['plan_iterations']} iterations. Feedback loop "
             f"compute per step: p50 {loop['p50']:.3f} ms, p99 {loop['p99']:.3f} ms, max "
             f"{loop['max']:.3f} ms.", ""]
+
+
+def _fleet(fl):
+    rows = [(r["M"], f"{r['states']} / {r['controls']}", ms(r["plan_time_s"]), r["iterations"],
+             "-" if r["min_pair_distance_m"] is None else f"{r['min_pair_distance_m']:.3f}")
+            for r in fl["rows"]]
+    return ([f"## Several robots planned jointly (N = {fl['N']}, the default layout)", ""]
+            + table(("M", "states / controls", "joint plan (ms)", "iterations",
+                     "closest pair (m)"), rows)
+            + [f"Fitted exponent of plan time against M: {fl['fitted_exponent']:.2f}.", ""])
 
 
 def _integrators(ig):

@@ -23,6 +23,7 @@ from .barrier import (
     LiftedCost,
     QuadraticSafety,
     SafetyFunction,
+    Separation,
     barrier_problem,
 )
 from .boxqp import BoxQPResult, box_qp
@@ -31,10 +32,12 @@ from .linear import LinearDynamics
 from .models import Cost, Dynamics, QuadraticCost, SumCost
 from .options import BoxQPOptions, Options
 from .solver import IterationInfo, IterationRecord, Result, solve
+from .stacked import Stacked
 
 __all__ = [
     "Ball", "BarrierDynamics", "BarrierStateCost", "DefinedSafety", "HalfSpace", "LiftedCost",
-    "QuadraticSafety", "SafetyFunction", "barrier_problem", "BoxQPOptions", "BoxQPResult",
+    "QuadraticSafety", "SafetyFunction", "Separation", "Stacked", "barrier_problem",
+    "BoxQPOptions", "BoxQPResult",
     "Cost", "Dynamics", "InfeasibleStart", "IterationInfo", "IterationRecord", "LinearDynamics",
     "Options", "Policy", "QuadraticCost", "Result", "SumCost", "assert_derivatives", "box_qp",
     "check_cost", "check_dynamics", "check_memory", "solve",

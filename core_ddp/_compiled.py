@@ -36,8 +36,8 @@ BACKWARD_SETTINGS = ("mu", "xi", "state_regularization", "second_order") + tuple
     f"boxqp_{f.name}" for f in fields(BoxQPOptions))
 (MU, XI, STATE_REG, SECOND_ORDER, QP_MAX_ITER, QP_TOL_GRAD, QP_TOL_REL, QP_STEP_FACTOR,
  QP_MIN_STEP, QP_ARMIJO) = range(len(BACKWARD_SETTINGS))
-ROLLOUT_SETTINGS = ("t0", "t_step", "barrier", "product")
-R_T0, R_T_STEP, R_BARRIER, R_PRODUCT = range(len(ROLLOUT_SETTINGS))
+ROLLOUT_SETTINGS = ("t0", "t_step", "barrier")
+R_T0, R_T_STEP, R_BARRIER = range(len(ROLLOUT_SETTINGS))
 
 
 def backward_settings(mu: float, options: Options, second_order: bool) -> np.ndarray:
@@ -48,11 +48,10 @@ def backward_settings(mu: float, options: Options, second_order: bool) -> np.nda
                     dtype=float)
 
 
-def rollout_settings(t0: float, t_step: float, barrier: int = -1,
-                     product: bool = False) -> np.ndarray:
+def rollout_settings(t0: float, t_step: float, barrier: int = -1) -> np.ndarray:
     """[len(ROLLOUT_SETTINGS)]: the time of step k is t0 + k t_step; barrier: the index of
-    B in `core_ddp.barrier.BARRIERS` (-1: no barrier states); product: one state on prod h_i."""
-    return np.array([t0, t_step, barrier, product], dtype=float)
+    B in `core_ddp.barrier.BARRIERS` (-1: no barrier states)."""
+    return np.array([t0, t_step, barrier], dtype=float)
 
 
 @numba.njit(cache=True)
@@ -466,10 +465,27 @@ def _jit(func, signature, cfunc=False):
         return make(signature, error_model="numpy")(func)
 
 
+_stacked: dict = {}
+
+
+def stacked_step(base, M: int, n0: int, m0: int):
+    """A compiled step of M copies of the compiled step `base` (n0 states, m0 controls each,
+    one parameter vector): copy r on x[r n0:], u[r m0:] (`core_ddp.stacked.Stacked`)."""
+    key = (id(base), M, n0, m0)
+    if key not in _stacked:
+        @numba.cfunc(STEP_SIGNATURE, error_model="numpy")
+        def step(x, u, p, t, out):
+            for r in range(M):
+                base(x[r * n0:(r + 1) * n0], u[r * m0:(r + 1) * m0], p, t,
+                     out[r * n0:(r + 1) * n0])
+        _stacked[key] = (base, step)              # base kept alive with its copies
+    return _stacked[key][1]
+
+
 @numba.njit(numba.types.Tuple((_M, _M, _BOOL))(
-    numba.types.FunctionType(STEP_SIGNATURE), _V, _V, _V, _M, _T3, _M, _T3, _T3, _M, _V, _V),
-    cache=True)
-def rollout_compiled(step, p, settings, x0, U_ff, K, X_bar, box, A, b, c, beta_eq):
+    numba.types.FunctionType(STEP_SIGNATURE), _V, _V, _V, _M, _T3, _M, _T3, _T3, _M, _V,
+    numba.types.int64[::1], _V), cache=True)
+def rollout_compiled(step, p, settings, x0, U_ff, K, X_bar, box, A, b, c, group, beta_eq):
     """`core_ddp.rollout.rollout` for a model with a compiled step.
 
     u_t = U_ff_t + K_t (x_t - X_bar_t) (the feedback only when K: [N, m, n] is not
@@ -477,13 +493,14 @@ def rollout_compiled(step, p, settings, x0, U_ff, K, X_bar, box, A, b, c, beta_e
     x_{t+1} = step(x_t, u_t, p, time) on the first nx = n - len(beta_eq) states, at
     time t0 + t t_step (settings: ROLLOUT_SETTINGS, `rollout_settings`). Barrier
     states (Almubarak, Sadegh and Theodorou 2022), when A: [p, nx, nx] has p > 0:
-    h_i = y^T A_i y + b_i . y + c_i at y = x_{t+1}, w = B(h) - beta_eq per h_i or
-    on prod h_i, B coded 0 log, 1 inverse, 2 log-ratio (`barrier.BARRIERS`). Stops
+    h_i = y^T A_i y + b_i . y + c_i at y = x_{t+1}, w_r = B(H_r) - beta_eq_r with H_r
+    the product of the h_i of group[i] = r, B coded 0 log, 1 inverse, 2 log-ratio
+    (`barrier.BARRIERS`). Stops
     at the first non-finite or unsafe state (the rest stays NaN) and returns
     (X [N+1, n], U [N, m], all finite).
     """
     t0, t_step = settings[R_T0], settings[R_T_STEP]
-    barrier, product = int(settings[R_BARRIER]), settings[R_PRODUCT] != 0.0
+    barrier = int(settings[R_BARRIER])
     feedback, bounded = K.shape[0] > 0, box.shape[1] > 0
     nx = x0.shape[0] - beta_eq.shape[0]
     N, m = U_ff.shape
@@ -493,6 +510,7 @@ def rollout_compiled(step, p, settings, x0, U_ff, K, X_bar, box, A, b, c, beta_e
     U = np.full((N, m), np.nan)
     X[0] = x0
     h = np.empty(max(n_h, 1))
+    Hs = np.empty(max(n - nx, 1))
     for t in range(N):
         x, u, y = X[t], U[t], X[t + 1]
         for i in range(m):
@@ -519,13 +537,11 @@ def rollout_compiled(step, p, settings, x0, U_ff, K, X_bar, box, A, b, c, beta_e
                 y[nx:] = np.nan
                 return X, U, False
             h[i] = s
-        if product:
-            H = 1.0
-            for i in range(n_h):
-                H *= h[i]
-            h[0] = H
+        Hs[:] = 1.0
+        for i in range(n_h):
+            Hs[group[i]] *= h[i]
         for i in range(n - nx):
-            H = h[i]
+            H = Hs[i]
             if barrier == 0:
                 w = -math.log(H)
             elif barrier == 1:

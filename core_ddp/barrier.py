@@ -7,9 +7,10 @@ augmented system is
 
     z = (x, w),   x+ = f(x, u),   w+ = beta(f(x, u)) - beta(x_eq),
 
-with one barrier state per obstacle (``combine="each"``, beta_i = B(h_i)) or
-one on the product of the h_i (``combine="product"``, beta = B(prod_i h_i), one
-state for all). B is a barrier function:
+with one barrier state per obstacle (``combine="each"``, beta_i = B(h_i)), one
+on the product of the h_i (``combine="product"``, beta = B(prod_i h_i), one
+state for all), or one on the product of each group of h_i (``combine`` a list of
+lists of indices: one robot's walls in one state, say). B is a barrier function:
 
     "log": -log h,   "inverse": 1 / h,   "log-ratio": -log(h / (h + 1)).
 
@@ -29,7 +30,6 @@ cost lifted with `LiftedCost`.
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -43,17 +43,18 @@ COMBINES = ("product", "each")
 
 class BarrierStage(NamedTuple):
     """What the compiled rollout needs of `BarrierDynamics` to append the barrier states:
-    h_i = y^T A_i y + b_i . y + c_i at y = x+, w = B(h) - beta_eq per h_i, or on
-    prod h_i if `product`.
+    h_i = y^T A_i y + b_i . y + c_i at y = x+, w_r = B(prod of the h_i of group r) -
+    beta_eq_r.
 
-    A: [p, nx, nx], b: [p, nx], c: [p]; barrier: index of B in BARRIERS; beta_eq: [q].
+    A: [p, nx, nx], b: [p, nx], c: [p]; barrier: index of B in BARRIERS; group: [p] the
+    barrier state of each h_i; beta_eq: [q].
     """
 
     A: np.ndarray
     b: np.ndarray
     c: np.ndarray
     barrier: int
-    product: bool
+    group: np.ndarray
     beta_eq: np.ndarray
 
 
@@ -120,6 +121,25 @@ class Ball(QuadraticSafety):
         self.center, self.radius, self.indices = center, float(radius), indices
 
 
+class Separation(QuadraticSafety):
+    """Two points kept apart: h = sum_k (x[a_k] - x[b_k])^2 - distance^2 (the centres of
+    two robots of a fleet, say, with a = (x_i, y_i) and b = (x_j, y_j) of the joint state)."""
+
+    def __init__(self, a, b, distance, n, name="separation"):
+        a, b = np.asarray(a, dtype=int), np.asarray(b, dtype=int)
+        if a.shape != b.shape or a.ndim != 1 or np.intersect1d(a, b).size:
+            raise ValueError(f"{name}: a {a} and b {b} must be disjoint lists of the same length")
+        if not (np.isfinite(distance) and distance > 0):
+            raise ValueError(f"{name}: distance must be positive, got {distance!r}")
+        if min(a.min(), b.min()) < 0 or max(a.max(), b.max()) >= n:
+            raise ValueError(f"{name}: indices outside the state of size {n}")
+        A = np.zeros((n, n))
+        A[a, a] = A[b, b] = 1.0
+        A[a, b] = A[b, a] = -1.0
+        super().__init__(A, np.zeros(n), -float(distance) ** 2, name)
+        self.first, self.second, self.distance = a, b, float(distance)
+
+
 class HalfSpace(QuadraticSafety):
     """h = a . x - b (safe on the side a points to)."""
 
@@ -176,17 +196,17 @@ class BarrierDynamics(Dynamics):
 
     safety: list of `SafetyFunction`; x_eq: [n] target equilibrium (must be
     safe); barrier: "log" | "inverse" | "log-ratio"; combine: "each" (one
-    state per h_i) or "product" (one state on prod h_i).
+    state per h_i), "product" (one state on prod h_i) or groups [[i, ...], ...]
+    (one state on the product of each group; every h_i in exactly one group).
     """
 
     def __init__(self, base: Dynamics, safety, x_eq, barrier="log", combine="each"):
-        if combine not in COMBINES:
-            raise ValueError(f"combine must be one of {COMBINES}, got {combine!r}")
         self.B, self.dB, self.ddB = barrier_function(barrier)
         if not safety:
             raise ValueError("safety must hold at least one safety function")
         self.base, self.safety = base, list(safety)
-        self.barrier, self.combine = barrier, combine
+        self.groups = _groups(combine, len(self.safety))
+        self.barrier, self.combine = barrier, combine if isinstance(combine, str) else "groups"
         self.nx, self.m = base.n, base.m
         if all(isinstance(s, QuadraticSafety) for s in self.safety):
             self._A = np.stack([s.A for s in self.safety])          # [p, nx, nx]
@@ -200,8 +220,20 @@ class BarrierDynamics(Dynamics):
         else:
             self._A = None
             self._S = np.arange(self.nx)
-        self.q = len(self.safety) if combine == "each" else 1
+        self.q = len(self.groups)
         self.n = self.nx + self.q
+        self._group_of = np.empty(len(self.safety), dtype=np.int64)   # state of each h_i
+        for r, g in enumerate(self.groups):
+            self._group_of[g] = r
+        # The states each barrier row depends on, as positions in S (its own safety
+        # functions' support; all of S for a safety function that is not quadratic).
+        if self._A is not None:
+            own = [np.flatnonzero(np.any(self._A_S[i] != 0, axis=0) | (self._b_S[i] != 0))
+                   for i in range(len(self.safety))]
+        else:
+            own = [np.arange(len(self._S))] * len(self.safety)
+        self._row_support = [np.unique(np.concatenate([own[i] for i in g]))
+                             for g in self.groups]
         x_eq = as_finite_array(x_eq, "x_eq", shape=(self.nx,))
         h_eq = self._h(x_eq[None])[0]
         if np.any(h_eq <= 0):
@@ -211,8 +243,9 @@ class BarrierDynamics(Dynamics):
         self.beta_eq = self._beta(x_eq[None])[0]
         self.name = f"{getattr(base, 'name', type(base).__name__)} with barrier states"
         names = getattr(base, "state_names", None) or [f"x{i}" for i in range(base.n)]
-        self.state_names = tuple(names) + (tuple(f"w ({s.name})" for s in self.safety)
-                                           if combine == "each" else ("w",))
+        self.state_names = tuple(names) + tuple(
+            "w" if self.q == 1 and len(self.safety) > 1
+            else f"w ({', '.join(self.safety[i].name for i in g)})" for g in self.groups)
 
     # -- barrier of the combined safety functions -----------------------------------
     def _h(self, X):
@@ -231,7 +264,7 @@ class BarrierDynamics(Dynamics):
     def _beta(self, X):
         """beta(x) [B, q]; NaN wherever some h_i <= 0."""
         h = self._h(X)
-        H = h if self.combine == "each" else np.prod(h, axis=1, keepdims=True)
+        H = self._combined(h)
         with np.errstate(all="ignore"):
             beta = self.B(H)
         beta[np.any(h <= 0, axis=1)] = np.nan
@@ -247,30 +280,46 @@ class BarrierDynamics(Dynamics):
             h = self._h(X)
             G = np.stack([s.gradient(X) for s in self.safety], axis=1)   # [B, p, n]
             Hh = np.stack([s.hessian(X) for s in self.safety], axis=1)   # [B, p, n, n]
-        B, p = h.shape
-        if self.combine == "product":
-            # H = prod_i h_i: H_y = sum_i o_i G_i and H_yy = sum_i o_i Hh_i + G^T R G, with
-            # o_i = prod_{l != i} h_l and R_ij = prod_{l != i, j} h_l (i != j), R_ii = 0.
-            others = np.stack([np.prod(np.delete(h, i, axis=1), axis=1) for i in range(p)], 1)
-            R = np.zeros((B, p, p))
-            for i in range(p):
-                for j in range(p):
-                    if i != j:
-                        R[:, i, j] = np.prod(np.delete(h, [i, j], axis=1), axis=1)
-            gH = np.einsum("bi,bin->bn", others, G)
-            n = G.shape[2]
-            if self._A is not None:     # constant Hh: one [B, p] x [p, s*s] product
-                hH = (others @ (2.0 * self._A_S).reshape(p, n * n)).reshape(B, n, n)
-            else:
-                hH = np.einsum("bi,binm->bnm", others, Hh)
-            hH = hH + np.swapaxes(G, 1, 2) @ (R @ G)
-            h, G, Hh = np.prod(h, axis=1)[:, None], gH[:, None], hH[:, None]
+        if self.combine != "each":
+            parts = [self._product(h[:, g], G[:, g], Hh[:, g],
+                                   None if self._A is None else self._A_S[g])
+                     for g in self.groups]
+            h, G, Hh = (np.stack(a, axis=1) for a in zip(*parts))
         with np.errstate(all="ignore"):
             beta, d1, d2 = self.B(h), self.dB(h), self.ddB(h)
         beta_y = d1[:, :, None] * G
         beta_yy = d2[:, :, None, None] * (G[:, :, :, None] * G[:, :, None, :]) \
             + d1[:, :, None, None] * Hh
         return beta, beta_y, beta_yy
+
+    @staticmethod
+    def _product(h, G, Hh, A):
+        """H = prod_i h_i of one group and its derivatives: [B], [B, s], [B, s, s]. H_y =
+        sum_i o_i G_i and H_yy = sum_i o_i Hh_i + G^T R G, with o_i = prod_{l != i} h_l and
+        R_ij = prod_{l != i, j} h_l (i != j), R_ii = 0. A: the constant Hessians / 2
+        [p, s, s] of quadratic safety functions (or None)."""
+        B, p = h.shape
+        if p == 1:
+            return h[:, 0], G[:, 0], Hh[:, 0]
+        others = np.stack([np.prod(np.delete(h, i, axis=1), axis=1) for i in range(p)], 1)
+        R = np.zeros((B, p, p))
+        for i in range(p):
+            for j in range(p):
+                if i != j:
+                    R[:, i, j] = np.prod(np.delete(h, [i, j], axis=1), axis=1)
+        gH = np.einsum("bi,bin->bn", others, G)
+        n = G.shape[2]
+        if A is not None:     # constant Hh: one [B, p] x [p, s*s] product
+            hH = (others @ (2.0 * A).reshape(p, n * n)).reshape(B, n, n)
+        else:
+            hH = np.einsum("bi,binm->bnm", others, Hh)
+        return np.prod(h, axis=1), gH, hH + np.swapaxes(G, 1, 2) @ (R @ G)
+
+    def _combined(self, h):
+        """H [B, q]: each group's product of h [B, p] (h itself for "each")."""
+        if self.combine == "each":
+            return h
+        return np.stack([np.prod(h[:, g], axis=1) for g in self.groups], axis=1)
 
     # -- public helpers -------------------------------------------------------------
     def lift(self, x, name="x0") -> np.ndarray:
@@ -314,7 +363,7 @@ class BarrierDynamics(Dynamics):
         y = self.base.step(z[: self.nx], u)
         if self._A is not None:   # the rollout's hot path
             h = (self._A @ y) @ y + self._b @ y + self._c
-            H = h if self.combine == "each" else np.array([math.prod(h.tolist())])
+            H = h if self.combine == "each" else self._combined(h[None])[0]
             with np.errstate(all="ignore"):
                 w = self.B(H) - self.beta_eq
             if not (h > 0).all():
@@ -332,7 +381,7 @@ class BarrierDynamics(Dynamics):
             return None
         return base._replace(barrier=BarrierStage(self._A, self._b, self._c,
                                                   BARRIERS.index(self.barrier),
-                                                  self.combine == "product", self.beta_eq))
+                                                  self._group_of, self.beta_eq))
 
     def derivatives(self, Z, U, second_order: bool = True, compiled: bool = True):
         """(g_x, g_u, index, values) of the augmented system along (Z, U), from one
@@ -365,18 +414,22 @@ class BarrierDynamics(Dynamics):
         w+ does not depend on w. Indices are in z = (x, w, u)."""
         nx, q, S = self.nx, self.q, self._S
         J_S = np.concatenate([f_x[:, S], f_u[:, S]], axis=2)        # [B, s, nx + m]
-        on_S = np.isin(index_f[:, 0], S)                            # entries of the rows f_S
-        cols = np.union1d(np.flatnonzero(np.any(J_S != 0, axis=(0, 1))),
-                          index_f[on_S, 1:].ravel())                # the (x, u) columns touched
-        J_C = J_S[:, :, cols]                                       # [B, s, c]
-        local = np.stack([np.searchsorted(S, index_f[on_S, 0]),
-                          np.searchsorted(cols, index_f[on_S, 1]),
-                          np.searchsorted(cols, index_f[on_S, 2])], axis=1)
-        j, k = np.triu_indices(len(cols))
+        touched = np.any(J_S != 0, axis=0)                          # [s, nx + m]
         index, values = [index_f], [values_f]
         for r in range(q):
-            H = contract_entries(local, values_f[:, on_S], beta_y[:, r], len(cols)) + \
-                np.swapaxes(J_C, 1, 2) @ beta_yy[:, r] @ J_C       # [B, c, c]
+            # Row r depends on the states R of its own safety functions only (one robot's
+            # position, say), and its entries on the (x, u) columns those rows touch.
+            R = self._row_support[r]                                 # positions in S
+            on_R = np.isin(index_f[:, 0], S[R])
+            cols = np.union1d(np.flatnonzero(touched[R].any(axis=0)),
+                              index_f[on_R, 1:].ravel())
+            J_C = J_S[:, R][:, :, cols]                              # [B, r, c]
+            local = np.stack([np.searchsorted(S[R], index_f[on_R, 0]),
+                              np.searchsorted(cols, index_f[on_R, 1]),
+                              np.searchsorted(cols, index_f[on_R, 2])], axis=1)
+            H = contract_entries(local, values_f[:, on_R], beta_y[:, r][:, R], len(cols)) + \
+                np.swapaxes(J_C, 1, 2) @ beta_yy[:, r][:, R][:, :, R] @ J_C   # [B, c, c]
+            j, k = np.triu_indices(len(cols))
             index.append(np.stack([np.full_like(j, nx + r), cols[j], cols[k]], axis=1))
             values.append(H[:, j, k])
         index = np.concatenate(index).astype(np.int64)
@@ -460,6 +513,21 @@ class BarrierStateCost(Cost):
         idx = np.arange(self.nx, self.n)
         l_xx[idx, idx] = 2.0 * self.alpha_f
         return l_x, l_xx
+
+
+def _groups(combine, p: int) -> list:
+    """The groups of h_i that share a barrier state: [[0], [1], ...] for "each", [all] for
+    "product", or the given lists (each index 0..p-1 exactly once)."""
+    if isinstance(combine, str):
+        if combine not in COMBINES:
+            raise ValueError(f"combine must be one of {COMBINES} or a list of groups, got "
+                             f"{combine!r}")
+        return [[i] for i in range(p)] if combine == "each" else [list(range(p))]
+    groups = [list(map(int, g)) for g in combine]
+    if sorted(i for g in groups for i in g) != list(range(p)) or not all(groups):
+        raise ValueError(f"combine groups must hold each of the {p} safety functions exactly "
+                         f"once, got {combine!r}")
+    return groups
 
 
 def barrier_problem(dynamics: Dynamics, cost: Cost, safety, x0, x_eq, alpha, *,

@@ -10,6 +10,7 @@ except ImportError:
     rollout_compiled = rollout_settings = None
 
 _EMPTY3, _EMPTY2, _EMPTY1 = np.zeros((0, 0, 0)), np.zeros((0, 0)), np.zeros(0)
+_NO_GROUP = np.zeros(0, dtype=np.int64)
 
 
 def rollout(dynamics, x0, U_bar, policy=None, eps=1.0, bounds=None, compiled=True):
@@ -60,9 +61,10 @@ def _rollout_compiled(spec, dynamics, x0, U_ff, policy, bounds):
     stage = spec.barrier
     if stage is None:
         settings = rollout_settings(spec.t0, spec.t_step)
-        A, b, c, beta_eq = _EMPTY3, _EMPTY2, _EMPTY1, _EMPTY1
+        A, b, c, group, beta_eq = _EMPTY3, _EMPTY2, _EMPTY1, _NO_GROUP, _EMPTY1
     else:
-        settings = rollout_settings(spec.t0, spec.t_step, stage.barrier, stage.product)
+        settings = rollout_settings(spec.t0, spec.t_step, stage.barrier)
         A, b, c, beta_eq = f(stage.A), f(stage.b), f(stage.c), f(stage.beta_eq)
+        group = np.ascontiguousarray(stage.group, dtype=np.int64)
     return rollout_compiled(spec.fn, f(spec.params), settings, f(x0), f(U_ff), K, X_bar, box,
-                            A, b, c, beta_eq)
+                            A, b, c, group, beta_eq)

@@ -1,10 +1,14 @@
-"""python -m robotarium_app [--mode ff|ffb|both] [--config FILE] [--set SECTION.KEY=VALUE ...]
-    [--out DIR] [--disturbance default|none|strong] [--video FILE | --no-video] [--show]
+"""python -m robotarium_app [--mode ff|ffb|both] [--robots M] [--config FILE]
+    [--set SECTION.KEY=VALUE ...] [--out DIR] [--disturbance default|none|strong]
+    [--video FILE | --no-video] [--show]
 
 Runs the experiments in the installed Robotarium simulator (the registry's
 `robotarium-python-simulator`), with local disturbances, and writes the
 figures, a video, the data files and a `robotarium` entry in summary.json;
-the report.pdf in the same folder gets a Robotarium section.
+the report.pdf in the same folder gets a Robotarium section. With several
+robots (--robots M, or [fleet]) they are planned jointly and compared with
+plans made robot by robot and with the Robotarium's barrier certificates: a
+`fleet` entry, fleet_* files and a section of its own.
 """
 
 from __future__ import annotations
@@ -23,6 +27,8 @@ def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m robotarium_app",
                                  description=__doc__.split("\n\n")[1])
     ap.add_argument("--mode", choices=MODES, help="experiments (default experiment.mode, both)")
+    ap.add_argument("--robots", type=int, metavar="M", help="robots planned jointly and run "
+                    "together (default fleet.robots, 1), 1 to 20")
     cli.add_common(ap, show_help="let the simulator open its figure")
     ap.add_argument("--disturbance", choices=STRENGTHS, default="default",
                     help="local imperfections: the defaults of [disturbance], none, or 3x "
@@ -45,18 +51,20 @@ def body(args) -> int:
     overrides = settings.parse_set(args.set)
     if args.mode:
         overrides.setdefault("experiment", {})["mode"] = args.mode
+    if args.robots is not None:
+        overrides.setdefault("fleet", {})["robots"] = args.robots
     cfg = settings.load(config.AppConfig, args.config, overrides)
     cfg = replace(cfg, disturbance=local.disturbance(cfg.disturbance, args.disturbance))
-    check_settings(cfg)
-    video = None if args.no_video else video_name(args.video, args.out)
+    prefix = "robotarium" if check_settings(cfg).M == 1 else "fleet"
+    video = None if args.no_video else video_name(args.video, args.out, prefix)
     with Run(args.out) as run:
         results.check_existing(run)
         if video is not None:
             run.path(video)                                       # its folder checked now
         this = {name for name, _ in SESSIONS[cfg.experiment.mode]}
         for name in {name for name, _ in SESSIONS["both"]} - this:
-            run.remove(f"robotarium_{name}.npz")                # an earlier run's, not this one's
-        for old in ("robotarium.gif", "robotarium.mp4"):
+            run.remove(f"{prefix}_{name}.npz")                  # an earlier run's, not this one's
+        for old in (f"{prefix}.gif", f"{prefix}.mp4"):
             if old != video:
                 run.remove(old)
         try:
@@ -69,16 +77,17 @@ def body(args) -> int:
         run.commit()
     for line in part.lines:
         print(line)
-    print(f"wrote {args.out}/: robotarium figures, data files robotarium_*.npz, summary.json, "
+    print(f"wrote {args.out}/: {prefix} figures, data files {prefix}_*.npz, summary.json, "
           f"report.pdf")
     return 0
 
 
-def video_name(video: Path | None, out: Path) -> str:
+def video_name(video: Path | None, out: Path, prefix="robotarium") -> str:
     """The video's name for the run: relative to the output folder when inside it (the
-    default, robotarium.mp4), else absolute; ValueError naming --video for a bad suffix."""
+    default, robotarium.mp4 or fleet.mp4), else absolute; ValueError naming --video for a
+    bad suffix."""
     if video is None:
-        return "robotarium.mp4"
+        return f"{prefix}.mp4"
     from appkit.video import check_path
     try:
         check_path(video)

@@ -26,10 +26,12 @@ from .planner import Arena
 
 
 class Robot:
-    """One robot of a Robotarium object, with the API differences hidden."""
+    """The M robots of a Robotarium object as one joint system (poses [3 M], commands
+    [2 M], robot by robot), with the API differences hidden."""
 
     def __init__(self, r, figure_note=""):
         self.r = r
+        self.M = int(r.number_of_robots)
         self.figure_note = figure_note
         self._pose = None      # get_poses() may be called once per step(): cached
         self._baseline = self._raw_counts(shared=True)
@@ -60,13 +62,17 @@ class Robot:
 
     # -- the loop ----------------------------------------------------------------
     def pose(self) -> np.ndarray:
-        """The pose of robot 0 [3] since the last step (get_poses() once per step)."""
+        """The poses (x_1, y_1, theta_1, ..., theta_M) [3 M] since the last step
+        (get_poses() once per step)."""
         if self._pose is None:
-            self._pose = np.array(self.r.get_poses()[:, 0], dtype=float)
+            poses = np.asarray(self.r.get_poses(), dtype=float)[:, : self.M]
+            self._pose = poses.T.reshape(-1).copy()
         return self._pose.copy()
 
-    def command(self, v, omega):
-        self.r.set_velocities(np.arange(1), np.array([[float(v)], [float(omega)]]))
+    def command(self, V):
+        """Body velocities (v_1, omega_1, ..., v_M, omega_M) [2 M] for the next step."""
+        V = np.asarray(V, dtype=float).reshape(self.M, 2)
+        self.r.set_velocities(np.arange(self.M), V.T.copy())
 
     def step(self):
         if self._pose is None:      # the API wants get_poses() before every step()
@@ -103,14 +109,16 @@ def _count(value) -> int:
 
 
 def open_robotarium(initial_pose, show_figure=True, sim_in_real_time=False, module=None) -> Robot:
-    """Create the Robotarium object for one robot at `initial_pose` [3] on either API.
+    """Create the Robotarium object for robots at `initial_pose` [3] (one robot) or [M, 3]
+    on either API.
 
     module: the `rps.robotarium` module (default: imported here).
     """
     if module is None:
         import rps.robotarium as module
-    ic = np.array(initial_pose, dtype=float).reshape(3, 1).copy()
-    kwargs = dict(number_of_robots=1, sim_in_real_time=sim_in_real_time, initial_conditions=ic)
+    ic = np.atleast_2d(np.array(initial_pose, dtype=float)).T.copy()
+    kwargs = dict(number_of_robots=ic.shape[1], sim_in_real_time=sim_in_real_time,
+                  initial_conditions=ic)
     try:
         return Robot(module.Robotarium(show_figure=show_figure, **kwargs))
     except TypeError as exc:

@@ -1,12 +1,13 @@
 """Settings of the Robotarium app: one documented, checked field per setting.
 
 A config file (`python -m robotarium_app --config FILE`, TOML) has the sections
-[plan], [experiment], [disturbance] and [report] (the cover of report.pdf), each
-optional; `--set section.key=VALUE` changes one setting. Every value is checked
+[plan], [fleet], [experiment], [disturbance] and [report] (the cover of report.pdf),
+each optional; `--set section.key=VALUE` changes one setting. Every value is checked
 before anything runs (unknown keys, wrong lengths, NaN, out-of-range values are
 refused with the key named;
 `appkit.settings`; load with `appkit.settings.load(AppConfig, path, overrides)`).
-The upload's SETTINGS block lists [experiment] and [plan] with the help texts below.
+The upload's SETTINGS block lists [experiment], [fleet] and [plan] with the help texts
+below.
 """
 
 from __future__ import annotations
@@ -62,6 +63,28 @@ class PlanConfig:
                             positive=True)
 
 
+def _poses(value) -> tuple:
+    """Poses as ((x, y, theta), ...) of finite numbers; empty: the default layout."""
+    if not isinstance(value, (list, tuple)) or any(
+            not isinstance(p, (list, tuple)) or len(p) != 3
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                       and math.isfinite(v) for v in p) for p in value):
+        raise ValueError("must be a list of [x, y, theta] poses")
+    return tuple(tuple(float(v) for v in p) for p in value)
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    robots: int = setting(1, "robots planned jointly and run together (1: plan.start to "
+                          "plan.goal)", positive=True, at_most=20)
+    starts: tuple = setting((), "start poses [[x, y, theta], ...] ([]: on an ellipse)",
+                            check=_poses)
+    goals: tuple = setting((), "goal poses ([]: across the centre from the starts)",
+                           check=_poses)
+    margin: float = setting(0.2, "m between two robots' centres (about 0.135 m collide)",
+                            positive=True)
+
+
 @dataclass(frozen=True)
 class ExperimentConfig:
     mode: str = setting("both", "\"ff\", \"ffb\" or \"both\" (ff, drive back to the start, "
@@ -88,6 +111,7 @@ class DisturbanceConfig:
 @dataclass(frozen=True)
 class AppConfig:
     plan: PlanConfig = field(default_factory=PlanConfig)
+    fleet: FleetConfig = field(default_factory=FleetConfig)
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     report: ReportConfig = field(default_factory=ReportConfig)

@@ -48,7 +48,12 @@ def run(cfg: AppConfig, show=False, video: str | None = None, say=print) -> Part
     """Open the simulator at cfg.plan.start (plus the pose offset), run the experiments of
     cfg.experiment.mode with cfg.disturbance; the result carries the session's video as
     `video` (a file name, .mp4 or .gif; None: no video). Raises PlanError before the robot
-    moves when a plan fails; the simulator's end-of-script call runs either way."""
+    moves when a plan fails; the simulator's end-of-script call runs either way. Several
+    robots ([fleet]): `fleet_local.run`."""
+    from .fleet import fleet
+    if fleet(cfg).M > 1:
+        from . import fleet_local
+        return fleet_local.run(cfg, show, video, say)
     d = cfg.disturbance
     offset = np.array(d.pose_offset) if d.enabled else np.zeros(3)
     robot = open_robotarium(np.array(cfg.plan.start) + offset, show_figure=show)

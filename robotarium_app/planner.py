@@ -1,5 +1,6 @@
-"""Plan a unicycle path with core_ddp: wheel-speed box limits, barrier states for
-the arena walls and the floor obstacles."""
+"""Plan unicycle paths with core_ddp: wheel-speed box limits, barrier states for the arena
+walls and the floor obstacles, and for several robots, planned jointly, one barrier state
+per pair on their squared centre distance."""
 
 from __future__ import annotations
 
@@ -9,9 +10,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core_ddp import Ball, HalfSpace, QuadraticCost, barrier_problem, check_memory, solve
+from core_ddp import (
+    Ball,
+    HalfSpace,
+    QuadraticCost,
+    Separation,
+    Stacked,
+    barrier_problem,
+    check_memory,
+    solve,
+)
 
 from .config import AppConfig, PlanConfig
+from .fleet import Fleet, fleet
 from .model import (
     ROBOT_RADIUS,
     TIME_STEP,
@@ -21,6 +32,14 @@ from .model import (
     wheels_to_unicycle,
     wrap,
 )
+
+# The initial guess of a joint plan: every robot turning slowly counter-clockwise on the
+# spot (wheel speeds -ROUNDABOUT, +ROUNDABOUT rad/s). From standing still, robots placed
+# symmetrically (the default layout) push on each other's barrier states equally from
+# both sides and DDP stalls (mu_max); a common sense of turning breaks the tie, and the
+# plans go round the centre like a roundabout. One robot, or robots planned without the
+# pair constraint (margin None), start from standing still.
+ROUNDABOUT = 0.2
 
 
 class PlanError(RuntimeError):
@@ -39,7 +58,8 @@ class Arena:
 
 @dataclass
 class Plan:
-    """X [N+1, 3] poses, U [N, 2] wheel speeds, K [N, 2, 3] feedback gains."""
+    """A joint plan of M robots: X [N+1, 3 M] poses, U [N, 2 M] wheel speeds, K [N, 2 M,
+    3 M] feedback gains on the poses (robot r at columns 3 r.. and 2 r..)."""
 
     X: np.ndarray
     U: np.ndarray
@@ -53,21 +73,71 @@ class Plan:
     safety_names: list
 
     @property
+    def M(self) -> int:
+        return self.X.shape[1] // 3
+
+    @property
     def V(self):
-        """Planned body velocities (v, omega) [N, 2]."""
-        return wheels_to_unicycle(self.U)
+        """Planned body velocities (v, omega) [N, 2 M]."""
+        return body_velocities(self.U)
+
+    def min_pair_distance(self) -> float | None:
+        """The smallest distance between two robots' centres along the plan (None: M = 1)."""
+        return min_pair_distance(self.X)
 
 
-def safety_functions(cfg: PlanConfig, arena: Arena):
-    """Walls at the robot radius plus clearance, and the discs grown by the robot radius."""
-    m = ROBOT_RADIUS + cfg.wall_clearance
-    walls = [HalfSpace([1.0, 0, 0], arena.xmin + m, "left wall"),
-             HalfSpace([-1.0, 0, 0], -(arena.xmax - m), "right wall"),
-             HalfSpace([0, 1.0, 0], arena.ymin + m, "bottom wall"),
-             HalfSpace([0, -1.0, 0], -(arena.ymax - m), "top wall")]
-    discs = [Ball((x, y), r + ROBOT_RADIUS + cfg.obstacle_clearance, (0, 1), 3,
-                  f"obstacle {i + 1}") for i, (x, y, r) in enumerate(cfg.obstacles)]
-    return walls + discs
+def body_velocities(U) -> np.ndarray:
+    """Wheel speeds [..., 2 M] -> (v, omega) [..., 2 M], robot by robot."""
+    U = np.asarray(U, dtype=float)
+    return wheels_to_unicycle(U.reshape(U.shape[:-1] + (-1, 2))).reshape(U.shape)
+
+
+def min_pair_distance(X) -> float | None:
+    """The smallest centre distance between two robots over the poses X [T, 3 M]."""
+    P = np.asarray(X).reshape(X.shape[0], -1, 3)[:, :, :2]
+    M = P.shape[1]
+    if M < 2:
+        return None
+    i, j = np.triu_indices(M, 1)
+    return float(np.linalg.norm(P[:, i] - P[:, j], axis=2).min())
+
+
+def safety_functions(cfg: PlanConfig, arena: Arena, M: int = 1, margin: float | None = None):
+    """Walls at the robot radius plus clearance and the discs grown by the robot radius, for
+    each of M robots of the joint state [3 M], and with `margin` one separation per pair
+    of robots (their centres more than `margin` apart)."""
+    m, n = ROBOT_RADIUS + cfg.wall_clearance, 3 * M
+    out = []
+    for r in range(M):
+        x, y = 3 * r, 3 * r + 1
+        who = "" if M == 1 else f"robot {r + 1}: "
+
+        def unit(i, sign):
+            a = np.zeros(n)
+            a[i] = sign
+            return a
+        out += [HalfSpace(unit(x, 1.0), arena.xmin + m, f"{who}left wall"),
+                HalfSpace(unit(x, -1.0), -(arena.xmax - m), f"{who}right wall"),
+                HalfSpace(unit(y, 1.0), arena.ymin + m, f"{who}bottom wall"),
+                HalfSpace(unit(y, -1.0), -(arena.ymax - m), f"{who}top wall")]
+        out += [Ball((cx, cy), rad + ROBOT_RADIUS + cfg.obstacle_clearance, (x, y), n,
+                     f"{who}obstacle {i + 1}") for i, (cx, cy, rad) in enumerate(cfg.obstacles)]
+    if margin is not None:
+        out += [Separation((3 * i, 3 * i + 1), (3 * j, 3 * j + 1), margin, n,
+                           f"robots {i + 1} and {j + 1}")
+                for i in range(M) for j in range(i + 1, M)]
+    return out
+
+
+def barrier_groups(M: int, obstacles: int, p: int):
+    """How the safety functions of `safety_functions` share barrier states: one robot
+    alone, one state each; several, one state on the product of each robot's walls and
+    obstacles, and one per pair of robots (fewer states: a cheaper backward pass)."""
+    if M == 1:
+        return "each"
+    own = 4 + obstacles
+    return [list(range(r * own, (r + 1) * own)) for r in range(M)] + \
+        [[i] for i in range(M * own, p)]
 
 
 def check_pose(pose, name, cfg: PlanConfig, arena: Arena) -> np.ndarray:
@@ -94,56 +164,80 @@ def check_horizon(start, goal, N, cfg: PlanConfig, dt: float = TIME_STEP, name="
                          f"{math.ceil(distance / v_max / dt)} steps")
 
 
-def check_settings(cfg: AppConfig, arena: Arena = Arena(), dt: float = TIME_STEP):
-    """Everything that can be checked before a robot exists: start and goal safe, both
-    horizons long enough (the drive back of mode "both" too). ValueError naming the key."""
-    start = check_pose(cfg.plan.start, "plan.start", cfg.plan, arena)
-    goal = check_pose(cfg.plan.goal, "plan.goal", cfg.plan, arena)
-    check_horizon(start, goal, cfg.plan.N, cfg.plan, dt)
-    n = 3 + len(safety_functions(cfg.plan, arena))        # the pose and its barrier states
-    check_memory(cfg.plan.N, n, 2, "plan.N")
+def check_settings(cfg: AppConfig, arena: Arena = Arena(), dt: float = TIME_STEP) -> Fleet:
+    """Everything that can be checked before a robot exists: every start and goal safe and
+    apart by fleet.margin, the horizons long enough for every robot (the drive back of
+    mode "both" too), the memory. ValueError naming the key; returns the fleet."""
+    f = fleet(cfg)
+    for i in range(f.M):
+        start = check_pose(f.starts[i], f.key("start", i), cfg.plan, arena)
+        goal = check_pose(f.goals[i], f.key("goal", i), cfg.plan, arena)
+        check_horizon(start, goal, cfg.plan.N, cfg.plan, dt)
+        if cfg.experiment.mode == "both":
+            check_horizon(goal, start, cfg.experiment.return_N, cfg.plan, dt,
+                          "experiment.return_N")
+    n = 3 * f.M + len(safety_functions(cfg.plan, arena, f.M, f.margin if f.M > 1 else None))
+    check_memory(cfg.plan.N, n, 2 * f.M, "plan.N")
     if cfg.experiment.mode == "both":
-        check_horizon(goal, start, cfg.experiment.return_N, cfg.plan, dt, "experiment.return_N")
-        check_memory(cfg.experiment.return_N, n, 2, "experiment.return_N")
+        check_memory(cfg.experiment.return_N, n, 2 * f.M, "experiment.return_N")
+    return f
 
 
 def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_STEP,
-         N: int | None = None, verbose=False) -> Plan:
-    """DDP from `start` to `goal` (poses [3]); raises ValueError or PlanError before any motion."""
+         N: int | None = None, verbose=False, margin: float | None = None) -> Plan:
+    """DDP from `start` to `goal`: poses [3], or [M, 3] for M robots planned jointly, kept
+    `margin` apart (None: no robot-robot constraint: M independent plans in one problem).
+    Raises ValueError or PlanError before any motion."""
     N = cfg.N if N is None else N
-    start = check_pose(start, "start", cfg, arena)
-    goal = check_pose(goal, "goal", cfg, arena)
-    check_horizon(start, goal, N, cfg, dt, "horizon N")
-    goal = goal.copy()
-    goal[2] = start[2] + wrap(goal[2] - start[2])   # the shorter turn
-    dyn = WheelUnicycle(dt)
-    safety = safety_functions(cfg, arena)
+    starts = np.atleast_2d(np.asarray(start, dtype=float))
+    goals = np.atleast_2d(np.asarray(goal, dtype=float)).copy()
+    M = starts.shape[0]
+    if goals.shape != starts.shape:
+        raise ValueError(f"start and goal must both be [3] or [M, 3], got {starts.shape} and "
+                         f"{goals.shape}")
+    for r in range(M):
+        who = "" if M == 1 else f" of robot {r + 1}"
+        check_pose(starts[r], f"start{who}", cfg, arena)
+        check_pose(goals[r], f"goal{who}", cfg, arena)
+        check_horizon(starts[r], goals[r], N, cfg, dt, "horizon N")
+        goals[r, 2] = starts[r, 2] + wrap(goals[r, 2] - starts[r, 2])   # the shorter turn
+    x0, x_goal = starts.reshape(-1), goals.reshape(-1)
+    dyn = WheelUnicycle(dt) if M == 1 else Stacked(WheelUnicycle(dt), M)
+    safety = safety_functions(cfg, arena, M, margin if M > 1 else None)
+    combine = barrier_groups(M, len(cfg.obstacles), len(safety))
     limit = cfg.wheel_margin * WHEEL_LIMIT
+    eye = np.eye(M)
     t0 = time.perf_counter()
     compile_s = 0.0          # numba's one-time compilation (in the first solve), not clocked
     # Warm-up: Gauss-Newton on a softer terminal cost finds the way around the
     # obstacles robustly; DDP then converges on the full cost from there.
-    guess = np.zeros((N, 2))
+    guess = np.zeros((N, 2 * M))
+    if margin is not None and M > 1:       # robots kept apart: the roundabout guess
+        guess[:, 0::2], guess[:, 1::2] = -ROUNDABOUT, ROUNDABOUT
     iterations_total = 0
     stages = [(cfg.warmup_scale, "ilqr", cfg.warmup_iterations), (1.0, "hybrid", cfg.max_iter)]
     for scale, method, iterations in stages:
         if iterations == 0:
             continue
-        cost = QuadraticCost(np.diag(cfg.Q), np.diag(cfg.R), scale * np.diag(cfg.Qf), x_ref=goal)
-        g, total, z0 = barrier_problem(dyn, cost, safety, start, goal, cfg.alpha,
-                                       barrier=cfg.barrier, combine="each")
+        cost = QuadraticCost(np.kron(eye, np.diag(cfg.Q)), np.kron(eye, np.diag(cfg.R)),
+                             scale * np.kron(eye, np.diag(cfg.Qf)), x_ref=x_goal)
+        g, total, z0 = barrier_problem(dyn, cost, safety, x0, x_goal, cfg.alpha,
+                                       barrier=cfg.barrier, combine=combine)
         res = solve(g, total, z0, guess, control_bounds=(-limit, limit), max_iter=iterations,
                     method=method, regularization="state", verbose=verbose)
         guess = res.policy
         iterations_total += res.iterations
         compile_s += res.timings["compile"]
     elapsed = time.perf_counter() - t0 - compile_s
-    X = res.X[:, :3]
-    err = np.hypot(*(X[-1, :2] - goal[:2]))
+    X = res.X[:, : 3 * M]
     p = Plan(X, res.U, g.gains_on_x(res.K, res.X), res.cost, iterations_total, res.converged,
              res.reason, elapsed, res.info["min_h"], [s.name for s in safety])
-    if not res.converged or err > 0.02 or abs(wrap(X[-1, 2] - goal[2])) > 0.05:
+    end = X[-1].reshape(M, 3)
+    err = np.hypot(*(end[:, :2] - goals[:, :2]).T)
+    turn = np.abs(wrap(end[:, 2] - goals[:, 2]))
+    if not res.converged or err.max() > 0.02 or turn.max() > 0.05:
+        r = int(np.argmax(err))
         raise PlanError(f"the plan did not reach the goal (converged {res.converged}: "
-                        f"{res.reason}; final error {err * 100:.1f} cm, "
-                        f"{abs(wrap(X[-1, 2] - goal[2])):.3f} rad)")
+                        f"{res.reason}; final error {err[r] * 100:.1f} cm, "
+                        f"{turn[r]:.3f} rad" + ("" if M == 1 else f", robot {r + 1}") + ")")
     return p

@@ -14,12 +14,13 @@ from appkit.settings import apply
 from .adapter import open_robotarium
 from .config import AppConfig
 from .experiment import run_session
+from .fleet import fleet
 from .model import TIME_STEP
 from .planner import PlanError, check_settings
 
 
 def main(settings: dict, module=None) -> int:
-    """Run the experiments of `settings` ({"experiment": {...}, "plan": {...}}, the
+    """Run the experiments of `settings` ({"experiment": {...}, "fleet": {...}, "plan": {...}}, the
     SETTINGS block of main.py); returns 0, 1 when a plan failed (robots idle), or 2
     with one line on stderr when a setting is wrong (checked before any robot exists).
 
@@ -35,12 +36,16 @@ def main(settings: dict, module=None) -> int:
 
 
 def run(config: AppConfig, module=None) -> int:
-    """Open the robot at config.plan.start and run config.experiment.mode ("ff", "ffb" or
-    "both"); returns 0, or 1 when a plan failed (the robots did not move)."""
-    p, mode = config.plan, config.experiment.mode
-    print(f"DDP unicycle on the Robotarium: mode {mode}, start {p.start}, goal {p.goal}, "
-          f"{p.N} steps ({p.N * TIME_STEP:.1f} s) per experiment", flush=True)
-    robot = open_robotarium(p.start, show_figure=True, sim_in_real_time=True, module=module)
+    """Open the robots at their starts (config.plan.start, or [fleet]) and run
+    config.experiment.mode ("ff", "ffb" or "both"); returns 0, or 1 when a plan failed
+    (the robots did not move)."""
+    p, mode, f = config.plan, config.experiment.mode, fleet(config)
+    where = (f"start {p.start}, goal {p.goal}" if f.M == 1 else
+             f"{f.M} robots planned jointly, kept {f.margin} m apart")
+    print(f"DDP unicycle on the Robotarium: mode {mode}, {where}, {p.N} steps "
+          f"({p.N * TIME_STEP:.1f} s) per experiment", flush=True)
+    robot = open_robotarium(f.starts if f.M > 1 else p.start, show_figure=True,
+                            sim_in_real_time=True, module=module)
     code = 0
     try:
         run_session(robot, config, mode, disturbance=None, folder=".",

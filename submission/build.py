@@ -4,9 +4,9 @@
 core_ddp and robotarium_app into real code (`submission.flatten`: one section
 per source file, no import hooks, nothing held in strings), under a docstring
 that says what the file does and how to run it, and a SETTINGS block with the
-app's defaults (`robotarium_app.config`, the [experiment] and [plan]
-sections, with their help texts) that a user edits before uploading. The text is checked
-(`flatten.check`) before it is written.
+app's defaults (`robotarium_app.config`, the [experiment], [fleet] and [plan]
+sections, with their help texts) that a user edits before uploading. The text is
+checked (`flatten.check`) before it is written.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("core_ddp", "appkit", "robotarium_app")
 ENTRY = "robotarium_app.testbed"        # its main(SETTINGS) runs the experiments
 MODES = config.MODES
-SECTIONS = ("experiment", "plan")        # not [disturbance]: the testbed has real ones
+SECTIONS = ("experiment", "fleet", "plan")   # not [disturbance]: the testbed has real ones
 ENTRY_CODE = 'if __name__ == "__main__":\n    sys.exit(main(SETTINGS))\n'
 
 WHAT = {"ff": "feed-forward only (the planned wheel speeds)",
@@ -44,7 +44,8 @@ from __future__ import annotations
 
 # One robot drives from the start pose of SETTINGS to its goal pose, around the floor
 # obstacles, on a path planned with Differential Dynamic Programming (core_ddp, below);
-# each experiment is planned from the pose measured at its start, before the robot moves.
+# with fleet.robots > 1, that many robots are planned jointly, kept fleet.margin apart.
+# Each experiment is planned from the poses measured at its start, before a robot moves.
 # The planned path, start, goal and obstacles are drawn on the figure that the testbed
 # projects on the floor. Built by `python -m submission --mode {mode}` from the packages
 # core_ddp and robotarium_app: after SETTINGS comes their code, one section per source file

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 # One robot drives from the start pose of SETTINGS to its goal pose, around the floor
 # obstacles, on a path planned with Differential Dynamic Programming (core_ddp, below);
-# each experiment is planned from the pose measured at its start, before the robot moves.
+# with fleet.robots > 1, that many robots are planned jointly, kept fleet.margin apart.
+# Each experiment is planned from the poses measured at its start, before a robot moves.
 # The planned path, start, goal and obstacles are drawn on the figure that the testbed
 # projects on the floor. Built by `python -m submission --mode both` from the packages
 # core_ddp and robotarium_app: after SETTINGS comes their code, one section per source file
@@ -28,6 +29,12 @@ SETTINGS = {
     "experiment": {
         "mode": "both",   # "ff", "ffb" or "both" (ff, drive back to the start, ffb)
         "return_N": 500,  # steps of the planned drive back to the start (mode both)
+    },
+    "fleet": {
+        "robots": 1,    # robots planned jointly and run together (1: plan.start to plan.goal)
+        "starts": [],   # start poses [[x, y, theta], ...] ([]: on an ellipse)
+        "goals": [],    # goal poses ([]: across the centre from the starts)
+        "margin": 0.2,  # m between two robots' centres (about 0.135 m collide)
     },
     "plan": {
         "start": [-1.2, -0.6, 0.0],        # start pose (x m, y m, theta rad); the robot starts here
@@ -620,9 +627,10 @@ class QuadraticCost(Cost):
 #
 #     z = (x, w),   x+ = f(x, u),   w+ = beta(f(x, u)) - beta(x_eq),
 #
-# with one barrier state per obstacle (``combine="each"``, beta_i = B(h_i)) or
-# one on the product of the h_i (``combine="product"``, beta = B(prod_i h_i), one
-# state for all). B is a barrier function:
+# with one barrier state per obstacle (``combine="each"``, beta_i = B(h_i)), one
+# on the product of the h_i (``combine="product"``, beta = B(prod_i h_i), one
+# state for all), or one on the product of each group of h_i (``combine`` a list of
+# lists of indices: one robot's walls in one state, say). B is a barrier function:
 #
 #     "log": -log h,   "inverse": 1 / h,   "log-ratio": -log(h / (h + 1)).
 #
@@ -706,6 +714,25 @@ class Ball(QuadraticSafety):
         self.center, self.radius, self.indices = center, float(radius), indices
 
 
+class Separation(QuadraticSafety):
+    """Two points kept apart: h = sum_k (x[a_k] - x[b_k])^2 - distance^2 (the centres of
+    two robots of a fleet, say, with a = (x_i, y_i) and b = (x_j, y_j) of the joint state)."""
+
+    def __init__(self, a, b, distance, n, name="separation"):
+        a, b = np.asarray(a, dtype=int), np.asarray(b, dtype=int)
+        if a.shape != b.shape or a.ndim != 1 or np.intersect1d(a, b).size:
+            raise ValueError(f"{name}: a {a} and b {b} must be disjoint lists of the same length")
+        if not (np.isfinite(distance) and distance > 0):
+            raise ValueError(f"{name}: distance must be positive, got {distance!r}")
+        if min(a.min(), b.min()) < 0 or max(a.max(), b.max()) >= n:
+            raise ValueError(f"{name}: indices outside the state of size {n}")
+        A = np.zeros((n, n))
+        A[a, a] = A[b, b] = 1.0
+        A[a, b] = A[b, a] = -1.0
+        super().__init__(A, np.zeros(n), -float(distance) ** 2, name)
+        self.first, self.second, self.distance = a, b, float(distance)
+
+
 class HalfSpace(QuadraticSafety):
     """h = a . x - b (safe on the side a points to)."""
 
@@ -732,17 +759,17 @@ class BarrierDynamics(Dynamics):
 
     safety: list of `SafetyFunction`; x_eq: [n] target equilibrium (must be
     safe); barrier: "log" | "inverse" | "log-ratio"; combine: "each" (one
-    state per h_i) or "product" (one state on prod h_i).
+    state per h_i), "product" (one state on prod h_i) or groups [[i, ...], ...]
+    (one state on the product of each group; every h_i in exactly one group).
     """
 
     def __init__(self, base: Dynamics, safety, x_eq, barrier="log", combine="each"):
-        if combine not in COMBINES:
-            raise ValueError(f"combine must be one of {COMBINES}, got {combine!r}")
         self.B, self.dB, self.ddB = barrier_function(barrier)
         if not safety:
             raise ValueError("safety must hold at least one safety function")
         self.base, self.safety = base, list(safety)
-        self.barrier, self.combine = barrier, combine
+        self.groups = _groups(combine, len(self.safety))
+        self.barrier, self.combine = barrier, combine if isinstance(combine, str) else "groups"
         self.nx, self.m = base.n, base.m
         if all(isinstance(s, QuadraticSafety) for s in self.safety):
             self._A = np.stack([s.A for s in self.safety])          # [p, nx, nx]
@@ -756,8 +783,20 @@ class BarrierDynamics(Dynamics):
         else:
             self._A = None
             self._S = np.arange(self.nx)
-        self.q = len(self.safety) if combine == "each" else 1
+        self.q = len(self.groups)
         self.n = self.nx + self.q
+        self._group_of = np.empty(len(self.safety), dtype=np.int64)   # state of each h_i
+        for r, g in enumerate(self.groups):
+            self._group_of[g] = r
+        # The states each barrier row depends on, as positions in S (its own safety
+        # functions' support; all of S for a safety function that is not quadratic).
+        if self._A is not None:
+            own = [np.flatnonzero(np.any(self._A_S[i] != 0, axis=0) | (self._b_S[i] != 0))
+                   for i in range(len(self.safety))]
+        else:
+            own = [np.arange(len(self._S))] * len(self.safety)
+        self._row_support = [np.unique(np.concatenate([own[i] for i in g]))
+                             for g in self.groups]
         x_eq = as_finite_array(x_eq, "x_eq", shape=(self.nx,))
         h_eq = self._h(x_eq[None])[0]
         if np.any(h_eq <= 0):
@@ -767,8 +806,9 @@ class BarrierDynamics(Dynamics):
         self.beta_eq = self._beta(x_eq[None])[0]
         self.name = f"{getattr(base, 'name', type(base).__name__)} with barrier states"
         names = getattr(base, "state_names", None) or [f"x{i}" for i in range(base.n)]
-        self.state_names = tuple(names) + (tuple(f"w ({s.name})" for s in self.safety)
-                                           if combine == "each" else ("w",))
+        self.state_names = tuple(names) + tuple(
+            "w" if self.q == 1 and len(self.safety) > 1
+            else f"w ({', '.join(self.safety[i].name for i in g)})" for g in self.groups)
 
     # -- barrier of the combined safety functions -----------------------------------
     def _h(self, X):
@@ -787,7 +827,7 @@ class BarrierDynamics(Dynamics):
     def _beta(self, X):
         """beta(x) [B, q]; NaN wherever some h_i <= 0."""
         h = self._h(X)
-        H = h if self.combine == "each" else np.prod(h, axis=1, keepdims=True)
+        H = self._combined(h)
         with np.errstate(all="ignore"):
             beta = self.B(H)
         beta[np.any(h <= 0, axis=1)] = np.nan
@@ -803,30 +843,46 @@ class BarrierDynamics(Dynamics):
             h = self._h(X)
             G = np.stack([s.gradient(X) for s in self.safety], axis=1)   # [B, p, n]
             Hh = np.stack([s.hessian(X) for s in self.safety], axis=1)   # [B, p, n, n]
-        B, p = h.shape
-        if self.combine == "product":
-            # H = prod_i h_i: H_y = sum_i o_i G_i and H_yy = sum_i o_i Hh_i + G^T R G, with
-            # o_i = prod_{l != i} h_l and R_ij = prod_{l != i, j} h_l (i != j), R_ii = 0.
-            others = np.stack([np.prod(np.delete(h, i, axis=1), axis=1) for i in range(p)], 1)
-            R = np.zeros((B, p, p))
-            for i in range(p):
-                for j in range(p):
-                    if i != j:
-                        R[:, i, j] = np.prod(np.delete(h, [i, j], axis=1), axis=1)
-            gH = np.einsum("bi,bin->bn", others, G)
-            n = G.shape[2]
-            if self._A is not None:     # constant Hh: one [B, p] x [p, s*s] product
-                hH = (others @ (2.0 * self._A_S).reshape(p, n * n)).reshape(B, n, n)
-            else:
-                hH = np.einsum("bi,binm->bnm", others, Hh)
-            hH = hH + np.swapaxes(G, 1, 2) @ (R @ G)
-            h, G, Hh = np.prod(h, axis=1)[:, None], gH[:, None], hH[:, None]
+        if self.combine != "each":
+            parts = [self._product(h[:, g], G[:, g], Hh[:, g],
+                                   None if self._A is None else self._A_S[g])
+                     for g in self.groups]
+            h, G, Hh = (np.stack(a, axis=1) for a in zip(*parts))
         with np.errstate(all="ignore"):
             beta, d1, d2 = self.B(h), self.dB(h), self.ddB(h)
         beta_y = d1[:, :, None] * G
         beta_yy = d2[:, :, None, None] * (G[:, :, :, None] * G[:, :, None, :]) \
             + d1[:, :, None, None] * Hh
         return beta, beta_y, beta_yy
+
+    @staticmethod
+    def _product(h, G, Hh, A):
+        """H = prod_i h_i of one group and its derivatives: [B], [B, s], [B, s, s]. H_y =
+        sum_i o_i G_i and H_yy = sum_i o_i Hh_i + G^T R G, with o_i = prod_{l != i} h_l and
+        R_ij = prod_{l != i, j} h_l (i != j), R_ii = 0. A: the constant Hessians / 2
+        [p, s, s] of quadratic safety functions (or None)."""
+        B, p = h.shape
+        if p == 1:
+            return h[:, 0], G[:, 0], Hh[:, 0]
+        others = np.stack([np.prod(np.delete(h, i, axis=1), axis=1) for i in range(p)], 1)
+        R = np.zeros((B, p, p))
+        for i in range(p):
+            for j in range(p):
+                if i != j:
+                    R[:, i, j] = np.prod(np.delete(h, [i, j], axis=1), axis=1)
+        gH = np.einsum("bi,bin->bn", others, G)
+        n = G.shape[2]
+        if A is not None:     # constant Hh: one [B, p] x [p, s*s] product
+            hH = (others @ (2.0 * A).reshape(p, n * n)).reshape(B, n, n)
+        else:
+            hH = np.einsum("bi,binm->bnm", others, Hh)
+        return np.prod(h, axis=1), gH, hH + np.swapaxes(G, 1, 2) @ (R @ G)
+
+    def _combined(self, h):
+        """H [B, q]: each group's product of h [B, p] (h itself for "each")."""
+        if self.combine == "each":
+            return h
+        return np.stack([np.prod(h[:, g], axis=1) for g in self.groups], axis=1)
 
     # -- public helpers -------------------------------------------------------------
     def lift(self, x, name="x0") -> np.ndarray:
@@ -870,7 +926,7 @@ class BarrierDynamics(Dynamics):
         y = self.base.step(z[: self.nx], u)
         if self._A is not None:   # the rollout's hot path
             h = (self._A @ y) @ y + self._b @ y + self._c
-            H = h if self.combine == "each" else np.array([math.prod(h.tolist())])
+            H = h if self.combine == "each" else self._combined(h[None])[0]
             with np.errstate(all="ignore"):
                 w = self.B(H) - self.beta_eq
             if not (h > 0).all():
@@ -909,18 +965,22 @@ class BarrierDynamics(Dynamics):
         w+ does not depend on w. Indices are in z = (x, w, u)."""
         nx, q, S = self.nx, self.q, self._S
         J_S = np.concatenate([f_x[:, S], f_u[:, S]], axis=2)        # [B, s, nx + m]
-        on_S = np.isin(index_f[:, 0], S)                            # entries of the rows f_S
-        cols = np.union1d(np.flatnonzero(np.any(J_S != 0, axis=(0, 1))),
-                          index_f[on_S, 1:].ravel())                # the (x, u) columns touched
-        J_C = J_S[:, :, cols]                                       # [B, s, c]
-        local = np.stack([np.searchsorted(S, index_f[on_S, 0]),
-                          np.searchsorted(cols, index_f[on_S, 1]),
-                          np.searchsorted(cols, index_f[on_S, 2])], axis=1)
-        j, k = np.triu_indices(len(cols))
+        touched = np.any(J_S != 0, axis=0)                          # [s, nx + m]
         index, values = [index_f], [values_f]
         for r in range(q):
-            H = contract_entries(local, values_f[:, on_S], beta_y[:, r], len(cols)) + \
-                np.swapaxes(J_C, 1, 2) @ beta_yy[:, r] @ J_C       # [B, c, c]
+            # Row r depends on the states R of its own safety functions only (one robot's
+            # position, say), and its entries on the (x, u) columns those rows touch.
+            R = self._row_support[r]                                 # positions in S
+            on_R = np.isin(index_f[:, 0], S[R])
+            cols = np.union1d(np.flatnonzero(touched[R].any(axis=0)),
+                              index_f[on_R, 1:].ravel())
+            J_C = J_S[:, R][:, :, cols]                              # [B, r, c]
+            local = np.stack([np.searchsorted(S[R], index_f[on_R, 0]),
+                              np.searchsorted(cols, index_f[on_R, 1]),
+                              np.searchsorted(cols, index_f[on_R, 2])], axis=1)
+            H = contract_entries(local, values_f[:, on_R], beta_y[:, r][:, R], len(cols)) + \
+                np.swapaxes(J_C, 1, 2) @ beta_yy[:, r][:, R][:, :, R] @ J_C   # [B, c, c]
+            j, k = np.triu_indices(len(cols))
             index.append(np.stack([np.full_like(j, nx + r), cols[j], cols[k]], axis=1))
             values.append(H[:, j, k])
         index = np.concatenate(index).astype(np.int64)
@@ -1004,6 +1064,21 @@ class BarrierStateCost(Cost):
         idx = np.arange(self.nx, self.n)
         l_xx[idx, idx] = 2.0 * self.alpha_f
         return l_x, l_xx
+
+
+def _groups(combine, p: int) -> list:
+    """The groups of h_i that share a barrier state: [[0], [1], ...] for "each", [all] for
+    "product", or the given lists (each index 0..p-1 exactly once)."""
+    if isinstance(combine, str):
+        if combine not in COMBINES:
+            raise ValueError(f"combine must be one of {COMBINES} or a list of groups, got "
+                             f"{combine!r}")
+        return [[i] for i in range(p)] if combine == "each" else [list(range(p))]
+    groups = [list(map(int, g)) for g in combine]
+    if sorted(i for g in groups for i in g) != list(range(p)) or not all(groups):
+        raise ValueError(f"combine groups must hold each of the {p} safety functions exactly "
+                         f"once, got {combine!r}")
+    return groups
 
 
 def barrier_problem(dynamics: Dynamics, cost: Cost, safety, x0, x_eq, alpha, *,
@@ -1886,6 +1961,86 @@ def _check_bounds(control_bounds, N, m):
     return lower, upper
 
 
+# --- core_ddp/stacked.py ---
+# Several independent copies of one model, side by side: a fleet as one system.
+#
+# z = (x_1, ..., x_M) [M n], u = (u_1, ..., u_M) [M m], z+_r = f(x_r, u_r). The
+# derivatives are the base model's, evaluated for all copies in one batch and
+# placed on the block diagonal; the second derivatives keep the base model's
+# sparse entries, shifted to each copy's block. Coupling between the copies (robots
+# that must keep apart) comes from the cost or from safety functions on the joint
+# state (`core_ddp.barrier`), not from the dynamics.
+
+class Stacked(Dynamics):
+    """M copies of `base` (n states, m controls each): n = M base.n, m = M base.m."""
+
+    def __init__(self, base: Dynamics, M: int):
+        if not (isinstance(M, (int, np.integer)) and M >= 1):
+            raise ValueError(f"M must be a positive integer, got {M!r}")
+        self.base, self.M = base, int(M)
+        self.n0, self.m0 = base.n, base.m
+        self.n, self.m = self.M * base.n, self.M * base.m
+        self.timed = getattr(base, "timed", False)
+        self.name = f"{self.M} x {getattr(base, 'name', type(base).__name__)}"
+        names = getattr(base, "state_names", None)
+        if names:
+            self.state_names = tuple(f"{s}_{r + 1}" for r in range(self.M) for s in names)
+
+    def _rows(self, X, U):
+        """[B, M n], [B, M m] -> [B M, n], [B M, m] (copy r of row b at row b M + r)."""
+        return X.reshape(-1, self.n0), U.reshape(-1, self.m0)
+
+    def f(self, X, U):
+        Xr, Ur = self._rows(X, U)
+        return self.base.f(Xr, Ur).reshape(X.shape[0], self.n)
+
+    def step(self, z, u, t_index: int = 0):
+        """z [M n], u [M m] -> z+ [M n]: one batched call of the base model."""
+        Xr, Ur = self._rows(z[None], u[None])
+        return self.base.f(Xr, Ur).reshape(self.n)
+
+    def jacobians(self, X, U):
+        f_x, f_u = self.base.jacobians(*self._rows(X, U))
+        return self._block_diagonal(f_x, f_u, X.shape[0])
+
+    def hessian_entries(self, X, U):
+        index, values = self.base.hessian_entries(*self._rows(X, U))
+        return self._shifted(index), np.asarray(values).reshape(X.shape[0], -1)
+
+    def derivatives(self, X, U, second_order: bool = True, compiled: bool = True):
+        """The base model's derivatives of every copy in one call, on the block diagonal."""
+        B = X.shape[0]
+        f_x, f_u, index, values = self.base.derivatives(*self._rows(X, U), second_order,
+                                                        compiled)
+        g_x, g_u = self._block_diagonal(f_x, f_u, B)
+        if not second_order:
+            return g_x, g_u, None, None
+        return g_x, g_u, self._shifted(index), np.asarray(values).reshape(B, -1)
+
+    def _block_diagonal(self, f_x, f_u, B):
+        M, n0, m0 = self.M, self.n0, self.m0
+        g_x = np.zeros((B, M, n0, M, n0))
+        g_u = np.zeros((B, M, n0, M, m0))
+        r = np.arange(M)
+        g_x[:, r, :, r, :] = np.asarray(f_x).reshape(B, M, n0, n0).transpose(1, 0, 2, 3)
+        g_u[:, r, :, r, :] = np.asarray(f_u).reshape(B, M, n0, m0).transpose(1, 0, 2, 3)
+        return g_x.reshape(B, self.n, self.n), g_u.reshape(B, self.n, self.m)
+
+    def _shifted(self, index):
+        """The base entries (i, j, k) over z0 = (x0, u0) moved to each copy's block of
+        z = (x, u): x0_j -> x_{r n0 + j}, u0_j -> u_{r m0 + j}; copy by copy."""
+        index = np.asarray(index, dtype=np.int64)
+        n0, m0, n = self.n0, self.m0, self.n
+        out = []
+        for r in range(self.M):
+            i, j, k = index.T
+
+            def place(a):
+                return np.where(a < n0, r * n0 + a, n + r * m0 + (a - n0))
+            out.append(np.stack([r * n0 + i, place(j), place(k)], axis=1))
+        return np.concatenate(out)
+
+
 # --- appkit/document.py ---
 # What a part puts in the report besides figures: text and tables whose numbers are
 # quoted from summary.json, and the report's own settings (the [report] section).
@@ -1934,12 +2089,13 @@ class ReportConfig:
 # Settings of the Robotarium app: one documented, checked field per setting.
 #
 # A config file (`python -m robotarium_app --config FILE`, TOML) has the sections
-# [plan], [experiment], [disturbance] and [report] (the cover of report.pdf), each
-# optional; `--set section.key=VALUE` changes one setting. Every value is checked
+# [plan], [fleet], [experiment], [disturbance] and [report] (the cover of report.pdf),
+# each optional; `--set section.key=VALUE` changes one setting. Every value is checked
 # before anything runs (unknown keys, wrong lengths, NaN, out-of-range values are
 # refused with the key named;
 # `appkit.settings`; load with `appkit.settings.load(AppConfig, path, overrides)`).
-# The upload's SETTINGS block lists [experiment] and [plan] with the help texts below.
+# The upload's SETTINGS block lists [experiment], [fleet] and [plan] with the help texts
+# below.
 
 MODES = ("ff", "ffb", "both")
 
@@ -1985,6 +2141,28 @@ class PlanConfig:
                             positive=True)
 
 
+def _poses(value) -> tuple:
+    """Poses as ((x, y, theta), ...) of finite numbers; empty: the default layout."""
+    if not isinstance(value, (list, tuple)) or any(
+            not isinstance(p, (list, tuple)) or len(p) != 3
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                       and math.isfinite(v) for v in p) for p in value):
+        raise ValueError("must be a list of [x, y, theta] poses")
+    return tuple(tuple(float(v) for v in p) for p in value)
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    robots: int = setting(1, "robots planned jointly and run together (1: plan.start to "
+                          "plan.goal)", positive=True, at_most=20)
+    starts: tuple = setting((), "start poses [[x, y, theta], ...] ([]: on an ellipse)",
+                            check=_poses)
+    goals: tuple = setting((), "goal poses ([]: across the centre from the starts)",
+                           check=_poses)
+    margin: float = setting(0.2, "m between two robots' centres (about 0.135 m collide)",
+                            positive=True)
+
+
 @dataclass(frozen=True)
 class ExperimentConfig:
     mode: str = setting("both", "\"ff\", \"ffb\" or \"both\" (ff, drive back to the start, "
@@ -2011,9 +2189,117 @@ class DisturbanceConfig:
 @dataclass(frozen=True)
 class AppConfig:
     plan: PlanConfig = field(default_factory=PlanConfig)
+    fleet: FleetConfig = field(default_factory=FleetConfig)
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
+
+
+# --- robotarium_app/fleet.py ---
+# The robots of a session: their starts and goals, from [fleet] (or [plan] for one robot),
+# checked before any robot exists.
+#
+# Several robots are one joint system for the planner: the joint state is
+# (x_1, y_1, theta_1, ..., x_M, y_M, theta_M) [3 M] and the controls the 2 M wheel speeds
+# (omega_l1, omega_r1, ...); plans, data files and logs use that order.
+#
+# The default layout for M > 1 puts the robots on an ellipse around the arena's centre,
+# the first at 45 degrees, each facing the centre, with its goal across it: for four
+# robots, the corners swap along the diagonals, whose straight lines cross at the
+# centre's obstacle.
+
+ELLIPSE = (1.2, 0.7)                 # semi-axes (m) of the default layout
+GOAL_TOLERANCE = 0.05                # m: a robot within this of its goal has reached it
+
+
+@dataclass(frozen=True)
+class Fleet:
+    """starts, goals: [M, 3] poses; margin: m between two robots' centres; keys: how an
+    error names robot i's start and goal ("plan.start" for one robot, else
+    "fleet.starts[i]")."""
+
+    starts: np.ndarray
+    goals: np.ndarray
+    margin: float
+    keys: tuple = ("plan.start", "plan.goal")
+
+    @property
+    def M(self) -> int:
+        return self.starts.shape[0]
+
+    def key(self, which: str, i: int) -> str:
+        return self.keys[which == "goal"] if self.M == 1 and self.keys[0] == "plan.start" \
+            else f"fleet.{which}s[{i}]"
+
+
+def layout(M: int) -> tuple[np.ndarray, np.ndarray]:
+    """The default (starts, goals) [M, 3] on the ellipse: goal r across the centre."""
+    phi = math.pi / 4 + 2 * math.pi * np.arange(M) / M
+    a, b = ELLIPSE
+    starts = np.stack([a * np.cos(phi), b * np.sin(phi), phi + math.pi], axis=1)
+    goals = np.stack([-starts[:, 0], -starts[:, 1], starts[:, 2]], axis=1)
+    starts[:, 2] = goals[:, 2] = np.arctan2(np.sin(starts[:, 2]), np.cos(starts[:, 2]))
+    return starts, goals
+
+
+def fleet(cfg: AppConfig) -> Fleet:
+    """The session's robots: [plan] start and goal for one robot without [fleet] poses, else
+    [fleet] (its default layout when empty). ValueError naming the key when they are not
+    M poses each, or two robots are closer than fleet.margin at the start or the goal."""
+    f = cfg.fleet
+    M = f.robots
+    if M == 1 and not f.starts and not f.goals:
+        return Fleet(np.array([cfg.plan.start]), np.array([cfg.plan.goal]), f.margin)
+    if bool(f.starts) != bool(f.goals):
+        raise ValueError("fleet.starts and fleet.goals are given together or not at all")
+    if f.starts:
+        starts, goals = np.array(f.starts), np.array(f.goals)
+        for key, poses in (("fleet.starts", starts), ("fleet.goals", goals)):
+            if poses.shape[0] != M:
+                raise ValueError(f"{key} has {poses.shape[0]} poses for fleet.robots = {M}")
+    else:
+        starts, goals = layout(M)
+    for key, poses in (("fleet.starts", starts), ("fleet.goals", goals)):
+        for i in range(M):
+            for j in range(i + 1, M):
+                d = float(np.hypot(*(poses[i, :2] - poses[j, :2])))
+                if d <= f.margin:
+                    what = "the same position" if d == 0 else f"{d:.3f} m apart"
+                    raise ValueError(
+                        f"{key}[{i}] and {key}[{j}] are {what}, not more than fleet.margin = "
+                        f"{f.margin} m" + ("" if f.starts else
+                                           f": {M} robots do not fit the default layout; "
+                                           f"give fleet.starts and fleet.goals"))
+    return Fleet(starts, goals, f.margin, ("fleet.starts", "fleet.goals"))
+
+
+@dataclass(frozen=True)
+class FleetMetrics:
+    """How a run of several robots went, comparable between planners and controllers."""
+
+    time_to_goals_s: float | None    # from which on every robot stayed within GOAL_TOLERANCE
+    #                                  of its goal (None: not by the end of the run)
+    path_length_m: float             # driven, summed over the robots
+    min_pair_distance_m: float       # between two robots' centres, over the run
+    min_obstacle_clearance_m: float  # robot edge to a floor obstacle (< 0: drove over it)
+    final_position_errors_m: list    # robot by robot
+
+
+def fleet_metrics(t, X, goals, cfg: AppConfig) -> FleetMetrics:
+    """t [T] s, X [T, 3 M] measured poses, goals [M, 3] -> FleetMetrics."""
+    P = np.asarray(X).reshape(len(X), -1, 3)[:, :, :2]
+    far = (np.linalg.norm(P - np.asarray(goals)[None, :, :2], axis=2) > GOAL_TOLERANCE).any(1)
+    late = np.flatnonzero(far)
+    reached = 0 if late.size == 0 else late[-1] + 1
+    clearance = [float((np.linalg.norm(P - (cx, cy), axis=2) - r - ROBOT_RADIUS).min())
+                 for cx, cy, r in cfg.plan.obstacles]
+    return FleetMetrics(
+        time_to_goals_s=float(t[reached]) if reached < len(t) else None,
+        path_length_m=float(np.linalg.norm(np.diff(P, axis=0), axis=2).sum()),
+        min_pair_distance_m=min_pair_distance(np.asarray(X)),
+        min_obstacle_clearance_m=min(clearance, default=float("inf")),
+        final_position_errors_m=[float(e) for e in
+                                 np.linalg.norm(P[-1] - np.asarray(goals)[:, :2], axis=1)])
 
 
 # --- core_ddp/generated.py ---
@@ -2299,8 +2585,18 @@ class WheelUnicycle(GeneratedDynamics):
 
 
 # --- robotarium_app/planner.py ---
-# Plan a unicycle path with core_ddp: wheel-speed box limits, barrier states for
-# the arena walls and the floor obstacles.
+# Plan unicycle paths with core_ddp: wheel-speed box limits, barrier states for the arena
+# walls and the floor obstacles, and for several robots, planned jointly, one barrier state
+# per pair on their squared centre distance.
+
+# The initial guess of a joint plan: every robot turning slowly counter-clockwise on the
+# spot (wheel speeds -ROUNDABOUT, +ROUNDABOUT rad/s). From standing still, robots placed
+# symmetrically (the default layout) push on each other's barrier states equally from
+# both sides and DDP stalls (mu_max); a common sense of turning breaks the tie, and the
+# plans go round the centre like a roundabout. One robot, or robots planned without the
+# pair constraint (margin None), start from standing still.
+ROUNDABOUT = 0.2
+
 
 class PlanError(RuntimeError):
     """The plan did not converge or is unsafe: the run must not start."""
@@ -2318,7 +2614,8 @@ class Arena:
 
 @dataclass
 class Plan:
-    """X [N+1, 3] poses, U [N, 2] wheel speeds, K [N, 2, 3] feedback gains."""
+    """A joint plan of M robots: X [N+1, 3 M] poses, U [N, 2 M] wheel speeds, K [N, 2 M,
+    3 M] feedback gains on the poses (robot r at columns 3 r.. and 2 r..)."""
 
     X: np.ndarray
     U: np.ndarray
@@ -2332,21 +2629,71 @@ class Plan:
     safety_names: list
 
     @property
+    def M(self) -> int:
+        return self.X.shape[1] // 3
+
+    @property
     def V(self):
-        """Planned body velocities (v, omega) [N, 2]."""
-        return wheels_to_unicycle(self.U)
+        """Planned body velocities (v, omega) [N, 2 M]."""
+        return body_velocities(self.U)
+
+    def min_pair_distance(self) -> float | None:
+        """The smallest distance between two robots' centres along the plan (None: M = 1)."""
+        return min_pair_distance(self.X)
 
 
-def safety_functions(cfg: PlanConfig, arena: Arena):
-    """Walls at the robot radius plus clearance, and the discs grown by the robot radius."""
-    m = ROBOT_RADIUS + cfg.wall_clearance
-    walls = [HalfSpace([1.0, 0, 0], arena.xmin + m, "left wall"),
-             HalfSpace([-1.0, 0, 0], -(arena.xmax - m), "right wall"),
-             HalfSpace([0, 1.0, 0], arena.ymin + m, "bottom wall"),
-             HalfSpace([0, -1.0, 0], -(arena.ymax - m), "top wall")]
-    discs = [Ball((x, y), r + ROBOT_RADIUS + cfg.obstacle_clearance, (0, 1), 3,
-                  f"obstacle {i + 1}") for i, (x, y, r) in enumerate(cfg.obstacles)]
-    return walls + discs
+def body_velocities(U) -> np.ndarray:
+    """Wheel speeds [..., 2 M] -> (v, omega) [..., 2 M], robot by robot."""
+    U = np.asarray(U, dtype=float)
+    return wheels_to_unicycle(U.reshape(U.shape[:-1] + (-1, 2))).reshape(U.shape)
+
+
+def min_pair_distance(X) -> float | None:
+    """The smallest centre distance between two robots over the poses X [T, 3 M]."""
+    P = np.asarray(X).reshape(X.shape[0], -1, 3)[:, :, :2]
+    M = P.shape[1]
+    if M < 2:
+        return None
+    i, j = np.triu_indices(M, 1)
+    return float(np.linalg.norm(P[:, i] - P[:, j], axis=2).min())
+
+
+def safety_functions(cfg: PlanConfig, arena: Arena, M: int = 1, margin: float | None = None):
+    """Walls at the robot radius plus clearance and the discs grown by the robot radius, for
+    each of M robots of the joint state [3 M], and with `margin` one separation per pair
+    of robots (their centres more than `margin` apart)."""
+    m, n = ROBOT_RADIUS + cfg.wall_clearance, 3 * M
+    out = []
+    for r in range(M):
+        x, y = 3 * r, 3 * r + 1
+        who = "" if M == 1 else f"robot {r + 1}: "
+
+        def unit(i, sign):
+            a = np.zeros(n)
+            a[i] = sign
+            return a
+        out += [HalfSpace(unit(x, 1.0), arena.xmin + m, f"{who}left wall"),
+                HalfSpace(unit(x, -1.0), -(arena.xmax - m), f"{who}right wall"),
+                HalfSpace(unit(y, 1.0), arena.ymin + m, f"{who}bottom wall"),
+                HalfSpace(unit(y, -1.0), -(arena.ymax - m), f"{who}top wall")]
+        out += [Ball((cx, cy), rad + ROBOT_RADIUS + cfg.obstacle_clearance, (x, y), n,
+                     f"{who}obstacle {i + 1}") for i, (cx, cy, rad) in enumerate(cfg.obstacles)]
+    if margin is not None:
+        out += [Separation((3 * i, 3 * i + 1), (3 * j, 3 * j + 1), margin, n,
+                           f"robots {i + 1} and {j + 1}")
+                for i in range(M) for j in range(i + 1, M)]
+    return out
+
+
+def barrier_groups(M: int, obstacles: int, p: int):
+    """How the safety functions of `safety_functions` share barrier states: one robot
+    alone, one state each; several, one state on the product of each robot's walls and
+    obstacles, and one per pair of robots (fewer states: a cheaper backward pass)."""
+    if M == 1:
+        return "each"
+    own = 4 + obstacles
+    return [list(range(r * own, (r + 1) * own)) for r in range(M)] + \
+        [[i] for i in range(M * own, p)]
 
 
 def check_pose(pose, name, cfg: PlanConfig, arena: Arena) -> np.ndarray:
@@ -2373,58 +2720,82 @@ def check_horizon(start, goal, N, cfg: PlanConfig, dt: float = TIME_STEP, name="
                          f"{math.ceil(distance / v_max / dt)} steps")
 
 
-def check_settings(cfg: AppConfig, arena: Arena = Arena(), dt: float = TIME_STEP):
-    """Everything that can be checked before a robot exists: start and goal safe, both
-    horizons long enough (the drive back of mode "both" too). ValueError naming the key."""
-    start = check_pose(cfg.plan.start, "plan.start", cfg.plan, arena)
-    goal = check_pose(cfg.plan.goal, "plan.goal", cfg.plan, arena)
-    check_horizon(start, goal, cfg.plan.N, cfg.plan, dt)
-    n = 3 + len(safety_functions(cfg.plan, arena))        # the pose and its barrier states
-    check_memory(cfg.plan.N, n, 2, "plan.N")
+def check_settings(cfg: AppConfig, arena: Arena = Arena(), dt: float = TIME_STEP) -> Fleet:
+    """Everything that can be checked before a robot exists: every start and goal safe and
+    apart by fleet.margin, the horizons long enough for every robot (the drive back of
+    mode "both" too), the memory. ValueError naming the key; returns the fleet."""
+    f = fleet(cfg)
+    for i in range(f.M):
+        start = check_pose(f.starts[i], f.key("start", i), cfg.plan, arena)
+        goal = check_pose(f.goals[i], f.key("goal", i), cfg.plan, arena)
+        check_horizon(start, goal, cfg.plan.N, cfg.plan, dt)
+        if cfg.experiment.mode == "both":
+            check_horizon(goal, start, cfg.experiment.return_N, cfg.plan, dt,
+                          "experiment.return_N")
+    n = 3 * f.M + len(safety_functions(cfg.plan, arena, f.M, f.margin if f.M > 1 else None))
+    check_memory(cfg.plan.N, n, 2 * f.M, "plan.N")
     if cfg.experiment.mode == "both":
-        check_horizon(goal, start, cfg.experiment.return_N, cfg.plan, dt, "experiment.return_N")
-        check_memory(cfg.experiment.return_N, n, 2, "experiment.return_N")
+        check_memory(cfg.experiment.return_N, n, 2 * f.M, "experiment.return_N")
+    return f
 
 
 def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_STEP,
-         N: int | None = None, verbose=False) -> Plan:
-    """DDP from `start` to `goal` (poses [3]); raises ValueError or PlanError before any motion."""
+         N: int | None = None, verbose=False, margin: float | None = None) -> Plan:
+    """DDP from `start` to `goal`: poses [3], or [M, 3] for M robots planned jointly, kept
+    `margin` apart (None: no robot-robot constraint: M independent plans in one problem).
+    Raises ValueError or PlanError before any motion."""
     N = cfg.N if N is None else N
-    start = check_pose(start, "start", cfg, arena)
-    goal = check_pose(goal, "goal", cfg, arena)
-    check_horizon(start, goal, N, cfg, dt, "horizon N")
-    goal = goal.copy()
-    goal[2] = start[2] + wrap(goal[2] - start[2])   # the shorter turn
-    dyn = WheelUnicycle(dt)
-    safety = safety_functions(cfg, arena)
+    starts = np.atleast_2d(np.asarray(start, dtype=float))
+    goals = np.atleast_2d(np.asarray(goal, dtype=float)).copy()
+    M = starts.shape[0]
+    if goals.shape != starts.shape:
+        raise ValueError(f"start and goal must both be [3] or [M, 3], got {starts.shape} and "
+                         f"{goals.shape}")
+    for r in range(M):
+        who = "" if M == 1 else f" of robot {r + 1}"
+        check_pose(starts[r], f"start{who}", cfg, arena)
+        check_pose(goals[r], f"goal{who}", cfg, arena)
+        check_horizon(starts[r], goals[r], N, cfg, dt, "horizon N")
+        goals[r, 2] = starts[r, 2] + wrap(goals[r, 2] - starts[r, 2])   # the shorter turn
+    x0, x_goal = starts.reshape(-1), goals.reshape(-1)
+    dyn = WheelUnicycle(dt) if M == 1 else Stacked(WheelUnicycle(dt), M)
+    safety = safety_functions(cfg, arena, M, margin if M > 1 else None)
+    combine = barrier_groups(M, len(cfg.obstacles), len(safety))
     limit = cfg.wheel_margin * WHEEL_LIMIT
+    eye = np.eye(M)
     t0 = time.perf_counter()
     compile_s = 0.0          # numba's one-time compilation (in the first solve), not clocked
     # Warm-up: Gauss-Newton on a softer terminal cost finds the way around the
     # obstacles robustly; DDP then converges on the full cost from there.
-    guess = np.zeros((N, 2))
+    guess = np.zeros((N, 2 * M))
+    if margin is not None and M > 1:       # robots kept apart: the roundabout guess
+        guess[:, 0::2], guess[:, 1::2] = -ROUNDABOUT, ROUNDABOUT
     iterations_total = 0
     stages = [(cfg.warmup_scale, "ilqr", cfg.warmup_iterations), (1.0, "hybrid", cfg.max_iter)]
     for scale, method, iterations in stages:
         if iterations == 0:
             continue
-        cost = QuadraticCost(np.diag(cfg.Q), np.diag(cfg.R), scale * np.diag(cfg.Qf), x_ref=goal)
-        g, total, z0 = barrier_problem(dyn, cost, safety, start, goal, cfg.alpha,
-                                       barrier=cfg.barrier, combine="each")
+        cost = QuadraticCost(np.kron(eye, np.diag(cfg.Q)), np.kron(eye, np.diag(cfg.R)),
+                             scale * np.kron(eye, np.diag(cfg.Qf)), x_ref=x_goal)
+        g, total, z0 = barrier_problem(dyn, cost, safety, x0, x_goal, cfg.alpha,
+                                       barrier=cfg.barrier, combine=combine)
         res = solve(g, total, z0, guess, control_bounds=(-limit, limit), max_iter=iterations,
                     method=method, regularization="state", verbose=verbose)
         guess = res.policy
         iterations_total += res.iterations
         compile_s += res.timings["compile"]
     elapsed = time.perf_counter() - t0 - compile_s
-    X = res.X[:, :3]
-    err = np.hypot(*(X[-1, :2] - goal[:2]))
+    X = res.X[:, : 3 * M]
     p = Plan(X, res.U, g.gains_on_x(res.K, res.X), res.cost, iterations_total, res.converged,
              res.reason, elapsed, res.info["min_h"], [s.name for s in safety])
-    if not res.converged or err > 0.02 or abs(wrap(X[-1, 2] - goal[2])) > 0.05:
+    end = X[-1].reshape(M, 3)
+    err = np.hypot(*(end[:, :2] - goals[:, :2]).T)
+    turn = np.abs(wrap(end[:, 2] - goals[:, 2]))
+    if not res.converged or err.max() > 0.02 or turn.max() > 0.05:
+        r = int(np.argmax(err))
         raise PlanError(f"the plan did not reach the goal (converged {res.converged}: "
-                        f"{res.reason}; final error {err * 100:.1f} cm, "
-                        f"{abs(wrap(X[-1, 2] - goal[2])):.3f} rad)")
+                        f"{res.reason}; final error {err[r] * 100:.1f} cm, "
+                        f"{turn[r]:.3f} rad" + ("" if M == 1 else f", robot {r + 1}") + ")")
     return p
 
 
@@ -2449,10 +2820,12 @@ def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_
 # the process: counts are reported relative to those at this object's start.
 
 class Robot:
-    """One robot of a Robotarium object, with the API differences hidden."""
+    """The M robots of a Robotarium object as one joint system (poses [3 M], commands
+    [2 M], robot by robot), with the API differences hidden."""
 
     def __init__(self, r, figure_note=""):
         self.r = r
+        self.M = int(r.number_of_robots)
         self.figure_note = figure_note
         self._pose = None      # get_poses() may be called once per step(): cached
         self._baseline = self._raw_counts(shared=True)
@@ -2483,13 +2856,17 @@ class Robot:
 
     # -- the loop ----------------------------------------------------------------
     def pose(self) -> np.ndarray:
-        """The pose of robot 0 [3] since the last step (get_poses() once per step)."""
+        """The poses (x_1, y_1, theta_1, ..., theta_M) [3 M] since the last step
+        (get_poses() once per step)."""
         if self._pose is None:
-            self._pose = np.array(self.r.get_poses()[:, 0], dtype=float)
+            poses = np.asarray(self.r.get_poses(), dtype=float)[:, : self.M]
+            self._pose = poses.T.reshape(-1).copy()
         return self._pose.copy()
 
-    def command(self, v, omega):
-        self.r.set_velocities(np.arange(1), np.array([[float(v)], [float(omega)]]))
+    def command(self, V):
+        """Body velocities (v_1, omega_1, ..., v_M, omega_M) [2 M] for the next step."""
+        V = np.asarray(V, dtype=float).reshape(self.M, 2)
+        self.r.set_velocities(np.arange(self.M), V.T.copy())
 
     def step(self):
         if self._pose is None:      # the API wants get_poses() before every step()
@@ -2526,14 +2903,16 @@ def _count(value) -> int:
 
 
 def open_robotarium(initial_pose, show_figure=True, sim_in_real_time=False, module=None) -> Robot:
-    """Create the Robotarium object for one robot at `initial_pose` [3] on either API.
+    """Create the Robotarium object for robots at `initial_pose` [3] (one robot) or [M, 3]
+    on either API.
 
     module: the `rps.robotarium` module (default: imported here).
     """
     if module is None:
         import rps.robotarium as module
-    ic = np.array(initial_pose, dtype=float).reshape(3, 1).copy()
-    kwargs = dict(number_of_robots=1, sim_in_real_time=sim_in_real_time, initial_conditions=ic)
+    ic = np.atleast_2d(np.array(initial_pose, dtype=float)).T.copy()
+    kwargs = dict(number_of_robots=ic.shape[1], sim_in_real_time=sim_in_real_time,
+                  initial_conditions=ic)
     try:
         return Robot(module.Robotarium(show_figure=show_figure, **kwargs))
     except TypeError as exc:
@@ -2557,13 +2936,23 @@ SESSIONS = {"ff": (("ff", False),), "ffb": (("ffb", True),),
             "both": (("ff", False), ("return", True), ("ffb", True))}
 
 
+# One robot: the planned path blue, dashed, from a green start to a red goal, the executed
+# path orange. Several: each robot in its own colour (planned dashed, executed solid).
+ROBOT_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink",
+                "tab:olive", "tab:cyan", "tab:red", "tab:gray")
+
+
+def robot_color(i: int) -> str:
+    return ROBOT_COLORS[i % len(ROBOT_COLORS)]
+
+
 class FloorDrawing:
-    """The planned path, start, goal, obstacles and the executed path on the simulator's axes
-    (the testbed projects them on the arena floor). A no-op without axes."""
+    """The planned paths, starts, goals, obstacles and the executed paths on the simulator's
+    axes (the testbed projects them on the arena floor). A no-op without axes."""
 
     def __init__(self, axes, cfg, plan_: Plan, label):
         self.ax = axes
-        self.line = None
+        self.lines = []
         if axes is None:
             return
         import matplotlib.patches as patches
@@ -2571,17 +2960,23 @@ class FloorDrawing:
         for x, y, r in cfg.plan.obstacles:
             self.artists.append(axes.add_patch(patches.Circle((x, y), r, color="tab:red",
                                                               alpha=0.4, zorder=0)))
-        X = plan_.X
-        self.artists += axes.plot(X[:, 0], X[:, 1], "--", color="tab:blue", lw=2, zorder=1)
-        self.artists += axes.plot(X[0, 0], X[0, 1], "o", color="tab:green", ms=10, zorder=1)
-        self.artists += axes.plot(X[-1, 0], X[-1, 1], "*", color="tab:red", ms=16, zorder=1)
+        M = plan_.M
+        for i in range(M):
+            X = plan_.X[:, 3 * i: 3 * i + 3]
+            plan_c, start_c, goal_c, exec_c = (("tab:blue", "tab:green", "tab:red", "tab:orange")
+                                               if M == 1 else (robot_color(i),) * 4)
+            self.artists += axes.plot(X[:, 0], X[:, 1], "--", color=plan_c, lw=2, zorder=1)
+            self.artists += axes.plot(X[0, 0], X[0, 1], "o", color=start_c, ms=10, zorder=1)
+            self.artists += axes.plot(X[-1, 0], X[-1, 1], "*", color=goal_c, ms=16, zorder=1)
+            line, = axes.plot([], [], "-", color=exec_c, lw=2, zorder=1)
+            self.lines.append(line)
         self.artists.append(axes.text(-1.55, 0.92, label, fontsize=12, zorder=1))
-        self.line, = axes.plot([], [], "-", color="tab:orange", lw=2, zorder=1)
-        self.artists.append(self.line)
+        self.artists += self.lines
 
     def update(self, X_exec):
-        if self.line is not None:
-            self.line.set_data(X_exec[:, 0], X_exec[:, 1])
+        """X_exec [k, 3 M]: the poses measured so far."""
+        for i, line in enumerate(self.lines):
+            line.set_data(X_exec[:, 3 * i], X_exec[:, 3 * i + 1])
 
     def remove(self):
         if self.ax is not None:
@@ -2611,39 +3006,49 @@ class ExperimentSummary:
     plan_time_s: float
     plan_cost: float
     plan_iterations: int
+    # Several robots (the errors above are then the largest over the robots, the RMS over
+    # all of them); left out of summary.json for one (appkit.results.omit_if_none).
+    fleet: FleetMetrics | None = field(default=None, metadata={"omit_if_none": True})
+
+
+def loop_time(ms) -> LoopTime:
+    return LoopTime(float(np.percentile(ms, 50)), float(np.percentile(ms, 99)), float(ms.max()))
 
 
 @dataclass
 class ExperimentLog:
-    """One experiment: the plan and what was executed (poses measured before each command)."""
+    """One experiment: the plan and what was executed (poses measured before each command);
+    M robots side by side, robot r at columns 3 r.. of X and 2 r.. of wheels and V."""
 
     name: str
     plan: Plan
     t: np.ndarray = None             # [N+1] s
-    X: np.ndarray = None             # [N+1, 3] measured poses
-    wheels: np.ndarray = None        # [N, 2] commanded wheel speeds
-    V: np.ndarray = None             # [N, 2] commanded (v, omega)
+    X: np.ndarray = None             # [N+1, 3 M] measured poses
+    wheels: np.ndarray = None        # [N, 2 M] commanded wheel speeds
+    V: np.ndarray = None             # [N, 2 M] commanded (v, omega)
     loop_ms: np.ndarray = None       # [N] this code's compute per loop iteration
     errors: dict = field(default_factory=dict)   # the simulator's counts during this experiment
+    prefix: str = "robotarium"       # of the data file: robotarium_<name>.npz
 
-    def summary(self) -> ExperimentSummary:
-        goal = self.plan.X[-1]
-        err = np.linalg.norm(self.X[:, :2] - self.plan.X[:, :2], axis=1)
-        ms = self.loop_ms
+    def summary(self, cfg: AppConfig | None = None) -> ExperimentSummary:
+        """cfg: for several robots, the obstacles of the fleet metrics (default settings)."""
+        P, G = self.X.reshape(len(self.X), -1, 3), self.plan.X[-1].reshape(-1, 3)
+        err = np.linalg.norm(P[:, :, :2] - self.plan.X.reshape(P.shape)[:, :, :2], axis=2)
+        M = P.shape[1]
         return ExperimentSummary(
-            final_position_error_m=float(np.hypot(*(self.X[-1, :2] - goal[:2]))),
-            final_heading_error_rad=float(abs(wrap(self.X[-1, 2] - goal[2]))),
+            final_position_error_m=float(np.hypot(*(P[-1, :, :2] - G[:, :2]).T).max()),
+            final_heading_error_rad=float(np.abs(wrap(P[-1, :, 2] - G[:, 2])).max()),
             rms_tracking_error_m=float(np.sqrt(np.mean(err**2))),
             max_tracking_error_m=float(err.max()),
             simulator_errors=dict(self.errors),
-            loop_time_ms=LoopTime(float(np.percentile(ms, 50)), float(np.percentile(ms, 99)),
-                                  float(ms.max())),
+            loop_time_ms=loop_time(self.loop_ms),
             plan_time_s=self.plan.plan_time_s, plan_cost=self.plan.cost,
-            plan_iterations=self.plan.iterations)
+            plan_iterations=self.plan.iterations,
+            fleet=None if M == 1 else fleet_metrics(self.t, self.X, G, cfg or AppConfig()))
 
     @property
     def file_name(self) -> str:
-        return f"robotarium_{self.name}.npz"
+        return f"{self.prefix}_{self.name}.npz"
 
     def arrays(self) -> dict:
         """What robotarium_<name>.npz holds: {array name: array}."""
@@ -2654,12 +3059,14 @@ class ExperimentLog:
         np.savez(Path(folder) / self.file_name, **self.arrays())
 
 
-def track(robot, plan_: Plan, name: str, feedback: bool, disturbance=None, drawing=None):
-    """Run one plan on the robot: u = U_k (ff) or U_k + K_k (x_k - X_k) (ffb), wheel-limited."""
-    N = plan_.U.shape[0]
-    X = np.empty((N + 1, 3))
-    wheels = np.empty((N, 2))
-    V = np.empty((N, 2))
+def track(robot, plan_: Plan, name: str, feedback: bool, disturbance=None, drawing=None,
+          prefix="robotarium"):
+    """Run one plan on the robots: u = U_k (ff) or U_k + K_k (x_k - X_k) (ffb),
+    wheel-limited."""
+    N, M = plan_.U.shape[0], plan_.M
+    X = np.empty((N + 1, 3 * M))
+    wheels = np.empty((N, 2 * M))
+    V = np.empty((N, 2 * M))
     loop_ms = np.empty(N)
     before = robot.error_counts()
     dt = robot.time_step
@@ -2669,30 +3076,40 @@ def track(robot, plan_: Plan, name: str, feedback: bool, disturbance=None, drawi
         u = plan_.U[k]
         if feedback:
             dx = x - plan_.X[k]
-            dx[2] = wrap(dx[2])
+            dx[2::3] = wrap(dx[2::3])
             u = u + plan_.K[k] @ dx
         u = np.clip(u, -COMMAND_LIMIT, COMMAND_LIMIT)
-        v = wheels_to_unicycle(u) if disturbance is None else disturbance(u)
-        X[k], wheels[k], V[k] = x, u, wheels_to_unicycle(u)
+        v = body_velocities(u) if disturbance is None else disturbance(u)
+        X[k], wheels[k], V[k] = x, u, body_velocities(u)
         if drawing is not None and k % 3 == 0:
             drawing.update(X[: k + 1])
         loop_ms[k] = 1e3 * (time.perf_counter() - t0)
-        robot.command(v[0], v[1])
+        robot.command(v)
         robot.step()
     X[N] = robot.pose()
     after = robot.error_counts()
     log = ExperimentLog(name, plan_, dt * np.arange(N + 1), X, wheels, V, loop_ms,
-                        {k: after[k] - before[k] for k in after})
+                        {k: after[k] - before[k] for k in after}, prefix)
     if drawing is not None:
         drawing.update(X)
     return log
 
 
-def _plan_from_here(robot, goal, cfg: AppConfig, N, say):
+def plan_from_here(robot, goals, cfg: AppConfig, N, say, margin=None):
+    """Plan from the poses measured now to goals [M, 3] (one robot: [3]), robots kept
+    `margin` apart (None: each robot as if alone)."""
     here = robot.pose()
-    p = plan(here, goal, cfg.plan, robot.arena, robot.time_step, N=N)
-    say(f"planned from ({here[0]:.3f}, {here[1]:.3f}, {here[2]:.3f}) to ({goal[0]:.3f}, "
-        f"{goal[1]:.3f}, {goal[2]:.3f}) in {p.plan_time_s:.2f} s: {p.iterations} iterations, "
+    M = here.size // 3
+    p = plan(here if M == 1 else here.reshape(M, 3), goals, cfg.plan, robot.arena,
+             robot.time_step, N=N, margin=margin)
+    if M == 1:
+        what = (f"from ({here[0]:.3f}, {here[1]:.3f}, {here[2]:.3f}) to ({goals[0]:.3f}, "
+                f"{goals[1]:.3f}, {goals[2]:.3f})")
+    else:
+        what = (f"{M} robots " + ("jointly" if margin is not None else "each alone")
+                + ("" if margin is None else f", kept {margin} m apart (closest "
+                   f"{p.min_pair_distance():.3f} m)"))
+    say(f"planned {what} in {p.plan_time_s:.2f} s: {p.iterations} iterations, "
         f"cost {p.cost:.4g}, {N} steps ({N * robot.time_step:.1f} s)")
     return p
 
@@ -2705,19 +3122,23 @@ def run_session(robot, cfg: AppConfig, mode="both", disturbance=None, folder=Non
     experiment's robotarium_<name>.npz is saved as soon as it ends (the testbed
     run: the working directory), or None (the caller writes `log.arrays()`).
     """
-    start = np.array(robot.pose())
-    goal = np.array(cfg.plan.goal)
+    f = fleet(cfg)
+    start = np.array(robot.pose()).reshape(f.M, 3)
+    goal, margin = (f.goals, f.margin) if f.M > 1 else (f.goals[0], None)
+    if f.M == 1:
+        start = start[0]
+    prefix = "robotarium" if f.M == 1 else "fleet"
     logs = {}
     order = SESSIONS[mode]
     for name, feedback in order:
         target, N = (start, cfg.experiment.return_N) if name == "return" else (goal, cfg.plan.N)
-        p = _plan_from_here(robot, target, cfg, N, say)
+        p = plan_from_here(robot, target, cfg, N, say, margin)
         label = {"ff": "feed-forward only", "ffb": "feed-forward + feedback",
                  "return": "driving back to the start"}[name]
         drawing = FloorDrawing(robot.axes, cfg, p, label)
         say(f"experiment {name} ({label}) starts")
-        log = track(robot, p, name, feedback, disturbance, drawing)
-        s = log.summary()
+        log = track(robot, p, name, feedback, disturbance, drawing, prefix)
+        s = log.summary(cfg)
         say(f"experiment {name} ends: final error {s.final_position_error_m * 100:.2f} cm, "
             f"{s.final_heading_error_rad:.3f} rad; RMS tracking error "
             f"{s.rms_tracking_error_m * 100:.2f} cm; simulator errors {s.simulator_errors}; "
@@ -2738,7 +3159,7 @@ def run_session(robot, cfg: AppConfig, mode="both", disturbance=None, folder=Non
 # end-of-script call of the API generation at hand, also when a plan fails.
 
 def main(settings: dict, module=None) -> int:
-    """Run the experiments of `settings` ({"experiment": {...}, "plan": {...}}, the
+    """Run the experiments of `settings` ({"experiment": {...}, "fleet": {...}, "plan": {...}}, the
     SETTINGS block of main.py); returns 0, 1 when a plan failed (robots idle), or 2
     with one line on stderr when a setting is wrong (checked before any robot exists).
 
@@ -2754,12 +3175,16 @@ def main(settings: dict, module=None) -> int:
 
 
 def run(config: AppConfig, module=None) -> int:
-    """Open the robot at config.plan.start and run config.experiment.mode ("ff", "ffb" or
-    "both"); returns 0, or 1 when a plan failed (the robots did not move)."""
-    p, mode = config.plan, config.experiment.mode
-    print(f"DDP unicycle on the Robotarium: mode {mode}, start {p.start}, goal {p.goal}, "
-          f"{p.N} steps ({p.N * TIME_STEP:.1f} s) per experiment", flush=True)
-    robot = open_robotarium(p.start, show_figure=True, sim_in_real_time=True, module=module)
+    """Open the robots at their starts (config.plan.start, or [fleet]) and run
+    config.experiment.mode ("ff", "ffb" or "both"); returns 0, or 1 when a plan failed
+    (the robots did not move)."""
+    p, mode, f = config.plan, config.experiment.mode, fleet(config)
+    where = (f"start {p.start}, goal {p.goal}" if f.M == 1 else
+             f"{f.M} robots planned jointly, kept {f.margin} m apart")
+    print(f"DDP unicycle on the Robotarium: mode {mode}, {where}, {p.N} steps "
+          f"({p.N * TIME_STEP:.1f} s) per experiment", flush=True)
+    robot = open_robotarium(f.starts if f.M > 1 else p.start, show_figure=True,
+                            sim_in_real_time=True, module=module)
     code = 0
     try:
         run_session(robot, config, mode, disturbance=None, folder=".",

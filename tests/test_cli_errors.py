@@ -81,6 +81,13 @@ def files(tmp_path):
     (["robotarium_app", "--config", "{tmp}/section.toml", "--out", "{tmp}/o"],
      "[plan] in {tmp}/section.toml must map keys to values, got 3"),
     (["robotarium_app", "--out", "{tmp}/a_file"], "cannot write to the output folder"),
+    (["robotarium_app", "--robots", "21", "--out", "{tmp}/o"],
+     "fleet.robots must be at most 20, got 21"),
+    (["robotarium_app", "--robots", "12", "--set", "fleet.margin=0.5", "--out", "{tmp}/o"],
+     "12 robots do not fit the default layout"),
+    (["robotarium_app", "--robots", "2", "--set", "fleet.starts=[[-1, -0.5, 0], [-1, 0.5, 0]]",
+      "--set", "fleet.goals=[[1, 0.5, 0], [1, 0.5, 0]]", "--out", "{tmp}/o"],
+     "fleet.goals[0] and fleet.goals[1] are the same position"),
     (["submission", "--out", "{tmp}/nope/main.py"], "the folder {tmp}/nope does not exist"),
 ])
 def test_a_mistake_is_one_line_before_any_work(files, args, expected):

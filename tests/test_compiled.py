@@ -97,6 +97,17 @@ def _rollout_cases():
     g, _, z0 = barrier_problem(WheelUnicycle(), QuadraticCost(np.eye(3), np.eye(2), np.eye(3)),
                                walls, np.array([-1.2, -0.6, 0.0]), np.array([1.0, 0.5, 0.0]), 1.0)
     yield "unicycle-barrier", g, z0, rng.uniform(-3, 3, (80, 2)), 2.5
+    from core_ddp import Stacked
+    from robotarium_app.config import PlanConfig
+    from robotarium_app.fleet import layout
+    from robotarium_app.planner import Arena, barrier_groups, safety_functions
+    starts, goals = layout(3)       # three robots: per-robot products and pair barriers
+    safety = safety_functions(PlanConfig(), Arena(), 3, 0.2)
+    g, _, z0 = barrier_problem(Stacked(WheelUnicycle(), 3),
+                               QuadraticCost(np.eye(9), np.eye(6), np.eye(9)), safety,
+                               starts.reshape(-1), goals.reshape(-1), 1.0,
+                               combine=barrier_groups(3, 1, len(safety)))
+    yield "fleet-grouped-barriers", g, z0, rng.uniform(-3, 3, (80, 6)), 2.5
     yield "quadrotor-semi-implicit", quad.dynamics(integrator="semi-implicit"), x0, \
         hover + 0.3 * rng.standard_normal((60, 4)), None
 

@@ -41,7 +41,7 @@ def test_the_model_is_the_simulators_own_step():
     for _ in range(50):
         u = rng.uniform(-10, 10, 2)
         v, w = wheels_to_unicycle(u)
-        robot.command(v, w)
+        robot.command([v, w])
         robot.step()
         x_model = model.step(x, u)
         x = robot.pose()
@@ -55,14 +55,14 @@ def test_the_wheel_box_is_the_simulators_actuator_limit():
     inside = rng.uniform(-WHEEL_LIMIT, WHEEL_LIMIT, (200, 2)) * 0.999
     before = robot.error_counts()["actuator"]
     for u in inside:
-        robot.command(*wheels_to_unicycle(u))
+        robot.command(wheels_to_unicycle(u))
         robot.step()
     assert robot.error_counts()["actuator"] == before
     # Just outside the box on one wheel (pure rotation is capped by set_velocities, so
     # take a forward speed): the simulator counts every step.
     outside = np.array([[WHEEL_LIMIT * 1.05, WHEEL_LIMIT * 0.9]] * 10)
     for u in outside:
-        robot.command(*wheels_to_unicycle(u))
+        robot.command(wheels_to_unicycle(u))
         robot.step()
     assert robot.error_counts()["actuator"] == before + 10
 

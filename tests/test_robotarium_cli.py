@@ -38,3 +38,21 @@ def test_cli_refuses_a_bad_start(tmp_path):
                           env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"})
     assert proc.returncode == 2
     assert "plan.start (0.000, 0.000) is not safe: obstacle 1" in proc.stderr
+
+
+def test_cli_with_several_robots_writes_the_fleet_section(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "robotarium_app", "--robots", "3", "--mode",
+                           "ffb", "--no-video", "--out", str(out)], cwd=ROOT,
+                          capture_output=True, text=True,
+                          env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"}, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    for name in ("fleet_paths.png", "fleet_pair_distance.png", "fleet_ffb.npz",
+                 "fleet_independent.npz", "fleet_certificates.npz", "report.pdf"):
+        assert (out / name).stat().st_size > 1000, name
+    assert not (out / "robotarium_ffb.npz").exists()
+    s = json.loads((out / "summary.json").read_text())["fleet"]
+    assert s["robots"] == 3 and set(s) >= {"ffb", "independent", "certificates"}
+    assert s["ffb"]["simulator_errors"] == {"boundary": 0, "collision": 0, "actuator": 0}
+    assert s["ffb"]["fleet"]["min_pair_distance_m"] > 0.11
+    assert len(s["ffb"]["fleet"]["final_position_errors_m"]) == 3

@@ -79,7 +79,7 @@ def test_main_py_is_plain_code():
                 "robotarium_app/testbed.py"):
         assert f"# --- {rel} ---" in MAIN
     assert max(len(line) for line in MAIN.splitlines()) <= 100
-    assert len(MAIN.splitlines()) < 3000
+    assert len(MAIN.splitlines()) < 3400      # about 3200 since it carries several robots
     # The first screen after the docstring is the settings block.
     body = tree.body
     assert isinstance(body[0], ast.Expr) and isinstance(body[1], ast.ImportFrom)
@@ -250,3 +250,48 @@ def test_cli_builds_other_modes(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert '"mode": "ffb",' in out.read_text()
     assert out.read_text() == build("ffb")
+
+
+def _fleet_main(robots, mode="ffb"):
+    return edited(edited(MAIN, '"mode": "both",', f'"mode": "{mode}",'),
+                  '"robots": 1,', f'"robots": {robots},')
+
+
+def test_the_settings_block_runs_a_fleet(tmp_path):
+    proc = run_main(tmp_path, _fleet_main(4))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "No errors in your simulation!" in proc.stdout
+    assert "4 robots planned jointly" in proc.stdout
+    with np.load(tmp_path / "fleet_ffb.npz") as z:
+        X, X_plan = z["X"].reshape(-1, 4, 3), z["X_plan"].reshape(-1, 4, 3)
+    assert np.hypot(*(X[-1, :, :2] - X_plan[-1, :, :2]).T).max() < 0.05
+    i, j = np.triu_indices(4, 1)
+    assert np.linalg.norm(X_plan[:, i, :2] - X_plan[:, j, :2], axis=2).min() > 0.2
+
+
+def test_a_fleet_on_the_210_api_surface_draws_every_robot_on_the_floor(tmp_path):
+    import rps
+    real = Path(rps.__file__).parent
+    (tmp_path / "rps").mkdir()
+    (tmp_path / "rps" / "__init__.py").write_text(RPS_210.format(real=str(real)))
+    (tmp_path / "rps" / "robotarium.py").write_text(ROBOTARIUM_210.format())
+    proc = run_main(tmp_path, _fleet_main(3))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "No errors in your simulation!" in proc.stdout
+    floor = json.loads((tmp_path / "floor.json").read_text())
+    drawn = [np.array(line) for line in floor["lines"] if len(line) > 1]
+    with np.load(tmp_path / "fleet_ffb.npz") as z:
+        X_plan, X = z["X_plan"], z["X"]
+    for r in range(3):              # each robot's planned and executed path on the floor
+        assert any(np.allclose(d, X_plan[:, 3 * r: 3 * r + 2]) for d in drawn), r
+        assert any(np.allclose(d, X[:, 3 * r: 3 * r + 2]) for d in drawn), r
+
+
+def test_a_fleet_with_two_identical_goals_stops_before_the_robots_move(tmp_path):
+    text = edited(_fleet_main(2), '"goals": [],', '"goals": [[1.0, 0.5, 0.0], [1.0, 0.5, 0.0]],')
+    text = edited(text, '"starts": [],', '"starts": [[-1.0, -0.5, 0.0], [-1.0, 0.5, 0.0]],')
+    proc = run_main(tmp_path, text, timeout=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert proc.stderr.startswith("error: fleet.goals[0] and fleet.goals[1] are the same "
+                                  "position"), proc.stderr
+    assert "ROBOTARIUM OBJECT CREATED" not in proc.stdout

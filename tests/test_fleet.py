@@ -1,0 +1,212 @@
+"""Several robots planned jointly: the stacked model and the pair barrier against central
+differences and the one-robot model, the fleet settings' checks, and sessions in the real
+simulator, whose own collision, boundary and actuator counts are the oracle."""
+
+import types
+
+import numpy as np
+import pytest
+
+from appkit.settings import apply
+from core_ddp import (
+    BarrierDynamics,
+    Separation,
+    Stacked,
+    assert_derivatives,
+    check_dynamics,
+)
+from robotarium_app import config, fleet_local, planner
+from robotarium_app.adapter import open_robotarium
+from robotarium_app.fleet import fleet, layout
+from robotarium_app.model import ROBOT_RADIUS, WheelUnicycle
+
+CFG = config.AppConfig()
+rng = np.random.default_rng(11)
+
+
+def fleet_cfg(**kw):
+    return apply(CFG, {"fleet": kw})
+
+
+# ---- the model ----------------------------------------------------------------------------
+def test_stacked_is_the_base_model_robot_by_robot():
+    base, M = WheelUnicycle(), 3
+    dyn = Stacked(base, M)
+    X, U = rng.standard_normal((5, 9)), rng.uniform(-8, 8, (5, 6))
+    F = dyn.f(X, U)
+    for r in range(M):
+        np.testing.assert_allclose(F[:, 3 * r: 3 * r + 3],
+                                   base.f(X[:, 3 * r: 3 * r + 3], U[:, 2 * r: 2 * r + 2]),
+                                   rtol=0, atol=0)
+    assert_derivatives(check_dynamics(dyn, X, U), tol=1e-7)
+
+
+def test_separation_derivatives_and_value():
+    s = Separation((0, 1), (3, 4), 0.2, 6)
+    X = rng.standard_normal((7, 6))
+    d2 = (X[:, 0] - X[:, 3]) ** 2 + (X[:, 1] - X[:, 4]) ** 2
+    np.testing.assert_allclose(s.h(X), d2 - 0.04, rtol=1e-12)
+    for j in range(6):
+        e = np.zeros(6)
+        e[j] = 1e-6
+        np.testing.assert_allclose(s.gradient(X)[:, j], (s.h(X + e) - s.h(X - e)) / 2e-6,
+                                   atol=1e-6)
+        np.testing.assert_allclose(s.hessian(X)[:, :, j],
+                                   (s.gradient(X + e) - s.gradient(X - e)) / 2e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("barrier", ["inverse", "log"])
+def test_grouped_barrier_states_have_exact_derivatives(barrier):
+    M = 3
+    safety = planner.safety_functions(CFG.plan, planner.Arena(), M, 0.2)
+    groups = planner.barrier_groups(M, len(CFG.plan.obstacles), len(safety))
+    starts, goals = layout(M)
+    g = BarrierDynamics(Stacked(WheelUnicycle(), M), safety, goals.reshape(-1), barrier, groups)
+    assert g.q == M + M * (M - 1) // 2           # a product per robot, one state per pair
+    X = starts.reshape(-1) + 0.05 * rng.standard_normal((6, 9))
+    Z = np.hstack([X, rng.standard_normal((6, g.q))])
+    assert_derivatives(check_dynamics(g, Z, rng.uniform(-5, 5, (6, 6)), h=1e-6), tol=1e-6)
+
+
+def test_separation_refuses_overlapping_points():
+    with pytest.raises(ValueError, match="disjoint"):
+        Separation((0, 1), (1, 2), 0.2, 6)
+    with pytest.raises(ValueError, match="distance must be positive"):
+        Separation((0, 1), (3, 4), 0.0, 6)
+
+
+# ---- the settings ---------------------------------------------------------------------------
+@pytest.mark.parametrize("kw, message", [
+    (dict(robots=2, starts=[[-1.0, -0.5, 0.0], [-0.9, -0.5, 0.0]],
+          goals=[[1.0, 0.5, 0.0], [1.0, -0.5, 0.0]]),
+     r"fleet.starts\[0\] and fleet.starts\[1\] are 0.100 m apart, not more than fleet.margin"),
+    (dict(robots=2, starts=[[-1.0, -0.5, 0.0], [1.0, -0.5, 0.0]],
+          goals=[[0.5, 0.5, 0.0], [0.5, 0.5, 1.0]]),
+     r"fleet.goals\[0\] and fleet.goals\[1\] are the same position"),
+    (dict(robots=3, starts=[[-1.0, -0.5, 0.0]], goals=[[1.0, 0.5, 0.0]]),
+     "fleet.starts has 1 poses for fleet.robots = 3"),
+    (dict(robots=2, starts=[[-1.0, -0.5, 0.0], [1.0, -0.5, 0.0]]),
+     "fleet.starts and fleet.goals are given together"),
+    (dict(robots=2, starts=[[-1.0, -0.5, 0.0], [1.55, -0.5, 0.0]],
+          goals=[[1.0, 0.5, 0.0], [-1.0, 0.5, 0.0]]),
+     r"fleet.starts\[1\] \(1.550, -0.500\) is not safe: robot 2: right wall|"
+     r"fleet.starts\[1\] \(1.550, -0.500\) is not safe: right wall"),
+    (dict(robots=20, margin=0.4), "do not fit the default layout"),
+])
+def test_bad_fleets_are_refused_before_a_robot_exists(kw, message):
+    with pytest.raises(ValueError, match=message):
+        planner.check_settings(fleet_cfg(**kw))
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(robots=0), "fleet.robots must be positive, got 0"),
+    (dict(robots=21), "fleet.robots must be at most 20, got 21"),
+    (dict(margin=-0.1), "fleet.margin must be positive, got -0.1"),
+    (dict(starts=[[0.0, 0.0]]), "fleet.starts must be a list of"),
+])
+def test_bad_fleet_values_are_refused(kw, message):
+    with pytest.raises(ValueError, match=message):
+        fleet_cfg(**kw)
+
+
+def test_the_default_layout_swaps_across_the_centre():
+    starts, goals = layout(4)
+    np.testing.assert_allclose(goals[:, :2], -starts[:, :2], atol=1e-15)
+    f = fleet(fleet_cfg(robots=8))            # eight fit at the default margin
+    assert f.M == 8 and f.starts.shape == (8, 3)
+
+
+def test_one_robot_is_todays_plan():
+    one = planner.plan(CFG.plan.start, CFG.plan.goal, CFG.plan)
+    as_fleet = planner.plan([CFG.plan.start], [CFG.plan.goal], CFG.plan, margin=0.2)
+    np.testing.assert_array_equal(one.X, as_fleet.X)
+    np.testing.assert_array_equal(one.U, as_fleet.U)
+    assert one.min_pair_distance() is None
+
+
+# ---- sessions in the real simulator (the 2020 registry release) ----------------------------
+@pytest.fixture(scope="module")
+def session():
+    cfg = fleet_cfg(robots=4)
+    part = fleet_local.run(cfg, say=lambda s: None)
+    return cfg, part
+
+
+def test_joint_plan_keeps_the_margin_and_reaches_every_goal(session):
+    cfg, part = session
+    s = part.summaries["fleet"].experiments
+    for name in ("ff", "return", "ffb"):
+        assert s[name].simulator_errors == {"boundary": 0, "collision": 0, "actuator": 0}, name
+    X_plan = part.arrays["fleet_ffb.npz"]["X_plan"]
+    assert X_plan.shape == (cfg.plan.N + 1, 12)
+    assert planner.min_pair_distance(X_plan) > cfg.fleet.margin
+    # every robot within 5 cm of its goal with feedback, under the default disturbances
+    X = part.arrays["fleet_ffb.npz"]["X"].reshape(-1, 4, 3)
+    goals = fleet(cfg).goals
+    assert np.hypot(*(X[-1, :, :2] - goals[:, :2]).T).max() < 0.05
+    assert s["ffb"].fleet.min_pair_distance_m > 2 * ROBOT_RADIUS
+
+
+def test_robots_planned_alone_collide_in_the_simulator(session):
+    _, part = session
+    s = part.summaries["fleet"].experiments["independent"]
+    assert s.simulator_errors["collision"] > 0
+    assert s.fleet.min_pair_distance_m < 2 * ROBOT_RADIUS
+
+
+def test_barrier_certificates_keep_the_robots_apart(session):
+    cfg, part = session
+    s = part.summaries["fleet"].experiments["certificates"]
+    assert s.simulator_errors["collision"] == 0
+    assert s.fleet.min_pair_distance_m > 2 * ROBOT_RADIUS
+    assert s.final_position_error_m < 0.02
+
+
+def test_the_fleet_data_files_carry_every_robot(session):
+    cfg, part = session
+    for name in ("ff", "return", "ffb", "independent"):
+        z = part.arrays[f"fleet_{name}.npz"]
+        assert z["X"].shape[1] == 12 and z["wheels"].shape[1] == 8 and z["K"].shape[1:] == (8, 12)
+
+
+# ---- the 2.1.0 surface (a stand-in for the generation the registry lacks) ------------------
+class Robotarium210:
+    TIME_STEP = 0.033
+    BOUNDARIES = [-1.6, 1.6, -1.0, 1.0]
+
+    def __init__(self, *, number_of_robots=-1, show_figure=True, sim_in_real_time=True,
+                 initial_conditions=np.array([]), skip_initialization=False):
+        self.number_of_robots, self.show_figure = number_of_robots, show_figure
+        self.poses = initial_conditions.copy()
+        self._errors = {}
+
+    def get_poses(self):
+        return self.poses
+
+    def set_velocities(self, ids, dxu):
+        assert list(ids) == list(range(self.number_of_robots)) and dxu.shape == (2, len(ids))
+        self.dxu = dxu
+
+    def step(self):
+        v, w = self.dxu
+        th = self.poses[2]
+        self.poses = self.poses + self.TIME_STEP * np.vstack([v * np.cos(th), v * np.sin(th), w])
+
+    def debug(self):
+        pass
+
+
+def test_adapter_drives_several_robots_on_the_210_surface():
+    starts, _ = layout(3)
+    robot = open_robotarium(starts, show_figure=False,
+                            module=types.SimpleNamespace(Robotarium=Robotarium210))
+    assert robot.M == 3
+    np.testing.assert_allclose(robot.pose(), starts.reshape(-1))
+    V = np.array([0.1, 0.0, 0.0, 1.0, -0.1, 0.5])
+    robot.command(V)
+    robot.step()
+    after = robot.pose().reshape(3, 3)
+    np.testing.assert_allclose(after[0, :2], starts[0, :2] + 0.0033 *
+                               np.array([np.cos(starts[0, 2]), np.sin(starts[0, 2])]))
+    np.testing.assert_allclose(after[1, 2], starts[1, 2] + 0.033)
+    robot.finish()
