@@ -69,6 +69,7 @@ def main(argv=None):
     for key, fn in (("part1", cases.quadrotor_part1), ("scaling", cases.scaling),
                     ("mpc", cases.mpc), ("unicycle", cases.unicycle),
                     ("robotarium", cases.robotarium), ("fleet", cases.fleet),
+                    ("sweep", cases.sweep),
                     ("integrators", cases.integrators),
                     ("hand_vs_generated", cases.hand_vs_generated),
                     ("standard_problems", cases.standard_problems)):

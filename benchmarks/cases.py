@@ -213,6 +213,42 @@ def fleet(runs, quick):
     return {"N": cfg.plan.N, "rows": rows, "fitted_exponent": float(np.polyfit(x, y, 1)[0])}
 
 
+def sweep(runs, quick):
+    """Robustness sweep throughput on Dask: the same tasks of about 1 s serially in this
+    process and on a LocalCluster of 1 worker, alternately (R rounds, medians: this
+    machine drifts by 10 % between minutes), then of 2 workers. The engine's per-task
+    overhead is 1-worker time / serial time - 1; cluster start and warm-up apart."""
+    import tempfile
+    from pathlib import Path
+
+    from appkit import sweep as sw
+    K, R = (4, 1) if quick else (8, 3)
+    text = (f'run = "part2"\nseeds = {K}\n[set]\n"part2.horizon" = 60\n'
+            f'"part2.iterations" = 2\n')
+    serial, dask = [], {1: [], 2: []}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.toml"
+        path.write_text(text)
+        spec = sw.read_spec(path, "quadrotor.sweep_task")
+        sw._warm("quadrotor.sweep_task")            # this process warmed as every worker is
+        for i in range(R):
+            t0 = time.perf_counter()
+            sw.run_serial(spec, Path(tmp) / f"serial{i}")
+            serial.append(time.perf_counter() - t0)
+            for workers in (1, 2) if i == R - 1 else (1,):
+                table = sw.run_dask(spec, Path(tmp) / f"w{workers}-{i}", workers=workers,
+                                    say=lambda line: None, progress=False)
+                dask[workers].append(table.timings)
+    med = float(np.median(serial))
+    out = {"tasks": K, "rounds": R, "serial_s": med, "task_s": med / K}
+    for w, ts in dask.items():
+        t = {k: float(np.median([x[k] for x in ts])) for k in ts[0]}
+        out[f"workers_{w}"] = {**t, "tasks_per_s": K / t["tasks_s"]}
+    out["overhead_1_worker"] = out["workers_1"]["tasks_s"] / med - 1
+    out["speedup_2_workers"] = out["workers_1"]["tasks_s"] / out["workers_2"]["tasks_s"]
+    return out
+
+
 def standard_problems(runs, quick):
     """The literature set (benchmarks/problems.py) against IPOPT on the same discrete problem:
     from the same guess, and IPOPT started at our answer (a local optimum stays put)."""

@@ -36,6 +36,7 @@ def render(r: dict, source: str = "results/benchmarks.json") -> str:
     lines += _part1(r["part1"]) + _scaling(r["scaling"]) + _mpc(r["mpc"])
     lines += _part3(r["part3"]) + _unicycle(r["unicycle"]) + _robotarium(r["robotarium"])
     lines += _fleet(r["fleet"]) if "fleet" in r else []
+    lines += _sweep(r["sweep"]) if "sweep" in r else []
     lines += _integrators(r["integrators"]) + _hand(r["hand_vs_generated"])
     lines += _standard(r["standard_problems"])
     return "\n".join(lines).rstrip() + "\n"
@@ -132,6 +133,22 @@ def _fleet(fl):
             + table(("M", "states / controls", "joint plan (ms)", "iterations",
                      "closest pair (m)"), rows)
             + [f"Fitted exponent of plan time against M: {fl['fitted_exponent']:.2f}.", ""])
+
+
+def _sweep(sw):
+    rows = [("serial, in this process", f"{sw['serial_s']:.2f}",
+             f"{sw['tasks'] / sw['serial_s']:.2f}", "-", "-")]
+    for w in (1, 2):
+        t = sw[f"workers_{w}"]
+        rows.append((f"Dask LocalCluster, {w} worker{'s' if w > 1 else ''}",
+                     f"{t['tasks_s']:.2f}", f"{t['tasks_per_s']:.2f}", f"{t['start_s']:.2f}",
+                     f"{t['warm_s']:.2f}"))
+    return ([f"## Sweeps on Dask ({sw['tasks']} part-2 runs of about {sw['task_s']:.2f} s)", ""]
+            + table(("engine", "tasks (s)", "tasks per s", "cluster start (s)",
+                     "warm-up (s)"), rows)
+            + [f"Per-task overhead of the engine (1 worker against serial, medians of "
+               f"{sw['rounds']} alternating rounds): {sw['overhead_1_worker'] * 100:.1f} %; 2 "
+               f"workers against 1: {sw['speedup_2_workers']:.2f}x.", ""])
 
 
 def _integrators(ig):

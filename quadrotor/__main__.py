@@ -77,6 +77,10 @@ def body(args) -> int:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["sweep"]:                 # a robustness sweep: appkit/sweep.py
+        from appkit import sweep
+        return sweep.main(argv[1:], "quadrotor.sweep_task", "python -m quadrotor")
     return cli.run(parser(), body, argv)
 
 

@@ -101,6 +101,10 @@ def video_name(video: Path | None, out: Path, prefix="robotarium") -> str:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["sweep"]:                 # a robustness sweep: appkit/sweep.py
+        from appkit import sweep
+        return sweep.main(argv[1:], "robotarium_app.sweep_task", "python -m robotarium_app")
     return cli.run(parser(), body, argv)
 
 

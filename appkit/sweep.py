@@ -1,0 +1,434 @@
+"""Robustness sweeps: a grid of settings times a number of seeds, every run one task on
+Dask distributed, one row per run in a CSV table written as tasks finish.
+
+    python -m quadrotor sweep SPEC.toml [--out DIR] [--workers N | --scheduler ADDRESS]
+    python -m robotarium_app sweep SPEC.toml [...]
+
+A spec (TOML):
+
+    run = "part2"                          # quadrotor: part2 | part3; robotarium: ff-ffb
+    seeds = 100                            # seeds 0..99 per cell, or a list [3, 7, 11]
+    [set]                                  # settings of every cell
+    "part1.N" = 400
+    [grid]                                 # every combination is one cell
+    "part2.mass_scale" = [0.9, 1.0, 1.1, 1.2]
+    "part2.horizon" = [50, 100, 200]
+    [success]                              # what "works" means (default: the app's own)
+    final_position_error_m = 0.02          # an upper bound (min_h: a lower bound)
+
+Each task is a pure function of (settings, seed), `run_task`, that returns one row and
+never raises (an exception is recorded in the row's `error` column). Results are CSV
+(`rows.csv`): one line appended and flushed per finished task, so an interruption loses
+at most the line being written (a partial last line is dropped when read), and a re-run
+of the same spec skips the tasks already there; at the end the table is rewritten in
+(cell, seed) order, so the same spec gives the same rows whatever the number of
+workers, apart from the measured times after the `error` column and `worker`. CSV
+over Parquet: appending a line is atomic enough for resuming, floats written with
+`repr` read back bit for bit, and the table opens anywhere.
+
+The engine is Dask distributed: by default a `LocalCluster` with one single-threaded
+worker process per core; `--scheduler tcp://host:8786` uses a running cluster (a
+`dask scheduler` with `dask worker`s, dask-jobqueue, Kubernetes) whose workers have
+this project installed. A worker that dies mid-task loses nothing: the scheduler runs
+its tasks again elsewhere, and a task's row is written once, when its result arrives.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import importlib
+import itertools
+import json
+import math
+import os
+import socket
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+SPEC_KEYS = ("run", "seeds", "set", "grid", "success")
+ROWS = "rows.csv"
+Z95 = 1.959963984540054          # the standard normal's 97.5 % quantile
+# Our LocalCluster's workers: the statistical profiler (a stack sample every 10 ms), the
+# event-loop tick (20 ms) and the system and memory monitors (0.5 s, 0.1 s) take the GIL
+# from a CPU-bound Python task often enough to cost it 10 to 20 % on this 2-core
+# machine (docs/performance.md); tasks of a second need none of them that often.
+QUIET_WORKERS = {"distributed.worker.profile.enabled": False,
+                 "distributed.admin.tick.interval": "1s",
+                 "distributed.admin.system-monitor.interval": "5s",
+                 "distributed.worker.memory.monitor-interval": "5s"}
+
+
+@dataclass(frozen=True)
+class Task:
+    id: str            # a hash of (app, run, overrides): the row's key for resuming
+    cell: int
+    seed: int
+    overrides: dict
+
+
+@dataclass(frozen=True)
+class Spec:
+    app: str           # the app's task module ("quadrotor.sweep_task"): RUNS, SEED_KEY,
+    #                    METRICS, TIMINGS, SUCCESS, LOWER_BOUNDS, load, run_one, warm
+    run: str
+    seeds: tuple
+    fixed: dict        # {"section.key": value}
+    grid: dict         # {"section.key": (values, ...)}
+    success: dict      # {metric: bound}
+    source: str
+
+    @property
+    def module(self):
+        return importlib.import_module(self.app)
+
+    def cells(self) -> list[dict]:
+        """Every combination of the grid, in order: [{"section.key": value}]."""
+        keys = list(self.grid)
+        return [dict(zip(keys, values)) for values in itertools.product(*self.grid.values())]
+
+    def overrides(self, cell: dict, seed: int) -> dict:
+        """{section: {key: value}} of one run: [set], the cell, the seed."""
+        out: dict = {}
+        for dotted, value in {**self.fixed, **cell, self.module.SEED_KEY: seed}.items():
+            section, key = dotted.split(".", 1)
+            out.setdefault(section, {})[key] = value
+        return out
+
+    def tasks(self) -> list[Task]:
+        out = []
+        for i, cell in enumerate(self.cells()):
+            for seed in self.seeds:
+                ov = self.overrides(cell, seed)
+                text = json.dumps([self.app, self.run, ov], sort_keys=True)
+                out.append(Task(hashlib.sha1(text.encode()).hexdigest()[:16], i, seed, ov))
+        return out
+
+    def columns(self) -> list[str]:
+        """The table's columns: the same values whatever ran them up to "error"; measured
+        times and the worker after it."""
+        return (["task", "cell", "seed"] + list(self.grid) + list(self.module.METRICS[self.run])
+                + ["success", "error"] + list(self.module.TIMINGS) + ["wall_s", "worker"])
+
+
+def read_spec(path, app: str) -> Spec:
+    """The spec at `path` for the task module `app`, every value checked and every cell's
+    settings loaded (so a bad key or value is refused, named, before any task starts)."""
+    from .settings import read_toml
+    data = read_toml(path)
+    src = str(path)
+    unknown = sorted(set(data) - set(SPEC_KEYS))
+    if unknown:
+        raise ValueError(f"{src}: unknown key {unknown[0]!r} (a spec has {', '.join(SPEC_KEYS)})")
+    module = importlib.import_module(app)
+    run = data.get("run", module.RUNS[0])
+    if run not in module.RUNS:
+        raise ValueError(f"{src}: run must be one of {module.RUNS}, got {run!r}")
+    seeds = data.get("seeds", 1)
+    if isinstance(seeds, bool) or not (
+            isinstance(seeds, int) and seeds > 0 or isinstance(seeds, list) and seeds and all(
+                isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
+        raise ValueError(f"{src}: seeds must be a positive number of seeds or a non-empty "
+                         f"list of integers >= 0, got {seeds!r}")
+    seeds = tuple(range(seeds)) if isinstance(seeds, int) else tuple(dict.fromkeys(seeds))
+    fixed, grid = _flat(data.get("set", {}), f"{src} [set]"), \
+        _flat(data.get("grid", {}), f"{src} [grid]")
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise ValueError(f"{src} [grid] {key!r} must be a non-empty list of values, got "
+                             f"{values!r}")
+    grid = {k: tuple(v) for k, v in grid.items()}
+    if module.SEED_KEY in fixed or module.SEED_KEY in grid:
+        raise ValueError(f"{src}: {module.SEED_KEY} is set by seeds, not by [set] or [grid]")
+    success = dict(module.SUCCESS[run])
+    for key, bound in data.get("success", {}).items():
+        if key not in module.METRICS[run]:
+            raise ValueError(f"{src} [success] {key!r} is not a metric of {run} (one of "
+                             f"{', '.join(module.METRICS[run])})")
+        if isinstance(bound, bool) or not isinstance(bound, (int, float)) or \
+                not math.isfinite(bound):
+            raise ValueError(f"{src} [success] {key} must be a finite number, got {bound!r}")
+        success[key] = bound
+    spec = Spec(app, run, seeds, fixed, grid, success, src)
+    for cell in spec.cells():
+        try:
+            module.load(spec.overrides(cell, seeds[0]), run)
+        except ValueError as exc:
+            where = ", ".join(f"{k} = {v!r}" for k, v in cell.items()) or "every cell"
+            raise ValueError(f"{src} ({where}): {exc}") from None
+    return spec
+
+
+def _flat(table, where) -> dict:
+    """{"section.key": value} from a TOML table with dotted keys (quoted or nested)."""
+    if not isinstance(table, dict):
+        raise ValueError(f"{where} must be a table of \"section.key\" = value")
+    out = {}
+    for k, v in table.items():
+        if isinstance(v, dict):
+            out.update({f"{k}.{kk}": vv for kk, vv in v.items()})
+        else:
+            out[k] = v
+    for k in out:
+        if k.count(".") != 1:
+            raise ValueError(f"{where}: {k!r} must be section.key")
+    return out
+
+
+# ---- one task ----------------------------------------------------------------------------
+def run_task(app: str, run: str, overrides: dict) -> dict:
+    """The row of one run: its metrics, or the exception's message in `error`; wall_s and
+    the worker that ran it. Never raises."""
+    t0 = time.perf_counter()
+    module = importlib.import_module(app)
+    try:
+        row, error = module.run_one(module.load(overrides, run), run), ""
+    except Exception as exc:                                   # recorded, not raised
+        row, error = {}, f"{type(exc).__name__}: {exc}"
+    return {**row, "error": error, "wall_s": time.perf_counter() - t0, "worker": _worker()}
+
+
+def _worker() -> str:
+    try:
+        from distributed import get_worker
+        w = get_worker()
+        return f"{w.name}@{socket.gethostname()}:{os.getpid()}"
+    except (ImportError, ValueError):
+        return f"serial@{socket.gethostname()}:{os.getpid()}"
+
+
+def succeeded(row: dict, success: dict, lower=()) -> bool:
+    """Every bound of `success` holds for the row's metrics (no error, nothing missing)."""
+    if row.get("error"):
+        return False
+    for key, bound in success.items():
+        value = row.get(key)
+        if value is None or value == "" or (isinstance(value, float) and math.isnan(value)):
+            return False
+        value = float(value)
+        if not (value > bound if key in lower else value <= bound):
+            return False
+    return True
+
+
+def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """The Wilson score interval of k successes in n runs (95 % by default)."""
+    if n == 0:
+        return 0.0, 1.0
+    p, z2 = k / n, z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+# ---- the table -----------------------------------------------------------------------------
+def _cell_text(value) -> str:
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        return repr(value)                 # shortest text that reads back bit for bit
+    return json.dumps(value) if isinstance(value, (list, dict)) else str(value)
+
+
+def read_rows(path: Path, columns: list[str]) -> dict:
+    """{task id: row} of the complete lines of an existing table (a partial last line, or a
+    table of other columns, is refused or dropped)."""
+    if not path.exists():
+        return {}
+    with open(path, newline="") as fh:
+        lines = fh.read().splitlines(keepends=True)
+    if not lines:
+        return {}
+    header = next(csv.reader([lines[0]]))
+    if header != columns:
+        raise ValueError(f"{path} holds another sweep's columns; move it away or choose "
+                         f"another --out")
+    rows = {}
+    for line in lines[1:]:
+        if not line.endswith("\n"):
+            break                                       # cut off by an interruption
+        values = next(csv.reader([line]))
+        if len(values) == len(columns):
+            rows[values[0]] = dict(zip(columns, values))
+    return rows
+
+
+class Table:
+    """rows.csv, appended to and flushed line by line; `finish` rewrites it in order."""
+
+    def __init__(self, path: Path, columns: list[str]):
+        self.path, self.columns = path, columns
+        self.rows = read_rows(path, columns)
+        self._rewrite(sorted(self.rows.values(), key=_order))     # drop a partial last line
+        self.fh = open(path, "a", newline="")
+        self.writer = csv.writer(self.fh)
+
+    def add(self, task: Task, spec: Spec, result: dict):
+        row = {"task": task.id, "cell": task.cell, "seed": task.seed,
+               **{k: spec.cells()[task.cell][k] for k in spec.grid}, **result}
+        row["success"] = succeeded(row, spec.success, spec.module.LOWER_BOUNDS)
+        text = {c: _cell_text(row.get(c, "")) for c in self.columns}
+        self.writer.writerow([text[c] for c in self.columns])
+        self.fh.flush()
+        self.rows[task.id] = text
+
+    def finish(self):
+        self.fh.close()
+        self._rewrite(sorted(self.rows.values(), key=_order))
+
+    def _rewrite(self, rows):
+        tmp = self.path.with_name(f".{self.path.name}.tmp")
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(self.columns)
+            for r in rows:
+                w.writerow([r[c] for c in self.columns])
+        tmp.replace(self.path)
+
+
+def _order(row):
+    return int(row["cell"]), int(row["seed"])
+
+
+# ---- the engine ----------------------------------------------------------------------------
+def run_serial(spec: Spec, out: Path, say=print) -> Table:
+    """Every task of the spec in this process, one after the other (the reference)."""
+    out.mkdir(parents=True, exist_ok=True)
+    table = Table(out / ROWS, spec.columns())
+    try:
+        for task in spec.tasks():
+            if task.id not in table.rows:
+                table.add(task, spec, run_task(spec.app, spec.run, task.overrides))
+    finally:
+        table.finish()
+    return table
+
+
+def run_dask(spec: Spec, out: Path, workers: int | None = None, scheduler: str | None = None,
+             say=print, progress=True) -> Table:
+    """The tasks not yet in out/rows.csv on a Dask cluster (a LocalCluster of `workers`
+    single-threaded processes, or the scheduler at `scheduler`), each worker warmed up
+    first; rows written as tasks finish."""
+    import logging
+
+    import dask
+    from distributed import Client, LocalCluster, as_completed
+
+    from .progress import progress as bar
+    out.mkdir(parents=True, exist_ok=True)
+    table = Table(out / ROWS, spec.columns())
+    todo = [t for t in spec.tasks() if t.id not in table.rows]
+    say(f"sweep {spec.source}: {len(spec.cells())} cells x {len(spec.seeds)} seeds = "
+        f"{len(spec.tasks())} runs, {len(spec.tasks()) - len(todo)} already in "
+        f"{out / ROWS}")
+    table.timings = {}                 # s: cluster start, warm-up, the tasks (benchmarks)
+    if not todo:
+        table.finish()
+        return table
+    cluster = None
+    t0 = time.perf_counter()
+    try:
+        if scheduler:
+            client = Client(scheduler)
+        else:
+            with dask.config.set(QUIET_WORKERS):
+                cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
+                                       threads_per_worker=1, processes=True,
+                                       dashboard_address=":0", silence_logs=logging.ERROR)
+            client = Client(cluster)
+        t1 = time.perf_counter()
+        client.run(_warm, spec.app)                     # compiled code cached on every worker
+        t2 = time.perf_counter()
+        say(f"{len(client.scheduler_info()['workers'])} workers warm; running {len(todo)} "
+            f"tasks")
+        futures = {client.submit(run_task, spec.app, spec.run, t.overrides,
+                                 key=f"sweep-{t.id}"): t for t in todo}
+        with bar(len(todo), "sweep", unit="run", enabled=progress) as b:
+            for future in as_completed(futures):
+                table.add(futures[future], spec, future.result())
+                b.update(1)
+        table.timings = {"start_s": t1 - t0, "warm_s": t2 - t1,
+                         "tasks_s": time.perf_counter() - t2}
+        client.close()
+    finally:
+        table.finish()
+        if cluster is not None:
+            cluster.close()
+    return table
+
+
+def _warm(app: str):
+    """On every worker: the allocator tuned as in the commands (core_ddp/allocator.py), and
+    a short run of the app, so compiled code is loaded before any task is timed."""
+    from core_ddp.allocator import tune_allocator
+    tune_allocator()
+    return importlib.import_module(app).warm()
+
+
+# ---- the command ---------------------------------------------------------------------------
+def main(argv, app: str, prog: str) -> int:
+    """`<prog> sweep SPEC.toml [--out DIR] [--workers N | --scheduler ADDRESS] [--serial]`
+    of the app whose task module is `app`."""
+    import argparse
+
+    from . import cli
+    ap = argparse.ArgumentParser(prog=f"{prog} sweep", description="A robustness sweep: a "
+                                 "grid of settings x seeds on Dask (appkit/sweep.py).")
+    ap.add_argument("spec", type=Path, help="the sweep's TOML spec")
+    ap.add_argument("--out", type=cli.folder, help="output folder (default "
+                    "results/sweep-<spec name>/); a re-run skips the rows already there")
+    ap.add_argument("--workers", type=int, help="LocalCluster worker processes (default: "
+                    "one per core)")
+    ap.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, "
+                    "e.g. tcp://10.0.0.5:8786, instead of a LocalCluster")
+    ap.add_argument("--serial", action="store_true", help="run every task in this process, "
+                    "without Dask (the reference)")
+    cli.add_debug(ap)
+
+    def body(args) -> int:
+        from . import sweep_page
+        if args.workers is not None and args.workers < 1:
+            raise ValueError(f"--workers must be at least 1, got {args.workers}")
+        spec = read_spec(args.spec, app)
+        out = args.out or Path("results") / f"sweep-{args.spec.stem}"
+        _check_folder(out)
+        import signal
+
+        from .output import _raise_interrupt
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt)   # like Ctrl-C
+        try:
+            if args.serial:
+                table = run_serial(spec, out)
+            else:
+                table = run_dask(spec, out, args.workers, args.scheduler)
+        except KeyboardInterrupt as exc:
+            kept = len(read_rows(out / ROWS, spec.columns()))
+            exc.run_state = (f"{kept} finished runs kept in {out / ROWS}; the same command "
+                             f"resumes")
+            raise
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+        rows = [table.rows[t.id] for t in spec.tasks() if t.id in table.rows]
+        if len(table.rows) > len(rows):
+            print(f"note: {out / ROWS} also keeps {len(table.rows) - len(rows)} runs of other "
+                  f"settings (an earlier spec); they are not on the page")
+        written = sweep_page.write(spec, rows, out)
+        failed = sum(bool(r["error"]) for r in rows)
+        ok = sum(r["success"] == "true" for r in rows)
+        print(f"{len(rows)} runs, {ok} succeeded, {failed} raised an error; wrote "
+              f"{out / ROWS}, " + ", ".join(str(p) for p in written))
+        return 0
+
+    return cli.run(ap, body, argv)
+
+
+def _check_folder(out: Path):
+    """The output folder can be written, before any task starts."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(f"cannot write to the output folder {out} ({exc.strerror})") from None
