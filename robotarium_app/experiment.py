@@ -12,7 +12,7 @@ import numpy as np
 from .config import AppConfig
 from .fleet import FleetMetrics, fleet, fleet_metrics
 from .model import WHEEL_LIMIT, unicycle_to_wheels, wheels_to_unicycle, wrap
-from .planner import Plan, body_velocities, plan
+from .planner import Plan, body_velocities, plan, plan_alone
 
 COMMAND_LIMIT = 0.99 * WHEEL_LIMIT   # wheel speeds sent are clipped here (rad/s)
 # The experiments of each mode, in order: (name, with feedback).
@@ -203,8 +203,11 @@ def plan_from_here(robot, goals, cfg: AppConfig, N, say, margin=None):
     `margin` apart (None: each robot as if alone)."""
     here = robot.pose()
     M = here.size // 3
-    p = plan(here if M == 1 else here.reshape(M, 3), goals, cfg.plan, robot.arena,
-             robot.time_step, N=N, margin=margin)
+    if M > 1 and margin is None:
+        p = plan_alone(here.reshape(M, 3), goals, cfg.plan, robot.arena, robot.time_step, N)
+    else:
+        p = plan(here if M == 1 else here.reshape(M, 3), goals, cfg.plan, robot.arena,
+                 robot.time_step, N=N, margin=margin)
     if M == 1:
         what = (f"from ({here[0]:.3f}, {here[1]:.3f}, {here[2]:.3f}) to ({goals[0]:.3f}, "
                 f"{goals[1]:.3f}, {goals[2]:.3f})")
@@ -213,7 +216,9 @@ def plan_from_here(robot, goals, cfg: AppConfig, N, say, margin=None):
                 + ("" if margin is None else f", kept {margin} m apart (closest "
                    f"{p.min_pair_distance():.3f} m)"))
     say(f"planned {what} in {p.plan_time_s:.2f} s: {p.iterations} iterations, "
-        f"cost {p.cost:.4g}, {N} steps ({N * robot.time_step:.1f} s)")
+        f"cost {p.cost:.4g}, {N} steps ({N * robot.time_step:.1f} s)"
+        + ("" if p.guess == "standing still" or margin is not None
+           else f"; from the guess: {p.guess}"))
     return p
 
 

@@ -2627,6 +2627,7 @@ class Plan:
     plan_time_s: float
     min_h: list
     safety_names: list
+    guess: str = "standing still"     # the initial guess that converged ("roundabout")
 
     @property
     def M(self) -> int:
@@ -2743,7 +2744,9 @@ def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_
          N: int | None = None, verbose=False, margin: float | None = None) -> Plan:
     """DDP from `start` to `goal`: poses [3], or [M, 3] for M robots planned jointly, kept
     `margin` apart (None: no robot-robot constraint: M independent plans in one problem).
-    Raises ValueError or PlanError before any motion."""
+    A plan from standing still that stalls (a robot aimed straight at an obstacle's
+    centre is a saddle) is tried once more from the roundabout guess. Raises ValueError
+    or PlanError before any motion."""
     N = cfg.N if N is None else N
     starts = np.atleast_2d(np.asarray(start, dtype=float))
     goals = np.atleast_2d(np.asarray(goal, dtype=float)).copy()
@@ -2757,19 +2760,35 @@ def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_
         check_pose(goals[r], f"goal{who}", cfg, arena)
         check_horizon(starts[r], goals[r], N, cfg, dt, "horizon N")
         goals[r, 2] = starts[r, 2] + wrap(goals[r, 2] - starts[r, 2])   # the shorter turn
-    x0, x_goal = starts.reshape(-1), goals.reshape(-1)
     dyn = WheelUnicycle(dt) if M == 1 else Stacked(WheelUnicycle(dt), M)
     safety = safety_functions(cfg, arena, M, margin if M > 1 else None)
     combine = barrier_groups(M, len(cfg.obstacles), len(safety))
+    guesses = ("roundabout",) if margin is not None and M > 1 else \
+        ("standing still", "roundabout")
+    spent = 0.0
+    for guess in guesses:
+        p, failure = _attempt(dyn, safety, combine, starts, goals, guess, cfg, N, verbose)
+        spent += p.plan_time_s
+        if failure is None:
+            p.plan_time_s = spent
+            return p
+    raise PlanError(failure)
+
+
+def _attempt(dyn, safety, combine, starts, goals, guess, cfg, N, verbose):
+    """One solve from the `guess` ("standing still" or "roundabout"): (Plan, None) or
+    (Plan, why it did not reach the goal)."""
+    M = starts.shape[0]
+    x0, x_goal = starts.reshape(-1), goals.reshape(-1)
     limit = cfg.wheel_margin * WHEEL_LIMIT
     eye = np.eye(M)
     t0 = time.perf_counter()
     compile_s = 0.0          # numba's one-time compilation (in the first solve), not clocked
     # Warm-up: Gauss-Newton on a softer terminal cost finds the way around the
     # obstacles robustly; DDP then converges on the full cost from there.
-    guess = np.zeros((N, 2 * M))
-    if margin is not None and M > 1:       # robots kept apart: the roundabout guess
-        guess[:, 0::2], guess[:, 1::2] = -ROUNDABOUT, ROUNDABOUT
+    U0 = np.zeros((N, 2 * M))
+    if guess == "roundabout":
+        U0[:, 0::2], U0[:, 1::2] = -ROUNDABOUT, ROUNDABOUT
     iterations_total = 0
     stages = [(cfg.warmup_scale, "ilqr", cfg.warmup_iterations), (1.0, "hybrid", cfg.max_iter)]
     for scale, method, iterations in stages:
@@ -2779,24 +2798,43 @@ def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_
                              scale * np.kron(eye, np.diag(cfg.Qf)), x_ref=x_goal)
         g, total, z0 = barrier_problem(dyn, cost, safety, x0, x_goal, cfg.alpha,
                                        barrier=cfg.barrier, combine=combine)
-        res = solve(g, total, z0, guess, control_bounds=(-limit, limit), max_iter=iterations,
+        res = solve(g, total, z0, U0, control_bounds=(-limit, limit), max_iter=iterations,
                     method=method, regularization="state", verbose=verbose)
-        guess = res.policy
+        U0 = res.policy
         iterations_total += res.iterations
         compile_s += res.timings["compile"]
     elapsed = time.perf_counter() - t0 - compile_s
     X = res.X[:, : 3 * M]
     p = Plan(X, res.U, g.gains_on_x(res.K, res.X), res.cost, iterations_total, res.converged,
-             res.reason, elapsed, res.info["min_h"], [s.name for s in safety])
+             res.reason, elapsed, res.info["min_h"], [s.name for s in safety], guess)
     end = X[-1].reshape(M, 3)
     err = np.hypot(*(end[:, :2] - goals[:, :2]).T)
     turn = np.abs(wrap(end[:, 2] - goals[:, 2]))
     if not res.converged or err.max() > 0.02 or turn.max() > 0.05:
         r = int(np.argmax(err))
-        raise PlanError(f"the plan did not reach the goal (converged {res.converged}: "
-                        f"{res.reason}; final error {err[r] * 100:.1f} cm, "
-                        f"{turn[r]:.3f} rad" + ("" if M == 1 else f", robot {r + 1}") + ")")
-    return p
+        return p, (f"the plan did not reach the goal (converged {res.converged}: "
+                   f"{res.reason}; final error {err[r] * 100:.1f} cm, "
+                   f"{turn[r]:.3f} rad" + ("" if M == 1 else f", robot {r + 1}") + ")")
+    return p, None
+
+
+def plan_alone(starts, goals, cfg: PlanConfig, arena: Arena = Arena(),
+               dt: float = TIME_STEP, N: int | None = None) -> Plan:
+    """Every robot planned as if it were alone (`plan` of each start [M, 3] to its goal),
+    side by side as one Plan of M robots: what planning robot by robot gives."""
+    plans = [plan(s, g, cfg, arena, dt, N) for s, g in zip(starts, goals)]
+    M = len(plans)
+    N_ = plans[0].U.shape[0]
+    K = np.zeros((N_, 2 * M, 3 * M))
+    for r, p in enumerate(plans):
+        K[:, 2 * r: 2 * r + 2, 3 * r: 3 * r + 3] = p.K
+    return Plan(np.hstack([p.X for p in plans]), np.hstack([p.U for p in plans]), K,
+                float(sum(p.cost for p in plans)), sum(p.iterations for p in plans), True,
+                "; ".join(sorted({p.reason for p in plans})),
+                float(sum(p.plan_time_s for p in plans)),
+                [h for p in plans for h in p.min_h],
+                [f"robot {r + 1}: {n}" for r, p in enumerate(plans) for n in p.safety_names],
+                ", ".join(sorted({p.guess for p in plans})))
 
 
 # --- robotarium_app/adapter.py ---
@@ -3100,8 +3138,11 @@ def plan_from_here(robot, goals, cfg: AppConfig, N, say, margin=None):
     `margin` apart (None: each robot as if alone)."""
     here = robot.pose()
     M = here.size // 3
-    p = plan(here if M == 1 else here.reshape(M, 3), goals, cfg.plan, robot.arena,
-             robot.time_step, N=N, margin=margin)
+    if M > 1 and margin is None:
+        p = plan_alone(here.reshape(M, 3), goals, cfg.plan, robot.arena, robot.time_step, N)
+    else:
+        p = plan(here if M == 1 else here.reshape(M, 3), goals, cfg.plan, robot.arena,
+                 robot.time_step, N=N, margin=margin)
     if M == 1:
         what = (f"from ({here[0]:.3f}, {here[1]:.3f}, {here[2]:.3f}) to ({goals[0]:.3f}, "
                 f"{goals[1]:.3f}, {goals[2]:.3f})")
@@ -3110,7 +3151,9 @@ def plan_from_here(robot, goals, cfg: AppConfig, N, say, margin=None):
                 + ("" if margin is None else f", kept {margin} m apart (closest "
                    f"{p.min_pair_distance():.3f} m)"))
     say(f"planned {what} in {p.plan_time_s:.2f} s: {p.iterations} iterations, "
-        f"cost {p.cost:.4g}, {N} steps ({N * robot.time_step:.1f} s)")
+        f"cost {p.cost:.4g}, {N} steps ({N * robot.time_step:.1f} s)"
+        + ("" if p.guess == "standing still" or margin is not None
+           else f"; from the guess: {p.guess}"))
     return p
 
 

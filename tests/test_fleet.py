@@ -210,3 +210,22 @@ def test_adapter_drives_several_robots_on_the_210_surface():
                                np.array([np.cos(starts[0, 2]), np.sin(starts[0, 2])]))
     np.testing.assert_allclose(after[1, 2], starts[1, 2] + 0.033)
     robot.finish()
+
+
+def test_a_robot_aimed_at_the_obstacle_centre_plans_from_the_roundabout_guess():
+    # From standing still, (-1.2, 0) facing the disc at the origin is a saddle: DDP stalls.
+    p = planner.plan((-1.2, 0.0, 0.0), (1.2, 0.0, 0.0), CFG.plan)
+    assert p.guess == "roundabout"
+    x, y, r = CFG.plan.obstacles[0]
+    assert np.hypot(p.X[:, 0] - x, p.X[:, 1] - y).min() > r + ROBOT_RADIUS
+    assert np.hypot(*(p.X[-1, :2] - (1.2, 0.0))) < 0.02
+
+
+def test_robots_planned_alone_are_the_one_robot_plans_side_by_side():
+    starts, goals = layout(3)
+    alone = planner.plan_alone(starts, goals, CFG.plan)
+    for r in range(3):
+        one = planner.plan(starts[r], goals[r], CFG.plan)
+        np.testing.assert_array_equal(alone.X[:, 3 * r: 3 * r + 3], one.X)
+        np.testing.assert_array_equal(alone.K[:, 2 * r: 2 * r + 2, 3 * r: 3 * r + 3], one.K)
+    assert not alone.K[:, 0:2, 3:].any()         # no robot reacts to another
