@@ -97,10 +97,23 @@ class FleetMetrics:
     final_position_errors_m: list    # robot by robot
 
 
+def pair_distance(X) -> np.ndarray:
+    """The closest two robots' centre distance at each time [T] of the poses X [T, 3 M]
+    (M >= 2)."""
+    P = np.asarray(X).reshape(len(X), -1, 3)[:, :, :2]
+    i, j = np.triu_indices(P.shape[1], 1)
+    return np.linalg.norm(P[:, i] - P[:, j], axis=2).min(axis=1)
+
+
+def min_pair_distance(X) -> float | None:
+    """The smallest centre distance between two robots over the poses X [T, 3 M] (None:
+    one robot)."""
+    return None if np.asarray(X).shape[1] < 6 else float(pair_distance(X).min())
+
+
 def fleet_metrics(t, X, goals, cfg: AppConfig) -> FleetMetrics:
     """t [T] s, X [T, 3 M] measured poses, goals [M, 3] -> FleetMetrics."""
     from .model import ROBOT_RADIUS
-    from .planner import min_pair_distance
     P = np.asarray(X).reshape(len(X), -1, 3)[:, :, :2]
     far = (np.linalg.norm(P - np.asarray(goals)[None, :, :2], axis=2) > GOAL_TOLERANCE).any(1)
     late = np.flatnonzero(far)

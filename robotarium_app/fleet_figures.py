@@ -13,6 +13,7 @@ from appkit.video import Video
 
 from .experiment import robot_color
 from .figures import _arena
+from .fleet import pair_distance as closest_pair
 from .model import ROBOT_RADIUS
 
 RUN_COLORS = {"independent": "#a50f15", "ff": "#fd8d3c", "ffb": "#006d2c",
@@ -22,13 +23,6 @@ COLLISION = 2 * ROBOT_RADIUS       # the simulator's robot diameter: closer is a
 
 def _poses(X):
     return np.asarray(X).reshape(len(X), -1, 3)
-
-
-def _pair_distance(X):
-    """[T] the closest pair's centre distance at each time."""
-    P = _poses(X)[:, :, :2]
-    i, j = np.triu_indices(P.shape[1], 1)
-    return np.linalg.norm(P[:, i] - P[:, j], axis=2).min(axis=1)
 
 
 def paths(logs, arena, cfg, runs, caption):
@@ -49,13 +43,13 @@ def paths(logs, arena, cfg, runs, caption):
             ax.plot(*P[0, i, :2], "o", color=c, mfc="w", ms=8, mew=1.5, zorder=6)
             goal = plan[-1, i, :2] if plan is not None else log.goals[i, :2]
             ax.plot(*goal, "*", color=c, ms=13, zorder=6)
-        hit = _pair_distance(log.X) <= COLLISION
+        hit = closest_pair(log.X) <= COLLISION
         for k in np.flatnonzero(hit)[::5]:
             d = np.linalg.norm(P[k, :, None, :2] - P[k, None, :, :2], axis=2)
             d[np.diag_indices_from(d)] = np.inf
             a, b = np.unravel_index(np.argmin(d), d.shape)
             ax.plot(*(P[k, a, :2] + P[k, b, :2]) / 2, "x", color="red", ms=9, mew=2, zorder=7)
-        ax.set_title(f"{LABELS[name]}\nclosest pair {_pair_distance(log.X).min():.3f} m, "
+        ax.set_title(f"{LABELS[name]}\nclosest pair {closest_pair(log.X).min():.3f} m, "
                      f"collision steps {log.errors.get('collision', 0)}", fontsize=9)
     for ax in axes.flat[len(runs):]:
         ax.set_visible(False)
@@ -75,7 +69,7 @@ def pair_distance(logs, cfg, runs, caption):
     fig, ax = plt.subplots(figsize=(10, 4.8))
     for name in runs:
         log = logs[name]
-        ax.plot(log.t, _pair_distance(log.X), color=RUN_COLORS[name], lw=1.8,
+        ax.plot(log.t, closest_pair(log.X), color=RUN_COLORS[name], lw=1.8,
                 label=LABELS[name])
     ax.axhline(cfg.fleet.margin, color="k", ls="--", lw=1,
                label=f"margin of the joint plan, {cfg.fleet.margin} m")
@@ -119,7 +113,7 @@ def video(logs, arena, cfg, path, dt, every=6, fps=15, dpi=90):
                 planned[i].set_data(*(plan[:, i, :2].T if plan is not None else ([], [])))
                 g = plan[-1, i, :2] if plan is not None else log.goals[i, :2]
                 goals[i].set_data([g[0]], [g[1]])
-            d = _pair_distance(log.X)
+            d = closest_pair(log.X)
             for k in list(range(0, len(P), every)) + [len(P) - 1]:
                 for i in range(M):
                     x, y, th = P[k, i]

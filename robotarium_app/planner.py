@@ -22,7 +22,7 @@ from core_ddp import (
 )
 
 from .config import AppConfig, PlanConfig
-from .fleet import Fleet, fleet
+from .fleet import Fleet, fleet, min_pair_distance
 from .model import (
     ROBOT_RADIUS,
     TIME_STEP,
@@ -91,16 +91,6 @@ def body_velocities(U) -> np.ndarray:
     """Wheel speeds [..., 2 M] -> (v, omega) [..., 2 M], robot by robot."""
     U = np.asarray(U, dtype=float)
     return wheels_to_unicycle(U.reshape(U.shape[:-1] + (-1, 2))).reshape(U.shape)
-
-
-def min_pair_distance(X) -> float | None:
-    """The smallest centre distance between two robots over the poses X [T, 3 M]."""
-    P = np.asarray(X).reshape(X.shape[0], -1, 3)[:, :, :2]
-    M = P.shape[1]
-    if M < 2:
-        return None
-    i, j = np.triu_indices(M, 1)
-    return float(np.linalg.norm(P[:, i] - P[:, j], axis=2).min())
 
 
 def safety_functions(cfg: PlanConfig, arena: Arena, M: int = 1, margin: float | None = None):

@@ -2285,6 +2285,20 @@ class FleetMetrics:
     final_position_errors_m: list    # robot by robot
 
 
+def pair_distance(X) -> np.ndarray:
+    """The closest two robots' centre distance at each time [T] of the poses X [T, 3 M]
+    (M >= 2)."""
+    P = np.asarray(X).reshape(len(X), -1, 3)[:, :, :2]
+    i, j = np.triu_indices(P.shape[1], 1)
+    return np.linalg.norm(P[:, i] - P[:, j], axis=2).min(axis=1)
+
+
+def min_pair_distance(X) -> float | None:
+    """The smallest centre distance between two robots over the poses X [T, 3 M] (None:
+    one robot)."""
+    return None if np.asarray(X).shape[1] < 6 else float(pair_distance(X).min())
+
+
 def fleet_metrics(t, X, goals, cfg: AppConfig) -> FleetMetrics:
     """t [T] s, X [T, 3 M] measured poses, goals [M, 3] -> FleetMetrics."""
     P = np.asarray(X).reshape(len(X), -1, 3)[:, :, :2]
@@ -2647,16 +2661,6 @@ def body_velocities(U) -> np.ndarray:
     """Wheel speeds [..., 2 M] -> (v, omega) [..., 2 M], robot by robot."""
     U = np.asarray(U, dtype=float)
     return wheels_to_unicycle(U.reshape(U.shape[:-1] + (-1, 2))).reshape(U.shape)
-
-
-def min_pair_distance(X) -> float | None:
-    """The smallest centre distance between two robots over the poses X [T, 3 M]."""
-    P = np.asarray(X).reshape(X.shape[0], -1, 3)[:, :, :2]
-    M = P.shape[1]
-    if M < 2:
-        return None
-    i, j = np.triu_indices(M, 1)
-    return float(np.linalg.norm(P[:, i] - P[:, j], axis=2).min())
 
 
 def safety_functions(cfg: PlanConfig, arena: Arena, M: int = 1, margin: float | None = None):

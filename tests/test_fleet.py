@@ -19,6 +19,7 @@ from robotarium_app import config, fleet_local, planner
 from robotarium_app.adapter import open_robotarium
 from robotarium_app.fleet import fleet, layout
 from robotarium_app.model import ROBOT_RADIUS, WheelUnicycle
+from tests.test_robotarium import Robotarium210  # the 2.1.0 stand-in of the adapter tests
 
 CFG = config.AppConfig()
 rng = np.random.default_rng(11)
@@ -170,32 +171,6 @@ def test_the_fleet_data_files_carry_every_robot(session):
 
 
 # ---- the 2.1.0 surface (a stand-in for the generation the registry lacks) ------------------
-class Robotarium210:
-    TIME_STEP = 0.033
-    BOUNDARIES = [-1.6, 1.6, -1.0, 1.0]
-
-    def __init__(self, *, number_of_robots=-1, show_figure=True, sim_in_real_time=True,
-                 initial_conditions=np.array([]), skip_initialization=False):
-        self.number_of_robots, self.show_figure = number_of_robots, show_figure
-        self.poses = initial_conditions.copy()
-        self._errors = {}
-
-    def get_poses(self):
-        return self.poses
-
-    def set_velocities(self, ids, dxu):
-        assert list(ids) == list(range(self.number_of_robots)) and dxu.shape == (2, len(ids))
-        self.dxu = dxu
-
-    def step(self):
-        v, w = self.dxu
-        th = self.poses[2]
-        self.poses = self.poses + self.TIME_STEP * np.vstack([v * np.cos(th), v * np.sin(th), w])
-
-    def debug(self):
-        pass
-
-
 def test_adapter_drives_several_robots_on_the_210_surface():
     starts, _ = layout(3)
     robot = open_robotarium(starts, show_figure=False,

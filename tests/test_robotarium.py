@@ -165,10 +165,13 @@ class Robotarium210:
         return self.poses
 
     def set_velocities(self, ids, dxu):
+        assert list(ids) == list(range(self.number_of_robots)) and dxu.shape == (2, len(ids))
         self.dxu = dxu
 
-    def step(self):
-        pass
+    def step(self):                 # the unicycle's Euler step, every robot
+        v, w = self.dxu
+        th = self.poses[2]
+        self.poses = self.poses + self.TIME_STEP * np.vstack([v * np.cos(th), v * np.sin(th), w])
 
     def debug(self):
         self.debugged = True
