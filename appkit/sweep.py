@@ -66,6 +66,7 @@ class Task:
     cell: int
     seed: int
     overrides: dict
+    values: dict       # {"section.key": value} of the cell's grid keys
 
 
 @dataclass(frozen=True)
@@ -102,7 +103,8 @@ class Spec:
             for seed in self.seeds:
                 ov = self.overrides(cell, seed)
                 text = json.dumps([self.app, self.run, ov], sort_keys=True)
-                out.append(Task(hashlib.sha1(text.encode()).hexdigest()[:16], i, seed, ov))
+                out.append(Task(hashlib.sha1(text.encode()).hexdigest()[:16], i, seed, ov,
+                                cell))
         return out
 
     def columns(self) -> list[str]:
@@ -265,8 +267,7 @@ class Table:
         self.writer = csv.writer(self.fh)
 
     def add(self, task: Task, spec: Spec, result: dict):
-        row = {"task": task.id, "cell": task.cell, "seed": task.seed,
-               **{k: spec.cells()[task.cell][k] for k in spec.grid}, **result}
+        row = {"task": task.id, "cell": task.cell, "seed": task.seed, **task.values, **result}
         row["success"] = succeeded(row, spec.success, spec.module.LOWER_BOUNDS)
         text = {c: _cell_text(row.get(c, "")) for c in self.columns}
         self.writer.writerow([text[c] for c in self.columns])
@@ -391,8 +392,8 @@ def main(argv, app: str, prog: str) -> int:
         if args.workers is not None and args.workers < 1:
             raise ValueError(f"--workers must be at least 1, got {args.workers}")
         spec = read_spec(args.spec, app)
-        out = args.out or Path("results") / f"sweep-{args.spec.stem}"
-        _check_folder(out)
+        from .output import writable_folder
+        out = writable_folder(args.out or Path("results") / f"sweep-{args.spec.stem}")
         import signal
 
         from .output import _raise_interrupt
@@ -422,13 +423,3 @@ def main(argv, app: str, prog: str) -> int:
 
     return cli.run(ap, body, argv)
 
-
-def _check_folder(out: Path):
-    """The output folder can be written, before any task starts."""
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise ValueError(f"cannot write to the output folder {out} ({exc.strerror})") from None

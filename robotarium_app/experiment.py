@@ -134,10 +134,13 @@ class ExperimentLog:
     prefix: str = "robotarium"       # of the data file: robotarium_<name>.npz
 
     def summary(self, cfg: AppConfig | None = None) -> ExperimentSummary:
-        """cfg: for several robots, the obstacles of the fleet metrics (default settings)."""
+        """cfg: the session's settings, needed for several robots (the obstacles of the
+        fleet metrics)."""
         P, G = self.X.reshape(len(self.X), -1, 3), self.plan.X[-1].reshape(-1, 3)
         err = np.linalg.norm(P[:, :, :2] - self.plan.X.reshape(P.shape)[:, :, :2], axis=2)
         M = P.shape[1]
+        if M > 1 and cfg is None:
+            raise ValueError("summary of several robots needs cfg (their obstacles)")
         return ExperimentSummary(
             final_position_error_m=float(np.hypot(*(P[-1, :, :2] - G[:, :2]).T).max()),
             final_heading_error_rad=float(np.abs(wrap(P[-1, :, 2] - G[:, 2])).max()),
@@ -147,7 +150,7 @@ class ExperimentLog:
             loop_time_ms=loop_time(self.loop_ms),
             plan_time_s=self.plan.plan_time_s, plan_cost=self.plan.cost,
             plan_iterations=self.plan.iterations,
-            fleet=None if M == 1 else fleet_metrics(self.t, self.X, G, cfg or AppConfig()))
+            fleet=None if M == 1 else fleet_metrics(self.t, self.X, G, cfg))
 
     @property
     def file_name(self) -> str:

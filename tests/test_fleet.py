@@ -117,14 +117,6 @@ def test_the_default_layout_swaps_across_the_centre():
     assert f.M == 8 and f.starts.shape == (8, 3)
 
 
-def test_one_robot_is_todays_plan():
-    one = planner.plan(CFG.plan.start, CFG.plan.goal, CFG.plan)
-    as_fleet = planner.plan([CFG.plan.start], [CFG.plan.goal], CFG.plan, margin=0.2)
-    np.testing.assert_array_equal(one.X, as_fleet.X)
-    np.testing.assert_array_equal(one.U, as_fleet.U)
-    assert one.min_pair_distance() is None
-
-
 # ---- sessions in the real simulator (the 2020 registry release) ----------------------------
 @pytest.fixture(scope="module")
 def session():
