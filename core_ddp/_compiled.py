@@ -440,6 +440,7 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
         if not _cholesky(Quu, Lo):
             return False, t, 0.0, 0.0, K, k, Quu_store
         _solve_into(Lo, Qur, G)
+        exact = mu == 0.0          # G = -Q_uu^-1 [Q_u, Q_ux] of the unregularised Q_uu
         if has_bounds:
             inside = True
             for i in range(m):
@@ -447,6 +448,7 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
                 if ui < lower[t, i] or ui > upper[t, i]:
                     inside = False
             if not inside:
+                exact = False
                 for i in range(m):
                     lo[i] = lower[t, i] - U[t, i]
                     hi[i] = upper[t, i] - U[t, i]
@@ -480,6 +482,27 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
             k[t, i] = G[i, 0]
             for j in range(n):
                 K[t, i, j] = G[i, 1 + j]
+        if exact:   # the general update below reduces to the Schur complement:
+            # V_x = Q_x + Q_ux^T k, V_xx = Q_xx + Q_ux^T K, dV = (k^T Q_u, k^T Q_uu k / 2)
+            for i in range(m):
+                s = 0.0
+                for q in range(m):
+                    s += Qzz[n + i, n + q] * G[q, 0]
+                dV1 += G[i, 0] * Qz[n + i]
+                dV2 += 0.5 * G[i, 0] * s
+            for a in range(n):
+                s = Qz[a]
+                for i in range(m):
+                    s += Qzz[n + i, a] * G[i, 0]
+                Vx[a] = s
+            for a in range(n):
+                for b in range(a, n):
+                    s = Qzz[a, b]
+                    for i in range(m):
+                        s += Qzz[n + i, a] * G[i, 1 + b]
+                    Vxx[a, b] = s
+                    Vxx[b, a] = s
+            continue
         # Value update with the unregularised blocks (Tassa, Erez and Todorov 2012, II-F):
         # V_x = Q_x + K^T Q_uu k + K^T Q_u + Q_ux^T k,
         # V_xx = Q_xx + K^T Q_uu K + K^T Q_ux + Q_ux^T K.

@@ -85,7 +85,7 @@ class QuadraticSafety(SafetyFunction):
     def h(self, X):
         """X: [B, >= n]; extra columns (barrier states) are ignored."""
         X = X[:, : self.n]
-        return np.einsum("bi,ij,bj->b", X, self.A, X) + X @ self.b + self.c
+        return ((X @ self.A) * X).sum(axis=1) + X @ self.b + self.c
 
     def gradient(self, X):
         return 2.0 * X[:, : self.n] @ self.A + self.b
