@@ -54,6 +54,41 @@ class BoxQPOptions:
                 raise ValueError(f"boxqp.{name} must be in (0, 1), got {value!r}")
 
 
+@dataclass(frozen=True)
+class ALOptions:
+    """The augmented-Lagrangian outer loop of `core_ddp.solve_constrained` (ALTRO's, Howell,
+    Jackson and Manchester 2019): penalty schedule, the inner tolerance's schedule, the stop."""
+
+    rho_init: float = 0.1               # initial penalty (in the cost's units per h^2: part 3's
+                                        # fewest iterations among 0.03 to 10)
+    rho_factor: float = 10.0            # penalty growth when the violation falls too little
+    rho_max: float = 1e10               # stop with reason "rho_max" above this
+    progress: float = 0.25              # the violation must fall below this fraction of the
+                                        # previous one, or rho grows
+    tol_violation: float = 1e-6         # converged: every max(0, -h_j) below this (h's units)
+    tol_cost_first: float = 1e-4        # the first inner solve's tol_cost ...
+    tol_cost_factor: float = 0.1        # ... times this each outer iteration, down to the
+                                        # solver's own tol_cost
+    max_outer: int = 30                 # outer iterations (inner solve + multiplier update)
+
+    def __post_init__(self):
+        if not _integer(self.max_outer) or self.max_outer < 1:
+            raise ValueError(f"al.max_outer must be a positive integer, got {self.max_outer!r}")
+        for name in ("rho_init", "rho_max", "tol_violation", "tol_cost_first"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"al.{name} must be a finite number > 0, got {value!r}")
+        if not (isinstance(self.rho_factor, (int, float)) and self.rho_factor > 1):
+            raise ValueError(f"al.rho_factor must be > 1, got {self.rho_factor!r}")
+        for name in ("progress", "tol_cost_factor"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0 < value < 1):
+                raise ValueError(f"al.{name} must be in (0, 1), got {value!r}")
+        if self.rho_max < self.rho_init:
+            raise ValueError(f"al.rho_max ({self.rho_max!r}) must be >= al.rho_init "
+                             f"({self.rho_init!r})")
+
+
 MAX_ITER = {   # the default iteration limit of each method: Gauss-Newton converges
     "ddp": 200,     # linearly where V'_x f_xx matters (part 1: 390 iterations, against 10
     "hybrid": 200,  # to 21 for full DDP steps; docs/performance.md), so it gets more

@@ -220,6 +220,9 @@ STOPS = {    # a Result's reason, before its colon, in words for a reader
     "mu_max": "the regularization reached its limit without a positive-definite Q_uu",
     "callback": "the caller stopped it",
     "residuals": "the primal and dual residuals fell below their tolerance",
+    "constraints": "every constraint held to its tolerance and the last inner solve converged",
+    "rho_max": "the penalty reached its limit with a constraint still violated",
+    "max_outer": "it reached the outer iteration limit with a constraint still violated",
 }
 
 
