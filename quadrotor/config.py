@@ -11,7 +11,7 @@ refused with the key named; `appkit.settings`).
               wind, noise_std, seed, estimate_mass, estimator_forgetting,
               max_failed_share, tradeoff_horizons, tradeoff_iterations
     [part3]   barrier, combine, alpha, method, regularization, max_iter, compare, mpc,
-              alphas
+              constrained, alphas
     [report]  title, course, team, page_size (the cover page of report.pdf)
 
 Vectors: x0 and goal take 3 numbers (a position, the rest zero) or 12; Q and
@@ -112,6 +112,9 @@ class Part3Config:
     compare: bool = setting(True, "also solve every other barrier function and combine, "
                             "for the report's comparison")
     mpc: bool = setting(False, "also run recursive MPC with barrier states (part3 --mpc)")
+    constrained: bool = setting(True, "also solve the constrained problem h_i(x_k) >= 0 by "
+                                "the augmented-Lagrangian DDP, from hover and from the "
+                                "barrier-state path, for the report's comparison")
     alphas: tuple = setting((0.1, 1.0, 10.0), "barrier weights of the report's alpha "
                             "comparison (the main barrier and combination solved with each); "
                             "[] for none", positive=True)

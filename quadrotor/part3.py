@@ -15,7 +15,15 @@ import numpy as np
 
 from appkit.fields import as_dict
 from appkit.results import PartResult, omit_if_none
-from core_ddp import Ball, BarrierDynamics, Result, barrier_problem, check_memory, solve
+from core_ddp import (
+    Ball,
+    BarrierDynamics,
+    Result,
+    barrier_problem,
+    check_memory,
+    solve,
+    solve_constrained,
+)
 from core_ddp.barrier import BARRIERS, COMBINES
 from core_ddp.solver import in_words
 
@@ -126,6 +134,7 @@ class Part3Summary:
     stop: str = ""               # why the solver stopped, in words
     variants: list | None = omit_if_none()
     alphas: list | None = omit_if_none()     # [AlphaRow]: the weight's effect
+    routes: list | None = omit_if_none()     # [Route]: barrier states against constraints
 
 
 @dataclass
@@ -135,6 +144,40 @@ class Part3MPCSummary(mpc.MPCSummary):
     min_h: list = None
     strictly_safe: bool = None
     clearance_m: list = None
+
+
+@dataclass
+class Route:
+    """Part 3 solved one way: the barrier states, or the constrained problem from a start."""
+
+    route: str                   # "barrier states" | "constraints"
+    start: str                   # "hover" | "the barrier-state path"
+    part1_cost: float            # part 1's cost of the path
+    clearance_m: list            # per sphere
+    iterations: int              # DDP iterations (summed over the outer iterations)
+    outer_iterations: int        # augmented-Lagrangian updates (0 for the barrier states)
+    converged: bool
+    solve_time_s: float
+
+
+def solve_routes(prob: Problem, main: BarrierSolve) -> tuple[list, Result]:
+    """The constrained problem h_i(x_k) >= 0 (k = 1..N, no barrier) by the augmented-
+    Lagrangian DDP, from hover and from the barrier-state path, beside the barrier-state
+    solve: ([Route], the constrained result from hover)."""
+    res = main.result
+    X = res.X[:, :12]
+    rows = [Route("barrier states", "hover", float(prob.cost.total(X, res.U)), clearance(X),
+                  res.iterations, 0, res.converged, main.solve_time_s)]
+    first = None
+    for start, U0 in (("hover", prob.U0), ("the barrier-state path", res.U)):
+        r = solve_constrained(prob.dynamics, prob.cost, prob.x0, U0,
+                              state_constraints=safety_functions())
+        first = first or r
+        touching = [0.0 if abs(v) < 1e-6 else v for v in clearance(r.X)]   # to tolerance
+        rows.append(Route("constraints", start, float(r.cost), touching, r.iterations,
+                          r.info["constraints"]["outer_iterations"], r.converged,
+                          r.timings["total"]))
+    return rows, first
 
 
 @dataclass
@@ -203,9 +246,17 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
                                      b.result.iterations, b.result.converged, b.solve_time_s))
     summaries = {"part3": s}
     arrays = {"trajectory_part3.npz": dict(t=prob.t, X=X, W=res.X[:, 12:], U=res.U)}
+    constrained = None
+    if c.constrained:
+        s.routes, constrained = solve_routes(prob, main)
+        arrays["trajectory_part3_constrained.npz"] = dict(t=prob.t, X=constrained.X,
+                                                           U=constrained.U)
     out = [n for n in notes if n] + lines(s)
+    errors_routes = [f"part 3's constrained route from {r.start} did not converge"
+                     for r in s.routes or [] if not r.converged]
     errors = missed("part 3", config, s.converged, s.stop, s.final_position_error_m,
                     s.final_speed_mps)
+    errors += errors_routes
     if not s.strictly_safe:
         errors.append(f"part 3's path enters a sphere (clearances "
                       f"{[round(v, 3) for v in s.clearance_m]} m)")
@@ -237,11 +288,13 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
     others = {"plan": part1.plan.X} | ({"part3_mpc": mpc_run} if mpc_run is not None else {})
     return PartResult(
         "part3", "Part 3: obstacle avoidance with barrier states", summaries,
-        figures(config, prob, part1.plan, solved, s, mpc_run), arrays,
+        figures(config, prob, part1.plan, solved, s, mpc_run,
+                None if constrained is None else constrained.X), arrays,
         {k: settings[k] for k in ("model", "part1", "part3")}, out, [],
         errors + ([failure] if failure else []), text=TEXT, tables=tables(s, c.mpc),
         discussion=DISCUSSION + (VARIANT_DISCUSSION if c.compare else [])
-        + (alpha_discussion(s) if s.alphas else []) + (MPC_DISCUSSION if c.mpc else []),
+        + (alpha_discussion(s) if s.alphas else []) + (route_discussion(s) if s.routes else [])
+        + (MPC_DISCUSSION if c.mpc else []),
         videos={"quadrotor_part3.mp4": lambda path: animation.animate(
             path, prob.t, X, main_key, "Part 3: around the spheres with barrier states",
             spheres=SPHERES, others=others, rotation=config.model.rotation,
@@ -349,6 +402,32 @@ def alpha_discussion(s: Part3Summary) -> list:
             f"the size of $\\alpha$."]
 
 
+def route_discussion(s: Part3Summary) -> list:
+    """The barrier-state route against the constrained one, quoted from the routes' rows."""
+    dbas, hover, warm = s.routes
+    side = ("a cheaper local optimum on another side of the spheres"
+            if hover.part1_cost < warm.part1_cost - 1e-6 else
+            "the same optimum" if abs(hover.part1_cost - warm.part1_cost) < 1e-6 else
+            "a costlier local optimum")
+    return [
+        "The same task as a constrained problem, $h_i(x_k) \\geq 0$ at every state after "
+        "the first and no barrier, is solved by the augmented-Lagrangian DDP of core_ddp "
+        "(the outer loop of ALTRO, Howell et al. 2019: part 1's cost plus a "
+        "Powell-Hestenes-Rockafellar term per constraint, the multipliers updated after "
+        "each DDP solve). From the hover guess, where IPOPT alone finds no feasible path, "
+        "it ends at part-1 cost {part3.routes.1.part1_cost:.4f} after "
+        "{part3.routes.1.iterations:#DDP iteration} in {part3.routes.1.solve_time_s:.2f} s: "
+        f"{side} than the barrier-state path's. Started from the barrier-state path it "
+        "keeps that path's side and reaches that side's constrained optimum, "
+        "{part3.routes.2.part1_cost:.4f}, in {part3.routes.2.solve_time_s:.2f} s. The "
+        "barrier-state path costs {part3.routes.0.part1_cost:.4f}: the difference is the "
+        "margin the barrier keeps. The constrained paths touch a sphere (a clearance of "
+        "zero to the tolerance); the barrier-state path's smallest clearance is "
+        f"{min(dbas.clearance_m):.3f} m, room a tracking controller on a disturbed plant "
+        "needs, which is why part 3 flies the barrier-state path.",
+    ]
+
+
 def tables(s: Part3Summary, with_mpc: bool):
     from appkit.document import Table
     out = [Table("The spheres and each path's clearance, its smallest distance to the "
@@ -373,6 +452,16 @@ def tables(s: Part3Summary, with_mpc: bool):
               f"{{part3.variants.{i}.iterations}}",
               f"{{part3.variants.{i}.solve_time_s:.2f}} s",
               f"{{part3.variants.{i}.min_h:.2f}}"] for i in range(len(s.variants))]))
+    if s.routes:
+        out.append(Table(
+            "Part 3 two ways: the barrier states, and the constrained problem "
+            "$h_i(x_k) \\geq 0$ by the augmented-Lagrangian DDP from two starts",
+            ["route, start", "part-1 cost", "clearances h1, h2, h3", "iterations", "time"],
+            [[f"{{part3.routes.{i}.route}}, from {{part3.routes.{i}.start}}",
+              f"{{part3.routes.{i}.part1_cost:.4f}}", f"{{part3.routes.{i}.clearance_m:.3f}} m",
+              f"{{part3.routes.{i}.iterations}}" + (f" ({{part3.routes.{i}.outer_iterations}}"
+                                                  f" outer)" if r.outer_iterations else ""),
+              f"{{part3.routes.{i}.solve_time_s:.2f}} s"] for i, r in enumerate(s.routes)]))
     if s.alphas:
         out.append(Table(
             "The main barrier solved with each weight $\\alpha$",
@@ -383,7 +472,7 @@ def tables(s: Part3Summary, with_mpc: bool):
     return out
 
 
-def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X):
+def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X, constrained_X=None):
     t = prob.t
     c = config.part3
     main = variant_key(c.barrier, c.combine)
@@ -396,10 +485,13 @@ def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X):
         runs[other] = solved[other].X[:, :12]
     if mpc_X is not None:
         runs["part3_mpc"] = mpc_X
+    if constrained_X is not None:
+        runs["constrained"] = constrained_X
     figs = [
         plots.paths(runs, prob.x0, prob.goal, "Part 3: around the spheres", "part3_path3d",
-                    "The part-1 path (wide, light), the barrier-state paths and the MPC "
-                    "path around the three spheres: in 3D, from the top and from the side.",
+                    "The part-1 path (wide, light), the barrier-state paths, the MPC path "
+                    "and the constrained optimum from hover around the three spheres: in 3D, "
+                    "from the top and from the side.",
                     spheres=spheres),
         plots.safety(t, runs, SPHERES, "Part 3: clearance to each sphere along each path",
                      "part3_safety", "The distance to each sphere's surface against time; "

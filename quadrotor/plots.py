@@ -31,6 +31,7 @@ RUNS = {   # key: (label, colour[, line style of its paths; default solid])
     "log-ratio-product": ("DBaS, B = -log(h/(h+1)), product", "#d62728"),
     "log-ratio-each": ("DBaS, B = -log(h/(h+1)), per sphere", "#f4a582"),
     "part3_mpc": ("recursive MPC with DBaS, disturbed plant", "#393b79", "--"),
+    "constrained": ("constrained optimum (AL-DDP) from hover", "#222222", "-."),
 }
 OBSTACLE = "0.55"
 COMPONENT_STYLES = ("-", "--", ":")
