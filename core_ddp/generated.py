@@ -109,27 +109,35 @@ class GeneratedDynamics(Dynamics):
         self._index = np.array(code.hess_index, dtype=np.int64).reshape(-1, 3)
         self._out = np.empty(self.n)
 
+    def _spans(self) -> dict:
+        """{name: (start, stop, shape)} of each parameter in p (computed once per model)."""
+        spans = self.__dict__.get("_spans_cache")
+        if spans is None:
+            start, spans = 0, {}
+            for name, shape in self.code.params:
+                size = int(np.prod(shape))
+                spans[name] = (start, start + size, tuple(shape))
+                start += size
+            self._spans_cache = spans
+        return spans
+
     def with_params(self, **overrides) -> "GeneratedDynamics":
         """The same model with other parameter values {name: value} (dt too, if stepped)."""
         p = self.p.copy()
-        start, spans = 0, {}
-        for name, shape in self.code.params:
-            size = int(np.prod(shape))
-            spans[name] = (start, start + size, shape)
-            start += size
+        spans = self._spans()
         for name, value in overrides.items():
             if name not in spans:
                 raise ValueError(f"{self.code.name} has no parameter {name!r}; it has "
                                  f"{list(spans)}")
             a, b, shape = spans[name]
             v = np.asarray(value, dtype=float)
-            if v.shape != shape or not np.all(np.isfinite(v)):
+            if v.shape != shape or not np.isfinite(v).all():
                 raise ValueError(f"parameter {name} of {self.code.name} must be finite with "
                                  f"shape {shape}, got {value!r}")
             if name == "dt" and not v > 0:
                 raise ValueError(f"dt of {self.code.name} must be > 0, got {value!r}")
             p[a:b] = v.ravel()
-        new = object.__new__(GeneratedDynamics)
+        new = object.__new__(type(self))
         new.__dict__.update(self.__dict__)
         new.p = p
         new._dt = p[-1] if self.code.time_step == "dt" else 1.0

@@ -129,6 +129,9 @@ class Options:
     boxqp: BoxQPOptions = field(default_factory=BoxQPOptions)   # control limits' QP; a
                                         # dict of its fields is accepted
     compiled: bool = True               # numba backward pass and rollout where installed
+    check: bool = True                  # check the first iteration's derivatives (shapes,
+                                        # finite, symmetric Hessians); a controller re-solving
+                                        # a checked problem every step may skip it
     verbose: bool = False               # print one line per iteration
 
     def __post_init__(self):

@@ -266,7 +266,7 @@ def compute_direction(loop: _Loop, it: int) -> tuple[BackwardResult, bool]:
     if loop.exp is None:
         t0 = time.perf_counter()
         loop.exp = expand(loop.dynamics, loop.cost, loop.X, loop.U, opts.method,
-                          first=(it == 1), compiled=opts.compiled)
+                          first=(it == 1 and opts.check), compiled=opts.compiled)
         loop.timings["derivatives"] += time.perf_counter() - t0
     t0 = time.perf_counter()
     while True:

@@ -218,6 +218,9 @@ class RecursiveMPC:
         except InfeasibleStart as exc:     # a noisy measurement inside an obstacle, a blow-up
             res, failed = None, True
             reason = str(exc)
+        if res is not None and options.check:    # checked once: later steps skip the check
+            self.options = self.options.updated(check=False)
+            self.barrier_options = self.barrier_options.updated(check=False)
         if failed:
             self.stats.failures += 1
             self.stats.failure_reasons.append(f"t={t}: {res.reason if res else reason}")
