@@ -95,6 +95,34 @@ def _solve_into(Lo, B, X):
 
 
 @numba.njit(cache=True)
+def _solve_rows(Lo, B, X):
+    """`_solve_into` row by row, its inner loops over the c columns of B [m, c] (for the
+    gains [k, K]: 1 + n columns)."""
+    m, c = B.shape
+    for i in range(m):                     # forward: Lo Y = B
+        for j in range(c):
+            X[i, j] = B[i, j]
+        for q in range(i):
+            v = Lo[i, q]
+            for j in range(c):
+                X[i, j] -= v * X[q, j]
+        d = Lo[i, i]
+        for j in range(c):
+            X[i, j] /= d
+    for i in range(m - 1, -1, -1):         # backward: Lo^T X = Y
+        for q in range(i + 1, m):
+            v = Lo[q, i]
+            for j in range(c):
+                X[i, j] -= v * X[q, j]
+        d = Lo[i, i]
+        for j in range(c):
+            X[i, j] /= d
+    for i in range(m):
+        for j in range(c):
+            X[i, j] = -X[i, j]
+
+
+@numba.njit(cache=True)
 def _free_factor(H, free, Lf):
     """Cholesky of H[free][:, free] into Lf[:nf, :nf]; returns (ok, nf)."""
     m = H.shape[0]
@@ -439,7 +467,7 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
         Quu_store[t] = Quu
         if not _cholesky(Quu, Lo):
             return False, t, 0.0, 0.0, K, k, Quu_store
-        _solve_into(Lo, Qur, G)
+        _solve_rows(Lo, Qur, G)
         exact = mu == 0.0          # G = -Q_uu^-1 [Q_u, Q_ux] of the unregularised Q_uu
         if has_bounds:
             inside = True
@@ -491,17 +519,19 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
                 dV1 += G[i, 0] * Qz[n + i]
                 dV2 += 0.5 * G[i, 0] * s
             for a in range(n):
-                s = Qz[a]
-                for i in range(m):
-                    s += Qzz[n + i, a] * G[i, 0]
-                Vx[a] = s
-            for a in range(n):
+                Vx[a] = Qz[a]
                 for b in range(a, n):
-                    s = Qzz[a, b]
-                    for i in range(m):
-                        s += Qzz[n + i, a] * G[i, 1 + b]
-                    Vxx[a, b] = s
-                    Vxx[b, a] = s
+                    Vxx[a, b] = Qzz[a, b]
+            for i in range(m):             # row by row: the inner loops run along rows
+                g = G[i, 0]
+                for a in range(n):
+                    q = Qzz[n + i, a]
+                    Vx[a] += q * g
+                    for b in range(a, n):
+                        Vxx[a, b] += q * G[i, 1 + b]
+            for a in range(n):
+                for b in range(a):
+                    Vxx[a, b] = Vxx[b, a]
             continue
         # Value update with the unregularised blocks (Tassa, Erez and Todorov 2012, II-F):
         # V_x = Q_x + K^T Q_uu k + K^T Q_u + Q_ux^T k,
