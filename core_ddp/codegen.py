@@ -35,13 +35,17 @@ from __future__ import annotations
 import copyreg
 import hashlib
 import importlib.util
+import inspect
 import os
 import re
 import sys
 import tempfile
 import time
+import types
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from ._checks import ModelError
 from .generated import GENERATION_SECONDS, Code
@@ -486,6 +490,113 @@ def key_of(d, scheme: str, velocities=()) -> str:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()
 
 
+# ---- finding a cached module without tracing: a key of the definition's source ---------------
+_PLAIN = (int, float, complex, str, bool, type(None))
+
+
+def _value_text(value, seen):
+    """A text standing for a value a definition reads (its repr, a function's source), or
+    None when it cannot be written down faithfully (then the definition is traced)."""
+    if isinstance(value, _PLAIN):
+        return repr(value)
+    if isinstance(value, (tuple, list)):
+        items = [_value_text(v, seen) for v in value]
+        return None if None in items else f"{type(value).__name__}({', '.join(items)})"
+    if isinstance(value, np.ndarray) and value.dtype.kind in "biuf":
+        return f"array({value.dtype}, {value.shape}, {value.tolist()!r})"
+    from .define import sym
+    if value is sym:
+        return "core_ddp sym"                  # define.py's hash is in the key
+    if isinstance(value, types.ModuleType):
+        return f"module {value.__name__}"      # math, numpy: read as they are
+    if isinstance(value, types.FunctionType):
+        if (value.__module__ or "").startswith("core_ddp."):
+            return f"core_ddp function {value.__module__}.{value.__qualname__}"
+        parts = _function_texts(value, seen)
+        return None if parts is None else "\n".join(parts)
+    return None
+
+
+def _function_texts(fn, seen) -> list[str] | None:
+    """The source of fn and what it reads: its defaults, closure, and the globals its code
+    names (helper functions recursively, by their source); None when any has no text."""
+    if fn in seen:
+        return []
+    seen.add(fn)
+    try:
+        parts = [inspect.getsource(fn)]
+    except (OSError, TypeError):
+        return None
+    names, stack = set(), [fn.__code__]
+    while stack:       # the code's names and bytecode (a file edited since the import has
+        code = stack.pop()                # a new source but the old bytecode), nested too
+        names |= set(code.co_names)
+        parts.append(code.co_code.hex())
+        parts += [repr(c) for c in code.co_consts if not isinstance(c, types.CodeType)]
+        stack += [c for c in code.co_consts if isinstance(c, types.CodeType)]
+    values = [("default", v) for v in fn.__defaults__ or ()]
+    values += [(f"free {n}", c.cell_contents) for n, c in
+               zip(fn.__code__.co_freevars, fn.__closure__ or ())]
+    values += [(n, fn.__globals__[n]) for n in sorted(names) if n in fn.__globals__]
+    for name, value in values:
+        text = _value_text(value, seen)
+        if text is None:
+            return None
+        parts.append(f"{name} = {text}")
+    return parts
+
+
+def source_key(d, scheme: str, velocities=()) -> str | None:
+    """A hash of the definition's source (its functions and what they read), names,
+    parameters, scheme, this generator and sympy's version: the cache entry of a
+    definition found without tracing it; None where some part has no source (a
+    definition made in an interactive session, a callable object), then it is traced."""
+    seen: set = set()
+    texts = []
+    for fn in (d.fn, d.domain):
+        if fn is not None:
+            part = _function_texts(fn, seen) if isinstance(fn, types.FunctionType) else None
+            if part is None:
+                return None
+            texts += part
+    try:
+        from importlib.metadata import version
+        sympy_version = version("sympy")
+    except Exception:       # noqa: BLE001 - no version: no key, the definition is traced
+        return None
+    here = Path(__file__).parent
+    own = [hashlib.sha256((here / f).read_bytes()).hexdigest() for f in ("define.py",
+                                                                          "codegen.py")]
+    parts = [GENERATOR_VERSION, sympy_version, *own, d.kind, scheme, repr(tuple(velocities)),
+             repr(d.states), repr(d.controls), repr(d.outputs), d.name,
+             repr([(p.name, p.default.shape, p.default.tolist()) for p in d.params]), *texts]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+
+def _indexed(skey: str | None) -> str | None:
+    """The traced key a source key was found to have, from the cache's index."""
+    if skey is None:
+        return None
+    try:
+        return (CACHE_DIR / "index" / skey).read_text().strip() or None
+    except OSError:
+        return None
+
+
+def _index(skey: str | None, key: str):
+    """Remember skey -> key (best effort: an index that cannot be written costs a trace)."""
+    if skey is None:
+        return
+    folder = CACHE_DIR / "index"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = folder / f".{skey}.{os.getpid()}.tmp"
+        tmp.write_text(key)
+        os.replace(tmp, folder / skey)
+    except OSError:
+        pass
+
+
 def module_text(d, scheme: str, velocities=(), ident=None) -> str:
     """The text of the generated module of `d` under `scheme`."""
     if scheme == "discrete" and d.kind != "discrete" or \
@@ -553,10 +664,22 @@ def generate(d, scheme: str, velocities=()):
     """The `Code` of `d` under `scheme` (see the module docstring), generated at most once
     per machine."""
     copyreg.pickle(Code, _reduce_code)       # so that a Dask worker can load what this makes
+    ident = ident_of(d, scheme)
+    skey = source_key(d, scheme, velocities)
+    key = _indexed(skey)                     # found by its source: no tracing
+    if key is not None:
+        if key in _memory:
+            return _memory[key]
+        path = CACHE_DIR / f"{ident}_{key[:16]}.py"
+        if path.is_file():
+            code = _code_of(_load(path, f"core_ddp_generated_{ident}_{key[:16]}"), ident)
+            if code.key == key:
+                _memory[key] = code
+                return code
     key = key_of(d, scheme, velocities)
+    _index(skey, key)
     if key in _memory:
         return _memory[key]
-    ident = ident_of(d, scheme)
     name = f"{ident}_{key[:16]}"
     path = CACHE_DIR / f"{name}.py"
     if not path.is_file():

@@ -200,6 +200,38 @@ def test_generated_code_is_cached_on_disk_once(tmp_path):
     assert key[:16] in files[0].name
 
 
+def test_a_second_process_finds_its_model_by_source_and_an_edited_helper_is_new(tmp_path):
+    """Without tracing (sympy is never imported) a second process finds the cached model,
+    in well under 0.2 s; editing a helper function the model calls makes a new model."""
+    (tmp_path / "drag_model.py").write_text(
+        "from core_ddp.define import continuous, sym\n"
+        "def drag(v):\n    return 0.1 * v\n"
+        "@continuous(states=('x', 'v'), controls=('f',), params={'m': 2.0})\n"
+        "def cart(x, u, p):\n    return [x.v, (u.f - drag(x.v)) / p.m + 0 * sym.sin(x.x)]\n")
+    script = ("import sys, time, json\nimport numpy as np\nimport drag_model\n"
+              "t = time.perf_counter()\n"
+              "dyn = drag_model.cart.discretize('euler', 0.5)\n"
+              "took = time.perf_counter() - t\n"
+              "x = dyn.step(np.array([0.0, 1.0]), np.array([0.0]))\n"
+              "print(json.dumps({'s': took, 'sympy': 'sympy' in sys.modules, 'v': x[1]}))\n")
+    env = {**os.environ, "CORE_DDP_CACHE": str(tmp_path / "cache"), "PYTHONPATH": str(tmp_path),
+           "PYTHONDONTWRITEBYTECODE": "1"}     # an edit within the second is not missed
+
+    def run():
+        out = subprocess.run([sys.executable, "-c", script], check=True, env=env,
+                             capture_output=True, text=True, cwd=tmp_path).stdout
+        return __import__("json").loads(out.splitlines()[-1])
+
+    first, second = run(), run()
+    assert first["sympy"] and not second["sympy"]
+    assert second["s"] < 0.2, second
+    assert first["v"] == second["v"] == pytest.approx(1.0 - 0.5 * 0.1 * 1.0 / 2.0)
+    path = tmp_path / "drag_model.py"
+    path.write_text(path.read_text().replace("0.1 * v", "0.3 * v"))
+    edited = run()
+    assert edited["sympy"] and edited["v"] == pytest.approx(1.0 - 0.5 * 0.3 * 1.0 / 2.0)
+
+
 def test_an_unwritable_cache_is_one_clear_error(tmp_path):
     script = ("from core_ddp.define import continuous\n"
               "@continuous(states=1, controls=1)\n"
