@@ -314,47 +314,51 @@ def box_qp_compiled(H, g, lo, hi, x0, settings, x, free, Lf):
 
 
 @numba.njit(cache=True)
-def _q_blocks(lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz, M, rows, cols, vals):
+def _q_blocks(lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz, M, Mt, J, rows, cols):
     """The Q-function of one step from the blocks, over z = (x, u) (p = n + m):
     Qz [p] = l_z + J^T V'_x, Qzz [p, p] = l_zz + J^T V'_xx J with J = [f_x, f_u], using
-    only J's nonzeros (M [n, p], rows, cols, vals [n p] scratch); Qzz full, symmetric."""
+    only J's nonzeros (J [n, p], rows, cols [n p] scratch; M [n, p] = V'_xx J, built as
+    Mt [p, n] from rows of the symmetric V'_xx); every loop that carries the flops runs
+    along a contiguous row. Qzz full (both triangles)."""
     n, m = fu.shape
     p = n + m
     nnz = 0
     for r in range(n):
         for c in range(n):
-            if fx[r, c] != 0.0:
-                rows[nnz], cols[nnz], vals[nnz] = r, c, fx[r, c]
-                nnz += 1
+            J[r, c] = fx[r, c]
         for c in range(m):
-            if fu[r, c] != 0.0:
-                rows[nnz], cols[nnz], vals[nnz] = r, n + c, fu[r, c]
+            J[r, n + c] = fu[r, c]
+        for c in range(p):
+            if J[r, c] != 0.0:
+                rows[nnz], cols[nnz] = r, c
                 nnz += 1
-    for c in range(n):
-        Qz[c] = lx[c]
-    for c in range(m):
-        Qz[n + c] = lu[c]
-    M[:, :] = 0.0
-    for e in range(nnz):                   # Qz += J^T V'_x, M = V'_xx J
-        r, c, v = rows[e], cols[e], vals[e]
-        Qz[c] += v * Vx[r]
+    Mt[:, :] = 0.0
+    for e in range(nnz):                   # Mt[c] = sum_r J[r, c] V'_xx[r]
+        r, c = rows[e], cols[e]
+        v = J[r, c]
         for i in range(n):
-            M[i, c] += Vxx[r, i] * v
-    for a in range(n):                     # Qzz = l_zz (upper triangle)
-        for b in range(a, n):
+            Mt[c, i] += v * Vxx[r, i]
+    for r in range(n):
+        for c in range(p):
+            M[r, c] = Mt[c, r]
+    for a in range(n):                     # Qzz = l_zz, Qz = l_z
+        Qz[a] = lx[a]
+        for b in range(n):
             Qzz[a, b] = lxx[a, b]
         for b in range(m):
             Qzz[a, n + b] = lux[b, a]
     for a in range(m):
-        for b in range(a, m):
+        Qz[n + a] = lu[a]
+        for b in range(n):
+            Qzz[n + a, b] = lux[a, b]
+        for b in range(m):
             Qzz[n + a, n + b] = luu[a, b]
-    for e in range(nnz):                   # Qzz += J^T M, upper triangle
-        r, c, v = rows[e], cols[e], vals[e]
-        for b in range(c, p):
+    for e in range(nnz):                   # Qz += J^T V'_x, Qzz[c] += J[r, c] M[r]
+        r, c = rows[e], cols[e]
+        v = J[r, c]
+        Qz[c] += v * Vx[r]
+        for b in range(p):
             Qzz[c, b] += v * M[r, b]
-    for a in range(p):
-        for b in range(a):
-            Qzz[a, b] = Qzz[b, a]
 
 
 _A1, _A2, _A3 = (numba.types.Array(numba.float64, d, "A") for d in (1, 2, 3))
@@ -407,9 +411,10 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
     Qz = np.empty(p)
     Qzz = np.empty((p, p))
     M = np.empty((n, p))
+    Mt = np.empty((p, n))
+    Jt = np.empty((n, p))
     rows = np.empty(n * p, dtype=np.int64)
     cols = np.empty(n * p, dtype=np.int64)
-    vals = np.empty(n * p)
     Quu = np.empty((m, m))
     Qur = np.empty((m, 1 + n))        # [Q_u, Q_ux]
     Lo = np.zeros((m, m))
@@ -429,8 +434,8 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
     dV2 = 0.0
     for t in range(N - 1, -1, -1):
         fx, fu = f_x[t], f_u[t]
-        _q_blocks(l_x[t], l_u[t], l_xx[t], l_ux[t], l_uu[t], fx, fu, Vx, Vxx, Qz, Qzz, M,
-                  rows, cols, vals)
+        _q_blocks(l_x[t], l_u[t], l_xx[t], l_ux[t], l_uu[t], fx, fu, Vx, Vxx, Qz, Qzz, M, Mt,
+                  Jt, rows, cols)
         if second_order:   # sum_i V'_x,i d2 f_i from the model's hessian_entries
             for e in range(T_index.shape[0]):
                 v = Vx[T_index[e, 0]] * T_values[t, e]
@@ -520,18 +525,20 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
                 dV2 += 0.5 * G[i, 0] * s
             for a in range(n):
                 Vx[a] = Qz[a]
-                for b in range(a, n):
+                for b in range(n):
                     Vxx[a, b] = Qzz[a, b]
             for i in range(m):             # row by row: the inner loops run along rows
                 g = G[i, 0]
                 for a in range(n):
                     q = Qzz[n + i, a]
                     Vx[a] += q * g
-                    for b in range(a, n):
+                    for b in range(n):
                         Vxx[a, b] += q * G[i, 1 + b]
-            for a in range(n):
+            for a in range(n):             # symmetric to the last bit
                 for b in range(a):
-                    Vxx[a, b] = Vxx[b, a]
+                    v = 0.5 * (Vxx[a, b] + Vxx[b, a])
+                    Vxx[a, b] = v
+                    Vxx[b, a] = v
             continue
         # Value update with the unregularised blocks (Tassa, Erez and Todorov 2012, II-F):
         # V_x = Q_x + K^T Q_uu k + K^T Q_u + Q_ux^T k,
