@@ -396,7 +396,13 @@ class QuadraticCost(Cost):
         return out
 
     def total(self, X, U):
-        return float(np.sum(self.running(X[:-1], U)) + self.terminal(X[-1]))
+        nb = U.shape[0]
+        dx = X[:-1] - self._rows(self.x_ref, nb)
+        du = U - self._rows(self.u_ref, nb)
+        J = 0.5 * (np.vdot(dx @ self.Q, dx) + np.vdot(du @ self.R, du))
+        if self._linear_terms:
+            J += np.vdot(dx @ self.S, du) + np.sum(dx @ self.q) + np.sum(du @ self.r)
+        return float(J) + self.terminal(X[-1])
 
     def _terminal_ref(self):
         return self.x_ref if self.x_ref.ndim == 1 else self.x_ref[-1]

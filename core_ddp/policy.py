@@ -68,6 +68,8 @@ class Policy:
     def window(self, H: int) -> "Policy":
         """The first H steps, padded by repeating the last step when the policy is shorter."""
         extra = H - self.N
+        if extra == 0:
+            return self
 
         def cut(a, rows):
             if a is None:
