@@ -65,7 +65,27 @@ def quadrotor_part1(runs, quick):
                         "cost": r["cost"], "success": r["success"],
                         "time_ratio_ipopt_over_ours": t["median"] / ours["time_s"]["median"],
                         "cost_gap_rel": (ours["cost"] - r["cost"]) / abs(r["cost"])}
+    peer = peers.fatrop(problems.quadrotor_part1(), tol=1e-10)
+    if peer is None:
+        out["fatrop"] = {"skipped": f"casadi's fatrop plugin is not installed: {peers.INSTALL}"}
+    else:
+        setup_f, run = peer
+        t, r = measure(run, runs)
+        ours = out["hybrid"]
+        out["fatrop"] = {"setup_s": setup_f, "time_s": t, "iterations": r["iterations"],
+                         "cost": r["cost"], "success": r["success"], "status": r["status"],
+                         "our_cost_of_its_controls": _cost_of_controls(prob, r["U"]),
+                         "time_ratio_fatrop_over_ours": t["median"] / ours["time_s"]["median"],
+                         "cost_gap_rel": (ours["cost"] - r["cost"]) / abs(r["cost"])}
     return out
+
+
+def _cost_of_controls(prob, U):
+    """Our cost of controls U [N, m] rolled out through our model from prob.x0 (a peer's
+    answer with its constraint residuals closed), None when the rollout fails."""
+    from core_ddp.rollout import rollout
+    X, U, ok = rollout(prob.dynamics, prob.x0, U, compiled=False)
+    return float(prob.cost.total(X, U)) if ok else None
 
 
 def scaling(runs, quick):
@@ -109,21 +129,43 @@ def mpc(runs, quick):
         prob = p1.problem
         m = mpc_mod.run_mpc(cfg, prob, p1.plan, progress=False)
         st = 1e3 * np.array(m.controller.stats.step_time_s)
-        out[name] = {**p2, "steps": len(st), "step_ms": {"p50": float(np.percentile(st, 50)),
-                                                          "p99": float(np.percentile(st, 99)),
-                                                          "max": float(st.max())},
+        out[name] = {**p2, "steps": len(st), "step_ms": _percentiles(st),
                      "realtime_factor": float(len(st) * cfg.model.dt / m.wall_s),
                      "final_position_error_m": float(np.linalg.norm(m.X[-1, :3]
                                                                     - prob.goal[:3]))}
+        if name == "default":
+            out[name]["mim_solvers"] = _mpc_mim(cfg, p1, st, quick)
         if quick:
             break
     return out
 
 
+def _percentiles(ms):
+    return {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)),
+            "max": float(np.max(ms))}
+
+
+def _mpc_mim(cfg, p1, ours_ms, quick):
+    """The same recursive MPC by mim_solvers' SQP on Crocoddyl's C++ quadrotor
+    (`peers.quadrotor_mpc_mim`), single-threaded as ours, its per-step times against ours
+    over the same steps (the first 100 in a quick run)."""
+    steps = min(100, len(ours_ms)) if quick else len(ours_ms)
+    r = peers.quadrotor_mpc_mim(cfg, steps, plan=(p1.plan.X, p1.plan.U), threads=1)
+    if r is None:
+        return {"skipped": "crocoddyl, pinocchio or mim_solvers is not installed: "
+                           + peers.INSTALL}
+    ours = _percentiles(ours_ms[: r["steps"]])
+    return {**r, "realtime_factor": r["steps"] * cfg.model.dt / r["wall_s"],
+            "p50_ratio_peer_over_ours": r["step_ms"]["p50"] / ours["p50"],
+            "p99_ratio_peer_over_ours": r["step_ms"]["p99"] / ours["p99"],
+            "ours_step_ms_same_steps": ours}
+
+
 def part3(runs, quick, part1_time):
-    """Part 3 (barrier states) against IPOPT on the constrained NLP, h_i(x_k) >= 0 at every
-    state and no barrier, warm started from the barrier-state solution (from the hover guess
-    IPOPT does not find a feasible answer in 3000 iterations: not run)."""
+    """Part 3 (barrier states) against IPOPT and fatrop on the constrained NLP, h_i(x_k) >= 0
+    at every state and no barrier, warm started from the barrier-state solution (from the
+    hover guess IPOPT does not find a feasible answer in 3000 iterations: not run; fatrop is
+    tried from there once, `_part3_fatrop_cold`)."""
     from quadrotor import config, part1
     from quadrotor import part3 as p3
     cfg = config.load()
@@ -135,19 +177,58 @@ def part3(runs, quick, part1_time):
            "part1_cost": prob.cost.total(X, U), "min_h": res.info["min_h"],
            "converged": res.converged, "regularization": reg,
            "multiple_of_part1": t["median"] / part1_time}
-    peer = peers.ipopt(problems.quadrotor_part1(cfg), tol=1e-9, warm=(X, U),
+    for name, builder in (("ipopt", peers.ipopt), ("fatrop", peers.fatrop)):
+        peer = builder(problems.quadrotor_part1(cfg), tol=1e-9, warm=(X, U),
                        state_constraints=p3.safety_functions())
-    if peer is None:
-        out["ipopt_warm"] = {"skipped": f"casadi is not installed: {peers.INSTALL}"}
-        return out
-    _, run = peer
-    ti, r = measure(run, max(1, runs // 3))
-    Xi = r["X"]
-    out["ipopt_warm"] = {"time_s": ti, "iterations": r["iterations"], "cost": r["cost"],
-                         "success": r["success"], "min_h": p3.min_h(Xi),
-                         "ratio_ipopt_over_ours": ti["median"] / t["median"],
-                         "dbas_above_constrained_optimum": out["part1_cost"] / r["cost"] - 1}
+        if peer is None:
+            what = "casadi is" if name == "ipopt" else "casadi's fatrop plugin is"
+            out[f"{name}_warm"] = {"skipped": f"{what} not installed: {peers.INSTALL}"}
+            continue
+        _, run = peer
+        ti, r = measure(run, max(1, runs // 3))
+        out[f"{name}_warm"] = {"time_s": ti, "iterations": r["iterations"], "cost": r["cost"],
+                               "success": r["success"], "status": r["status"],
+                               "min_h": p3.min_h(r["X"]),
+                               f"ratio_{name}_over_ours": ti["median"] / t["median"],
+                               "dbas_above_constrained_optimum":
+                                   out["part1_cost"] / r["cost"] - 1}
+    out["fatrop_cold"] = _part3_fatrop_cold(quick)
     return out
+
+
+FATROP_COLD_MAX_ITER = 300
+FATROP_COLD_TIMEOUT_S = 120.0
+
+
+def _part3_fatrop_cold(quick):
+    """fatrop on part 3's constrained NLP from the hover guess, once, in a child process
+    killed after FATROP_COLD_TIMEOUT_S: its iteration limit does not bound it (with a limit
+    of 500 it got no further than iteration 314, still computing 15 minutes later)."""
+    if quick:
+        return {"skipped": "not run in a quick run"}
+    if not peers.have_fatrop():
+        return {"skipped": f"casadi's fatrop plugin is not installed: {peers.INSTALL}"}
+    r, why = peers.in_child("benchmarks.cases:_fatrop_cold_child", (FATROP_COLD_MAX_ITER,),
+                            FATROP_COLD_TIMEOUT_S)
+    base = {"max_iter": FATROP_COLD_MAX_ITER, "timeout_s": FATROP_COLD_TIMEOUT_S}
+    if r is None:
+        return {**base, "status": why, "success": False}
+    return {**base, **r}
+
+
+def _fatrop_cold_child(max_iter):
+    from quadrotor import config, part1
+    from quadrotor import part3 as p3
+    cfg = config.load()
+    _, run = peers.fatrop(problems.quadrotor_part1(cfg), tol=1e-9,
+                          state_constraints=p3.safety_functions(), max_iter=max_iter)
+    t0 = time.perf_counter()
+    r = run()
+    goal = part1.build(cfg).goal
+    return {"time_s": time.perf_counter() - t0, "iterations": r["iterations"],
+            "cost": r["cost"], "success": r["success"], "status": r["status"],
+            "min_h": p3.min_h(r["X"]),
+            "final_position_error_m": float(np.linalg.norm(r["X"][-1, :3] - goal[:3]))}
 
 
 @continuous(states=("x", "y", "theta"), controls=("v", "omega"))

@@ -54,16 +54,22 @@ def _part1(p1):
             rows.append((f"core_ddp {name}", ms(s["time_s"]), s["iterations"], f"{s['cost']:.10g}",
                          f"{sp['derivatives'] * 1e3:.2f} / {sp['backward'] * 1e3:.2f} / "
                          f"{sp['rollout'] * 1e3:.2f}"))
-    ip = p1["ipopt"]
     note = []
-    if _skipped(ip):
-        note = [f"IPOPT skipped: {_skipped(ip)}", ""]
-    else:
-        rows.append(("CasADi + IPOPT", ms(ip["time_s"]), ip["iterations"], f"{ip['cost']:.10g}",
-                     ""))
-        note = [f"IPOPT / core_ddp hybrid = {ip['time_ratio_ipopt_over_ours']:.2f}; relative "
-                f"cost gap {ip['cost_gap_rel']:.1e}; IPOPT's problem setup "
-                f"{ip['setup_s']:.2f} s, not timed.", ""]
+    for key, name in (("ipopt", "IPOPT"), ("fatrop", "fatrop")):
+        peer = p1.get(key)
+        if peer is None:                         # a JSON from before this peer
+            continue
+        if _skipped(peer):
+            note += [f"{name} skipped: {_skipped(peer)}", ""]
+            continue
+        rows.append((f"CasADi + {name}", ms(peer["time_s"]), peer["iterations"],
+                     f"{peer['cost']:.10g}", ""))
+        ours = peer.get("our_cost_of_its_controls")
+        note += [f"{name} / core_ddp hybrid = {peer[f'time_ratio_{key}_over_ours']:.2f}; "
+                 f"relative cost gap {peer['cost_gap_rel']:.1e}"
+                 + ("" if ours is None else
+                    f" (its controls rolled out through our model cost {ours:.10g})")
+                 + f"; {name}'s problem setup {peer['setup_s']:.2f} s, not timed.", ""]
     return (["## Part 1: DDP to the goal (N = 800, dt = 0.01)", ""]
             + table(("solver", "time (ms)", "iterations", "cost",
                      "per iteration: derivatives / backward / rollouts (ms)"), rows) + note)
@@ -78,13 +84,42 @@ def _scaling(sc):
 
 
 def _mpc(mp):
-    rows = [(name, m["horizon"], m["iterations"], f"{m['step_ms']['p50']:.2f}",
-             f"{m['step_ms']['p99']:.2f}", f"{m['step_ms']['max']:.2f}",
-             f"{m['realtime_factor']:.2f}", f"{m['final_position_error_m'] * 100:.3f}")
-            for name, m in mp.items()]
+    def row(name, m):
+        return (name, m["horizon"], m["iterations"], f"{m['step_ms']['p50']:.2f}",
+                f"{m['step_ms']['p99']:.2f}", f"{m['step_ms']['max']:.2f}",
+                f"{m['realtime_factor']:.2f}", f"{m['final_position_error_m'] * 100:.3f}")
+
+    rows, note = [], []
+    for name, m in mp.items():
+        rows.append(row(name, m))
+        peer = m.get("mim_solvers")
+        if peer is None:
+            continue
+        if _skipped(peer):
+            note += [f"mim_solvers skipped: {_skipped(peer)}", ""]
+            continue
+        cells = row(name, peer)[1:]
+        if peer["steps"] < m["steps"]:                  # a short run ends in flight
+            cells = cells[:-1] + (f"- ({peer['steps']} steps)",)
+        rows.append((f"{name}, mim_solvers SQP (Crocoddyl, C++)",) + cells)
+        steps = (f"the same {peer['steps']} steps" if peer["steps"] == m["steps"] else
+                 f"the first {peer['steps']} steps of both")
+        note += [f"mim_solvers / core_ddp per re-plan ({name} setting, {steps}): p50 "
+                 f"{peer['p50_ratio_peer_over_ours']:.2f}, p99 "
+                 f"{peer['p99_ratio_peer_over_ours']:.2f}; its solve call alone p50 "
+                 f"{peer['solve_ms']['p50']:.2f} ms, p99 {peer['solve_ms']['p99']:.2f} ms "
+                 f"({peer['threads']} thread{'s' if peer['threads'] > 1 else ''}). One SQP "
+                 f"iteration per step on Crocoddyl's free-flyer quadrotor with our mass, "
+                 f"inertia, arms and torque coefficient, our weights and our reference (the "
+                 f"part-1 plan's state at the window's end), warm started from its shifted "
+                 f"solution, on the same disturbed plant; it has no disturbance estimate "
+                 f"(ours is offset-free)"
+                 + (", hence its final error" if peer["steps"] == m["steps"] else "")
+                 + (f"; it left the model's domain at step {peer['diverged_at']}"
+                    if peer.get("diverged_at") is not None else "") + ".", ""]
     return (["## Part 2: recursive MPC, time per re-plan", ""]
             + table(("setting", "horizon", "iterations / step", "p50 (ms)", "p99 (ms)",
-                     "max (ms)", "real-time factor", "final error (cm)"), rows))
+                     "max (ms)", "real-time factor", "final error (cm)"), rows) + note)
 
 
 def _part3(p3):
@@ -102,6 +137,25 @@ def _part3(p3):
                 f"solution's part-1 cost {p3['part1_cost']:.6g} is "
                 f"{100 * w['dbas_above_constrained_optimum']:.1f} % above the constrained "
                 f"optimum (the barrier keeps a margin).", ""]
+    f = p3.get("fatrop_warm", {})
+    if _skipped(f):
+        out += [f"fatrop skipped: {_skipped(f)}", ""]
+    elif "time_s" in f:
+        out += [f"fatrop on the same constrained problem, warm started from our solution: "
+                f"{ms(f['time_s'])} ms, {f['iterations']} iterations, J = {f['cost']:.6g} "
+                f"({f['status']}); fatrop / ours = {f['ratio_fatrop_over_ours']:.2f}.", ""]
+    c = p3.get("fatrop_cold", {})
+    if _skipped(c):
+        out += [f"fatrop from the hover guess: skipped ({_skipped(c)}).", ""]
+    elif c:
+        limits = (f"at most {c['max_iter']} iterations, in a process stopped after "
+                  f"{c['timeout_s']:g} s")
+        out += ([f"fatrop from the hover guess ({limits}): {c['status']} after "
+                 f"{c['iterations']} iterations, {c['time_s']:.1f} s, J = {c['cost']:.6g}, "
+                 f"minimum h ({', '.join(f'{v:.3f}' for v in c['min_h'])}), "
+                 f"{c['final_position_error_m']:.2f} m from the goal.", ""]
+                if "iterations" in c else
+                [f"fatrop from the hover guess ({limits}): {c['status']}.", ""])
     return out
 
 
