@@ -504,8 +504,7 @@ def _value_text(value, seen):
         return None if None in items else f"{type(value).__name__}({', '.join(items)})"
     if isinstance(value, np.ndarray) and value.dtype.kind in "biuf":
         return f"array({value.dtype}, {value.shape}, {value.tolist()!r})"
-    from .define import sym
-    if value is sym:
+    if type(value).__module__ == "core_ddp.define" and type(value).__name__ == "_Sym":
         return "core_ddp sym"                  # define.py's hash is in the key
     if isinstance(value, types.ModuleType):
         return f"module {value.__name__}"      # math, numpy: read as they are
