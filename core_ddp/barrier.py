@@ -113,6 +113,15 @@ class Ball(QuadraticSafety):
         super().__init__(A, b, center @ center - radius**2, name)
         self.center, self.radius, self.indices = center, float(radius), indices
 
+    def h(self, X):     # the quadric's value by its few entries (A is zero elsewhere)
+        d = X[:, self.indices] - self.center
+        return np.einsum("bi,bi->b", d, d) - self.radius**2
+
+    def gradient(self, X):
+        g = np.zeros((X.shape[0], self.n))
+        g[:, self.indices] = 2.0 * (X[:, self.indices] - self.center)
+        return g
+
 
 class Separation(QuadraticSafety):
     """Two points kept apart: h = sum_k (x[a_k] - x[b_k])^2 - distance^2 (the centres of
