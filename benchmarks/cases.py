@@ -193,7 +193,32 @@ def part3(runs, quick, part1_time):
                                "dbas_above_constrained_optimum":
                                    out["part1_cost"] / r["cost"] - 1}
     out["fatrop_cold"] = _part3_fatrop_cold(quick)
+    out["constrained"] = _part3_constrained(runs, prob, p3, U, out)
     return out
+
+
+def _part3_constrained(runs, prob, p3, U_dbas, out):
+    """core_ddp's constrained route (`solve_constrained`, augmented-Lagrangian DDP) on the
+    same NLP, from the hover guess and from the barrier-state path, with the ratio of
+    fatrop's warm-started time to each."""
+    from core_ddp import solve_constrained
+    fatrop = out.get("fatrop_warm", {}).get("time_s", {}).get("median")
+    ipopt = out.get("ipopt_warm", {}).get("cost")
+    rows = {}
+    for start, U0 in (("hover", prob.U0), ("dbas", U_dbas)):
+        t, r = measure(lambda: solve_constrained(prob.dynamics, prob.cost, prob.x0, U0,
+                                                 state_constraints=p3.safety_functions()),
+                       runs)
+        rows[start] = {"time_s": t, "iterations": r.iterations, "cost": r.cost,
+                       "converged": r.converged,
+                       "outer_iterations": r.info["constraints"]["outer_iterations"],
+                       "max_violation": r.info["constraints"]["max_violation"],
+                       "clearance_m": p3.clearance(r.X)}
+        if fatrop is not None:
+            rows[start]["ratio_fatrop_warm_over_ours"] = fatrop / t["median"]
+        if ipopt is not None:
+            rows[start]["cost_gap_to_ipopt_warm"] = r.cost / ipopt - 1
+    return rows
 
 
 FATROP_COLD_MAX_ITER = 300

@@ -156,6 +156,23 @@ def _part3(p3):
                  f"{c['final_position_error_m']:.2f} m from the goal.", ""]
                 if "iterations" in c else
                 [f"fatrop from the hover guess ({limits}): {c['status']}.", ""])
+    con = p3.get("constrained")
+    if con:
+        names = {"hover": "from the hover guess", "dbas": "from the barrier-state path"}
+        rows = [(f"core_ddp.solve_constrained {names[k]}", ms(v["time_s"]),
+                 f"{v['iterations']} ({v['outer_iterations']} outer)", f"{v['cost']:.7f}",
+                 f"{v['max_violation']:.1e}",
+                 f"{v['ratio_fatrop_warm_over_ours']:.2f}"
+                 if "ratio_fatrop_warm_over_ours" in v else "-")
+                for k, v in con.items()]
+        out += (["The constrained problem by core_ddp's augmented-Lagrangian DDP (no "
+                 "barrier), beside fatrop warm started from the barrier-state solution:", ""]
+                + table(("route", "time (ms)", "DDP iterations", "J", "largest violation",
+                         "fatrop warm / ours"), rows)
+                + ["From hover it ends at a different local optimum from the barrier-state "
+                   "path's side (IPOPT started there stays: tests/test_constrained.py); from "
+                   "the barrier-state path it reaches that side's optimum, the J of IPOPT "
+                   "and fatrop warm started there.", ""])
     return out
 
 
