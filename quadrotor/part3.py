@@ -411,7 +411,7 @@ def route_discussion(s: Part3Summary) -> list:
             "a costlier local optimum")
     return [
         "The same task as a constrained problem, $h_i(x_k) \\geq 0$ at every state after "
-        "the first and no barrier, is solved by the augmented-Lagrangian DDP of core_ddp "
+        "the first and no barrier, is also solved by the solver's augmented-Lagrangian DDP "
         "(the outer loop of ALTRO, Howell et al. 2019: part 1's cost plus a "
         "Powell-Hestenes-Rockafellar term per constraint, the multipliers updated after "
         "each DDP solve). From the hover guess, where IPOPT alone finds no feasible path, "
