@@ -9,13 +9,13 @@ k = 1..N, or g_j(u_k), k = 0..N-1) adds the Powell-Hestenes-Rockafellar term
     psi(c; lam, rho) = (max(0, lam - rho c)^2 - lam^2) / (2 rho),
     psi' = -max(0, lam - rho c),   psi'' = rho [lam - rho c > 0],
 
-to the cost (Nocedal and Wright, Numerical Optimization, 2nd ed., eq. 17.65, for
+to the cost (Nocedal and Wright, Numerical Optimization, 2nd ed., ch. 17, written for
 c >= 0); with a = max(0, lam - rho c) its derivatives are
 
     l_x += -a c_x,   l_xx += rho [a > 0] c_x c_x^T - a c_xx.
 
 After each inner solve the multipliers take the first-order update lam <- max(0, lam -
-rho c) (ibid., eq. 17.66), and the penalty grows by `ALOptions.rho_factor` unless the
+rho c) (ibid.), and the penalty grows by `ALOptions.rho_factor` unless the
 largest violation fell below `progress` times the previous one. The inner tolerance
 tightens from `tol_cost_first` to the solver's tol_cost as the outer loop goes on.
 Control bounds stay with the box QP of the backward pass (exact at every iteration).
@@ -67,7 +67,7 @@ class AugmentedCost(Cost):
         return float(max(np.max(-cx, initial=0.0), np.max(-cu, initial=0.0)))
 
     def update(self, X, U):
-        """lam <- max(0, lam - rho c) (eq. 17.66)."""
+        """The first-order multiplier update lam <- max(0, lam - rho c)."""
         self.lam_x = np.maximum(0.0, self.lam_x - self.rho * self.state_values(X)) * self.mask_x
         self.lam_u = np.maximum(0.0, self.lam_u - self.rho * self.control_values(U))
 
@@ -199,7 +199,7 @@ def solve_constrained(dynamics, cost: Cost, x0, U0, *, state_constraints=(),
         if violation <= al.tol_violation and inner.tol_cost <= opts.tol_cost and res.converged:
             converged, reason = True, f"constraints: satisfied to tol_violation ({res.reason})"
             break
-        aug.update(res.X, res.U)                       # lam <- max(0, lam - rho c), eq. 17.66
+        aug.update(res.X, res.U)                       # lam <- max(0, lam - rho c)
         if violation > al.tol_violation and violation > al.progress * previous:
             aug.rho *= al.rho_factor
             if aug.rho > al.rho_max:
