@@ -492,6 +492,7 @@ def key_of(d, scheme: str, velocities=()) -> str:
 
 # ---- finding a cached module without tracing: a key of the definition's source ---------------
 _PLAIN = (int, float, complex, str, bool, type(None))
+_STABLE_MODULES = ("math", "cmath", "numpy")   # read through, keyed by name (not hashed)
 
 
 def _value_text(value, seen):
@@ -506,8 +507,8 @@ def _value_text(value, seen):
         return f"array({value.dtype}, {value.shape}, {value.tolist()!r})"
     if type(value).__module__ == "core_ddp.define" and type(value).__name__ == "_Sym":
         return "core_ddp sym"                  # define.py's hash is in the key
-    if isinstance(value, types.ModuleType):
-        return f"module {value.__name__}"      # math, numpy: read as they are
+    if isinstance(value, types.ModuleType):   # what is read from a module of one's own is
+        return f"module {value.__name__}" if value.__name__ in _STABLE_MODULES else None
     if isinstance(value, types.FunctionType):
         if (value.__module__ or "").startswith("core_ddp."):
             return f"core_ddp function {value.__module__}.{value.__qualname__}"
@@ -530,10 +531,12 @@ def _function_texts(fn, seen) -> list[str] | None:
     while stack:       # the code's names and bytecode (a file edited since the import has
         code = stack.pop()                # a new source but the old bytecode), nested too
         names |= set(code.co_names)
-        parts.append(code.co_code.hex())
+        parts += [code.co_code.hex(), repr((code.co_names, code.co_varnames,
+                                            code.co_freevars, code.co_cellvars))]
         parts += [repr(c) for c in code.co_consts if not isinstance(c, types.CodeType)]
         stack += [c for c in code.co_consts if isinstance(c, types.CodeType)]
     values = [("default", v) for v in fn.__defaults__ or ()]
+    values += [(f"default {k}", v) for k, v in sorted((fn.__kwdefaults__ or {}).items())]
     values += [(f"free {n}", c.cell_contents) for n, c in
                zip(fn.__code__.co_freevars, fn.__closure__ or ())]
     values += [(n, fn.__globals__[n]) for n in sorted(names) if n in fn.__globals__]
@@ -577,9 +580,10 @@ def _indexed(skey: str | None) -> str | None:
     if skey is None:
         return None
     try:
-        return (CACHE_DIR / "index" / skey).read_text().strip() or None
-    except OSError:
+        key = (CACHE_DIR / "index" / skey).read_text().strip()
+    except (OSError, ValueError):          # missing, unreadable, not text: trace
         return None
+    return key if re.fullmatch(r"[0-9a-f]{64}", key) else None
 
 
 def _index(skey: str | None, key: str):
@@ -659,7 +663,7 @@ def _code_from_text(module_name: str, attr: str, path: str, text: str) -> Code:
     return getattr(module, attr)
 
 
-def generate(d, scheme: str, velocities=()):
+def generate(d, scheme: str, velocities=(), _again=False):
     """The `Code` of `d` under `scheme` (see the module docstring), generated at most once
     per machine."""
     copyreg.pickle(Code, _reduce_code)       # so that a Dask worker can load what this makes
@@ -669,12 +673,10 @@ def generate(d, scheme: str, velocities=()):
     if key is not None:
         if key in _memory:
             return _memory[key]
-        path = CACHE_DIR / f"{ident}_{key[:16]}.py"
-        if path.is_file():
-            code = _code_of(_load(path, f"core_ddp_generated_{ident}_{key[:16]}"), ident)
-            if code.key == key:
-                _memory[key] = code
-                return code
+        code = _cached_code(CACHE_DIR / f"{ident}_{key[:16]}.py", ident)
+        if code is not None and code.key == key and _matches(code, d):
+            _memory[key] = code
+            return code
     key = key_of(d, scheme, velocities)
     _index(skey, key)
     if key in _memory:
@@ -694,13 +696,32 @@ def generate(d, scheme: str, velocities=()):
             raise ModelError(f"cannot write generated code for {d.name} to {CACHE_DIR} "
                              f"({exc.strerror}); set CORE_DDP_CACHE to a writable folder") \
                 from None
-    module = _load(path, f"core_ddp_generated_{name}")
-    code = _code_of(module, ident)
-    if code.key != key:       # a file from another version under the same name
+    code = _cached_code(path, ident)
+    if code is None or code.key != key:   # damaged, or from another version under that name
+        if _again:
+            raise ModelError(f"the generated code of {d.name} in {path} does not load")
         path.unlink(missing_ok=True)
-        return generate(d, scheme, velocities)
+        return generate(d, scheme, velocities, _again=True)
     _memory[key] = code
     return code
+
+
+def _cached_code(path: Path, ident: str):
+    """The `Code` of a generated module in the cache, or None where the file is missing or
+    damaged (empty, cut short, not Python)."""
+    if not path.is_file():
+        return None
+    try:
+        return _code_of(_load(path, f"core_ddp_generated_{path.stem}"), ident)
+    except Exception:       # noqa: BLE001 - any failure to load it: generate it again
+        return None
+
+
+def _matches(code, d) -> bool:
+    """Whether a cached module is of this definition's shape (names and parameters): an
+    index entry pointing elsewhere is traced past."""
+    return (tuple(code.states) == tuple(d.states) and tuple(code.controls) == tuple(d.controls)
+            and [name for name, _ in code.params if name != "dt"] == [p.name for p in d.params])
 
 
 def write_module(d, scheme: str, path: Path, velocities=(), ident=None) -> bool:

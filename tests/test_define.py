@@ -232,6 +232,29 @@ def test_a_second_process_finds_its_model_by_source_and_an_edited_helper_is_new(
     assert edited["sympy"] and edited["v"] == pytest.approx(1.0 - 0.5 * 0.3 * 1.0 / 2.0)
 
 
+def test_a_model_reading_a_module_of_ones_own_is_traced_so_its_edits_count(tmp_path):
+    # `consts.K` is read through a module the key cannot see into: traced every time.
+    (tmp_path / "consts.py").write_text("K = 0.1\n")
+    (tmp_path / "k_model.py").write_text(
+        "import consts\nfrom core_ddp.define import continuous\n"
+        "@continuous(states=('x', 'v'), controls=('f',))\n"
+        "def cart(x, u, p):\n    return [x.v, u.f - consts.K * x.v]\n")
+    script = ("import sys, json\nimport numpy as np\nimport k_model\n"
+              "dyn = k_model.cart.discretize('euler', 0.5)\n"
+              "print(json.dumps(dyn.step(np.array([0.0, 1.0]), np.array([0.0]))[1]))\n")
+    env = {**os.environ, "CORE_DDP_CACHE": str(tmp_path / "cache"), "PYTHONPATH": str(tmp_path),
+           "PYTHONDONTWRITEBYTECODE": "1"}
+
+    def run():
+        out = subprocess.run([sys.executable, "-c", script], check=True, env=env,
+                             capture_output=True, text=True, cwd=tmp_path).stdout
+        return float(out.splitlines()[-1])
+
+    assert run() == pytest.approx(1.0 - 0.5 * 0.1)
+    (tmp_path / "consts.py").write_text("K = 0.3\n")
+    assert run() == pytest.approx(1.0 - 0.5 * 0.3)
+
+
 def test_an_unwritable_cache_is_one_clear_error(tmp_path):
     script = ("from core_ddp.define import continuous\n"
               "@continuous(states=1, controls=1)\n"
