@@ -42,9 +42,10 @@ class AugmentedCost(Cost):
         self.n, self.m = cost.n, cost.m
         self.lam_x = np.zeros((N + 1, len(self.state)))
         self.lam_u = np.zeros((N, len(self.control)))
-        self.mask_x = np.ones((N + 1, 1))
-        self.mask_x[0] = 0.0
+        self.mask_x = np.ones((N + 1, 1), dtype=bool)
+        self.mask_x[0] = False             # x_0 is given: its h may even be undefined
         self.rho = float(rho)
+        self.hint = getattr(cost, "hint", "")
 
     def prepare(self) -> float:
         return self.base.prepare()
@@ -68,7 +69,8 @@ class AugmentedCost(Cost):
 
     def update(self, X, U):
         """The first-order multiplier update lam <- max(0, lam - rho c)."""
-        self.lam_x = np.maximum(0.0, self.lam_x - self.rho * self.state_values(X)) * self.mask_x
+        self.lam_x = np.where(self.mask_x,
+                              np.maximum(0.0, self.lam_x - self.rho * self.state_values(X)), 0.0)
         self.lam_u = np.maximum(0.0, self.lam_u - self.rho * self.control_values(U))
 
     # ---- the PHR terms ---------------------------------------------------------------
@@ -84,7 +86,7 @@ class AugmentedCost(Cost):
             c = f.h(Y)
             a = np.maximum(0.0, lam[:, j] - self.rho * c)
             if mask is not None:
-                a = a * mask
+                a = np.where(mask, a, 0.0)
             active = a > 0
             if not active.any():
                 continue
@@ -101,8 +103,8 @@ class AugmentedCost(Cost):
         out = self.base.running(X, U)
         B = X.shape[0]
         if self.state:
-            out = out + (self._psi(self.state_values(X), self.lam_x[:B])
-                         * self.mask_x[:B]).sum(axis=1)
+            out = out + np.where(self.mask_x[:B], self._psi(self.state_values(X),
+                                                            self.lam_x[:B]), 0.0).sum(axis=1)
         if self.control:
             out = out + self._psi(self.control_values(U), self.lam_u[:B]).sum(axis=1)
         return out
@@ -132,17 +134,30 @@ class AugmentedCost(Cost):
         return lN_x, lN_xx
 
 
-def _check_functions(functions, size, what):
+def _check_functions(functions, y, what):
+    """The constraint functions as a list, each checked on two copies of y [d]: h [2],
+    gradient [2, >= its width], hessian [2, w, w] (a single function may come unlisted)."""
+    if callable(getattr(functions, "h", None)):
+        functions = [functions]
     out = []
+    Y = np.stack([y, y])
     for i, f in enumerate(functions):
         for attr in ("h", "gradient", "hessian"):
             if not callable(getattr(f, attr, None)):
                 raise ValueError(f"{what}[{i}] must be a SafetyFunction (h, gradient, hessian of "
                                  f"a batch), got {f!r}")
+        name = f"{what}[{i}] ({getattr(f, 'name', type(f).__name__)})"
         width = getattr(f, "n", None)
-        if width is not None and width > size:
-            raise ValueError(f"{what}[{i}] ({getattr(f, 'name', f)}) reads {width} entries, "
-                             f"more than the {size} there are")
+        if width is not None and width > y.shape[0]:
+            raise ValueError(f"{name} reads {width} entries, more than the {y.shape[0]} there "
+                             f"are")
+        shapes = [np.shape(f.h(Y)), np.shape(f.gradient(Y)), np.shape(f.hessian(Y))]
+        w = shapes[1][1] if len(shapes[1]) == 2 else -1
+        if shapes[0] != (2,) or len(shapes[1]) != 2 or not 0 < w <= y.shape[0] \
+                or shapes[2] != (2, w, w):
+            raise ValueError(f"{name} must give h [B], gradient [B, w] and hessian [B, w, w] "
+                             f"for B rows, w <= {y.shape[0]}; on 2 rows it gave shapes "
+                             f"{shapes[0]}, {shapes[1]}, {shapes[2]}")
         out.append(f)
     return out
 
@@ -166,15 +181,22 @@ def solve_constrained(dynamics, cost: Cost, x0, U0, *, state_constraints=(),
     the largest violation, the final penalty rho, the multipliers lam_x [N+1, p] and
     lam_u [N, q], and min_h [p] (each h_j's smallest value over x_1..x_N).
     """
-    al = al or ALOptions()
+    al = ALOptions() if al is None else al
     if not isinstance(al, ALOptions):
         raise ValueError(f"al must be an ALOptions, got {al!r}")
-    opts = (options or Options()).updated(**overrides) if overrides else (options or Options())
-    state = _check_functions(state_constraints, dynamics.n, "state_constraints")
-    control = _check_functions(control_constraints, dynamics.m, "control_constraints")
+    opts = Options() if options is None else options
+    if not isinstance(opts, Options):
+        raise ValueError(f"options must be an Options, got {options!r}")
+    opts = opts.updated(**overrides) if overrides else opts
     U_start = np.asarray(U0.U if isinstance(U0, Policy) else U0)
     if U_start.ndim != 2 or U_start.shape[0] < 1:
         raise ValueError(f"U0 must have shape (N, {dynamics.m}), got {U_start.shape}")
+    x_probe = np.asarray(x0, dtype=float).reshape(-1)
+    if x_probe.shape != (dynamics.n,):
+        raise ValueError(f"x0 must have shape ({dynamics.n},), got {np.shape(x0)}")
+    state = _check_functions(state_constraints, x_probe, "state_constraints")
+    control = _check_functions(control_constraints, np.asarray(U_start[0], dtype=float),
+                               "control_constraints")
     aug = AugmentedCost(cost, state, control, U_start.shape[0], al.rho_init)
     t_start = time.perf_counter()
     timings = {"derivatives": 0.0, "backward": 0.0, "rollout": 0.0, "compile": 0.0}
@@ -199,20 +221,21 @@ def solve_constrained(dynamics, cost: Cost, x0, U0, *, state_constraints=(),
         if violation <= al.tol_violation and inner.tol_cost <= opts.tol_cost and res.converged:
             converged, reason = True, f"constraints: satisfied to tol_violation ({res.reason})"
             break
+        if violation > al.tol_violation and violation > al.progress * previous \
+                and aug.rho * al.rho_factor > al.rho_max:
+            reason = (f"rho_max: the penalty would pass {al.rho_max:g} with the largest "
+                      f"violation at {violation:.3g}")
+            break
         aug.update(res.X, res.U)                       # lam <- max(0, lam - rho c)
         if violation > al.tol_violation and violation > al.progress * previous:
             aug.rho *= al.rho_factor
-            if aug.rho > al.rho_max:
-                reason = (f"rho_max: the penalty passed {al.rho_max:g} with the largest "
-                          f"violation at {violation:.3g}")
-                break
         previous = violation
         tol = 0.0 if violation <= al.tol_violation else tol * al.tol_cost_factor
         guess = res.U
     timings["total"] = time.perf_counter() - t_start
     info = dict(res.info)
     info["constraints"] = {"outer_iterations": outer, "max_violation": violation,
-                           "rho": aug.rho, "lam_x": aug.lam_x, "lam_u": aug.lam_u,
+                           "rho": aug.rho, "lam_x": aug.lam_x, "lam_u": aug.lam_u,   # as used
                            "min_h": aug.state_values(res.X)[1:].min(axis=0).tolist()}
     return Result(X=res.X, U=res.U, K=res.K, k=res.k, cost=costs[-1], costs=np.array(costs),
                   iterations=iterations, converged=converged, reason=reason, mu=res.mu,

@@ -74,16 +74,24 @@ class ALOptions:
     def __post_init__(self):
         if not _integer(self.max_outer) or self.max_outer < 1:
             raise ValueError(f"al.max_outer must be a positive integer, got {self.max_outer!r}")
+        object.__setattr__(self, "max_outer", int(self.max_outer))
+
+        def real(v):
+            return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
         for name in ("rho_init", "rho_max", "tol_violation", "tol_cost_first"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if not (real(value) and value > 0):
                 raise ValueError(f"al.{name} must be a finite number > 0, got {value!r}")
-        if not (isinstance(self.rho_factor, (int, float)) and self.rho_factor > 1):
-            raise ValueError(f"al.rho_factor must be > 1, got {self.rho_factor!r}")
+        if not (real(self.rho_factor) and self.rho_factor > 1):
+            raise ValueError(f"al.rho_factor must be a finite number > 1, got "
+                             f"{self.rho_factor!r}")
         for name in ("progress", "tol_cost_factor"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and 0 < value < 1):
+            if not (real(value) and 0 < value < 1):
                 raise ValueError(f"al.{name} must be in (0, 1), got {value!r}")
+        for name in ("rho_init", "rho_max", "tol_violation", "tol_cost_first", "rho_factor",
+                     "progress", "tol_cost_factor"):
+            object.__setattr__(self, name, float(getattr(self, name)))
         if self.rho_max < self.rho_init:
             raise ValueError(f"al.rho_max ({self.rho_max!r}) must be >= al.rho_init "
                              f"({self.rho_init!r})")
@@ -153,6 +161,10 @@ class Options:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if not (math.isfinite(self.mu_max) and self.mu_max > self.mu_min):
             raise ValueError(f"mu_max must be finite and > mu_min, got {self.mu_max!r}")
+        for name in ("compiled", "verbose", "check"):
+            if not isinstance(getattr(self, name), (bool, numbers.Integral)) or \
+                    getattr(self, name) not in (0, 1):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if not self.mu_factor > 1:
             raise ValueError(f"mu_factor must be > 1, got {self.mu_factor!r}")
         eps = tuple(float(e) for e in self.eps)

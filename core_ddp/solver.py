@@ -222,7 +222,8 @@ STOPS = {    # a Result's reason, before its colon, in words for a reader
     "residuals": "the primal and dual residuals fell below their tolerance",
     "constraints": "every constraint held to its tolerance and the last inner solve converged",
     "rho_max": "the penalty reached its limit with a constraint still violated",
-    "max_outer": "it reached the outer iteration limit with a constraint still violated",
+    "max_outer": "it reached the outer iteration limit before every constraint held and the "
+                 "inner solve converged",
 }
 
 
@@ -266,7 +267,7 @@ def compute_direction(loop: _Loop, it: int) -> tuple[BackwardResult, bool]:
     if loop.exp is None:
         t0 = time.perf_counter()
         loop.exp = expand(loop.dynamics, loop.cost, loop.X, loop.U, opts.method,
-                          first=(it == 1 and opts.check), compiled=opts.compiled)
+                          first=it == 1, compiled=opts.compiled, scan=opts.check)
         loop.timings["derivatives"] += time.perf_counter() - t0
     t0 = time.perf_counter()
     while True:
@@ -382,10 +383,11 @@ def step_size(k, U):
 
 
 def expand(dynamics: Dynamics, cost: Cost, X, U, method: str, first=False,
-           compiled=True) -> Expansion:
+           compiled=True, scan=True) -> Expansion:
     """All derivatives along X [N+1, n], U [N, m], batched over the horizon; the second
     derivatives of the dynamics unless method is "ilqr". first: also check their shapes
-    and that they are finite (the first iteration)."""
+    (the first iteration) and, with scan, that they are finite and the Hessians
+    symmetric."""
     N, m = U.shape
     n = X.shape[1]
     Xr = X[:-1]
@@ -394,11 +396,11 @@ def expand(dynamics: Dynamics, cost: Cost, X, U, method: str, first=False,
     lN_x, lN_xx = cost.terminal_derivatives(X[-1])
     if first:
         _check_derivatives(dynamics, N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx,
-                           getattr(cost, "hint", ""))
+                           getattr(cost, "hint", ""), scan)
     if method != "ilqr":
         if first:
             check_entries(T_index, T_values, N, n, m, _name(dynamics))
-            if not np.all(np.isfinite(T_values)):
+            if scan and not np.all(np.isfinite(T_values)):
                 raise ValueError(_not_finite_message(dynamics, "the second derivatives",
                                                      T_values, T_index))
         T_index, T_values = np.asarray(T_index, dtype=np.int64), np.asarray(T_values, dtype=float)
@@ -424,16 +426,24 @@ def _not_finite_message(dynamics, what, values, index=None) -> str:
 def _not_finite(exp: Expansion, dynamics) -> str | None:
     """A reason naming the derivatives that are not finite, or None when all are."""
     for what, values, index in (("f_x", exp.f_x, None), ("f_u", exp.f_u, None),
-                                ("the second derivatives", exp.T_values, exp.T_index),
-                                ("the cost derivatives", exp.l_x, None),
-                                ("the cost derivatives", exp.l_u, None)):
+                                ("the second derivatives", exp.T_values, exp.T_index)):
         if values is not None and not np.all(np.isfinite(values)):
             return "derivatives: " + _not_finite_message(dynamics, what, values, index)
+    for what, values in (("l_x", exp.l_x), ("l_u", exp.l_u), ("l_xx", exp.l_xx),
+                         ("l_ux", exp.l_ux), ("l_uu", exp.l_uu)):
+        if not np.all(np.isfinite(values)):
+            step = int(np.argwhere(~np.isfinite(values))[0][0])
+            return f"derivatives: {what} from the cost is not finite at step {step}"
+    for what, values in (("l_x", exp.Vx_N), ("l_xx", exp.Vxx_N)):
+        if not np.all(np.isfinite(values)):
+            return f"derivatives: the terminal {what} from the cost is not finite"
     return None
 
 
 def _check_derivatives(dynamics, N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx,
-                       cost_hint=""):
+                       cost_hint="", scan=True):
+    """Shapes always (the compiled pass reads by them); with scan, finite values and
+    symmetric Hessians too."""
     expected = {"f_x": (N, n, n), "f_u": (N, n, m), "l_x": (N, n), "l_u": (N, m),
                 "l_xx": (N, n, n), "l_ux": (N, m, n), "l_uu": (N, m, m),
                 "terminal l_x": (n,), "terminal l_xx": (n, n)}
@@ -442,12 +452,12 @@ def _check_derivatives(dynamics, N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, 
         arr = np.asarray(got[name])
         if arr.shape != shape:
             raise ValueError(f"{name} from the model has shape {arr.shape}, expected {shape}")
-        if not np.all(np.isfinite(arr)):
+        if scan and not np.all(np.isfinite(arr)):
             if name in ("f_x", "f_u"):
                 raise ValueError(_not_finite_message(dynamics, name, arr))
             raise ValueError(f"{name} from the cost is not finite along the initial "
                              f"trajectory{cost_hint}")
-    for name in ("l_xx", "l_uu", "terminal l_xx"):   # first and last step suffice
+    for name in ("l_xx", "l_uu", "terminal l_xx") if scan else ():   # first and last step
         block = np.asarray(got[name])
         check_symmetric_block(block if block.ndim == 2 else block[[0, -1]], name,
                               rtol=1e-7, atol=1e-10)

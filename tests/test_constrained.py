@@ -136,6 +136,10 @@ def test_part3_from_the_barrier_states_path_reaches_its_constrained_optimum(part
     ({"control_constraints": [Ball((0, 0, 0), 1, (0, 1, 2), 3)]},
      "control_constraints[0] (ball) reads 3 entries, more than the 2"),
     ({"U0": np.zeros(5)}, "U0 must have shape (N, 2)"),
+    ({"options": {"max_iter": 3}}, "options must be an Options"),
+    ({"state_constraints": [type("Column", (HalfSpace,), {"h": lambda self, X: X[:, :1]})(
+        [0.0, 1.0, 0.0, 0.0], 0.0, name="column")]},
+     "state_constraints[0] (column) must give h [B]"),
 ])
 def test_bad_input_is_refused_naming_the_argument(kwargs, words):
     A, B = double_integrator()
@@ -147,8 +151,37 @@ def test_bad_input_is_refused_naming_the_argument(kwargs, words):
     assert words in str(err.value)
 
 
+def test_a_constraint_undefined_at_the_given_x0_does_not_matter():
+    # x_0 is given: no constraint applies there, even one that is -inf at x_0 (log p_x).
+    A, B = double_integrator()
+
+    class LogPx(HalfSpace):          # h = log p_x + 5 >= 0, -inf at p_x = 0
+        def h(self, X):
+            with np.errstate(divide="ignore"):
+                return np.log(np.maximum(X[:, 0], 0.0)) + 5.0
+
+        def gradient(self, X):
+            g = np.zeros((X.shape[0], 4))
+            with np.errstate(divide="ignore"):
+                g[:, 0] = 1.0 / X[:, 0]
+            return g
+
+        def hessian(self, X):
+            H = np.zeros((X.shape[0], 4, 4))
+            with np.errstate(divide="ignore"):
+                H[:, 0, 0] = -1.0 / X[:, 0] ** 2
+            return H
+
+    cost = QuadraticCost(0.1 * np.eye(4), 0.05 * np.eye(2), 200.0 * np.eye(4),
+                         x_ref=np.array([3.0, 1.0, 0.0, 0.0]))
+    res = solve_constrained(LinearDynamics(A, B), cost, np.zeros(4), np.full((N, 2), 1.0),
+                            state_constraints=[LogPx([1.0, 0.0, 0.0, 0.0], 0.0, name="log")])
+    assert res.converged and np.isfinite(res.cost), res.reason
+
+
 @pytest.mark.parametrize("field, value", [("rho_init", 0), ("rho_factor", 1), ("progress", 1.5),
-                                          ("max_outer", 0), ("tol_violation", float("nan"))])
+                                          ("max_outer", 0), ("tol_violation", float("nan")),
+                                          ("rho_factor", float("inf")), ("rho_init", True)])
 def test_al_options_refuse_nonsense(field, value):
     with pytest.raises(ValueError, match=f"al.{field}"):
         ALOptions(**{field: value})
