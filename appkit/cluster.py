@@ -31,17 +31,19 @@ POLL_S = 5.0                     # time between those pings
 
 
 @contextlib.contextmanager
-def cluster(workers: int | None = None, scheduler: str | None = None, timings: dict | None = None):
-    """A distributed Client: to the scheduler at `scheduler`, or to a LocalCluster of
-    `workers` processes (default: one per core), closed on exit; timings: filled with the
-    seconds the start took ('start_s')."""
+def cluster(workers: int | None = None, scheduler: str | None = None, timings: dict | None = None,
+            connect_s: float = CONNECT_S):
+    """A distributed Client: to the scheduler at `scheduler` (refused when it does not
+    answer within connect_s), or to a LocalCluster of `workers` processes (default: one
+    per core), closed on exit; timings: filled with the seconds the start took
+    ('start_s')."""
     import dask
     from distributed import Client, LocalCluster
     t0 = time.perf_counter()
     local = None
     try:
         if scheduler:
-            client = _connect(Client, scheduler)
+            client = _connect(Client, scheduler, connect_s)
         else:
             with dask.config.set(QUIET_WORKERS):
                 local = LocalCluster(n_workers=workers or os.cpu_count() or 1,
@@ -81,12 +83,12 @@ def within(seconds: float, fn, what: str):
     return box["value"]
 
 
-def _connect(Client, scheduler: str):
+def _connect(Client, scheduler: str, connect_s: float = CONNECT_S):
     """A Client of the scheduler at `scheduler`; ValueError naming it when it cannot be
-    reached or does not answer within CONNECT_S."""
+    reached or does not answer within connect_s."""
     try:
-        return within(CONNECT_S + 5, lambda: Client(scheduler, timeout=f"{CONNECT_S}s"),
-                      f"--scheduler {scheduler}: no answer within {CONNECT_S:.0f} s (is a "
+        return within(connect_s + 5, lambda: Client(scheduler, timeout=f"{connect_s}s"),
+                      f"--scheduler {scheduler}: no answer within {connect_s:g} s (is a "
                       f"Dask scheduler listening there?)")
     except ValueError:
         raise

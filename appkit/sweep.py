@@ -1,7 +1,8 @@
 """Robustness sweeps: a grid of settings times a number of seeds, every run one task on
 Dask distributed, one row per run in a CSV table written as tasks finish.
 
-    python -m <app> sweep SPEC.toml [--out DIR] [--workers N | --scheduler ADDRESS]
+    python -m <app> sweep SPEC.toml [--out DIR] [--workers N | --scheduler ADDRESS
+        [--connect-timeout SECONDS]]
 
 An app serves sweeps through a task module (a `SweepTask`: its runs, seed key, metrics,
 success bounds, figure panels, and load / run_one / warm), named by its import path so
@@ -331,11 +332,12 @@ def run_serial(spec: Spec, out: Path, say=print) -> Table:
 
 
 def run_dask(spec: Spec, out: Path, workers: int | None = None, scheduler: str | None = None,
-             say=print, progress=True) -> Table:
+             say=print, progress=True, connect_s: float | None = None) -> Table:
     """The tasks not yet in out/rows.csv on a Dask cluster (a LocalCluster of `workers`
-    single-threaded processes, or the scheduler at `scheduler`), each worker warmed up
-    first; rows written as tasks finish."""
-    from .cluster import ANSWER_S, cluster, finished, within
+    single-threaded processes, or the scheduler at `scheduler`, which must answer within
+    connect_s: default `cluster.CONNECT_S`), each worker warmed up first; rows written as
+    tasks finish."""
+    from .cluster import ANSWER_S, CONNECT_S, cluster, finished, within
     from .progress import progress as bar
     out.mkdir(parents=True, exist_ok=True)
     table = Table(out / ROWS, spec.columns())
@@ -348,7 +350,8 @@ def run_dask(spec: Spec, out: Path, workers: int | None = None, scheduler: str |
         table.finish()
         return table
     try:
-        with cluster(workers, scheduler, table.timings) as client:
+        with cluster(workers, scheduler, table.timings,
+                     CONNECT_S if connect_s is None else connect_s) as client:
             t1 = time.perf_counter()
             names = list(within(ANSWER_S, client.scheduler_info, "the scheduler stopped "
                                 "answering")["workers"])
@@ -375,7 +378,8 @@ def _sweep(args, spec: Spec, out: Path, sweep_page) -> int:
     if args.serial:
         table = run_serial(spec, out)
     else:
-        table = run_dask(spec, out, args.workers, args.scheduler)
+        table = run_dask(spec, out, args.workers, args.scheduler,
+                         connect_s=args.connect_timeout)
     rows = [table.rows[t.id] for t in spec.tasks() if t.id in table.rows]
     if len(table.rows) > len(rows):
         print(f"note: {out / ROWS} also keeps {len(table.rows) - len(rows)} runs of other "
@@ -412,6 +416,9 @@ def main(argv, app: str, prog: str) -> int:
                     "one per core)")
     ap.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, "
                     "e.g. tcp://10.0.0.5:8786, instead of a LocalCluster")
+    ap.add_argument("--connect-timeout", type=float, metavar="SECONDS", help="how long "
+                    "--scheduler may take to answer before the sweep is refused (default "
+                    "30)")
     ap.add_argument("--serial", action="store_true", help="run every task in this process, "
                     "without Dask (the reference)")
     cli.add_debug(ap)
@@ -420,6 +427,9 @@ def main(argv, app: str, prog: str) -> int:
         from . import sweep_page
         if args.workers is not None and args.workers < 1:
             raise ValueError(f"--workers must be at least 1, got {args.workers}")
+        if args.connect_timeout is not None and not 0 < args.connect_timeout < 3600:
+            raise ValueError(f"--connect-timeout must be in (0, 3600) seconds, got "
+                             f"{args.connect_timeout:g}")
         spec = read_spec(args.spec, app)
         from .output import writable_folder
         out = writable_folder(args.out or Path("results") / f"sweep-{args.spec.stem}")

@@ -220,10 +220,10 @@ def test_a_scheduler_that_never_answers_is_refused_in_one_line(tmp_path):
     port = listener.getsockname()[1]
     t0 = time.monotonic()
     proc = run("quadrotor", "sweep", str(ROOT / "examples" / "sweep_part2.toml"),
-               "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(tmp_path / "s"),
-               timeout=120)
-    one_line(proc, f"tcp://127.0.0.1:{port}: no answer within", 2)
-    assert time.monotonic() - t0 < 90
+               "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "4",
+               "--out", str(tmp_path / "s"), timeout=120)
+    one_line(proc, f"tcp://127.0.0.1:{port}: no answer within 4 s", 2)
+    assert time.monotonic() - t0 < 40
     listener.close()
 
 
