@@ -25,7 +25,11 @@ but its expressions grow past what sympy differentiates in minutes.
 
 Caches: `CACHE_DIR` (default ~/.cache/core_ddp, or $CORE_DDP_CACHE) holds each
 module, named by a hash of the traced expressions and the scheme, so a machine
-generates a model once and numba's cache of the compiled kernels sits beside it.
+generates a model once and numba's cache of the compiled kernels sits beside it. Its
+`index/` maps a hash of the definition's source (`source_key`: its functions' source
+and code objects, the helper functions and plain values they read) to that name, so a
+later process finds the module without tracing (no sympy); a definition that reads
+something the key cannot see into (a module of one's own, an object) is traced.
 `write_module` writes a module into a package instead (the project's own models,
 committed, checked for staleness by the tests).
 """
