@@ -35,6 +35,19 @@ def as_finite_array(value, name, *, ndim=None, shape=None) -> np.ndarray:
     return arr
 
 
+def finite_view(value, name, *, ndim=None, shape=None) -> np.ndarray:
+    """`as_finite_array` without a copy where `value` is already a float array (for inputs
+    only read)."""
+    if not (isinstance(value, np.ndarray) and value.dtype == np.float64):
+        return as_finite_array(value, name, ndim=ndim, shape=shape)
+    if (ndim is not None and value.ndim != ndim) or (shape is not None and
+                                                      value.shape != tuple(shape)):
+        return as_finite_array(value, name, ndim=ndim, shape=shape)     # its message
+    if not np.isfinite(value).all():
+        return as_finite_array(value, name, ndim=ndim, shape=shape)
+    return value
+
+
 def check_symmetric_block(arr, name, *, rtol=1e-9, atol=1e-12):
     """Refuse a non-square or non-symmetric Hessian block (last two axes)."""
     if arr.ndim < 2 or arr.shape[-1] != arr.shape[-2]:

@@ -59,8 +59,13 @@ class Policy:
         """The policy `steps` steps later, the tail padded by repeating the last step: after
         the first control is applied, the rest of the plan is the next plan's guess."""
         def shift(a):
-            return None if a is None else np.concatenate([a[steps:],
-                                                          np.repeat(a[-1:], steps, axis=0)])
+            if a is None:
+                return None
+            out = np.empty_like(a)
+            k = min(steps, a.shape[0])
+            out[: a.shape[0] - k] = a[k:]
+            out[a.shape[0] - k:] = a[-1]
+            return out
         return replace(self, X=shift(self.X), U=shift(self.U), K=shift(self.K), k=shift(self.k),
                        bounds=None if self.bounds is None else tuple(
                            b if np.ndim(b) < 2 else shift(b) for b in self.bounds))

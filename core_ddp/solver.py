@@ -23,7 +23,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._checks import InfeasibleStart, as_finite_array, check_memory, check_symmetric_block
+from ._checks import (
+    InfeasibleStart,
+    as_finite_array,
+    check_memory,
+    check_symmetric_block,
+    finite_view,
+)
 from .backward import (
     BackwardResult,
     Expansion,
@@ -477,15 +483,15 @@ def _dimensions(dynamics, cost):
 
 
 def _checked_policy(policy: Policy, n, m) -> Policy:
-    """A checked float copy of the warm-start policy (the caller's is left as it is)."""
-    U = as_finite_array(policy.U, "U0.U", ndim=2)
+    """The warm-start policy with its arrays checked (float, finite, shaped; read only, so
+    the caller's are not copied when they are float arrays already)."""
+    U = finite_view(policy.U, "U0.U", ndim=2)
     N = U.shape[0]
     if U.shape[1] != m or N < 1:
         raise ValueError(f"U0.U must have shape (N, {m}), got {U.shape}")
-    k = np.zeros((N, m)) if policy.k is None else as_finite_array(policy.k, "U0.k",
-                                                                   shape=(N, m))
-    return Policy(as_finite_array(policy.X, "U0.X", shape=(N + 1, n)), U,
-                  as_finite_array(policy.K, "U0.K", shape=(N, m, n)), k, policy.difference,
+    k = np.zeros((N, m)) if policy.k is None else finite_view(policy.k, "U0.k", shape=(N, m))
+    return Policy(finite_view(policy.X, "U0.X", shape=(N + 1, n)), U,
+                  finite_view(policy.K, "U0.K", shape=(N, m, n)), k, policy.difference,
                   policy.bounds)
 
 
