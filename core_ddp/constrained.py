@@ -232,10 +232,10 @@ def solve_constrained(dynamics, cost: Cost, x0, U0, *, state_constraints=(),
         previous = violation
         tol = 0.0 if violation <= al.tol_violation else tol * al.tol_cost_factor
         guess = res.U
-    timings["total"] = time.perf_counter() - t_start
+    timings["total"] = time.perf_counter() - t_start - timings["compile"]   # as in `solve`
     info = dict(res.info)
     info["constraints"] = {"outer_iterations": outer, "max_violation": violation,
-                           "rho": aug.rho, "lam_x": aug.lam_x, "lam_u": aug.lam_u,   # as used
+                           "rho": aug.rho, "lam_x": aug.lam_x, "lam_u": aug.lam_u,
                            "min_h": aug.state_values(res.X)[1:].min(axis=0).tolist()}
     return Result(X=res.X, U=res.U, K=res.K, k=res.k, cost=costs[-1], costs=np.array(costs),
                   iterations=iterations, converged=converged, reason=reason, mu=res.mu,
