@@ -54,29 +54,20 @@ def quadrotor_part1(runs, quick):
         out[method] = {"time_s": t, "iterations": res.iterations, "cost": res.cost,
                        "converged": res.converged, "per_iteration_s": _split(res),
                        "time_per_iteration_s": t["median"] / max(res.iterations, 1)}
-    peer = peers.ipopt(problems.quadrotor_part1(), tol=1e-10)
-    if peer is None:
-        out["ipopt"] = {"skipped": f"casadi is not installed: {peers.INSTALL}"}
-    else:
-        setup_ip, run = peer
+    ours = out["hybrid"]
+    for name, builder, what in (("ipopt", peers.ipopt, "casadi is"),
+                                ("fatrop", peers.fatrop, "casadi's fatrop plugin is")):
+        peer = builder(problems.quadrotor_part1(), tol=1e-10)
+        if peer is None:
+            out[name] = {"skipped": f"{what} not installed: {peers.INSTALL}"}
+            continue
+        setup, run = peer
         t, r = measure(run, runs)
-        ours = out["hybrid"]
-        out["ipopt"] = {"setup_s": setup_ip, "time_s": t, "iterations": r["iterations"],
-                        "cost": r["cost"], "success": r["success"],
-                        "time_ratio_ipopt_over_ours": t["median"] / ours["time_s"]["median"],
-                        "cost_gap_rel": (ours["cost"] - r["cost"]) / abs(r["cost"])}
-    peer = peers.fatrop(problems.quadrotor_part1(), tol=1e-10)
-    if peer is None:
-        out["fatrop"] = {"skipped": f"casadi's fatrop plugin is not installed: {peers.INSTALL}"}
-    else:
-        setup_f, run = peer
-        t, r = measure(run, runs)
-        ours = out["hybrid"]
-        out["fatrop"] = {"setup_s": setup_f, "time_s": t, "iterations": r["iterations"],
-                         "cost": r["cost"], "success": r["success"], "status": r["status"],
-                         "our_cost_of_its_controls": _cost_of_controls(prob, r["U"]),
-                         "time_ratio_fatrop_over_ours": t["median"] / ours["time_s"]["median"],
-                         "cost_gap_rel": (ours["cost"] - r["cost"]) / abs(r["cost"])}
+        out[name] = {"setup_s": setup, "time_s": t, "iterations": r["iterations"],
+                     "cost": r["cost"], "success": r["success"], "status": r["status"],
+                     "our_cost_of_its_controls": _cost_of_controls(prob, r["U"]),
+                     f"time_ratio_{name}_over_ours": t["median"] / ours["time_s"]["median"],
+                     "cost_gap_rel": (ours["cost"] - r["cost"]) / abs(r["cost"])}
     return out
 
 

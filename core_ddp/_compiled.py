@@ -76,28 +76,9 @@ def _cholesky(A, Lo):
 
 
 @numba.njit(cache=True)
-def _solve_into(Lo, B, X):
-    """X = -(Lo Lo^T)^{-1} B for B: [m, c]."""
-    m, c = B.shape
-    for col in range(c):
-        for i in range(m):                 # forward: Lo y = b
-            s = B[i, col]
-            for q in range(i):
-                s -= Lo[i, q] * X[q, col]
-            X[i, col] = s / Lo[i, i]
-        for i in range(m - 1, -1, -1):     # backward: Lo^T x = y
-            s = X[i, col]
-            for q in range(i + 1, m):
-                s -= Lo[q, i] * X[q, col]
-            X[i, col] = s / Lo[i, i]
-        for i in range(m):
-            X[i, col] = -X[i, col]
-
-
-@numba.njit(cache=True)
 def _solve_rows(Lo, B, X):
-    """`_solve_into` row by row, its inner loops over the c columns of B [m, c] (for the
-    gains [k, K]: 1 + n columns)."""
+    """X = -(Lo Lo^T)^{-1} B for B: [m, c], row by row (the inner loops run along the c
+    columns: the gains [k, K] have 1 + n)."""
     m, c = B.shape
     for i in range(m):                     # forward: Lo Y = B
         for j in range(c):
@@ -205,7 +186,7 @@ def _box_active_set(H, g, lo, hi, guess, x, free, Lf, rounds):
                             s += H[i, j] * x[j]
                     rhs[a, 0] = s
                     a += 1
-            _solve_into(Lf[:nf, :nf], rhs[:nf], sol[:nf])
+            _solve_rows(Lf[:nf, :nf], rhs[:nf], sol[:nf])
             a = 0
             for i in range(m):
                 if free[i]:
@@ -277,7 +258,7 @@ def box_qp_compiled(H, g, lo, hi, x0, settings, x, free, Lf):
             if free[i]:
                 rhs[a, 0] = gc[i]
                 a += 1
-        _solve_into(Lf[:nf, :nf], rhs[:nf], sol[:nf])        # sol = -Hff^-1 gc_free
+        _solve_rows(Lf[:nf, :nf], rhs[:nf], sol[:nf])        # sol = -Hff^-1 gc_free
         a = 0
         for i in range(m):
             if free[i]:
@@ -504,7 +485,7 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
                             rows_k[nf, j] = Qur[i, 1 + j]
                         nf += 1
                 if nf > 0:
-                    _solve_into(Lf[:nf, :nf], rows_k[:nf], Kf[:nf])
+                    _solve_rows(Lf[:nf, :nf], rows_k[:nf], Kf[:nf])
                     r = 0
                     for i in range(m):
                         if free[i]:
