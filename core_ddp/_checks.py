@@ -3,6 +3,7 @@ argument and what is wrong with it."""
 
 from __future__ import annotations
 
+import functools
 import os
 
 import numpy as np
@@ -29,21 +30,21 @@ def as_finite_array(value, name, *, ndim=None, shape=None) -> np.ndarray:
         raise ValueError(f"{name} must be {ndim}-dimensional, got shape {arr.shape}")
     if shape is not None and arr.shape != tuple(shape):
         raise ValueError(f"{name} must have shape {tuple(shape)}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise ValueError(f"{name} must be finite, but {name}{list(bad)} = {arr[tuple(bad)]}")
     return arr
 
 
-def finite_view(value, name, *, ndim=None, shape=None) -> np.ndarray:
+def finite_view(value, name, *, ndim=None, shape=None, scan=True) -> np.ndarray:
     """`as_finite_array` without a copy where `value` is already a float array (for inputs
-    only read)."""
+    only read); scan False: such an array's values are not scanned (shape only)."""
     if not (isinstance(value, np.ndarray) and value.dtype == np.float64):
         return as_finite_array(value, name, ndim=ndim, shape=shape)
     if (ndim is not None and value.ndim != ndim) or (shape is not None and
                                                       value.shape != tuple(shape)):
         return as_finite_array(value, name, ndim=ndim, shape=shape)     # its message
-    if not np.isfinite(value).all():
+    if scan and not np.isfinite(value).all():
         return as_finite_array(value, name, ndim=ndim, shape=shape)
     return value
 
@@ -80,8 +81,9 @@ def memory_estimate(N: int, n: int, m: int) -> int:
     return 8 * int(N) * per_step
 
 
+@functools.lru_cache(maxsize=None)
 def physical_memory() -> int | None:
-    """This machine's physical memory in bytes, where the system says."""
+    """This machine's physical memory in bytes, where the system says (asked once)."""
     try:
         return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):

@@ -590,11 +590,22 @@ def _jit(func, signature, cfunc=False):
     each call); without numba's cache where it has no source file."""
     make = numba.cfunc if cfunc else numba.njit
     try:
-        return make(signature, cache=True, error_model="numpy")(func)
+        out = make(signature, cache=True, error_model="numpy")(func)
     except RuntimeError as exc:
         if "no locator available" not in str(exc):
             raise
-        return make(signature, error_model="numpy")(func)
+        out = make(signature, error_model="numpy")(func)
+    return _typed(out) if cfunc else out
+
+
+def _typed(step):
+    """A compiled step with its numba type and address attached: the rollout's dispatcher
+    then reads `_numba_type_` and numba's `__wrapper_address__` protocol instead of building
+    a FunctionType and looking the address up on every call (about 10 us a rollout)."""
+    step._numba_type_ = numba.typeof(step)
+    address = step.address
+    step.__wrapper_address__ = lambda: address
+    return step
 
 
 _stacked: dict = {}
@@ -610,7 +621,7 @@ def stacked_step(base, M: int, n0: int, m0: int):
             for r in range(M):
                 base(x[r * n0:(r + 1) * n0], u[r * m0:(r + 1) * m0], p, t,
                      out[r * n0:(r + 1) * n0])
-        _stacked[key] = (base, step)              # base kept alive with its copies
+        _stacked[key] = (base, _typed(step))      # base kept alive with its copies
     return _stacked[key][1]
 
 
@@ -687,7 +698,7 @@ def concat_h(f, k_f: int, P_f: int, g):
         def h(y, u, p, t, out):
             f(y, u, p[:P_f], t, out[:k_f])
             g(y, u, p[P_f:], t, out[k_f:])
-        _composed[key] = (f, g, h)                # f and g kept alive with their composition
+        _composed[key] = (f, g, _typed(h))        # f and g kept alive with their composition
     return _composed[key][-1]
 
 
@@ -725,5 +736,5 @@ def barrier_step(base, nx: int, P_base: int, h, n_h: int, P_h: int, barrier: int
                 else:
                     w = math.log1p(1.0 / H[r])
                 out[nx + r] = w - p[P_group + n_h + r]
-        _composed[key] = (base, h, step)
+        _composed[key] = (base, h, _typed(step))
     return _composed[key][-1]

@@ -361,6 +361,7 @@ class QuadraticCost(Cost):
         self.x_ref = self._reference(x_ref, "x_ref", self.n)
         self.u_ref = self._reference(u_ref, "u_ref", self.m)
         self._linear_terms = bool(np.any(self.S) or np.any(self.q) or np.any(self.r))
+        self._hessians = {}       # rows -> (l_xx, l_ux, l_uu) broadcast: views, made once
 
     def with_reference(self, x_ref=None, u_ref=None) -> "QuadraticCost":
         """The same weights about new references (re-checks only the references)."""
@@ -418,9 +419,11 @@ class QuadraticCost(Cost):
         l_x, l_u = dx @ self.Q, du @ self.R
         if self._linear_terms:
             l_x, l_u = l_x + du @ self.S.T + self.q, l_u + dx @ self.S + self.r
-        return (l_x, l_u, np.broadcast_to(self.Q, (nb, self.n, self.n)),
-                np.broadcast_to(self.S.T, (nb, self.m, self.n)),
-                np.broadcast_to(self.R, (nb, self.m, self.m)))
+        if nb not in self._hessians:
+            self._hessians[nb] = (np.broadcast_to(self.Q, (nb, self.n, self.n)),
+                                  np.broadcast_to(self.S.T, (nb, self.m, self.n)),
+                                  np.broadcast_to(self.R, (nb, self.m, self.m)))
+        return (l_x, l_u) + self._hessians[nb]
 
     def terminal_derivatives(self, x):
         return self.Qf @ (x - self._terminal_ref()) + self.qf, self.Qf

@@ -137,9 +137,10 @@ class Options:
     boxqp: BoxQPOptions = field(default_factory=BoxQPOptions)   # control limits' QP; a
                                         # dict of its fields is accepted
     compiled: bool = True               # numba backward pass and rollout where installed
-    check: bool = True                  # check the first iteration's derivatives (shapes,
-                                        # finite, symmetric Hessians); a controller re-solving
-                                        # a checked problem every step may skip it
+    check: bool = True                  # scan a warm start's values and the first
+                                        # iteration's derivatives (finite, symmetric
+                                        # Hessians; shapes are always checked); a controller
+                                        # re-solving a checked problem may skip it
     verbose: bool = False               # print one line per iteration
 
     def __post_init__(self):

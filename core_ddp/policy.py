@@ -66,9 +66,9 @@ class Policy:
             out[: a.shape[0] - k] = a[k:]
             out[a.shape[0] - k:] = a[-1]
             return out
-        return replace(self, X=shift(self.X), U=shift(self.U), K=shift(self.K), k=shift(self.k),
-                       bounds=None if self.bounds is None else tuple(
-                           b if np.ndim(b) < 2 else shift(b) for b in self.bounds))
+        return Policy(shift(self.X), shift(self.U), shift(self.K), shift(self.k),
+                      self.difference, None if self.bounds is None else tuple(
+                          b if np.ndim(b) < 2 else shift(b) for b in self.bounds))
 
     def window(self, H: int) -> "Policy":
         """The first H steps, padded by repeating the last step when the policy is shorter."""

@@ -99,8 +99,9 @@ class Result:
 
     @property
     def policy(self) -> Policy:
-        """The tracking policy u_t = U_t + K_t (x_t - X_t) (feed-forward already applied)."""
-        return Policy(self.X, self.U, self.K, np.zeros_like(self.k))
+        """The tracking policy u_t = U_t + K_t (x_t - X_t) (feed-forward already applied:
+        k None)."""
+        return Policy(self.X, self.U, self.K)
 
 
 class _Mu:
@@ -243,7 +244,7 @@ def _start(dynamics, cost, x0, U0, control_bounds, opts, t_start) -> _Loop:
     n, m = _dimensions(dynamics, cost)
     x0 = as_finite_array(x0, "x0", shape=(n,))
     if isinstance(U0, Policy):
-        U0 = _checked_policy(U0, n, m)
+        U0 = _checked_policy(U0, n, m, opts.check)
     else:
         U0 = as_finite_array(U0, "U0", ndim=2)
         if U0.shape[1] != m or U0.shape[0] < 1:
@@ -385,7 +386,10 @@ def backward(exp: Expansion, mu: float, options: Options, bounds=None, U=None, k
 
 def step_size(k, U):
     """Tassa's measure of the feed-forward step: mean_t max_i |k_t,i| / (|u_t,i| + 1)."""
-    return float(np.mean(np.max(np.abs(k) / (np.abs(U) + 1.0), axis=1)))
+    r = np.abs(U)
+    r += 1.0
+    np.divide(np.abs(k), r, out=r)
+    return float(r.max(axis=1).sum()) / r.shape[0]
 
 
 def expand(dynamics: Dynamics, cost: Cost, X, U, method: str, first=False,
@@ -482,17 +486,17 @@ def _dimensions(dynamics, cost):
     return int(dynamics.n), int(dynamics.m)
 
 
-def _checked_policy(policy: Policy, n, m) -> Policy:
-    """The warm-start policy with its arrays checked (float, finite, shaped; read only, so
-    the caller's are not copied when they are float arrays already)."""
-    U = finite_view(policy.U, "U0.U", ndim=2)
+def _checked_policy(policy: Policy, n, m, scan=True) -> Policy:
+    """The warm-start policy with its arrays checked (float, shaped, and finite unless not
+    `scan`; read only, so the caller's are not copied when they are float arrays already)."""
+    U = finite_view(policy.U, "U0.U", ndim=2, scan=scan)
     N = U.shape[0]
     if U.shape[1] != m or N < 1:
         raise ValueError(f"U0.U must have shape (N, {m}), got {U.shape}")
-    k = np.zeros((N, m)) if policy.k is None else finite_view(policy.k, "U0.k", shape=(N, m))
-    return Policy(finite_view(policy.X, "U0.X", shape=(N + 1, n)), U,
-                  finite_view(policy.K, "U0.K", shape=(N, m, n)), k, policy.difference,
-                  policy.bounds)
+    k = None if policy.k is None else finite_view(policy.k, "U0.k", shape=(N, m), scan=scan)
+    return Policy(finite_view(policy.X, "U0.X", shape=(N + 1, n), scan=scan), U,
+                  finite_view(policy.K, "U0.K", shape=(N, m, n), scan=scan), k,
+                  policy.difference, policy.bounds)
 
 
 def _check_bounds(control_bounds, N, m):

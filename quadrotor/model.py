@@ -129,11 +129,6 @@ def dynamics(rotation="transposed", integrator="euler", dt=0.01, params: Params 
                                           else ())
 
 
-def with_params(model: GeneratedDynamics, params: Params, force) -> GeneratedDynamics:
-    """`model` with other physical parameters and force (the same code)."""
-    return model.with_params(**vars(params), force=force)
-
-
 def thrust_direction(x, rotation="transposed") -> np.ndarray:
     """b = R e3 [3] for one state x [12]: the inertial direction of the thrust."""
     return rotation_matrix(x[6], x[7], x[8], rotation)[:, 2].astype(float)

@@ -131,16 +131,21 @@ class DisturbanceEstimator:
         self.mask = np.array([1.0 if estimate_mass else 0.0, 1.0, 1.0, 1.0])
         self.P *= np.outer(self.mask, self.mask)
         self.rotation = rotation
+        self._phi = np.hstack([np.zeros((3, 1)), np.eye(3)]) * self.mask   # column 0: T b
+        self._gravity = np.array([0.0, 0.0, params.g])
 
     def update(self, x_prev, u_prev, x_now):
-        p = self.params
+        """One RLS step with the residual of the step x_prev -> x_now under u_prev."""
         Tb = u_prev.sum() * quad.thrust_direction(x_prev, self.rotation)
-        a_res = (x_now[3:6] - x_prev[3:6]) / self.dt - Tb / p.m + np.array([0.0, 0.0, p.g])
-        phi = np.hstack([Tb[:, None], np.eye(3)]) * self.mask   # [3, 4]
-        S = self.lam * np.eye(3) + phi @ self.P @ phi.T
-        K = np.linalg.solve(S, phi @ self.P).T                   # [4, 3]
+        a_res = (x_now[3:6] - x_prev[3:6]) / self.dt - Tb / self.params.m + self._gravity
+        phi = self._phi                                           # [3, 4]
+        phi[:, 0] = Tb * self.mask[0]
+        phi_P = phi @ self.P                                      # [3, 4] (P symmetric)
+        S = phi_P @ phi.T
+        S.flat[::4] += self.lam                                   # lambda I + phi P phi^T
+        K = np.linalg.solve(S, phi_P).T                           # [4, 3]
         self.theta = self.theta + K @ (a_res - phi @ self.theta)
-        self.P = (self.P - K @ phi @ self.P) / self.lam
+        self.P = (self.P - K @ phi_P) / self.lam
 
     def model_params(self) -> tuple[Params, np.ndarray]:
         """(Params with the estimated mass, the estimated constant force [3])."""
@@ -198,7 +203,7 @@ class RecursiveMPC:
             self.estimator.update(self.prev_x, self.prev_u, x_meas)
         H = self._window(t)
         params, force = self.estimator.model_params()
-        dynamics = quad.with_params(self.problem.dynamics, params, force)
+        dynamics = self.problem.dynamics.with_params(m=params.m, force=force)   # as estimated
         barrier = self.augment(dynamics) if self.augment is not None else None
         # Controls are penalised about the estimated hover thrust (no steady offset).
         u_h = np.full(4, max(params.m * params.g - force[2], 0.0) / 4.0)
