@@ -454,12 +454,12 @@ def _check_derivatives(dynamics, N, n, m, f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, 
                        cost_hint="", scan=True):
     """Shapes always (the compiled pass reads by them); with scan, finite values and
     symmetric Hessians too."""
-    expected = {"f_x": (N, n, n), "f_u": (N, n, m), "l_x": (N, n), "l_u": (N, m),
-                "l_xx": (N, n, n), "l_ux": (N, m, n), "l_uu": (N, m, m),
-                "terminal l_x": (n,), "terminal l_xx": (n, n)}
-    got = dict(zip(expected, (f_x, f_u, l_x, l_u, l_xx, l_ux, l_uu, lN_x, lN_xx)))
-    for name, shape in expected.items():
-        arr = np.asarray(got[name])
+    got = {"f_x": f_x, "f_u": f_u, "l_x": l_x, "l_u": l_u, "l_xx": l_xx, "l_ux": l_ux,
+           "l_uu": l_uu, "terminal l_x": lN_x, "terminal l_xx": lN_xx}
+    expected = ((N, n, n), (N, n, m), (N, n), (N, m), (N, n, n), (N, m, n), (N, m, m), (n,),
+                (n, n))
+    for (name, arr), shape in zip(got.items(), expected):
+        arr = np.asarray(arr)
         if arr.shape != shape:
             raise ValueError(f"{name} from the model has shape {arr.shape}, expected {shape}")
         if scan and not np.all(np.isfinite(arr)):
