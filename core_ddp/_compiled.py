@@ -295,30 +295,26 @@ def box_qp_compiled(H, g, lo, hi, x0, settings, x, free, Lf):
 
 
 @numba.njit(cache=True)
-def _q_blocks(lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz, M, Mt, J, rows, cols):
+def _q_blocks(lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz, M, Mt, J):
     """The Q-function of one step from the blocks, over z = (x, u) (p = n + m):
     Qz [p] = l_z + J^T V'_x, Qzz [p, p] = l_zz + J^T V'_xx J with J = [f_x, f_u], using
-    only J's nonzeros (J [n, p], rows, cols [n p] scratch; M [n, p] = V'_xx J, built as
-    Mt [p, n] from rows of the symmetric V'_xx); every loop that carries the flops runs
-    along a contiguous row. Qzz full (both triangles)."""
+    only J's nonzeros (J [n, p] scratch; M [n, p] = V'_xx J, built as Mt [p, n] from rows
+    of the symmetric V'_xx); every loop that carries the flops runs along a contiguous
+    row. Qzz full (both triangles)."""
     n, m = fu.shape
     p = n + m
-    nnz = 0
     for r in range(n):
         for c in range(n):
             J[r, c] = fx[r, c]
         for c in range(m):
             J[r, n + c] = fu[r, c]
-        for c in range(p):
-            if J[r, c] != 0.0:
-                rows[nnz], cols[nnz] = r, c
-                nnz += 1
     Mt[:, :] = 0.0
-    for e in range(nnz):                   # Mt[c] = sum_r J[r, c] V'_xx[r]
-        r, c = rows[e], cols[e]
-        v = J[r, c]
-        for i in range(n):
-            Mt[c, i] += v * Vxx[r, i]
+    for r in range(n):                     # Mt[c] = sum_r J[r, c] V'_xx[r]
+        for c in range(p):
+            v = J[r, c]
+            if v != 0.0:
+                for i in range(n):
+                    Mt[c, i] += v * Vxx[r, i]
     for r in range(n):
         for c in range(p):
             M[r, c] = Mt[c, r]
@@ -334,12 +330,13 @@ def _q_blocks(lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz, M, Mt, J, rows, c
             Qzz[n + a, b] = lux[a, b]
         for b in range(m):
             Qzz[n + a, n + b] = luu[a, b]
-    for e in range(nnz):                   # Qz += J^T V'_x, Qzz[c] += J[r, c] M[r]
-        r, c = rows[e], cols[e]
-        v = J[r, c]
-        Qz[c] += v * Vx[r]
-        for b in range(p):
-            Qzz[c, b] += v * M[r, b]
+    for r in range(n):                     # Qz += J^T V'_x, Qzz[c] += J[r, c] M[r]
+        for c in range(p):
+            v = J[r, c]
+            if v != 0.0:
+                Qz[c] += v * Vx[r]
+                for b in range(p):
+                    Qzz[c, b] += v * M[r, b]
 
 
 _A1, _A2, _A3 = (numba.types.Array(numba.float64, d, "A") for d in (1, 2, 3))
@@ -394,8 +391,6 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
     M = np.empty((n, p))
     Mt = np.empty((p, n))
     Jt = np.empty((n, p))
-    rows = np.empty(n * p, dtype=np.int64)
-    cols = np.empty(n * p, dtype=np.int64)
     Quu = np.empty((m, m))
     Qur = np.empty((m, 1 + n))        # [Q_u, Q_ux]
     Lo = np.zeros((m, m))
@@ -416,7 +411,7 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
     for t in range(N - 1, -1, -1):
         fx, fu = f_x[t], f_u[t]
         _q_blocks(l_x[t], l_u[t], l_xx[t], l_ux[t], l_uu[t], fx, fu, Vx, Vxx, Qz, Qzz, M, Mt,
-                  Jt, rows, cols)
+                  Jt)
         if second_order:   # sum_i V'_x,i d2 f_i from the model's hessian_entries
             for e in range(T_index.shape[0]):
                 v = Vx[T_index[e, 0]] * T_values[t, e]
