@@ -39,6 +39,10 @@ BACKWARD_SETTINGS = ("mu", "xi", "state_regularization", "second_order") + tuple
 (MU, XI, STATE_REG, SECOND_ORDER, QP_MAX_ITER, QP_TOL_GRAD, QP_TOL_REL, QP_STEP_FACTOR,
  QP_MIN_STEP, QP_ARMIJO) = range(len(BACKWARD_SETTINGS))
 ROLLOUT_SETTINGS = ("t0", "t_step")
+# The backward pass's floating-point freedoms: fused multiply-adds and reordered sums (9 %
+# faster; results move in the last bits). NaN and inf keep their meaning: the tests of
+# positive definiteness and finiteness rely on it.
+FASTMATH = {"contract", "reassoc"}
 R_T0, R_T_STEP = range(len(ROLLOUT_SETTINGS))
 
 
@@ -55,7 +59,7 @@ def rollout_settings(t0: float, t_step: float) -> np.ndarray:
     return np.array([t0, t_step], dtype=float)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _cholesky(A, Lo):
     """Lower Cholesky factor of A into Lo; False when A is not positive definite."""
     m = A.shape[0]
@@ -75,7 +79,7 @@ def _cholesky(A, Lo):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _solve_rows(Lo, B, X):
     """X = -(Lo Lo^T)^{-1} B for B: [m, c], row by row (the inner loops run along the c
     columns: the gains [k, K] have 1 + n)."""
@@ -103,7 +107,7 @@ def _solve_rows(Lo, B, X):
             X[i, j] = -X[i, j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _free_factor(H, free, Lf):
     """Cholesky of H[free][:, free] into Lf[:nf, :nf]; returns (ok, nf)."""
     m = H.shape[0]
@@ -124,7 +128,7 @@ def _free_factor(H, free, Lf):
     return _cholesky(Hf, Lf[:nf, :nf]), nf
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _clamped(x, grad, lo, hi, out):
     m = x.shape[0]
     n_clamped = 0
@@ -135,7 +139,7 @@ def _clamped(x, grad, lo, hi, out):
     return n_clamped
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _refresh_free(H, clamped, old, free, Lf, force):
     """When the clamped set changed (or force): free = not clamped, re-factor the free block."""
     changed = force
@@ -151,7 +155,7 @@ def _refresh_free(H, clamped, old, free, Lf, force):
     return _free_factor(H, free, Lf)[0] if any_free else True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _box_active_set(H, g, lo, hi, guess, x, free, Lf, rounds):
     """The active set `guess` suggests (coordinates at or beyond a bound clamped there), then
     up to `rounds` corrections (clamp what the solution violates, free what is clamped
@@ -209,7 +213,7 @@ def _box_active_set(H, g, lo, hi, guess, x, free, Lf, rounds):
     return 0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def box_qp_compiled(H, g, lo, hi, x0, settings, x, free, Lf):
     """`core_ddp.boxqp.box_qp` in numba: fills x, free and the factor Lf of the free block;
     returns the result code (see boxqp.RESULT_MESSAGES). settings: BACKWARD_SETTINGS."""
@@ -294,7 +298,7 @@ def box_qp_compiled(H, g, lo, hi, x0, settings, x, free, Lf):
     return result
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _q_blocks(lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz, M, Mt, J):
     """The Q-function of one step from the blocks, over z = (x, u) (p = n + m):
     Qz [p] = l_z + J^T V'_x, Qzz [p, p] = l_zz + J^T V'_xx J with J = [f_x, f_u], using
@@ -365,7 +369,7 @@ if FIRST_COMPILE:
     _t0 = time.perf_counter()
 
 
-@numba.njit(BACKWARD_SIGNATURE, cache=True)
+@numba.njit(BACKWARD_SIGNATURE, cache=True, fastmath=FASTMATH)
 def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, Vx_N, Vxx_N,
                       settings, box):
     """Returns (ok, failed_at, dV1, dV2, K [N, m, n], k [N, m], Q_uu [N, m, m]).
