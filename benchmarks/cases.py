@@ -108,7 +108,13 @@ def scaling(runs, quick):
     return {"rows": rows, "fitted_exponent": float(np.polyfit(x, y, 1)[0])}
 
 
+MPC_ROUNDS = 3   # closed loops of the default setting, ours and mim_solvers' alternating
+
+
 def mpc(runs, quick):
+    """Part 2's recursive MPC, per re-plan; the default setting against mim_solvers in
+    MPC_ROUNDS alternating rounds (one in a quick run), so that a slow spell of the machine
+    falls on both: each percentile is the median of the rounds' (the max the largest)."""
     from quadrotor import config, part1
     from quadrotor import mpc as mpc_mod
     out = {}
@@ -118,14 +124,27 @@ def mpc(runs, quick):
         cfg = config.load(overrides={"part2": p2})
         p1 = part1.run(cfg)
         prob = p1.problem
-        m = mpc_mod.run_mpc(cfg, prob, p1.plan, progress=False)
-        st = 1e3 * np.array(m.controller.stats.step_time_s)
-        out[name] = {**p2, "steps": len(st), "step_ms": _percentiles(st),
-                     "realtime_factor": float(len(st) * cfg.model.dt / m.wall_s),
+        with_peer = name == "default"
+        ours, plain, theirs, wall = [], [], [], 0.0
+        for _ in range(MPC_ROUNDS if with_peer and not quick else 1):
+            m = mpc_mod.run_mpc(cfg, prob, p1.plan, progress=False)
+            ours.append(1e3 * np.array(m.controller.stats.step_time_s))
+            wall += m.wall_s
+            if with_peer:      # and like the peer: no disturbance estimate, the nominal model
+                p = mpc_mod.run_mpc(cfg, prob, p1.plan, progress=False, estimate=False)
+                plain.append(1e3 * np.array(p.controller.stats.step_time_s))
+                theirs.append(_mpc_mim_round(cfg, p1, len(ours[-1]), quick))
+        steps = len(ours[0])
+        out[name] = {**p2, "steps": steps, "rounds": len(ours),
+                     "step_ms": _median_percentiles([_percentiles(ms) for ms in ours]),
+                     "realtime_factor": float(len(ours) * steps * cfg.model.dt / wall),
                      "final_position_error_m": float(np.linalg.norm(m.X[-1, :3]
                                                                     - prob.goal[:3]))}
-        if name == "default":
-            out[name]["mim_solvers"] = _mpc_mim(cfg, p1, st, quick)
+        if with_peer:
+            out[name]["no_estimate"] = {
+                "step_ms": _median_percentiles([_percentiles(ms) for ms in plain]),
+                "final_position_error_m": float(np.linalg.norm(p.X[-1, :3] - prob.goal[:3]))}
+            out[name]["mim_solvers"] = _mpc_mim(cfg, theirs, ours, plain)
         if quick:
             break
     return out
@@ -136,20 +155,41 @@ def _percentiles(ms):
             "max": float(np.max(ms))}
 
 
-def _mpc_mim(cfg, p1, ours_ms, quick):
-    """The same recursive MPC by mim_solvers' SQP on Crocoddyl's C++ quadrotor
-    (`peers.quadrotor_mpc_mim`), single-threaded as ours, its per-step times against ours
-    over the same steps (the first 100 in a quick run)."""
-    steps = min(100, len(ours_ms)) if quick else len(ours_ms)
-    r = peers.quadrotor_mpc_mim(cfg, steps, plan=(p1.plan.X, p1.plan.U), threads=1)
-    if r is None:
+def _median_percentiles(rounds):
+    """The median over rounds of each round's p50 and p99; the largest max."""
+    return {"p50": float(np.median([r["p50"] for r in rounds])),
+            "p99": float(np.median([r["p99"] for r in rounds])),
+            "max": float(max(r["max"] for r in rounds))}
+
+
+def _mpc_mim_round(cfg, p1, our_steps, quick):
+    """One closed loop of the same recursive MPC by mim_solvers' SQP on Crocoddyl's C++
+    quadrotor (`peers.quadrotor_mpc_mim`), single-threaded as ours, over our steps (the
+    first 100 in a quick run); None without the peer."""
+    steps = min(100, our_steps) if quick else our_steps
+    return peers.quadrotor_mpc_mim(cfg, steps, plan=(p1.plan.X, p1.plan.U), threads=1)
+
+
+def _mpc_mim(cfg, theirs, ours_ms, plain_ms):
+    """The peer's rounds against ours (offset-free, and without the estimate as the peer)
+    over the same steps: medians of the rounds' percentiles, their ratios."""
+    if theirs[0] is None:
         return {"skipped": "crocoddyl, pinocchio or mim_solvers is not installed: "
                            + peers.INSTALL}
-    ours = _percentiles(ours_ms[: r["steps"]])
-    return {**r, "realtime_factor": r["steps"] * cfg.model.dt / r["wall_s"],
-            "p50_ratio_peer_over_ours": r["step_ms"]["p50"] / ours["p50"],
-            "p99_ratio_peer_over_ours": r["step_ms"]["p99"] / ours["p99"],
-            "ours_step_ms_same_steps": ours}
+    r = theirs[-1]
+    ours = _median_percentiles([_percentiles(ms[: r["steps"]]) for ms in ours_ms])
+    plain = _median_percentiles([_percentiles(ms[: r["steps"]]) for ms in plain_ms])
+    step = _median_percentiles([t["step_ms"] for t in theirs])
+    return {**r, "rounds": len(theirs), "step_ms": step,
+            "solve_ms": _median_percentiles([t["solve_ms"] for t in theirs]),
+            "wall_s": float(np.median([t["wall_s"] for t in theirs])),
+            "realtime_factor": r["steps"] * cfg.model.dt / float(np.median(
+                [t["wall_s"] for t in theirs])),
+            "p50_ratio_peer_over_ours": step["p50"] / ours["p50"],
+            "p99_ratio_peer_over_ours": step["p99"] / ours["p99"],
+            "p50_ratio_peer_over_ours_no_estimate": step["p50"] / plain["p50"],
+            "p99_ratio_peer_over_ours_no_estimate": step["p99"] / plain["p99"],
+            "ours_step_ms_same_steps": ours, "ours_no_estimate_step_ms_same_steps": plain}
 
 
 def part3(runs, quick, part1_time):

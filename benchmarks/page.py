@@ -92,6 +92,12 @@ def _mpc(mp):
     rows, note = [], []
     for name, m in mp.items():
         rows.append(row(name, m))
+        plain = m.get("no_estimate")
+        if plain is not None:
+            s = plain["step_ms"]
+            rows.append((f"{name}, without the disturbance estimate (as the peer)",
+                         m["horizon"], m["iterations"], f"{s['p50']:.2f}", f"{s['p99']:.2f}",
+                         f"{s['max']:.2f}", "-", f"{plain['final_position_error_m'] * 100:.3f}"))
         peer = m.get("mim_solvers")
         if peer is None:
             continue
@@ -104,9 +110,17 @@ def _mpc(mp):
         rows.append((f"{name}, mim_solvers SQP (Crocoddyl, C++)",) + cells)
         steps = (f"the same {peer['steps']} steps" if peer["steps"] == m["steps"] else
                  f"the first {peer['steps']} steps of both")
+        if peer.get("rounds", 1) > 1:
+            steps += (f"; each percentile the median of {peer['rounds']} closed loops of "
+                      f"each, alternating")
         note += [f"mim_solvers / core_ddp per re-plan ({name} setting, {steps}): p50 "
                  f"{peer['p50_ratio_peer_over_ours']:.2f}, p99 "
-                 f"{peer['p99_ratio_peer_over_ours']:.2f}; its solve call alone p50 "
+                 f"{peer['p99_ratio_peer_over_ours']:.2f}"
+                 + (f"; against ours without the disturbance estimate, as it runs, p50 "
+                    f"{peer['p50_ratio_peer_over_ours_no_estimate']:.2f}, p99 "
+                    f"{peer['p99_ratio_peer_over_ours_no_estimate']:.2f}"
+                    if "p50_ratio_peer_over_ours_no_estimate" in peer else "")
+                 + f"; its solve call alone p50 "
                  f"{peer['solve_ms']['p50']:.2f} ms, p99 {peer['solve_ms']['p99']:.2f} ms "
                  f"({peer['threads']} thread{'s' if peer['threads'] > 1 else ''}). One SQP "
                  f"iteration per step on Crocoddyl's free-flyer quadrotor with our mass, "

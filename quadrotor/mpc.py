@@ -202,8 +202,11 @@ class RecursiveMPC:
         if self.prev_x is not None and self.estimate:
             self.estimator.update(self.prev_x, self.prev_u, x_meas)
         H = self._window(t)
-        params, force = self.estimator.model_params()
-        dynamics = self.problem.dynamics.with_params(m=params.m, force=force)   # as estimated
+        if self.estimate:
+            params, force = self.estimator.model_params()
+            dynamics = self.problem.dynamics.with_params(m=params.m, force=force)
+        else:
+            params, force, dynamics = self.params, np.zeros(3), self.problem.dynamics
         barrier = self.augment(dynamics) if self.augment is not None else None
         # Controls are penalised about the estimated hover thrust (no steady offset).
         u_h = np.full(4, max(params.m * params.g - force[2], 0.0) / 4.0)
