@@ -23,17 +23,25 @@ def _minor_faults():
 def measure(fn, runs, warmup=1):
     """Run fn warmup + runs times; (median, min, max) of the timed runs, the mean number of
     minor page faults per timed run, and the last result."""
-    for _ in range(warmup):
-        out = fn()
-    times = []
-    faults = _minor_faults()
+    return measure_in_turn({"fn": fn}, runs, warmup)["fn"]
+
+
+def measure_in_turn(fns: dict, runs, warmup=1) -> dict:
+    """`measure` of several functions {name: fn} taking turns, run by run, so that a slow
+    spell of the machine falls on all of them alike: {name: (stats, last result)}."""
+    out = {name: fn() for name, fn in fns.items() for _ in range(warmup)}
+    times = {name: [] for name in fns}
+    faults = dict.fromkeys(fns, 0)
     for _ in range(runs):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    faults = (_minor_faults() - faults) / runs
-    return {"median": float(np.median(times)), "min": float(np.min(times)),
-            "max": float(np.max(times)), "runs": runs, "page_faults_per_run": faults}, out
+        for name, fn in fns.items():
+            f0, t0 = _minor_faults(), time.perf_counter()
+            out[name] = fn()
+            times[name].append(time.perf_counter() - t0)
+            faults[name] += _minor_faults() - f0
+    return {name: ({"median": float(np.median(t)), "min": float(np.min(t)),
+                    "max": float(np.max(t)), "runs": runs,
+                    "page_faults_per_run": faults[name] / runs}, out[name])
+            for name, t in times.items()}
 
 
 def _split(res):
@@ -48,21 +56,26 @@ def quadrotor_part1(runs, quick):
     setup = time.perf_counter() - t0
     out = {"setup_s": setup}
     methods = ("hybrid", "ddp") if quick else ("hybrid", "ddp", "ilqr")
-    for method in methods:
-        t, res = measure(lambda: solve(prob.dynamics, prob.cost, prob.x0, prob.U0, method=method,
-                                       max_iter=1000), runs)
-        out[method] = {"time_s": t, "iterations": res.iterations, "cost": res.cost,
-                       "converged": res.converged, "per_iteration_s": _split(res),
-                       "time_per_iteration_s": t["median"] / max(res.iterations, 1)}
-    ours = out["hybrid"]
+    fns = {method: (lambda method=method: solve(prob.dynamics, prob.cost, prob.x0, prob.U0,
+                                                method=method, max_iter=1000))
+           for method in methods}
+    setups = {}
     for name, builder, what in (("ipopt", peers.ipopt, "casadi is"),
                                 ("fatrop", peers.fatrop, "casadi's fatrop plugin is")):
         peer = builder(problems.quadrotor_part1(), tol=1e-10)
         if peer is None:
             out[name] = {"skipped": f"{what} not installed: {peers.INSTALL}"}
-            continue
-        setup, run = peer
-        t, r = measure(run, runs)
+        else:
+            setups[name], fns[name] = peer
+    timed = measure_in_turn(fns, runs)        # ours and the peers run by run, in turn
+    for method in methods:
+        t, res = timed[method]
+        out[method] = {"time_s": t, "iterations": res.iterations, "cost": res.cost,
+                       "converged": res.converged, "per_iteration_s": _split(res),
+                       "time_per_iteration_s": t["median"] / max(res.iterations, 1)}
+    ours = out["hybrid"]
+    for name, setup in setups.items():
+        t, r = timed[name]
         out[name] = {"setup_s": setup, "time_s": t, "iterations": r["iterations"],
                      "cost": r["cost"], "success": r["success"], "status": r["status"],
                      "our_cost_of_its_controls": _cost_of_controls(prob, r["U"]),
@@ -196,27 +209,41 @@ def part3(runs, quick, part1_time):
     """Part 3 (barrier states) against IPOPT and fatrop on the constrained NLP, h_i(x_k) >= 0
     at every state and no barrier, warm started from the barrier-state solution (from the
     hover guess IPOPT does not find a feasible answer in 3000 iterations: not run; fatrop is
-    tried from there once, `_part3_fatrop_cold`)."""
+    tried from there once, `_part3_fatrop_cold`), and core_ddp's constrained route
+    (`solve_constrained`, augmented-Lagrangian DDP) on the same NLP from the hover guess and
+    from the barrier-state path; all of them taking turns run by run."""
+    from core_ddp import solve_constrained
     from quadrotor import config, part1
     from quadrotor import part3 as p3
     cfg = config.load()
     prob = part1.build(cfg)
-    t, b = measure(lambda: p3.solve_barrier(cfg, prob), runs)
+    first = p3.solve_barrier(cfg, prob).result              # the peers' warm start
+    X_dbas, U_dbas = first.X[:, :12], first.U
+    fns = {"dbas": lambda: p3.solve_barrier(cfg, prob)}
+    for start, U0 in (("hover", prob.U0), ("dbas", U_dbas)):
+        fns[f"constrained_{start}"] = lambda U0=U0: solve_constrained(
+            prob.dynamics, prob.cost, prob.x0, U0, state_constraints=p3.safety_functions())
+    out = {}
+    for name, builder in (("ipopt", peers.ipopt), ("fatrop", peers.fatrop)):
+        peer = builder(problems.quadrotor_part1(cfg), tol=1e-9, warm=(X_dbas, U_dbas),
+                       state_constraints=p3.safety_functions())
+        if peer is None:
+            what = "casadi is" if name == "ipopt" else "casadi's fatrop plugin is"
+            out[f"{name}_warm"] = {"skipped": f"{what} not installed: {peers.INSTALL}"}
+        else:
+            fns[f"{name}_warm"] = peer[1]
+    timed = measure_in_turn(fns, runs)
+    t, b = timed["dbas"]
     res, reg = b.result, b.regularization
     X, U = res.X[:, :12], res.U
     out = {"time_s": t, "iterations": res.iterations, "cost": res.cost,
            "part1_cost": prob.cost.total(X, U), "min_h": res.info["min_h"],
            "converged": res.converged, "regularization": reg,
-           "multiple_of_part1": t["median"] / part1_time}
-    for name, builder in (("ipopt", peers.ipopt), ("fatrop", peers.fatrop)):
-        peer = builder(problems.quadrotor_part1(cfg), tol=1e-9, warm=(X, U),
-                       state_constraints=p3.safety_functions())
-        if peer is None:
-            what = "casadi is" if name == "ipopt" else "casadi's fatrop plugin is"
-            out[f"{name}_warm"] = {"skipped": f"{what} not installed: {peers.INSTALL}"}
+           "multiple_of_part1": t["median"] / part1_time, **out}
+    for name in ("ipopt", "fatrop"):
+        if f"{name}_warm" not in timed:
             continue
-        _, run = peer
-        ti, r = measure(run, max(1, runs // 3))
+        ti, r = timed[f"{name}_warm"]
         out[f"{name}_warm"] = {"time_s": ti, "iterations": r["iterations"], "cost": r["cost"],
                                "success": r["success"], "status": r["status"],
                                "min_h": p3.min_h(r["X"]),
@@ -224,22 +251,18 @@ def part3(runs, quick, part1_time):
                                "dbas_above_constrained_optimum":
                                    out["part1_cost"] / r["cost"] - 1}
     out["fatrop_cold"] = _part3_fatrop_cold(quick)
-    out["constrained"] = _part3_constrained(runs, prob, p3, U, out)
+    out["constrained"] = _part3_constrained(timed, p3, out)
     return out
 
 
-def _part3_constrained(runs, prob, p3, U_dbas, out):
-    """core_ddp's constrained route (`solve_constrained`, augmented-Lagrangian DDP) on the
-    same NLP, from the hover guess and from the barrier-state path, with the ratio of
-    fatrop's warm-started time to each."""
-    from core_ddp import solve_constrained
+def _part3_constrained(timed, p3, out):
+    """The constrained route's rows from its timed runs, with the ratio of fatrop's
+    warm-started time to each."""
     fatrop = out.get("fatrop_warm", {}).get("time_s", {}).get("median")
     ipopt = out.get("ipopt_warm", {}).get("cost")
     rows = {}
-    for start, U0 in (("hover", prob.U0), ("dbas", U_dbas)):
-        t, r = measure(lambda: solve_constrained(prob.dynamics, prob.cost, prob.x0, U0,
-                                                 state_constraints=p3.safety_functions()),
-                       runs)
+    for start in ("hover", "dbas"):
+        t, r = timed[f"constrained_{start}"]
         rows[start] = {"time_s": t, "iterations": r.iterations, "cost": r.cost,
                        "converged": r.converged,
                        "outer_iterations": r.info["constraints"]["outer_iterations"],
@@ -417,13 +440,16 @@ def standard_problems(runs, quick):
 
 
 def integrators(runs, quick):
-    """Part 1 under each discretization of the one quadrotor definition."""
+    """Part 1 under each discretization of the one quadrotor definition, run by run in
+    turn."""
     from quadrotor import config, part1
     out = {}
+    fns = {}
     for integrator in ("euler", "semi-implicit", "rk4"):
         prob = part1.build(config.load(overrides={"model": {"integrator": integrator}}))
-        t, res = measure(lambda: solve(prob.dynamics, prob.cost, prob.x0, prob.U0, max_iter=500),
-                         runs)
+        fns[integrator] = lambda prob=prob: solve(prob.dynamics, prob.cost, prob.x0, prob.U0,
+                                                  max_iter=500)
+    for integrator, (t, res) in measure_in_turn(fns, runs).items():
         out[integrator] = {"time_s": t, "iterations": res.iterations, "cost": res.cost,
                            "per_iteration_s": _split(res)}
     out["rk4_over_euler"] = out["rk4"]["time_s"]["median"] / out["euler"]["time_s"]["median"]

@@ -70,7 +70,9 @@ def _part1(p1):
                  + ("" if ours is None else
                     f" (its controls rolled out through our model cost {ours:.10g})")
                  + f"; {name}'s problem setup {peer['setup_s']:.2f} s, not timed.", ""]
-    return (["## Part 1: DDP to the goal (N = 800, dt = 0.01)", ""]
+    return (["## Part 1: DDP to the goal (N = 800, dt = 0.01)", "",
+             "The solvers take turns run by run, so that a slow spell of the machine falls on "
+             "all of them alike.", ""]
             + table(("solver", "time (ms)", "iterations", "cost",
                      "per iteration: derivatives / backward / rollouts (ms)"), rows) + note)
 
@@ -138,6 +140,7 @@ def _mpc(mp):
 
 def _part3(p3):
     out = ["## Part 3: barrier states", "",
+           "The solvers here (fatrop from hover apart) take turns run by run.", "",
            f"core_ddp: {ms(p3['time_s'])} ms, {p3['iterations']} iterations, "
            f"{p3['multiple_of_part1']:.1f} x part 1's time; minimum h "
            f"({', '.join(f'{v:.3f}' for v in p3['min_h'])}).", ""]
@@ -287,7 +290,8 @@ def _sweep(sw):
 def _integrators(ig):
     rows = [(k, ms(v["time_s"]), v["iterations"], f"{v['cost']:.10g}")
             for k, v in ig.items() if isinstance(v, dict)]
-    return (["## Part 1 by integrator (one model definition)", ""]
+    return (["## Part 1 by integrator (one model definition)", "",
+             "The three take turns run by run.", ""]
             + table(("integrator", "time (ms)", "iterations", "cost"), rows)
             + [f"RK4 / Euler = {ig['rk4_over_euler']:.2f}.", ""])
 
