@@ -39,10 +39,6 @@ BACKWARD_SETTINGS = ("mu", "xi", "state_regularization", "second_order") + tuple
 (MU, XI, STATE_REG, SECOND_ORDER, QP_MAX_ITER, QP_TOL_GRAD, QP_TOL_REL, QP_STEP_FACTOR,
  QP_MIN_STEP, QP_ARMIJO) = range(len(BACKWARD_SETTINGS))
 ROLLOUT_SETTINGS = ("t0", "t_step")
-# The backward pass's floating-point freedoms: fused multiply-adds and reordered sums (9 %
-# faster; results move in the last bits). NaN and inf keep their meaning: the tests of
-# positive definiteness and finiteness rely on it.
-FASTMATH = {"contract", "reassoc"}
 R_T0, R_T_STEP = range(len(ROLLOUT_SETTINGS))
 
 
@@ -59,7 +55,7 @@ def rollout_settings(t0: float, t_step: float) -> np.ndarray:
     return np.array([t0, t_step], dtype=float)
 
 
-@numba.njit(cache=True, fastmath=FASTMATH)
+@numba.njit(cache=True)
 def _cholesky(A, Lo):
     """Lower Cholesky factor of A into Lo; False when A is not positive definite."""
     m = A.shape[0]
@@ -79,7 +75,7 @@ def _cholesky(A, Lo):
     return True
 
 
-@numba.njit(cache=True, fastmath=FASTMATH)
+@numba.njit(cache=True)
 def _solve_rows(Lo, B, X):
     """X = -(Lo Lo^T)^{-1} B for B: [m, c], row by row (the inner loops run along the c
     columns: the gains [k, K] have 1 + n)."""
@@ -107,7 +103,7 @@ def _solve_rows(Lo, B, X):
             X[i, j] = -X[i, j]
 
 
-@numba.njit(cache=True, fastmath=FASTMATH)
+@numba.njit(cache=True)
 def _free_factor(H, free, Lf):
     """Cholesky of H[free][:, free] into Lf[:nf, :nf]; returns (ok, nf)."""
     m = H.shape[0]
@@ -128,7 +124,7 @@ def _free_factor(H, free, Lf):
     return _cholesky(Hf, Lf[:nf, :nf]), nf
 
 
-@numba.njit(cache=True, fastmath=FASTMATH)
+@numba.njit(cache=True)
 def _clamped(x, grad, lo, hi, out):
     m = x.shape[0]
     n_clamped = 0
@@ -139,7 +135,7 @@ def _clamped(x, grad, lo, hi, out):
     return n_clamped
 
 
-@numba.njit(cache=True, fastmath=FASTMATH)
+@numba.njit(cache=True)
 def _refresh_free(H, clamped, old, free, Lf, force):
     """When the clamped set changed (or force): free = not clamped, re-factor the free block."""
     changed = force
@@ -155,7 +151,7 @@ def _refresh_free(H, clamped, old, free, Lf, force):
     return _free_factor(H, free, Lf)[0] if any_free else True
 
 
-@numba.njit(cache=True, fastmath=FASTMATH)
+@numba.njit(cache=True)
 def _box_active_set(H, g, lo, hi, guess, x, free, Lf, rounds):
     """The active set `guess` suggests (coordinates at or beyond a bound clamped there), then
     up to `rounds` corrections (clamp what the solution violates, free what is clamped
@@ -213,7 +209,7 @@ def _box_active_set(H, g, lo, hi, guess, x, free, Lf, rounds):
     return 0
 
 
-@numba.njit(cache=True, fastmath=FASTMATH)
+@numba.njit(cache=True)
 def box_qp_compiled(H, g, lo, hi, x0, settings, x, free, Lf):
     """`core_ddp.boxqp.box_qp` in numba: fills x, free and the factor Lf of the free block;
     returns the result code (see boxqp.RESULT_MESSAGES). settings: BACKWARD_SETTINGS."""
@@ -298,7 +294,7 @@ def box_qp_compiled(H, g, lo, hi, x0, settings, x, free, Lf):
     return result
 
 
-@numba.njit(cache=True, fastmath=FASTMATH)
+@numba.njit(cache=True)
 def _q_blocks(lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz, M, Mt, J):
     """The Q-function of one step from the blocks, over z = (x, u) (p = n + m):
     Qz [p] = l_z + J^T V'_x, Qzz [p, p] = l_zz + J^T V'_xx J with J = [f_x, f_u], using
@@ -352,12 +348,30 @@ BACKWARD_SIGNATURE = numba.types.Tuple((numba.boolean, numba.int64, numba.float6
 
 
 def _cached(name: str) -> bool:
-    """Whether numba's cache holds `name` of this module, newer than its source."""
+    """Whether numba's cache holds `name` of this module for its present source: numba's
+    own test, an index whose stamp is the sha256 of the source file (numba >= 0.57; a
+    touched but unchanged file is still cached). An index of this module that cannot be
+    read is removed on the way: numba would stop the import on it, and it is only a cache."""
+    import hashlib
+    import pickle
     from pathlib import Path
     here = Path(__file__)
     folder = Path(numba.config.CACHE_DIR) if numba.config.CACHE_DIR else here.parent / "__pycache__"
-    index = list(folder.rglob(f"{here.stem}.{name}-*.nbi")) if folder.is_dir() else []
-    return any(i.stat().st_mtime >= here.stat().st_mtime for i in index)
+    stamp = hashlib.sha256(here.read_bytes()).digest()
+    fresh = False
+    for index in folder.rglob(f"{here.stem}.*.nbi") if folder.is_dir() else ():
+        try:
+            with open(index, "rb") as f:
+                pickle.load(f)                              # numba's version
+                same = pickle.loads(f.read())[0] == stamp
+        except Exception:       # damaged (or another numba's format): rebuilt by numba
+            try:
+                index.unlink()
+            except OSError:
+                pass
+            continue
+        fresh = fresh or (same and index.name.startswith(f"{here.stem}.{name}-"))
+    return fresh
 
 
 FIRST_COMPILE = not _cached("backward_compiled")   # a fresh machine (or a changed source)
@@ -369,7 +383,7 @@ if FIRST_COMPILE:
     _t0 = time.perf_counter()
 
 
-@numba.njit(BACKWARD_SIGNATURE, cache=True, fastmath=FASTMATH)
+@numba.njit(BACKWARD_SIGNATURE, cache=True)
 def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, Vx_N, Vxx_N,
                       settings, box):
     """Returns (ok, failed_at, dV1, dV2, K [N, m, n], k [N, m], Q_uu [N, m, m]).
@@ -558,6 +572,9 @@ _V = numba.types.float64[::1]
 _M = numba.types.float64[:, ::1]
 _T3 = numba.types.float64[:, :, ::1]
 _BOOL = numba.types.boolean
+# the rollout's inputs, read only: a caller's read-only arrays (np.load with mmap_mode,
+# np.broadcast_to) pass without a copy
+_RV, _RM, _RT3 = (numba.types.Array(numba.float64, d, "C", readonly=True) for d in (1, 2, 3))
 STEP_SIGNATURE = numba.types.void(_V, _V, _V, numba.float64, _V)   # step(x, u, p, t, out)
 DERIVATIVES_SIGNATURE = numba.types.void(_M, _M, _V, _V, _T3, _T3, _M)
 
@@ -594,10 +611,10 @@ def _jit(func, signature, cfunc=False):
         if "no locator available" not in str(exc):
             raise
         out = make(signature, error_model="numpy")(func)
-    return _typed(out) if cfunc else out
+    return typed_step(out) if cfunc else out
 
 
-def _typed(step):
+def typed_step(step):
     """A compiled step with its numba type and address attached: the rollout's dispatcher
     then reads `_numba_type_` and numba's `__wrapper_address__` protocol instead of building
     a FunctionType and looking the address up on every call (about 10 us a rollout)."""
@@ -620,12 +637,12 @@ def stacked_step(base, M: int, n0: int, m0: int):
             for r in range(M):
                 base(x[r * n0:(r + 1) * n0], u[r * m0:(r + 1) * m0], p, t,
                      out[r * n0:(r + 1) * n0])
-        _stacked[key] = (base, _typed(step))      # base kept alive with its copies
+        _stacked[key] = (base, typed_step(step))      # base kept alive with its copies
     return _stacked[key][1]
 
 
 @numba.njit(numba.types.Tuple((_M, _M, _BOOL))(
-    numba.types.FunctionType(STEP_SIGNATURE), _V, _V, _V, _M, _T3, _M, _T3), cache=True)
+    numba.types.FunctionType(STEP_SIGNATURE), _V, _RV, _RV, _RM, _RT3, _RM, _RT3), cache=True)
 def rollout_compiled(step, p, settings, x0, U_ff, K, X_bar, box):
     """`core_ddp.rollout.rollout` for a model with a compiled step.
 
@@ -697,7 +714,7 @@ def concat_h(f, k_f: int, P_f: int, g):
         def h(y, u, p, t, out):
             f(y, u, p[:P_f], t, out[:k_f])
             g(y, u, p[P_f:], t, out[k_f:])
-        _composed[key] = (f, g, _typed(h))        # f and g kept alive with their composition
+        _composed[key] = (f, g, typed_step(h))        # f and g kept alive with their composition
     return _composed[key][-1]
 
 
@@ -735,5 +752,5 @@ def barrier_step(base, nx: int, P_base: int, h, n_h: int, P_h: int, barrier: int
                 else:
                     w = math.log1p(1.0 / H[r])
                 out[nx + r] = w - p[P_group + n_h + r]
-        _composed[key] = (base, h, _typed(step))
+        _composed[key] = (base, h, typed_step(step))
     return _composed[key][-1]

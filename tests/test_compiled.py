@@ -154,3 +154,30 @@ def test_compiled_rollout_stops_where_the_python_one_fails():
         first_slow = np.argmax(~np.isfinite(slow[0]).all(axis=1))
         assert first_fast == first_slow > 0
         np.testing.assert_allclose(fast[0][:first_fast], slow[0][:first_slow], rtol=1e-12)
+
+
+def test_first_compile_notice_reads_numba_cache_as_numba_does(tmp_path, monkeypatch):
+    """`_cached` (whether the import says it compiles) against indexes written by numba's
+    own cache code: fresh for this source's stamp, stale for another, and a damaged index
+    is removed (numba would stop the import on it)."""
+    import hashlib
+    from pathlib import Path
+
+    import numba
+    from numba.core.caching import IndexDataCacheFile
+
+    from core_ddp import _compiled
+
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path))
+    source = Path(_compiled.__file__)
+    stamp = hashlib.sha256(source.read_bytes()).digest()
+    base = f"{source.stem}.backward_compiled-1.py311"
+    assert not _compiled._cached("backward_compiled")               # no cache at all
+    IndexDataCacheFile(str(tmp_path), base, b"another source")._save_index({})
+    assert not _compiled._cached("backward_compiled")
+    IndexDataCacheFile(str(tmp_path), base, stamp)._save_index({})
+    assert _compiled._cached("backward_compiled")
+    assert not _compiled._cached("rollout_compiled")                # another kernel's index
+    damaged = tmp_path / f"{source.stem}.rollout_compiled-1.py311.nbi"
+    damaged.write_bytes(b"not an index")
+    assert _compiled._cached("backward_compiled") and not damaged.exists()
