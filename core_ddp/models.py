@@ -361,7 +361,7 @@ class QuadraticCost(Cost):
         self.x_ref = self._reference(x_ref, "x_ref", self.n)
         self.u_ref = self._reference(u_ref, "u_ref", self.m)
         self._linear_terms = bool(np.any(self.S) or np.any(self.q) or np.any(self.r))
-        self._hessians = {}       # rows -> (l_xx, l_ux, l_uu) broadcast: views, made once
+        self._hessians = {}       # (rows, weights' ids) -> (l_xx, l_ux, l_uu) broadcast views
 
     def with_reference(self, x_ref=None, u_ref=None) -> "QuadraticCost":
         """The same weights about new references (re-checks only the references)."""
@@ -419,11 +419,16 @@ class QuadraticCost(Cost):
         l_x, l_u = dx @ self.Q, du @ self.R
         if self._linear_terms:
             l_x, l_u = l_x + du @ self.S.T + self.q, l_u + dx @ self.S + self.r
-        if nb not in self._hessians:
-            self._hessians[nb] = (np.broadcast_to(self.Q, (nb, self.n, self.n)),
-                                  np.broadcast_to(self.S.T, (nb, self.m, self.n)),
-                                  np.broadcast_to(self.R, (nb, self.m, self.m)))
-        return (l_x, l_u) + self._hessians[nb]
+        # The views hold the weights they view, so an id is not reused while its entry lives.
+        key = (nb, id(self.Q), id(self.S), id(self.R))
+        if key not in self._hessians:
+            self._hessians[key] = (np.broadcast_to(self.Q, (nb, self.n, self.n)),
+                                   np.broadcast_to(self.S.T, (nb, self.m, self.n)),
+                                   np.broadcast_to(self.R, (nb, self.m, self.m)))
+        return (l_x, l_u) + self._hessians[key]
+
+    def __getstate__(self):          # pickled without the views (they would pickle in full)
+        return {**self.__dict__, "_hessians": {}}
 
     def terminal_derivatives(self, x):
         return self.Qf @ (x - self._terminal_ref()) + self.qf, self.Qf
