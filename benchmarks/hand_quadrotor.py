@@ -12,6 +12,7 @@ import numba
 import numpy as np
 
 from core_ddp import Dynamics
+from core_ddp._compiled import typed_step
 from core_ddp.models import CompiledStep
 from quadrotor.model import Params
 
@@ -289,3 +290,6 @@ def _euler_cfunc(x, u, p, t, out):
     dt = p[p.shape[0] - 1]
     for i in range(12):
         out[i] = x[i] + dt * out[i]
+
+
+typed_step(_euler_cfunc)      # the generated models' dispatch, for a like-for-like rollout
