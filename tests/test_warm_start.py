@@ -36,3 +36,18 @@ def test_shifted_policy_is_the_plan_one_step_later():
     np.testing.assert_array_equal(shifted.U[:-1], cold.U[1:])
     np.testing.assert_array_equal(shifted.U[-1], cold.U[-1])
     np.testing.assert_array_equal(shifted.K[:-1], cold.K[1:])
+
+
+def test_a_read_only_warm_start_solves_as_a_writeable_one():
+    # Read-only arrays (np.load with mmap_mode, np.broadcast_to) into the compiled rollout
+    # of a generated model: the same iterations and cost as writeable copies.
+    from core_ddp import Policy
+    from quadrotor import config, part1
+    prob = part1.build(config.load())
+    first = solve(prob.dynamics, prob.cost, prob.x0, prob.U0[:50], max_iter=2)
+    frozen = [a.copy() for a in (first.X, first.U, first.K)]
+    for a in frozen:
+        a.setflags(write=False)
+    a = solve(prob.dynamics, prob.cost, prob.x0, Policy(*frozen), max_iter=2)
+    b = solve(prob.dynamics, prob.cost, prob.x0, Policy(first.X, first.U, first.K), max_iter=2)
+    assert a.costs.tolist() == b.costs.tolist() and a.iterations == b.iterations
