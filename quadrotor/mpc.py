@@ -119,39 +119,60 @@ class MPCStats:
 class DisturbanceEstimator:
     """Recursive least squares for theta = (c, d) in a_res = c T b + d (see module doc).
 
-    forgetting: lambda in (0, 1], the weight of past residuals per step.
+    forgetting: lambda in (0, 1], the weight of past residuals per step. The three rows
+    of a residual are taken one at a time: with noise lambda on each, the same update as
+    the block one with lambda I + phi P phi^T, and no 3 x 3 solve. theta [4] and P [4, 4]
+    are kept as Python floats: a handful of numbers, cheaper than numpy's calls on them.
     """
 
     def __init__(self, params: Params, dt: float, forgetting: float, estimate_mass: bool,
                  rotation: str):
         self.params, self.dt, self.lam = params, dt, forgetting
-        self.theta = np.zeros(4)
+        self.mass_weight = 1.0 if estimate_mass else 0.0     # phi's first column: T b or 0
+        self._theta = [0.0] * 4
         # Prior std: 1/m off by 20 %, accelerations of 1 m/s^2.
-        self.P = np.diag([(0.2 / params.m) ** 2, 1.0, 1.0, 1.0])
-        self.mask = np.array([1.0 if estimate_mass else 0.0, 1.0, 1.0, 1.0])
-        self.P *= np.outer(self.mask, self.mask)
+        prior = [self.mass_weight * (0.2 / params.m) ** 2, 1.0, 1.0, 1.0]
+        self._P = [[prior[r] if r == c else 0.0 for c in range(4)] for r in range(4)]
         self.rotation = rotation
-        self._phi = np.hstack([np.zeros((3, 1)), np.eye(3)]) * self.mask   # column 0: T b
-        self._gravity = np.array([0.0, 0.0, params.g])
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The estimate (c, d): [4]."""
+        return np.array(self._theta)
+
+    @property
+    def P(self) -> np.ndarray:
+        """Its covariance: [4, 4]."""
+        return np.array(self._P)
 
     def update(self, x_prev, u_prev, x_now):
         """One RLS step with the residual of the step x_prev -> x_now under u_prev."""
-        Tb = u_prev.sum() * quad.thrust_direction(x_prev, self.rotation)
-        a_res = (x_now[3:6] - x_prev[3:6]) / self.dt - Tb / self.params.m + self._gravity
-        phi = self._phi                                           # [3, 4]
-        phi[:, 0] = Tb * self.mask[0]
-        phi_P = phi @ self.P                                      # [3, 4] (P symmetric)
-        S = phi_P @ phi.T
-        S.flat[::4] += self.lam                                   # lambda I + phi P phi^T
-        K = np.linalg.solve(S, phi_P).T                           # [4, 3]
-        self.theta = self.theta + K @ (a_res - phi @ self.theta)
-        self.P = (self.P - K @ phi_P) / self.lam
+        p, lam, theta, P = self.params, self.lam, self._theta, self._P
+        T = float(u_prev.sum())
+        b = quad.thrust_direction(x_prev, self.rotation).tolist()
+        v_prev, v_now = x_prev[3:6].tolist(), x_now[3:6].tolist()
+        for i in range(3):                     # row i: phi_i = (w T b_i, e_i)
+            a = (v_now[i] - v_prev[i]) / self.dt - T * b[i] / p.m + (p.g if i == 2 else 0.0)
+            f = self.mass_weight * T * b[i]
+            Pf = [P[r][0] * f + P[r][1 + i] for r in range(4)]          # P phi_i^T
+            s = lam + f * Pf[0] + Pf[1 + i]
+            k = [v / s for v in Pf]
+            e = a - f * theta[0] - theta[1 + i]
+            theta = [t + kr * e for t, kr in zip(theta, k)]
+            P = [[P[r][c] - k[r] * Pf[c] for c in range(4)] for r in range(4)]
+        self._theta = theta
+        self._P = [[v / lam for v in row] for row in P]
+
+    def estimated(self) -> tuple[float, np.ndarray]:
+        """(the estimated mass, the estimated constant force [3])."""
+        inv_m = 1.0 / self.params.m + self._theta[0]
+        m = 1.0 / inv_m if inv_m > 0.5 / self.params.m else 2.0 * self.params.m
+        return m, m * np.array(self._theta[1:])
 
     def model_params(self) -> tuple[Params, np.ndarray]:
         """(Params with the estimated mass, the estimated constant force [3])."""
-        inv_m = 1.0 / self.params.m + self.theta[0]
-        m = 1.0 / inv_m if inv_m > 0.5 / self.params.m else 2.0 * self.params.m
-        return replace(self.params, m=m), m * self.theta[1:]
+        m, force = self.estimated()
+        return replace(self.params, m=m), force
 
 
 class RecursiveMPC:
@@ -203,13 +224,13 @@ class RecursiveMPC:
             self.estimator.update(self.prev_x, self.prev_u, x_meas)
         H = self._window(t)
         if self.estimate:
-            params, force = self.estimator.model_params()
-            dynamics = self.problem.dynamics.with_params(m=params.m, force=force)
+            m, force = self.estimator.estimated()
+            dynamics = self.problem.dynamics.with_params(m=m, force=force)
         else:
-            params, force, dynamics = self.params, np.zeros(3), self.problem.dynamics
+            m, force, dynamics = self.params.m, np.zeros(3), self.problem.dynamics
         barrier = self.augment(dynamics) if self.augment is not None else None
         # Controls are penalised about the estimated hover thrust (no steady offset).
-        u_h = np.full(4, max(params.m * params.g - force[2], 0.0) / 4.0)
+        u_h = np.full(4, max(m * self.params.g - force[2], 0.0) / 4.0)
         cost = self.cost.with_reference(self.X_ref[t + H], u_h)
         guess = self._guess(H)
         options = self.options

@@ -189,3 +189,26 @@ def test_set_overrides_parse_toml_values_and_refuse_bad_keys():
         parse_set(["N=3"])
     with pytest.raises(ValueError, match="unknown key part1.steps"):
         apply(config.Config(), parse_set(["part1.steps=3"]))
+
+
+def test_disturbance_estimate_is_the_forgetting_weighted_least_squares_fit():
+    # RLS with forgetting lambda ends where the batch fit does: theta minimises
+    # sum_t lambda^(T-t) |a_t - Phi_t theta|^2 + lambda^T |theta|^2_(P0^-1), solved here by
+    # its normal equations (Phi_t = [T_t b_t, I], a_t the residual of the module doc).
+    from quadrotor import model as quad
+    params, dt, lam = quad.Params(), 0.01, 0.97
+    est = mpc.DisturbanceEstimator(params, dt, lam, True, "transposed")
+    P0 = est.P
+    rng = np.random.default_rng(3)
+    info, rhs = np.linalg.inv(P0), np.zeros(4)
+    for _ in range(60):
+        x_prev = 0.3 * rng.standard_normal(12)
+        x_now = x_prev + 0.02 * rng.standard_normal(12)
+        u = 1.2 + 0.2 * rng.standard_normal(4)
+        est.update(x_prev, u, x_now)
+        Tb = u.sum() * quad.thrust_direction(x_prev, "transposed")
+        a = (x_now[3:6] - x_prev[3:6]) / dt - Tb / params.m + np.array([0.0, 0.0, params.g])
+        Phi = np.hstack([Tb[:, None], np.eye(3)])
+        info, rhs = lam * info + Phi.T @ Phi, lam * rhs + Phi.T @ a
+    np.testing.assert_allclose(est.theta, np.linalg.solve(info, rhs), rtol=1e-8)
+    np.testing.assert_allclose(est.P, np.linalg.inv(info), rtol=1e-8, atol=1e-14)
