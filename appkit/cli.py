@@ -18,7 +18,7 @@ import signal
 import sys
 from pathlib import Path
 
-from .output import raise_interrupt
+from .output import INTERRUPTS, raise_interrupt
 
 
 def folder(text: str) -> Path:
@@ -55,8 +55,9 @@ def run(ap: argparse.ArgumentParser, body, argv=None, backend=True) -> int:
     ours = previous in (signal.SIG_DFL, None) or getattr(previous, "__qualname__", "") \
         .startswith("early_signals")
     if ours:                                         # SIGTERM ends a command like Ctrl-C
+        INTERRUPTS.clear()
         signal.signal(signal.SIGTERM, raise_interrupt)
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGINT, raise_interrupt)
     try:
         try:
             args = ap.parse_args(argv)
@@ -68,8 +69,8 @@ def run(ap: argparse.ArgumentParser, body, argv=None, backend=True) -> int:
                 from core_ddp.allocator import tune_allocator
                 tune_allocator()   # fewer page faults per solver iteration (allocator.py)
             return body(args) or 0
-        except SystemError as exc:     # Ctrl-C inside a numba kernel arrives wrapped
-            if not _interrupted(exc):
+        except Exception as exc:       # Ctrl-C inside numba arrives wrapped, or as its own
+            if not (INTERRUPTS or _interrupted(exc)):      # error (a SystemError, a TypeError)
                 raise
             interrupt = KeyboardInterrupt()
             interrupt.run_state = getattr(exc, "run_state", None)
@@ -83,6 +84,7 @@ def run(ap: argparse.ArgumentParser, body, argv=None, backend=True) -> int:
     finally:
         if ours:
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def early_signals():

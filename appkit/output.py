@@ -378,6 +378,12 @@ def _fsync(path: Path):
         os.close(fd)
 
 
+INTERRUPTS: list = []   # the signals `raise_interrupt` has acted on in this process
+
+
 def raise_interrupt(signum, frame):
-    """A signal handler: SIGTERM ends a run as Ctrl-C does."""
+    """A signal handler: Ctrl-C and SIGTERM end a run alike, as a KeyboardInterrupt, and are
+    remembered in INTERRUPTS (numba can turn the exception into an error of its own when it
+    lands in its dispatcher; `appkit.cli.run` still knows it was an interruption)."""
+    INTERRUPTS.append(signum)
     raise KeyboardInterrupt(f"signal {signum}")

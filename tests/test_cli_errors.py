@@ -170,3 +170,33 @@ def test_a_complete_run_records_its_command_settings_versions_and_times(tmp_path
     assert info["started"] <= info["ended"]
     manifest = json.loads((out / "report_sections" / "part1.json").read_text())
     assert manifest["run"] == s["part1"]["run"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupt_a_library_turns_into_its_own_error_is_still_an_interruption(sig, capsys):
+    # numba's dispatcher, hit by Ctrl-C while it unboxes a compiled step, raised
+    # "TypeError: _get_wrapper_address() missing 1 required positional argument" with the
+    # KeyboardInterrupt gone from its context: the command still ends as interrupted.
+    import argparse
+
+    from appkit import cli
+
+    def body(args):
+        hit = False
+        try:
+            signal.raise_signal(sig)
+        except KeyboardInterrupt:
+            hit = True
+        if hit:
+            raise TypeError("_get_wrapper_address() missing 1 required positional argument")
+
+    assert cli.run(argparse.ArgumentParser(prog="t"), body, [], backend=False) == 130
+    assert capsys.readouterr().err.strip() == "interrupted: nothing was written"
+    # and a later run in the same process is not taken for an interrupted one
+    with pytest.raises(TypeError, match="a real bug"):
+        cli.run(argparse.ArgumentParser(prog="t"), _raise_type_error, [], backend=False)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def _raise_type_error(args):
+    raise TypeError("a real bug")
