@@ -69,11 +69,10 @@ def run(ap: argparse.ArgumentParser, body, argv=None, backend=True) -> int:
                 from core_ddp.allocator import tune_allocator
                 tune_allocator()   # fewer page faults per solver iteration (allocator.py)
             return body(args) or 0
-        except Exception as exc:       # Ctrl-C inside numba arrives wrapped, or as its own
-            if not (INTERRUPTS or _interrupted(exc)):      # error (a SystemError, a TypeError)
+        except Exception as exc:
+            interrupt = interruption(exc)
+            if interrupt is None:
                 raise
-            interrupt = KeyboardInterrupt()
-            interrupt.run_state = getattr(exc, "run_state", None)
             raise interrupt from None
     except (ValueError, OSError, MemoryError, KeyboardInterrupt) as exc:
         if getattr(args, "debug", False) and not isinstance(exc, KeyboardInterrupt):
@@ -120,6 +119,20 @@ def _one_line(exc) -> tuple[int, str]:
         where = f": {exc.filename}" if exc.filename else ""
         return 2, f"error: {exc.strerror or exc}{where}"
     return 2, f"error: {exc}"
+
+
+def interruption(exc: BaseException) -> KeyboardInterrupt | None:
+    """The interruption `exc` stands for: itself when a KeyboardInterrupt; a new one with its
+    run_state when a KeyboardInterrupt is among its causes or a Ctrl-C or SIGTERM came
+    first (numba wraps Ctrl-C in a SystemError, or raises its own error in its place when it
+    lands in its dispatcher); None for any other error."""
+    if isinstance(exc, KeyboardInterrupt):
+        return exc
+    if not (INTERRUPTS or _interrupted(exc)):
+        return None
+    interrupt = KeyboardInterrupt()
+    interrupt.run_state = getattr(exc, "run_state", None)
+    return interrupt
 
 
 def _interrupted(exc: BaseException) -> bool:

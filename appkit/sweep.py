@@ -437,11 +437,14 @@ def main(argv, app: str, prog: str) -> int:
         try:                                # SIGTERM arrives as Ctrl-C (cli.run)
             with folder_lock(out):          # one sweep at a time into a folder, page too
                 return _sweep(args, spec, out, sweep_page)
-        except KeyboardInterrupt as exc:
+        except (KeyboardInterrupt, Exception) as exc:
+            interrupt = cli.interruption(exc)
+            if interrupt is None:
+                raise
             kept = len(read_rows(out / ROWS, spec.columns()))
-            exc.run_state = (f"{kept} finished runs kept in {out / ROWS}; the same command "
-                             f"resumes")
-            raise
+            interrupt.run_state = (f"{kept} finished runs kept in {out / ROWS}; the same "
+                                   f"command resumes")
+            raise interrupt from None
 
     return cli.run(ap, body, argv)
 

@@ -193,11 +193,10 @@ def _mpc_mim(cfg, theirs, ours_ms, plain_ms):
     ours = _median_percentiles([_percentiles(ms[: r["steps"]]) for ms in ours_ms])
     plain = _median_percentiles([_percentiles(ms[: r["steps"]]) for ms in plain_ms])
     step = _median_percentiles([t["step_ms"] for t in theirs])
+    wall = float(np.median([t["wall_s"] for t in theirs]))
     return {**r, "rounds": len(theirs), "step_ms": step,
-            "solve_ms": _median_percentiles([t["solve_ms"] for t in theirs]),
-            "wall_s": float(np.median([t["wall_s"] for t in theirs])),
-            "realtime_factor": r["steps"] * cfg.model.dt / float(np.median(
-                [t["wall_s"] for t in theirs])),
+            "solve_ms": _median_percentiles([t["solve_ms"] for t in theirs]), "wall_s": wall,
+            "realtime_factor": r["steps"] * cfg.model.dt / wall,
             "p50_ratio_peer_over_ours": step["p50"] / ours["p50"],
             "p99_ratio_peer_over_ours": step["p99"] / ours["p99"],
             "p50_ratio_peer_over_ours_no_estimate": step["p50"] / plain["p50"],
