@@ -28,6 +28,9 @@ from dataclasses import dataclass, fields
 import numba
 import numpy as np
 
+from ._qkernel import NONE as NO_KERNEL  # noqa: F401 - for core_ddp.backward
+from ._qkernel import TYPE as Q_KERNEL_TYPE
+from ._qkernel import kernel as kernel_of_pattern  # noqa: F401 - for core_ddp.backward
 from .options import BoxQPOptions, Options
 
 # ---- what crosses into numba ----------------------------------------------------------------
@@ -344,7 +347,21 @@ _R1, _R2, _R3 = (numba.types.Array(numba.float64, d, "A", readonly=True) for d i
 _I2 = numba.types.Array(numba.int64, 2, "A", readonly=True)
 BACKWARD_SIGNATURE = numba.types.Tuple((numba.boolean, numba.int64, numba.float64, numba.float64,
                                         _A3, _A2, _A3))(
-    _R2, _R2, _R3, _R3, _R3, _R3, _R3, _I2, _R2, _R1, _R2, _R1, _R3)
+    _R2, _R2, _R3, _R3, _R3, _R3, _R3, _I2, _R2, _R1, _R2, _R1, _R3, Q_KERNEL_TYPE,
+    numba.boolean)
+
+
+@numba.njit(cache=True)
+def _steps_c2(a):
+    """Whether each a[t] of a [N, k] array is contiguous (a kernel reads it by address)."""
+    return a.shape[1] <= 1 or a.strides[1] == 8
+
+
+@numba.njit(cache=True)
+def _steps_c3(a):
+    """Whether each a[t] of a [N, r, c] array is C-contiguous."""
+    return (a.shape[2] <= 1 or a.strides[2] == 8) and (a.shape[1] <= 1
+                                                       or a.strides[1] == 8 * a.shape[2])
 
 
 def _cached(name: str) -> bool:
@@ -385,13 +402,15 @@ if FIRST_COMPILE:
 
 @numba.njit(BACKWARD_SIGNATURE, cache=True)
 def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, Vx_N, Vxx_N,
-                      settings, box):
+                      settings, box, q_kernel, has_kernel):
     """Returns (ok, failed_at, dV1, dV2, K [N, m, n], k [N, m], Q_uu [N, m, m]).
 
     The blocks are those of `core_ddp.backward.Expansion` (any strides: broadcast views
     of a constant Hessian work); settings: BACKWARD_SETTINGS (`backward_settings`); box:
     [4, N, m] the absolute limits lower, upper, the nominal controls U and the box QP's
-    warm start, or [4, 0, m] without limits.
+    warm start, or [4, 0, m] without limits. q_kernel: the model's Q-block kernel
+    (`core_ddp._qkernel`), used when has_kernel and every step's blocks are C-contiguous
+    (else `_q_blocks`, the same sums).
     """
     mu, xi = settings[MU], settings[XI]
     state_reg, second_order = settings[STATE_REG] != 0.0, settings[SECOND_ORDER] != 0.0
@@ -426,10 +445,17 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
     guess = np.empty(m)
     dV1 = 0.0
     dV2 = 0.0
+    by_kernel = has_kernel and _steps_c2(l_x) and _steps_c2(l_u) and _steps_c3(l_xx) and \
+        _steps_c3(l_ux) and _steps_c3(l_uu) and _steps_c3(f_x) and _steps_c3(f_u)
     for t in range(N - 1, -1, -1):
         fx, fu = f_x[t], f_u[t]
-        _q_blocks(l_x[t], l_u[t], l_xx[t], l_ux[t], l_uu[t], fx, fu, Vx, Vxx, Qz, Qzz, M, Mt,
-                  Jt)
+        if by_kernel:      # Qz, Qzz as below, from straight-line code for J's pattern
+            q_kernel(l_x[t].ctypes.data, l_u[t].ctypes.data, l_xx[t].ctypes.data,
+                     l_ux[t].ctypes.data, l_uu[t].ctypes.data, fx.ctypes.data, fu.ctypes.data,
+                     Vx.ctypes.data, Vxx.ctypes.data, Qz.ctypes.data, Qzz.ctypes.data)
+        else:
+            _q_blocks(l_x[t], l_u[t], l_xx[t], l_ux[t], l_uu[t], fx, fu, Vx, Vxx, Qz, Qzz, M,
+                      Mt, Jt)
         if second_order:   # sum_i V'_x,i d2 f_i from the model's hessian_entries
             for e in range(T_index.shape[0]):
                 v = Vx[T_index[e, 0]] * T_values[t, e]

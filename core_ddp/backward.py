@@ -29,9 +29,9 @@ from .models import dense_tensor
 from .options import Options
 
 try:  # the compiled recursion, where numba is installed (not in the Robotarium upload)
-    from ._compiled import backward_compiled, backward_settings
+    from ._compiled import NO_KERNEL, backward_compiled, backward_settings, kernel_of_pattern
 except ImportError:
-    backward_compiled = backward_settings = None
+    backward_compiled = backward_settings = kernel_of_pattern = NO_KERNEL = None
 
 _compiled_ready = backward_compiled is None
 
@@ -54,6 +54,21 @@ def ensure_compiled() -> float:
     return time.perf_counter() - t0
 
 
+def q_kernel(dynamics):
+    """The compiled Q-block kernel of the model's `jacobian_pattern` (`core_ddp._qkernel`;
+    built once per process, loaded from disk after the first), or None: no numba, no
+    pattern, or one too large."""
+    if kernel_of_pattern is not None:
+        pattern = dynamics.jacobian_pattern()
+        n, m = dynamics.n, dynamics.m
+        if pattern is not None and (not isinstance(pattern, np.ndarray) or pattern.dtype != bool
+                                    or pattern.shape != (n, n + m)):
+            raise ValueError(f"jacobian_pattern() of {type(dynamics).__name__} must be a bool "
+                             f"array of shape ({n}, {n + m}), got {pattern!r}")
+        return kernel_of_pattern(pattern)
+    return None
+
+
 @dataclass
 class Expansion:
     """Derivatives along a nominal trajectory (N steps, n states, m controls).
@@ -64,8 +79,10 @@ class Expansion:
     of every f_i at every step as the model's `hessian_entries` (None for
     Gauss-Newton): sum_i lam_i d2 f_i at step t has lam_i T_values[t, e] at
     (j, k) and (k, j) for (i, j, k) = T_index[e]. Blocks may be broadcast
-    views (a constant Hessian is not copied N times). The numpy recursion builds
-    the augmented L_t and F_t of the module docstring from them on first use.
+    views (a constant Hessian is not copied N times). q_kernel: the compiled
+    Q-block kernel of the model's Jacobian pattern (`core_ddp._qkernel`), or None. The
+    numpy recursion builds the augmented L_t and F_t of the module docstring from them
+    on first use.
     """
 
     l_x: np.ndarray
@@ -79,6 +96,7 @@ class Expansion:
     Vxx_N: np.ndarray
     T_index: np.ndarray | None = None
     T_values: np.ndarray | None = None
+    q_kernel: object = None
     _cache: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -165,12 +183,15 @@ def backward_pass(exp: Expansion, mu: float, options: Options, second_order: boo
         box = np.zeros((4, 0, m)) if bounds is None else \
             np.stack([bounds[0], bounds[1], U, k_warm]).astype(float, copy=False)
         f = np.asarray
+        kernel = exp.q_kernel               # read by address: only for blocks of its shape
+        kernel = kernel if kernel is not None and kernel.shape == (n, n + m) else None
         ok, failed_at, dV1, dV2, K, k, Quu = backward_compiled(
             f(exp.l_x, float), f(exp.l_u, float), f(exp.l_xx, float), f(exp.l_ux, float),
             f(exp.l_uu, float), f(exp.f_x, float), f(exp.f_u, float), T_index, T_values,
             np.ascontiguousarray(exp.Vx_N, dtype=float),
             np.ascontiguousarray(exp.Vxx_N, dtype=float),
-            backward_settings(mu, options, second_order), box)
+            backward_settings(mu, options, second_order), box,
+            kernel or NO_KERNEL, kernel is not None)
         return BackwardResult(bool(ok), K, k, (dV1, dV2), Quu, int(failed_at))
 
     K = np.empty((N, m, n))

@@ -463,6 +463,20 @@ class BarrierDynamics(Dynamics):
                           BARRIERS.index(self.barrier))
         return CompiledStep(fn, np.ascontiguousarray(params), base.t0, base.t_step)
 
+    def jacobian_pattern(self):
+        """The base model's pattern on the x rows (w+ does not read w); each barrier row
+        the union of the rows of the support S it reads through f_S (`derivatives`)."""
+        base = self.base.jacobian_pattern()
+        if base is None or self.__dict__.get("_pattern_of") is base:
+            return None if base is None else self._pattern
+        nx, n = self.nx, self.n
+        pattern = np.zeros((n, n + self.m), dtype=bool)
+        pattern[:nx, :nx], pattern[:nx, n:] = base[:, :nx], base[:, nx:]
+        pattern[nx:, :nx], pattern[nx:, n:] = base[self._S, :nx].any(axis=0), \
+            base[self._S, nx:].any(axis=0)
+        self._pattern, self._pattern_of = pattern, base
+        return pattern
+
     def derivatives(self, Z, U, second_order: bool = True, compiled: bool = True):
         """(g_x, g_u, index, values) of the augmented system along (Z, U), from one
         evaluation of the base model's derivatives (`Dynamics.derivatives`)."""

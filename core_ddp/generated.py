@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import re
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -18,6 +20,7 @@ except ImportError:
 
 
 GENERATION_SECONDS: dict[str, float] = {}   # key -> seconds this process spent generating
+_PATTERNS: dict = {}                         # key -> Code.jacobian_pattern
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,6 +64,24 @@ class Code:
     @property
     def m(self) -> int:
         return len(self.controls)
+
+    @property
+    def jacobian_pattern(self) -> np.ndarray | None:
+        """[outputs, n + m] bool: the entries of [f_x, f_u] the module's batched derivatives
+        write, read off its text (they start from zeros: every other entry is zero
+        everywhere); None when the text cannot be read."""
+        if self.key not in _PATTERNS:
+            try:
+                text = Path(sys.modules[self.step.__module__].__file__).read_text()
+            except (KeyError, AttributeError, TypeError, OSError):
+                text = None
+            pattern = None if text is None else \
+                np.zeros((len(self.outputs) or self.n, self.n + self.m), dtype=bool)
+            for block, i, a in re.findall(r"^    (f_[xu])\[:, (\d+), (\d+)\] =", text or "",
+                                          re.M):
+                pattern[int(i), int(a) + (self.n if block == "f_u" else 0)] = True
+            _PATTERNS[self.key] = pattern
+        return _PATTERNS[self.key]
 
     def parameters(self, overrides=None, dt=None) -> np.ndarray:
         """p: the defaults with `overrides` {name: value} applied (checked by name and
@@ -195,6 +216,10 @@ class GeneratedDynamics(Dynamics):
         t0 = time.perf_counter()
         compile_generated(self.code)
         return time.perf_counter() - t0
+
+    def jacobian_pattern(self):
+        """The entries of [f_x, f_u] the generated code writes (`Code.jacobian_pattern`)."""
+        return self.code.jacobian_pattern
 
     def compiled_step(self):
         if compile_generated is None or not self.compiled:

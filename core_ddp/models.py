@@ -248,6 +248,13 @@ class Dynamics(SecondOrder):
         returns the seconds it took (default: nothing to do)."""
         return 0.0
 
+    def jacobian_pattern(self) -> np.ndarray | None:
+        """[n, n + m] bool: the entries of [f_x, f_u] that can be nonzero anywhere (the
+        compiled backward pass then runs straight-line code for them), or None: unknown
+        (the default). A pattern that misses a nonzero is an error the first iteration
+        reports."""
+        return None
+
     def jacobians(self, X: np.ndarray, U: np.ndarray):
         """(f_x [B, n, n], f_u [B, n, m]); default: central finite differences of f."""
         _warn_once(self, "jacobians")
@@ -422,9 +429,10 @@ class QuadraticCost(Cost):
         # The views hold the weights they view, so an id is not reused while its entry lives.
         key = (nb, id(self.Q), id(self.S), id(self.R))
         if key not in self._hessians:
-            self._hessians[key] = (np.broadcast_to(self.Q, (nb, self.n, self.n)),
-                                   np.broadcast_to(self.S.T, (nb, self.m, self.n)),
-                                   np.broadcast_to(self.R, (nb, self.m, self.m)))
+            c = np.ascontiguousarray    # each step's block C-contiguous (`core_ddp._qkernel`)
+            self._hessians[key] = (np.broadcast_to(c(self.Q), (nb, self.n, self.n)),
+                                   np.broadcast_to(c(self.S.T), (nb, self.m, self.n)),
+                                   np.broadcast_to(c(self.R), (nb, self.m, self.m)))
         return (l_x, l_u) + self._hessians[key]
 
     def __getstate__(self):          # pickled without the views (they would pickle in full)

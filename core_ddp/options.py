@@ -97,6 +97,11 @@ class ALOptions:
                              f"({self.rho_init!r})")
 
 
+Q_KERNEL_MAX_MADS = 10_000   # the largest pattern given a straight-line Q-block kernel
+                             # (`core_ddp._qkernel`), in multiply-adds a step: LLVM compiles
+                             # 9 700 in 1.3 s, 27 000 in 5.7 s, 84 000 in 44 s
+
+
 MAX_ITER = {   # the default iteration limit of each method: Gauss-Newton converges
     "ddp": 200,     # linearly where V'_x f_xx matters (part 1: 390 iterations, against 10
     "hybrid": 200,  # to 21 for full DDP steps; docs/performance.md), so it gets more

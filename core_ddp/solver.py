@@ -25,6 +25,7 @@ import numpy as np
 
 from ._checks import (
     InfeasibleStart,
+    ModelError,
     as_finite_array,
     check_memory,
     check_symmetric_block,
@@ -36,6 +37,7 @@ from .backward import (
     backward_compiled,
     backward_pass,
     ensure_compiled,
+    q_kernel,
 )
 from .models import Cost, Dynamics, check_entries
 from .options import Options
@@ -181,6 +183,9 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
     if opts.compiled and backward_compiled is not None:
         compile_s = ensure_compiled() + dynamics.prepare() + (
             cost.prepare() if hasattr(cost, "prepare") else 0.0)
+        t0 = time.perf_counter()
+        q_kernel(dynamics)                        # the Q-block kernel, built or loaded once
+        compile_s += time.perf_counter() - t0
     t_start = time.perf_counter()
     loop = _start(dynamics, cost, x0, U0, control_bounds, opts, t_start)
     loop.timings["compile"] = compile_s
@@ -414,8 +419,22 @@ def expand(dynamics: Dynamics, cost: Cost, X, U, method: str, first=False,
                 raise ValueError(_not_finite_message(dynamics, "the second derivatives",
                                                      T_values, T_index))
         T_index, T_values = np.asarray(T_index, dtype=np.int64), np.asarray(T_values, dtype=float)
+    kernel = q_kernel(dynamics) if compiled else None
+    if first and scan and kernel is not None:
+        _check_pattern(dynamics, f_x, f_u)
     return Expansion(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, np.asarray(lN_x, float),
-                     np.asarray(lN_xx, float), T_index, T_values)
+                     np.asarray(lN_xx, float), T_index, T_values, kernel)
+
+
+def _check_pattern(dynamics, f_x, f_u):
+    """That f_x, f_u [N, n, .] are zero wherever the model's `jacobian_pattern` says so."""
+    pattern = dynamics.jacobian_pattern()
+    outside = np.concatenate([np.any(f_x != 0, axis=0), np.any(f_u != 0, axis=0)],
+                             axis=1) & ~pattern
+    if outside.any():
+        i, j = np.argwhere(outside)[0]
+        raise ModelError(f"{_name(dynamics)}: jacobian_pattern() says entry ({i}, {j}) of "
+                         f"[f_x, f_u] is zero everywhere, but it is not along the trajectory")
 
 
 def _name(dynamics) -> str:

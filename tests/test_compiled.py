@@ -181,3 +181,121 @@ def test_first_compile_notice_reads_numba_cache_as_numba_does(tmp_path, monkeypa
     damaged = tmp_path / f"{source.stem}.rollout_compiled-1.py311.nbi"
     damaged.write_bytes(b"not an index")
     assert _compiled._cached("backward_compiled") and not damaged.exists()
+
+
+# ---- the Q-block kernel of a Jacobian pattern (core_ddp._qkernel) ----------------------
+def _call_kernel(kernel, blocks):
+    """Qz, Qzz of one step from the kernel, called through ctypes at its address."""
+    import ctypes
+    lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx = (np.ascontiguousarray(b) for b in blocks)
+    n, m = fu.shape
+    Qz, Qzz = np.full(n + m, np.nan), np.full((n + m, n + m), np.nan)
+    fn = ctypes.CFUNCTYPE(None, *[ctypes.c_uint64] * 11)(kernel.__wrapper_address__())
+    fn(*(a.ctypes.data for a in (lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz)))
+    return Qz, Qzz
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_q_kernel_is_the_q_function_and_the_loops_bits(seed, tmp_path):
+    """Qz = l_z + J^T V'_x and Qzz = l_zz + J^T V'_xx J (numpy, to rounding) for a random
+    sparse J, and bit for bit what the loops of `_q_blocks` give."""
+    from core_ddp import _compiled, _qkernel
+    rng = np.random.default_rng(seed)
+    n, m = rng.integers(2, 9), rng.integers(1, 4)
+    pattern = rng.random((n, n + m)) < 0.4
+    pattern[:, rng.integers(n + m)] = False          # a column of zeros too
+    J = np.where(pattern, rng.standard_normal(pattern.shape), 0.0)
+    W = rng.standard_normal((n + m, n + m))
+    l_zz, V = W @ W.T, rng.standard_normal((n, n))
+    V = V + V.T
+    l_z, Vx = rng.standard_normal(n + m), rng.standard_normal(n)
+    blocks = (l_z[:n], l_z[n:], l_zz[:n, :n], l_zz[n:, :n], l_zz[n:, n:], J[:, :n], J[:, n:],
+              Vx, V)
+    Qz, Qzz = _call_kernel(_qkernel.kernel(pattern, tmp_path), blocks)
+    np.testing.assert_allclose(Qz, l_z + J.T @ Vx, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(Qzz, l_zz + J.T @ V @ J, rtol=1e-13, atol=1e-12)
+    Qz2, Qzz2 = np.empty(n + m), np.empty((n + m, n + m))
+    _compiled._q_blocks(*blocks, Qz2, Qzz2, np.empty((n, n + m)), np.empty((n + m, n)),
+                        np.empty((n, n + m)))
+    assert np.array_equal(Qz, Qz2) and np.array_equal(Qzz, Qzz2)
+
+
+def test_backward_pass_with_the_kernel_gives_the_same_bits_and_falls_back_on_views():
+    """Part 1's quadrotor: the backward pass with its kernel equals the loops' bit for bit;
+    blocks whose steps are not C-contiguous (a transposed view) take the loops."""
+    import dataclasses
+
+    from core_ddp import solve
+    from quadrotor import config, part1
+    prob = part1.build(config.load())
+    rng = np.random.default_rng(1)
+    done = solve(prob.dynamics, prob.cost, prob.x0, prob.U0)
+    moved = done.X + 0.01 * rng.standard_normal(done.X.shape)
+    for X, second_order in ((done.X, True), (moved, False)):     # DDP at the optimum; GN
+        exp = expand(prob.dynamics, prob.cost, X, done.U, "ddp")
+        assert exp.q_kernel is not None
+        loops = dataclasses.replace(exp, q_kernel=None)
+        transposed = dataclasses.replace(exp, l_ux=np.swapaxes(
+            np.swapaxes(exp.l_ux, 1, 2).copy(), 1, 2))
+        a, b, c = (backward_pass(e, 0.0, Options(), second_order)
+                   for e in (exp, loops, transposed))
+        assert a.ok
+        for x, y in ((a, b), (a, c)):
+            assert y.ok and np.array_equal(x.K, y.K) and np.array_equal(x.k, y.k)
+            assert x.dV == y.dV
+
+
+def test_jacobian_pattern_of_generated_code_holds_its_nonzeros_and_a_wrong_one_is_refused():
+    """The quadrotor's pattern (read off its generated module) holds every nonzero of f_x,
+    f_u at random states; a model claiming a zero that is not one stops the first iteration
+    with an error naming the entry."""
+    from core_ddp import solve
+    from core_ddp._checks import ModelError
+    from quadrotor import config, part1
+    prob = part1.build(config.load())
+    rng = np.random.default_rng(2)
+    f_x, f_u, _, _ = prob.dynamics.derivatives(rng.standard_normal((50, 12)),
+                                               rng.standard_normal((50, 4)))
+    seen = np.concatenate([np.any(f_x != 0, axis=0), np.any(f_u != 0, axis=0)], axis=1)
+    pattern = prob.dynamics.jacobian_pattern()
+    assert pattern.shape == (12, 16) and not np.any(seen & ~pattern)
+    assert np.array_equal(seen, pattern)               # and nothing more, at random states
+
+    class Claims(LinearDynamics):
+        def jacobian_pattern(self):
+            return np.eye(2, 3, dtype=bool)             # A[0, 1] and B claimed zero
+    A, B = np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.0], [0.1]])
+    cost = QuadraticCost(np.eye(2), np.eye(1), np.eye(2))
+    with pytest.raises(ModelError, match=r"entry \(0, 1\) of \[f_x, f_u\]"):
+        solve(Claims(A, B), cost, np.ones(2), np.zeros((5, 1)))
+
+    class Misshapen(LinearDynamics):
+        def jacobian_pattern(self):
+            return np.ones((3, 3), dtype=bool)
+    with pytest.raises(ValueError, match=r"jacobian_pattern\(\) of Misshapen must be a bool "
+                                         r"array of shape \(2, 3\)"):
+        solve(Misshapen(A, B), cost, np.ones(2), np.zeros((5, 1)))
+
+
+def test_q_kernel_cache_on_disk_is_rebuilt_when_damaged_and_large_patterns_get_none(
+        tmp_path, monkeypatch):
+    """A damaged cache file is compiled again (and replaced); the kernel it gives is right;
+    a pattern past Q_KERNEL_MAX_MADS gets no kernel (the loops)."""
+    from core_ddp import _qkernel
+    from core_ddp.options import Q_KERNEL_MAX_MADS
+    monkeypatch.setattr(_qkernel, "_kernels", {})
+    pattern = np.eye(3, 4, dtype=bool)
+    first = _qkernel.kernel(pattern, tmp_path)
+    files = list(tmp_path.iterdir())
+    assert len(files) == 1
+    files[0].write_bytes(b"damaged")
+    monkeypatch.setattr(_qkernel, "_kernels", {})
+    again = _qkernel.kernel(pattern, tmp_path)
+    assert again is not first and files[0].read_bytes() != b"damaged"
+    blocks = (np.ones(3), np.ones(1), np.eye(3), np.zeros((1, 3)), np.eye(1),
+              np.eye(3), np.zeros((3, 1)), np.arange(3.0), np.eye(3))
+    Qz, Qzz = _call_kernel(again, blocks)             # J = [I, 0], V'_x = (0, 1, 2)
+    assert np.array_equal(Qz, [1.0, 2.0, 3.0, 1.0])
+    assert np.array_equal(Qzz, np.diag([2.0, 2.0, 2.0, 1.0]))
+    big = np.ones((60, 80), dtype=bool)
+    assert _qkernel.work(big) > Q_KERNEL_MAX_MADS and _qkernel.kernel(big, tmp_path) is None
