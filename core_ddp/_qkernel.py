@@ -5,8 +5,8 @@ the backward pass's heaviest part, Qz = l_z + J^T V'_x and Qzz = l_zz + J^T V'_x
 J = [f_x, f_u] (`_compiled._q_blocks`), is written out as LLVM IR with one multiply-add per
 structural nonzero and compiled by numba's own LLVM: no loops, no tests of J's entries, every
 intermediate in a register. The sums run in the order of `_q_blocks`, so both give the same
-bits (the tests check it). Part 1's quadrotor (62 nonzeros of 192): 0.30 ms against 0.81 ms
-a backward pass of 800 steps.
+bits (the tests check it). Part 1's quadrotor (62 nonzeros of 192): the Q blocks of 800
+steps in 0.30 ms instead of 0.81 ms, a whole backward pass in 0.79 ms instead of 1.30 ms.
 
 Numba's own compiler takes minutes on such a function (its passes grow with the statement
 count), so the IR is written here and handed to LLVM, which takes 0.2 s for the quadrotor
@@ -56,7 +56,8 @@ FOLDER = Path(getattr(getattr(_none, "_cache", None), "_cache_path", tempfile.ge
 
 
 def work(pattern: np.ndarray) -> int:
-    """The multiply-adds of one step for pattern [n, p]: nnz n for V'_xx J, nnz p for J^T M."""
+    """The multiply-adds of one step for pattern [n, p]: nnz n for M = V'_xx J, then nnz
+    times J's nonzero columns for J^T M."""
     n, p = pattern.shape
     nnz = int(pattern.sum())
     return nnz * n + nnz * int(pattern.any(axis=0).sum())
@@ -143,12 +144,14 @@ def ir_text(pattern: np.ndarray, name: str = "q_blocks") -> str:
 
 
 def _build(pattern: np.ndarray, folder) -> Kernel:
+    import llvmlite
     import llvmlite.binding as llvm
     from numba.core.compiler_lock import global_compiler_lock
     from numba.core.registry import cpu_target
     text = ir_text(pattern)
     codegen = cpu_target.target_context.codegen()
-    stamp = hashlib.sha256(repr((text, codegen.magic_tuple(), numba.__version__)).encode())
+    stamp = hashlib.sha256(repr((text, codegen.magic_tuple(), numba.__version__,
+                                 llvmlite.__version__)).encode())
     path = folder / f"{stamp.hexdigest()[:24]}.pkl"
     with global_compiler_lock:
         library = None
