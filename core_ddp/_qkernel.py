@@ -17,6 +17,7 @@ milliseconds.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import pickle
@@ -169,10 +170,13 @@ def _build(pattern: np.ndarray, folder) -> Kernel:
 
 def _write(path, data: bytes):
     """Best effort: a cache that cannot be written only costs the compile next time."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         tmp.write_bytes(data)
         os.replace(tmp, path)
     except OSError:
         pass
+    finally:                # nothing half-written left behind (an error, Ctrl-C)
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
