@@ -42,12 +42,3 @@ class LinearDynamics(GeneratedDynamics):
         self.A, self.B, self.c = A, B, c
         code = generate(linear_definition(n, B.shape[1]), "discrete")
         super().__init__(code, code.parameters({"A": A, "B": B, "c": c}))
-
-    def jacobian_pattern(self):
-        """The nonzeros of [A, B] (of this model's parameters: `with_params` may change A)."""
-        if self.__dict__.get("_pattern_of") is not self.p:
-            n, m = self.n, self.m
-            AB = np.concatenate([self.p[:n * n].reshape(n, n),
-                                 self.p[n * n:n * n + n * m].reshape(n, m)], axis=1)
-            self._pattern, self._pattern_of = AB != 0, self.p
-        return self._pattern
