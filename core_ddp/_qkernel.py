@@ -5,12 +5,14 @@ the backward pass's heaviest part, Qz = l_z + J^T V'_x and Qzz = l_zz + J^T V'_x
 J = [f_x, f_u] (`_compiled._q_blocks`), is written out as LLVM IR with one multiply-add per
 structural nonzero and compiled by numba's own LLVM: no loops, no tests of J's entries, every
 intermediate in a register. The sums run in the order of `_q_blocks`, so both give the same
-bits (the tests check it). Part 1's quadrotor (62 nonzeros of 192): the Q blocks of 800
-steps in 0.30 ms instead of 0.81 ms, a whole backward pass in 0.79 ms instead of 1.30 ms.
+bits (the tests check it), but for the sign of a zero and where V' is infinite (the loops
+skip J's entries that are exactly zero, the kernel multiplies them). Part 1's quadrotor
+(62 nonzeros of 192): the Q blocks of 800 steps in 0.30 ms instead of 0.81 ms, a whole
+backward pass in 0.79 ms instead of 1.30 ms.
 
 Numba's own compiler takes minutes on such a function (its passes grow with the statement
 count), so the IR is written here and handed to LLVM, which takes 0.2 s for the quadrotor
-and 1.3 s at `Q_KERNEL_MAX_MADS`. The object code is kept beside numba's cache of
+and about 1.5 s at most (`Q_KERNEL_MAX_WORK`). The object code is kept beside numba's cache of
 this module (`FOLDER`), keyed by the IR and the machine, so a later process loads it in
 milliseconds.
 """
@@ -21,15 +23,20 @@ import contextlib
 import hashlib
 import os
 import pickle
+import signal
 import tempfile
+import threading
 from pathlib import Path
 
 import numba
 import numpy as np
+from llvmlite.binding import llvm_version_info
 
-from .options import Q_KERNEL_MAX_MADS
+from .options import Q_KERNEL_MAX_WORK
 
 ARGS = ("lx", "lu", "lxx", "lux", "luu", "fx", "fu", "Vx", "Vxx", "Qz", "Qzz")   # addresses
+# LLVM's pointer type: opaque from LLVM 16 (typed pointers were removed in 17), typed before
+PTR = "ptr" if llvm_version_info[0] >= 16 else "double*"
 SIGNATURE = numba.types.void(*([numba.uintp] * len(ARGS)))
 TYPE = numba.types.FunctionType(SIGNATURE)
 
@@ -43,10 +50,19 @@ class Kernel:
     """A compiled Q-block function, callable from numba by its type and address (numba's
     `__wrapper_address__` protocol); holds its code library alive."""
 
-    def __init__(self, library, address: int, shape=(0, 0)):
-        self._library, self.shape = library, shape          # shape: the pattern's [n, p]
+    def __init__(self, library, address: int, pattern=None):
+        self._library, self.pattern = library, pattern
+        self.shape = (0, 0) if pattern is None else pattern.shape    # the pattern's [n, p]
         self._numba_type_ = TYPE
         self.__wrapper_address__ = lambda: address
+
+    def __reduce__(self):
+        """Pickled (or copied) as its pattern: the process that loads it finds its own."""
+        return (kernel, (self.pattern,)) if self.pattern is not None else (_no_kernel, ())
+
+
+def _no_kernel() -> Kernel:
+    return NONE
 
 
 NONE = Kernel(None, _none.address)
@@ -57,23 +73,26 @@ FOLDER = Path(getattr(getattr(_none, "_cache", None), "_cache_path", tempfile.ge
 
 
 def work(pattern: np.ndarray) -> int:
-    """The multiply-adds of one step for pattern [n, p]: nnz n for M = V'_xx J, then nnz
-    times J's nonzero columns for J^T M."""
+    """The size of the kernel of pattern [n, p], in units of about 0.1 ms of LLVM's time:
+    the multiply-adds of one step (nnz n for M = V'_xx J, then nnz times J's nonzero
+    columns for J^T M), and 6 for each of the p^2 entries of Qzz it loads and writes
+    (measured: 40 states and 30 controls with J = 0 take 3 s, as long as 30 000 MADs)."""
     n, p = pattern.shape
     nnz = int(pattern.sum())
-    return nnz * n + nnz * int(pattern.any(axis=0).sum())
+    return nnz * n + nnz * int(pattern.any(axis=0).sum()) + 6 * p * p
 
 
 def kernel(pattern, folder=None) -> Kernel | None:
     """The kernel of pattern [n, n+m] (bool), compiled once per process and kept in
-    `folder` (default: `FOLDER`) for the next; None for no pattern or one past
-    `Q_KERNEL_MAX_MADS` (the loops of `_q_blocks` then)."""
+    `folder` (default: `FOLDER`) for the next; None for no pattern, one whose `work` is
+    past `Q_KERNEL_MAX_WORK`, or an LLVM that refuses the IR (the loops of `_q_blocks`
+    then)."""
     if pattern is None:
         return None
     key = (pattern.shape, pattern.tobytes())
     if key not in _kernels:
         _kernels[key] = _build(pattern, FOLDER if folder is None else folder) \
-            if work(pattern) <= Q_KERNEL_MAX_MADS else None
+            if work(pattern) <= Q_KERNEL_MAX_WORK else None
     return _kernels[key]
 
 
@@ -93,18 +112,18 @@ def ir_text(pattern: np.ndarray, name: str = "q_blocks") -> str:
 
     def address(array, index):
         g = fresh()
-        lines.append(f"  {g} = getelementptr inbounds double, ptr %{array}.p, i64 {index}")
+        lines.append(f"  {g} = getelementptr inbounds double, {PTR} %{array}.p, i64 {index}")
         return g
 
     def load(array, index):
         if (array, index) not in loaded:
             g, v = address(array, index), fresh()
-            lines.append(f"  {v} = load double, ptr {g}, align 8")
+            lines.append(f"  {v} = load double, {PTR} {g}, align 8")
             loaded[array, index] = v
         return loaded[array, index]
 
     def store(array, index, value):
-        lines.append(f"  store double {value}, ptr {address(array, index)}, align 8")
+        lines.append(f"  store double {value}, {PTR} {address(array, index)}, align 8")
 
     def op(name, a, b):
         v = fresh()
@@ -120,7 +139,7 @@ def ir_text(pattern: np.ndarray, name: str = "q_blocks") -> str:
         return load("lux", (c - n) * n + b) if b < n else load("luu", (c - n) * m + b - n)
 
     for a in ARGS:
-        lines.append(f"  %{a}.p = inttoptr i64 %{a} to ptr")
+        lines.append(f"  %{a}.p = inttoptr i64 %{a} to {PTR}")
     rows = [np.flatnonzero(pattern[:, c]).tolist() for c in range(p)]
     M = {}
     for c in range(p):
@@ -144,7 +163,9 @@ def ir_text(pattern: np.ndarray, name: str = "q_blocks") -> str:
             + "\n".join(lines) + "\n  ret void\n}\n")
 
 
-def _build(pattern: np.ndarray, folder) -> Kernel:
+def _build(pattern: np.ndarray, folder) -> Kernel | None:
+    """The kernel of `pattern` from `folder`, or compiled (and written there); None when
+    this LLVM refuses the IR."""
     import llvmlite
     import llvmlite.binding as llvm
     from numba.core.compiler_lock import global_compiler_lock
@@ -155,17 +176,46 @@ def _build(pattern: np.ndarray, folder) -> Kernel:
                                  llvmlite.__version__)).encode())
     path = folder / f"{stamp.hexdigest()[:24]}.pkl"
     with global_compiler_lock:
-        library = None
         try:
             library = codegen.unserialize_library(pickle.loads(path.read_bytes()))
-        except Exception:   # noqa: BLE001 - missing or damaged: compiled again
-            library = codegen.create_library("q_blocks")
-            library.enable_object_caching()
-            library.add_llvm_module(llvm.parse_assembly(text))
-            library.finalize()
-            _write(path, pickle.dumps(library.serialize_using_object_code()))
+        except Exception:   # noqa: BLE001 - missing or damaged: compiled again below
+            library = None
+        if library is None:
+            try:
+                with _signals_held():
+                    library = codegen.create_library("q_blocks")
+                    library.enable_object_caching()
+                    library.add_llvm_module(llvm.parse_assembly(text))
+                    library.finalize()
+                    data = pickle.dumps(library.serialize_using_object_code())
+            except RuntimeError:        # an LLVM that reads the IR otherwise: the loops
+                return None
+            _write(path, data)
         address = library.get_pointer_to_function("q_blocks")
-    return Kernel(library, address, pattern.shape)
+    return Kernel(library, address, pattern.copy())
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """Ctrl-C and SIGTERM recorded while LLVM compiles and handed to their own handlers
+    after: llvmlite's object-cache callback would swallow the KeyboardInterrupt and fail
+    in its place. (Only the main thread can set handlers; elsewhere nothing changes.)"""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    arrived = []
+    held = {sig: signal.signal(sig, lambda sig, frame: arrived.append((sig, frame)))
+            for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in held.items():
+            signal.signal(sig, handler)
+        for sig, frame in arrived[:1]:
+            if callable(held[sig]):
+                held[sig](sig, frame)
+            elif held[sig] == signal.SIG_DFL:
+                signal.raise_signal(sig)
 
 
 def _write(path, data: bytes):

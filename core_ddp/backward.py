@@ -63,8 +63,10 @@ def q_kernel(dynamics):
         n, m = dynamics.n, dynamics.m
         if pattern is not None and (not isinstance(pattern, np.ndarray) or pattern.dtype != bool
                                     or pattern.shape != (n, n + m)):
+            got = f"dtype {pattern.dtype}, shape {pattern.shape}" if isinstance(
+                pattern, np.ndarray) else type(pattern).__name__
             raise ValueError(f"jacobian_pattern() of {type(dynamics).__name__} must be a bool "
-                             f"array of shape ({n}, {n + m}), got {pattern!r}")
+                             f"array of shape ({n}, {n + m}), got {got}")
         return kernel_of_pattern(pattern)
     return None
 

@@ -73,7 +73,7 @@ class Code:
         if self.key not in _PATTERNS:
             try:
                 text = Path(sys.modules[self.step.__module__].__file__).read_text()
-            except (KeyError, AttributeError, TypeError, OSError):
+            except (KeyError, AttributeError, TypeError, OSError, ValueError):
                 text = None
             pattern = None if text is None else \
                 np.zeros((len(self.outputs) or self.n, self.n + self.m), dtype=bool)

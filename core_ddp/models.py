@@ -251,8 +251,8 @@ class Dynamics(SecondOrder):
     def jacobian_pattern(self) -> np.ndarray | None:
         """[n, n + m] bool: the entries of [f_x, f_u] that can be nonzero anywhere (the
         compiled backward pass then runs straight-line code for them), or None: unknown
-        (the default). A pattern that misses a nonzero is an error the first iteration
-        reports."""
+        (the default). It must hold for every state: the first iteration checks it
+        against its own f_x, f_u, but a nonzero it misses only later goes unseen."""
         return None
 
     def jacobians(self, X: np.ndarray, U: np.ndarray):

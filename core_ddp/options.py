@@ -97,9 +97,9 @@ class ALOptions:
                              f"({self.rho_init!r})")
 
 
-Q_KERNEL_MAX_MADS = 10_000   # the largest pattern given a straight-line Q-block kernel
-                             # (`core_ddp._qkernel`), in multiply-adds a step: LLVM compiles
-                             # 9 700 in 1.3 s, 27 000 in 5.7 s, 84 000 in 44 s
+Q_KERNEL_MAX_WORK = 12_000   # the largest pattern given a straight-line Q-block kernel
+                             # (`core_ddp._qkernel`), by `_qkernel.work` (multiply-adds and
+                             # Q_zz entries a step): LLVM compiles it in about 1.5 s at most
 
 
 MAX_ITER = {   # the default iteration limit of each method: Gauss-Newton converges

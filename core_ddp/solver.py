@@ -433,8 +433,11 @@ def _check_pattern(dynamics, f_x, f_u):
                              axis=1) & ~pattern
     if outside.any():
         i, j = np.argwhere(outside)[0]
+        step = int(np.argmax(np.concatenate([f_x, f_u], axis=2)[:, i, j] != 0))
+        names = getattr(dynamics, "state_names", None)
+        what = f" (d {names[i]}+ / d {names[j]})" if names and j < len(names) else ""
         raise ModelError(f"{_name(dynamics)}: jacobian_pattern() says entry ({i}, {j}) of "
-                         f"[f_x, f_u] is zero everywhere, but it is not along the trajectory")
+                         f"[f_x, f_u]{what} is zero everywhere, but it is not at step {step}")
 
 
 def _name(dynamics) -> str:

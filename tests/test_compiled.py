@@ -273,16 +273,17 @@ def test_jacobian_pattern_of_generated_code_holds_its_nonzeros_and_a_wrong_one_i
         def jacobian_pattern(self):
             return np.ones((3, 3), dtype=bool)
     with pytest.raises(ValueError, match=r"jacobian_pattern\(\) of Misshapen must be a bool "
-                                         r"array of shape \(2, 3\)"):
+                                         r"array of shape \(2, 3\), got dtype bool, shape "
+                                         r"\(3, 3\)"):
         solve(Misshapen(A, B), cost, np.ones(2), np.zeros((5, 1)))
 
 
 def test_q_kernel_cache_on_disk_is_rebuilt_when_damaged_and_large_patterns_get_none(
         tmp_path, monkeypatch):
     """A damaged cache file is compiled again (and replaced); the kernel it gives is right;
-    a pattern past Q_KERNEL_MAX_MADS gets no kernel (the loops)."""
+    a pattern past Q_KERNEL_MAX_WORK gets no kernel (the loops)."""
     from core_ddp import _qkernel
-    from core_ddp.options import Q_KERNEL_MAX_MADS
+    from core_ddp.options import Q_KERNEL_MAX_WORK
     monkeypatch.setattr(_qkernel, "_kernels", {})
     pattern = np.eye(3, 4, dtype=bool)
     first = _qkernel.kernel(pattern, tmp_path)
@@ -298,4 +299,44 @@ def test_q_kernel_cache_on_disk_is_rebuilt_when_damaged_and_large_patterns_get_n
     assert np.array_equal(Qz, [1.0, 2.0, 3.0, 1.0])
     assert np.array_equal(Qzz, np.diag([2.0, 2.0, 2.0, 1.0]))
     big = np.ones((60, 80), dtype=bool)
-    assert _qkernel.work(big) > Q_KERNEL_MAX_MADS and _qkernel.kernel(big, tmp_path) is None
+    assert _qkernel.work(big) > Q_KERNEL_MAX_WORK and _qkernel.kernel(big, tmp_path) is None
+
+
+def test_an_expansion_with_its_kernel_pickles_and_an_llvm_that_refuses_the_ir_keeps_the_loops(
+        tmp_path, monkeypatch):
+    """An Expansion pickles and deep-copies with its kernel (found again by its pattern, the
+    same pass to the bit); IR that this LLVM cannot read leaves the loops, not an error."""
+    import copy
+    import pickle
+
+    from core_ddp import _qkernel
+    A, B = np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.0], [0.1]])
+    exp = expand(LinearDynamics(A, B), QuadraticCost(np.eye(2), np.eye(1), np.eye(2)),
+                 np.ones((6, 2)), np.zeros((5, 1)), "ddp")
+    assert exp.q_kernel is not None
+    first = backward_pass(exp, 0.0, Options(), True)
+    for other in (pickle.loads(pickle.dumps(exp)), copy.deepcopy(exp)):
+        assert other.q_kernel is not None
+        again = backward_pass(other, 0.0, Options(), True)
+        assert np.array_equal(first.K, again.K) and np.array_equal(first.k, again.k)
+    monkeypatch.setattr(_qkernel, "_kernels", {})
+    monkeypatch.setattr(_qkernel, "PTR", "no-such-type")
+    assert _qkernel.kernel(np.eye(2, 3, dtype=bool), tmp_path) is None
+    assert not list(tmp_path.iterdir())
+
+
+def test_ctrl_c_during_a_kernel_build_arrives_after_it():
+    """SIGINT while LLVM compiles is held back (llvmlite would swallow it) and raised as a
+    KeyboardInterrupt once the build is done."""
+    import os
+    import signal
+    import time
+
+    from core_ddp._qkernel import _signals_held
+    reached = False
+    with pytest.raises(KeyboardInterrupt):
+        with _signals_held():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+            reached = True
+    assert reached
