@@ -37,6 +37,7 @@ from .backward import (
     backward_compiled,
     backward_pass,
     ensure_compiled,
+    kernel_of_pattern,
     q_kernel,
 )
 from .models import Cost, Dynamics, check_entries
@@ -419,9 +420,11 @@ def expand(dynamics: Dynamics, cost: Cost, X, U, method: str, first=False,
                 raise ValueError(_not_finite_message(dynamics, "the second derivatives",
                                                      T_values, T_index))
         T_index, T_values = np.asarray(T_index, dtype=np.int64), np.asarray(T_values, dtype=float)
-    kernel = q_kernel(dynamics) if compiled else None
-    if first and scan and kernel is not None:
-        _check_pattern(dynamics, f_x, f_u)
+    kernel = None
+    if compiled and kernel_of_pattern is not None:     # numba: the model's Q-block kernel
+        kernel = q_kernel(dynamics)
+        if first and scan and kernel is not None:
+            _check_pattern(dynamics, f_x, f_u)
     return Expansion(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, np.asarray(lN_x, float),
                      np.asarray(lN_xx, float), T_index, T_values, kernel)
 
