@@ -118,16 +118,38 @@ def test_part3_from_hover_reaches_a_constrained_optimum_ipopt_confirms(part3):
     assert res.cost == pytest.approx(r["cost"], rel=1e-6)
 
 
-def test_part3_from_the_barrier_states_path_reaches_its_constrained_optimum(part3):
-    # Started from the barrier-state solution, the route ends at the optimum of that path's
-    # side of the spheres: the J = 0.3430 IPOPT finds from the same start.
-    cfg, prob, p3 = part3
+def test_part3_from_the_barrier_states_path_reaches_the_optimum_ipopt_finds_from_there():
+    # On a coarse horizon (part 3 over the same 8 s in 200 steps of 0.04 s, instead of 800
+    # of 0.01 s, so IPOPT takes seconds), both solvers start from the barrier-state
+    # solution: its controls for us, and (X, U) for IPOPT, where X is the rollout of U
+    # through the same model (the augmented state's first 12 entries), so it is the same
+    # guess. From there the route must end at the constrained optimum on that path's side
+    # of the spheres, the one IPOPT (a solver of its own, on the NLP of `peers._nlp`)
+    # finds from the same start. rel 1e-6 on the cost: both are KKT points with h >= 0
+    # met to 1e-6 (our tol_violation) and IPOPT's tol 1e-9, so their costs differ by
+    # O(lambda 1e-6), far below the 1e-6 relative gap allowed; a different local optimum
+    # (the other side of a sphere) differs by percents.
+    pytest.importorskip("casadi", reason="the oracle is IPOPT through casadi")
+    from benchmarks import peers, problems
+    from quadrotor import config, part1
+    from quadrotor import part3 as p3
+    cfg = config.load(overrides={"part1": {"N": 200}, "model": {"dt": 0.04}})
+    prob = part1.build(cfg)
     b = p3.solve_barrier(cfg, prob)
-    res = solve_constrained(prob.dynamics, prob.cost, prob.x0, b.result.U,
+    assert b.result.converged, b.result.reason
+    X0, U0 = b.result.X[:, :12], b.result.U
+    res = solve_constrained(prob.dynamics, prob.cost, prob.x0, U0,
                             state_constraints=p3.safety_functions())
     assert res.converged, res.reason
-    assert res.cost == pytest.approx(0.3430063, abs=1e-4 * 0.343)
-    assert res.cost < prob.cost.total(b.result.X[:, :12], b.result.U)   # the margin given up
+    _, run = peers.ipopt(problems.quadrotor_part1(cfg), tol=1e-9, warm=(X0, U0),
+                         state_constraints=p3.safety_functions())
+    r = run()
+    assert r["success"], r["status"]
+    assert min(p3.min_h(r["X"][1:])) < 1e-4        # a sphere binds: a constrained optimum
+    assert res.cost == pytest.approx(r["cost"], rel=1e-6)
+    assert min(p3.min_h(res.X[1:])) >= -1e-6        # every sphere kept, to tol_violation
+    assert np.abs(res.X[:, :3] - r["X"][:, :3]).max() < 1e-3   # the same path, not a twin
+    assert res.cost < prob.cost.total(X0, U0)       # the margin the barrier states give up
 
 
 @pytest.mark.parametrize("kwargs, words", [
