@@ -183,8 +183,7 @@ def test_the_committed_generated_code_is_fresh():
 
 
 def test_generated_code_is_cached_on_disk_once(tmp_path):
-    script = ("import time; t = time.perf_counter()\n"
-              "from core_ddp.define import continuous, sym\n"
+    script = ("from core_ddp.define import continuous, sym\n"
               "@continuous(states=2, controls=1)\n"
               "def cached(x, u, p):\n    return [x[1], sym.sin(x[0]) + u[0]]\n"
               "cached.discretize('rk4', 0.1)\n")
@@ -201,20 +200,20 @@ def test_generated_code_is_cached_on_disk_once(tmp_path):
 
 
 def test_a_second_process_finds_its_model_by_source_and_an_edited_helper_is_new(tmp_path):
-    """Without tracing (sympy is never imported) a second process finds the cached model,
-    in well under 0.2 s; editing a helper function the model calls makes a new model."""
+    """Without tracing (sympy is never imported) a second process finds the cached model and
+    writes nothing to the cache; editing a helper function the model calls makes a new
+    model."""
     (tmp_path / "drag_model.py").write_text(
         "from core_ddp.define import continuous, sym\n"
         "def drag(v):\n    return 0.1 * v\n"
         "@continuous(states=('x', 'v'), controls=('f',), params={'m': 2.0})\n"
         "def cart(x, u, p):\n    return [x.v, (u.f - drag(x.v)) / p.m + 0 * sym.sin(x.x)]\n")
-    script = ("import sys, time, json\nimport numpy as np\nimport drag_model\n"
-              "t = time.perf_counter()\n"
+    script = ("import sys, json\nimport numpy as np\nimport drag_model\n"
               "dyn = drag_model.cart.discretize('euler', 0.5)\n"
-              "took = time.perf_counter() - t\n"
               "x = dyn.step(np.array([0.0, 1.0]), np.array([0.0]))\n"
-              "print(json.dumps({'s': took, 'sympy': 'sympy' in sys.modules, 'v': x[1]}))\n")
-    env = {**os.environ, "CORE_DDP_CACHE": str(tmp_path / "cache"), "PYTHONPATH": str(tmp_path),
+              "print(json.dumps({'sympy': 'sympy' in sys.modules, 'v': x[1]}))\n")
+    cache = tmp_path / "cache"
+    env = {**os.environ, "CORE_DDP_CACHE": str(cache), "PYTHONPATH": str(tmp_path),
            "PYTHONDONTWRITEBYTECODE": "1"}     # an edit within the second is not missed
 
     def run():
@@ -222,9 +221,15 @@ def test_a_second_process_finds_its_model_by_source_and_an_edited_helper_is_new(
                              capture_output=True, text=True, cwd=tmp_path).stdout
         return __import__("json").loads(out.splitlines()[-1])
 
-    first, second = run(), run()
+    def files():                       # every file of the cache, with its content's stamp
+        return {str(p.relative_to(cache)): p.stat().st_mtime_ns
+                for p in cache.rglob("*") if p.is_file()}
+
+    first = run()
+    written = files()
+    second = run()
     assert first["sympy"] and not second["sympy"]
-    assert second["s"] < 0.2, second
+    assert written and files() == written          # found by source: read, nothing written
     assert first["v"] == second["v"] == pytest.approx(1.0 - 0.5 * 0.1 * 1.0 / 2.0)
     path = tmp_path / "drag_model.py"
     path.write_text(path.read_text().replace("0.1 * v", "0.3 * v"))
@@ -266,21 +271,60 @@ def test_an_unwritable_cache_is_one_clear_error(tmp_path):
     assert "set CORE_DDP_CACHE to a writable folder" in proc.stderr
 
 
+# In the child: every compilation of generated code (`core_ddp._compiled._jit`, with the
+# seconds it took), every numba compilation or cache load (`Dispatcher.compile`) and the
+# start of the solver's clock (`core_ddp.solver._start`), in the order they happen.
+RECORD_COMPILES = """\
+import json, time
+import numba.core.dispatcher as dispatcher
+import core_ddp._compiled as compiled
+import core_ddp.solver as solver
+events = []
+jit, start, compile_ = compiled._jit, solver._start, dispatcher.Dispatcher.compile
+
+def timed_jit(func, *a, **k):
+    t0 = time.perf_counter()
+    try:
+        return jit(func, *a, **k)
+    finally:
+        events.append(("jit", func.__name__, time.perf_counter() - t0))
+
+def noted_compile(self, sig):
+    events.append(("numba", self.py_func.__name__, 0.0))
+    return compile_(self, sig)
+
+def noted_start(*a, **k):
+    events.append(("start", "", 0.0))
+    return start(*a, **k)
+
+compiled._jit, solver._start = timed_jit, noted_start
+dispatcher.Dispatcher.compile = noted_compile
+"""
+
+
 def test_a_defined_costs_first_compile_is_reported_as_compile_time(tmp_path):
     """In a process with an empty model cache, the cost's kernels are compiled before the
-    solver's clock starts: timings['compile'] holds that, not 'derivatives' or 'total'."""
-    script = ("from core_ddp import solve, LinearDynamics\n"
+    solver's clock starts: timings['compile'] holds that, not 'derivatives' or 'total'.
+    Checked on the events themselves (no speed asserted): nothing compiles after the clock
+    starts, and 'compile' spans at least the seconds the compilations took."""
+    pytest.importorskip("numba", reason="without numba nothing is compiled")
+    script = (RECORD_COMPILES +
+              "from core_ddp import solve, LinearDynamics\n"
               "from core_ddp.costs import DefinedCost\n"
               "from core_ddp.define import function, sym\n"
-              "import numpy as np, json\n"
+              "import numpy as np\n"
               "@function(inputs=('x', 'v'), controls=('u',), name='fresh_cost')\n"
               "def l(x, u, p):\n    return [x.x**2 + 0.1 * sym.sin(x.v) ** 2 + u.u**2]\n"
               "f = LinearDynamics(np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.0], [0.1]]))\n"
               "r = solve(f, DefinedCost(l), np.array([1.0, 0.0]), np.zeros((20, 1)))\n"
-              "print(json.dumps(r.timings))\n")
+              "print(json.dumps({'timings': r.timings, 'events': events}))\n")
     env = {**os.environ, "CORE_DDP_CACHE": str(tmp_path / "cache")}
     out = subprocess.run([sys.executable, "-c", script], check=True, env=env,
                          capture_output=True, text=True).stdout
-    t = __import__("json").loads(out.splitlines()[-1])
-    assert t["compile"] > 0.2 and t["derivatives"] < 0.2 * t["compile"], t
-    assert t["total"] < t["compile"], t
+    r = __import__("json").loads(out.splitlines()[-1])
+    t, events = r["timings"], r["events"]
+    kinds = [kind for kind, _, _ in events]
+    assert kinds.count("start") == 1 and kinds[-1] == "start", events   # none after the clock
+    cost = [s for kind, name, s in events if kind == "jit" and name.startswith("fresh_cost")]
+    assert cost, events                                  # the cost compiled in this process
+    assert t["compile"] >= sum(cost) > 0, (t, events)    # inside the interval 'compile' spans
