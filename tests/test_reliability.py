@@ -214,16 +214,26 @@ def test_a_scheduler_that_never_answers_is_refused_in_one_line(tmp_path):
     listener = socket.socket()
     listener.bind(("127.0.0.1", 0))
     listener.listen(8)
-    held = []
-    threading.Thread(target=lambda: [held.append(listener.accept()) for _ in range(8)],
-                     daemon=True).start()
+    held, accepted = [], []
+
+    def hold():
+        for _ in range(8):
+            held.append(listener.accept())
+            accepted.append(time.monotonic())
+
+    threading.Thread(target=hold, daemon=True).start()
     port = listener.getsockname()[1]
-    t0 = time.monotonic()
     proc = run("quadrotor", "sweep", str(ROOT / "examples" / "sweep_part2.toml"),
                "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "4",
                "--out", str(tmp_path / "s"), timeout=120)
+    done = time.monotonic()
     one_line(proc, f"tcp://127.0.0.1:{port}: no answer within 4 s", 2)
-    assert time.monotonic() - t0 < 40
+    # A hang guard, not a speed test, timed from the moment the command connected (its
+    # imports, which a loaded machine slows, come before): from there it only waits, for at
+    # most the 4 s it was given + 5 s (`appkit.cluster._connect` gives up at 9 s; it takes
+    # about 10 s to exit here), then exits; 45 s is 5x that.
+    assert accepted, "the command never connected to the scheduler"
+    assert done - accepted[0] < 45, done - accepted[0]
     listener.close()
 
 
@@ -236,11 +246,27 @@ def test_a_sweep_too_large_is_refused_naming_seeds_and_grid(tmp_path):
     one_line(proc, "2 cells of [grid] x 1000000000000 seeds = 2000000000000 runs", 2)
 
 
+def handles_sigterm(pid: int) -> bool:
+    """Whether process pid has its own SIGTERM handler (bit 15 of SigCgt in
+    /proc/PID/status; Python installs none of its own)."""
+    status = Path(f"/proc/{pid}/status").read_text()
+    caught = next(ln for ln in status.splitlines() if ln.startswith("SigCgt:"))
+    return bool(int(caught.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+
+
 @pytest.mark.parametrize("delay", [0.4, 1.5])
 def test_sigterm_at_start_exits_130_in_one_line(tmp_path, delay):
+    """SIGTERM `delay` s after the command's handler is in place (`appkit.cli.early_signals`,
+    before the heavy imports): timed from there, not from the launch, so that a loaded
+    machine, slow to start the interpreter, cannot send it before there is a handler."""
     proc = subprocess.Popen([sys.executable, "-m", "quadrotor", "part1", *QUICK, "--out",
                              str(tmp_path / "D")], cwd=ROOT, env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60                     # a hang guard only
+    while proc.poll() is None and not handles_sigterm(proc.pid) \
+            and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert proc.poll() is None and handles_sigterm(proc.pid), "no SIGTERM handler in 60 s"
     time.sleep(delay)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
