@@ -125,10 +125,11 @@ def test_part3_from_the_barrier_states_path_reaches_the_optimum_ipopt_finds_from
     # through the same model (the augmented state's first 12 entries), so it is the same
     # guess. From there the route must end at the constrained optimum on that path's side
     # of the spheres, the one IPOPT (a solver of its own, on the NLP of `peers._nlp`)
-    # finds from the same start. rel 1e-6 on the cost: both are KKT points with h >= 0
-    # met to 1e-6 (our tol_violation) and IPOPT's tol 1e-9, so their costs differ by
-    # O(lambda 1e-6), far below the 1e-6 relative gap allowed; a different local optimum
-    # (the other side of a sphere) differs by percents.
+    # finds from the same start. rel 1e-6 on the cost (as this file's other comparisons
+    # with IPOPT): both end at a KKT point of the same local optimum, ours with h >= -1e-6
+    # (tol_violation), IPOPT's to its tol 1e-9, so their costs differ by about the
+    # multipliers times those residuals (1e-7 relative here); another local optimum is far
+    # outside it (the one reached from the hover guess costs 6% less).
     pytest.importorskip("casadi", reason="the oracle is IPOPT through casadi")
     from benchmarks import peers, problems
     from quadrotor import config, part1
