@@ -26,7 +26,7 @@ from .models import Dynamics
 from .options import Options
 from .policy import Policy
 from .rollout import _EMPTY2, _EMPTY3
-from .solver import step_size
+from .solver import _Mu, step_size
 
 try:  # the compiled rollout, where numba is installed (not in the Robotarium upload)
     from ._compiled import rollout_compiled, rollout_settings
@@ -119,29 +119,6 @@ class AgentsResult:
         return Policy(self.X[a], self.U[a], self.K[a])
 
 
-class _MuSchedule:
-    """Tassa's regularization schedule, one mu and one factor delta per agent."""
-
-    def __init__(self, opts: Options, A: int):
-        self.o = opts
-        self.value = np.full(A, float(opts.mu_init))
-        self.delta = np.ones(A)
-
-    def increase(self, which):
-        o = self.o
-        self.delta[which] = np.maximum(o.mu_factor, self.delta[which] * o.mu_factor)
-        self.value[which] = np.maximum(o.mu_min, self.value[which] * self.delta[which])
-
-    def decrease(self, which):
-        o = self.o
-        self.delta[which] = np.minimum(1.0 / o.mu_factor, self.delta[which] / o.mu_factor)
-        v = self.value[which] * self.delta[which]
-        self.value[which] = np.where(v > o.mu_min, v, 0.0)
-
-    def exhausted(self) -> np.ndarray:
-        return self.value > self.o.mu_max
-
-
 def solve_agents(dynamics: Dynamics, costs: AgentCosts, x0, U0, *, control_bounds=None,
                  options: Options | None = None, **overrides) -> AgentsResult:
     """Minimise every agent's cost J_a subject to X[a, t+1] = f(X[a, t], U[a, t]),
@@ -186,7 +163,7 @@ def solve_agents(dynamics: Dynamics, costs: AgentCosts, x0, U0, *, control_bound
         raise InfeasibleStart(f"the initial rollout of agent {int(np.argmin(finite))} is not "
                               f"finite")
     J = costs.totals(X, U)
-    mu = _MuSchedule(opts, A)
+    mu = _Mu(opts, A)
     K, k = np.zeros((A, N, m, n)), np.zeros((A, N, m))
     active = np.ones(A, dtype=bool)
     converged = np.zeros(A, dtype=bool)

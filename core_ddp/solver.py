@@ -108,23 +108,30 @@ class Result:
 
 
 class _Mu:
-    """The regularization schedule of Tassa et al.: a growing factor delta."""
+    """The regularization schedule of Tassa et al.: one mu and one growing factor delta per
+    agent, A of them (`solve` has one: float(mu) is its value). increase and decrease
+    act on the agents `which` (all by default); exhausted() [A]: mu above mu_max."""
 
-    def __init__(self, opts: Options):
+    def __init__(self, opts: Options, A: int = 1):
         self.o = opts
-        self.value = opts.mu_init
-        self.delta = 1.0
+        self.value = np.full(A, float(opts.mu_init))
+        self.delta = np.ones(A)
 
-    def increase(self):
-        self.delta = max(self.o.mu_factor, self.delta * self.o.mu_factor)
-        self.value = max(self.o.mu_min, self.value * self.delta)
+    def __float__(self) -> float:
+        return float(self.value[0])
 
-    def decrease(self):
-        self.delta = min(1.0 / self.o.mu_factor, self.delta / self.o.mu_factor)
-        self.value = self.value * self.delta if self.value * self.delta > self.o.mu_min else 0.0
+    def increase(self, which=slice(None)):
+        o = self.o
+        self.delta[which] = np.maximum(o.mu_factor, self.delta[which] * o.mu_factor)
+        self.value[which] = np.maximum(o.mu_min, self.value[which] * self.delta[which])
 
-    @property
-    def exhausted(self):
+    def decrease(self, which=slice(None)):
+        o = self.o
+        self.delta[which] = np.minimum(1.0 / o.mu_factor, self.delta[which] / o.mu_factor)
+        v = self.value[which] * self.delta[which]
+        self.value[which] = np.where(v > o.mu_min, v, 0.0)
+
+    def exhausted(self) -> np.ndarray:
         return self.value > self.o.mu_max
 
 
@@ -206,7 +213,7 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
             converged, reason = True, "step: feed-forward step below tol_step"
             break
         trial = try_step(loop, bp)
-        J_old, mu_used = loop.J, loop.mu.value
+        J_old, mu_used = loop.J, float(loop.mu)
         accept_or_regularize(loop, trial, gauss_newton)
         record = _record(loop, it, trial, mu_used, gauss_newton)
         if callback is not None and callback(IterationInfo(record, loop.X, loop.U, bp.K, bp.k,
@@ -222,7 +229,7 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
     loop.timings["total"] = time.perf_counter() - t_start
     return Result(X=loop.X, U=loop.U, K=loop.K, k=loop.k, cost=loop.J,
                   costs=np.array(loop.costs), iterations=len(loop.log), converged=converged,
-                  reason=reason, mu=loop.mu.value, timings=loop.timings, log=loop.log,
+                  reason=reason, mu=float(loop.mu), timings=loop.timings, log=loop.log,
                   info=info)
 
 
@@ -284,12 +291,12 @@ def compute_direction(loop: _Loop, it: int) -> tuple[BackwardResult, bool]:
         loop.timings["derivatives"] += time.perf_counter() - t0
     t0 = time.perf_counter()
     while True:
-        bp, gauss_newton = backward(loop.exp, loop.mu.value, opts, loop.bounds, loop.U,
+        bp, gauss_newton = backward(loop.exp, float(loop.mu), opts, loop.bounds, loop.U,
                                     loop.k, loop.use_gn)
         if bp.ok:
             break
         loop.mu.increase()
-        if loop.mu.exhausted:
+        if loop.mu.exhausted()[0]:
             break
     loop.timings["backward"] += time.perf_counter() - t0
     if bp.ok:
@@ -300,7 +307,7 @@ def compute_direction(loop: _Loop, it: int) -> tuple[BackwardResult, bool]:
 def negligible_step(loop: _Loop, bp: BackwardResult) -> bool:
     """Converged: no regularization left and Tassa's measure of the feed-forward step
     below tol_step."""
-    return loop.mu.value <= loop.opts.mu_min and step_size(bp.k, loop.U) < loop.opts.tol_step
+    return float(loop.mu) <= loop.opts.mu_min and step_size(bp.k, loop.U) < loop.opts.tol_step
 
 
 def try_step(loop: _Loop, bp: BackwardResult) -> _Trial:
@@ -350,7 +357,7 @@ def stopping_criterion(loop: _Loop, trial: _Trial, J_old: float) -> tuple[bool, 
     step below tol_cost, or no step accepted up to mu_max; ("", False) to go on."""
     if trial.accepted and abs(J_old - loop.J) <= loop.opts.tol_cost * abs(J_old):
         return True, "cost: relative cost change below tol_cost"
-    if not trial.accepted and loop.mu.exhausted:
+    if not trial.accepted and loop.mu.exhausted()[0]:
         return False, (f"mu_max: line search found no decrease (or only non-finite rollouts) "
                        f"up to mu = {loop.opts.mu_max:g}")
     return False, ""

@@ -67,7 +67,11 @@ def body(args) -> int:
         overrides.setdefault("fleet", {})["robots"] = args.robots
     cfg = settings.load(AppConfig, args.config, overrides)
     cfg = replace(cfg, disturbance=strength(cfg.disturbance, args.disturbance))
-    prefix = local_run.key(check_settings(cfg).M)
+    f = check_settings(cfg)
+    local_run.check(cfg)
+    if f.warning:
+        print(f"warning: {f.warning}")
+    prefix = local_run.key(f.M)
     video = None if args.no_video else video_name(args.video, args.out, prefix)
     with Run(args.out) as run:
         results.check_existing(run)

@@ -770,7 +770,12 @@ def _normalise_blank_lines(lines):
     return out
 
 
-def flatten(entry: str, root: Path, packages, *, allowed=("numpy", "scipy", "matplotlib", "rps"),
+# What the upload may import besides the standard library: what the testbed's Python has
+# (the Robotarium simulator and what it needs: cvxopt for its certificates' QPs).
+ALLOWED = ("numpy", "scipy", "matplotlib", "rps", "cvxopt")
+
+
+def flatten(entry: str, root: Path, packages, *, allowed=ALLOWED,
             reserved=None, entry_code: str = "") -> Flat:
     """The code module `entry` needs from `packages` (under `root`), flattened.
 
@@ -786,7 +791,7 @@ def flatten(entry: str, root: Path, packages, *, allowed=("numpy", "scipy", "mat
 
 
 # ---- checks on the output --------------------------------------------------------------------
-def check(lines: list[Line], allowed=("numpy", "scipy", "matplotlib", "rps")):
+def check(lines: list[Line], allowed=ALLOWED):
     """Refuse a wrong file: syntax, undefined names and the other pyflakes rules (ruff F),
     lines over MAX_LINE, exec / eval / compile / import hooks, long strings, imports
     outside the standard library and `allowed`. BuildError naming the lines."""

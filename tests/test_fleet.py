@@ -2,7 +2,6 @@
 differences and the one-robot model, the fleet settings' checks, and sessions in the real
 simulator, whose own collision, boundary and actuator counts are the oracle."""
 
-import types
 
 import numpy as np
 import pytest
@@ -19,10 +18,8 @@ from robotarium_app.local import config
 from robotarium_app.local import run as local_run
 from robotarium_app.local.independent import plan_alone
 from robotarium_app.onboard import planner
-from robotarium_app.onboard.adapter import open_robotarium
 from robotarium_app.onboard.fleet import fleet, layout
 from robotarium_app.onboard.model import ROBOT_RADIUS, WheelUnicycle
-from tests.test_robotarium import Robotarium210  # the 2.1.0 stand-in of the adapter tests
 
 CFG = config.AppConfig()
 rng = np.random.default_rng(11)
@@ -95,7 +92,7 @@ def test_separation_refuses_overlapping_points():
           goals=[[1.0, 0.5, 0.0], [-1.0, 0.5, 0.0]]),
      r"fleet.starts\[1\] \(1.550, -0.500\) is not safe: robot 2: right wall|"
      r"fleet.starts\[1\] \(1.550, -0.500\) is not safe: right wall"),
-    (dict(robots=20, margin=0.4), "do not fit the default layout"),
+    (dict(robots=20, margin=0.5), "do not fit the default layout"),
 ])
 def test_bad_fleets_are_refused_before_a_robot_exists(kw, message):
     with pytest.raises(ValueError, match=message):
@@ -113,11 +110,36 @@ def test_bad_fleet_values_are_refused(kw, message):
         fleet_cfg(**kw)
 
 
-def test_the_default_layout_swaps_across_the_centre():
-    starts, goals = layout(4)
-    np.testing.assert_allclose(goals[:, :2], -starts[:, :2], atol=1e-15)
-    f = fleet(fleet_cfg(robots=8))            # eight fit at the default margin
-    assert f.M == 8 and f.starts.shape == (8, 3)
+@pytest.mark.parametrize("M", range(2, 21))
+def test_the_default_layout_swaps_each_column_across_the_centre_line(M):
+    starts, goals = layout(M)
+    np.testing.assert_array_equal(goals[:, [0, 2]], starts[:, [0, 2]])
+    np.testing.assert_array_equal(goals[:, 1], -starts[:, 1])
+    # each robot faces its goal, and every setting of the layout passes its checks
+    np.testing.assert_allclose(np.sin(starts[:, 2]), np.sign(goals[:, 1] - starts[:, 1]))
+    f = planner.check_settings(fleet_cfg(robots=M))
+    assert f.M == M and f.warning is None
+
+
+@pytest.mark.parametrize("starts, message", [
+    # facing each other 0.3 m apart: the points 0.05 m ahead are 0.2 m apart
+    ([[0.0, 0.5, 0.0], [0.3, 0.5, np.pi]], r"fleet.starts\[0\] and fleet.starts\[1\]: the "
+     r"points 0.05 m ahead of the two robots are 0.200 m apart, closer than the 0.25 m"),
+    ([[0.0, 0.5, 0.0], [1.7, 0.5, np.pi]], r"fleet.starts\[1\] \(1.700, 0.500\) is not "
+     r"safe: right wall"),        # outside the arena
+])
+def test_starts_the_testbeds_initializer_cannot_reach_are_refused(starts, message):
+    goals = [[x, -y, th] for x, y, th in starts]
+    with pytest.raises(ValueError, match=message):
+        planner.check_settings(fleet_cfg(robots=2, starts=starts, goals=goals))
+
+
+def test_a_layout_tighter_than_the_measured_ones_is_warned_about():
+    starts = [[0.0, 0.5, -np.pi / 2], [0.4, 0.5, -np.pi / 2]]     # 0.4 m apart, side by side
+    f = planner.check_settings(fleet_cfg(robots=2, starts=starts,
+                                         goals=[[0.0, -0.5, 0.0], [0.4, -0.5, 0.0]]))
+    assert f.warning.startswith("fleet.starts[0] and fleet.starts[1] are 0.400 m apart, closer "
+                                "than the 0.48 m")
 
 
 # ---- sessions in the real simulator (the 2020 registry release) ----------------------------
@@ -165,23 +187,6 @@ def test_the_fleet_data_files_carry_every_robot(session):
         assert z["X"].shape[1] == 12 and z["wheels"].shape[1] == 8 and z["K"].shape[1:] == (8, 12)
 
 
-# ---- the 2.1.0 surface (a stand-in for the generation the registry lacks) ------------------
-def test_adapter_drives_several_robots_on_the_210_surface():
-    starts, _ = layout(3)
-    robot = open_robotarium(starts, show_figure=False,
-                            module=types.SimpleNamespace(Robotarium=Robotarium210))
-    assert robot.M == 3
-    np.testing.assert_allclose(robot.pose(), starts.reshape(-1))
-    V = np.array([0.1, 0.0, 0.0, 1.0, -0.1, 0.5])
-    robot.command(V)
-    robot.step()
-    after = robot.pose().reshape(3, 3)
-    np.testing.assert_allclose(after[0, :2], starts[0, :2] + 0.0033 *
-                               np.array([np.cos(starts[0, 2]), np.sin(starts[0, 2])]))
-    np.testing.assert_allclose(after[1, 2], starts[1, 2] + 0.033)
-    robot.finish()
-
-
 def test_a_robot_aimed_at_the_obstacle_centre_plans_from_the_roundabout_guess():
     # From standing still, (-1.2, 0) facing the disc at the origin is a saddle: DDP stalls.
     p = planner.plan((-1.2, 0.0, 0.0), (1.2, 0.0, 0.0), CFG.plan)
@@ -225,5 +230,8 @@ def test_the_consensus_of_four_robots_costs_what_the_joint_plan_costs():
     cfg = fleet_cfg(robots=4)
     joint, consensus = compare(cfg, 4, planner.Arena(), 0.033, say=lambda s: None)
     assert (joint.planner, consensus.planner) == ("joint", "consensus")
-    assert consensus.own_cost == pytest.approx(joint.own_cost, rel=0.05)
+    # The joint plan's pair barrier states push the robots apart well beyond the margin
+    # (its closest pair 0.53 m on this layout), so the consensus, which only keeps the
+    # margin, may cost less; it must not cost more than the joint plan, the reference.
+    assert consensus.own_cost <= 1.05 * joint.own_cost
     assert min(joint.min_pair_distance_m, consensus.min_pair_distance_m) >= cfg.fleet.margin

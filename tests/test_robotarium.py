@@ -2,7 +2,6 @@
 its own step and error counts are the oracles."""
 
 import math
-import types
 
 import numpy as np
 import pytest
@@ -151,47 +150,6 @@ def test_session_ffb_beats_ff_under_the_default_disturbances(tmp_path):
             assert z["t"].shape[0] == z["X"].shape[0]
 
 
-class Robotarium210:
-    """A stand-in with exactly the 2.1.0 surface the adapter uses (allowed for the adapter)."""
-
-    TIME_STEP = 0.033
-    BOUNDARIES = [-1.6, 1.6, -1.0, 1.0]
-
-    def __init__(self, *, number_of_robots=-1, show_figure=True, sim_in_real_time=True,
-                 initial_conditions=np.array([]), skip_initialization=False):
-        self.number_of_robots, self.show_figure = number_of_robots, show_figure
-        self.poses = initial_conditions.copy()
-        self._fig, self._axes_handle = object(), types.SimpleNamespace(plot=lambda *a, **k: [])
-        self.debugged = False
-
-    def get_poses(self):
-        return self.poses
-
-    def set_velocities(self, ids, dxu):
-        assert list(ids) == list(range(self.number_of_robots)) and dxu.shape == (2, len(ids))
-        self.dxu = dxu
-
-    def step(self):                 # the unicycle's Euler step, every robot
-        v, w = self.dxu
-        th = self.poses[2]
-        self.poses = self.poses + self.TIME_STEP * np.vstack([v * np.cos(th), v * np.sin(th), w])
-
-    def debug(self):
-        self.debugged = True
-
-
-def test_adapter_on_the_210_surface():
-    module = types.SimpleNamespace(Robotarium=Robotarium210)
-    robot = open_robotarium([0.1, 0.2, 0.3], show_figure=True, module=module)
-    assert robot.time_step == 0.033
-    assert (robot.arena.xmin, robot.arena.xmax, robot.arena.ymin, robot.arena.ymax) == \
-        (-1.6, 1.6, -1.0, 1.0)
-    assert robot.axes is robot.r._axes_handle
-    np.testing.assert_allclose(robot.pose(), [0.1, 0.2, 0.3])
-    robot.finish()
-    assert robot.r.debugged
-
-
 def test_adapter_on_the_2020_release_without_a_figure():
     robot = open_robotarium([0.1, 0.2, 0.3], show_figure=True, module=rps_robotarium)
     # Under matplotlib >= 3.8 the 2020 figure code fails: the adapter carries on without it.
@@ -225,23 +183,33 @@ def test_the_plan_and_the_executed_path_are_drawn_on_the_axes(tmp_path):
     lines = {tuple(np.round(line.get_xydata()[-1], 6)) for line in ax.lines
              if len(line.get_xydata())}
     # The last experiment's planned path and its executed path end at the goal; the
-    # return leg's drawing was removed.
+    # earlier experiments' drawings were removed (one at a time on the floor).
     goal = tuple(np.round(logs["ffb"].plan.X[-1, :2], 6))
     assert goal in lines
     executed = [line for line in ax.lines if line.get_color() == "tab:orange"]
-    assert len(executed) == 2          # ff and ffb (the return leg's was removed)
+    assert len(executed) == 1          # ffb's: ff's and the return leg's were removed
     np.testing.assert_allclose(executed[-1].get_xydata(), logs["ffb"].X[:, :2])
-    assert len(ax.patches) == 2 * len(CFG.plan.obstacles)
+    assert len(ax.patches) == len(CFG.plan.obstacles)
+    assert [t.get_text() for t in ax.texts] == ["feed-forward + feedback"]
     plt.close(fig)
 
 
-def test_error_counts_of_both_formats():
-    # The 2020 release counts ints; later releases count {robot: n} for boundary and collision
-    # and report the largest in their end-of-script call (rps/robotarium.py upstream).
-    robot = sim([0.0, 0.0, 0.0])
-    robot._baseline = dict.fromkeys(robot._baseline, 0)
-    robot.r._errors = {"boundary": {0: 3}, "collision": {}, "actuator": 2}
-    assert robot.error_counts() == {"boundary": 3, "collision": 0, "actuator": 2}
+def test_the_error_counts_see_a_collision_the_robots_cause():
+    # Two robots driven into each other: the 2020 release counts the steps where their
+    # centres are within its robot diameter (0.11 m); on 2.1.0: tests/test_robotarium210.py.
+    r = rps_robotarium.Robotarium(number_of_robots=2, show_figure=False, sim_in_real_time=False,
+                                  initial_conditions=np.array([[-0.3, 0.3], [0.0, 0.0],
+                                                               [0.0, np.pi]]))
+    robot = Robot(r)
+    before = dict(robot._shared_counts())
+    for _ in range(120):
+        robot.pose()
+        robot.command([0.1, 0.0, 0.1, 0.0])
+        robot.step()
+    counted = robot._shared_counts()["collision"] - before.get("collision", 0)
+    assert counted > 0
+    assert robot.error_counts() == {"boundary": 0, "collision": counted, "actuator": 0}
+    robot.finish()
 
 
 def test_settings_are_checked_before_a_robot_exists():

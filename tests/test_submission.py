@@ -1,8 +1,8 @@
 """The single-file upload: plain code, fresh, editable, and it runs alone against the
-installed simulator with zero simulator errors (the simulator's own counts and output)."""
+installed simulator (the registry's 2020 release) with zero simulator errors (the
+simulator's own counts and output); on 2.1.0, the testbed's: tests/test_robotarium210.py."""
 
 import ast
-import json
 import re
 import subprocess
 import sys
@@ -15,7 +15,7 @@ from submission.build import build
 
 ROOT = Path(__file__).resolve().parents[1]
 MAIN = (ROOT / "submission" / "main.py").read_text()
-ALLOWED = {"numpy", "scipy", "matplotlib", "rps"} | set(sys.stdlib_module_names)
+ALLOWED = {"numpy", "scipy", "matplotlib", "rps", "cvxopt"} | set(sys.stdlib_module_names)
 
 RUNNER = '''
 import runpy, sys
@@ -172,102 +172,6 @@ def test_a_bad_setting_stops_the_file_before_the_robot_moves(tmp_path, old, new,
     assert not list(tmp_path.glob("robotarium_*.npz"))
 
 
-# The 2.1.0 surface (keyword-only constructor, TIME_STEP, BOUNDARIES, _fig / _axes_handle,
-# debug()) over the real 2020 simulator's dynamics and error counts, with a working figure:
-# a stand-in for the API generation the registry does not carry (as in test_robotarium).
-RPS_210 = '''
-import importlib.util, json, sys
-from pathlib import Path
-import matplotlib.pyplot as plt
-import numpy as np
-
-REAL = Path({real!r})
-__path__.append(str(REAL))          # rps.robotarium_abc and rps.utilities: the real ones
-'''
-
-ROBOTARIUM_210 = '''
-import importlib.util, json
-import matplotlib.pyplot as plt
-import numpy as np
-import rps
-
-spec = importlib.util.spec_from_file_location("rps._robotarium_2020",
-                                              rps.__path__[-1] + "/robotarium.py")
-_real = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(_real)
-
-
-class Robotarium(_real.Robotarium):
-    TIME_STEP = 0.033
-    BOUNDARIES = [-1.6, 1.6, -1.0, 1.0]
-
-    def __init__(self, *, number_of_robots=-1, show_figure=True, sim_in_real_time=True,
-                 initial_conditions=np.array([]), skip_initialization=False):
-        super().__init__(number_of_robots, False, False, initial_conditions)
-        self._fig, self._axes_handle = plt.subplots()
-        self._show = show_figure
-
-    @property
-    def time_step(self):
-        return self.TIME_STEP
-
-    @time_step.setter
-    def time_step(self, value):
-        pass
-
-    @property
-    def boundaries(self):           # what the real 2020 validation reads
-        return [-1.6, -1.0, 3.2, 2.0]
-
-    @boundaries.setter
-    def boundaries(self, value):
-        pass
-
-    @property
-    def show_figure(self):
-        return getattr(self, "_show", False) and not getattr(self, "_stepping", False)
-
-    @show_figure.setter
-    def show_figure(self, value):
-        pass
-
-    def step(self):
-        self._stepping = True       # the real step draws its own 2020 patches otherwise
-        try:
-            super().step()
-        finally:
-            self._stepping = False
-
-    def debug(self):
-        self.call_at_scripts_end()
-        lines = [l.get_xydata().tolist() for l in self._axes_handle.lines]
-        json.dump({{"lines": lines, "patches": len(self._axes_handle.patches)}},
-                  open("floor.json", "w"))
-        self._fig.savefig("floor.png")
-'''
-
-
-def test_main_py_on_the_210_api_surface_draws_on_the_floor(tmp_path):
-    import rps
-    real = Path(rps.__file__).parent
-    (tmp_path / "rps").mkdir()
-    (tmp_path / "rps" / "__init__.py").write_text(RPS_210.format(real=str(real)))
-    (tmp_path / "rps" / "robotarium.py").write_text(ROBOTARIUM_210.format())
-    proc = run_main(tmp_path, edited(MAIN, '"mode": "both",', '"mode": "ffb",'))
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert "No errors in your simulation!" in proc.stdout           # via debug()
-    assert "without a figure" not in proc.stdout
-    floor = json.loads((tmp_path / "floor.json").read_text())
-    with np.load(tmp_path / "robotarium_ffb.npz") as z:
-        X_plan, X = z["X_plan"], z["X"]
-    drawn = [np.array(line) for line in floor["lines"] if len(line) > 1]
-    # The planned path and the executed path are on the floor figure, the obstacle too.
-    assert any(np.allclose(d, X_plan[:, :2]) for d in drawn)
-    assert any(np.allclose(d, X[:, :2]) for d in drawn)
-    assert floor["patches"] >= 1
-    assert np.hypot(*(X[-1, :2] - X_plan[-1, :2])) < 0.05
-
-
 def test_cli_builds_other_modes(tmp_path):
     out = tmp_path / "m.py"
     proc = subprocess.run([sys.executable, "-m", "submission", "--mode", "ffb", "--out", str(out)],
@@ -292,24 +196,6 @@ def test_the_settings_block_runs_a_fleet(tmp_path):
     assert np.hypot(*(X[-1, :, :2] - X_plan[-1, :, :2]).T).max() < 0.05
     i, j = np.triu_indices(4, 1)
     assert np.linalg.norm(X_plan[:, i, :2] - X_plan[:, j, :2], axis=2).min() > 0.2
-
-
-def test_a_fleet_on_the_210_api_surface_draws_every_robot_on_the_floor(tmp_path):
-    import rps
-    real = Path(rps.__file__).parent
-    (tmp_path / "rps").mkdir()
-    (tmp_path / "rps" / "__init__.py").write_text(RPS_210.format(real=str(real)))
-    (tmp_path / "rps" / "robotarium.py").write_text(ROBOTARIUM_210.format())
-    proc = run_main(tmp_path, _fleet_main(3))
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert "No errors in your simulation!" in proc.stdout
-    floor = json.loads((tmp_path / "floor.json").read_text())
-    drawn = [np.array(line) for line in floor["lines"] if len(line) > 1]
-    with np.load(tmp_path / "fleet_ffb.npz") as z:
-        X_plan, X = z["X_plan"], z["X"]
-    for r in range(3):              # each robot's planned and executed path on the floor
-        assert any(np.allclose(d, X_plan[:, 3 * r: 3 * r + 2]) for d in drawn), r
-        assert any(np.allclose(d, X[:, 3 * r: 3 * r + 2]) for d in drawn), r
 
 
 def test_a_fleet_with_two_identical_goals_stops_before_the_robots_move(tmp_path):

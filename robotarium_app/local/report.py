@@ -66,10 +66,19 @@ ONE_ROBOT_DISCUSSION = [
 ]
 
 FLEET = [
-    "{fleet.robots} robots swap places across the arena's centre, around the obstacle there, "
-    "each kept off the walls and the obstacle by one barrier state on the product of its "
-    "safety functions, every pair's centres kept more than {fleet.margin_m} m apart. The "
-    "cost takes each robot to its goal.",
+    "{fleet.robots} robots start in columns at least 0.5 m apart, spread out so that the "
+    "testbed's initializer can bring them there from their chargers, and the two robots of "
+    "each column swap places across the arena's horizontal centre line, passing each other, "
+    "with the obstacle at the centre. Each robot is kept off the walls and the obstacle by "
+    "one barrier state on the product of its safety functions, and the plans keep every "
+    "pair's centres more than {fleet.margin_m} m apart. The cost takes each robot to its "
+    "goal.",
+    "On the robots, every experiment's commands pass through a safety layer: where they "
+    "would bring two robots' centres within 15 cm of each other, a robot to the arena's edge "
+    "or onto the obstacle, a small QP changes them as little as it can (a control barrier "
+    "function on points 1.5 cm ahead of the robots, within the wheel-speed limit); "
+    "elsewhere they are sent as planned, so the feed-forward run stays feed-forward where "
+    "the layer is idle. The table counts the steps in which it acted.",
 ]
 JOINT = [
     "They are planned jointly with the same DDP core as one system: the state stacks every "
@@ -169,7 +178,8 @@ def table(key: str, M: int, summaries: dict) -> Table:
                f"{{{e}.min_obstacle_clearance_m:.3f}} m"]
         if M > 1:
             row += ["not reached" if s.time_to_goals_s is None else
-                    f"{{{e}.time_to_goals_s:.1f}} s", f"{{{e}.min_pair_distance_m:.3f}} m"]
+                    f"{{{e}.time_to_goals_s:.1f}} s", f"{{{e}.min_pair_distance_m:.3f}} m",
+                    "-" if s.safety_layer is None else f"{{{e}.safety_layer.steps}}"]
         row += [f"{{{e}.simulator_errors.boundary}}, {{{e}.simulator_errors.collision}}, "
                 f"{{{e}.simulator_errors.actuator}}",
                 f"{{{e}.plan_time_s:.2f}} s, {{{e}.plan_iterations:#iteration}}" if planned
@@ -177,7 +187,7 @@ def table(key: str, M: int, summaries: dict) -> Table:
         rows.append(row)
     header = ["run", "final error", "RMS error", "obstacle clearance"]
     if M > 1:
-        header += ["time to goals", "closest pair"]
+        header += ["time to goals", "closest pair", "safety layer steps"]
     header += ["simulator errors", "plan"]
     caption = ("The experiments (the drive back is planned and tracked with feedback): "
                if M == 1 else f"The runs (time to goals: the first time every robot is "

@@ -58,6 +58,15 @@ def key(M: int) -> str:
     return "robotarium" if M == 1 else "fleet"
 
 
+def check(cfg: AppConfig):
+    """What the comparison runs of several robots can refuse, before a robot exists (and
+    before the command opens its output folder): the margin the certificates can keep,
+    the swap scenario's circle. ValueError naming the key."""
+    if cfg.fleet.robots > 1:
+        certificates.check_margin(cfg.fleet.margin)
+        swap.config(cfg)
+
+
 def _open(cfg, show=False):
     return open_robotarium(fleet(cfg).starts + offset(cfg.disturbance), show_figure=show)
 
@@ -70,9 +79,7 @@ def run(cfg: AppConfig, show=False, video: str | None = None, say=print,
     before a robot moves when a plan fails; the simulator's end-of-script call runs
     either way."""
     f = fleet(cfg)
-    if f.M > 1:
-        certificates.check_margin(f.margin)   # the comparison runs can take it, and
-        swap.config(cfg)                      # the swap fits, before a robot exists
+    check(cfg)
     t0 = time.perf_counter()
     robot = _open(cfg, show)
     try:

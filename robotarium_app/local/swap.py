@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from appkit.fields import apply
 from robotarium_app.onboard.adapter import open_robotarium
-from robotarium_app.onboard.fleet import fleet, layout
+from robotarium_app.onboard.fleet import fleet, ring
 from robotarium_app.onboard.session import plan_from_here, track
 
 from . import certificates
@@ -28,7 +28,7 @@ def config(cfg):
     """cfg of the swap: cfg.fleet.robots on the circle, each to the point across it, the
     floor empty. ValueError naming fleet.margin when they do not fit."""
     M = cfg.fleet.robots
-    starts, goals = layout(M, (RADIUS, RADIUS))
+    starts, goals = ring(M, RADIUS)
     swap = apply(cfg, {"plan": {"obstacles": []},
                        "fleet": {"starts": starts.tolist(), "goals": goals.tolist()}})
     try:

@@ -8,8 +8,12 @@
 | figure, axes | r.figure, r.axes | r._fig, r._axes_handle |
 | time step | r.time_step | r.TIME_STEP |
 | arena | r.boundaries = [x0, y0, width, height] | r.BOUNDARIES = [xmin, xmax, ymin, ymax] |
-| error counts | r._errors[kind]: an int | an int, or {robot: count} for boundary and |
-| | | collision in later releases (their end-of-script call reports the largest) |
+| error counts | r._errors["boundary"], | r._errors["robots_outside_boundaries"], |
+| (ERROR_KEYS) | ["collision"], ["actuator"] | ["robots_too_close"], |
+| | | ["exceeded_actuator_limits"] |
+| counted | per robot outside, per pair at | per step with a robot outside, per pair |
+| | centres <= robot_diameter (0.11 m), | at points 0.025 m ahead <= 0.135 m, per |
+| | per step over the wheel limit | step over the wheel limit |
 
 The 2020 release's figure code fails under matplotlib >= 3.8 (it passes positional
 arguments to RegularPolygon): `open_robotarium` then carries on without a figure and says
@@ -22,6 +26,12 @@ from __future__ import annotations
 import numpy as np
 
 from .planner import Arena
+
+# Each error the simulator counts, under its key in both generations' `_errors` (2020:
+# rps/robotarium_abc.py `_validate`; 2.1.0: the same function and `Robotarium.debug`).
+ERROR_KEYS = {"boundary": ("boundary", "robots_outside_boundaries"),
+              "collision": ("collision", "robots_too_close"),
+              "actuator": ("actuator", "exceeded_actuator_limits")}
 
 
 class Robot:
@@ -92,7 +102,8 @@ class Robot:
         errors = getattr(self.r, "_errors", None) or {}
         if shared:
             errors = self._shared_counts() or errors
-        return {k: _count(errors.get(k, 0)) for k in ("boundary", "collision", "actuator")}
+        return {k: sum(int(errors.get(key, 0)) for key in keys)
+                for k, keys in ERROR_KEYS.items()}
 
     def error_counts(self) -> dict:
         """The simulator's own error counts since this object was opened."""
@@ -106,13 +117,6 @@ class Robot:
             self.r.debug()
         else:
             self.r.call_at_scripts_end()
-
-
-def _count(value) -> int:
-    """One error count: an int, or the largest of a {robot: count} dict."""
-    if isinstance(value, dict):
-        return int(max(value.values(), default=0))
-    return int(value)
 
 
 def open_robotarium(initial_pose, show_figure=True, sim_in_real_time=False, module=None) -> Robot:

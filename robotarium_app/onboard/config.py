@@ -71,10 +71,10 @@ def _poses(value) -> tuple:
 class FleetConfig:
     robots: int = setting(1, "robots planned and run together (1: plan.start to "
                           "plan.goal)", positive=True, at_most=20)
-    starts: tuple = setting((), "start poses [[x, y, theta], ...] ([]: on an ellipse)",
-                            check=_poses)
-    goals: tuple = setting((), "goal poses ([]: across the centre from the starts)",
-                           check=_poses)
+    starts: tuple = setting((), "start poses [[x, y, theta], ...] ([]: a layout the testbed "
+                            "reaches)", check=_poses)
+    goals: tuple = setting((), "goal poses, given with fleet.starts ([]: the layout's, across "
+                           "y = 0)", check=_poses)
     margin: float = setting(0.2, "m between two robots' centres (about 0.135 m collide)",
                             positive=True)
     planner: str = setting("auto", "\"joint\", \"consensus\" (a DDP per robot) or "

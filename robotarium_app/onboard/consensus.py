@@ -32,7 +32,16 @@ from core_ddp.consensus import (
 
 from .config import PlanConfig
 from .model import AXLE_LENGTH, ROBOT_RADIUS, WHEEL_LIMIT, WHEEL_RADIUS, WheelUnicycle
-from .planner import ROUNDABOUT, Arena, Plan, PlanError, checked_poses, safety_functions
+from .planner import (
+    ROUNDABOUT,
+    Arena,
+    Plan,
+    PlanError,
+    checked_poses,
+    misses,
+    reached,
+    safety_functions,
+)
 
 FREE_SPACE_MARGIN = 0.01     # m: the copies stay this far inside the robots' free space
 ALONE_ITERATIONS = 10        # DDP iterations of the plans alone after the warm-up (the
@@ -79,10 +88,10 @@ def plan_consensus(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int
     broken = shortfall(a.X[:, :, :2], every, margin, opening(cfg, dt, N), consensus)
     if broken:
         raise PlanError(f"the consensus plan does not keep fleet.margin = {margin} m: {broken}")
-    late = np.flatnonzero(~_reached(a.X, zg))
+    err, turn = misses(a.X[:, -1], zg)
+    late = np.flatnonzero(~reached(err, turn))
     if late.size:
         r = int(late[0])
-        err, turn = _misses(a.X, zg)
         raise PlanError(f"the consensus plan of robot {r + 1} ends {err[r] * 100:.1f} cm and "
                         f"{turn[r]:.3f} rad from its goal (at most 2 cm and 0.05 rad): the "
                         f"robots need more than {N} steps to pass each other")
@@ -127,16 +136,16 @@ def _alone(g, soft, full, z0, zg, bounds, cfg: PlanConfig, executor, size):
     U0 = np.zeros((M, N, 2))
     U0[:, :, 0], U0[:, :, 1] = -ROUNDABOUT, ROUNDABOUT
     X, U, K, iterations = _stages(g, soft, full, z0, U0, bounds, cfg, executor, size)
-    late = np.flatnonzero(~_reached(X, zg))
+    late = np.flatnonzero(~reached(*misses(X[:, -1], zg)))
     if late.size:
         Xb, Ub, Kb, more = _stages(g, soft.select(late), full.select(late), z0[late],
                                    np.zeros((late.size, N, 2)), bounds, cfg, executor, size)
         X[late], U[late], K[late] = Xb, Ub, Kb
         iterations += more
-    late = np.flatnonzero(~_reached(X, zg))
+    err, turn = misses(X[:, -1], zg)
+    late = np.flatnonzero(~reached(err, turn))
     if late.size:
         r = int(late[0])
-        err, _ = _misses(X, zg)
         raise PlanError(f"the plan of robot {r + 1} alone did not reach its goal (final error "
                         f"{err[r] * 100:.1f} cm)")
     return X, U, K, iterations
@@ -160,19 +169,6 @@ def _stages(g, soft, full, z0, U0, bounds, cfg: PlanConfig, executor, size):
         X, U, K = (np.concatenate([getattr(p, a) for p in parts]) for a in "XUK")
         iterations += max(int(p.iterations.max()) for p in parts)
     return X, U, K, iterations
-
-
-def _misses(X, zg):
-    """How far each robot's plan ends from its goal: (distance [M], turn [M])."""
-    err = np.hypot(*(X[:, -1, :2] - zg[:, :2]).T)
-    turn = np.abs(np.remainder(X[:, -1, 2] - zg[:, 2] + np.pi, 2 * np.pi) - np.pi)
-    return err, turn
-
-
-def _reached(X, zg):
-    """Whether each robot's plan ends within 2 cm and 0.05 rad of its goal."""
-    err, turn = _misses(X, zg)
-    return (err <= 0.02) & (turn <= 0.05)
 
 
 def free_space(cfg: PlanConfig, arena: Arena):

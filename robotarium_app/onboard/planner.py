@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -23,7 +23,7 @@ from core_ddp import (
 )
 
 from .config import PlanConfig
-from .fleet import Fleet, fleet, min_pair_distance
+from .fleet import Fleet, check_reachable, fleet, min_pair_distance
 from .model import (
     COMMAND_LIMIT,
     ROBOT_RADIUS,
@@ -137,6 +137,30 @@ def barrier_groups(M: int, obstacles: int, p: int):
         [[i] for i in range(M * own, p)]
 
 
+def fit_clearances(cfg: PlanConfig, poses, arena: Arena) -> tuple[PlanConfig, list]:
+    """cfg with plan.wall_clearance and plan.obstacle_clearance lowered to what the robots
+    at poses [M, 3] have, less a millimetre, where one stands inside them (after a
+    feed-forward run, say): a plan from where the robots are keeps what they have. Returns
+    (cfg, the lines that say what was lowered)."""
+    P = np.asarray(poses, dtype=float).reshape(-1, 3)[:, :2]
+    M = len(P)
+    edge = np.stack([P[:, 0] - arena.xmin, arena.xmax - P[:, 0], P[:, 1] - arena.ymin,
+                     arena.ymax - P[:, 1]]).min(axis=0) - ROBOT_RADIUS
+    off = np.array([min((float(np.hypot(*(p - (cx, cy)))) - r - ROBOT_RADIUS
+                         for cx, cy, r in cfg.obstacles), default=np.inf) for p in P])
+    notes, changes = [], {}
+    for key, what, have in (("wall_clearance", "a wall", edge), ("obstacle_clearance",
+                                                                  "an obstacle", off)):
+        r = int(np.argmin(have))
+        if have[r] <= getattr(cfg, key):
+            changes[key] = float(have[r]) - 1e-3
+            who = "the robot" if M == 1 else f"robot {r + 1}"
+            notes.append(f"{who} starts {have[r]:.3f} m from {what} (edge to edge), inside "
+                         f"plan.{key} = {getattr(cfg, key)} m: this plan keeps "
+                         f"{changes[key]:.3f} m")
+    return (replace(cfg, **changes) if changes else cfg), notes
+
+
 def check_pose(pose, name, cfg: PlanConfig, arena: Arena) -> np.ndarray:
     """A finite pose [3] strictly inside the safe set, or a ValueError naming it."""
     pose = np.asarray(pose, dtype=float)
@@ -169,8 +193,9 @@ def check_settings(cfg, arena: Arena = Arena(), dt: float = TIME_STEP) -> Fleet:
     """Everything that can be checked before a robot exists (cfg: a config with [plan],
     [fleet] and [experiment]): every start and goal safe and
     apart by fleet.margin, the horizons long enough for every robot (the drive back of
-    mode "both" too), the memory. ValueError naming the key; returns the fleet."""
-    f = fleet(cfg)
+    mode "both" too), starts the testbed's initializer can reach (`fleet.check_reachable`),
+    the memory. ValueError naming the key; returns the fleet, with its warning."""
+    f = check_reachable(fleet(cfg))
     steps = cfg.plan.N if cfg.experiment.mode != "both" else \
         2 * cfg.plan.N + cfg.experiment.return_steps(cfg.plan.N, f.M)
     if steps * dt > MAX_SESSION_S:
@@ -236,6 +261,19 @@ def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_
     raise PlanError(failure)
 
 
+GOAL_POSITION, GOAL_HEADING = 0.02, 0.05    # m, rad: a plan ending within these has arrived
+
+
+def misses(ends, goals):
+    """How far the plans' ends [M, >= 3] are from goals [M, >= 3]: (distance [M], turn [M])."""
+    return np.hypot(*(ends[:, :2] - goals[:, :2]).T), np.abs(wrap(ends[:, 2] - goals[:, 2]))
+
+
+def reached(err, turn):
+    """[M]: which robots' plans arrive (`misses` within GOAL_POSITION and GOAL_HEADING)."""
+    return (err <= GOAL_POSITION) & (turn <= GOAL_HEADING)
+
+
 def _attempt(dyn, safety, combine, starts, goals, guess, cfg, N, verbose):
     """One solve from the `guess` ("standing still" or "roundabout"): (Plan, None) or
     (Plan, why it did not reach the goal)."""
@@ -268,10 +306,8 @@ def _attempt(dyn, safety, combine, starts, goals, guess, cfg, N, verbose):
     X = res.X[:, : 3 * M]
     p = Plan(X, res.U, g.gains_on_x(res.K, res.X), res.cost, iterations_total, res.converged,
              res.reason, elapsed, res.info["min_h"], [s.name for s in safety], guess)
-    end = X[-1].reshape(M, 3)
-    err = np.hypot(*(end[:, :2] - goals[:, :2]).T)
-    turn = np.abs(wrap(end[:, 2] - goals[:, 2]))
-    if not res.converged or err.max() > 0.02 or turn.max() > 0.05:
+    err, turn = misses(X[-1].reshape(M, 3), goals)
+    if not res.converged or not reached(err, turn).all():
         r = int(np.argmax(err))
         return p, (f"the plan did not reach the goal (converged {res.converged}: "
                    f"{res.reason}; final error {err[r] * 100:.1f} cm, "

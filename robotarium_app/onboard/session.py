@@ -15,9 +15,10 @@ from core_ddp.consensus import in_process
 
 from .config import JOINT_UP_TO
 from .consensus import plan_consensus
-from .fleet import fleet
+from .fleet import closest_pair, fleet, pair_distance
 from .model import body_velocities, wrap
-from .planner import Plan, plan
+from .planner import Plan, fit_clearances, plan
+from .safety import SafetyLayer
 
 # The experiments of each mode, in order: (name, with feedback).
 SESSIONS = {"ff": (("ff", False),), "ffb": (("ffb", True),),
@@ -91,6 +92,8 @@ class ExperimentLog:
     loop_ms: np.ndarray              # [T-1] this code's compute per loop iteration
     errors: dict = field(default_factory=dict)   # the simulator's counts during this run
     prefix: str = "robotarium"       # of the data file: robotarium_<name>.npz
+    safety: dict | None = None       # where the safety layer acted: {"steps": n, "robots":
+    #                                  [1-based]}; None: no layer (one robot, the peers)
 
     @property
     def M(self) -> int:
@@ -123,10 +126,11 @@ class ExperimentLog:
 
 
 def track(robot, plan_: Plan, name: str, feedback: bool, disturbance=None, drawing=None,
-          prefix="robotarium") -> ExperimentLog:
+          prefix="robotarium", layer: SafetyLayer | None = None) -> ExperimentLog:
     """Run one plan on the robots with its policy: u = U_k (ff) or U_k + K_k (x_k - X_k)
-    (ffb), wheel-limited. disturbance: None, or commanded wheel speeds [2 M] -> the
-    (v, omega) [2 M] a local simulator executes instead."""
+    (ffb), wheel-limited, through the safety layer where there is one. disturbance: None,
+    or commanded wheel speeds [2 M] -> the (v, omega) [2 M] a local simulator executes
+    instead."""
     N, M = plan_.U.shape[0], plan_.M
     law = plan_.policy if feedback else plan_.policy.open_loop()
     X = np.empty((N + 1, 3 * M))
@@ -139,6 +143,8 @@ def track(robot, plan_: Plan, name: str, feedback: bool, disturbance=None, drawi
         x = robot.pose()
         t0 = time.perf_counter()
         u = law.action(k, x)
+        if layer is not None:
+            u = layer.filter(x, u)
         v = body_velocities(u) if disturbance is None else disturbance(u)
         X[k], wheels[k], V[k] = x, u, body_velocities(u)
         if drawing is not None and k % 3 == 0:
@@ -149,7 +155,8 @@ def track(robot, plan_: Plan, name: str, feedback: bool, disturbance=None, drawi
     X[N] = robot.pose()
     after = robot.error_counts()
     log = ExperimentLog(name, plan_, plan_.X[-1].reshape(M, 3), dt * np.arange(N + 1), X,
-                        wheels, V, loop_ms, {k: after[k] - before[k] for k in after}, prefix)
+                        wheels, V, loop_ms, {k: after[k] - before[k] for k in after}, prefix,
+                        None if layer is None else layer.summary())
     if drawing is not None:
         drawing.update(X)
     return log
@@ -158,12 +165,16 @@ def track(robot, plan_: Plan, name: str, feedback: bool, disturbance=None, drawi
 HOW = {"joint": "jointly", "consensus": "by consensus"}      # a planner's name in a sentence
 
 
-def planner_of(cfg, M: int) -> str:
+def planner_of(cfg, M: int, inside: bool = False) -> str:
     """The planner of M robots: fleet.planner, or for "auto" the joint one up to
-    JOINT_UP_TO robots and consensus beyond (one robot: its own plan, "single")."""
+    JOINT_UP_TO robots and consensus beyond (one robot: its own plan, "single"). Robots
+    that start inside fleet.margin (`inside`) are planned by consensus, which opens their
+    gap first (the joint plan keeps the margin from its first step)."""
     if M == 1:
         return "single"
     choice = cfg.fleet.planner
+    if inside:
+        return "consensus"
     return choice if choice != "auto" else ("joint" if M <= JOINT_UP_TO else "consensus")
 
 
@@ -173,16 +184,28 @@ def plan_from_here(robot, goals, cfg, N, say, margin=None, executor=in_process) 
     its robots' DDP)."""
     here = robot.pose()
     M = here.size // 3
-    how = planner_of(cfg, M)
+    i, j, gap = closest_pair(here.reshape(M, 3)[:, :2])
+    inside = margin is not None and gap is not None and gap < margin
+    how = planner_of(cfg, M, inside)
+    plan_cfg, notes = fit_clearances(cfg.plan, here, robot.arena)
+    for note in notes:
+        say(note)
     if how == "consensus":
-        p = plan_consensus(here.reshape(M, 3), goals, cfg.plan, robot.arena, robot.time_step,
+        p = plan_consensus(here.reshape(M, 3), goals, plan_cfg, robot.arena, robot.time_step,
                            N, margin, executor)
     else:
-        p = plan(here if M == 1 else here.reshape(M, 3), goals, cfg.plan, robot.arena,
+        p = plan(here if M == 1 else here.reshape(M, 3), goals, plan_cfg, robot.arena,
                  robot.time_step, N=N, margin=margin)
     if M == 1:
         what = (f"from ({here[0]:.3f}, {here[1]:.3f}, {here[2]:.3f}) to ({goals[0]:.3f}, "
                 f"{goals[1]:.3f}, {goals[2]:.3f})")
+    elif inside:
+        d = pair_distance(p.X)
+        apart = int(np.argmax(d >= margin)) if (d >= margin).any() else len(d)
+        what = (f"{M} robots by consensus from robots {i + 1} and {j + 1} {gap:.3f} m apart, "
+                f"inside the {margin} m margin: separated first, every pair {margin} m apart "
+                f"from {apart * robot.time_step:.1f} s on (closest after that "
+                f"{d[apart:].min() if apart < len(d) else float('nan'):.3f} m)")
     else:
         what = (f"{M} robots {'jointly' if how == 'joint' else 'by consensus'}, kept {margin} m "
                 f"apart (closest {p.min_pair_distance():.3f} m)")
@@ -213,23 +236,29 @@ def run_session(robot, cfg, mode="both", disturbance=None, folder=None, say=prin
         start = start[0]
     prefix = "robotarium" if f.M == 1 else "fleet"
     logs = {}
-    order = SESSIONS[mode]
-    for name, feedback in order:
+    drawing = None
+    for name, feedback in SESSIONS[mode]:
         target, N = (start, cfg.experiment.return_steps(cfg.plan.N, f.M)) if name == "return" \
             else (goal, cfg.plan.N)
         p = plan_from_here(robot, target, cfg, N, say, margin, executor)
         label = LABELS[name]
+        if drawing is not None:         # the floor shows one experiment at a time
+            drawing.remove()
         drawing = FloorDrawing(robot.axes, cfg, p, label)
+        layer = None if f.M == 1 else SafetyLayer(f.M, robot.arena, cfg.plan.obstacles)
         say(f"experiment {name} ({label}) starts")
-        log = track(robot, p, name, feedback, disturbance, drawing, prefix)
+        log = track(robot, p, name, feedback, disturbance, drawing, prefix, layer)
         position, heading = log.final_errors()
         rms = float(np.sqrt(np.mean(log.tracking_errors() ** 2)))
+        acted = "" if log.safety is None else (
+            f"; safety layer acted in {log.safety['steps']} of {N} steps on "
+            f"{len(log.safety['robots'])} robots")
+        closest = "" if f.M == 1 else f"; closest pair {pair_distance(log.X).min():.3f} m"
         say(f"experiment {name} ends: final error {position.max() * 100:.2f} cm, "
             f"{heading.max():.3f} rad; RMS tracking error {rms * 100:.2f} cm; simulator "
-            f"errors {log.errors}; loop compute p99 {np.percentile(log.loop_ms, 99):.3f} ms")
+            f"errors {log.errors}{closest}{acted}; loop compute p99 "
+            f"{np.percentile(log.loop_ms, 99):.3f} ms")
         if folder is not None:
             log.save(folder)
         logs[name] = log
-        if name == "return":
-            drawing.remove()
     return logs

@@ -26,10 +26,12 @@ def main(settings: dict, module=None) -> int:
     """
     try:
         config = apply(OnboardConfig(), settings, "SETTINGS")
-        check_settings(config)
+        f = check_settings(config)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if f.warning:
+        print(f"warning: {f.warning}", flush=True)
     return run(config, module)
 
 

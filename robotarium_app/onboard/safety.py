@@ -1,0 +1,106 @@
+"""The safety layer between a fleet's planned wheel speeds and its robots: it sends them as
+planned unless they would bring two robots, a robot and a wall, or a robot and a floor
+obstacle inside their limits, and then changes them as little as it can.
+
+Each limit is a distance h >= 0 of the points p_i = (x_i, y_i) + d (cos theta_i,
+sin theta_i) ahead of the robots (linear in the wheel speeds w: dp_i/dt = J_i w_i), kept by
+the barrier condition dh/dt >= -GAIN h, as the Robotarium's certificates do
+(rps.utilities.barrier_certificates). Where w meets every condition it is sent as it is
+(a feed-forward run stays feed-forward where the layer is idle); else the closest w that
+meets them within the wheel limit, a QP solved with cvxopt (which the simulator needs).
+What the limits keep: centres SEPARATION - 2 d = 0.15 m apart (the user guide's 15 cm),
+the 2.1.0 simulator's collision points (0.025 m ahead, counted at <= 0.135 m) at least
+SEPARATION - 2 (0.025 - d) = 0.16 m apart, every robot's edge inside the arena and off
+every disc.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .model import AXLE_LENGTH, COMMAND_LIMIT, ROBOT_RADIUS, WHEEL_RADIUS
+
+PROJECTION = 0.015      # m: d, how far ahead of each robot its point is
+SEPARATION = 0.18       # m kept between two robots' points
+GAIN = 10.0             # 1/s: h may shrink at GAIN h at most (x 0.033 s = 0.33 < 1 a step)
+RECOVER = 0.05          # m/s: a limit already broken is asked to reopen at this speed at most
+REACH = 0.45            # m/s: the fastest two points close in (2 x 0.2 m/s, turning); a
+                        # condition with GAIN h above it cannot be active: left out
+QP_OPTIONS = {"show_progress": False, "abstol": 1e-10, "reltol": 1e-10, "feastol": 1e-10,
+              "maxiters": 100}     # per call: rps 2.1.0 sets cvxopt's global ones to 1e-2
+# (v, omega) of a robot per wheel speeds (omega_l, omega_r)
+WHEELS = np.array([[WHEEL_RADIUS / 2, WHEEL_RADIUS / 2],
+                   [-WHEEL_RADIUS / AXLE_LENGTH, WHEEL_RADIUS / AXLE_LENGTH]])
+
+
+class SafetyLayer:
+    """The layer of M robots in the arena (planner.Arena) among discs ((x, y, radius), ...).
+    steps: how many times it changed the commands; robots [M]: in how many steps each."""
+
+    def __init__(self, M: int, arena, discs=()):
+        self.M, self.steps, self.robots = M, 0, np.zeros(M, dtype=int)
+        self.walls = [((1.0, 0.0), arena.xmax), ((-1.0, 0.0), -arena.xmin),
+                      ((0.0, 1.0), arena.ymax), ((0.0, -1.0), -arena.ymin)]
+        self.discs = [(np.array([x, y], dtype=float), r + ROBOT_RADIUS + PROJECTION)
+                      for x, y, r in discs]
+        self.i, self.j = np.triu_indices(M, 1)
+
+    def summary(self) -> dict:
+        """{"steps": n, "robots": [the robots it changed, numbered from 1]}."""
+        return {"steps": self.steps, "robots": [int(r) + 1 for r in np.flatnonzero(self.robots)]}
+
+    def filter(self, x, w) -> np.ndarray:
+        """The wheel speeds [2 M] to send at the poses x [3 M] for the planned ones w [2 M]."""
+        w = np.asarray(w, dtype=float)
+        G, h = self.conditions(np.asarray(x, dtype=float).reshape(self.M, 3))
+        if np.all(G @ w <= h):
+            return w
+        safe = self._solve(w, G, h)
+        self.steps += 1
+        self.robots += np.abs(safe - w).reshape(self.M, 2).max(axis=1) > 1e-9
+        return safe
+
+    def conditions(self, poses):
+        """G [k, 2 M], h [k]: the conditions -dh/dt = G w <= GAIN h (RECOVER at most when
+        h < 0) that can be active at the poses [M, 3]."""
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        P = poses[:, :2] + PROJECTION * np.stack([c, s], axis=1)
+        J = np.stack([np.stack([c, -PROJECTION * s], 1), np.stack([s, PROJECTION * c], 1)], 1)
+        J = J @ WHEELS                                   # [M, 2, 2]: dp_i/dt per w_i
+        rows = []                                        # (robot, -dh/dp [2], h) or pairs
+        e = P[self.i] - P[self.j]
+        dist = np.hypot(*e.T) if self.M > 1 else np.zeros(0)
+        for k in range(len(dist)):
+            n = e[k] / max(dist[k], 1e-12)
+            rows.append(((self.i[k], -n), (self.j[k], n), dist[k] - SEPARATION))
+        for r in range(self.M):
+            edge = ROBOT_RADIUS + PROJECTION
+            rows += [((r, np.array(a)), None, b - np.dot(a, P[r]) - edge) for a, b in self.walls]
+            for centre, limit in self.discs:
+                d = P[r] - centre
+                n = float(np.hypot(*d))
+                rows.append(((r, -d / max(n, 1e-12)), None, n - limit))
+        G, h = [], []
+        for first, second, gap in rows:
+            if GAIN * gap >= REACH:
+                continue
+            g = np.zeros(2 * self.M)
+            for r, a in (first, second) if second is not None else (first,):
+                g[2 * r: 2 * r + 2] = a @ J[r]
+            G.append(g)
+            h.append(max(GAIN * gap, -RECOVER))
+        return np.reshape(G, (len(G), 2 * self.M)), np.array(h)
+
+    def _solve(self, w, G, h) -> np.ndarray:
+        """min ||v - w||^2 with G v <= h and |v| <= COMMAND_LIMIT; every robot stopped
+        where no such v exists (as the Robotarium's certificates do)."""
+        from cvxopt import matrix, solvers
+        n = w.size
+        Gs = np.vstack([G, np.eye(n), -np.eye(n)])
+        hs = np.concatenate([h, np.full(2 * n, COMMAND_LIMIT)])
+        try:
+            sol = solvers.qp(matrix(2.0 * np.eye(n)), matrix(-2.0 * w), matrix(Gs), matrix(hs),
+                             options=QP_OPTIONS)
+        except (ValueError, ArithmeticError):
+            return np.zeros(n)
+        return np.array(sol["x"]).reshape(-1) if sol["status"] == "optimal" else np.zeros(n)
