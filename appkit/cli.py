@@ -7,18 +7,25 @@
 `body(args)`, and turns what a user can cause (ValueError, OSError, MemoryError, Ctrl-C
 or SIGTERM) into one line on stderr and an exit code: 2 for a bad setting or file, 130
 for an interruption. --debug shows the traceback instead.
+
+An interruption is one line and exit code 130 whenever it comes: while the app's modules
+import and after `run`, until the process is gone (`early_signals`, `entry`), the line
+saying what the command had left (`appkit.output.left`: nothing, a committed run, a
+sweep's table); during `run`, also when it lands where Python cannot raise it (a
+finalizer: `appkit.output.lost`), at the next checkpoint.
 """
 
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
 import shlex
 import signal
 import sys
 from pathlib import Path
 
-from .output import INTERRUPTS, raise_interrupt
+from .output import INTERRUPTS, LEFT, LOST, check_interrupted, left, lost, raise_interrupt
 
 
 def folder(text: str) -> Path:
@@ -51,13 +58,15 @@ def run(ap: argparse.ArgumentParser, body, argv=None, backend=True) -> int:
     can cause. backend: set matplotlib's backend and tune the allocator first."""
     argv = sys.argv[1:] if argv is None else list(argv)
     args = argparse.Namespace(debug="--debug" in argv)
-    previous = signal.getsignal(signal.SIGTERM)
-    ours = previous in (signal.SIG_DFL, None) or getattr(previous, "__qualname__", "") \
-        .startswith("early_signals")
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    ours = previous[signal.SIGTERM] in (signal.SIG_DFL, None, _stop)
+    hook = sys.unraisablehook
     if ours:                                         # SIGTERM ends a command like Ctrl-C
-        INTERRUPTS.clear()
+        for record in (INTERRUPTS, LOST, LEFT):
+            record.clear()
         signal.signal(signal.SIGTERM, raise_interrupt)
         signal.signal(signal.SIGINT, raise_interrupt)
+        sys.unraisablehook = lambda u: lost(u) or hook(u)   # one Python cannot raise
     try:
         try:
             args = ap.parse_args(argv)
@@ -68,7 +77,9 @@ def run(ap: argparse.ArgumentParser, body, argv=None, backend=True) -> int:
                     matplotlib.use("Agg")
                 from core_ddp.allocator import tune_allocator
                 tune_allocator()   # fewer page faults per solver iteration (allocator.py)
-            return body(args) or 0
+            code = body(args) or 0
+            check_interrupted()
+            return code
         except Exception as exc:
             interrupt = interruption(exc)
             if interrupt is None:
@@ -82,18 +93,20 @@ def run(ap: argparse.ArgumentParser, body, argv=None, backend=True) -> int:
         return code
     finally:
         if ours:
-            signal.signal(signal.SIGTERM, signal.SIG_DFL)
-            signal.signal(signal.SIGINT, signal.default_int_handler)
+            sys.unraisablehook = hook
+            for sig, handler in previous.items():   # _stop after an app's run
+                signal.signal(sig, signal.SIG_DFL if handler is None else handler)
 
 
 def early_signals():
-    """Ctrl-C and SIGTERM while an app's modules are still importing (before `run` takes
-    them over): one line and exit 130, nothing having been written."""
-    def stop(signum, frame):
-        os.write(2, b"interrupted: nothing was written\n")
-        os._exit(130)
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
+    """Ctrl-C and SIGTERM outside `run`, from now until the process is gone: one line and
+    exit 130 (`_stop`). Called by an app's `__main__` before its heavy imports."""
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    atexit.register(_leave)      # the first registered: the last to run
+
+
+_EXIT: list = []     # the exit code `entry` returns, for `_leave`
 
 
 def entry(main) -> int:
@@ -101,17 +114,45 @@ def entry(main) -> int:
     before or after `run` catches them (while the imports run, at exit)."""
     try:
         code = main()
-    except KeyboardInterrupt:
-        print("interrupted: nothing was written", file=sys.stderr)
-        return 130
-    for sig in (signal.SIGINT, signal.SIGTERM):      # during the interpreter's shutdown
-        signal.signal(sig, lambda signum, frame: os._exit(130))
+    except KeyboardInterrupt:                 # between run's end and here: rare
+        print(f"interrupted: {left()}", file=sys.stderr)
+        code = 130
+    for sig in (signal.SIGINT, signal.SIGTERM):      # an app without early_signals too
+        signal.signal(sig, _stop)
+    _EXIT[:] = [code]
     return code
+
+
+def _stop(signum, frame):
+    """Ctrl-C or SIGTERM outside `run`: what the command left, in one line, and exit 130."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()        # what it printed before (a pipe holds it in a buffer)
+        except Exception:         # noqa: BLE001 (a closed pipe, a print cut in half)
+            pass
+    os.write(2, f"interrupted: {left()}\n".encode())
+    os._exit(130)
+
+
+def _leave():
+    """The interpreter's last exit function (after Dask's and multiprocessing's): the exit
+    code, without the finalization after it, which resets every signal handler to the
+    default (a Ctrl-C or SIGTERM there killed the process silently, exit -2 or -15) and
+    only frees memory."""
+    if not _EXIT:
+        return
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except Exception:         # noqa: BLE001 (a closed pipe)
+            pass
+    code = _EXIT[0]
+    os._exit(code if isinstance(code, int) else 1)
 
 
 def _one_line(exc) -> tuple[int, str]:
     if isinstance(exc, KeyboardInterrupt):
-        return 130, f"interrupted: {getattr(exc, 'run_state', None) or 'nothing was written'}"
+        return 130, f"interrupted: {getattr(exc, 'run_state', None) or left()}"
     if isinstance(exc, MemoryError):
         return 2, (f"error: out of memory{f' ({exc})' if str(exc) else ''}; a smaller horizon "
                    f"or fewer steps would fit")

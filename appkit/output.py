@@ -138,6 +138,10 @@ class Run:
                                else f"nothing of this run was written; {self.out} is as it was")
         return False
 
+    def _committed(self):
+        self.committed = True
+        LEFT.append(f"the results in {self.out} are complete")   # for a later interruption
+
     def path(self, name) -> Path:
         """Where to write `name` during the run: a path relative to the output folder, or
         an absolute path anywhere (a video the user placed elsewhere; its folder is
@@ -181,6 +185,7 @@ class Run:
         returns the final paths. Ctrl-C and SIGTERM wait until it is done (whichever
         thread the kernel hands them to). ValueError naming a destination that cannot be
         replaced, with the folder as it was."""
+        check_interrupted()            # one Python could not raise: this run does not land
         with _signals_held():
             moves = []
             for src in sorted(p for p in self.staging.rglob("*") if p.is_file()):
@@ -190,7 +195,7 @@ class Run:
             removals = [self.out / n for n in sorted(self._remove) if self.out / n not in placed]
             removals += [self.out / a for a in self._aside if self.out / a not in placed]
             for _, dst in moves:
-                _replaceable(dst)
+                check_replaceable(dst)
             kept, copies = [], []
             try:
                 for name, aside in self._aside.items():    # the old file, linked aside
@@ -200,8 +205,13 @@ class Run:
                 for i, (src, dst) in enumerate(moves):
                     if src in self._outside:   # maybe another file system: copy beside first
                         tmp = dst.with_name(f".{dst.name}.{os.getpid()}.tmp")
-                        shutil.copyfile(src, tmp)
-                        copies.append(tmp)
+                        copies.append(tmp)     # removed below, however far the copy got
+                        try:
+                            shutil.copyfile(src, tmp)
+                        except OSError as exc:     # a full disk there, say
+                            raise ValueError(f"cannot write {dst}: {exc.strerror or exc}; "
+                                             f"{self.out} and {dst.parent} are as they "
+                                             f"were") from None
                         moves[i] = (tmp, dst)
                 for src, _ in moves:
                     _fsync(src)
@@ -213,7 +223,7 @@ class Run:
             finally:
                 for tmp in copies:
                     tmp.unlink(missing_ok=True)
-            self.committed = True
+            self._committed()
             return [dst for _, dst in moves]
 
 
@@ -354,10 +364,24 @@ def check_in_the_way(out: Path):
             raise ValueError(f"{p} is a folder where a run writes a file; move it away or "
                              f"choose another --out")
         if p.is_file() and p.suffix in FILE_SUFFIXES:
-            _replaceable(p)
+            check_replaceable(p)
 
 
-def _replaceable(dst: Path):
+def replace_whole(path: Path, write, mode="w", **kwargs):
+    """`path` replaced by what write(fh) writes to a temporary file beside it (open(tmp,
+    mode, **kwargs)), in one rename: an error or an interruption leaves the old file and
+    no temporary one. For a file written outside a `Run` (a sweep's table and page)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, mode, **kwargs) as fh:
+            write(fh)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def check_replaceable(dst: Path):
     """ValueError unless a rename can put a new file at `dst`."""
     if dst.is_dir():
         raise ValueError(f"{dst} is a folder where a file goes; move it away or choose "
@@ -379,6 +403,8 @@ def _fsync(path: Path):
 
 
 INTERRUPTS: list = []   # the signals `raise_interrupt` has acted on in this process
+LOST: list = []         # those whose KeyboardInterrupt Python could not raise (`lost`)
+LEFT: list = []         # what the command has left so far, for the line of an interruption
 
 
 def raise_interrupt(signum, frame):
@@ -387,3 +413,28 @@ def raise_interrupt(signum, frame):
     lands in its dispatcher; `appkit.cli.run` still knows it was an interruption)."""
     INTERRUPTS.append(signum)
     raise KeyboardInterrupt(f"signal {signum}")
+
+
+def lost(unraisable) -> bool:
+    """Whether `unraisable` (what `sys.unraisablehook` gets) is a Ctrl-C or SIGTERM that
+    landed in a finalizer or a weakref callback, where Python prints "Exception ignored in"
+    and goes on; it is recorded, and `check_interrupted` raises it at the next checkpoint."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt):
+        LOST.append(unraisable.exc_value)
+        return True
+    return False
+
+
+def check_interrupted():
+    """Raise the interruption `lost` recorded, if any (a checkpoint: before a commit, after
+    each task of a sweep, when a command ends)."""
+    if LOST:
+        exc = LOST[0]
+        LOST.clear()
+        raise KeyboardInterrupt(*exc.args)
+
+
+def left() -> str:
+    """What an interruption now leaves, in words: the last state recorded in LEFT (a
+    committed run, a sweep's table), else that nothing was written."""
+    return LEFT[-1] if LEFT else "nothing was written"

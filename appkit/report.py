@@ -68,7 +68,21 @@ def update_summary(run, entries: dict, remove=(), run_id: str = "", info: dict |
 
 
 def load_json(path) -> dict:
-    return json.loads(Path(path).read_text()) if path is not None and Path(path).exists() else {}
+    """The JSON object at `path` ({} when there is none); ValueError naming the file when it
+    cannot be read or parsed (a folder in its place, a file changed during the run)."""
+    if path is None or not Path(path).exists():
+        return {}
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path} is a folder where a file goes; move it away or choose "
+                         f"another --out")
+    try:
+        return json.loads(path.read_text())
+    except OSError as exc:
+        raise ValueError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except ValueError as exc:                  # not UTF-8, not JSON
+        raise ValueError(f"{path} is not readable JSON ({exc}); move it away or choose "
+                         f"another --out") from None
 
 
 def _staged_or_committed(run, name) -> Path | None:

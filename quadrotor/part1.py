@@ -76,6 +76,31 @@ def check(config: Config):
     """Everything of part 1 that can be refused before any work, naming the key."""
     endpoints(config)
     check_memory(config.part1.N, 12, 4, "part1.N")
+    check_guess(config)
+
+
+def check_guess(config: Config):
+    """The solver's first rollout, the hover guess from part1.x0 (in numpy: a few ms),
+    refused naming the keys when it leaves the model's domain |theta| < theta_max (where
+    eq. 10 is undefined, so the step is NaN) or overflows; the solver would only say that
+    its initial rollout is not finite."""
+    from core_ddp.rollout import rollout
+    prob = build(config)
+    X, _, finite = rollout(prob.dynamics, prob.x0, prob.U0, compiled=False)
+    if finite:
+        return
+    bad = int(np.argmax(~np.isfinite(X).all(axis=1)))
+    last, t = X[bad - 1], f"step {bad}, t = {bad * prob.dt:.2f} s"
+    theta_max = math.radians(config.model.theta_max_deg)
+    if abs(math.cos(last[7])) < math.cos(theta_max):
+        raise ValueError(f"part1.x0: the hover guess from it (the solver's first rollout) "
+                         f"pitches past model.theta_max_deg = {config.model.theta_max_deg:g} "
+                         f"degrees (theta = {math.degrees(last[7]):.1f} at {t}), where the "
+                         f"model is undefined; a start with less pitch or pitch rate "
+                         f"(theta, q), or a larger model.theta_max_deg (at most 89.9)")
+    raise ValueError(f"part1.x0: the hover guess from it (the solver's first rollout) is not "
+                     f"finite from {t} (model.dt = {prob.dt:g}, model.integrator); a calmer "
+                     f"start or a smaller model.dt")
 
 
 def build(config: Config) -> Problem:

@@ -61,6 +61,9 @@ def files(tmp_path):
      "model.theta_max_deg must be at most 89.9, got 100"),
     (["quadrotor", "part2", "--set", "part2.seed=-1", "--out", "{tmp}/o"],
      "part2.seed must be >= 0, got -1"),
+    (["quadrotor", "part1", "--set", "part1.x0=[-3, -2, -1, 0, 0, 0, 0, 0, 0, 0, 1, 0]",
+      "--out", "{tmp}/o"], "part1.x0: the hover guess from it (the solver's first rollout) "
+     "pitches past model.theta_max_deg = 85 degrees (theta = 85.4 at step 150, t = 1.50 s)"),
     (["robotarium_app", "--mode", "ff", "--video", "{tmp}/a_file/v.gif", "--out",
       "{tmp}/o"], "cannot write to the folder {tmp}/a_file of {tmp}/a_file/v.gif"),
     (["robotarium_app", "--video", "{tmp}/v.txt", "--out", "{tmp}/o"],
@@ -200,3 +203,101 @@ def test_an_interrupt_a_library_turns_into_its_own_error_is_still_an_interruptio
 
 def _raise_type_error(args):
     raise TypeError("a real bug")
+
+
+def test_an_interrupt_python_cannot_raise_still_ends_the_command(capsys):
+    # A Ctrl-C whose handler runs inside a finalizer (here __del__; in a sweep, a weakref
+    # callback of distributed's) is "Exception ignored in ..." to Python, which goes on:
+    # the command printed that traceback and ended with exit 0.
+    import argparse
+
+    from appkit import cli
+
+    class Finalized:
+        def __del__(self):
+            signal.raise_signal(signal.SIGINT)
+            for _ in range(10_000):     # the handler runs at one of these back edges
+                pass
+
+    def body(args):
+        Finalized()                     # freed at once, its __del__ interrupted
+        return 0
+
+    assert cli.run(argparse.ArgumentParser(prog="t"), body, [], backend=False) == 130
+    assert capsys.readouterr().err == "interrupted: nothing was written\n"
+
+
+def test_an_interrupt_after_the_commit_says_the_results_are_complete(tmp_path, capsys):
+    import argparse
+
+    from appkit import cli
+    from appkit.output import Run
+
+    def body(args):
+        with Run(tmp_path / "o") as run:
+            run.path("a.json").write_text("{}")
+            run.commit()
+        signal.raise_signal(signal.SIGTERM)       # after the commit, before the end
+        return 0
+
+    assert cli.run(argparse.ArgumentParser(prog="t"), body, [], backend=False) == 130
+    assert capsys.readouterr().err == \
+        f"interrupted: the results in {tmp_path / 'o'} are complete\n"
+    assert (tmp_path / "o" / "a.json").read_text() == "{}"
+
+
+APP = """
+import atexit, sys, time
+from appkit.cli import early_signals
+early_signals()                               # as an app's __main__ does
+import argparse
+from appkit import cli
+from appkit.output import Run
+
+
+class Slow:            # freed when the interpreter finalizes __main__, after the exit
+    def __del__(self):  # functions and after it has reset every signal handler
+        time.sleep(3)
+
+
+slow = Slow()
+
+
+def body(args):
+    with Run(args.out) as run:
+        run.path("a.json").write_text("{}")
+        run.commit()
+    atexit.register(time.sleep, float(args.exit_s))   # an exit function: Dask closing, say
+    print("committed", flush=True)
+    return 0
+
+
+ap = argparse.ArgumentParser(prog="app")
+ap.add_argument("out")
+ap.add_argument("exit_s")
+sys.exit(cli.entry(lambda: cli.run(ap, body, backend=False)))
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("exit_s", [3.0, 0.0])
+def test_a_signal_as_the_command_exits_is_one_line_and_130(tmp_path, sig, exit_s):
+    """During the exit functions: exit 130 and the line (it used to be 130 and no line).
+    After them, during the interpreter's finalization, the process was killed by the
+    signal (exit -2 or -15, no line); now it is gone by then, with its own exit code."""
+    script = tmp_path / "app.py"
+    script.write_text(APP)
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, str(script), str(out), str(exit_s)], cwd=ROOT,
+                            env={**ENV, "PYTHONPATH": str(ROOT)}, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline() == "committed\n"
+    time.sleep(0.5)                   # into the exit function's 3 s, or past its 0 s
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    line = f"interrupted: the results in {out} are complete\n"
+    if exit_s:
+        assert (proc.returncode, err) == (130, line)
+    else:                             # exited before the signal, or (loaded) just after it
+        assert (proc.returncode, err) in ((0, ""), (130, line)), (proc.returncode, err)
+    assert (out / "a.json").read_text() == "{}"

@@ -274,3 +274,52 @@ def test_sigterm_at_start_exits_130_in_one_line(tmp_path, delay):
     assert "Traceback" not in err and err.strip().startswith("interrupted"), err
     leftovers = list((tmp_path / "D").glob(".*")) if (tmp_path / "D").exists() else []
     assert not leftovers
+
+
+def test_a_full_disk_outside_the_folder_leaves_nothing_there(tmp_path, monkeypatch):
+    """A video placed outside the output folder is copied beside its destination at commit;
+    ENOSPC part-way through the copy left that partial `.v.mp4.<pid>.tmp` there, and the
+    error named the staged source. Now: the destination named, both folders as they were."""
+    import errno
+    import shutil
+
+    from appkit import output
+    out, elsewhere = tmp_path / "D", tmp_path / "videos"
+    out.mkdir()
+    elsewhere.mkdir()
+    (out / "summary.json").write_text("{}")
+    before = snapshot(out)
+
+    def full_disk(src, dst, **kwargs):
+        Path(dst).write_bytes(Path(src).read_bytes()[:100])     # part of it, then no space
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(shutil, "copyfile", full_disk)
+    with pytest.raises(ValueError) as err:
+        with output.Run(out) as run:
+            run.path(elsewhere / "v.mp4").write_bytes(b"\0" * 1000)
+            run.path("summary.json").write_text('{"new": {}}')
+            run.commit()
+    assert str(err.value) == f"cannot write {elsewhere / 'v.mp4'}: No space left on device; " \
+        f"{out} and {elsewhere} are as they were"
+    assert list(elsewhere.iterdir()) == []
+    assert snapshot(out) == before and not list(out.glob(".*"))
+
+
+@pytest.mark.parametrize("make, expected", [
+    (lambda p: p.mkdir(), "summary.json is a folder where a file goes"),
+    (lambda p: p.write_text('{"part1": '), "summary.json is not readable JSON"),
+])
+def test_a_summary_replaced_during_the_run_is_named(tmp_path, make, expected):
+    """summary.json checked at the start, then a folder (or a file cut short) in its place
+    while the run works: the merge said "Is a directory" or "Expecting value: line 1 column
+    11 (char 10)"; now it names the file, and the folder holds what it held."""
+    from appkit import output, report
+    out = tmp_path / "D"
+    out.mkdir()
+    with pytest.raises(ValueError) as err:
+        with output.Run(out) as run:
+            make(out / "summary.json")
+            report.update_summary(run, {"part1": {"cost": 1.0}}, run_id=run.id)
+    assert str(err.value).startswith(f"{out / 'summary.json'}{expected[len('summary.json'):]}")
+    assert not list(out.glob(".*"))
