@@ -7,6 +7,15 @@ machine, or a running scheduler (`--scheduler tcp://host:8786`), and an executor
 The executor has the signature of `core_ddp.consensus.in_process`: whatever runs tasks
 in this process runs them on the cluster unchanged, with the same results (the tasks are
 the same, only where they run differs).
+
+Interruptions: the LocalCluster starts and the cluster closes in a thread that Ctrl-C
+cannot cut short (a start cancelled half-way left workers that distributed's own exit
+hook then failed to close, with a traceback); a Ctrl-C or SIGTERM meanwhile is raised
+once that is done. The worker processes are started with SIGINT and SIGTERM blocked, so
+a Ctrl-C at the terminal (or `timeout`'s SIGTERM), which reaches every process of the
+group, interrupts this one only, and it closes them. Dask's own log lines stay quiet (a
+worker whose scheduler closes first logs a traceback): what goes wrong reaches the
+caller as an exception.
 """
 
 from __future__ import annotations
@@ -14,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
 import threading
 import time
 
@@ -28,6 +38,31 @@ QUIET_WORKERS = {"distributed.worker.profile.enabled": False,
 CONNECT_S = 30.0                 # a scheduler that does not answer: refused after this
 ANSWER_S = 10.0                  # while tasks run, the scheduler must answer a ping in this
 POLL_S = 5.0                     # time between those pings
+START_S = 300.0                  # a LocalCluster's start (workers spawned and connected)
+CLOSE_S = 30.0                   # a LocalCluster's close (its workers stopped)
+
+
+def cores() -> int:
+    """The cores this process may run on (its CPU affinity, else the machine's count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def check_workers(workers: int | None):
+    """ValueError naming --workers unless it is None (one per core) or 1 to `cores()`: the
+    tasks are single-threaded, so more processes than cores only share them, each with its
+    own memory, and starve the scheduler (40 on 2 cores: it stopped answering)."""
+    if workers is None:
+        return
+    if workers < 1:
+        raise ValueError(f"--workers must be at least 1, got {workers}")
+    if workers > cores():
+        raise ValueError(f"--workers {workers} is more than the {cores()} cores this machine "
+                         f"gives the command (a local cluster's tasks are single-threaded: "
+                         f"more processes only share the cores); at most {cores()}, or "
+                         f"--scheduler ADDRESS for a cluster of more machines")
 
 
 @contextlib.contextmanager
@@ -35,31 +70,79 @@ def cluster(workers: int | None = None, scheduler: str | None = None, timings: d
             connect_s: float = CONNECT_S):
     """A distributed Client: to the scheduler at `scheduler` (refused when it does not
     answer within connect_s), or to a LocalCluster of `workers` processes (default: one
-    per core), closed on exit; timings: filled with the seconds the start took
-    ('start_s')."""
+    per core; ValueError naming --workers beyond the cores, `check_workers`), closed on
+    exit; timings: filled with the seconds the start took ('start_s')."""
     import dask
     from distributed import Client, LocalCluster
     t0 = time.perf_counter()
-    local = None
+    made = {}
+
+    def start():
+        with dask.config.set(QUIET_WORKERS):
+            made["local"] = LocalCluster(n_workers=workers or cores(), threads_per_worker=1,
+                                         processes=True, dashboard_address=":0",
+                                         silence_logs=logging.CRITICAL)
+        made["client"] = Client(made["local"])
+
+    def close():
+        if "client" in made:
+            with contextlib.suppress(Exception):          # a dead scheduler: do not wait
+                made["client"].close(timeout=ANSWER_S)
+        if "local" in made:
+            with contextlib.suppress(Exception):
+                made["local"].close(timeout=CLOSE_S)
+
     try:
         if scheduler:
-            client = _connect(Client, scheduler, connect_s)
+            made["client"] = _connect(Client, scheduler, connect_s)
         else:
-            with dask.config.set(QUIET_WORKERS):
-                local = LocalCluster(n_workers=workers or os.cpu_count() or 1,
-                                     threads_per_worker=1, processes=True,
-                                     dashboard_address=":0", silence_logs=logging.ERROR)
-            client = Client(local)
+            check_workers(workers)
+            # multiprocessing's resource tracker unblocks SIGINT in the thread that starts
+            # it: started here, it leaves the mask of `start`'s threads as `shielded` sets it
+            from multiprocessing import resource_tracker
+            resource_tracker.ensure_running()
+            shielded(start, START_S, f"the local cluster of {workers or cores()} workers did "
+                     f"not start within {START_S:.0f} s")
         if timings is not None:
             timings["start_s"] = time.perf_counter() - t0
-        try:
-            yield client
-        finally:
-            with contextlib.suppress(Exception):          # a dead scheduler: do not wait
-                within(ANSWER_S, client.close, "")
+        yield made["client"]
     finally:
-        if local is not None:
-            local.close()
+        shielded(close, ANSWER_S + CLOSE_S + 5.0)
+
+
+def shielded(fn, seconds: float, what: str | None = None):
+    """fn() in a thread of its own, which neither Ctrl-C nor SIGTERM cut short: one that
+    comes meanwhile is raised when fn is done. Both are blocked in that thread, so in the
+    threads it starts and in the processes they spawn (a LocalCluster's loop, its workers,
+    which their nanny stops through a queue, or with SIGKILL, never with either).
+    After `seconds`: ValueError(what), or, with what None, return (fn goes on, a daemon)."""
+    box = {}
+
+    def target():
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            box["value"] = fn()
+        except BaseException as exc:                    # handed to the caller
+            box["error"] = exc
+
+    t = threading.Thread(target=target, daemon=True)
+    deadline = time.monotonic() + seconds
+    interrupt = None
+    t.start()
+    while t.is_alive() and time.monotonic() < deadline:
+        try:
+            t.join(max(0.0, min(1.0, deadline - time.monotonic())))
+        except KeyboardInterrupt as exc:                # raised once fn is done
+            interrupt = interrupt or exc
+    if interrupt is not None:
+        raise interrupt
+    if t.is_alive():
+        if what is None:
+            return None
+        raise ValueError(what)
+    if "error" in box:
+        raise box["error"]
+    return box.get("value")
 
 
 def within(seconds: float, fn, what: str):

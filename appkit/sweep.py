@@ -49,8 +49,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
+from .output import LEFT, check_interrupted, replace_whole
+
 SPEC_KEYS = ("run", "seeds", "set", "grid", "success")
 ROWS = "rows.csv"
+OUTPUTS = (ROWS, "cells.csv", "sweep.png", "sweep.pdf")     # the files a sweep writes
 MAX_TASKS = 100_000      # runs in one sweep: a spec asking for more is refused, named
 
 
@@ -259,25 +262,50 @@ def _cell_text(value) -> str:
 
 
 def read_rows(path: Path, columns: list[str]) -> dict:
-    """{task id: row} of the complete lines of an existing table (a partial last line, or a
-    table of other columns, is refused or dropped)."""
-    if not path.exists():
+    """{task id: row} of the complete lines of an existing table (a partial last line is
+    dropped); ValueError naming the file (and the line) for a table of other columns, one
+    that is not UTF-8 text or a row whose cell, seed or success is not one of a sweep's."""
+    if not path.exists() and not path.is_symlink():
         return {}
-    with open(path, newline="") as fh:
-        lines = fh.read().splitlines(keepends=True)
+    if path.is_dir():
+        raise ValueError(f"{path} is a folder where the sweep's table goes; move it away or "
+                         f"choose another --out")
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            lines = fh.read().splitlines(keepends=True)
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path} is not a sweep's table (not UTF-8 text: byte "
+                         f"{exc.start}); move it away or choose another --out") from None
+    except OSError as exc:
+        raise ValueError(f"cannot read {path}: {exc.strerror or exc}") from None
     if not lines:
         return {}
-    header = next(csv.reader([lines[0]]))
+    try:
+        header = next(csv.reader([lines[0]]))
+    except csv.Error:
+        header = None
     if header != columns:
         raise ValueError(f"{path} holds another sweep's columns; move it away or choose "
                          f"another --out")
     rows = {}
-    for line in lines[1:]:
+    for number, line in enumerate(lines[1:], start=2):
         if not line.endswith("\n"):
             break                                       # cut off by an interruption
-        values = next(csv.reader([line]))
-        if len(values) == len(columns):
-            rows[values[0]] = dict(zip(columns, values))
+        try:
+            values = next(csv.reader([line]))
+        except csv.Error as exc:                        # a field beyond csv's limit
+            raise ValueError(f"{path}, line {number}: not a row of a sweep's table ({exc}); "
+                             f"move the file away or choose another --out") from None
+        if len(values) != len(columns):
+            continue
+        row = dict(zip(columns, values))
+        if not (row["cell"].isdigit() and row["seed"].isdigit() and
+                row["success"] in ("true", "false")):
+            raise ValueError(f"{path}, line {number}: not a row of a sweep's table (cell "
+                             f"{row['cell']!r}, seed {row['seed']!r}, success "
+                             f"{row['success']!r}); move the file away or choose another "
+                             f"--out")
+        rows[values[0]] = row
     return rows
 
 
@@ -298,19 +326,27 @@ class Table:
         self.writer.writerow([text[c] for c in self.columns])
         self.fh.flush()
         self.rows[task.id] = text
+        check_interrupted()            # one Python could not raise: the sweep stops here
 
     def finish(self):
         self.fh.close()
         self._rewrite(sorted(self.rows.values(), key=_order))
 
     def _rewrite(self, rows):
-        tmp = self.path.with_name(f".{self.path.name}.tmp")
-        with open(tmp, "w", newline="") as fh:
+        def write(fh):
             w = csv.writer(fh)
             w.writerow(self.columns)
             for r in rows:
                 w.writerow([r[c] for c in self.columns])
-        tmp.replace(self.path)
+        replace_whole(self.path, write, newline="")
+
+
+def check_outputs(out: Path):
+    """ValueError, before any run, for what would stop the sweep's files landing in `out`
+    (a folder in the place of one of them, a file that cannot be replaced)."""
+    from .output import check_replaceable
+    for name in OUTPUTS:
+        check_replaceable(out / name)
 
 
 def _order(row):
@@ -359,6 +395,7 @@ def run_dask(spec: Spec, out: Path, workers: int | None = None, scheduler: str |
                                   pure=False, key=f"warm-{w}") for w in names]
             for f in finished(client, warm):   # compiled code cached on every worker
                 f.result()
+                check_interrupted()
             t2 = time.perf_counter()
             say(f"{len(names)} workers warm; running {len(todo)} tasks")
             futures = {client.submit(run_task, spec.app, spec.run, t.overrides,
@@ -385,6 +422,7 @@ def _sweep(args, spec: Spec, out: Path, sweep_page) -> int:
         print(f"note: {out / ROWS} also keeps {len(table.rows) - len(rows)} runs of other "
               f"settings (an earlier spec); they are not on the page")
     written = sweep_page.write(spec, rows, out)
+    LEFT.append(f"the sweep's {len(rows)} runs are in {out / ROWS}, with its page")
     failed = sum(bool(r["error"]) for r in rows)
     ok = sum(r["success"] == "true" for r in rows)
     print(f"{len(rows)} runs, {ok} succeeded, {failed} raised an error; wrote "
@@ -425,8 +463,9 @@ def main(argv, app: str, prog: str) -> int:
 
     def body(args) -> int:
         from . import sweep_page
-        if args.workers is not None and args.workers < 1:
-            raise ValueError(f"--workers must be at least 1, got {args.workers}")
+        from .cluster import check_workers
+        if not args.serial and not args.scheduler:
+            check_workers(args.workers)
         if args.connect_timeout is not None and not 0 < args.connect_timeout < 3600:
             raise ValueError(f"--connect-timeout must be in (0, 3600) seconds, got "
                              f"{args.connect_timeout:g}")
@@ -436,12 +475,17 @@ def main(argv, app: str, prog: str) -> int:
         from .output import folder_lock
         try:                                # SIGTERM arrives as Ctrl-C (cli.run)
             with folder_lock(out):          # one sweep at a time into a folder, page too
+                check_outputs(out)
+                read_rows(out / ROWS, spec.columns())      # a table it cannot resume
                 return _sweep(args, spec, out, sweep_page)
         except (KeyboardInterrupt, Exception) as exc:
             interrupt = cli.interruption(exc)
             if interrupt is None:
                 raise
-            kept = len(read_rows(out / ROWS, spec.columns()))
+            try:
+                kept = len(read_rows(out / ROWS, spec.columns()))
+            except ValueError:                  # interrupted before it was read
+                kept = 0
             interrupt.run_state = (f"{kept} finished runs kept in {out / ROWS}; the same "
                                    f"command resumes")
             raise interrupt from None

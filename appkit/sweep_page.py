@@ -1,6 +1,7 @@
 """The figure page of a sweep (sweep.png and sweep.pdf) and its per-cell table (cells.csv):
 the success rate per cell with its 95 % Wilson interval, then one panel of distributions
-per cell for each of the task module's PANELS, each series in the colour it names."""
+per cell for each of the task module's PANELS, each series in the colour it names. Each
+file is replaced whole (`appkit.output.replace_whole`)."""
 
 from __future__ import annotations
 
@@ -51,11 +52,15 @@ def write(spec, rows: list[dict], out: Path) -> list[Path]:
     """cells.csv, sweep.png and sweep.pdf in `out` for the `appkit.sweep.Spec` spec; returns
     their paths."""
     import matplotlib.pyplot as plt
+
+    from .output import replace_whole
     per = cells(spec, rows)
-    with open(out / "cells.csv", "w", newline="") as fh:
+
+    def table(fh):
         w = csv.DictWriter(fh, fieldnames=list(per[0]))
         w.writeheader()
         w.writerows(per)
+    replace_whole(out / "cells.csv", table, newline="")
     panels = spec.module.PANELS
     fig, axes = plt.subplots(1 + len(panels), 1,
                              figsize=(max(8.0, 1.1 * len(per) + 3), 3.7 * (1 + len(panels))))
@@ -91,9 +96,12 @@ def write(spec, rows: list[dict], out: Path) -> list[Path]:
         ax.grid(alpha=0.3)
     fig.tight_layout()
     paths = [out / "sweep.png", out / "sweep.pdf"]
-    for p in paths:
-        fig.savefig(p, dpi=110)
-    plt.close(fig)
+    try:
+        for p in paths:          # each whole or not at all (an interruption, a full disk)
+            replace_whole(p, lambda fh: fig.savefig(fh, dpi=110, format=p.suffix[1:]),
+                          "wb")
+    finally:
+        plt.close(fig)
     return [out / "cells.csv"] + paths
 
 

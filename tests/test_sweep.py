@@ -4,7 +4,6 @@ interval against scipy's."""
 
 import csv
 import os
-import threading
 
 import pytest
 
@@ -87,30 +86,32 @@ def test_a_rerun_skips_finished_rows_and_a_cut_off_line(serial, tmp_path):
     assert ran == [3, 3] and len(rows(out)) == 8
 
 
-def test_a_killed_worker_loses_and_duplicates_nothing(serial, tmp_path):
+def test_a_killed_worker_loses_and_duplicates_nothing(serial, tmp_path, monkeypatch):
     from distributed import Client, LocalCluster
     cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                            dashboard_address=None)
     client = Client(cluster)
     pids = list(client.run(os.getpid).values())
     killed = []
+    add = sweep.Table.add
 
-    def kill_one(line):
-        if "running" in line:          # the tasks are submitted: kill a worker mid-sweep
-            def kill():
-                os.kill(pids[0], 9)
-                done = (tmp_path / "k" / sweep.ROWS).read_text().count("\n") - 1
-                killed.append(done)
-            threading.Timer(0.6, kill).start()
+    def add_then_kill(table, *args):
+        # Killed when the second row is in (not after a time: a loaded machine would shift
+        # it), so ten of the twelve tasks are left, queued or running on both workers.
+        add(table, *args)
+        if len(table.rows) == 2 and not killed:
+            os.kill(pids[0], 9)
+            killed.append(len(table.rows))
 
+    monkeypatch.setattr(sweep.Table, "add", add_then_kill)
     s = spec(tmp_path, seeds=6, text=SPEC.replace('"part1.N" = 200', '"part1.N" = 400'))
     try:
-        sweep.run_dask(s, tmp_path / "k", scheduler=cluster.scheduler_address, say=kill_one,
-                       progress=False)
+        sweep.run_dask(s, tmp_path / "k", scheduler=cluster.scheduler_address,
+                       say=lambda line: None, progress=False)
     finally:
         client.close()
         cluster.close()
-    assert killed and killed[0] < 12, killed               # killed while tasks were left
+    assert killed == [2], killed                           # killed while tasks were left
     got = rows(tmp_path / "k")
     assert sorted((r["cell"], r["seed"]) for r in got) == \
         [(c, s) for c in "01" for s in "012345"]         # every row once
@@ -169,6 +170,8 @@ def test_the_command_writes_the_table_and_the_page(tmp_path):
     import sys
     path = tmp_path / "s.toml"
     path.write_text(SPEC.format(seeds=2))
+    # timeouts: hang guards only (4 runs of 2 s and the imports here take 20 s; 300 s
+    # leaves room for a cold compile cache on a loaded machine)
     proc = subprocess.run([sys.executable, "-m", "quadrotor", "sweep", str(path), "--serial",
                            "--out", str(tmp_path / "o")], capture_output=True, text=True,
                           env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"}, timeout=300)
@@ -200,3 +203,119 @@ def test_a_robotarium_sweep_compares_ff_and_ffb_under_the_same_draws(tmp_path):
     from appkit import sweep_page
     written = sweep_page.write(s, got, tmp_path / "o")
     assert all(p.stat().st_size > 100 for p in written)
+
+
+# ---- the command as a hostile user drives it -------------------------------------------
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ENV = {"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"}
+
+
+def workers_spawned(pid: int) -> bool:
+    """Whether process pid has a child that is a multiprocessing worker (spawn_main)."""
+    from pathlib import Path
+    kids = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        kids += (task / "children").read_text().split()
+    for kid in kids:
+        try:
+            if b"spawn_main" in Path(f"/proc/{kid}/cmdline").read_bytes():
+                return True
+        except OSError:                                    # gone meanwhile
+            pass
+    return False
+
+
+@pytest.mark.parametrize("marker, sig, group", [
+    ("already in", "SIGINT", True),     # Ctrl-C at a terminal (every process of the group)
+    ("workers warm", "SIGINT", True),   # while the cluster starts, while the tasks run
+    ("already in", "SIGTERM", False),   # SIGTERM to the command alone, while it starts
+])
+def test_an_interrupted_sweep_is_one_line_exit_130_and_a_whole_table(tmp_path, marker, sig,
+                                                                     group):
+    """No traceback, neither from distributed closing a cluster whose start was cut short
+    nor from the worker processes (a terminal's Ctrl-C reaches them too); the finished rows
+    kept, nothing else left in the folder. While the cluster starts: once its first worker
+    process exists (a state, not a time, so that a loaded machine lands it there too)."""
+    import re
+    import signal
+    import subprocess
+    import sys
+    import time
+    path = tmp_path / "s.toml"
+    path.write_text(SPEC.format(seeds=20))
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-u", "-m", "quadrotor", "sweep", str(path),
+                             "--workers", "2", "--out", str(out)], cwd=ROOT, env=ENV,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    for line in proc.stdout:
+        if marker in line:
+            deadline = time.monotonic() + 120                  # a hang guard only
+            while marker == "already in" and not workers_spawned(proc.pid) and \
+                    time.monotonic() < deadline:
+                time.sleep(0.01)
+            if group:
+                os.killpg(proc.pid, getattr(signal, sig))
+            else:
+                proc.send_signal(getattr(signal, sig))
+            break
+    else:
+        pytest.fail(f"no {marker!r} line")
+    _, err = proc.communicate(timeout=180)                 # a hang guard only
+    assert proc.returncode == 130, err
+    assert re.fullmatch(r"interrupted: \d+ finished runs kept in .*rows\.csv; the same "
+                        r"command resumes\n", err), err
+    kept = rows(out)
+    assert int(err.split()[1]) == len(kept) < 40 and all(r["error"] == "" for r in kept)
+    assert os.listdir(out) == [sweep.ROWS]                 # no page, no temporary file
+
+
+def test_more_workers_than_cores_are_refused_in_one_line_before_any_work(tmp_path):
+    import subprocess
+    import sys
+
+    from appkit.cluster import cores
+    path = tmp_path / "s.toml"
+    path.write_text(SPEC.format(seeds=2))
+    n = max(40, cores() + 1)
+    proc = subprocess.run([sys.executable, "-m", "quadrotor", "sweep", str(path), "--workers",
+                           str(n), "--out", str(tmp_path / "o")], cwd=ROOT, env=ENV,
+                          capture_output=True, text=True, timeout=120)   # a hang guard
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr == f"error: --workers {n} is more than the {cores()} cores this " \
+        f"machine gives the command (a local cluster's tasks are single-threaded: more " \
+        f"processes only share the cores); at most {cores()}, or --scheduler ADDRESS for " \
+        f"a cluster of more machines\n"
+    assert not (tmp_path / "o").exists()
+
+
+def header(tmp_path) -> str:
+    return ",".join(spec(tmp_path).columns())
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda o, h: (o / "rows.csv").write_bytes(b"\xff\xfe a table?\n"),
+     "rows.csv is not a sweep's table (not UTF-8 text: byte 0)"),
+    (lambda o, h: (o / "rows.csv").write_text(f"{h}\n" + "x," * h.count(",") + "x\n"),
+     "rows.csv, line 2: not a row of a sweep's table (cell 'x', seed 'x', success 'x')"),
+    (lambda o, h: (o / "rows.csv").write_text(f"{h}\n{'x' * 200_000}\n"),
+     "rows.csv, line 2: not a row of a sweep's table (field larger than field limit"),
+    (lambda o, h: (o / "rows.csv").mkdir(), "rows.csv is a folder where a file goes"),
+    (lambda o, h: (o / "sweep.png").mkdir(), "sweep.png is a folder where a file goes"),
+])
+def test_a_table_it_cannot_resume_or_a_folder_in_the_way_is_named_before_any_run(
+        tmp_path, monkeypatch, capsys, make, message):
+    out = tmp_path / "o"
+    out.mkdir()
+    make(out, header(tmp_path))
+    ran = []
+    monkeypatch.setattr(sweep, "run_task", lambda *a: ran.append(a))
+    monkeypatch.setattr("core_ddp.allocator.tune_allocator", lambda: False)   # process-wide
+    path = tmp_path / "s.toml"
+    path.write_text(SPEC.format(seeds=2))
+    code = sweep.main([str(path), "--serial", "--out", str(out)], "quadrotor.sweep_task",
+                      "python -m quadrotor")
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and err.startswith("error: "), err
+    assert f"{out}/{message}" in err, err
+    assert not ran
