@@ -22,9 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import lapack
 
-from .boxqp import _box_qp_2, box_qp, box_qp_batched, masked, positive_definite, solve_small
+from .boxqp import _box_qp_2, box_qp_batched, masked, positive_definite, solve_small
 from .models import dense_tensor
 from .options import Options
 
@@ -175,7 +174,6 @@ def backward_pass(exp: Expansion, mu: float, options: Options, second_order: boo
     installed and options.compiled is set.
     """
     N, n, m = exp.shape
-    regularization, xi = options.regularization, options.xi
     if options.compiled and backward_compiled is not None:
         if second_order:
             T_index = np.ascontiguousarray(exp.T_index)
@@ -196,92 +194,10 @@ def backward_pass(exp: Expansion, mu: float, options: Options, second_order: boo
             kernel or NO_KERNEL, kernel is not None)
         return BackwardResult(bool(ok), K, k, (dV1, dV2), Quu, int(failed_at))
 
-    K = np.empty((N, m, n))
-    k = np.empty((N, m))
-    Quu_store = np.empty((N, m, m))
-    L, F = exp.L, exp.F
-    p = 1 + n + m
-    iu = slice(1 + n, p)
-    eye_m = np.eye(m)
-    dV1 = dV2 = 0.0
-    V = np.zeros((1 + n, 1 + n))
-    V[0, 1:] = V[1:, 0] = exp.Vx_N
-    V[1:, 1:] = exp.Vxx_N
-    xi_eye = xi * eye_m
-    top = slice(0, 1 + n)
-    if second_order:
-        T = exp.dense_T()
-    plain = mu == 0.0 and bounds is None   # then W = Q_uu G + Q_u,rows = 0 below
-    for t in range(N - 1, -1, -1):
-        Ft = F[t]
-        Z = L[t] + Ft.T @ (V @ Ft)
-        if second_order:   # sum_i V'_x,i d2 f_i
-            Z[1:, 1:] += (V[0, 1:] @ T[t]).reshape(n + m, n + m)
-        if mu == 0.0:
-            Qu_rows = Z[iu, :]
-            Quu = Qu_rows[:, iu]
-        else:
-            Quu, Qu_rows = _regularised(Z, Ft, mu, regularization, n, iu, eye_m)
-        # lambda_min(Q_uu) > xi (the sheet's steps 3-4 after eq. 22), tested by a Cholesky
-        # factorisation of Q_uu - xi I
-        if lapack.dpotrf(Quu - xi_eye, lower=0, clean=0)[1] != 0:
-            return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
-        Quu_store[t] = Quu
-        chol, info = lapack.dpotrf(Quu, lower=0, clean=1)
-        if info != 0:
-            return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
-        G, _ = lapack.dpotrs(chol, Qu_rows[:, top], lower=0)
-        G = -G
-        # With limits, the unconstrained minimiser is the box QP's when it lies
-        # inside the box; otherwise solve the box QP.
-        if bounds is not None and not (np.all(U[t] + G[:, 0] >= bounds[0][t])
-                                       and np.all(U[t] + G[:, 0] <= bounds[1][t])):
-            G = np.zeros((m, 1 + n))
-            qp = box_qp(Quu, Z[iu, 0], bounds[0][t] - U[t], bounds[1][t] - U[t],
-                        k_warm[t], options.boxqp)
-            if qp.result < 1:
-                return BackwardResult(False, K, k, (0.0, 0.0), Quu_store, t)
-            G[:, 0] = qp.x
-            if qp.chol_free is not None:
-                free = qp.free
-                Kf, _ = lapack.dpotrs(qp.chol_free, Qu_rows[free, 1 : 1 + n], lower=0)
-                G[free, 1:] = -Kf
-        k[t] = G[:, 0]
-        K[t] = G[:, 1:]
-
-        # Value update with the unregularised blocks (Tassa, Erez and Todorov 2012, II-F):
-        # Vbar = Z_top + G^T Q_uu G + G^T Q_u,rows + Q_u,rows^T G.
-        Zu = Z[iu, top]
-        g0 = G[:, 0]
-        if plain:    # G = -Q_uu^-1 Q_u,rows: the two middle terms cancel the last one
-            dV1 += g0 @ Z[iu, 0]
-            dV2 -= 0.5 * (g0 @ Z[iu, 0])
-            V = Z[top, top] + Zu.T @ G
-        else:
-            Zuu = Z[iu, iu]
-            W = Zuu @ G + Zu
-            dV1 += g0 @ Z[iu, 0]
-            dV2 += 0.5 * g0 @ (Zuu @ g0)
-            V = Z[top, top] + G.T @ W + Zu.T @ G
-        V = 0.5 * (V + V.T)
-        V[0, 0] = 0.0
-
-    return BackwardResult(True, K, k, (dV1, dV2), Quu_store)
-
-
-def _regularised(Z, Ft, mu, regularization, n, iu, eye_m):
-    """Regularised Q_uu: [m, m] and the u-rows [Q_u, Q_ux, Q_uu]: [m, p]."""
-    Qu_rows = Z[iu, :]
-    if mu == 0.0:
-        return Qu_rows[:, iu], Qu_rows
-    if regularization == "control":          # mu I on Q_uu: eq. 20 of the course sheet
-        Qu_rows = Qu_rows.copy()
-        Qu_rows[:, iu] += mu * eye_m
-    else:                                    # f_u^T (V'_xx + mu I) [f_x, f_u]: eqs. 21-22
-        fu = Ft[1:, iu]
-        Qu_rows = Qu_rows.copy()
-        Qu_rows[:, 1:] += mu * (fu.T @ Ft[1:, 1:])
-    return Qu_rows[:, iu], Qu_rows
+    (result,) = backward_agents([exp], [mu], options, second_order, bounds,
+                                None if U is None else U[None],
+                                None if k_warm is None else k_warm[None])
+    return result
 
 
 def backward_agents(exps: list, mu, options: Options, second_order: bool, bounds=None, U=None,

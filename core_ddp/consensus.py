@@ -53,7 +53,7 @@ class ConsensusOptions:
     rho_factor: float = 2.0        # residual balancing: rho times or divided by this ...
     rho_balance: float = 10.0      # ... when one residual is this many times the other
     rho_max: float = 1e5           # rho is kept at most this
-    max_iter: int = 100            # consensus iterations
+    max_iter: int = 300            # consensus iterations at most
     inner_iter: int = 3            # DDP iterations of each agent step
     tol_primal: float = 5e-3       # converged: max |p - c| below this (position units) ...
     tol_dual: float = 5e-3         # ... and max |c - c_prev| below this

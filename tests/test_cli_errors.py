@@ -82,7 +82,7 @@ def files(tmp_path):
     (["robotarium_app", "--out", "{tmp}/a_file"], "cannot write to the output folder"),
     (["robotarium_app", "--robots", "21", "--out", "{tmp}/o"],
      "fleet.robots must be at most 20, got 21"),
-    (["robotarium_app", "--robots", "12", "--set", "fleet.margin=0.5", "--out", "{tmp}/o"],
+    (["robotarium_app", "--robots", "12", "--set", "fleet.margin=0.6", "--out", "{tmp}/o"],
      "12 robots do not fit the default layout"),
     (["robotarium_app", "--robots", "2", "--set", "fleet.starts=[[-1, -0.5, 0], [-1, 0.5, 0]]",
       "--set", "fleet.goals=[[1, 0.5, 0], [1, 0.5, 0]]", "--out", "{tmp}/o"],
@@ -301,3 +301,11 @@ def test_a_signal_as_the_command_exits_is_one_line_and_130(tmp_path, sig, exit_s
     else:                             # exited before the signal, or (loaded) just after it
         assert (proc.returncode, err) in ((0, ""), (130, line)), (proc.returncode, err)
     assert (out / "a.json").read_text() == "{}"
+
+
+def test_a_margin_the_comparison_runs_cannot_keep_is_refused_before_the_folder_exists(tmp_path):
+    out = tmp_path / "o"
+    proc = run("robotarium_app", "--robots", "4", "--set", "fleet.margin=0.1", "--out", str(out))
+    one_line_error(proc, "fleet.margin = 0.1 m is below the 0.12 m the Robotarium's barrier "
+                         "certificates need")
+    assert not out.exists()

@@ -75,7 +75,7 @@ def edited(text, old, new):
     return text.replace(old, new)
 
 
-def testbed_seconds(out: str, steps: int) -> float:
+def time_on_the_testbed(out: str, steps: int) -> float:
     """The testbed's time of a run: its steps at TIME_STEP, and the planning between them
     (the robots wait while the next experiment is planned)."""
     planning = sum(float(s) for s in re.findall(r"^planned .* in ([\d.]+) s:", out, re.M))
@@ -92,7 +92,7 @@ def check_run(proc, folder: Path, prefix: str, M: int) -> dict:
     floor = json.loads((folder / "floor.json").read_text())
     assert floor["errors"] == {}                               # the simulator's own counts
     assert floor["texts"] == ["feed-forward + feedback"]       # one label: the last one's
-    assert testbed_seconds(out, floor["steps"]) < TESTBED_LIMIT_S
+    assert time_on_the_testbed(out, floor["steps"]) < TESTBED_LIMIT_S
     drawn = [np.array(line) for line in floor["lines"] if len(line) > 1]
     for name in ("ff", "return", "ffb"):
         with np.load(folder / f"{prefix}_{name}.npz") as z:

@@ -4,14 +4,18 @@ a pure function of (settings, seed) returning one row of metrics."""
 
 from __future__ import annotations
 
+import math
+
 from .figures import COLORS
 
 RUNS = ("ff-ffb",)
 SEED_KEY = "disturbance.seed"
-_EACH = ("final_position_error_m", "rms_tracking_error_m", "simulator_errors")
+_EACH = ("final_position_error_m", "rms_tracking_error_m", "simulator_errors",
+         "min_pair_distance_m", "safety_layer_steps")
 METRICS = {"ff-ffb": tuple(f"{e}.{k}" for e in ("ff", "ffb") for k in _EACH)}
 SUCCESS = {"ff-ffb": {"ffb.final_position_error_m": 0.05, "ffb.simulator_errors": 0}}
-LOWER_BOUNDS = ()
+# the closest two robots' centres over the run (inf for one robot): a bound from below
+LOWER_BOUNDS = ("ff.min_pair_distance_m", "ffb.min_pair_distance_m")
 TIMINGS = ()
 PANELS = tuple(
     (f"{what}: ff against ffb under the same disturbance draws",
@@ -48,6 +52,10 @@ def run_one(cfg, run: str = "ff-ffb") -> dict:
         row[f"{mode}.final_position_error_m"] = s.final_position_error_m
         row[f"{mode}.rms_tracking_error_m"] = s.rms_tracking_error_m
         row[f"{mode}.simulator_errors"] = int(sum(s.simulator_errors.values()))
+        row[f"{mode}.min_pair_distance_m"] = (math.inf if s.min_pair_distance_m is None
+                                              else s.min_pair_distance_m)
+        row[f"{mode}.safety_layer_steps"] = 0 if s.safety_layer is None else \
+            s.safety_layer["steps"]
     return row
 
 

@@ -15,6 +15,7 @@ against every pair's margin on the robots' trajectories before any robot moves.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -33,6 +34,8 @@ from core_ddp.consensus import (
 from .config import PlanConfig
 from .model import AXLE_LENGTH, ROBOT_RADIUS, WHEEL_LIMIT, WHEEL_RADIUS, WheelUnicycle
 from .planner import (
+    GOAL_HEADING,
+    GOAL_POSITION,
     ROUNDABOUT,
     Arena,
     Plan,
@@ -44,6 +47,7 @@ from .planner import (
 )
 
 FREE_SPACE_MARGIN = 0.01     # m: the copies stay this far inside the robots' free space
+FINISH_STEPS = 150           # steps (5 s) of the second stage of a crossing
 ALONE_ITERATIONS = 10        # DDP iterations of the plans alone after the warm-up (the
                              # consensus's agent steps carry them on: 20 robots plan in
                              # 45 s rather than 54 s in numpy, at 2 % more cost)
@@ -51,11 +55,13 @@ ALONE_ITERATIONS = 10        # DDP iterations of the plans alone after the warm-
 
 def plan_consensus(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int,
                    margin: float, executor=in_process,
-                   consensus: ConsensusOptions = ConsensusOptions()) -> Plan:
+                   consensus: ConsensusOptions = ConsensusOptions(), stages: int = 2) -> Plan:
     """M robots from starts [M, 3] to goals [M, 3], kept `margin` apart; executor: where
-    the robots' DDP runs, consensus: its settings (`core_ddp.consensus`). Raises ValueError
-    for a bad pose or horizon and PlanError before any motion when a robot's plan or the
-    consensus fails."""
+    the robots' DDP runs, consensus: its settings (`core_ddp.consensus`). Robots that a
+    crossing leaves short of their goals after N steps get there in a second stage, a
+    consensus of FINISH_STEPS from where the first ends (`stages`: how many at most).
+    Raises ValueError for a bad pose or horizon and PlanError before any motion when a
+    robot's plan or the consensus fails."""
     t_start = time.perf_counter()
     starts, goals = checked_poses(start, goal, cfg, arena, dt, N)
     M = len(starts)
@@ -69,43 +75,81 @@ def plan_consensus(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int
                                  z0, zg, bounds, cfg, executor, consensus.group_size)
     speed = cfg.wheel_margin * WHEEL_LIMIT * WHEEL_RADIUS
     pairs = reachable_pairs(starts[:, :2], goals[:, :2], speed, N * dt, margin)
-    try:
-        res = solve_consensus(g, costs(cfg, zg, N), z0, Policy(X, U, K), pairs, (0, 1), margin,
-                              control_bounds=bounds,
-                              options=Options(method="ilqr", regularization="state"),
-                              consensus=consensus, executor=executor,
-                              free=free_space(cfg, arena), opening=opening(cfg, dt, N))
-    except ConsensusError as exc:
-        raise PlanError(str(exc)) from None
+    res, c, tried = _consensus(g, costs(cfg, zg, N), z0, Policy(X, U, K), pairs, margin,
+                               bounds, consensus, executor, free_space(cfg, arena),
+                               opening(cfg, dt, N))
+    if res is None:
+        raise PlanError(f"{'; then '.join(tried)}: the robots' paths cross too densely for "
+                        f"{N} steps; spread the starts or the goals out, give a longer "
+                        f"plan.N, or plan fewer robots")
     a = res.agents
-    own = costs(cfg, zg, N).totals(a.X, a.U)
     Xs = a.X[:, :, :3].transpose(1, 0, 2).reshape(N + 1, 3 * M)
     Us = a.U.transpose(1, 0, 2).reshape(N, 2 * M)
     Ks = np.zeros((N, 2 * M, 3 * M))
     for r in range(M):
         Ks[:, 2 * r: 2 * r + 2, 3 * r: 3 * r + 3] = g.gains_on_x(a.K[r], a.X[r])
-    every = np.stack(np.triu_indices(M, 1), axis=1)       # every pair, coupled or not
-    broken = shortfall(a.X[:, :, :2], every, margin, opening(cfg, dt, N), consensus)
-    if broken:
-        raise PlanError(f"the consensus plan does not keep fleet.margin = {margin} m: {broken}")
+    p = Plan(Xs, Us, Ks, float(costs(cfg, zg, N).totals(a.X, a.U).sum()),
+             int(iterations + res.iterations * c.inner_iter), True, res.reason, 0.0,
+             [float(h) for r in range(M) for h in g.min_h(a.X[r])],
+             [f"robot {r + 1}: {s.name}" for r in range(M) for s in safety], "roundabout",
+             planner="consensus",
+             consensus={"iterations": res.iterations, "pairs": int(len(pairs)),
+                        "primal_m": res.log[-1].primal, "dual_m": res.log[-1].dual,
+                        "rho": res.log[-1].rho, "agent_step_s": res.timings["agents"],
+                        "pair_step_s": res.timings["pairs"], "note": None})
     err, turn = misses(a.X[:, -1], zg)
     late = np.flatnonzero(~reached(err, turn))
-    if late.size:
+    if late.size and stages > 1:             # a crossing that needs longer: a second stage
+        try:
+            rest = plan_consensus(a.X[:, -1, :3], goals, cfg, arena, dt, FINISH_STEPS, margin,
+                                  executor, consensus, stages - 1)
+        except (PlanError, ValueError) as exc:
+            raise PlanError(f"robot {late[0] + 1} ends {err[late[0]] * 100:.1f} cm from its "
+                            f"goal after {N} steps, and a second stage of {FINISH_STEPS} "
+                            f"does not bring it there ({exc}): give a longer plan.N") from None
+        p = _in_turn(p, rest, f"robots {', '.join(str(r + 1) for r in late)} reach their "
+                             f"goals in a second stage of {FINISH_STEPS} steps")
+    elif late.size:
         r = int(late[0])
         raise PlanError(f"the consensus plan of robot {r + 1} ends {err[r] * 100:.1f} cm and "
-                        f"{turn[r]:.3f} rad from its goal (at most 2 cm and 0.05 rad): the "
-                        f"robots need more than {N} steps to pass each other")
-    min_h = [float(h) for r in range(M) for h in g.min_h(a.X[r])]
-    last = res.log[-1]
-    return Plan(Xs, Us, Ks, float(own.sum()), int(iterations + res.iterations *
-                                                    consensus.inner_iter),
-                True, res.reason, time.perf_counter() - t_start, min_h,
-                [f"robot {r + 1}: {s.name}" for r in range(M) for s in safety], "roundabout",
-                planner="consensus",
-                consensus={"iterations": res.iterations, "pairs": int(len(pairs)),
-                           "primal_m": last.primal, "dual_m": last.dual, "rho": last.rho,
-                           "agent_step_s": res.timings["agents"],
-                           "pair_step_s": res.timings["pairs"]})
+                        f"{turn[r]:.3f} rad from its goal (at most {GOAL_POSITION * 100:.0f} "
+                        f"cm and {GOAL_HEADING} rad)")
+    p.plan_time_s = time.perf_counter() - t_start
+    return p
+
+
+def _in_turn(first: Plan, then: Plan, note: str) -> Plan:
+    """The plan `first` followed by `then`, which starts where it ends."""
+    c = dict(first.consensus, note=note)
+    for k in ("iterations", "agent_step_s", "pair_step_s"):
+        c[k] += then.consensus[k]
+    return Plan(np.concatenate([first.X, then.X[1:]]), np.concatenate([first.U, then.U]),
+                np.concatenate([first.K, then.K]), first.cost + then.cost,
+                first.iterations + then.iterations, True, then.reason, 0.0,
+                list(np.minimum(first.min_h, then.min_h)), first.safety_names, first.guess,
+                planner="consensus", consensus=c)
+
+
+def _consensus(g, own, z0, warm, pairs, margin, bounds, consensus, executor, free, gap):
+    """The consensus, tried once more with twice the DDP iterations a round where it does
+    not converge or its plan breaks the margin. Returns (ConsensusResult or None, the
+    ConsensusOptions of the last try, what failed)."""
+    tried = []
+    every = np.stack(np.triu_indices(len(z0), 1), axis=1)      # every pair, coupled or not
+    for c in (consensus, replace(consensus, inner_iter=2 * consensus.inner_iter)):
+        try:
+            res = solve_consensus(g, own, z0, warm, pairs, (0, 1), margin,
+                                  control_bounds=bounds,
+                                  options=Options(method="ilqr", regularization="state"),
+                                  consensus=c, executor=executor, free=free, opening=gap)
+        except ConsensusError as exc:
+            tried.append(f"{exc} ({c.inner_iter} DDP iterations a round)")
+            continue
+        broken = shortfall(res.agents.X[:, :, :2], every, margin, gap, c)
+        if not broken:
+            return res, c, tried
+        tried.append(f"the consensus plan does not keep fleet.margin = {margin} m: {broken}")
+    return None, c, tried
 
 
 def opening(cfg: PlanConfig, dt: float, N: int) -> np.ndarray:
@@ -130,45 +174,59 @@ def costs(cfg: PlanConfig, zg, N: int, scale: float = 1.0) -> AgentCosts:
 
 def _alone(g, soft, full, z0, zg, bounds, cfg: PlanConfig, executor, size):
     """Every robot planned alone, group by group as the consensus's agent steps: (X, U, K,
-    iterations); a robot that does not reach its goal from the roundabout guess is tried
-    from standing still."""
+    iterations). A robot that has not reached its goal after ALONE_ITERATIONS goes on for
+    plan.max_iter from its plan, then from standing still; PlanError naming it if none
+    arrives."""
     M, N = soft.shape[0], soft.shape[1]
     U0 = np.zeros((M, N, 2))
     U0[:, :, 0], U0[:, :, 1] = -ROUNDABOUT, ROUNDABOUT
-    X, U, K, iterations = _stages(g, soft, full, z0, U0, bounds, cfg, executor, size)
-    late = np.flatnonzero(~reached(*misses(X[:, -1], zg)))
-    if late.size:
-        Xb, Ub, Kb, more = _stages(g, soft.select(late), full.select(late), z0[late],
-                                   np.zeros((late.size, N, 2)), bounds, cfg, executor, size)
+    X, U, K, iterations = _stages(g, soft, full, z0, U0, bounds, cfg, executor, size,
+                                  min(cfg.max_iter, ALONE_ITERATIONS))
+    for guess in ("its plan", "standing still"):
+        late = np.flatnonzero(~reached(*misses(X[:, -1], zg)))
+        if late.size == 0:
+            break
+        start = Policy(X[late], U[late], K[late]) if guess == "its plan" else \
+            np.zeros((late.size, N, 2))
+        Xb, Ub, Kb, more = _stages(g, None if guess == "its plan" else soft.select(late),
+                                   full.select(late), z0[late], start, bounds, cfg, executor,
+                                   size, cfg.max_iter)
         X[late], U[late], K[late] = Xb, Ub, Kb
         iterations += more
     err, turn = misses(X[:, -1], zg)
     late = np.flatnonzero(~reached(err, turn))
     if late.size:
         r = int(late[0])
-        raise PlanError(f"the plan of robot {r + 1} alone did not reach its goal (final error "
-                        f"{err[r] * 100:.1f} cm)")
+        raise PlanError(f"the plan of robot {r + 1} alone does not reach its goal (final error "
+                        f"{err[r] * 100:.1f} cm, {turn[r]:.3f} rad after {iterations} "
+                        f"iterations): move its start or goal, or give a longer plan.N")
     return X, U, K, iterations
 
 
-def _stages(g, soft, full, z0, U0, bounds, cfg: PlanConfig, executor, size):
-    """The planner's two stages: Gauss-Newton on the softer terminal cost, then at most
-    ALONE_ITERATIONS of DDP; each stage one task per group of `size` robots."""
+def _stages(g, soft, full, z0, start, bounds, cfg: PlanConfig, executor, size, count):
+    """The planner's two stages from `start` (controls [A, N, 2] or a Policy): Gauss-Newton
+    on the softer terminal cost `soft` (None: skipped), then at most `count` DDP iterations;
+    each stage one task per group of `size` robots."""
     A = len(z0)
     groups = [np.arange(s, min(s + size, A)) for s in range(0, A, size)]
-    X, U, K, iterations = None, U0, None, 0
-    for cost, method, count in ((soft, "ilqr", cfg.warmup_iterations),
-                                (full, "hybrid", min(cfg.max_iter, ALONE_ITERATIONS))):
-        if count == 0:
+    X = U = K = None
+    iterations = 0
+    for cost, method, most in ((soft, "ilqr", cfg.warmup_iterations), (full, "hybrid", count)):
+        if most == 0 or cost is None:
             continue
-        opts = Options(method=method, regularization="state", max_iter=count)
-        tasks = [(g, cost.select(grp), z0[grp],
-                  U[grp] if X is None else Policy(X[grp], U[grp], K[grp]), bounds, opts)
-                 for grp in groups]
+        opts = Options(method=method, regularization="state", max_iter=most)
+        tasks = [(g, cost.select(grp), z0[grp], _part(start, grp) if X is None else
+                  Policy(X[grp], U[grp], K[grp]), bounds, opts) for grp in groups]
         parts = executor(agent_step, tasks)
         X, U, K = (np.concatenate([getattr(p, a) for p in parts]) for a in "XUK")
         iterations += max(int(p.iterations.max()) for p in parts)
     return X, U, K, iterations
+
+
+def _part(start, rows):
+    """The rows of a warm start: controls [A, N, m], or a Policy with the agent axis first."""
+    return Policy(start.X[rows], start.U[rows], start.K[rows]) if isinstance(start, Policy) \
+        else start[rows]
 
 
 def free_space(cfg: PlanConfig, arena: Arena):

@@ -19,22 +19,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# The default layout's slots, (x, y) of the top robot of each column, in the order robots
-# take them; its partner starts at (x, -y). The first six columns hold the outer rows
-# (y = +-0.75), the last four the inner rows (y = +-0.25), around the floor's centre.
+# The default layout: (x, y) of the top robot of each column, in the order robots take
+# them, its partner at (x, -y); outer rows at y = +-0.75, inner ones at +-0.25.
 COLUMNS = ((-0.84, 0.75), (0.84, 0.75), (-0.28, 0.75), (0.28, 0.75), (-1.40, 0.75),
            (1.40, 0.75), (-0.56, 0.25), (0.56, 0.25), (-1.12, 0.25), (1.12, 0.25))
 
-# The 2.1.0 initializer (rps/robotarium.py `initialize`, rps/utilities/barrier_certificates.py
-# `create_uni_barrier_certificate` defaults): the points INIT_PROJECTION ahead of two robots
-# are kept INIT_SEPARATION apart, so two starts whose points are closer can never both be
-# reached.
+# The 2.1.0 initializer keeps the points INIT_PROJECTION ahead of two robots INIT_SEPARATION
+# apart (`create_uni_barrier_certificate`'s defaults, rps/utilities/barrier_certificates.py).
 INIT_PROJECTION = 0.05            # m
 INIT_SEPARATION = 0.15 + 2 * INIT_PROJECTION   # m
-# The closest two starts of the layouts measured to arrive (the default layout, 0.5 m; a
-# 5 x 4 grid 0.48 m apart: 60-69 s of testbed time for 20 robots); closer ones may arrive
-# slowly or not at all (two rows 0.3 m apart never did within 3,000 steps).
-INIT_TESTED_SPACING = 0.48        # m
+INIT_TESTED_SPACING = 0.48        # m: the closest starts measured to arrive (a 5 x 4 grid of
+                                  # 20: 60-69 s; two rows 0.3 m apart never did)
 
 
 @dataclass(frozen=True)

@@ -1,17 +1,14 @@
-"""The safety layer between a fleet's planned wheel speeds and its robots: it sends them as
+"""The safety layer between a fleet's planned wheel speeds and its robots: they go out as
 planned unless they would bring two robots, a robot and a wall, or a robot and a floor
-obstacle inside their limits, and then changes them as little as it can.
-
-Each limit is a distance h >= 0 of the points p_i = (x_i, y_i) + d (cos theta_i,
-sin theta_i) ahead of the robots (linear in the wheel speeds w: dp_i/dt = J_i w_i), kept by
-the barrier condition dh/dt >= -GAIN h, as the Robotarium's certificates do
-(rps.utilities.barrier_certificates). Where w meets every condition it is sent as it is
-(a feed-forward run stays feed-forward where the layer is idle); else the closest w that
-meets them within the wheel limit, a QP solved with cvxopt (which the simulator needs).
-What the limits keep: centres SEPARATION - 2 d = 0.15 m apart (the user guide's 15 cm),
-the 2.1.0 simulator's collision points (0.025 m ahead, counted at <= 0.135 m) at least
-SEPARATION - 2 (0.025 - d) = 0.16 m apart, every robot's edge inside the arena and off
-every disc.
+obstacle inside their limits; then the closest wheel speeds that do not, within the wheel
+limit, from a small QP (cvxopt, which the simulator needs). A feed-forward run stays
+feed-forward wherever the layer is idle. Each limit is a distance h >= 0 of the points
+p_i = (x_i, y_i) + d (cos theta_i, sin theta_i) (dp_i/dt = J_i w_i, linear in the wheel
+speeds w) kept by dh/dt >= -GAIN h, the control barrier function of the Robotarium's own
+certificates (rps.utilities.barrier_certificates). It keeps the centres SEPARATION - 2 d
+= 0.15 m apart (the user guide's 15 cm), the 2.1.0 simulator's collision points (0.025 m
+ahead, counted at <= 0.135 m) SEPARATION - 2 (0.025 - d) = 0.16 m apart, and every
+robot's edge inside the arena and off every disc.
 """
 
 from __future__ import annotations

@@ -213,9 +213,12 @@ def plan_from_here(robot, goals, cfg, N, say, margin=None, executor=in_process) 
             c = p.consensus
             what += (f", {c['iterations']} consensus iterations on {c['pairs']} pairs, "
                      f"residuals {c['primal_m'] * 1000:.1f} / {c['dual_m'] * 1000:.1f} mm")
+    steps = p.U.shape[0]
+    note = (p.consensus or {}).get("note")
     say(f"planned {what} in {p.plan_time_s:.2f} s: {p.iterations} iterations, "
-        f"cost {p.cost:.4g}, {N} steps ({N * robot.time_step:.1f} s)"
-        + ("" if p.guess == "standing still" or M > 1 else f"; from the guess: {p.guess}"))
+        f"cost {p.cost:.4g}, {steps} steps ({steps * robot.time_step:.1f} s)"
+        + ("" if p.guess == "standing still" or M > 1 else f"; from the guess: {p.guess}")
+        + (f"; {note}" if note else ""))
     return p
 
 
@@ -251,7 +254,7 @@ def run_session(robot, cfg, mode="both", disturbance=None, folder=None, say=prin
         position, heading = log.final_errors()
         rms = float(np.sqrt(np.mean(log.tracking_errors() ** 2)))
         acted = "" if log.safety is None else (
-            f"; safety layer acted in {log.safety['steps']} of {N} steps on "
+            f"; safety layer acted in {log.safety['steps']} of {len(log.wheels)} steps on "
             f"{len(log.safety['robots'])} robots")
         closest = "" if f.M == 1 else f"; closest pair {pair_distance(log.X).min():.3f} m"
         say(f"experiment {name} ends: final error {position.max() * 100:.2f} cm, "
