@@ -18,6 +18,7 @@ from robotarium_app.local import config
 from robotarium_app.local import run as local_run
 from robotarium_app.local.independent import plan_alone
 from robotarium_app.onboard import planner
+from robotarium_app.onboard.adapter import open_robotarium
 from robotarium_app.onboard.fleet import fleet, layout
 from robotarium_app.onboard.model import ROBOT_RADIUS, WheelUnicycle
 
@@ -207,22 +208,71 @@ def test_robots_planned_alone_are_the_one_robot_plans_side_by_side():
 
 
 # ---- the fleet of the testbed, planned by consensus ----------------------------------------
-def test_twenty_robots_planned_by_consensus_run_without_a_simulator_error():
+def test_twenty_robots_planned_by_consensus_keep_15_cm_and_the_obstacle_in_every_run():
     from robotarium_app.local.disturbance import seeded
     from robotarium_app.onboard.session import run_session
     cfg = fleet_cfg(robots=20)
     robot = local_run._open(cfg)
     try:
-        logs = run_session(robot, cfg, "ffb", seeded(cfg.disturbance), say=lambda s: None)
+        logs = run_session(robot, cfg, "both", seeded(cfg.disturbance), say=lambda s: None)
     finally:
         robot.finish()
-    log = logs["ffb"]
-    assert log.plan.planner == "consensus" and log.plan.consensus["pairs"] == 190
-    assert log.errors == {"boundary": 0, "collision": 0, "actuator": 0}   # the simulator's
-    assert planner.min_pair_distance(log.plan.X) >= cfg.fleet.margin
-    X = log.X.reshape(-1, 20, 3)
+    assert logs["ffb"].plan.planner == "consensus"
+    (cx, cy, radius), = cfg.plan.obstacles
+    for name, log in logs.items():       # ff drifts under the noise: the safety layer acts
+        assert log.errors == {"boundary": 0, "collision": 0, "actuator": 0}, name
+        assert planner.min_pair_distance(log.X) >= 0.15, name      # the user guide's
+        P = log.X.reshape(len(log.X), 20, 3)[:, :, :2]
+        assert (np.hypot(P[..., 0] - cx, P[..., 1] - cy) - radius - ROBOT_RADIUS).min() > 0
+    assert logs["ff"].safety["steps"] > 0 and logs["ffb"].safety["steps"] == 0
+    assert planner.min_pair_distance(logs["ffb"].plan.X) >= cfg.fleet.margin
+    X = logs["ffb"].X.reshape(-1, 20, 3)
     assert np.hypot(*(X[-1, :, :2] - fleet(cfg).goals[:, :2]).T).max() < 0.05
-    assert planner.min_pair_distance(log.X) > 2 * ROBOT_RADIUS
+
+
+# ---- the safety layer, in the real simulator --------------------------------------------
+def _driven(commands, starts, steps, layer=None):
+    """Drive robots from starts [M, 3] with wheel speeds `commands` [2 M] (through the
+    layer); returns (poses [T, 3 M], the simulator's error counts)."""
+    from robotarium_app.onboard.model import body_velocities
+    robot = open_robotarium(np.array(starts, float), show_figure=False)
+    X = []
+    for _ in range(steps):
+        x = robot.pose()
+        X.append(x)
+        w = commands if layer is None else layer.filter(x, commands)
+        robot.command(body_velocities(w))
+        robot.step()
+    counts = robot.error_counts()
+    robot.finish()
+    return np.array(X), counts
+
+
+def test_the_safety_layer_keeps_robots_driven_at_each_other_and_a_wall_apart():
+    from robotarium_app.onboard.safety import SafetyLayer
+    # two robots head-on at full speed, a third straight at the right wall, a fourth at
+    # the obstacle: without the layer the simulator counts it all
+    starts = [[-0.4, 0.6, 0.0], [0.4, 0.6, np.pi], [1.2, -0.6, 0.0], [-0.8, 0.0, 0.0]]
+    full = np.full(8, 11.0)
+    X, counts = _driven(full, starts, 150)
+    assert counts["collision"] > 0 and counts["boundary"] > 0
+    layer = SafetyLayer(4, planner.Arena(), CFG.plan.obstacles)
+    X, counts = _driven(full, starts, 150, layer)
+    assert counts == {"boundary": 0, "collision": 0, "actuator": 0}
+    P = X.reshape(len(X), 4, 3)[:, :, :2]
+    assert np.hypot(*(P[:, 0] - P[:, 1]).T).min() >= 0.15
+    assert (1.6 - P[:, 2, 0]).min() >= ROBOT_RADIUS             # its edge inside the arena
+    assert (np.hypot(*P[:, 3].T) - 0.25 - ROBOT_RADIUS).min() >= 0    # off the disc
+    assert layer.steps > 0 and layer.summary()["robots"] == [1, 2, 3, 4]
+
+
+def test_the_safety_layer_sends_the_plan_unchanged_where_no_limit_is_near():
+    from robotarium_app.onboard.safety import SafetyLayer
+    layer = SafetyLayer(2, planner.Arena(), CFG.plan.obstacles)
+    w = np.array([5.0, 6.0, -4.0, 3.0])
+    x = np.array([-1.0, 0.6, 0.0, 1.0, -0.6, np.pi])
+    assert layer.filter(x, w) is not None and np.array_equal(layer.filter(x, w), w)
+    assert layer.summary() == {"steps": 0, "robots": []}
 
 
 def test_the_consensus_of_four_robots_costs_what_the_joint_plan_costs():
