@@ -82,9 +82,9 @@ SETTINGS = {
 #  3467  core_ddp/consensus.py           Agents coupled by pairwise separation
 #  3861  onboard/consensus.py            Several robots planned by consensus
 #  4078  onboard/safety.py               The safety layer between a fleet's planned wheel speeds ...
-#  4177  onboard/session.py              The experiments on the robots
-#  4430  onboard/testbed.py              The entry point of the uploaded main.py
-#  4476  entry point                     main(SETTINGS) when the file runs
+#  4179  onboard/session.py              The experiments on the robots
+#  4432  onboard/testbed.py              The entry point of the uploaded main.py
+#  4478  entry point                     main(SETTINGS) when the file runs
 
 
 import functools
@@ -4135,28 +4135,30 @@ class SafetyLayer:
         P = poses[:, :2] + PROJECTION * np.stack([c, s], axis=1)
         J = np.stack([np.stack([c, -PROJECTION * s], 1), np.stack([s, PROJECTION * c], 1)], 1)
         J = J @ WHEELS                                   # [M, 2, 2]: dp_i/dt per w_i
-        rows = []                                        # (robot, -dh/dp [2], h) or pairs
-        e = P[self.i] - P[self.j]
-        dist = np.hypot(*e.T) if self.M > 1 else np.zeros(0)
-        for k in range(len(dist)):
-            n = e[k] / max(dist[k], 1e-12)
-            rows.append(((self.i[k], -n), (self.j[k], n), dist[k] - SEPARATION))
-        for r in range(self.M):
-            edge = ROBOT_RADIUS + PROJECTION
-            rows += [((r, np.array(a)), None, b - np.dot(a, P[r]) - edge) for a, b in self.walls]
-            for centre, limit in self.discs:
-                d = P[r] - centre
-                n = float(np.hypot(*d))
-                rows.append(((r, -d / max(n, 1e-12)), None, n - limit))
-        G, h = [], []
-        for first, second, gap in rows:
-            if GAIN * gap >= REACH:
-                continue
+        G, h = [], []                                    # only the conditions near now
+
+        def row(gap, *terms):                            # terms: (robot, -dh/dp_robot [2])
             g = np.zeros(2 * self.M)
-            for r, a in (first, second) if second is not None else (first,):
+            for r, a in terms:
                 g[2 * r: 2 * r + 2] = a @ J[r]
             G.append(g)
             h.append(max(GAIN * gap, -RECOVER))
+        if self.M > 1:
+            e = P[self.i] - P[self.j]
+            dist = np.hypot(*e.T)
+            for k in np.flatnonzero(GAIN * (dist - SEPARATION) < REACH):
+                n = e[k] / max(dist[k], 1e-12)
+                row(dist[k] - SEPARATION, (self.i[k], -n), (self.j[k], n))
+        edge = ROBOT_RADIUS + PROJECTION
+        for a, b in self.walls:
+            gaps = b - P @ np.array(a) - edge
+            for r in np.flatnonzero(GAIN * gaps < REACH):
+                row(gaps[r], (r, np.array(a)))
+        for centre, limit in self.discs:
+            d = P - centre
+            n = np.hypot(*d.T)
+            for r in np.flatnonzero(GAIN * (n - limit) < REACH):
+                row(n[r] - limit, (r, -d[r] / max(n[r], 1e-12)))
         return np.reshape(G, (len(G), 2 * self.M)), np.array(h)
 
     def _solve(self, w, G, h) -> np.ndarray:

@@ -21,6 +21,7 @@ from appkit.report import PRINT_STYLE, legend_under
 from appkit.video import Video
 from robotarium_app.onboard.fleet import pair_distance as closest_pair
 from robotarium_app.onboard.model import ROBOT_RADIUS, WHEEL_LIMIT
+from robotarium_app.onboard.safety import PROJECTION, SEPARATION
 from robotarium_app.onboard.session import robot_color
 
 from .swap import RUNS  # the swap scenario's runs: no obstacle on the floor
@@ -213,6 +214,8 @@ def pair_distance(logs, cfg, prefix, caption):
         ax.plot(log.t, closest_pair(log.X), color=COLORS[name], lw=1.8, label=label(name, M))
     ax.axhline(cfg.fleet.margin, color="k", ls="--", lw=1,
                label=f"margin of the plans, {cfg.fleet.margin} m")
+    kept = SEPARATION - 2 * PROJECTION
+    ax.axhline(kept, color="0.4", ls="-.", lw=1, label=f"kept by the safety layer, {kept:.2f} m")
     ax.axhline(COLLISION, color="red", ls=":", lw=1.5,
                label=f"collision (simulator), {COLLISION:.2f} m")
     ax.set_xlabel("time (s)")

@@ -216,4 +216,5 @@ def captions(key: str, M: int, cfg, dt: float, runs) -> dict:
             "swap_paths": "The swap across a circle with nothing on the floor, planned and "
                           "with the barrier certificates.",
             "pair_distance": f"The closest pair of robots over time in each run, against the "
-                             f"margin of {cfg.fleet.margin} m the plans keep."}
+                             f"margin of {cfg.fleet.margin} m the plans keep and the 0.15 m "
+                             f"the safety layer keeps on the robots."}

@@ -64,28 +64,30 @@ class SafetyLayer:
         P = poses[:, :2] + PROJECTION * np.stack([c, s], axis=1)
         J = np.stack([np.stack([c, -PROJECTION * s], 1), np.stack([s, PROJECTION * c], 1)], 1)
         J = J @ WHEELS                                   # [M, 2, 2]: dp_i/dt per w_i
-        rows = []                                        # (robot, -dh/dp [2], h) or pairs
-        e = P[self.i] - P[self.j]
-        dist = np.hypot(*e.T) if self.M > 1 else np.zeros(0)
-        for k in range(len(dist)):
-            n = e[k] / max(dist[k], 1e-12)
-            rows.append(((self.i[k], -n), (self.j[k], n), dist[k] - SEPARATION))
-        for r in range(self.M):
-            edge = ROBOT_RADIUS + PROJECTION
-            rows += [((r, np.array(a)), None, b - np.dot(a, P[r]) - edge) for a, b in self.walls]
-            for centre, limit in self.discs:
-                d = P[r] - centre
-                n = float(np.hypot(*d))
-                rows.append(((r, -d / max(n, 1e-12)), None, n - limit))
-        G, h = [], []
-        for first, second, gap in rows:
-            if GAIN * gap >= REACH:
-                continue
+        G, h = [], []                                    # only the conditions near now
+
+        def row(gap, *terms):                            # terms: (robot, -dh/dp_robot [2])
             g = np.zeros(2 * self.M)
-            for r, a in (first, second) if second is not None else (first,):
+            for r, a in terms:
                 g[2 * r: 2 * r + 2] = a @ J[r]
             G.append(g)
             h.append(max(GAIN * gap, -RECOVER))
+        if self.M > 1:
+            e = P[self.i] - P[self.j]
+            dist = np.hypot(*e.T)
+            for k in np.flatnonzero(GAIN * (dist - SEPARATION) < REACH):
+                n = e[k] / max(dist[k], 1e-12)
+                row(dist[k] - SEPARATION, (self.i[k], -n), (self.j[k], n))
+        edge = ROBOT_RADIUS + PROJECTION
+        for a, b in self.walls:
+            gaps = b - P @ np.array(a) - edge
+            for r in np.flatnonzero(GAIN * gaps < REACH):
+                row(gaps[r], (r, np.array(a)))
+        for centre, limit in self.discs:
+            d = P - centre
+            n = np.hypot(*d.T)
+            for r in np.flatnonzero(GAIN * (n - limit) < REACH):
+                row(n[r] - limit, (r, -d[r] / max(n[r], 1e-12)))
         return np.reshape(G, (len(G), 2 * self.M)), np.array(h)
 
     def _solve(self, w, G, h) -> np.ndarray:
