@@ -156,6 +156,8 @@ def test_joint_plan_keeps_the_margin_and_reaches_every_goal(session):
     s = part.summaries["fleet"].experiments
     for name in ("ff", "return", "ffb"):
         assert s[name].simulator_errors == {"boundary": 0, "collision": 0, "actuator": 0}, name
+        assert s[name].min_pair_distance_m >= 0.15, name          # the user guide's
+        assert s[name].min_obstacle_clearance_m > 0, name         # the robot's edge off it
     X_plan = part.arrays["fleet_ffb.npz"]["X_plan"]
     assert X_plan.shape == (cfg.plan.N + 1, 12)
     assert planner.min_pair_distance(X_plan) > cfg.fleet.margin
@@ -163,7 +165,6 @@ def test_joint_plan_keeps_the_margin_and_reaches_every_goal(session):
     X = part.arrays["fleet_ffb.npz"]["X"].reshape(-1, 4, 3)
     goals = fleet(cfg).goals
     assert np.hypot(*(X[-1, :, :2] - goals[:, :2]).T).max() < 0.05
-    assert s["ffb"].min_pair_distance_m > 2 * ROBOT_RADIUS
 
 
 def test_robots_planned_alone_collide_in_the_simulator(session):
