@@ -163,14 +163,15 @@ def _box_qp_2(H, g, lower, upper):
     g1, g2 = g[:, 0], g[:, 1]
     det = a * d - b * b
     lo1, lo2, hi1, hi2 = lower[:, 0], lower[:, 1], upper[:, 0], upper[:, 1]
-    one = np.stack([lo1, hi1, -(g1 + b * lo2) / a, -(g1 + b * hi2) / a, (b * g2 - d * g1) / det,
-                    lo1, lo1, hi1, hi1], axis=1)                               # [G, 9]
-    two = np.stack([-(g2 + b * lo1) / d, -(g2 + b * hi1) / d, lo2, hi2, (b * g1 - a * g2) / det,
-                    lo2, hi2, lo2, hi2], axis=1)
-    value = 0.5 * (a[:, None] * one * one + 2 * b[:, None] * one * two + d[:, None] * two * two) \
-        + g1[:, None] * one + g2[:, None] * two
-    inside = (one >= lo1[:, None]) & (one <= hi1[:, None]) & (two >= lo2[:, None]) & \
-        (two <= hi2[:, None])
+    with np.errstate(invalid="ignore", over="ignore"):    # infinite bounds: inf, nan
+        one = np.stack([lo1, hi1, -(g1 + b * lo2) / a, -(g1 + b * hi2) / a,
+                        (b * g2 - d * g1) / det, lo1, lo1, hi1, hi1], axis=1)       # [G, 9]
+        two = np.stack([-(g2 + b * lo1) / d, -(g2 + b * hi1) / d, lo2, hi2,
+                        (b * g1 - a * g2) / det, lo2, hi2, lo2, hi2], axis=1)
+        value = 0.5 * (a[:, None] * one * one + 2 * b[:, None] * one * two
+                       + d[:, None] * two * two) + g1[:, None] * one + g2[:, None] * two
+        inside = (one >= lo1[:, None]) & (one <= hi1[:, None]) & (two >= lo2[:, None]) & \
+            (two <= hi2[:, None]) & np.isfinite(value)     # an infinite bound's faces: none
     best = np.argmin(np.where(inside, value, np.inf), axis=1)
     rows = np.arange(len(g))
     return np.stack([one[rows, best], two[rows, best]], axis=1)

@@ -277,7 +277,7 @@ def gaps(points0, pairs, N: int, distance: float, opening=None, c=ConsensusOptio
 
 def shortfall(points, pairs, distance: float, opening=None, c=ConsensusOptions()) -> str:
     """"" when every pair of agents keeps what `gaps` asks of the plan along points [A, T,
-    k], else where it first does not, in words."""
+    k], else where it first does not, in words (agents numbered from 1)."""
     pairs = np.asarray(pairs, dtype=int).reshape(-1, 2)
     if len(pairs) == 0:
         return ""
@@ -287,8 +287,8 @@ def shortfall(points, pairs, distance: float, opening=None, c=ConsensusOptions()
     if short.min() >= 0:
         return ""
     i, k = np.unravel_index(np.argmin(short), short.shape)
-    return (f"agents {pairs[i, 0]} and {pairs[i, 1]} come {gap[i, k]:.4g} apart at step {k}, "
-            f"less than {plan[i, k]:.4g}")
+    return (f"agents {pairs[i, 0] + 1} and {pairs[i, 1] + 1} come {gap[i, k]:.4g} apart at "
+            f"step {k}, less than {plan[i, k]:.4g}")
 
 
 def agent_step(dynamics, costs: AgentCosts, x0, warm: Policy, control_bounds, options):

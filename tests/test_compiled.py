@@ -340,3 +340,18 @@ def test_ctrl_c_during_a_kernel_build_arrives_after_it():
             time.sleep(0.05)
             reached = True
     assert reached
+
+
+def test_an_infinite_bound_of_two_controls_solves_as_compiled_in_numpy():
+    # the numpy backward pass's closed-form box QP of two controls, with one control
+    # unbounded, against the compiled kernels' projected Newton
+    from core_ddp import QuadraticCost, solve
+    A = np.array([[1, 0.1], [0, 1.0]])
+    B = np.array([[0.0, 0.005], [0.1, 0.0]])
+    cost = QuadraticCost(np.eye(2), 0.1 * np.eye(2), 10 * np.eye(2))
+    bounds = ([-1.0, -np.inf], [1.0, np.inf])
+    fast, slow = (solve(LinearDynamics(A, B), cost, np.array([1.0, 0.0]), np.zeros((20, 2)),
+                        control_bounds=bounds, compiled=c) for c in (True, False))
+    assert fast.converged and slow.converged, slow.reason
+    assert slow.cost == pytest.approx(fast.cost, rel=1e-9)
+    np.testing.assert_allclose(slow.U, fast.U, rtol=1e-7, atol=1e-9)

@@ -109,7 +109,7 @@ def test_a_consensus_short_of_iterations_raises_and_names_its_residuals():
 def test_shortfall_names_the_first_pair_that_comes_too_close():
     P = np.zeros((2, 5, 2))
     P[1, :, 0] = [1.0, 0.8, 0.3, 0.5, 1.0]
-    assert shortfall(P, [[0, 1]], 0.4) == "agents 0 and 1 come 0.3 apart at step 2, less " \
+    assert shortfall(P, [[0, 1]], 0.4) == "agents 1 and 2 come 0.3 apart at step 2, less " \
                                           "than 0.4"
     assert shortfall(P, [[0, 1]], 0.2) == ""
 

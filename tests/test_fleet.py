@@ -286,3 +286,27 @@ def test_the_consensus_of_four_robots_costs_what_the_joint_plan_costs():
     # margin, may cost less; it must not cost more than the joint plan, the reference.
     assert consensus.own_cost <= 1.05 * joint.own_cost
     assert min(joint.min_pair_distance_m, consensus.min_pair_distance_m) >= cfg.fleet.margin
+
+
+def test_a_pair_already_too_close_is_not_closed_further_and_the_others_drive_on():
+    from robotarium_app.onboard.model import body_velocities
+    from robotarium_app.onboard.safety import PROJECTION, SafetyLayer
+    # robots 1 and 2 head-on 0.1 m apart (inside every limit), robot 3 far away
+    x = np.array([0.0, 0.0, 0.0, 0.1, 0.0, np.pi, -1.0, -0.6, 0.0])
+    w = np.full(6, 10.0)
+    layer = SafetyLayer(3, planner.Arena(), ())
+    safe = layer.filter(x, w)
+    np.testing.assert_array_equal(safe[4:], w[4:])          # robot 3 as planned
+
+    def points(x):
+        P = x.reshape(3, 3)
+        return P[:, :2] + PROJECTION * np.stack([np.cos(P[:, 2]), np.sin(P[:, 2])], axis=1)
+    V = body_velocities(safe).reshape(3, 2)
+    P = x.reshape(3, 3)
+    step = 1e-4                                              # the unicycle, a short step
+    after = P + step * np.stack([V[:, 0] * np.cos(P[:, 2]), V[:, 0] * np.sin(P[:, 2]),
+                                 V[:, 1]], axis=1)
+    before_gap = np.hypot(*(points(x)[0] - points(x)[1]))
+    after_gap = np.hypot(*(points(after.reshape(-1))[0] - points(after.reshape(-1))[1]))
+    assert after_gap >= before_gap - 1e-9
+    assert layer.summary()["robots"] == [1, 2]

@@ -76,7 +76,7 @@ FLEET = [
     "On the robots, every experiment's commands pass through a safety layer: where they "
     "would bring two robots' centres within 15 cm of each other, a robot to the arena's edge "
     "or onto the obstacle, a small QP changes them as little as it can (a control barrier "
-    "function on points 1.5 cm ahead of the robots, within the wheel-speed limit); "
+    "function on points 1 cm ahead of the robots, within the wheel-speed limit); "
     "elsewhere they are sent as planned, so the feed-forward run stays feed-forward where "
     "the layer is idle. The table counts the steps in which it acted.",
 ]

@@ -55,13 +55,15 @@ ALONE_ITERATIONS = 10        # DDP iterations of the plans alone after the warm-
 
 def plan_consensus(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int,
                    margin: float, executor=in_process,
-                   consensus: ConsensusOptions = ConsensusOptions(), stages: int = 2) -> Plan:
+                   consensus: ConsensusOptions = ConsensusOptions(), stages: int = 2,
+                   key: str | None = "plan.N") -> Plan:
     """M robots from starts [M, 3] to goals [M, 3], kept `margin` apart; executor: where
     the robots' DDP runs, consensus: its settings (`core_ddp.consensus`). Robots that a
     crossing leaves short of their goals after N steps get there in a second stage, a
     consensus of FINISH_STEPS from where the first ends (`stages`: how many at most).
-    Raises ValueError for a bad pose or horizon and PlanError before any motion when a
-    robot's plan or the consensus fails."""
+    key: the setting of N that an error advises to lengthen (None: no advice). Raises
+    ValueError for a bad pose or horizon and PlanError before any motion when a robot's
+    plan or the consensus fails."""
     t_start = time.perf_counter()
     starts, goals = checked_poses(start, goal, cfg, arena, dt, N)
     M = len(starts)
@@ -71,8 +73,9 @@ def plan_consensus(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int
     zg = np.stack([g.lift(s, f"goal of robot {r + 1}") for r, s in enumerate(goals)])
     limit = cfg.wheel_margin * WHEEL_LIMIT
     bounds = (-limit, limit)
+    longer = f", or give a longer {key}" if key else ""
     X, U, K, iterations = _alone(g, costs(cfg, zg, N, cfg.warmup_scale), costs(cfg, zg, N),
-                                 z0, zg, bounds, cfg, executor, consensus.group_size)
+                                 z0, zg, bounds, cfg, executor, consensus.group_size, longer)
     speed = cfg.wheel_margin * WHEEL_LIMIT * WHEEL_RADIUS
     pairs = reachable_pairs(starts[:, :2], goals[:, :2], speed, N * dt, margin)
     res, c, tried = _consensus(g, costs(cfg, zg, N), z0, Policy(X, U, K), pairs, margin,
@@ -80,8 +83,8 @@ def plan_consensus(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int
                                opening(cfg, dt, N))
     if res is None:
         raise PlanError(f"{'; then '.join(tried)}: the robots' paths cross too densely for "
-                        f"{N} steps; spread the starts or the goals out, give a longer "
-                        f"plan.N, or plan fewer robots")
+                        f"{N} steps; spread the starts or the goals out{longer}, or plan fewer "
+                        f"robots")
     a = res.agents
     Xs = a.X[:, :, :3].transpose(1, 0, 2).reshape(N + 1, 3 * M)
     Us = a.U.transpose(1, 0, 2).reshape(N, 2 * M)
@@ -102,11 +105,11 @@ def plan_consensus(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int
     if late.size and stages > 1:             # a crossing that needs longer: a second stage
         try:
             rest = plan_consensus(a.X[:, -1, :3], goals, cfg, arena, dt, FINISH_STEPS, margin,
-                                  executor, consensus, stages - 1)
+                                  executor, consensus, stages - 1, None)
         except (PlanError, ValueError) as exc:
             raise PlanError(f"robot {late[0] + 1} ends {err[late[0]] * 100:.1f} cm from its "
                             f"goal after {N} steps, and a second stage of {FINISH_STEPS} "
-                            f"does not bring it there ({exc}): give a longer plan.N") from None
+                            f"steps fails ({exc}){longer.replace(', or', ':', 1)}") from None
         p = _in_turn(p, rest, f"robots {', '.join(str(r + 1) for r in late)} reach their "
                              f"goals in a second stage of {FINISH_STEPS} steps")
     elif late.size:
@@ -148,7 +151,8 @@ def _consensus(g, own, z0, warm, pairs, margin, bounds, consensus, executor, fre
         broken = shortfall(res.agents.X[:, :, :2], every, margin, gap, c)
         if not broken:
             return res, c, tried
-        tried.append(f"the consensus plan does not keep fleet.margin = {margin} m: {broken}")
+        tried.append(f"the consensus plan does not keep fleet.margin = {margin} m: "
+                     f"{broken.replace('agents', 'robots', 1)}")
     return None, c, tried
 
 
@@ -172,7 +176,7 @@ def costs(cfg: PlanConfig, zg, N: int, scale: float = 1.0) -> AgentCosts:
     return AgentCosts(q, np.repeat(zg[:, None], N + 1, axis=1), np.diag(cfg.R))
 
 
-def _alone(g, soft, full, z0, zg, bounds, cfg: PlanConfig, executor, size):
+def _alone(g, soft, full, z0, zg, bounds, cfg: PlanConfig, executor, size, longer=""):
     """Every robot planned alone, group by group as the consensus's agent steps: (X, U, K,
     iterations). A robot that has not reached its goal after ALONE_ITERATIONS goes on for
     plan.max_iter from its plan, then from standing still; PlanError naming it if none
@@ -199,7 +203,7 @@ def _alone(g, soft, full, z0, zg, bounds, cfg: PlanConfig, executor, size):
         r = int(late[0])
         raise PlanError(f"the plan of robot {r + 1} alone does not reach its goal (final error "
                         f"{err[r] * 100:.1f} cm, {turn[r]:.3f} rad after {iterations} "
-                        f"iterations): move its start or goal, or give a longer plan.N")
+                        f"iterations): move its start or goal{longer}")
     return X, U, K, iterations
 
 
@@ -215,18 +219,13 @@ def _stages(g, soft, full, z0, start, bounds, cfg: PlanConfig, executor, size, c
         if most == 0 or cost is None:
             continue
         opts = Options(method=method, regularization="state", max_iter=most)
-        tasks = [(g, cost.select(grp), z0[grp], _part(start, grp) if X is None else
-                  Policy(X[grp], U[grp], K[grp]), bounds, opts) for grp in groups]
+        warm = start if X is None else Policy(X, U, K)      # controls [A, N, 2] or a Policy
+        tasks = [(g, cost.select(grp), z0[grp], Policy(warm.X[grp], warm.U[grp], warm.K[grp])
+                  if isinstance(warm, Policy) else warm[grp], bounds, opts) for grp in groups]
         parts = executor(agent_step, tasks)
         X, U, K = (np.concatenate([getattr(p, a) for p in parts]) for a in "XUK")
         iterations += max(int(p.iterations.max()) for p in parts)
     return X, U, K, iterations
-
-
-def _part(start, rows):
-    """The rows of a warm start: controls [A, N, m], or a Policy with the agent axis first."""
-    return Policy(start.X[rows], start.U[rows], start.K[rows]) if isinstance(start, Policy) \
-        else start[rows]
 
 
 def free_space(cfg: PlanConfig, arena: Arena):

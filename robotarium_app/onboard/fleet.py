@@ -19,10 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# The default layout: (x, y) of the top robot of each column, in the order robots take
-# them, its partner at (x, -y); outer rows at y = +-0.75, inner ones at +-0.25.
+# The default layout: (x, y) of each column's first robot, in the order robots take them,
+# its partner at (x, -y). The last column's bottom robot comes first: alone there (19
+# robots) the top one took the 2.1.0 initializer 3,427 steps in one of 8 seeds, it 2,075.
 COLUMNS = ((-0.84, 0.75), (0.84, 0.75), (-0.28, 0.75), (0.28, 0.75), (-1.40, 0.75),
-           (1.40, 0.75), (-0.56, 0.25), (0.56, 0.25), (-1.12, 0.25), (1.12, 0.25))
+           (1.40, 0.75), (-0.56, 0.25), (0.56, 0.25), (-1.12, 0.25), (1.12, -0.25))
 
 # The 2.1.0 initializer keeps the points INIT_PROJECTION ahead of two robots INIT_SEPARATION
 # apart (`create_uni_barrier_certificate`'s defaults, rps/utilities/barrier_certificates.py).
@@ -55,11 +56,12 @@ class Fleet:
 
 def layout(M: int) -> tuple[np.ndarray, np.ndarray]:
     """The default (starts, goals) [M, 3] of M <= 20 robots: the first M slots of COLUMNS
-    (each column's top robot, then its partner below), each robot facing its goal, the
-    slot across the horizontal centre line."""
+    (each column's first robot, then its partner), each robot facing its goal, the slot
+    across the horizontal centre line."""
     if not 1 <= M <= 2 * len(COLUMNS):
         raise ValueError(f"the default layout holds 1 to {2 * len(COLUMNS)} robots, not {M}")
-    slots = [(x, s * y, -s * math.pi / 2) for x, y in COLUMNS for s in (1.0, -1.0)]
+    slots = [(x, s * y, -math.copysign(math.pi / 2, s * y)) for x, y in COLUMNS
+             for s in (1.0, -1.0)]
     starts = np.array(slots[:M])
     goals = starts * (1.0, -1.0, 1.0)
     return starts, goals

@@ -141,7 +141,8 @@ def fit_clearances(cfg: PlanConfig, poses, arena: Arena) -> tuple[PlanConfig, li
     """cfg with plan.wall_clearance and plan.obstacle_clearance lowered to what the robots
     at poses [M, 3] have, less a millimetre, where one stands inside them (after a
     feed-forward run, say): a plan from where the robots are keeps what they have. Returns
-    (cfg, the lines that say what was lowered)."""
+    (cfg, the lines that say what was lowered); PlanError for a robot over a wall or a
+    disc."""
     P = np.asarray(poses, dtype=float).reshape(-1, 3)[:, :2]
     M = len(P)
     edge = np.stack([P[:, 0] - arena.xmin, arena.xmax - P[:, 0], P[:, 1] - arena.ymin,
@@ -152,9 +153,12 @@ def fit_clearances(cfg: PlanConfig, poses, arena: Arena) -> tuple[PlanConfig, li
     for key, what, have in (("wall_clearance", "a wall", edge), ("obstacle_clearance",
                                                                   "an obstacle", off)):
         r = int(np.argmin(have))
+        who = "the robot" if M == 1 else f"robot {r + 1}"
+        if have[r] <= 0:
+            raise PlanError(f"{who} stands over {what} ({-have[r]:.3f} m), where no plan "
+                            f"starts: move it off before the next experiment")
         if have[r] <= getattr(cfg, key):
-            changes[key] = float(have[r]) - 1e-3
-            who = "the robot" if M == 1 else f"robot {r + 1}"
+            changes[key] = max(float(have[r]) - 1e-3, 0.0)
             notes.append(f"{who} starts {have[r]:.3f} m from {what} (edge to edge), inside "
                          f"plan.{key} = {getattr(cfg, key)} m: this plan keeps "
                          f"{changes[key]:.3f} m")

@@ -7,7 +7,7 @@ p_i = (x_i, y_i) + d (cos theta_i, sin theta_i) (dp_i/dt = J_i w_i, linear in th
 speeds w) kept by dh/dt >= -GAIN h, the control barrier function of the Robotarium's own
 certificates (rps.utilities.barrier_certificates). It keeps the centres SEPARATION - 2 d
 = 0.15 m apart (the user guide's 15 cm), the 2.1.0 simulator's collision points (0.025 m
-ahead, counted at <= 0.135 m) SEPARATION - 2 (0.025 - d) = 0.16 m apart, and every
+ahead, counted at <= 0.135 m) SEPARATION - 2 (0.025 - d) = 0.14 m apart, and every
 robot's edge inside the arena and off every disc.
 """
 
@@ -17,17 +17,17 @@ import numpy as np
 
 from .model import AXLE_LENGTH, COMMAND_LIMIT, ROBOT_RADIUS, WHEEL_RADIUS
 
-PROJECTION = 0.015      # m: d, how far ahead of each robot its point is
-SEPARATION = 0.18       # m kept between two robots' points
-GAIN = 10.0             # 1/s: h may shrink at GAIN h at most (x 0.033 s = 0.33 < 1 a step)
-RECOVER = 0.05          # m/s: a limit already broken is asked to reopen at this speed at most
+PROJECTION = 0.01       # m: d, how far ahead of each robot its point is
+SEPARATION = 0.17       # m between two robots' points: centres >= 0.15 m, and a pair at
+                        # fleet.margin (0.2 m) never at it whatever the headings (0.19 m)
+GAIN = 10.0             # 1/s: h shrinks at GAIN h at most (x 0.033 s = 0.33 < 1 a step), a
+                        # broken limit not at all: standing still meets every condition
 REACH = 0.45            # m/s: the fastest two points close in (2 x 0.2 m/s, turning); a
                         # condition with GAIN h above it cannot be active: left out
 QP_OPTIONS = {"show_progress": False, "abstol": 1e-10, "reltol": 1e-10, "feastol": 1e-10,
               "maxiters": 100}     # per call: rps 2.1.0 sets cvxopt's global ones to 1e-2
-# (v, omega) of a robot per wheel speeds (omega_l, omega_r)
-WHEELS = np.array([[WHEEL_RADIUS / 2, WHEEL_RADIUS / 2],
-                   [-WHEEL_RADIUS / AXLE_LENGTH, WHEEL_RADIUS / AXLE_LENGTH]])
+WHEELS = np.array([[WHEEL_RADIUS / 2, WHEEL_RADIUS / 2],             # (v, omega) per
+                   [-WHEEL_RADIUS / AXLE_LENGTH, WHEEL_RADIUS / AXLE_LENGTH]])  # wheel speeds
 
 
 class SafetyLayer:
@@ -58,8 +58,8 @@ class SafetyLayer:
         return safe
 
     def conditions(self, poses):
-        """G [k, 2 M], h [k]: the conditions -dh/dt = G w <= GAIN h (RECOVER at most when
-        h < 0) that can be active at the poses [M, 3]."""
+        """G [k, 2 M], h [k]: the conditions -dh/dt = G w <= GAIN h (<= 0 where h < 0)
+        that can be active at the poses [M, 3]."""
         c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
         P = poses[:, :2] + PROJECTION * np.stack([c, s], axis=1)
         J = np.stack([np.stack([c, -PROJECTION * s], 1), np.stack([s, PROJECTION * c], 1)], 1)
@@ -71,7 +71,7 @@ class SafetyLayer:
             for r, a in terms:
                 g[2 * r: 2 * r + 2] = a @ J[r]
             G.append(g)
-            h.append(max(GAIN * gap, -RECOVER))
+            h.append(max(GAIN * gap, 0.0))
         if self.M > 1:
             e = P[self.i] - P[self.j]
             dist = np.hypot(*e.T)
@@ -91,15 +91,18 @@ class SafetyLayer:
         return np.reshape(G, (len(G), 2 * self.M)), np.array(h)
 
     def _solve(self, w, G, h) -> np.ndarray:
-        """min ||v - w||^2 with G v <= h and |v| <= COMMAND_LIMIT; every robot stopped
-        where no such v exists (as the Robotarium's certificates do)."""
+        """min ||v - w||^2 with G v <= h and |v| <= COMMAND_LIMIT (v = 0 meets them) over the
+        robots of the conditions, the others as planned; where cvxopt finds no solution,
+        the robots of the conditions stopped."""
         from cvxopt import matrix, solvers
-        n = w.size
-        Gs = np.vstack([G, np.eye(n), -np.eye(n)])
+        free = np.repeat(np.abs(G).reshape(len(G), -1, 2).sum(axis=(0, 2)) > 0, 2)
+        n, out = int(free.sum()), w.copy()           # only the robots of the conditions
+        Gs = np.vstack([G[:, free], np.eye(n), -np.eye(n)])
         hs = np.concatenate([h, np.full(2 * n, COMMAND_LIMIT)])
         try:
-            sol = solvers.qp(matrix(2.0 * np.eye(n)), matrix(-2.0 * w), matrix(Gs), matrix(hs),
-                             options=QP_OPTIONS)
+            sol = solvers.qp(matrix(2.0 * np.eye(n)), matrix(-2.0 * w[free]), matrix(Gs),
+                             matrix(hs), options=QP_OPTIONS)
+            out[free] = np.array(sol["x"]).reshape(-1) if sol["status"] == "optimal" else 0.0
         except (ValueError, ArithmeticError):
-            return np.zeros(n)
-        return np.array(sol["x"]).reshape(-1) if sol["status"] == "optimal" else np.zeros(n)
+            out[free] = 0.0
+        return out

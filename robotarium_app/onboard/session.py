@@ -178,7 +178,8 @@ def planner_of(cfg, M: int, inside: bool = False) -> str:
     return choice if choice != "auto" else ("joint" if M <= JOINT_UP_TO else "consensus")
 
 
-def plan_from_here(robot, goals, cfg, N, say, margin=None, executor=in_process) -> Plan:
+def plan_from_here(robot, goals, cfg, N, say, margin=None, executor=in_process,
+                   key="plan.N") -> Plan:
     """Plan from the poses measured now to goals [M, 3] (one robot: [3]), several robots
     kept `margin` apart, by the planner of `planner_of` (executor: where a consensus runs
     its robots' DDP)."""
@@ -192,7 +193,7 @@ def plan_from_here(robot, goals, cfg, N, say, margin=None, executor=in_process) 
         say(note)
     if how == "consensus":
         p = plan_consensus(here.reshape(M, 3), goals, plan_cfg, robot.arena, robot.time_step,
-                           N, margin, executor)
+                           N, margin, executor, key=key)
     else:
         p = plan(here if M == 1 else here.reshape(M, 3), goals, plan_cfg, robot.arena,
                  robot.time_step, N=N, margin=margin)
@@ -201,7 +202,8 @@ def plan_from_here(robot, goals, cfg, N, say, margin=None, executor=in_process) 
                 f"{goals[1]:.3f}, {goals[2]:.3f})")
     elif inside:
         d = pair_distance(p.X)
-        apart = int(np.argmax(d >= margin)) if (d >= margin).any() else len(d)
+        below = np.flatnonzero(d < margin)
+        apart = int(below[-1]) + 1 if below.size else 0      # from here on, the margin
         what = (f"{M} robots by consensus from robots {i + 1} and {j + 1} {gap:.3f} m apart, "
                 f"inside the {margin} m margin: separated first, every pair {margin} m apart "
                 f"from {apart * robot.time_step:.1f} s on (closest after that "
@@ -243,7 +245,8 @@ def run_session(robot, cfg, mode="both", disturbance=None, folder=None, say=prin
     for name, feedback in SESSIONS[mode]:
         target, N = (start, cfg.experiment.return_steps(cfg.plan.N, f.M)) if name == "return" \
             else (goal, cfg.plan.N)
-        p = plan_from_here(robot, target, cfg, N, say, margin, executor)
+        p = plan_from_here(robot, target, cfg, N, say, margin, executor,
+                           "experiment.return_N" if name == "return" else "plan.N")
         label = LABELS[name]
         if drawing is not None:         # the floor shows one experiment at a time
             drawing.remove()
