@@ -116,7 +116,11 @@ def test_one_robot_runs_mode_both_with_zero_errors(tmp_path):
 
 
 def test_twenty_robots_run_mode_both_by_consensus_with_zero_errors(tmp_path):
-    proc = run_main(tmp_path, edited(MAIN, '"robots": 1, ', '"robots": 20,'), seed=1)
+    # lean: 400 steps (13.2 s) per experiment, which the default layout's crossing needs,
+    # where the settings say 600 (docs/robotarium.md has the default's runs on 2.1.0)
+    text = edited(MAIN, '"robots": 1, ', '"robots": 20,')
+    text = edited(edited(text, '"N": 600, ', '"N": 400, '), '"return_N": 500, ', '"return_N": 400,')
+    proc = run_main(tmp_path, text, seed=1)
     floor = check_run(proc, tmp_path, "fleet", 20)
     assert "20 robots planned by consensus" in proc.stdout
     assert floor["initialized_after"] * TIME_STEP < 100     # the default layout arrives
