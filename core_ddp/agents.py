@@ -153,12 +153,12 @@ def solve_agents(dynamics: Dynamics, costs: AgentCosts, x0, U0, *, control_bound
         raise ValueError(f"control_bounds lower > upper: {bounds[0]} > {bounds[1]}")
     timings = {"derivatives": 0.0, "backward": 0.0, "rollout": 0.0, "compile": compile_s}
     everyone = np.arange(A)
-    if warm is not None:
-        X, U, finite = rollout_agents(dynamics, x0, U0, bounds, warm.X, warm.K,
-                                      warm.k if warm.k is not None else None, 1.0,
-                                      opts.compiled)
+    if warm is not None and warm.k is None and _is_trajectory(dynamics, x0, np.asarray(
+            warm.X, dtype=float), U0, bounds):
+        X, U, finite = np.array(warm.X, dtype=float), U0.copy(), np.ones(A, dtype=bool)
     else:
-        X, U, finite = rollout_agents(dynamics, x0, U0, bounds, compiled=opts.compiled)
+        X, U, finite = rollout_agents(dynamics, x0, U0, bounds, *(
+            (warm.X, warm.K, warm.k) if warm else ()), compiled=opts.compiled)
     if not finite.all():
         raise InfeasibleStart(f"the initial rollout of agent {int(np.argmin(finite))} is not "
                               f"finite")
@@ -361,6 +361,19 @@ def rollout_agents(dynamics, x0, U_bar, bounds=None, X_bar=None, K=None, k=None,
             U[:, t] = u
             X[:, t + 1] = x
     return X, U, np.isfinite(X).all(axis=(1, 2))
+
+
+def _is_trajectory(dynamics, x0, X, U, bounds, rtol=1e-12) -> bool:
+    """Whether X [A, N+1, n] is the rollout of U [A, N, m] (within bounds) from x0 [A, n] to
+    rtol of each state's size, checked in one batch of f over every step: a warm start
+    from the agents' last plans (the consensus's), which a rollout would give back."""
+    A, N, m = U.shape
+    if X.shape != (A, N + 1, x0.shape[1]) or not np.array_equal(X[:, 0], x0) or (
+            bounds is not None and (np.any(U < bounds[0]) or np.any(U > bounds[1]))):
+        return False
+    with np.errstate(all="ignore"):
+        Y = dynamics.f(X[:, :N].reshape(A * N, -1), U.reshape(A * N, m)).reshape(X[:, 1:].shape)
+    return bool(np.all(np.abs(Y - X[:, 1:]) <= rtol * (1.0 + np.abs(X[:, 1:]))))
 
 
 def _compiled_rollouts(dynamics, compiled: bool) -> bool:

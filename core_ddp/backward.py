@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .boxqp import _box_qp_2, box_qp_batched, masked, positive_definite, solve_small
+from .boxqp import box_qp_batched, masked, positive_definite, solve_small
 from .models import dense_tensor
 from .options import Options
 
@@ -217,68 +217,69 @@ def backward_agents(exps: list, mu, options: Options, second_order: bool, bounds
     L = np.stack([e.L for e in exps])                              # [G, N, p, p]
     F = np.stack([e.F for e in exps])                              # [G, N, 1+n, p]
     T = np.stack([e.dense_T() for e in exps]) if second_order else None
-    mu = np.asarray(mu, dtype=float)[:, None, None]
+    mu = np.asarray(mu, dtype=float)
     eye_m = np.eye(m)
+    # mu on the u-rows of Z_t, every step at once: mu I on Q_uu (eq. 20), or
+    # mu f_u^T [f_x, f_u] (V'_xx + mu I: eqs. 21-22)
+    reg = np.zeros((G, N, m, p))
+    if options.regularization == "control":
+        reg[:, :, :, iu] = mu[:, None, None, None] * eye_m
+    else:
+        reg[:, :, :, 1:] = mu[:, None, None, None] * (
+            np.swapaxes(F[:, :, 1:, iu], 2, 3) @ F[:, :, 1:, 1:])
+    if bounds is not None:                       # the box about the nominal controls
+        lo, hi = bounds[0][None] - U, bounds[1][None] - U                  # [G, N, m]
     K = np.zeros((G, N, m, n))
     k = np.zeros((G, N, m))
     Quu_store = np.zeros((G, N, m, m))
+    Z_rows = np.zeros((G, N, m, p))          # the unregularised u-rows: Q_u, Q_ux, Q_uu
     failed_at = np.full(G, -1)
-    dV1, dV2 = np.zeros(G), np.zeros(G)
+    failed = False
     V = np.zeros((G, 1 + n, 1 + n))
     V[:, 0, 1:] = V[:, 1:, 0] = np.stack([e.Vx_N for e in exps])
     V[:, 1:, 1:] = np.stack([e.Vxx_N for e in exps])
     for t in range(N - 1, -1, -1):
         Ft = F[:, t]
-        Z = L[:, t] + np.swapaxes(Ft, 1, 2) @ (V @ Ft)
+        Z = L[:, t] + Ft.transpose(0, 2, 1) @ (V @ Ft)
         if second_order:   # sum_i V'_x,i d2 f_i
             Z[:, 1:, 1:] += (V[:, 0:1, 1:] @ T[:, t]).reshape(G, n + m, n + m)
-        Qu_rows = Z[:, iu, :].copy()
-        if options.regularization == "control":           # mu I on Q_uu: eq. 20
-            Qu_rows[:, :, iu] += mu * eye_m
-        else:                                              # f_u^T (V'_xx + mu I) [f_x, f_u]
-            fu = Ft[:, 1:, iu]
-            Qu_rows[:, :, 1:] += mu * (np.swapaxes(fu, 1, 2) @ Ft[:, 1:, 1:])
+        Z_rows[:, t] = Z[:, iu, :]
+        Qu_rows = Z[:, iu, :] + reg[:, t]
         Quu = Qu_rows[:, :, iu]
         # lambda_min(Q_uu) > xi, by a Cholesky factorisation of Q_uu - xi I, agent by agent
         ok = positive_definite(Quu - options.xi * eye_m)
-        newly = ~ok & (failed_at < 0)
-        failed_at[newly] = t
-        Quu = np.where((failed_at >= 0)[:, None, None], eye_m, Quu)    # failed: carry on
+        if failed or not ok.all():              # a failed agent carries on, discarded
+            failed_at[~ok & (failed_at < 0)] = t
+            failed = True
+            Quu = np.where((failed_at >= 0)[:, None, None], eye_m, Quu)
         Quu_store[:, t] = Quu
-        if bounds is not None and m == 2:   # every agent's box QP, exactly (`_box_qp_2`)
-            lo, hi = bounds[0][t] - U[:, t], bounds[1][t] - U[:, t]
-            Gt = np.empty((G, m, 1 + n))
-            Gt[:, :, 0] = x = _box_qp_2(Quu, Qu_rows[:, :, 0], lo, hi)
-            grad = Qu_rows[:, :, 0] + (Quu @ x[:, :, None])[:, :, 0]
-            free = ~(((x <= lo) & (grad > 0)) | ((x >= hi) & (grad < 0)))
-            # gains on the free coordinates (none free: zero gains)
-            Gt[:, :, 1:] = -solve_small(masked(Quu, free),
-                                        np.where(free[:, :, None], Qu_rows[:, :, 1:top.stop], 0.0))
-        else:
-            Gt = -solve_small(Quu, Qu_rows[:, :, top])                   # [G, m, 1+n]
-        if bounds is not None and m != 2:   # outside the box: the box QP, all such agents at once
-            u = U[:, t] + Gt[:, :, 0]
-            out = np.flatnonzero(np.any((u < bounds[0][t]) | (u > bounds[1][t]), axis=1)
-                                 & (failed_at < 0))
-            if out.size:
-                x, result, free = box_qp_batched(Quu[out], Z[out][:, iu, 0],
-                                                 bounds[0][t] - U[out, t],
-                                                 bounds[1][t] - U[out, t], k_warm[out, t],
-                                                 options.boxqp)
+        Gt = -solve_small(Quu, Qu_rows[:, :, top])                       # [G, m, 1+n]
+        if bounds is not None:   # outside the box: the box QP, all such agents at once
+            g0 = Gt[:, :, 0]
+            outside = np.any((g0 < lo[:, t]) | (g0 > hi[:, t]), axis=1)
+            if failed:
+                outside &= failed_at < 0
+            if outside.any():
+                out = np.flatnonzero(outside)
+                x, result, free = box_qp_batched(Quu[out], Z[out][:, iu, 0], lo[out, t],
+                                                 hi[out, t], k_warm[out, t], options.boxqp)
                 failed_at[out[result < 1]] = t
+                failed |= bool(np.any(result < 1))
                 rows = np.where(free[:, :, None], Qu_rows[out][:, :, 1:top.stop], 0.0)
                 gains = -solve_small(masked(Quu[out], free), rows)
                 Gt[out, :, 0] = x
                 Gt[out, :, 1:] = np.where((result == 5)[:, None, None], 0.0, gains)
         k[:, t], K[:, t] = Gt[:, :, 0], Gt[:, :, 1:]
         # Value update with the unregularised blocks (Tassa, Erez and Todorov 2012, II-F)
-        Zu, Zuu, g0 = Z[:, iu, top], Z[:, iu, iu], Gt[:, :, 0]
-        W = Zuu @ Gt + Zu
-        dV1 += (g0 * Z[:, iu, 0]).sum(axis=1)
-        dV2 += 0.5 * (g0 * (Zuu @ g0[:, :, None])[:, :, 0]).sum(axis=1)
-        V = Z[:, top, top] + np.swapaxes(Gt, 1, 2) @ W + np.swapaxes(Zu, 1, 2) @ Gt
-        V = 0.5 * (V + np.swapaxes(V, 1, 2))
+        Zu, Zuu = Z[:, iu, top], Z[:, iu, iu]
+        V = Z[:, top, top] + Gt.transpose(0, 2, 1) @ (Zuu @ Gt + Zu) \
+            + Zu.transpose(0, 2, 1) @ Gt
+        V = 0.5 * (V + V.transpose(0, 2, 1))
         V[:, 0, 0] = 0.0
-        V[failed_at >= 0] = 0.0          # a failed agent's pass is discarded: keep it finite
+        if failed:
+            V[failed_at >= 0] = 0.0      # a failed agent's pass is discarded: keep it finite
+    # the expected reduction's terms: sum_t k^T Q_u and 0.5 sum_t k^T Q_uu k (unregularised)
+    dV1 = np.einsum("gti,gti->g", k, Z_rows[..., 0])
+    dV2 = 0.5 * np.einsum("gti,gtij,gtj->g", k, Z_rows[..., iu], k)
     return [BackwardResult(bool(failed_at[g] < 0), K[g], k[g], (float(dV1[g]), float(dV2[g])),
                            Quu_store[g], int(failed_at[g])) for g in range(G)]

@@ -30,6 +30,8 @@ cost lifted with `LiftedCost`.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ._checks import InfeasibleStart, as_finite_array
@@ -228,6 +230,10 @@ class BarrierDynamics(Dynamics):
                                      | np.any(self._b != 0, axis=0))
             self._A_S = np.ascontiguousarray(self._A[:, self._S][:, :, self._S])   # [p, s, s]
             self._b_S = np.ascontiguousarray(self._b[:, self._S])                  # [p, s]
+            # h = vec(x_S x_S^T) . vec(A_i) + b_i . x_S + c_i as two products ([s^2, p], [s, p])
+            p, s = self._b_S.shape
+            self._A_vec = np.ascontiguousarray(self._A_S.reshape(p, s * s).T)
+            self._b_T = np.ascontiguousarray(self._b_S.T)
         else:
             self._A = None
             self._S = np.arange(self.nx)
@@ -263,27 +269,25 @@ class BarrierDynamics(Dynamics):
         """h_i(X) [B, p]."""
         if self._A is not None:
             XS = X[:, self._S]
-            return (self._AX(XS) * XS[:, None, :]).sum(axis=2) + XS @ self._b_S.T + self._c
+            outer = (XS[:, :, None] * XS[:, None, :]).reshape(len(XS), -1)
+            return outer @ self._A_vec + XS @ self._b_T + self._c
         return np.stack([s.h(X) for s in self.safety], axis=1)
-
-    def _AX(self, XS):
-        """A_i x_S of every quadratic safety function [B, p, s]."""
-        p, n = self._b_S.shape
-        return (XS @ self._A_S.reshape(p * n, n).T).reshape(XS.shape[0], p, n)
 
     def _quadratic(self, XS):
         """h [B, p] and G = dh/dx_S [B, p, s] of the quadratic safety functions, from the
         support of the states XS = X[:, S] [B, s] (A and b are zero outside it)."""
-        AX = self._AX(XS)
+        p, s = self._b_S.shape
+        AX = (XS @ self._A_S.reshape(p * s, s).T).reshape(len(XS), p, s)      # A_i x_S
         return (AX * XS[:, None, :]).sum(axis=2) + XS @ self._b_S.T + self._c, \
             2.0 * AX + self._b_S
 
     def _beta(self, X):
         """beta(x) [B, q]; NaN wherever some h_i <= 0."""
         h = self._h(X)
-        H = self._combined(h)
+        if np.all(h > 0):                     # the rollout's usual case
+            return self.B(self._combined(h))
         with np.errstate(all="ignore"):
-            beta = self.B(H)
+            beta = self.B(self._combined(h))
         beta[np.any(h <= 0, axis=1)] = np.nan
         return beta
 
@@ -348,12 +352,12 @@ class BarrierDynamics(Dynamics):
         return np.prod(h, axis=1), gH, hH + np.swapaxes(G, 1, 2) @ (R @ G)
 
     def _combined(self, h):
-        """H [B, q]: each group's product of h [B, p] (h itself for "each")."""
+        """H [B, q]: each group's product of h [B, p] (h itself for "each"), a column at a
+        time (numpy's product along a short row is slower)."""
         if self.combine == "each":
             return h
-        if self.q == 1:
-            return np.prod(h, axis=1, keepdims=True)
-        return np.stack([np.prod(h[:, g], axis=1) for g in self.groups], axis=1)
+        products = [functools.reduce(np.multiply, (h[:, i] for i in g)) for g in self.groups]
+        return products[0][:, None] if self.q == 1 else np.stack(products, axis=1)
 
     # -- public helpers -------------------------------------------------------------
     def lift(self, x, name="x0") -> np.ndarray:

@@ -21,8 +21,9 @@ module under a header `# --- core_ddp/solver.py ---`:
   empty, and the default of an abstract base that no object can reach (the
   class is never instantiated, no super() reads the method, and every
   instantiated class that inherits from it overrides it first: the
-  finite-difference fallbacks of a base model, say). A class none of whose
-  methods is left keeps the first line of its docstring only;
+  finite-difference fallbacks of a base model, say), and pickling hooks
+  (`__getstate__`, ...) in a file that never pickles nor copies. A class none
+  of whose methods is left keeps the first line of its docstring only;
 - module docstrings become comments under the section header, and so do
   docstrings over `MAX_STRING` characters.
 
@@ -44,6 +45,8 @@ from pathlib import Path
 MAX_STRING = 500          # characters: longer string constants (docstrings) become comments
 MAX_LINE = 100            # characters per line of the output
 FORBIDDEN_CALLS = ("exec", "eval", "compile", "__import__")
+PICKLING_HOOKS = ("__getstate__", "__setstate__", "__reduce__", "__reduce_ex__")
+PICKLERS = {"pickle", "copy", "deepcopy", "multiprocessing", "concurrent"}   # who reads them
 
 
 class BuildError(ValueError):
@@ -632,6 +635,7 @@ class _Flattener:
                     if isinstance(m, (ast.FunctionDef, ast.AsyncFunctionDef)) \
                             and id(m) not in kept_methods and (
                                 m.name.startswith("__") or m.name in refs.attrs) \
+                            and not (m.name in PICKLING_HOOKS and not refs.names & PICKLERS) \
                             and not _overridden(node.name, m.name, units, kept_nodes, refs):
                         kept_methods.add(id(m))
                         refs.add(m, self.dead)

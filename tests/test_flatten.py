@@ -256,3 +256,43 @@ def test_a_model_that_is_instantiated_keeps_its_defaults(tmp_path):
     (tmp_path / "main.py").write_text(text)
     assert run(tmp_path, "main.py") == "[4.0, 3.0]\n"
     assert "def finite_difference" in text
+
+
+PICKLED = {
+    "pkg/__init__.py": "",
+    "pkg/model.py": '''
+        class Model:
+            def __init__(self):
+                self.cache = {"kernel": 1}
+
+            def __getstate__(self):
+                state = dict(self.__dict__)
+                state["cache"] = None
+                return state
+
+            def value(self):
+                return 2 if self.cache is None else 1
+        ''',
+    "pkg/entry.py": '''
+        from .model import Model
+
+
+        def main():
+            return Model().value()
+        ''',
+}
+
+
+def test_pickling_hooks_go_in_only_where_the_file_pickles(tmp_path):
+    root = package(tmp_path / "src", PICKLED)
+    text, _ = flat_text(root)
+    (tmp_path / "main.py").write_text(text)
+    assert run(tmp_path, "main.py") == "1\n" and "__getstate__" not in text
+    # the same package read by a file that copies its objects keeps the hook, and Python
+    # shows that it runs: the copy has no cache
+    code = "import copy\nprint(copy.copy(Model()).value())\n"
+    files = dict(PICKLED, **{"pkg/entry.py": "from .model import Model\n"})
+    root = package(tmp_path / "copying", files)
+    text, _ = flat_text(root, code=code)
+    (tmp_path / "copying.py").write_text(text)
+    assert "__getstate__" in text and run(tmp_path, "copying.py") == "2\n"
