@@ -28,6 +28,14 @@ def parts():
     return cfg, [p1, part2.run(cfg, p1, progress=False), part3.run(cfg, p1, progress=False)]
 
 
+@pytest.fixture(scope="module")
+def written(tmp_path_factory, parts):
+    """The report of `parts` written once, for the tests that only read it: its folder."""
+    folder = tmp_path_factory.mktemp("report")
+    write(folder, *parts)
+    return folder
+
+
 def write(folder, cfg, parts, report_config=None):
     for p in parts:
         p.videos = {}
@@ -38,10 +46,8 @@ def write(folder, cfg, parts, report_config=None):
     return folder / "report.pdf"
 
 
-def test_every_page_is_one_size_and_holds_its_text(tmp_path, parts):
-    cfg, ps = parts
-    pdf_path = write(tmp_path, cfg, ps)
-    with pdfplumber.open(pdf_path) as pdf:
+def test_every_page_is_one_size_and_holds_its_text(written):
+    with pdfplumber.open(written / "report.pdf") as pdf:
         sizes = {(round(p.width), round(p.height)) for p in pdf.pages}
         assert sizes == {(595, 842)}                         # A4, every page
         assert len(pdf.pages) >= 10
@@ -56,18 +62,16 @@ def test_every_page_is_one_size_and_holds_its_text(tmp_path, parts):
                   "3. Part 3: obstacle avoidance with barrier states"):
         assert title in text
     # The numbers of this run, as summary.json holds them.
-    s = json.loads((tmp_path / "summary.json").read_text())
+    s = json.loads((written / "summary.json").read_text())
     assert f"The solver stopped after {s['part1']['iterations']} iterations" in text
     assert f"{s['part2']['mpc']['final_position_error_m'] * 100:.3f} cm" in text
 
 
-def test_the_report_quotes_only_what_summary_json_holds(tmp_path, parts):
-    cfg, ps = parts
-    write(tmp_path, cfg, ps)
-    summary = json.loads((tmp_path / "summary.json").read_text())
+def test_the_report_quotes_only_what_summary_json_holds(written):
+    summary = json.loads((written / "summary.json").read_text())
     templates = []
     for key in ("part1", "part2", "part3"):
-        m = json.loads((tmp_path / "report_sections" / f"{key}.json").read_text())
+        m = json.loads((written / "report_sections" / f"{key}.json").read_text())
         templates += m["text"] + m["discussion"] + [f["caption"] for f in m["figures"]]
         for t in m["tables"]:
             templates += [t["caption"], *t["header"], *(c for row in t["rows"] for c in row)]
@@ -132,12 +136,11 @@ def test_no_compare_means_no_variants(parts):
     assert not any("variants" in t for t in r.discussion)
 
 
-def test_the_pdf_reads_as_prose_and_its_figures_print_at_size(tmp_path, parts):
+def test_the_pdf_reads_as_prose_and_its_figures_print_at_size(written):
     """Read back from the PDF itself: no template plurals, Python literals or file names in
     the text; every page but the last at least half full; every figure placed at a scale
     where PRINT_STYLE's smallest font prints at 7 pt or more."""
-    cfg, ps = parts
-    pdf_path = write(tmp_path, cfg, ps)
+    pdf_path = written / "report.pdf"
     smallest = min(v for k, v in report.PRINT_STYLE.items() if k.endswith("size"))
     with pdfplumber.open(pdf_path) as pdf:
         text = "\n".join(p.extract_text() or "" for p in pdf.pages)
