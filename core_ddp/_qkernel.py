@@ -26,6 +26,7 @@ import pickle
 import signal
 import tempfile
 import threading
+import warnings
 from pathlib import Path
 
 import numba
@@ -85,15 +86,36 @@ def work(pattern: np.ndarray) -> int:
 def kernel(pattern, folder=None) -> Kernel | None:
     """The kernel of pattern [n, n+m] (bool), compiled once per process and kept in
     `folder` (default: `FOLDER`) for the next; None for no pattern, one whose `work` is
-    past `Q_KERNEL_MAX_WORK`, or an LLVM that refuses the IR (the loops of `_q_blocks`
+    past `Q_KERNEL_MAX_WORK`, or a kernel that cannot be built (an LLVM that refuses the IR,
+    a numba whose internals moved: one `KernelFallback` warning; the loops of `_q_blocks`
     then)."""
     if pattern is None:
         return None
     key = (pattern.shape, pattern.tobytes())
     if key not in _kernels:
-        _kernels[key] = _build(pattern, FOLDER if folder is None else folder) \
+        _kernels[key] = _built(pattern, FOLDER if folder is None else folder) \
             if work(pattern) <= Q_KERNEL_MAX_WORK else None
     return _kernels[key]
+
+
+class KernelFallback(RuntimeWarning):
+    """The Q-block kernel could not be built or loaded: the compiled loops serve instead."""
+
+
+def _built(pattern, folder) -> Kernel | None:
+    """`_build`, or None with one warning when anything in it fails: it reaches into numba's
+    and llvmlite's internals (`cpu_target`, `create_library`, `unserialize_library`), which
+    a release may move; the loops of `_q_blocks` give the same result."""
+    try:
+        return _build(pattern, folder)
+    except KeyboardInterrupt:
+        raise
+    except Exception as exc:   # noqa: BLE001 - any failure: the loops, said once
+        first = (str(exc).strip().splitlines() or [""])[0]
+        warnings.warn(f"core_ddp: the compiled Q-block kernel is not available "
+                      f"({type(exc).__name__}: {first}); the backward pass runs its compiled "
+                      f"loops (numba {numba.__version__})", KernelFallback, stacklevel=2)
+        return None
 
 
 def ir_text(pattern: np.ndarray, name: str = "q_blocks") -> str:
@@ -188,8 +210,8 @@ def _build(pattern: np.ndarray, folder) -> Kernel | None:
                     library.add_llvm_module(llvm.parse_assembly(text))
                     library.finalize()
                     data = pickle.dumps(library.serialize_using_object_code())
-            except RuntimeError:        # an LLVM that reads the IR otherwise: the loops
-                return None
+            except RuntimeError as exc:        # an LLVM that reads the IR otherwise
+                raise RuntimeError(f"LLVM refused the IR: {exc}") from None
             _write(path, data)
         address = library.get_pointer_to_function("q_blocks")
     return Kernel(library, address, pattern.copy())

@@ -309,8 +309,9 @@ def _line_search(dynamics, costs, x0, X, U, K, k, J, passes, live, bounds, opts)
     Xn, Un, Jn = X.copy(), U.copy(), J.copy()
     dV = np.array([[passes[a].dV[0], passes[a].dV[1]] if passes.get(a) is not None else [0.0, 0.0]
                    for a in range(A)])
-    batched = not _compiled_rollouts(dynamics, opts.compiled)
-    steps = [np.array(opts.eps)] if batched else [np.array([e]) for e in opts.eps]
+    steps = [np.array(opts.eps)]
+    if opts.compiled and rollout_compiled is not None and dynamics.compiled_step() is not None:
+        steps = [np.array([e]) for e in opts.eps]     # compiled: agent by agent, eps by eps
     searching = np.array(live, dtype=int)
     for eps in steps:
         if searching.size == 0:
@@ -374,13 +375,6 @@ def _is_trajectory(dynamics, x0, X, U, bounds, rtol=1e-12) -> bool:
     with np.errstate(all="ignore"):
         Y = dynamics.f(X[:, :N].reshape(A * N, -1), U.reshape(A * N, m)).reshape(X[:, 1:].shape)
     return bool(np.all(np.abs(Y - X[:, 1:]) <= rtol * (1.0 + np.abs(X[:, 1:]))))
-
-
-def _compiled_rollouts(dynamics, compiled: bool) -> bool:
-    """Whether the agents' rollouts run compiled (numba, and a model with a compiled step)."""
-    if compiled and rollout_compiled is not None:
-        return dynamics.compiled_step() is not None
-    return False
 
 
 def _rollouts_compiled(spec, x0, U_ff, bounds, X_bar, K):

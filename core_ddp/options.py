@@ -142,6 +142,8 @@ class Options:
     boxqp: BoxQPOptions = field(default_factory=BoxQPOptions)   # control limits' QP; a
                                         # dict of its fields is accepted
     compiled: bool = True               # numba backward pass and rollout where installed
+    q_kernel: bool = True               # compiled: the model's Q-block kernel (`_qkernel`);
+                                        # False, or one that cannot be built: the loops
     check: bool = True                  # scan a warm start's values and the first
                                         # iteration's derivatives (finite, symmetric
                                         # Hessians; shapes are always checked); a controller
@@ -167,7 +169,7 @@ class Options:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if not (math.isfinite(self.mu_max) and self.mu_max > self.mu_min):
             raise ValueError(f"mu_max must be finite and > mu_min, got {self.mu_max!r}")
-        for name in ("compiled", "verbose", "check"):
+        for name in ("compiled", "q_kernel", "verbose", "check"):
             if not isinstance(getattr(self, name), (bool, numbers.Integral)) or \
                     getattr(self, name) not in (0, 1):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")

@@ -192,7 +192,8 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
         compile_s = ensure_compiled() + dynamics.prepare() + (
             cost.prepare() if hasattr(cost, "prepare") else 0.0)
         t0 = time.perf_counter()
-        q_kernel(dynamics)                        # the Q-block kernel, built or loaded once
+        if opts.q_kernel:
+            q_kernel(dynamics)                    # the Q-block kernel, built or loaded once
         compile_s += time.perf_counter() - t0
     t_start = time.perf_counter()
     loop = _start(dynamics, cost, x0, U0, control_bounds, opts, t_start)
@@ -287,7 +288,8 @@ def compute_direction(loop: _Loop, it: int) -> tuple[BackwardResult, bool]:
     if loop.exp is None:
         t0 = time.perf_counter()
         loop.exp = expand(loop.dynamics, loop.cost, loop.X, loop.U, opts.method,
-                          first=it == 1, compiled=opts.compiled, scan=opts.check)
+                          first=it == 1, compiled=opts.compiled, scan=opts.check,
+                          kernel=opts.q_kernel)
         loop.timings["derivatives"] += time.perf_counter() - t0
     t0 = time.perf_counter()
     while True:
@@ -406,11 +408,11 @@ def step_size(k, U):
 
 
 def expand(dynamics: Dynamics, cost: Cost, X, U, method: str, first=False,
-           compiled=True, scan=True) -> Expansion:
+           compiled=True, scan=True, kernel=True) -> Expansion:
     """All derivatives along X [N+1, n], U [N, m], batched over the horizon; the second
     derivatives of the dynamics unless method is "ilqr". first: also check their shapes
     (the first iteration) and, with scan, that they are finite and the Hessians
-    symmetric."""
+    symmetric. kernel: give the compiled pass the model's Q-block kernel (`q_kernel`)."""
     N, m = U.shape
     n = X.shape[1]
     Xr = X[:-1]
@@ -427,13 +429,13 @@ def expand(dynamics: Dynamics, cost: Cost, X, U, method: str, first=False,
                 raise ValueError(_not_finite_message(dynamics, "the second derivatives",
                                                      T_values, T_index))
         T_index, T_values = np.asarray(T_index, dtype=np.int64), np.asarray(T_values, dtype=float)
-    kernel = None
-    if compiled and kernel_of_pattern is not None:     # numba: the model's Q-block kernel
-        kernel = q_kernel(dynamics)
-        if first and scan and kernel is not None:
+    q = None
+    if compiled and kernel and kernel_of_pattern is not None:   # numba: the Q-block kernel
+        q = q_kernel(dynamics)
+        if first and scan and q is not None:
             _check_pattern(dynamics, f_x, f_u)
     return Expansion(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, np.asarray(lN_x, float),
-                     np.asarray(lN_xx, float), T_index, T_values, kernel)
+                     np.asarray(lN_xx, float), T_index, T_values, q)
 
 
 def _check_pattern(dynamics, f_x, f_u):

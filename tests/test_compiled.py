@@ -305,7 +305,8 @@ def test_q_kernel_cache_on_disk_is_rebuilt_when_damaged_and_large_patterns_get_n
 def test_an_expansion_with_its_kernel_pickles_and_an_llvm_that_refuses_the_ir_keeps_the_loops(
         tmp_path, monkeypatch):
     """An Expansion pickles and deep-copies with its kernel (found again by its pattern, the
-    same pass to the bit); IR that this LLVM cannot read leaves the loops, not an error."""
+    same pass to the bit); IR that this LLVM cannot read leaves the loops, with a warning,
+    not an error."""
     import copy
     import pickle
 
@@ -321,7 +322,9 @@ def test_an_expansion_with_its_kernel_pickles_and_an_llvm_that_refuses_the_ir_ke
         assert np.array_equal(first.K, again.K) and np.array_equal(first.k, again.k)
     monkeypatch.setattr(_qkernel, "_kernels", {})
     monkeypatch.setattr(_qkernel, "PTR", "no-such-type")
-    assert _qkernel.kernel(np.eye(2, 3, dtype=bool), tmp_path) is None
+    with pytest.warns(_qkernel.KernelFallback, match="LLVM refused the IR") as caught:
+        assert _qkernel.kernel(np.eye(2, 3, dtype=bool), tmp_path) is None
+    assert "\n" not in str(caught[0].message)              # one line: LLVM's first
     assert not list(tmp_path.iterdir())
 
 
@@ -355,3 +358,26 @@ def test_an_infinite_bound_of_two_controls_solves_as_compiled_in_numpy():
     assert fast.converged and slow.converged, slow.reason
     assert slow.cost == pytest.approx(fast.cost, rel=1e-9)
     np.testing.assert_allclose(slow.U, fast.U, rtol=1e-7, atol=1e-9)
+
+
+def test_a_kernel_numba_cannot_build_falls_back_to_the_loops_with_one_warning(monkeypatch):
+    """numba's `cpu_target` made to disappear (an internal a release may move): part 1
+    solves to the same bits as with the kernel switched off, saying so in one warning;
+    Options(q_kernel=False) never builds one."""
+    import numba.core.registry
+
+    from core_ddp import _qkernel, solve
+    from quadrotor import config, part1
+    prob = part1.build(config.load(overrides={"part1": {"N": 100}}))
+    monkeypatch.setattr(_qkernel, "_kernels", {})
+    off = solve(prob.dynamics, prob.cost, prob.x0, prob.U0, q_kernel=False)
+    assert _qkernel._kernels == {}                      # switched off: nothing built
+    monkeypatch.delattr(numba.core.registry, "cpu_target")
+    with pytest.warns(_qkernel.KernelFallback) as caught:
+        fell = solve(prob.dynamics, prob.cost, prob.x0, prob.U0)
+        solve(prob.dynamics, prob.cost, prob.x0, prob.U0)          # said once, not per solve
+    assert len(caught) == 1
+    message = str(caught[0].message)
+    assert "cpu_target" in message and "\n" not in message and "compiled loops" in message
+    assert np.array_equal(fell.X, off.X) and np.array_equal(fell.K, off.K)
+    assert fell.cost == off.cost and fell.iterations == off.iterations

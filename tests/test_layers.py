@@ -91,3 +91,22 @@ def test_the_shared_kit_names_no_app():
              for p in sorted((ROOT / "appkit").rglob("*.py"))
              for i, line in enumerate(p.read_text().splitlines(), 1) if apps.search(line)]
     assert not found, found
+
+
+def test_architecture_names_every_module_of_every_package():
+    """Each module of the packages (the files themselves are the oracle) is named, with its
+    job, in its package's row of ARCHITECTURE.md's table."""
+    rows = {}
+    for line in (ROOT / "ARCHITECTURE.md").read_text().splitlines():
+        m = re.match(r"\| `([\w.]+)` \| (.*) \|$", line)
+        if m:
+            rows[m.group(1)] = set(re.findall(r"`(\w+)`", m.group(2)))
+    missing = []
+    for package in ("core_ddp", "appkit", "quadrotor", "robotarium_app.onboard",
+                    "robotarium_app.local", "submission"):
+        folder = ROOT / package.replace(".", "/")
+        for path in sorted(folder.glob("*.py")):
+            if path.stem != "__init__" and path.stem not in rows.get(package, set()) and not (
+                    package == "submission" and path.stem in ("main", "__main__")):
+                missing.append(f"{package}.{path.stem}")
+    assert not missing, f"ARCHITECTURE.md does not name: {', '.join(missing)}"
