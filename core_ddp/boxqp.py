@@ -1,11 +1,7 @@
-"""Projected-Newton box QP: minimise 0.5 x^T H x + g^T x subject to lower <= x <= upper.
-
-The algorithm of Tassa, Mansard and Todorov, "Control-Limited Differential
-Dynamic Programming" (ICRA 2014), its projected-Newton QP: Newton steps on the free set,
-a projected Armijo line search, and a re-factorisation whenever the clamped
-set changes.  The control-limited backward pass takes its feed-forward term
-from ``x`` and its feedback gains from ``chol_free`` on the ``free`` set.
-"""
+"""Box QPs min 0.5 x^T H x + g^T x, lower <= x <= upper, G at once: the projected Newton
+of Tassa, Mansard and Todorov ("Control-Limited Differential Dynamic Programming", ICRA
+2014), after the active sets the unconstrained minimiser and the warm start suggest (for
+two controls, the exact minimiser over the box's faces); `box_qp` is one problem's."""
 
 from __future__ import annotations
 
@@ -43,72 +39,18 @@ class BoxQPResult:
 
 
 def box_qp(H, g, lower, upper, x0, options: BoxQPOptions = BoxQPOptions()) -> BoxQPResult:
-    """Solve the box QP from the warm start x0 (clipped into the box).
+    """Solve the box QP from the warm start x0 (clipped into the box) by the projected-Newton
+    iterations (`_projected_newton`, one problem).
 
     H: [m, m] symmetric positive definite; g, lower, upper, x0: [m]; options: its
     iteration limit, tolerances and line search.
     """
-    o = options
-    x = np.clip(x0, lower, upper)
-    value = x @ g + 0.5 * x @ H @ x
-    old_clamped = None
-    chol = None
-    result = 1
-    it = 0
-    for it in range(1, o.max_iter + 1):
-        grad = g + H @ x
-        clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
-        free = ~clamped
-        if clamped.all():
-            result = 5
-            break
-        if old_clamped is None or np.any(clamped != old_clamped):
-            idx = np.flatnonzero(free)
-            chol, info = lapack.dpotrf(H[np.ix_(idx, idx)], lower=0, clean=1)
-            if info != 0:
-                return BoxQPResult(x, -1, free, None, it)
-        old_clamped = clamped
-        if np.linalg.norm(grad[free]) < o.tol_grad:
-            result = 4
-            break
-        # Newton step on the free set with the clamped coordinates held fixed.
-        grad_clamped = g + H @ (x * clamped)
-        search = np.zeros_like(x)
-        newton, _ = lapack.dpotrs(chol, grad_clamped[free], lower=0)
-        search[free] = -newton - x[free]
-        sdotg = search @ grad
-        if sdotg >= 0:
-            result = 0
-            break
-        step = 1.0
-        while True:
-            candidate = np.clip(x + step * search, lower, upper)
-            new_value = candidate @ g + 0.5 * candidate @ H @ candidate
-            if (new_value - value) / (step * sdotg) > o.armijo:
-                break
-            step *= o.step_factor
-            if step < o.min_step:
-                return BoxQPResult(x, 2, free, chol, it)
-        improvement = value - new_value
-        x, value = candidate, new_value
-        if improvement < o.tol_rel * abs(value):
-            result = 3
-            break
-    else:
-        result = 1
-    # The factor must describe the free set at the returned x.
-    grad = g + H @ x
-    clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
-    free = ~clamped
-    if old_clamped is None or np.any(clamped != old_clamped):
-        idx = np.flatnonzero(free)
-        if idx.size:
-            chol, info = lapack.dpotrf(H[np.ix_(idx, idx)], lower=0, clean=1)
-            if info != 0:
-                return BoxQPResult(x, -1, free, None, it)
-        else:
-            chol = None
-    return BoxQPResult(x, result, free, chol, it)
+    args = (np.asarray(a, dtype=float)[None] for a in (H, g, lower, upper, x0))
+    x, result, free, iterations = _projected_newton(*args, options)
+    idx = np.flatnonzero(free[0])
+    chol = lapack.dpotrf(np.asarray(H, float)[np.ix_(idx, idx)], lower=0, clean=1)[0] \
+        if idx.size and result[0] >= 0 else None
+    return BoxQPResult(x[0], int(result[0]), free[0], chol, int(iterations[0]))
 
 
 def masked(H, free):
@@ -149,7 +91,7 @@ def box_qp_batched(H, g, lower, upper, x0, options: BoxQPOptions = BoxQPOptions(
     result = np.where(free.any(axis=1), 4, 5)
     if not solved.all():
         rest = np.flatnonzero(~solved)
-        x[rest], result[rest], free[rest] = _projected_newton(
+        x[rest], result[rest], free[rest], _ = _projected_newton(
             H[rest], g[rest], lower[rest], upper[rest], x0[rest], options)
     return x, result, free
 
@@ -202,7 +144,8 @@ def _active_set(H, g, lower, upper, point, rounds=3):
 
 
 def _projected_newton(H, g, lower, upper, x0, o: BoxQPOptions):
-    """The iterations of `box_qp`, batched over G problems."""
+    """The projected-Newton iterations of G problems, each to its own test: (x [G, m],
+    result [G] (`RESULT_MESSAGES`), free [G, m] at x, iterations [G])."""
     G, m = g.shape
     x = np.clip(x0, lower, upper)
 
@@ -214,9 +157,11 @@ def _projected_newton(H, g, lower, upper, x0, o: BoxQPOptions):
     value = values(x)
     result = np.ones(G, dtype=int)
     running = np.ones(G, dtype=bool)
+    iterations = np.zeros(G, dtype=int)
     for _ in range(o.max_iter):
         if not running.any():
             break
+        iterations[running] += 1
         grad = g + times_H(x)
         clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
         free = ~clamped
@@ -260,7 +205,7 @@ def _projected_newton(H, g, lower, upper, x0, o: BoxQPOptions):
     free = ~(((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0)))
     bad = (result >= 1) & free.any(axis=1) & ~positive_definite(masked(H, free))
     result[bad] = -1
-    return x, result, free
+    return x, result, free, iterations
 
 
 def positive_definite(A) -> np.ndarray:

@@ -66,7 +66,7 @@ SETTINGS = {
 #   514  core_ddp/policy.py              The affine policy of DDP
 #   565  core_ddp/barrier.py             Discrete barrier states
 #  1077  core_ddp/options.py             Every threshold of the solver
-#  1235  core_ddp/boxqp.py               Projected-Newton box QP
+#  1235  core_ddp/boxqp.py               Box QPs min 0.5 x^T H x + g^T x
 #  1420  core_ddp/backward.py            The DDP backward pass
 #  1633  core_ddp/rollout.py             Forward passes: simulate the dynamics under a control ...
 #  1666  core_ddp/solver.py              `solve`: DDP / iLQR with regularization
@@ -1233,13 +1233,10 @@ class Options:
 
 
 # --- core_ddp/boxqp.py ---
-# Projected-Newton box QP: minimise 0.5 x^T H x + g^T x subject to lower <= x <= upper.
-#
-# The algorithm of Tassa, Mansard and Todorov, "Control-Limited Differential
-# Dynamic Programming" (ICRA 2014), its projected-Newton QP: Newton steps on the free set,
-# a projected Armijo line search, and a re-factorisation whenever the clamped
-# set changes.  The control-limited backward pass takes its feed-forward term
-# from ``x`` and its feedback gains from ``chol_free`` on the ``free`` set.
+# Box QPs min 0.5 x^T H x + g^T x, lower <= x <= upper, G at once: the projected Newton
+# of Tassa, Mansard and Todorov ("Control-Limited Differential Dynamic Programming", ICRA
+# 2014), after the active sets the unconstrained minimiser and the warm start suggest (for
+# two controls, the exact minimiser over the box's faces); `box_qp` is one problem's.
 
 def masked(H, free):
     """H [G, m, m] with the rows and columns outside `free` [G, m] replaced by the identity's:
@@ -1278,7 +1275,7 @@ def box_qp_batched(H, g, lower, upper, x0, options: BoxQPOptions = BoxQPOptions(
     result = np.where(free.any(axis=1), 4, 5)
     if not solved.all():
         rest = np.flatnonzero(~solved)
-        x[rest], result[rest], free[rest] = _projected_newton(
+        x[rest], result[rest], free[rest], _ = _projected_newton(
             H[rest], g[rest], lower[rest], upper[rest], x0[rest], options)
     return x, result, free
 
@@ -1331,7 +1328,8 @@ def _active_set(H, g, lower, upper, point, rounds=3):
 
 
 def _projected_newton(H, g, lower, upper, x0, o: BoxQPOptions):
-    """The iterations of `box_qp`, batched over G problems."""
+    """The projected-Newton iterations of G problems, each to its own test: (x [G, m],
+    result [G] (`RESULT_MESSAGES`), free [G, m] at x, iterations [G])."""
     G, m = g.shape
     x = np.clip(x0, lower, upper)
 
@@ -1343,9 +1341,11 @@ def _projected_newton(H, g, lower, upper, x0, o: BoxQPOptions):
     value = values(x)
     result = np.ones(G, dtype=int)
     running = np.ones(G, dtype=bool)
+    iterations = np.zeros(G, dtype=int)
     for _ in range(o.max_iter):
         if not running.any():
             break
+        iterations[running] += 1
         grad = g + times_H(x)
         clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
         free = ~clamped
@@ -1389,7 +1389,7 @@ def _projected_newton(H, g, lower, upper, x0, o: BoxQPOptions):
     free = ~(((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0)))
     bad = (result >= 1) & free.any(axis=1) & ~positive_definite(masked(H, free))
     result[bad] = -1
-    return x, result, free
+    return x, result, free, iterations
 
 
 def positive_definite(A) -> np.ndarray:
