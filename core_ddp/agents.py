@@ -153,8 +153,7 @@ def solve_agents(dynamics: Dynamics, costs: AgentCosts, x0, U0, *, control_bound
         raise ValueError(f"control_bounds lower > upper: {bounds[0]} > {bounds[1]}")
     timings = {"derivatives": 0.0, "backward": 0.0, "rollout": 0.0, "compile": compile_s}
     everyone = np.arange(A)
-    if warm is not None and warm.k is None and _is_trajectory(dynamics, x0, np.asarray(
-            warm.X, dtype=float), U0, bounds):
+    if warm is not None and _is_trajectory(dynamics, x0, warm, U0, bounds):
         X, U, finite = np.array(warm.X, dtype=float), U0.copy(), np.ones(A, dtype=bool)
     else:
         X, U, finite = rollout_agents(dynamics, x0, U0, bounds, *(
@@ -190,11 +189,9 @@ def solve_agents(dynamics: Dynamics, costs: AgentCosts, x0, U0, *, control_bound
                 active[a] = False
                 reasons[a] = (f"mu_max: Q_uu stayed below lambda_min > xi up to mu = "
                               f"{opts.mu_max:g}")
-        live = np.array([a for a in live if passes[a] is not None], dtype=int)
-        for a in live:
+                continue
             K[a], k[a] = passes[a].K, passes[a].k
-        # 3. negligible steps: converged
-        for a in live:
+            # 3. a negligible step: converged
             if mu.value[a] <= opts.mu_min and step_size(k[a], U[a]) < opts.tol_step:
                 active[a], converged[a] = False, True
                 reasons[a] = "step: feed-forward step below tol_step"
@@ -364,13 +361,16 @@ def rollout_agents(dynamics, x0, U_bar, bounds=None, X_bar=None, K=None, k=None,
     return X, U, np.isfinite(X).all(axis=(1, 2))
 
 
-def _is_trajectory(dynamics, x0, X, U, bounds, rtol=1e-12) -> bool:
-    """Whether X [A, N+1, n] is the rollout of U [A, N, m] (within bounds) from x0 [A, n] to
-    rtol of each state's size, checked in one batch of f over every step: a warm start
-    from the agents' last plans (the consensus's), which a rollout would give back."""
+def _is_trajectory(dynamics, x0, warm: Policy, U, bounds, rtol=1e-12) -> bool:
+    """Whether the warm start's X [A, N+1, n] is the rollout of U [A, N, m] (within bounds,
+    no step k) from x0 [A, n] to rtol of each state's size, checked in one batch of f over
+    every step: a warm start from the agents' last plans (the consensus's), which a rollout
+    would give back."""
     A, N, m = U.shape
-    if X.shape != (A, N + 1, x0.shape[1]) or not np.array_equal(X[:, 0], x0) or (
-            bounds is not None and (np.any(U < bounds[0]) or np.any(U > bounds[1]))):
+    X = np.asarray(warm.X, dtype=float)
+    if warm.k is not None or X.shape != (A, N + 1, x0.shape[1]) or not np.array_equal(
+            X[:, 0], x0) or (bounds is not None and (np.any(U < bounds[0])
+                             or np.any(U > bounds[1]))):
         return False
     with np.errstate(all="ignore"):
         Y = dynamics.f(X[:, :N].reshape(A * N, -1), U.reshape(A * N, m)).reshape(X[:, 1:].shape)

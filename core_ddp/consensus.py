@@ -330,27 +330,20 @@ def _project(pa, pb, y, d, side, start, free=None, rounds=3):
     return out
 
 
-def _tie(shape):
-    """The direction that separates two copies at the same point: the first axis."""
-    u = np.zeros(shape)
-    u[..., 0] = 1.0
-    return u
-
-
 def _first_sides(pa, pb, d):
     """The side each (pair, step) starts with [E, T, k]: where the two points are closer
     than d, the two pass each other with their relative velocity on the left (head-on,
     side by side, not one after the other); elsewhere the direction from b to a."""
     v = pa - pb
     n = np.linalg.norm(v, axis=2, keepdims=True)
-    away = v / np.where(n > 1e-12, n, 1.0)
+    away, tie = v / np.where(n > 1e-12, n, 1.0), np.eye(v.shape[-1])[0]   # tie: the first axis
     rel = np.gradient(v, axis=1)
     if v.shape[2] == 2:
         left = np.stack([rel[..., 1], -rel[..., 0]], axis=2)
         ln = np.linalg.norm(left, axis=2, keepdims=True)
-        left = np.where(ln > 1e-12, left / np.where(ln > 1e-12, ln, 1.0), _tie(v.shape))
+        left = np.where(ln > 1e-12, left / np.where(ln > 1e-12, ln, 1.0), tie)
     else:
-        left = _tie(v.shape)
+        left = tie
     return np.where((n < d) | (n <= 1e-12), left, away)
 
 
@@ -358,7 +351,8 @@ def _sides(copies):
     """The side of each entry: the direction from b's copy to a's, copies [..., 2, k]."""
     v = copies[..., 0, :] - copies[..., 1, :]
     n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.where(n > 1e-12, v / np.where(n > 1e-12, n, 1.0), _tie(v.shape))
+    tie = np.eye(v.shape[-1])[0]         # two copies at one point: the first axis separates
+    return np.where(n > 1e-12, v / np.where(n > 1e-12, n, 1.0), tie)
 
 
 def _near(pa, pb, y, radius):

@@ -7,7 +7,7 @@ import numpy as np
 
 from robotarium_app.onboard.config import PlanConfig
 from robotarium_app.onboard.model import TIME_STEP
-from robotarium_app.onboard.planner import Arena, Plan, plan
+from robotarium_app.onboard.planner import Arena, Plan, plan, side_by_side
 
 
 def plan_alone(starts, goals, cfg: PlanConfig, arena: Arena = Arena(),
@@ -15,12 +15,8 @@ def plan_alone(starts, goals, cfg: PlanConfig, arena: Arena = Arena(),
     """`plan` of each start [M, 3] to its goal [M, 3], side by side as one Plan of M robots
     (block-diagonal gains: no robot reacts to another)."""
     plans = [plan(s, g, cfg, arena, dt, N) for s, g in zip(starts, goals)]
-    M = len(plans)
-    N_ = plans[0].U.shape[0]
-    K = np.zeros((N_, 2 * M, 3 * M))
-    for r, p in enumerate(plans):
-        K[:, 2 * r: 2 * r + 2, 3 * r: 3 * r + 3] = p.K
-    return Plan(np.hstack([p.X for p in plans]), np.hstack([p.U for p in plans]), K,
+    return Plan(np.hstack([p.X for p in plans]), np.hstack([p.U for p in plans]),
+                side_by_side([p.K for p in plans]),
                 float(sum(p.cost for p in plans)), sum(p.iterations for p in plans), True,
                 "; ".join(sorted({p.reason for p in plans})),
                 float(sum(p.plan_time_s for p in plans)),

@@ -36,6 +36,7 @@ from .model import AXLE_LENGTH, ROBOT_RADIUS, WHEEL_LIMIT, WHEEL_RADIUS, WheelUn
 from .planner import (
     GOAL_HEADING,
     GOAL_POSITION,
+    REGULARIZATION,
     ROUNDABOUT,
     Arena,
     Plan,
@@ -44,6 +45,8 @@ from .planner import (
     misses,
     reached,
     safety_functions,
+    side_by_side,
+    stages,
 )
 
 FREE_SPACE_MARGIN = 0.01     # m: the copies stay this far inside the robots' free space
@@ -88,9 +91,7 @@ def plan_consensus(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int
     a = res.agents
     Xs = a.X[:, :, :3].transpose(1, 0, 2).reshape(N + 1, 3 * M)
     Us = a.U.transpose(1, 0, 2).reshape(N, 2 * M)
-    Ks = np.zeros((N, 2 * M, 3 * M))
-    for r in range(M):
-        Ks[:, 2 * r: 2 * r + 2, 3 * r: 3 * r + 3] = g.gains_on_x(a.K[r], a.X[r])
+    Ks = side_by_side([g.gains_on_x(a.K[r], a.X[r]) for r in range(M)])
     p = Plan(Xs, Us, Ks, float(costs(cfg, zg, N).totals(a.X, a.U).sum()),
              int(iterations + res.iterations * c.inner_iter), True, res.reason, 0.0,
              [float(h) for r in range(M) for h in g.min_h(a.X[r])],
@@ -143,7 +144,7 @@ def _consensus(g, own, z0, warm, pairs, margin, bounds, consensus, executor, fre
         try:
             res = solve_consensus(g, own, z0, warm, pairs, (0, 1), margin,
                                   control_bounds=bounds,
-                                  options=Options(method="ilqr", regularization="state"),
+                                  options=Options(method="ilqr", regularization=REGULARIZATION),
                                   consensus=c, executor=executor, free=free, opening=gap)
         except ConsensusError as exc:
             tried.append(f"{exc} ({c.inner_iter} DDP iterations a round)")
@@ -215,10 +216,10 @@ def _stages(g, soft, full, z0, start, bounds, cfg: PlanConfig, executor, size, c
     groups = [np.arange(s, min(s + size, A)) for s in range(0, A, size)]
     X = U = K = None
     iterations = 0
-    for cost, method, most in ((soft, "ilqr", cfg.warmup_iterations), (full, "hybrid", count)):
+    for cost, (_, method, most) in zip((soft, full), stages(cfg, count)):
         if most == 0 or cost is None:
             continue
-        opts = Options(method=method, regularization="state", max_iter=most)
+        opts = Options(method=method, regularization=REGULARIZATION, max_iter=most)
         warm = start if X is None else Policy(X, U, K)      # controls [A, N, 2] or a Policy
         tasks = [(g, cost.select(grp), z0[grp], Policy(warm.X[grp], warm.U[grp], warm.K[grp])
                   if isinstance(warm, Policy) else warm[grp], bounds, opts) for grp in groups]

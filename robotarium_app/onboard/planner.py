@@ -266,6 +266,20 @@ def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_
 
 
 GOAL_POSITION, GOAL_HEADING = 0.02, 0.05    # m, rad: a plan ending within these has arrived
+REGULARIZATION = "state"     # every planner's: mu on V'_xx in Q_uu and Q_ux (eqs. 21-22)
+
+
+def stages(cfg: PlanConfig, iterations: int) -> list:
+    """Every planner's stages (terminal weights' scale, method, iterations at most): Gauss-
+    Newton on a softer terminal cost finds the way around the obstacles, then DDP."""
+    return [(cfg.warmup_scale, "ilqr", cfg.warmup_iterations), (1.0, "hybrid", iterations)]
+
+
+def side_by_side(K) -> np.ndarray:
+    """The gains [N, 2M, 3M] of M robots' own gains K [M, N, 2, 3]: none reacts to another."""
+    K = np.asarray(K)
+    M, N = K.shape[:2]
+    return np.einsum("rs,rtij->trisj", np.eye(M), K).reshape(N, 2 * M, 3 * M)
 
 
 def misses(ends, goals):
@@ -287,14 +301,11 @@ def _attempt(dyn, safety, combine, starts, goals, guess, cfg, N, verbose):
     eye = np.eye(M)
     t0 = time.perf_counter()
     compile_s = 0.0          # numba's one-time compilation (in the first solve), not clocked
-    # Warm-up: Gauss-Newton on a softer terminal cost finds the way around the
-    # obstacles robustly; DDP then converges on the full cost from there.
     U0 = np.zeros((N, 2 * M))
     if guess == "roundabout":
         U0[:, 0::2], U0[:, 1::2] = -ROUNDABOUT, ROUNDABOUT
     iterations_total = 0
-    stages = [(cfg.warmup_scale, "ilqr", cfg.warmup_iterations), (1.0, "hybrid", cfg.max_iter)]
-    for scale, method, iterations in stages:
+    for scale, method, iterations in stages(cfg, cfg.max_iter):
         if iterations == 0:
             continue
         cost = QuadraticCost(np.kron(eye, np.diag(cfg.Q)), np.kron(eye, np.diag(cfg.R)),
@@ -302,7 +313,7 @@ def _attempt(dyn, safety, combine, starts, goals, guess, cfg, N, verbose):
         g, total, z0 = barrier_problem(dyn, cost, safety, x0, x_goal, cfg.alpha,
                                        barrier=cfg.barrier, combine=combine)
         res = solve(g, total, z0, U0, control_bounds=(-limit, limit), max_iter=iterations,
-                    method=method, regularization="state", verbose=verbose)
+                    method=method, regularization=REGULARIZATION, verbose=verbose)
         U0 = res.policy
         iterations_total += res.iterations
         compile_s += res.timings["compile"]
