@@ -49,7 +49,8 @@ def _page(value) -> str:
 @dataclass(frozen=True)
 class ReportConfig:
     """The cover page and the page size of report.pdf. Unset (empty) fields keep what an
-    earlier run into the same folder set; the cover says which are still missing."""
+    earlier run into the same folder set; the cover leaves the ones still missing blank, to
+    fill in by hand, and the command's closing note says how to set them."""
 
     title: str = setting("", "the report's title (default: the project's)", check=_text)
     course: str = setting("", "course name and term, under the title", check=_text)

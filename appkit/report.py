@@ -173,7 +173,8 @@ def build(run) -> Path:
         story += _appendix(secs, summary, st, width, frame_h)
         story.append(Spacer(1, 1))
         path = run.path("report.pdf")
-        doc = _doc(path, page, cfg.get("title") or DEFAULT_TITLE)
+        doc = _doc(path, page, cfg.get("title") or DEFAULT_TITLE,
+                   ", ".join(name for name, _ in cfg.get("team") or []))
         doc.multiBuild(story)
     return path
 
@@ -253,7 +254,7 @@ def _heading(text, style, level):
     return p
 
 
-def _doc(path, page, title):
+def _doc(path, page, title, author=""):
     from reportlab.lib.units import mm
     from reportlab.platypus import BaseDocTemplate, Frame, PageTemplate
 
@@ -271,37 +272,36 @@ def _doc(path, page, title):
         canvas.drawRightString(page[0] - 20 * mm, 10 * mm, f"page {doc.page}")
         canvas.restoreState()
 
-    doc = Doc(str(path), pagesize=page, title=title, author="core_ddp",
+    doc = Doc(str(path), pagesize=page, title=title, author=author,
               leftMargin=20 * mm, rightMargin=20 * mm, topMargin=18 * mm, bottomMargin=18 * mm)
     frame = Frame(doc.leftMargin, doc.bottomMargin, doc.width, doc.height, id="body")
     doc.addPageTemplates([PageTemplate(id="page", frames=[frame], onPage=footer)])
     return doc
 
 
+BLANK_TEAM_ROWS = 4      # the cover's team table when [report] names no team: rows to fill by hand
+
+
 def _cover(cfg, st, width):
-    """The title, course, date and team, over the contents on the same page."""
+    """The title, course, date and team, over the contents on the same page; a course or a
+    team the config does not give is a blank line or table to fill in by hand (the command
+    says how to set them: `results.cover_note`)."""
     from reportlab.platypus import Paragraph, Spacer
     from reportlab.platypus import Table as RLTable
     story = [Spacer(1, 40), Paragraph(escape(cfg.get("title") or DEFAULT_TITLE), st["title"]),
              Spacer(1, 10)]
-    if cfg.get("course"):
-        story.append(Paragraph(escape(cfg["course"]), st["subtitle"]))
-    else:
-        story.append(Paragraph("Course: not set (add <i>course = \"...\"</i> to the [report] "
-                               "section of the config)", st["subtitle"]))
+    story.append(Paragraph(escape(cfg["course"]) if cfg.get("course") else
+                           "Course: " + "_" * 40, st["subtitle"]))
     story += [Paragraph(time.strftime("%d %B %Y"), st["subtitle"]), Spacer(1, 20)]
-    team = cfg.get("team") or []
-    if team:
-        rows = [[Paragraph("<b>Name</b>", st["cell"]), Paragraph("<b>Role</b>", st["cell"])]]
-        rows += [[Paragraph(escape(n), st["cell"]), Paragraph(escape(r), st["cell"])]
-                 for n, r in team]
-        t = RLTable(rows, colWidths=[0.4 * width, 0.6 * width])
-        t.setStyle(_grid())
-        story.append(t)
-    else:
-        story.append(Paragraph("Team: not set. Add <i>team = [[\"Name\", \"role\"], ...]</i> to "
-                               "the [report] section of the config (--config FILE) to put "
-                               "the names and roles here.", st["body"]))
+    team = [(escape(n), escape(r)) for n, r in cfg.get("team") or []] or \
+        [("", "")] * BLANK_TEAM_ROWS
+    rows = [[Paragraph("<b>Name</b>", st["cell"]), Paragraph("<b>Role</b>", st["cell"])]]
+    rows += [[Paragraph(n, st["cell"]), Paragraph(r, st["cell"])] for n, r in team]
+    blank = not cfg.get("team")
+    t = RLTable(rows, colWidths=[0.4 * width, 0.6 * width],
+                rowHeights=[None] + [22] * len(team) if blank else None)
+    t.setStyle(_grid())
+    story.append(t)
     return story
 
 

@@ -57,7 +57,13 @@ def test_every_page_is_one_size_and_holds_its_text(written):
                 assert 0 <= ch["top"] and ch["bottom"] <= page.height, (page.page_number,
                                                                          ch["text"])
         text = "\n".join(p.extract_text() or "" for p in pdf.pages)
-    assert "Team: not set" in text and "Contents" in text and "Appendix A. Settings" in text
+    assert "Contents" in text and "Appendix A. Settings" in text
+    # a cover without course or team: blanks to fill by hand, no instructions, no author
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        cover, author = pdf.pages[0].extract_text(), pdf.metadata.get("Author", "")
+    assert "Course: ____" in cover and "Name Role" in cover and author == ""
+    for instruction in ("not set", "[report]", "config", "Add "):
+        assert instruction not in cover, instruction
     for title in ("1. Part 1: DDP to the goal", "2. Part 2: recursive MPC",
                   "3. Part 3: obstacle avoidance with barrier states"):
         assert title in text
@@ -91,9 +97,11 @@ def test_the_cover_has_the_team_and_the_page_size_is_a_setting(tmp_path, parts):
     with pdfplumber.open(pdf_path) as pdf:
         assert {(round(p.width), round(p.height)) for p in pdf.pages} == {(612, 792)}
         cover = pdf.pages[0].extract_text()
+        author = pdf.metadata["Author"]
     for words in ("Group 7: DDP", "AE 8803, fall 2026", "Ada Example", "solver and report",
                   "Bo Sample"):
         assert words in cover
+    assert author == "Ada Example, Bo Sample" and "Course:" not in cover
     # A later run that sets nothing keeps the cover; one that sets a field replaces it.
     write(tmp_path, cfg, ps[:1], ReportConfig())
     with pdfplumber.open(pdf_path) as pdf:
