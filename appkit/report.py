@@ -157,11 +157,6 @@ def build(run) -> Path:
             if sec.get("discussion"):
                 story.append(_heading(f"{i}.1 Results", st["h2"], 1))
                 story += [para(t) for t in sec["discussion"]]
-            if sec.get("videos"):
-                n = len(sec["videos"])
-                story.append(Paragraph(f"{n} {'video' if n == 1 else 'videos'} of this part "
-                                       f"{'is' if n == 1 else 'are'} saved with the results.",
-                                       st["body"]))
             for fig in sec.get("figures", []):
                 png = _staged_or_committed(run, fig["png"])
                 if png is None:
@@ -462,4 +457,20 @@ def _appendix(secs, summary, st, width, frame_h):
             "Run " + (f"on {started[0]}" if len(started) == 1 else
                       f"from {started[0]} to {started[-1]}") + ", with "
             + ", ".join(f"{k} {v}" for k, v in versions.items()) + "."), st["body"]))
+    story += _videos(secs, st)
     return story
+
+
+def _videos(secs, st) -> list:
+    """The sections whose videos are saved with the results, once, as a list."""
+    from reportlab.platypus import Paragraph
+    shown = [(i, sec, len(sec["videos"])) for i, sec in enumerate(secs, 1) if sec.get("videos")]
+    if not shown:
+        return []
+    one_each = all(n == 1 for _, _, n in shown)
+    head = ("Saved with the results, beside this report, is a video of each of these "
+            "sections:" if one_each else "Saved with the results, beside this report, are "
+            "the videos of these sections:")
+    return [Paragraph(head, st["body"])] + [
+        Paragraph(escape(f"{i}. {sec['title']}" + ("" if one_each else f" ({n})")),
+                  st["body"], bulletText="\u2022") for i, sec, n in shown]

@@ -73,6 +73,23 @@ def test_every_page_is_one_size_and_holds_its_text(written):
     assert f"{s['part2']['mpc']['final_position_error_m'] * 100:.3f} cm" in text
 
 
+def test_the_videos_are_named_once_in_a_list(tmp_path, parts):
+    cfg, ps = parts
+    folder = tmp_path / "r"
+    for p in ps:
+        p.videos = {f"{p.key}.gif": lambda path: path.write_bytes(b"GIF89a")}
+    with Run(folder) as run:
+        results.write(run, ps, "python -m quadrotor all", as_dict(cfg), close_figures=False)
+        run.commit()
+    with pdfplumber.open(folder / "report.pdf") as pdf:
+        text = "\n".join(p.extract_text() or "" for p in pdf.pages)
+    assert text.count("video") == 1 and "is a video of each of these sections:" in text
+    listed = text.split("is a video of each of these sections:")[1]
+    for title in ("1. Part 1: DDP to the goal", "2. Part 2: recursive MPC",
+                  "3. Part 3: obstacle avoidance with barrier states"):
+        assert title in listed
+
+
 def test_the_report_quotes_only_what_summary_json_holds(written):
     summary = json.loads((written / "summary.json").read_text())
     templates = []
