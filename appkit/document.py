@@ -93,9 +93,17 @@ class Quoting(string.Formatter):
                        for i, p in enumerate(parts))
 
     def format_field(self, value, spec):
-        if spec.startswith("#"):           # "{n:#iteration}": "1 iteration", "10 iterations"
-            one, _, many = spec[1:].partition("|")
+        if spec.startswith("#"):           # "{n:#iteration}": "1 iteration", "10 iterations";
+            one, _, rest = spec[1:].partition("|")     # "#one|many|none": none for 0
+            many, _, none = rest.partition("|")
+            if value == 0 and none:
+                return none
             return f"{value} {one if value == 1 else many or one + 's'}"
+        if spec == "errors" and isinstance(value, dict):   # counts by kind: "no errors",
+            named = [f"{c} {kind}" for kind, c in value.items() if c]   # "2 boundary errors"
+            return "no errors" if not named else (
+                " and ".join([", ".join(named[:-1]), named[-1]] if len(named) > 1 else named)
+                + (" error" if sum(value.values()) == 1 else " errors"))
         if isinstance(value, (list, tuple)):
             return ", ".join(self.format_field(v, spec) for v in value)
         if value is None:

@@ -380,7 +380,8 @@ MPC_DISCUSSION = [
     "Run as recursive MPC on part 2's disturbed plant, its barrier states lifted from every "
     "measurement, the path stays clear of the spheres (clearances "
     "({part3_mpc.clearance_m:.3f}) m) and ends {part3_mpc.final_position_error_m:.3cm} from "
-    "the goal, with {part3_mpc.replan_failures:#failed re-plan}.",
+    "the goal, with {part3_mpc.replan_failures:#failed re-plan|failed re-plans|no failed "
+    "re-plan}.",
 ]
 
 

@@ -189,3 +189,20 @@ def test_a_warm_start_policy_is_not_changed_by_the_solver():
     solve(dyn, cost, np.array([1.0, 0.0]), policy)
     assert policy.X is X and policy.U is U and policy.K is K and policy.k is k
     assert X.dtype == np.float32 and not X.any()
+
+
+@pytest.mark.parametrize("template, values, expected", [
+    ("{n:#iteration}", {"n": 1}, "1 iteration"),
+    ("{n:#iteration}", {"n": 0}, "0 iterations"),
+    ("{n:#failed re-plan|failed re-plans|no failed re-plan}", {"n": 0}, "no failed re-plan"),
+    ("{n:#failed re-plan|failed re-plans|no failed re-plan}", {"n": 3}, "3 failed re-plans"),
+    ("{e:errors}", {"e": {"boundary": 0, "collision": 0, "actuator": 0}}, "no errors"),
+    ("{e:errors}", {"e": {"boundary": 0, "collision": 1, "actuator": 0}}, "1 collision error"),
+    ("{e:errors}", {"e": {"boundary": 2, "collision": 0, "actuator": 5}},
+     "2 boundary and 5 actuator errors"),
+    ("{e:errors}", {"e": {"boundary": 2, "collision": 1, "actuator": 5}},
+     "2 boundary, 1 collision and 5 actuator errors"),
+])
+def test_a_template_says_counts_in_words(template, values, expected):
+    from appkit.document import fill
+    assert fill(template, values) == expected
