@@ -165,6 +165,45 @@ class Part1Summary:
     stop: str = ""                  # why the solver stopped, in words
     max_pitch_deg: float = 0.0      # the largest |theta| along the plan
     theta_max_deg: float = 0.0      # the model's guard on |theta| (eq. 10 singular at 90)
+    convergence: dict = None        # `convergence_facts`: what the iterates show
+    gains: dict = None              # `gain_facts`: how the feedback gains move in time
+
+
+ORDER_WORDS = ((1.8, "about quadratic"), (1.15, "superlinear"), (0.0, "linear"))
+
+
+def convergence_facts(res: Result) -> dict:
+    """What the iterates show: the factors [<= 3] by which J - J* fell in the last
+    iterations with a gap (J* the final cost, so the last iterate's gap is 0 by
+    construction), the order q = log(e3 / e2) / log(e2 / e1) of the last three gaps, in
+    words too (ORDER_WORDS), the first iteration from which every step was accepted at eps = 1,
+    and how many Gauss-Newton passes and rejected steps there were."""
+    gaps = np.asarray(res.costs[:-1]) - res.cost
+    e = gaps[gaps > 1e-15 * max(abs(res.cost), 1.0)][-4:]
+    factors = (e[:-1] / e[1:]).tolist()
+    order = float(np.log(e[-1] / e[-2]) / np.log(e[-2] / e[-3])) if len(e) >= 3 else None
+    full = [r.eps == 1.0 for r in res.log]
+    since = next((i + 1 for i in range(len(full)) if all(full[i:])), None)
+    words = ("too few iterations with a gap to read an order from" if order is None else
+             next(w for q, w in ORDER_WORDS if order >= q) + f" convergence (an order of "
+             f"{order:.2f} from the last three gaps)")
+    return {"gap_factors": factors, "order": order, "in_words": words,
+            "full_steps_from": since,
+            "gauss_newton_passes": sum(r.gauss_newton for r in res.log),
+            "rejected_steps": sum(not r.accepted for r in res.log)}
+
+
+def gain_facts(t, K) -> dict:
+    """How the gains K [N, m, n] move along t [N]: their norm's early level (the median over
+    the first half), when it first doubles, when it peaks and how far above the early
+    level, and the last step's norm as a share of the peak."""
+    norm = np.linalg.norm(K, axis=(1, 2))
+    early = float(np.median(norm[: len(norm) // 2]))
+    doubled = np.flatnonzero(norm > 2 * early)
+    peak = int(np.argmax(norm))
+    return {"early": early, "doubled_s": float(t[doubled[0]]) if doubled.size else None,
+            "peak_s": float(t[peak]), "peak_ratio": float(norm[peak] / early),
+            "end_share": float(norm[-1] / norm[peak])}
 
 
 @dataclass
@@ -206,7 +245,8 @@ def run(config: Config, verbose=False) -> Part1Result:
                      res.X[-1].tolist(), err.final_position_error_m, err.final_speed_mps,
                      config.model.rotation, config.model.integrator,
                      problem_summary(config, prob), in_words(res.reason),
-                     float(np.degrees(np.abs(res.X[:, 7]).max())), config.model.theta_max_deg)
+                     float(np.degrees(np.abs(res.X[:, 7]).max())), config.model.theta_max_deg,
+                     convergence_facts(res), gain_facts(prob.t[:-1], res.K))
     settings = as_dict(config)
     lines = [f"part 1: {s.iterations} iterations, {s.solve_time_s:.3f} s, cost {s.cost:.6g}, "
              f"converged {s.converged} ({s.reason})"]
@@ -234,14 +274,20 @@ DISCUSSION = [
     "because {part1.stop}, with $J$ = {part1.cost:.6g}. The plan ends "
     "{part1.final_position_error_m:.3cm} from the goal with a speed of "
     "{part1.final_speed_mps:.3cm}/s: the goal is a soft terminal cost, and $Q_f$ trades "
-    "the last millimetres against thrust effort over the whole flight. The convergence "
-    "figure shows the cost gap $J - J^*$ shrinking by orders of magnitude per iteration "
-    "near the end, the quadratic convergence of full DDP steps, with every step accepted "
-    "at $\\epsilon = 1$ once the iterate is close.",
-    "The gains of the plan's feedback law $u = \\bar u_k + K_k (x - \\bar x_k)$ stay small "
-    "over most of the flight and grow in the last second: with little time left, only the "
-    "terminal cost acts, and a deviation costs more to correct late than early. These are "
-    "the gains the plan carries into part 2.",
+    "the last millimetres against thrust effort over the whole flight. In the convergence "
+    "figure the cost gap $J - J^*$ ($J^*$ the final cost) falls by factors of "
+    "{part1.convergence.gap_factors:.3g} over the last iterations that have one: "
+    "{part1.convergence.in_words}, with every step accepted at "
+    "$\\epsilon = 1$ from iteration {part1.convergence.full_steps_from} on, after "
+    "{part1.convergence.gauss_newton_passes:#Gauss-Newton pass|Gauss-Newton passes|no "
+    "Gauss-Newton pass} and {part1.convergence.rejected_steps:#rejected step|rejected "
+    "steps|no rejected step}.",
+    "The gains of the plan's feedback law $u = \\bar u_k + K_k (x - \\bar x_k)$ stay near "
+    "their early size (norm {part1.gains.early:.2f}) until they have doubled at "
+    "{part1.gains.doubled_s:.1f} s, peak {part1.gains.peak_ratio:.0f} times higher at "
+    "{part1.gains.peak_s:.1f} s and end at {part1.gains.end_share:.0%} of the peak: the "
+    "less time is left, the larger the correction of a deviation before the terminal cost "
+    "is charged. These are the gains the plan carries into part 2.",
     "The pitch stays below {part1.max_pitch_deg:.1f} degrees along the plan. The Euler "
     "rates of eq. 10 are singular at $|\\theta| = 90$ degrees; the model refuses steps "
     "beyond $\\theta_{max}$ = {part1.theta_max_deg:.0f} degrees as a guard, far from "

@@ -294,11 +294,11 @@ def convergence(results: dict, title, name, caption=""):
     show_mu = any(r.mu > 0 for res in results.values() for r in res.log)
     fig, axes = plt.subplots(3 if show_mu else 2, 1, figsize=(W, 4.5 if show_mu else 3.6),
                              sharex=True)
-    for key, res in results.items():       # each against its own final cost J*
-        c = color(key)
-        it = np.arange(len(res.costs))
+    for key, res in results.items():       # each against its own final cost J*, whose
+        c = color(key)                     # own gap (0 by construction) is left out
+        it = np.arange(len(res.costs) - 1)
         floor = max(1e-14 * abs(res.cost), 1e-300)
-        axes[0].semilogy(it, np.maximum(np.asarray(res.costs) - res.cost, floor), "-",
+        axes[0].semilogy(it, np.maximum(np.asarray(res.costs[:-1]) - res.cost, floor), "-",
                          color=c)
         log = res.log
         iters = np.array([r.iteration for r in log])
@@ -317,7 +317,9 @@ def convergence(results: dict, title, name, caption=""):
     if show_mu:
         axes[2].set_ylabel("regularization $\\mu$\n(zero at 1e-9)")
     else:
-        axes[1].set_title(r"$\mu$ stayed zero: every $Q_{uu}$ was positive definite")
+        passes = sum(r.gauss_newton for res in results.values() for r in res.log)
+        axes[1].set_title(r"$\mu$ stayed zero: every $Q_{uu}$ was positive definite"
+                          if passes == 0 else r"$\mu$ stayed zero")     # the crosses: GN
     axes[-1].set_xlabel("iteration")
     for ax in axes:
         ax.grid(alpha=0.3, which="both")

@@ -185,3 +185,29 @@ def test_the_pdf_reads_as_prose_and_its_figures_print_at_size(written):
     names = re.findall(r"[\w-]+\.(?:png|json|md|npz|mp4|gif|py|toml|csv)\b", text)
     assert not names, names
     assert "$" not in body                                  # every formula typeset
+
+
+def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_show(written,
+                                                                                   parts):
+    """The sentences read back from the PDF against the solver's own iterates (costs) and
+    the gains saved beside the report, computed here."""
+    _, ps = parts
+    res = ps[0].plan
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+    gaps = np.array(res.costs[:-1]) - res.cost
+    gaps = gaps[gaps > 1e-15 * abs(res.cost)][-4:]
+    factors = ", ".join(f"{f:.3g}" for f in gaps[:-1] / gaps[1:])
+    assert f"falls by factors of {factors} over the last iterations" in text
+    q = np.log(gaps[-1] / gaps[-2]) / np.log(gaps[-2] / gaps[-3])
+    words = "about quadratic" if q >= 1.8 else "superlinear" if q >= 1.15 else "linear"
+    assert f"{words} convergence (an order of {q:.2f}" in text
+    gn = sum(r.gauss_newton for r in res.log)
+    assert (f"after {gn} Gauss-Newton pass" if gn else "after no Gauss-Newton pass") in text
+    with np.load(written / "trajectory_part1.npz") as z:
+        t, K = z["t"][:-1], z["K"]
+    norm = np.sqrt((K ** 2).sum(axis=(1, 2)))
+    early = np.median(norm[: len(norm) // 2])
+    doubled = t[np.argmax(norm > 2 * early)]
+    assert (f"until they have doubled at {doubled:.1f} s, peak "
+            f"{norm.max() / early:.0f} times higher at {t[np.argmax(norm)]:.1f} s") in text
