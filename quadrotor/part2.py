@@ -194,8 +194,8 @@ TABLES = [
     Table("The offset-free MPC in numbers", ["quantity", "value"], [
         ["time per re-plan", "median {part2.mpc.step_time_ms.p50:.2f} ms, 99th percentile "
          "{part2.mpc.step_time_ms.p99:.2f} ms, largest {part2.mpc.step_time_ms.max:.2f} ms"],
-        ["real-time factor", "{part2.mpc.realtime_factor:.1f} (the step dt over the time "
-         "per re-plan)"],
+        ["real-time factor", "{part2.mpc.realtime_factor:.1f} (the simulated time over the "
+         "wall time of the whole loop: re-plans, estimator, plant and progress bar)"],
         ["failed re-plans", "{part2.mpc.replan_failures} (each keeps the previous policy)"],
         ["estimated mass", "{part2.mpc.estimated_mass_kg:.4f} kg (the model's 0.5 kg times "
          "{part2.disturbances.mass_scale} is the plant's)"],
@@ -246,8 +246,7 @@ def tradeoff_discussion(s: Part2Summary) -> list:
                 f"window and iterations per step; {run(fast)}, the fastest and the most "
                 f"accurate.")
     return [text + " A longer window sees the goal sooner and corrects less abruptly, and "
-            "each iteration per step costs about one more backward pass; warm starting is "
-            "what lets one iteration per step keep up."]
+            "each iteration per step costs about one more backward pass."]
 
 
 def figures(config, part1, runs, s: Part2Summary, stats):

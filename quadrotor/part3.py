@@ -340,8 +340,9 @@ TEXT = [
     "\\ell(z, u) = c(x, u) + \\alpha\\,\\|w\\|^2$$",
     "with $\\alpha$ = {part3.alpha} and part 1's cost as $c$. The barrier function $B$ "
     "blows up at the surface ($h \\to 0$), so a DDP step that would enter a sphere meets a "
-    "rising cost, and a rollout that does enter one is undefined and rejected by the line "
-    "search: every accepted path is strictly safe.",
+    "rising cost. A rollout that does enter one is rejected by the line search whatever "
+    "$B$ is: the barrier state is set undefined wherever some $h \\le 0$ (for $B = 1/h$ "
+    "alone the value inside would be finite), so every accepted path is strictly safe.",
     "The sheet's three barrier functions are $B = -\\log h$ (log), $B = 1/h$ (inverse) "
     "and $B = -\\log(h/(h+1))$ (log-ratio); the spheres enter through one barrier state "
     "on the product $h_1 h_2 h_3$ or through one state per sphere. The main solution uses "

@@ -34,7 +34,8 @@ DISTURBED = [
     "(left, right) are scaled by ({robotarium.disturbance.wheel_scale}) and biased by "
     "({robotarium.disturbance.wheel_bias}) rad/s, $(v, \\omega)$ carry noise of standard "
     "deviations ({robotarium.disturbance.velocity_noise}), and the robot starts "
-    "({robotarium.disturbance.pose_offset}) off its planned pose.",
+    "({robotarium.disturbance.pose_offset}) off the start of the settings (the first plan "
+    "starts where the robot is).",
 ]
 
 ONE_ROBOT_DISCUSSION = [
@@ -203,8 +204,10 @@ def captions(key: str, M: int, cfg, dt: float, runs) -> dict:
                          "plus the clearance.",
                 "tracking_error": "Distance between the measured and the planned position "
                                   "along each experiment.",
-                "commands": "Commanded $v$, $\\omega$ and wheel speeds with their limits; "
-                            "the feedback corrections are clipped in wheel-speed space."}
+                "commands": "Commanded $v$, $\\omega$ and wheel speeds with their limits, "
+                            "which the commands stay within (at most " + " and ".join(
+                                f"{{robotarium.{n}.max_wheel_speed_radps:.2f}} rad/s in {n}"
+                                for n in ("ff", "ffb") if n in runs) + ")."}
     return {"paths": "Planned (dashed) and executed (solid) paths, each run in its colour and "
                      "its robots in shades of it; circles: starts, stars: goals; red crosses: "
                      "where two robots' centres came closer than the simulator's robot "
