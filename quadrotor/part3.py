@@ -341,7 +341,7 @@ TEXT = [
     "with $\\alpha$ = {part3.alpha} and part 1's cost as $c$. The barrier function $B$ "
     "blows up at the surface ($h \\to 0$), so a DDP step that would enter a sphere meets a "
     "rising cost. A rollout that does enter one is rejected by the line search whatever "
-    "$B$ is: the barrier state is set undefined wherever some $h \\le 0$ (for $B = 1/h$ "
+    "$B$ is: the barrier state is set undefined wherever some $h \\leq 0$ (for $B = 1/h$ "
     "alone the value inside would be finite), so every accepted path is strictly safe.",
     "The sheet's three barrier functions are $B = -\\log h$ (log), $B = 1/h$ (inverse) "
     "and $B = -\\log(h/(h+1))$ (log-ratio); the spheres enter through one barrier state "
