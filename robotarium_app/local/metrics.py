@@ -46,6 +46,7 @@ class ExperimentSummary:
     plan_cost: float | None = omit_if_none()
     plan_iterations: int | None = omit_if_none()
     min_pair_distance_m: float | None = omit_if_none()   # between two robots' centres
+    start_pair_distance_m: float | None = omit_if_none()  # ... at the run's first step
     safety_layer: dict | None = omit_if_none()   # {"steps": n, "robots": [1-based]}: where
     #                                              the safety layer changed the commands
 
@@ -78,5 +79,6 @@ def summarize(log: ExperimentLog, obstacles) -> ExperimentSummary:
         min_obstacle_clearance_m=min(clearance) if clearance else None,
         final_position_errors_m=[float(e) for e in position],
         max_wheel_speed_radps=float(np.abs(log.wheels).max()) if log.wheels.size else 0.0,
-        min_pair_distance_m=min_pair_distance(np.asarray(log.X)), safety_layer=log.safety,
+        min_pair_distance_m=min_pair_distance(np.asarray(log.X)),
+        start_pair_distance_m=min_pair_distance(np.asarray(log.X)[:1]), safety_layer=log.safety,
         **planned)

@@ -69,8 +69,8 @@ FLEET = [
     "each column swap places across the arena's horizontal centre line, passing each other, "
     "with the obstacle at the centre. Each robot is kept off the walls and the obstacle by "
     "one barrier state on the product of its safety functions, and the plans keep every "
-    "pair's centres more than {fleet.margin_m} m apart. The cost takes each robot to its "
-    "goal.",
+    "pair's centres more than {fleet.margin_m} m apart (a plan whose robots start closer "
+    "first takes them apart). The cost takes each robot to its goal.",
     "On the robots, every experiment's commands pass through a safety layer: where they "
     "would bring two robots' centres within 15 cm of each other, a robot to the arena's edge "
     "or onto the obstacle, a small QP changes them as little as it can (a control barrier "
@@ -100,8 +100,8 @@ RUNS_TEXT = [
     "The same scenario runs two more ways, each in a fresh simulator under the same seeded "
     "disturbances: every robot planned as if alone, run with feedback (independent); and "
     "the Robotarium's own answer, its pose controller filtered at every step by its barrier "
-    "certificates (a QP on the commands that keeps the robots {fleet.margin_m} m apart and "
-    "inside the arena). The certificates do not know the floor obstacle, so in this "
+    "certificates (a QP on the commands that aims to keep the robots {fleet.margin_m} m apart "
+    "and inside the arena). The certificates do not know the floor obstacle, so in this "
     "scenario they solve a different problem; the robots also swap places across a circle "
     "with nothing on the floor, the certificates' own scenario, where both solve the same "
     "problem.",
@@ -119,8 +119,14 @@ FLEET_DISCUSSION = [
     "reactive controller {fleet.certificates.min_pair_distance_m:.3f} m apart and end "
     "within {fleet.certificates.final_position_error_m:.2cm}, but the obstacle is not in "
     "their model: their closest approach to it is "
-    "{fleet.certificates.min_obstacle_clearance_m:.3f} m (negative: over it), against "
-    "{fleet.ffb.min_obstacle_clearance_m:.3f} m for the plan.",
+    "{fleet.certificates.min_obstacle_clearance_m:.3f} m, against "
+    "{fleet.ffb.min_obstacle_clearance_m:.3f} m for the plan (a negative clearance is a "
+    "robot over the obstacle).",
+]
+RETURN_DISCUSSION = [
+    "The drive back starts where the feed-forward run left the robots, the closest pair "
+    "{fleet.return.start_pair_distance_m:.3f} m apart, and its closest pair on the way is "
+    "{fleet.return.min_pair_distance_m:.3f} m.",
 ]
 SWAP_DISCUSSION = [
     "In the swap across a circle, where both solve the same problem, the planned robots keep "
@@ -143,8 +149,8 @@ def discussion(M: int, runs) -> list:
         return []
     if M == 1:
         return ONE_ROBOT_DISCUSSION
-    return FLEET_DISCUSSION + (SWAP_DISCUSSION if {"swap", "swap_certificates"} <= set(runs)
-                               else [])
+    return FLEET_DISCUSSION + (RETURN_DISCUSSION if "return" in runs else []) + (
+        SWAP_DISCUSSION if {"swap", "swap_certificates"} <= set(runs) else [])
 
 
 def planner_table(key: str, rows) -> Table:
