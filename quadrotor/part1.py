@@ -194,16 +194,42 @@ def convergence_facts(res: Result) -> dict:
 
 
 def gain_facts(t, K) -> dict:
-    """How the gains K [N, m, n] move along t [N]: their norm's early level (the median over
-    the first half), when it first doubles, when it peaks and how far above the early
-    level, and the last step's norm as a share of the peak."""
-    norm = np.linalg.norm(K, axis=(1, 2))
-    early = float(np.median(norm[: len(norm) // 2]))
-    doubled = np.flatnonzero(norm > 2 * early)
-    peak = int(np.argmax(norm))
-    return {"early": early, "doubled_s": float(t[doubled[0]]) if doubled.size else None,
-            "peak_s": float(t[peak]), "peak_ratio": float(norm[peak] / early),
-            "end_share": float(norm[-1] / norm[peak])}
+    """How the gains K [N, m, n] move along t [N], group by group of states as the gains
+    figure shows them (`plots.GROUPS`: the norm of K's columns on the group): the early size
+    (the median over the first half), when it first doubles, when it peaks and how many
+    times the early size, and the last step's share of the peak; the first time any group
+    has doubled, and the first and last of the peaks' times."""
+    out = {}
+    for name, idx, _, _ in plots.GROUPS:
+        norm = np.linalg.norm(K[:, :, list(idx)], axis=(1, 2))
+        early = float(np.median(norm[: max(1, len(norm) // 2)]))
+        doubled = np.flatnonzero(norm > 2 * early)
+        peak = int(np.argmax(norm))
+        out[name.lower().replace(" ", "_")] = {      # ratios of zero gains: None
+            "early": early, "doubled_s": float(t[doubled[0]]) if doubled.size else None,
+            "peak_s": float(t[peak]),
+            "peak_ratio": float(norm[peak] / early) if early > 0 else None,
+            "end_share": float(norm[-1] / norm[peak]) if norm[peak] > 0 else None}
+    firsts = [g["doubled_s"] for g in out.values() if g["doubled_s"] is not None]
+    peaks = [g["peak_s"] for g in out.values()]
+    out["first_doubled_s"] = min(firsts) if firsts else None
+    out["peaks_s"] = [min(peaks), max(peaks)]
+    return out
+
+
+def gains_table(key: str = "part1"):
+    """The gains' facts (`gain_facts`), a row per group of states."""
+    from appkit.document import Table
+    rows = []
+    for name, _, _, _ in plots.GROUPS:
+        g = f"{key}.gains.{name.lower().replace(' ', '_')}"
+        rows.append([name.lower(), f"{{{g}.early:.3g}}", f"{{{g}.doubled_s:.2f}}",
+                     f"{{{g}.peak_s:.2f}}", f"{{{g}.peak_ratio:.3g}}",
+                     f"{{{g}.end_share:.0%}}"])
+    return Table("The feedback gains by group of states (the norm of the gains on the "
+                 "group, as in the gains figure)",
+                 ["gains on", "early size", "doubled at (s)", "peak at (s)",
+                  "peak / early size", "last step / peak"], rows)
 
 
 @dataclass
@@ -262,7 +288,8 @@ def run(config: Config, verbose=False) -> Part1Result:
         {"model": settings["model"], "part1": settings["part1"]}, lines,
         [], missed("part 1", config, s.converged, s.stop, s.final_position_error_m,
                    s.final_speed_mps),
-        text=method_text(config), tables=tables("part1"), discussion=DISCUSSION,
+        text=method_text(config), tables=tables("part1") + [gains_table()],
+        discussion=DISCUSSION,
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
             path, prob.t, res.X, "plan", "Part 1: the DDP plan", rotation=config.model.rotation,
             params=prob.params)},
@@ -280,14 +307,17 @@ DISCUSSION = [
     "{part1.convergence.in_words}, with every step accepted at "
     "$\\epsilon = 1$ from iteration {part1.convergence.full_steps_from} on, after "
     "{part1.convergence.gauss_newton_passes:#Gauss-Newton pass|Gauss-Newton passes|no "
-    "Gauss-Newton pass} and {part1.convergence.rejected_steps:#rejected step|rejected "
-    "steps|no rejected step}.",
-    "The gains of the plan's feedback law $u = \\bar u_k + K_k (x - \\bar x_k)$ stay near "
-    "their early size (norm {part1.gains.early:.2f}) until they have doubled at "
-    "{part1.gains.doubled_s:.1f} s, peak {part1.gains.peak_ratio:.0f} times higher at "
-    "{part1.gains.peak_s:.1f} s and end at {part1.gains.end_share:.0%} of the peak: the "
-    "less time is left, the larger the correction of a deviation before the terminal cost "
-    "is charged. These are the gains the plan carries into part 2.",
+    "Gauss-Newton pass} and {part1.convergence.rejected_steps:#rejected iteration|rejected "
+    "iterations|no rejected iteration} (one whose line search accepted no step).",
+    "The gains of the plan's feedback law $u = \\bar u_k + K_k (x - \\bar x_k)$, group "
+    "by group of states in the gains table and figure, first double at "
+    "{part1.gains.first_doubled_s:.1f} s and peak between {part1.gains.peaks_s.0:.2f} and "
+    "{part1.gains.peaks_s.1:.2f} s; at the last step "
+    "the gains on velocity and body rates are at {part1.gains.velocity.end_share:.0%} and "
+    "{part1.gains.body_rates.end_share:.0%} of their peaks, those on position and Euler "
+    "angles at {part1.gains.position.end_share:.0%} and "
+    "{part1.gains.euler_angles.end_share:.0%}. These are the gains the plan carries into "
+    "part 2.",
     "The pitch stays below {part1.max_pitch_deg:.1f} degrees along the plan. The Euler "
     "rates of eq. 10 are singular at $|\\theta| = 90$ degrees; the model refuses steps "
     "beyond $\\theta_{max}$ = {part1.theta_max_deg:.0f} degrees as a guard, far from "

@@ -206,8 +206,14 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
     assert (f"after {gn} Gauss-Newton pass" if gn else "after no Gauss-Newton pass") in text
     with np.load(written / "trajectory_part1.npz") as z:
         t, K = z["t"][:-1], z["K"]
-    norm = np.sqrt((K ** 2).sum(axis=(1, 2)))
-    early = np.median(norm[: len(norm) // 2])
-    doubled = t[np.argmax(norm > 2 * early)]
-    assert (f"until they have doubled at {doubled:.1f} s, peak "
-            f"{norm.max() / early:.0f} times higher at {t[np.argmax(norm)]:.1f} s") in text
+    groups = {"position": slice(0, 3), "velocity": slice(3, 6), "euler": slice(6, 9),
+              "rates": slice(9, 12)}
+    norm = {g: np.sqrt((K[:, :, c] ** 2).sum(axis=(1, 2))) for g, c in groups.items()}
+    doubled = min(t[np.argmax(v > 2 * np.median(v[: len(v) // 2]))] for v in norm.values())
+    peaks = sorted(t[np.argmax(v)] for v in norm.values())
+    share = {g: v[-1] / v.max() for g, v in norm.items()}
+    assert (f"first double at {doubled:.1f} s and peak between {peaks[0]:.2f} and "
+            f"{peaks[-1]:.2f} s; at the last step the gains on velocity and body rates are "
+            f"at {share['velocity']:.0%} and {share['rates']:.0%} of their peaks, those on "
+            f"position and Euler angles at {share['position']:.0%} and "
+            f"{share['euler']:.0%}") in text

@@ -115,13 +115,13 @@ FLEET_DISCUSSION = [
     "({fleet.ff.min_pair_distance_m:.3f} m without), with "
     "{fleet.ffb.simulator_errors.collision} collisions, and every robot ends within "
     "{fleet.ffb.final_position_error_m:.2cm} of its goal with feedback "
-    "({fleet.ff.final_position_error_m:.2cm} without). The barrier certificates keep the "
-    "reactive controller {fleet.certificates.min_pair_distance_m:.3f} m apart and end "
-    "within {fleet.certificates.final_position_error_m:.2cm}, but the obstacle is not in "
-    "their model: their closest approach to it is "
+    "({fleet.ff.final_position_error_m:.2cm} without). Under the barrier certificates the "
+    "closest pair comes {fleet.certificates.min_pair_distance_m:.4f} m apart and the robot "
+    "farthest from its goal ends {fleet.certificates.final_position_error_m:.2cm} from it; "
+    "the obstacle is not in their model: their closest approach to it is "
     "{fleet.certificates.min_obstacle_clearance_m:.3f} m, against "
-    "{fleet.ffb.min_obstacle_clearance_m:.3f} m for the plan (a negative clearance is a "
-    "robot over the obstacle).",
+    "{fleet.ffb.min_obstacle_clearance_m:.3f} m for the planned robots with feedback (a "
+    "negative clearance is a robot over the obstacle).",
 ]
 RETURN_DISCUSSION = [
     "The drive back starts where the feed-forward run left the robots, the closest pair "
