@@ -453,9 +453,10 @@ def _appendix(secs, summary, st, width, frame_h):
         for r in runs.values():
             versions.update(r.get("versions", {}))
         started = sorted(r.get("started", "") for r in runs.values())
+        ended = max(r.get("ended", "") or r.get("started", "") for r in runs.values())
         story.append(Paragraph(escape(
             "Run " + (f"on {started[0]}" if len(started) == 1 else
-                      f"from {started[0]} to {started[-1]}") + ", with "
+                      f"from {started[0]} to {ended}") + ", with "
             + ", ".join(f"{k} {v}" for k, v in versions.items()) + "."), st["body"]))
     story += _videos(secs, st)
     return story

@@ -318,7 +318,7 @@ DISCUSSION = [
     "angles at {part1.gains.position.end_share:.0%} and "
     "{part1.gains.euler_angles.end_share:.0%}. These are the gains the plan carries into "
     "part 2.",
-    "The pitch stays below {part1.max_pitch_deg:.1f} degrees along the plan. The Euler "
+    "The largest pitch along the plan is {part1.max_pitch_deg:.1f} degrees. The Euler "
     "rates of eq. 10 are singular at $|\\theta| = 90$ degrees; the model refuses steps "
     "beyond $\\theta_{max}$ = {part1.theta_max_deg:.0f} degrees as a guard, far from "
     "anything the plan needs.",
