@@ -338,8 +338,8 @@ def tables(key: str):
             ["model", f"{{{p}.integrator}} integration, {{{p}.rotation}} rotation"]]),
         Table("What the solver did", ["quantity", "value"], [
             ["method", f"{{{key}.method}}"],
-            ["iterations", f"{{{key}.iterations}} ({{{key}.reason}})"],
-            ["cost J", f"{{{key}.cost:.10g}}"],
+            ["iterations", f"{{{key}.iterations}} ({{{key}.stop}})"],
+            ["cost J", f"{{{key}.cost:.6g}}"],
             ["solve time", f"{{{key}.solve_time_s:.3f}} s"],
             ["final position error", f"{{{key}.final_position_error_m:.3cm}}"],
             ["final speed", f"{{{key}.final_speed_mps:.3cm}}/s"]]),

@@ -125,7 +125,7 @@ def paths(logs, arena, cfg, prefix, caption, panels=PANELS):
                     ms=15 if M == 1 else 13, zorder=6)
         final = log.final_errors()[0].max()
         if M == 1:
-            ax.set_title(f"{label(name, M)}: final error {final * 100:.2f} cm")
+            ax.set_title(f"{label(name, M)}\nfinal error {final * 100:.2f} cm")  # fits
             continue
         d = closest_pair(log.X)
         for k in np.flatnonzero(d <= COLLISION)[::5]:
@@ -195,7 +195,7 @@ def commands(logs, cfg, prefix, caption):
         axes[0, j].set_title(label(name, 1))
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
-    extra = [Line2D([], [], color="0.3", lw=1.3, label="commanded (v, omega; left wheel)"),
+    extra = [Line2D([], [], color="0.3", lw=1.3, label=r"commanded ($v$, $\omega$; left wheel)"),
              Line2D([], [], color="0.3", lw=1.3, ls="-.", label="commanded right wheel"),
              Line2D([], [], color="k", lw=1.5, label="wheel-speed limit 12.5 rad/s"),
              Line2D([], [], color="k", ls=":", lw=1, label="planning limit")]
