@@ -362,9 +362,8 @@ def figures(config, prob, res, s: Part1Summary):
                     f"goal (star) in {t[-1]:.2f} s: in 3D, from the top and from the side."),
         plots.convergence({"plan": res}, "Part 1: convergence", "part1_convergence",
                           "Per iteration: the cost above the final cost $J^*$ and the "
-                          "accepted step size $\\epsilon$ (with $\\mu$ when it was "
-                          "raised); circles are full DDP passes, crosses Gauss-Newton "
-                          "passes. {part1.iterations:#iteration} in "
+                          "accepted step size $\\epsilon$; circles are full DDP passes, "
+                          "crosses Gauss-Newton passes. {part1.iterations:#iteration} in "
                           "{part1.solve_time_s:.3f} s."),
         plots.gains(t[:-1], res.K, "Part 1: the DDP feedback gains", "part1_gains",
                     "The size of the plan's feedback gains $K_k$ against time: the norm of "

@@ -512,8 +512,8 @@ def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X, constrain
         plots.convergence({k: solved[k] for k in (main, other) if k in solved},
                           "Part 3: convergence", "part3_convergence",
                           "Per iteration: each solve's cost above its own final cost $J^*$, "
-                          "and the accepted step size; circles are full DDP passes, crosses "
-                          "Gauss-Newton passes."),
+                          "and the accepted step size; circles are full DDP passes (crosses, "
+                          "where there are any, Gauss-Newton passes)."),
     ]
     if s.variants:
         rows = [(variant_key(v.barrier, v.combine), v.part1_cost, min(v.min_h))

@@ -312,10 +312,13 @@ def convergence(results: dict, title, name, caption=""):
             ax.plot(iters[gn], y[gn], "x", color=c, ms=6)
             ax.plot(iters[~gn], y[~gn], "o", color=c, ms=4, mfc="none")
     axes[0].set_ylabel(r"$J - J^*$")
-    axes[1].set_ylabel(r"accepted step $\epsilon$" "\n(rejected at 1e-4)")
+    axes[1].set_ylabel(r"step $\epsilon$")
     axes[1].set_ylim(5e-5, 2)
+    caption += (" A rejected iteration's step is drawn at $10^{-4}$"
+                + ("; the lowest panel is each pass's regularization $\\mu$, zero drawn at "
+                   "$10^{-9}$." if show_mu else "."))
     if show_mu:
-        axes[2].set_ylabel("regularization $\\mu$\n(zero at 1e-9)")
+        axes[2].set_ylabel(r"$\mu$")
     else:
         passes = sum(r.gauss_newton for res in results.values() for r in res.log)
         axes[1].set_title(r"$\mu$ stayed zero: every $Q_{uu}$ was positive definite"
@@ -323,13 +326,16 @@ def convergence(results: dict, title, name, caption=""):
     axes[-1].set_xlabel("iteration")
     for ax in axes:
         ax.grid(alpha=0.3, which="both")
+    any_gn = any(r.gauss_newton for res in results.values() for r in res.log)
     handles = _run_handles(results) + [
-        Line2D([], [], marker="o", mfc="none", color="k", ls="", label="full DDP pass"),
-        Line2D([], [], marker="x", color="k", ls="", label="Gauss-Newton pass")]
+        Line2D([], [], marker="o", mfc="none", color="k", ls="", label="full DDP pass")] + (
+        [Line2D([], [], marker="x", color="k", ls="", label="Gauss-Newton pass")]
+        if any_gn else [])
     bottom = _legend(fig, handles, ncol=2)
     one = next(iter(results.values())) if len(results) == 1 else None
     fig.suptitle(title + (f"  ($J^*$ = {one.cost:.8g})" if one is not None else ""))
     fig.tight_layout(rect=(0, bottom, 1, 0.96))
+    fig.align_ylabels(axes)
     return name, fig, caption
 
 

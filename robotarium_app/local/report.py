@@ -33,9 +33,11 @@ DISTURBED = [
     "A simulator is ideal, so the local run adds seeded imperfections: the wheel speeds "
     "(left, right) are scaled by ({robotarium.disturbance.wheel_scale}) and biased by "
     "({robotarium.disturbance.wheel_bias}) rad/s, $(v, \\omega)$ carry noise of standard "
-    "deviations ({robotarium.disturbance.velocity_noise}), and the robot starts "
-    "({robotarium.disturbance.pose_offset}) off the start of the settings (the first plan "
-    "starts where the robot is).",
+    "deviations {robotarium.disturbance.velocity_noise.0} m/s and "
+    "{robotarium.disturbance.velocity_noise.1} rad/s, and the robot starts "
+    "{robotarium.disturbance.pose_offset.0} m, {robotarium.disturbance.pose_offset.1} m and "
+    "{robotarium.disturbance.pose_offset.2} rad off the start of the settings in x, y and "
+    "heading (the first plan starts where the robot is).",
 ]
 
 ONE_ROBOT_DISCUSSION = [
