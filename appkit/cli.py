@@ -66,7 +66,10 @@ def run(ap: argparse.ArgumentParser, body, argv=None, backend=True) -> int:
             record.clear()
         signal.signal(signal.SIGTERM, raise_interrupt)
         signal.signal(signal.SIGINT, raise_interrupt)
-        sys.unraisablehook = lambda u: lost(u) or hook(u)   # one Python cannot raise
+        # a Ctrl-C Python cannot raise is kept for later (`lost`); a finalizer that fails
+        # while an interruption unwinds (an object it left half-built, as pyparsing's
+        # Forward while matplotlib imports) says nothing: the one line says it all
+        sys.unraisablehook = lambda u: lost(u) or bool(INTERRUPTS) or hook(u)
     try:
         try:
             args = ap.parse_args(argv)

@@ -309,3 +309,30 @@ def test_a_margin_the_comparison_runs_cannot_keep_is_refused_before_the_folder_e
     one_line_error(proc, "fleet.margin = 0.1 m is below the 0.12 m the Robotarium's barrier "
                          "certificates need")
     assert not out.exists()
+
+
+HALF_BUILT = """
+import argparse, signal, sys
+from appkit import cli
+from appkit.output import raise_interrupt
+
+class HalfBuilt:
+    def __del__(self):
+        self.expr is None                # never set: pyparsing's Forward.__del__ fails so
+
+def body(args):
+    part = HalfBuilt()                   # dropped as the interruption unwinds
+    raise_interrupt(signal.SIGTERM, None)
+
+sys.exit(cli.run(argparse.ArgumentParser(prog="app"), body, [], backend=False))
+"""
+
+
+def test_an_object_an_interruption_leaves_half_built_says_nothing_as_it_goes():
+    """SIGTERM while a module builds an object (matplotlib's parser, as the imports run):
+    the object's finalizer fails as the interruption unwinds, and Python would print its
+    traceback ("Exception ignored in ..."); the command says one line, exit 130."""
+    proc = subprocess.run([sys.executable, "-c", HALF_BUILT], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.startswith("interrupted") and proc.stderr.count("\n") == 1, proc.stderr
