@@ -212,8 +212,9 @@ def captions(key: str, M: int, cfg, dt: float, runs) -> dict:
                          "plus the clearance.",
                 "tracking_error": "Distance between the measured and the planned position "
                                   "along each experiment.",
-                "commands": "Commanded $v$, $\\omega$ and wheel speeds with their limits, "
-                            "which the commands stay within (at most " + " and ".join(
+                "commands": "Commanded $v$, $\\omega$ and wheel speeds with the wheel-speed "
+                            "limit and the plan's own (dotted); the commands stay within the "
+                            "wheel-speed limit (at most " + " and ".join(
                                 f"{{robotarium.{n}.max_wheel_speed_radps:.2f}} rad/s in {n}"
                                 for n in ("ff", "ffb") if n in runs) + ")."}
     return {"paths": "Planned (dashed) and executed (solid) paths, each run in its colour and "
