@@ -153,7 +153,9 @@ def test_an_interrupted_robotarium_session_leaves_the_folder_as_it_was(tmp_path)
     out.mkdir()
     (out / "summary.json").write_text(json.dumps({"part1": {"cost": 1.0}}))
     before = snapshot(out)
-    code, stdout, err = interrupt_after(["robotarium_app", "--mode", "ff", "--no-video",
+    # mode both: after ff come the drive back and ffb, seconds of work for the signal to
+    # land in (with ff alone the session could end before a loaded machine sent it)
+    code, stdout, err = interrupt_after(["robotarium_app", "--mode", "both", "--no-video",
                                          "--out", str(out)], "experiment ff", signal.SIGINT)
     assert code == 130, (stdout, err)
     assert err.strip() == f"interrupted: nothing of this run was written; {out} is as it was"
