@@ -96,8 +96,9 @@ def scaling(runs, quick):
     """Time of one iteration's fixed work (derivatives, one backward pass, one rollout)
     against N, along each N's own solution (so every N does the same work per step)."""
     from core_ddp import Options
+    from core_ddp.backward import backward_pass
     from core_ddp.rollout import rollout
-    from core_ddp.solver import backward, expand
+    from core_ddp.solver import expand
     from quadrotor import config, part1
     Ns = (200, 400, 800) if quick else (200, 400, 800, 1600, 3200)
     rows = []
@@ -109,7 +110,7 @@ def scaling(runs, quick):
 
         def iteration():
             exp = expand(prob.dynamics, prob.cost, res.X, res.U, "hybrid")
-            bp, _ = backward(exp, 0.0, opts, None, res.U, k0)
+            bp = backward_pass(exp, 0.0, opts, True, None, res.U, k0)
             rollout(prob.dynamics, prob.x0, res.policy, 1.0, None)
             return bp
 

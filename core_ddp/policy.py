@@ -22,8 +22,8 @@ class Policy:
     """u_t = U_t + eps k_t + K_t difference(x, X_t), clipped into bounds.
 
     X: [N+1, n] nominal states; U: [N, m] nominal controls; K: [N, m, n] gains; k: [N, m]
-    feed-forward step (None: zero); difference: (x [n], X_t [n]) -> dx [n] (None:
-    x - X_t); bounds: (lower, upper), each a scalar, [m] or [N, m] (None: unbounded).
+    feed-forward step (None: zero); difference: (x [..., n], X_t [..., n]) -> dx [..., n]
+    on rows (None: x - X_t); bounds: (lower, upper), each a scalar, [m] or [N, m] (None: unbounded).
     """
 
     X: np.ndarray

@@ -49,14 +49,14 @@ def test_agents_solved_at_once_are_each_agent_solved_alone(compiled):
 
 
 def test_the_batched_backward_pass_is_the_single_one():
-    from core_ddp.agents import _expand
+    from core_ddp.rollout import rollout
+    from core_ddp.solver import expand
     g, costs, z0 = problem()
     rng = np.random.default_rng(4)
     U = rng.uniform(-6, 6, (3, N, 2))
-    from core_ddp.agents import rollout_agents
-    X, U, ok = rollout_agents(g, z0, U, compiled=False)
+    X, U, ok = rollout(g, z0, U, compiled=False)
     assert ok.all()
-    exps = _expand(g, costs, X, U, np.arange(3), "ddp")
+    exps = expand(g, costs, X, U, "ddp", compiled=False)
     opts = Options(compiled=False)
     box = (np.full((N, 2), -5.0), np.full((N, 2), 5.0))
     k_warm = np.zeros((3, N, 2))
@@ -82,7 +82,7 @@ def test_agent_cost_derivatives_are_central_differences():
     rng = np.random.default_rng(2)
     X = z0[:, None] + 0.1 * rng.standard_normal((3, N + 1, 4))
     U = rng.standard_normal((3, N, 2))
-    l_x, l_u, l_xx, lN_x, lN_xx = costs.derivatives(X, U)
+    l_x, l_u, l_xx, _, _, lN_x, lN_xx = costs.derivatives(X, U)
     h = 1e-6
     for j in range(4):
         E = np.zeros_like(X)
@@ -113,7 +113,7 @@ def test_a_robots_subproblem_with_its_pull_is_central_differences_of_the_sum():
 
     X = z0[:, None] + 0.1 * rng.standard_normal((A, N + 1, 4))
     U = rng.standard_normal((A, N, 2))
-    l_x, l_u, l_xx, lN_x, lN_xx = pulled.derivatives(X, U)
+    l_x, l_u, l_xx, _, _, lN_x, lN_xx = pulled.derivatives(X, U)
     h = 1e-6
     for j in range(4):
         for t in (0, 7, N):

@@ -51,9 +51,9 @@ def wrap(a):
 
 
 def pose_difference(x, x_ref) -> np.ndarray:
-    """x - x_ref of poses (x_1, y_1, theta_1, ..., theta_M) [3 M], headings wrapped."""
+    """x - x_ref of poses (x_1, y_1, theta_1, ..., theta_M) [..., 3 M], headings wrapped."""
     d = x - x_ref
-    d[2::3] = wrap(d[2::3])
+    d[..., 2::3] = wrap(d[..., 2::3])
     return d
 
 
