@@ -138,6 +138,9 @@ class Options:
     mu_factor: float = 1.6              # base factor of the mu schedule (Tassa et al. 2012)
     eps: tuple[float, ...] = _default_eps()  # line-search step sizes, decreasing, eps[0] == 1
     accept_ratio: float = 1e-4          # step accepted when actual / expected reduction > this
+    eps_batch: int = 4                  # numpy: step sizes rolled out together, the next
+                                        # ones only for agents that reject all of these
+                                        # (20 robots: 1 to 1/8 cover all but 0.3 % of trials)
     hybrid_progress: float = 1e-3       # hybrid: no more Gauss-Newton passes once one cuts J less
     boxqp: BoxQPOptions = field(default_factory=BoxQPOptions)   # control limits' QP; a
                                         # dict of its fields is accepted
@@ -183,6 +186,9 @@ class Options:
             or any(b >= a for a, b in zip(eps, eps[1:]))
         ):
             raise ValueError(f"eps must decrease strictly from 1 within (0, 1], got {self.eps!r}")
+        if not (isinstance(self.eps_batch, numbers.Integral) and not isinstance(
+                self.eps_batch, bool) and self.eps_batch >= 1):
+            raise ValueError(f"eps_batch must be an integer >= 1, got {self.eps_batch!r}")
         object.__setattr__(self, "eps", eps)
         if isinstance(self.boxqp, dict):
             unknown = sorted(set(self.boxqp) - {f.name for f in fields(BoxQPOptions)})

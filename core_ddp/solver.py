@@ -457,12 +457,13 @@ def try_step(loop: _Loop, searching: list, passes: dict) -> dict:
     """Lines 5-10 of Algorithm 2 for the agents `searching`: roll out eq. 19 for eps =
     eps_1 = 1 > eps_2 > ... and accept each agent's first step whose actual reduction is
     more than accept_ratio of the expected -(eps dV_1 + eps^2 dV_2). Compiled, one step size
-    at a time for the agents still searching; in numpy every (agent, step size) is a row of
-    one rollout. An accepted trial is the agent's new nominal (X, U, J). Returns {agent:
-    _Trial}."""
+    at a time for the agents still searching; in numpy eps_batch step sizes at a time, each
+    (agent, step size) a row of one rollout. An accepted trial is the agent's new nominal
+    (X, U, J). Returns {agent: _Trial}."""
     t0 = time.perf_counter()
     opts = loop.opts
-    sizes = [opts.eps] if loop.batch_steps else [(e,) for e in opts.eps]
+    b = opts.eps_batch if loop.batch_steps else 1
+    sizes = [opts.eps[i:i + b] for i in range(0, len(opts.eps), b)]
     trials = {}
     for eps in sizes:
         if not searching:

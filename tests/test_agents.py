@@ -48,6 +48,19 @@ def test_agents_solved_at_once_are_each_agent_solved_alone(compiled):
         np.testing.assert_allclose(together.K[a], alone.K, rtol=1e-6, atol=1e-8)
 
 
+def test_the_numpy_line_search_takes_the_same_steps_however_its_step_sizes_are_batched():
+    """Algorithm 2 accepts each agent's largest acceptable step: rolling out 1, 4 or all 11
+    step sizes at a time must give the same iterates (only the work differs)."""
+    g, costs, z0 = problem()
+    runs = [solve_agents(g, costs, z0, np.zeros((3, N, 2)), control_bounds=(-10.0, 10.0),
+                         options=Options(method="ilqr", regularization="state", max_iter=25,
+                                         compiled=False, eps_batch=b)) for b in (1, 4, 11)]
+    for other in runs[1:]:
+        np.testing.assert_array_equal(other.iterations, runs[0].iterations)
+        np.testing.assert_array_equal(other.U, runs[0].U)
+    assert runs[0].iterations.max() > 3       # more than a few steps
+
+
 def test_the_batched_backward_pass_is_the_single_one():
     from core_ddp.rollout import rollout
     from core_ddp.solver import expand

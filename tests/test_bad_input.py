@@ -28,6 +28,8 @@ U0 = np.zeros((10, 1))
     (dict(method="newton"), "method must be one of"),
     (dict(regularization="both"), "regularization must be one of"),
     (dict(eps=(0.5, 0.25)), "eps must decrease strictly from 1"),
+    (dict(eps_batch=0), "eps_batch must be an integer >= 1, got 0"),
+    (dict(eps_batch=2.5), "eps_batch must be an integer >= 1, got 2.5"),
     (dict(max_iter=-1), "max_iter"),
     (dict(xi=np.nan), "xi must be a finite number"),
     (dict(mu_factor=1.0), "mu_factor must be > 1"),

@@ -52,8 +52,7 @@ from .planner import (
 FREE_SPACE_MARGIN = 0.01     # m: the copies stay this far inside the robots' free space
 FINISH_STEPS = 150           # steps (5 s) of the second stage of a crossing
 ALONE_ITERATIONS = 10        # DDP iterations of the plans alone after the warm-up (the
-                             # consensus's agent steps carry them on: 20 robots plan in
-                             # 45 s rather than 54 s in numpy, at 2 % more cost)
+                             # consensus's agent steps carry them on)
 
 
 def plan_consensus(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int,
