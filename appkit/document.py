@@ -9,6 +9,11 @@ singular or plural ("{solve.iterations:#iteration}", "{n:#index|indices}"). A li
 formatted entry by entry, a truth value as yes or no; a missing key is an error naming
 it, so the report never quotes what summary.json does not hold. Maths between dollar
 signs (matplotlib's mathtext) is left to the report to typeset and quotes nothing.
+
+Every displayed equation is numbered in reading order; one that ends with a label,
+"$$...$$ #cost", is cited in any text as "[#cost]", printed "(3)". A work is cited as
+"[@tassa2012]", printed "[2]" in the order of first citation, from the `references` a
+section gives ({key: the entry as the References list prints it}); `Numbering` does both.
 """
 
 from __future__ import annotations
@@ -21,6 +26,9 @@ from dataclasses import dataclass, field
 from .fields import setting
 
 PAGE_SIZES = ("A4", "Letter")
+LABELLED = re.compile(r"^\s*(\$\$.*\$\$)\s*#([A-Za-z][\w-]*)\s*$", re.S)   # "$$...$$ #name"
+DISPLAYED = re.compile(r"^\$\$(.*)\$\$(?:\((\d+)\))?$", re.S)   # "$$...$$(n)", numbered
+CITATION = re.compile(r"\[([#@])([A-Za-z][\w-]*)\]")                      # "[#name]", "[@key]"
 MATHS = re.compile(r"(\$[^$]+\$)")      # inline maths; a text entry "$$...$$" is displayed
 UNITS = {"cm": (100.0, " cm", ".2f"), "mm": (1000.0, " mm", ".1f"), "ms": (1000.0, " ms", ".1f"),
          "pct": (100.0, " %", ".1f"), "m": (1.0, " m", ".2f"), "s": (1.0, " s", ".2f")}
@@ -131,3 +139,82 @@ def quoted_keys(templates, summary: dict) -> set:
     for t in templates:
         q.format(t)
     return q.quoted
+
+
+class Numbering:
+    """The equation and citation numbers of report sections (manifests with "text",
+    "tables", "discussion", "figures" and "references"), in reading order: the order of
+    the sections, then in each its text, its tables, its discussion and its figures'
+    captions. `sections` gives them back with every citation replaced by its number and
+    each displayed equation as "$$...$$(n)"; `works` lists the cited works [(n, entry)].
+    An unknown or repeated label, or a work no section lists, is a ValueError naming it."""
+
+    def __init__(self, sections: list):
+        known = {}
+        for sec in sections:
+            known.update(sec.get("references") or {})
+        labels, self._cited, self._known, count = {}, {}, known, 0
+        for text in self._strings(sections):
+            if text.strip().startswith("$$"):
+                count += 1
+                m = LABELLED.match(text)
+                if m:
+                    if m.group(2) in labels:
+                        raise ValueError(f"the report labels two equations #{m.group(2)}")
+                    labels[m.group(2)] = count
+            for kind, name in CITATION.findall(text):
+                if kind == "@" and name not in self._cited:
+                    if name not in known:
+                        raise ValueError(f"the report cites [@{name}], which no section's "
+                                         f"references list")
+                    self._cited[name] = len(self._cited) + 1
+        self._labels = labels
+        count = 0
+
+        def resolve(text: str) -> str:
+            nonlocal count
+            def number(m):
+                kind, name = m.groups()
+                if kind == "@":
+                    return f"[{self._cited[name]}]"
+                if name not in labels:
+                    raise ValueError(f"the report refers to equation [#{name}], which no "
+                                     f"displayed equation is labelled")
+                return f"({labels[name]})"
+            out = CITATION.sub(number, text)
+            if out.strip().startswith("$$"):
+                count += 1
+                m = LABELLED.match(out)
+                out = f"{(m.group(1) if m else out.strip())}({count})"
+            return out
+
+        self.sections = [self._mapped(sec, resolve) for sec in sections]
+
+    @property
+    def works(self) -> list:
+        """[(n, entry)] of the cited works, in the order of first citation."""
+        return [(n, self._known[key]) for key, n in self._cited.items()]
+
+    @staticmethod
+    def _strings(sections):
+        for sec in sections:
+            yield from sec.get("text", [])
+            for table in sec.get("tables", []):
+                yield table.get("caption", "")
+                for row in table.get("rows", []):
+                    yield from (c for c in row if isinstance(c, str))
+            yield from sec.get("discussion", [])
+            for fig in sec.get("figures", []):
+                yield fig.get("caption", "")
+
+    @staticmethod
+    def _mapped(sec, resolve) -> dict:
+        out = dict(sec)
+        out["text"] = [resolve(t) for t in sec.get("text", [])]
+        out["tables"] = [{**t, "caption": resolve(t.get("caption", "")), "rows": [
+            [resolve(c) if isinstance(c, str) else c for c in row]
+            for row in t.get("rows", [])]} for t in sec.get("tables", [])]
+        out["discussion"] = [resolve(t) for t in sec.get("discussion", [])]
+        out["figures"] = [{**f, "caption": resolve(f.get("caption", ""))}
+                          for f in sec.get("figures", [])]
+        return out

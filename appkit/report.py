@@ -6,7 +6,8 @@ settings); the report's own settings (title, course, team, page size) are kept i
 `report_sections/report.json`, merged from every run that set them. The PDF is rebuilt
 from all manifests present, in a fixed order: a cover page, the contents, one section
 per part (its text, tables and figures, every number quoted from summary.json through
-`appkit.document`), and an appendix with the settings and the runs. Built with
+`appkit.document`, the displayed equations numbered and the works cited listed in
+References), and an appendix with the settings and the runs. Built with
 reportlab; every file goes through an `appkit.output.Run`.
 """
 
@@ -19,14 +20,15 @@ from xml.sax.saxutils import escape
 
 from reportlab.platypus import Flowable
 
-from .document import MATHS, Quoting
+from .document import DISPLAYED, MATHS, Numbering, Quoting
 
 DEFAULT_TITLE = "Trajectory optimisation with Differential Dynamic Programming"
 
 
 # ---- what a run saves ---------------------------------------------------------------
 def save_section(run, key: str, title: str, figures, settings: dict, run_id: str = "",
-                 text=(), tables=(), discussion=(), videos=(), position=0.0, dpi=None):
+                 text=(), tables=(), discussion=(), videos=(), position=0.0, dpi=None,
+                 references=None):
     """Write the figures [(name, figure, caption)] as PNG and the section manifest (its
     `position` in the report: sections in increasing position)."""
     entries = []
@@ -37,7 +39,7 @@ def save_section(run, key: str, title: str, figures, settings: dict, run_id: str
                 "tables": [{"caption": t.caption, "header": list(t.header),
                             "rows": [list(r) for r in t.rows]} for t in tables],
                 "figures": entries, "discussion": list(discussion), "videos": list(videos),
-                "settings": settings}
+                "references": dict(references or {}), "settings": settings}
     run.path(f"report_sections/{key}.json").write_text(json.dumps(manifest, indent=1) + "\n")
 
 
@@ -131,7 +133,8 @@ def build(run) -> Path:
 
     summary = load_json(_staged_or_committed(run, "summary.json"))
     cfg = load_json(_staged_or_committed(run, "report_sections/report.json"))
-    secs = sections(run)
+    numbering = Numbering(sections(run))      # equations and citations, in reading order
+    secs = numbering.sections
     quote = Quoting(summary)
     st = _styles()
     page = letter if cfg.get("page_size") == "Letter" else A4
@@ -165,6 +168,7 @@ def build(run) -> Path:
                 caption = maths.paragraph(f"Figure {counters['figure']}: "
                                           + quote.format(fig["caption"]), st["caption"])
                 story.append(_figure(png, caption, width, MAX_FIGURE_HEIGHT * frame_h))
+        story += _references(numbering.works, st, frame_h)
         story += _appendix(secs, summary, st, width, frame_h)
         story.append(Spacer(1, 1))
         path = run.path("report.pdf")
@@ -195,15 +199,24 @@ class _Maths:
         return png, w * 72 / self.DPI, h * 72 / self.DPI, depth
 
     def paragraph(self, text: str, style):
-        """A Paragraph (or a displayed equation) of `text`, its maths typeset."""
+        """A Paragraph (or a displayed equation, "$$...$$(n)" numbered n at the right) of
+        `text`, its maths typeset."""
         from reportlab.platypus import Image, KeepTogether, Paragraph, Spacer
+        from reportlab.platypus import Table as RLTable
         t = text.strip()
-        if t.startswith("$$") and t.endswith("$$"):
-            png, w, h, _ = self._render(t[2:-2], style.fontSize + 1)
-            scale = min(1.0, self.width / w)          # a long equation shrunk to the width
+        shown = DISPLAYED.match(t)
+        if shown:
+            png, w, h, _ = self._render(shown.group(1), style.fontSize + 1)
+            side, gap = 0.07 * self.width, 8.0        # the number's column, each side
+            scale = min(1.0, (self.width - 2 * side - 2 * gap) / w)   # a long one shrunk
             img = Image(str(png), width=w * scale, height=h * scale)
-            img.hAlign = "CENTER"
-            return KeepTogether([Spacer(1, 2), img, Spacer(1, style.spaceAfter + 2)])
+            number = Paragraph(f"({shown.group(2)})", style) if shown.group(2) else ""
+            row = RLTable([["", img, number]], colWidths=[side, self.width - 2 * side, side])
+            row.setStyle([("ALIGN", (1, 0), (1, 0), "CENTER"), ("ALIGN", (2, 0), (2, 0), "RIGHT"),
+                          ("VALIGN", (0, 0), (-1, -1), "MIDDLE"),
+                          ("LEFTPADDING", (0, 0), (-1, -1), 0),
+                          ("RIGHTPADDING", (0, 0), (-1, -1), 0)])
+            return KeepTogether([Spacer(1, 2), row, Spacer(1, style.spaceAfter + 2)])
         out = []
         for i, part in enumerate(MATHS.split(text)):
             if i % 2 == 0:
@@ -426,6 +439,15 @@ def _settings(secs) -> list:
     return [(k, next(iter(vs)) if len(vs) == 1 else
              "; ".join(f"{v} ({', '.join(titles)})" for v, titles in vs.items()))
             for k, vs in values.items()]
+
+
+def _references(works, st, frame_h) -> list:
+    """The References list: [n] and each cited work, in the order of first citation."""
+    from reportlab.platypus import CondPageBreak, Paragraph
+    if not works:
+        return []
+    return [CondPageBreak(0.2 * frame_h), _heading("References", st["h1"], 0)] + [
+        Paragraph(escape(entry), st["body"], bulletText=f"[{n}]") for n, entry in works]
 
 
 def _appendix(secs, summary, st, width, frame_h):

@@ -28,8 +28,9 @@ class PartResult:
     text, tables, discussion: the report section's paragraphs before the figures, its
     tables (`appkit.document.Table`) and its paragraphs after them, as templates quoting
     summary.json; videos: {file name: function(path) that writes it}; position: where
-    the section goes in report.pdf (sections in increasing position, then by key).
-    Captions are templates too.
+    the section goes in report.pdf (sections in increasing position, then by key);
+    references: {key: entry} of the works its text cites as "[@key]". Captions are
+    templates too.
     """
 
     key: str
@@ -46,6 +47,7 @@ class PartResult:
     discussion: list = field(default_factory=list)
     videos: dict = field(default_factory=dict)
     position: float = 0.0
+    references: dict = field(default_factory=dict)
 
 
 def omit_if_none(default=None):
@@ -105,7 +107,8 @@ def write(run, results, command: str, settings: dict, remove=(), close_figures=T
                   for e in r.errors]                     # quoted as they are, no maths
         report.save_section(run, r.key, r.title, r.figures, r.settings, run.id,
                             [f"This part failed: {e}." for e in failed] + list(r.text),
-                            r.tables, r.discussion, list(r.videos), r.position)
+                            r.tables, r.discussion, list(r.videos), r.position,
+                            references=r.references)
         entries.update({k: {**summary_dict(v), "run": run.id,
                             **({"failed": list(r.errors)} if r.errors else {})}
                         for k, v in r.summaries.items()})
@@ -212,9 +215,13 @@ def _section_shape(data, summary: dict) -> str | None:
     return None
 
 
+RESULT_EXTRAS = ("fast", "apps")      # the extras whose packages compute or draw results
+
+
 def versions(distribution: str = "core-ddp") -> dict:
     """Python's version, and those of the project's distribution and of every package it
-    requires (any extra) that is installed: what made the results."""
+    requires that is installed, itself or through an extra of RESULT_EXTRAS: what made the
+    results (not the test or benchmark tools)."""
     import re
     from importlib import metadata
     out = {"python": platform.python_version()}
@@ -222,7 +229,10 @@ def versions(distribution: str = "core-ddp") -> dict:
         required = metadata.requires(distribution) or []
     except metadata.PackageNotFoundError:
         required = []
-    names = [distribution] + [re.match(r"[A-Za-z0-9_.-]+", r).group(0) for r in required]
+    extras = [re.search(r"""extra\s*==\s*["']([\w-]+)["']""", r) for r in required]
+    names = [distribution] + [re.match(r"[A-Za-z0-9_.-]+", r).group(0)
+                              for r, e in zip(required, extras)
+                              if e is None or e.group(1) in RESULT_EXTRAS]
     for name in dict.fromkeys(names):
         try:
             out[name] = metadata.version(name)

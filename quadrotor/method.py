@@ -1,9 +1,15 @@
 """The method as the report states it once, at the head of part 1: the model as
-implemented (eqs. 4-10, the rotation reading), the cost, DDP's backward pass with
-regularization (eq. 20) and the line search (eq. 19, Algorithm 2). Paragraphs are report
-templates: maths between dollar signs, "$$...$$" displayed."""
+implemented (the sheet's eqs. 4-10, the rotation reading, the parameters), the cost, DDP's
+backward pass with both kinds of regularization (the sheet's eqs. 20-22) and their
+schedule, the expected reductions and the line search (eq. 19, Algorithm 2). Paragraphs
+are report templates: maths between dollar signs, "$$...$$" displayed and numbered,
+"[#label]" an equation and "[@key]" a work of REFERENCES cited."""
 
 from __future__ import annotations
+
+import math
+
+from core_ddp import Options
 
 from .config import Config
 
@@ -11,16 +17,21 @@ MODEL = [
     "The quadrotor of the course sheet has twelve states, the position "
     "$\\mathbf{p} = (x, y, z)$, its velocity, the Euler angles $(\\phi, \\theta, \\psi)$ and "
     "the body rates $(p, q, r)$, and four rotor thrusts $u_1, \\ldots, u_4$. As implemented "
-    "(eqs. 6 to 10), with the sheet's parameters:",
+    "(the sheet's eqs. 6 to 10):",
     "$$m\\,\\ddot{\\mathbf{p}} = R(\\phi,\\theta,\\psi)\\,e_3\\,\\sum_{i=1}^{4} u_i "
     "- m g\\,e_3 + f, \\qquad (\\dot\\phi, \\dot\\theta, \\dot\\psi) = W(\\phi, \\theta)\\,"
-    "(p, q, r)$$",
+    "(p, q, r)$$ #translation",
     "$$I_{xx}\\dot p = \\frac{\\sqrt{2}}{2} l\\,(u_1 + u_3 - u_2 - u_4) - (I_{zz} - I_{yy})\\,"
-    "q r, \\qquad I_{yy}\\dot q = \\frac{\\sqrt{2}}{2} l\\,(u_3 + u_4 - u_1 - u_2) "
-    "+ (I_{zz} - I_{xx})\\,p r$$",
-    "$$I_{zz}\\dot r = k_t\\,(u_1 + u_4 - u_2 - u_3)$$",
-    "where $f$ is a constant external force (zero in the plan; the wind of part 2's plant) "
-    "and $W$ is the Euler-rate matrix of eq. 10.",
+    "q r$$ #roll",
+    "$$I_{yy}\\dot q = \\frac{\\sqrt{2}}{2} l\\,(u_3 + u_4 - u_1 - u_2) "
+    "+ (I_{zz} - I_{xx})\\,p r$$ #pitch",
+    "$$I_{zz}\\dot r = k_t\\,(u_1 + u_4 - u_2 - u_3)$$ #yaw",
+    "where $f$ is a constant external force (zero in the plan; the wind of part 2's plant), "
+    "$W$ is the Euler-rate matrix of the sheet's eq. 10, and the parameters are the sheet's: "
+    "mass $m$ = {part1.problem.params.m} kg, arm $l$ = {part1.problem.params.l} m, inertias "
+    "$I_{xx}$ = {part1.problem.params.Ixx}, $I_{yy}$ = {part1.problem.params.Iyy} and "
+    "$I_{zz}$ = {part1.problem.params.Izz} kg m$^2$, rotor torque constant $k_t$ = "
+    "{part1.problem.params.kt} m and $g$ = {part1.problem.params.g} m/s$^2$.",
 ]
 ROTATION = {
     "transposed":
@@ -38,10 +49,10 @@ ROTATION = {
         "for comparison with solutions that used it.",
 }
 INTEGRATION = {
-    "euler": "$$x_{k+1} = x_k + \\Delta t\\,F(x_k, u_k)$$",
-    "semi-implicit": "$$v_{k+1} = v_k + \\Delta t\\,F_v(x_k, u_k), \\qquad "
-                     "q_{k+1} = q_k + \\Delta t\\,F_q(q_k, v_{k+1})$$",
-    "rk4": "$$x_{k+1} = x_k + \\frac{\\Delta t}{6}\\,(k_1 + 2 k_2 + 2 k_3 + k_4)$$",
+    "euler": "$$x_{t+1} = x_t + \\Delta t\\,F(x_t, u_t)$$ #step",
+    "semi-implicit": "$$v_{t+1} = v_t + \\Delta t\\,F_v(x_t, u_t), \\qquad "
+                     "q_{t+1} = q_t + \\Delta t\\,F_q(q_t, v_{t+1})$$ #step",
+    "rk4": "$$x_{t+1} = x_t + \\frac{\\Delta t}{6}\\,(F_1 + 2 F_2 + 2 F_3 + F_4)$$ #step",
 }
 INTEGRATION_WORDS = {
     "euler": "explicit Euler steps",
@@ -52,40 +63,98 @@ INTEGRATION_WORDS = {
 COST_AND_DDP = [
     "The flight is discretized by {integration} of $\\Delta t$ = "
     "{part1.problem.dt} s over N = {part1.problem.N} steps ($t_f$ = "
-    "{part1.problem.tf_s} s):",
+    "{part1.problem.tf_s} s), written $x_{t+1} = f(x_t, u_t)$ for $t = 0, \\ldots, N-1$:",
     None,                                 # the integration scheme's equation
     "The plan minimizes, from the start ({part1.problem.x0}) m at rest to the goal "
     "$x_g$ at ({part1.problem.goal}) m at rest,",
-    "$$J = \\sum_{k=0}^{N-1} \\frac{1}{2}(u_k - u_h)^T R\\,(u_k - u_h) + \\frac{1}{2}"
-    "(x_k - x_g)^T Q\\,(x_k - x_g) + \\frac{1}{2}(x_N - x_g)^T Q_f\\,(x_N - x_g)$$",
-    "with the hover thrust $u_h = m g / 4$ = {part1.problem.hover_thrust_N:.4f} N per rotor "
+    "$$J = \\sum_{t=0}^{N-1} \\left[\\frac{1}{2}\\|u_t - u_h\\|^2_R + \\frac{1}{2}"
+    "\\|x_t - x_g\\|^2_Q\\right] + \\frac{1}{2}\\|x_N - x_g\\|^2_{Q_f}$$ #cost",
+    "where $\\|e\\|^2_W = e^T W e$, with the hover thrust $u_h = m g / 4$ = "
+    "{part1.problem.hover_thrust_N:.4f} N per rotor "
     "as the control reference and hover thrust at every step as the first guess. Each DDP "
-    "iteration expands the cost-to-go to second order along the current trajectory and "
-    "computes, backwards from $V_N = \\ell_N$, the feedback law of each step:",
-    "$$Q_{uu} = \\ell_{uu} + f_u^T V'_{xx} f_u + V'_x \\cdot f_{uu} + \\mu I, \\qquad "
-    "k_k = -Q_{uu}^{-1} Q_u, \\qquad K_k = -Q_{uu}^{-1} Q_{ux}$$",
-    "$$V_x = Q_x + K_k^T Q_{uu} k_k + K_k^T Q_u + Q_{ux}^T k_k, \\qquad "
-    "V_{xx} = Q_{xx} + K_k^T Q_{uu} K_k + K_k^T Q_{ux} + Q_{ux}^T K_k$$",
-    "The regularization of eq. 20 adds $\\mu I$ to $Q_{uu}$ and raises $\\mu$ until "
-    "$\\lambda_{min}(Q_{uu}) > \\xi$, tested by a Cholesky factorization. With the method "
-    "{part1.method}, an iteration where some $Q_{uu}$ fails that test at the current "
-    "$\\mu$ drops the second-order dynamics term $V'_x \\cdot f_{uu}$ (a Gauss-Newton pass) "
-    "instead of raising $\\mu$; near the optimum every pass is full DDP. The forward pass "
-    "is the line search of eq. 19 and Algorithm 2:",
-    "$$\\tilde u_k = \\bar u_k + \\epsilon\\,k_k + K_k\\,(\\tilde x_k - \\bar x_k), \\qquad "
-    "\\epsilon = 1, \\frac{1}{2}, \\frac{1}{4}, \\ldots$$",
-    "A step is accepted when the actual reduction of $J$ is at least a small fraction "
-    "($10^{-4}$) of the reduction the quadratic model expects, "
-    "$-(\\epsilon \\Delta V_1 + \\epsilon^2 \\Delta V_2)$; the iterations stop when the "
-    "feed-forward step or the relative change of the cost falls below its tolerance.",
+    "iteration [@jacobson1970] expands the cost-to-go to second order along the current "
+    "trajectory $(\\bar x_t, \\bar u_t)$. Backwards from $V_x = Q_f (\\bar x_N - x_g)$, "
+    "$V_{xx} = Q_f$ at $t = N$, with $\\ell$ the running cost, every derivative taken at "
+    "step t and a prime marking step t+1:",
+    "$$Q_x = \\ell_x + f_x^T V'_x, \\qquad Q_u = \\ell_u + f_u^T V'_x$$ #gradients",
+    "$$Q_{xx} = \\ell_{xx} + f_x^T V'_{xx} f_x + V'_x \\cdot f_{xx}$$ #qxx",
+    "$$Q_{ux} = \\ell_{ux} + f_u^T V'_{xx} f_x + V'_x \\cdot f_{ux}, \\qquad "
+    "Q_{uu} = \\ell_{uu} + f_u^T V'_{xx} f_u + V'_x \\cdot f_{uu}$$ #quu",
+    "$$k_t = -\\tilde Q_{uu}^{-1} Q_u, \\qquad K_t = -\\tilde Q_{uu}^{-1} \\tilde Q_{ux}$$ #gains",
+    "$$V_x = Q_x + K_t^T Q_{uu} k_t + K_t^T Q_u + Q_{ux}^T k_t, \\qquad "
+    "V_{xx} = Q_{xx} + K_t^T Q_{uu} K_t + K_t^T Q_{ux} + Q_{ux}^T K_t$$ #value",
+    "where $V'_x \\cdot f_{xx}$ is $\\sum_i V'_{x,i}\\,\\partial^2 f_i / \\partial x^2$, and "
+    "the value update [#value] uses the blocks before regularization [@tassa2012]. The "
+    "regularized blocks are, for the control regularization of the sheet's eq. 20 and the "
+    "state regularization of its eqs. 21 and 22,",
+    "$$\\tilde Q_{uu} = Q_{uu} + \\mu I,\\ \\tilde Q_{ux} = Q_{ux} \\qquad \\mathrm{or} \\qquad "
+    "\\tilde Q_{uu} = Q_{uu} + \\mu f_u^T f_u,\\ \\tilde Q_{ux} = Q_{ux} + \\mu f_u^T f_x$$ "
+    "#regularization",
+    "and the pass is accepted when $\\lambda_{min}(\\tilde Q_{uu}) > \\xi$ = XI at every "
+    "step, tested by a Cholesky factorization. The schedule of $\\mu$ is Tassa, Erez and "
+    "Todorov's [@tassa2012]: $\\mu$ starts at MU_INIT; a failed pass sets "
+    "$\\delta \\leftarrow \\max(\\delta_0, \\delta\\,\\delta_0)$ and $\\mu \\leftarrow "
+    "\\max(\\mu_{min}, \\mu\\,\\delta)$ and repeats it; an accepted step sets $\\delta "
+    "\\leftarrow \\min(1/\\delta_0, \\delta/\\delta_0)$ and $\\mu \\leftarrow \\mu\\,\\delta$, "
+    "or 0 below $\\mu_{min}$; $\\delta_0$ = MU_FACTOR, $\\mu_{min}$ = MU_MIN, and the solve "
+    "stops past $\\mu_{max}$ = MU_MAX. METHOD_SENTENCE The pass also gives the reductions "
+    "the quadratic model expects,",
+    "$$\\Delta V_1 = \\sum_{t=0}^{N-1} k_t^T Q_u, \\qquad \\Delta V_2 = \\frac{1}{2} "
+    "\\sum_{t=0}^{N-1} k_t^T Q_{uu} k_t$$ #expected",
+    "The forward pass is the line search of the sheet's eq. 19 and Algorithm 2: for "
+    "$\\epsilon = 1, \\frac{1}{2}, \\frac{1}{4}, \\ldots, 2^{-EPS_LAST}$ in turn, roll out",
+    "$$\\tilde u_t = \\bar u_t + \\epsilon\\,k_t + K_t\\,(\\tilde x_t - \\bar x_t), \\qquad "
+    "\\tilde x_{t+1} = f(\\tilde x_t, \\tilde u_t), \\qquad \\tilde x_0 = x_0$$ #linesearch",
+    "and accept the first step whose actual reduction $J(\\bar u) - J(\\tilde u)$ is more "
+    "than ACCEPT of the expected $-(\\epsilon \\Delta V_1 + \\epsilon^2 \\Delta V_2)$ from "
+    "[#expected]; when none is, $\\mu$ rises as after a failed pass. The iterations stop "
+    "when $\\mu$ is zero and the feed-forward step $\\frac{1}{N} \\sum_t \\max_i |k_{t,i}| / "
+    "(|\\bar u_{t,i}| + 1)$ is below TOL_STEP, or when an accepted step changes $J$ by less "
+    "than TOL_COST of itself.",
 ]
+
+METHODS = {       # how the method named by part1.method treats a pass that fails
+    "hybrid": "Where some $Q_{uu}$ fails at the current $\\mu$, the pass is first repeated "
+              "without the second-order dynamics terms $V'_x \\cdot f$ (a Gauss-Newton "
+              "pass), while such passes keep paying; near the optimum every pass is full DDP.",
+    "ddp": "Every pass keeps the second-order dynamics terms (full DDP).",
+    "ilqr": "Every pass drops the second-order dynamics terms $V'_x \\cdot f$ (iLQR, a "
+            "Gauss-Newton method).",
+}
+
+REFERENCES = {
+    "jacobson1970": "D. H. Jacobson and D. Q. Mayne. Differential Dynamic Programming. "
+                    "American Elsevier, New York, 1970.",
+    "tassa2012": "Y. Tassa, T. Erez and E. Todorov. Synthesis and stabilization of complex "
+                 "behaviors through online trajectory optimization. IEEE/RSJ International "
+                 "Conference on Intelligent Robots and Systems (IROS), 2012.",
+    "tassa2014": "Y. Tassa, N. Mansard and E. Todorov. Control-limited differential dynamic "
+                 "programming. IEEE International Conference on Robotics and Automation "
+                 "(ICRA), 2014.",
+}
+
+
+def _tex(x: float) -> str:
+    """A setting for the maths: 1e-09 as 10^{-9}, 1.6 as it is."""
+    if x != 0 and abs(math.log10(abs(x))) >= 3 and float(x) == 10.0 ** round(math.log10(x)):
+        return f"$10^{{{round(math.log10(x))}}}$"
+    return f"{x:g}"
 
 
 def text(config: Config) -> list:
-    """Part 1's method paragraphs for `config` (its rotation and integration scheme)."""
+    """Part 1's method paragraphs for `config` (its rotation, integration scheme and
+    method); the solver's thresholds are the defaults of `core_ddp.Options`."""
+    o = Options()
+    values = {"XI": _tex(o.xi), "MU_INIT": _tex(o.mu_init), "MU_FACTOR": _tex(o.mu_factor),
+              "MU_MIN": _tex(o.mu_min), "MU_MAX": _tex(o.mu_max),
+              "EPS_LAST": str(round(-math.log2(o.eps[-1]))), "ACCEPT": _tex(o.accept_ratio),
+              "TOL_STEP": _tex(o.tol_step), "TOL_COST": _tex(o.tol_cost),
+              "METHOD_SENTENCE": METHODS[config.part1.method]}
     m = config.model
     out = MODEL + [ROTATION[m.rotation]]
     for p in COST_AND_DDP:
         p = INTEGRATION[m.integrator] if p is None else p
+        for key, value in values.items():
+            p = p.replace(key, value)
         out.append(p.replace("{integration}", INTEGRATION_WORDS[m.integrator]))
     return out

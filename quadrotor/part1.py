@@ -7,7 +7,7 @@ Cost: sum_k 0.5 (u_k - u_h)^T R (u_k - u_h) + 0.5 (x_k - x_g)^T Q (x_k - x_g)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -20,6 +20,7 @@ from core_ddp.solver import in_words
 from . import animation, plots
 from . import model as quad
 from .config import Config
+from .method import REFERENCES
 from .method import text as method_text
 from .model import Params
 
@@ -142,6 +143,7 @@ class ProblemSummary:
     hover_thrust_N: float
     rotation: str
     integrator: str
+    params: dict          # the model's parameters in SI units (m kg, Ixx kg m^2, l m, ...)
 
 
 @dataclass
@@ -256,7 +258,7 @@ def problem_summary(config: Config, prob: Problem) -> ProblemSummary:
     return ProblemSummary(c.N, config.model.dt, c.N * config.model.dt, prob.x0[:3].tolist(),
                           prob.goal[:3].tolist(), list(c.Q), list(c.R), list(c.Qf),
                           prob.params.hover_thrust, config.model.rotation,
-                          config.model.integrator)
+                          config.model.integrator, asdict(prob.params))
 
 
 def run(config: Config, verbose=False) -> Part1Result:
@@ -293,7 +295,7 @@ def run(config: Config, verbose=False) -> Part1Result:
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
             path, prob.t, res.X, "plan", "Part 1: the DDP plan", rotation=config.model.rotation,
             params=prob.params)},
-        position=10, problem=prob, plan=res)
+        position=10, references=REFERENCES, problem=prob, plan=res)
 
 
 DISCUSSION = [
@@ -309,7 +311,7 @@ DISCUSSION = [
     "{part1.convergence.gauss_newton_passes:#Gauss-Newton pass|Gauss-Newton passes|no "
     "Gauss-Newton pass} and {part1.convergence.rejected_steps:#rejected iteration|rejected "
     "iterations|no rejected iteration} (one whose line search accepted no step).",
-    "The gains of the plan's feedback law $u = \\bar u_k + K_k (x - \\bar x_k)$, group "
+    "The gains of the plan's feedback law $u_t = \\bar u_t + K_t (x_t - \\bar x_t)$, group "
     "by group of states in the gains table and figure, first double at "
     "{part1.gains.first_doubled_s:.1f} s and peak between {part1.gains.peaks_s.0:.2f} and "
     "{part1.gains.peaks_s.1:.2f} s; at the last step "
@@ -366,7 +368,7 @@ def figures(config, prob, res, s: Part1Summary):
                           "crosses Gauss-Newton passes. {part1.iterations:#iteration} in "
                           "{part1.solve_time_s:.3f} s."),
         plots.gains(t[:-1], res.K, "Part 1: the DDP feedback gains", "part1_gains",
-                    "The size of the plan's feedback gains $K_k$ against time: the norm of "
+                    "The size of the plan's feedback gains $K_t$ against time: the norm of "
                     "the columns acting on each group of states (position, velocity, "
                     "Euler angles, body rates)."),
     ]

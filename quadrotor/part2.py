@@ -158,10 +158,12 @@ TEXT = [
     "sheet's Algorithm 1. At every step $t$ it measures the state $\\hat x_t$, solves the "
     "DDP problem of part 1 over a window of H = {part2.horizon} steps from it, applies the "
     "first control and repeats:",
-    "$$U_t = \\mathrm{DDP}_{I}(\\hat x_t, \\mathrm{shift}(U_{t-1})), \\qquad "
-    "u_t = U_t[0], \\qquad \\hat x_{t+1} = \\mathrm{measure}(x_{t+1})$$",
-    "with {part2.iterations:#DDP iteration} per step (I), warm started from the previous "
-    "window's plan shifted by one step with its feedback gains. A window that ends before "
+    "$$(\\bar u^t_0, \\ldots, \\bar u^t_{H-1}) = \\mathrm{DDP}_I(\\hat x_t;\\ \\bar u^{t-1}_1, "
+    "\\ldots, \\bar u^{t-1}_{H-1}, \\bar u^{t-1}_{H-1}), \\qquad u_t = \\bar u^t_0$$ #mpc",
+    "with I = {part2.iterations:#DDP iteration} per step (a backward pass and the line "
+    "search [#linesearch]), warm started "
+    "from the previous window's plan shifted by one step (its last step repeated), with "
+    "its feedback gains. A window that ends before "
     "$t_f$ aims, through its terminal cost, at the part-1 plan's state at its end; in the "
     "last H steps the window shrinks onto the goal at $t_f$.",
     "The plant is not the model: its mass is {part2.disturbances.mass_scale} times the "
@@ -173,8 +175,8 @@ TEXT = [
     "predicted velocity, enters its model at every step. To tell re-planning and "
     "estimation apart, the same MPC also runs without the estimate (its model the nominal "
     "one), and once on the undisturbed plant. The part-1 plan is applied on the same plant "
-    "and noise open loop, and with its own DDP gains, $u = \\bar u_k + K_k (x - \\bar "
-    "x_k)$.",
+    "and noise open loop, and with its own DDP gains, $u_t = \\bar u_t + K_t (x_t - \\bar "
+    "x_t)$.",
 ]
 
 TABLES = [

@@ -292,6 +292,7 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
                 None if constrained is None else constrained.X), arrays,
         {k: settings[k] for k in ("model", "part1", "part3")}, out, [],
         errors + ([failure] if failure else []), text=TEXT, tables=tables(s, c.mpc),
+        references=REFERENCES,
         discussion=DISCUSSION + (VARIANT_DISCUSSION if c.compare else [])
         + (alpha_discussion(s) if s.alphas else []) + (route_discussion(s) if s.routes else [])
         + (MPC_DISCUSSION if c.mpc else []),
@@ -330,19 +331,22 @@ def lines(s: Part3Summary) -> list[str]:
 TEXT = [
     "Part 3 flies part 1's task (the same start, goal, horizon and step) around the sheet's "
     "three spheres of radius 1 m, each safe set given by",
-    "$$h_i(\\mathbf{p}) = \\|\\mathbf{p} - c_i\\|^2 - r_i^2 > 0$$",
+    "$$h_i(\\mathbf{p}) = \\|\\mathbf{p} - c_i\\|^2 - r_i^2 > 0$$ #spheres",
     "with centres $c_1$ = (2.2, 2.2, 1), $c_2$ = (0, -0.2, 0) and $c_3$ = (3, 0, 0.5) m. "
     "(The sheet writes the second term of $h_1$ as $(q_y - 2.2)^2$; read here as $y$, the "
     "position's second coordinate, as in $h_2$ and $h_3$.) The avoidance uses discrete "
-    "barrier states (DBaS; Almubarak et al. 2022, eqs. 15 to 17): a barrier state is "
-    "appended to the state and propagated with the dynamics,",
-    "$$w_{k+1} = B(h(f(x_k, u_k))) - B(h(x_{g})), \\qquad "
-    "\\ell(z, u) = c(x, u) + \\alpha\\,\\|w\\|^2$$",
-    "with $\\alpha$ = {part3.alpha} and part 1's cost as $c$. The barrier function $B$ "
-    "blows up at the surface ($h \\to 0$), so a DDP step that would enter a sphere meets a "
-    "rising cost. A rollout that does enter one is rejected by the line search whatever "
-    "$B$ is: the barrier state is set undefined wherever some $h \\leq 0$ (for $B = 1/h$ "
-    "alone the value inside would be finite), so every accepted path is strictly safe.",
+    "barrier states (DBaS [@almubarak2022]; the sheet's eqs. 15 to 17): a barrier state "
+    "is appended to the state $z = (x, w)$ and propagated with the dynamics, and the cost "
+    "of every step, the last included, penalises it,",
+    "$$w_{t+1} = B(h(f(x_t, u_t))) - B(h(x_{g})), \\qquad "
+    "\\ell(z_t, u_t) = c(x_t, u_t) + \\alpha\\,\\|w_t\\|^2, \\qquad "
+    "\\ell_N(z_N) = c_N(x_N) + \\alpha\\,\\|w_N\\|^2$$ #barrierstate",
+    "with $\\alpha$ = {part3.alpha} and part 1's cost [#cost] as $c$ and $c_N$, so that "
+    "$w$ is zero at the goal. The barrier function $B$ blows up at the surface ($h \\to "
+    "0$), so a DDP step that would enter a sphere meets a rising cost. A rollout that does "
+    "enter one is rejected by the line search whatever $B$ is: the barrier state is set "
+    "undefined wherever some $h \\leq 0$ (for $B = 1/h$ alone the value inside would be "
+    "finite), so every state of an accepted path, at each time step, is strictly safe.",
     "The sheet's three barrier functions are $B = -\\log h$ (log), $B = 1/h$ (inverse) "
     "and $B = -\\log(h/(h+1))$ (log-ratio); the spheres enter through one barrier state "
     "on the product $h_1 h_2 h_3$ or through one state per sphere. The main solution uses "
@@ -351,6 +355,15 @@ TEXT = [
     "the largest $\\mu$ is repeated with the other kind). Clearances are distances to a "
     "sphere's surface, $\\|\\mathbf{p} - c_i\\| - r_i$, in metres.",
 ]
+
+REFERENCES = {
+    "almubarak2022": "H. Almubarak, K. Stachowicz, N. Sadegh and E. A. Theodorou. Safety "
+                     "embedded differential dynamic programming using discrete barrier "
+                     "states. IEEE Robotics and Automation Letters, 2022.",
+    "howell2019": "T. A. Howell, B. E. Jackson and Z. Manchester. ALTRO: a fast solver for "
+                  "constrained trajectory optimization. IEEE/RSJ International Conference "
+                  "on Intelligent Robots and Systems (IROS), 2019.",
+}
 
 DISCUSSION = [
     "The part-1 path passes through the spheres: its clearances are "
@@ -412,12 +425,12 @@ def route_discussion(s: Part3Summary) -> list:
             "the same optimum" if abs(hover.part1_cost - warm.part1_cost) < 1e-6 else
             "a costlier local optimum")
     return [
-        "The same task as a constrained problem, $h_i(x_k) \\geq 0$ at every state after "
+        "The same task as a constrained problem, $h_i(x_t) \\geq 0$ at every state after "
         "the first and no barrier, is also solved by the solver's augmented-Lagrangian DDP "
-        "(the outer loop of ALTRO, Howell et al. 2019: part 1's cost plus a "
+        "(the outer loop of ALTRO [@howell2019]: part 1's cost plus a "
         "Powell-Hestenes-Rockafellar term per constraint, the multipliers updated after "
-        "each DDP solve). From the hover guess, where IPOPT alone finds no feasible path, "
-        "it ends at part-1 cost {part3.routes.1.part1_cost:.4f} after "
+        "each DDP solve). From the hover guess it ends at part-1 cost "
+        "{part3.routes.1.part1_cost:.4f} after "
         "{part3.routes.1.iterations:#DDP iteration} in {part3.routes.1.solve_time_s:.2f} s: "
         f"{side} than the barrier-state path's. Started from the barrier-state path it "
         "keeps that path's side and reaches that side's constrained optimum, "
@@ -457,7 +470,7 @@ def tables(s: Part3Summary, with_mpc: bool):
     if s.routes:
         out.append(Table(
             "Part 3 two ways: the barrier states, and the constrained problem "
-            "$h_i(x_k) \\geq 0$ by the augmented-Lagrangian DDP from two starts",
+            "$h_i(x_t) \\geq 0$ by the augmented-Lagrangian DDP from two starts",
             ["route, start", "part-1 cost", "clearances h1, h2, h3", "iterations", "time"],
             [[f"{{part3.routes.{i}.route}}, from {{part3.routes.{i}.start}}",
               f"{{part3.routes.{i}.part1_cost:.4f}}", f"{{part3.routes.{i}.clearance_m:.3f}} m",

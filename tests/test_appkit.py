@@ -206,3 +206,14 @@ def test_a_warm_start_policy_is_not_changed_by_the_solver():
 def test_a_template_says_counts_in_words(template, values, expected):
     from appkit.document import fill
     assert fill(template, values) == expected
+
+
+@pytest.mark.parametrize("texts, message", [
+    (["$$a$$ #x", "$$b$$ #x"], "labels two equations #x"),
+    (["as [#y] shows"], r"refers to equation \[#y\]"),
+    (["after [@nobody]"], r"cites \[@nobody\], which no section's references list"),
+])
+def test_a_bad_equation_label_or_citation_names_itself(texts, message):
+    from appkit.document import Numbering
+    with pytest.raises(ValueError, match=message):
+        Numbering([{"text": texts, "references": {"a": "A."}}])

@@ -171,7 +171,8 @@ def test_a_complete_run_records_its_command_settings_versions_and_times(tmp_path
     assert info["command"].startswith("python -m quadrotor part1 --set part1.N=200")
     assert not list(out.glob("*.mp4"))                          # --no-video
     assert info["settings"]["part1"]["N"] == 200 and info["parts"] == ["part1"]
-    assert {"python", "numpy", "core-ddp"} <= set(info["versions"])
+    assert {"python", "numpy", "core-ddp", "matplotlib"} <= set(info["versions"])
+    assert not {"pytest", "ruff", "pdfplumber", "hypothesis"} & set(info["versions"])  # tools
     assert info["started"] <= info["ended"]
     manifest = json.loads((out / "report_sections" / "part1.json").read_text())
     assert manifest["run"] == s["part1"]["run"]

@@ -217,3 +217,29 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
             f"at {share['velocity']:.0%} and {share['rates']:.0%} of their peaks, those on "
             f"position and Euler angles at {share['position']:.0%} and "
             f"{share['euler']:.0%}") in text
+
+
+def test_equations_are_numbered_in_order_and_every_work_cited_is_listed(written):
+    """Read back from the PDF: the displayed equations (counted in the section manifests)
+    carry the numbers 1, 2, ... in reading order, every equation the prose cites exists,
+    and the References list holds exactly the works the prose cites, numbered in the order
+    of their first citation."""
+    manifests = [json.loads(p.read_text()) for p in
+                 sorted((written / "report_sections").glob("part*.json"))]
+    displayed = sum(t.strip().startswith("$$") for m in manifests
+                    for t in m["text"] + m["discussion"])
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = "\n".join(p.extract_text() or "" for p in pdf.pages)
+    body, _, rest = text.partition("\nReferences\n")
+    body = body.split("\nContents\n", 1)[-1]
+    listed = re.findall(r"^\[(\d+)\] ", rest.split("Appendix A. Settings")[0], re.M)
+    numbers = [int(n) for n in re.findall(r"\((\d+)\)$", body, re.M)]
+    assert displayed >= 15 and numbers == list(range(1, displayed + 1))
+    assert "[#" not in text and "[@" not in text
+    cited = [int(n) for n in re.findall(r"\[(\d+)\]", body)]
+    assert listed == [str(i) for i in range(1, len(listed) + 1)] and len(listed) >= 4
+    assert sorted(set(cited)) == list(range(1, len(listed) + 1))
+    first = list(dict.fromkeys(cited))
+    assert first == sorted(first)                      # numbered by first citation
+    for ref in re.findall(r"(?:update|from|search) \((\d+)\)", body):
+        assert 1 <= int(ref) <= displayed

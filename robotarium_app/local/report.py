@@ -13,18 +13,20 @@ ONE_ROBOT = [
     "pose to a goal pose around a disc on the arena floor. The path is planned with the same "
     "DDP core as the quadrotor, on the simulator's own Euler step of the unicycle with the "
     "wheel speeds $\\omega_R, \\omega_L$ as controls:",
-    "$$x_{k+1} = x_k + \\Delta t\\,v_k \\cos\\theta_k, \\quad y_{k+1} = y_k + \\Delta t\\,v_k "
-    "\\sin\\theta_k, \\quad \\theta_{k+1} = \\theta_k + \\Delta t\\,\\omega_k$$",
+    "$$x_{t+1} = x_t + \\Delta t\\,v_t \\cos\\theta_t, \\quad y_{t+1} = y_t + \\Delta t\\,v_t "
+    "\\sin\\theta_t, \\quad \\theta_{t+1} = \\theta_t + \\Delta t\\,\\omega_t$$ #unicycle",
     "$$v = \\frac{r}{2}(\\omega_R + \\omega_L), \\qquad \\omega = \\frac{r}{L}(\\omega_R - "
-    "\\omega_L)$$",
-    "with the wheel radius $r$ and the axle length $L$, so that the wheel-speed limit is a "
-    "box on the controls, handled by the "
-    "control-limited backward pass, and barrier states keep the robot off the four walls "
-    "and the obstacle. Each experiment is planned from the pose measured at its start, "
-    "before the robot moves; the planned path, the start, the goal and the obstacle are "
-    "drawn on the figure the testbed projects on the floor.",
+    "\\omega_L)$$ #wheels",
+    "with the wheel radius $r$ = {robotarium.model.wheel_radius_m} m, the axle length $L$ = "
+    "{robotarium.model.axle_length_m} m and the simulator's step $\\Delta t$ = "
+    "{robotarium.model.time_step_s} s. The wheel-speed limit, "
+    "{robotarium.model.wheel_limit_radps} rad/s, is a box on the controls, handled by the "
+    "control-limited backward pass [@tassa2014], and barrier states keep the robot off the "
+    "four walls and the obstacle. Each experiment is planned from the pose measured at its "
+    "start, before the robot moves; the planned path, the start, the goal and the obstacle "
+    "are drawn on the figure the testbed [@wilson2020] projects on the floor.",
     "Two experiments: feed-forward only (ff) replays the planned wheel speeds; feed-forward "
-    "plus feedback (ffb) adds the DDP gains, $u = \\bar u_k + K_k (x - \\bar x_k)$, with "
+    "plus feedback (ffb) adds the DDP gains, $u_t = \\bar u_t + K_t (x_t - \\bar x_t)$, with "
     "the heading error wrapped to $(-\\pi, \\pi]$ and the wheel speeds clipped at their "
     "limit. One session runs ff, drives back to the start with feedback, then runs ffb, "
     "here in the Robotarium's own Python simulator.",
@@ -50,7 +52,8 @@ ONE_ROBOT_DISCUSSION = [
     "at {robotarium.ffb.rms_tracking_error_m:.2cm} RMS and the robot ends "
     "{robotarium.ffb.final_position_error_m:.2cm} from the goal.",
     "The feedback costs wheel-speed margin. The plan keeps the wheels within a share of "
-    "their 12.5 rad/s limit (its largest wheel speed, replayed by ff, is "
+    "their {robotarium.model.wheel_limit_radps} rad/s limit (its largest wheel speed, "
+    "replayed by ff, is "
     "{robotarium.ff.max_wheel_speed_radps:.2f} rad/s); the corrections of ffb use part of "
     "the rest, up to {robotarium.ffb.max_wheel_speed_radps:.2f} rad/s. The simulator, which "
     "counts a robot outside the arena, a collision and a wheel speed over its limit, "
@@ -89,7 +92,8 @@ JOINT = [
 ]
 CONSENSUS = [
     "They are planned by consensus: one small DDP per robot (its pose and its one barrier "
-    "state), coordinated by ADMM on the pairs of robots that can come within reach of each "
+    "state), coordinated by ADMM [@boyd2011] on the pairs of robots that can come within "
+    "reach of each "
     "other over the horizon (a bound from their speed, starts and goals). Each pair holds "
     "copies of its two robots' paths kept the margin apart (the separation linearised about "
     "the robots' arrangement), each robot's DDP pulls its path towards its copies, and the "
@@ -102,7 +106,8 @@ RUNS_TEXT = [
     "The same scenario runs two more ways, each in a fresh simulator under the same seeded "
     "disturbances: every robot planned as if alone, run with feedback (independent); and "
     "the Robotarium's own answer, its pose controller filtered at every step by its barrier "
-    "certificates (a QP on the commands that aims to keep the robots {fleet.margin_m} m apart "
+    "certificates [@wang2017] (a QP on the commands that aims to keep the robots "
+    "{fleet.margin_m} m apart "
     "and inside the arena). The certificates do not know the floor obstacle, so in this "
     "scenario they solve a different problem; the robots also swap places across a circle "
     "with nothing on the floor, the certificates' own scenario, where both solve the same "
@@ -137,6 +142,22 @@ SWAP_DISCUSSION = [
     "{fleet.swap_certificates.min_pair_distance_m:.3f} m and end within "
     "{fleet.swap_certificates.final_position_error_m:.2cm}.",
 ]
+
+
+REFERENCES = {
+    "tassa2014": "Y. Tassa, N. Mansard and E. Todorov. Control-limited differential dynamic "
+                 "programming. IEEE International Conference on Robotics and Automation "
+                 "(ICRA), 2014.",
+    "wilson2020": "S. Wilson, P. Glotfelter, L. Wang, S. Mayya, G. Notomista, M. Mote and M. "
+                  "Egerstedt. The Robotarium: globally impactful opportunities, challenges, "
+                  "and lessons learned in remote-access, distributed control of multirobot "
+                  "systems. IEEE Control Systems Magazine, 2020.",
+    "boyd2011": "S. Boyd, N. Parikh, E. Chu, B. Peleato and J. Eckstein. Distributed "
+                "optimization and statistical learning via the alternating direction method "
+                "of multipliers. Foundations and Trends in Machine Learning, 2011.",
+    "wang2017": "L. Wang, A. D. Ames and M. Egerstedt. Safety barrier certificates for "
+                "collisions-free multirobot systems. IEEE Transactions on Robotics, 2017.",
+}
 
 
 def text(M: int, planner: str | None = None, disturbed: bool = True) -> list:

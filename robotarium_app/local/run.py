@@ -23,6 +23,7 @@ from appkit.results import PartResult, inline, omit_if_none
 from core_ddp.consensus import in_process
 from robotarium_app.onboard.adapter import open_robotarium
 from robotarium_app.onboard.fleet import fleet
+from robotarium_app.onboard.model import AXLE_LENGTH, WHEEL_LIMIT, WHEEL_RADIUS
 from robotarium_app.onboard.session import HOW, planner_of, run_session, track
 
 from . import certificates, figures, independent, planners, report, swap
@@ -45,6 +46,7 @@ class RobotariumSummary:
     figure: str                   # "shown", "off" or why the figure could not be drawn
     disturbance: dict             # DisturbanceConfig as used
     session_wall_time_s: float
+    model: dict                   # the unicycle's wheel radius, axle, step and wheel limit
     experiments: dict = inline()  # {"ff" | "return" | "ffb" | "independent" |
     #                                "certificates": metrics.ExperimentSummary}
     margin_m: float | None = omit_if_none()   # between two robots' centres (several)
@@ -135,7 +137,10 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
         api=type(robot.r).__module__,
         figure=robot.figure_note or ("shown" if robot.axes is not None else "off"),
         disturbance={k_: list(v) if isinstance(v, tuple) else v for k_, v in asdict(d).items()},
-        session_wall_time_s=wall, experiments=summaries,
+        session_wall_time_s=wall, model={
+            "wheel_radius_m": WHEEL_RADIUS, "axle_length_m": AXLE_LENGTH,
+            "time_step_s": robot.time_step, "wheel_limit_radps": WHEEL_LIMIT},
+        experiments=summaries,
         margin_m=f.margin if M > 1 else None, planner=planner_of(cfg, M) if M > 1 else None,
         planners=planner_rows)
     caps = report.captions(k, M, cfg, robot.time_step, runs)
@@ -169,7 +174,8 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
                                                                   cfg.disturbance.enabled),
                       tables=[report.table(k, M, summaries)] + (
                           [report.planner_table(k, planner_rows)] if planner_rows else []),
-                      discussion=report.discussion(M, runs), position=POSITION + (M > 1))
+                      discussion=report.discussion(M, runs), position=POSITION + (M > 1),
+                      references=report.REFERENCES)
 
 
 def _lines(k, M, summaries) -> list:
