@@ -28,7 +28,7 @@ DEFAULT_TITLE = "Trajectory optimisation with Differential Dynamic Programming"
 # ---- what a run saves ---------------------------------------------------------------
 def save_section(run, key: str, title: str, figures, settings: dict, run_id: str = "",
                  text=(), tables=(), discussion=(), videos=(), position=0.0, dpi=None,
-                 references=None):
+                 references=None, answers=()):
     """Write the figures [(name, figure, caption)] as PNG and the section manifest (its
     `position` in the report: sections in increasing position)."""
     entries = []
@@ -39,7 +39,8 @@ def save_section(run, key: str, title: str, figures, settings: dict, run_id: str
                 "tables": [{"caption": t.caption, "header": list(t.header),
                             "rows": [list(r) for r in t.rows]} for t in tables],
                 "figures": entries, "discussion": list(discussion), "videos": list(videos),
-                "references": dict(references or {}), "settings": settings}
+                "references": dict(references or {}), "answers": [list(a) for a in answers],
+                "settings": settings}
     run.path(f"report_sections/{key}.json").write_text(json.dumps(manifest, indent=1) + "\n")
 
 
@@ -151,11 +152,14 @@ def build(run) -> Path:
         toc.levelStyles = [st["toc1"], st["toc2"]]
         story += [Spacer(1, 24), Paragraph("Contents", st["h1plain"]), toc, PageBreak()]
         counters = {"figure": 0, "table": 0}
+        where = {}                      # section number -> (its tables, its figures)
         for i, sec in enumerate(secs, 1):
             story += [CondPageBreak(0.3 * frame_h), _heading(f"{i}. {sec['title']}", st["h1"], 0)]
             story += [para(t) for t in sec.get("text", [])]
+            where[i] = ([], [])
             for table in sec.get("tables", []):
                 counters["table"] += 1
+                where[i][0].append(counters["table"])
                 story += _table(table, quote, counters["table"], st, width, maths)
             if sec.get("discussion"):
                 story.append(_heading(f"{i}.1 Results", st["h2"], 1))
@@ -165,9 +169,11 @@ def build(run) -> Path:
                 if png is None:
                     continue
                 counters["figure"] += 1
+                where[i][1].append(counters["figure"])
                 caption = maths.paragraph(f"Figure {counters['figure']}: "
                                           + quote.format(fig["caption"]), st["caption"])
                 story.append(_figure(png, caption, width, MAX_FIGURE_HEIGHT * frame_h))
+        story += _conclusion(secs, where, quote, st, width, frame_h, maths)
         story += _references(numbering.works, st, frame_h)
         story += _appendix(secs, summary, st, width, frame_h)
         story.append(Spacer(1, 1))
@@ -439,6 +445,43 @@ def _settings(secs) -> list:
     return [(k, next(iter(vs)) if len(vs) == 1 else
              "; ".join(f"{v} ({', '.join(titles)})" for v, titles in vs.items()))
             for k, vs in values.items()]
+
+
+def _conclusion(secs, where, quote, st, width, frame_h, maths) -> list:
+    """The Conclusion: one row per task a section answers (its "answers": [task, result]
+    templates), with the section, tables and figures where the answer is shown."""
+    from reportlab.platypus import CondPageBreak, Paragraph, Spacer
+    from reportlab.platypus import Table as RLTable
+    rows = []
+    for i, sec in enumerate(secs, 1):
+        tables, figures = where[i]
+        shown = "; ".join([f"Section {i}"] + [f"{what} {_span(numbers)}" for what, numbers in
+                                              (("Tables" if len(tables) > 1 else "Table", tables),
+                                               ("Figures" if len(figures) > 1 else "Figure",
+                                                figures)) if numbers])
+        rows += [[maths.paragraph(quote.format(task), st["cell"]),
+                  maths.paragraph(quote.format(result), st["cell"]),
+                  Paragraph(escape(shown), st["cell"])] for task, result in sec.get("answers", [])]
+    if not rows:
+        return []
+    head = [Paragraph(f"<b>{h}</b>", st["cell"]) for h in ("task", "result", "shown in")]
+    t = RLTable([head] + rows, colWidths=[0.3 * width, 0.45 * width, 0.25 * width],
+                repeatRows=1)
+    t.setStyle(_grid())
+    return [CondPageBreak(0.3 * frame_h), _heading("Conclusion", st["h1"], 0),
+            Paragraph("Each task of the course sheet, what this work found, and where the "
+                      "report shows it:", st["body"]), t, Spacer(1, 12)]
+
+
+def _span(numbers: list) -> str:
+    """[3, 4, 5, 7] as "3 to 5, 7"."""
+    runs, start = [], numbers[0]
+    for a, b in zip(numbers, numbers[1:] + [None]):
+        if b != a + 1:
+            runs.append(str(start) if start == a else
+                        f"{start} and {a}" if a == start + 1 else f"{start} to {a}")
+            start = b
+    return ", ".join(runs)
 
 
 def _references(works, st, frame_h) -> list:

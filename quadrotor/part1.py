@@ -295,7 +295,16 @@ def run(config: Config, verbose=False) -> Part1Result:
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
             path, prob.t, res.X, "plan", "Part 1: the DDP plan", rotation=config.model.rotation,
             params=prob.params)},
-        position=10, references=REFERENCES, problem=prob, plan=res)
+        position=10, references=REFERENCES, answers=ANSWERS, problem=prob, plan=res)
+
+
+ANSWERS = [(   # the report's Conclusion: the sheet's task, what was found
+    "1. DDP from ({part1.problem.x0}) to ({part1.problem.goal}) m at rest, $t_f$ = "
+    "{part1.problem.tf_s} s, $\\Delta t$ = {part1.problem.dt} s, with line search and "
+    "regularization; the states, the inputs and the 3D path plotted",
+    "The solver stopped after {part1.iterations:#iteration} in {part1.solve_time_s:.2f} s "
+    "because {part1.stop}; the plan ends {part1.final_position_error_m:.2cm} from the goal "
+    "at {part1.final_speed_mps:.2cm}/s.")]
 
 
 DISCUSSION = [

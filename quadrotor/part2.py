@@ -121,7 +121,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       figures(config, part1, runs, s, m.controller.stats),
                       {"trajectory_part2.npz": arrays},
                       {k: settings[k] for k in ("model", "part1", "part2")}, lines(s),
-                      errors=failures, text=TEXT, tables=TABLES,
+                      errors=failures, text=TEXT, tables=TABLES, answers=ANSWERS,
                       discussion=DISCUSSION + (tradeoff_discussion(s) if s.tradeoff else []),
                       videos={"quadrotor_part2.mp4": lambda path: animation.animate(
                           path, prob.t, m.X, "mpc", "Part 2: recursive MPC on the disturbed "
@@ -152,6 +152,13 @@ def lines(s: Part2Summary) -> list[str]:
 
 LINE_LABELS = {"open_loop": "open loop", "feedback": "plan + DDP feedback",
                "mpc": "recursive MPC"}
+
+ANSWERS = [(   # the report's Conclusion: the sheet's task, what was found
+    "2. Part 1's task by recursive MPC",
+    "On the disturbed plant the offset-free MPC ends {part2.mpc.final_position_error_m:.2cm} "
+    "from the goal, against {part2.open_loop.final_position_error_m:.2f} m for the plan "
+    "open loop and {part2.feedback.final_position_error_m:.2f} m with its gains; a re-plan "
+    "takes {part2.mpc.step_time_ms.p50:.2f} ms (median).")]
 
 TEXT = [
     "Part 2 flies part 1's task again with a controller that re-plans: recursive MPC, the "

@@ -292,7 +292,7 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
                 None if constrained is None else constrained.X), arrays,
         {k: settings[k] for k in ("model", "part1", "part3")}, out, [],
         errors + ([failure] if failure else []), text=TEXT, tables=tables(s, c.mpc),
-        references=REFERENCES,
+        references=REFERENCES, answers=answers(s),
         discussion=DISCUSSION + (VARIANT_DISCUSSION if c.compare else [])
         + (alpha_discussion(s) if s.alphas else []) + (route_discussion(s) if s.routes else [])
         + (MPC_DISCUSSION if c.mpc else []),
@@ -355,6 +355,16 @@ TEXT = [
     "the largest $\\mu$ is repeated with the other kind). Clearances are distances to a "
     "sphere's surface, $\\|\\mathbf{p} - c_i\\| - r_i$, in metres.",
 ]
+
+def answers(s: Part3Summary) -> list:
+    """The report's Conclusion row: the sheet's task, what was found."""
+    kept = "keeps every sphere clear at its time steps" if min(s.clearance_m) > 0 else \
+        "enters a sphere"
+    return [("3. Part 1's task around the sheet's three spheres with discrete barrier states",
+             f"The barrier-state path {kept}, at clearances ({{part3.clearance_m:.3f}}) m, "
+             "and ends {part3.final_position_error_m:.2cm} from the goal after "
+             "{part3.iterations:#iteration}.")]
+
 
 REFERENCES = {
     "almubarak2022": "H. Almubarak, K. Stachowicz, N. Sadegh and E. A. Theodorou. Safety "

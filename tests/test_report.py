@@ -243,3 +243,26 @@ def test_equations_are_numbered_in_order_and_every_work_cited_is_listed(written)
     assert first == sorted(first)                      # numbered by first citation
     for ref in re.findall(r"(?:update|from|search) \((\d+)\)", body):
         assert 1 <= int(ref) <= displayed
+
+
+def test_the_conclusion_maps_each_task_to_the_tables_and_figures_of_its_section(written):
+    """The Conclusion's last column, read back from the PDF, against the section manifests'
+    own counts of tables and figures: Section i; Tables a to b; Figures c to d."""
+    manifests = [json.loads(p.read_text()) for p in
+                 sorted((written / "report_sections").glob("part*.json"))]
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        page = next(p for p in pdf.pages if "\nConclusion\n" in (p.extract_text() or ""))
+        rows = [[" ".join((c or "").split()) for c in row] for t in page.extract_tables()
+                for row in t if row and row[0] and row[0] != "task"]
+    shown = [row[2] for row in rows]
+    assert [row[0][:3] for row in rows] == [f"{i}. " for i in range(1, len(manifests) + 1)]
+    tables = figures = 0
+    for i, m in enumerate(manifests, 1):
+        nt, nf = len(m["tables"]), len(m["figures"])
+
+        def span(what, a, n):
+            return (f"{what}s {a + 1} to {a + n}" if n > 2 else
+                    f"{what}s {a + 1} and {a + 2}" if n == 2 else f"{what} {a + 1}")
+        assert shown[i - 1] == (f"Section {i}; {span('Table', tables, nt)}; "
+                                f"{span('Figure', figures, nf)}")
+        tables, figures = tables + nt, figures + nf

@@ -160,6 +160,18 @@ REFERENCES = {
 }
 
 
+def answers(M: int, runs) -> list:
+    """The report's Conclusion row of one robot's session with both experiments."""
+    if M > 1 or not {"ff", "ffb"} <= set(runs):
+        return []
+    return [("4. (bonus) DDP on the Robotarium: a unicycle, feed-forward only and "
+             "feed-forward plus feedback, the planned path drawn on the floor",
+             "Feed-forward alone ends {robotarium.ff.final_position_error_m:.2cm} from the "
+             "goal, with feedback {robotarium.ffb.final_position_error_m:.2cm}; the "
+             "simulator counted {robotarium.ff.simulator_errors:errors} in the first and "
+             "{robotarium.ffb.simulator_errors:errors} in the second.")]
+
+
 def text(M: int, planner: str | None = None, disturbed: bool = True) -> list:
     if M == 1:
         return ONE_ROBOT + (DISTURBED if disturbed else [])

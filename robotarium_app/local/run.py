@@ -175,7 +175,7 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
                       tables=[report.table(k, M, summaries)] + (
                           [report.planner_table(k, planner_rows)] if planner_rows else []),
                       discussion=report.discussion(M, runs), position=POSITION + (M > 1),
-                      references=report.REFERENCES)
+                      references=report.REFERENCES, answers=report.answers(M, runs))
 
 
 def _lines(k, M, summaries) -> list:
