@@ -25,11 +25,15 @@ ONE_ROBOT = [
     "four walls and the obstacle. Each experiment is planned from the pose measured at its "
     "start, before the robot moves; the planned path, the start, the goal and the obstacle "
     "are drawn on the figure the testbed [@wilson2020] projects on the floor.",
-    "Two experiments: feed-forward only (ff) replays the planned wheel speeds; feed-forward "
-    "plus feedback (ffb) adds the DDP gains, $u_t = \\bar u_t + K_t (x_t - \\bar x_t)$, with "
-    "the heading error wrapped to $(-\\pi, \\pi]$ and the wheel speeds clipped at their "
-    "limit. One session runs ff, drives back to the start with feedback, then runs ffb, "
-    "here in the Robotarium's own Python simulator.",
+    "The sheet's two experiments: feed-forward only (ff) replays the planned wheel speeds; "
+    "feed-forward plus feedback (ffb) adds the DDP gains, $u_t = \\bar u_t + K_t (x_t - "
+    "\\bar x_t)$, with the heading error wrapped to $(-\\pi, \\pi]$ and the wheel speeds "
+    "clipped at their limit. They run here in the Robotarium's own Python simulator.",
+]
+BETWEEN = [
+    "One session runs ff, then drives the robot back to its start on a plan of its own, "
+    "tracked with feedback (the middle row of the table below, not an experiment), then "
+    "runs ffb.",
 ]
 DISTURBED = [
     "A simulator is ideal, so the local run adds seeded imperfections: the wheel speeds "
@@ -42,6 +46,14 @@ DISTURBED = [
     "heading (the first plan starts where the robot is).",
 ]
 
+UNDISTURBED = [     # the first paragraph of ONE_ROBOT_DISCUSSION, disturbances off
+    "Without the disturbances the simulator steps the very model the plan was made on, "
+    "from the planned start, so feed-forward alone follows the plan: the tracking error "
+    "reaches {robotarium.ff.max_tracking_error_m:.2cm} (RMS "
+    "{robotarium.ff.rms_tracking_error_m:.2cm}) and the robot ends "
+    "{robotarium.ff.final_position_error_m:.2cm} from the goal; with the DDP gains it ends "
+    "{robotarium.ffb.final_position_error_m:.2cm} from it.",
+]
 ONE_ROBOT_DISCUSSION = [
     "Feed-forward alone cannot correct anything. The wheel asymmetry and bias turn the "
     "heading a little at every step, and a heading error turns into a position error that "
@@ -172,18 +184,19 @@ def answers(M: int, runs) -> list:
              "{robotarium.ffb.simulator_errors:errors} in the second.")]
 
 
-def text(M: int, planner: str | None = None, disturbed: bool = True) -> list:
+def text(M: int, planner: str | None = None, disturbed: bool = True, runs=()) -> list:
     if M == 1:
-        return ONE_ROBOT + (DISTURBED if disturbed else [])
+        return ONE_ROBOT + (BETWEEN if "return" in runs else []) + (
+            DISTURBED if disturbed else [])
     return FLEET + (CONSENSUS if planner == "consensus" else JOINT) + RUNS_TEXT
 
 
-def discussion(M: int, runs) -> list:
+def discussion(M: int, runs, disturbed: bool = True) -> list:
     """The comparison, where its runs are there."""
     if not {"ff", "ffb"} <= set(runs):
         return []
     if M == 1:
-        return ONE_ROBOT_DISCUSSION
+        return ONE_ROBOT_DISCUSSION if disturbed else UNDISTURBED + ONE_ROBOT_DISCUSSION[1:]
     return FLEET_DISCUSSION + (RETURN_DISCUSSION if "return" in runs else []) + (
         SWAP_DISCUSSION if {"swap", "swap_certificates"} <= set(runs) else [])
 

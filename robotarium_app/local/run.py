@@ -170,11 +170,12 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
     return PartResult(k, title, {k: summary}, figs,
                       {log.file_name: log.arrays() for log in logs.values()}, as_dict(cfg),
                       _lines(k, M, summaries), errors=failures,
-                      text=report.text(M, planner_of(cfg, M),
-                                                                  cfg.disturbance.enabled),
+                      text=report.text(M, planner_of(cfg, M), cfg.disturbance.enabled,
+                                       runs),
                       tables=[report.table(k, M, summaries)] + (
                           [report.planner_table(k, planner_rows)] if planner_rows else []),
-                      discussion=report.discussion(M, runs), position=POSITION + (M > 1),
+                      discussion=report.discussion(M, runs, cfg.disturbance.enabled),
+                      position=POSITION + (M > 1),
                       references=report.REFERENCES, answers=report.answers(M, runs))
 
 
