@@ -28,7 +28,7 @@ DEFAULT_TITLE = "Trajectory optimisation with Differential Dynamic Programming"
 # ---- what a run saves ---------------------------------------------------------------
 def save_section(run, key: str, title: str, figures, settings: dict, run_id: str = "",
                  text=(), tables=(), discussion=(), videos=(), position=0.0, dpi=None,
-                 references=None, answers=()):
+                 references=None, answers=(), parameters=()):
     """Write the figures [(name, figure, caption)] as PNG and the section manifest (its
     `position` in the report: sections in increasing position)."""
     entries = []
@@ -40,6 +40,7 @@ def save_section(run, key: str, title: str, figures, settings: dict, run_id: str
                             "rows": [list(r) for r in t.rows]} for t in tables],
                 "figures": entries, "discussion": list(discussion), "videos": list(videos),
                 "references": dict(references or {}), "answers": [list(a) for a in answers],
+                "parameters": [list(p) for p in parameters],
                 "settings": settings}
     run.path(f"report_sections/{key}.json").write_text(json.dumps(manifest, indent=1) + "\n")
 
@@ -175,6 +176,7 @@ def build(run) -> Path:
                 story.append(_figure(png, caption, width, MAX_FIGURE_HEIGHT * frame_h))
         story += _conclusion(secs, where, quote, st, width, frame_h, maths)
         story += _references(numbering.works, st, frame_h)
+        story += _parameters(secs, quote, st, width, frame_h, maths)
         story += _appendix(secs, summary, st, width, frame_h)
         story.append(Spacer(1, 1))
         path = run.path("report.pdf")
@@ -493,18 +495,37 @@ def _references(works, st, frame_h) -> list:
         Paragraph(escape(entry), st["body"], bulletText=f"[{n}]") for n, entry in works]
 
 
+def _parameters(secs, quote, st, width, frame_h, maths) -> list:
+    """Appendix A: every section's parameters ([symbol, meaning, value, unit] templates), a
+    row each, under its section's number."""
+    from reportlab.platypus import CondPageBreak, Paragraph
+    from reportlab.platypus import Table as RLTable
+    rows, groups = [], []
+    for i, sec in enumerate(secs, 1):
+        if sec.get("parameters"):
+            groups.append(len(rows) + 1)
+            rows.append([Paragraph(f"<b>{i}. {escape(sec['title'])}</b>", st["cell"]), "", "",
+                         ""])
+            rows += [[maths.paragraph(quote.format(c), st["cell"]) for c in p]
+                     for p in sec["parameters"]]
+    if not rows:
+        return []
+    head = [Paragraph(f"<b>{h}</b>", st["cell"]) for h in ("symbol", "meaning", "value",
+                                                           "unit")]
+    t = RLTable([head] + rows, colWidths=[0.14 * width, 0.44 * width, 0.3 * width,
+                                          0.12 * width], repeatRows=1)
+    t.setStyle(_grid())
+    for g in groups:
+        t.setStyle([("SPAN", (0, g), (-1, g)), ("BACKGROUND", (0, g), (-1, g), "#f4f4f4")])
+    return [CondPageBreak(0.3 * frame_h), _heading("Appendix A. Parameters", st["h1"], 0),
+            Paragraph("The parameters of the models, the costs and the solver behind the "
+                      "results, with their symbols in the text:", st["body"]), t]
+
+
 def _appendix(secs, summary, st, width, frame_h):
     from reportlab.platypus import CondPageBreak, Paragraph, Spacer
     from reportlab.platypus import Table as RLTable
-    story = [CondPageBreak(0.3 * frame_h), _heading("Appendix A. Settings", st["h1"], 0),
-             Paragraph("Every setting the results were computed with, once: the defaults of "
-                       "the apps' configuration, as changed by the command line.", st["body"])]
-    rows = [[Paragraph("<b>setting</b>", st["cell"]), Paragraph("<b>value</b>", st["cell"])]]
-    rows += [[Paragraph(escape(k), st["cell"]), Paragraph(escape(v), st["cell"])]
-             for k, v in _settings(secs)]
-    t = RLTable(rows, colWidths=[0.38 * width, 0.62 * width], repeatRows=1)
-    t.setStyle(_grid())
-    story.append(t)
+    story = []
     runs = summary.get("runs", {})
     if runs:
         story += [Spacer(1, 12), _heading("Appendix B. How to reproduce", st["h1"], 0),
@@ -524,6 +545,16 @@ def _appendix(secs, summary, st, width, frame_h):
                       f"from {started[0]} to {ended}") + ", with "
             + ", ".join(f"{k} {v}" for k, v in versions.items()) + "."), st["body"]))
     story += _videos(secs, st)
+    story += [CondPageBreak(0.3 * frame_h), _heading("Appendix C. Every setting", st["h1"], 0),
+              Paragraph("Every setting that has a value, as the results were computed with "
+                        "it: the defaults of the apps' configuration, as changed by the "
+                        "command line.", st["body"])]
+    rows = [[Paragraph("<b>setting</b>", st["cell"]), Paragraph("<b>value</b>", st["cell"])]]
+    rows += [[Paragraph(escape(k), st["cell"]), Paragraph(escape(v), st["cell"])]
+             for k, v in _settings(secs) if v not in ("[]", "{}", "", "None")]
+    t = RLTable(rows, colWidths=[0.38 * width, 0.62 * width], repeatRows=1)
+    t.setStyle(_grid())
+    story.append(t)
     return story
 
 

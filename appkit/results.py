@@ -30,7 +30,8 @@ class PartResult:
     summary.json; videos: {file name: function(path) that writes it}; position: where
     the section goes in report.pdf (sections in increasing position, then by key);
     references: {key: entry} of the works its text cites as "[@key]"; answers: [(task,
-    result)] templates, its rows of the report's Conclusion. Captions are templates too.
+    result)] templates, its rows of the report's Conclusion; parameters: [(symbol,
+    meaning, value, unit)] templates, its rows of Appendix A. Captions are templates too.
     """
 
     key: str
@@ -49,6 +50,7 @@ class PartResult:
     position: float = 0.0
     references: dict = field(default_factory=dict)
     answers: list = field(default_factory=list)
+    parameters: list = field(default_factory=list)
 
 
 def omit_if_none(default=None):
@@ -109,7 +111,8 @@ def write(run, results, command: str, settings: dict, remove=(), close_figures=T
         report.save_section(run, r.key, r.title, r.figures, r.settings, run.id,
                             [f"This part failed: {e}." for e in failed] + list(r.text),
                             r.tables, r.discussion, list(r.videos), r.position,
-                            references=r.references, answers=r.answers)
+                            references=r.references, answers=r.answers,
+                            parameters=r.parameters)
         entries.update({k: {**summary_dict(v), "run": run.id,
                             **({"failed": list(r.errors)} if r.errors else {})}
                         for k, v in r.summaries.items()})

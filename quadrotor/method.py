@@ -134,7 +134,7 @@ REFERENCES = {
 }
 
 
-def _tex(x: float) -> str:
+def tex(x: float) -> str:
     """A setting for the maths: 1e-09 as 10^{-9}, 1.6 as it is."""
     if x != 0 and abs(math.log10(abs(x))) >= 3 and float(x) == 10.0 ** round(math.log10(x)):
         return f"$10^{{{round(math.log10(x))}}}$"
@@ -145,10 +145,10 @@ def text(config: Config) -> list:
     """Part 1's method paragraphs for `config` (its rotation, integration scheme and
     method); the solver's thresholds are the defaults of `core_ddp.Options`."""
     o = Options()
-    values = {"XI": _tex(o.xi), "MU_INIT": _tex(o.mu_init), "MU_FACTOR": _tex(o.mu_factor),
-              "MU_MIN": _tex(o.mu_min), "MU_MAX": _tex(o.mu_max),
-              "EPS_LAST": str(round(-math.log2(o.eps[-1]))), "ACCEPT": _tex(o.accept_ratio),
-              "TOL_STEP": _tex(o.tol_step), "TOL_COST": _tex(o.tol_cost),
+    values = {"XI": tex(o.xi), "MU_INIT": tex(o.mu_init), "MU_FACTOR": tex(o.mu_factor),
+              "MU_MIN": tex(o.mu_min), "MU_MAX": tex(o.mu_max),
+              "EPS_LAST": str(round(-math.log2(o.eps[-1]))), "ACCEPT": tex(o.accept_ratio),
+              "TOL_STEP": tex(o.tol_step), "TOL_COST": tex(o.tol_cost),
               "METHOD_SENTENCE": METHODS[config.part1.method]}
     m = config.model
     out = MODEL + [ROTATION[m.rotation]]

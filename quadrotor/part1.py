@@ -20,7 +20,7 @@ from core_ddp.solver import in_words
 from . import animation, plots
 from . import model as quad
 from .config import Config
-from .method import REFERENCES
+from .method import REFERENCES, tex
 from .method import text as method_text
 from .model import Params
 
@@ -295,7 +295,41 @@ def run(config: Config, verbose=False) -> Part1Result:
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
             path, prob.t, res.X, "plan", "Part 1: the DDP plan", rotation=config.model.rotation,
             params=prob.params)},
-        position=10, references=REFERENCES, answers=ANSWERS, problem=prob, plan=res)
+        position=10, references=REFERENCES, answers=ANSWERS, parameters=parameters(),
+        problem=prob, plan=res)
+
+
+def parameters() -> list:
+    """Appendix A's rows of part 1: the model, the task, the cost and the solver (its
+    thresholds are core_ddp.Options' defaults, as the method states them)."""
+    from core_ddp import Options
+    o = Options()
+    q = "{part1.problem.params."
+    return [
+        ["$m$", "mass", q + "m}", "kg"], ["$l$", "rotor arm", q + "l}", "m"],
+        ["$I_{xx}, I_{yy}, I_{zz}$", "moments of inertia",
+         q + "Ixx}, " + q + "Iyy}, " + q + "Izz}", "kg m$^2$"],
+        ["$k_t$", "rotor torque constant", q + "kt}", "m"],
+        ["$g$", "gravity", q + "g}", "m/s$^2$"],
+        ["$\\Delta t$", "time step", "{part1.problem.dt}", "s"],
+        ["$N$, $t_f$", "steps, final time", "{part1.problem.N}, {part1.problem.tf_s}", "-, s"],
+        ["$x_0$, $x_g$", "start and goal positions (at rest)",
+         "({part1.problem.x0}), ({part1.problem.goal})", "m"],
+        ["$Q$", "running state weights (diagonal)", "{part1.problem.Q}", "-"],
+        ["$R$", "control weights (diagonal)", "{part1.problem.R}", "1/N$^2$"],
+        ["$Q_f$", "terminal state weights (diagonal)", "{part1.problem.Qf}", "-"],
+        ["$u_h$", "hover thrust per rotor", "{part1.problem.hover_thrust_N:.4f}", "N"],
+        ["$\\xi$", "smallest accepted eigenvalue of $\\tilde Q_{uu}$", tex(o.xi), "-"],
+        ["$\\mu_0, \\delta_0$", "first regularization, its factor",
+         f"{tex(o.mu_init)}, {tex(o.mu_factor)}", "-"],
+        ["$\\mu_{min}, \\mu_{max}$", "regularization floor and limit",
+         f"{tex(o.mu_min)}, {tex(o.mu_max)}", "-"],
+        ["$\\epsilon$", "line-search step sizes",
+         f"1, 1/2, ..., $2^{{-{round(-math.log2(o.eps[-1]))}}}$", "-"],
+        ["", "accepted share of the expected reduction", tex(o.accept_ratio), "-"],
+        ["", "tolerances on the step and the relative cost change",
+         f"{tex(o.tol_step)}, {tex(o.tol_cost)}", "-"],
+    ]
 
 
 ANSWERS = [(   # the report's Conclusion: the sheet's task, what was found

@@ -122,6 +122,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       {"trajectory_part2.npz": arrays},
                       {k: settings[k] for k in ("model", "part1", "part2")}, lines(s),
                       errors=failures, text=TEXT, tables=TABLES, answers=ANSWERS,
+                      parameters=PARAMETERS,
                       discussion=DISCUSSION + (tradeoff_discussion(s) if s.tradeoff else []),
                       videos={"quadrotor_part2.mp4": lambda path: animation.animate(
                           path, prob.t, m.X, "mpc", "Part 2: recursive MPC on the disturbed "
@@ -159,6 +160,16 @@ ANSWERS = [(   # the report's Conclusion: the sheet's task, what was found
     "from the goal, against {part2.open_loop.final_position_error_m:.2f} m for the plan "
     "open loop and {part2.feedback.final_position_error_m:.2f} m with its gains; a re-plan "
     "takes {part2.mpc.step_time_ms.p50:.2f} ms (median).")]
+
+PARAMETERS = [   # Appendix A's rows of part 2
+    ["$H$", "MPC window", "{part2.horizon}", "steps"],
+    ["$I$", "DDP iterations per re-plan", "{part2.iterations}", "-"],
+    ["", "plant mass over the model's", "{part2.disturbances.mass_scale}", "-"],
+    ["", "constant wind force", "({part2.disturbances.wind_N})", "N"],
+    ["", "measurement noise (standard deviation) of position, velocity, angles, rates",
+     "({part2.disturbances.noise_std})", "m, m/s, rad, rad/s"],
+    ["", "seed of the noise", "{part2.disturbances.seed}", "-"],
+]
 
 TEXT = [
     "Part 2 flies part 1's task again with a controller that re-plans: recursive MPC, the "

@@ -292,7 +292,7 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
                 None if constrained is None else constrained.X), arrays,
         {k: settings[k] for k in ("model", "part1", "part3")}, out, [],
         errors + ([failure] if failure else []), text=TEXT, tables=tables(s, c.mpc),
-        references=REFERENCES, answers=answers(s),
+        references=REFERENCES, answers=answers(s), parameters=PARAMETERS,
         discussion=DISCUSSION + (VARIANT_DISCUSSION if c.compare else [])
         + (alpha_discussion(s) if s.alphas else []) + (route_discussion(s) if s.routes else [])
         + (MPC_DISCUSSION if c.mpc else []),
@@ -364,6 +364,16 @@ def answers(s: Part3Summary) -> list:
              f"The barrier-state path {kept}, at clearances ({{part3.clearance_m:.3f}}) m, "
              "and ends {part3.final_position_error_m:.2cm} from the goal after "
              "{part3.iterations:#iteration}.")]
+
+
+PARAMETERS = [   # Appendix A's rows of part 3
+    ["$c_i$, $r_i$", "sphere centres and radius",
+     "({part3.spheres.0.center}), ({part3.spheres.1.center}), ({part3.spheres.2.center}); "
+     "{part3.spheres.0.radius}", "m"],
+    ["$\\alpha$", "weight of the barrier states", "{part3.alpha}", "-"],
+    ["$B$", "barrier function, and how the spheres combine",
+     "{part3.barrier}, {part3.combine}", "-"],
+]
 
 
 REFERENCES = {

@@ -57,7 +57,8 @@ def test_every_page_is_one_size_and_holds_its_text(written):
                 assert 0 <= ch["top"] and ch["bottom"] <= page.height, (page.page_number,
                                                                          ch["text"])
         text = "\n".join(p.extract_text() or "" for p in pdf.pages)
-    assert "Contents" in text and "Appendix A. Settings" in text
+    assert "Contents" in text and "Appendix A. Parameters" in text
+    assert "Appendix C. Every setting" in text
     # a cover without course or team: blanks to fill by hand, no instructions, no author
     with pdfplumber.open(written / "report.pdf") as pdf:
         cover, author = pdf.pages[0].extract_text(), pdf.metadata.get("Author", "")
@@ -178,7 +179,7 @@ def test_the_pdf_reads_as_prose_and_its_figures_print_at_size(written):
                 natural = im["srcsize"][0] * 72 / report.FIGURE_DPI
                 if im["height"] > 80:                              # a figure, not maths
                     assert smallest * im["width"] / natural >= 7.0, (page.page_number, im)
-    body = text.split("Appendix A. Settings")[0]
+    body = text.split("Appendix A. Parameters")[0]
     assert not re.search(r"\w\(s\)", body), re.search(r".{30}\w\(s\).{30}", body)
     assert not re.search(r"\b(True|False|None)\b", body), \
         re.search(r".{30}\b(True|False|None)\b.{30}", body)
@@ -232,7 +233,7 @@ def test_equations_are_numbered_in_order_and_every_work_cited_is_listed(written)
         text = "\n".join(p.extract_text() or "" for p in pdf.pages)
     body, _, rest = text.partition("\nReferences\n")
     body = body.split("\nContents\n", 1)[-1]
-    listed = re.findall(r"^\[(\d+)\] ", rest.split("Appendix A. Settings")[0], re.M)
+    listed = re.findall(r"^\[(\d+)\] ", rest.split("Appendix A. Parameters")[0], re.M)
     numbers = [int(n) for n in re.findall(r"\((\d+)\)$", body, re.M)]
     assert displayed >= 15 and numbers == list(range(1, displayed + 1))
     assert "[#" not in text and "[@" not in text
@@ -266,3 +267,22 @@ def test_the_conclusion_maps_each_task_to_the_tables_and_figures_of_its_section(
         assert shown[i - 1] == (f"Section {i}; {span('Table', tables, nt)}; "
                                 f"{span('Figure', figures, nf)}")
         tables, figures = tables + nt, figures + nf
+
+
+def test_appendix_a_lists_the_parameters_as_summary_json_holds_them(written):
+    """Appendix A read back from the PDF: the model's parameters, the step and the MPC
+    window as summary.json holds them (the model's own values, quoted)."""
+    s = json.loads((written / "summary.json").read_text())
+    p = s["part1"]["problem"]["params"]
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        rows = {}
+        for page in pdf.pages:
+            if "Appendix A. Parameters" in (page.extract_text() or ""):
+                for t in page.extract_tables():
+                    for row in t:
+                        if row and len(row) == 4 and row[1]:
+                            rows[" ".join(row[1].split())] = " ".join((row[2] or "").split())
+    assert rows["mass"] == f"{p['m']:g}" and rows["rotor arm"] == f"{p['l']:g}"
+    assert rows["moments of inertia"] == ", ".join(f"{p[k]:g}" for k in ("Ixx", "Iyy", "Izz"))
+    assert rows["time step"] == f"{s['part1']['problem']['dt']:g}"
+    assert rows["MPC window"] == str(s["part2"]["horizon"])

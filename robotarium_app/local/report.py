@@ -172,6 +172,14 @@ REFERENCES = {
 }
 
 
+def parameters(key: str) -> list:
+    """Appendix A's rows of a session: the unicycle."""
+    return [["$r$", "wheel radius", f"{{{key}.model.wheel_radius_m}}", "m"],
+            ["$L$", "axle length", f"{{{key}.model.axle_length_m}}", "m"],
+            ["$\\Delta t$", "the simulator's step", f"{{{key}.model.time_step_s}}", "s"],
+            ["", "wheel-speed limit", f"{{{key}.model.wheel_limit_radps}}", "rad/s"]]
+
+
 def answers(M: int, runs) -> list:
     """The report's Conclusion row of one robot's session with both experiments."""
     if M > 1 or not {"ff", "ffb"} <= set(runs):

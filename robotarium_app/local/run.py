@@ -176,7 +176,8 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
                           [report.planner_table(k, planner_rows)] if planner_rows else []),
                       discussion=report.discussion(M, runs, cfg.disturbance.enabled),
                       position=POSITION + (M > 1),
-                      references=report.REFERENCES, answers=report.answers(M, runs))
+                      references=report.REFERENCES, answers=report.answers(M, runs),
+                      parameters=report.parameters(k))
 
 
 def _lines(k, M, summaries) -> list:
