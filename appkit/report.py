@@ -22,7 +22,7 @@ from reportlab.platypus import Flowable
 
 from .document import DISPLAYED, MATHS, Numbering, Quoting
 
-DEFAULT_TITLE = "Trajectory optimisation with Differential Dynamic Programming"
+DEFAULT_TITLE = "Trajectory optimization with Differential Dynamic Programming"
 
 
 # ---- what a run saves ---------------------------------------------------------------

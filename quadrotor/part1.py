@@ -346,7 +346,7 @@ DISCUSSION = [
     "because {part1.stop}, with $J$ = {part1.cost:.6g}. The plan ends "
     "{part1.final_position_error_m:.3cm} from the goal with a speed of "
     "{part1.final_speed_mps:.3cm}/s: the goal is a soft terminal cost, and $Q_f$ trades "
-    "the last millimetres against thrust effort over the whole flight. In the convergence "
+    "the last millimeters against thrust effort over the whole flight. In the convergence "
     "figure the cost gap $J - J^*$ ($J^*$ the final cost) falls by factors of "
     "{part1.convergence.gap_factors:.3g} over the last iterations that have one: "
     "{part1.convergence.in_words}, with every step accepted at "

@@ -229,10 +229,10 @@ DISCUSSION = [
     "The plan's own DDP gains do not save it. With Q = 0 the running cost does not "
     "penalise leaving the path, so the gains are weak until the terminal cost takes over "
     "near $t_f$ (part 1's gain figure), and they are the gains of the nominal model, "
-    "linearised along a path the disturbed plant leaves. The run tilts, the correction "
+    "linearized along a path the disturbed plant leaves. The run tilts, the correction "
     "comes late and too large, and it flips over: the state leaves the model's domain "
     "($|\\theta|$ past $\\theta_{max}$) at {part2.feedback.diverged_at_s:.2f} s. This is "
-    "the expected behaviour of a fixed feedback law designed for another plant, not a "
+    "the expected behavior of a fixed feedback law designed for another plant, not a "
     "solver error.",
     "Re-planning alone does most of the work: the MPC without the disturbance estimate "
     "ends {part2.mpc_plain.final_position_error_m:.2cm} from the goal, short of it because "

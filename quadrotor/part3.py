@@ -332,12 +332,12 @@ TEXT = [
     "Part 3 flies part 1's task (the same start, goal, horizon and step) around the sheet's "
     "three spheres of radius 1 m, each safe set given by",
     "$$h_i(\\mathbf{p}) = \\|\\mathbf{p} - c_i\\|^2 - r_i^2 > 0$$ #spheres",
-    "with centres $c_1$ = (2.2, 2.2, 1), $c_2$ = (0, -0.2, 0) and $c_3$ = (3, 0, 0.5) m. "
+    "with centers $c_1$ = (2.2, 2.2, 1), $c_2$ = (0, -0.2, 0) and $c_3$ = (3, 0, 0.5) m. "
     "(The sheet writes the second term of $h_1$ as $(q_y - 2.2)^2$; read here as $y$, the "
     "position's second coordinate, as in $h_2$ and $h_3$.) The avoidance uses discrete "
     "barrier states (DBaS [@almubarak2022]; the sheet's eqs. 15 to 17): a barrier state "
     "is appended to the state $z = (x, w)$ and propagated with the dynamics, and the cost "
-    "of every step, the last included, penalises it,",
+    "of every step, the last included, penalizes it,",
     "$$w_{t+1} = B(h(f(x_t, u_t))) - B(h(x_{g})), \\qquad "
     "\\ell(z_t, u_t) = c(x_t, u_t) + \\alpha\\,\\|w_t\\|^2, \\qquad "
     "\\ell_N(z_N) = c_N(x_N) + \\alpha\\,\\|w_N\\|^2$$ #barrierstate",
@@ -353,7 +353,7 @@ TEXT = [
     "the {part3.barrier} barrier with {part3.barrier_states:#barrier state} "
     "({part3.combine}), full DDP with {part3.regularization} regularization (a solve that stops at "
     "the largest $\\mu$ is repeated with the other kind). Clearances are distances to a "
-    "sphere's surface, $\\|\\mathbf{p} - c_i\\| - r_i$, in metres.",
+    "sphere's surface, $\\|\\mathbf{p} - c_i\\| - r_i$, in meters.",
 ]
 
 def answers(s: Part3Summary) -> list:
@@ -367,7 +367,7 @@ def answers(s: Part3Summary) -> list:
 
 
 PARAMETERS = [   # Appendix A's rows of part 3
-    ["$c_i$, $r_i$", "sphere centres and radius",
+    ["$c_i$, $r_i$", "sphere centers and radius",
      "({part3.spheres.0.center}), ({part3.spheres.1.center}), ({part3.spheres.2.center}); "
      "{part3.spheres.0.radius}", "m"],
     ["$\\alpha$", "weight of the barrier states", "{part3.alpha}", "-"],
@@ -467,7 +467,7 @@ def tables(s: Part3Summary, with_mpc: bool):
     from appkit.document import Table
     out = [Table("The spheres and each path's clearance, its smallest distance to the "
                  "sphere's surface (negative: the path enters the sphere)",
-                 ["sphere", "centre (m), radius (m)", "part-1 path", "DBaS path"]
+                 ["sphere", "center (m), radius (m)", "part-1 path", "DBaS path"]
                  + (["MPC with DBaS"] if with_mpc else []),
                  [[f"$h_{i + 1}$",
                    f"({{part3.spheres.{i}.center}}), {{part3.spheres.{i}.radius}}",

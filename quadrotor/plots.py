@@ -90,7 +90,7 @@ def _end_markers(ax, t, X_by_key, i, diverged, lo=None, hi=None):
 
 
 def states(t, runs: dict, title, name, caption="", diverged=None):
-    """The 12 states in four panels; runs: {key: X [T, >=12]}, one colour each, the
+    """The 12 states in four panels; runs: {key: X [T, >=12]}, one color each, the
     components by line style."""
     diverged = diverged or {}
     fig, axes = plt.subplots(2, 2, figsize=(W, 4.5), sharex=True)
@@ -116,7 +116,7 @@ def states(t, runs: dict, title, name, caption="", diverged=None):
 
 
 def thrusts(t, runs: dict, hover, title, name, caption=""):
-    """Rotor thrusts, one panel per run (its colour), rotors by line style; runs: {key: U}."""
+    """Rotor thrusts, one panel per run (its color), rotors by line style; runs: {key: U}."""
     fig, axes = plt.subplots(len(runs), 1, figsize=(W, 1.1 + 1.6 * len(runs)), sharex=True,
                              squeeze=False)
     for ax, (key, U) in zip(axes[:, 0], runs.items()):
@@ -431,7 +431,7 @@ def safety(t, runs: dict, spheres, title, name, caption=""):
 
 
 def barrier_states(t, W_runs: dict, title, name, caption=""):
-    """W_runs: {key: W [T, q]}, each run in its colour, its states by line style."""
+    """W_runs: {key: W [T, q]}, each run in its color, its states by line style."""
     fig, ax = plt.subplots(figsize=(W, 3.4))
     for key, Wk in W_runs.items():
         for i in range(Wk.shape[1]):

@@ -186,6 +186,12 @@ def test_the_pdf_reads_as_prose_and_its_figures_print_at_size(written):
     names = re.findall(r"[\w-]+\.(?:png|json|md|npz|mp4|gif|py|toml|csv)\b", text)
     assert not names, names
     assert "$" not in body                                  # every formula typeset
+    # one spelling (American, as "regularization"), and no sentence said twice
+    for british in ("centre", "metre", "colour", "behaviour", "optimis", "linearis", "penalis"):
+        assert british not in body.lower(), british
+    sentences = [s for s in re.split(r"(?<=[.!?])\s+", " ".join(body.split())) if len(s) > 40]
+    repeated = {s for s in sentences if sentences.count(s) > 1}
+    assert not repeated, repeated
 
 
 def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_show(written,

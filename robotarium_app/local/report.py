@@ -83,13 +83,13 @@ ONE_ROBOT_DISCUSSION = [
 FLEET = [
     "{fleet.robots} robots start in columns at least 0.5 m apart, spread out so that the "
     "testbed's initializer can bring them there from their chargers, and the two robots of "
-    "each column swap places across the arena's horizontal centre line, passing each other, "
-    "with the obstacle at the centre. Each robot is kept off the walls and the obstacle by "
+    "each column swap places across the arena's horizontal center line, passing each other, "
+    "with the obstacle at the center. Each robot is kept off the walls and the obstacle by "
     "one barrier state on the product of its safety functions, and the plans keep every "
-    "pair's centres more than {fleet.margin_m} m apart (a plan whose robots start closer "
+    "pair's centers more than {fleet.margin_m} m apart (a plan whose robots start closer "
     "first takes them apart). The cost takes each robot to its goal.",
     "On the robots, every experiment's commands pass through a safety layer: where they "
-    "would bring two robots' centres within 15 cm of each other, a robot to the arena's edge "
+    "would bring two robots' centers within 15 cm of each other, a robot to the arena's edge "
     "or onto the obstacle, a small QP changes them as little as it can (a control barrier "
     "function on points 1 cm ahead of the robots, within the wheel-speed limit); "
     "elsewhere they are sent as planned, so the feed-forward run stays feed-forward where "
@@ -98,7 +98,7 @@ FLEET = [
 JOINT = [
     "They are planned jointly with the same DDP core as one system: the state stacks every "
     "robot's pose $(x, y, \\theta)$, the controls every robot's two wheel speeds, and every "
-    "pair of robots has one barrier state on its squared centre distance, so that the "
+    "pair of robots has one barrier state on its squared center distance, so that the "
     "state of M robots has $3M + M + M(M-1)/2$ entries and the backward pass grows as its "
     "cube. This planner serves a few robots; by default it plans up to four.",
 ]
@@ -107,7 +107,7 @@ CONSENSUS = [
     "state), coordinated by ADMM [@boyd2011] on the pairs of robots that can come within "
     "reach of each "
     "other over the horizon (a bound from their speed, starts and goals). Each pair holds "
-    "copies of its two robots' paths kept the margin apart (the separation linearised about "
+    "copies of its two robots' paths kept the margin apart (the separation linearized about "
     "the robots' arrangement), each robot's DDP pulls its path towards its copies, and the "
     "consensus stops when the robots' paths and their copies agree (primal residual) and the "
     "copies have settled (dual residual), both within 5 mm; the plan is then checked "
@@ -271,9 +271,9 @@ def captions(key: str, M: int, cfg, dt: float, runs) -> dict:
                             "wheel-speed limit (at most " + " and ".join(
                                 f"{{robotarium.{n}.max_wheel_speed_radps:.2f}} rad/s in {n}"
                                 for n in ("ff", "ffb") if n in runs) + ")."}
-    return {"paths": "Planned (dashed) and executed (solid) paths, each run in its colour and "
+    return {"paths": "Planned (dashed) and executed (solid) paths, each run in its color and "
                      "its robots in shades of it; circles: starts, stars: goals; red crosses: "
-                     "where two robots' centres came closer than the simulator's robot "
+                     "where two robots' centers came closer than the simulator's robot "
                      "diameter.",
             "tracking_error": "The largest distance of a robot from its planned position.",
             "swap_paths": "The swap across a circle with nothing on the floor, planned and "
