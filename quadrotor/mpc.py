@@ -229,7 +229,7 @@ class RecursiveMPC:
         else:
             m, force, dynamics = self.params.m, np.zeros(3), self.problem.dynamics
         barrier = self.augment(dynamics) if self.augment is not None else None
-        # Controls are penalised about the estimated hover thrust (no steady offset).
+        # Controls are penalized about the estimated hover thrust (no steady offset).
         u_h = np.full(4, max(m * self.params.g - force[2], 0.0) / 4.0)
         cost = self.cost.with_reference(self.X_ref[t + H], u_h)
         guess = self._guess(H)

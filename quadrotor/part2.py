@@ -227,7 +227,7 @@ DISCUSSION = [
     "{part2.disturbances.mass_scale} times heavier it sinks, and ends "
     "{part2.open_loop.final_position_error_m:.1m} from the goal.",
     "The plan's own DDP gains do not save it. With Q = 0 the running cost does not "
-    "penalise leaving the path, so the gains are weak until the terminal cost takes over "
+    "penalize leaving the path, so the gains are weak until the terminal cost takes over "
     "near $t_f$ (part 1's gain figure), and they are the gains of the nominal model, "
     "linearized along a path the disturbed plant leaves. The run tilts, the correction "
     "comes late and too large, and it flips over: the state leaves the model's domain "

@@ -179,7 +179,8 @@ def test_the_pdf_reads_as_prose_and_its_figures_print_at_size(written):
                 natural = im["srcsize"][0] * 72 / report.FIGURE_DPI
                 if im["height"] > 80:                              # a figure, not maths
                     assert smallest * im["width"] / natural >= 7.0, (page.page_number, im)
-    body = text.split("Appendix A. Parameters")[0]
+    body = text.rsplit("Appendix A. Parameters", 1)[0]       # the last: the heading, not its
+    assert len(body) > 20000                                 # line in the contents
     assert not re.search(r"\w\(s\)", body), re.search(r".{30}\w\(s\).{30}", body)
     assert not re.search(r"\b(True|False|None)\b", body), \
         re.search(r".{30}\b(True|False|None)\b.{30}", body)
