@@ -84,6 +84,9 @@ class Part2Config:
                                "m, velocity m/s, angles rad, rates rad/s", length=4,
                                nonnegative=True)
     seed: int = setting(0, "of the measurement noise", nonnegative=True)
+    seeds: int = setting(20, "the offset-free MPC again on this many seeds of the noise, "
+                         "from seed on, for its spread (mean, sd, worst); 0: none",
+                         nonnegative=True)
     estimate_mass: bool = setting(True, "offset-free MPC: estimate the mass error besides a "
                                   "constant force")
     estimator_forgetting: float = setting(0.995, "RLS forgetting factor of the disturbance "

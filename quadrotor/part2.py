@@ -44,6 +44,41 @@ class Disturbances:
 
 
 @dataclass
+class Spread:
+    """The offset-free MPC over `count` seeds of the noise, from `first`: each metric's
+    {"mean", "sd", "max"} (sd: the sample standard deviation), and the runs' totals."""
+
+    count: int
+    first: int
+    last: int
+    final_position_error_m: dict
+    final_speed_mps: dict
+    step_time_p50_ms: dict
+    replan_failures: int           # over every run
+    diverged: int                  # runs
+
+
+def spread(config: Config) -> Spread | None:
+    """`config.part2.seeds` runs of the offset-free MPC (the sweep engine's run, one per
+    seed from part2.seed on); None when there are none or the plant is not disturbed."""
+    from .sweep_task import run_one
+    c = config.part2
+    if c.seeds == 0 or not c.disturbances:
+        return None
+    seeds = range(c.seed, c.seed + c.seeds)
+    rows = [run_one(replace(config, part2=replace(c, seed=k)), "part2") for k in seeds]
+
+    def stats(key):
+        v = np.array([r[key] for r in rows], dtype=float)
+        return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if len(v) > 1 else 0.0,
+                "max": float(v.max())}
+    return Spread(len(rows), seeds[0], seeds[-1], stats("final_position_error_m"),
+                  stats("final_speed_mps"), stats("step_time_p50_ms"),
+                  int(sum(r["replan_failures"] for r in rows)),
+                  int(sum(r["diverged"] for r in rows)))
+
+
+@dataclass
 class Part2Summary:
     """summary.json's part2 entry. diverged_at_s: when the plant left the model's domain
     (a non-finite state or |theta| past theta_max; null: it did not)."""
@@ -58,6 +93,7 @@ class Part2Summary:
     mpc_nominal: mpc.MPCSummary = None      # the same MPC on the undisturbed plant
     mpc_plain: mpc.MPCSummary = None        # the MPC without the disturbance estimate
     tradeoff: list = None                   # [TradeoffRow]: windows against iterations
+    spread: Spread = None                   # the offset-free MPC over seeds of the noise
 
 
 def check(config: Config):
@@ -102,7 +138,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                      Disturbances(c.disturbances, c.mass_scale, c.inertia_scale, list(c.wind),
                                   list(c.noise_std), c.seed), c.horizon, c.iterations, c.shrink,
                      m0.summary(nominal, prob.goal, N), plain.summary(config, prob.goal, N),
-                     tradeoff.run(config, prob, plan, main))
+                     tradeoff.run(config, prob, plan, main), spread(config))
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
     for k, (X, U) in runs.items():
         arrays[f"X_{k}"], arrays[f"U_{k}"] = X, U
@@ -121,9 +157,11 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       figures(config, part1, runs, s, m.controller.stats),
                       {"trajectory_part2.npz": arrays},
                       {k: settings[k] for k in ("model", "part1", "part2")}, lines(s),
-                      errors=failures, text=TEXT, tables=TABLES, answers=ANSWERS,
+                      errors=failures, text=TEXT,
+                      tables=TABLES + ([SPREAD_TABLE] if s.spread else []), answers=ANSWERS,
                       parameters=PARAMETERS,
-                      discussion=DISCUSSION + (tradeoff_discussion(s) if s.tradeoff else []),
+                      discussion=DISCUSSION + (SPREAD_DISCUSSION if s.spread else [])
+                      + (tradeoff_discussion(s) if s.tradeoff else []),
                       videos={"quadrotor_part2.mp4": lambda path: animation.animate(
                           path, prob.t, m.X, "mpc", "Part 2: recursive MPC on the disturbed "
                           "plant", others={"plan": plan.X}, rotation=config.model.rotation,
@@ -220,6 +258,29 @@ TABLES = [
         ["estimated mass", "{part2.mpc.estimated_mass_kg:.4f} kg (the model's 0.5 kg times "
          "{part2.disturbances.mass_scale} is the plant's)"],
         ["estimated force", "({part2.mpc.estimated_force_N:.3f}) N"]]),
+]
+
+SPREAD_TABLE = Table(
+    "The offset-free MPC over {part2.spread.count:#seed} of the measurement noise (seeds "
+    "{part2.spread.first} to {part2.spread.last}, the run above included): mean, sample "
+    "standard deviation and the worst run",
+    ["", "mean", "standard deviation", "worst"], [
+        ["final position error", "{part2.spread.final_position_error_m.mean:.3cm}",
+         "{part2.spread.final_position_error_m.sd:.3cm}",
+         "{part2.spread.final_position_error_m.max:.3cm}"],
+        ["final speed", "{part2.spread.final_speed_mps.mean:.3cm}/s",
+         "{part2.spread.final_speed_mps.sd:.3cm}/s", "{part2.spread.final_speed_mps.max:.3cm}/s"],
+        ["median re-plan time", "{part2.spread.step_time_p50_ms.mean:.3f} ms",
+         "{part2.spread.step_time_p50_ms.sd:.3f} ms",
+         "{part2.spread.step_time_p50_ms.max:.3f} ms"]])
+
+SPREAD_DISCUSSION = [
+    "One draw of the noise is one sample. Over {part2.spread.count:#seed} the offset-free "
+    "MPC ends {part2.spread.final_position_error_m.mean:.3cm} from the goal on average "
+    "(standard deviation {part2.spread.final_position_error_m.sd:.3cm}, worst "
+    "{part2.spread.final_position_error_m.max:.3cm}), with "
+    "{part2.spread.replan_failures:#failed re-plan|failed re-plans|no failed re-plan} and "
+    "{part2.spread.diverged:#diverged run|diverged runs|no diverged run} in all.",
 ]
 
 DISCUSSION = [

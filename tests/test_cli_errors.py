@@ -15,7 +15,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"}
-SHORT = ["--set", "part1.N=200", "--set", "model.dt=0.04", "--set", "part2.horizon=25",
+SHORT = ["--set", "part1.N=200", "--set", "model.dt=0.04", "--set", "part2.seeds=2",
+         "--set", "part2.horizon=25",
          "--no-video"]
 
 

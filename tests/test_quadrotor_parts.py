@@ -57,6 +57,27 @@ def test_mpc_beats_open_loop_and_feedback_under_a_disturbance(short_run):
     assert abs(s.mpc.estimated_mass_kg - 0.55) < 0.02
 
 
+def test_the_spread_over_seeds_is_the_statistics_of_each_seeds_own_closed_loop(short_run):
+    """part2.spread against the closed loops run here, seed by seed, on the same plant:
+    the mean, the sample standard deviation and the worst final error, the failures; the
+    seeds' errors differ (the noise is drawn from each seed)."""
+    cfg, p1 = short_run
+    cfg = apply(cfg, {"part2": {"seed": 3, "seeds": 4}})
+    got = part2.spread(cfg)
+    errors, failures = [], 0
+    for k in range(3, 7):
+        m = mpc.run_mpc(apply(cfg, {"part2": {"seed": k}}), p1.problem, p1.plan, False)
+        r = m.summary(cfg, p1.problem.goal, p1.plan.U.shape[0])
+        errors.append(r.final_position_error_m)
+        failures += r.replan_failures
+    assert (got.count, got.first, got.last) == (4, 3, 6) and len(set(errors)) == 4
+    e = got.final_position_error_m
+    assert e["mean"] == pytest.approx(np.mean(errors), rel=1e-12)
+    assert e["sd"] == pytest.approx(np.std(errors, ddof=1), rel=1e-12)
+    assert e["max"] == max(errors) and got.replan_failures == failures
+    assert part2.spread(apply(cfg, {"part2": {"seeds": 0}})) is None
+
+
 def test_without_disturbances_all_three_controllers_reach_the_goal(short_run):
     cfg, p1 = short_run
     cfg = apply(cfg, {"part2": {"disturbances": False}})

@@ -17,7 +17,8 @@ from appkit.output import Run
 from quadrotor import config, part1, part2, part3
 
 SHORT = {"part1": {"N": 200}, "model": {"dt": 0.04},
-         "part2": {"horizon": 25, "tradeoff_horizons": [10, 25], "tradeoff_iterations": [1]},
+         "part2": {"horizon": 25, "tradeoff_horizons": [10, 25], "tradeoff_iterations": [1],
+                   "seeds": 3},
          "part3": {"alphas": [0.1, 1.0]}}
 
 
