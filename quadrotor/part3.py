@@ -46,6 +46,21 @@ def clearance(X) -> list:
             for c, r, _ in SPHERES]
 
 
+def segment_clearance(X) -> list:
+    """The smallest distance (m) from the straight segments between consecutive positions
+    of X [T, >=3] to each sphere's surface: the path between its time steps, to first
+    order (a segment can pass closer to a center than both its ends)."""
+    P = X[:, :3]
+    a, d = P[:-1], np.diff(P, axis=0)                                   # [T-1, 3] each
+    out = []
+    for c, r, _ in SPHERES:
+        w = np.asarray(c) - a
+        s = np.clip(np.einsum("ti,ti->t", w, d) / np.maximum(np.einsum("ti,ti->t", d, d),
+                                                              1e-300), 0.0, 1.0)
+        out.append(float((np.linalg.norm(w - s[:, None] * d, axis=1) - r).min()))
+    return out
+
+
 def min_h(X) -> list:
     """Minimum of h1, h2, h3 over the positions of X [T, >=3]."""
     return [float(s.h(X[:, :12] if X.shape[1] >= 12 else X).min()) for s in safety_functions()]
@@ -132,6 +147,8 @@ class Part3Summary:
     clearance_m: list = None     # per sphere, the path's smallest distance to its surface
     part1_clearance_m: list = None
     stop: str = ""               # why the solver stopped, in words
+    segment_clearance_m: list = None   # per sphere, between the time steps (`segment_clearance`)
+    longest_step_m: float = None       # of the path: the longest of those segments
     variants: list | None = omit_if_none()
     alphas: list | None = omit_if_none()     # [AlphaRow]: the weight's effect
     routes: list | None = omit_if_none()     # [Route]: barrier states against constraints
@@ -222,7 +239,9 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
                      c.alpha, c.method, main.regularization, g.q, min_h(part1.plan.X),
                      float(prob.cost.total(X, res.U)), float(part1.plan.cost),
                      [{"name": n, "center": list(cc), "radius": r} for cc, r, n in SPHERES],
-                     clearance(X), clearance(part1.plan.X), in_words(res.reason))
+                     clearance(X), clearance(part1.plan.X), in_words(res.reason),
+                     segment_clearance_m=segment_clearance(X),
+                     longest_step_m=float(np.linalg.norm(np.diff(X[:, :3], axis=0), axis=1).max()))
     notes = [main.note]
     solved = {variant_key(c.barrier, c.combine): res}
     if c.compare:
@@ -293,7 +312,7 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
         {k: settings[k] for k in ("model", "part1", "part3")}, out, [],
         errors + ([failure] if failure else []), text=TEXT, tables=tables(s, c.mpc),
         references=REFERENCES, answers=answers(s), parameters=PARAMETERS,
-        discussion=DISCUSSION + (VARIANT_DISCUSSION if c.compare else [])
+        discussion=discussion(s) + (VARIANT_DISCUSSION if c.compare else [])
         + (alpha_discussion(s) if s.alphas else []) + (route_discussion(s) if s.routes else [])
         + (MPC_DISCUSSION if c.mpc else []),
         videos={"quadrotor_part3.mp4": lambda path: animation.animate(
@@ -385,15 +404,29 @@ REFERENCES = {
                   "on Intelligent Robots and Systems (IROS), 2019.",
 }
 
-DISCUSSION = [
-    "The part-1 path passes through the spheres: its clearances are "
-    "({part3.part1_clearance_m:.3f}) m, negative inside. The barrier-state path keeps "
-    "every clearance positive, ({part3.clearance_m:.3f}) m, and still ends "
-    "{part3.final_position_error_m:.3cm} from the goal; the solver stopped after "
-    "{part3.iterations:#iteration} in {part3.solve_time_s:.2f} s, because {part3.stop}. "
-    "Safety costs little: measured by part 1's cost, the safe path costs "
-    "{part3.part1_cost:.4f} against the unconstrained optimum {part3.part1_plan_cost:.4f}.",
-]
+def discussion(s: Part3Summary) -> list:
+    """The first paragraphs, worded from the data: whether the paths enter a sphere, and
+    how much closer the path comes between its time steps than at them."""
+    enters = "passes through the spheres" if min(s.part1_clearance_m) < 0 else \
+        "stays outside the spheres"
+    kept = "keeps every clearance positive" if min(s.clearance_m) > 0 else \
+        "does not keep every clearance positive"
+    closer = max(a - b for a, b in zip(s.clearance_m, s.segment_clearance_m))
+    between = ("the same as at the steps to the millimeter" if closer < 5e-4 else
+               f"at most {closer * 1000:.1f} mm closer than at the steps")
+    return [
+        f"The part-1 path {enters}: its clearances are "
+        "({part3.part1_clearance_m:.3f}) m, negative inside. The barrier-state path "
+        f"{kept}, ({{part3.clearance_m:.3f}}) m, and still ends "
+        "{part3.final_position_error_m:.3cm} from the goal; the solver stopped after "
+        "{part3.iterations:#iteration} in {part3.solve_time_s:.2f} s, because {part3.stop}. "
+        "Safety costs little: measured by part 1's cost, the safe path costs "
+        "{part3.part1_cost:.4f} against the unconstrained optimum {part3.part1_plan_cost:.4f}.",
+        "The barrier states see the path at its time steps only. On the straight segments "
+        "between consecutive steps (the path to first order; the longest is "
+        "{part3.longest_step_m:.2cm}) the clearances are "
+        f"({{part3.segment_clearance_m:.3f}}) m, {between}.",
+    ]
 
 VARIANT_DISCUSSION = [
     "The barrier functions differ far from the spheres (the comparison table and figure). "

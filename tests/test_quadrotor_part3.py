@@ -71,3 +71,24 @@ def test_cli_part3_with_mpc_writes_its_files_and_keys(tmp_path):
     for name in ("part3_path3d", "part3_safety", "part3_barrier_states", "part3_states",
                  "part3_thrusts", "part3_convergence"):
         assert (out / f"{name}.png").stat().st_size > 1000
+
+
+def test_the_clearance_between_time_steps_is_the_segments_densely_sampled():
+    """segment_clearance against 2,001 points on each segment: never below them, and
+    within the sampling's own error (the segment's length over 2,000) of their minimum;
+    on a path whose segments cut a sphere's edge between two outside ends, below the
+    clearance at the steps."""
+    from quadrotor.part3 import SPHERES, clearance, segment_clearance
+    c, r, _ = SPHERES[0]
+    c = np.asarray(c)
+    # a chord of the sphere's cap: both ends 1 cm outside, its middle 3 cm inside
+    side = np.sqrt((r + 0.01) ** 2 - (r - 0.03) ** 2)
+    X = np.array([c + [-side, 0, r - 0.03], c + [side, 0, r - 0.03], c + [side, 0.5, 2.0]])
+    got = segment_clearance(X)
+    s = np.linspace(0, 1, 2001)[:, None]
+    dense = np.concatenate([X[t] + s * (X[t + 1] - X[t]) for t in range(len(X) - 1)])
+    want = clearance(dense)
+    longest = np.linalg.norm(np.diff(X, axis=0), axis=1).max()
+    for g, w in zip(got, want):
+        assert g <= w + 1e-12 and w - g <= longest / 2000
+    assert got[0] == pytest.approx(-0.03, abs=1e-9) and clearance(X)[0] > 0.009
