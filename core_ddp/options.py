@@ -13,7 +13,7 @@ import numbers
 from dataclasses import dataclass, field, fields, replace
 
 METHODS = ("hybrid", "ddp", "ilqr")
-REGULARIZATIONS = ("control", "state")
+REGULARIZATIONS = ("control", "state", "none")
 
 
 def _integer(v) -> bool:
@@ -126,7 +126,8 @@ class Options:
     """
 
     method: str = "hybrid"              # "hybrid" | "ddp" | "ilqr"
-    regularization: str = "control"     # "control": mu I on Q_uu; "state": on V'_xx in Q_uu, Q_ux
+    regularization: str = "control"     # "control": mu I on Q_uu; "state": on V'_xx in Q_uu, Q_ux;
+                                        # "none": mu stays 0, a failed pass or step ends it
     max_iter: int | None = None         # outer iterations (backward pass + line search);
                                         # None: MAX_ITER of the method (`iteration_limit`)
     tol_cost: float = 1e-10             # converged: |J_old - J_new| <= tol_cost |J_old|

@@ -132,6 +132,9 @@ class _Mu:
 
     def increase(self, a: int):
         o = self.o
+        if o.regularization == "none":          # nothing to raise: the solve ends here
+            self.value[a] = math.inf
+            return
         self.delta[a] = max(o.mu_factor, self.delta[a] * o.mu_factor)
         self.value[a] = max(o.mu_min, self.value[a] * self.delta[a])
 
@@ -290,8 +293,8 @@ def iterate(dynamics: Dynamics, costs, x0, U0, bounds, opts: Options, callback=N
         for a, (bp, _) in passes.items():
             if not bp.ok:
                 _stop(loop, a, False, _not_finite(loop.exp[a], dynamics) or (
-                    f"mu_max: Q_uu stayed below lambda_min > xi at step {bp.failed_at} "
-                    f"up to mu = {opts.mu_max:g}"))
+                    f"{_stop_key(opts)}: Q_uu stayed below lambda_min > xi at step "
+                    f"{bp.failed_at} {_up_to(opts)}"))
             elif negligible_step(loop, a, bp):
                 _stop(loop, a, True, "step: feed-forward step below tol_step")
         searching = [a for a in passes if loop.live[a]]
@@ -318,6 +321,8 @@ STOPS = {    # a Result's reason, before its colon, in words for a reader
     "cost": "the relative change of the cost fell below its tolerance",
     "max_iter": "it reached the iteration limit without converging",
     "mu_max": "the regularization reached its limit without a positive-definite Q_uu",
+    "unregularized": "without regularization, the first failed backward pass or line search "
+                     "ended it",
     "callback": "the caller stopped it",
     "residuals": "the primal and dual residuals fell below their tolerance",
     "constraints": "every constraint held to its tolerance and the last inner solve converged",
@@ -378,6 +383,16 @@ def _is_trajectory(dynamics, x0, warm: Policy, bounds, rtol=1e-12) -> bool:
     with np.errstate(all="ignore"):
         Y = dynamics.f(X[:, :N].reshape(A * N, -1), U.reshape(A * N, m)).reshape(X[:, 1:].shape)
     return bool(np.all(np.abs(Y - X[:, 1:]) <= rtol * (1.0 + np.abs(X[:, 1:]))))
+
+
+def _stop_key(opts: Options) -> str:
+    return "unregularized" if opts.regularization == "none" else "mu_max"
+
+
+def _up_to(opts: Options) -> str:
+    """How far mu went before a stop at mu_max, in its reason."""
+    return "without regularization" if opts.regularization == "none" else \
+        f"up to mu = {opts.mu_max:g}"
 
 
 def _stop(loop: _Loop, a: int, converged: bool, reason: str):
@@ -532,8 +547,8 @@ def stopping_criterion(loop: _Loop, trials: dict, J_old: list):
         if trial.accepted and abs(J_old[a] - loop.J[a]) <= loop.opts.tol_cost * abs(J_old[a]):
             _stop(loop, a, True, "cost: relative cost change below tol_cost")
         elif not trial.accepted and loop.mu.exhausted(a):
-            _stop(loop, a, False, f"mu_max: line search found no decrease (or only non-finite "
-                                  f"rollouts) up to mu = {loop.opts.mu_max:g}")
+            _stop(loop, a, False, f"{_stop_key(loop.opts)}: line search found no decrease "
+                                  f"(or only non-finite rollouts) {_up_to(loop.opts)}")
 
 
 def _record(loop: _Loop, a: int, it: int, trial: _Trial, mu_used: float, gauss_newton: bool):

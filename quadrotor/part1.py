@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from appkit.document import Table
 from appkit.fields import as_dict
 from appkit.results import PartResult
 from core_ddp import QuadraticCost, Result, check_memory, solve
@@ -169,6 +170,79 @@ class Part1Summary:
     theta_max_deg: float = 0.0      # the model's guard on |theta| (eq. 10 singular at 90)
     convergence: dict = None        # `convergence_facts`: what the iterates show
     gains: dict = None              # `gain_facts`: how the feedback gains move in time
+    ablations: list = None          # `ablations`: the solve without line search or
+                                    # regularization, each method
+
+
+ABLATIONS = (("with both", {}), ("no line search", {"eps": (1.0,)}),     # every step full
+             ("no regularization", {"regularization": "none"}),
+             ("neither", {"eps": (1.0,), "regularization": "none"}))
+
+
+def ablations(config: Config, prob: Problem, main: Result) -> list:
+    """Part 1 solved again without the line search (every step the full one), without
+    regularization (mu held at 0: a failed pass or step ends the solve) and without both,
+    by part1.method and by full DDP: one row each, the main solve the first."""
+    rows = []
+    for method in dict.fromkeys((config.part1.method, "ddp")):
+        for name, options in ABLATIONS:
+            r = main if (method, name) == (config.part1.method, "with both") else solve(
+                prob.dynamics, prob.cost, prob.x0, prob.U0, method=method,
+                max_iter=config.part1.max_iter, **options)
+            rows.append({"method": method, "variant": name, "iterations": r.iterations,
+                         "rejected": sum(not rec.accepted for rec in r.log),
+                         "cost": float(r.cost), "converged": bool(r.converged),
+                         "final_position_error_m": final_errors(r.X, prob.goal)
+                         .final_position_error_m, "stop": in_words(r.reason)})
+    return rows
+
+
+def ablation_table(rows: list) -> Table:
+    """The ablations' rows as a report table quoting summary.json."""
+    cells = [[f"{METHOD_NAMES[r['method']]}, {r['variant']}",
+              f"{{part1.ablations.{i}.iterations}}",
+              f"{{part1.ablations.{i}.rejected}}", f"{{part1.ablations.{i}.cost:.6g}}",
+              f"{{part1.ablations.{i}.final_position_error_m:.3cm}}",
+              f"{{part1.ablations.{i}.stop}}"] for i, r in enumerate(rows)]
+    return Table("Part 1 without the line search (every step the full one), without "
+                 "regularization ($\\mu$ held at 0) and without both, by each method: "
+                 "iterations, rejected steps, the cost and final error reached, and why the "
+                 "solve stopped", ["method, solve", "iterations", "rejected", "cost J",
+                                   "final error", "stopped because"], cells)
+
+
+METHOD_NAMES = {"hybrid": "hybrid DDP", "ddp": "full DDP", "ilqr": "iLQR"}
+VARIANT_WORDS = {"with both": "with both", "no line search": "without the line search",
+                 "no regularization": "without regularization", "neither": "without either"}
+
+
+def ablation_discussion(rows: list) -> list:
+    """What breaks without them, worded from the rows (their numbers quoted)."""
+    main = rows[0]
+
+    def key(i, field):
+        return f"{{part1.ablations.{i}.{field}}}"
+
+    def name(i):
+        return f"{METHOD_NAMES[rows[i]['method']]} {VARIANT_WORDS[rows[i]['variant']]}"
+    same = [i for i, r in enumerate(rows) if i and r["converged"]
+            and abs(r["cost"] - main["cost"]) <= 1e-6 * abs(main["cost"])]
+    broke = [i for i, r in enumerate(rows) if i and not r["converged"]]
+    said = [f"Of the {len(rows) - 1} other solves, {len(same)} reach the same optimum"
+            + (" (" + "; ".join(f"{name(i)}, in {key(i, 'iterations:#iteration')}"
+                                for i in same) + ")" if same else "")]
+    if broke:
+        stops = {rows[i]["stop"] for i in broke}
+        why = f", each because {key(broke[0], 'stop')}" if len(stops) == 1 else ""
+        said.append(f"{len(broke)} stop short of it{why}: " + "; ".join(
+            f"{name(i)} "
+            + (f"at its first pass, at the guess's cost {key(i, 'cost:.4g')}"
+               if rows[i]["iterations"] == 0 else
+               f"after {key(i, 'iterations:#iteration')} at cost {key(i, 'cost:.4g')}")
+            + ("" if why else f", because {key(i, 'stop')}") for i in broke))
+    return [". ".join(said) + ". Without the line search a rejected full step can only "
+            "raise the regularization; without regularization a $Q_{uu}$ that is not "
+            "positive definite, or a full step that does not decrease J, ends the solve."]
 
 
 ORDER_WORDS = ((1.8, "about quadratic"), (1.15, "superlinear"), (0.0, "linear"))
@@ -275,6 +349,7 @@ def run(config: Config, verbose=False) -> Part1Result:
                      problem_summary(config, prob), in_words(res.reason),
                      float(np.degrees(np.abs(res.X[:, 7]).max())), config.model.theta_max_deg,
                      convergence_facts(res), gain_facts(prob.t[:-1], res.K))
+    s.ablations = ablations(config, prob, res)
     settings = as_dict(config)
     lines = [f"part 1: {s.iterations} iterations, {s.solve_time_s:.3f} s, cost {s.cost:.6g}, "
              f"converged {s.converged} ({s.reason})"]
@@ -290,8 +365,9 @@ def run(config: Config, verbose=False) -> Part1Result:
         {"model": settings["model"], "part1": settings["part1"]}, lines,
         [], missed("part 1", config, s.converged, s.stop, s.final_position_error_m,
                    s.final_speed_mps),
-        text=method_text(config), tables=tables("part1") + [gains_table()],
-        discussion=DISCUSSION,
+        text=method_text(config),
+        tables=tables("part1") + [gains_table(), ablation_table(s.ablations)],
+        discussion=DISCUSSION + ablation_discussion(s.ablations),
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
             path, prob.t, res.X, "plan", "Part 1: the DDP plan", rotation=config.model.rotation,
             params=prob.params)},

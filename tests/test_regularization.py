@@ -57,3 +57,26 @@ def test_mu_max_stops_with_a_reason():
     assert not res.converged
     assert res.reason.startswith("mu_max")
     assert np.all(np.isfinite(res.X))
+
+
+def test_without_regularization_an_indefinite_q_uu_ends_the_solve_at_its_first_pass():
+    """regularization="none": mu stays 0, so the first pass of the indefinite problem
+    fails and the solve stops there, naming it; the guess is returned untouched."""
+    res = solve(BentInput(), COST, X0, np.zeros((5, 2)), method="ddp", regularization="none")
+    assert res.iterations == 0 and not res.converged
+    assert res.reason.startswith("unregularized: Q_uu stayed below lambda_min > xi at step 4")
+    assert np.all(res.U == 0.0)
+
+
+def test_without_regularization_a_convex_problem_is_solved_as_the_riccati_recursion():
+    """An LQ problem has a positive definite Q_uu everywhere: no regularization needed, and
+    the solve without it reaches the Riccati recursion's optimal gains and cost."""
+    from core_ddp.linear import LinearDynamics
+    from tests.problems import random_lq, riccati
+    A, B, Q, R, Qf, x0, N = random_lq(np.random.default_rng(3), 4, 2, 25)
+    res = solve(LinearDynamics(A, B), QuadraticCost(Q, R, Qf), x0, np.zeros((N, 2)),
+                method="ddp", regularization="none")
+    K, P0 = riccati(A, B, Q, R, Qf, N)
+    assert res.converged, res.reason
+    assert res.cost == pytest.approx(0.5 * x0 @ P0 @ x0, rel=1e-9)
+    np.testing.assert_allclose(res.K, K, rtol=1e-6, atol=1e-9)

@@ -260,9 +260,10 @@ def test_the_conclusion_maps_each_task_to_the_tables_and_figures_of_its_section(
     manifests = [json.loads(p.read_text()) for p in
                  sorted((written / "report_sections").glob("part*.json"))]
     with pdfplumber.open(written / "report.pdf") as pdf:
-        page = next(p for p in pdf.pages if "\nConclusion\n" in (p.extract_text() or ""))
+        page = next(p for p in pdf.pages
+                    if re.search(r"(^|\n)Conclusion\n", p.extract_text() or ""))
         rows = [[" ".join((c or "").split()) for c in row] for t in page.extract_tables()
-                for row in t if row and row[0] and row[0] != "task"]
+                if t and t[0][0] == "task" for row in t[1:]]
     shown = [row[2] for row in rows]
     assert [row[0][:3] for row in rows] == [f"{i}. " for i in range(1, len(manifests) + 1)]
     tables = figures = 0
@@ -284,11 +285,11 @@ def test_appendix_a_lists_the_parameters_as_summary_json_holds_them(written):
     p = s["part1"]["problem"]["params"]
     with pdfplumber.open(written / "report.pdf") as pdf:
         rows = {}
-        for page in pdf.pages:
-            if "Appendix A. Parameters" in (page.extract_text() or ""):
-                for t in page.extract_tables():
-                    for row in t:
-                        if row and len(row) == 4 and row[1]:
+        for page in pdf.pages:                      # the table repeats its header row
+            for t in page.extract_tables():
+                if t and t[0][0] == "symbol":
+                    for row in t[1:]:
+                        if len(row) == 4 and row[1]:
                             rows[" ".join(row[1].split())] = " ".join((row[2] or "").split())
     assert rows["mass"] == f"{p['m']:g}" and rows["rotor arm"] == f"{p['l']:g}"
     assert rows["moments of inertia"] == ", ".join(f"{p[k]:g}" for k in ("Ixx", "Iyy", "Izz"))
