@@ -11,7 +11,9 @@ it, so the report never quotes what summary.json does not hold. Maths between do
 signs (matplotlib's mathtext) is left to the report to typeset and quotes nothing.
 
 Every displayed equation is numbered in reading order; one that ends with a label,
-"$$...$$ #cost", is cited in any text as "[#cost]", printed "(3)". A work is cited as
+"$$...$$ #cost", is cited in any text as "[#cost]", printed "(3)"; a figure as
+"[#fig:part1_gains]" (its PNG's name), printed "Figure 5", a table with a label as
+"[#tab:ablations]", printed "Table 4". A work is cited as
 "[@tassa2012]", printed "[2]" in the order of first citation, from the `references` a
 section gives ({key: the entry as the References list prints it}); `Numbering` does both.
 """
@@ -28,7 +30,7 @@ from .fields import setting
 PAGE_SIZES = ("A4", "Letter")
 LABELLED = re.compile(r"^\s*(\$\$.*\$\$)\s*#([A-Za-z][\w-]*)\s*$", re.S)   # "$$...$$ #name"
 DISPLAYED = re.compile(r"^\$\$(.*)\$\$(?:\((\d+)\))?$", re.S)   # "$$...$$(n)", numbered
-CITATION = re.compile(r"\[([#@])([A-Za-z][\w-]*)\]")                      # "[#name]", "[@key]"
+CITATION = re.compile(r"\[([#@])([A-Za-z][\w:-]*)\]")   # "[#name]", "[#fig:stem]", "[@key]"
 MATHS = re.compile(r"(\$[^$]+\$)")      # inline maths; a text entry "$$...$$" is displayed
 UNITS = {"cm": (100.0, " cm", ".2f"), "mm": (1000.0, " mm", ".1f"), "ms": (1000.0, " ms", ".1f"),
          "pct": (100.0, " %", ".1f"), "m": (1.0, " m", ".2f"), "s": (1.0, " s", ".2f")}
@@ -73,6 +75,7 @@ class Table:
     caption: str
     header: list
     rows: list = field(default_factory=list)
+    label: str = ""              # cited as "[#tab:label]"
 
 
 class Quoting(string.Formatter):
@@ -149,11 +152,17 @@ class Numbering:
     each displayed equation as "$$...$$(n)"; `works` lists the cited works [(n, entry)].
     An unknown or repeated label, or a work no section lists, is a ValueError naming it."""
 
-    def __init__(self, sections: list):
+    def __init__(self, sections: list, has_figure=lambda fig: True):
         known = {}
         for sec in sections:
             known.update(sec.get("references") or {})
         labels, self._cited, self._known, count = {}, {}, known, 0
+        tables = [t for sec in sections for t in sec.get("tables", [])]
+        figures = [f for sec in sections for f in sec.get("figures", []) if has_figure(f)]
+        labels.update((f"tab:{t['label']}", f"Table {i}")
+                      for i, t in enumerate(tables, 1) if t.get("label"))
+        labels.update((f"fig:{f['png'].rsplit('.', 1)[0]}", f"Figure {i}")
+                      for i, f in enumerate(figures, 1))
         for text in self._strings(sections):
             if text.strip().startswith("$$"):
                 count += 1
@@ -161,7 +170,7 @@ class Numbering:
                 if m:
                     if m.group(2) in labels:
                         raise ValueError(f"the report labels two equations #{m.group(2)}")
-                    labels[m.group(2)] = count
+                    labels[m.group(2)] = f"({count})"
             for kind, name in CITATION.findall(text):
                 if kind == "@" and name not in self._cited:
                     if name not in known:
@@ -178,9 +187,11 @@ class Numbering:
                 if kind == "@":
                     return f"[{self._cited[name]}]"
                 if name not in labels:
-                    raise ValueError(f"the report refers to equation [#{name}], which no "
-                                     f"displayed equation is labelled")
-                return f"({labels[name]})"
+                    what = {"fig": "figure", "tab": "table"}.get(name.split(":")[0], "equation")
+                    raise ValueError(f"the report refers to {what} [#{name}], which no "
+                                     f"{'displayed equation' if what == 'equation' else what} "
+                                     f"is labelled")
+                return labels[name]
             out = CITATION.sub(number, text)
             if out.strip().startswith("$$"):
                 count += 1

@@ -37,7 +37,8 @@ def save_section(run, key: str, title: str, figures, settings: dict, run_id: str
         entries.append({"png": f"{name}.png", "caption": caption})
     manifest = {"title": title, "run": run_id, "position": position, "text": list(text),
                 "tables": [{"caption": t.caption, "header": list(t.header),
-                            "rows": [list(r) for r in t.rows]} for t in tables],
+                            "rows": [list(r) for r in t.rows], "label": t.label}
+                           for t in tables],
                 "figures": entries, "discussion": list(discussion), "videos": list(videos),
                 "references": dict(references or {}), "answers": [list(a) for a in answers],
                 "parameters": [list(p) for p in parameters],
@@ -135,7 +136,8 @@ def build(run) -> Path:
 
     summary = load_json(_staged_or_committed(run, "summary.json"))
     cfg = load_json(_staged_or_committed(run, "report_sections/report.json"))
-    numbering = Numbering(sections(run))      # equations and citations, in reading order
+    numbering = Numbering(sections(run),      # equations, figures, tables and citations
+                          lambda fig: _staged_or_committed(run, fig["png"]) is not None)
     secs = numbering.sections
     quote = Quoting(summary)
     st = _styles()

@@ -19,14 +19,14 @@ MODEL = [
     "the body rates $(p, q, r)$, and four rotor thrusts $u_1, \\ldots, u_4$. As implemented "
     "(the sheet's eqs. 6 to 10):",
     "$$m\\,\\ddot{\\mathbf{p}} = R(\\phi,\\theta,\\psi)\\,e_3\\,\\sum_{i=1}^{4} u_i "
-    "- m g\\,e_3 + f, \\qquad (\\dot\\phi, \\dot\\theta, \\dot\\psi) = W(\\phi, \\theta)\\,"
+    "- m g\\,e_3 + d, \\qquad (\\dot\\phi, \\dot\\theta, \\dot\\psi) = W(\\phi, \\theta)\\,"
     "(p, q, r)$$ #translation",
     "$$I_{xx}\\dot p = \\frac{\\sqrt{2}}{2} l\\,(u_1 + u_3 - u_2 - u_4) - (I_{zz} - I_{yy})\\,"
     "q r$$ #roll",
     "$$I_{yy}\\dot q = \\frac{\\sqrt{2}}{2} l\\,(u_3 + u_4 - u_1 - u_2) "
     "+ (I_{zz} - I_{xx})\\,p r$$ #pitch",
     "$$I_{zz}\\dot r = k_t\\,(u_1 + u_4 - u_2 - u_3)$$ #yaw",
-    "where $f$ is a constant external force (zero in the plan; the wind of part 2's plant), "
+    "where $d$ is a constant external force (zero in the plan; the wind of part 2's plant), "
     "$W$ is the Euler-rate matrix of the sheet's eq. 10, and the parameters are the sheet's: "
     "mass $m$ = {part1.problem.params.m} kg, arm $l$ = {part1.problem.params.l} m, inertias "
     "$I_{xx}$ = {part1.problem.params.Ixx}, $I_{yy}$ = {part1.problem.params.Iyy} and "
@@ -115,10 +115,12 @@ COST_AND_DDP = [
 
 METHODS = {       # how the method named by part1.method treats a pass that fails
     "hybrid": "Where some $Q_{uu}$ fails at the current $\\mu$, the pass is first repeated "
-              "without the second-order dynamics terms $V'_x \\cdot f$ (a Gauss-Newton "
+              "without the second-order dynamics terms $V'_x \\cdot f_{xx}$, $V'_x \\cdot "
+              "f_{ux}$ and $V'_x \\cdot f_{uu}$ (a Gauss-Newton "
               "pass), while such passes keep paying; near the optimum every pass is full DDP.",
     "ddp": "Every pass keeps the second-order dynamics terms (full DDP).",
-    "ilqr": "Every pass drops the second-order dynamics terms $V'_x \\cdot f$ (iLQR, a "
+    "ilqr": "Every pass drops the second-order dynamics terms $V'_x \\cdot f_{xx}$, "
+            "$V'_x \\cdot f_{ux}$ and $V'_x \\cdot f_{uu}$ (iLQR, a "
             "Gauss-Newton method).",
 }
 

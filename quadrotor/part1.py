@@ -208,7 +208,8 @@ def ablation_table(rows: list) -> Table:
                  "regularization ($\\mu$ held at 0) and without both, by each method: "
                  "iterations, rejected steps, the cost and final error reached, and why the "
                  "solve stopped", ["method, solve", "iterations", "rejected", "cost J",
-                                   "final error", "stopped because"], cells)
+                                   "final error", "stopped because"], cells,
+                 label="ablations")
 
 
 METHOD_NAMES = {"hybrid": "hybrid DDP", "ddp": "full DDP", "ilqr": "iLQR"}
@@ -240,8 +241,10 @@ def ablation_discussion(rows: list) -> list:
                if rows[i]["iterations"] == 0 else
                f"after {key(i, 'iterations:#iteration')} at cost {key(i, 'cost:.4g')}")
             + ("" if why else f", because {key(i, 'stop')}") for i in broke))
-    return [". ".join(said) + ". Without the line search a rejected full step can only "
-            "raise the regularization; without regularization a $Q_{uu}$ that is not "
+    return ["[#tab:ablations] solves part 1 again without the line search, without "
+            "regularization and without both. " + ". ".join(said)
+            + ". Without the line search a rejected full step can only raise the "
+            "regularization; without regularization a $Q_{uu}$ that is not "
             "positive definite, or a full step that does not decrease J, ends the solve."]
 
 
@@ -303,9 +306,9 @@ def gains_table(key: str = "part1"):
                      f"{{{g}.peak_s:.2f}}", f"{{{g}.peak_ratio:.3g}}",
                      f"{{{g}.end_share:.0%}}"])
     return Table("The feedback gains by group of states (the norm of the gains on the "
-                 "group, as in the gains figure)",
+                 "group, as in [#fig:part1_gains]; early size: its value at the first step)",
                  ["gains on", "early size", "doubled at (s)", "peak at (s)",
-                  "peak / early size", "last step / peak"], rows)
+                  "peak / early size", "last step / peak"], rows, label="gains")
 
 
 @dataclass
@@ -422,8 +425,8 @@ DISCUSSION = [
     "because {part1.stop}, with $J$ = {part1.cost:.6g}. The plan ends "
     "{part1.final_position_error_m:.3cm} from the goal with a speed of "
     "{part1.final_speed_mps:.3cm}/s: the goal is a soft terminal cost, and $Q_f$ trades "
-    "the last millimeters against thrust effort over the whole flight. In the convergence "
-    "figure the cost gap $J - J^*$ ($J^*$ the final cost) falls by factors of "
+    "the remaining error against thrust effort over the whole flight. In "
+    "[#fig:part1_convergence] the cost gap $J - J^*$ ($J^*$ the final cost) falls by factors of "
     "{part1.convergence.gap_factors:.3g} over the last iterations that have one: "
     "{part1.convergence.in_words}, with every step accepted at "
     "$\\epsilon = 1$ from iteration {part1.convergence.full_steps_from} on, after "
@@ -431,7 +434,7 @@ DISCUSSION = [
     "Gauss-Newton pass} and {part1.convergence.rejected_steps:#rejected iteration|rejected "
     "iterations|no rejected iteration} (one whose line search accepted no step).",
     "The gains of the plan's feedback law $u_t = \\bar u_t + K_t (x_t - \\bar x_t)$, group "
-    "by group of states in the gains table and figure, first double at "
+    "by group of states in [#tab:gains] and [#fig:part1_gains], first double at "
     "{part1.gains.first_doubled_s:.1f} s and peak between {part1.gains.peaks_s.0:.2f} and "
     "{part1.gains.peaks_s.1:.2f} s; at the last step "
     "the gains on velocity and body rates are at {part1.gains.velocity.end_share:.0%} and "

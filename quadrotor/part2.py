@@ -289,7 +289,7 @@ DISCUSSION = [
     "{part2.open_loop.final_position_error_m:.1m} from the goal.",
     "The plan's own DDP gains do not save it. With Q = 0 the running cost does not "
     "penalize leaving the path, so the gains are weak until the terminal cost takes over "
-    "near $t_f$ (part 1's gain figure), and they are the gains of the nominal model, "
+    "near $t_f$ ([#fig:part1_gains]), and they are the gains of the nominal model, "
     "linearized along a path the disturbed plant leaves. The run tilts, the correction "
     "comes late and too large, and it flips over: the state leaves the model's domain "
     "($|\\theta|$ past $\\theta_{max}$) at {part2.feedback.diverged_at_s:.2f} s. This is "
@@ -319,11 +319,11 @@ def tradeoff_discussion(s: Part2Summary) -> list:
 
     fast = min(range(len(rows)), key=lambda i: rows[i].step_p50_ms)
     best = min(range(len(rows)), key=lambda i: rows[i].final_position_error_m)
-    text = (f"The trade-off figure repeats the disturbed run for {len(rows)} pairs of window "
+    text = (f"[#fig:part2_tradeoff] repeats the disturbed run for {len(rows)} pairs of window "
             f"and iterations per step. The fastest, {run(fast)}; the most accurate, "
             f"{run(best)}.")
     if fast == best:
-        text = (f"The trade-off figure repeats the disturbed run for {len(rows)} pairs of "
+        text = (f"[#fig:part2_tradeoff] repeats the disturbed run for {len(rows)} pairs of "
                 f"window and iterations per step; {run(fast)}, the fastest and the most "
                 f"accurate.")
     return [text + " A longer window sees the goal sooner and corrects less abruptly, and "
@@ -356,7 +356,7 @@ def figures(config, part1, runs, s: Part2Summary, stats):
                              diverged=diverged),
         plots.states(t, {"mpc": X["mpc"]}, "Part 2: the twelve states under offset-free MPC",
                      "part2_states", "The states of the offset-free MPC on the disturbed "
-                     "plant; their distance to the plan is in the error figure."),
+                     "plant; their distance to the plan is in [#fig:part2_tracking_error]."),
         plots.thrusts(t, {"mpc": runs["mpc"][1], "feedback": runs["feedback"][1]},
                       prob.params.hover_thrust, "Part 2: rotor thrusts", "part2_thrusts",
                       "The thrusts the offset-free MPC applies on the disturbed plant, above "

@@ -429,7 +429,8 @@ def discussion(s: Part3Summary) -> list:
     ]
 
 VARIANT_DISCUSSION = [
-    "The barrier functions differ far from the spheres (the comparison table and figure). "
+    "The barrier functions differ far from the spheres ([#tab:variants] and "
+    "[#fig:part3_barriers]). "
     "$1/h$ and $-\\log(h/(h+1))$ tend to 0 as $h$ grows: their barrier states only act "
     "near a sphere, and on the product both give nearly the same path (part-1 cost "
     "{part3.variants.2.part1_cost:.4f} and {part3.variants.4.part1_cost:.4f}). $-\\log h$ "
@@ -514,17 +515,19 @@ def tables(s: Part3Summary, with_mpc: bool):
             "part 1's own optimum is {part3.part1_plan_cost:.4f}), the DBaS cost, "
             "iterations, solve time and the smallest $h$ of each sphere (m$^2$)",
             ["barrier, combination", "part-1 cost", "DBaS cost", "iterations", "time",
-             "smallest h1, h2, h3"],
+             "smallest $h_1, h_2, h_3$"],
             [[f"{{part3.variants.{i}.barrier}}, {{part3.variants.{i}.combine}}",
               f"{{part3.variants.{i}.part1_cost:.4f}}", f"{{part3.variants.{i}.cost:.4g}}",
               f"{{part3.variants.{i}.iterations}}",
               f"{{part3.variants.{i}.solve_time_s:.2f}} s",
-              f"{{part3.variants.{i}.min_h:.2f}}"] for i in range(len(s.variants))]))
+              f"{{part3.variants.{i}.min_h:.2f}}"] for i in range(len(s.variants))],
+            label="variants"))
     if s.routes:
         out.append(Table(
             "Part 3 two ways: the barrier states, and the constrained problem "
             "$h_i(x_t) \\geq 0$ by the augmented-Lagrangian DDP from two starts",
-            ["route, start", "part-1 cost", "clearances h1, h2, h3", "iterations", "time"],
+            ["route, start", "part-1 cost", "clearances to $h_1, h_2, h_3$", "iterations",
+             "time"],
             [[f"{{part3.routes.{i}.route}}, from {{part3.routes.{i}.start}}",
               f"{{part3.routes.{i}.part1_cost:.4f}}", f"{{part3.routes.{i}.clearance_m:.3f}} m",
               f"{{part3.routes.{i}.iterations}}" + (f" ({{part3.routes.{i}.outer_iterations}}"

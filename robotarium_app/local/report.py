@@ -25,6 +25,15 @@ ONE_ROBOT = [
     "four walls and the obstacle. Each experiment is planned from the pose measured at its "
     "start, before the robot moves; the planned path, the start, the goal and the obstacle "
     "are drawn on the figure the testbed [@wilson2020] projects on the floor.",
+    "The task chosen here: from the pose ({robotarium.starts.0}) to ({robotarium.goals.0}) "
+    "(x and y in m, the heading in rad) in N = {robotarium.plan.N} steps "
+    "({robotarium.plan.horizon_s:.1f} s), AROUND, at the cost",
+    "$$J = \\sum_{t=0}^{N-1} \\left(\\frac{1}{2}\\|x_t - x_g\\|^2_Q + \\frac{1}{2}"
+    "\\|u_t\\|^2_R + \\alpha \\|w_t\\|^2\\right) + \\frac{1}{2}\\|x_N - x_g\\|^2_{Q_f} + "
+    "\\alpha \\|w_N\\|^2$$ #unicyclecost",
+    "with $Q$ = diag({robotarium.plan.Q}), $R$ = diag({robotarium.plan.R}), $Q_f$ = "
+    "diag({robotarium.plan.Qf}), $\\alpha$ = {robotarium.plan.alpha} and $w$ its barrier "
+    "states, zero at the goal.",
     "The sheet's two experiments: feed-forward only (ff) replays the planned wheel speeds; "
     "feed-forward plus feedback (ffb) adds the DDP gains, $u_t = \\bar u_t + K_t (x_t - "
     "\\bar x_t)$, with the heading error wrapped to $(-\\pi, \\pi]$ and the wheel speeds "
@@ -32,8 +41,8 @@ ONE_ROBOT = [
 ]
 BETWEEN = [
     "One session runs ff, then drives the robot back to its start on a plan of its own, "
-    "tracked with feedback (the middle row of the table below, not an experiment), then "
-    "runs ffb.",
+    "tracked with feedback (the middle row of [#tab:robotarium_runs], not an experiment), "
+    "then runs ffb.",
 ]
 DISTURBED = [
     "A simulator is ideal, so the local run adds seeded imperfections: the wheel speeds "
@@ -74,10 +83,9 @@ ONE_ROBOT_DISCUSSION = [
     "so the obstacle is the path's own clearance: "
     "{robotarium.ffb.min_obstacle_clearance_m:.3f} m between the robot's edge and the "
     "obstacle with feedback, {robotarium.ff.min_obstacle_clearance_m:.3f} m without.",
-    "On the testbed the robots' wheels differ more than the seeded scale and bias assumed "
-    "here, and the poses come from a camera system with its own latency, so the ff error "
-    "will be larger and vary from robot to robot; the ffb run is the one to expect near the "
-    "goal, as long as the corrections stay within the wheel-speed margin the plan left.",
+    "These are the simulator's numbers. The same upload runs on the testbed, whose wheels "
+    "and camera-measured poses this simulator does not model: the testbed's own run is not "
+    "part of this report.",
 ]
 
 FLEET = [
@@ -192,10 +200,15 @@ def answers(M: int, runs) -> list:
              "{robotarium.ffb.simulator_errors:errors} in the second.")]
 
 
-def text(M: int, planner: str | None = None, disturbed: bool = True, runs=()) -> list:
+def text(M: int, planner: str | None = None, disturbed: bool = True, runs=(),
+         obstacles: int = 1) -> list:
     if M == 1:
-        return ONE_ROBOT + (BETWEEN if "return" in runs else []) + (
-            DISTURBED if disturbed else [])
+        around = ("around a disc of radius {robotarium.plan.obstacles.0.2} m at "
+                  "({robotarium.plan.obstacles.0.0}, {robotarium.plan.obstacles.0.1})"
+                  if obstacles == 1 else "around the obstacles of Appendix C" if obstacles
+                  else "on an empty floor")
+        return [t.replace("AROUND", around) for t in ONE_ROBOT] + (
+            BETWEEN if "return" in runs else []) + (DISTURBED if disturbed else [])
     return FLEET + (CONSENSUS if planner == "consensus" else JOINT) + RUNS_TEXT
 
 
@@ -255,7 +268,7 @@ def table(key: str, M: int, summaries: dict) -> Table:
         "the largest final distance to a goal, the RMS distance to the planned path, the "
         "closest approach of a robot's edge to the obstacle, the simulator's own error counts "
         "(boundary, collision, actuator) and the plan's time and DDP iterations")
-    return Table(caption, header, rows)
+    return Table(caption, header, rows, label=f"{key}_runs")
 
 
 def captions(key: str, M: int, cfg, dt: float, runs) -> dict:

@@ -47,6 +47,7 @@ class RobotariumSummary:
     disturbance: dict             # DisturbanceConfig as used
     session_wall_time_s: float
     model: dict                   # the unicycle's wheel radius, axle, step and wheel limit
+    plan: dict                    # the task chosen: N, horizon_s, Q, R, Qf, alpha, obstacles
     experiments: dict = inline()  # {"ff" | "return" | "ffb" | "independent" |
     #                                "certificates": metrics.ExperimentSummary}
     margin_m: float | None = omit_if_none()   # between two robots' centres (several)
@@ -140,6 +141,9 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
         session_wall_time_s=wall, model={
             "wheel_radius_m": WHEEL_RADIUS, "axle_length_m": AXLE_LENGTH,
             "time_step_s": robot.time_step, "wheel_limit_radps": WHEEL_LIMIT},
+        plan={"N": cfg.plan.N, "horizon_s": cfg.plan.N * robot.time_step,
+              "Q": list(cfg.plan.Q), "R": list(cfg.plan.R), "Qf": list(cfg.plan.Qf),
+              "alpha": cfg.plan.alpha, "obstacles": [list(o) for o in cfg.plan.obstacles]},
         experiments=summaries,
         margin_m=f.margin if M > 1 else None, planner=planner_of(cfg, M) if M > 1 else None,
         planners=planner_rows)
@@ -171,13 +175,13 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
                       {log.file_name: log.arrays() for log in logs.values()}, as_dict(cfg),
                       _lines(k, M, summaries), errors=failures,
                       text=report.text(M, planner_of(cfg, M), cfg.disturbance.enabled,
-                                       runs),
+                                       runs, len(cfg.plan.obstacles)),
                       tables=[report.table(k, M, summaries)] + (
                           [report.planner_table(k, planner_rows)] if planner_rows else []),
                       discussion=report.discussion(M, runs, cfg.disturbance.enabled),
                       position=POSITION + (M > 1),
                       references=report.REFERENCES, answers=report.answers(M, runs),
-                      parameters=report.parameters(k))
+                      parameters=report.parameters(k) if M == 1 else [])
 
 
 def _lines(k, M, summaries) -> list:
