@@ -479,8 +479,8 @@ def figures(config, prob, res, s: Part1Summary):
                      "group by line style. It ends {part1.final_position_error_m:.3cm} from "
                      "the goal at {part1.final_speed_mps:.3cm}/s."),
         plots.thrusts(t, {"plan": U}, prob.params.hover_thrust, "Part 1: rotor thrusts",
-                      "part1_thrusts", "The four rotor thrusts of the plan (line styles) "
-                      "against time; the thin grey line is the hover thrust $m g / 4$."),
+                      "part1_thrusts", "The four rotor thrusts of the plan (colors and line "
+                      "styles) against time; the thin gray line is the hover thrust $m g / 4$."),
         plots.paths({"plan": X}, prob.x0, prob.goal, "Part 1: the path",
                     "part1_path3d", f"The plan's position from the start (circle) to the "
                     f"goal (star) in {t[-1]:.2f} s: in 3D, from the top and from the side."),

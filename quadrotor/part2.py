@@ -326,8 +326,23 @@ def tradeoff_discussion(s: Part2Summary) -> list:
         text = (f"[#fig:part2_tradeoff] repeats the disturbed run for {len(rows)} pairs of "
                 f"window and iterations per step; {run(fast)}, the fastest and the most "
                 f"accurate.")
-    return [text + " A longer window sees the goal sooner and corrects less abruptly, and "
-            "each iteration per step costs about one more backward pass."]
+    # what more iterations per step buy: the same window with its fewest and most
+    pairs = []
+    for h in dict.fromkeys(r.horizon for r in rows):
+        same = sorted((r.iterations, i) for i, r in enumerate(rows) if r.horizon == h)
+        if len(same) > 1:
+            pairs.append((same[0][1], same[-1][1]))
+    if pairs:
+        gain = max(abs(rows[a].final_position_error_m - rows[b].final_position_error_m)
+                   for a, b in pairs)
+        cost = min(rows[b].step_p50_ms / rows[a].step_p50_ms for a, b in pairs)
+        errors = [r.final_position_error_m for r in rows]
+        window = ("; the window is what moves the error" if max(errors) - min(errors)
+                  > 10 * gain else "")
+        text += (f" More iterations per step change the final error by at most "
+                 f"{gain * 1e6:.2g} µm at any window, and cost at least {cost:.1f} times "
+                 f"the time per re-plan{window}.")
+    return [text]
 
 
 def figures(config, part1, runs, s: Part2Summary, stats):
@@ -360,13 +375,13 @@ def figures(config, part1, runs, s: Part2Summary, stats):
         plots.thrusts(t, {"mpc": runs["mpc"][1], "feedback": runs["feedback"][1]},
                       prob.params.hover_thrust, "Part 2: rotor thrusts", "part2_thrusts",
                       "The thrusts the offset-free MPC applies on the disturbed plant, above "
-                      "the model's hover thrust (grey) to carry the heavier body, and those "
+                      "the model's hover thrust (gray) to carry the heavier body, and those "
                       "of the plan with its DDP gains until it diverges."),
         plots.step_times(stats.step_time_s, config.model.dt,
                          "Part 2: MPC planning time per step", "part2_step_times",
-                         "Wall time of each re-plan of the offset-free MPC (estimate, warm "
-                         "start, DDP, first control) against the real-time budget of one "
-                         "step."),
+                         "Histogram of the wall time of each re-plan of the offset-free MPC "
+                         "(estimate, warm start, DDP, first control), on a log scale, against "
+                         "the real-time budget of one step."),
     ]
     if s.tradeoff:
         out.append(plots.tradeoff(s.tradeoff, s.horizon, s.iterations,

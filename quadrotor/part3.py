@@ -577,7 +577,7 @@ def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X, constrain
                      "the components of each group by line style."),
         plots.thrusts(t, {main: res.U}, prob.params.hover_thrust, "Part 3: rotor thrusts",
                       "part3_thrusts", "The rotor thrusts of the barrier-state solution; "
-                      "the thin grey line is the hover thrust."),
+                      "the thin gray line is the hover thrust."),
         plots.convergence({k: solved[k] for k in (main, other) if k in solved},
                           "Part 3: convergence", "part3_convergence",
                           "Per iteration: each solve's cost above its own final cost $J^*$, "

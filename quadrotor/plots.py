@@ -11,6 +11,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.lines import Line2D
+from matplotlib.ticker import FuncFormatter
 
 from appkit.report import FIGURE_WIDTH_IN as W
 from appkit.report import PRINT_STYLE, legend_under
@@ -36,6 +37,7 @@ RUNS = {   # key: (label, colour[, line style of its paths; default solid])
 OBSTACLE = "0.55"
 COMPONENT_STYLES = ("-", "--", ":")
 ROTOR_STYLES = ("-", "--", "-.", ":")
+ROTOR_COLORS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a")   # u1..u4, told apart
 GROUPS = (
     ("Position", (0, 1, 2), ("x", "y", "z"), "m"),
     ("Velocity", (3, 4, 5), (r"$\dot x$", r"$\dot y$", r"$\dot z$"), "m/s"),
@@ -116,21 +118,22 @@ def states(t, runs: dict, title, name, caption="", diverged=None):
 
 
 def thrusts(t, runs: dict, hover, title, name, caption=""):
-    """Rotor thrusts, one panel per run (its color), rotors by line style; runs: {key: U}."""
+    """Rotor thrusts, one panel per run (named in its title), each rotor in its own color
+    and line style (the four often lie close together); runs: {key: U}."""
     fig, axes = plt.subplots(len(runs), 1, figsize=(W, 1.1 + 1.6 * len(runs)), sharex=True,
                              squeeze=False)
     for ax, (key, U) in zip(axes[:, 0], runs.items()):
         for j, ls in enumerate(ROTOR_STYLES):
-            ax.plot(t[: U.shape[0]], U[:, j], ls, color=color(key), lw=1.3)
+            ax.plot(t[: U.shape[0]], U[:, j], ls, color=ROTOR_COLORS[j], lw=1.3)
         ax.axhline(hover, color="0.4", lw=0.9)
         ax.set_ylabel("thrust (N)")
         ax.set_title(label(key))
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("time (s)")
-    rotors = [Line2D([], [], color="k", ls=ls, label=f"$u_{j + 1}$")
+    rotors = [Line2D([], [], color=ROTOR_COLORS[j], ls=ls, label=f"$u_{j + 1}$")
               for j, ls in enumerate(ROTOR_STYLES)]
-    hov = Line2D([], [], color="0.4", lw=0.9, label=f"hover thrust m g / 4 = {hover:.4f} N")
-    bottom = _legend(fig, _run_handles(runs, styled=False) + rotors + [hov], ncol=4)
+    hov = Line2D([], [], color="0.4", lw=0.9, label=f"hover thrust $m g / 4$ = {hover:.4f} N")
+    bottom = _legend(fig, rotors + [hov], ncol=5)
     fig.suptitle(title)
     fig.tight_layout(rect=(0, bottom, 1, 0.96))
     return name, fig, caption
@@ -358,7 +361,13 @@ def gains(t, K, title, name, caption="", key="plan"):
 def step_times(step_time_s, dt, title, name, caption="", key="mpc"):
     ms = 1e3 * np.asarray(step_time_s)
     fig, ax = plt.subplots(figsize=(W, 3.2))
-    ax.hist(ms, bins=50, color=color(key), alpha=0.8, label=label(key))
+    # log-spaced bins on a log axis: the steps' spread and the budget, decades apart, both
+    bins = np.geomspace(0.9 * ms.min(), 1.1 * max(ms.max(), 1e3 * dt), 60)
+    ax.hist(ms, bins=bins, color=color(key), alpha=0.8, label=label(key))
+    ax.set_xscale("log")
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.xaxis.set_minor_formatter(FuncFormatter(
+        lambda v, _: f"{v:g}" if f"{v:g}"[0] in "25" else ""))
     for q, ls in ((50, "--"), (99, ":")):
         ax.axvline(np.percentile(ms, q), color="k", ls=ls,
                    label=f"p{q} = {np.percentile(ms, q):.2f} ms")
@@ -385,7 +394,7 @@ def tradeoff(rows, horizon, iterations, title, name, caption="", key="mpc"):
                 "per step")
         for x, y, H in pts:
             ax.annotate(f"H = {H}", (x, y), textcoords="offset points", xytext=(4, 4),
-                        fontsize=7)
+                        fontsize=8.75)
     for r in rows:
         if (r.horizon, r.iterations) == (horizon, iterations):
             ax.plot(r.step_p50_ms, r.final_position_error_m * 100, "o", ms=13, mfc="none",
@@ -437,11 +446,12 @@ def barrier_states(t, W_runs: dict, title, name, caption=""):
         for i in range(Wk.shape[1]):
             ax.plot(t[: Wk.shape[0]], Wk[:, i], COMPONENT_STYLES[i % 3], color=color(key))
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("w = B(h(x)) - B(h(x_goal))")
+    ax.set_ylabel("$w = B(h(x)) - B(h(x_g))$")
     ax.set_title(title)
     ax.grid(alpha=0.3)
     handles = _run_handles(W_runs) + [
-        Line2D([], [], color="k", ls=ls, label=f"state w{i + 1} (sphere h{i + 1}, per sphere)")
+        Line2D([], [], color="k", ls=ls,
+               label=f"state $w_{i + 1}$ (sphere $h_{i + 1}$, per sphere)")
         for i, ls in enumerate(COMPONENT_STYLES)]
     ax.legend(handles=handles, loc="best")
     fig.tight_layout()

@@ -189,7 +189,8 @@ def test_the_pdf_reads_as_prose_and_its_figures_print_at_size(written):
     assert not names, names
     assert "$" not in body                                  # every formula typeset
     # one spelling (American, as "regularization"), and no sentence said twice
-    for british in ("centre", "metre", "colour", "behaviour", "optimis", "linearis", "penalis"):
+    for british in ("centre", "metre", "colour", "behaviour", "optimis", "linearis", "penalis",
+                    "grey"):
         assert british not in body.lower(), british
     sentences = [s for s in re.split(r"(?<=[.!?])\s+", " ".join(body.split())) if len(s) > 40]
     repeated = {s for s in sentences if sentences.count(s) > 1}

@@ -275,7 +275,7 @@ def captions(key: str, M: int, cfg, dt: float, runs) -> dict:
     """{figure: caption} of the section's figures."""
     if M == 1:
         return {"paths": "Planned (black, dashed) and executed paths in the arena, ff and ffb; "
-                         "dotted grey: the walls and the obstacle kept at the robot radius "
+                         "dotted gray: the walls and the obstacle kept at the robot radius "
                          "plus the clearance.",
                 "tracking_error": "Distance between the measured and the planned position "
                                   "along each experiment.",
