@@ -565,7 +565,8 @@ def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X, constrain
                     "from the top and from the side.",
                     spheres=spheres),
         plots.safety(t, runs, SPHERES, "Part 3: clearance to each sphere along each path",
-                     "part3_safety", "The distance to each sphere's surface against time; "
+                     "part3_safety", "The distance to each sphere's surface against time, "
+                     "on a scale linear within 0.1 m of the surface and logarithmic beyond; "
                      "the shaded band is inside the sphere, a dot marks each run's closest "
                      "approach."),
         plots.barrier_states(t, {k: solved[k].X[:, 12:] for k in (main, other) if k in solved},

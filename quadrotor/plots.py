@@ -18,19 +18,19 @@ from appkit.report import PRINT_STYLE, legend_under
 
 plt.rcParams.update(PRINT_STYLE)     # figures are drawn at the size they are printed
 
-RUNS = {   # key: (label, colour[, line style of its paths; default solid])
+RUNS = {   # key: (label, color[, line style of its paths; default solid])
     "plan": ("part 1: DDP plan", "#1f77b4"),
     "open_loop": ("plan, open loop", "#8c564b"),
     "feedback": ("plan + its DDP gains", "#ff7f0e"),
     "mpc": ("offset-free MPC, disturbed plant", "#2ca02c"),
     "mpc_nominal": ("offset-free MPC, undisturbed plant", "#bcbd22", "--"),
     "mpc_plain": ("MPC without the disturbance estimate", "#7f7f7f", "-."),
-    "inverse-product": ("DBaS, B = 1/h, one state on prod h", "#9467bd"),
-    "inverse-each": ("DBaS, B = 1/h, one state per sphere", "#e377c2"),
-    "log-product": ("DBaS, B = -log h, product", "#17becf"),
-    "log-each": ("DBaS, B = -log h, per sphere", "#0b5563"),
-    "log-ratio-product": ("DBaS, B = -log(h/(h+1)), product", "#d62728"),
-    "log-ratio-each": ("DBaS, B = -log(h/(h+1)), per sphere", "#f4a582"),
+    "inverse-product": ("DBaS, $B = 1/h$, one state on $\\prod h_i$", "#9467bd"),
+    "inverse-each": ("DBaS, $B = 1/h$, one state per sphere", "#e377c2"),
+    "log-product": ("DBaS, $B = -\\log h$, one state on $\\prod h_i$", "#17becf"),
+    "log-each": ("DBaS, $B = -\\log h$, one state per sphere", "#0b5563"),
+    "log-ratio-product": ("DBaS, $B = -\\log(h/(h+1))$, one state on $\\prod h_i$", "#d62728"),
+    "log-ratio-each": ("DBaS, $B = -\\log(h/(h+1))$, one state per sphere", "#f4a582"),
     "part3_mpc": ("recursive MPC with DBaS, disturbed plant", "#393b79", "--"),
     "constrained": ("constrained optimum (AL-DDP) from hover", "#222222", "-."),
 }
@@ -414,7 +414,7 @@ def tradeoff(rows, horizon, iterations, title, name, caption="", key="mpc"):
 def safety(t, runs: dict, spheres, title, name, caption=""):
     """The clearance ||p - c_i|| - r_i (m, negative inside) against time, one panel per
     sphere; runs: {key: X}."""
-    fig, axes = plt.subplots(len(spheres), 1, figsize=(W, 1.0 + 1.15 * len(spheres)),
+    fig, axes = plt.subplots(len(spheres), 1, figsize=(W, 1.0 + 1.4 * len(spheres)),
                              sharex=True)
     for ax, (c, r, nm) in zip(axes, spheres):
         for key, X in runs.items():
@@ -423,9 +423,14 @@ def safety(t, runs: dict, spheres, title, name, caption=""):
             ax.plot(t[: X.shape[0]], d, color=color(key), ls=style(key), **kw)
             k = int(np.argmin(d))
             ax.plot(t[k], d[k], "o", color=color(key), ms=5)
-        lo = min(ax.get_ylim()[0], -0.2)
+        # symmetric log: linear within 10 cm of the surface, logarithmic beyond it, so that
+        # centimeters inside and meters of approach both read
+        ax.set_yscale("symlog", linthresh=0.1, linscale=0.4)
+        lo = min(ax.get_ylim()[0], -0.3)
         ax.axhspan(lo, 0.0, color=OBSTACLE, alpha=0.3)
         ax.set_ylim(lo, None)
+        ax.set_yticks([-0.1, 0.0, 0.1, 1.0, 10.0][: 4 + (ax.get_ylim()[1] > 10)])
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.axhline(0.0, color="k", lw=1)
         ax.set_ylabel(f"to ${nm[0]}_{nm[1:]}$ (m)")
         ax.grid(alpha=0.3)
