@@ -41,6 +41,7 @@ class Disturbances:
     wind_N: list
     noise_std: list
     seed: int
+    forgetting: float = 1.0     # the estimator's forgetting factor lambda
 
 
 @dataclass
@@ -136,7 +137,8 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
     main = m.summary(config, prob.goal, N)
     s = Part2Summary(ends["open_loop"], ends["feedback"], main,
                      Disturbances(c.disturbances, c.mass_scale, c.inertia_scale, list(c.wind),
-                                  list(c.noise_std), c.seed), c.horizon, c.iterations, c.shrink,
+                                  list(c.noise_std), c.seed, c.estimator_forgetting),
+                     c.horizon, c.iterations, c.shrink,
                      m0.summary(nominal, prob.goal, N), plain.summary(config, prob.goal, N),
                      tradeoff.run(config, prob, plan, main), spread(config))
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
@@ -207,6 +209,8 @@ PARAMETERS = [   # Appendix A's rows of part 2
     ["", "measurement noise (standard deviation) of position, velocity, angles, rates",
      "({part2.disturbances.noise_std})", "m, m/s, rad, rad/s"],
     ["", "seed of the noise", "{part2.disturbances.seed}", "-"],
+    ["$\\lambda$", "forgetting factor of the disturbance estimate",
+     "{part2.disturbances.forgetting}", "-"],
 ]
 
 TEXT = [
@@ -221,18 +225,30 @@ TEXT = [
     "from the previous window's plan shifted by one step (its last step repeated), with "
     "its feedback gains. A window that ends before "
     "$t_f$ aims, through its terminal cost, at the part-1 plan's state at its end; in the "
-    "last H steps the window shrinks onto the goal at $t_f$.",
+    "last H steps the window shrinks onto the goal at $t_f$. With $r_t$ that reference (the "
+    "part-1 plan's state at step t, the goal from N on) and part 1's weights, the window "
+    "from the measured $\\hat x_t$ minimizes",
+    "$$J_t = \\sum_{k=0}^{H-1} \\left[\\frac{1}{2}\\|u_k - \\hat u_h\\|^2_R + \\frac{1}{2}"
+    "\\|x_k - r_{t+H}\\|^2_Q\\right] + \\frac{1}{2}\\|x_H - r_{t+H}\\|^2_{Q_f}, \\qquad "
+    "x_0 = \\hat x_t$$ #mpccost",
+    "over the model with the estimated mass $\\hat m$ and force $\\hat d$ below, about "
+    "their hover thrust $\\hat u_h = (\\hat m g - \\hat d_z) / 4$.",
     "The plant is not the model: its mass is {part2.disturbances.mass_scale} times the "
     "model's, a constant wind of ({part2.disturbances.wind_N}) N pushes it, and the "
     "measured state carries Gaussian noise of standard deviations "
     "({part2.disturbances.noise_std}) in position (m), velocity (m/s), angles (rad) and "
-    "rates (rad/s). The MPC is offset-free: a recursive least-squares estimate of the mass "
-    "error and of a constant force, fitted to the residual between the measured and the "
-    "predicted velocity, enters its model at every step. To tell re-planning and "
-    "estimation apart, the same MPC also runs without the estimate (its model the nominal "
-    "one), and once on the undisturbed plant. The part-1 plan is applied on the same plant "
-    "and noise open loop, and with its own DDP gains, $u_t = \\bar u_t + K_t (x_t - \\bar "
-    "x_t)$.",
+    "rates (rad/s). The MPC is offset-free: at every step a recursive least-squares fit, "
+    "with forgetting factor $\\lambda$ = {part2.disturbances.forgetting}, of the measured "
+    "velocity's residual against the model,",
+    "$$\\frac{\\hat v_t - \\hat v_{t-1}}{\\Delta t} - \\left(\\frac{T_{t-1}}{m} b_{t-1} - "
+    "g\\,e_3\\right) = c\\,T_{t-1} b_{t-1} + a, \\qquad T = \\sum_i u_i, \\quad b = R\\,e_3$$ "
+    "#residual",
+    "estimates the error $c$ of $1/m$ and a constant acceleration $a$; the next window "
+    "plans with $\\hat m = 1/(1/m + c)$ and the force $\\hat d = \\hat m\\,a$. To tell "
+    "re-planning and estimation apart, the same MPC also runs without the estimate (its "
+    "model the nominal one), and once on the undisturbed plant. The part-1 plan is applied "
+    "on the same plant and noise open loop, and with its own DDP gains, $u_t = \\bar u_t + "
+    "K_t (x_t - \\bar x_t)$.",
 ]
 
 TABLES = [
