@@ -306,7 +306,8 @@ def gains_table(key: str = "part1"):
                      f"{{{g}.peak_s:.2f}}", f"{{{g}.peak_ratio:.3g}}",
                      f"{{{g}.end_share:.0%}}"])
     return Table("The feedback gains by group of states (the norm of the gains on the "
-                 "group, as in [#fig:part1_gains]; early size: its value at the first step)",
+                 "group, as in [#fig:part1_gains]; early size: its median over the first half "
+                 "of the flight)",
                  ["gains on", "early size", "doubled at (s)", "peak at (s)",
                   "peak / early size", "last step / peak"], rows, label="gains")
 
