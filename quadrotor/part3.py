@@ -592,7 +592,8 @@ def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X, constrain
             {k: solved[k].X[:, :12] for k, _, _ in rows}, rows, prob.x0, prob.goal, spheres,
             "Part 3: the three barrier functions, on the product and per sphere",
             "part3_barriers", "Left: the paths of every barrier function and combination "
-            "from the top. Right: part 1's cost of each path (log scale)."))
+            "from the top (colors as in the legend; a path drawn later covers one it "
+            "coincides with). Right: part 1's cost of each path (log scale)."))
     return figs
 
 

@@ -143,7 +143,7 @@ def sphere_wire(ax, c, r, name):
     uu, vv = np.meshgrid(np.linspace(0, 2 * np.pi, 25), np.linspace(0, np.pi, 13))
     ax.plot_wireframe(c[0] + r * np.cos(uu) * np.sin(vv), c[1] + r * np.sin(uu) * np.sin(vv),
                       c[2] + r * np.cos(vv), color=OBSTACLE, lw=0.5, alpha=0.45)
-    ax.text(c[0], c[1], c[2] + r + 0.15, name, color="k", ha="center")
+    ax.text(c[0], c[1], c[2] + r + 0.15, f"${name[0]}_{name[1:]}$", color="k", ha="center")
 
 
 def limits(arrays, margin=0.3):
@@ -196,7 +196,7 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
         sphere_wire(ax3, c, r, nm)
         for ax, (a, b) in ((top, (0, 1)), (side, (0, 2))):
             ax.add_patch(plt.Circle((c[a], c[b]), r, color=OBSTACLE, alpha=0.35, lw=0))
-            ax.text(c[a], c[b], nm, ha="center", va="center")
+            ax.text(c[a], c[b], f"${nm[0]}_{nm[1:]}$", ha="center", va="center")
     for ax, (a, b) in ((top, (0, 1)), (side, (0, 2))):
         ax.plot(start[a], start[b], "o", color="k", mfc="w", ms=8, zorder=6)
         ax.plot(goal[a], goal[b], "*", color="k", ms=13, zorder=6)
@@ -467,11 +467,11 @@ def barrier_comparison(runs: dict, rows: list, start, goal, spheres, title, name
     """The barrier variants side by side: their paths seen from the top, and bars of the
     part-1 cost of each path and of its smallest h; runs: {key: X}, rows: [(key, part-1
     cost, min h over the spheres)]."""
-    fig, (ax, bars) = plt.subplots(1, 2, figsize=(W, 3.4),
+    fig, (ax, bars) = plt.subplots(1, 2, figsize=(W, 4.4),
                                    gridspec_kw={"width_ratios": [1.3, 1]})
     for c, r, nm in spheres:
         ax.add_patch(plt.Circle((c[0], c[1]), r, color=OBSTACLE, alpha=0.35, lw=0))
-        ax.text(c[0], c[1], nm, ha="center", va="center")
+        ax.text(c[0], c[1], f"${nm[0]}_{nm[1:]}$", ha="center", va="center")
     for key, X in runs.items():
         ax.plot(X[:, 0], X[:, 1], color=color(key), lw=1.8)
     ax.plot(start[0], start[1], "o", color="k", mfc="w", ms=8)
@@ -492,8 +492,9 @@ def barrier_comparison(runs: dict, rows: list, start, goal, spheres, title, name
     bars.set_xscale("log")
     bars.set_xlabel("part-1 cost of the path")
     bars.set_xlim(min(c for _, c, _ in rows) * 0.8, max(c for _, c, _ in rows) * 12)
-    bars.set_title("cost of avoiding the spheres")
+    bars.set_title("part-1 cost of each path")
     bars.grid(alpha=0.3, axis="x")
+    bottom = _legend(fig, _run_handles(runs), ncol=2)     # the paths' colors, named
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, bottom, 1, 0.96))
     return name, fig, caption
