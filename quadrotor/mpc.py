@@ -179,11 +179,12 @@ class RecursiveMPC:
     """Algorithm 1 with warm starts and an offset-free disturbance estimate."""
 
     def __init__(self, config: Config, problem: Problem, plan: Result, augment=None,
-                 alpha=None, estimate=True):
+                 alpha=None, estimate=True, warm=True):
         """augment: None, or base dynamics -> `core_ddp.BarrierDynamics` (part 3), whose
         barrier states are then costed alpha ||w||^2 and lifted from each measurement;
-        estimate: False for a plain MPC, its model the nominal one throughout."""
-        self.estimate = estimate
+        estimate: False for a plain MPC, its model the nominal one throughout; warm: False
+        for a cold start at every step (the hover guess of part 1, no policy)."""
+        self.estimate, self.warm = estimate, warm
         self.c = config.part2
         self.config = config
         self.problem = problem
@@ -214,7 +215,9 @@ class RecursiveMPC:
 
     def _guess(self, H) -> Policy:
         """Warm start: the previous plan shifted by one step (the part-1 plan at first), cut
-        to H steps or padded by repeating its last step."""
+        to H steps or padded by repeating its last step; cold: hover thrust at every step."""
+        if not self.warm:
+            return np.full((H, 4), self.params.hover_thrust)
         previous = self.plan.policy if self.prev is None else self.prev.shifted(1)
         return previous.window(H)
 
@@ -253,9 +256,12 @@ class RecursiveMPC:
         if failed:
             self.stats.failures += 1
             self.stats.failure_reasons.append(f"t={t}: {res.reason if res else reason}")
-            first = guess.window(1)       # its first step, as feedback on the measured x
-            u = (first if barrier is None else barrier.policy_on_x(first)).action(0, x_meas)
-            self.prev = guess
+            if isinstance(guess, Policy):
+                first = guess.window(1)       # its first step, as feedback on the measured x
+                u = (first if barrier is None else barrier.policy_on_x(first)).action(0, x_meas)
+            else:                             # a cold guess: its first control
+                u = guess[0]
+            self.prev = guess if isinstance(guess, Policy) else None
         else:
             self.prev = res.policy
             u = res.U[0]

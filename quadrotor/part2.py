@@ -95,6 +95,7 @@ class Part2Summary:
     mpc_plain: mpc.MPCSummary = None        # the MPC without the disturbance estimate
     tradeoff: list = None                   # [TradeoffRow]: windows against iterations
     spread: Spread = None                   # the offset-free MPC over seeds of the noise
+    mpc_cold: mpc.MPCSummary = None         # the same MPC started cold at every step
 
 
 def check(config: Config):
@@ -133,6 +134,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
     runs["mpc_nominal"] = (m0.X, m0.U)
     plain = mpc.run_mpc(config, prob, plan, progress, estimate=False)
     runs["mpc_plain"] = (plain.X, plain.U)
+    cold = mpc.run_mpc(config, prob, plan, progress, warm=False)
     c = config.part2
     main = m.summary(config, prob.goal, N)
     s = Part2Summary(ends["open_loop"], ends["feedback"], main,
@@ -140,7 +142,8 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                                   list(c.noise_std), c.seed, c.estimator_forgetting),
                      c.horizon, c.iterations, c.shrink,
                      m0.summary(nominal, prob.goal, N), plain.summary(config, prob.goal, N),
-                     tradeoff.run(config, prob, plan, main), spread(config))
+                     tradeoff.run(config, prob, plan, main), spread(config),
+                     cold.summary(config, prob.goal, N))
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
     for k, (X, U) in runs.items():
         arrays[f"X_{k}"], arrays[f"U_{k}"] = X, U
@@ -162,7 +165,8 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       errors=failures, text=TEXT,
                       tables=TABLES + ([SPREAD_TABLE] if s.spread else []), answers=ANSWERS,
                       parameters=PARAMETERS,
-                      discussion=DISCUSSION + (SPREAD_DISCUSSION if s.spread else [])
+                      discussion=DISCUSSION + warm_discussion(s)
+                      + (SPREAD_DISCUSSION if s.spread else [])
                       + (tradeoff_discussion(s) if s.tradeoff else []),
                       videos={"quadrotor_part2.mp4": lambda path: animation.animate(
                           path, prob.t, m.X, "mpc", "Part 2: recursive MPC on the disturbed "
@@ -264,7 +268,10 @@ TABLES = [
         ["offset-free MPC", "{part2.mpc.final_position_error_m:.3cm}",
          "{part2.mpc.final_speed_mps:.3cm}/s", "{part2.mpc.diverged_at_s:.2s}"],
         ["offset-free MPC, undisturbed plant", "{part2.mpc_nominal.final_position_error_m:.3cm}",
-         "{part2.mpc_nominal.final_speed_mps:.3cm}/s", "{part2.mpc_nominal.diverged_at_s:.2s}"]]),
+         "{part2.mpc_nominal.final_speed_mps:.3cm}/s", "{part2.mpc_nominal.diverged_at_s:.2s}"],
+        ["offset-free MPC, cold start (hover guess every step)",
+         "{part2.mpc_cold.final_position_error_m:.3cm}",
+         "{part2.mpc_cold.final_speed_mps:.3cm}/s", "{part2.mpc_cold.diverged_at_s:.2s}"]]),
     Table("The offset-free MPC in numbers", ["quantity", "value"], [
         ["time per re-plan", "median {part2.mpc.step_time_ms.p50:.2f} ms, 99th percentile "
          "{part2.mpc.step_time_ms.p99:.2f} ms, largest {part2.mpc.step_time_ms.max:.2f} ms"],
@@ -320,6 +327,23 @@ DISCUSSION = [
     "undisturbed one, with a median re-plan of {part2.mpc.step_time_ms.p50:.2f} ms "
     "against the 10 ms real-time budget.",
 ]
+
+def warm_discussion(s: Part2Summary) -> list:
+    """Warm against cold start, worded from the two runs."""
+    warm, cold = s.mpc, s.mpc_cold
+    if cold.diverged_at_s is not None:
+        what = "diverges at {part2.mpc_cold.diverged_at_s:.2f} s"
+    else:
+        what = "ends {part2.mpc_cold.final_position_error_m:.3cm} from the goal"
+    verdict = ("Warm starting is what lets one iteration per step keep up" if
+               cold.diverged_at_s is not None or cold.final_position_error_m
+               > 10 * warm.final_position_error_m else
+               "Warm starting matters little here")
+    return [f"{verdict}: started cold at every step, from part 1's hover guess with no "
+            f"policy, the same MPC {what} (median re-plan "
+            "{part2.mpc_cold.step_time_ms.p50:.2f} ms), against "
+            "{part2.mpc.final_position_error_m:.3cm} warm started."]
+
 
 def tradeoff_discussion(s: Part2Summary) -> list:
     """The trade-off's paragraph: the extremes of window and iterations, quoted."""
