@@ -109,8 +109,9 @@ class Part3Config:
                            "per h_i)", choices=COMBINES)
     alpha: float = setting(1.0, "barrier-state cost d(w) = alpha ||w||^2", positive=True)
     method: str = setting("ddp", "core_ddp method for the barrier problem", choices=METHODS)
-    regularization: str = setting("control", "control or state; a solve that stops at mu_max "
-                                  "is repeated once with the other", choices=REGULARIZATIONS)
+    regularization: str = setting("control", "control or state (a solve that stops at "
+                                  "mu_max is repeated once with the other), or none",
+                                  choices=REGULARIZATIONS)
     max_iter: int = setting(300, "iteration limit", positive=True)
     compare: bool = setting(True, "also solve every other barrier function and combine, "
                             "for the report's comparison")
