@@ -239,7 +239,7 @@ def compare_positions(t, runs: dict, plan_X, title, name, caption="", diverged=N
     are clipped with a marker."""
     diverged = diverged or {}
     fig, axes = plt.subplots(3, 1, figsize=(W, 4.5), sharex=True)
-    notes = {}
+    notes, leaves = {}, {}               # leaves: where each run leaves each panel's range
     for i, (ax, nm) in enumerate(zip(axes, "xyz")):
         lo, hi = plan_X[:, i].min() - 2.0, plan_X[:, i].max() + 2.0
         ax.plot(t, plan_X[:, i], color=color("plan"), lw=3, alpha=0.6)
@@ -248,6 +248,7 @@ def compare_positions(t, runs: dict, plan_X, title, name, caption="", diverged=N
             out = np.flatnonzero((y < lo) | (y > hi))
             if out.size:                       # drawn up to where it leaves the range
                 y[out[0]:] = np.nan
+                leaves.setdefault(key, []).append(f"{nm} at {t[out[0]]:.1f} s")
             ax.plot(t[: X.shape[0]], y, color=color(key), ls=style(key), lw=1.5)
         notes.update(_end_markers(ax, t, runs, i, diverged, lo, hi))
         ax.set_ylim(lo - 0.1, hi + 0.1)
@@ -255,6 +256,9 @@ def compare_positions(t, runs: dict, plan_X, title, name, caption="", diverged=N
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time (s)")
     handles = [Line2D([], [], color=color("plan"), lw=3, alpha=0.6, label=label("plan"))]
+    for k, where in leaves.items():       # every panel's time, not the last panel's
+        if not notes.get(k, "").startswith("diverged"):
+            notes[k] = "leaves " + ", ".join(where)
     handles += [Line2D([], [], color=color(k), ls=style(k), lw=2, label=label(k)
                        + (f" ({notes[k]})" if k in notes else "")) for k in runs]
     handles += [Line2D([], [], marker="^", color="k", ls="", label="leaves the range"),
