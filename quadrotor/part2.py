@@ -59,15 +59,23 @@ class Spread:
     diverged: int                  # runs
 
 
-def spread(config: Config) -> Spread | None:
-    """`config.part2.seeds` runs of the offset-free MPC (the sweep engine's run, one per
-    seed from part2.seed on); None when there are none or the plant is not disturbed."""
-    from .sweep_task import run_one
+def spread(config: Config, problem, plan) -> Spread | None:
+    """`config.part2.seeds` runs of the offset-free MPC from the part-1 `plan` of `problem`,
+    one per seed from part2.seed on (the closed loop a sweep's part2 run is: `mpc.run_mpc`
+    and its summary); None when there are none or the plant is not disturbed."""
     c = config.part2
     if c.seeds == 0 or not c.disturbances:
         return None
     seeds = range(c.seed, c.seed + c.seeds)
-    rows = [run_one(replace(config, part2=replace(c, seed=k)), "part2") for k in seeds]
+    N = plan.U.shape[0]
+    rows = []
+    for k in seeds:
+        seeded = replace(config, part2=replace(c, seed=k))
+        r = mpc.run_mpc(seeded, problem, plan, progress=False).summary(seeded, problem.goal, N)
+        rows.append({"final_position_error_m": r.final_position_error_m,
+                     "final_speed_mps": r.final_speed_mps, "step_time_p50_ms":
+                     r.step_time_ms["p50"], "replan_failures": r.replan_failures,
+                     "diverged": r.diverged_at_s is not None})
 
     def stats(key):
         v = np.array([r[key] for r in rows], dtype=float)
@@ -142,7 +150,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                                   list(c.noise_std), c.seed, c.estimator_forgetting),
                      c.horizon, c.iterations, c.shrink,
                      m0.summary(nominal, prob.goal, N), plain.summary(config, prob.goal, N),
-                     tradeoff.run(config, prob, plan, main), spread(config),
+                     tradeoff.run(config, prob, plan, main), spread(config, prob, plan),
                      cold.summary(config, prob.goal, N))
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
     for k, (X, U) in runs.items():

@@ -63,7 +63,7 @@ def test_the_spread_over_seeds_is_the_statistics_of_each_seeds_own_closed_loop(s
     seeds' errors differ (the noise is drawn from each seed)."""
     cfg, p1 = short_run
     cfg = apply(cfg, {"part2": {"seed": 3, "seeds": 4}})
-    got = part2.spread(cfg)
+    got = part2.spread(cfg, p1.problem, p1.plan)
     errors, failures = [], 0
     for k in range(3, 7):
         m = mpc.run_mpc(apply(cfg, {"part2": {"seed": k}}), p1.problem, p1.plan, False)
@@ -75,7 +75,7 @@ def test_the_spread_over_seeds_is_the_statistics_of_each_seeds_own_closed_loop(s
     assert e["mean"] == pytest.approx(np.mean(errors), rel=1e-12)
     assert e["sd"] == pytest.approx(np.std(errors, ddof=1), rel=1e-12)
     assert e["max"] == max(errors) and got.replan_failures == failures
-    assert part2.spread(apply(cfg, {"part2": {"seeds": 0}})) is None
+    assert part2.spread(apply(cfg, {"part2": {"seeds": 0}}), p1.problem, p1.plan) is None
 
 
 def test_without_disturbances_all_three_controllers_reach_the_goal(short_run):
