@@ -174,6 +174,9 @@ class Part1Summary:
                                     # regularization, each method
 
 
+STOP_SHORT = {"step": "step below tolerance", "cost": "cost change below tolerance",
+              "unregularized": "a pass or step failed", "mu_max": "regularization limit",
+              "max_iter": "iteration limit"}     # a stop in the ablations' table
 ABLATIONS = (("with both", {}), ("no line search", {"eps": (1.0,)}),     # every step full
              ("no regularization", {"regularization": "none"}),
              ("neither", {"eps": (1.0,), "regularization": "none"}))
@@ -193,7 +196,8 @@ def ablations(config: Config, prob: Problem, main: Result) -> list:
                          "rejected": sum(not rec.accepted for rec in r.log),
                          "cost": float(r.cost), "converged": bool(r.converged),
                          "final_position_error_m": final_errors(r.X, prob.goal)
-                         .final_position_error_m, "stop": in_words(r.reason)})
+                         .final_position_error_m, "stop": in_words(r.reason),
+                         "stop_short": STOP_SHORT.get(r.reason.split(":")[0], r.reason)})
     return rows
 
 
@@ -201,14 +205,14 @@ def ablation_table(rows: list) -> Table:
     """The ablations' rows as a report table quoting summary.json."""
     cells = [[f"{METHOD_NAMES[r['method']]}, {r['variant']}",
               f"{{part1.ablations.{i}.iterations}}",
-              f"{{part1.ablations.{i}.rejected}}", f"{{part1.ablations.{i}.cost:.6g}}",
-              f"{{part1.ablations.{i}.final_position_error_m:.3cm}}",
-              f"{{part1.ablations.{i}.stop}}"] for i, r in enumerate(rows)]
+              f"{{part1.ablations.{i}.rejected}}", f"{{part1.ablations.{i}.cost:.4g}}",
+              f"{{part1.ablations.{i}.final_position_error_m:.2cm}}",
+              f"{{part1.ablations.{i}.stop_short}}"] for i, r in enumerate(rows)]
     return Table("Part 1 without the line search (every step the full one), without "
                  "regularization ($\\mu$ held at 0) and without both, by each method: "
                  "iterations, rejected steps, the cost and final error reached, and why the "
                  "solve stopped", ["method, solve", "iterations", "rejected", "cost J",
-                                   "final error", "stopped because"], cells,
+                                   "final error", "stopped"], cells,
                  label="ablations")
 
 
