@@ -374,7 +374,7 @@ def run(config: Config, verbose=False) -> Part1Result:
         [], missed("part 1", config, s.converged, s.stop, s.final_position_error_m,
                    s.final_speed_mps),
         text=method_text(config),
-        tables=tables("part1") + [gains_table(), ablation_table(s.ablations)],
+        tables=tables("part1", config) + [gains_table(), ablation_table(s.ablations)],
         discussion=DISCUSSION + ablation_discussion(s.ablations),
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
             path, prob.t, res.X, "plan", "Part 1: the DDP plan", rotation=config.model.rotation,
@@ -454,9 +454,15 @@ DISCUSSION = [
 ]
 
 
-def tables(key: str):
-    from appkit.document import Table
+ROTATION_WORDS = {"transposed": "the sheet's matrix transposed, its typo fixed",
+                  "printed": "the sheet's matrix as printed"}
+
+
+def tables(key: str, config: Config):
+    """Part 1's problem and what the solver did; the model and the method in words."""
+    from .method import INTEGRATION_WORDS
     p = f"{key}.problem"
+    m = config.model
     return [
         Table("The problem of part 1", ["quantity", "value"], [
             ["horizon", f"N = {{{p}.N}} steps of dt = {{{p}.dt}} s, tf = {{{p}.tf_s}} s"],
@@ -464,9 +470,10 @@ def tables(key: str):
             ["R (diagonal)", f"{{{p}.R}}"],
             ["Q (diagonal)", f"{{{p}.Q}}"],
             ["Qf (diagonal)", f"{{{p}.Qf}}"],
-            ["model", f"{{{p}.integrator}} integration, {{{p}.rotation}} rotation"]]),
+            ["model", f"{INTEGRATION_WORDS[m.integrator]}; rotation: "
+                      f"{ROTATION_WORDS[m.rotation]}"]]),
         Table("What the solver did", ["quantity", "value"], [
-            ["method", f"{{{key}.method}}"],
+            ["method", METHOD_NAMES[config.part1.method]],
             ["iterations", f"{{{key}.iterations}} ({{{key}.stop}})"],
             ["cost J", f"{{{key}.cost:.6g}}"],
             ["solve time", f"{{{key}.solve_time_s:.3f}} s"],

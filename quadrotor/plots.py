@@ -450,7 +450,7 @@ def safety(t, runs: dict, spheres, title, name, caption=""):
 
 def barrier_states(t, W_runs: dict, title, name, caption=""):
     """W_runs: {key: W [T, q]}, each run in its color, its states by line style."""
-    fig, ax = plt.subplots(figsize=(W, 3.4))
+    fig, ax = plt.subplots(figsize=(W, 4.2))
     for key, Wk in W_runs.items():
         for i in range(Wk.shape[1]):
             ax.plot(t[: Wk.shape[0]], Wk[:, i], COMPONENT_STYLES[i % 3], color=color(key))
@@ -462,8 +462,8 @@ def barrier_states(t, W_runs: dict, title, name, caption=""):
         Line2D([], [], color="k", ls=ls,
                label=f"state $w_{i + 1}$ (sphere $h_{i + 1}$, per sphere)")
         for i, ls in enumerate(COMPONENT_STYLES)]
-    ax.legend(handles=handles, loc="best")
-    fig.tight_layout()
+    bottom = _legend(fig, handles, ncol=2)      # under the axes: it covers no curve
+    fig.tight_layout(rect=(0, bottom, 1, 1))
     return name, fig, caption
 
 
