@@ -141,7 +141,8 @@ class Options:
     accept_ratio: float = 1e-4          # step accepted when actual / expected reduction > this
     eps_batch: int = 4                  # numpy: step sizes rolled out together, the next
                                         # ones only for agents that reject all of these
-                                        # (20 robots: 1 to 1/8 cover all but 0.3 % of trials)
+                                        # (20 robots: 1 to 1/8 cover all but 4 of 3,038
+                                        # accepted steps)
     hybrid_progress: float = 1e-3       # hybrid: no more Gauss-Newton passes once one cuts J less
     boxqp: BoxQPOptions = field(default_factory=BoxQPOptions)   # control limits' QP; a
                                         # dict of its fields is accepted
