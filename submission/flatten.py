@@ -363,8 +363,14 @@ class _Edits:
                 i -= 1
 
     def delete_node(self, node):
+        """Delete a statement with its comments: those just above it and those that carry
+        on its end-of-line comment below it (indented past it)."""
         first = min([node.lineno] + [d.lineno for d in getattr(node, "decorator_list", [])])
-        self.delete(first, node.end_lineno)
+        last, lines = node.end_lineno, self.mod.lines
+        while last < len(lines) and lines[last].lstrip().startswith("#") and \
+                len(lines[last]) - len(lines[last].lstrip()) > node.col_offset:
+            last += 1
+        self.delete(first, last)
 
     def replace(self, first, last, new_lines):
         self.replaced[first] = new_lines

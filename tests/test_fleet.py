@@ -208,6 +208,24 @@ def test_robots_planned_alone_are_the_one_robot_plans_side_by_side():
     assert not alone.K[:, 0:2, 3:].any()         # no robot reacts to another
 
 
+def test_every_planner_is_called_as_the_planner_protocol_says():
+    import inspect
+
+    from robotarium_app.onboard.session import PLANNERS
+    protocol = list(inspect.signature(planner.Planner.__call__).parameters)[1:]
+    for name, fn in {**PLANNERS, "independent": plan_alone}.items():
+        assert list(inspect.signature(fn).parameters)[:len(protocol)] == protocol, name
+
+
+def test_one_robot_is_a_fleet_of_one_down_to_the_pose_shape():
+    start, goal = np.array(CFG.plan.start), np.array(CFG.plan.goal)
+    one = planner.plan(start, goal, CFG.plan)
+    fleet_of_one = planner.plan(start[None], goal[None], CFG.plan)
+    np.testing.assert_array_equal(one.X, fleet_of_one.X)
+    np.testing.assert_array_equal(one.K, fleet_of_one.K)
+    assert one.X.shape == (CFG.plan.N + 1, 3) and one.K.shape == (CFG.plan.N, 2, 3)
+
+
 # ---- the fleet of the testbed, planned by consensus ----------------------------------------
 def test_twenty_robots_planned_by_consensus_keep_15_cm_and_the_obstacle_in_every_run():
     from robotarium_app.local.disturbance import seeded

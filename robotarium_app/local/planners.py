@@ -12,10 +12,11 @@ import numpy as np
 
 from core_ddp import BarrierDynamics
 from core_ddp.consensus import in_process
-from robotarium_app.onboard.consensus import costs, plan_consensus
+from robotarium_app.onboard.consensus import costs
 from robotarium_app.onboard.fleet import layout
 from robotarium_app.onboard.model import WheelUnicycle, wrap
-from robotarium_app.onboard.planner import Arena, Plan, plan, safety_functions
+from robotarium_app.onboard.planner import Arena, Plan, safety_functions
+from robotarium_app.onboard.session import PLANNERS
 
 SIZES = (4, 8)          # robots compared (at most the session's); the joint plan of 8 takes s
 
@@ -40,11 +41,8 @@ def compare(cfg, M: int, arena: Arena, dt: float, executor=in_process, say=print
     for size in sorted({min(s, M) for s in SIZES}):
         starts, goals = layout(size)
         for name in ("joint", "consensus"):
-            if name == "joint":
-                p = plan(starts, goals, cfg.plan, arena, dt, margin=cfg.fleet.margin)
-            else:
-                p = plan_consensus(starts, goals, cfg.plan, arena, dt, cfg.plan.N,
-                                   cfg.fleet.margin, executor)
+            p = PLANNERS[name](starts, goals, cfg.plan, arena, dt, cfg.plan.N, cfg.fleet.margin,
+                               executor, "plan.N")
             rows.append(PlannerRow(size, name, p.plan_time_s,
                                    own_cost(p, goals, cfg, arena, dt), p.min_pair_distance(),
                                    p.iterations,

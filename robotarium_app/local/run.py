@@ -24,7 +24,7 @@ from core_ddp.consensus import in_process
 from robotarium_app.onboard.adapter import open_robotarium
 from robotarium_app.onboard.fleet import fleet
 from robotarium_app.onboard.model import AXLE_LENGTH, WHEEL_LIMIT, WHEEL_RADIUS
-from robotarium_app.onboard.session import HOW, planner_of, run_session, track
+from robotarium_app.onboard.session import HOW, plan_from_here, planner_of, run_session, track
 
 from . import certificates, figures, independent, planners, report, swap
 from .config import AppConfig
@@ -108,7 +108,7 @@ def _comparison(cfg, f, say) -> dict:
     logs = {}
     robot = _open(cfg)
     try:
-        p = independent.plan_from_here(robot, f.goals, cfg, cfg.plan.N, say)
+        p = plan_from_here(robot, f.goals, cfg, cfg.plan.N, say, planner=independent.plan_alone)
         say(f"experiment independent ({figures.label('independent', f.M)}) starts")
         logs["independent"] = track(robot, p, "independent", True, seeded(cfg.disturbance),
                                     prefix="fleet")

@@ -12,7 +12,7 @@ from appkit.fields import setting
 from core_ddp.barrier import BARRIERS
 
 MODES = ("ff", "ffb", "both")
-PLANNERS = ("auto", "joint", "consensus")
+PLANNER_CHOICES = ("auto", "joint", "consensus")   # fleet.planner
 JOINT_UP_TO = 4          # robots: "auto" plans this many jointly, more by consensus
 
 
@@ -78,7 +78,7 @@ class FleetConfig:
     margin: float = setting(0.2, "m between two robots' centres (about 0.135 m collide)",
                             positive=True)
     planner: str = setting("auto", "\"joint\", \"consensus\" (a DDP per robot) or "
-                           "\"auto\" (joint up to 4)", choices=PLANNERS)
+                           "\"auto\" (joint up to 4)", choices=PLANNER_CHOICES)
 
 
 @dataclass(frozen=True)

@@ -55,19 +55,19 @@ ALONE_ITERATIONS = 10        # DDP iterations of the plans alone after the warm-
                              # consensus's agent steps carry them on)
 
 
-def plan_consensus(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int,
-                   margin: float, executor=in_process,
-                   consensus: ConsensusOptions = ConsensusOptions(), stages: int = 2,
-                   key: str | None = "plan.N") -> Plan:
-    """M robots from starts [M, 3] to goals [M, 3], kept `margin` apart; executor: where
-    the robots' DDP runs, consensus: its settings (`core_ddp.consensus`). Robots that a
+def plan_consensus(starts, goals, cfg: PlanConfig, arena: Arena, dt: float, N: int,
+                   margin: float, executor=in_process, key: str | None = "plan.N",
+                   consensus: ConsensusOptions = ConsensusOptions(), stages: int = 2) -> Plan:
+    """The consensus `Planner`: M robots from starts [M, 3] to goals [M, 3], kept `margin`
+    apart; executor: where the robots' DDP runs, consensus: its settings
+    (`core_ddp.consensus`). Robots that a
     crossing leaves short of their goals after N steps get there in a second stage, a
     consensus of FINISH_STEPS from where the first ends (`stages`: how many at most).
     key: the setting of N that an error advises to lengthen (None: no advice). Raises
     ValueError for a bad pose or horizon and PlanError before any motion when a robot's
     plan or the consensus fails."""
     t_start = time.perf_counter()
-    starts, goals = checked_poses(start, goal, cfg, arena, dt, N)
+    starts, goals = checked_poses(starts, goals, cfg, arena, dt, N, key)
     M = len(starts)
     safety = safety_functions(cfg, arena)
     g = BarrierDynamics(WheelUnicycle(dt), safety, goals[0], cfg.barrier, "product")
@@ -105,7 +105,7 @@ def plan_consensus(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int
     if late.size and stages > 1:             # a crossing that needs longer: a second stage
         try:
             rest = plan_consensus(a.X[:, -1, :3], goals, cfg, arena, dt, FINISH_STEPS, margin,
-                                  executor, consensus, stages - 1, None)
+                                  executor, None, consensus, stages - 1)
         except (PlanError, ValueError) as exc:
             raise PlanError(f"robot {late[0] + 1} ends {err[late[0]] * 100:.1f} cm from its "
                             f"goal after {N} steps, and a second stage of {FINISH_STEPS} "

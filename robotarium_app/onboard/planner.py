@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
+from typing import Callable, Protocol
 
 import numpy as np
 
@@ -75,7 +76,7 @@ class Plan:
     min_h: list
     safety_names: list
     guess: str = "standing still"     # the initial guess that converged ("roundabout")
-    planner: str = "joint"            # or "consensus" (`onboard.consensus`)
+    planner: str = "joint"            # "single" (one robot), "consensus", "independent"
     consensus: dict | None = None     # the consensus: iterations, pairs, residuals, times
 
     @property
@@ -222,9 +223,11 @@ def check_settings(cfg, arena: Arena = Arena(), dt: float = TIME_STEP) -> Fleet:
     return f
 
 
-def checked_poses(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int):
-    """(starts [M, 3], goals [M, 3]) of poses [3] or [M, 3], each safe, the horizon long
-    enough, every goal heading the shorter turn from its start; ValueError otherwise."""
+def checked_poses(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int,
+                  key: str | None = None):
+    """(starts [M, 3], goals [M, 3]) of poses [M, 3] (a pose [3]: one robot), each safe,
+    the horizon long enough (key: the setting an error names, default "horizon N"), every
+    goal heading the shorter turn from its start; ValueError otherwise."""
     starts = np.atleast_2d(np.asarray(start, dtype=float))
     goals = np.atleast_2d(np.asarray(goal, dtype=float)).copy()
     M = starts.shape[0]
@@ -235,20 +238,35 @@ def checked_poses(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int)
         who = "" if M == 1 else f" of robot {r + 1}"
         check_pose(starts[r], f"start{who}", cfg, arena)
         check_pose(goals[r], f"goal{who}", cfg, arena)
-        check_horizon(starts[r], goals[r], N, cfg, dt, "horizon N")
+        check_horizon(starts[r], goals[r], N, cfg, dt, key or "horizon N")
         goals[r, 2] = starts[r, 2] + wrap(goals[r, 2] - starts[r, 2])   # the shorter turn
     return starts, goals
 
 
-def plan(start, goal, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_STEP,
-         N: int | None = None, verbose=False, margin: float | None = None) -> Plan:
-    """DDP from `start` to `goal`: poses [3], or [M, 3] for M robots planned jointly, kept
-    `margin` apart (None: no robot-robot constraint: M independent plans in one problem).
-    A plan from standing still that stalls (a robot aimed straight at an obstacle's
-    centre is a saddle) is tried once more from the roundabout guess. Raises ValueError
-    or PlanError before any motion."""
+class Planner(Protocol):
+    """What every planner of the app is (`plan`, `onboard.consensus.plan_consensus`, and
+    on the laptop each robot planned alone; one robot is a fleet of one): M robots
+    from the measured poses starts [M, 3] to goals [M, 3] in N steps of dt under cfg, every
+    pair kept `margin` apart (None: no pair constraint), as one Plan (X [N+1, 3 M], U [N,
+    2 M], K [N, 2 M, 3 M] and what it checked: min_h of every safety function, converged,
+    the reason). executor: where work per robot runs; key: the setting of N that an error
+    names (None: "horizon N"). Raises ValueError for a bad pose or horizon and PlanError
+    before any motion when it fails."""
+
+    def __call__(self, starts, goals, cfg: PlanConfig, arena: Arena, dt: float, N: int,
+                 margin: float | None, executor: Callable, key: str | None) -> Plan: ...
+
+
+def plan(starts, goals, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_STEP,
+         N: int | None = None, margin: float | None = None, executor=None,
+         key: str | None = None, verbose=False) -> Plan:
+    """The single and joint `Planner`: DDP from `starts` to `goals`, poses [M, 3] (a pose
+    [3]: one robot) planned as one problem, kept `margin` apart (None: M independent plans
+    in one problem); executor: unused (one problem runs here). A plan from standing still
+    that stalls (a robot aimed straight at an obstacle's centre is a saddle) is tried once
+    more from the roundabout guess."""
     N = cfg.N if N is None else N
-    starts, goals = checked_poses(start, goal, cfg, arena, dt, N)
+    starts, goals = checked_poses(starts, goals, cfg, arena, dt, N, key)
     M = starts.shape[0]
     dyn = WheelUnicycle(dt) if M == 1 else Stacked(WheelUnicycle(dt), M)
     safety = safety_functions(cfg, arena, M, margin if M > 1 else None)
@@ -320,7 +338,8 @@ def _attempt(dyn, safety, combine, starts, goals, guess, cfg, N, verbose):
     elapsed = time.perf_counter() - t0 - compile_s
     X = res.X[:, : 3 * M]
     p = Plan(X, res.U, g.gains_on_x(res.K, res.X), res.cost, iterations_total, res.converged,
-             res.reason, elapsed, res.info["min_h"], [s.name for s in safety], guess)
+             res.reason, elapsed, res.info["min_h"], [s.name for s in safety], guess,
+             "single" if M == 1 else "joint")
     err, turn = misses(X[-1].reshape(M, 3), goals)
     if not res.converged or not reached(err, turn).all():
         r = int(np.argmax(err))

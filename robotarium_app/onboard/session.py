@@ -17,7 +17,7 @@ from .config import JOINT_UP_TO
 from .consensus import plan_consensus
 from .fleet import closest_pair, fleet, pair_distance
 from .model import body_velocities, wrap
-from .planner import Plan, fit_clearances, plan
+from .planner import Plan, Planner, fit_clearances, plan
 from .safety import SafetyLayer
 
 # The experiments of each mode, in order: (name, with feedback).
@@ -162,7 +162,11 @@ def track(robot, plan_: Plan, name: str, feedback: bool, disturbance=None, drawi
     return log
 
 
-HOW = {"joint": "jointly", "consensus": "by consensus"}      # a planner's name in a sentence
+# The planners of the upload by name (`planner.Planner`); "single" is one robot, a fleet of
+# one. The comparison's "independent" (`local.independent`) is passed as a function.
+PLANNERS: dict[str, Planner] = {"single": plan, "joint": plan, "consensus": plan_consensus}
+HOW = {"single": "", "joint": "jointly", "consensus": "by consensus",
+       "independent": "each alone"}                 # a planner's name in a sentence
 
 
 def planner_of(cfg, M: int, inside: bool = False) -> str:
@@ -179,27 +183,25 @@ def planner_of(cfg, M: int, inside: bool = False) -> str:
 
 
 def plan_from_here(robot, goals, cfg, N, say, margin=None, executor=in_process,
-                   key="plan.N") -> Plan:
-    """Plan from the poses measured now to goals [M, 3] (one robot: [3]), several robots
-    kept `margin` apart, by the planner of `planner_of` (executor: where a consensus runs
-    its robots' DDP)."""
-    here = robot.pose()
-    M = here.size // 3
-    i, j, gap = closest_pair(here.reshape(M, 3)[:, :2])
+                   key="plan.N", planner: Planner | None = None) -> Plan:
+    """Plan from the poses measured now to goals [M, 3], the robots kept `margin` apart, by
+    `planner` (None: the one of PLANNERS that `planner_of` names); executor: where a
+    consensus runs its robots' DDP; key: the setting of N an error names."""
+    here = robot.pose().reshape(-1, 3)
+    M = len(here)
+    i, j, gap = closest_pair(here[:, :2])
     inside = margin is not None and gap is not None and gap < margin
-    how = planner_of(cfg, M, inside)
     plan_cfg, notes = fit_clearances(cfg.plan, here, robot.arena)
     for note in notes:
         say(note)
-    if how == "consensus":
-        p = plan_consensus(here.reshape(M, 3), goals, plan_cfg, robot.arena, robot.time_step,
-                           N, margin, executor, key=key)
-    else:
-        p = plan(here if M == 1 else here.reshape(M, 3), goals, plan_cfg, robot.arena,
-                 robot.time_step, N=N, margin=margin)
+    p = (planner or PLANNERS[planner_of(cfg, M, inside)])(
+        here, goals, plan_cfg, robot.arena, robot.time_step, N, margin, executor, key)
+    how = p.planner
     if M == 1:
-        what = (f"from ({here[0]:.3f}, {here[1]:.3f}, {here[2]:.3f}) to ({goals[0]:.3f}, "
-                f"{goals[1]:.3f}, {goals[2]:.3f})")
+        (x, y, th), (gx, gy, gth) = here[0], np.reshape(goals, 3)
+        what = f"from ({x:.3f}, {y:.3f}, {th:.3f}) to ({gx:.3f}, {gy:.3f}, {gth:.3f})"
+    elif how == "independent":
+        what = f"{M} robots each alone (no margin kept)"
     elif inside:
         d = pair_distance(p.X)
         below = np.flatnonzero(d < margin)
@@ -209,8 +211,8 @@ def plan_from_here(robot, goals, cfg, N, say, margin=None, executor=in_process,
                 f"from {apart * robot.time_step:.1f} s on (closest after that "
                 f"{d[apart:].min() if apart < len(d) else float('nan'):.3f} m)")
     else:
-        what = (f"{M} robots {'jointly' if how == 'joint' else 'by consensus'}, kept {margin} m "
-                f"apart (closest {p.min_pair_distance():.3f} m)")
+        what = (f"{M} robots {HOW[how]}, kept {margin} m apart (closest "
+                f"{p.min_pair_distance():.3f} m)")
         if how == "consensus":
             c = p.consensus
             what += (f", {c['iterations']} consensus iterations on {c['pairs']} pairs, "
@@ -219,7 +221,8 @@ def plan_from_here(robot, goals, cfg, N, say, margin=None, executor=in_process,
     note = (p.consensus or {}).get("note")
     say(f"planned {what} in {p.plan_time_s:.2f} s: {p.iterations} iterations, "
         f"cost {p.cost:.4g}, {steps} steps ({steps * robot.time_step:.1f} s)"
-        + ("" if p.guess == "standing still" or M > 1 else f"; from the guess: {p.guess}")
+        + ("" if p.guess == "standing still" or how in ("joint", "consensus")
+           else f"; from the guess: {p.guess}")
         + (f"; {note}" if note else ""))
     return p
 
@@ -235,10 +238,8 @@ def run_session(robot, cfg, mode="both", disturbance=None, folder=None, say=prin
     run: the working directory), or None (the caller writes `log.arrays()`).
     """
     f = fleet(cfg)
-    start = np.array(robot.pose()).reshape(f.M, 3)
-    goal, margin = (f.goals, f.margin) if f.M > 1 else (f.goals[0], None)
-    if f.M == 1:
-        start = start[0]
+    start = robot.pose().reshape(f.M, 3)
+    goal, margin = f.goals, f.margin
     prefix = "robotarium" if f.M == 1 else "fleet"
     logs = {}
     drawing = None

@@ -36,16 +36,15 @@ def main(settings: dict, module=None) -> int:
 
 
 def run(config: OnboardConfig, module=None) -> int:
-    """Open the robots at their starts (config.plan.start, or [fleet]) and run
+    """Open the robots at their starts (`fleet.fleet`) and run
     config.experiment.mode ("ff", "ffb" or "both"); returns 0, or 1 when a plan failed
     (the robots did not move)."""
     p, mode, f = config.plan, config.experiment.mode, fleet(config)
-    where = (f"start {p.start}, goal {p.goal}" if f.M == 1 else
+    where = (f"start {f.starts[0].tolist()}, goal {f.goals[0].tolist()}" if f.M == 1 else
              f"{f.M} robots planned {HOW[planner_of(config, f.M)]}, kept {f.margin} m apart")
     print(f"DDP unicycle on the Robotarium: mode {mode}, {where}, {p.N} steps "
           f"({p.N * TIME_STEP:.1f} s) per experiment", flush=True)
-    robot = open_robotarium(f.starts if f.M > 1 else p.start, show_figure=True,
-                            sim_in_real_time=True, module=module)
+    robot = open_robotarium(f.starts, show_figure=True, sim_in_real_time=True, module=module)
     code = 0
     try:
         run_session(robot, config, mode, disturbance=None, folder=".",
