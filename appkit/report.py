@@ -28,9 +28,10 @@ DEFAULT_TITLE = "Trajectory optimization with Differential Dynamic Programming"
 # ---- what a run saves ---------------------------------------------------------------
 def save_section(run, key: str, title: str, figures, settings: dict, run_id: str = "",
                  text=(), tables=(), discussion=(), videos=(), position=0.0, dpi=None,
-                 references=None, answers=(), parameters=()):
+                 references=None, answers=(), parameters=(), appendix=False):
     """Write the figures [(name, figure, caption)] as PNG and the section manifest (its
-    `position` in the report: sections in increasing position)."""
+    `position` in the report: sections in increasing position; appendix: after the
+    Conclusion, lettered)."""
     entries = []
     for name, fig, caption in figures:
         fig.savefig(run.path(f"{name}.png"), dpi=dpi or FIGURE_DPI)
@@ -41,7 +42,7 @@ def save_section(run, key: str, title: str, figures, settings: dict, run_id: str
                            for t in tables],
                 "figures": entries, "discussion": list(discussion), "videos": list(videos),
                 "references": dict(references or {}), "answers": [list(a) for a in answers],
-                "parameters": [list(p) for p in parameters],
+                "parameters": [list(p) for p in parameters], "appendix": bool(appendix),
                 "settings": settings}
     run.path(f"report_sections/{key}.json").write_text(json.dumps(manifest, indent=1) + "\n")
 
@@ -136,9 +137,15 @@ def build(run) -> Path:
 
     summary = load_json(_staged_or_committed(run, "summary.json"))
     cfg = load_json(_staged_or_committed(run, "report_sections/report.json"))
-    numbering = Numbering(sections(run),      # equations, figures, tables and citations
+    ordered = sorted(sections(run), key=lambda sec: bool(sec.get("appendix")))  # then beyond
+    numbering = Numbering(ordered,            # equations, figures, tables and citations
                           lambda fig: _staged_or_committed(run, fig["png"]) is not None)
     secs = numbering.sections
+    letters = iter("ABCDEFGHIJKLMNOPQRSTUVWXYZ")     # of the appendices, in order
+    main = [sec for sec in secs if not sec.get("appendix")]
+    for i, sec in enumerate(secs, 1):                 # each section's heading
+        sec["heading"] = f"{i}. {sec['title']}" if i <= len(main) else \
+            f"Appendix {next(letters)}. {sec['title']}"
     quote = Quoting(summary)
     st = _styles()
     page = letter if cfg.get("page_size") == "Letter" else A4
@@ -156,30 +163,37 @@ def build(run) -> Path:
         story += [Spacer(1, 24), Paragraph("Contents", st["h1plain"]), toc, PageBreak()]
         counters = {"figure": 0, "table": 0}
         where = {}                      # section number -> (its tables, its figures)
-        for i, sec in enumerate(secs, 1):
-            story += [CondPageBreak(0.3 * frame_h), _heading(f"{i}. {sec['title']}", st["h1"], 0)]
+
+        def section(number: str, heading, sec):
+            nonlocal story
+            story += [CondPageBreak(0.3 * frame_h), _heading(heading, st["h1"], 0)]
             story += [para(t) for t in sec.get("text", [])]
-            where[i] = ([], [])
+            where[number] = ([], [])
             for table in sec.get("tables", []):
                 counters["table"] += 1
-                where[i][0].append(counters["table"])
+                where[number][0].append(counters["table"])
                 story += _table(table, quote, counters["table"], st, width, maths)
             if sec.get("discussion"):
-                story.append(_heading(f"{i}.1 Results", st["h2"], 1))
+                story.append(_heading(f"{number}.1 Results", st["h2"], 1))
                 story += [para(t) for t in sec["discussion"]]
             for fig in sec.get("figures", []):
                 png = _staged_or_committed(run, fig["png"])
                 if png is None:
                     continue
                 counters["figure"] += 1
-                where[i][1].append(counters["figure"])
+                where[number][1].append(counters["figure"])
                 caption = maths.paragraph(f"Figure {counters['figure']}: "
                                           + quote.format(fig["caption"]), st["caption"])
                 story.append(_figure(png, caption, width, MAX_FIGURE_HEIGHT * frame_h))
-        story += _conclusion(secs, where, quote, st, width, frame_h, maths)
+
+        for i, sec in enumerate(main, 1):
+            section(str(i), sec["heading"], sec)
+        story += _conclusion(main, where, quote, st, width, frame_h, maths)
         story += _references(numbering.works, st, frame_h)
-        story += _parameters(secs, quote, st, width, frame_h, maths)
-        story += _appendix(secs, summary, st, width, frame_h)
+        for sec in secs[len(main):]:           # the work beyond the sheet, lettered
+            section(sec["heading"].split()[1].rstrip("."), sec["heading"], sec)
+        story += _parameters(secs, quote, st, width, frame_h, maths, letters)
+        story += _appendix(secs, summary, st, width, frame_h, letters)
         story.append(Spacer(1, 1))
         path = run.path("report.pdf")
         doc = _doc(path, page, cfg.get("title") or DEFAULT_TITLE,
@@ -458,7 +472,7 @@ def _conclusion(secs, where, quote, st, width, frame_h, maths) -> list:
     from reportlab.platypus import Table as RLTable
     rows = []
     for i, sec in enumerate(secs, 1):
-        tables, figures = where[i]
+        tables, figures = where[str(i)]
         shown = "; ".join([f"Section {i}"] + [f"{what} {_span(numbers)}" for what, numbers in
                                               (("Tables" if len(tables) > 1 else "Table", tables),
                                                ("Figures" if len(figures) > 1 else "Figure",
@@ -497,17 +511,16 @@ def _references(works, st, frame_h) -> list:
         Paragraph(escape(entry), st["body"], bulletText=f"[{n}]") for n, entry in works]
 
 
-def _parameters(secs, quote, st, width, frame_h, maths) -> list:
-    """Appendix A: every section's parameters ([symbol, meaning, value, unit] templates), a
-    row each, under its section's number."""
+def _parameters(secs, quote, st, width, frame_h, maths, letters) -> list:
+    """The next appendix of `letters`: every section's parameters ([symbol, meaning, value,
+    unit] templates), a row each, under its section's heading."""
     from reportlab.platypus import CondPageBreak, Paragraph
     from reportlab.platypus import Table as RLTable
     rows, groups = [], []
-    for i, sec in enumerate(secs, 1):
+    for sec in secs:
         if sec.get("parameters"):
             groups.append(len(rows) + 1)
-            rows.append([Paragraph(f"<b>{i}. {escape(sec['title'])}</b>", st["cell"]), "", "",
-                         ""])
+            rows.append([Paragraph(f"<b>{escape(sec['heading'])}</b>", st["cell"]), "", "", ""])
             rows += [[maths.paragraph(quote.format(c), st["cell"]) for c in p]
                      for p in sec["parameters"]]
     if not rows:
@@ -519,18 +532,22 @@ def _parameters(secs, quote, st, width, frame_h, maths) -> list:
     t.setStyle(_grid())
     for g in groups:
         t.setStyle([("SPAN", (0, g), (-1, g)), ("BACKGROUND", (0, g), (-1, g), "#f4f4f4")])
-    return [CondPageBreak(0.3 * frame_h), _heading("Appendix A. Parameters", st["h1"], 0),
+    return [CondPageBreak(0.3 * frame_h), _heading(f"Appendix {next(letters)}. Parameters",
+                                                   st["h1"], 0),
             Paragraph("The parameters of the models, the costs and the solver behind the "
                       "results, with their symbols in the text:", st["body"]), t]
 
 
-def _appendix(secs, summary, st, width, frame_h):
+def _appendix(secs, summary, st, width, frame_h, letters):
+    """The appendices on how to reproduce the results (with the videos) and every setting,
+    lettered on from `letters`."""
     from reportlab.platypus import CondPageBreak, Paragraph, Spacer
     from reportlab.platypus import Table as RLTable
     story = []
     runs = summary.get("runs", {})
     if runs:
-        story += [Spacer(1, 12), _heading("Appendix B. How to reproduce", st["h1"], 0),
+        story += [Spacer(1, 12), _heading(f"Appendix {next(letters)}. How to reproduce",
+                                          st["h1"], 0),
                   Paragraph("From the project's folder, on a machine with Python 3.11 or "
                             "later, these commands wrote the results of this report (make "
                             "demo runs them, after setting up the environment):", st["body"])]
@@ -547,7 +564,8 @@ def _appendix(secs, summary, st, width, frame_h):
                       f"from {started[0]} to {ended}") + ", with "
             + ", ".join(f"{k} {v}" for k, v in versions.items()) + "."), st["body"]))
     story += _videos(secs, st)
-    story += [CondPageBreak(0.3 * frame_h), _heading("Appendix C. Every setting", st["h1"], 0),
+    story += [CondPageBreak(0.3 * frame_h), _heading(f"Appendix {next(letters)}. Every setting",
+                                                     st["h1"], 0),
               Paragraph("Every setting that has a value, as the results were computed with "
                         "it: the defaults of the apps' configuration, as changed by the "
                         "command line.", st["body"])]
@@ -563,13 +581,13 @@ def _appendix(secs, summary, st, width, frame_h):
 def _videos(secs, st) -> list:
     """The sections whose videos are saved with the results, once, as a list."""
     from reportlab.platypus import Paragraph
-    shown = [(i, sec, len(sec["videos"])) for i, sec in enumerate(secs, 1) if sec.get("videos")]
+    shown = [(sec["heading"], len(sec["videos"])) for sec in secs if sec.get("videos")]
     if not shown:
         return []
-    one_each = all(n == 1 for _, _, n in shown)
+    one_each = all(n == 1 for _, n in shown)
     head = ("Saved with the results, beside this report, is a video of each of these "
             "sections:" if one_each else "Saved with the results, beside this report, are "
             "the videos of these sections:")
     return [Paragraph(head, st["body"])] + [
-        Paragraph(escape(f"{i}. {sec['title']}" + ("" if one_each else f" ({n})")),
-                  st["body"], bulletText="\u2022") for i, sec, n in shown]
+        Paragraph(escape(heading + ("" if one_each else f" ({n})")), st["body"],
+                  bulletText="\u2022") for heading, n in shown]

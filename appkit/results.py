@@ -31,7 +31,9 @@ class PartResult:
     the section goes in report.pdf (sections in increasing position, then by key);
     references: {key: entry} of the works its text cites as "[@key]"; answers: [(task,
     result)] templates, its rows of the report's Conclusion; parameters: [(symbol,
-    meaning, value, unit)] templates, its rows of Appendix A. Captions are templates too.
+    meaning, value, unit)] templates, its rows of the parameters' appendix; appendix: the
+    section is work beyond the course sheet, placed after the Conclusion as an appendix
+    (its answers left out of the Conclusion). Captions are templates too.
     """
 
     key: str
@@ -51,6 +53,7 @@ class PartResult:
     references: dict = field(default_factory=dict)
     answers: list = field(default_factory=list)
     parameters: list = field(default_factory=list)
+    appendix: bool = False
 
 
 def omit_if_none(default=None):
@@ -112,7 +115,7 @@ def write(run, results, command: str, settings: dict, remove=(), close_figures=T
                             [f"This part failed: {e}." for e in failed] + list(r.text),
                             r.tables, r.discussion, list(r.videos), r.position,
                             references=r.references, answers=r.answers,
-                            parameters=r.parameters)
+                            parameters=r.parameters, appendix=r.appendix)
         entries.update({k: {**summary_dict(v), "run": run.id,
                             **({"failed": list(r.errors)} if r.errors else {})}
                         for k, v in r.summaries.items()})

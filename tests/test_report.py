@@ -279,6 +279,25 @@ def test_the_conclusion_maps_each_task_to_the_tables_and_figures_of_its_section(
         tables, figures = tables + nt, figures + nf
 
 
+def test_work_beyond_the_sheet_is_an_appendix_after_the_conclusion(tmp_path, parts):
+    """A section marked appendix is lettered after the Conclusion and the References, its
+    answer kept out of the Conclusion, the standard appendices lettered on after it."""
+    cfg, ps = parts
+    extra = results.PartResult("beyond", "Beyond the sheet", {}, text=[
+        "This paragraph stands for work the course sheet does not ask for."],
+        answers=[("beyond", "not an item of the sheet")], position=5, appendix=True)
+    write(tmp_path, cfg, ps + [extra])
+    with pdfplumber.open(tmp_path / "report.pdf") as pdf:
+        text = "\n".join(p.extract_text() or "" for p in pdf.pages[1:])   # past the contents
+    order = [text.index(h) for h in ("\nConclusion\n", "\nReferences\n",
+                                     "\nAppendix A. Beyond the sheet\n",
+                                     "\nAppendix B. Parameters\n",
+                                     "\nAppendix D. Every setting\n")]
+    assert order == sorted(order)
+    assert "work the course sheet does not ask for" in text[order[2]:order[3]]
+    assert "not an item of the sheet" not in text
+
+
 def test_appendix_a_lists_the_parameters_as_summary_json_holds_them(written):
     """Appendix A read back from the PDF: the model's parameters, the step and the MPC
     window as summary.json holds them (the model's own values, quoted)."""

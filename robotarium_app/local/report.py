@@ -205,8 +205,8 @@ def text(M: int, planner: str | None = None, disturbed: bool = True, runs=(),
     if M == 1:
         around = ("around a disc of radius {robotarium.plan.obstacles.0.2} m at "
                   "({robotarium.plan.obstacles.0.0}, {robotarium.plan.obstacles.0.1})"
-                  if obstacles == 1 else "around the obstacles of Appendix C" if obstacles
-                  else "on an empty floor")
+                  if obstacles == 1 else "around the obstacles of the settings appendix"
+                  if obstacles else "on an empty floor")
         return [t.replace("AROUND", around) for t in ONE_ROBOT] + (
             BETWEEN if "return" in runs else []) + (DISTURBED if disturbed else [])
     return FLEET + (CONSENSUS if planner == "consensus" else JOINT) + RUNS_TEXT

@@ -181,7 +181,8 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
                       discussion=report.discussion(M, runs, cfg.disturbance.enabled),
                       position=POSITION + (M > 1),
                       references=report.REFERENCES, answers=report.answers(M, runs),
-                      parameters=report.parameters(k) if M == 1 else [])
+                      parameters=report.parameters(k) if M == 1 else [],
+                      appendix=M > 1)             # several robots: beyond the course sheet
 
 
 def _lines(k, M, summaries) -> list:
