@@ -54,7 +54,10 @@ class ConsensusOptions:
     rho_balance: float = 10.0      # ... when one residual is this many times the other
     rho_max: float = 1e5           # rho is kept at most this
     max_iter: int = 300            # consensus iterations at most
-    inner_iter: int = 3            # DDP iterations of each agent step
+    inner_iter: int = 1            # DDP iterations of each agent step (the 20-robot layout:
+                                   # 42 rounds of 1 against 40 of 3, closest pair 0.216 m
+                                   # and robots 0.29 cm from their goals against 0.217 m and
+                                   # 0.25 cm, the robots' own costs 268.8 against 274.5)
     tol_primal: float = 5e-3       # converged: max |p - c| below this (position units) ...
     tol_dual: float = 5e-3         # ... and max |c - c_prev| below this
     slack: float = 0.02            # the copies are kept d + slack apart
@@ -198,7 +201,8 @@ def solve_consensus(dynamics, costs: AgentCosts, x0, warm: Policy, pairs, positi
         X, U, K = result.X, result.U, result.K
         # 2. the pair step and 3. the dual step, on the near (pair, step) entries
         t0 = time.perf_counter()
-        pa, pb = X[ia][:, :, P], X[ib][:, :, P]
+        XP = X[:, :, P]                            # the agents' points [A, N+1, k]
+        pa, pb = XP[ia], XP[ib]
         near = _near(pa, pb, y, distance + c.near)
         e, t = np.nonzero(near)
         points = np.stack([pa[e, t], pb[e, t]], axis=1)            # [K, 2, k]
@@ -320,13 +324,20 @@ def _project(pa, pb, y, d, side, start, free=None, rounds=3):
     gap = pa - pb
     g = np.linalg.norm(gap, axis=1, keepdims=True)
     n = np.where(g > 0.5 * d, gap / np.where(g > 1e-12, g, 1.0), side)
-    out = np.stack([pa + y[:, 0], pb + y[:, 1]], axis=1)
+    out = np.empty((len(pa), 2, pa.shape[1]))
+    np.add(pa, y[:, 0], out=out[:, 0])
+    np.add(pb, y[:, 1], out=out[:, 1])
     for _ in range(rounds if free is not None else 1):
-        short = np.maximum(d - np.sum((out[:, 0] - out[:, 1]) * n, axis=1, keepdims=True), 0.0)
-        out = np.stack([out[:, 0] + 0.5 * short * n, out[:, 1] - 0.5 * short * n], axis=1)
+        # half the shortfall of (c_a - c_b) . n below d each way along n (in place)
+        half = d - np.einsum("ij,ij->i", out[:, 0] - out[:, 1], n)[:, None]
+        np.maximum(half, 0.0, out=half)
+        half *= 0.5
+        half = half * n
+        out[:, 0] += half
+        out[:, 1] -= half
         if free is not None:
             out = free(out)
-    out[start] = np.stack([pa[start], pb[start]], axis=1)
+    out[start, 0], out[start, 1] = pa[start], pb[start]
     return out
 
 
@@ -385,7 +396,7 @@ def _pull(A, N, P, pairs, copies, y, near, rho, prox):
 
 def _largest(diff) -> float:
     """The largest norm over the last axis (0 for no entries)."""
-    return float(np.linalg.norm(diff, axis=-1).max()) if diff.size else 0.0
+    return float(np.sqrt(np.square(diff).sum(axis=-1).max())) if diff.size else 0.0
 
 
 def _joined(parts, A) -> AgentsResult:

@@ -80,11 +80,11 @@ SETTINGS = {
 #  3212  onboard/adapter.py              Both Robotarium API generations behind one interface
 #  3351  core_ddp/agents.py              M agents solved at once
 #  3486  core_ddp/consensus.py           Agents coupled by pairwise separation
-#  3874  onboard/consensus.py            Several robots planned by consensus
-#  4087  onboard/safety.py               The safety layer between a fleet's planned wheel speeds ...
-#  4191  onboard/session.py              The experiments on the robots
-#  4448  onboard/testbed.py              The entry point of the uploaded main.py
-#  4493  entry point                     main(SETTINGS) when the file runs
+#  3885  onboard/consensus.py            Several robots planned by consensus
+#  4101  onboard/safety.py               The safety layer between a fleet's planned wheel speeds ...
+#  4205  onboard/session.py              The experiments on the robots
+#  4462  onboard/testbed.py              The entry point of the uploaded main.py
+#  4507  entry point                     main(SETTINGS) when the file runs
 
 
 import functools
@@ -3526,7 +3526,10 @@ class ConsensusOptions:
     rho_balance: float = 10.0      # ... when one residual is this many times the other
     rho_max: float = 1e5           # rho is kept at most this
     max_iter: int = 300            # consensus iterations at most
-    inner_iter: int = 3            # DDP iterations of each agent step
+    inner_iter: int = 1            # DDP iterations of each agent step (the 20-robot layout:
+                                   # 42 rounds of 1 against 40 of 3, closest pair 0.216 m
+                                   # and robots 0.29 cm from their goals against 0.217 m and
+                                   # 0.25 cm, the robots' own costs 268.8 against 274.5)
     tol_primal: float = 5e-3       # converged: max |p - c| below this (position units) ...
     tol_dual: float = 5e-3         # ... and max |c - c_prev| below this
     slack: float = 0.02            # the copies are kept d + slack apart
@@ -3669,7 +3672,8 @@ def solve_consensus(dynamics, costs: AgentCosts, x0, warm: Policy, pairs, positi
         X, U, K = result.X, result.U, result.K
         # 2. the pair step and 3. the dual step, on the near (pair, step) entries
         t0 = time.perf_counter()
-        pa, pb = X[ia][:, :, P], X[ib][:, :, P]
+        XP = X[:, :, P]                            # the agents' points [A, N+1, k]
+        pa, pb = XP[ia], XP[ib]
         near = _near(pa, pb, y, distance + c.near)
         e, t = np.nonzero(near)
         points = np.stack([pa[e, t], pb[e, t]], axis=1)            # [K, 2, k]
@@ -3791,13 +3795,20 @@ def _project(pa, pb, y, d, side, start, free=None, rounds=3):
     gap = pa - pb
     g = np.linalg.norm(gap, axis=1, keepdims=True)
     n = np.where(g > 0.5 * d, gap / np.where(g > 1e-12, g, 1.0), side)
-    out = np.stack([pa + y[:, 0], pb + y[:, 1]], axis=1)
+    out = np.empty((len(pa), 2, pa.shape[1]))
+    np.add(pa, y[:, 0], out=out[:, 0])
+    np.add(pb, y[:, 1], out=out[:, 1])
     for _ in range(rounds if free is not None else 1):
-        short = np.maximum(d - np.sum((out[:, 0] - out[:, 1]) * n, axis=1, keepdims=True), 0.0)
-        out = np.stack([out[:, 0] + 0.5 * short * n, out[:, 1] - 0.5 * short * n], axis=1)
+        # half the shortfall of (c_a - c_b) . n below d each way along n (in place)
+        half = d - np.einsum("ij,ij->i", out[:, 0] - out[:, 1], n)[:, None]
+        np.maximum(half, 0.0, out=half)
+        half *= 0.5
+        half = half * n
+        out[:, 0] += half
+        out[:, 1] -= half
         if free is not None:
             out = free(out)
-    out[start] = np.stack([pa[start], pb[start]], axis=1)
+    out[start, 0], out[start, 1] = pa[start], pb[start]
     return out
 
 
@@ -3856,7 +3867,7 @@ def _pull(A, N, P, pairs, copies, y, near, rho, prox):
 
 def _largest(diff) -> float:
     """The largest norm over the last axis (0 for no entries)."""
-    return float(np.linalg.norm(diff, axis=-1).max()) if diff.size else 0.0
+    return float(np.sqrt(np.square(diff).sum(axis=-1).max())) if diff.size else 0.0
 
 
 def _joined(parts, A) -> AgentsResult:
@@ -4074,12 +4085,15 @@ def free_space(cfg: PlanConfig, arena: Arena):
 
     def project(P):
         P = P.copy()
-        P[..., 0] = np.clip(P[..., 0], arena.xmin + wall, arena.xmax - wall)
-        P[..., 1] = np.clip(P[..., 1], arena.ymin + wall, arena.ymax - wall)
-        for c, R in discs:
+        np.clip(P[..., 0], arena.xmin + wall, arena.xmax - wall, out=P[..., 0])
+        np.clip(P[..., 1], arena.ymin + wall, arena.ymax - wall, out=P[..., 1])
+        for c, R in discs:            # the points inside a disc onto its circle
             v = P - c
-            n = np.linalg.norm(v, axis=-1, keepdims=True)
-            P = np.where(n < R, c + R * v / np.where(n > 1e-12, n, 1.0), P)
+            n = np.hypot(v[..., 0], v[..., 1])
+            inside = n < R
+            if inside.any():
+                P[inside] = c + R * v[inside] / np.where(n[inside] > 1e-12, n[inside],
+                                                         1.0)[:, None]
         return P
     return project
 

@@ -238,11 +238,14 @@ def free_space(cfg: PlanConfig, arena: Arena):
 
     def project(P):
         P = P.copy()
-        P[..., 0] = np.clip(P[..., 0], arena.xmin + wall, arena.xmax - wall)
-        P[..., 1] = np.clip(P[..., 1], arena.ymin + wall, arena.ymax - wall)
-        for c, R in discs:
+        np.clip(P[..., 0], arena.xmin + wall, arena.xmax - wall, out=P[..., 0])
+        np.clip(P[..., 1], arena.ymin + wall, arena.ymax - wall, out=P[..., 1])
+        for c, R in discs:            # the points inside a disc onto its circle
             v = P - c
-            n = np.linalg.norm(v, axis=-1, keepdims=True)
-            P = np.where(n < R, c + R * v / np.where(n > 1e-12, n, 1.0), P)
+            n = np.hypot(v[..., 0], v[..., 1])
+            inside = n < R
+            if inside.any():
+                P[inside] = c + R * v[inside] / np.where(n[inside] > 1e-12, n[inside],
+                                                         1.0)[:, None]
         return P
     return project
