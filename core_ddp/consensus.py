@@ -54,10 +54,7 @@ class ConsensusOptions:
     rho_balance: float = 10.0      # ... when one residual is this many times the other
     rho_max: float = 1e5           # rho is kept at most this
     max_iter: int = 300            # consensus iterations at most
-    inner_iter: int = 1            # DDP iterations of each agent step (the 20-robot layout:
-                                   # 42 rounds of 1 against 40 of 3, closest pair 0.216 m
-                                   # and robots 0.29 cm from their goals against 0.217 m and
-                                   # 0.25 cm, the robots' own costs 268.8 against 274.5)
+    inner_iter: int = 1            # DDP iterations of each agent step (docs/robotarium.md)
     tol_primal: float = 5e-3       # converged: max |p - c| below this (position units) ...
     tol_dual: float = 5e-3         # ... and max |c - c_prev| below this
     slack: float = 0.02            # the copies are kept d + slack apart

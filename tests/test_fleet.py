@@ -228,12 +228,12 @@ def test_one_robot_is_a_fleet_of_one_down_to_the_pose_shape():
 
 # ---- the fleet of the testbed, planned by consensus ----------------------------------------
 def test_twenty_robots_planned_by_consensus_keep_15_cm_and_the_obstacle_in_every_run():
-    from robotarium_app.local.disturbance import seeded
+    from robotarium_app.local.disturbance import disturbed
     from robotarium_app.onboard.session import run_session
     cfg = fleet_cfg(robots=20)
     robot = local_run._open(cfg)
     try:
-        logs = run_session(robot, cfg, "both", seeded(cfg.disturbance), say=lambda s: None)
+        logs = run_session(disturbed(robot, cfg.disturbance), cfg, "both", say=lambda s: None)
     finally:
         robot.finish()
     assert logs["ffb"].plan.planner == "consensus"

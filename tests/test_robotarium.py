@@ -10,7 +10,7 @@ import rps.robotarium as rps_robotarium
 from appkit.fields import apply
 from core_ddp import assert_derivatives, check_dynamics
 from robotarium_app.local import config
-from robotarium_app.local.disturbance import Disturbance
+from robotarium_app.local.disturbance import Disturbance, DisturbedRobot
 from robotarium_app.local.metrics import summarize
 from robotarium_app.onboard import planner, session
 from robotarium_app.onboard.adapter import Robot, open_robotarium
@@ -134,8 +134,8 @@ def test_bad_app_config_is_refused():
 def test_session_ffb_beats_ff_under_the_default_disturbances(tmp_path):
     d = CFG.disturbance
     robot = sim(np.array(CFG.plan.start) + np.array(d.pose_offset))
-    dist = Disturbance(d, np.random.default_rng(d.seed))
-    logs = session.run_session(robot, CFG, "both", dist, tmp_path, say=lambda s: None)
+    dist = DisturbedRobot(robot, Disturbance(d, np.random.default_rng(d.seed)))
+    logs = session.run_session(dist, CFG, "both", tmp_path, say=lambda s: None)
     ff, ffb = (summarize(logs[n], CFG.plan.obstacles) for n in ("ff", "ffb"))
     assert ffb.final_position_error_m < 0.05
     assert ff.final_position_error_m > 5 * ffb.final_position_error_m

@@ -53,8 +53,7 @@ def functions(margin: float, arena):
     return pose(), certificate(safety_radius=float(margin), boundary_points=boundary)
 
 
-def run(robot, goals, margin: float, steps: int, disturbance=None,
-        name="certificates") -> ExperimentLog:
+def run(robot, goals, margin: float, steps: int, name="certificates") -> ExperimentLog:
     """Drive the robots to goals [M, 3] with the certificate-filtered pose controller for at
     most `steps` steps, stopping once every robot is within STOP_ERROR of its goal; the
     log is called `name`."""
@@ -81,7 +80,7 @@ def run(robot, goals, margin: float, steps: int, disturbance=None,
         W.append(wheels.reshape(-1))
         quiet.seek(0)
         quiet.truncate()
-        robot.command(v if disturbance is None else disturbance(wheels.reshape(-1)))
+        robot.command(v)
         robot.step()
     else:
         X.append(robot.pose())

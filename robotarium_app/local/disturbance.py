@@ -38,6 +38,28 @@ def seeded(cfg: DisturbanceConfig) -> Disturbance | None:
     return Disturbance(cfg, np.random.default_rng(cfg.seed)) if cfg.enabled else None
 
 
+class DisturbedRobot:
+    """A robot (`onboard.adapter.Robot`) whose commands pass through a `Disturbance`: the
+    body velocities [2 M] it is sent, as wheel speeds, are executed as the disturbance
+    makes them; everything else is the robot's."""
+
+    def __init__(self, robot, disturbance: Disturbance):
+        self.robot, self.disturbance = robot, disturbance
+
+    def __getattr__(self, name):
+        return getattr(self.robot, name)
+
+    def command(self, V):
+        wheels = unicycle_to_wheels(np.asarray(V, dtype=float).reshape(-1, 2)).reshape(-1)
+        self.robot.command(self.disturbance(wheels))
+
+
+def disturbed(robot, cfg: DisturbanceConfig):
+    """The robot under the seeded disturbances of one run (itself when they are off)."""
+    d = seeded(cfg)
+    return robot if d is None else DisturbedRobot(robot, d)
+
+
 def offset(cfg: DisturbanceConfig) -> np.ndarray:
     """The initial pose offset [3] of a local run (zero when switched off)."""
     return np.array(cfg.pose_offset) if cfg.enabled else np.zeros(3)

@@ -28,7 +28,7 @@ from robotarium_app.onboard.session import HOW, plan_from_here, planner_of, run_
 
 from . import certificates, figures, independent, planners, report, swap
 from .config import AppConfig
-from .disturbance import offset, seeded
+from .disturbance import disturbed, offset
 from .metrics import GOAL_TOLERANCE, summarize
 
 POSITION = 40           # of the section in report.pdf, after the quadrotor's parts
@@ -86,7 +86,7 @@ def run(cfg: AppConfig, show=False, video: str | None = None, say=print,
     t0 = time.perf_counter()
     robot = _open(cfg, show)
     try:
-        logs = run_session(robot, cfg, cfg.experiment.mode, seeded(cfg.disturbance), say=say,
+        logs = run_session(disturbed(robot, cfg.disturbance), cfg, cfg.experiment.mode, say=say,
                            executor=executor)
     finally:
         robot.finish()
@@ -110,16 +110,15 @@ def _comparison(cfg, f, say) -> dict:
     try:
         p = plan_from_here(robot, f.goals, cfg, cfg.plan.N, say, planner=independent.plan_alone)
         say(f"experiment independent ({figures.label('independent', f.M)}) starts")
-        logs["independent"] = track(robot, p, "independent", True, seeded(cfg.disturbance),
+        logs["independent"] = track(disturbed(robot, cfg.disturbance), p, "independent", True,
                                     prefix="fleet")
     finally:
         robot.finish()
     robot = _open(cfg)
     try:
         say(f"experiment certificates ({figures.label('certificates', f.M)}) starts")
-        logs["certificates"] = certificates.run(robot, f.goals, f.margin,
-                                                int(certificates.TIME_LIMIT * cfg.plan.N),
-                                                seeded(cfg.disturbance))
+        logs["certificates"] = certificates.run(disturbed(robot, cfg.disturbance), f.goals,
+                                                f.margin, int(certificates.TIME_LIMIT * cfg.plan.N))
     finally:
         robot.finish()
     return logs

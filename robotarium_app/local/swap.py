@@ -11,7 +11,7 @@ from robotarium_app.onboard.fleet import fleet, ring
 from robotarium_app.onboard.session import plan_from_here, track
 
 from . import certificates
-from .disturbance import offset, seeded
+from .disturbance import disturbed, offset
 
 RADIUS = 0.8      # m: the circle, as wide as the arena's height allows with the walls' clearance
 RUNS = ("swap", "swap_certificates")
@@ -49,15 +49,15 @@ def run(cfg, say, executor) -> dict:
     try:
         p = plan_from_here(robot, f.goals, swap, steps(cfg), say, f.margin, executor)
         say("experiment swap (the robots swap places across a circle, planned) starts")
-        logs["swap"] = track(robot, p, "swap", True, seeded(cfg.disturbance), prefix="fleet")
+        logs["swap"] = track(disturbed(robot, cfg.disturbance), p, "swap", True, prefix="fleet")
     finally:
         robot.finish()
     robot = open_robotarium(f.starts + offset(cfg.disturbance))
     try:
         say("experiment swap_certificates (the same swap with the barrier certificates) starts")
         logs["swap_certificates"] = certificates.run(
-            robot, f.goals, f.margin, int(certificates.TIME_LIMIT * steps(cfg)),
-            seeded(cfg.disturbance), name="swap_certificates")
+            disturbed(robot, cfg.disturbance), f.goals, f.margin,
+            int(certificates.TIME_LIMIT * steps(cfg)), name="swap_certificates")
     finally:
         robot.finish()
     return logs

@@ -42,12 +42,12 @@ def run_one(cfg, run: str = "ff-ffb") -> dict:
     from robotarium_app.onboard.fleet import fleet
     from robotarium_app.onboard.session import run_session
 
-    from .disturbance import offset, seeded
+    from .disturbance import disturbed, offset
     from .metrics import summarize
     row = {}
     for mode in ("ff", "ffb"):
         robot = open_robotarium(fleet(cfg).starts + offset(cfg.disturbance), show_figure=False)
-        log = run_session(robot, cfg, mode, seeded(cfg.disturbance), say=lambda s: None)[mode]
+        log = run_session(disturbed(robot, cfg.disturbance), cfg, mode, say=lambda s: None)[mode]
         s = summarize(log, cfg.plan.obstacles)
         row[f"{mode}.final_position_error_m"] = s.final_position_error_m
         row[f"{mode}.rms_tracking_error_m"] = s.rms_tracking_error_m

@@ -244,14 +244,10 @@ def checked_poses(start, goal, cfg: PlanConfig, arena: Arena, dt: float, N: int,
 
 
 class Planner(Protocol):
-    """What every planner of the app is (`plan`, `onboard.consensus.plan_consensus`, and
-    on the laptop each robot planned alone; one robot is a fleet of one): M robots
-    from the measured poses starts [M, 3] to goals [M, 3] in N steps of dt under cfg, every
-    pair kept `margin` apart (None: no pair constraint), as one Plan (X [N+1, 3 M], U [N,
-    2 M], K [N, 2 M, 3 M] and what it checked: min_h of every safety function, converged,
-    the reason). executor: where work per robot runs; key: the setting of N that an error
-    names (None: "horizon N"). Raises ValueError for a bad pose or horizon and PlanError
-    before any motion when it fails."""
+    """Every planner of the app (`plan`, `consensus.plan_consensus`, on the laptop each robot
+    alone): M robots from starts [M, 3] (one robot: M = 1) to goals [M, 3] in N steps of dt,
+    pairs kept `margin` apart (None: not), as one Plan; executor: where work per robot
+    runs; key: the setting of N an error names. ValueError, or PlanError before motion."""
 
     def __call__(self, starts, goals, cfg: PlanConfig, arena: Arena, dt: float, N: int,
                  margin: float | None, executor: Callable, key: str | None) -> Plan: ...

@@ -125,12 +125,10 @@ class ExperimentLog:
         np.savez(Path(folder) / self.file_name, **self.arrays())
 
 
-def track(robot, plan_: Plan, name: str, feedback: bool, disturbance=None, drawing=None,
-          prefix="robotarium", layer: SafetyLayer | None = None) -> ExperimentLog:
+def track(robot, plan_: Plan, name: str, feedback: bool, drawing=None, prefix="robotarium",
+          layer: SafetyLayer | None = None) -> ExperimentLog:
     """Run one plan on the robots with its policy: u = U_k (ff) or U_k + K_k (x_k - X_k)
-    (ffb), wheel-limited, through the safety layer where there is one. disturbance: None,
-    or commanded wheel speeds [2 M] -> the (v, omega) [2 M] a local simulator executes
-    instead."""
+    (ffb), wheel-limited, through the safety layer where there is one."""
     N, M = plan_.U.shape[0], plan_.M
     law = plan_.policy if feedback else plan_.policy.open_loop()
     X = np.empty((N + 1, 3 * M))
@@ -145,12 +143,11 @@ def track(robot, plan_: Plan, name: str, feedback: bool, disturbance=None, drawi
         u = law.action(k, x)
         if layer is not None:
             u = layer.filter(x, u)
-        v = body_velocities(u) if disturbance is None else disturbance(u)
         X[k], wheels[k], V[k] = x, u, body_velocities(u)
         if drawing is not None and k % 3 == 0:
             drawing.update(X[: k + 1])
         loop_ms[k] = 1e3 * (time.perf_counter() - t0)
-        robot.command(v)
+        robot.command(V[k])
         robot.step()
     X[N] = robot.pose()
     after = robot.error_counts()
@@ -227,8 +224,7 @@ def plan_from_here(robot, goals, cfg, N, say, margin=None, executor=in_process,
     return p
 
 
-def run_session(robot, cfg, mode="both", disturbance=None, folder=None, say=print,
-                executor=in_process) -> dict:
+def run_session(robot, cfg, mode="both", folder=None, say=print, executor=in_process) -> dict:
     """Plan and run the experiments of `mode` (cfg: a config with [plan], [fleet] and
     [experiment]); returns {name: ExperimentLog} in run order.
 
@@ -254,7 +250,7 @@ def run_session(robot, cfg, mode="both", disturbance=None, folder=None, say=prin
         drawing = FloorDrawing(robot.axes, cfg, p, label)
         layer = None if f.M == 1 else SafetyLayer(f.M, robot.arena, cfg.plan.obstacles)
         say(f"experiment {name} ({label}) starts")
-        log = track(robot, p, name, feedback, disturbance, drawing, prefix, layer)
+        log = track(robot, p, name, feedback, drawing, prefix, layer)
         position, heading = log.final_errors()
         rms = float(np.sqrt(np.mean(log.tracking_errors() ** 2)))
         acted = "" if log.safety is None else (

@@ -47,7 +47,7 @@ def run(config: OnboardConfig, module=None) -> int:
     robot = open_robotarium(f.starts, show_figure=True, sim_in_real_time=True, module=module)
     code = 0
     try:
-        run_session(robot, config, mode, disturbance=None, folder=".",
+        run_session(robot, config, mode, folder=".",
                     say=lambda s: print(s, flush=True))
     except (PlanError, ValueError) as exc:
         print(f"not run: {exc}", flush=True)
