@@ -12,10 +12,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from appkit.document import Table
-from appkit.fields import as_dict
+from appkit.fields import apply, as_dict
 from appkit.results import PartResult
 from core_ddp import QuadraticCost, Result, check_memory, solve
 from core_ddp.generated import GeneratedDynamics
+from core_ddp.rollout import rollout
 from core_ddp.solver import in_words
 
 from . import animation, plots
@@ -172,6 +173,7 @@ class Part1Summary:
     gains: dict = None              # `gain_facts`: how the feedback gains move in time
     ablations: list = None          # `ablations`: the solve without line search or
                                     # regularization, each method
+    integrators: list = None        # `integrators`: the plan on each discretization, flown
 
 
 STOP_SHORT = {"step": "step below tolerance", "cost": "cost change below tolerance",
@@ -214,6 +216,78 @@ def ablation_table(rows: list) -> Table:
                  "solve stopped", ["method, solve", "iterations", "rejected", "cost J",
                                    "final error", "stopped"], cells,
                  label="ablations")
+
+
+INTEGRATOR_NAMES = {"euler": "explicit Euler", "semi-implicit": "semi-implicit Euler",
+                    "rk4": "RK4"}
+FLOWN_SUBSTEPS = 10    # the reference flight: RK4 at dt / 10, each thrust held over its step
+
+
+def integrators(config: Config, prob: Problem, main: Result) -> list:
+    """Part 1 planned on each discretization of eqs. 6-10 (explicit Euler, semi-implicit
+    Euler, RK4; config.model's own the main solve), and each plan's thrusts flown on the
+    reference, RK4 at dt / FLOWN_SUBSTEPS with each thrust held over its step (the
+    continuous dynamics as closely as the plans need): one row each, iterations, solve
+    time (and against explicit Euler's), cost, the final error on its own model and as flown,
+    and the flight's largest distance from the planned path."""
+    m = config.model
+    flown_on = make_dynamics(apply(config, {"model": {"integrator": "rk4",
+                                                      "dt": m.dt / FLOWN_SUBSTEPS}}), prob.params)
+    rows = []
+    for name in quad.INTEGRATORS:
+        r = main if name == m.integrator else solve(
+            make_dynamics(apply(config, {"model": {"integrator": name}}), prob.params),
+            prob.cost, prob.x0, prob.U0, method=config.part1.method,
+            max_iter=config.part1.max_iter)
+        X, _, finite = rollout(flown_on, prob.x0, np.repeat(r.U, FLOWN_SUBSTEPS, axis=0))
+        flown = X[::FLOWN_SUBSTEPS]                   # at the plan's times [N+1, 12]
+        rows.append({"integrator": name, "name": INTEGRATOR_NAMES[name],
+                     "iterations": r.iterations, "converged": bool(r.converged),
+                     "solve_time_s": float(r.timings["total"]),
+                     "cost": float(r.cost),
+                     "final_position_error_m": final_errors(r.X, prob.goal)
+                     .final_position_error_m,
+                     "flown_final_error_m": final_errors(flown, prob.goal).final_position_error_m
+                     if finite else None,
+                     "flown_deviation_m": float(np.linalg.norm(flown[:, :3] - r.X[:, :3],
+                                                               axis=1).max())
+                     if finite else None})       # None: the flight diverged
+    euler = next(r for r in rows if r["integrator"] == "euler")
+    for row in rows:
+        row["time_vs_euler"] = row["solve_time_s"] / euler["solve_time_s"]
+    return rows
+
+
+def integrator_table(rows: list) -> Table:
+    """The integrators' rows as a report table quoting summary.json."""
+    q = "{part1.integrators."
+    cells = [[r["name"], f"{q}{i}.iterations}}", f"{q}{i}.solve_time_s:.3f}} s",
+              f"{q}{i}.cost:.6g}}", f"{q}{i}.final_position_error_m:.2cm}}",
+              f"{q}{i}.flown_final_error_m:.2cm}}", f"{q}{i}.flown_deviation_m:.3gcm}}"]
+             for i, r in enumerate(rows)]
+    return Table("Part 1 planned on each discretization of the model, and each plan's "
+                 f"thrusts flown on RK4 at $\\Delta t$ / {FLOWN_SUBSTEPS}: iterations, solve "
+                 "time, cost, the final error on the model planned on and as flown, and the "
+                 "flight's largest distance from the planned path",
+                 ["model", "iterations", "solve time", "cost J", "final error",
+                  "flown: final error", "largest deviation"], cells, label="integrators")
+
+
+def integrator_discussion(rows: list) -> list:
+    """Euler against RK4 in words, from the rows (their numbers quoted)."""
+    at = {r["integrator"]: i for i, r in enumerate(rows)}
+    e, k = at["euler"], at["rk4"]
+
+    def q(i, field):
+        return f"{{part1.integrators.{i}.{field}}}"
+    return [f"[#tab:integrators] plans part 1 again on each discretization and flies each "
+            f"plan's thrusts on RK4 with a step {FLOWN_SUBSTEPS} times finer, as close to the "
+            f"continuous dynamics as these plans need. Explicit Euler's plan, flown, ends "
+            f"{q(e, 'flown_final_error_m:.2cm')} from the goal and strays up to "
+            f"{q(e, 'flown_deviation_m:.3gcm')} from the path it planned; RK4's ends "
+            f"{q(k, 'flown_final_error_m:.2cm')} away and strays {q(k, 'flown_deviation_m:.3gcm')}"
+            f", for {q(k, 'time_vs_euler:.1f')} times Euler's solve time "
+            f"({q(k, 'solve_time_s:.3f')} against {q(e, 'solve_time_s:.3f')} s)."]
 
 
 METHOD_NAMES = {"hybrid": "hybrid DDP", "ddp": "full DDP", "ilqr": "iLQR"}
@@ -358,6 +432,7 @@ def run(config: Config, verbose=False) -> Part1Result:
                      float(np.degrees(np.abs(res.X[:, 7]).max())), config.model.theta_max_deg,
                      convergence_facts(res), gain_facts(prob.t[:-1], res.K))
     s.ablations = ablations(config, prob, res)
+    s.integrators = integrators(config, prob, res)
     settings = as_dict(config)
     lines = [f"part 1: {s.iterations} iterations, {s.solve_time_s:.3f} s, cost {s.cost:.6g}, "
              f"converged {s.converged} ({s.reason})"]
@@ -374,8 +449,10 @@ def run(config: Config, verbose=False) -> Part1Result:
         [], missed("part 1", config, s.converged, s.stop, s.final_position_error_m,
                    s.final_speed_mps),
         text=method_text(config),
-        tables=tables("part1", config) + [gains_table(), ablation_table(s.ablations)],
-        discussion=DISCUSSION + ablation_discussion(s.ablations),
+        tables=tables("part1", config) + [gains_table(), ablation_table(s.ablations),
+                                          integrator_table(s.integrators)],
+        discussion=DISCUSSION + ablation_discussion(s.ablations)
+        + integrator_discussion(s.integrators),
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
             path, prob.t, res.X, "plan", "Part 1: the DDP plan", rotation=config.model.rotation,
             params=prob.params)},

@@ -198,8 +198,8 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
             ax.add_patch(plt.Circle((c[a], c[b]), r, color=OBSTACLE, alpha=0.35, lw=0))
             ax.text(c[a], c[b], f"${nm[0]}_{nm[1:]}$", ha="center", va="center")
     for ax, (a, b) in ((top, (0, 1)), (side, (0, 2))):
-        ax.plot(start[a], start[b], "o", color="k", mfc="w", ms=8, zorder=6)
-        ax.plot(goal[a], goal[b], "*", color="k", ms=13, zorder=6)
+        ax.plot(start[a], start[b], "o", color="k", mfc="w", ms=8, zorder=6, clip_on=False)
+        ax.plot(goal[a], goal[b], "*", color="k", ms=13, zorder=6, clip_on=False)  # whole
         ax.set_xlim(*lim[a])
         ax.set_ylim(*lim[b])
         ax.set_aspect("equal")

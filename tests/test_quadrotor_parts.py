@@ -12,6 +12,7 @@ import pytest
 from appkit.fields import apply
 from appkit.settings import parse_set
 from core_ddp import InfeasibleStart
+from core_ddp import solve as core_solve
 from quadrotor import config, mpc, part1, part2
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,6 +38,36 @@ def test_part1_shortened_coarser_horizon_with_the_printed_rotation():
     s = r.summaries["part1"]
     assert r.plan.converged
     assert s.final_position_error_m < 0.01 and s.final_speed_mps < 0.01
+
+
+def test_each_plans_flight_is_what_scipy_integrates_of_the_continuous_dynamics(short_run):
+    """The integrators' rows against an independent integration: each plan's thrusts held
+    over their steps, the sheet's continuous eqs. 6-10 integrated by scipy's adaptive
+    RK45 (interval by interval, tight tolerances); Euler strays from its plan, RK4 not."""
+    from scipy.integrate import solve_ivp
+
+    from quadrotor import model as quad
+    cfg, r = short_run
+    prob, rows = r.problem, r.summaries["part1"].integrators
+    F = quad.quadrotor(cfg.model.rotation)
+    for row in rows:
+        dyn = part1.make_dynamics(apply(cfg, {"model": {"integrator": row["integrator"]}}),
+                                  prob.params)
+        plan = r.plan if row["integrator"] == cfg.model.integrator else core_solve(
+            dyn, prob.cost, prob.x0, prob.U0, method=cfg.part1.method,
+            max_iter=cfg.part1.max_iter)
+        x, flown = prob.x0, [prob.x0]
+        for u in plan.U:
+            x = solve_ivp(lambda t, y, u=u: F.value(y, u), (0.0, prob.dt), x, rtol=1e-11,
+                          atol=1e-12).y[:, -1]
+            flown.append(x)
+        flown = np.array(flown)
+        deviation = np.linalg.norm(flown[:, :3] - plan.X[:, :3], axis=1).max()
+        assert row["flown_deviation_m"] == pytest.approx(deviation, rel=1e-3, abs=1e-8)
+        assert row["flown_final_error_m"] == pytest.approx(
+            np.linalg.norm(flown[-1, :3] - prob.goal[:3]), rel=1e-3, abs=1e-8)
+    by = {row["integrator"]: row for row in rows}
+    assert by["rk4"]["flown_deviation_m"] < 1e-3 * by["euler"]["flown_deviation_m"]
 
 
 @pytest.fixture(scope="module")
