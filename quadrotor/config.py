@@ -87,6 +87,9 @@ class Part2Config:
     seeds: int = setting(20, "the offset-free MPC again on this many seeds of the noise, "
                          "from seed on, for its spread (mean, sd, worst); 0: none",
                          nonnegative=True)
+    tracking_Q: tuple = setting((10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1),
+                                "state weights of the time-varying LQR baseline about the "
+                                "plan (with part1.R and part1.Qf)", length=12, nonnegative=True)
     estimate_mass: bool = setting(True, "offset-free MPC: estimate the mass error besides a "
                                   "constant force")
     estimator_forgetting: float = setting(0.995, "RLS forgetting factor of the disturbance "

@@ -109,6 +109,23 @@ class PlanFeedback:
         return self.policy.action(t, x_meas)
 
 
+class TrackingLQR:
+    """u_t = U_plan[t] + K_t (x_meas - X_plan[t]) with K the time-varying LQR about the plan:
+    the Riccati recursion of the model linearized along it, with the tracking cost
+    sum_t |x_t - X_t|^2_Q + |u_t - U_t|^2_R + |x_N - X_N|^2_Qf (Q > 0, part 1's R and Qf),
+    which is one Gauss-Newton backward pass of core_ddp about the plan (its gradient there
+    is zero: k = 0, and K is the Riccati gain)."""
+
+    def __init__(self, problem: Problem, plan: Result, Q, R, Qf):
+        cost = QuadraticCost(np.diag(Q), np.diag(R), np.diag(Qf), x_ref=plan.X, u_ref=plan.U)
+        self.gains = solve(problem.dynamics, cost, problem.x0, Policy(plan.X, plan.U, plan.K),
+                           method="ilqr", max_iter=1).K     # [N, 4, 12]
+        self.policy = Policy(plan.X, plan.U, self.gains)
+
+    def __call__(self, t, x_meas):
+        return self.policy.action(t, x_meas)
+
+
 @dataclass
 class MPCStats:
     step_time_s: list = field(default_factory=list)

@@ -104,6 +104,8 @@ class Part2Summary:
     tradeoff: list = None                   # [TradeoffRow]: windows against iterations
     spread: Spread = None                   # the offset-free MPC over seeds of the noise
     mpc_cold: mpc.MPCSummary = None         # the same MPC started cold at every step
+    tracking_lqr: RunSummary = None         # the plan with time-varying LQR gains (Q > 0)
+    tracking_Q: list = None                 # their state weights
 
 
 def check(config: Config):
@@ -128,8 +130,11 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
     prob, plan = part1.problem, part1.plan
     N, dt = plan.U.shape[0], config.model.dt
     runs, ends = {}, {}
+    c1, c = config.part1, config.part2
     for name, controller in (("open_loop", mpc.OpenLoop(plan)),
-                             ("feedback", mpc.PlanFeedback(plan))):
+                             ("feedback", mpc.PlanFeedback(plan)),
+                             ("tracking_lqr", mpc.TrackingLQR(prob, plan, c.tracking_Q, c1.R,
+                                                              c1.Qf))):
         X, U, diverged_at = mpc.simulate(controller, mpc.make_plant(config), prob.x0, N)
         runs[name] = (X, U)
         e = final_errors(X, prob.goal)
@@ -143,7 +148,6 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
     plain = mpc.run_mpc(config, prob, plan, progress, estimate=False)
     runs["mpc_plain"] = (plain.X, plain.U)
     cold = mpc.run_mpc(config, prob, plan, progress, warm=False)
-    c = config.part2
     main = m.summary(config, prob.goal, N)
     s = Part2Summary(ends["open_loop"], ends["feedback"], main,
                      Disturbances(c.disturbances, c.mass_scale, c.inertia_scale, list(c.wind),
@@ -151,7 +155,8 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                      c.horizon, c.iterations, c.shrink,
                      m0.summary(nominal, prob.goal, N), plain.summary(config, prob.goal, N),
                      tradeoff.run(config, prob, plan, main), spread(config, prob, plan),
-                     cold.summary(config, prob.goal, N))
+                     cold.summary(config, prob.goal, N), ends["tracking_lqr"],
+                     list(c.tracking_Q))
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
     for k, (X, U) in runs.items():
         arrays[f"X_{k}"], arrays[f"U_{k}"] = X, U
@@ -173,7 +178,8 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       errors=failures, text=TEXT,
                       tables=TABLES + ([SPREAD_TABLE] if s.spread else []), answers=ANSWERS,
                       parameters=PARAMETERS,
-                      discussion=DISCUSSION + warm_discussion(s)
+                      discussion=DISCUSSION[:2] + lqr_discussion(s) + DISCUSSION[2:]
+                      + warm_discussion(s)
                       + (SPREAD_DISCUSSION if s.spread else [])
                       + (tradeoff_discussion(s) if s.tradeoff else []),
                       videos={"quadrotor_part2.mp4": lambda path: animation.animate(
@@ -215,6 +221,8 @@ ANSWERS = [(   # the report's Conclusion: the sheet's task, what was found
 
 PARAMETERS = [   # Appendix A's rows of part 2
     ["$H$", "MPC window", "{part2.horizon}", "steps"],
+    ["$Q$", "state weights of the time-varying LQR baseline (with part 1's $R$, $Q_f$)",
+     "{part2.tracking_Q}", "-"],
     ["$I$", "DDP iterations per re-plan", "{part2.iterations}", "-"],
     ["", "plant mass over the model's", "{part2.disturbances.mass_scale}", "-"],
     ["", "constant wind force", "({part2.disturbances.wind_N})", "N"],
@@ -271,6 +279,9 @@ TABLES = [
          "{part2.open_loop.final_speed_mps:.2m}/s", "{part2.open_loop.diverged_at_s:.2s}"],
         ["plan with its DDP gains", "{part2.feedback.final_position_error_m:.2m}",
          "{part2.feedback.final_speed_mps:.2m}/s", "{part2.feedback.diverged_at_s:.2s}"],
+        ["plan with time-varying LQR gains ($Q > 0$)",
+         "{part2.tracking_lqr.final_position_error_m:.2cm}",
+         "{part2.tracking_lqr.final_speed_mps:.2cm}/s", "{part2.tracking_lqr.diverged_at_s:.2s}"],
         ["MPC without the disturbance estimate", "{part2.mpc_plain.final_position_error_m:.2cm}",
          "{part2.mpc_plain.final_speed_mps:.2cm}/s", "{part2.mpc_plain.diverged_at_s:.2s}"],
         ["offset-free MPC", "{part2.mpc.final_position_error_m:.3cm}",
@@ -336,6 +347,23 @@ DISCUSSION = [
     "against the 10 ms real-time budget.",
 ]
 
+def lqr_discussion(s: Part2Summary) -> list:
+    """The tracking LQR against the plan's own gains and the MPC, worded from the runs."""
+    lqr = s.tracking_lqr
+    if lqr.diverged_at_s is not None:
+        return ["A tracking cost alone does not save a fixed law: the time-varying LQR about "
+                "the plan, with weights $Q > 0$ on the deviation from it (Appendix A), "
+                "diverges too, at {part2.tracking_lqr.diverged_at_s:.2f} s."]
+    offset = lqr.final_position_error_m > 10 * s.mpc.final_position_error_m
+    return ["A tracking cost changes that: the time-varying LQR about the plan, its gains "
+            "from the Riccati recursion of the model linearized along the plan with weights "
+            "$Q > 0$ on the deviation from it (Appendix A), stays in the model's domain and "
+            "ends {part2.tracking_lqr.final_position_error_m:.2cm} from the goal"
+            + (". It corrects deviations about the nominal plan, and the heavier plant in "
+               "the wind needs a thrust the plan does not carry: a steady offset remains, "
+               "which only the offset-free MPC removes." if offset else ".")]
+
+
 def warm_discussion(s: Part2Summary) -> list:
     """Warm against cold start, worded from the two runs."""
     warm, cold = s.mpc, s.mpc_cold
@@ -396,8 +424,8 @@ def tradeoff_discussion(s: Part2Summary) -> list:
 def figures(config, part1, runs, s: Part2Summary, stats):
     prob, plan = part1.problem, part1.plan
     t = prob.t
-    diverged = {k: getattr(s, k).diverged_at_s for k in ("open_loop", "feedback", "mpc",
-                                                          "mpc_plain")}
+    diverged = {k: getattr(s, k).diverged_at_s for k in ("open_loop", "feedback",
+                                                          "tracking_lqr", "mpc", "mpc_plain")}
     X = {k: X for k, (X, _) in runs.items()}
     out = [
         plots.paths({"plan": plan.X, **X}, prob.x0, prob.goal,
@@ -411,12 +439,13 @@ def figures(config, part1, runs, s: Part2Summary, stats):
                                 "the plan against time; the axes follow the plan with a 2 m "
                                 "margin, and a run that leaves them is clipped with a "
                                 "marker.", diverged=diverged),
-        plots.tracking_error(t, {k: X[k] for k in ("mpc_plain", "mpc", "mpc_nominal")},
-                             plan.X, prob.goal, "Part 2: the MPC runs' errors",
+        plots.tracking_error(t, {k: X[k] for k in ("tracking_lqr", "mpc_plain", "mpc",
+                                                    "mpc_nominal")},
+                             plan.X, prob.goal, "Part 2: distances to the plan and the goal",
                              "part2_tracking_error", "Distance of the true position to the "
-                             "part-1 plan and to the goal (log scale) for the three MPC runs, "
-                             "which lie on top of each other in the other figures.",
-                             diverged=diverged),
+                             "part-1 plan and to the goal (log scale) for the plan with "
+                             "time-varying LQR gains and the three MPC runs, which lie on top "
+                             "of each other in the other figures.", diverged=diverged),
         plots.states(t, {"mpc": X["mpc"]}, "Part 2: the twelve states under offset-free MPC",
                      "part2_states", "The states of the offset-free MPC on the disturbed "
                      "plant; their distance to the plan is in [#fig:part2_tracking_error]."),

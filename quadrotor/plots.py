@@ -22,6 +22,7 @@ RUNS = {   # key: (label, color[, line style of its paths; default solid])
     "plan": ("part 1: DDP plan", "#1f77b4"),
     "open_loop": ("plan, open loop", "#8c564b"),
     "feedback": ("plan + its DDP gains", "#ff7f0e"),
+    "tracking_lqr": ("plan + time-varying LQR gains", "#8c6d31", ":"),
     "mpc": ("offset-free MPC, disturbed plant", "#2ca02c"),
     "mpc_nominal": ("offset-free MPC, undisturbed plant", "#bcbd22", "--"),
     "mpc_plain": ("MPC without the disturbance estimate", "#7f7f7f", "-."),

@@ -70,6 +70,23 @@ def test_each_plans_flight_is_what_scipy_integrates_of_the_continuous_dynamics(s
     assert by["rk4"]["flown_deviation_m"] < 1e-3 * by["euler"]["flown_deviation_m"]
 
 
+def test_the_tracking_lqr_baseline_has_the_gains_of_a_riccati_recursion(short_run):
+    """TrackingLQR's gains against the discrete-time Riccati recursion written out here on
+    the model's Jacobians along the plan (finite-horizon LQR of the tracking cost)."""
+    cfg, r = short_run
+    prob, plan = r.problem, r.plan
+    c1 = cfg.part1
+    Q, R, Qf = (np.diag(w) for w in (cfg.part2.tracking_Q, c1.R, c1.Qf))
+    A, B = prob.dynamics.jacobians(plan.X[:-1], plan.U)
+    P, K = Qf, np.empty((len(plan.U), 4, 12))
+    for t in reversed(range(len(plan.U))):
+        K[t] = -np.linalg.solve(R + B[t].T @ P @ B[t], B[t].T @ P @ A[t])
+        P = Q + A[t].T @ P @ (A[t] + B[t] @ K[t])
+        P = 0.5 * (P + P.T)
+    lqr = mpc.TrackingLQR(prob, plan, cfg.part2.tracking_Q, c1.R, c1.Qf)
+    np.testing.assert_allclose(lqr.gains, K, rtol=1e-7, atol=1e-9 * np.abs(K).max())
+
+
 @pytest.fixture(scope="module")
 def short_run():
     cfg = config.load(overrides={"part1": {"N": 200}, "model": {"dt": 0.02},
