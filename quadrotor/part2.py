@@ -59,23 +59,33 @@ class Spread:
     diverged: int                  # runs
 
 
-def spread(config: Config, problem, plan) -> Spread | None:
+def seed_runs(config: Config, problem, plan) -> list:
     """`config.part2.seeds` runs of the offset-free MPC from the part-1 `plan` of `problem`,
-    one per seed from part2.seed on (the closed loop a sweep's part2 run is: `mpc.run_mpc`
-    and its summary); None when there are none or the plant is not disturbed."""
+    one per seed from part2.seed on (the closed loop a sweep's part2 run is: `mpc.run_mpc`),
+    as (seed, MPCRun); none when part2.seeds is 0 or the plant is not disturbed."""
     c = config.part2
     if c.seeds == 0 or not c.disturbances:
+        return []
+    return [(k, mpc.run_mpc(replace(config, part2=replace(c, seed=k)), problem, plan,
+                            progress=False)) for k in range(c.seed, c.seed + c.seeds)]
+
+
+def spread(config: Config, problem, plan, runs=None) -> Spread | None:
+    """The statistics of `seed_runs` (given, or run here): each metric's mean, sample
+    standard deviation and worst; None when there are none."""
+    runs = seed_runs(config, problem, plan) if runs is None else runs
+    if not runs:
         return None
-    seeds = range(c.seed, c.seed + c.seeds)
     N = plan.U.shape[0]
     rows = []
-    for k in seeds:
-        seeded = replace(config, part2=replace(c, seed=k))
-        r = mpc.run_mpc(seeded, problem, plan, progress=False).summary(seeded, problem.goal, N)
+    for k, m in runs:
+        seeded = replace(config, part2=replace(config.part2, seed=k))
+        r = m.summary(seeded, problem.goal, N)
         rows.append({"final_position_error_m": r.final_position_error_m,
                      "final_speed_mps": r.final_speed_mps, "step_time_p50_ms":
                      r.step_time_ms["p50"], "replan_failures": r.replan_failures,
                      "diverged": r.diverged_at_s is not None})
+    seeds = [k for k, _ in runs]
 
     def stats(key):
         v = np.array([r[key] for r in rows], dtype=float)
@@ -148,19 +158,24 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
     plain = mpc.run_mpc(config, prob, plan, progress, estimate=False)
     runs["mpc_plain"] = (plain.X, plain.U)
     cold = mpc.run_mpc(config, prob, plan, progress, warm=False)
+    seeded = seed_runs(config, prob, plan)
     main = m.summary(config, prob.goal, N)
     s = Part2Summary(ends["open_loop"], ends["feedback"], main,
                      Disturbances(c.disturbances, c.mass_scale, c.inertia_scale, list(c.wind),
                                   list(c.noise_std), c.seed, c.estimator_forgetting),
                      c.horizon, c.iterations, c.shrink,
                      m0.summary(nominal, prob.goal, N), plain.summary(config, prob.goal, N),
-                     tradeoff.run(config, prob, plan, main), spread(config, prob, plan),
+                     tradeoff.run(config, prob, plan, main), spread(config, prob, plan, seeded),
                      cold.summary(config, prob.goal, N), ends["tracking_lqr"],
                      list(c.tracking_Q))
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
     for k, (X, U) in runs.items():
         arrays[f"X_{k}"], arrays[f"U_{k}"] = X, U
     arrays["mpc_step_time_s"] = np.array(m.controller.stats.step_time_s)
+    if seeded:       # every seed's closed loop [seeds, N+1, 12] (NaN after a divergence)
+        arrays["seeds"] = np.array([k for k, _ in seeded])
+        arrays["X_mpc_seeds"] = np.stack([np.vstack([r.X, np.full((N + 1 - len(r.X), 12),
+                                                                  np.nan)]) for _, r in seeded])
     settings = as_dict(config)
     failures = [f for f in (m.failure(config, "part 2"),
                             m0.failure(nominal, "part 2, undisturbed")) if f]
@@ -172,7 +187,8 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
             failures += missed(what, config, True, "", r.final_position_error_m,
                                r.final_speed_mps)
     return PartResult("part2", "Part 2: recursive MPC", {"part2": s},
-                      figures(config, part1, runs, s, m.controller.stats),
+                      figures(config, part1, runs, s, m.controller.stats,
+                              arrays.get("X_mpc_seeds")),
                       {"trajectory_part2.npz": arrays},
                       {k: settings[k] for k in ("model", "part1", "part2")}, lines(s),
                       errors=failures, text=TEXT,
@@ -421,7 +437,9 @@ def tradeoff_discussion(s: Part2Summary) -> list:
     return [text]
 
 
-def figures(config, part1, runs, s: Part2Summary, stats):
+def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
+    """Part 2's figures; seeds_X: the offset-free MPC's closed loops over the seeds [S, N+1,
+    12] (its spread drawn as a band), or None."""
     prob, plan = part1.problem, part1.plan
     t = prob.t
     diverged = {k: getattr(s, k).diverged_at_s for k in ("open_loop", "feedback",
@@ -445,7 +463,11 @@ def figures(config, part1, runs, s: Part2Summary, stats):
                              "part2_tracking_error", "Distance of the true position to the "
                              "part-1 plan and to the goal (log scale) for the plan with "
                              "time-varying LQR gains and the three MPC runs, which lie on top "
-                             "of each other in the other figures.", diverged=diverged),
+                             "of each other in the other figures"
+                             + ("" if seeds_X is None else "; the shaded band is the range of "
+                                "the offset-free MPC over {part2.spread.count:#seed} of the "
+                                "noise") + ".", diverged=diverged,
+                             bands=None if seeds_X is None else {"mpc": seeds_X}),
         plots.states(t, {"mpc": X["mpc"]}, "Part 2: the twelve states under offset-free MPC",
                      "part2_states", "The states of the offset-free MPC on the disturbed "
                      "plant; their distance to the plan is in [#fig:part2_tracking_error]."),

@@ -11,6 +11,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 from matplotlib.ticker import FuncFormatter
 
 from appkit.report import FIGURE_WIDTH_IN as W
@@ -270,9 +271,20 @@ def compare_positions(t, runs: dict, plan_X, title, name, caption="", diverged=N
     return name, fig, caption
 
 
-def tracking_error(t, runs: dict, plan_X, goal, title, name, caption="", diverged=None):
+def tracking_error(t, runs: dict, plan_X, goal, title, name, caption="", diverged=None,
+                   bands=None):
+    """The distance of each run's position to the plan and to the goal against time (log
+    scale); bands: {run key: its repeats' states [S, N+1, n]}, their range shaded."""
     diverged = diverged or {}
     fig, axes = plt.subplots(2, 1, figsize=(W, 4.0), sharex=True)
+    for key, Xs in (bands or {}).items():
+        P = Xs[:, :, :3]
+        for ax, e in ((axes[0], np.linalg.norm(P - plan_X[None, :P.shape[1], :3], axis=2)),
+                      (axes[1], np.linalg.norm(P - goal[:3], axis=2))):
+            with np.errstate(invalid="ignore"):
+                ax.fill_between(t[:P.shape[1]], np.nanmin(e, axis=0) + 1e-6,
+                                np.nanmax(e, axis=0) + 1e-6, color=color(key), alpha=0.25,
+                                lw=0)
     for key, X in runs.items():
         n = X.shape[0]
         e_plan = np.linalg.norm(X[:, :3] - plan_X[:n, :3], axis=1) + 1e-6
@@ -289,6 +301,8 @@ def tracking_error(t, runs: dict, plan_X, goal, title, name, caption="", diverge
     handles = [Line2D([], [], color=color(k), ls=style(k), lw=2, label=label(k)
                       + (f" (diverged at {diverged[k]:.2f} s)" if diverged.get(k) is not None
                          else "")) for k in runs]
+    handles += [Patch(color=color(k), alpha=0.25, label=f"{label(k)}: range over "
+                      f"{len(Xs)} seeds") for k, Xs in (bands or {}).items()]
     bottom = _legend(fig, handles, ncol=2)
     fig.suptitle(title)
     fig.tight_layout(rect=(0, bottom, 1, 0.96))

@@ -279,6 +279,25 @@ def test_the_conclusion_maps_each_task_to_the_tables_and_figures_of_its_section(
         tables, figures = tables + nt, figures + nf
 
 
+def test_the_mpc_figure_carries_its_spread_over_the_seeds(parts):
+    """The distances figure of part 2 shades the offset-free MPC's range over the seeds:
+    the closed loops saved beside it, whose final errors give the spread table's mean and
+    worst (recomputed here), drawn as one band per panel."""
+    from matplotlib.collections import PolyCollection
+    cfg, ps = parts
+    p2 = ps[1]
+    s = p2.summaries["part2"].spread
+    X = p2.arrays["trajectory_part2.npz"]["X_mpc_seeds"]
+    assert X.shape[0] == s.count == cfg.part2.seeds
+    errors = np.linalg.norm(X[:, -1, :3] - ps[0].problem.goal[:3], axis=1)
+    assert errors.mean() == pytest.approx(s.final_position_error_m["mean"], rel=1e-12)
+    assert errors.max() == pytest.approx(s.final_position_error_m["max"], rel=1e-12)
+    name, fig, caption = next(f for f in p2.figures if f[0] == "part2_tracking_error")
+    assert "range of the offset-free MPC over {part2.spread.count:#seed}" in caption
+    bands = [c for ax in fig.axes for c in ax.collections if isinstance(c, PolyCollection)]
+    assert len(bands) == 2
+
+
 def test_work_beyond_the_sheet_is_an_appendix_after_the_conclusion(tmp_path, parts):
     """A section marked appendix is lettered after the Conclusion and the References, its
     answer kept out of the Conclusion, the standard appendices lettered on after it."""
