@@ -437,6 +437,9 @@ def tradeoff_discussion(s: Part2Summary) -> list:
     return [text]
 
 
+SMOOTH_STEPS = 10       # the moving average of the MPC's thrusts in their figure
+
+
 def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
     """Part 2's figures; seeds_X: the offset-free MPC's closed loops over the seeds [S, N+1,
     12] (its spread drawn as a band), or None."""
@@ -474,8 +477,11 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
         plots.thrusts(t, {"mpc": runs["mpc"][1], "feedback": runs["feedback"][1]},
                       prob.params.hover_thrust, "Part 2: rotor thrusts", "part2_thrusts",
                       "The thrusts the offset-free MPC applies on the disturbed plant, above "
-                      "the model's hover thrust (gray) to carry the heavier body, and those "
-                      "of the plan with its DDP gains until it diverges."),
+                      "the model's hover thrust (gray) to carry the heavier body: thin, every "
+                      "step's (the measurement noise passes through the re-plans), bold, "
+                      f"their {SMOOTH_STEPS * config.model.dt:.1f} s moving average; below, "
+                      "those of the plan with its DDP gains until it diverges.",
+                      smooth={"mpc": SMOOTH_STEPS}),
         plots.step_times(stats.step_time_s, config.model.dt,
                          "Part 2: MPC planning time per step", "part2_step_times",
                          "Histogram of the wall time of each re-plan of the offset-free MPC "

@@ -119,14 +119,23 @@ def states(t, runs: dict, title, name, caption="", diverged=None):
     return name, fig, caption
 
 
-def thrusts(t, runs: dict, hover, title, name, caption=""):
+def thrusts(t, runs: dict, hover, title, name, caption="", smooth=None):
     """Rotor thrusts, one panel per run (named in its title), each rotor in its own color
-    and line style (the four often lie close together); runs: {key: U}."""
+    and line style (the four often lie close together); runs: {key: U}; smooth: {key:
+    steps}, those runs' thrusts drawn thin and their centered moving average over `steps`
+    bold on top (a feedback on noisy measurements)."""
     fig, axes = plt.subplots(len(runs), 1, figsize=(W, 1.1 + 1.6 * len(runs)), sharex=True,
                              squeeze=False)
     for ax, (key, U) in zip(axes[:, 0], runs.items()):
+        steps = (smooth or {}).get(key)
         for j, ls in enumerate(ROTOR_STYLES):
-            ax.plot(t[: U.shape[0]], U[:, j], ls, color=ROTOR_COLORS[j], lw=1.3)
+            ax.plot(t[: U.shape[0]], U[:, j], ls if steps is None else "-",
+                    color=ROTOR_COLORS[j], lw=1.3 if steps is None else 0.5,
+                    alpha=1.0 if steps is None else 0.35)
+            if steps is not None and U.shape[0] >= steps:
+                mean = np.convolve(U[:, j], np.ones(steps) / steps, mode="valid")
+                ax.plot(t[steps // 2: steps // 2 + mean.size], mean, ls,
+                        color=ROTOR_COLORS[j], lw=1.6)
         ax.axhline(hover, color="0.4", lw=0.9)
         ax.set_ylabel("thrust (N)")
         ax.set_title(label(key))
