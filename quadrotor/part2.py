@@ -239,7 +239,7 @@ PARAMETERS = [   # Appendix A's rows of part 2
     ["$H$", "MPC window", "{part2.horizon}", "steps"],
     ["$Q$", "state weights of the time-varying LQR baseline (with part 1's $R$, $Q_f$)",
      "{part2.tracking_Q}", "-"],
-    ["$I$", "DDP iterations per re-plan", "{part2.iterations}", "-"],
+    ["$n_{it}$", "DDP iterations per re-plan", "{part2.iterations}", "-"],
     ["", "plant mass over the model's", "{part2.disturbances.mass_scale}", "-"],
     ["", "constant wind force", "({part2.disturbances.wind_N})", "N"],
     ["", "measurement noise (standard deviation) of position, velocity, angles, rates",
@@ -254,9 +254,10 @@ TEXT = [
     "sheet's Algorithm 1. At every step $t$ it measures the state $\\hat x_t$, solves the "
     "DDP problem of part 1 over a window of H = {part2.horizon} steps from it, applies the "
     "first control and repeats:",
-    "$$(\\bar u^t_0, \\ldots, \\bar u^t_{H-1}) = \\mathrm{DDP}_I(\\hat x_t;\\ \\bar u^{t-1}_1, "
-    "\\ldots, \\bar u^{t-1}_{H-1}, \\bar u^{t-1}_{H-1}), \\qquad u_t = \\bar u^t_0$$ #mpc",
-    "with I = {part2.iterations:#DDP iteration} per step (a backward pass and the line "
+    "$$(\\bar u^t_0, \\ldots, \\bar u^t_{H-1}) = \\mathrm{DDP}_{n_{it}}(\\hat x_t;\\ "
+    "\\bar u^{t-1}_1, \\ldots, \\bar u^{t-1}_{H-1}, \\bar u^{t-1}_{H-1}), \\qquad "
+    "u_t = \\bar u^t_0$$ #mpc",
+    "with $n_{it}$ = {part2.iterations:#DDP iteration} per step (a backward pass and the line "
     "search [#linesearch]), warm started "
     "from the previous window's plan shifted by one step (its last step repeated), with "
     "its feedback gains. A window that ends before "
