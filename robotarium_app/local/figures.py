@@ -197,11 +197,30 @@ def commands(logs, cfg, prefix, caption):
             ax.grid(alpha=0.3)
     extra = [Line2D([], [], color="0.3", lw=1.3, label=r"commanded ($v$, $\omega$; left wheel)"),
              Line2D([], [], color="0.3", lw=1.3, ls="-.", label="commanded right wheel"),
-             Line2D([], [], color="k", lw=1.5, label="wheel-speed limit 12.5 rad/s"),
+             Line2D([], [], color="k", lw=1.5, label=f"wheel-speed limit {WHEEL_LIMIT:g} rad/s"),
              Line2D([], [], color="k", ls=":", lw=1, label="planning limit")]
-    handles = _run_handles(names, 1) + [Line2D([], [], label="planned path", **PLAN)] + extra
+    handles = _run_handles(names, 1) + [
+        Line2D([], [], label=r"planned $v$, $\omega$", **PLAN)] + extra
     fig.tight_layout(rect=(0, legend_under(fig, handles, 2), 1, 1))
     return f"{prefix}_commands", fig, caption
+
+
+def states(logs, prefix, caption):
+    """One robot's measured x, y and heading against time in ff and ffb, each over its own
+    plan (planned from the pose measured at its start)."""
+    names = [n for n in ("ff", "ffb") if n in logs]
+    fig, axes = plt.subplots(3, 1, figsize=(W, 4.6), sharex=True)
+    for i, (ax, what) in enumerate(zip(axes, ("x (m)", "y (m)", r"$\theta$ (rad)"))):
+        for name in names:
+            ax.plot(logs[name].t, logs[name].X[:, i], color=COLORS[name], lw=1.6)
+            ax.plot(logs[name].t, logs[name].plan.X[:, i], **PLAN)
+        ax.set_ylabel(what)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    axes[0].set_title("Robotarium: the pose against time")
+    handles = [Line2D([], [], label="each one's plan", **PLAN)] + _run_handles(names, 1)
+    fig.tight_layout(rect=(0, legend_under(fig, handles, 3), 1, 1))
+    return f"{prefix}_states", fig, caption
 
 
 def pair_distance(logs, cfg, prefix, caption):

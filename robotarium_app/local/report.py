@@ -279,6 +279,9 @@ def captions(key: str, M: int, cfg, dt: float, runs) -> dict:
                          "plus the clearance.",
                 "tracking_error": "Distance between the measured and the planned position "
                                   "along each experiment.",
+                "states": "The measured pose (x, y and the heading) against time in each "
+                          "experiment, over its own plan (black, dashed), made from the pose "
+                          "measured at its start.",
                 "commands": "Commanded $v$, $\\omega$ and wheel speeds with the wheel-speed "
                             "limit and the plan's own (dotted); the commands stay within the "
                             "wheel-speed limit (at most " + " and ".join(

@@ -154,6 +154,7 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
     if {"ff", "ffb"} & set(runs):
         figs.append(figures.tracking_error(logs, k, caps["tracking_error"]))
     if M == 1 and {"ff", "ffb"} & set(runs):
+        figs.append(figures.states(logs, k, caps["states"]))
         figs.append(figures.commands(logs, cfg, k, caps["commands"]))
     if M > 1:
         figs.append(figures.pair_distance(logs, cfg, k, caps["pair_distance"]))
