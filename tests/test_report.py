@@ -229,6 +229,34 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
             f"{share['euler']:.0%}") in text
 
 
+def test_every_time_the_prose_states_is_a_time_summary_json_holds(written):
+    """Each "n ms" and "n s" of the report's text (before the appendices), read back from
+    the PDF, is a value of summary.json (in seconds, or in ms for its *_ms entries) at the
+    precision printed: no timing claim that the results do not hold."""
+    summary = json.loads((written / "summary.json").read_text())
+    seconds, millis = [], []
+
+    def walk(v, key=""):
+        if isinstance(v, dict):
+            for k, x in v.items():
+                walk(x, k if not key.endswith("_ms") else key)
+        elif isinstance(v, list):
+            for x in v:
+                walk(x, key)
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            (millis if key.endswith("_ms") else seconds).append(float(v))
+    walk(summary)
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+    body = text.split("Contents", 1)[1].rsplit("Appendix A. Parameters", 1)[0]
+    claims = re.findall(r"(?<![\w.])(\d+(?:\.(\d+))?) (ms|s)\b", body)
+    assert len(claims) >= 10
+    for number, decimals, unit in claims:
+        d = len(decimals)
+        candidates = [1e3 * v for v in seconds] + millis if unit == "ms" else seconds
+        assert any(f"{v:.{d}f}" == number for v in candidates), f"{number} {unit}"
+
+
 def test_equations_are_numbered_in_order_and_every_work_cited_is_listed(written):
     """Read back from the PDF: the displayed equations (counted in the section manifests)
     carry the numbers 1, 2, ... in reading order, every equation the prose cites exists,
