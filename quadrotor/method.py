@@ -91,7 +91,8 @@ COST_AND_DDP = [
     "\\tilde Q_{uu} = Q_{uu} + \\mu f_u^T f_u,\\ \\tilde Q_{ux} = Q_{ux} + \\mu f_u^T f_x$$ "
     "#regularization",
     "and the pass is accepted when $\\lambda_{min}(\\tilde Q_{uu}) > \\xi$ = XI at every "
-    "step, tested by a Cholesky factorization. The schedule of $\\mu$ is Tassa, Erez and "
+    "step: the Cholesky factorization of $\\tilde Q_{uu} - \\xi I$ succeeds. The schedule "
+    "of $\\mu$ is Tassa, Erez and "
     "Todorov's [@tassa2012]: $\\mu$ starts at MU_INIT; a failed pass sets "
     "$\\delta \\leftarrow \\max(\\delta_0, \\delta\\,\\delta_0)$ and $\\mu \\leftarrow "
     "\\max(\\mu_{min}, \\mu\\,\\delta)$ and repeats it; an accepted step sets $\\delta "

@@ -451,7 +451,8 @@ def run(config: Config, verbose=False) -> Part1Result:
         text=method_text(config),
         tables=tables("part1", config) + [gains_table(), ablation_table(s.ablations),
                                           integrator_table(s.integrators)],
-        discussion=DISCUSSION + ablation_discussion(s.ablations)
+        discussion=[t.replace("GAIN_ENDS", gain_ends(s.gains)) for t in DISCUSSION]
+        + ablation_discussion(s.ablations)
         + integrator_discussion(s.integrators),
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
             path, prob.t, res.X, "plan", "Part 1: the DDP plan", rotation=config.model.rotation,
@@ -518,17 +519,27 @@ DISCUSSION = [
     "The gains of the plan's feedback law $u_t = \\bar u_t + K_t (x_t - \\bar x_t)$, group "
     "by group of states in [#tab:gains] and [#fig:part1_gains], first double at "
     "{part1.gains.first_doubled_s:.1f} s and peak between {part1.gains.peaks_s.0:.2f} and "
-    "{part1.gains.peaks_s.1:.2f} s; at the last step "
-    "the gains on velocity and body rates are at {part1.gains.velocity.end_share:.0%} and "
-    "{part1.gains.body_rates.end_share:.0%} of their peaks, those on position and Euler "
-    "angles at {part1.gains.position.end_share:.0%} and "
-    "{part1.gains.euler_angles.end_share:.0%}. These are the gains the plan carries into "
-    "part 2.",
+    "{part1.gains.peaks_s.1:.2f} s; at the last step GAIN_ENDS. These are the gains the "
+    "plan carries into part 2.",
     "The largest pitch along the plan is {part1.max_pitch_deg:.1f} degrees. The Euler "
     "rates of eq. 10 are singular at $|\\theta| = 90$ degrees; the model refuses steps "
     "beyond $\\theta_{max}$ = {part1.theta_max_deg:.0f} degrees as a guard, far from "
     "anything the plan needs.",
 ]
+
+
+def gain_ends(gains: dict) -> str:
+    """Where each pair of gain groups ends against its peak, in words: "the gains on
+    velocity and body rates are at 100% of their peaks, those on position and Euler angles
+    at 0% and 3%" (a pair at one share said once)."""
+    def pair(a, b):
+        ka, kb = (f"{{part1.gains.{g}.end_share:.0%}}" for g in (a, b))
+        x, y = gains[a]["end_share"], gains[b]["end_share"]
+        same = None not in (x, y) and f"{x:.0%}" == f"{y:.0%}"
+        return ka if same else f"{ka} and {kb}"
+    return (f"the gains on velocity and body rates are at {pair('velocity', 'body_rates')} of "
+            f"their peaks, those on position and Euler angles at "
+            f"{pair('position', 'euler_angles')}")
 
 
 ROTATION_WORDS = {"transposed": "the sheet's matrix transposed, its typo fixed",

@@ -268,7 +268,8 @@ TEXT = [
     "$$J_t = \\sum_{k=0}^{H-1} \\left[\\frac{1}{2}\\|u_k - \\hat u_h\\|^2_R + \\frac{1}{2}"
     "\\|x_k - r_{t+H}\\|^2_Q\\right] + \\frac{1}{2}\\|x_H - r_{t+H}\\|^2_{Q_f}, \\qquad "
     "x_0 = \\hat x_t$$ #mpccost",
-    "over the model with the estimated mass $\\hat m$ and force $\\hat d$ below, about "
+    "with one reference for every step of the window, the plan's state at its end, over "
+    "the model with the estimated mass $\\hat m$ and force $\\hat d$ below, about "
     "their hover thrust $\\hat u_h = (\\hat m g - \\hat d_z) / 4$.",
     "The plant is not the model: its mass is {part2.disturbances.mass_scale} times the "
     "model's, a constant wind of ({part2.disturbances.wind_N}) N pushes it, and the "
@@ -354,35 +355,42 @@ DISCUSSION = [
     "($|\\theta|$ past $\\theta_{max}$) at {part2.feedback.diverged_at_s:.2f} s. This is "
     "the expected behavior of a fixed feedback law designed for another plant, not a "
     "solver error.",
-    "Re-planning alone does most of the work: the MPC without the disturbance estimate "
-    "ends {part2.mpc_plain.final_position_error_m:.2cm} from the goal, short of it because "
-    "its model's thrust balance is that of the lighter, windless model, a steady offset "
-    "that no amount of re-planning removes. With the estimate the offset goes: the "
-    "offset-free MPC ends {part2.mpc.final_position_error_m:.3cm} from the goal on the "
-    "disturbed plant and {part2.mpc_nominal.final_position_error_m:.3cm} on the "
-    "undisturbed one, with a median re-plan of {part2.mpc.step_time_ms.p50:.2f} ms "
-    "against the 10 ms real-time budget.",
+    "With the estimate the offset goes: the offset-free MPC ends "
+    "{part2.mpc.final_position_error_m:.3cm} from the goal on the disturbed plant and "
+    "{part2.mpc_nominal.final_position_error_m:.3cm} on the undisturbed one, with a median "
+    "re-plan of {part2.mpc.step_time_ms.p50:.2f} ms against the 10 ms real-time budget.",
 ]
 
 def lqr_discussion(s: Part2Summary) -> list:
-    """The tracking LQR against the plan's own gains and the MPC, worded from the runs."""
-    lqr = s.tracking_lqr
+    """The tracking LQR and the MPC without the estimate against each other, worded from
+    the runs: what a tracking cost does, and what re-planning adds to it."""
+    lqr, plain = s.tracking_lqr, s.mpc_plain
     if lqr.diverged_at_s is not None:
-        return ["A tracking cost alone does not save a fixed law: the time-varying LQR about "
-                "the plan, with weights $Q > 0$ on the deviation from it (Appendix A), "
-                "diverges too, at {part2.tracking_lqr.diverged_at_s:.2f} s."]
-    offset = lqr.final_position_error_m > 10 * s.mpc.final_position_error_m
-    return ["A tracking cost changes that: the time-varying LQR about the plan, its gains "
-            "from the Riccati recursion of the model linearized along the plan with weights "
-            "$Q > 0$ on the deviation from it (Appendix A), stays in the model's domain and "
-            "ends {part2.tracking_lqr.final_position_error_m:.2cm} from the goal"
-            + (". It corrects deviations about the nominal plan, and the heavier plant in "
-               "the wind needs a thrust the plan does not carry: a steady offset remains, "
-               "which only the offset-free MPC removes." if offset else ".")]
+        first = ("A tracking cost alone does not save a fixed law: the time-varying LQR about "
+                 "the plan, with weights $Q > 0$ on the deviation from it (listed with the "
+                 "parameters), diverges too, at {part2.tracking_lqr.diverged_at_s:.2f} s.")
+    else:
+        first = ("A tracking cost changes that: the time-varying LQR about the plan, its gains "
+                 "from the Riccati recursion of the model linearized along the plan with "
+                 "weights $Q > 0$ on the deviation from it (listed with the parameters), stays "
+                 "in the model's domain and ends {part2.tracking_lqr.final_position_error_m:.2cm}"
+                 " from the goal.")
+    if plain.diverged_at_s is not None or lqr.diverged_at_s is not None:
+        return [first]
+    ratio = plain.final_position_error_m / lqr.final_position_error_m
+    near = 0.5 <= ratio <= 2.0
+    second = (" Re-planning without the disturbance estimate ends "
+              "{part2.mpc_plain.final_position_error_m:.2cm} from the goal, "
+              + ("about where the LQR ends: " if near else
+                 "farther than the LQR: " if ratio > 2 else "closer than the LQR: ")
+              + "each corrects deviations with a model that lacks the plant's extra weight and "
+              "the wind, and neither removes the steady offset that leaves.")
+    return [first + second]
 
 
 def warm_discussion(s: Part2Summary) -> list:
-    """Warm against cold start, worded from the two runs."""
+    """Warm against cold start, worded from the two runs (the cold run's failed re-plans
+    said)."""
     warm, cold = s.mpc, s.mpc_cold
     if cold.diverged_at_s is not None:
         what = "diverges at {part2.mpc_cold.diverged_at_s:.2f} s"
@@ -392,10 +400,16 @@ def warm_discussion(s: Part2Summary) -> list:
                cold.diverged_at_s is not None or cold.final_position_error_m
                > 10 * warm.final_position_error_m else
                "Warm starting matters little here")
+    failed = ("" if cold.replan_failures == 0 else
+              ", after {part2.mpc_cold.replan_failures:#failed re-plan} (each keeping the "
+              "previous plan; the first: its guess's rollout from the measured state is not "
+              "finite)" if "not finite" in " ".join(cold.replan_failure_examples[:1]) else
+              ", after {part2.mpc_cold.replan_failures:#failed re-plan}")
     return [f"{verdict}: started cold at every step, from part 1's hover guess with no "
-            f"policy, the same MPC {what} (median re-plan "
+            f"policy, the same MPC {what}{failed} (median re-plan "
             "{part2.mpc_cold.step_time_ms.p50:.2f} ms), against "
-            "{part2.mpc.final_position_error_m:.3cm} warm started."]
+            "{part2.mpc.final_position_error_m:.3cm} warm started, with "
+            "{part2.mpc.replan_failures:#failed re-plan|failed re-plans|no failed re-plan}."]
 
 
 def tradeoff_discussion(s: Part2Summary) -> list:

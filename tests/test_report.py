@@ -221,12 +221,14 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
     norm = {g: np.sqrt((K[:, :, c] ** 2).sum(axis=(1, 2))) for g, c in groups.items()}
     doubled = min(t[np.argmax(v > 2 * np.median(v[: len(v) // 2]))] for v in norm.values())
     peaks = sorted(t[np.argmax(v)] for v in norm.values())
-    share = {g: v[-1] / v.max() for g, v in norm.items()}
+    share = {g: f"{v[-1] / v.max():.0%}" for g, v in norm.items()}
+
+    def pair(a, b):                       # a pair at one share is said once
+        return share[a] if share[a] == share[b] else f"{share[a]} and {share[b]}"
     assert (f"first double at {doubled:.1f} s and peak between {peaks[0]:.2f} and "
             f"{peaks[-1]:.2f} s; at the last step the gains on velocity and body rates are "
-            f"at {share['velocity']:.0%} and {share['rates']:.0%} of their peaks, those on "
-            f"position and Euler angles at {share['position']:.0%} and "
-            f"{share['euler']:.0%}") in text
+            f"at {pair('velocity', 'rates')} of their peaks, those on position and Euler "
+            f"angles at {pair('position', 'euler')}") in text
 
 
 def test_every_time_the_prose_states_is_a_time_summary_json_holds(written):

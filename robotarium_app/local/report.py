@@ -23,8 +23,7 @@ ONE_ROBOT = [
     "{robotarium.model.wheel_limit_radps} rad/s, is a box on the controls, handled by the "
     "control-limited backward pass [@tassa2014], and barrier states keep the robot off the "
     "four walls and the obstacle. Each experiment is planned from the pose measured at its "
-    "start, before the robot moves; the planned path, the start, the goal and the obstacle "
-    "are drawn on the figure the testbed [@wilson2020] projects on the floor.",
+    "start, before the robot moves; DRAWN",
     "The task chosen here: from the pose ({robotarium.starts.0}) to ({robotarium.goals.0}) "
     "(x and y in m, the heading in rad) in N = {robotarium.plan.N} steps "
     "({robotarium.plan.horizon_s:.1f} s), AROUND, at the cost",
@@ -78,9 +77,8 @@ ONE_ROBOT_DISCUSSION = [
     "{robotarium.ff.max_wheel_speed_radps:.2f} rad/s); the corrections of ffb use part of "
     "the rest, up to {robotarium.ffb.max_wheel_speed_radps:.2f} rad/s. The simulator, which "
     "counts a robot outside the arena, a collision and a wheel speed over its limit, "
-    "counted {robotarium.ff.simulator_errors:errors} in ff and "
-    "{robotarium.ffb.simulator_errors:errors} in ffb. Its collision counter knows only robots, "
-    "so the obstacle is the path's own clearance: "
+    "counted COUNTED. Its collision counter knows only robots, so the clearance from the "
+    "obstacle is measured on the path: "
     "{robotarium.ffb.min_obstacle_clearance_m:.3f} m between the robot's edge and the "
     "obstacle with feedback, {robotarium.ff.min_obstacle_clearance_m:.3f} m without.",
     "These are the simulator's numbers. The same upload runs on the testbed, whose wheels "
@@ -188,36 +186,56 @@ def parameters(key: str) -> list:
             ["", "wheel-speed limit", f"{{{key}.model.wheel_limit_radps}}", "rad/s"]]
 
 
-def answers(M: int, runs) -> list:
-    """The report's Conclusion row of one robot's session with both experiments."""
+def answers(M: int, runs, clean: bool = False) -> list:
+    """The report's Conclusion row of one robot's session with both experiments (clean: as
+    `discussion`)."""
     if M > 1 or not {"ff", "ffb"} <= set(runs):
         return []
     return [("4. (bonus) DDP on the Robotarium: a unicycle, feed-forward only and "
              "feed-forward plus feedback, the planned path drawn on the floor",
              "Feed-forward alone ends {robotarium.ff.final_position_error_m:.2cm} from the "
              "goal, with feedback {robotarium.ffb.final_position_error_m:.2cm}; the "
-             "simulator counted {robotarium.ff.simulator_errors:errors} in the first and "
-             "{robotarium.ffb.simulator_errors:errors} in the second.")]
+             f"simulator counted {COUNTED[clean]}. The upload draws the "
+             "planned path on the testbed's floor; this report shows it in the paths figure "
+             "and the video.")]
+
+
+DRAWN = {True: "the planned path, the start, the goal and the obstacle are drawn on the "
+               "simulator's figure, which the testbed [@wilson2020] projects on the floor.",
+         False: "on the testbed [@wilson2020] the uploaded program draws the planned path, "
+                "the start, the goal and the obstacle on the figure projected on the floor. "
+                "The runs of this report are in the simulator without its figure; the paths "
+                "figure and the video show the same drawing."}
 
 
 def text(M: int, planner: str | None = None, disturbed: bool = True, runs=(),
-         obstacles: int = 1) -> list:
+         obstacles: int = 1, figure: bool = False) -> list:
+    """The section's text before its tables; figure: whether the simulator drew its figure
+    (the plan on it) in these runs."""
     if M == 1:
         around = ("around a disc of radius {robotarium.plan.obstacles.0.2} m at "
                   "({robotarium.plan.obstacles.0.0}, {robotarium.plan.obstacles.0.1})"
                   if obstacles == 1 else "around the obstacles of the settings appendix"
                   if obstacles else "on an empty floor")
-        return [t.replace("AROUND", around) for t in ONE_ROBOT] + (
+        return [t.replace("AROUND", around).replace("DRAWN", DRAWN[figure])
+                for t in ONE_ROBOT] + (
             BETWEEN if "return" in runs else []) + (DISTURBED if disturbed else [])
     return FLEET + (CONSENSUS if planner == "consensus" else JOINT) + RUNS_TEXT
 
 
-def discussion(M: int, runs, disturbed: bool = True) -> list:
-    """The comparison, where its runs are there."""
+COUNTED = {True: "no errors in either experiment",
+           False: "{robotarium.ff.simulator_errors:errors} in ff and "
+                  "{robotarium.ffb.simulator_errors:errors} in ffb"}
+
+
+def discussion(M: int, runs, disturbed: bool = True, clean: bool = False) -> list:
+    """The comparison, where its runs are there; clean: the simulator counted no error in
+    ff nor ffb."""
     if not {"ff", "ffb"} <= set(runs):
         return []
     if M == 1:
-        return ONE_ROBOT_DISCUSSION if disturbed else UNDISTURBED + ONE_ROBOT_DISCUSSION[1:]
+        one = ONE_ROBOT_DISCUSSION if disturbed else UNDISTURBED + ONE_ROBOT_DISCUSSION[1:]
+        return [t.replace("COUNTED", COUNTED[clean]) for t in one]
     return FLEET_DISCUSSION + (RETURN_DISCUSSION if "return" in runs else []) + (
         SWAP_DISCUSSION if {"swap", "swap_certificates"} <= set(runs) else [])
 

@@ -160,6 +160,8 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
         figs.append(figures.pair_distance(logs, cfg, k, caps["pair_distance"]))
     title = "Robotarium: a unicycle planned with DDP" if M == 1 else \
         f"Robotarium: {M} robots planned {HOW[planner_of(cfg, M)]}"
+    clean = all(not any(summaries[n].simulator_errors.values()) for n in ("ff", "ffb")
+                if n in summaries)
     failures = []
     for n in ("ff", "return", "ffb", "swap"):          # the planned runs; ff may miss
         s = summaries.get(n)
@@ -175,12 +177,12 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
                       {log.file_name: log.arrays() for log in logs.values()}, as_dict(cfg),
                       _lines(k, M, summaries), errors=failures,
                       text=report.text(M, planner_of(cfg, M), cfg.disturbance.enabled,
-                                       runs, len(cfg.plan.obstacles)),
+                                       runs, len(cfg.plan.obstacles), robot.axes is not None),
                       tables=[report.table(k, M, summaries)] + (
                           [report.planner_table(k, planner_rows)] if planner_rows else []),
-                      discussion=report.discussion(M, runs, cfg.disturbance.enabled),
+                      discussion=report.discussion(M, runs, cfg.disturbance.enabled, clean),
                       position=POSITION + (M > 1),
-                      references=report.REFERENCES, answers=report.answers(M, runs),
+                      references=report.REFERENCES, answers=report.answers(M, runs, clean),
                       parameters=report.parameters(k) if M == 1 else [],
                       appendix=M > 1)             # several robots: beyond the course sheet
 
