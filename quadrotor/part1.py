@@ -347,7 +347,8 @@ def convergence_facts(res: Result) -> dict:
     return {"gap_factors": factors, "order": order, "in_words": words,
             "full_steps_from": since,
             "gauss_newton_passes": sum(r.gauss_newton for r in res.log),
-            "rejected_steps": sum(not r.accepted for r in res.log)}
+            "rejected_steps": sum(not r.accepted for r in res.log),
+            "largest_mu": max((r.mu for r in res.log), default=0.0)}
 
 
 def gain_facts(t, K) -> dict:
@@ -451,7 +452,8 @@ def run(config: Config, verbose=False) -> Part1Result:
         text=method_text(config),
         tables=tables("part1", config) + [gains_table(), ablation_table(s.ablations),
                                           integrator_table(s.integrators)],
-        discussion=[t.replace("GAIN_ENDS", gain_ends(s.gains)) for t in DISCUSSION]
+        discussion=[t.replace("GAIN_ENDS", gain_ends(s.gains))
+                    .replace("MU_WORDS", mu_words(s.convergence)) for t in DISCUSSION]
         + ablation_discussion(s.ablations)
         + integrator_discussion(s.integrators),
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
@@ -515,7 +517,7 @@ DISCUSSION = [
     "$\\epsilon = 1$ from iteration {part1.convergence.full_steps_from} on, after "
     "{part1.convergence.gauss_newton_passes:#Gauss-Newton pass|Gauss-Newton passes|no "
     "Gauss-Newton pass} and {part1.convergence.rejected_steps:#rejected iteration|rejected "
-    "iterations|no rejected iteration} (one whose line search accepted no step).",
+    "iterations|no rejected iteration} (one whose line search accepted no step). MU_WORDS",
     "The gains of the plan's feedback law $u_t = \\bar u_t + K_t (x_t - \\bar x_t)$, group "
     "by group of states in [#tab:gains] and [#fig:part1_gains], first double at "
     "{part1.gains.first_doubled_s:.1f} s and peak between {part1.gains.peaks_s.0:.2f} and "
@@ -526,6 +528,24 @@ DISCUSSION = [
     "beyond $\\theta_{max}$ = {part1.theta_max_deg:.0f} degrees as a guard, far from "
     "anything the plan needs.",
 ]
+
+
+def mu_words(convergence: dict) -> str:
+    """How the regularization ran in part 1, in words: its kind (part 1 solves with
+    core_ddp's default) and whether it acted."""
+    from core_ddp import Options
+    kind = "control regularization of eq. 20" if Options().regularization == "control" \
+        else "state regularization of eqs. 21 and 22"
+    if convergence["largest_mu"] == 0 and convergence["gauss_newton_passes"]:
+        return (f"The solve ran with the {kind}, which never acted: in the iterations where "
+                f"the full DDP pass's $Q_{{uu}}$ was not positive definite, the hybrid method "
+                f"took the Gauss-Newton pass at $\\mu$ = 0 instead; part 3 shows the "
+                f"regularization at work.")
+    if convergence["largest_mu"] == 0:
+        return (f"The solve ran with the {kind}, which never acted: every $Q_{{uu}}$ was "
+                f"positive definite at $\\mu$ = 0; part 3 shows it at work.")
+    return (f"The solve ran with the {kind}; $\\mu$ reached "
+            "{part1.convergence.largest_mu:.3g}.")
 
 
 def gain_ends(gains: dict) -> str:

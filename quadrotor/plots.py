@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
-from matplotlib.ticker import FuncFormatter
+from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from appkit.report import FIGURE_WIDTH_IN as W
 from appkit.report import PRINT_STYLE, legend_under
@@ -84,11 +84,11 @@ def _end_markers(ax, t, X_by_key, i, diverged, lo=None, hi=None):
                 k = out[0]
                 yk = np.clip(y[k], lo, hi)
                 ax.plot(t[k], yk, marker="^" if y[k] > hi else "v", color=color(key), ms=8,
-                        zorder=5)
+                        zorder=5, clip_on=False)
                 notes[key] = f"leaves the range at {t[k]:.2f} s"
         if diverged.get(key) is not None:
             ax.plot(t[n - 1], np.clip(y[-1], lo, hi) if lo is not None else y[-1], marker="X",
-                    color=color(key), ms=9, mec="k", zorder=6)
+                    color=color(key), ms=9, mec="k", zorder=6, clip_on=False)
             notes[key] = f"diverged at {diverged[key]:.2f} s"
     return notes
 
@@ -137,6 +137,9 @@ def thrusts(t, runs: dict, hover, title, name, caption="", smooth=None):
                 ax.plot(t[steps // 2: steps // 2 + mean.size], mean, ls,
                         color=ROTOR_COLORS[j], lw=1.6)
         ax.axhline(hover, color="0.4", lw=0.9)
+        lo_, hi_ = ax.get_ylim()                # the hover line inside the panel, not on its edge
+        pad = 0.08 * (max(hi_, hover) - min(lo_, hover))
+        ax.set_ylim(min(lo_, hover - pad), max(hi_, hover + pad))
         ax.set_ylabel("thrust (N)")
         ax.set_title(label(key))
         ax.grid(alpha=0.3)
@@ -225,9 +228,11 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
     ax3.set_ylim(*lim[1])
     ax3.set_zlim(*lim[2])
     ax3.set_box_aspect([b - a for a, b in lim])
+    for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):     # few ticks: the 3D labels do not crowd
+        axis.set_major_locator(MaxNLocator(4))
     ax3.set_xlabel("x (m)")
     ax3.set_ylabel("y (m)")
-    ax3.set_zlabel("z (m)")
+    ax3.set_zlabel("z (m)", labelpad=-1)
     ax3.set_title("3D")
     wide = dict(lw=4.5, alpha=0.35) if len(runs) > 1 else dict(lw=2)     # as drawn
     handles = [Line2D([], [], color=color(k), ls=style(k), **(wide if k == "plan" else
@@ -291,9 +296,10 @@ def tracking_error(t, runs: dict, plan_X, goal, title, name, caption="", diverge
         for ax, e in ((axes[0], np.linalg.norm(P - plan_X[None, :P.shape[1], :3], axis=2)),
                       (axes[1], np.linalg.norm(P - goal[:3], axis=2))):
             with np.errstate(invalid="ignore"):
-                ax.fill_between(t[:P.shape[1]], np.nanmin(e, axis=0) + 1e-6,
-                                np.nanmax(e, axis=0) + 1e-6, color=color(key), alpha=0.25,
-                                lw=0)
+                lo_, hi_ = np.nanmin(e, axis=0) + 1e-6, np.nanmax(e, axis=0) + 1e-6
+            ax.fill_between(t[:P.shape[1]], lo_, hi_, color=color(key), alpha=0.3, lw=0)
+            for edge in (lo_, hi_):           # the band's edges, where it is thin
+                ax.plot(t[:P.shape[1]], edge, color=color(key), lw=0.6, alpha=0.8)
     for key, X in runs.items():
         n = X.shape[0]
         e_plan = np.linalg.norm(X[:, :3] - plan_X[:n, :3], axis=1) + 1e-6
@@ -310,7 +316,7 @@ def tracking_error(t, runs: dict, plan_X, goal, title, name, caption="", diverge
     handles = [Line2D([], [], color=color(k), ls=style(k), lw=2, label=label(k)
                       + (f" (diverged at {diverged[k]:.2f} s)" if diverged.get(k) is not None
                          else "")) for k in runs]
-    handles += [Patch(color=color(k), alpha=0.25, label=f"{label(k)}: range over "
+    handles += [Patch(color=color(k), alpha=0.3, label=f"{label(k)}: range over "
                       f"{len(Xs)} seeds") for k, Xs in (bands or {}).items()]
     bottom = _legend(fig, handles, ncol=2)
     fig.suptitle(title)
@@ -378,7 +384,7 @@ def gains(t, K, title, name, caption="", key="plan"):
         ax.semilogy(t, np.linalg.norm(K[:, :, list(idx)], axis=(1, 2)), ls, color=color(key),
                     label=f"{group.lower()} (N per {unit})")
     ax.set_xlabel("time (s)")
-    ax.set_ylabel(r"$\|K_k\|$ of the columns")
+    ax.set_ylabel(r"$\|K_t\|$ of the columns")
     ax.grid(alpha=0.3, which="both")
     ax.legend(loc="upper left", ncol=2)
     ax.set_title(title)
@@ -394,11 +400,12 @@ def step_times(step_time_s, dt, title, name, caption="", key="mpc"):
     ax.hist(ms, bins=bins, color=color(key), alpha=0.8, label=label(key))
     ax.set_xscale("log")
     ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-    ax.xaxis.set_minor_formatter(FuncFormatter(
-        lambda v, _: f"{v:g}" if f"{v:g}"[0] in "25" else ""))
+    ax.xaxis.set_minor_formatter(FuncFormatter(      # 0.2, 0.3, 0.5 ... where the steps lie
+        lambda v, _: f"{v:g}" if f"{v:g}".lstrip("0.")[:1] in ("2", "3", "5") else ""))
     for q, ls in ((50, "--"), (99, ":")):
         ax.axvline(np.percentile(ms, q), color="k", ls=ls,
-                   label=f"p{q} = {np.percentile(ms, q):.2f} ms")
+                   label=f"{'median' if q == 50 else '99th percentile'} = "
+                         f"{np.percentile(ms, q):.2f} ms")
     ax.axvline(1e3 * dt, color="k", lw=2, label=f"real-time budget dt = {1e3 * dt:.0f} ms")
     ax.set_xlabel("planning time per MPC step (ms)")
     ax.set_ylabel("steps")
@@ -422,14 +429,14 @@ def tradeoff(rows, horizon, iterations, title, name, caption="", key="mpc"):
                 "per step")
         for x, y, H in pts:
             ax.annotate(f"H = {H}", (x, y), textcoords="offset points", xytext=(4, 4),
-                        fontsize=8.75)
+                        fontsize=8.75, annotation_clip=False)
     for r in rows:
         if (r.horizon, r.iterations) == (horizon, iterations):
             ax.plot(r.step_p50_ms, r.final_position_error_m * 100, "o", ms=13, mfc="none",
                     color="k", label="the run of this part")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.margins(0.12)
+    ax.margins(x=0.2, y=0.15)             # room for the last point's label
     ax.set_xlabel("median time per re-plan (ms)")
     ax.set_ylabel("final distance to the goal (cm)")
     ax.grid(alpha=0.3, which="both")

@@ -190,7 +190,7 @@ def commands(logs, cfg, prefix, caption):
             axes[2, j].axhline(s * WHEEL_LIMIT, color="k", lw=1.5)
             axes[2, j].axhline(s * cfg.plan.wheel_margin * WHEEL_LIMIT, color="k", ls=":",
                                lw=1)
-        axes[2, j].set_ylabel("wheel speed (rad/s)")
+        axes[2, j].set_ylabel("wheels (rad/s)")
         axes[2, j].set_xlabel("time (s)")
         axes[0, j].set_title(label(name, 1))
         for ax in axes[:, j]:
@@ -202,6 +202,7 @@ def commands(logs, cfg, prefix, caption):
     handles = _run_handles(names, 1) + [
         Line2D([], [], label=r"planned $v$, $\omega$", **PLAN)] + extra
     fig.tight_layout(rect=(0, legend_under(fig, handles, 2), 1, 1))
+    fig.align_ylabels(axes[:, 0])
     return f"{prefix}_commands", fig, caption
 
 
