@@ -25,13 +25,14 @@ MODEL = [
     "q r$$ #roll",
     "$$I_{yy}\\dot q = \\frac{\\sqrt{2}}{2} l\\,(u_3 + u_4 - u_1 - u_2) "
     "+ (I_{zz} - I_{xx})\\,p r$$ #pitch",
-    "$$I_{zz}\\dot r = k_t\\,(u_1 + u_4 - u_2 - u_3)$$ #yaw",
+    "$$I_{zz}\\dot r = k_\\tau\\,(u_1 + u_4 - u_2 - u_3)$$ #yaw",
     "where $d$ is a constant external force (zero in the plan; the wind of part 2's plant), "
     "$W$ is the Euler-rate matrix of the sheet's eq. 10, and the parameters are the sheet's: "
     "mass $m$ = {part1.problem.params.m} kg, arm $l$ = {part1.problem.params.l} m, inertias "
     "$I_{xx}$ = {part1.problem.params.Ixx}, $I_{yy}$ = {part1.problem.params.Iyy} and "
-    "$I_{zz}$ = {part1.problem.params.Izz} kg m$^2$, rotor torque constant $k_t$ = "
-    "{part1.problem.params.kt} m and $g$ = {part1.problem.params.g} m/s$^2$.",
+    "$I_{zz}$ = {part1.problem.params.Izz} kg m$^2$, rotor torque constant $k_\\tau$ = "
+    "{part1.problem.params.kt} m (the sheet's $k_t$, renamed here: $k_t$ is also the "
+    "feed-forward gain below) and $g$ = {part1.problem.params.g} m/s$^2$.",
 ]
 ROTATION = {
     "transposed":
@@ -80,7 +81,8 @@ COST_AND_DDP = [
     "$$Q_{xx} = \\ell_{xx} + f_x^T V'_{xx} f_x + V'_x \\cdot f_{xx}$$ #qxx",
     "$$Q_{ux} = \\ell_{ux} + f_u^T V'_{xx} f_x + V'_x \\cdot f_{ux}, \\qquad "
     "Q_{uu} = \\ell_{uu} + f_u^T V'_{xx} f_u + V'_x \\cdot f_{uu}$$ #quu",
-    "$$k_t = -\\tilde Q_{uu}^{-1} Q_u, \\qquad K_t = -\\tilde Q_{uu}^{-1} \\tilde Q_{ux}$$ #gains",
+    "$$k_t = -(\\tilde Q_{uu})^{-1} Q_u, \\qquad K_t = -(\\tilde Q_{uu})^{-1} \\tilde Q_{ux}$$ "
+    "#gains",
     "$$V_x = Q_x + K_t^T Q_{uu} k_t + K_t^T Q_u + Q_{ux}^T k_t, \\qquad "
     "V_{xx} = Q_{xx} + K_t^T Q_{uu} K_t + K_t^T Q_{ux} + Q_{ux}^T K_t$$ #value",
     "where $V'_x \\cdot f_{xx}$ is $\\sum_i V'_{x,i}\\,\\partial^2 f_i / \\partial x^2$, and "

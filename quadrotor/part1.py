@@ -381,7 +381,8 @@ def gains_table(key: str = "part1"):
     rows = []
     for name, _, _, _ in plots.GROUPS:
         g = f"{key}.gains.{name.lower().replace(' ', '_')}"
-        rows.append([name.lower(), f"{{{g}.early:.3g}}", f"{{{g}.doubled_s:.2f}}",
+        rows.append([name if name.startswith("Euler") else name.lower(),   # a proper name
+                     f"{{{g}.early:.3g}}", f"{{{g}.doubled_s:.2f}}",
                      f"{{{g}.peak_s:.2f}}", f"{{{g}.peak_ratio:.3g}}",
                      f"{{{g}.end_share:.0%}}"])
     return Table("The feedback gains by group of states (the norm of the gains on the "
@@ -473,7 +474,7 @@ def parameters() -> list:
         ["$m$", "mass", q + "m}", "kg"], ["$l$", "rotor arm", q + "l}", "m"],
         ["$I_{xx}, I_{yy}, I_{zz}$", "moments of inertia",
          q + "Ixx}, " + q + "Iyy}, " + q + "Izz}", "kg m$^2$"],
-        ["$k_t$", "rotor torque constant", q + "kt}", "m"],
+        ["$k_\\tau$", "rotor torque constant (the sheet's $k_t$)", q + "kt}", "m"],
         ["$g$", "gravity", q + "g}", "m/s$^2$"],
         ["$\\Delta t$", "time step", "{part1.problem.dt}", "s"],
         ["$N$, $t_f$", "steps, final time", "{part1.problem.N}, {part1.problem.tf_s}", "-, s"],

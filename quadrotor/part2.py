@@ -41,7 +41,7 @@ class Disturbances:
     wind_N: list
     noise_std: list
     seed: int
-    forgetting: float = 1.0     # the estimator's forgetting factor lambda
+    forgetting: float = 1.0     # the estimator's forgetting factor gamma
 
 
 @dataclass
@@ -245,7 +245,7 @@ PARAMETERS = [   # Appendix A's rows of part 2
     ["", "measurement noise (standard deviation) of position, velocity, angles, rates",
      "({part2.disturbances.noise_std})", "m, m/s, rad, rad/s"],
     ["", "seed of the noise", "{part2.disturbances.seed}", "-"],
-    ["$\\lambda$", "forgetting factor of the disturbance estimate",
+    ["$\\gamma$", "forgetting factor of the disturbance estimate",
      "{part2.disturbances.forgetting}", "-"],
 ]
 
@@ -276,7 +276,7 @@ TEXT = [
     "measured state carries Gaussian noise of standard deviations "
     "({part2.disturbances.noise_std}) in position (m), velocity (m/s), angles (rad) and "
     "rates (rad/s). The MPC is offset-free: at every step a recursive least-squares fit, "
-    "with forgetting factor $\\lambda$ = {part2.disturbances.forgetting}, of the measured "
+    "with forgetting factor $\\gamma$ = {part2.disturbances.forgetting}, of the measured "
     "velocity's residual against the model,",
     "$$\\frac{\\hat v_t - \\hat v_{t-1}}{\\Delta t} - \\left(\\frac{T_{t-1}}{m} b_{t-1} - "
     "g\\,e_3\\right) = c\\,T_{t-1} b_{t-1} + a, \\qquad T = \\sum_i u_i, \\quad b = R\\,e_3$$ "
@@ -307,13 +307,13 @@ TABLES = [
         ["offset-free MPC, undisturbed plant", "{part2.mpc_nominal.final_position_error_m:.3cm}",
          "{part2.mpc_nominal.final_speed_mps:.3cm}/s", "{part2.mpc_nominal.diverged_at_s:.2s}"],
         ["offset-free MPC, cold start (hover guess every step)",
-         "{part2.mpc_cold.final_position_error_m:.3cm}",
-         "{part2.mpc_cold.final_speed_mps:.3cm}/s", "{part2.mpc_cold.diverged_at_s:.2s}"]]),
+         "{part2.mpc_cold.final_position_error_m:.3m}",
+         "{part2.mpc_cold.final_speed_mps:.3m}/s", "{part2.mpc_cold.diverged_at_s:.2s}"]]),
     Table("The offset-free MPC in numbers", ["quantity", "value"], [
         ["time per re-plan", "median {part2.mpc.step_time_ms.p50:.2f} ms, 99th percentile "
          "{part2.mpc.step_time_ms.p99:.2f} ms, largest {part2.mpc.step_time_ms.max:.2f} ms"],
         ["real-time factor", "{part2.mpc.realtime_factor:.1f} (the simulated time over the "
-         "wall time of the whole loop: re-plans, estimator, plant and progress bar)"],
+         "wall time of the whole loop: re-plans, estimator, plant simulation and bookkeeping)"],
         ["failed re-plans", "{part2.mpc.replan_failures} (each keeps the previous policy)"],
         ["estimated mass", "{part2.mpc.estimated_mass_kg:.4f} kg (the model's 0.5 kg times "
          "{part2.disturbances.mass_scale} is the plant's)"],

@@ -536,7 +536,7 @@ def tables(s: Part3Summary, with_mpc: bool):
     if s.alphas:
         out.append(Table(
             "The main barrier solved with each weight $\\alpha$",
-            ["alpha", "part-1 cost", "clearance", "iterations", "time"],
+            ["$\\alpha$", "part-1 cost", "clearance", "iterations", "time"],
             [[f"{{part3.alphas.{i}.alpha:g}}", f"{{part3.alphas.{i}.part1_cost:.4f}}",
               f"{{part3.alphas.{i}.clearance_m:.3f}} m", f"{{part3.alphas.{i}.iterations}}",
               f"{{part3.alphas.{i}.solve_time_s:.2f}} s"] for i in range(len(s.alphas))]))
