@@ -120,7 +120,8 @@ METHODS = {       # how the method named by part1.method treats a pass that fail
     "hybrid": "Where some $Q_{uu}$ fails at the current $\\mu$, the pass is first repeated "
               "without the second-order dynamics terms $V'_x \\cdot f_{xx}$, $V'_x \\cdot "
               "f_{ux}$ and $V'_x \\cdot f_{uu}$ (a Gauss-Newton "
-              "pass), while such passes keep paying; near the optimum every pass is full DDP.",
+              "pass), for as long as such a pass's step is accepted and cuts the cost by at "
+              "least a share HYBRID_PROGRESS of it; after that every pass is full DDP.",
     "ddp": "Every pass keeps the second-order dynamics terms (full DDP).",
     "ilqr": "Every pass drops the second-order dynamics terms $V'_x \\cdot f_{xx}$, "
             "$V'_x \\cdot f_{ux}$ and $V'_x \\cdot f_{uu}$ (iLQR, a "
@@ -154,7 +155,8 @@ def text(config: Config) -> list:
               "MU_MIN": tex(o.mu_min), "MU_MAX": tex(o.mu_max),
               "EPS_LAST": str(round(-math.log2(o.eps[-1]))), "ACCEPT": tex(o.accept_ratio),
               "TOL_STEP": tex(o.tol_step), "TOL_COST": tex(o.tol_cost),
-              "METHOD_SENTENCE": METHODS[config.part1.method]}
+              "METHOD_SENTENCE": METHODS[config.part1.method],
+              "HYBRID_PROGRESS": tex(o.hybrid_progress)}        # inside METHOD_SENTENCE
     m = config.model
     out = MODEL + [ROTATION[m.rotation]]
     for p in COST_AND_DDP:

@@ -501,9 +501,9 @@ ANSWERS = [(   # the report's Conclusion: the sheet's task, what was found
     "1. DDP from ({part1.problem.x0}) to ({part1.problem.goal}) m at rest, $t_f$ = "
     "{part1.problem.tf_s} s, $\\Delta t$ = {part1.problem.dt} s, with line search and "
     "regularization; the states, the inputs and the 3D path plotted",
-    "The solver stopped after {part1.iterations:#iteration} in {part1.solve_time_s:.2f} s "
-    "because {part1.stop}; the plan ends {part1.final_position_error_m:.2cm} from the goal "
-    "at {part1.final_speed_mps:.2cm}/s.")]
+    "The plan ends {part1.final_position_error_m:.2cm} from the goal at "
+    "{part1.final_speed_mps:.2cm}/s, found in {part1.iterations:#iteration} "
+    "({part1.solve_time_s:.2f} s).")]
 
 
 DISCUSSION = [

@@ -418,8 +418,8 @@ def discussion(s: Part3Summary) -> list:
         f"The part-1 path {enters}: its clearances are "
         "({part3.part1_clearance_m:.3f}) m, negative inside. The barrier-state path "
         f"{kept}, ({{part3.clearance_m:.3f}}) m, and still ends "
-        "{part3.final_position_error_m:.3cm} from the goal; the solver stopped after "
-        "{part3.iterations:#iteration} in {part3.solve_time_s:.2f} s, because {part3.stop}. "
+        "{part3.final_position_error_m:.3cm} from the goal, after "
+        "{part3.iterations:#iteration} in {part3.solve_time_s:.2f} s ({part3.stop}). "
         "Safety costs little: measured by part 1's cost, the safe path costs "
         "{part3.part1_cost:.4f} against the unconstrained optimum {part3.part1_plan_cost:.4f}.",
         "The barrier states see the path at its time steps only. On the straight segments "
@@ -445,11 +445,11 @@ VARIANT_DISCUSSION = [
 ]
 
 MPC_DISCUSSION = [
-    "Run as recursive MPC on part 2's disturbed plant, its barrier states lifted from every "
-    "measurement, the path stays clear of the spheres (clearances "
-    "({part3_mpc.clearance_m:.3f}) m) and ends {part3_mpc.final_position_error_m:.3cm} from "
-    "the goal, with {part3_mpc.replan_failures:#failed re-plan|failed re-plans|no failed "
-    "re-plan}.",
+    "Run as recursive MPC on part 2's disturbed plant (each window's barrier states "
+    "computed from the measured state at its start), the path stays clear of the spheres "
+    "(clearances ({part3_mpc.clearance_m:.3f}) m) and ends "
+    "{part3_mpc.final_position_error_m:.3cm} from the goal, with "
+    "{part3_mpc.replan_failures:#failed re-plan|failed re-plans|no failed re-plan}.",
 ]
 
 
@@ -592,8 +592,9 @@ def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X, constrain
             {k: solved[k].X[:, :12] for k, _, _ in rows}, rows, prob.x0, prob.goal, spheres,
             "Part 3: the three barrier functions, on the product and per sphere",
             "part3_barriers", "Left: the paths of every barrier function and combination "
-            "from the top (colors as in the legend; a path drawn later covers one it "
-            "coincides with). Right: part 1's cost of each path (log scale)."))
+            "from the top (colors as in the legend; the main solution wide and light, under "
+            "the others, which may coincide with it). Right: part 1's cost of each path (log "
+            "scale).", main=variant_key(config.part3.barrier, config.part3.combine)))
     return figs
 
 

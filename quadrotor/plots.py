@@ -498,17 +498,19 @@ def barrier_states(t, W_runs: dict, title, name, caption=""):
     return name, fig, caption
 
 
-def barrier_comparison(runs: dict, rows: list, start, goal, spheres, title, name, caption=""):
+def barrier_comparison(runs: dict, rows: list, start, goal, spheres, title, name, caption="",
+                       main=None):
     """The barrier variants side by side: their paths seen from the top, and bars of the
     part-1 cost of each path and of its smallest h; runs: {key: X}, rows: [(key, part-1
-    cost, min h over the spheres)]."""
+    cost, min h over the spheres)]; main: the key drawn wide and light under the others."""
     fig, (ax, bars) = plt.subplots(1, 2, figsize=(W, 4.4),
                                    gridspec_kw={"width_ratios": [1.3, 1]})
     for c, r, nm in spheres:
         ax.add_patch(plt.Circle((c[0], c[1]), r, color=OBSTACLE, alpha=0.35, lw=0))
         ax.text(c[0], c[1], f"${nm[0]}_{nm[1:]}$", ha="center", va="center")
-    for key, X in runs.items():
-        ax.plot(X[:, 0], X[:, 1], color=color(key), lw=1.8)
+    for key, X in sorted(runs.items(), key=lambda kv: kv[0] != main):    # the main first
+        wide = dict(lw=5, alpha=0.4, solid_capstyle="round") if key == main else dict(lw=1.6)
+        ax.plot(X[:, 0], X[:, 1], color=color(key), **wide)
     ax.plot(start[0], start[1], "o", color="k", mfc="w", ms=8)
     ax.plot(goal[0], goal[1], "*", color="k", ms=13)
     ax.set_aspect("equal")

@@ -32,7 +32,13 @@ ONE_ROBOT = [
     "\\alpha \\|w_N\\|^2$$ #unicyclecost",
     "with $Q$ = diag({robotarium.plan.Q}), $R$ = diag({robotarium.plan.R}), $Q_f$ = "
     "diag({robotarium.plan.Qf}), $\\alpha$ = {robotarium.plan.alpha} and $w$ its barrier "
-    "states, zero at the goal.",
+    "states, zero at the goal. The plan keeps the wheel speeds within "
+    "{robotarium.plan.wheel_margin:.0%} of their limit and is found in two stages: "
+    "{robotarium.plan.warmup_iterations:#Gauss-Newton iteration} on the same cost with $Q_f$ "
+    "scaled by {robotarium.plan.warmup_scale} (a softer pull to the goal, under which the "
+    "path finds its way around the obstacle), then at most "
+    "{robotarium.plan.max_iter:#iteration} of the hybrid DDP of part 1 on the full cost, "
+    "from there.",
     "The sheet's two experiments: feed-forward only (ff) replays the planned wheel speeds; "
     "feed-forward plus feedback (ffb) adds the DDP gains, $u_t = \\bar u_t + K_t (x_t - "
     "\\bar x_t)$, with the heading error wrapped to $(-\\pi, \\pi]$ and the wheel speeds "

@@ -142,7 +142,10 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
             "time_step_s": robot.time_step, "wheel_limit_radps": WHEEL_LIMIT},
         plan={"N": cfg.plan.N, "horizon_s": cfg.plan.N * robot.time_step,
               "Q": list(cfg.plan.Q), "R": list(cfg.plan.R), "Qf": list(cfg.plan.Qf),
-              "alpha": cfg.plan.alpha, "obstacles": [list(o) for o in cfg.plan.obstacles]},
+              "alpha": cfg.plan.alpha, "obstacles": [list(o) for o in cfg.plan.obstacles],
+              "warmup_scale": cfg.plan.warmup_scale,
+              "warmup_iterations": cfg.plan.warmup_iterations,
+              "max_iter": cfg.plan.max_iter, "wheel_margin": cfg.plan.wheel_margin},
         experiments=summaries,
         margin_m=f.margin if M > 1 else None, planner=planner_of(cfg, M) if M > 1 else None,
         planners=planner_rows)
