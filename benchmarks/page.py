@@ -38,7 +38,7 @@ def render(r: dict, source: str = "results/benchmarks.json") -> str:
     lines += _part1(r["part1"]) + _scaling(r["scaling"]) + _mpc(r["mpc"])
     lines += _part3(r["part3"]) + _unicycle(r["unicycle"]) + _robotarium(r["robotarium"])
     lines += _fleet(r["fleet"]) if "fleet" in r else []
-    lines += _planners(r["planners"]) if "planners" in r else []
+    lines += _planners(r["planners"], r["robotarium"]) if "planners" in r else []
     lines += _swarm(r["swarm"]) if "swarm" in r else []
     lines += _sweep(r["sweep"]) if "sweep" in r else []
     lines += _integrators(r["integrators"]) + _hand(r["hand_vs_generated"])
@@ -227,7 +227,9 @@ def _fleet(fl):
             + [f"Fitted exponent of plan time against M: {fl['fitted_exponent']:.2f}.", ""])
 
 
-def _planners(pl):
+def _planners(pl, one=None):
+    """The planners' table; one: the Robotarium case, whose one-robot plan measures the
+    consensus of the most robots (in one-robot plans)."""
     rows = []
     for r in pl["rows"]:
         joint = "joint_s" in r
@@ -244,6 +246,13 @@ def _planners(pl):
              + table(("M", "joint (ms)", "consensus (ms)", "consensus iterations",
                       "joint own cost", "consensus own cost", "consensus / joint",
                       "joint closest pair (m)", "consensus closest pair (m)"), rows))
+    most = max(pl["rows"], key=lambda r: r["M"])
+    if one is not None:
+        single = one["plan_time_s"]["median"]
+        lines += [f"{most['M']} robots by consensus cost "
+                  f"{most['consensus_s']['median'] / single:.0f} one-robot plans "
+                  f"({ms(most['consensus_s'])} ms against the Robotarium case's "
+                  f"{single * 1e3:.1f} ms, the same run).", ""]
     up = pl.get("numpy_only_20")
     if up is not None:
         lines += ([f"The upload's path (numpy only, no numba), 20 robots: skipped: "
