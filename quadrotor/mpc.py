@@ -131,6 +131,7 @@ class MPCStats:
     step_time_s: list = field(default_factory=list)
     failures: int = 0
     failure_reasons: list = field(default_factory=list)
+    failure_steps: list = field(default_factory=list)     # t of each failed re-plan
 
 
 class DisturbanceEstimator:
@@ -273,6 +274,7 @@ class RecursiveMPC:
         if failed:
             self.stats.failures += 1
             self.stats.failure_reasons.append(f"t={t}: {res.reason if res else reason}")
+            self.stats.failure_steps.append(t)
             if isinstance(guess, Policy):
                 first = guess.window(1)       # its first step, as feedback on the measured x
                 u = (first if barrier is None else barrier.policy_on_x(first)).action(0, x_meas)
@@ -300,6 +302,7 @@ class MPCSummary:
     replan_failure_examples: list
     estimated_mass_kg: float
     estimated_force_N: list
+    first_replan_failure_s: float | None = None     # when the first re-plan failed
 
 
 @dataclass
@@ -332,7 +335,9 @@ class MPCRun:
             {"p50": float(np.percentile(st, 50)), "p99": float(np.percentile(st, 99)),
              "max": float(st.max())}, float(N * config.model.dt / self.wall_s),
             self.controller.stats.failures, self.controller.stats.failure_reasons[:5],
-            float(params.m), force.tolist())
+            float(params.m), force.tolist(),
+            self.controller.stats.failure_steps[0] * config.model.dt
+            if self.controller.stats.failure_steps else None)
 
 
 def run_mpc(config: Config, problem: Problem, plan: Result, progress=True, **kw) -> MPCRun:

@@ -389,27 +389,34 @@ def lqr_discussion(s: Part2Summary) -> list:
 
 
 def warm_discussion(s: Part2Summary) -> list:
-    """Warm against cold start, worded from the two runs (the cold run's failed re-plans
-    said)."""
+    """Warm against cold start, worded from the two runs: the outcome, the cold run's
+    failed re-plans, and whether a cold re-plan costs more time."""
     warm, cold = s.mpc, s.mpc_cold
     if cold.diverged_at_s is not None:
         what = "diverges at {part2.mpc_cold.diverged_at_s:.2f} s"
     else:
         what = "ends {part2.mpc_cold.final_position_error_m:.3cm} from the goal"
-    verdict = ("Warm starting is what lets one iteration per step keep up" if
-               cold.diverged_at_s is not None or cold.final_position_error_m
-               > 10 * warm.final_position_error_m else
-               "Warm starting matters little here")
-    failed = ("" if cold.replan_failures == 0 else
-              ", after {part2.mpc_cold.replan_failures:#failed re-plan} (each keeping the "
-              "previous plan; the first: its guess's rollout from the measured state is not "
-              "finite)" if "not finite" in " ".join(cold.replan_failure_examples[:1]) else
-              ", after {part2.mpc_cold.replan_failures:#failed re-plan}")
-    return [f"{verdict}: started cold at every step, from part 1's hover guess with no "
-            f"policy, the same MPC {what}{failed} (median re-plan "
-            "{part2.mpc_cold.step_time_ms.p50:.2f} ms), against "
-            "{part2.mpc.final_position_error_m:.3cm} warm started, with "
-            "{part2.mpc.replan_failures:#failed re-plan|failed re-plans|no failed re-plan}."]
+    helps = cold.diverged_at_s is not None or \
+        cold.final_position_error_m > 10 * warm.final_position_error_m
+    said = [("Warm starting is what lets one iteration per step keep up" if helps else
+             "Warm starting matters little here") + ": started cold at every step, from part "
+            f"1's hover guess with no policy, the same MPC {what}, against "
+            "{part2.mpc.final_position_error_m:.3cm} warm started."]
+    if cold.replan_failures:
+        blown = "not finite" in " ".join(cold.replan_failure_examples[:1])
+        said.append("Its re-plans fail from {part2.mpc_cold.first_replan_failure_s:.2f} s on "
+                    "({part2.mpc_cold.replan_failures:#failed re-plan}, each keeping the "
+                    "previous plan)" + (": the hover guess, flown from the measured state, "
+                                        "leaves the model's domain within the window."
+                                        if blown else "."))
+    p_cold, p_warm = cold.step_time_ms["p50"], warm.step_time_ms["p50"]
+    said.append("A cold re-plan takes about as long as a warm one (median "
+                "{part2.mpc_cold.step_time_ms.p50:.2f} against "
+                "{part2.mpc.step_time_ms.p50:.2f} ms): warm starting buys the plan's quality "
+                "at one iteration, not time." if abs(p_cold - p_warm) <= 0.2 * p_warm else
+                "A cold re-plan takes {part2.mpc_cold.step_time_ms.p50:.2f} ms at the median, "
+                "a warm one {part2.mpc.step_time_ms.p50:.2f} ms.")
+    return [" ".join(said)]
 
 
 def tradeoff_discussion(s: Part2Summary) -> list:

@@ -29,7 +29,7 @@ from .swap import RUNS  # the swap scenario's runs: no obstacle on the floor
 ONE = {"ff": "feed-forward only (ff)", "ffb": "feed-forward + feedback (ffb)",
        "return": "drive back to the start (with feedback)"}
 MANY = {"independent": "each planned alone (ffb)",
-        "ff": "planned together (ff, through the safety layer)",
+        "ff": "planned together (ff)",
         "ffb": "planned together (ffb)",
         "return": "planned together, drive back",
         "certificates": "barrier certificates (no obstacle)",

@@ -18,7 +18,9 @@ ONE_ROBOT = [
     "$$v = \\frac{r}{2}(\\omega_R + \\omega_L), \\qquad \\omega = \\frac{r}{L}(\\omega_R - "
     "\\omega_L)$$ #wheels",
     "with the wheel radius $r$ = {robotarium.model.wheel_radius_m} m, the axle length $L$ = "
-    "{robotarium.model.axle_length_m} m and the simulator's step $\\Delta t$ = "
+    "{robotarium.model.axle_length_m} m (the testbed's simulator, Robotarium 2.1.0; its "
+    "2020 release, used locally, converts with 0.105 m) and the simulator's step "
+    "$\\Delta t$ = "
     "{robotarium.model.time_step_s} s. The wheel-speed limit, "
     "{robotarium.model.wheel_limit_radps} rad/s, is a box on the controls, handled by the "
     "control-limited backward pass [@tassa2014], and barrier states keep the robot off the "
@@ -289,9 +291,12 @@ def table(key: str, M: int, summaries: dict) -> Table:
     caption = ("The experiments (the drive back is planned and tracked with feedback): "
                if M == 1 else f"The runs (time to goals: the first time every robot is "
                f"within {GOAL_TOLERANCE * 100:.0f} cm of its goal): ") + (
-        "the largest final distance to a goal, the RMS distance to the planned path, the "
-        "closest approach of a robot's edge to the obstacle, the simulator's own error counts "
-        "(boundary, collision, actuator) and the plan's time and DDP iterations")
+        ("the final distance to the goal, the RMS distance to the planned path, the closest "
+         "approach of the robot's edge to the obstacle" if M == 1 else
+         "the largest final distance to a goal, the RMS distance to the planned path, the "
+         "closest approach of a robot's edge to the obstacle")
+        + ", the simulator's own error counts (boundary, collision, actuator) and the plan's "
+        "time and DDP iterations")
     return Table(caption, header, rows, label=f"{key}_runs")
 
 
