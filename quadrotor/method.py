@@ -64,7 +64,8 @@ INTEGRATION_WORDS = {
 COST_AND_DDP = [
     "The flight is discretized by {integration} of $\\Delta t$ = "
     "{part1.problem.dt} s over N = {part1.problem.N} steps ($t_f$ = "
-    "{part1.problem.tf_s} s), written $x_{t+1} = f(x_t, u_t)$ for $t = 0, \\ldots, N-1$:",
+    "{part1.problem.tf_s} s), written $x_{t+1} = f(x_t, u_t)$ for $t = 0, \\ldots, N-1$, "
+    "with $F(x, u)$ the right-hand side $\\dot x$ of [#translation] to [#yaw]:",
     None,                                 # the integration scheme's equation
     "The plan minimizes, from the start ({part1.problem.x0}) m at rest to the goal "
     "$x_g$ at ({part1.problem.goal}) m at rest,",
@@ -85,7 +86,7 @@ COST_AND_DDP = [
     "#gains",
     "$$V_x = Q_x + K_t^T Q_{uu} k_t + K_t^T Q_u + Q_{ux}^T k_t, \\qquad "
     "V_{xx} = Q_{xx} + K_t^T Q_{uu} K_t + K_t^T Q_{ux} + Q_{ux}^T K_t$$ #value",
-    "where $V'_x \\cdot f_{xx}$ is $\\sum_i V'_{x,i}\\,\\partial^2 f_i / \\partial x^2$, and "
+    "where $V'_x \\cdot f_{xx}$ is $\\Sigma_i\\, V'_{x,i}\\,\\partial^2 f_i / \\partial x^2$, and "
     "the value update [#value] uses the blocks before regularization [@tassa2012]. The "
     "regularized blocks are, for the control regularization of the sheet's eq. 20 and the "
     "state regularization of its eqs. 21 and 22,",
@@ -111,13 +112,15 @@ COST_AND_DDP = [
     "and accept the first step whose actual reduction $J(\\bar u) - J(\\tilde u)$ is more "
     "than ACCEPT of the expected $-(\\epsilon \\Delta V_1 + \\epsilon^2 \\Delta V_2)$ from "
     "[#expected]; when none is, $\\mu$ rises as after a failed pass. The iterations stop "
-    "when $\\mu$ is zero and the feed-forward step $\\frac{1}{N} \\sum_t \\max_i |k_{t,i}| / "
-    "(|\\bar u_{t,i}| + 1)$ is below TOL_STEP, or when an accepted step changes $J$ by less "
-    "than TOL_COST of itself.",
+    "when $\\mu$ is zero and the feed-forward step, the mean over $t$ of "
+    "$\\mathrm{max}_i\\, |k_{t,i}| / (|\\bar u_{t,i}| + 1)$, is below TOL_STEP, or when an "
+    "accepted step changes $J$ by less than TOL_COST of itself.",
 ]
 
 METHODS = {       # how the method named by part1.method treats a pass that fails
-    "hybrid": "Where some $Q_{uu}$ fails at the current $\\mu$, the pass is first repeated "
+    "hybrid": "The method used here, hybrid DDP, mixes full and Gauss-Newton passes: where "
+              "some $Q_{uu}$ fails "
+              "at the current $\\mu$, the pass is first repeated "
               "without the second-order dynamics terms $V'_x \\cdot f_{xx}$, $V'_x \\cdot "
               "f_{ux}$ and $V'_x \\cdot f_{uu}$ (a Gauss-Newton "
               "pass), for as long as such a pass's step is accepted and cuts the cost by at "

@@ -535,8 +535,9 @@ def mu_words(convergence: dict) -> str:
     """How the regularization ran in part 1, in words: its kind (part 1 solves with
     core_ddp's default) and whether it acted."""
     from core_ddp import Options
-    kind = "control regularization of eq. 20" if Options().regularization == "control" \
-        else "state regularization of eqs. 21 and 22"
+    kind = "control regularization of the sheet's eq. 20" if \
+        Options().regularization == "control" else \
+        "state regularization of the sheet's eqs. 21 and 22"
     if convergence["largest_mu"] == 0 and convergence["gauss_newton_passes"]:
         return (f"The solve ran with the {kind}, which never acted: in the iterations where "
                 f"the full DDP pass's $Q_{{uu}}$ was not positive definite, the hybrid method "

@@ -472,7 +472,7 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
     X = {k: X for k, (X, _) in runs.items()}
     out = [
         plots.paths({"plan": plan.X, **X}, prob.x0, prob.goal,
-                    "Part 2: paths on the disturbed plant", "part2_path3d",
+                    "Part 2: the controllers' paths", "part2_path3d",
                     "The paths of the controllers and of the plan (wide, light); the axes "
                     "follow the plan and the MPC runs, the others are clipped where they "
                     "leave them.", focus=["plan", "mpc", "mpc_nominal"], diverged=diverged,

@@ -572,7 +572,9 @@ def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X, constrain
         plots.barrier_states(t, {k: solved[k].X[:, 12:] for k in (main, other) if k in solved},
                              "Part 3: barrier states", "part3_barrier_states",
                              "The barrier states $w$ along the main solution and along the "
-                             "other way of combining the spheres."),
+                             "other way of combining the spheres, on a scale linear within "
+                             "0.001 of zero and logarithmic beyond (the two differ by "
+                             "decades)."),
         plots.states(t, {main: X}, "Part 3: the twelve states of the barrier-state path",
                      "part3_states", "The states of the barrier-state path against time, "
                      "the components of each group by line style."),

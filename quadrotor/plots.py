@@ -32,7 +32,7 @@ RUNS = {   # key: (label, color[, line style of its paths; default solid])
     "log-product": ("DBaS, $B = -\\log h$, one state on $\\prod h_i$", "#17becf"),
     "log-each": ("DBaS, $B = -\\log h$, one state per sphere", "#0b5563"),
     "log-ratio-product": ("DBaS, $B = -\\log(h/(h+1))$, one state on $\\prod h_i$", "#d62728"),
-    "log-ratio-each": ("DBaS, $B = -\\log(h/(h+1))$, one state per sphere", "#f4a582"),
+    "log-ratio-each": ("DBaS, $B = -\\log(h/(h+1))$, one state per sphere", "#a6761d", "--"),
     "part3_mpc": ("recursive MPC with DBaS, disturbed plant", "#393b79", "--"),
     "constrained": ("constrained optimum (AL-DDP) from hover", "#222222", "-."),
 }
@@ -407,8 +407,9 @@ def step_times(step_time_s, dt, title, name, caption="", key="mpc"):
                    label=f"{'median' if q == 50 else '99th percentile'} = "
                          f"{np.percentile(ms, q):.2f} ms")
     ax.axvline(1e3 * dt, color="k", lw=2, label=f"real-time budget dt = {1e3 * dt:.0f} ms")
+    ax.set_yscale("log")                  # the tail's few steps show beside the bulk
     ax.set_xlabel("planning time per MPC step (ms)")
-    ax.set_ylabel("steps")
+    ax.set_ylabel("steps (log scale)")
     ax.set_title(title)
     ax.legend()
     ax.grid(alpha=0.3)
@@ -485,6 +486,7 @@ def barrier_states(t, W_runs: dict, title, name, caption=""):
     for key, Wk in W_runs.items():
         for i in range(Wk.shape[1]):
             ax.plot(t[: Wk.shape[0]], Wk[:, i], COMPONENT_STYLES[i % 3], color=color(key))
+    ax.set_yscale("symlog", linthresh=1e-3, linscale=0.5)   # small and large states both
     ax.set_xlabel("time (s)")
     ax.set_ylabel("$w = B(h(x)) - B(h(x_g))$")
     ax.set_title(title)
@@ -510,7 +512,8 @@ def barrier_comparison(runs: dict, rows: list, start, goal, spheres, title, name
         ax.text(c[0], c[1], f"${nm[0]}_{nm[1:]}$", ha="center", va="center")
     for key, X in sorted(runs.items(), key=lambda kv: kv[0] != main):    # the main first
         wide = dict(lw=5, alpha=0.4, solid_capstyle="round") if key == main else dict(lw=1.6)
-        ax.plot(X[:, 0], X[:, 1], color=color(key), **wide)
+        ax.plot(X[:, 0], X[:, 1], color=color(key), ls=style(key) if key != main else "-",
+                **wide)
     ax.plot(start[0], start[1], "o", color="k", mfc="w", ms=8)
     ax.plot(goal[0], goal[1], "*", color="k", ms=13)
     ax.set_aspect("equal")
