@@ -380,9 +380,12 @@ def gains(t, K, title, name, caption="", key="plan"):
     """The norms of the gains K [N, m, n] acting on each group of states (`GROUPS`),
     against t [N]; groups by line style, in the run's colour."""
     fig, ax = plt.subplots(figsize=(W, 3.2))
-    for (group, idx, _, unit), ls in zip(GROUPS, ROTOR_STYLES):
-        ax.semilogy(t, np.linalg.norm(K[:, :, list(idx)], axis=(1, 2)), ls, color=color(key),
-                    label=f"{group.lower()} (N per {unit})")
+    for (group, idx, _, unit), ls, mk in zip(GROUPS, ROTOR_STYLES, "osD^"):
+        norm = np.linalg.norm(K[:, :, list(idx)], axis=(1, 2))
+        words = group if group.startswith("Euler") else group.lower()
+        ax.semilogy(t, norm, ls, color=color(key), label=f"{words} (N per {unit})",
+                    marker=mk, markevery=[len(t) - 1], ms=6, mfc="w")   # the last step marked
+    ax.plot([], [], "o", color="0.3", mfc="w", label="the last step (each group's marker)")
     ax.set_xlabel("time (s)")
     ax.set_ylabel(r"$\|K_t\|$ of the columns")
     ax.grid(alpha=0.3, which="both")
