@@ -28,7 +28,7 @@ DEFAULT_TITLE = "Trajectory optimization with Differential Dynamic Programming"
 # ---- what a run saves ---------------------------------------------------------------
 def save_section(run, key: str, title: str, figures, settings: dict, run_id: str = "",
                  text=(), tables=(), discussion=(), videos=(), position=0.0, dpi=None,
-                 references=None, answers=(), parameters=(), appendix=False):
+                 references=None, answers=(), parameters=(), appendix=False, limits=()):
     """Write the figures [(name, figure, caption)] as PNG and the section manifest (its
     `position` in the report: sections in increasing position; appendix: after the
     Conclusion, lettered)."""
@@ -43,6 +43,7 @@ def save_section(run, key: str, title: str, figures, settings: dict, run_id: str
                 "figures": entries, "discussion": list(discussion), "videos": list(videos),
                 "references": dict(references or {}), "answers": [list(a) for a in answers],
                 "parameters": [list(p) for p in parameters], "appendix": bool(appendix),
+                "limits": list(limits),
                 "settings": settings}
     run.path(f"report_sections/{key}.json").write_text(json.dumps(manifest, indent=1) + "\n")
 
@@ -486,9 +487,13 @@ def _conclusion(secs, where, quote, st, width, frame_h, maths) -> list:
     t = RLTable([head] + rows, colWidths=[0.3 * width, 0.45 * width, 0.25 * width],
                 repeatRows=1)
     t.setStyle(_grid())
+    limits = [maths.paragraph(quote.format(x), st["body"]) for sec in secs
+              for x in sec.get("limits", [])]
     return [CondPageBreak(0.3 * frame_h), _heading("Conclusion", st["h1"], 0),
             Paragraph("Each task of the course sheet, what this work found, and where the "
-                      "report shows it:", st["body"]), t, Spacer(1, 12)]
+                      "report shows it:", st["body"]), t, Spacer(1, 12)] + (
+        [Paragraph("What these results do not show:", st["body"])] + limits
+        + [Spacer(1, 12)] if limits else [])
 
 
 def _span(numbers: list) -> str:

@@ -33,7 +33,8 @@ class PartResult:
     result)] templates, its rows of the report's Conclusion; parameters: [(symbol,
     meaning, value, unit)] templates, its rows of the parameters' appendix; appendix: the
     section is work beyond the course sheet, placed after the Conclusion as an appendix
-    (its answers left out of the Conclusion). Captions are templates too.
+    (its answers left out of the Conclusion); limits: templates of what its results do not
+    show, listed after the Conclusion's table. Captions are templates too.
     """
 
     key: str
@@ -54,6 +55,7 @@ class PartResult:
     answers: list = field(default_factory=list)
     parameters: list = field(default_factory=list)
     appendix: bool = False
+    limits: list = field(default_factory=list)   # templates: what its results do not show
 
 
 def omit_if_none(default=None):
@@ -115,7 +117,7 @@ def write(run, results, command: str, settings: dict, remove=(), close_figures=T
                             [f"This part failed: {e}." for e in failed] + list(r.text),
                             r.tables, r.discussion, list(r.videos), r.position,
                             references=r.references, answers=r.answers,
-                            parameters=r.parameters, appendix=r.appendix)
+                            parameters=r.parameters, appendix=r.appendix, limits=r.limits)
         entries.update({k: {**summary_dict(v), "run": run.id,
                             **({"failed": list(r.errors)} if r.errors else {})}
                         for k, v in r.summaries.items()})

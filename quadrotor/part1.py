@@ -461,7 +461,16 @@ def run(config: Config, verbose=False) -> Part1Result:
             path, prob.t, res.X, "plan", "Part 1: the DDP plan", rotation=config.model.rotation,
             params=prob.params)},
         position=10, references=REFERENCES, answers=ANSWERS, parameters=parameters(),
-        problem=prob, plan=res)
+        limits=limits(config), problem=prob, plan=res)
+
+
+def limits(config: Config) -> list:
+    """What part 1's results do not show, for the Conclusion (quoting summary.json)."""
+    i = quad.INTEGRATORS.index(config.model.integrator)
+    return [f"The plan is made on {INTEGRATOR_NAMES[config.model.integrator]} steps of "
+            "{part1.problem.dt} s: flown on the continuous dynamics its thrusts stray up to "
+            f"{{part1.integrators.{i}.flown_deviation_m:.3gcm}} from the planned path, an "
+            "error its feedback (or a re-plan) must take up."]
 
 
 def parameters() -> list:

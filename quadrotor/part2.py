@@ -193,7 +193,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       {k: settings[k] for k in ("model", "part1", "part2")}, lines(s),
                       errors=failures, text=TEXT,
                       tables=TABLES + ([SPREAD_TABLE] if s.spread else []), answers=ANSWERS,
-                      parameters=PARAMETERS,
+                      parameters=PARAMETERS, limits=LIMITS,
                       discussion=DISCUSSION[:2] + lqr_discussion(s) + DISCUSSION[2:]
                       + warm_discussion(s)
                       + (SPREAD_DISCUSSION if s.spread else [])
@@ -234,6 +234,14 @@ ANSWERS = [(   # the report's Conclusion: the sheet's task, what was found
     "from the goal, against {part2.open_loop.final_position_error_m:.2f} m for the plan "
     "open loop and {part2.feedback.final_position_error_m:.2f} m with its gains; a re-plan "
     "takes {part2.mpc.step_time_ms.p50:.2f} ms (median).")]
+
+LIMITS = [   # what part 2's results do not show, for the Conclusion
+    "The MPC is tried on one disturbed plant ({part2.disturbances.mass_scale} times the "
+    "mass, a constant wind of ({part2.disturbances.wind_N}) N) over "
+    "{part2.spread.count:#seed} of the measurement noise; a wind that changes, other "
+    "inertias or delays are not tried. Each window aims at the part-1 plan's state at its "
+    "end rather than at the goal: a plant driven far off the plan re-plans towards the plan.",
+]
 
 PARAMETERS = [   # Appendix A's rows of part 2
     ["$H$", "MPC window", "{part2.horizon}", "steps"],

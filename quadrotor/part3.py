@@ -318,7 +318,23 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
         videos={"quadrotor_part3.mp4": lambda path: animation.animate(
             path, prob.t, X, main_key, "Part 3: around the spheres with barrier states",
             spheres=SPHERES, others=others, rotation=config.model.rotation,
-            params=prob.params)}, position=30)
+            params=prob.params)}, position=30, limits=limits(s))
+
+
+def limits(s) -> list:
+    """What part 3's results do not show, for the Conclusion, from its summary."""
+    out = ["The spheres are known exactly and stand still; the barrier states hold them off "
+           "at the time steps, checked between them on the straight segments."]
+    same = [i for i, r in enumerate(s.routes or [])
+            if r.route == "constraints" and r.start == "the barrier-state path"]
+    if same:
+        i = same[0]
+        touches = min(s.routes[i].clearance_m) <= 1e-6
+        out.append("The barrier keeps a margin: the barrier-state path costs "
+                   "{part3.routes.0.part1_cost:.4f} against "
+                   f"{{part3.routes.{i}.part1_cost:.4f}} for the constrained optimum on the "
+                   "same side of the spheres" + (", which touches one." if touches else "."))
+    return out
 
 
 def variant_key(barrier: str, combine: str) -> str:

@@ -194,6 +194,14 @@ def parameters(key: str) -> list:
             ["", "wheel-speed limit", f"{{{key}.model.wheel_limit_radps}}", "rad/s"]]
 
 
+def limits(disturbed: bool) -> list:
+    """What the one-robot session does not show, for the Conclusion."""
+    return ["The Robotarium runs here are in its Python simulator"
+            + (", with wheel errors, noise and a pose offset added to it" if disturbed else "")
+            + "; the testbed runs the same planner from the uploaded program, outside this "
+            "report."]
+
+
 def answers(M: int, runs, clean: bool = False) -> list:
     """The report's Conclusion row of one robot's session with both experiments (clean: as
     `discussion`)."""

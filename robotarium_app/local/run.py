@@ -187,6 +187,7 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
                       position=POSITION + (M > 1),
                       references=report.REFERENCES, answers=report.answers(M, runs, clean),
                       parameters=report.parameters(k) if M == 1 else [],
+                      limits=report.limits(cfg.disturbance.enabled) if M == 1 else [],
                       appendix=M > 1)             # several robots: beyond the course sheet
 
 
