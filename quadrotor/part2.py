@@ -354,7 +354,8 @@ SPREAD_DISCUSSION = [
 DISCUSSION = [
     "Open loop, the plan's thrust is sized for the model's mass: on a plant "
     "{part2.disturbances.mass_scale} times heavier it sinks, and ends "
-    "{part2.open_loop.final_position_error_m:.1m} from the goal.",
+    "{part2.open_loop.final_position_error_m:.1m} from the goal ([#fig:part2_path3d] and "
+    "[#fig:part2_positions]).",
     "The plan's own DDP gains do not save it. With Q = 0 the running cost does not "
     "penalize leaving the path, so the gains are weak until the terminal cost takes over "
     "near $t_f$ ([#fig:part1_gains]), and they are the gains of the nominal model, "
@@ -366,7 +367,9 @@ DISCUSSION = [
     "With the estimate the offset goes: the offset-free MPC ends "
     "{part2.mpc.final_position_error_m:.3cm} from the goal on the disturbed plant and "
     "{part2.mpc_nominal.final_position_error_m:.3cm} on the undisturbed one, with a median "
-    "re-plan of {part2.mpc.step_time_ms.p50:.2f} ms against the 10 ms real-time budget.",
+    "re-plan of {part2.mpc.step_time_ms.p50:.2f} ms against the 10 ms real-time budget "
+    "([#fig:part2_step_times]); its states and thrusts are in [#fig:part2_states] and "
+    "[#fig:part2_thrusts].",
 ]
 
 def lqr_discussion(s: Part2Summary) -> list:

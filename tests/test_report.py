@@ -259,6 +259,19 @@ def test_every_time_the_prose_states_is_a_time_summary_json_holds(written):
         assert any(f"{v:.{d}f}" == number for v in candidates), f"{number} {unit}"
 
 
+def test_every_figure_is_cited_in_the_text(written):
+    """Each figure's number, read back from the PDF, appears in the text besides its own
+    caption ("Figure n", or within "Figures a and n", "Figures a to n")."""
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+    body = text.split("Contents", 1)[1]
+    numbers = re.findall(r"Figure (\d+): ", body)
+    assert len(numbers) >= 10
+    for n in numbers:
+        cited = re.findall(rf"Figures? (?:\d+(?:,| and| to) )*{n}\b(?!:)", body)
+        assert cited, f"Figure {n} is not cited"
+
+
 def test_equations_are_numbered_in_order_and_every_work_cited_is_listed(written):
     """Read back from the PDF: the displayed equations (counted in the section manifests)
     carry the numbers 1, 2, ... in reading order, every equation the prose cites exists,

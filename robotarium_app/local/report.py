@@ -73,13 +73,15 @@ UNDISTURBED = [     # the first paragraph of ONE_ROBOT_DISCUSSION, disturbances 
 ONE_ROBOT_DISCUSSION = [
     "Feed-forward alone cannot correct anything. The wheel asymmetry and bias turn the "
     "heading a little at every step, and a heading error turns into a position error that "
-    "grows with the distance driven: the tracking error reaches "
+    "grows with the distance driven ([#fig:robotarium_paths] and "
+    "[#fig:robotarium_states]): the tracking error ([#fig:robotarium_tracking_error]) reaches "
     "{robotarium.ff.max_tracking_error_m:.2cm} (RMS {robotarium.ff.rms_tracking_error_m:.2cm}) "
     "and the robot ends {robotarium.ff.final_position_error_m:.2cm} from the goal. With the "
     "DDP gains the same disturbances are corrected as they arise: the tracking error stays "
     "at {robotarium.ffb.rms_tracking_error_m:.2cm} RMS and the robot ends "
     "{robotarium.ffb.final_position_error_m:.2cm} from the goal.",
-    "The feedback costs wheel-speed margin. The plan keeps the wheels within a share of "
+    "The feedback costs wheel-speed margin ([#fig:robotarium_commands]). The plan keeps the "
+    "wheels within a share of "
     "their {robotarium.model.wheel_limit_radps} rad/s limit (its largest wheel speed, "
     "replayed by ff, is "
     "{robotarium.ff.max_wheel_speed_radps:.2f} rad/s); the corrections of ffb use part of "
