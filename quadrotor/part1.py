@@ -585,11 +585,12 @@ def tables(key: str, config: Config):
     m = config.model
     return [
         Table("The problem of part 1", ["quantity", "value"], [
-            ["horizon", f"N = {{{p}.N}} steps of dt = {{{p}.dt}} s, tf = {{{p}.tf_s}} s"],
+            ["horizon", f"N = {{{p}.N}} steps of $\\Delta t$ = {{{p}.dt}} s, $t_f$ = "
+                        f"{{{p}.tf_s}} s"],
             ["start, goal (m)", f"({{{p}.x0}}) to ({{{p}.goal}}), at rest"],
-            ["R (diagonal)", f"{{{p}.R}}"],
-            ["Q (diagonal)", f"{{{p}.Q}}"],
-            ["Qf (diagonal)", f"{{{p}.Qf}}"],
+            ["$R$ (diagonal)", f"{{{p}.R}}"],
+            ["$Q$ (diagonal)", f"{{{p}.Q}}"],
+            ["$Q_f$ (diagonal)", f"{{{p}.Qf}}"],
             ["model", f"{INTEGRATION_WORDS[m.integrator]}; rotation: "
                       f"{ROTATION_WORDS[m.rotation]}"]]),
         Table("What the solver did", ["quantity", "value"], [

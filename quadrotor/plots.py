@@ -181,7 +181,7 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
     grid = fig.add_gridspec(2, 2, width_ratios=(1.35, 1))
     ax3 = fig.add_subplot(grid[:, 0], projection="3d")
     top, side = fig.add_subplot(grid[0, 1]), fig.add_subplot(grid[1, 1])
-    notes = {}
+    notes, marked = {}, set()
 
     def within(P, axes_):                 # the samples before P first leaves these axes
         inside = np.all((P[:, axes_] >= lo[axes_]) & (P[:, axes_] <= hi[axes_]), axis=1)
@@ -199,9 +199,13 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
             k = within(P, [a, b])
             ax.plot(P[:k, a], P[:k, b], **kw)
             if k < P.shape[0]:
-                ax.plot(P[k - 1, a], P[k - 1, b], marker="^", color=color(key), ms=9, mec="k")
+                ax.plot(P[k - 1, a], P[k - 1, b], marker="^", color=color(key), ms=9, mec="k",
+                        clip_on=False)
+                marked.add("^")
             elif diverged.get(key) is not None:
-                ax.plot(P[-1, a], P[-1, b], marker="X", color=color(key), ms=9, mec="k")
+                ax.plot(P[-1, a], P[-1, b], marker="X", color=color(key), ms=9, mec="k",
+                        clip_on=False)
+                marked.add("X")
         if clipped:
             notes[key] = "clipped at the axes"
         if diverged.get(key) is not None:
@@ -240,6 +244,8 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
                       label=label(k) + (f" ({notes[k]})" if k in notes else "")) for k in runs]
     handles += [Line2D([], [], marker="o", color="k", mfc="w", ls="", label="start"),
                 Line2D([], [], marker="*", color="k", ms=10, ls="", label="goal")]
+    handles += [Line2D([], [], marker=mk, color="0.5", mec="k", ls="", label=what)
+                for mk, what in (("^", "leaves the axes"), ("X", "diverged")) if mk in marked]
     if spheres:
         handles.append(Line2D([], [], color=OBSTACLE, lw=6, alpha=0.5,
                               label="obstacles (spheres h1, h2, h3)"))
