@@ -123,8 +123,8 @@ METHODS = {       # how the method named by part1.method treats a pass that fail
               "at the current $\\mu$, the pass is first repeated "
               "without the second-order dynamics terms $V'_x \\cdot f_{xx}$, $V'_x \\cdot "
               "f_{ux}$ and $V'_x \\cdot f_{uu}$ (a Gauss-Newton "
-              "pass), for as long as such a pass's step is accepted and cuts the cost by at "
-              "least a share HYBRID_PROGRESS of it; after that every pass is full DDP.",
+              "pass), for as long as such a pass's step is accepted and reduces the cost by at "
+              "least HYBRID_PROGRESS of its value; after that every pass is full DDP.",
     "ddp": "Every pass keeps the second-order dynamics terms (full DDP).",
     "ilqr": "Every pass drops the second-order dynamics terms $V'_x \\cdot f_{xx}$, "
             "$V'_x \\cdot f_{ux}$ and $V'_x \\cdot f_{uu}$ (iLQR, a "

@@ -192,7 +192,8 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       {"trajectory_part2.npz": arrays},
                       {k: settings[k] for k in ("model", "part1", "part2")}, lines(s),
                       errors=failures, text=TEXT,
-                      tables=TABLES + ([SPREAD_TABLE] if s.spread else []), answers=ANSWERS,
+                      tables=TABLES + ([SPREAD_TABLE] if s.spread else []),
+                      answers=answers(s),
                       parameters=PARAMETERS, limits=LIMITS,
                       discussion=DISCUSSION[:2] + lqr_discussion(s) + DISCUSSION[2:]
                       + warm_discussion(s)
@@ -228,12 +229,19 @@ def lines(s: Part2Summary) -> list[str]:
 LINE_LABELS = {"open_loop": "open loop", "feedback": "plan + DDP feedback",
                "mpc": "recursive MPC"}
 
-ANSWERS = [(   # the report's Conclusion: the sheet's task, what was found
-    "2. Part 1's task by recursive MPC",
-    "On the disturbed plant the offset-free MPC ends {part2.mpc.final_position_error_m:.2cm} "
-    "from the goal, against {part2.open_loop.final_position_error_m:.2f} m for the plan "
-    "open loop and {part2.feedback.final_position_error_m:.2f} m with its gains; a re-plan "
-    "takes {part2.mpc.step_time_ms.p50:.2f} ms (median).")]
+def answers(s: Part2Summary) -> list:
+    """The report's Conclusion row of part 2: the sheet's task, what was found (a run that
+    diverged said so, not given a final error)."""
+    def run(key, words):
+        if getattr(s, key).diverged_at_s is not None:
+            return f"{words} diverges at {{part2.{key}.diverged_at_s:.2f}} s"
+        return f"{words} ends {{part2.{key}.final_position_error_m:.2f}} m from it"
+    return [("2. Part 1's task by recursive MPC",
+             "On the disturbed plant the offset-free MPC ends "
+             "{part2.mpc.final_position_error_m:.2cm} from the goal; the plan "
+             + run("open_loop", "open loop") + ", and " + run("feedback", "with its gains")
+             + "; a re-plan takes {part2.mpc.step_time_ms.p50:.2f} ms (median).")]
+
 
 LIMITS = [   # what part 2's results do not show, for the Conclusion
     "The MPC is tried on one disturbed plant ({part2.disturbances.mass_scale} times the "
@@ -330,7 +338,8 @@ TABLES = [
 
 SPREAD_TABLE = Table(
     "The offset-free MPC over {part2.spread.count:#seed} of the measurement noise (seeds "
-    "{part2.spread.first} to {part2.spread.last}, the run above included): mean, sample "
+    "{part2.spread.first} to {part2.spread.last}; the run above is the first, run again: "
+    "the same errors, its timings measured anew): mean, sample "
     "standard deviation and the worst run",
     ["", "mean", "standard deviation", "worst"], [
         ["final position error", "{part2.spread.final_position_error_m.mean:.3cm}",

@@ -386,9 +386,9 @@ TEXT = [
     "and $B = -\\log(h/(h+1))$ (log-ratio); the spheres enter through one barrier state "
     "on the product $h_1 h_2 h_3$ or through one state per sphere. The main solution uses "
     "the {part3.barrier} barrier with {part3.barrier_states:#barrier state} "
-    "({part3.combine}), full DDP with {part3.regularization} regularization (a solve that stops at "
-    "the largest $\\mu$ is repeated with the other kind). Clearances are distances to a "
-    "sphere's surface, $\\|\\mathbf{p} - c_i\\| - r_i$, in meters.",
+    "({part3.combine}), full DDP with {part3.regularization} regularization (a solve that "
+    "stops at the largest $\\mu$ is repeated with the other regularization). Clearances are "
+    "distances to a sphere's surface, $\\|\\mathbf{p} - c_i\\| - r_i$, in meters.",
 ]
 
 def answers(s: Part3Summary) -> list:

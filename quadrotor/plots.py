@@ -391,13 +391,13 @@ def gains(t, K, title, name, caption="", key="plan"):
         words = group if group.startswith("Euler") else group.lower()
         ax.semilogy(t, norm, ls, color=color(key), label=f"{words} (N per {unit})",
                     marker=mk, markevery=[len(t) - 1], ms=6, mfc="w")   # the last step marked
-    ax.plot([], [], "o", color="0.3", mfc="w", label="the last step (each group's marker)")
+    ax.plot([], [], "o", color="0.3", mfc="w", label="the last step, where not zero")
     ax.set_xlabel("time (s)")
     ax.set_ylabel(r"$\|K_t\|$ of the columns")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(loc="upper left", ncol=2)
     ax.set_title(title)
-    fig.tight_layout()
+    bottom = _legend(fig, ax.get_legend_handles_labels()[0], ncol=3)   # under: covers nothing
+    fig.tight_layout(rect=(0, bottom, 1, 1))
     return name, fig, caption
 
 
@@ -415,7 +415,7 @@ def step_times(step_time_s, dt, title, name, caption="", key="mpc"):
         ax.axvline(np.percentile(ms, q), color="k", ls=ls,
                    label=f"{'median' if q == 50 else '99th percentile'} = "
                          f"{np.percentile(ms, q):.2f} ms")
-    ax.axvline(1e3 * dt, color="k", lw=2, label=f"real-time budget dt = {1e3 * dt:.0f} ms")
+    ax.axvline(1e3 * dt, color="k", lw=2, label=f"real-time budget, one step: {1e3 * dt:.0f} ms")
     ax.set_yscale("log")                  # the tail's few steps show beside the bulk
     ax.set_xlabel("planning time per MPC step (ms)")
     ax.set_ylabel("steps (log scale)")

@@ -219,7 +219,8 @@ def states(logs, prefix, caption):
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time (s)")
     axes[0].set_title("Robotarium: the pose against time")
-    handles = [Line2D([], [], label="each one's plan", **PLAN)] + _run_handles(names, 1)
+    handles = [Line2D([], [], label="its plan (each experiment's own)", **PLAN)] + \
+        _run_handles(names, 1)
     fig.tight_layout(rect=(0, legend_under(fig, handles, 3), 1, 1))
     return f"{prefix}_states", fig, caption
 

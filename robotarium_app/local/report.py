@@ -58,8 +58,8 @@ DISTURBED = [
     "deviations {robotarium.disturbance.velocity_noise.0} m/s and "
     "{robotarium.disturbance.velocity_noise.1} rad/s, and the robot starts "
     "{robotarium.disturbance.pose_offset.0} m, {robotarium.disturbance.pose_offset.1} m and "
-    "{robotarium.disturbance.pose_offset.2} rad off the start of the settings in x, y and "
-    "heading (the first plan starts where the robot is).",
+    "{robotarium.disturbance.pose_offset.2} rad away from the chosen start pose in x, y "
+    "and heading (the first plan starts where the robot is).",
 ]
 
 UNDISTURBED = [     # the first paragraph of ONE_ROBOT_DISCUSSION, disturbances off
