@@ -303,6 +303,7 @@ class MPCSummary:
     estimated_mass_kg: float
     estimated_force_N: list
     first_replan_failure_s: float | None = None     # when the first re-plan failed
+    max_plan_distance_m: float | None = None        # largest distance from the part-1 plan
 
 
 @dataclass
@@ -337,7 +338,17 @@ class MPCRun:
             self.controller.stats.failures, self.controller.stats.failure_reasons[:5],
             float(params.m), force.tolist(),
             self.controller.stats.failure_steps[0] * config.model.dt
-            if self.controller.stats.failure_steps else None)
+            if self.controller.stats.failure_steps else None,
+            self.plan_distance())
+
+    def plan_distance(self) -> float | None:
+        """The largest distance of the true position from the part-1 plan's (m), over the
+        steps both have; None when no step is finite."""
+        P, plan = self.X[:, :3], self.controller.plan.X[:, :3]
+        n = min(len(P), len(plan))
+        d = np.linalg.norm(P[:n] - plan[:n], axis=1)
+        d = d[np.isfinite(d)]
+        return float(d.max()) if d.size else None
 
 
 def run_mpc(config: Config, problem: Problem, plan: Result, progress=True, **kw) -> MPCRun:

@@ -375,8 +375,12 @@ DISCUSSION = [
     "solver error.",
     "With the estimate the offset goes: the offset-free MPC ends "
     "{part2.mpc.final_position_error_m:.3cm} from the goal on the disturbed plant and "
-    "{part2.mpc_nominal.final_position_error_m:.3cm} on the undisturbed one, with a median "
-    "re-plan of {part2.mpc.step_time_ms.p50:.2f} ms against the 10 ms real-time budget "
+    "{part2.mpc_nominal.final_position_error_m:.3cm} on the undisturbed one. Along the way "
+    "it strays up to {part2.mpc.max_plan_distance_m:.2cm} from the part-1 plan "
+    "({part2.mpc_nominal.max_plan_distance_m:.3cm} undisturbed): each window aims at the "
+    "plan's state at its end only, so in between the heavier plant in the wind takes its "
+    "own path ([#fig:part2_tracking_error]). A re-plan takes "
+    "{part2.mpc.step_time_ms.p50:.2f} ms at the median, against the 10 ms real-time budget "
     "([#fig:part2_step_times]); its states and thrusts are in [#fig:part2_states] and "
     "[#fig:part2_thrusts].",
 ]

@@ -437,9 +437,10 @@ def tradeoff(rows, horizon, iterations, title, name, caption="", key="mpc"):
         ax.plot([p[0] for p in pts], [p[1] for p in pts], marker=mk, color=color(key),
                 ls=":", lw=0.8, label=f"{it} {'iteration' if it == 1 else 'iterations'} "
                 "per step")
-        for x, y, H in pts:
-            ax.annotate(f"H = {H}", (x, y), textcoords="offset points", xytext=(4, 4),
-                        fontsize=8.75, annotation_clip=False)
+        for j, (x, y, H) in enumerate(pts):     # labels above and below in turn: apart
+            ax.annotate(f"H = {H}", (x, y), textcoords="offset points",
+                        xytext=(4, 4) if j % 2 == 0 else (4, -12), fontsize=8.75,
+                        annotation_clip=False)
     for r in rows:
         if (r.horizon, r.iterations) == (horizon, iterations):
             ax.plot(r.step_p50_ms, r.final_position_error_m * 100, "o", ms=13, mfc="none",
