@@ -12,7 +12,6 @@ import numba
 import numpy as np
 
 from core_ddp import Dynamics
-from core_ddp._compiled import typed_step
 from core_ddp.models import CompiledStep
 from quadrotor.model import Params
 
@@ -291,5 +290,3 @@ def _euler_cfunc(x, u, p, t, out):
     for i in range(12):
         out[i] = x[i] + dt * out[i]
 
-
-typed_step(_euler_cfunc)      # the generated models' dispatch, for a like-for-like rollout

@@ -13,8 +13,14 @@ costs in Python.
 `rollout_compiled` is `core_ddp.rollout.rollout` for models with a
 `compiled_step`; `compile_generated` compiles a generated model's step and
 derivatives (`core_ddp.codegen`). They have explicit signatures, so numba
-compiles them (or loads them from its cache) once; the step is passed as a
-first-class function, which keeps one cached rollout kernel for every model.
+compiles them (or loads them from its cache) once; the step (a C callback) and
+the Q-block kernel are passed by their addresses and called there (`_call_step`,
+`_call_q`), which keeps one cached rollout kernel for every model. (Passed as
+numba's first-class functions instead, each call's unboxing looked the address
+up in Python again: about 6 us a call, a third of a 100-step rollout.) Every
+kernel has numpy's float semantics (error_model "numpy": no test for a zero
+divisor at each division, which also kept the loops from vectorising; the
+backward pass of 100 quadrotor steps 128 -> 111 us).
 Composite models build their step from their parts' steps: `stacked_step` (M
 copies side by side) and `barrier_step` (a model's step followed by its barrier
 states, with the safety kernels `quadric_h` and `concat_h`).
@@ -27,9 +33,11 @@ from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba.extending import intrinsic
 
 from ._qkernel import NONE as NO_KERNEL  # noqa: F401 - for core_ddp.backward
-from ._qkernel import TYPE as Q_KERNEL_TYPE
+from ._qkernel import SIGNATURE as Q_KERNEL_SIGNATURE
 from ._qkernel import kernel as kernel_of_pattern  # noqa: F401 - for core_ddp.backward
 from .options import BoxQPOptions, Options
 
@@ -58,7 +66,25 @@ def rollout_settings(t0: float, t_step: float) -> np.ndarray:
     return np.array([t0, t_step], dtype=float)
 
 
-@numba.njit(cache=True)
+def _call_at(address_and_args, signature):
+    """(its typing, its code) for an intrinsic that calls the C function at an address (an
+    intp) with `signature`'s arguments, passed as numba holds them (the C callback of a
+    cfunc of that signature takes them so)."""
+    def codegen(context, builder, sig, args):
+        fn = ir.FunctionType(ir.VoidType(), [context.get_value_type(a) for a in signature.args])
+        builder.call(builder.inttoptr(args[0], fn.as_pointer()), args[1:])
+        return context.get_dummy_value()
+    return numba.types.void(*address_and_args), codegen
+
+
+@intrinsic
+def _call_q(typingctx, address, lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz):
+    """The Q-block kernel at `address` (`core_ddp._qkernel`) on the blocks' addresses."""
+    return _call_at((address, lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz),
+                    Q_KERNEL_SIGNATURE)
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _cholesky(A, Lo):
     """Lower Cholesky factor of A into Lo; False when A is not positive definite."""
     m = A.shape[0]
@@ -78,7 +104,7 @@ def _cholesky(A, Lo):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _solve_rows(Lo, B, X):
     """X = -(Lo Lo^T)^{-1} B for B: [m, c], row by row (the inner loops run along the c
     columns: the gains [k, K] have 1 + n)."""
@@ -106,7 +132,7 @@ def _solve_rows(Lo, B, X):
             X[i, j] = -X[i, j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _free_factor(H, free, Lf):
     """Cholesky of H[free][:, free] into Lf[:nf, :nf]; returns (ok, nf)."""
     m = H.shape[0]
@@ -127,7 +153,7 @@ def _free_factor(H, free, Lf):
     return _cholesky(Hf, Lf[:nf, :nf]), nf
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _clamped(x, grad, lo, hi, out):
     m = x.shape[0]
     n_clamped = 0
@@ -138,7 +164,7 @@ def _clamped(x, grad, lo, hi, out):
     return n_clamped
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _refresh_free(H, clamped, old, free, Lf, force):
     """When the clamped set changed (or force): free = not clamped, re-factor the free block."""
     changed = force
@@ -154,7 +180,7 @@ def _refresh_free(H, clamped, old, free, Lf, force):
     return _free_factor(H, free, Lf)[0] if any_free else True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _box_active_set(H, g, lo, hi, guess, x, free, Lf, rounds):
     """The active set `guess` suggests (coordinates at or beyond a bound clamped there), then
     up to `rounds` corrections (clamp what the solution violates, free what is clamped
@@ -212,7 +238,7 @@ def _box_active_set(H, g, lo, hi, guess, x, free, Lf, rounds):
     return 0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def box_qp_compiled(H, g, lo, hi, x0, settings, x, free, Lf):
     """`core_ddp.boxqp.box_qp` in numba: fills x, free and the factor Lf of the free block;
     returns the result code (see boxqp.RESULT_MESSAGES). settings: BACKWARD_SETTINGS."""
@@ -297,7 +323,7 @@ def box_qp_compiled(H, g, lo, hi, x0, settings, x, free, Lf):
     return result
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _q_blocks(lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz, M, Mt, J):
     """The Q-function of one step from the blocks, over z = (x, u) (p = n + m):
     Qz [p] = l_z + J^T V'_x, Qzz [p, p] = l_zz + J^T V'_xx J with J = [f_x, f_u], using
@@ -347,17 +373,17 @@ _R1, _R2, _R3 = (numba.types.Array(numba.float64, d, "A", readonly=True) for d i
 _I2 = numba.types.Array(numba.int64, 2, "A", readonly=True)
 BACKWARD_SIGNATURE = numba.types.Tuple((numba.boolean, numba.int64, numba.float64, numba.float64,
                                         _A3, _A2, _A3))(
-    _R2, _R2, _R3, _R3, _R3, _R3, _R3, _I2, _R2, _R1, _R2, _R1, _R3, Q_KERNEL_TYPE,
+    _R2, _R2, _R3, _R3, _R3, _R3, _R3, _I2, _R2, _R1, _R2, _R1, _R3, numba.intp,
     numba.boolean)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _steps_c2(a):
     """Whether each a[t] of a [N, k] array is contiguous (a kernel reads it by address)."""
     return a.shape[1] <= 1 or a.strides[1] == 8
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _steps_c3(a):
     """Whether each a[t] of a [N, r, c] array is C-contiguous."""
     return (a.shape[2] <= 1 or a.strides[2] == 8) and (a.shape[1] <= 1
@@ -400,7 +426,7 @@ if FIRST_COMPILE:
     _t0 = time.perf_counter()
 
 
-@numba.njit(BACKWARD_SIGNATURE, cache=True)
+@numba.njit(BACKWARD_SIGNATURE, cache=True, error_model="numpy")
 def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, Vx_N, Vxx_N,
                       settings, box, q_kernel, has_kernel):
     """Returns (ok, failed_at, dV1, dV2, K [N, m, n], k [N, m], Q_uu [N, m, m]).
@@ -408,8 +434,8 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
     The blocks are those of `core_ddp.backward.Expansion` (any strides: broadcast views
     of a constant Hessian work); settings: BACKWARD_SETTINGS (`backward_settings`); box:
     [4, N, m] the absolute limits lower, upper, the nominal controls U and the box QP's
-    warm start, or [4, 0, m] without limits. q_kernel: the model's Q-block kernel
-    (`core_ddp._qkernel`), used when has_kernel and every step's blocks are C-contiguous
+    warm start, or [4, 0, m] without limits. q_kernel: the address of the model's Q-block
+    kernel (`core_ddp._qkernel`), used when has_kernel and every step's blocks are C-contiguous
     (else `_q_blocks`, the same sums).
     """
     mu, xi = settings[MU], settings[XI]
@@ -450,9 +476,9 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
     for t in range(N - 1, -1, -1):
         fx, fu = f_x[t], f_u[t]
         if by_kernel:      # Qz, Qzz as below, from straight-line code for J's pattern
-            q_kernel(l_x[t].ctypes.data, l_u[t].ctypes.data, l_xx[t].ctypes.data,
-                     l_ux[t].ctypes.data, l_uu[t].ctypes.data, fx.ctypes.data, fu.ctypes.data,
-                     Vx.ctypes.data, Vxx.ctypes.data, Qz.ctypes.data, Qzz.ctypes.data)
+            _call_q(q_kernel, l_x[t].ctypes.data, l_u[t].ctypes.data, l_xx[t].ctypes.data,
+                    l_ux[t].ctypes.data, l_uu[t].ctypes.data, fx.ctypes.data, fu.ctypes.data,
+                    Vx.ctypes.data, Vxx.ctypes.data, Qz.ctypes.data, Qzz.ctypes.data)
         else:
             _q_blocks(l_x[t], l_u[t], l_xx[t], l_ux[t], l_uu[t], fx, fu, Vx, Vxx, Qz, Qzz, M,
                       Mt, Jt)
@@ -628,8 +654,8 @@ def compile_generated(code) -> Kernels:
 
 def _jit(func, signature, cfunc=False):
     """func compiled for `signature`, with numpy's float semantics (1/0 is inf, not an
-    exception); a C callback where `cfunc` (a step passed to the rollout: no dispatch on
-    each call); without numba's cache where it has no source file."""
+    exception); a C callback where `cfunc` (a step, called by the rollout at its address);
+    without numba's cache where it has no source file."""
     make = numba.cfunc if cfunc else numba.njit
     try:
         out = make(signature, cache=True, error_model="numpy")(func)
@@ -637,17 +663,7 @@ def _jit(func, signature, cfunc=False):
         if "no locator available" not in str(exc):
             raise
         out = make(signature, error_model="numpy")(func)
-    return typed_step(out) if cfunc else out
-
-
-def typed_step(step):
-    """A compiled step with its numba type and address attached: the rollout's dispatcher
-    then reads `_numba_type_` and numba's `__wrapper_address__` protocol instead of building
-    a FunctionType and looking the address up on every call (about 10 us a rollout)."""
-    step._numba_type_ = numba.typeof(step)
-    address = step.address
-    step.__wrapper_address__ = lambda: address
-    return step
+    return out
 
 
 _stacked: dict = {}
@@ -663,14 +679,20 @@ def stacked_step(base, M: int, n0: int, m0: int):
             for r in range(M):
                 base(x[r * n0:(r + 1) * n0], u[r * m0:(r + 1) * m0], p, t,
                      out[r * n0:(r + 1) * n0])
-        _stacked[key] = (base, typed_step(step))      # base kept alive with its copies
+        _stacked[key] = (base, step)      # base kept alive with its copies
     return _stacked[key][1]
 
 
+@intrinsic
+def _call_step(typingctx, address, x, u, p, t, out):
+    """The compiled step at `address` (a cfunc of STEP_SIGNATURE): out = f(x, u, p, t)."""
+    return _call_at((address, x, u, p, t, out), STEP_SIGNATURE)
+
+
 @numba.njit(numba.types.Tuple((_M, _M, _BOOL))(
-    numba.types.FunctionType(STEP_SIGNATURE), _V, _RV, _RV, _RM, _RT3, _RM, _RT3), cache=True)
+    numba.intp, _V, _RV, _RV, _RM, _RT3, _RM, _RT3), cache=True)
 def rollout_compiled(step, p, settings, x0, U_ff, K, X_bar, box):
-    """`core_ddp.rollout.rollout` for a model with a compiled step.
+    """`core_ddp.rollout.rollout` for a model with a compiled step, at address `step`.
 
     u_t = U_ff_t + K_t (x_t - X_bar_t) (the feedback only when K: [N, m, n] is not
     empty), clipped into [box[0, t], box[1, t]] when box: [2, N, m] is not empty;
@@ -696,7 +718,7 @@ def rollout_compiled(step, p, settings, x0, U_ff, K, X_bar, box):
             if bounded:
                 v = min(max(v, box[0, t, i]), box[1, t, i])
             u[i] = v
-        step(x, u, p, t0 + t * t_step, y)
+        _call_step(step, x, u, p, t0 + t * t_step, y)
         for j in range(n):
             if not math.isfinite(y[j]):
                 return X, U, False
@@ -740,7 +762,7 @@ def concat_h(f, k_f: int, P_f: int, g):
         def h(y, u, p, t, out):
             f(y, u, p[:P_f], t, out[:k_f])
             g(y, u, p[P_f:], t, out[k_f:])
-        _composed[key] = (f, g, typed_step(h))        # f and g kept alive with their composition
+        _composed[key] = (f, g, h)        # f and g kept alive with their composition
     return _composed[key][-1]
 
 
@@ -778,5 +800,5 @@ def barrier_step(base, nx: int, P_base: int, h, n_h: int, P_h: int, barrier: int
                 else:
                     w = math.log1p(1.0 / H[r])
                 out[nx + r] = w - p[P_group + n_h + r]
-        _composed[key] = (base, h, typed_step(step))
+        _composed[key] = (base, h, step)
     return _composed[key][-1]

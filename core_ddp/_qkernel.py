@@ -39,7 +39,6 @@ ARGS = ("lx", "lu", "lxx", "lux", "luu", "fx", "fu", "Vx", "Vxx", "Qz", "Qzz")  
 # LLVM's pointer type: opaque from LLVM 16 (typed pointers were removed in 17), typed before
 PTR = "ptr" if llvm_version_info[0] >= 16 else "double*"
 SIGNATURE = numba.types.void(*([numba.uintp] * len(ARGS)))
-TYPE = numba.types.FunctionType(SIGNATURE)
 
 
 @numba.cfunc(SIGNATURE, cache=True)
@@ -48,14 +47,12 @@ def _none(lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz):   # pragma: no cover
 
 
 class Kernel:
-    """A compiled Q-block function, callable from numba by its type and address (numba's
-    `__wrapper_address__` protocol); holds its code library alive."""
+    """A compiled Q-block function of SIGNATURE at `address`, which the backward pass calls
+    (`core_ddp._compiled._call_q`); holds its code library alive."""
 
     def __init__(self, library, address: int, pattern=None):
-        self._library, self.pattern = library, pattern
+        self._library, self.pattern, self.address = library, pattern, address
         self.shape = (0, 0) if pattern is None else pattern.shape    # the pattern's [n, p]
-        self._numba_type_ = TYPE
-        self.__wrapper_address__ = lambda: address
 
     def __reduce__(self):
         """Pickled (or copied) as its pattern: the process that loads it finds its own."""

@@ -191,7 +191,7 @@ def backward_pass(exp: Expansion, mu: float, options: Options, second_order: boo
             np.ascontiguousarray(exp.Vx_N, dtype=float),
             np.ascontiguousarray(exp.Vxx_N, dtype=float),
             backward_settings(mu, options, second_order), box,
-            kernel or NO_KERNEL, kernel is not None)
+            (kernel or NO_KERNEL).address, kernel is not None)
         return BackwardResult(bool(ok), K, k, (dV1, dV2), Quu, int(failed_at))
 
     (result,) = backward_agents([exp], [mu], options, second_order, bounds,

@@ -31,7 +31,8 @@ from ._checks import as_finite_array, as_weight_matrix
 class CompiledStep(NamedTuple):
     """A model's step for the compiled rollout (`core_ddp.rollout`).
 
-    fn(x [n], u [m], p, t, out [n]), compiled by `core_ddp._compiled`, writes
+    fn(x [n], u [m], p, t, out [n]), a numba cfunc of `core_ddp._compiled.STEP_SIGNATURE`
+    (called by the rollout at its address, `fn.address`), writes
     x+ into out, NaN where the model is undefined; params: p [P], the model's
     numbers; t0, t_step: the time of step k is t0 + k t_step. Composite models
     (`Stacked`, `BarrierDynamics`) compose their parts' steps into one.

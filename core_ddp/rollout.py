@@ -92,7 +92,7 @@ def _compiled(spec, x0, U_ff, K, X_bar, bounds):
     params, settings = f(spec.params), rollout_settings(spec.t0, spec.t_step)
     X, U, finite = [], [], []
     for a in range(U_ff.shape[0]):
-        Xa, Ua, ok = rollout_compiled(spec.fn, params, settings, f(x0[a]), f(U_ff[a]), *(
+        Xa, Ua, ok = rollout_compiled(spec.fn.address, params, settings, f(x0[a]), f(U_ff[a]), *(
             (_EMPTY3, _EMPTY2) if K is None else (f(K[a]), f(X_bar[a]))), box)
         X.append(Xa)
         U.append(Ua)

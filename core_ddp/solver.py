@@ -197,16 +197,8 @@ class _Loop:
     reasons: list
     costs_log: list
     log: list
+    eps_groups: list    # the line search's step sizes, in the groups rolled out together
     exp: dict = field(default_factory=dict)
-
-    @property
-    def batch_steps(self) -> bool:
-        """Whether the line search rolls out every step size at once (numpy, a model that
-        does not depend on time) rather than one after the other (compiled)."""
-        if self.opts.compiled and rollout_compiled is not None:
-            if self.dynamics.compiled_step() is not None:
-                return False
-        return not getattr(self.dynamics, "timed", False)
 
     def rows(self, arrays: list, agents: list) -> np.ndarray:
         """The agents' entries of `arrays` stacked [len(agents), ...] (one agent: a view)."""
@@ -365,7 +357,17 @@ def _start(dynamics, costs, x0, U0, bounds, opts, t_start) -> _Loop:
                  {"derivatives": 0.0, "backward": 0.0, "rollout": 0.0}, K=[K] * A, k=[k] * A,
                  use_gn=[opts.method != "ddp"] * A, live=[True] * A, converged=[False] * A,
                  reasons=["max_iter: iteration limit reached"] * A,
-                 costs_log=[[j] for j in J], log=[[] for _ in range(A)])
+                 costs_log=[[j] for j in J], log=[[] for _ in range(A)],
+                 eps_groups=_eps_groups(dynamics, opts))
+
+
+def _eps_groups(dynamics, opts: Options) -> list:
+    """The step sizes eps in groups: eps_batch at once in numpy (rows of one rollout), one
+    by one where the rollout is compiled or the model depends on time."""
+    one_by_one = (opts.compiled and rollout_compiled is not None
+                  and dynamics.compiled_step() is not None) or getattr(dynamics, "timed", False)
+    b = 1 if one_by_one else opts.eps_batch
+    return [opts.eps[i:i + b] for i in range(0, len(opts.eps), b)]
 
 
 def _is_trajectory(dynamics, x0, warm: Policy, bounds, rtol=1e-12) -> bool:
@@ -377,7 +379,7 @@ def _is_trajectory(dynamics, x0, warm: Policy, bounds, rtol=1e-12) -> bool:
         return False
     X, U = np.asarray(warm.X, dtype=float), np.asarray(warm.U, dtype=float)
     A, N, m = U.shape
-    if not np.array_equal(X[:, 0], x0) or (bounds is not None and (
+    if (X[:, 0] != x0).any() or (bounds is not None and (
             np.any(U < bounds[0]) or np.any(U > bounds[1]))):
         return False
     with np.errstate(all="ignore"):
@@ -477,10 +479,8 @@ def try_step(loop: _Loop, searching: list, passes: dict) -> dict:
     (X, U, J). Returns {agent: _Trial}."""
     t0 = time.perf_counter()
     opts = loop.opts
-    b = opts.eps_batch if loop.batch_steps else 1
-    sizes = [opts.eps[i:i + b] for i in range(0, len(opts.eps), b)]
     trials = {}
-    for eps in sizes:
+    for eps in loop.eps_groups:
         if not searching:
             break
         agents = [a for a in searching for _ in eps]             # an agent's rows, by eps

@@ -190,7 +190,7 @@ def _call_kernel(kernel, blocks):
     lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx = (np.ascontiguousarray(b) for b in blocks)
     n, m = fu.shape
     Qz, Qzz = np.full(n + m, np.nan), np.full((n + m, n + m), np.nan)
-    fn = ctypes.CFUNCTYPE(None, *[ctypes.c_uint64] * 11)(kernel.__wrapper_address__())
+    fn = ctypes.CFUNCTYPE(None, *[ctypes.c_uint64] * 11)(kernel.address)
     fn(*(a.ctypes.data for a in (lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz)))
     return Qz, Qzz
 
