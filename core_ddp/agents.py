@@ -9,8 +9,8 @@ backward recursion runs agent by agent in numba or batched over the agents in nu
 is the robot step of a consensus (`core_ddp.consensus`), where each agent's cost carries
 its share of the coupling as a time-varying quadratic.
 
-Shapes: A agents, N steps, n states, m controls; X: [A, N+1, n], U: [A, N, m], K: [A, N,
-m, n], k: [A, N, m].
+Shapes: A agents, N steps, n states, m controls; X: [A, N+1, n], U: [A, N, m],
+K: [A, N, m, n], k: [A, N, m].
 """
 
 from __future__ import annotations
@@ -33,9 +33,9 @@ class AgentCosts:
         J_a = sum_{t<N} [0.5 sum_j q[a,t,j] (x_j - r[a,t,j])^2 + 0.5 u^T R u]
               + 0.5 sum_j q[a,N,j] (x_N,j - r[a,N,j])^2.
 
-    q: [A, N+1, n] state weights >= 0 (row N: the terminal ones); r: [A, N+1, n]
-    references; R: [m, m] control weights, shared. A consensus adds its pull on some
-    states by raising their weights and moving their references (`with_pull`).
+    q: [A, N+1, n] state weights >= 0 (row N: the terminal ones); r: [A, N+1, n] references;
+    R: [m, m] control weights, shared. A consensus adds its pull on some states by raising
+    their weights and moving their references (`with_pull`).
     """
 
     q: np.ndarray
@@ -118,12 +118,12 @@ def solve_agents(dynamics: Dynamics, costs: AgentCosts, x0, U0, *, control_bound
     X[a, 0] = x0[a], each control within control_bounds: `core_ddp.solver.iterate` over A
     agents.
 
-    dynamics: one model for every agent (its f, derivatives and compiled step work on
-    rows; a model that depends on time is refused). x0: [A, n]. U0: [A, N, m], or a
-    `Policy` whose arrays carry the agent axis first (X [A, N+1, n], U, K, k): the
-    warm start of each agent. control_bounds: (lower, upper), each a scalar, [m] or [N, m],
-    the same for every agent. options: as `solve` (method, regularization, max_iter and the
-    tolerances apply to each agent).
+    dynamics: one model for every agent (its f, derivatives and compiled step work on rows;
+    a model that depends on time is refused). x0: [A, n]. U0: [A, N, m], or a `Policy` whose
+    arrays carry the agent axis first (X [A, N+1, n], U, K, k): the warm start of each
+    agent. control_bounds: (lower, upper), each a scalar, [m] or [N, m], the same for every
+    agent. options: as `solve` (method, regularization, max_iter and the tolerances apply to
+    each agent).
     """
     opts = options or Options()
     if overrides:

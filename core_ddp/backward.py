@@ -7,14 +7,13 @@ The quadratic model of each step is kept in one augmented matrix indexed by
     Vbar = [[0, V_x^T], [V_x, V_xx]],
     L_t = [[0, l_x^T, l_u^T], [l_x, l_xx, l_xu], [l_u, l_ux, l_uu]],
 
-so that Z_t holds Q_x, Q_u (row 0) and Q_xx, Q_ux, Q_uu (lower blocks) of the
-Q-function of Jacobson and Mayne ("Differential Dynamic Programming", 1970) in one
-product; DDP adds sum_i V'_x,i d2 f_i to the (x, u) blocks. Gains solve
-Q_uu [k, K] = -[Q_u, Q_ux] with a Cholesky factor, or the box QP when controls
-are limited (Tassa, Mansard and Todorov, "Control-Limited Differential Dynamic
-Programming", ICRA 2014). Regularization as in Tassa, Erez and Todorov,
-"Synthesis and Stabilization of Complex Behaviors through Online Trajectory
-Optimization" (IROS 2012), section II-F.
+so that Z_t holds Q_x, Q_u (row 0) and Q_xx, Q_ux, Q_uu (lower blocks) of the Q-function of
+Jacobson and Mayne ("Differential Dynamic Programming", 1970) in one product; DDP adds sum_i
+V'_x,i d2 f_i to the (x, u) blocks. Gains solve Q_uu [k, K] = -[Q_u, Q_ux] with a Cholesky
+factor, or the box QP when controls are limited (Tassa, Mansard and Todorov,
+"Control-Limited Differential Dynamic Programming", ICRA 2014). Regularization as in Tassa,
+Erez and Todorov, "Synthesis and Stabilization of Complex Behaviors through Online
+Trajectory Optimization" (IROS 2012), section II-F.
 """
 
 from __future__ import annotations
@@ -74,16 +73,14 @@ def q_kernel(dynamics):
 class Expansion:
     """Derivatives along a nominal trajectory (N steps, n states, m controls).
 
-    Running cost l_x [N, n], l_u [N, m], l_xx [N, n, n], l_ux [N, m, n], l_uu
-    [N, m, m]; dynamics f_x [N, n, n], f_u [N, n, m]; terminal cost Vx_N [n],
-    Vxx_N [n, n]; T_index [E, 3] and T_values [N, E]: the second derivatives
-    of every f_i at every step as the model's `hessian_entries` (None for
-    Gauss-Newton): sum_i lam_i d2 f_i at step t has lam_i T_values[t, e] at
-    (j, k) and (k, j) for (i, j, k) = T_index[e]. Blocks may be broadcast
-    views (a constant Hessian is not copied N times). q_kernel: the compiled
-    Q-block kernel of the model's Jacobian pattern (`core_ddp._qkernel`), or None. The
-    numpy recursion builds the augmented L_t and F_t of the module docstring from them
-    on first use.
+    Running cost l_x [N, n], l_u [N, m], l_xx [N, n, n], l_ux [N, m, n], l_uu [N, m, m];
+    dynamics f_x [N, n, n], f_u [N, n, m]; terminal cost Vx_N [n], Vxx_N [n, n]; T_index
+    [E, 3] and T_values [N, E]: the second derivatives of every f_i at every step as the
+    model's `hessian_entries` (None for Gauss-Newton): sum_i lam_i d2 f_i at step t has lam_i
+    T_values[t, e] at (j, k) and (k, j) for (i, j, k) = T_index[e]. Blocks may be broadcast
+    views (a constant Hessian is not copied N times). q_kernel: the compiled Q-block kernel
+    of the model's Jacobian pattern (`core_ddp._qkernel`), or None. The numpy recursion
+    builds the augmented L_t and F_t of the module docstring from them on first use.
     """
 
     l_x: np.ndarray

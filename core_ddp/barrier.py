@@ -1,16 +1,15 @@
 """Discrete barrier states (DBaS): obstacle avoidance as augmented dynamics.
 
-Almubarak, Stachowicz, Sadegh and Theodorou, "Safety Embedded Differential
-Dynamic Programming using Discrete Barrier States" (IEEE RA-L 2022). Given
-dynamics x+ = f(x, u) and safety functions h_i(x) (safe where h_i > 0), the
-augmented system is
+Almubarak, Stachowicz, Sadegh and Theodorou, "Safety Embedded Differential Dynamic
+Programming using Discrete Barrier States" (IEEE RA-L 2022). Given dynamics x+ = f(x, u) and
+safety functions h_i(x) (safe where h_i > 0), the augmented system is
 
     z = (x, w),   x+ = f(x, u),   w+ = beta(f(x, u)) - beta(x_eq),
 
-with one barrier state per obstacle (``combine="each"``, beta_i = B(h_i)), one
-on the product of the h_i (``combine="product"``, beta = B(prod_i h_i), one
-state for all), or one on the product of each group of h_i (``combine`` a list of
-lists of indices: one robot's walls in one state, say). B is a barrier function:
+with one barrier state per obstacle (``combine="each"``, beta_i = B(h_i)), one on the
+product of the h_i (``combine="product"``, beta = B(prod_i h_i), one state for all), or one
+on the product of each group of h_i (``combine`` a list of lists of indices: one robot's
+walls in one state, say). B is a barrier function:
 
     "log": -log h,   "inverse": 1 / h,   "log-ratio": -log(h / (h + 1)).
 
@@ -21,11 +20,10 @@ and Hessian of beta at y = f(x, u),
     d2 (lam . z+) = sum_i (lam_x + sum_j lam_w,j beta_j,y)_i d2 f_i
                     + J^T (sum_j lam_w,j beta_j,yy) J.
 
-A state with some h_i <= 0 (where B is undefined, or where a product could
-turn positive again) has NaN barrier states, so the solver's line search
-rejects any rollout that leaves the safe set.  The cost of the barrier states
-is `BarrierStateCost`, d(w) = alpha ||w||^2, added to the original
-cost lifted with `LiftedCost`.
+A state with some h_i <= 0 (where B is undefined, or where a product could turn positive
+again) has NaN barrier states, so the solver's line search rejects any rollout that leaves
+the safe set. The cost of the barrier states is `BarrierStateCost`, d(w) = alpha ||w||^2,
+added to the original cost lifted with `LiftedCost`.
 """
 
 from __future__ import annotations
@@ -35,6 +33,7 @@ import functools
 import numpy as np
 
 from ._checks import InfeasibleStart, as_finite_array
+from ._reduce import reduce_last
 from .models import CompiledStep, Cost, Dynamics, constant_rows, contract_entries
 from .policy import Policy
 
@@ -87,7 +86,7 @@ class QuadraticSafety(SafetyFunction):
     def h(self, X):
         """X: [B, >= n]; extra columns (barrier states) are ignored."""
         X = X[:, : self.n]
-        return ((X @ self.A) * X).sum(axis=1) + X @ self.b + self.c
+        return reduce_last((X @ self.A) * X) + X @ self.b + self.c
 
     def gradient(self, X):
         return 2.0 * X[:, : self.n] @ self.A + self.b
@@ -278,7 +277,7 @@ class BarrierDynamics(Dynamics):
         support of the states XS = X[:, S] [B, s] (A and b are zero outside it)."""
         p, s = self._b_S.shape
         AX = (XS @ self._A_S.reshape(p * s, s).T).reshape(len(XS), p, s)      # A_i x_S
-        return (AX * XS[:, None, :]).sum(axis=2) + XS @ self._b_S.T + self._c, \
+        return reduce_last(AX * XS[:, None, :]) + XS @ self._b_S.T + self._c, \
             2.0 * AX + self._b_S
 
     def _beta(self, X):

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from ._reduce import reduce_last
 from .agents import AgentCosts, AgentsResult, solve_agents
 from .options import Options, _integer
 from .policy import Policy
@@ -123,10 +124,8 @@ def reachable_pairs(starts, goals, speed: float, horizon: float, distance: float
     if a.size == 0:
         return np.zeros((0, 2), dtype=int)
     t = np.linspace(0.0, horizon, 41)[None, :]
-    ss = np.linalg.norm(starts[a] - starts[b], axis=1)[:, None]
-    gg = np.linalg.norm(goals[a] - goals[b], axis=1)[:, None]
-    sg = np.linalg.norm(starts[a] - goals[b], axis=1)[:, None]
-    gs = np.linalg.norm(goals[a] - starts[b], axis=1)[:, None]
+    ss, gg, sg, gs = (np.sqrt(reduce_last((p[a] - q[b]) ** 2))[:, None] for p, q in
+                      ((starts, starts), (goals, goals), (starts, goals), (goals, starts)))
     go = speed * (horizon - t)
     meet = (ss <= 2 * speed * t + distance) & (gg <= 2 * go + distance) & \
         (sg <= speed * t + go + distance) & (gs <= go + speed * t + distance)
@@ -145,19 +144,18 @@ def solve_consensus(dynamics, costs: AgentCosts, x0, warm: Policy, pairs, positi
                     free=None, opening=None, callback=None) -> ConsensusResult:
     """Plan A agents kept `distance` apart (see the module docstring).
 
-    dynamics: the agents' model; costs: their own costs (`AgentCosts`); x0: [A, n];
-    warm: every agent's initial plan, a `Policy` with the agent axis first (X [A, N+1,
-    n], U, K): their plans alone, say; pairs: [E, 2] the coupled pairs
-    (`reachable_pairs`); positions: the indices P of the agent state kept apart;
-    options: the DDP options of the agent steps (max_iter is consensus.inner_iter);
-    executor(fn, tasks) -> results: where the agent steps run (`in_process`, or a Dask
-    client's map and gather); free: the agents' free space as a projection of points
-    [..., k] into it (walls and obstacles), so that the copies stay where the agents
-    can go (None: everywhere); opening: [N+1], by how much a pair that starts closer than
-    `distance` (after a run that drifted) can have opened its gap by each step (what
-    the agents' speed allows, after they turn; None: the gap is asked for at once);
-    callback: called with each `ConsensusRecord`. Raises ConsensusError when the
-    residuals do not fall below their tolerances within max_iter, or when a pair is
+    dynamics: the agents' model; costs: their own costs (`AgentCosts`); x0: [A, n]; warm:
+    every agent's initial plan, a `Policy` with the agent axis first (X [A, N+1, n], U, K):
+    their plans alone, say; pairs: [E, 2] the coupled pairs (`reachable_pairs`); positions:
+    the indices P of the agent state kept apart; options: the DDP options of the agent steps
+    (max_iter is consensus.inner_iter); executor(fn, tasks) -> results: where the agent
+    steps run (`in_process`, or a Dask client's map and gather); free: the agents' free
+    space as a projection of points [..., k] into it (walls and obstacles), so that the
+    copies stay where the agents can go (None: everywhere); opening: [N+1], by how much a
+    pair that starts closer than `distance` (after a run that drifted) can have opened its
+    gap by each step (what the agents' speed allows, after they turn; None: the gap is asked
+    for at once); callback: called with each `ConsensusRecord`. Raises ConsensusError when
+    the residuals do not fall below their tolerances within max_iter, or when a pair is
     closer than `distance` (or its opening gap) on the final plans.
     """
     c = consensus or ConsensusOptions()
@@ -193,6 +191,7 @@ def solve_consensus(dynamics, costs: AgentCosts, x0, warm: Policy, pairs, positi
         tasks = [(dynamics, pulled.select(g), x0[g], Policy(X[g], U[g], K[g]), control_bounds,
                   opts) for g in groups]
         parts = executor(agent_step, tasks)
+        opts = opts.updated(check=False)   # the derivatives scanned in the first round only
         timings["agents"] += time.perf_counter() - t0
         result = _joined(parts, A)
         X, U, K = result.X, result.U, result.K
@@ -283,7 +282,7 @@ def shortfall(points, pairs, distance: float, opening=None, c=ConsensusOptions()
     if len(pairs) == 0:
         return ""
     _, plan = gaps(points[:, 0], pairs, points.shape[1] - 1, distance, opening, c)
-    gap = np.linalg.norm(points[pairs[:, 0]] - points[pairs[:, 1]], axis=2)
+    gap = np.sqrt(reduce_last((points[pairs[:, 0]] - points[pairs[:, 1]]) ** 2))
     short = gap - plan
     if short.min() >= 0:
         return ""
@@ -303,7 +302,7 @@ def min_distance(points, pairs) -> float:
     if len(pairs) == 0:
         return math.inf
     pairs = np.asarray(pairs)
-    d = np.linalg.norm(points[pairs[:, 0]] - points[pairs[:, 1]], axis=2)
+    d = np.sqrt(reduce_last((points[pairs[:, 0]] - points[pairs[:, 1]]) ** 2))
     return float(d.min())
 
 
@@ -319,14 +318,14 @@ def _project(pa, pb, y, d, side, start, free=None, rounds=3):
     [K]) keep the agents' points."""
     d = np.asarray(d, dtype=float).reshape(-1, 1)
     gap = pa - pb
-    g = np.linalg.norm(gap, axis=1, keepdims=True)
+    g = np.sqrt(reduce_last(gap ** 2))[:, None]
     n = np.where(g > 0.5 * d, gap / np.where(g > 1e-12, g, 1.0), side)
     out = np.empty((len(pa), 2, pa.shape[1]))
     np.add(pa, y[:, 0], out=out[:, 0])
     np.add(pb, y[:, 1], out=out[:, 1])
     for _ in range(rounds if free is not None else 1):
         # half the shortfall of (c_a - c_b) . n below d each way along n (in place)
-        half = d - np.einsum("ij,ij->i", out[:, 0] - out[:, 1], n)[:, None]
+        half = d - reduce_last((out[:, 0] - out[:, 1]) * n)[:, None]
         np.maximum(half, 0.0, out=half)
         half *= 0.5
         half = half * n
@@ -343,12 +342,12 @@ def _first_sides(pa, pb, d):
     than d, the two pass each other with their relative velocity on the left (head-on,
     side by side, not one after the other); elsewhere the direction from b to a."""
     v = pa - pb
-    n = np.linalg.norm(v, axis=2, keepdims=True)
+    n = np.sqrt(reduce_last(v ** 2))[..., None]
     away, tie = v / np.where(n > 1e-12, n, 1.0), np.eye(v.shape[-1])[0]   # tie: the first axis
     rel = np.gradient(v, axis=1)
     if v.shape[2] == 2:
         left = np.stack([rel[..., 1], -rel[..., 0]], axis=2)
-        ln = np.linalg.norm(left, axis=2, keepdims=True)
+        ln = np.sqrt(reduce_last(left ** 2))[..., None]
         left = np.where(ln > 1e-12, left / np.where(ln > 1e-12, ln, 1.0), tie)
     else:
         left = tie
@@ -358,14 +357,15 @@ def _first_sides(pa, pb, d):
 def _sides(copies):
     """The side of each entry: the direction from b's copy to a's, copies [..., 2, k]."""
     v = copies[..., 0, :] - copies[..., 1, :]
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    n = np.sqrt(reduce_last(v ** 2))[..., None]
     tie = np.eye(v.shape[-1])[0]         # two copies at one point: the first axis separates
     return np.where(n > 1e-12, v / np.where(n > 1e-12, n, 1.0), tie)
 
 
 def _near(pa, pb, y, radius):
     """[E, T]: the (pair, step) entries that pull: closer than `radius`, or a dual left."""
-    return (np.linalg.norm(pa - pb, axis=2) < radius) | np.any(np.abs(y) > 1e-12, axis=(2, 3))
+    dual = reduce_last(np.abs(y).reshape(*y.shape[:2], -1) > 1e-12, np.logical_or)
+    return (np.sqrt(reduce_last((pa - pb) ** 2)) < radius) | dual
 
 
 def _pull(A, N, P, pairs, copies, y, near, rho, prox):
@@ -379,7 +379,7 @@ def _pull(A, N, P, pairs, copies, y, near, rho, prox):
     e, t = np.nonzero(near)
     for end in (0, 1):
         dual = y[e, t, end]                                      # [K, k]
-        w = np.where(np.any(np.abs(dual) > 1e-12, axis=1), rho, prox * rho)
+        w = np.where(reduce_last(np.abs(dual) > 1e-12, np.logical_or), rho, prox * rho)
         row = pairs[e, end] * T + t
         weight += np.bincount(row, w, A * T)
         for j in range(k):
@@ -393,7 +393,7 @@ def _pull(A, N, P, pairs, copies, y, near, rho, prox):
 
 def _largest(diff) -> float:
     """The largest norm over the last axis (0 for no entries)."""
-    return float(np.sqrt(np.square(diff).sum(axis=-1).max())) if diff.size else 0.0
+    return float(np.sqrt(reduce_last(diff * diff).max())) if diff.size else 0.0
 
 
 def _joined(parts, A) -> AgentsResult:

@@ -27,10 +27,9 @@ _PATTERNS: dict = {}                         # key -> Code.jacobian_pattern
 class Code:
     """The generated functions of one model and scheme (see `core_ddp.codegen`).
 
-    params: ((name, shape), ...) in the order of the parameter vector p
-    (a discretization's dt last); defaults: the definition's parameter values
-    (flat, dt not among them); hess_index:
-    [E, 3] of (i, j, k), j <= k, the second derivatives the model has;
+    params: ((name, shape), ...) in the order of the parameter vector p (a discretization's
+    dt last); defaults: the definition's parameter values (flat, dt not among them);
+    hess_index: [E, 3] of (i, j, k), j <= k, the second derivatives the model has;
     time_step: "dt" (continuous: t advances by dt a step) or "1" (discrete).
     """
 

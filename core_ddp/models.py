@@ -92,10 +92,9 @@ class SecondOrder:
     backward pass contracts these with V'_x at each step, so a sparse list
     is what makes the DDP term cheap.
 
-    Each defaults to the other: the entries from the contraction at every
-    basis vector (dense), the contraction from the entries. A model with
-    neither gets every entry by central differences of its jacobians (dense,
-    with a `FiniteDifferenceWarning` once).
+    Each defaults to the other: the entries from the contraction at every basis vector
+    (dense), the contraction from the entries. A model with neither gets every entry by
+    central differences of its jacobians (dense, with a `FiniteDifferenceWarning` once).
     """
 
     def hessian_contraction(self, X: np.ndarray, U: np.ndarray, lam: np.ndarray):
@@ -220,13 +219,12 @@ def entries_from_contraction(contract, X, U, n, m, who="the model"):
 class Dynamics(SecondOrder):
     """Base class of discrete-time dynamics x_{k+1} = f(x_k, u_k).
 
-    Subclasses set ``n`` and ``m`` and implement ``f``, and for speed and
-    accuracy ``jacobians`` and one form of `SecondOrder` (without them central
-    finite differences are taken, with a `FiniteDifferenceWarning` once);
-    `core_ddp.define` generates all of it from one definition. ``step(x, u, t)``
-    (one unbatched transition at step t, used by the rollout) defaults to a
-    one-row call of ``f``. ``derivatives`` returns everything the solver needs in one call;
-    override it where the parts share work.
+    Subclasses set ``n`` and ``m`` and implement ``f``, and for speed and accuracy
+    ``jacobians`` and one form of `SecondOrder` (without them central finite differences are
+    taken, with a `FiniteDifferenceWarning` once); `core_ddp.define` generates all of it
+    from one definition. ``step(x, u, t)`` (one unbatched transition at step t, used by the
+    rollout) defaults to a one-row call of ``f``. ``derivatives`` returns everything the
+    solver needs in one call; override it where the parts share work.
     """
 
     n: int

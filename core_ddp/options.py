@@ -114,15 +114,14 @@ class Options:
     """Solver settings; every field has the default given below.
 
     Methods, by what the backward pass keeps of the term sum_i V'_x,i d2 f_i: ``"ddp"``
-    always (quadratic convergence near the optimum); ``"ilqr"`` never (Gauss-Newton:
-    linear where V'_x f_xx is comparable to the cost Hessian); ``"hybrid"`` (default)
-    a full DDP pass whenever every Q_uu passes lambda_min(Q_uu) > xi at the current mu,
-    a Gauss-Newton pass in the iterations where one does not (mu rises only when even
-    that fails): no huge mu while the terminal gradient is large, pure DDP near the
-    optimum. Regularization: ``"control"`` adds mu I to Q_uu (eq. 20); ``"state"`` adds
-    mu I to V'_xx inside Q_uu and Q_ux (eqs. 21-22; Tassa, Erez and Todorov 2012).
-    Either way Q_uu must pass lambda_min(Q_uu) > xi, tested by a Cholesky factorisation
-    of Q_uu - xi I, or mu rises.
+    always (quadratic convergence near the optimum); ``"ilqr"`` never (Gauss-Newton: linear
+    where V'_x f_xx is comparable to the cost Hessian); ``"hybrid"`` (default) a full DDP
+    pass whenever every Q_uu passes lambda_min(Q_uu) > xi at the current mu, a Gauss-Newton
+    pass in the iterations where one does not (mu rises only when even that fails): no huge
+    mu while the terminal gradient is large, pure DDP near the optimum. Regularization:
+    ``"control"`` adds mu I to Q_uu (eq. 20); ``"state"`` adds mu I to V'_xx inside Q_uu and
+    Q_ux (eqs. 21-22; Tassa, Erez and Todorov 2012). Either way Q_uu must pass
+    lambda_min(Q_uu) > xi, tested by a Cholesky factorisation of Q_uu - xi I, or mu rises.
     """
 
     method: str = "hybrid"              # "hybrid" | "ddp" | "ilqr"
@@ -139,10 +138,9 @@ class Options:
     mu_factor: float = 1.6              # base factor of the mu schedule (Tassa et al. 2012)
     eps: tuple[float, ...] = _default_eps()  # line-search step sizes, decreasing, eps[0] == 1
     accept_ratio: float = 1e-4          # step accepted when actual / expected reduction > this
-    eps_batch: int = 4                  # numpy: step sizes rolled out together, the next
-                                        # ones only for agents that reject all of these
-                                        # (20 robots: 1 to 1/8 cover all but 4 of 3,038
-                                        # accepted steps)
+    eps_batch: int = 4                  # numpy: step sizes rolled out together, the next ones
+                                        # only for agents that reject all of these (20 robots:
+                                        # 1 to 1/8 cover all but 4 of 3,038 accepted steps)
     hybrid_progress: float = 1e-3       # hybrid: no more Gauss-Newton passes once one cuts J less
     boxqp: BoxQPOptions = field(default_factory=BoxQPOptions)   # control limits' QP; a
                                         # dict of its fields is accepted

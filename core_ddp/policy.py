@@ -3,10 +3,10 @@
     u_t = U_t + eps k_t + K_t dx_t,   dx_t = difference(x_t, X_t)   (x_t - X_t by default),
 
 clipped into `bounds`: eq. 19 of the course sheet. With k = 0 it is a plan's tracking
-controller; with the k of a backward pass and eps in (0, 1], the line search of
-Algorithm 2. `difference` is for states on a manifold (an angle wrapped to (-pi, pi]).
-The solver's rollout, recursive MPC and a robot's control loop all call `action`; a
-receding horizon warm-starts from `shifted` and `window`.
+controller; with the k of a backward pass and eps in (0, 1], the line search of Algorithm 2.
+`difference` is for states on a manifold (an angle wrapped to (-pi, pi]). The solver's
+rollout, recursive MPC and a robot's control loop all call `action`; a receding horizon
+warm-starts from `shifted` and `window`.
 """
 
 from __future__ import annotations

@@ -16,12 +16,11 @@ course sheet's Algorithm 2 (IADP with line search), one small function a phase:
 4. `accept_or_regularize`: accepted, lower mu; none accepted, raise mu;
 5. `stopping_criterion`: the relative cost change, or mu past mu_max.
 
-Every phase works on arrays with a leading agent axis (X [A, N+1, n], U [A, N, m], mu
-[A]) and a `live` mask: an agent that converged or failed stops moving, the others go
-on. `solve` is one agent; `core_ddp.agents.solve_agents` (the robots of a consensus) is
-A of one model, each with its own cost. One backward pass (numpy batched over the
-agents, or the compiled one agent by agent), one rollout and one regularization
-schedule serve both.
+Every phase works on arrays with a leading agent axis (X [A, N+1, n], U [A, N, m], mu [A])
+and a `live` mask: an agent that converged or failed stops moving, the others go on. `solve`
+is one agent; `core_ddp.agents.solve_agents` (the robots of a consensus) is A of one model,
+each with its own cost. One backward pass (numpy batched over the agents, or the compiled
+one agent by agent), one rollout and one regularization schedule serve both.
 """
 
 from __future__ import annotations
@@ -87,13 +86,13 @@ class IterationInfo:
 class Result:
     """Outcome of `solve`.
 
-    X: [N+1, n], U: [N, m] the final trajectory; K: [N, m, n], k: [N, m] the last
-    backward pass's gains (u = U + k + K (x - X) about the previous nominal; as a
-    tracking controller, `policy`); cost; costs: [iterations + 1] before the first and
-    after every iteration; reason: why the solver stopped; timings: seconds in
-    'derivatives', 'backward', 'rollout', 'total', and 'compile' (numba's compilation
-    or cache loading before the clock started); info: the dynamics' optional
-    ``summary(X, U)`` of the final trajectory (barrier states: the minimum of each h_i).
+    X: [N+1, n], U: [N, m] the final trajectory; K: [N, m, n], k: [N, m] the last backward
+    pass's gains (u = U + k + K (x - X) about the previous nominal; as a tracking
+    controller, `policy`); cost; costs: [iterations + 1] before the first and after every
+    iteration; reason: why the solver stopped; timings: seconds in 'derivatives',
+    'backward', 'rollout', 'total', and 'compile' (numba's compilation or cache loading
+    before the clock started); info: the dynamics' optional ``summary(X, U)`` of the final
+    trajectory (barrier states: the minimum of each h_i).
     """
 
     X: np.ndarray
@@ -197,8 +196,17 @@ class _Loop:
     reasons: list
     costs_log: list
     log: list
-    eps_groups: list    # the line search's step sizes, in the groups rolled out together
     exp: dict = field(default_factory=dict)
+
+    @property
+    def eps_groups(self) -> list:
+        """The line search's step sizes in the groups rolled out together: eps_batch at once
+        in numpy (rows of one rollout), one by one compiled or for a model of time."""
+        b = 1 if getattr(self.dynamics, "timed", False) else self.opts.eps_batch
+        if self.opts.compiled and rollout_compiled is not None:
+            if self.dynamics.compiled_step() is not None:
+                b = 1
+        return [self.opts.eps[i:i + b] for i in range(0, len(self.opts.eps), b)]
 
     def rows(self, arrays: list, agents: list) -> np.ndarray:
         """The agents' entries of `arrays` stacked [len(agents), ...] (one agent: a view)."""
@@ -221,14 +229,12 @@ def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callba
           options: Options | None = None, **overrides) -> Result:
     """Minimise cost.total(X, U) subject to X[t+1] = dynamics.f(X[t], U[t]), X[0] = x0.
 
-    x0: [n]. U0: [N, m] initial controls, or a `Policy` (X [N+1, n], U [N, m],
-    K [N, m, n], k [N, m]) whose closed-loop rollout from x0 is the initial
-    trajectory (the warm start of IADP(x0, K, k, N) and of recursive MPC).
-    control_bounds: (lower, upper), each a scalar, [m] or [N, m]. callback:
-    called with an `IterationInfo` after every iteration; returning True stops
-    the solver. Options: an `Options`, and/or its fields as keywords
-    (method=, regularization=, max_iter=, verbose=, ...). This is `iterate` with one
-    agent.
+    x0: [n]. U0: [N, m] initial controls, or a `Policy` (X [N+1, n], U [N, m], K [N, m, n],
+    k [N, m]) whose closed-loop rollout from x0 is the initial trajectory (the warm start of
+    IADP(x0, K, k, N) and of recursive MPC). control_bounds: (lower, upper), each a scalar,
+    [m] or [N, m]. callback: called with an `IterationInfo` after every iteration; returning
+    True stops the solver. Options: an `Options`, and/or its fields as keywords (method=,
+    regularization=, max_iter=, verbose=, ...). This is `iterate` with one agent.
     """
     opts = options or Options()
     if overrides:
@@ -357,17 +363,7 @@ def _start(dynamics, costs, x0, U0, bounds, opts, t_start) -> _Loop:
                  {"derivatives": 0.0, "backward": 0.0, "rollout": 0.0}, K=[K] * A, k=[k] * A,
                  use_gn=[opts.method != "ddp"] * A, live=[True] * A, converged=[False] * A,
                  reasons=["max_iter: iteration limit reached"] * A,
-                 costs_log=[[j] for j in J], log=[[] for _ in range(A)],
-                 eps_groups=_eps_groups(dynamics, opts))
-
-
-def _eps_groups(dynamics, opts: Options) -> list:
-    """The step sizes eps in groups: eps_batch at once in numpy (rows of one rollout), one
-    by one where the rollout is compiled or the model depends on time."""
-    one_by_one = (opts.compiled and rollout_compiled is not None
-                  and dynamics.compiled_step() is not None) or getattr(dynamics, "timed", False)
-    b = 1 if one_by_one else opts.eps_batch
-    return [opts.eps[i:i + b] for i in range(0, len(opts.eps), b)]
+                 costs_log=[[j] for j in J], log=[[] for _ in range(A)])
 
 
 def _is_trajectory(dynamics, x0, warm: Policy, bounds, rtol=1e-12) -> bool:
@@ -568,11 +564,12 @@ def _record(loop: _Loop, a: int, it: int, trial: _Trial, mu_used: float, gauss_n
 
 
 def step_size(k, U):
-    """Tassa's measure of the feed-forward step: mean_t max_i |k_t,i| / (|u_t,i| + 1)."""
-    r = np.abs(U)
+    """Tassa's measure of the feed-forward step: mean_t max_i |k_t,i| / (|u_t,i| + 1) of k,
+    U [N, m] (worked on [m, N] copies: numpy's max over a short last axis is slow)."""
+    r = np.abs(U.T, order="C")
     r += 1.0
-    np.divide(np.abs(k), r, out=r)
-    return float(r.max(axis=1).sum()) / r.shape[0]
+    np.divide(np.abs(k.T), r, out=r)
+    return float(r.max(axis=0).sum()) / r.shape[1]
 
 
 def expand(dynamics: Dynamics, costs, X, U, method: str, first=False, compiled=True,

@@ -59,13 +59,12 @@ def plan_consensus(starts, goals, cfg: PlanConfig, arena: Arena, dt: float, N: i
                    margin: float, executor=in_process, key: str | None = "plan.N",
                    consensus: ConsensusOptions = ConsensusOptions(), stages: int = 2) -> Plan:
     """The consensus `Planner`: M robots from starts [M, 3] to goals [M, 3], kept `margin`
-    apart; executor: where the robots' DDP runs, consensus: its settings
-    (`core_ddp.consensus`). Robots that a
-    crossing leaves short of their goals after N steps get there in a second stage, a
-    consensus of FINISH_STEPS from where the first ends (`stages`: how many at most).
-    key: the setting of N that an error advises to lengthen (None: no advice). Raises
-    ValueError for a bad pose or horizon and PlanError before any motion when a robot's
-    plan or the consensus fails."""
+    apart; executor: where the robots' DDP runs, consensus: its settings (`core_ddp.
+    consensus`). Robots that a crossing leaves short of their goals after N steps get there
+    in a second stage, a consensus of FINISH_STEPS from where the first ends (`stages`: how
+    many at most). key: the setting of N that an error advises to lengthen (None: no
+    advice). Raises ValueError for a bad pose or horizon and PlanError before any motion
+    when a robot's plan or the consensus fails."""
     t_start = time.perf_counter()
     starts, goals = checked_poses(starts, goals, cfg, arena, dt, N, key)
     M = len(starts)

@@ -1,15 +1,14 @@
 """The robots of a session: their starts and goals, from [fleet] (or [plan] for one robot),
-checked before any robot exists. The joint state is (x_1, y_1, theta_1, ..., theta_M)
-[3 M], the controls the 2 M wheel speeds (omega_l1, omega_r1, ...), in plans, data files
-and logs.
+checked before any robot exists. The joint state is (x_1, y_1, theta_1, ..., theta_M) [3 M],
+the controls the 2 M wheel speeds (omega_l1, omega_r1, ...), in plans, data files and logs.
 
-The default layout (`layout`) spreads the robots in columns 0.5 m apart or more, so that
-the testbed's initializer can bring them from their chargers to their starts: Robotarium
-2.1.0 (rps/robotarium.py `initialize`) drives them there behind its unicycle barrier
-certificate until every robot is within 0.05 m and 0.2 rad of its pose, and starts it
-cannot reach are never reached (the constructor does not return; the user guide: "if your
-experiment cannot consistently reach the initial conditions, it will likely be rejected
-during verification"). `check_reachable` refuses and warns before a robot exists.
+The default layout (`layout`) spreads the robots in columns 0.5 m apart or more, so that the
+testbed's initializer can bring them from their chargers to their starts: Robotarium 2.1.0
+(rps/robotarium.py `initialize`) drives them there behind its unicycle barrier certificate
+until every robot is within 0.05 m and 0.2 rad of its pose, and starts it cannot reach are
+never reached (the constructor does not return; the user guide: "if your experiment cannot
+consistently reach the initial conditions, it will likely be rejected during verification").
+`check_reachable` refuses and warns before a robot exists.
 """
 
 from __future__ import annotations

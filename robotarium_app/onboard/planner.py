@@ -37,12 +37,12 @@ from .model import (
     wrap,
 )
 
-# The initial guess of a joint plan: every robot turning slowly counter-clockwise on the
-# spot (wheel speeds -ROUNDABOUT, +ROUNDABOUT rad/s). From standing still, robots placed
-# symmetrically (the default layout) push on each other's barrier states equally from
-# both sides and DDP stalls (mu_max); a common sense of turning breaks the tie, and the
-# plans go round the centre like a roundabout. One robot, or robots planned without the
-# pair constraint (margin None), start from standing still.
+# The initial guess of a joint plan: every robot turning slowly counter-clockwise on the spot
+# (wheel speeds -ROUNDABOUT, +ROUNDABOUT rad/s). From standing still, robots placed
+# symmetrically (the default layout) push on each other's barrier states equally from both
+# sides and DDP stalls (mu_max); a common sense of turning breaks the tie, and the plans go
+# round the centre like a roundabout. One robot, or robots planned without the pair
+# constraint (margin None), start from standing still.
 ROUNDABOUT = 0.2
 
 

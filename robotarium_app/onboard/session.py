@@ -28,8 +28,8 @@ LABELS = {"ff": "feed-forward only", "ffb": "feed-forward + feedback",
 
 
 # On the floor, one robot: the planned path blue, dashed, from a green start to a red goal,
-# the executed path orange. Several: each robot in its own colour (planned dashed,
-# executed solid).
+# the executed path orange. Several: each robot in its own colour (planned dashed, executed
+# solid).
 ROBOT_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink",
                 "tab:olive", "tab:cyan", "tab:red", "tab:gray")
 
@@ -228,10 +228,10 @@ def run_session(robot, cfg, mode="both", folder=None, say=print, executor=in_pro
     """Plan and run the experiments of `mode` (cfg: a config with [plan], [fleet] and
     [experiment]); returns {name: ExperimentLog} in run order.
 
-    Each experiment is planned from the pose measured at its start; a plan
-    that fails raises PlanError before the robot moves. folder: where each
-    experiment's robotarium_<name>.npz is saved as soon as it ends (the testbed
-    run: the working directory), or None (the caller writes `log.arrays()`).
+    Each experiment is planned from the pose measured at its start; a plan that fails raises
+    PlanError before the robot moves. folder: where each experiment's robotarium_<name>.npz
+    is saved as soon as it ends (the testbed run: the working directory), or None (the
+    caller writes `log.arrays()`).
     """
     f = fleet(cfg)
     start = robot.pose().reshape(f.M, 3)
