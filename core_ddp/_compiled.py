@@ -329,7 +329,7 @@ def _q_blocks(lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz, M, Mt, J):
     Qz [p] = l_z + J^T V'_x, Qzz [p, p] = l_zz + J^T V'_xx J with J = [f_x, f_u], using
     only J's nonzeros (J [n, p] scratch; M [n, p] = V'_xx J, built as Mt [p, n] from rows
     of the symmetric V'_xx); every loop that carries the flops runs along a contiguous
-    row. Qzz full (both triangles)."""
+    row. Qzz full: its upper triangle summed, the lower the mirror (Qzz is symmetric)."""
     n, m = fu.shape
     p = n + m
     for r in range(n):
@@ -359,13 +359,16 @@ def _q_blocks(lx, lu, lxx, lux, luu, fx, fu, Vx, Vxx, Qz, Qzz, M, Mt, J):
             Qzz[n + a, b] = lux[a, b]
         for b in range(m):
             Qzz[n + a, n + b] = luu[a, b]
-    for r in range(n):                     # Qz += J^T V'_x, Qzz[c] += J[r, c] M[r]
+    for r in range(n):                     # Qz += J^T V'_x, Qzz[c, c:] += J[r, c] M[r, c:]
         for c in range(p):
             v = J[r, c]
             if v != 0.0:
                 Qz[c] += v * Vx[r]
-                for b in range(p):
+                for b in range(c, p):
                     Qzz[c, b] += v * M[r, b]
+    for c in range(p):                     # the lower triangle: the upper's mirror
+        for b in range(c):
+            Qzz[c, b] = Qzz[b, c]
 
 
 _A1, _A2, _A3 = (numba.types.Array(numba.float64, d, "A") for d in (1, 2, 3))

@@ -6,9 +6,9 @@ J = [f_x, f_u] (`_compiled._q_blocks`), is written out as LLVM IR with one multi
 structural nonzero and compiled by numba's own LLVM: no loops, no tests of J's entries, every
 intermediate in a register. The sums run in the order of `_q_blocks`, so both give the same
 bits (the tests check it), but for the sign of a zero and where V' is infinite (the loops
-skip J's entries that are exactly zero, the kernel multiplies them). Part 1's quadrotor
-(62 nonzeros of 192): the Q blocks of 800 steps in 0.30 ms instead of 0.81 ms, a whole
-backward pass in 0.79 ms instead of 1.30 ms.
+skip J's entries that are exactly zero, the kernel multiplies them). Both sum Qzz's upper
+triangle only and mirror it (a fifth off the pass). Part 1's quadrotor (62 nonzeros of
+192): a Gauss-Newton backward pass of 800 steps in 0.70 ms against the loops' 1.21 ms.
 
 Numba's own compiler takes minutes on such a function (its passes grow with the statement
 count), so the IR is written here and handed to LLVM, which takes 0.2 s for the quadrotor
@@ -119,8 +119,8 @@ def ir_text(pattern: np.ndarray, name: str = "q_blocks") -> str:
     """LLVM IR of `void name(i64 addresses of ARGS)`: arrays of doubles, C order, lx [n],
     lu [m], lxx [n, n], lux [m, n], luu [m, m], fx [n, n], fu [n, m], Vx [n], Vxx [n, n]
     -> Qz [p], Qzz [p, p] (both triangles), p = n + m. The sums are those of `_q_blocks`:
-    M[i, c] = sum_r J[r, c] V'_xx[r, i] (eq. 6's J^T V'_xx J), then each entry of Qz and Qzz
-    from l_z, over r ascending."""
+    M[i, c] = sum_r J[r, c] V'_xx[r, i] (eq. 6's J^T V'_xx J), then each entry of Qz and of
+    Qzz's upper triangle (the lower is its mirror) from l_z, over r ascending."""
     n, p = pattern.shape
     m = p - n
     lines, loaded, count = [], {}, [0]
@@ -172,12 +172,14 @@ def ir_text(pattern: np.ndarray, name: str = "q_blocks") -> str:
         for r in rows[c]:
             acc = op("fadd", acc, op("fmul", J(r, c), load("Vx", r)))
         store("Qz", c, acc)
-    for c in range(p):
-        for b in range(p):
+    for c in range(p):          # the upper triangle, mirrored (Qzz is symmetric)
+        for b in range(c, p):
             acc = l_zz(c, b)
             for r in rows[c] if rows[b] else ():
                 acc = op("fadd", acc, op("fmul", J(r, c), M[r, b]))
             store("Qzz", c * p + b, acc)
+            if b != c:
+                store("Qzz", b * p + c, acc)
     return (f"define void @{name}(" + ", ".join(f"i64 %{a}" for a in ARGS) + ") {\nentry:\n"
             + "\n".join(lines) + "\n  ret void\n}\n")
 
