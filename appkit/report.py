@@ -14,6 +14,7 @@ reportlab; every file goes through an `appkit.output.Run`.
 from __future__ import annotations
 
 import json
+import re
 import time
 from pathlib import Path
 from xml.sax.saxutils import escape
@@ -203,6 +204,15 @@ def build(run) -> Path:
     return path
 
 
+# A number in e-notation ("4.9e+04", "1e-06"): printed as 4.9×10^4, 10^-6 a superscript.
+SCIENTIFIC = re.compile(r"(?<![\w.])(\d+(?:\.\d+)?)e([+-]?)0*(\d+)(?!\w|\.\d)")
+
+
+def _powers(m) -> str:
+    sign = "-" if m.group(2) == "-" else ""
+    return f"{m.group(1)}&#215;10<super>{sign}{m.group(3)}</super>"
+
+
 class _Maths:
     """Maths typeset by matplotlib's mathtext as images in `folder`: "$...$" inline in a
     paragraph, a paragraph "$$...$$" displayed on its own line."""
@@ -245,7 +255,7 @@ class _Maths:
         out = []
         for i, part in enumerate(MATHS.split(text)):
             if i % 2 == 0:
-                out.append(escape(part))
+                out.append(SCIENTIFIC.sub(_powers, escape(part)))
                 continue
             png, w, h, depth = self._render(part[1:-1], style.fontSize)
             out.append(f'<img src="{png}" width="{w:.2f}" height="{h:.2f}" '

@@ -14,6 +14,7 @@ from appkit import report, results
 from appkit.document import ReportConfig, fill, quoted_keys
 from appkit.fields import as_dict
 from appkit.output import Run
+from appkit.report import SCIENTIFIC
 from quadrotor import config, part1, part2, part3
 
 SHORT = {"part1": {"N": 200}, "model": {"dt": 0.04},
@@ -197,18 +198,25 @@ def test_the_pdf_reads_as_prose_and_its_figures_print_at_size(written):
     assert not repeated, repeated
 
 
+def printed(text: str) -> str:
+    """text as the PDF reads back: 7.58e+03 printed 7.58×10 with a superscript 3."""
+    return SCIENTIFIC.sub(lambda m: f"{m.group(1)}×10{'-' if m.group(2) == '-' else ''}"
+                                    f"{m.group(3)}", text)
+
+
 def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_show(written,
                                                                                    parts):
     """The sentences read back from the PDF against the solver's own iterates (costs) and
     the gains saved beside the report, computed here."""
     _, ps = parts
     res = ps[0].plan
-    with pdfplumber.open(written / "report.pdf") as pdf:
-        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+    with pdfplumber.open(written / "report.pdf") as pdf:   # a superscript within 4 pt: its line
+        text = " ".join((p.extract_text(y_tolerance=4) or "").replace("\n", " ")
+                        for p in pdf.pages)
     gaps = np.array(res.costs[:-1]) - res.cost
     gaps = gaps[gaps > 1e-15 * abs(res.cost)][-4:]
     factors = ", ".join(f"{f:.3g}" for f in gaps[:-1] / gaps[1:])
-    assert f"falls by factors of {factors} over the last iterations" in text
+    assert printed(f"falls by factors of {factors} over the last iterations") in text
     q = np.log(gaps[-1] / gaps[-2]) / np.log(gaps[-2] / gaps[-3])
     words = "about quadratic" if q >= 1.8 else "superlinear" if q >= 1.15 else "linear"
     assert f"{words} convergence (an order of {q:.2f}" in text
