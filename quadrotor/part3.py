@@ -24,8 +24,11 @@ from core_ddp import (
     solve,
     solve_constrained,
 )
+from core_ddp.backward import backward_pass
 from core_ddp.barrier import BARRIERS, COMBINES
-from core_ddp.solver import in_words
+from core_ddp.options import Options
+from core_ddp.rollout import rollout
+from core_ddp.solver import expand, in_words
 
 from . import animation, mpc, plots
 from .config import Config
@@ -75,6 +78,8 @@ class BarrierSolve:
     solve_time_s: float           # of both solves when it was repeated
     regularization: str           # the one that gave `result`
     note: str = ""                # why it was repeated, if it was
+    cost: object = None           # the problem's cost (part 1's lifted, plus the barrier states')
+    z0: np.ndarray = None         # its initial state (x0 with its barrier states)
 
 
 def solve_barrier(config: Config, prob: Problem, combine=None, verbose=False,
@@ -100,7 +105,7 @@ def solve_barrier(config: Config, prob: Problem, combine=None, verbose=False,
         res = solve(g, cost, z0, prob.U0, method=c.method, regularization=regularization,
                     max_iter=c.max_iter, verbose=verbose)
         elapsed += res.timings["total"]
-    return BarrierSolve(g, res, elapsed, regularization, note)
+    return BarrierSolve(g, res, elapsed, regularization, note, cost, z0)
 
 
 @dataclass
@@ -149,6 +154,10 @@ class Part3Summary:
     stop: str = ""               # why the solver stopped, in words
     segment_clearance_m: list = None   # per sphere, between the time steps (`segment_clearance`)
     longest_step_m: float = None       # of the path: the longest of those segments
+    mu_peak: float = None              # the largest regularization a pass ran at
+    mu_rises: list = None              # the iterations (after the first) where mu rose
+    mu_zero_from: int | None = None    # the iteration from which mu stays 0 (None: never)
+    first_pass: dict = None            # the first backward pass at mu = 0 (`first_pass`)
     variants: list | None = omit_if_none()
     alphas: list | None = omit_if_none()     # [AlphaRow]: the weight's effect
     routes: list | None = omit_if_none()     # [Route]: barrier states against constraints
@@ -241,7 +250,9 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
                      [{"name": n, "center": list(cc), "radius": r} for cc, r, n in SPHERES],
                      clearance(X), clearance(part1.plan.X), in_words(res.reason),
                      segment_clearance_m=segment_clearance(X),
-                     longest_step_m=float(np.linalg.norm(np.diff(X[:, :3], axis=0), axis=1).max()))
+                     longest_step_m=float(np.linalg.norm(np.diff(X[:, :3], axis=0), axis=1).max()),
+                     **regularization_trace(res.log),
+                     first_pass=first_pass(g, main.cost, main.z0, prob.U0, main.regularization))
     notes = [main.note]
     solved = {variant_key(c.barrier, c.combine): res}
     if c.compare:
@@ -420,6 +431,30 @@ REFERENCES = {
                   "on Intelligent Robots and Systems (IROS), 2019.",
 }
 
+def first_pass(g, cost, z0, U0, regularization: str) -> dict:
+    """The first backward pass along the initial guess at mu = 0, full DDP and Gauss-Newton
+    (without the second-order term sum_i V'_x,i d2 f_i): {"steps", "full_fails_at" (the
+    step whose Q_uu fails lambda_min > xi, counted back from the end; None: none fails),
+    "gauss_newton_ok"}."""
+    X, U, _ = rollout(g, z0, U0)
+    exp = expand(g, cost, X, U, "ddp")
+    opts = Options(regularization=regularization)
+    full, gn = (backward_pass(exp, 0.0, opts, second, None, U, np.zeros_like(U))
+                for second in (True, False))
+    return {"steps": len(U), "full_fails_at": None if full.ok else int(full.failed_at),
+            "gauss_newton_ok": bool(gn.ok)}
+
+
+def regularization_trace(log) -> dict:
+    """Of a solve's log: the largest mu a pass ran at, the iterations after the first where
+    mu rose (a pass failed below it), and the iteration from which it stays 0."""
+    mu = [r.mu for r in log]
+    zero = next((i for i in range(len(mu)) if not any(mu[i:])), None)
+    return {"mu_peak": float(max(mu, default=0.0)),
+            "mu_rises": [log[i].iteration for i in range(1, len(mu)) if mu[i] > mu[i - 1]],
+            "mu_zero_from": None if zero is None else log[zero].iteration}
+
+
 def discussion(s: Part3Summary) -> list:
     """The first paragraphs, worded from the data: whether the paths enter a sphere, and
     how much closer the path comes between its time steps than at them."""
@@ -446,7 +481,30 @@ def discussion(s: Part3Summary) -> list:
         "between consecutive steps (the path to first order; the longest is "
         "{part3.longest_step_m:.2cm}) the clearances are "
         f"({{part3.segment_clearance_m:.3f}}) m, {between}.",
+        regularization_sentence(s),
     ]
+
+
+def regularization_sentence(s: Part3Summary) -> str:
+    """How the regularization ran, from `regularization_trace`."""
+    rises = s.mu_rises or []
+    again = "it never rises again" if not rises else (
+        f"it rises again in iteration{'s' if len(rises) > 1 else ''} "
+        f"{', '.join(map(str, rises[:-1]))}{' and ' if len(rises) > 1 else ''}{rises[-1]}, "
+        "where a pass failed below it")
+    zero = ("is zero from iteration {part3.mu_zero_from} of {part3.iterations} on"
+            if s.mu_zero_from is not None else "never returns to zero")
+    p = s.first_pass or {}
+    cause = ("" if p.get("full_fails_at") is None or not p.get("gauss_newton_ok") else
+             " Along the hover guess, without regularization, the full pass finds $Q_{uu}$ "
+             "not positive definite at step {part3.first_pass.full_fails_at} of "
+             "{part3.first_pass.steps}, while a Gauss-Newton pass goes through: it is the "
+             "second-order term $\\sum_i V'_{x,i} \\nabla^2 f_i$ of the full pass that needs "
+             "the regularization.")
+    return ("The regularization does its work at the start ([#fig:part3_convergence], lower "
+            "panel): the backward passes of the first iteration find no positive-definite "
+            "$Q_{uu}$ until $\\mu$ reaches {part3.mu_peak:.2g}; from there $\\mu$ decays by "
+            f"the schedule's factor; {again}, and {zero}.{cause}")
 
 VARIANT_DISCUSSION = [
     "The barrier functions differ far from the spheres ([#tab:variants] and "

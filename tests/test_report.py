@@ -156,6 +156,44 @@ def test_part3_compares_every_barrier_function(parts):
     assert main.cost == s.cost
 
 
+def test_part3s_regularization_sentence_is_what_the_solve_did(written):
+    """The regularization as it ran (the solver's log, solved here again) and the first
+    pass along the guess (here by the numpy recursion, the run used the compiled one)."""
+    from core_ddp.backward import backward_pass
+    from core_ddp.options import Options
+    from core_ddp.rollout import rollout
+    from core_ddp.solver import expand
+    cfg = config.load(overrides=SHORT)
+    prob = part1.build(cfg)
+    b = part3.solve_barrier(cfg, prob)
+    log = b.result.log
+    mu = [r.mu for r in log]
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = " ".join((p.extract_text(y_tolerance=4) or "").replace("\n", " ")
+                        for p in pdf.pages)
+    assert printed(f"reaches {max(mu):.2g}; from there") in text
+    rises = [log[i].iteration for i in range(1, len(mu)) if mu[i] > mu[i - 1]]
+    if rises:
+        said = ", ".join(map(str, rises[:-1])) + (" and " if len(rises) > 1 else "") + \
+            str(rises[-1])
+        assert f"rises again in iteration{'s' if len(rises) > 1 else ''} {said}," in text
+    else:
+        assert "it never rises again" in text
+    zero = [i for i in range(len(mu)) if not any(mu[i:])]
+    assert (f"is zero from iteration {log[zero[0]].iteration} of {len(log)} on" if zero else
+            "never returns to zero") in text
+    X, U, _ = rollout(b.dynamics, b.z0, prob.U0, compiled=False)
+    exp = expand(b.dynamics, b.cost, X, U, "ddp", compiled=False)
+    opts = Options(regularization=b.regularization, compiled=False)
+    full, gn = (backward_pass(exp, 0.0, opts, second, None, U, np.zeros_like(U))
+                for second in (True, False))
+    if not full.ok and gn.ok:
+        assert f"not positive definite at step {full.failed_at} of {len(U)}, while a " \
+               f"Gauss-Newton pass goes through" in text
+    else:
+        assert "while a Gauss-Newton pass goes through" not in text
+
+
 def test_no_compare_means_no_variants(parts):
     cfg, _ = parts
     cfg = replace(cfg, part3=replace(cfg.part3, compare=False))
