@@ -728,6 +728,29 @@ def rollout_compiled(step, p, settings, x0, U_ff, K, X_bar, box):
     return X, U, True
 
 
+@numba.njit(numba.float64(_R2, _R2, _R1, _R1, _R1, _R1, _R1, _R1), cache=True,
+            error_model="numpy")
+def quadratic_total(X, U, x_ref, u_ref, q, r, q_N, qf):
+    """`core_ddp.models.QuadraticCost.total` for diagonal weights (q, r, q_N: the diagonals
+    of Q, R, Qf) about constant references x_ref [n], u_ref [m], without the cross and
+    linear running terms: sum_t 0.5 (dx^T Q dx + du^T R du) + 0.5 dx_N^T Qf dx_N + qf .
+    dx_N of X [N+1, n], U [N, m]."""
+    N, m = U.shape
+    n = X.shape[1]
+    J = 0.0
+    for t in range(N):
+        for i in range(n):
+            d = X[t, i] - x_ref[i]
+            J += 0.5 * q[i] * d * d
+        for i in range(m):
+            d = U[t, i] - u_ref[i]
+            J += 0.5 * r[i] * d * d
+    for i in range(n):
+        d = X[N, i] - x_ref[i]
+        J += (0.5 * q_N[i] * d + qf[i]) * d
+    return J
+
+
 # ---- barrier states by composition ---------------------------------------------------------
 # A safety kernel has the step's signature, h(y, u, p, t, out): out [k] the values of k
 # safety functions at the state y. `quadric_h` evaluates quadrics packed in p; a

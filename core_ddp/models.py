@@ -27,6 +27,11 @@ import numpy as np
 
 from ._checks import as_finite_array, as_weight_matrix
 
+try:  # the compiled total of a quadratic cost, where numba is installed
+    from ._compiled import quadratic_total
+except ImportError:
+    quadratic_total = None
+
 
 class CompiledStep(NamedTuple):
     """A model's step for the compiled rollout (`core_ddp.rollout`).
@@ -345,6 +350,12 @@ class SumCost(Cost):
                                            self.b.terminal_derivatives(x)))
 
 
+def _floats(a, columns: int) -> bool:
+    """Whether a is a float64 array [rows, columns]."""
+    return isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 2 and \
+        a.shape[1] == columns
+
+
 class QuadraticCost(Cost):
     """J = sum_{k<N} [0.5 dx_k^T Q dx_k + 0.5 du_k^T R du_k + dx_k^T S du_k + q^T dx_k + r^T du_k]
            + 0.5 dx_N^T Qf dx_N + qf^T dx_N,   dx = x - x_ref, du = u - u_ref.
@@ -367,6 +378,11 @@ class QuadraticCost(Cost):
         self.x_ref = self._reference(x_ref, "x_ref", self.n)
         self.u_ref = self._reference(u_ref, "u_ref", self.m)
         self._linear_terms = bool(np.any(self.S) or np.any(self.q) or np.any(self.r))
+        if quadratic_total is not None:   # diagonal weights (and this class's terminal cost,
+            W = (self.Q, self.R, self.Qf)  # not a subclass's): the compiled total reads these
+            self._diagonals = tuple(np.diag(w).copy() for w in W) if all(
+                np.count_nonzero(w - np.diag(np.diag(w))) == 0 for w in W) and \
+                type(self).terminal is QuadraticCost.terminal else None
         self._hessians = {}       # (rows, weights' ids) -> (l_xx, l_ux, l_uu) broadcast views
 
     def with_reference(self, x_ref=None, u_ref=None) -> "QuadraticCost":
@@ -403,6 +419,10 @@ class QuadraticCost(Cost):
         return out
 
     def total(self, X, U):
+        if quadratic_total is not None and self._diagonals is not None and not \
+                self._linear_terms and self.x_ref.ndim == 1 and self.u_ref.ndim == 1 and \
+                _floats(X, self.n) and _floats(U, self.m) and len(X) == len(U) + 1:
+            return quadratic_total(X, U, self.x_ref, self.u_ref, *self._diagonals, self.qf)
         nb = U.shape[0]
         dx = X[:-1] - self._rows(self.x_ref, nb)
         du = U - self._rows(self.u_ref, nb)

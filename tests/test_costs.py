@@ -33,6 +33,31 @@ def test_quadratic_cost_with_cross_and_linear_terms_is_solved_to_the_qp_optimum(
     np.testing.assert_allclose(res.U, u.value, atol=1e-6)
 
 
+def test_diagonal_quadratic_cost_about_references_is_its_formula_and_solves_to_the_qp():
+    """Diagonal weights about constant references (the compiled total where numba is): the
+    total is its sum written out, and DDP reaches cvxpy's optimum with it."""
+    A, B, _, _, _, x0, N = random_lq(rng, 3, 2, 20)
+    q, r, qN, qf = rng.random(3) + 0.1, rng.random(2) + 0.1, rng.random(3) + 1, rng.random(3)
+    x_ref, u_ref = rng.standard_normal(3), rng.standard_normal(2)
+    cost = QuadraticCost(np.diag(q), np.diag(r), np.diag(qN), x_ref, u_ref, qf=qf)
+    X, U = rng.standard_normal((N + 1, 3)), rng.standard_normal((N, 2))
+    dx, du = X - x_ref, U - u_ref
+    by_hand = sum(0.5 * (dx[t] @ (q * dx[t]) + du[t] @ (r * du[t])) for t in range(N)) + \
+        0.5 * dx[N] @ (qN * dx[N]) + qf @ dx[N]
+    assert cost.total(X, U) == pytest.approx(by_hand, rel=1e-13)
+    assert cost.total(np.asfortranarray(X), U) == pytest.approx(by_hand, rel=1e-13)  # layout
+    res = solve(LinearDynamics(A, B), cost, x0, np.zeros((N, 2)))
+    x, u = cp.Variable((N + 1, 3)), cp.Variable((N, 2))
+    J = sum(0.5 * cp.sum(cp.multiply(q, cp.square(x[k] - x_ref)))
+            + 0.5 * cp.sum(cp.multiply(r, cp.square(u[k] - u_ref))) for k in range(N)) \
+        + 0.5 * cp.sum(cp.multiply(qN, cp.square(x[N] - x_ref))) + qf @ (x[N] - x_ref)
+    prob = cp.Problem(cp.Minimize(J), [x[0] == x0] + [x[k + 1] == A @ x[k] + B @ u[k]
+                                                      for k in range(N)])
+    prob.solve(solver=cp.CLARABEL)
+    assert res.converged
+    assert res.cost == pytest.approx(prob.value, rel=1e-8, abs=1e-8)
+
+
 @function(inputs=("x", "v"), controls=("a",), params={"w": 0.3})
 def smooth(x, u, p, t):
     """A non-quadratic running cost that depends on t."""
