@@ -309,10 +309,10 @@ TABLES = [
     Table("The controllers on the disturbed plant: final errors at $t_f$, or at the last "
           "valid state of a run that diverged", ["controller", "final position error",
                                                  "final speed", "diverged at"], [
-        ["part-1 plan, open loop", "{part2.open_loop.final_position_error_m:.2m}",
-         "{part2.open_loop.final_speed_mps:.2m}/s", "{part2.open_loop.diverged_at_s:.2s}"],
-        ["plan with its DDP gains", "{part2.feedback.final_position_error_m:.2m}",
-         "{part2.feedback.final_speed_mps:.2m}/s", "{part2.feedback.diverged_at_s:.2s}"],
+        ["part-1 plan, open loop", "{part2.open_loop.final_position_error_m:.0cm}",
+         "{part2.open_loop.final_speed_mps:.0cm}/s", "{part2.open_loop.diverged_at_s:.2s}"],
+        ["plan with its DDP gains", "{part2.feedback.final_position_error_m:.0cm}",
+         "{part2.feedback.final_speed_mps:.0cm}/s", "{part2.feedback.diverged_at_s:.2s}"],
         ["plan with time-varying LQR gains ($Q > 0$)",
          "{part2.tracking_lqr.final_position_error_m:.2cm}",
          "{part2.tracking_lqr.final_speed_mps:.2cm}/s", "{part2.tracking_lqr.diverged_at_s:.2s}"],
@@ -323,8 +323,8 @@ TABLES = [
         ["offset-free MPC, undisturbed plant", "{part2.mpc_nominal.final_position_error_m:.3cm}",
          "{part2.mpc_nominal.final_speed_mps:.3cm}/s", "{part2.mpc_nominal.diverged_at_s:.2s}"],
         ["offset-free MPC, cold start (hover guess every step)",
-         "{part2.mpc_cold.final_position_error_m:.3m}",
-         "{part2.mpc_cold.final_speed_mps:.3m}/s", "{part2.mpc_cold.diverged_at_s:.2s}"]]),
+         "{part2.mpc_cold.final_position_error_m:.1cm}",
+         "{part2.mpc_cold.final_speed_mps:.1cm}/s", "{part2.mpc_cold.diverged_at_s:.2s}"]]),
     Table("The offset-free MPC in numbers", ["quantity", "value"], [
         ["time per re-plan", "median {part2.mpc.step_time_ms.p50:.2f} ms, 99th percentile "
          "{part2.mpc.step_time_ms.p99:.2f} ms, largest {part2.mpc.step_time_ms.max:.2f} ms"],
