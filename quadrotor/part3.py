@@ -445,6 +445,17 @@ def first_pass(g, cost, z0, U0, regularization: str) -> dict:
             "gauss_newton_ok": bool(gn.ok)}
 
 
+def convergence_caption(shown: dict) -> str:
+    """The convergence figure's caption, saying which passes and panels it has."""
+    logs = [r for res in shown.values() for r in res.log]
+    kinds = ("circles are full DDP passes, crosses Gauss-Newton passes" if any(
+        r.gauss_newton for r in logs) else "every pass is a full DDP pass (circles)")
+    mu = ", and below, the regularization $\\mu$ of each iteration's pass" if any(
+        r.mu > 0 for r in logs) else ""
+    return ("Per iteration: each solve's cost above its own final cost $J^*$ and the "
+            f"accepted step size{mu}; {kinds}.")
+
+
 def regularization_trace(log) -> dict:
     """Of a solve's log: the largest mu a pass ran at, the iterations after the first where
     mu rose (a pass failed below it), and the iteration from which it stays 0."""
@@ -628,6 +639,7 @@ def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X, constrain
     other = variant_key(c.barrier, "each" if c.combine == "product" else "product")
     res = solved[main]
     X = res.X[:, :12]
+    shown = {k: solved[k] for k in (main, other) if k in solved}   # in the convergence figure
     spheres = [(np.array(cc), r, n) for cc, r, n in SPHERES]
     runs = {"plan": plan1.X, main: X}
     if other in solved:
@@ -659,11 +671,8 @@ def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X, constrain
         plots.thrusts(t, {main: res.U}, prob.params.hover_thrust, "Part 3: rotor thrusts",
                       "part3_thrusts", "The rotor thrusts of the barrier-state solution; "
                       "the thin gray line is the hover thrust."),
-        plots.convergence({k: solved[k] for k in (main, other) if k in solved},
-                          "Part 3: convergence", "part3_convergence",
-                          "Per iteration: each solve's cost above its own final cost $J^*$, "
-                          "and the accepted step size; circles are full DDP passes (crosses, "
-                          "where there are any, Gauss-Newton passes)."),
+        plots.convergence(shown, "Part 3: convergence", "part3_convergence",
+                          convergence_caption(shown)),
     ]
     if s.variants:
         rows = [(variant_key(v.barrier, v.combine), v.part1_cost, min(v.min_h))
