@@ -177,8 +177,16 @@ class Part1Summary:
 
 
 STOP_SHORT = {"step": "step below tolerance", "cost": "cost change below tolerance",
-              "unregularized": "a pass or step failed", "mu_max": "regularization limit",
-              "max_iter": "iteration limit"}     # a stop in the ablations' table
+              "mu_max": "regularization limit", "max_iter": "iteration limit"}
+
+
+def stop_short(reason: str) -> str:
+    """A solver's stop as the ablations' table says it; without regularization, which part
+    failed: a backward pass (some Q_uu not positive definite) or the step (no decrease)."""
+    key, _, rest = reason.partition(":")
+    if key == "unregularized":
+        return "a backward pass failed" if "Q_uu" in rest else "a step did not lower the cost"
+    return STOP_SHORT.get(key, reason)
 ABLATIONS = (("with both", {}), ("no line search", {"eps": (1.0,)}),     # every step full
              ("no regularization", {"regularization": "none"}),
              ("neither", {"eps": (1.0,), "regularization": "none"}))
@@ -199,7 +207,7 @@ def ablations(config: Config, prob: Problem, main: Result) -> list:
                          "cost": float(r.cost), "converged": bool(r.converged),
                          "final_position_error_m": final_errors(r.X, prob.goal)
                          .final_position_error_m, "stop": in_words(r.reason),
-                         "stop_short": STOP_SHORT.get(r.reason.split(":")[0], r.reason)})
+                         "stop_short": stop_short(r.reason)})
     return rows
 
 
