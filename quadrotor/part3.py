@@ -446,14 +446,13 @@ def first_pass(g, cost, z0, U0, regularization: str) -> dict:
 
 
 def convergence_caption(shown: dict) -> str:
-    """The convergence figure's caption, saying which passes and panels it has."""
-    logs = [r for res in shown.values() for r in res.log]
+    """The convergence figure's caption, saying which passes it has (the figure adds what
+    its panels draw)."""
     kinds = ("circles are full DDP passes, crosses Gauss-Newton passes" if any(
-        r.gauss_newton for r in logs) else "every pass is a full DDP pass (circles)")
-    mu = ", and below, the regularization $\\mu$ of each iteration's pass" if any(
-        r.mu > 0 for r in logs) else ""
+        r.gauss_newton for res in shown.values() for r in res.log) else
+        "every pass is a full DDP pass (circles)")
     return ("Per iteration: each solve's cost above its own final cost $J^*$ and the "
-            f"accepted step size{mu}; {kinds}.")
+            f"accepted step size; {kinds}.")
 
 
 def regularization_trace(log) -> dict:
