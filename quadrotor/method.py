@@ -19,15 +19,15 @@ MODEL = [
     "the body rates $(p, q, r)$, and four rotor thrusts $u_1, \\ldots, u_4$. As implemented "
     "(the sheet's eqs. 6 to 10):",
     "$$m\\,\\ddot{\\mathbf{p}} = R(\\phi,\\theta,\\psi)\\,e_3\\,\\sum_{i=1}^{4} u_i "
-    "- m g\\,e_3 + d, \\qquad (\\dot\\phi, \\dot\\theta, \\dot\\psi) = W(\\phi, \\theta)\\,"
+    "- m g\\,e_3 + f_e, \\qquad (\\dot\\phi, \\dot\\theta, \\dot\\psi) = E(\\phi, \\theta)\\,"
     "(p, q, r)$$ #translation",
     "$$I_{xx}\\dot p = \\frac{\\sqrt{2}}{2} l\\,(u_1 + u_3 - u_2 - u_4) - (I_{zz} - I_{yy})\\,"
     "q r$$ #roll",
     "$$I_{yy}\\dot q = \\frac{\\sqrt{2}}{2} l\\,(u_3 + u_4 - u_1 - u_2) "
     "+ (I_{zz} - I_{xx})\\,p r$$ #pitch",
     "$$I_{zz}\\dot r = k_\\tau\\,(u_1 + u_4 - u_2 - u_3)$$ #yaw",
-    "where $d$ is a constant external force (zero in the plan; the wind of part 2's plant), "
-    "$W$ is the Euler-rate matrix of the sheet's eq. 10, and the parameters are the sheet's: "
+    "where $f_e$ is a constant external force (zero in the plan; the wind of part 2's plant), "
+    "$E$ is the Euler-rate matrix of the sheet's eq. 10, and the parameters are the sheet's: "
     "mass $m$ = {part1.problem.params.m} kg, arm $l$ = {part1.problem.params.l} m, inertias "
     "$I_{xx}$ = {part1.problem.params.Ixx}, $I_{yy}$ = {part1.problem.params.Iyy} and "
     "$I_{zz}$ = {part1.problem.params.Izz} kg m$^2$, rotor torque constant $k_\\tau$ = "
@@ -69,14 +69,14 @@ COST_AND_DDP = [
     None,                                 # the integration scheme's equation
     "The plan minimizes, from the start ({part1.problem.x0}) m at rest to the goal "
     "$x_g$ at ({part1.problem.goal}) m at rest,",
-    "$$J = \\sum_{t=0}^{N-1} \\left[\\frac{1}{2}\\|u_t - u_h\\|^2_R + \\frac{1}{2}"
-    "\\|x_t - x_g\\|^2_Q\\right] + \\frac{1}{2}\\|x_N - x_g\\|^2_{Q_f}$$ #cost",
-    "where $\\|e\\|^2_W = e^T W e$, with the hover thrust $u_h = m g / 4$ = "
-    "{part1.problem.hover_thrust_N:.4f} N per rotor "
+    "$$J = \\sum_{t=0}^{N-1} \\left[\\frac{1}{2}\\|u_t - u_h\\|^2_{W_u} + \\frac{1}{2}"
+    "\\|x_t - x_g\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_N - x_g\\|^2_{W_N}$$ #cost",
+    "with the diagonal weights $W_u$, $W_x$ and $W_N$ and $\\|e\\|^2_M = e^T M e$, with "
+    "the hover thrust $u_h = m g / 4$ = {part1.problem.hover_thrust_N:.4f} N per rotor "
     "as the control reference and hover thrust at every step as the first guess. Each DDP "
     "iteration [@jacobson1970] expands the cost-to-go to second order along the current "
-    "trajectory $(\\bar x_t, \\bar u_t)$. Backwards from $V_x = Q_f (\\bar x_N - x_g)$, "
-    "$V_{xx} = Q_f$ at $t = N$, with $\\ell$ the running cost, every derivative taken at "
+    "trajectory $(\\bar x_t, \\bar u_t)$. Backwards from $V_x = W_N (\\bar x_N - x_g)$, "
+    "$V_{xx} = W_N$ at $t = N$, with $\\ell$ the running cost, every derivative taken at "
     "step t and a prime marking step t+1:",
     "$$Q_x = \\ell_x + f_x^T V'_x, \\qquad Q_u = \\ell_u + f_u^T V'_x$$ #gradients",
     "$$Q_{xx} = \\ell_{xx} + f_x^T V'_{xx} f_x + V'_x \\cdot f_{xx}$$ #qxx",

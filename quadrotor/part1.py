@@ -497,9 +497,9 @@ def parameters() -> list:
         ["$N$, $t_f$", "steps, final time", "{part1.problem.N}, {part1.problem.tf_s}", "-, s"],
         ["$x_0$, $x_g$", "start and goal positions (at rest)",
          "({part1.problem.x0}), ({part1.problem.goal})", "m"],
-        ["$Q$", "running state weights (diagonal)", "{part1.problem.Q}", "-"],
-        ["$R$", "control weights (diagonal)", "{part1.problem.R}", "1/N$^2$"],
-        ["$Q_f$", "terminal state weights (diagonal)", "{part1.problem.Qf}", "-"],
+        ["$W_x$", "running state weights (diagonal)", "{part1.problem.Q}", "-"],
+        ["$W_u$", "control weights (diagonal)", "{part1.problem.R}", "1/N$^2$"],
+        ["$W_N$", "terminal state weights (diagonal)", "{part1.problem.Qf}", "-"],
         ["$u_h$", "hover thrust per rotor", "{part1.problem.hover_thrust_N:.4f}", "N"],
         ["$\\xi$", "smallest accepted eigenvalue of $\\tilde Q_{uu}$", tex(o.xi), "-"],
         ["$\\mu_0, \\delta_0$", "first regularization, its factor",
@@ -529,7 +529,7 @@ DISCUSSION = [
     "{part1.final_position_error_m:.3cm} from the goal with a speed of "
     "{part1.final_speed_mps:.3cm}/s ([#fig:part1_path3d]; its states and thrusts in "
     "[#fig:part1_states] and [#fig:part1_thrusts]): the goal is a soft terminal cost, and "
-    "$Q_f$ trades the remaining error against thrust effort over the whole flight. In "
+    "$W_N$ trades the remaining error against thrust effort over the whole flight. In "
     "[#fig:part1_convergence] the cost gap $J - J^*$ ($J^*$ the final cost) falls by factors of "
     "{part1.convergence.gap_factors:.3g} over the last iterations (the final one has "
     "no gap, by definition): "
@@ -597,9 +597,9 @@ def tables(key: str, config: Config):
             ["horizon", f"N = {{{p}.N}} steps of $\\Delta t$ = {{{p}.dt}} s, $t_f$ = "
                         f"{{{p}.tf_s}} s"],
             ["start, goal (m)", f"({{{p}.x0}}) to ({{{p}.goal}}), at rest"],
-            ["$R$ (diagonal)", f"{{{p}.R}}"],
-            ["$Q$ (diagonal)", f"{{{p}.Q}}"],
-            ["$Q_f$ (diagonal)", f"{{{p}.Qf}}"],
+            ["$W_u$ (diagonal)", f"{{{p}.R}}"],
+            ["$W_x$ (diagonal)", f"{{{p}.Q}}"],
+            ["$W_N$ (diagonal)", f"{{{p}.Qf}}"],
             ["model", f"{INTEGRATION_WORDS[m.integrator]}; rotation: "
                       f"{ROTATION_WORDS[m.rotation]}"]]),
         Table("What the solver did", ["quantity", "value"], [

@@ -211,7 +211,7 @@ def states(logs, prefix, caption):
     plan (planned from the pose measured at its start)."""
     names = [n for n in ("ff", "ffb") if n in logs]
     fig, axes = plt.subplots(3, 1, figsize=(W, 4.6), sharex=True)
-    for i, (ax, what) in enumerate(zip(axes, ("x (m)", "y (m)", r"$\theta$ (rad)"))):
+    for i, (ax, what) in enumerate(zip(axes, ("x (m)", "y (m)", r"heading $\psi$ (rad)"))):
         for name in names:
             ax.plot(logs[name].t, logs[name].X[:, i], color=COLORS[name], lw=1.6)
             ax.plot(logs[name].t, logs[name].plan.X[:, i], **PLAN)
