@@ -253,7 +253,7 @@ LIMITS = [   # what part 2's results do not show, for the Conclusion
 
 PARAMETERS = [   # Appendix A's rows of part 2
     ["$H$", "MPC window", "{part2.horizon}", "steps"],
-    ["$Q$", "state weights of the time-varying LQR baseline (with part 1's $R$, $Q_f$)",
+    ["$W_x$", "state weights of the time-varying LQR baseline (with part 1's $W_u$, $W_N$)",
      "{part2.tracking_Q}", "-"],
     ["$n_{it}$", "DDP iterations per re-plan", "{part2.iterations}", "-"],
     ["", "plant mass over the model's", "{part2.disturbances.mass_scale}", "-"],
@@ -278,15 +278,20 @@ TEXT = [
     "from the previous window's plan shifted by one step (its last step repeated), with "
     "its feedback gains. A window that ends before "
     "$t_f$ aims, through its terminal cost, at the part-1 plan's state at its end; in the "
-    "last H steps the window shrinks onto the goal at $t_f$. With $r_t$ that reference (the "
+    "last H steps the window shrinks onto the goal at $t_f$. A window is a short part of "
+    "the flight: aimed at the goal, the first would have to cover the whole distance from "
+    "the start, and its optimum would not be part 1's. The plan's state at the window's "
+    "end is where part 1's optimum is at that time, so by the principle of optimality a "
+    "window that reaches it solves, on the model, the part of part 1's problem it covers. "
+    "With $x^\\star_t$ that reference (the "
     "part-1 plan's state at step t, the goal from N on) and part 1's weights, the window "
     "from the measured $\\hat x_t$ minimizes",
-    "$$J_t = \\sum_{k=0}^{H-1} \\left[\\frac{1}{2}\\|u_k - \\hat u_h\\|^2_R + \\frac{1}{2}"
-    "\\|x_k - r_{t+H}\\|^2_Q\\right] + \\frac{1}{2}\\|x_H - r_{t+H}\\|^2_{Q_f}, \\qquad "
-    "x_0 = \\hat x_t$$ #mpccost",
+    "$$J_t = \\sum_{j=0}^{H-1} \\left[\\frac{1}{2}\\|u_j - \\hat u_h\\|^2_{W_u} + \\frac{1}{2}"
+    "\\|x_j - x^\\star_{t+H}\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_H - x^\\star_{t+H}"
+    "\\|^2_{W_N}, \\qquad x_0 = \\hat x_t$$ #mpccost",
     "with one reference for every step of the window, the plan's state at its end, over "
-    "the model with the estimated mass $\\hat m$ and force $\\hat d$ below, about "
-    "their hover thrust $\\hat u_h = (\\hat m g - \\hat d_z) / 4$.",
+    "the model with the estimated mass $\\hat m$ and force $\\hat f_e$ below, about "
+    "their hover thrust $\\hat u_h = (\\hat m g - \\hat f_{e,z}) / 4$.",
     "The plant is not the model: its mass is {part2.disturbances.mass_scale} times the "
     "model's, a constant wind of ({part2.disturbances.wind_N}) N pushes it, and the "
     "measured state carries Gaussian noise of standard deviations "
@@ -294,11 +299,11 @@ TEXT = [
     "rates (rad/s). The MPC is offset-free: at every step a recursive least-squares fit, "
     "with forgetting factor $\\gamma$ = {part2.disturbances.forgetting}, of the measured "
     "velocity's residual against the model,",
-    "$$\\frac{\\hat v_t - \\hat v_{t-1}}{\\Delta t} - \\left(\\frac{T_{t-1}}{m} b_{t-1} - "
-    "g\\,e_3\\right) = c\\,T_{t-1} b_{t-1} + a, \\qquad T = \\sum_i u_i, \\quad b = R\\,e_3$$ "
-    "#residual",
-    "estimates the error $c$ of $1/m$ and a constant acceleration $a$; the next window "
-    "plans with $\\hat m = 1/(1/m + c)$ and the force $\\hat d = \\hat m\\,a$. To tell "
+    "$$\\frac{\\hat v_t - \\hat v_{t-1}}{\\Delta t} - \\left(\\frac{u_{\\Sigma,t-1}}{m} "
+    "b_{t-1} - g\\,e_3\\right) = \\beta\\,u_{\\Sigma,t-1} b_{t-1} + a, \\qquad u_\\Sigma = "
+    "\\sum_i u_i, \\quad b = R\\,e_3$$ #residual",
+    "estimates the error $\\beta$ of $1/m$ and a constant acceleration $a$; the next window "
+    "plans with $\\hat m = 1/(1/m + \\beta)$ and the force $\\hat f_e = \\hat m\\,a$. To tell "
     "re-planning and estimation apart, the same MPC also runs without the estimate (its "
     "model the nominal one), and once on the undisturbed plant. The part-1 plan is applied "
     "on the same plant and noise open loop, and with its own DDP gains, $u_t = \\bar u_t + "
@@ -313,7 +318,7 @@ TABLES = [
          "{part2.open_loop.final_speed_mps:.0cm}/s", "{part2.open_loop.diverged_at_s:.2s}"],
         ["plan with its DDP gains", "{part2.feedback.final_position_error_m:.0cm}",
          "{part2.feedback.final_speed_mps:.0cm}/s", "{part2.feedback.diverged_at_s:.2s}"],
-        ["plan with time-varying LQR gains ($Q > 0$)",
+        ["plan with time-varying LQR gains ($W_x > 0$)",
          "{part2.tracking_lqr.final_position_error_m:.2cm}",
          "{part2.tracking_lqr.final_speed_mps:.2cm}/s", "{part2.tracking_lqr.diverged_at_s:.2s}"],
         ["MPC without the disturbance estimate", "{part2.mpc_plain.final_position_error_m:.2cm}",
@@ -365,14 +370,12 @@ DISCUSSION = [
     "{part2.disturbances.mass_scale} times heavier it sinks, and ends "
     "{part2.open_loop.final_position_error_m:.1m} from the goal ([#fig:part2_path3d] and "
     "[#fig:part2_positions]).",
-    "The plan's own DDP gains do not save it. With Q = 0 the running cost does not "
+    "The plan's own DDP gains do not save it. With $W_x = 0$ the running cost does not "
     "penalize leaving the path, so the gains are weak until the terminal cost takes over "
     "near $t_f$ ([#fig:part1_gains]), and they are the gains of the nominal model, "
     "linearized along a path the disturbed plant leaves. The run tilts, the correction "
     "comes late and too large, and it flips over: the state leaves the model's domain "
-    "($|\\theta|$ past $\\theta_{max}$) at {part2.feedback.diverged_at_s:.2f} s. This is "
-    "the expected behavior of a fixed feedback law designed for another plant, not a "
-    "solver error.",
+    "($|\\theta|$ past $\\theta_{max}$) at {part2.feedback.diverged_at_s:.2f} s.",
     "With the estimate the offset goes: the offset-free MPC ends "
     "{part2.mpc.final_position_error_m:.3cm} from the goal on the disturbed plant and "
     "{part2.mpc_nominal.final_position_error_m:.3cm} on the undisturbed one. Along the way "
@@ -391,14 +394,16 @@ def lqr_discussion(s: Part2Summary) -> list:
     lqr, plain = s.tracking_lqr, s.mpc_plain
     if lqr.diverged_at_s is not None:
         first = ("A tracking cost alone does not save a fixed law: the time-varying LQR about "
-                 "the plan, with weights $Q > 0$ on the deviation from it (listed with the "
+                 "the plan, with weights $W_x > 0$ on the deviation from it (listed with the "
                  "parameters), diverges too, at {part2.tracking_lqr.diverged_at_s:.2f} s.")
     else:
         first = ("A tracking cost changes that: the time-varying LQR about the plan, its gains "
                  "from the Riccati recursion of the model linearized along the plan with "
-                 "weights $Q > 0$ on the deviation from it (listed with the parameters), stays "
+                 "weights $W_x > 0$ on the deviation from it (listed with the parameters), stays "
                  "in the model's domain and ends {part2.tracking_lqr.final_position_error_m:.2cm}"
-                 " from the goal.")
+                 " from the goal. It is as fixed a law as the DDP gains and designed on the "
+                 "same nominal model: what failed there is the cost they were designed "
+                 "for, which puts no weight on the path.")
     if plain.diverged_at_s is not None or lqr.diverged_at_s is not None:
         return [first]
     ratio = plain.final_position_error_m / lqr.final_position_error_m
@@ -424,8 +429,8 @@ def warm_discussion(s: Part2Summary) -> list:
         cold.final_position_error_m > 10 * warm.final_position_error_m
     said = [("Warm starting is what lets one iteration per step keep up" if helps else
              "Warm starting matters little here") + ": started cold at every step, from part "
-            f"1's hover guess with no policy, the same MPC {what}, against "
-            "{part2.mpc.final_position_error_m:.3cm} warm started."]
+            f"1's hover guess with no policy, the same MPC {what}, where warm started "
+            "it ends {part2.mpc.final_position_error_m:.3cm} from the goal."]
     if cold.replan_failures:
         blown = "not finite" in " ".join(cold.replan_failure_examples[:1])
         said.append("Its re-plans fail from {part2.mpc_cold.first_replan_failure_s:.2f} s on "
@@ -515,7 +520,9 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
                              "of each other in the other figures"
                              + ("" if seeds_X is None else "; the shaded band is the range of "
                                 "the offset-free MPC over {part2.spread.count:#seed} of the "
-                                "noise") + ".", diverged=diverged,
+                                "noise, and the lowest panel draws each seed's distance to the "
+                                f"goal over the last {plots.ZOOM_S:g} s, where they part")
+                             + ".", diverged=diverged,
                              bands=None if seeds_X is None else {"mpc": seeds_X}),
         plots.states(t, {"mpc": X["mpc"]}, "Part 2: the twelve states under offset-free MPC",
                      "part2_states", "The states of the offset-free MPC on the disturbed "

@@ -291,12 +291,23 @@ def compare_positions(t, runs: dict, plan_X, title, name, caption="", diverged=N
     return name, fig, caption
 
 
+ZOOM_S = 0.2        # tracking_error's last panel: the final seconds, where the seeds part
+
+
 def tracking_error(t, runs: dict, plan_X, goal, title, name, caption="", diverged=None,
                    bands=None):
     """The distance of each run's position to the plan and to the goal against time (log
-    scale); bands: {run key: its repeats' states [S, N+1, n]}, their range shaded."""
+    scale); bands: {run key: its repeats' states [S, N+1, n]}, their range shaded, and
+    below, each repeat's distance to the goal over the last ZOOM_S seconds in cm, where
+    the repeats part."""
     diverged = diverged or {}
-    fig, axes = plt.subplots(2, 1, figsize=(W, 4.0), sharex=True)
+    if bands:
+        fig, (*axes, zoom) = plt.subplots(3, 1, figsize=(W, 4.2),
+                                          gridspec_kw={"height_ratios": (1, 1, 0.9)})
+        axes[1].sharex(axes[0])
+        axes[0].tick_params(labelbottom=False)
+    else:
+        fig, axes = plt.subplots(2, 1, figsize=(W, 4.0), sharex=True)
     for key, Xs in (bands or {}).items():
         P = Xs[:, :, :3]
         for ax, e in ((axes[0], np.linalg.norm(P - plan_X[None, :P.shape[1], :3], axis=2)),
@@ -306,6 +317,15 @@ def tracking_error(t, runs: dict, plan_X, goal, title, name, caption="", diverge
             ax.fill_between(t[:P.shape[1]], lo_, hi_, color=color(key), alpha=0.3, lw=0)
             for edge in (lo_, hi_):           # the band's edges, where it is thin
                 ax.plot(t[:P.shape[1]], edge, color=color(key), lw=0.6, alpha=0.8)
+        last = t[:P.shape[1]] >= t[P.shape[1] - 1] - ZOOM_S
+        for e in np.linalg.norm(P - goal[:3], axis=2):
+            zoom.plot(t[:P.shape[1]][last], 100 * e[last], color=color(key), lw=0.7,
+                      alpha=0.6)
+        zoom.set_ylabel("goal (cm)")
+        zoom.text(0.98, 0.9, f"each of the {len(Xs)} seeds, the last {ZOOM_S:g} s",
+                  transform=zoom.transAxes, ha="right", va="top")
+        zoom.grid(alpha=0.3)
+        zoom.set_ylim(bottom=0)
     for key, X in runs.items():
         n = X.shape[0]
         e_plan = np.linalg.norm(X[:, :3] - plan_X[:n, :3], axis=1) + 1e-6
@@ -314,9 +334,9 @@ def tracking_error(t, runs: dict, plan_X, goal, title, name, caption="", diverge
             ax.semilogy(t[:n], e, color=color(key), ls=style(key), lw=1.5)
             if diverged.get(key) is not None:
                 ax.plot(t[n - 1], e[-1], "X", color=color(key), ms=9, mec="k")
-    axes[0].set_ylabel("to the plan (m)")
-    axes[1].set_ylabel("to the goal (m)")
-    axes[1].set_xlabel("time (s)")
+    axes[0].set_ylabel("plan (m)" if bands else "to the plan (m)")
+    axes[1].set_ylabel("goal (m)" if bands else "to the goal (m)")
+    (zoom if bands else axes[1]).set_xlabel("time (s)")
     for ax in axes:
         ax.grid(alpha=0.3, which="both")
     handles = [Line2D([], [], color=color(k), ls=style(k), lw=2, label=label(k)
@@ -437,10 +457,10 @@ def tradeoff(rows, horizon, iterations, title, name, caption="", key="mpc"):
         ax.plot([p[0] for p in pts], [p[1] for p in pts], marker=mk, color=color(key),
                 ls=":", lw=0.8, label=f"{it} {'iteration' if it == 1 else 'iterations'} "
                 "per step")
-        for j, (x, y, H) in enumerate(pts):     # labels above and below in turn: apart
-            ax.annotate(f"H = {H}", (x, y), textcoords="offset points",
-                        xytext=(4, 4) if j % 2 == 0 else (4, -12), fontsize=8.75,
-                        annotation_clip=False)
+        for x, y, H in pts:     # up and right, off the line falling from left to right
+            ax.annotate(f"H = {H}", (x, y), textcoords="offset points", xytext=(7, 5),
+                        fontsize=8.75, annotation_clip=False,
+                        bbox=dict(fc="white", ec="none", alpha=0.85, pad=0.6))
     for r in rows:
         if (r.horizon, r.iterations) == (horizon, iterations):
             ax.plot(r.step_p50_ms, r.final_position_error_m * 100, "o", ms=13, mfc="none",
