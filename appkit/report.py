@@ -440,42 +440,6 @@ class _Figure(Flowable):
         self.caption.drawOn(self.canv, 0, self.AFTER)
 
 
-def _flatten(prefix, value, out):
-    if isinstance(value, dict):
-        for k, v in value.items():
-            _flatten(f"{prefix}.{k}" if prefix else k, v, out)
-    elif isinstance(value, (list, tuple)):
-        out.append((prefix, "[" + ", ".join(_short(v) for v in value) + "]"))
-    else:
-        out.append((prefix, _short(value)))
-    return out
-
-
-def _short(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"           # as a config file or --set writes it
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_short(x) for x in v) + "]"
-    return str(v)
-
-
-def _settings(secs) -> list:
-    """[(setting, value)] of every section, each setting once: its value, or the values
-    of the sections that differ ("0.01 (Part 1), 0.02 (Part 2)"); unset report fields
-    left out."""
-    values = {}
-    for sec in secs:
-        for k, v in _flatten("", sec.get("settings", {}), []):
-            if k.startswith("report.") and v in ("", "[]"):
-                continue
-            values.setdefault(k, {}).setdefault(v, []).append(sec["title"])
-    return [(k, next(iter(vs)) if len(vs) == 1 else
-             "; ".join(f"{v} ({', '.join(titles)})" for v, titles in vs.items()))
-            for k, vs in values.items()]
-
-
 def _conclusion(secs, where, quote, st, width, frame_h, maths) -> list:
     """The Conclusion: one row per task a section answers (its "answers": [task, result]
     templates), with the section, tables and figures where the answer is shown."""
@@ -554,10 +518,9 @@ def _parameters(secs, quote, st, width, frame_h, maths, letters) -> list:
 
 
 def _appendix(secs, summary, st, width, frame_h, letters):
-    """The appendices on how to reproduce the results (with the videos) and every setting,
-    lettered on from `letters`."""
-    from reportlab.platypus import CondPageBreak, Paragraph, Spacer
-    from reportlab.platypus import Table as RLTable
+    """The appendix on how to reproduce the results (with the videos), lettered on from
+    `letters`."""
+    from reportlab.platypus import Paragraph, Spacer
     story = []
     runs = summary.get("runs", {})
     if runs:
@@ -565,7 +528,9 @@ def _appendix(secs, summary, st, width, frame_h, letters):
                                           st["h1"], 0),
                   Paragraph("From the project's folder, on a machine with Python 3.11 or "
                             "later, these commands wrote the results of this report (make "
-                            "demo runs them, after setting up the environment):", st["body"])]
+                            "demo runs them, after setting up the environment), each with "
+                            "the apps' default settings except where its options change them; "
+                            "every setting's value is saved with the results:", st["body"])]
         for r in runs.values():
             story.append(Paragraph(f"<font face='Courier'>{escape(r.get('command', '?'))}"
                                    f"</font>", st["body"]))
@@ -579,17 +544,6 @@ def _appendix(secs, summary, st, width, frame_h, letters):
                       f"from {started[0]} to {ended}") + ", with "
             + ", ".join(f"{k} {v}" for k, v in versions.items()) + "."), st["body"]))
     story += _videos(secs, st)
-    story += [CondPageBreak(0.3 * frame_h), _heading(f"Appendix {next(letters)}. Every setting",
-                                                     st["h1"], 0),
-              Paragraph("Every setting that has a value, as the results were computed with "
-                        "it: the defaults of the apps' configuration, as changed by the "
-                        "command line.", st["body"])]
-    rows = [[Paragraph("<b>setting</b>", st["cell"]), Paragraph("<b>value</b>", st["cell"])]]
-    rows += [[Paragraph(escape(k), st["cell"]), Paragraph(escape(v), st["cell"])]
-             for k, v in _settings(secs) if v not in ("[]", "{}", "", "None")]
-    t = RLTable(rows, colWidths=[0.38 * width, 0.62 * width], repeatRows=1)
-    t.setStyle(_grid())
-    story.append(t)
     return story
 
 

@@ -252,7 +252,8 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
                      segment_clearance_m=segment_clearance(X),
                      longest_step_m=float(np.linalg.norm(np.diff(X[:, :3], axis=0), axis=1).max()),
                      **regularization_trace(res.log),
-                     first_pass=first_pass(g, main.cost, main.z0, prob.U0, main.regularization))
+                     first_pass=first_pass(g, main.cost, main.z0, prob.U0, main.regularization,
+                                           res.log[0] if res.log else None, res.costs[0]))
     notes = [main.note]
     solved = {variant_key(c.barrier, c.combine): res}
     if c.compare:
@@ -376,9 +377,9 @@ def lines(s: Part3Summary) -> list[str]:
 
 TEXT = [
     "Part 3 flies part 1's task (the same start, goal, horizon and step) around the sheet's "
-    "three spheres of radius 1 m, each safe set given by",
-    "$$h_i(\\mathbf{p}) = \\|\\mathbf{p} - c_i\\|^2 - r_i^2 > 0$$ #spheres",
-    "with centers $c_1$ = (2.2, 2.2, 1), $c_2$ = (0, -0.2, 0) and $c_3$ = (3, 0, 0.5) m. "
+    "three spheres of radius $\\rho_i$ = 1 m, each safe set given by",
+    "$$h_i(\\mathbf{p}) = \\|\\mathbf{p} - o_i\\|^2 - \\rho_i^2 > 0$$ #spheres",
+    "with centers $o_1$ = (2.2, 2.2, 1), $o_2$ = (0, -0.2, 0) and $o_3$ = (3, 0, 0.5) m. "
     "(The sheet writes the second term of $h_1$ as $(q_y - 2.2)^2$; read here as $y$, the "
     "position's second coordinate, as in $h_2$ and $h_3$.) The avoidance uses discrete "
     "barrier states (DBaS [@almubarak2022]; the sheet's eqs. 15 to 17): a barrier state "
@@ -399,7 +400,7 @@ TEXT = [
     "the {part3.barrier} barrier with {part3.barrier_states:#barrier state} "
     "({part3.combine}), full DDP with {part3.regularization} regularization (a solve that "
     "stops at the largest $\\mu$ is repeated with the other regularization). Clearances are "
-    "distances to a sphere's surface, $\\|\\mathbf{p} - c_i\\| - r_i$, in meters.",
+    "distances to a sphere's surface, $\\|\\mathbf{p} - o_i\\| - \\rho_i$, in meters.",
 ]
 
 def answers(s: Part3Summary) -> list:
@@ -413,7 +414,7 @@ def answers(s: Part3Summary) -> list:
 
 
 PARAMETERS = [   # Appendix A's rows of part 3
-    ["$c_i$, $r_i$", "sphere centers and radius",
+    ["$o_i$, $\\rho_i$", "sphere centers and radius",
      "({part3.spheres.0.center}), ({part3.spheres.1.center}), ({part3.spheres.2.center}); "
      "{part3.spheres.0.radius}", "m"],
     ["$\\alpha$", "weight of the barrier states", "{part3.alpha}", "-"],
@@ -431,18 +432,51 @@ REFERENCES = {
                   "on Intelligent Robots and Systems (IROS), 2019.",
 }
 
-def first_pass(g, cost, z0, U0, regularization: str) -> dict:
+def first_pass(g, cost, z0, U0, regularization: str, first, cost0: float) -> dict:
     """The first backward pass along the initial guess at mu = 0, full DDP and Gauss-Newton
-    (without the second-order term sum_i V'_x,i d2 f_i): {"steps", "full_fails_at" (the
-    step whose Q_uu fails lambda_min > xi, counted back from the end; None: none fails),
-    "gauss_newton_ok"}."""
+    (without the second-order term sum_i V'_x,i d2 f_i), and the full pass at the mu of
+    the first iteration (`first`, its IterationRecord; cost0 the guess's cost):
+    {"steps", "full_fails_at" (the step whose Q_uu fails lambda_min > xi, counted back
+    from the end; None: none fails), "gauss_newton_ok", "step_max" (the largest |k_t,i|
+    at that mu, N), "mu_over_quu" (mu over the largest eigenvalue of the unregularized
+    Q_uu there; None where mu = 0 or the pass fails), "gradient_max" (the largest
+    |dJ/du_t| along the guess, per N), "gradient_at" (its t), "gradient_collective" (the
+    share of that gradient along the rotors' sum (1, 1, 1, 1) / 2: the rest is in their
+    differences, which tilt the body), "cost_before", "cost_after", "expected" and
+    "actual" (the first iteration's reductions)}."""
+    mu = first.mu if first is not None else 0.0
     X, U, _ = rollout(g, z0, U0)
     exp = expand(g, cost, X, U, "ddp")
     opts = Options(regularization=regularization)
-    full, gn = (backward_pass(exp, 0.0, opts, second, None, U, np.zeros_like(U))
-                for second in (True, False))
-    return {"steps": len(U), "full_fails_at": None if full.ok else int(full.failed_at),
-            "gauss_newton_ok": bool(gn.ok)}
+    full, gn, at_mu = (backward_pass(exp, m, opts, second, None, U, np.zeros_like(U))
+                       for m, second in ((0.0, True), (0.0, False), (mu, True)))
+    top = None
+    if at_mu.ok and mu > 0 and regularization == "control":
+        Q_uu = at_mu.Q_uu - mu * np.eye(U.shape[1])           # eq. 12 undone
+        top = float(mu / np.linalg.eigvalsh(Q_uu)[:, -1].max())
+    dJ = gradient(exp)
+    size = np.linalg.norm(dJ, axis=1)
+    t = int(size.argmax())
+    collective = abs(dJ[t].sum()) / np.sqrt(U.shape[1]) / max(size[t], 1e-300)
+    out = {"steps": len(U), "full_fails_at": None if full.ok else int(full.failed_at),
+           "gauss_newton_ok": bool(gn.ok), "step_max": float(np.abs(at_mu.k).max()),
+           "mu_over_quu": top, "cost_before": float(cost0), "gradient_max": float(size[t]),
+           "gradient_at": t, "gradient_collective": float(collective)}
+    if first is not None:
+        out.update(cost_after=float(first.cost), expected=float(first.expected),
+                   actual=float(first.actual))
+    return out
+
+
+def gradient(exp) -> np.ndarray:
+    """dJ/du_t [N, m] of the cost along the trajectory `exp` is expanded about, by the
+    adjoint recursion: lambda_N = V_x at N, lambda_t = l_x + f_x^T lambda_t+1, dJ/du_t =
+    l_u + f_u^T lambda_t+1."""
+    lam, out = np.asarray(exp.Vx_N, dtype=float), np.empty_like(exp.l_u)
+    for t in range(len(out) - 1, -1, -1):
+        out[t] = exp.l_u[t] + exp.f_u[t].T @ lam
+        lam = exp.l_x[t] + exp.f_x[t].T @ lam
+    return out
 
 
 def convergence_caption(shown: dict) -> str:
@@ -514,7 +548,28 @@ def regularization_sentence(s: Part3Summary) -> str:
     return ("The regularization does its work at the start ([#fig:part3_convergence], lower "
             "panel): the backward passes of the first iteration find no positive-definite "
             "$Q_{uu}$ until $\\mu$ reaches {part3.mu_peak:.2g}; from there $\\mu$ decays by "
-            f"the schedule's factor; {again}, and {zero}.{cause}")
+            f"the schedule's factor; {again}, and {zero}.{cause}{first_step_sentence(p)}")
+
+
+def first_step_sentence(p: dict) -> str:
+    """Why the first iteration lowers J at a mu that large: from `first_pass`'s "step_max",
+    "mu_over_quu", "gradient_*" and the first iteration's costs."""
+    if p.get("mu_over_quu") is None or p.get("expected") is None or p["mu_over_quu"] < 10:
+        return ""
+    near = abs(p["actual"] / p["expected"] - 1) <= 0.1
+    return (" At that $\\mu$, {part3.first_pass.mu_over_quu:.0f} times the largest eigenvalue "
+            "of $Q_{uu}$ along the guess, the first step is close to a gradient step, $k_t "
+            "\\approx -Q_u / \\mu$: no thrust moves by more than "
+            "{part3.first_pass.step_max:.2g} N. Still $J$ falls from "
+            "{part3.first_pass.cost_before:.2g} to {part3.first_pass.cost_after:.2g}, "
+            + ("close to" if near else "against") + " the {part3.first_pass.expected:.3g} "
+            "the quadratic model [#expected] expected, because the cost is that steep in the "
+            "thrusts: its gradient $\\partial J / \\partial u_t$ reaches a norm of "
+            "{part3.first_pass.gradient_max:.2g} per N, at step {part3.first_pass.gradient_at}"
+            + (", almost all of it in the differences between the rotors (their sum carries "
+               "{part3.first_pass.gradient_collective:.2%}): these tilt the quadrotor, and a "
+               "tilt carries through the velocity into the position for the rest of the "
+               "flight." if p["gradient_collective"] <= 0.1 else "."))
 
 VARIANT_DISCUSSION = [
     "The barrier functions differ far from the spheres ([#tab:variants] and "

@@ -60,7 +60,7 @@ def test_every_page_is_one_size_and_holds_its_text(written):
                                                                          ch["text"])
         text = "\n".join(p.extract_text() or "" for p in pdf.pages)
     assert "Contents" in text and "Appendix A. Parameters" in text
-    assert "Appendix C. Every setting" in text
+    assert "Every setting" not in text          # saved with the results, not printed
     # a cover without course or team: blanks to fill by hand, no instructions, no author
     with pdfplumber.open(written / "report.pdf") as pdf:
         cover, author = pdf.pages[0].extract_text(), pdf.metadata.get("Author", "")
@@ -192,6 +192,34 @@ def test_part3s_regularization_sentence_is_what_the_solve_did(written):
                f"Gauss-Newton pass goes through" in text
     else:
         assert "while a Gauss-Newton pass goes through" not in text
+    # the first step at its mu (the numpy recursion), and the steepest gradient of J in the
+    # thrusts by central differences of the cost along the guess
+    at = backward_pass(exp, log[0].mu, opts, True, None, U, np.zeros_like(U))
+    top = log[0].mu / np.linalg.eigvalsh(at.Q_uu - log[0].mu * np.eye(4))[:, -1].max() \
+        if at.ok and log[0].mu > 0 and b.regularization == "control" else 0.0
+    if top < 10:
+        assert "close to a gradient step" not in text
+        return
+    assert f", {top:.0f} times the largest eigenvalue of" in text          # maths: not text
+    assert printed(f"no thrust moves by more than {np.abs(at.k).max():.2g} N") in text
+    p = json.loads((written / "summary.json").read_text())["part3"]["first_pass"]
+
+    def slope(t):
+        def J(h):
+            V = U.copy()
+            V[t] += h
+            Xh, Vh, _ = rollout(b.dynamics, b.z0, V, compiled=False)
+            return float(b.cost.total(Xh, Vh))
+        return np.array([(J(1e-5 * e) - J(-1e-5 * e)) / 2e-5 for e in np.eye(4)])
+
+    t = p["gradient_at"]
+    g = slope(t)
+    assert np.linalg.norm(g) == pytest.approx(p["gradient_max"], rel=1e-6)
+    for other in {0, len(U) // 4, len(U) // 2, len(U) - 1} - {t}:
+        assert np.linalg.norm(slope(other)) <= np.linalg.norm(g) * (1 + 1e-6)
+    assert printed(f"reaches a norm of {p['gradient_max']:.2g} per N, at step {t}") in text
+    share = abs(g.sum()) / 2 / np.linalg.norm(g)
+    assert share == pytest.approx(p["gradient_collective"], rel=1e-3, abs=1e-7)
 
 
 def test_no_compare_means_no_variants(parts):
@@ -399,8 +427,7 @@ def test_work_beyond_the_sheet_is_an_appendix_after_the_conclusion(tmp_path, par
         text = "\n".join(p.extract_text() or "" for p in pdf.pages[1:])   # past the contents
     order = [text.index(h) for h in ("\nConclusion\n", "\nReferences\n",
                                      "\nAppendix A. Beyond the sheet\n",
-                                     "\nAppendix B. Parameters\n",
-                                     "\nAppendix D. Every setting\n")]
+                                     "\nAppendix B. Parameters\n")]
     assert order == sorted(order)
     assert "work the course sheet does not ask for" in text[order[2]:order[3]]
     assert "not an item of the sheet" not in text
