@@ -9,10 +9,11 @@ import numpy as np
 
 from appkit.results import omit_if_none
 from robotarium_app.onboard.fleet import min_pair_distance
-from robotarium_app.onboard.model import ROBOT_RADIUS
+from robotarium_app.onboard.model import ROBOT_RADIUS, TIME_STEP
 from robotarium_app.onboard.session import ExperimentLog
 
 GOAL_TOLERANCE = 0.05                # m: a robot within this of its goal has reached it
+FINAL_TURN_S = 0.5                   # s: the end of a plan, where it turns to the goal heading
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,9 @@ class ExperimentSummary:
     plan_time_s: float | None = omit_if_none()
     plan_cost: float | None = omit_if_none()
     plan_iterations: int | None = omit_if_none()
+    plan_final_turn_rad: float | None = omit_if_none()       # the plan's largest heading
+    plan_final_turn_rate_radps: float | None = omit_if_none()  # change, and |omega|, over
+    #                                                          its last FINAL_TURN_S
     min_pair_distance_m: float | None = omit_if_none()   # between two robots' centres
     start_pair_distance_m: float | None = omit_if_none()  # ... at the run's first step
     safety_layer: dict | None = omit_if_none()   # {"steps": n, "robots": [1-based]}: where
@@ -53,6 +57,15 @@ class ExperimentSummary:
 
 def loop_time(ms) -> LoopTime:
     return LoopTime(float(np.percentile(ms, 50)), float(np.percentile(ms, 99)), float(ms.max()))
+
+
+def final_turn(plan) -> dict:
+    """The plan's largest heading change (rad) and turn rate |omega| (rad/s) of a robot over
+    its last FINAL_TURN_S."""
+    n = max(1, round(FINAL_TURN_S / TIME_STEP))
+    psi = plan.X[:, 2::3]
+    return dict(plan_final_turn_rad=float(np.abs(psi[-1] - psi[-1 - n]).max()),
+                plan_final_turn_rate_radps=float(np.abs(plan.V[-n:, 1::2]).max()))
 
 
 def summarize(log: ExperimentLog, obstacles) -> ExperimentSummary:
@@ -69,7 +82,8 @@ def summarize(log: ExperimentLog, obstacles) -> ExperimentSummary:
         err = log.tracking_errors()
         planned = dict(rms_tracking_error_m=float(np.sqrt(np.mean(err**2))),
                        max_tracking_error_m=float(err.max()), plan_time_s=log.plan.plan_time_s,
-                       plan_cost=log.plan.cost, plan_iterations=log.plan.iterations)
+                       plan_cost=log.plan.cost, plan_iterations=log.plan.iterations,
+                       **final_turn(log.plan))
     return ExperimentSummary(
         final_position_error_m=float(position.max()),
         final_heading_error_rad=float(heading.max()),

@@ -6,18 +6,19 @@ from __future__ import annotations
 from appkit.document import Table
 
 from .figures import label
-from .metrics import GOAL_TOLERANCE
+from .metrics import FINAL_TURN_S, GOAL_TOLERANCE
 
 ONE_ROBOT = [
     "One Robotarium robot, a unicycle driven by its two wheel speeds, drives from its start "
     "pose to a goal pose around a disc on the arena floor. The path is planned with the same "
     "DDP core as the quadrotor, on the simulator's own Euler step of the unicycle with the "
     "wheel speeds $\\omega_R, \\omega_L$ as controls:",
-    "$$x_{t+1} = x_t + \\Delta t\\,v_t \\cos\\theta_t, \\quad y_{t+1} = y_t + \\Delta t\\,v_t "
-    "\\sin\\theta_t, \\quad \\theta_{t+1} = \\theta_t + \\Delta t\\,\\omega_t$$ #unicycle",
-    "$$v = \\frac{r}{2}(\\omega_R + \\omega_L), \\qquad \\omega = \\frac{r}{L}(\\omega_R - "
+    "$$x_{t+1} = x_t + \\Delta t\\,v_t \\cos\\psi_t, \\quad y_{t+1} = y_t + \\Delta t\\,v_t "
+    "\\sin\\psi_t, \\quad \\psi_{t+1} = \\psi_t + \\Delta t\\,\\omega_t$$ #unicycle",
+    "$$v = \\frac{r_w}{2}(\\omega_R + \\omega_L), \\qquad \\omega = \\frac{r_w}{L}(\\omega_R - "
     "\\omega_L)$$ #wheels",
-    "with the wheel radius $r$ = {robotarium.model.wheel_radius_m} m, the axle length $L$ = "
+    "with the heading $\\psi$, the wheel radius $r_w$ = {robotarium.model.wheel_radius_m} m, "
+    "the axle length $L$ = "
     "{robotarium.model.axle_length_m} m (the testbed's simulator, Robotarium 2.1.0; its "
     "2020 release, used locally, converts with 0.105 m) and the simulator's step "
     "$\\Delta t$ = "
@@ -29,14 +30,14 @@ ONE_ROBOT = [
     "The task chosen here: from the pose ({robotarium.starts.0}) to ({robotarium.goals.0}) "
     "(x and y in m, the heading in rad) in N = {robotarium.plan.N} steps "
     "({robotarium.plan.horizon_s:.1f} s), AROUND, at the cost",
-    "$$J = \\sum_{t=0}^{N-1} \\left(\\frac{1}{2}\\|x_t - x_g\\|^2_Q + \\frac{1}{2}"
-    "\\|u_t\\|^2_R + \\alpha \\|w_t\\|^2\\right) + \\frac{1}{2}\\|x_N - x_g\\|^2_{Q_f} + "
+    "$$J = \\sum_{t=0}^{N-1} \\left(\\frac{1}{2}\\|x_t - x_g\\|^2_{W_x} + \\frac{1}{2}"
+    "\\|u_t\\|^2_{W_u} + \\alpha \\|w_t\\|^2\\right) + \\frac{1}{2}\\|x_N - x_g\\|^2_{W_N} + "
     "\\alpha \\|w_N\\|^2$$ #unicyclecost",
-    "with $Q$ = diag({robotarium.plan.Q}), $R$ = diag({robotarium.plan.R}), $Q_f$ = "
+    "with $W_x$ = diag({robotarium.plan.Q}), $W_u$ = diag({robotarium.plan.R}), $W_N$ = "
     "diag({robotarium.plan.Qf}), $\\alpha$ = {robotarium.plan.alpha} and $w$ its barrier "
     "states, zero at the goal. The plan keeps the wheel speeds within "
     "{robotarium.plan.wheel_margin:.0%} of their limit and is found in two stages: "
-    "{robotarium.plan.warmup_iterations:#Gauss-Newton iteration} on the same cost with $Q_f$ "
+    "{robotarium.plan.warmup_iterations:#Gauss-Newton iteration} on the same cost with $W_N$ "
     "scaled by {robotarium.plan.warmup_scale} (a softer pull to the goal, under which the "
     "path finds its way around the obstacle), then at most "
     "{robotarium.plan.max_iter:#iteration} of the hybrid DDP of part 1 on the full cost, "
@@ -91,6 +92,14 @@ ONE_ROBOT_DISCUSSION = [
     "obstacle is measured on the path: "
     "{robotarium.ffb.min_obstacle_clearance_m:.3f} m between the robot's edge and the "
     "obstacle with feedback, {robotarium.ff.min_obstacle_clearance_m:.3f} m without.",
+    "The sharp turn at the end of both runs ([#fig:robotarium_states] and "
+    "[#fig:robotarium_commands]) is the plan's own: in its last "
+    f"{FINAL_TURN_S:g} s ffb's plan turns the heading by "
+    "{robotarium.ffb.plan_final_turn_rad:.2f} rad, at up to "
+    "{robotarium.ffb.plan_final_turn_rate_radps:.2f} rad/s, to the goal's. The goal's "
+    "heading enters the cost at the end, through $W_N$, and a unicycle moves only along its "
+    "heading, so the plan keeps the heading its path needs while distance remains and turns "
+    "where little is left.",
     "These are the simulator's numbers. The same upload runs on the testbed, whose wheels "
     "and camera-measured poses this simulator does not model: the testbed's own run is not "
     "part of this report.",
@@ -113,7 +122,7 @@ FLEET = [
 ]
 JOINT = [
     "They are planned jointly with the same DDP core as one system: the state stacks every "
-    "robot's pose $(x, y, \\theta)$, the controls every robot's two wheel speeds, and every "
+    "robot's pose $(x, y, \\psi)$, the controls every robot's two wheel speeds, and every "
     "pair of robots has one barrier state on its squared center distance, so that the "
     "state of M robots has $3M + M + M(M-1)/2$ entries and the backward pass grows as its "
     "cube. This planner serves a few robots; by default it plans up to four.",
@@ -190,7 +199,7 @@ REFERENCES = {
 
 def parameters(key: str) -> list:
     """Appendix A's rows of a session: the unicycle."""
-    return [["$r$", "wheel radius", f"{{{key}.model.wheel_radius_m}}", "m"],
+    return [["$r_w$", "wheel radius", f"{{{key}.model.wheel_radius_m}}", "m"],
             ["$L$", "axle length", f"{{{key}.model.axle_length_m}}", "m"],
             ["$\\Delta t$", "the simulator's step", f"{{{key}.model.time_step_s}}", "s"],
             ["", "wheel-speed limit", f"{{{key}.model.wheel_limit_radps}}", "rad/s"]]
