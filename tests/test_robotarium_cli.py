@@ -5,6 +5,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pdfplumber
+import pytest
+
+from robotarium_app.local.metrics import FINAL_TURN_S
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -28,6 +34,19 @@ def test_cli_writes_every_promised_file_and_key(tmp_path):
         assert {"p50", "p99", "max"} <= set(s[exp]["loop_time_ms"])
     assert s["ffb"]["final_position_error_m"] < 0.05
     assert s["ff"]["final_position_error_m"] > 5 * s["ffb"]["final_position_error_m"]
+    # the plan's final turn, as the unicycle's own step gives it (psi' = psi + dt omega) and
+    # as the report says it
+    d = np.load(out / "robotarium_ffb.npz")
+    n = round(FINAL_TURN_S / s["model"]["time_step_s"])
+    omega = d["V_plan"][-n:, 1]
+    turn = abs(omega.sum() * s["model"]["time_step_s"])
+    assert abs(d["X_plan"][-1, 2] - d["X_plan"][-1 - n, 2]) == pytest.approx(turn, abs=1e-9)
+    assert s["ffb"]["plan_final_turn_rad"] == pytest.approx(turn, abs=1e-9)
+    assert s["ffb"]["plan_final_turn_rate_radps"] == pytest.approx(abs(omega).max(), rel=1e-12)
+    with pdfplumber.open(out / "report.pdf") as pdf:
+        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+    assert (f"ffb's plan turns the heading by {turn:.2f} rad, at up to "
+            f"{abs(omega).max():.2f} rad/s, to the goal's") in text
 
 
 def test_cli_refuses_a_bad_start(tmp_path):
