@@ -7,7 +7,7 @@ settings); the report's own settings (title, course, team, page size) are kept i
 from all manifests present, in a fixed order: a cover page, the contents, one section
 per part (its text, tables and figures, every number quoted from summary.json through
 `appkit.document`, the displayed equations numbered and the works cited listed in
-References), and an appendix with the settings and the runs. Built with
+References), and an appendix with the runs. Built with
 reportlab; every file goes through an `appkit.output.Run`.
 """
 
