@@ -315,18 +315,28 @@ def ablation_discussion(rows: list) -> list:
     same = [i for i, r in enumerate(rows) if i and r["converged"]
             and abs(r["cost"] - main["cost"]) <= 1e-6 * abs(main["cost"])]
     broke = [i for i, r in enumerate(rows) if i and not r["converged"]]
-    said = [f"Of the {len(rows) - 1} other solves, {len(same)} reach the same optimum"
-            + (" (" + "; ".join(f"{name(i)}, in {key(i, 'iterations:#iteration')}"
-                                for i in same) + ")" if same else "")]
+    said = [f"Of the {len(rows) - 1} other solves, {len(same)} reach the same optimum"]
+    if len(same) > 1:
+        fast, slow = (f(same, key=lambda i: rows[i]["iterations"]) for f in (min, max))
+        said[0] += (f", in {key(fast, 'iterations')} to {key(slow, 'iterations')} iterations"
+                    if rows[fast]["iterations"] != rows[slow]["iterations"] else
+                    f", each in {key(fast, 'iterations:#iteration')}")
     if broke:
         stops = {rows[i]["stop"] for i in broke}
         why = f", each because {key(broke[0], 'stop')}" if len(stops) == 1 else ""
-        said.append(f"{len(broke)} stop short of it{why}: " + "; ".join(
-            f"{name(i)} "
-            + (f"at its first pass, at the guess's cost {key(i, 'cost:.4g')}"
-               if rows[i]["iterations"] == 0 else
-               f"after {key(i, 'iterations:#iteration')} at cost {key(i, 'cost:.4g')}")
-            + ("" if why else f", because {key(i, 'stop')}") for i in broke))
+        first = [i for i in broke if rows[i]["iterations"] == 0]     # one stop, one cost
+        first = [i for i in first if (rows[i]["stop"], rows[i]["cost"]) ==
+                 (rows[first[0]]["stop"], rows[first[0]]["cost"])]
+        parts = []
+        if first:
+            parts.append(" and ".join(name(i) for i in first)
+                         + (" end at their" if len(first) > 1 else " ends at its")
+                         + f" first pass, at the guess's cost {key(first[0], 'cost:.4g')}"
+                         + ("" if why else f", because {key(first[0], 'stop')}"))
+        parts += [f"{name(i)} stops after {key(i, 'iterations:#iteration')} at cost "
+                  f"{key(i, 'cost:.4g')}" + ("" if why else f", because {key(i, 'stop')}")
+                  for i in broke if i not in first]
+        said.append(f"{len(broke)} stop short of it{why}: " + "; ".join(parts))
     return ["[#tab:ablations] solves part 1 again without the line search, without "
             "regularization and without both. " + ". ".join(said)
             + ". Without the line search a rejected full step can only raise the "

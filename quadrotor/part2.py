@@ -59,6 +59,19 @@ class Spread:
     diverged: int                  # runs
 
 
+def least_times(main: mpc.MPCRun, seeded: list, seed: int) -> bool:
+    """Time `main` by the lesser of its two timings where `seeded` repeats it (the same
+    seed, the same states): each re-plan's and the loop's wall time, as the machine's other
+    load only adds to them. Whether it did."""
+    again = next((r for k, r in seeded if k == seed), None)
+    if again is None or not np.array_equal(again.X, main.X, equal_nan=True):
+        return False
+    stats = main.controller.stats
+    stats.step_time_s = np.minimum(stats.step_time_s, again.controller.stats.step_time_s).tolist()
+    main.wall_s = min(main.wall_s, again.wall_s)
+    return True
+
+
 def seed_runs(config: Config, problem, plan) -> list:
     """`config.part2.seeds` runs of the offset-free MPC from the part-1 `plan` of `problem`,
     one per seed from part2.seed on (the closed loop a sweep's part2 run is: `mpc.run_mpc`),
@@ -116,6 +129,7 @@ class Part2Summary:
     mpc_cold: mpc.MPCSummary = None         # the same MPC started cold at every step
     tracking_lqr: RunSummary = None         # the plan with time-varying LQR gains (Q > 0)
     tracking_Q: list = None                 # their state weights
+    timed_twice: bool = False               # mpc's times: the lesser of it and its repeat
 
 
 def check(config: Config):
@@ -159,6 +173,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
     runs["mpc_plain"] = (plain.X, plain.U)
     cold = mpc.run_mpc(config, prob, plan, progress, warm=False)
     seeded = seed_runs(config, prob, plan)
+    repeated = least_times(m, seeded, c.seed)
     main = m.summary(config, prob.goal, N)
     s = Part2Summary(ends["open_loop"], ends["feedback"], main,
                      Disturbances(c.disturbances, c.mass_scale, c.inertia_scale, list(c.wind),
@@ -167,7 +182,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                      m0.summary(nominal, prob.goal, N), plain.summary(config, prob.goal, N),
                      tradeoff.run(config, prob, plan, main), spread(config, prob, plan, seeded),
                      cold.summary(config, prob.goal, N), ends["tracking_lqr"],
-                     list(c.tracking_Q))
+                     list(c.tracking_Q), repeated)
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
     for k, (X, U) in runs.items():
         arrays[f"X_{k}"], arrays[f"U_{k}"] = X, U
@@ -192,10 +207,11 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       {"trajectory_part2.npz": arrays},
                       {k: settings[k] for k in ("model", "part1", "part2")}, lines(s),
                       errors=failures, text=TEXT,
-                      tables=TABLES + ([SPREAD_TABLE] if s.spread else []),
+                      tables=tables(s),
                       answers=answers(s),
                       parameters=PARAMETERS, limits=LIMITS,
                       discussion=DISCUSSION[:2] + lqr_discussion(s) + DISCUSSION[2:]
+                      + estimate_discussion(s, prob.params.m, prob.params.g)
                       + warm_discussion(s)
                       + (SPREAD_DISCUSSION if s.spread else [])
                       + (tradeoff_discussion(s) if s.tradeoff else []),
@@ -253,7 +269,7 @@ LIMITS = [   # what part 2's results do not show, for the Conclusion
 
 PARAMETERS = [   # Appendix A's rows of part 2
     ["$H$", "MPC window", "{part2.horizon}", "steps"],
-    ["$W_x$", "state weights of the time-varying LQR baseline (with part 1's $W_u$, $W_N$)",
+    ["$W_{lqr}$", "state weights of the time-varying LQR baseline (with part 1's $W_u$, $W_N$)",
      "{part2.tracking_Q}", "-"],
     ["$n_{it}$", "DDP iterations per re-plan", "{part2.iterations}", "-"],
     ["", "plant mass over the model's", "{part2.disturbances.mass_scale}", "-"],
@@ -278,11 +294,11 @@ TEXT = [
     "from the previous window's plan shifted by one step (its last step repeated), with "
     "its feedback gains. A window that ends before "
     "$t_f$ aims, through its terminal cost, at the part-1 plan's state at its end; in the "
-    "last H steps the window shrinks onto the goal at $t_f$. A window is a short part of "
-    "the flight: aimed at the goal, the first would have to cover the whole distance from "
-    "the start, and its optimum would not be part 1's. The plan's state at the window's "
-    "end is where part 1's optimum is at that time, so by the principle of optimality a "
-    "window that reaches it solves, on the model, the part of part 1's problem it covers. "
+    "last H steps the window shrinks onto the goal at $t_f$. A window covers only H of the "
+    "N steps. Aimed at the goal, the first window would have to cover the whole distance "
+    "from the start, and its optimum would differ from part 1's. The plan's state at the "
+    "window's end is where part 1's optimum is at that time: by the principle of "
+    "optimality, a window that ends there solves part 1's problem over the steps it covers. "
     "With $x^\\star_t$ that reference (the "
     "part-1 plan's state at step t, the goal from N on) and part 1's weights, the window "
     "from the measured $\\hat x_t$ minimizes",
@@ -296,18 +312,32 @@ TEXT = [
     "model's, a constant wind of ({part2.disturbances.wind_N}) N pushes it, and the "
     "measured state carries Gaussian noise of standard deviations "
     "({part2.disturbances.noise_std}) in position (m), velocity (m/s), angles (rad) and "
-    "rates (rad/s). The MPC is offset-free: at every step a recursive least-squares fit, "
+    "rates (rad/s). The MPC is offset-free (it removes the steady error that a constant "
+    "model error leaves): at every step a recursive least-squares fit, "
     "with forgetting factor $\\gamma$ = {part2.disturbances.forgetting}, of the measured "
     "velocity's residual against the model,",
     "$$\\frac{\\hat v_t - \\hat v_{t-1}}{\\Delta t} - \\left(\\frac{u_{\\Sigma,t-1}}{m} "
     "b_{t-1} - g\\,e_3\\right) = \\beta\\,u_{\\Sigma,t-1} b_{t-1} + a, \\qquad u_\\Sigma = "
     "\\sum_i u_i, \\quad b = R\\,e_3$$ #residual",
-    "estimates the error $\\beta$ of $1/m$ and a constant acceleration $a$; the next window "
+    "estimates the error $\\beta$ of $1/m$ and a constant acceleration $a$, $\\vartheta = "
+    "(\\beta, a)$. Each row $i$ of [#residual], $y_i = \\varphi_i \\vartheta$ with $\\varphi_i = "
+    "(u_{\\Sigma,t-1} b_{t-1,i},\\ e_i^T)$, updates the estimate and its covariance $P$ in "
+    "turn, and $P$ is divided by $\\gamma$ once the three rows are in:",
+    "$$\\kappa = \\frac{P \\varphi_i^T}{\\gamma + \\varphi_i P \\varphi_i^T}, \\qquad "
+    "\\vartheta \\leftarrow \\vartheta + \\kappa\\,(y_i - \\varphi_i \\vartheta), \\qquad "
+    "P \\leftarrow P - \\kappa\\,\\varphi_i P$$ #rls",
+    "The next window "
     "plans with $\\hat m = 1/(1/m + \\beta)$ and the force $\\hat f_e = \\hat m\\,a$. To tell "
     "re-planning and estimation apart, the same MPC also runs without the estimate (its "
     "model the nominal one), and once on the undisturbed plant. The part-1 plan is applied "
     "on the same plant and noise open loop, and with its own DDP gains, $u_t = \\bar u_t + "
-    "K_t (x_t - \\bar x_t)$.",
+    "K_t (x_t - \\bar x_t)$. A third fixed law about the plan is the time-varying LQR: the "
+    "same law with the gains of the Riccati recursion of the model linearized along the "
+    "plan, $A_t = f_x$ and $B_t = f_u$ at $(\\bar x_t, \\bar u_t)$, weighing the deviation "
+    "from the plan by $W_{lqr}$ at every step, part 1's $W_u$ on the thrusts and $W_N$ at "
+    "the end:",
+    "$$P_N = W_N, \\qquad K_t = -(W_u + B_t^T P_{t+1} B_t)^{-1} B_t^T P_{t+1} A_t, \\qquad "
+    "P_t = W_{lqr} + A_t^T P_{t+1} (A_t + B_t K_t)$$ #lqr",
 ]
 
 TABLES = [
@@ -318,7 +348,7 @@ TABLES = [
          "{part2.open_loop.final_speed_mps:.0cm}/s", "{part2.open_loop.diverged_at_s:.2s}"],
         ["plan with its DDP gains", "{part2.feedback.final_position_error_m:.0cm}",
          "{part2.feedback.final_speed_mps:.0cm}/s", "{part2.feedback.diverged_at_s:.2s}"],
-        ["plan with time-varying LQR gains ($W_x > 0$)",
+        ["plan with time-varying LQR gains ($W_{lqr} > 0$)",
          "{part2.tracking_lqr.final_position_error_m:.2cm}",
          "{part2.tracking_lqr.final_speed_mps:.2cm}/s", "{part2.tracking_lqr.diverged_at_s:.2s}"],
         ["MPC without the disturbance estimate", "{part2.mpc_plain.final_position_error_m:.2cm}",
@@ -332,14 +362,27 @@ TABLES = [
          "{part2.mpc_cold.final_speed_mps:.1cm}/s", "{part2.mpc_cold.diverged_at_s:.2s}"]]),
     Table("The offset-free MPC in numbers", ["quantity", "value"], [
         ["time per re-plan", "median {part2.mpc.step_time_ms.p50:.2f} ms, 99th percentile "
-         "{part2.mpc.step_time_ms.p99:.2f} ms, largest {part2.mpc.step_time_ms.max:.2f} ms"],
+         "{part2.mpc.step_time_ms.p99:.2f} ms, largest {part2.mpc.step_time_ms.max:.2f} ms"
+         "TWICE"],
         ["real-time factor", "{part2.mpc.realtime_factor:.1f} (the simulated time over the "
-         "wall time of the whole loop: re-plans, estimator, plant simulation and bookkeeping)"],
+         "wall time of the whole loop: re-plans, estimator, plant simulation and "
+         "bookkeeping)AGAIN"],
         ["failed re-plans", "{part2.mpc.replan_failures} (each keeps the previous policy)"],
         ["estimated mass", "{part2.mpc.estimated_mass_kg:.4f} kg (the model's 0.5 kg times "
          "{part2.disturbances.mass_scale} is the plant's)"],
         ["estimated force", "({part2.mpc.estimated_force_N:.3f}) N"]]),
 ]
+
+def tables(s: Part2Summary) -> list:
+    """The part's tables, Table 7 saying how its times were taken."""
+    twice = (" (each the lesser of two timings, this run's and its repeat's as the first "
+             "seed of the next table: the machine's other load only adds time)"
+             if s.timed_twice else "")
+    again = " (timed as the re-plans)" if s.timed_twice else ""
+    out = [replace(t, rows=[[c.replace("TWICE", twice).replace("AGAIN", again) for c in r]
+                            for r in t.rows]) for t in TABLES]
+    return out + ([SPREAD_TABLE] if s.spread else [])
+
 
 SPREAD_TABLE = Table(
     "The offset-free MPC over {part2.spread.count:#seed} of the measurement noise (seeds "
@@ -394,16 +437,15 @@ def lqr_discussion(s: Part2Summary) -> list:
     lqr, plain = s.tracking_lqr, s.mpc_plain
     if lqr.diverged_at_s is not None:
         first = ("A tracking cost alone does not save a fixed law: the time-varying LQR about "
-                 "the plan, with weights $W_x > 0$ on the deviation from it (listed with the "
+                 "the plan, with weights $W_{lqr} > 0$ on the deviation from it (listed with the "
                  "parameters), diverges too, at {part2.tracking_lqr.diverged_at_s:.2f} s.")
     else:
-        first = ("A tracking cost changes that: the time-varying LQR about the plan, its gains "
-                 "from the Riccati recursion of the model linearized along the plan with "
-                 "weights $W_x > 0$ on the deviation from it (listed with the parameters), stays "
-                 "in the model's domain and ends {part2.tracking_lqr.final_position_error_m:.2cm}"
-                 " from the goal. It is as fixed a law as the DDP gains and designed on the "
-                 "same nominal model: what failed there is the cost they were designed "
-                 "for, which puts no weight on the path.")
+        first = ("A tracking cost changes that: the time-varying LQR [#lqr], with weights "
+                 "$W_{lqr} > 0$ on the deviation from the plan, stays in the model's domain and "
+                 "ends {part2.tracking_lqr.final_position_error_m:.2cm} from the goal. Its gains "
+                 "are fixed too, and computed on the same nominal model: what makes the DDP "
+                 "gains fail is not that they are fixed, but their cost, which puts no weight "
+                 "on the path.")
     if plain.diverged_at_s is not None or lqr.diverged_at_s is not None:
         return [first]
     ratio = plain.final_position_error_m / lqr.final_position_error_m
@@ -415,6 +457,22 @@ def lqr_discussion(s: Part2Summary) -> list:
               + "each corrects deviations with a model that lacks the plant's extra weight and "
               "the wind, and neither removes the steady offset that leaves.")
     return [first + second]
+
+
+def estimate_discussion(s: Part2Summary, model_mass: float, g: float) -> list:
+    """Where the estimate puts the plant's extra weight, from the final estimate: the mass
+    it misses, when the vertical force it finds makes up that weight."""
+    plant = model_mass * s.disturbances.mass_scale
+    missing = -(plant - s.mpc.estimated_mass_kg) * g           # N, upward positive
+    fz = s.mpc.estimated_force_N[2]
+    if abs(missing) < 1e-3 or abs(fz - missing) > 0.3 * abs(missing):
+        return []
+    return [f"The estimate splits the plant's extra weight between its two terms: "
+            f"{{part2.mpc.estimated_mass_kg:.4f}} kg of the plant's {plant:.4f} kg in the "
+            f"mass, and a vertical force of {{part2.mpc.estimated_force_N.2:.3f}} N, close to "
+            f"the weight of the rest, {missing:.3f} N. Near hover a heavier body and a "
+            f"downward force ask for the same extra thrust, so the residual [#residual] tells "
+            f"them apart only through the maneuvers, and the plan needs only their sum."]
 
 
 def warm_discussion(s: Part2Summary) -> list:
@@ -515,13 +573,14 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
                                                     "mpc_nominal")},
                              plan.X, prob.goal, "Part 2: distances to the plan and the goal",
                              "part2_tracking_error", "Distance of the true position to the "
-                             "part-1 plan and to the goal (log scale) for the plan with "
+                             "part-1 plan and to the goal (in m, log scale) for the plan with "
                              "time-varying LQR gains and the three MPC runs, which lie on top "
                              "of each other in the other figures"
                              + ("" if seeds_X is None else "; the shaded band is the range of "
                                 "the offset-free MPC over {part2.spread.count:#seed} of the "
                                 "noise, and the lowest panel draws each seed's distance to the "
-                                f"goal over the last {plots.ZOOM_S:g} s, where they part")
+                                f"goal over the last {plots.ZOOM_S:g} s, where they part, in "
+                                "cm on a linear scale")
                              + ".", diverged=diverged,
                              bands=None if seeds_X is None else {"mpc": seeds_X}),
         plots.states(t, {"mpc": X["mpc"]}, "Part 2: the twelve states under offset-free MPC",

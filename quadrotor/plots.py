@@ -34,7 +34,7 @@ RUNS = {   # key: (label, color[, line style of its paths; default solid])
     "log-ratio-product": ("DBaS, $B = -\\log(h/(h+1))$, one state on $\\prod h_i$", "#d62728"),
     "log-ratio-each": ("DBaS, $B = -\\log(h/(h+1))$, one state per sphere", "#a6761d", "--"),
     "part3_mpc": ("recursive MPC with DBaS, disturbed plant", "#393b79", "--"),
-    "constrained": ("constrained optimum (AL-DDP) from hover", "#222222", "-."),
+    "constrained": ("constrained optimum from hover", "#222222", "-."),
 }
 OBSTACLE = "0.55"
 COMPONENT_STYLES = ("-", "--", ":")

@@ -223,8 +223,8 @@ def answers(M: int, runs, clean: bool = False) -> list:
              "Feed-forward alone ends {robotarium.ff.final_position_error_m:.2cm} from the "
              "goal, with feedback {robotarium.ffb.final_position_error_m:.2cm}; the "
              f"simulator counted {COUNTED[clean]}. The upload draws the "
-             "planned path on the testbed's floor; this report shows it in the paths figure "
-             "and the video.")]
+             "planned path on the testbed's floor; this report draws the planned and "
+             "driven paths in its own figure, not the floor's.")]
 
 
 DRAWN = {True: "the planned path, the start, the goal and the obstacle are drawn on the "
