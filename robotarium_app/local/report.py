@@ -12,11 +12,11 @@ ONE_ROBOT = [
     "One Robotarium robot, a unicycle driven by its two wheel speeds, drives from its start "
     "pose to a goal pose around a disc on the arena floor. The path is planned with the same "
     "DDP core as the quadrotor, on the simulator's own Euler step of the unicycle with the "
-    "wheel speeds $\\omega_R, \\omega_L$ as controls:",
+    "wheel speeds $u = (\\Omega_R, \\Omega_L)$ as controls:",
     "$$x_{t+1} = x_t + \\Delta t\\,v_t \\cos\\psi_t, \\quad y_{t+1} = y_t + \\Delta t\\,v_t "
     "\\sin\\psi_t, \\quad \\psi_{t+1} = \\psi_t + \\Delta t\\,\\omega_t$$ #unicycle",
-    "$$v = \\frac{r_w}{2}(\\omega_R + \\omega_L), \\qquad \\omega = \\frac{r_w}{L}(\\omega_R - "
-    "\\omega_L)$$ #wheels",
+    "$$v = \\frac{r_w}{2}(\\Omega_R + \\Omega_L), \\qquad \\omega = \\frac{r_w}{L}(\\Omega_R - "
+    "\\Omega_L)$$ #wheels",
     "with the heading $\\psi$, the wheel radius $r_w$ = {robotarium.model.wheel_radius_m} m, "
     "the axle length $L$ = "
     "{robotarium.model.axle_length_m} m (the testbed's simulator, Robotarium 2.1.0; its "
@@ -30,10 +30,11 @@ ONE_ROBOT = [
     "The task chosen here: from the pose ({robotarium.starts.0}) to ({robotarium.goals.0}) "
     "(x and y in m, the heading in rad) in N = {robotarium.plan.N} steps "
     "({robotarium.plan.horizon_s:.1f} s), AROUND, at the cost",
-    "$$J = \\sum_{t=0}^{N-1} \\left(\\frac{1}{2}\\|x_t - x_g\\|^2_{W_x} + \\frac{1}{2}"
-    "\\|u_t\\|^2_{W_u} + \\alpha \\|w_t\\|^2\\right) + \\frac{1}{2}\\|x_N - x_g\\|^2_{W_N} + "
+    "$$J = \\sum_{t=0}^{N-1} \\left(\\frac{1}{2}\\|\\xi_t - \\xi_g\\|^2_{W_x} + \\frac{1}{2}"
+    "\\|u_t\\|^2_{W_u} + \\alpha \\|w_t\\|^2\\right) + \\frac{1}{2}\\|\\xi_N - \\xi_g\\|^2_{W_N} + "
     "\\alpha \\|w_N\\|^2$$ #unicyclecost",
-    "with $W_x$ = diag({robotarium.plan.Q}), $W_u$ = diag({robotarium.plan.R}), $W_N$ = "
+    "with the pose $\\xi_t = (x_t, y_t, \\psi_t)$ and the goal's $\\xi_g$, $W_x$ = "
+    "diag({robotarium.plan.Q}), $W_u$ = diag({robotarium.plan.R}), $W_N$ = "
     "diag({robotarium.plan.Qf}), $\\alpha$ = {robotarium.plan.alpha} and $w$ its barrier "
     "states, zero at the goal. The plan keeps the wheel speeds within "
     "{robotarium.plan.wheel_margin:.0%} of their limit and is found in two stages: "
@@ -43,8 +44,8 @@ ONE_ROBOT = [
     "{robotarium.plan.max_iter:#iteration} of the hybrid DDP of part 1 on the full cost, "
     "from there.",
     "The sheet's two experiments: feed-forward only (ff) replays the planned wheel speeds; "
-    "feed-forward plus feedback (ffb) adds the DDP gains, $u_t = \\bar u_t + K_t (x_t - "
-    "\\bar x_t)$, with the heading error wrapped to $(-\\pi, \\pi]$ and the wheel speeds "
+    "feed-forward plus feedback (ffb) adds the DDP gains, $u_t = \\bar u_t + K_t (\\xi_t - "
+    "\\bar \\xi_t)$, with the heading error wrapped to $(-\\pi, \\pi]$ and the wheel speeds "
     "clipped at their limit. They run here in the Robotarium's own Python simulator.",
 ]
 BETWEEN = [
