@@ -644,5 +644,6 @@ def figures(config, prob, res, s: Part1Summary):
         plots.gains(t[:-1], res.K, "Part 1: the DDP feedback gains", "part1_gains",
                     "The size of the plan's feedback gains $K_t$ against time: the norm of "
                     "the columns acting on each group of states (position, velocity, "
-                    "Euler angles, body rates)."),
+                    "Euler angles, body rates); each group's marker sits on its last step, "
+                    "where that is not zero."),
     ]

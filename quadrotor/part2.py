@@ -59,17 +59,18 @@ class Spread:
     diverged: int                  # runs
 
 
-def least_times(main: mpc.MPCRun, seeded: list, seed: int) -> bool:
+def least_times(main: mpc.MPCRun, seeded: list, seed: int) -> list | None:
     """Time `main` by the lesser of its two timings where `seeded` repeats it (the same
     seed, the same states): each re-plan's and the loop's wall time, as the machine's other
-    load only adds to them. Whether it did."""
+    load only adds to them. The two timings' medians (ms) where it did, else None."""
     again = next((r for k, r in seeded if k == seed), None)
     if again is None or not np.array_equal(again.X, main.X, equal_nan=True):
-        return False
-    stats = main.controller.stats
-    stats.step_time_s = np.minimum(stats.step_time_s, again.controller.stats.step_time_s).tolist()
+        return None
+    stats, other = main.controller.stats.step_time_s, again.controller.stats.step_time_s
+    medians = [1e3 * float(np.median(v)) for v in (stats, other)]
+    main.controller.stats.step_time_s = np.minimum(stats, other).tolist()
     main.wall_s = min(main.wall_s, again.wall_s)
-    return True
+    return medians
 
 
 def seed_runs(config: Config, problem, plan) -> list:
@@ -129,7 +130,8 @@ class Part2Summary:
     mpc_cold: mpc.MPCSummary = None         # the same MPC started cold at every step
     tracking_lqr: RunSummary = None         # the plan with time-varying LQR gains (Q > 0)
     tracking_Q: list = None                 # their state weights
-    timed_twice: bool = False               # mpc's times: the lesser of it and its repeat
+    timed_twice: list = None                # mpc's times, the lesser of its two timings:
+    #                                         their medians (ms), the run's and its repeat's
 
 
 def check(config: Config):
@@ -370,7 +372,7 @@ TABLES = [
         ["failed re-plans", "{part2.mpc.replan_failures} (each keeps the previous policy)"],
         ["estimated mass", "{part2.mpc.estimated_mass_kg:.4f} kg (the model's 0.5 kg times "
          "{part2.disturbances.mass_scale} is the plant's)"],
-        ["estimated force", "({part2.mpc.estimated_force_N:.3f}) N"]]),
+        ["estimated force", "({part2.mpc.estimated_force_N:.3f}) N"]], label="mpc_numbers"),
 ]
 
 def tables(s: Part2Summary) -> list:
@@ -381,13 +383,18 @@ def tables(s: Part2Summary) -> list:
     again = " (timed as the re-plans)" if s.timed_twice else ""
     out = [replace(t, rows=[[c.replace("TWICE", twice).replace("AGAIN", again) for c in r]
                             for r in t.rows]) for t in TABLES]
-    return out + ([SPREAD_TABLE] if s.spread else [])
+    repeat = ("; the same re-plans took {part2.timed_twice.0:.2f} ms at the median in the "
+              "first run and {part2.timed_twice.1:.2f} ms in this one, as the machine's load "
+              "varied" if s.timed_twice and abs(s.timed_twice[0] / s.timed_twice[1] - 1) > 0.1
+              else "")
+    spread_table = replace(SPREAD_TABLE, caption=SPREAD_TABLE.caption.replace("REPEAT", repeat))
+    return out + ([spread_table] if s.spread else [])
 
 
 SPREAD_TABLE = Table(
     "The offset-free MPC over {part2.spread.count:#seed} of the measurement noise (seeds "
     "{part2.spread.first} to {part2.spread.last}; the run above is the first, run again: "
-    "the same errors, its timings measured anew): mean, sample "
+    "the same errors, its timings measured anewREPEAT): mean, sample "
     "standard deviation and the worst run",
     ["", "mean", "standard deviation", "worst"], [
         ["final position error", "{part2.spread.final_position_error_m.mean:.3cm}",
@@ -598,7 +605,9 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
                          "Part 2: MPC planning time per step", "part2_step_times",
                          "Histogram of the wall time of each re-plan of the offset-free MPC "
                          "(estimate, warm start, DDP, first control), on a log scale, against "
-                         "the real-time budget of one step."),
+                         "the real-time budget of one step"
+                         + (", each the lesser of its two timings ([#tab:mpc_numbers])"
+                            if s.timed_twice else "") + "."),
     ]
     if s.tradeoff:
         out.append(plots.tradeoff(s.tradeoff, s.horizon, s.iterations,

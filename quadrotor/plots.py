@@ -411,12 +411,11 @@ def gains(t, K, title, name, caption="", key="plan"):
         words = group if group.startswith("Euler") else group.lower()
         ax.semilogy(t, norm, ls, color=color(key), label=f"{words} (N per {unit})",
                     marker=mk, markevery=[len(t) - 1], ms=6, mfc="w")   # the last step marked
-    ax.plot([], [], "o", color="0.3", mfc="w", label="the last step, where not zero")
     ax.set_xlabel("time (s)")
     ax.set_ylabel(r"$\|K_t\|$ of the columns")
     ax.grid(alpha=0.3, which="both")
     ax.set_title(title)
-    bottom = _legend(fig, ax.get_legend_handles_labels()[0], ncol=3)   # under: covers nothing
+    bottom = _legend(fig, ax.get_legend_handles_labels()[0], ncol=2)   # under: covers nothing
     fig.tight_layout(rect=(0, bottom, 1, 1))
     return name, fig, caption
 

@@ -20,7 +20,9 @@ ONE_ROBOT = [
     "with the heading $\\psi$, the wheel radius $r_w$ = {robotarium.model.wheel_radius_m} m, "
     "the axle length $L$ = "
     "{robotarium.model.axle_length_m} m (the testbed's simulator, Robotarium 2.1.0; its "
-    "2020 release, used locally, converts with 0.105 m) and the simulator's step "
+    "2020 release, used locally, converts with 0.105 m, which matters only to its "
+    "wheel-speed limit: both move the robot by the commanded $(v, \\omega)$) and the "
+    "simulator's step "
     "$\\Delta t$ = "
     "{robotarium.model.time_step_s} s. The wheel-speed limit, "
     "{robotarium.model.wheel_limit_radps} rad/s, is a box on the controls, handled by the "
@@ -42,7 +44,17 @@ ONE_ROBOT = [
     "scaled by {robotarium.plan.warmup_scale} (a softer pull to the goal, under which the "
     "path finds its way around the obstacle), then at most "
     "{robotarium.plan.max_iter:#iteration} of the hybrid DDP of part 1 on the full cost, "
-    "from there.",
+    "from there. Each barrier state is the {robotarium.plan.barrier} barrier $B(h)$ of part "
+    "3 on one safety function $h$: the four walls of "
+    "the arena $[x_{min}, x_{max}] \\times [y_{min}, y_{max}]$ = "
+    "[{robotarium.model.arena_m.0}, {robotarium.model.arena_m.1}] m $\\times$ "
+    "[{robotarium.model.arena_m.2}, {robotarium.model.arena_m.3}] m kept at the robot's "
+    "radius $\\rho_r$ = {robotarium.model.robot_radius_m} m plus a clearance $c_w$ = "
+    "{robotarium.plan.wall_clearance_m} m, and the disc of center $o$ and radius $\\rho_o$ "
+    "kept at $\\rho_r$ plus $c_o$ = {robotarium.plan.obstacle_clearance_m} m:",
+    "$$h_1 = x - x_{min} - \\rho_r - c_w, \\qquad h_2 = x_{max} - x - \\rho_r - c_w, \\qquad "
+    "h_5 = \\|(x, y) - o\\|^2 - (\\rho_o + \\rho_r + c_o)^2$$ #unicyclesafety",
+    "with $h_3$ and $h_4$ the same in $y$.",
     "The sheet's two experiments: feed-forward only (ff) replays the planned wheel speeds; "
     "feed-forward plus feedback (ffb) adds the DDP gains, $u_t = \\bar u_t + K_t (\\xi_t - "
     "\\bar \\xi_t)$, with the heading error wrapped to $(-\\pi, \\pi]$ and the wheel speeds "
@@ -203,7 +215,11 @@ def parameters(key: str) -> list:
     return [["$r_w$", "wheel radius", f"{{{key}.model.wheel_radius_m}}", "m"],
             ["$L$", "axle length", f"{{{key}.model.axle_length_m}}", "m"],
             ["$\\Delta t$", "the simulator's step", f"{{{key}.model.time_step_s}}", "s"],
-            ["", "wheel-speed limit", f"{{{key}.model.wheel_limit_radps}}", "rad/s"]]
+            ["", "wheel-speed limit", f"{{{key}.model.wheel_limit_radps}}", "rad/s"],
+            ["$\\rho_r$", "robot radius", f"{{{key}.model.robot_radius_m}}", "m"],
+            ["$c_w$, $c_o$", "clearances kept from the walls and the obstacle, beyond "
+             "$\\rho_r$", f"{{{key}.plan.wall_clearance_m}}, {{{key}.plan.obstacle_clearance_m}}",
+             "m"]]
 
 
 def limits(disturbed: bool) -> list:
@@ -233,7 +249,8 @@ DRAWN = {True: "the planned path, the start, the goal and the obstacle are drawn
          False: "on the testbed [@wilson2020] the uploaded program draws the planned path, "
                 "the start, the goal and the obstacle on the figure projected on the floor. "
                 "The runs of this report are in the simulator without its figure; the paths "
-                "figure and the video show the same drawing."}
+                "figure and the video draw the same path, start, goal and obstacle in their "
+                "own axes."}
 
 
 def text(M: int, planner: str | None = None, disturbed: bool = True, runs=(),

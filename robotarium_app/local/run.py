@@ -23,7 +23,7 @@ from appkit.results import PartResult, inline, omit_if_none
 from core_ddp.consensus import in_process
 from robotarium_app.onboard.adapter import open_robotarium
 from robotarium_app.onboard.fleet import fleet
-from robotarium_app.onboard.model import AXLE_LENGTH, WHEEL_LIMIT, WHEEL_RADIUS
+from robotarium_app.onboard.model import AXLE_LENGTH, ROBOT_RADIUS, WHEEL_LIMIT, WHEEL_RADIUS
 from robotarium_app.onboard.session import HOW, plan_from_here, planner_of, run_session, track
 
 from . import certificates, figures, independent, planners, report, swap
@@ -46,8 +46,10 @@ class RobotariumSummary:
     figure: str                   # "shown", "off" or why the figure could not be drawn
     disturbance: dict             # DisturbanceConfig as used
     session_wall_time_s: float
-    model: dict                   # the unicycle's wheel radius, axle, step and wheel limit
-    plan: dict                    # the task chosen: N, horizon_s, Q, R, Qf, alpha, obstacles
+    model: dict                   # the unicycle's wheel radius, axle, step, wheel limit, the
+    #                               robot's radius and the arena (xmin, xmax, ymin, ymax)
+    plan: dict                    # the task chosen: N, horizon_s, Q, R, Qf, alpha, obstacles,
+    #                               the barrier and the clearances kept
     experiments: dict = inline()  # {"ff" | "return" | "ffb" | "independent" |
     #                                "certificates": metrics.ExperimentSummary}
     margin_m: float | None = omit_if_none()   # between two robots' centres (several)
@@ -139,13 +141,16 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
         disturbance={k_: list(v) if isinstance(v, tuple) else v for k_, v in asdict(d).items()},
         session_wall_time_s=wall, model={
             "wheel_radius_m": WHEEL_RADIUS, "axle_length_m": AXLE_LENGTH,
-            "time_step_s": robot.time_step, "wheel_limit_radps": WHEEL_LIMIT},
+            "time_step_s": robot.time_step, "wheel_limit_radps": WHEEL_LIMIT,
+            "robot_radius_m": ROBOT_RADIUS, "arena_m": list(asdict(robot.arena).values())},
         plan={"N": cfg.plan.N, "horizon_s": cfg.plan.N * robot.time_step,
               "Q": list(cfg.plan.Q), "R": list(cfg.plan.R), "Qf": list(cfg.plan.Qf),
               "alpha": cfg.plan.alpha, "obstacles": [list(o) for o in cfg.plan.obstacles],
               "warmup_scale": cfg.plan.warmup_scale,
               "warmup_iterations": cfg.plan.warmup_iterations,
-              "max_iter": cfg.plan.max_iter, "wheel_margin": cfg.plan.wheel_margin},
+              "max_iter": cfg.plan.max_iter, "wheel_margin": cfg.plan.wheel_margin,
+              "barrier": cfg.plan.barrier, "wall_clearance_m": cfg.plan.wall_clearance,
+              "obstacle_clearance_m": cfg.plan.obstacle_clearance},
         experiments=summaries,
         margin_m=f.margin if M > 1 else None, planner=planner_of(cfg, M) if M > 1 else None,
         planners=planner_rows)
