@@ -471,7 +471,7 @@ def run(config: Config, verbose=False) -> Part1Result:
         text=method_text(config),
         tables=tables("part1", config) + [gains_table(), ablation_table(s.ablations),
                                           integrator_table(s.integrators)],
-        discussion=[t.replace("GAIN_ENDS", gain_ends(s.gains))
+        discussion=[t.replace("GAIN_ENDS", gain_ends(s.gains, config.model.integrator))
                     .replace("MU_WORDS", mu_words(s.convergence)) for t in DISCUSSION]
         + ablation_discussion(s.ablations)
         + integrator_discussion(s.integrators),
@@ -579,18 +579,24 @@ def mu_words(convergence: dict) -> str:
             "{part1.convergence.largest_mu:.3g}.")
 
 
-def gain_ends(gains: dict) -> str:
+def gain_ends(gains: dict, integrator: str = "euler") -> str:
     """Where each pair of gain groups ends against its peak, in words: "the gains on
     velocity and body rates are at 100% of their peaks, those on position and Euler angles
-    at 0% and 3%" (a pair at one share said once)."""
+    at 0% and 3%" (a pair at one share said once), and why the position's is zero where it
+    is on explicit Euler steps."""
     def pair(a, b):
         ka, kb = (f"{{part1.gains.{g}.end_share:.0%}}" for g in (a, b))
         x, y = gains[a]["end_share"], gains[b]["end_share"]
         same = None not in (x, y) and f"{x:.0%}" == f"{y:.0%}"
         return ka if same else f"{ka} and {kb}"
-    return (f"the gains on velocity and body rates are at {pair('velocity', 'body_rates')} of "
+    said = (f"the gains on velocity and body rates are at {pair('velocity', 'body_rates')} of "
             f"their peaks, those on position and Euler angles at "
             f"{pair('position', 'euler_angles')}")
+    if integrator == "euler" and gains["position"]["end_share"] == 0:
+        said += (": an explicit Euler step moves the position by the velocity and the angles "
+                 "by the rates of the step before, so the last thrust reaches the final state "
+                 "only through its velocity and rates, and its gain on the position is zero")
+    return said
 
 
 ROTATION_WORDS = {"transposed": "the sheet's matrix transposed, its typo fixed",

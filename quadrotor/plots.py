@@ -23,7 +23,7 @@ RUNS = {   # key: (label, color[, line style of its paths; default solid])
     "plan": ("part 1: DDP plan", "#1f77b4"),
     "open_loop": ("plan, open loop", "#8c564b"),
     "feedback": ("plan + its DDP gains", "#ff7f0e"),
-    "tracking_lqr": ("plan + time-varying LQR gains", "#8c6d31", ":"),
+    "tracking_lqr": ("plan + time-varying LQR gains", "#6b6ecf", ":"),
     "mpc": ("offset-free MPC, disturbed plant", "#2ca02c"),
     "mpc_nominal": ("offset-free MPC, undisturbed plant", "#bcbd22", "--"),
     "mpc_plain": ("MPC without the disturbance estimate", "#7f7f7f", "-."),
@@ -37,6 +37,7 @@ RUNS = {   # key: (label, color[, line style of its paths; default solid])
     "constrained": ("constrained optimum from hover", "#222222", "-."),
 }
 OBSTACLE = "0.55"
+LABEL_BOX = dict(fc="white", ec="none", alpha=0.75, pad=0.4)   # a label readable over lines
 COMPONENT_STYLES = ("-", "--", ":")
 ROTOR_STYLES = ("-", "--", "-.", ":")
 ROTOR_COLORS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a")   # u1..u4, told apart
@@ -214,7 +215,7 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
         sphere_wire(ax3, c, r, nm)
         for ax, (a, b) in ((top, (0, 1)), (side, (0, 2))):
             ax.add_patch(plt.Circle((c[a], c[b]), r, color=OBSTACLE, alpha=0.35, lw=0))
-            ax.text(c[a], c[b], f"${nm[0]}_{nm[1:]}$", ha="center", va="center")
+            ax.text(c[a], c[b], f"${nm[0]}_{nm[1:]}$", ha="center", va="center", bbox=LABEL_BOX)
     for ax, (a, b) in ((top, (0, 1)), (side, (0, 2))):
         ax.plot(start[a], start[b], "o", color="k", mfc="w", ms=8, zorder=6, clip_on=False)
         ax.plot(goal[a], goal[b], "*", color="k", ms=13, zorder=6, clip_on=False)  # whole
@@ -224,8 +225,8 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
         ax.grid(alpha=0.3)
         ax.set_xlabel(f"{'xyz'[a]} (m)")
         ax.set_ylabel(f"{'xyz'[b]} (m)")
-    top.set_title("top view (x, y)")
-    side.set_title("side view (x, z)")
+    top.set_title("top view (x, y)", pad=10)         # above the markers on the frame
+    side.set_title("side view (x, z)", pad=10)
     ax3.scatter(*start[:3], color="w", edgecolor="k", s=50, depthshade=False)
     ax3.scatter(*goal[:3], color="k", marker="*", s=110, depthshade=False)
     ax3.set_xlim(*lim[0])
@@ -531,14 +532,14 @@ def barrier_states(t, W_runs: dict, title, name, caption=""):
 
 def barrier_comparison(runs: dict, rows: list, start, goal, spheres, title, name, caption="",
                        main=None):
-    """The barrier variants side by side: their paths seen from the top, and bars of the
-    part-1 cost of each path and of its smallest h; runs: {key: X}, rows: [(key, part-1
+    """The barrier variants side by side: their paths seen from the top, and a dot for the
+    part-1 cost of each path; runs: {key: X}, rows: [(key, part-1
     cost, min h over the spheres)]; main: the key drawn wide and light under the others."""
     fig, (ax, bars) = plt.subplots(1, 2, figsize=(W, 4.4),
                                    gridspec_kw={"width_ratios": [1.3, 1]})
     for c, r, nm in spheres:
         ax.add_patch(plt.Circle((c[0], c[1]), r, color=OBSTACLE, alpha=0.35, lw=0))
-        ax.text(c[0], c[1], f"${nm[0]}_{nm[1:]}$", ha="center", va="center")
+        ax.text(c[0], c[1], f"${nm[0]}_{nm[1:]}$", ha="center", va="center", bbox=LABEL_BOX)
     for key, X in sorted(runs.items(), key=lambda kv: kv[0] != main):    # the main first
         wide = dict(lw=5, alpha=0.4, solid_capstyle="round") if key == main else dict(lw=1.6)
         ax.plot(X[:, 0], X[:, 1], color=color(key), ls=style(key) if key != main else "-",
@@ -552,17 +553,18 @@ def barrier_comparison(runs: dict, rows: list, start, goal, spheres, title, name
     ax.set_title("paths, top view")
     keys = [k for k, _, _ in rows]
     y = np.arange(len(rows))
-    bars.barh(y, [c for _, c, _ in rows], color=[color(k) for k in keys])
-    for yi, (_, c, _) in zip(y, rows):
-        bars.text(c, yi, f" {c:.4g}", va="center")
+    for yi, (k, c, _) in zip(y, rows):       # dots: on a log axis a bar's length is arbitrary
+        bars.plot(c, yi, "o", color=color(k), ms=8)
+        bars.annotate(f"{c:.4g}", (c, yi), xytext=(7, 0), textcoords="offset points",
+                      va="center")
     bars.set_yticks(y, [k.replace("-product", ", product").replace("-each", ", per sphere")
                         for k in keys])
-    bars.invert_yaxis()
     bars.set_xscale("log")
     bars.set_xlabel("part-1 cost of the path")
     bars.set_xlim(min(c for _, c, _ in rows) * 0.8, max(c for _, c, _ in rows) * 12)
     bars.set_title("part-1 cost of each path")
     bars.grid(alpha=0.3, axis="x")
+    bars.set_ylim(len(rows) - 0.5, -0.5)
     bottom = _legend(fig, _run_handles(runs), ncol=2)     # the paths' colors, named
     fig.suptitle(title)
     fig.tight_layout(rect=(0, bottom, 1, 0.96))
