@@ -176,7 +176,7 @@ def build(run) -> Path:
                 where[number][0].append(counters["table"])
                 story += _table(table, quote, counters["table"], st, width, maths)
             if sec.get("discussion"):
-                story.append(_heading(f"{number}.1 Results", st["h2"], None))   # not in the contents
+                story.append(_heading(f"{number}.1 Results", st["h2"], None))   # not listed
                 story += [para(t) for t in sec["discussion"]]
             for fig in sec.get("figures", []):
                 png = _staged_or_committed(run, fig["png"])
