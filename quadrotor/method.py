@@ -71,7 +71,7 @@ COST_AND_DDP = [
     "$x_g$ at ({part1.problem.goal}) m at rest,",
     "$$J = \\sum_{t=0}^{N-1} \\left[\\frac{1}{2}\\|u_t - u_h\\|^2_{W_u} + \\frac{1}{2}"
     "\\|x_t - x_g\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_N - x_g\\|^2_{W_N}$$ #cost",
-    "with the diagonal weights $W_u$, $W_x$ and $W_N$ and $\\|e\\|^2_M = e^T M e$, with "
+    "with the diagonal weights $W_u$, $W_x$ and $W_N$ and $\\|\\eta\\|^2_M = \\eta^T M \\eta$, with "
     "the hover thrust $u_h = m g / 4$ = {part1.problem.hover_thrust_N:.4f} N per rotor "
     "as the control reference and hover thrust at every step as the first guess. Each DDP "
     "iteration [@jacobson1970] expands the cost-to-go to second order along the current "
@@ -82,7 +82,7 @@ COST_AND_DDP = [
     "$$Q_{xx} = \\ell_{xx} + f_x^T V'_{xx} f_x + V'_x \\cdot f_{xx}$$ #qxx",
     "$$Q_{ux} = \\ell_{ux} + f_u^T V'_{xx} f_x + V'_x \\cdot f_{ux}, \\qquad "
     "Q_{uu} = \\ell_{uu} + f_u^T V'_{xx} f_u + V'_x \\cdot f_{uu}$$ #quu",
-    "$$k_t = -(\\tilde Q_{uu})^{-1} Q_u, \\qquad K_t = -(\\tilde Q_{uu})^{-1} \\tilde Q_{ux}$$ "
+    "$$k_t = -(Q^\\mu_{uu})^{-1} Q_u, \\qquad K_t = -(Q^\\mu_{uu})^{-1} Q^\\mu_{ux}$$ "
     "#gains",
     "$$V_x = Q_x + K_t^T Q_{uu} k_t + K_t^T Q_u + Q_{ux}^T k_t, \\qquad "
     "V_{xx} = Q_{xx} + K_t^T Q_{uu} K_t + K_t^T Q_{ux} + Q_{ux}^T K_t$$ #value",
@@ -90,11 +90,11 @@ COST_AND_DDP = [
     "the value update [#value] uses the blocks before regularization [@tassa2012]. The "
     "regularized blocks are, for the control regularization of the sheet's eq. 20 and the "
     "state regularization of its eqs. 21 and 22,",
-    "$$\\tilde Q_{uu} = Q_{uu} + \\mu I,\\ \\tilde Q_{ux} = Q_{ux} \\qquad \\mathrm{or} \\qquad "
-    "\\tilde Q_{uu} = Q_{uu} + \\mu f_u^T f_u,\\ \\tilde Q_{ux} = Q_{ux} + \\mu f_u^T f_x$$ "
+    "$$Q^\\mu_{uu} = Q_{uu} + \\mu I,\\ Q^\\mu_{ux} = Q_{ux} \\qquad \\mathrm{or} \\qquad "
+    "Q^\\mu_{uu} = Q_{uu} + \\mu f_u^T f_u,\\ Q^\\mu_{ux} = Q_{ux} + \\mu f_u^T f_x$$ "
     "#regularization",
-    "and the pass is accepted when $\\lambda_{min}(\\tilde Q_{uu}) > \\xi$ = XI at every "
-    "step: the Cholesky factorization of $\\tilde Q_{uu} - \\xi I$ succeeds. The schedule "
+    "and the pass is accepted when $\\lambda_{min}(Q^\\mu_{uu}) > \\xi$ = XI at every "
+    "step: the Cholesky factorization of $Q^\\mu_{uu} - \\xi I$ succeeds. The schedule "
     "of $\\mu$ is Tassa, Erez and "
     "Todorov's [@tassa2012]: $\\mu$ starts at MU_INIT; a failed pass sets "
     "$\\delta \\leftarrow \\max(\\delta_0, \\delta\\,\\delta_0)$ and $\\mu \\leftarrow "

@@ -511,7 +511,7 @@ def parameters() -> list:
         ["$W_u$", "control weights (diagonal)", "{part1.problem.R}", "1/N$^2$"],
         ["$W_N$", "terminal state weights (diagonal)", "{part1.problem.Qf}", "-"],
         ["$u_h$", "hover thrust per rotor", "{part1.problem.hover_thrust_N:.4f}", "N"],
-        ["$\\xi$", "smallest accepted eigenvalue of $\\tilde Q_{uu}$", tex(o.xi), "-"],
+        ["$\\xi$", "smallest accepted eigenvalue of $Q^\\mu_{uu}$", tex(o.xi), "-"],
         ["$\\mu_0, \\delta_0$", "first regularization, its factor",
          f"{tex(o.mu_init)}, {tex(o.mu_factor)}", "-"],
         ["$\\mu_{min}, \\mu_{max}$", "regularization floor and limit",

@@ -383,11 +383,11 @@ TEXT = [
     "(The sheet writes the second term of $h_1$ as $(q_y - 2.2)^2$; read here as $y$, the "
     "position's second coordinate, as in $h_2$ and $h_3$.) The avoidance uses discrete "
     "barrier states (DBaS [@almubarak2022]; the sheet's eqs. 15 to 17): a barrier state "
-    "is appended to the state $z = (x, w)$ and propagated with the dynamics, and the cost "
-    "of every step, the last included, penalizes it,",
+    "$w$ is appended to the state, giving $\\zeta = (x, w)$, and propagated with the "
+    "dynamics, and the cost of every step, the last included, penalizes it,",
     "$$w_{t+1} = B(h(f(x_t, u_t))) - B(h(x_{g})), \\qquad "
-    "\\ell(z_t, u_t) = c(x_t, u_t) + \\alpha\\,\\|w_t\\|^2, \\qquad "
-    "\\ell_N(z_N) = c_N(x_N) + \\alpha\\,\\|w_N\\|^2$$ #barrierstate",
+    "\\ell(\\zeta_t, u_t) = c(x_t, u_t) + \\alpha\\,\\|w_t\\|^2, \\qquad "
+    "\\ell_N(\\zeta_N) = c_N(x_N) + \\alpha\\,\\|w_N\\|^2$$ #barrierstate",
     "with $\\alpha$ = {part3.alpha} and part 1's cost [#cost] as $c$ and $c_N$, so that "
     "$w$ is zero at the goal. The barrier function $B$ blows up at the surface ($h \\to "
     "0$), so a DDP step that would enter a sphere meets a rising cost. A rollout that does "
