@@ -73,8 +73,8 @@ COST_AND_DDP = [
     "\\|x_t - x_g\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_N - x_g\\|^2_{W_N}$$ #cost",
     "with the diagonal weights $W_u$, $W_x$ and $W_N$ and $\\|\\eta\\|^2_M = \\eta^T M "
     "\\eta$, with the hover thrust $u_h = m g / 4$ = {part1.problem.hover_thrust_N:.4f} N "
-    "per rotor as the control reference and hover thrust at every step as the first guess. Each DDP "
-    "iteration [@jacobson1970] expands the cost-to-go to second order along the current "
+    "per rotor as the control reference and hover thrust at every step as the first guess. "
+    "Each DDP iteration [@jacobson1970] expands the cost-to-go to second order along the current "
     "trajectory $(\\bar x_t, \\bar u_t)$. Backwards from $V_x = W_N (\\bar x_N - x_g)$, "
     "$V_{xx} = W_N$ at $t = N$, with $\\ell$ the running cost, every derivative taken at "
     "step t and a prime marking step t+1:",
