@@ -289,7 +289,8 @@ def integrator_discussion(rows: list) -> list:
     def q(i, field):
         return f"{{part1.integrators.{i}.{field}}}"
     return [f"[#tab:integrators] plans part 1 again on each discretization and flies each "
-            f"plan's thrusts on RK4 with a step {FLOWN_SUBSTEPS} times finer, as close to the "
+            f"plan's thrusts on the classical fourth-order Runge-Kutta method (RK4) with a step "
+            f"{FLOWN_SUBSTEPS} times finer, as close to the "
             f"continuous dynamics as these plans need. Explicit Euler's plan, flown, ends "
             f"{q(e, 'flown_final_error_m:.2cm')} from the goal and strays up to "
             f"{q(e, 'flown_deviation_m:.3gcm')} from the path it planned; RK4's ends "
@@ -511,7 +512,8 @@ def parameters() -> list:
         ["$W_u$", "control weights (diagonal)", "{part1.problem.R}", "1/N$^2$"],
         ["$W_N$", "terminal state weights (diagonal)", "{part1.problem.Qf}", "-"],
         ["$u_h$", "hover thrust per rotor", "{part1.problem.hover_thrust_N:.4f}", "N"],
-        ["$\\xi$", "smallest accepted eigenvalue of $Q^\\mu_{uu}$", tex(o.xi), "-"],
+        ["$\\underline{\\lambda}$", "smallest accepted eigenvalue of $Q^\\mu_{uu}$", tex(o.xi),
+         "-"],
         ["$\\mu_0, \\delta_0$", "first regularization, its factor",
          f"{tex(o.mu_init)}, {tex(o.mu_factor)}", "-"],
         ["$\\mu_{min}, \\mu_{max}$", "regularization floor and limit",
@@ -634,8 +636,7 @@ def figures(config, prob, res, s: Part1Summary):
         plots.states(t, {"plan": X}, "Part 1: the twelve states of the DDP plan",
                      "part1_states",
                      "The states of the plan against time, the three components of each "
-                     "group by line style. It ends {part1.final_position_error_m:.3cm} from "
-                     "the goal at {part1.final_speed_mps:.3cm}/s."),
+                     "group by line style."),
         plots.thrusts(t, {"plan": U}, prob.params.hover_thrust, "Part 1: rotor thrusts",
                       "part1_thrusts", "The four rotor thrusts of the plan (colors and line "
                       "styles) against time; the thin gray line is the hover thrust $m g / 4$."),

@@ -299,17 +299,19 @@ TEXT = [
     "last H steps the window shrinks onto the goal at $t_f$. A window covers only H of the "
     "N steps. Aimed at the goal, the first window would have to cover the whole distance "
     "from the start, and its optimum would differ from part 1's. The plan's state at the "
-    "window's end is where part 1's optimum is at that time: by the principle of "
-    "optimality, a window that ends there solves part 1's problem over the steps it covers. "
+    "window's end is where part 1's optimum is at that time, and the terminal cost pulls "
+    "the window there (softly, through $W_N$), so each window follows part 1's optimum over "
+    "the steps it covers. "
     "With $x^\\star_t$ that reference (the "
     "part-1 plan's state at step t, the goal from N on) and part 1's weights, the window "
     "from the measured $\\hat x_t$ minimizes",
     "$$J_t = \\sum_{j=0}^{H-1} \\left[\\frac{1}{2}\\|u_j - \\hat u_h\\|^2_{W_u} + \\frac{1}{2}"
     "\\|x_j - x^\\star_{t+H}\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_H - x^\\star_{t+H}"
     "\\|^2_{W_N}, \\qquad x_0 = \\hat x_t$$ #mpccost",
-    "with one reference for every step of the window, the plan's state at its end, over "
-    "the model with the estimated mass $\\hat m$ and force $\\hat f_e$ below, about "
-    "their hover thrust $\\hat u_h = (\\hat m g - \\hat f_{e,z}) / 4$.",
+    "Every step of the window is weighed against the same reference, the plan's state at "
+    "the window's end. The window's model has the estimated mass $\\hat m$ and force "
+    "$\\hat f_e$ below, and its thrusts are weighed about their hover thrust $\\hat u_h = "
+    "(\\hat m g - \\hat f_{e,z}) / 4$.",
     "The plant is not the model: its mass is {part2.disturbances.mass_scale} times the "
     "model's, a constant wind of ({part2.disturbances.wind_N}) N pushes it, and the "
     "measured state carries Gaussian noise of standard deviations "
@@ -321,25 +323,25 @@ TEXT = [
     "$$\\frac{\\hat v_t - \\hat v_{t-1}}{\\Delta t} - \\left(\\frac{u_{\\Sigma,t-1}}{m} "
     "b_{t-1} - g\\,e_3\\right) = \\beta\\,u_{\\Sigma,t-1} b_{t-1} + a, \\qquad u_\\Sigma = "
     "\\sum_i u_i, \\quad b = R\\,e_3$$ #residual",
-    "estimates the error $\\beta$ of $1/m$ and a constant acceleration $a$, $\\vartheta = "
-    "(\\beta, a)$. Each row $i$ of [#residual], $y_i = \\varphi_i \\vartheta$ with $\\varphi_i = "
+    "estimates the error $\\beta$ of $1/m$ and a constant acceleration $a$, together $d = "
+    "(\\beta, a)$. Each row $i$ of [#residual], $y_i = \\chi_i d$ with $\\chi_i = "
     "(u_{\\Sigma,t-1} b_{t-1,i},\\ e_i^T)$, updates the estimate and its covariance $P$ in "
     "turn, and $P$ is divided by $\\gamma$ once the three rows are in:",
-    "$$\\kappa = \\frac{P \\varphi_i^T}{\\gamma + \\varphi_i P \\varphi_i^T}, \\qquad "
-    "\\vartheta \\leftarrow \\vartheta + \\kappa\\,(y_i - \\varphi_i \\vartheta), \\qquad "
-    "P \\leftarrow P - \\kappa\\,\\varphi_i P$$ #rls",
+    "$$\\kappa = \\frac{P \\chi_i^T}{\\gamma + \\chi_i P \\chi_i^T}, \\qquad "
+    "d \\leftarrow d + \\kappa\\,(y_i - \\chi_i d), \\qquad "
+    "P \\leftarrow P - \\kappa\\,\\chi_i P$$ #rls",
     "The next window "
     "plans with $\\hat m = 1/(1/m + \\beta)$ and the force $\\hat f_e = \\hat m\\,a$. To tell "
     "re-planning and estimation apart, the same MPC also runs without the estimate (its "
     "model the nominal one), and once on the undisturbed plant. The part-1 plan is applied "
     "on the same plant and noise open loop, and with its own DDP gains, $u_t = \\bar u_t + "
     "K_t (x_t - \\bar x_t)$. A third fixed law about the plan is the time-varying LQR: the "
-    "same law with the gains of the Riccati recursion of the model linearized along the "
-    "plan, $A_t = f_x$ and $B_t = f_u$ at $(\\bar x_t, \\bar u_t)$, weighing the deviation "
+    "same law with gains $K^{lqr}_t$ from the Riccati recursion of the model linearized "
+    "along the plan ($f_x$ and $f_u$ at $(\\bar x_t, \\bar u_t)$), weighing the deviation "
     "from the plan by $W_{lqr}$ at every step, part 1's $W_u$ on the thrusts and $W_N$ at "
     "the end:",
-    "$$P_N = W_N, \\qquad K_t = -(W_u + B_t^T P_{t+1} B_t)^{-1} B_t^T P_{t+1} A_t, \\qquad "
-    "P_t = W_{lqr} + A_t^T P_{t+1} (A_t + B_t K_t)$$ #lqr",
+    "$$S_N = W_N, \\qquad K^{lqr}_t = -(W_u + f_u^T S_{t+1} f_u)^{-1} f_u^T S_{t+1} f_x, "
+    "\\qquad S_t = W_{lqr} + f_x^T S_{t+1} (f_x + f_u K^{lqr}_t)$$ #lqr",
 ]
 
 TABLES = [
@@ -368,7 +370,7 @@ TABLES = [
          "TWICE"],
         ["real-time factor", "{part2.mpc.realtime_factor:.1f} (the simulated time over the "
          "wall time of the whole loop: re-plans, estimator, plant simulation and "
-         "bookkeeping)AGAIN"],
+         "bookkeepingAGAIN)"],
         ["failed re-plans", "{part2.mpc.replan_failures} (each keeps the previous policy)"],
         ["estimated mass", "{part2.mpc.estimated_mass_kg:.4f} kg (the model's 0.5 kg times "
          "{part2.disturbances.mass_scale} is the plant's)"],
@@ -377,10 +379,11 @@ TABLES = [
 
 def tables(s: Part2Summary) -> list:
     """The part's tables, Table 7 saying how its times were taken."""
-    twice = (" (each the lesser of two timings, this run's and its repeat's as the first "
-             "seed of the next table: the machine's other load only adds time)"
+    twice = (" (each re-plan is timed twice, in this run and in its repeat as the first "
+             "seed of the next table, and the lesser time is kept: other load on the "
+             "machine only adds time)"
              if s.timed_twice else "")
-    again = " (timed as the re-plans)" if s.timed_twice else ""
+    again = "; the lesser of the two runs' times" if s.timed_twice else ""
     out = [replace(t, rows=[[c.replace("TWICE", twice).replace("AGAIN", again) for c in r]
                             for r in t.rows]) for t in TABLES]
     repeat = ("; the same re-plans took {part2.timed_twice.0:.2f} ms at the median in the "
@@ -506,8 +509,8 @@ def warm_discussion(s: Part2Summary) -> list:
     p_cold, p_warm = cold.step_time_ms["p50"], warm.step_time_ms["p50"]
     said.append("A cold re-plan takes about as long as a warm one (median "
                 "{part2.mpc_cold.step_time_ms.p50:.2f} against "
-                "{part2.mpc.step_time_ms.p50:.2f} ms): warm starting buys the plan's quality "
-                "at one iteration, not time." if abs(p_cold - p_warm) <= 0.2 * p_warm else
+                "{part2.mpc.step_time_ms.p50:.2f} ms): warm starting makes the one iteration's "
+                "plan good, not the iteration faster." if abs(p_cold - p_warm) <= 0.2 * p_warm else
                 "A cold re-plan takes {part2.mpc_cold.step_time_ms.p50:.2f} ms at the median, "
                 "a warm one {part2.mpc.step_time_ms.p50:.2f} ms.")
     return [" ".join(said)]
@@ -586,7 +589,7 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
                              + ("" if seeds_X is None else "; the shaded band is the range of "
                                 "the offset-free MPC over {part2.spread.count:#seed} of the "
                                 "noise, and the lowest panel draws each seed's distance to the "
-                                f"goal over the last {plots.ZOOM_S:g} s, where they part, in "
+                                f"goal over the last {plots.ZOOM_S:g} s, in "
                                 "cm on a linear scale")
                              + ".", diverged=diverged,
                              bands=None if seeds_X is None else {"mpc": seeds_X}),

@@ -558,8 +558,7 @@ def first_step_sentence(p: dict) -> str:
         return ""
     near = abs(p["actual"] / p["expected"] - 1) <= 0.1
     return (" At that $\\mu$, {part3.first_pass.mu_over_quu:.0f} times the largest eigenvalue "
-            "of $Q_{uu}$ along the guess, the first step is close to a gradient step, $k_t "
-            "\\approx -Q_u / \\mu$: no thrust moves by more than "
+            "of $Q_{uu}$ along the guess, the first step is small: no thrust moves by more than "
             "{part3.first_pass.step_max:.2g} N. Still $J$ falls from "
             "{part3.first_pass.cost_before:.2g} to {part3.first_pass.cost_after:.2g}, by "
             "{part3.first_pass.actual:.3g}, " + ("close to" if near else "against")

@@ -458,7 +458,7 @@ def tradeoff(rows, horizon, iterations, title, name, caption="", key="mpc"):
                 ls=":", lw=0.8, label=f"{it} {'iteration' if it == 1 else 'iterations'} "
                 "per step")
         for x, y, H in pts:     # up and right, off the line falling from left to right
-            ax.annotate(f"H = {H}", (x, y), textcoords="offset points", xytext=(7, 5),
+            ax.annotate(f"H = {H}", (x, y), textcoords="offset points", xytext=(10, 6),
                         fontsize=8.75, annotation_clip=False,
                         bbox=dict(fc="white", ec="none", alpha=0.85, pad=0.6))
     for r in rows:
@@ -561,7 +561,7 @@ def barrier_comparison(runs: dict, rows: list, start, goal, spheres, title, name
                         for k in keys])
     bars.set_xscale("log")
     bars.set_xlabel("part-1 cost of the path")
-    bars.set_xlim(min(c for _, c, _ in rows) * 0.8, max(c for _, c, _ in rows) * 12)
+    bars.set_xlim(min(c for _, c, _ in rows) * 0.6, max(c for _, c, _ in rows) * 12)
     bars.set_title("part-1 cost of each path")
     bars.grid(alpha=0.3, axis="x")
     bars.set_ylim(len(rows) - 0.5, -0.5)
