@@ -190,12 +190,14 @@ def commands(logs, cfg, prefix, caption):
             axes[2, j].axhline(s * WHEEL_LIMIT, color="k", lw=1.5)
             axes[2, j].axhline(s * cfg.plan.wheel_margin * WHEEL_LIMIT, color="k", ls=":",
                                lw=1)
+        axes[2, j].set_ylim(-1.25 * WHEEL_LIMIT, 1.25 * WHEEL_LIMIT)   # limits off the frame
         axes[2, j].set_ylabel("wheels (rad/s)")
         axes[2, j].set_xlabel("time (s)")
         axes[0, j].set_title(label(name, 1))
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
-    extra = [Line2D([], [], color="0.3", lw=1.3, label=r"commanded ($v$, $\omega$; left wheel)"),
+    extra = [Line2D([], [], color="0.3", lw=1.3,
+                    label=r"commanded, in the run's color ($v$, $\omega$; left wheel)"),
              Line2D([], [], color="0.3", lw=1.3, ls="-.", label="commanded right wheel"),
              Line2D([], [], color="k", lw=1.5, label=f"wheel-speed limit {WHEEL_LIMIT:g} rad/s"),
              Line2D([], [], color="k", ls=":", lw=1, label="planning limit")]
