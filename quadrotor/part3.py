@@ -507,8 +507,7 @@ def discussion(s: Part3Summary) -> list:
     kept = "keeps every clearance positive" if min(s.clearance_m) > 0 else \
         "does not keep every clearance positive"
     closer = max(a - b for a, b in zip(s.clearance_m, s.segment_clearance_m))
-    between = ("the same as at the steps to the millimeter" if closer < 5e-4 else
-               f"at most {closer * 1000:.1f} mm closer than at the steps")
+    between = f"at most {closer * 1000:.1f} mm closer than at the steps"
     return [
         f"The part-1 path {enters}: its clearances are "
         "({part3.part1_clearance_m:.3f}) m, negative inside. The barrier-state path "
@@ -524,7 +523,8 @@ def discussion(s: Part3Summary) -> list:
         "The barrier states see the path at its time steps only. On the straight segments "
         "between consecutive steps (the path to first order; the longest is "
         "{part3.longest_step_m:.2cm}) the clearances are "
-        f"({{part3.segment_clearance_m:.3f}}) m, {between}.",
+        + ("the same as at the steps to the millimeter." if closer < 5e-4 else
+           f"({{part3.segment_clearance_m:.3f}}) m, {between}."),
         regularization_sentence(s),
     ]
 
@@ -599,19 +599,21 @@ MPC_DISCUSSION = [
 def alpha_discussion(s: Part3Summary) -> list:
     """The weight's effect, quoted from the rows of the alpha comparison."""
     rows = s.alphas
-    cells = [f"$\\alpha$ = {{part3.alphas.{i}.alpha:g}}: part-1 cost "
-             f"{{part3.alphas.{i}.part1_cost:.4f}}, clearance "
-             f"{{part3.alphas.{i}.clearance_m:.3f}} m, "
-             f"{{part3.alphas.{i}.iterations:#iteration}}" for i in range(len(rows))]
     lo, hi = min(rows, key=lambda r: r.alpha), max(rows, key=lambda r: r.alpha)
     trend = ("keeps the path further from the spheres at a higher part-1 cost"
              if hi.clearance_m > lo.clearance_m and hi.part1_cost > lo.part1_cost else
              "changes the path little" if abs(hi.part1_cost - lo.part1_cost)
              < 0.01 * lo.part1_cost else "moves the path")
-    return [f"The barrier weight trades clearance against cost. Solved with each weight "
-            f"({'; '.join(cells)}), a larger $\\alpha$ {trend}; every weight gives a strictly "
-            f"safe path, since safety comes from $B$ blowing up at the surface, not from "
-            f"the size of $\\alpha$."]
+    i, j = rows.index(lo), rows.index(hi)
+
+    def q(k, field):
+        return f"{{part3.alphas.{k}.{field}}}"
+    return [f"The barrier weight trades clearance against cost ([#tab:alphas]): from "
+            f"$\\alpha$ = {q(i, 'alpha:g')} to {q(j, 'alpha:g')} the clearance goes from "
+            f"{q(i, 'clearance_m:.3f')} to {q(j, 'clearance_m:.3f')} m and the part-1 cost "
+            f"from {q(i, 'part1_cost:.4f')} to {q(j, 'part1_cost:.4f')}: a larger $\\alpha$ "
+            f"{trend}. Every weight gives a strictly safe path, since safety comes from $B$ "
+            f"blowing up at the surface, not from the size of $\\alpha$."]
 
 
 def route_discussion(s: Part3Summary) -> list:
@@ -685,7 +687,8 @@ def tables(s: Part3Summary, with_mpc: bool):
             ["$\\alpha$", "part-1 cost", "clearance", "iterations", "time"],
             [[f"{{part3.alphas.{i}.alpha:g}}", f"{{part3.alphas.{i}.part1_cost:.4f}}",
               f"{{part3.alphas.{i}.clearance_m:.3f}} m", f"{{part3.alphas.{i}.iterations}}",
-              f"{{part3.alphas.{i}.solve_time_s:.2f}} s"] for i in range(len(s.alphas))]))
+              f"{{part3.alphas.{i}.solve_time_s:.2f}} s"] for i in range(len(s.alphas))],
+            label="alphas"))
     return out
 
 
