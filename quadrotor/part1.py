@@ -363,8 +363,15 @@ def convergence_facts(res: Result) -> dict:
     words = ("too few iterations with a gap to read an order from" if order is None else
              next(w for q, w in ORDER_WORDS if order >= q) + f" convergence (an order of "
              f"{order:.2f} from the last three gaps)")
+    gn = [i for i, r in enumerate(res.log) if r.gauss_newton and r.accepted]
+    slow = {}
+    if len(gn) >= 2 and gn == list(range(gn[0], gn[-1] + 1)):    # consecutive passes
+        slow = {"gauss_newton_gaps": [float(gaps[gn[0] + 1]), float(gaps[gn[-1] + 1])]
+                if gn[-1] + 1 < len(gaps) else None,
+                "gauss_newton_smallest_eps": float(min(res.log[i].eps for i in gn[1:])),
+                "gauss_newton_span": [res.log[gn[1]].iteration, res.log[gn[-1]].iteration]}
     return {"gap_factors": factors, "order": order, "in_words": words,
-            "full_steps_from": since,
+            "full_steps_from": since, **slow,
             "gauss_newton_passes": sum(r.gauss_newton for r in res.log),
             "rejected_steps": sum(not r.accepted for r in res.log),
             "largest_mu": max((r.mu for r in res.log), default=0.0)}
@@ -473,7 +480,8 @@ def run(config: Config, verbose=False) -> Part1Result:
         tables=tables("part1", config) + [gains_table(), ablation_table(s.ablations),
                                           integrator_table(s.integrators)],
         discussion=[t.replace("GAIN_ENDS", gain_ends(s.gains, config.model.integrator))
-                    .replace("MU_WORDS", mu_words(s.convergence)) for t in DISCUSSION]
+                    .replace("MU_WORDS", mu_words(s.convergence))
+                    .replace("SLOW_GN", slow_gauss_newton(s.convergence)) for t in DISCUSSION]
         + ablation_discussion(s.ablations)
         + integrator_discussion(s.integrators),
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
@@ -549,7 +557,8 @@ DISCUSSION = [
     "$\\epsilon = 1$ from iteration {part1.convergence.full_steps_from} on, after "
     "{part1.convergence.gauss_newton_passes:#Gauss-Newton pass|Gauss-Newton passes|no "
     "Gauss-Newton pass} and {part1.convergence.rejected_steps:#rejected iteration|rejected "
-    "iterations|no rejected iteration} (one whose line search accepted no step). MU_WORDS",
+    "iterations|no rejected iteration} (one whose line search accepted no step).SLOW_GN "
+    "MU_WORDS",
     "The gains of the plan's feedback law $u_t = \\bar u_t + K_t (x_t - \\bar x_t)$, group "
     "by group of states in [#tab:gains] and [#fig:part1_gains], first double at "
     "{part1.gains.first_doubled_s:.1f} s and peak between {part1.gains.peaks_s.0:.2f} and "
@@ -579,6 +588,21 @@ def mu_words(convergence: dict) -> str:
                 f"positive definite at $\\mu$ = 0; part 3 shows it at work.")
     return (f"The solve ran with the {kind}; $\\mu$ reached "
             "{part1.convergence.largest_mu:.3g}.")
+
+
+def slow_gauss_newton(convergence: dict) -> str:
+    """The plateau of the convergence figure, where the Gauss-Newton passes after the
+    first one lower the gap less than tenfold in all: said with their smallest step."""
+    gaps = convergence.get("gauss_newton_gaps")
+    if not gaps or gaps[0] >= 10 * gaps[1]:
+        return ""
+    return (" The Gauss-Newton passes after the first lower the gap only from "
+            "{part1.convergence.gauss_newton_gaps.0:.2g} to "
+            "{part1.convergence.gauss_newton_gaps.1:.2g} (iterations "
+            "{part1.convergence.gauss_newton_span.0} to {part1.convergence.gauss_newton_span.1}"
+            "), their line search cutting the steps to as little as $\\epsilon$ = "
+            "{part1.convergence.gauss_newton_smallest_eps:g}: without the second-order "
+            "dynamics terms, their quadratic model predicts the reduction poorly here.")
 
 
 def gain_ends(gains: dict, integrator: str = "euler") -> str:

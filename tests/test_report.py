@@ -288,6 +288,17 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
     assert f"{words} convergence (an order of {q:.2f}" in text
     gn = sum(r.gauss_newton for r in res.log)
     assert (f"after {gn} Gauss-Newton pass" if gn else "after no Gauss-Newton pass") in text
+    # the plateau: the Gauss-Newton passes after the first, by the iterates and steps
+    steps = [(i, r) for i, r in enumerate(res.log) if r.gauss_newton and r.accepted]
+    every = np.array(res.costs) - res.cost
+    if len(steps) >= 2 and every[steps[0][0] + 1] < 10 * every[steps[-1][0] + 1]:
+        assert printed(f"lower the gap only from {every[steps[0][0] + 1]:.2g} to "
+                       f"{every[steps[-1][0] + 1]:.2g} (iterations {steps[1][1].iteration} to "
+                       f"{steps[-1][1].iteration}), their line search cutting the steps to as "
+                       f"little as") in text
+        assert f"= {min(r.eps for _, r in steps[1:]):g}: without" in text
+    else:
+        assert "The Gauss-Newton passes after the first" not in text
     with np.load(written / "trajectory_part1.npz") as z:
         t, K = z["t"][:-1], z["K"]
     groups = {"position": slice(0, 3), "velocity": slice(3, 6), "euler": slice(6, 9),
