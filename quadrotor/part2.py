@@ -20,6 +20,7 @@ from appkit.results import PartResult
 from core_ddp import check_memory
 
 from . import animation, mpc, plots, tradeoff
+from . import model as quad
 from .config import Config
 from .part1 import Part1Result, final_errors, missed
 
@@ -57,6 +58,26 @@ class Spread:
     step_time_p50_ms: dict
     replan_failures: int           # over every run
     diverged: int                  # runs
+
+
+LEAN_HELD_S = (1.0, 3.0)     # s: where the MPC's lean into the wind is read (settled)
+LEAN_START_S = 1.0           # s: the start-up, where it first leans
+
+
+def lean(X, plan_X, dt: float, rotation: str, wind, mass: float, g: float) -> dict | None:
+    """The angle (rad) between the thrust directions of the run X [T+1, 12] and of the plan:
+    its median over LEAN_HELD_S ("held"), its largest over the first LEAN_START_S ("peak"),
+    and the tilt that holds the wind's horizontal force on the plant's weight, atan(|F_xy|
+    / (m g)) ("needed"); None without a horizontal wind or before LEAN_HELD_S ends."""
+    n = int(round(LEAN_HELD_S[1] / dt)) + 1
+    if np.hypot(wind[0], wind[1]) == 0 or len(X) < n or not np.all(np.isfinite(X[:n])):
+        return None
+    b, c = (np.array([quad.thrust_direction(x, rotation) for x in Y[:n]]) for Y in (X, plan_X))
+    angle = np.arccos(np.clip(np.einsum("ti,ti->t", b, c), -1.0, 1.0))
+    t = np.arange(n) * dt
+    held = angle[(t >= LEAN_HELD_S[0]) & (t <= LEAN_HELD_S[1])]
+    return {"held": float(np.median(held)), "peak": float(angle[t <= LEAN_START_S].max()),
+            "needed": float(np.arctan(np.hypot(wind[0], wind[1]) / (mass * g)))}
 
 
 def least_times(main: mpc.MPCRun, seeded: list, seed: int) -> list | None:
@@ -130,6 +151,7 @@ class Part2Summary:
     mpc_cold: mpc.MPCSummary = None         # the same MPC started cold at every step
     tracking_lqr: RunSummary = None         # the plan with time-varying LQR gains (Q > 0)
     tracking_Q: list = None                 # their state weights
+    lean: dict = None                       # the MPC's tilt off the plan's into the wind
     timed_twice: list = None                # mpc's times, the lesser of its two timings:
     #                                         their medians (ms), the run's and its repeat's
 
@@ -184,7 +206,10 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                      m0.summary(nominal, prob.goal, N), plain.summary(config, prob.goal, N),
                      tradeoff.run(config, prob, plan, main), spread(config, prob, plan, seeded),
                      cold.summary(config, prob.goal, N), ends["tracking_lqr"],
-                     list(c.tracking_Q), repeated)
+                     list(c.tracking_Q),
+                     lean(m.X, plan.X, dt, config.model.rotation, c.wind,
+                          prob.params.m * c.mass_scale, prob.params.g) if c.disturbances
+                     else None, repeated)
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
     for k, (X, U) in runs.items():
         arrays[f"X_{k}"], arrays[f"U_{k}"] = X, U
@@ -214,6 +239,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       parameters=PARAMETERS, limits=LIMITS,
                       discussion=DISCUSSION[:2] + lqr_discussion(s) + DISCUSSION[2:]
                       + estimate_discussion(s, prob.params.m, prob.params.g)
+                      + lean_discussion(s)
                       + warm_discussion(s)
                       + (SPREAD_DISCUSSION if s.spread else [])
                       + (tradeoff_discussion(s) if s.tradeoff else []),
@@ -467,6 +493,20 @@ def lqr_discussion(s: Part2Summary) -> list:
               + "each corrects deviations with a model that lacks the plant's extra weight and "
               "the wind, and neither removes the steady offset that leaves.")
     return [first + second]
+
+
+def lean_discussion(s: Part2Summary) -> list:
+    """The start of the offset-free MPC's states (Fig. 9): its lean into the wind, against
+    the tilt that holds the wind."""
+    w = s.lean
+    if not w or abs(w["held"] / w["needed"] - 1) > 0.25:
+        return []
+    return [f"The offset-free MPC's states start off the plan's ([#fig:part2_states]): from "
+            f"{LEAN_HELD_S[0]:g} to {LEAN_HELD_S[1]:g} s its thrust leans "
+            "{part2.lean.held:.3f} rad from the plan's, about the {part2.lean.needed:.3f} rad "
+            "at which the plant's thrust holds the wind's sideways force, and it gets there "
+            f"within the first {LEAN_START_S:g} s, overshooting to "
+            "{part2.lean.peak:.3f} rad on the way."]
 
 
 def estimate_discussion(s: Part2Summary, model_mass: float, g: float) -> list:

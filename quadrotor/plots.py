@@ -284,7 +284,8 @@ def compare_positions(t, runs: dict, plan_X, title, name, caption="", diverged=N
             notes[k] = "leaves " + ", ".join(where)
     handles += [Line2D([], [], color=color(k), ls=style(k), lw=2, label=label(k)
                        + (f" ({notes[k]})" if k in notes else "")) for k in runs]
-    handles += [Line2D([], [], marker="^", color="k", ls="", label="leaves the range"),
+    handles += [Line2D([], [], marker="^", color="k", ls="", label="leaves the range above"),
+                Line2D([], [], marker="v", color="k", ls="", label="leaves the range below"),
                 Line2D([], [], marker="X", color="k", ls="", label="diverged")]
     bottom = _legend(fig, handles, ncol=2)
     fig.suptitle(title)
@@ -501,7 +502,9 @@ def safety(t, runs: dict, spheres, title, name, caption=""):
         ax.set_ylabel(f"to ${nm[0]}_{nm[1:]}$ (m)")
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time (s)")
-    handles = _run_handles(runs) + [
+    handles = [Line2D([], [], color=color(k), ls=style(k), label=label(k),
+                      **(dict(lw=4.5, alpha=0.35) if k == "plan" else dict(lw=2)))   # as drawn
+               for k in runs] + [
         Line2D([], [], marker="o", color="k", ls="", ms=5, label="closest approach"),
         Line2D([], [], color=OBSTACLE, lw=6, alpha=0.5, label="inside the sphere")]
     bottom = _legend(fig, handles, ncol=2)

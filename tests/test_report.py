@@ -316,6 +316,32 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
             f"angles at {pair('position', 'euler')}") in text
 
 
+def test_part2s_lean_into_the_wind_is_the_tilt_the_trajectories_show(written, parts):
+    """The MPC's lean off the plan, from the saved trajectories with the sheet's thrust
+    direction written out here, against the tilt that holds the wind on the plant."""
+    cfg, _ = parts
+    with np.load(written / "trajectory_part2.npz") as z:
+        t, X, P = z["t"], z["X_mpc"], z["X_plan"]
+
+    def b(Y):               # R e3: the thrust direction of eq. 6, the sheet's typo fixed
+        f, q, s = Y[:, 6], Y[:, 7], Y[:, 8]
+        return np.stack([np.cos(f) * np.sin(q) * np.cos(s) + np.sin(f) * np.sin(s),
+                         np.cos(f) * np.sin(q) * np.sin(s) - np.sin(f) * np.cos(s),
+                         np.cos(f) * np.cos(q)], axis=1)
+    n = min(len(X), len(P))
+    angle = np.arccos(np.clip((b(X[:n]) * b(P[:n])).sum(axis=1), -1, 1))
+    held = np.median(angle[(t[:n] >= part2.LEAN_HELD_S[0]) & (t[:n] <= part2.LEAN_HELD_S[1])])
+    c = cfg.part2
+    needed = np.arctan(np.hypot(*c.wind[:2]) / (0.5 * c.mass_scale * 9.81))
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+    said = f"its thrust leans {held:.3f} rad from the plan's, about the {needed:.3f} rad"
+    assert (said in text) == (abs(held / needed - 1) <= 0.25), said
+    if said in text:
+        peak = angle[t[:n] <= part2.LEAN_START_S].max()
+        assert f"overshooting to {peak:.3f} rad" in text
+
+
 def test_every_time_the_prose_states_is_a_time_summary_json_holds(written):
     """Each "n ms" and "n s" of the report's text (before the appendices), read back from
     the PDF, is a value of summary.json (in seconds, or in ms for its *_ms entries) at the
