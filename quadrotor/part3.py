@@ -49,6 +49,21 @@ def clearance(X) -> list:
             for c, r, _ in SPHERES]
 
 
+def overshoot(X, t, goal) -> dict | None:
+    """Where the path X [T, >=3] rises in y above the goal's by more than 5 cm: its
+    highest y ("y_m") and when ("at_s"), with each sphere's time of closest approach
+    ("closest_s"), and the sphere nearest the path there ("nearest", 0-based); None where
+    it does not."""
+    k = int(np.argmax(X[:, 1]))
+    if X[k, 1] <= goal[1] + 0.05:
+        return None
+    closest = [float(t[np.argmin(np.linalg.norm(X[:, :3] - np.asarray(c), axis=1))])
+               for c, _, _ in SPHERES]
+    there = [float(np.linalg.norm(X[k, :3] - np.asarray(c)) - r) for c, r, _ in SPHERES]
+    return {"y_m": float(X[k, 1]), "at_s": float(t[k]), "closest_s": closest,
+            "nearest": int(np.argmin(there))}
+
+
 def segment_clearance(X) -> list:
     """The smallest distance (m) from the straight segments between consecutive positions
     of X [T, >=3] to each sphere's surface: the path between its time steps, to first
@@ -158,6 +173,7 @@ class Part3Summary:
     mu_rises: list = None              # the iterations (after the first) where mu rose
     mu_zero_from: int | None = None    # the iteration from which mu stays 0 (None: never)
     first_pass: dict = None            # the first backward pass at mu = 0 (`first_pass`)
+    overshoot: dict = None             # where the path's y passes the goal's (`overshoot`)
     variants: list | None = omit_if_none()
     alphas: list | None = omit_if_none()     # [AlphaRow]: the weight's effect
     routes: list | None = omit_if_none()     # [Route]: barrier states against constraints
@@ -253,7 +269,8 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
                      longest_step_m=float(np.linalg.norm(np.diff(X[:, :3], axis=0), axis=1).max()),
                      **regularization_trace(res.log),
                      first_pass=first_pass(g, main.cost, main.z0, prob.U0, main.regularization,
-                                           res.log[0] if res.log else None, res.costs[0]))
+                                           res.log[0] if res.log else None, res.costs[0]),
+                     overshoot=overshoot(X, prob.t, prob.goal))
     notes = [main.note]
     solved = {variant_key(c.barrier, c.combine): res}
     if c.compare:
@@ -515,7 +532,7 @@ def discussion(s: Part3Summary) -> list:
         "{part3.final_position_error_m:.3cm} from the goal, after "
         "{part3.iterations:#iteration} in {part3.solve_time_s:.2f} s ({part3.stop}; each "
         "iteration in [#fig:part3_convergence]), its states and thrusts in "
-        "[#fig:part3_states] and [#fig:part3_thrusts]. "
+        "[#fig:part3_states] and [#fig:part3_thrusts]." + overshoot_sentence(s) + " "
         "Safety costs little: measured by part 1's cost, the safe path costs "
         "{part3.part1_cost:.4f} against the unconstrained optimum {part3.part1_plan_cost:.4f}.",
         "[#fig:part3_safety] draws each path's clearance to each sphere against time, and "
@@ -527,6 +544,21 @@ def discussion(s: Part3Summary) -> list:
            f"({{part3.segment_clearance_m:.3f}}) m, {between}."),
         regularization_sentence(s),
     ]
+
+
+def overshoot_sentence(s: Part3Summary) -> str:
+    """The path's rise in y above the goal's, tied to the sphere nearest the path then
+    (where that is within 0.5 s of its closest approach to it), from `overshoot`."""
+    o = s.overshoot
+    if not o:
+        return ""
+    near = o["nearest"]
+    if abs(o["closest_s"][near] - o["at_s"]) > 0.5:
+        return ""
+    return (" Its y rises to {part3.overshoot.y_m:.2f} m at {part3.overshoot.at_s:.2f} s, "
+            "above the goal's, as it goes around $h_" + str(near + 1) + "$ (closest at "
+            "{part3.overshoot.closest_s." + str(near) + ":.2f} s) and comes back down to the "
+            "goal.")
 
 
 def regularization_sentence(s: Part3Summary) -> str:

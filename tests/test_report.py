@@ -342,6 +342,26 @@ def test_part2s_lean_into_the_wind_is_the_tilt_the_trajectories_show(written, pa
         assert f"overshooting to {peak:.3f} rad" in text
 
 
+def test_part3s_rise_above_the_goal_is_what_the_path_does(written):
+    """The barrier-state path's highest y and the sphere it goes around then, from the
+    saved path and the sheet's spheres written out here."""
+    with np.load(written / "trajectory_part3.npz") as z:
+        t, X = z["t"], z["X"]
+    k = int(np.argmax(X[:, 1]))
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+    if X[k, 1] <= 3.0 + 0.05:
+        assert "Its y rises to" not in text
+        return
+    spheres = [((2.2, 2.2, 1.0), 1.0), ((0.0, -0.2, 0.0), 1.0), ((3.0, 0.0, 0.5), 1.0)]
+    near = int(np.argmin([np.linalg.norm(X[k, :3] - c) - r for c, r in spheres]))
+    closest = t[np.argmin(np.linalg.norm(X[:, :3] - spheres[near][0], axis=1))]
+    said = f"Its y rises to {X[k, 1]:.2f} m at {t[k]:.2f} s, above the goal's"
+    assert (said in text) == (abs(closest - t[k]) <= 0.5), said
+    if said in text:
+        assert f"(closest at {closest:.2f} s)" in text
+
+
 def test_every_time_the_prose_states_is_a_time_summary_json_holds(written):
     """Each "n ms" and "n s" of the report's text (before the appendices), read back from
     the PDF, is a value of summary.json (in seconds, or in ms for its *_ms entries) at the
