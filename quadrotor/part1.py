@@ -174,6 +174,7 @@ class Part1Summary:
     ablations: list = None          # `ablations`: the solve without line search or
                                     # regularization, each method
     integrators: list = None        # `integrators`: the plan on each discretization, flown
+    manoeuvre: dict = None          # `manoeuvre_facts`: when the plan tilts, against its thrust
 
 
 STOP_SHORT = {"step": "step below tolerance", "cost": "cost change below tolerance",
@@ -401,6 +402,66 @@ def gain_facts(t, K) -> dict:
     return out
 
 
+TILT_SAID_DEG = 5.0    # deg: the tilt from which the plan's sideways manoeuvre is said to start
+LAST_S = 0.5           # s: the end of the flight whose rotor spread is said
+LINEAR_SHARE = 0.02    # the collective thrust is "linear" within this share of its range
+
+
+def manoeuvre_facts(t, X, U, params: Params, rotation: str) -> dict:
+    """When the plan X [N+1, 12], U [N, 4] on times t [N] tilts, against its collective
+    thrust: sum(u) - m g at the first step and m g - sum(u) at the last (N), where it passes
+    zero (s, None if it does not), the largest deviation of sum(u) - m g from its least-squares line
+    (N), the first time the thrust direction b = R e3 tilts more than TILT_SAID_DEG from
+    vertical (s, None if never), the largest tilt (deg) and its time (s), and the largest
+    spread max(u) - min(u) of the rotors over the last LAST_S and before t_f / 2 (N)."""
+    excess = U.sum(axis=1) - params.m * params.g
+    line = np.polyval(np.polyfit(t, excess, 1), t)
+    b_z = np.array([quad.thrust_direction(x, rotation)[2] for x in X[:-1]])
+    tilt = np.degrees(np.arccos(np.clip(b_z, -1.0, 1.0)))
+    cross = np.flatnonzero(np.diff(np.sign(excess)) != 0)
+    crosses_s = None
+    if cross.size:
+        i = int(cross[0])
+        crosses_s = float(t[i] + (t[i + 1] - t[i]) * excess[i] / (excess[i] - excess[i + 1]))
+    tilted = np.flatnonzero(tilt > TILT_SAID_DEG)
+    spread = U.max(axis=1) - U.min(axis=1)
+    return {"above_start_N": float(excess[0]), "below_end_N": float(-excess[-1]),
+            "crosses_s": crosses_s, "line_residual_N": float(np.abs(excess - line).max()),
+            "tilted_from_s": float(t[tilted[0]]) if tilted.size else None,
+            "tilt_peak_deg": float(tilt.max()), "tilt_peak_s": float(t[np.argmax(tilt)]),
+            "spread_last_N": float(spread[t >= t[-1] + (t[1] - t[0]) - LAST_S].max()),
+            "spread_first_half_N": float(spread[t < t[-1] / 2].max())}
+
+
+def manoeuvre_words(m: dict, tf: float) -> str:
+    """Why the plan moves sideways late, where its facts (`manoeuvre_facts`) show it: the
+    tilt starting in the second half, after the collective thrust has fallen from above the
+    weight through it; empty otherwise."""
+    if m["crosses_s"] is None or m["tilted_from_s"] is None or m["above_start_N"] <= 0 \
+            or m["below_end_N"] <= 0 or m["tilted_from_s"] < tf / 2:
+        return ""
+    linear = m["line_residual_N"] <= LINEAR_SHARE * (m["above_start_N"] + m["below_end_N"])
+    return (
+        "The plan moves sideways late ([#fig:part1_states]): its thrust tilts less than "
+        f"{TILT_SAID_DEG:g} degrees from vertical until {{part1.manoeuvre.tilted_from_s:.2f}} s "
+        "and most, {part1.manoeuvre.tilt_peak_deg:.1f} degrees, at "
+        "{part1.manoeuvre.tilt_peak_s:.2f} s. The cost weighs each rotor's thrust against "
+        "hover, so a sideways force costs only through the thrust's size: a sideways force "
+        "$F_h$ beside a vertical force $F_z$ raises the collective thrust $\\sum_i u_i$ by "
+        "about $F_h^2 / (2 F_z)$, which changes the cost in proportion to "
+        "$\\sum_i u_i - m g$. The plan's collective thrust falls "
+        + ("linearly, " if linear else "")
+        + "from {part1.manoeuvre.above_start_N:.3f} N above the weight at the start to "
+        "{part1.manoeuvre.below_end_N:.3f} N below it at the end ([#fig:part1_thrusts]), "
+        "through the "
+        "weight at {part1.manoeuvre.crosses_s:.2f} s: the price falls along the flight to "
+        "zero there, and the plan makes its sideways manoeuvre where it costs least. In the "
+        f"last {LAST_S:g} s the four thrusts part by up to "
+        "{part1.manoeuvre.spread_last_N:.3f} N, against {part1.manoeuvre.spread_first_half_N:.3f}"
+        " N in the first half: their differences are the torques that level the body and "
+        "stop its rotation at the goal.")
+
+
 def gains_table(key: str = "part1"):
     """The gains' facts (`gain_facts`), a row per group of states."""
     from appkit.document import Table
@@ -459,6 +520,8 @@ def run(config: Config, verbose=False) -> Part1Result:
                      problem_summary(config, prob), in_words(res.reason),
                      float(np.degrees(np.abs(res.X[:, 7]).max())), config.model.theta_max_deg,
                      convergence_facts(res), gain_facts(prob.t[:-1], res.K))
+    s.manoeuvre = manoeuvre_facts(prob.t[:-1], res.X, res.U, prob.params,
+                                  config.model.rotation)
     s.ablations = ablations(config, prob, res)
     s.integrators = integrators(config, prob, res)
     settings = as_dict(config)
@@ -479,9 +542,7 @@ def run(config: Config, verbose=False) -> Part1Result:
         text=method_text(config),
         tables=tables("part1", config) + [gains_table(), ablation_table(s.ablations),
                                           integrator_table(s.integrators)],
-        discussion=[t.replace("GAIN_ENDS", gain_ends(s.gains, config.model.integrator))
-                    .replace("MU_WORDS", mu_words(s.convergence))
-                    .replace("SLOW_GN", slow_gauss_newton(s.convergence)) for t in DISCUSSION]
+        discussion=discussion(s, config.model.integrator)
         + ablation_discussion(s.ablations)
         + integrator_discussion(s.integrators),
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
@@ -569,6 +630,17 @@ DISCUSSION = [
     "beyond $\\theta_{max}$ = {part1.theta_max_deg:.0f} degrees as a guard, far from "
     "anything the plan needs.",
 ]
+
+
+def discussion(s: Part1Summary, integrator: str) -> list:
+    """Part 1's results in words: DISCUSSION's paragraphs, the sideways manoeuvre after the
+    first, then the ablations and the integrators."""
+    said = [t.replace("GAIN_ENDS", gain_ends(s.gains, integrator))
+             .replace("MU_WORDS", mu_words(s.convergence))
+             .replace("SLOW_GN", slow_gauss_newton(s.convergence)) for t in DISCUSSION]
+    late = manoeuvre_words(s.manoeuvre, s.problem.tf_s)
+    return (said[:1] + ([late] if late else []) + said[1:] + ablation_discussion(s.ablations)
+            + integrator_discussion(s.integrators))
 
 
 def mu_words(convergence: dict) -> str:

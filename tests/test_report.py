@@ -316,6 +316,38 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
             f"angles at {pair('position', 'euler')}") in text
 
 
+def test_part1s_late_manoeuvre_is_what_the_plan_does(written):
+    """The sideways manoeuvre's sentence, from the saved plan with the thrust's tilt written
+    out here (b = R e3 has vertical part cos(phi) cos(theta), the sheet's R with its typo
+    fixed or not) and the sheet's mass and gravity."""
+    with np.load(written / "trajectory_part1.npz") as z:
+        t, X, U = z["t"][:-1], z["X"][:-1], z["U"]
+    excess = U.sum(axis=1) - 0.5 * 9.81
+    tilt = np.degrees(np.arccos(np.cos(X[:, 6]) * np.cos(X[:, 7])))
+    i = np.flatnonzero(np.sign(excess[:-1]) != np.sign(excess[1:]))
+    tilted = t[np.argmax(tilt > part1.TILT_SAID_DEG)]
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+    said = "The plan moves sideways late"
+    expected = (i.size > 0 and excess[0] > 0 and excess[-1] < 0 and tilt.max() > 5
+                and tilted >= 4.0)
+    assert (said in text) == expected
+    if not expected:
+        return
+    cross = t[i[0]] + (t[1] - t[0]) * excess[i[0]] / (excess[i[0]] - excess[i[0] + 1])
+    spread = U.max(axis=1) - U.min(axis=1)
+    for number in (f"until {tilted:.2f} s and most, {tilt.max():.1f} degrees, at "
+                   f"{t[np.argmax(tilt)]:.2f} s",
+                   f"from {excess[0]:.3f} N above the weight at the start to {-excess[-1]:.3f} "
+                   f"N below it at the end", f"weight at {cross:.2f} s",
+                   f"part by up to {spread[t >= t[-1] + t[1] - part1.LAST_S].max():.3f} N, "
+                   f"against {spread[t < t[-1] / 2].max():.3f} N in the first half"):
+        assert number in text, number
+    line = np.polyval(np.polyfit(t, excess, 1), t)
+    linear = np.abs(excess - line).max() <= 0.02 * (excess[0] - excess[-1])
+    assert ("collective thrust falls linearly" in text) == linear
+
+
 def test_part2s_lean_into_the_wind_is_the_tilt_the_trajectories_show(written, parts):
     """The MPC's lean off the plan, from the saved trajectories with the sheet's thrust
     direction written out here, against the tilt that holds the wind on the plant."""
