@@ -282,22 +282,38 @@ def integrator_table(rows: list) -> Table:
                   "flown: final error", "largest deviation"], cells, label="integrators")
 
 
-def integrator_discussion(rows: list) -> list:
-    """Euler against RK4 in words, from the rows (their numbers quoted)."""
+def integrator_discussion(rows: list, main: str = "euler") -> list:
+    """Euler against RK4 in words, from the rows (their numbers quoted); each scheme defined,
+    the `main` one (config.model.integrator) by its equation in the method."""
     at = {r["integrator"]: i for i, r in enumerate(rows)}
     e, k = at["euler"], at["rk4"]
 
     def q(i, field):
         return f"{{part1.integrators.{i}.{field}}}"
-    return [f"[#tab:integrators] plans part 1 again on each discretization and flies each "
-            f"plan's thrusts on the classical fourth-order Runge-Kutta method (RK4) with a step "
-            f"{FLOWN_SUBSTEPS} times finer, as close to the "
-            f"continuous dynamics as these plans need. Explicit Euler's plan, flown, ends "
-            f"{q(e, 'flown_final_error_m:.2cm')} from the goal and strays up to "
+
+    def cite(name):
+        return " [#step]" if name == main else ""
+    rk4 = [] if main == "rk4" else [
+        "$$x_{t+1} = x_t + \\frac{\\Delta t}{6}(F_1 + 2F_2 + 2F_3 + F_4), \\quad "
+        "F_1 = F(x_t, u_t),\\ F_{2,3} = F(x_t + \\frac{\\Delta t}{2} F_{1,2}, u_t),\\ "
+        "F_4 = F(x_t + \\Delta t\\, F_3, u_t)$$ #rk4"]
+    kept = ("" if main != "euler" else
+            " Explicit Euler stays the model of the plan: part 2's plant takes the same steps, "
+            "so this drift is not in what parts 2 and 3 measure, and a flight on the continuous "
+            "dynamics would plan on RK4, or leave the drift to feedback as part 2's re-plans "
+            "do.")
+    return [f"[#tab:integrators] plans part 1 again on each discretization of $F$: explicit "
+            f"Euler{cite('euler')}; semi-implicit Euler{cite('semi-implicit')}, which steps "
+            f"the velocity and body rates first and the position and Euler angles from the new "
+            f"ones; and the classical fourth-order Runge-Kutta method (RK4){cite('rk4')}, each "
+            f"thrust held over its step" + (":" if rk4 else "."), *rk4,
+            f"It flies each plan's thrusts on RK4 with a step {FLOWN_SUBSTEPS} times finer, as "
+            f"close to the continuous dynamics as these plans need. Explicit Euler's plan, "
+            f"flown, ends {q(e, 'flown_final_error_m:.2cm')} from the goal and strays up to "
             f"{q(e, 'flown_deviation_m:.3gcm')} from the path it planned; RK4's ends "
             f"{q(k, 'flown_final_error_m:.2cm')} away and strays {q(k, 'flown_deviation_m:.3gcm')}"
             f", for {q(k, 'time_vs_euler:.1f')} times Euler's solve time "
-            f"({q(k, 'solve_time_s:.3f')} against {q(e, 'solve_time_s:.3f')} s)."]
+            f"({q(k, 'solve_time_s:.3f')} against {q(e, 'solve_time_s:.3f')} s)." + kept]
 
 
 METHOD_NAMES = {"hybrid": "hybrid DDP", "ddp": "full DDP", "ilqr": "iLQR"}
@@ -542,9 +558,7 @@ def run(config: Config, verbose=False) -> Part1Result:
         text=method_text(config),
         tables=tables("part1", config) + [gains_table(), ablation_table(s.ablations),
                                           integrator_table(s.integrators)],
-        discussion=discussion(s, config.model.integrator)
-        + ablation_discussion(s.ablations)
-        + integrator_discussion(s.integrators),
+        discussion=discussion(s, config.model.integrator),
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
             path, prob.t, res.X, "plan", "Part 1: the DDP plan", rotation=config.model.rotation,
             params=prob.params)},
@@ -640,7 +654,7 @@ def discussion(s: Part1Summary, integrator: str) -> list:
              .replace("SLOW_GN", slow_gauss_newton(s.convergence)) for t in DISCUSSION]
     late = manoeuvre_words(s.manoeuvre, s.problem.tf_s)
     return (said[:1] + ([late] if late else []) + said[1:] + ablation_discussion(s.ablations)
-            + integrator_discussion(s.integrators))
+            + integrator_discussion(s.integrators, integrator))
 
 
 def mu_words(convergence: dict) -> str:
