@@ -15,10 +15,10 @@ from .config import Config
 
 MODEL = [
     "The quadrotor of the course sheet has twelve states, the position "
-    "$\\mathbf{p} = (x, y, z)$, its velocity, the Euler angles $(\\phi, \\theta, \\psi)$ and "
+    "$(x, y, z)$, its velocity, the Euler angles $(\\phi, \\theta, \\psi)$ and "
     "the body rates $(p, q, r)$, and four rotor thrusts $u_1, \\ldots, u_4$. As implemented "
     "(the sheet's eqs. 6 to 10):",
-    "$$m\\,\\ddot{\\mathbf{p}} = R(\\phi,\\theta,\\psi)\\,e_3\\,\\sum_{i=1}^{4} u_i "
+    "$$m\\,(\\ddot x, \\ddot y, \\ddot z)^T = R(\\phi,\\theta,\\psi)\\,e_3\\,\\sum_{i=1}^{4} u_i "
     "- m g\\,e_3 + f_e, \\qquad (\\dot\\phi, \\dot\\theta, \\dot\\psi) = E(\\phi, \\theta)\\,"
     "(p, q, r)$$ #translation",
     "$$I_{xx}\\dot p = \\frac{\\sqrt{2}}{2} l\\,(u_1 + u_3 - u_2 - u_4) - (I_{zz} - I_{yy})\\,"
@@ -37,12 +37,12 @@ MODEL = [
 ROTATION = {
     "transposed":
         "The sheet prints the inertial-to-body matrix $C = R_1(\\phi) R_2(\\theta) "
-        "R_3(\\psi)$ and calls it $R$; its entry in row 3, column 2 has a typo ($s_\\phi "
-        "s_\\psi$ where $s_\\phi c_\\psi$ belongs). The body-to-inertial $R$ used here is "
-        "$C^T$ with the typo fixed, so the thrust points along $R e_3 = (c_\\phi s_\\theta "
-        "c_\\psi + s_\\phi s_\\psi,\\ c_\\phi s_\\theta s_\\psi - s_\\phi c_\\psi,\\ c_\\phi "
-        "c_\\theta)$: the only reading that is orthonormal and agrees with the sheet's "
-        "Euler-rate equation.",
+        "R_3(\\psi)$ and calls it $R$; its entry in row 3, column 2 has a typo ($\\sin\\phi "
+        "\\sin\\psi$ where $\\sin\\phi \\cos\\psi$ belongs). The body-to-inertial $R$ used "
+        "here is $C^T$ with the typo fixed, so the thrust points along $R e_3 = (\\cos\\phi "
+        "\\sin\\theta \\cos\\psi + \\sin\\phi \\sin\\psi,\\ \\cos\\phi \\sin\\theta "
+        "\\sin\\psi - \\sin\\phi \\cos\\psi,\\ \\cos\\phi \\cos\\theta)$: the only "
+        "reading that is orthonormal and agrees with the sheet's Euler-rate equation.",
     "printed":
         "The rotation is the sheet's matrix $C = R_1(\\phi) R_2(\\theta) R_3(\\psi)$ exactly "
         "as printed, untransposed and with its typo in row 3, column 2 (a reading that is "
@@ -51,8 +51,8 @@ ROTATION = {
 }
 INTEGRATION = {
     "euler": "$$x_{t+1} = x_t + \\Delta t\\,F(x_t, u_t)$$ #step",
-    "semi-implicit": "$$v_{t+1} = v_t + \\Delta t\\,F_v(x_t, u_t), \\qquad "
-                     "q_{t+1} = q_t + \\Delta t\\,F_q(q_t, v_{t+1})$$ #step",
+    "semi-implicit": "$$x^v_{t+1} = x^v_t + \\Delta t\\,F^v(x_t, u_t), \\qquad "
+                     "x^s_{t+1} = x^s_t + \\Delta t\\,F^s(x^s_t, x^v_{t+1})$$ #step",
     "rk4": "$$x_{t+1} = x_t + \\frac{\\Delta t}{6}\\,(F_1 + 2 F_2 + 2 F_3 + F_4)$$ #step",
 }
 INTEGRATION_WORDS = {
@@ -61,18 +61,22 @@ INTEGRATION_WORDS = {
                      "and angles from the new velocities)",
     "rk4": "the classical fourth-order Runge-Kutta method",
 }
+SEMI_WORDS = ("; $x^v$ are the velocity and body rates, $x^s$ the position and Euler angles, "
+              "and $F^v$, $F^s$ their parts of $F$")
 COST_AND_DDP = [
     "The flight is discretized by {integration} of $\\Delta t$ = "
     "{part1.problem.dt} s over N = {part1.problem.N} steps ($t_f$ = "
     "{part1.problem.tf_s} s), written $x_{t+1} = f(x_t, u_t)$ for $t = 0, \\ldots, N-1$, "
-    "with $F(x, u)$ the right-hand side $\\dot x$ of [#translation] to [#yaw]:",
+    "with $F(x, u)$ the state's time derivative by [#translation] to [#yaw] (an $x$ with an "
+    "index, as $x_t$, $x_N$ or $x_g$, is the whole state; $x$ alone is the position's first "
+    "coordinate)SEMI:",
     None,                                 # the integration scheme's equation
     "The plan minimizes, from the start ({part1.problem.x0}) m at rest to the goal "
     "$x_g$ at ({part1.problem.goal}) m at rest,",
     "$$J = \\sum_{t=0}^{N-1} \\left[\\frac{1}{2}\\|u_t - u_h\\|^2_{W_u} + \\frac{1}{2}"
     "\\|x_t - x_g\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_N - x_g\\|^2_{W_N}$$ #cost",
-    "with the diagonal weights $W_u$, $W_x$ and $W_N$ and $\\|\\eta\\|^2_M = \\eta^T M "
-    "\\eta$, with the hover thrust $u_h = m g / 4$ = {part1.problem.hover_thrust_N:.4f} N "
+    "with the diagonal weights $W_u$, $W_x$ and $W_N$ and $\\|\\cdot\\|^2_M$ the quadratic "
+    "form of $M$, with the hover thrust $u_h = m g / 4$ = {part1.problem.hover_thrust_N:.4f} N "
     "per rotor as the control reference and hover thrust at every step as the first guess. "
     "Each DDP iteration [@jacobson1970] expands the cost-to-go to second order along the current "
     "trajectory $(\\bar x_t, \\bar u_t)$. Backwards from $V_x = W_N (\\bar x_N - x_g)$, "
@@ -159,7 +163,8 @@ def text(config: Config) -> list:
               "EPS_LAST": str(round(-math.log2(o.eps[-1]))), "ACCEPT": tex(o.accept_ratio),
               "TOL_STEP": tex(o.tol_step), "TOL_COST": tex(o.tol_cost),
               "METHOD_SENTENCE": METHODS[config.part1.method],
-              "HYBRID_PROGRESS": tex(o.hybrid_progress)}        # inside METHOD_SENTENCE
+              "HYBRID_PROGRESS": tex(o.hybrid_progress),        # inside METHOD_SENTENCE
+              "SEMI": SEMI_WORDS if config.model.integrator == "semi-implicit" else ""}
     m = config.model
     out = MODEL + [ROTATION[m.rotation]]
     for p in COST_AND_DDP:

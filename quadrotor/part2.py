@@ -350,11 +350,11 @@ TEXT = [
     "b_{t-1} - g\\,e_3\\right) = \\beta\\,u_{\\Sigma,t-1} b_{t-1} + a, \\qquad u_\\Sigma = "
     "\\sum_i u_i, \\quad b = R\\,e_3$$ #residual",
     "estimates the error $\\beta$ of $1/m$ and a constant acceleration $a$, together $d = "
-    "(\\beta, a)$. Each row $i$ of [#residual], $y_i = \\chi_i d$ with $\\chi_i = "
+    "(\\beta, a)$. Each row $i$ of [#residual], $\\eta_i = \\chi_i d$ with $\\chi_i = "
     "(u_{\\Sigma,t-1} b_{t-1,i},\\ e_i^T)$, updates the estimate and its covariance $P$ in "
     "turn, and $P$ is divided by $\\gamma$ once the three rows are in:",
     "$$\\kappa = \\frac{P \\chi_i^T}{\\gamma + \\chi_i P \\chi_i^T}, \\qquad "
-    "d \\leftarrow d + \\kappa\\,(y_i - \\chi_i d), \\qquad "
+    "d \\leftarrow d + \\kappa\\,(\\eta_i - \\chi_i d), \\qquad "
     "P \\leftarrow P - \\kappa\\,\\chi_i P$$ #rls",
     "The next window "
     "plans with $\\hat m = 1/(1/m + \\beta)$ and the force $\\hat f_e = \\hat m\\,a$. To tell "

@@ -395,7 +395,7 @@ def lines(s: Part3Summary) -> list[str]:
 TEXT = [
     "Part 3 flies part 1's task (the same start, goal, horizon and step) around the sheet's "
     "three spheres of radius $\\rho_i$ = 1 m, each safe set given by",
-    "$$h_i(\\mathbf{p}) = \\|\\mathbf{p} - o_i\\|^2 - \\rho_i^2 > 0$$ #spheres",
+    "$$h_i = \\|(x, y, z) - o_i\\|^2 - \\rho_i^2 > 0$$ #spheres",
     "with centers $o_1$ = (2.2, 2.2, 1), $o_2$ = (0, -0.2, 0) and $o_3$ = (3, 0, 0.5) m. "
     "(The sheet writes the second term of $h_1$ as $(q_y - 2.2)^2$; read here as $y$, the "
     "position's second coordinate, as in $h_2$ and $h_3$.) The avoidance uses discrete "
@@ -417,7 +417,7 @@ TEXT = [
     "the {part3.barrier} barrier with {part3.barrier_states:#barrier state} "
     "({part3.combine}), full DDP with {part3.regularization} regularization (a solve that "
     "stops at the largest $\\mu$ is repeated with the other regularization). Clearances are "
-    "distances to a sphere's surface, $\\|\\mathbf{p} - o_i\\| - \\rho_i$, in meters.",
+    "distances to a sphere's surface, $\\|(x, y, z) - o_i\\| - \\rho_i$, in meters.",
 ]
 
 def answers(s: Part3Summary) -> list:

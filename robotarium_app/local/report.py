@@ -17,14 +17,12 @@ ONE_ROBOT = [
     "\\sin\\psi_t, \\quad \\psi_{t+1} = \\psi_t + \\Delta t\\,\\omega_t$$ #unicycle",
     "$$v = \\frac{r_w}{2}(\\Omega_R + \\Omega_L), \\qquad \\omega = \\frac{r_w}{L}(\\Omega_R - "
     "\\Omega_L)$$ #wheels",
-    "with the heading $\\psi$, the wheel radius $r_w$ = {robotarium.model.wheel_radius_m} m, "
-    "the axle length $L$ = "
-    "{robotarium.model.axle_length_m} m (the testbed's simulator, Robotarium 2.1.0; its "
-    "2020 release, used locally, converts with 0.105 m, which matters only to its "
-    "wheel-speed limit: both move the robot by the commanded $(v, \\omega)$) and the "
-    "simulator's step "
-    "$\\Delta t$ = "
-    "{robotarium.model.time_step_s} s. The wheel-speed limit, "
+    "with the heading $\\psi$, and the wheel radius $r_w$ = {robotarium.model.wheel_radius_m} "
+    "m, the axle length $L$ = {robotarium.model.axle_length_m} m and the step $\\Delta t$ = "
+    "{robotarium.model.time_step_s} s of the simulator the testbed runs (Robotarium 2.1.0). "
+    "The 2020 release used locally has an axle of 0.105 m; as both move the robot by the "
+    "commanded $(v, \\omega)$, the axle changes only which $(v, \\omega)$ the wheel-speed "
+    "limit allows. That limit, "
     "{robotarium.model.wheel_limit_radps} rad/s, is a box on the controls, handled by the "
     "control-limited backward pass [@tassa2014], and barrier states keep the robot off the "
     "four walls and the obstacle. Each experiment is planned from the pose measured at its "
@@ -49,16 +47,26 @@ ONE_ROBOT = [
     "the arena $[x_{min}, x_{max}] \\times [y_{min}, y_{max}]$ = "
     "[{robotarium.model.arena_m.0}, {robotarium.model.arena_m.1}] m $\\times$ "
     "[{robotarium.model.arena_m.2}, {robotarium.model.arena_m.3}] m kept at the robot's "
-    "radius $\\rho_r$ = {robotarium.model.robot_radius_m} m plus a clearance $c_w$ = "
+    "radius $\\rho_r$ = {robotarium.model.robot_radius_m} m plus a clearance $\\Delta_w$ = "
     "{robotarium.plan.wall_clearance_m} m, and the disc of center $o$ and radius $\\rho_o$ "
-    "kept at $\\rho_r$ plus $c_o$ = {robotarium.plan.obstacle_clearance_m} m:",
-    "$$h_1 = x - x_{min} - \\rho_r - c_w, \\qquad h_2 = x_{max} - x - \\rho_r - c_w, \\qquad "
-    "h_5 = \\|(x, y) - o\\|^2 - (\\rho_o + \\rho_r + c_o)^2$$ #unicyclesafety",
-    "with $h_3$ and $h_4$ the same in $y$.",
-    "The sheet's two experiments: feed-forward only (ff) replays the planned wheel speeds; "
-    "feed-forward plus feedback (ffb) adds the DDP gains, $u_t = \\bar u_t + K_t (\\xi_t - "
-    "\\bar \\xi_t)$, with the heading error wrapped to $(-\\pi, \\pi]$ and the wheel speeds "
-    "clipped at their limit. They run here in the Robotarium's own Python simulator.",
+    "kept at $\\rho_r$ plus $\\Delta_o$ = {robotarium.plan.obstacle_clearance_m} m:",
+    "$$h_{w1} = x - x_{min} - \\rho_r - \\Delta_w, \\qquad h_{w2} = x_{max} - x - \\rho_r - "
+    "\\Delta_w, \\qquad h_o = \\|(x, y) - o\\|^2 - (\\rho_o + \\rho_r + \\Delta_o)^2$$ "
+    "#unicyclesafety",
+    "with $h_{w3}$ and $h_{w4}$ the same in $y$. The wheel-speed box changes the backward "
+    "pass of part 1 [@tassa2014]: the feed-forward gain solves a box QP, and the "
+    "feedback gains act only through the wheels it leaves off their bounds,",
+    "$$k_t = \\arg\\min_{\\|\\bar u_t + k\\|_\\infty \\leq \\overline{u}} \\frac{1}{2}\\, "
+    "k^T Q^\\mu_{uu} k + Q_u^T k, \\qquad K_t^f = -\\left(Q^\\mu_{uu}\\right)_{ff}^{-1} "
+    "Q^\\mu_{ux,f}, \\qquad K_t^c = 0$$ #boxqp",
+    "with $\\overline{u}$ the planning limit, $f$ the wheels that $k_t$ leaves off their bounds "
+    "and $c$ the others (the rows of $K_t$ and the block of $Q^\\mu_{uu}$ they select).",
+    "The sheet's two experiments: feed-forward only (ff) replays the planned wheel speeds "
+    "$\\bar u_t$; feed-forward plus feedback (ffb) adds the DDP gains,",
+    "$$u_t = \\mathrm{clip}\\left(\\bar u_t + K_t\\,(\\xi_t - \\bar \\xi_t),\\ "
+    "\\pm\\Omega_{max}\\right)$$ #feedback",
+    "with the heading error wrapped to $(-\\pi, \\pi]$ and each wheel speed clipped at the "
+    "limit $\\Omega_{max}$. They run here in the Robotarium's own Python simulator.",
 ]
 BETWEEN = [
     "One session runs ff, then drives the robot back to its start on a plan of its own, "
@@ -99,7 +107,7 @@ ONE_ROBOT_DISCUSSION = [
     "their {robotarium.model.wheel_limit_radps} rad/s limit (its largest wheel speed, "
     "replayed by ff, is "
     "{robotarium.ff.max_wheel_speed_radps:.2f} rad/s); the corrections of ffb use part of "
-    "the rest, up to {robotarium.ffb.max_wheel_speed_radps:.2f} rad/s. The simulator, which "
+    "the rest, up to {robotarium.ffb.max_wheel_speed_radps:.2f} rad/sCLIPPED. The simulator, which "
     "counts a robot outside the arena, a collision and a wheel speed over its limit, "
     "counted COUNTED. Its collision counter knows only robots, so the clearance from the "
     "obstacle is measured on the path: "
@@ -217,7 +225,7 @@ def parameters(key: str) -> list:
             ["$\\Delta t$", "the simulator's step", f"{{{key}.model.time_step_s}}", "s"],
             ["", "wheel-speed limit", f"{{{key}.model.wheel_limit_radps}}", "rad/s"],
             ["$\\rho_r$", "robot radius", f"{{{key}.model.robot_radius_m}}", "m"],
-            ["$c_w$, $c_o$", "clearances kept from the walls and the obstacle, beyond "
+            ["$\\Delta_w$, $\\Delta_o$", "clearances kept from the walls and the obstacle, beyond "
              "$\\rho_r$", f"{{{key}.plan.wall_clearance_m}}, {{{key}.plan.obstacle_clearance_m}}",
              "m"]]
 
@@ -273,14 +281,22 @@ COUNTED = {True: "no errors in either experiment",
                   "{robotarium.ffb.simulator_errors:errors} in ffb"}
 
 
-def discussion(M: int, runs, disturbed: bool = True, clean: bool = False) -> list:
+CLIPPED = {False: ", so the clip of [#feedback] never acts: each correction is the one its "
+                  "gains ask for",
+           True: ", at the limit, where the clip of [#feedback] cuts corrections short of "
+                 "what the gains ask"}
+
+
+def discussion(M: int, runs, disturbed: bool = True, clean: bool = False,
+               clipped: bool = False) -> list:
     """The comparison, where its runs are there; clean: the simulator counted no error in
-    ff nor ffb."""
+    ff nor ffb; clipped: ffb's wheel speeds reached their limit."""
     if not {"ff", "ffb"} <= set(runs):
         return []
     if M == 1:
         one = ONE_ROBOT_DISCUSSION if disturbed else UNDISTURBED + ONE_ROBOT_DISCUSSION[1:]
-        return [t.replace("COUNTED", COUNTED[clean]) for t in one]
+        return [t.replace("COUNTED", COUNTED[clean]).replace("CLIPPED", CLIPPED[clipped])
+                for t in one]
     return FLEET_DISCUSSION + (RETURN_DISCUSSION if "return" in runs else []) + (
         SWAP_DISCUSSION if {"swap", "swap_certificates"} <= set(runs) else [])
 

@@ -188,7 +188,10 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
                                        runs, len(cfg.plan.obstacles), robot.axes is not None),
                       tables=[report.table(k, M, summaries)] + (
                           [report.planner_table(k, planner_rows)] if planner_rows else []),
-                      discussion=report.discussion(M, runs, cfg.disturbance.enabled, clean),
+                      discussion=report.discussion(
+                          M, runs, cfg.disturbance.enabled, clean,
+                          "ffb" in summaries
+                          and summaries["ffb"].max_wheel_speed_radps >= WHEEL_LIMIT),
                       position=POSITION + (M > 1),
                       references=report.REFERENCES, answers=report.answers(M, runs, clean),
                       parameters=report.parameters(k) if M == 1 else [],
