@@ -456,10 +456,11 @@ def first_pass(g, cost, z0, U0, regularization: str, first, cost0: float) -> dic
     {"steps", "full_fails_at" (the step whose Q_uu fails lambda_min > xi, counted back
     from the end; None: none fails), "gauss_newton_ok", "step_max" (the largest |k_t,i|
     at that mu, N), "mu_over_quu" (mu over the largest eigenvalue of the unregularized
-    Q_uu there; None where mu = 0 or the pass fails), "gradient_max" (the largest
-    |dJ/du_t| along the guess, per N), "gradient_at" (its t), "gradient_collective" (the
-    share of that gradient along the rotors' sum (1, 1, 1, 1) / 2: the rest is in their
-    differences, which tilt the body), "cost_before", "cost_after", "expected" and
+    Q_uu there; None where mu = 0 or the pass fails), "q_u_max" (the largest |Q_u| of
+    that pass, Q_u = -Q^mu_uu k, per N), "q_u_at" (its t), "q_u_collective" (the share
+    of that Q_u along the rotors' sum (1, 1, 1, 1) / 2: the rest is in their
+    differences, which tilt the body), "q_u_model" (sum_t |Q_u|^2 / mu, what k ~ -Q_u / mu
+    makes of the expected reduction), "cost_before", "cost_after", "expected" and
     "actual" (the first iteration's reductions)}."""
     mu = first.mu if first is not None else 0.0
     X, U, _ = rollout(g, z0, U0)
@@ -471,28 +472,18 @@ def first_pass(g, cost, z0, U0, regularization: str, first, cost0: float) -> dic
     if at_mu.ok and mu > 0 and regularization == "control":
         Q_uu = at_mu.Q_uu - mu * np.eye(U.shape[1])           # eq. 12 undone
         top = float(mu / np.linalg.eigvalsh(Q_uu)[:, -1].max())
-    dJ = gradient(exp)
-    size = np.linalg.norm(dJ, axis=1)
+    Q_u = -np.einsum("tij,tj->ti", at_mu.Q_uu, at_mu.k)                # eq. 10 undone
+    size = np.linalg.norm(Q_u, axis=1)
     t = int(size.argmax())
-    collective = abs(dJ[t].sum()) / np.sqrt(U.shape[1]) / max(size[t], 1e-300)
+    collective = abs(Q_u[t].sum()) / np.sqrt(U.shape[1]) / max(size[t], 1e-300)
     out = {"steps": len(U), "full_fails_at": None if full.ok else int(full.failed_at),
            "gauss_newton_ok": bool(gn.ok), "step_max": float(np.abs(at_mu.k).max()),
-           "mu_over_quu": top, "cost_before": float(cost0), "gradient_max": float(size[t]),
-           "gradient_at": t, "gradient_collective": float(collective)}
+           "mu_over_quu": top, "cost_before": float(cost0), "q_u_max": float(size[t]),
+           "q_u_at": t, "q_u_collective": float(collective),
+           "q_u_model": float((size ** 2).sum() / mu) if mu > 0 else None}
     if first is not None:
         out.update(cost_after=float(first.cost), expected=float(first.expected),
                    actual=float(first.actual))
-    return out
-
-
-def gradient(exp) -> np.ndarray:
-    """dJ/du_t [N, m] of the cost along the trajectory `exp` is expanded about, by the
-    adjoint recursion: lambda_N = V_x at N, lambda_t = l_x + f_x^T lambda_t+1, dJ/du_t =
-    l_u + f_u^T lambda_t+1."""
-    lam, out = np.asarray(exp.Vx_N, dtype=float), np.empty_like(exp.l_u)
-    for t in range(len(out) - 1, -1, -1):
-        out[t] = exp.l_u[t] + exp.f_u[t].T @ lam
-        lam = exp.l_x[t] + exp.f_x[t].T @ lam
     return out
 
 
@@ -595,13 +586,16 @@ def first_step_sentence(p: dict) -> str:
             "{part3.first_pass.cost_before:.2g} to {part3.first_pass.cost_after:.2g}, by "
             "{part3.first_pass.actual:.3g}, " + ("close to" if near else "against")
             + " the {part3.first_pass.expected:.3g} the quadratic model [#expected] "
-            "expected, because the cost is that steep in the "
-            "thrusts: its gradient $\\partial J / \\partial u_t$ reaches a norm of "
-            "{part3.first_pass.gradient_max:.2g} per N, at step {part3.first_pass.gradient_at}"
-            + (", almost all of it in the differences between the rotors (their sum carries "
-               "{part3.first_pass.gradient_collective:.2%}): these tilt the quadrotor, and a "
-               "tilt carries through the velocity into the position for the rest of the "
-               "flight." if p["gradient_collective"] <= 0.1 else "."))
+            "expected, because the cost is that steep in the thrusts: at this $\\mu$ the "
+            "step is $k_t \\approx -Q_u / \\mu$ by [#gains] and [#regularization], with $Q_u$ "
+            "reaching a norm of {part3.first_pass.q_u_max:.2g} per N at step "
+            "{part3.first_pass.q_u_at}, so that [#expected] gives about "
+            "$\\sum_t \\|Q_u\\|^2 / \\mu$ = {part3.first_pass.q_u_model:.3g}"
+            + (". Almost all of $Q_u$ is in the differences between the rotors (their sum "
+               "carries {part3.first_pass.q_u_collective:.2%} at that step): these tilt the "
+               "quadrotor, and a tilt carries through the velocity into the position for "
+               "the rest of the flight." if p["q_u_collective"] <= 0.1 else "."))
+
 
 VARIANT_DISCUSSION = [
     "The barrier functions differ far from the spheres ([#tab:variants] and "

@@ -192,34 +192,25 @@ def test_part3s_regularization_sentence_is_what_the_solve_did(written):
                f"Gauss-Newton pass goes through" in text
     else:
         assert "while a Gauss-Newton pass goes through" not in text
-    # the first step at its mu (the numpy recursion), and the steepest gradient of J in the
-    # thrusts by central differences of the cost along the guess
+    # the first step at its mu and its Q_u = -Q^mu_uu k, by the numpy recursion
     at = backward_pass(exp, log[0].mu, opts, True, None, U, np.zeros_like(U))
     top = log[0].mu / np.linalg.eigvalsh(at.Q_uu - log[0].mu * np.eye(4))[:, -1].max() \
         if at.ok and log[0].mu > 0 and b.regularization == "control" else 0.0
     if top < 10:
-        assert "close to a gradient step" not in text
+        assert "the step is" not in text
         return
     assert f", {top:.0f} times the largest eigenvalue of" in text          # maths: not text
     assert printed(f"no thrust moves by more than {np.abs(at.k).max():.2g} N") in text
-    p = json.loads((written / "summary.json").read_text())["part3"]["first_pass"]
-
-    def slope(t):
-        def J(h):
-            V = U.copy()
-            V[t] += h
-            Xh, Vh, _ = rollout(b.dynamics, b.z0, V, compiled=False)
-            return float(b.cost.total(Xh, Vh))
-        return np.array([(J(1e-5 * e) - J(-1e-5 * e)) / 2e-5 for e in np.eye(4)])
-
-    t = p["gradient_at"]
-    g = slope(t)
-    assert np.linalg.norm(g) == pytest.approx(p["gradient_max"], rel=1e-6)
-    for other in {0, len(U) // 4, len(U) // 2, len(U) - 1} - {t}:
-        assert np.linalg.norm(slope(other)) <= np.linalg.norm(g) * (1 + 1e-6)
-    assert printed(f"reaches a norm of {p['gradient_max']:.2g} per N, at step {t}") in text
-    share = abs(g.sum()) / 2 / np.linalg.norm(g)
-    assert share == pytest.approx(p["gradient_collective"], rel=1e-3, abs=1e-7)
+    Q_u = -np.einsum("tij,tj->ti", at.Q_uu, at.k)
+    size = np.linalg.norm(Q_u, axis=1)
+    t = int(size.argmax())
+    assert printed(f"reaching a norm of {size[t]:.2g} per N at step {t}, so that") in text
+    # k ~ -Q_u / mu: the model's reduction (eq. 13 with eps = 1) is about sum |Q_u|^2 / mu
+    model = (size ** 2).sum() / log[0].mu
+    assert printed(f"= {model:.3g}") in text
+    assert model == pytest.approx(-(at.dV[0] + at.dV[1]), rel=0.05)
+    share = abs(Q_u[t].sum()) / 2 / size[t]
+    assert (f"carries {share:.2%} at that step" in text) == (share <= 0.1)
 
 
 def test_no_compare_means_no_variants(parts):
