@@ -410,7 +410,8 @@ def gain_facts(t, K) -> dict:
             "early": early, "doubled_s": float(t[doubled[0]]) if doubled.size else None,
             "peak_s": float(t[peak]),
             "peak_ratio": float(norm[peak] / early) if early > 0 else None,
-            "end_share": float(norm[-1] / norm[peak]) if norm[peak] > 0 else None}
+            "end_share": float(norm[-1] / norm[peak]) if norm[peak] > 0 else None,
+            "end_percent": float(100 * norm[-1] / norm[peak]) if norm[peak] > 0 else None}
     firsts = [g["doubled_s"] for g in out.values() if g["doubled_s"] is not None]
     peaks = [g["peak_s"] for g in out.values()]
     out["first_doubled_s"] = min(firsts) if firsts else None
@@ -478,16 +479,18 @@ def manoeuvre_words(m: dict, tf: float) -> str:
         "stop its rotation at the goal.")
 
 
-def gains_table(key: str = "part1"):
-    """The gains' facts (`gain_facts`), a row per group of states."""
+def gains_table(key: str = "part1", gains: dict = None):
+    """The gains' facts (`gain_facts`), a row per group of states; `gains` (those facts)
+    sets how each end share prints (`share_field`)."""
     from appkit.document import Table
     rows = []
     for name, _, _, _ in plots.GROUPS:
-        g = f"{key}.gains.{name.lower().replace(' ', '_')}"
+        group = name.lower().replace(" ", "_")
+        g = f"{key}.gains.{group}"
         rows.append([name if name.startswith("Euler") else name.lower(),   # a proper name
                      f"{{{g}.early:.3g}}", f"{{{g}.doubled_s:.2f}}",
                      f"{{{g}.peak_s:.2f}}", f"{{{g}.peak_ratio:.3g}}",
-                     f"{{{g}.end_share:.0%}}"])
+                     share_field(g, (gains or {}).get(group, {}).get("end_share"))])
     return Table("The feedback gains by group of states (the norm of the gains on the "
                  "group, as in [#fig:part1_gains]; early size: its median over the first half "
                  "of the flight)",
@@ -556,7 +559,8 @@ def run(config: Config, verbose=False) -> Part1Result:
         [], missed("part 1", config, s.converged, s.stop, s.final_position_error_m,
                    s.final_speed_mps),
         text=method_text(config),
-        tables=tables("part1", config) + [gains_table(), ablation_table(s.ablations),
+        tables=tables("part1", config) + [gains_table("part1", s.gains),
+                                          ablation_table(s.ablations),
                                           integrator_table(s.integrators)],
         discussion=discussion(s, config.model.integrator),
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
@@ -649,7 +653,7 @@ DISCUSSION = [
 def discussion(s: Part1Summary, integrator: str) -> list:
     """Part 1's results in words: DISCUSSION's paragraphs, the sideways manoeuvre after the
     first, then the ablations and the integrators."""
-    said = [t.replace("GAIN_ENDS", gain_ends(s.gains, integrator))
+    said = [t.replace("GAIN_ENDS", gain_ends(s.gains, integrator, s.problem.Qf))
              .replace("MU_WORDS", mu_words(s.convergence))
              .replace("SLOW_GN", slow_gauss_newton(s.convergence)) for t in DISCUSSION]
     late = manoeuvre_words(s.manoeuvre, s.problem.tf_s)
@@ -691,23 +695,45 @@ def slow_gauss_newton(convergence: dict) -> str:
             "dynamics terms, their quadratic model predicts the reduction poorly here.")
 
 
-def gain_ends(gains: dict, integrator: str = "euler") -> str:
+def share_text(share: float) -> str:
+    """A gain group's end share as `share_field`'s template prints it."""
+    return f"{100 * share:.2g}%" if 0 < share < 0.01 else f"{share:.0%}"
+
+
+def share_field(key: str, share) -> str:
+    """The template of a gain group's end share (`key`: its entry in the summary): whole
+    percent, or two significant digits below 1%, so that a small share does not print 0%."""
+    if share is not None and 0 < share < 0.01:
+        return f"{{{key}.end_percent:.2g}}%"
+    return f"{{{key}.end_share:.0%}}"
+
+
+def gain_ends(gains: dict, integrator: str = "euler", Qf=None) -> str:
     """Where each pair of gain groups ends against its peak, in words: "the gains on
     velocity and body rates are at 100% of their peaks, those on position and Euler angles
     at 0% and 3%" (a pair at one share said once), and why the position's is zero where it
     is on explicit Euler steps."""
     def pair(a, b):
-        ka, kb = (f"{{part1.gains.{g}.end_share:.0%}}" for g in (a, b))
         x, y = gains[a]["end_share"], gains[b]["end_share"]
-        same = None not in (x, y) and f"{x:.0%}" == f"{y:.0%}"
+        ka, kb = (share_field(f"part1.gains.{g}", v) for g, v in ((a, x), (b, y)))
+        same = None not in (x, y) and share_text(x) == share_text(y)
         return ka if same else f"{ka} and {kb}"
     said = (f"the gains on velocity and body rates are at {pair('velocity', 'body_rates')} of "
             f"their peaks, those on position and Euler angles at "
             f"{pair('position', 'euler_angles')}")
     if integrator == "euler" and gains["position"]["end_share"] == 0:
-        said += (": an explicit Euler step moves the position by the velocity and the angles "
-                 "by the rates of the step before, so the last thrust reaches the final state "
-                 "only through its velocity and rates, and its gain on the position is zero")
+        said += (". An explicit Euler step moves the position by the velocity of the step "
+                 "before, so the last thrust reaches the final state only through its velocity "
+                 "and rates, and its gain on the position is zero")
+        angles = gains["euler_angles"]["end_share"]
+        if Qf is not None and angles is not None and angles < 0.01 \
+                and len(set(Qf[3:6])) == 1:
+            said += (". The last thrust moves the final velocity along the thrust direction "
+                     "$R e_3$, and the angles only turn $R e_3$, at right angles to itself: "
+                     "with equal weights on the three velocities in $W_N$ that turn does not "
+                     "change the terminal cost to first order, and what is left of the gain "
+                     "on the angles is the small second-order term $V'_x \\cdot f_{ux}$ of "
+                     "[#quu]")
     return said
 
 

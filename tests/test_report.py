@@ -297,7 +297,8 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
     norm = {g: np.sqrt((K[:, :, c] ** 2).sum(axis=(1, 2))) for g, c in groups.items()}
     doubled = min(t[np.argmax(v > 2 * np.median(v[: len(v) // 2]))] for v in norm.values())
     peaks = sorted(t[np.argmax(v)] for v in norm.values())
-    share = {g: f"{v[-1] / v.max():.0%}" for g, v in norm.items()}
+    share = {g: f"{100 * v[-1] / v.max():.2g}%" if 0 < v[-1] / v.max() < 0.01 else
+             f"{v[-1] / v.max():.0%}" for g, v in norm.items()}
 
     def pair(a, b):                       # a pair at one share is said once
         return share[a] if share[a] == share[b] else f"{share[a]} and {share[b]}"
@@ -305,6 +306,29 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
             f"{peaks[-1]:.2f} s; at the last step the gains on velocity and body rates are "
             f"at {pair('velocity', 'rates')} of their peaks, those on position and Euler "
             f"angles at {pair('position', 'euler')}") in text
+    # The angles' gain is small because, at the last step, f_u^T W_N f_x has no angle
+    # columns: R e3 turns at right angles to itself, and W_N weighs the velocities alike.
+    # Central differences of the model's step at the plan's last state and thrust:
+    said = "that turn does not change the terminal cost to first order" in text
+    cfg = config.load(overrides=SHORT)
+    Qf = np.diag(cfg.part1.Qf)
+    assert said == (0 < norm["euler"][-1] / norm["euler"].max() < 0.01
+                    and len(set(cfg.part1.Qf[3:6])) == 1)
+    if said:
+        with np.load(written / "trajectory_part1.npz") as z:
+            x, u = z["X"][-2], z["U"][-1]
+        f = part1.build(cfg).dynamics.f
+
+        def d(v, i, h=1e-6):
+            e = np.zeros_like(v)
+            e[i] = h
+            return e
+        fx = np.stack([(f((x + d(x, i))[None], u[None])[0] - f((x - d(x, i))[None], u[None])[0])
+                       / 2e-6 for i in range(12)], axis=1)
+        fu = np.stack([(f(x[None], (u + d(u, i))[None])[0] - f(x[None], (u - d(u, i))[None])[0])
+                       / 2e-6 for i in range(4)], axis=1)
+        G = fu.T @ Qf @ fx
+        assert np.abs(G[:, 6:9]).max() < 1e-6 * np.abs(G[:, 3:6]).max()
 
 
 def test_part1s_late_manoeuvre_is_what_the_plan_does(written):
