@@ -413,8 +413,8 @@ MIN_FIGURE_SCALE = 0.8      # 8.75 pt ticks (PRINT_STYLE) print at 7 pt
 
 
 class _Figure(Flowable):
-    """An image over its caption, shrunk (not below MIN_FIGURE_SCALE of its size) to what
-    is left of the page rather than leaving the rest of the page empty."""
+    """An image over its caption, shrunk (not below MIN_FIGURE_SCALE of its natural size) to
+    what is left of the page rather than leaving the rest of the page empty."""
 
     AFTER = 12          # pt of space under the caption
 
@@ -427,7 +427,7 @@ class _Figure(Flowable):
     def wrap(self, aw, ah):
         self.aw, self.cap_h = aw, self.caption.wrap(aw, ah)[1]
         fit = (ah - self.cap_h - 4 - self.AFTER) / self.h_pt
-        self.scale = self.full if fit >= self.full or fit < MIN_FIGURE_SCALE * self.full \
+        self.scale = self.full if fit >= self.full or fit < min(MIN_FIGURE_SCALE, self.full) \
             else fit
         return aw, self.scale * self.h_pt + self.cap_h + 4 + self.AFTER
 

@@ -262,7 +262,14 @@ class RecursiveMPC:
                 cost = LiftedCost(cost, barrier.q) + BarrierStateCost(12, barrier.q, 4, self.alpha)
                 z = barrier.lift(x_meas, "the measured state")
                 options = self.barrier_options
-            res = solve(dynamics, cost, z, guess, options=options)
+            try:
+                res = solve(dynamics, cost, z, guess, options=options)
+            except InfeasibleStart:
+                if not isinstance(guess, Policy):
+                    raise
+                # the warm start's gains leave the domain within the window from this
+                # state: the same warm start without them, its controls open loop
+                res = solve(dynamics, cost, z, guess.feedforward(), options=options)
             failed = res.iterations > 0 and not any(r.accepted for r in res.log) \
                 and res.reason.startswith("mu_max")
         except InfeasibleStart as exc:     # a noisy measurement inside an obstacle, a blow-up

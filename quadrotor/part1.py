@@ -644,9 +644,9 @@ DISCUSSION = [
     "{part1.gains.peaks_s.1:.2f} s; at the last step GAIN_ENDS. These are the gains the "
     "plan carries into part 2.",
     "The largest pitch along the plan is {part1.max_pitch_deg:.1f} degrees. The Euler "
-    "rates of eq. 10 are singular at $|\\theta| = 90$ degrees; the model refuses steps "
-    "beyond $\\theta_{max}$ = {part1.theta_max_deg:.0f} degrees as a guard, far from "
-    "anything the plan needs.",
+    "rates of eq. 10 are singular at $|\\theta| = 90$ degrees; as a guard, the model "
+    "treats a pitch beyond $\\theta_{max}$ = {part1.theta_max_deg:.0f} degrees as leaving "
+    "its domain, far from anything the plan needs.",
 ]
 
 
@@ -785,8 +785,9 @@ def figures(config, prob, res, s: Part1Summary):
                           "crosses Gauss-Newton passes. {part1.iterations:#iteration} in "
                           "{part1.solve_time_s:.3f} s."),
         plots.gains(t[:-1], res.K, "Part 1: the DDP feedback gains", "part1_gains",
-                    "The size of the plan's feedback gains $K_t$ against time: the norm of "
-                    "the columns acting on each group of states (position, velocity, "
+                    "The size of the plan's feedback gains $K_t$ against time, over the "
+                    f"flight (left) and its last {plots.GAINS_ZOOM_S:g} s (right): the norm "
+                    "of the columns acting on each group of states (position, velocity, "
                     "Euler angles, body rates); each group's marker sits on its last step, "
                     "where that is not zero."),
     ]

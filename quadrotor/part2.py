@@ -152,8 +152,9 @@ class Part2Summary:
     tracking_lqr: RunSummary = None         # the plan with time-varying LQR gains (Q > 0)
     tracking_Q: list = None                 # their state weights
     lean: dict = None                       # the MPC's tilt off the plan's into the wind
-    timed_twice: list = None                # mpc's times, the lesser of its two timings:
+    timed_twice_ms: list = None             # mpc's times, the lesser of its two timings:
     #                                         their medians (ms), the run's and its repeat's
+    mpc_goal: mpc.MPCSummary = None         # the same MPC aimed at the goal, window to t_f
 
 
 def check(config: Config):
@@ -196,6 +197,9 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
     plain = mpc.run_mpc(config, prob, plan, progress, estimate=False)
     runs["mpc_plain"] = (plain.X, plain.U)
     cold = mpc.run_mpc(config, prob, plan, progress, warm=False)
+    to_goal = replace(config, part2=replace(c, horizon=N, shrink=True))
+    goal = mpc.run_mpc(to_goal, prob, plan, progress)
+    runs["mpc_goal"] = (goal.X, goal.U)
     seeded = seed_runs(config, prob, plan)
     repeated = least_times(m, seeded, c.seed)
     main = m.summary(config, prob.goal, N)
@@ -209,7 +213,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                      list(c.tracking_Q),
                      lean(m.X, plan.X, dt, config.model.rotation, c.wind,
                           prob.params.m * c.mass_scale, prob.params.g) if c.disturbances
-                     else None, repeated)
+                     else None, repeated, goal.summary(to_goal, prob.goal, N))
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
     for k, (X, U) in runs.items():
         arrays[f"X_{k}"], arrays[f"U_{k}"] = X, U
@@ -241,6 +245,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       + estimate_discussion(s, prob.params.m, prob.params.g)
                       + lean_discussion(s)
                       + warm_discussion(s)
+                      + goal_discussion(s, dt)
                       + (SPREAD_DISCUSSION if s.spread else [])
                       + (tradeoff_discussion(s) if s.tradeoff else []),
                       videos={"quadrotor_part2.mp4": lambda path: animation.animate(
@@ -291,8 +296,9 @@ LIMITS = [   # what part 2's results do not show, for the Conclusion
     "The MPC is tried on one disturbed plant ({part2.disturbances.mass_scale} times the "
     "mass, a constant wind of ({part2.disturbances.wind_N}) N) over "
     "{part2.spread.count:#seed} of the measurement noise; a wind that changes, other "
-    "inertias or delays are not tried. Each window aims at the part-1 plan's state at its "
-    "end rather than at the goal: a plant driven far off the plan re-plans towards the plan.",
+    "inertias or delays are not tried. Each window of H steps aims at the part-1 plan's "
+    "state at its end, so a plant driven far off the plan re-plans towards the plan; aimed "
+    "at the goal, with the window to $t_f$, the same MPC needs more time per re-plan.",
 ]
 
 PARAMETERS = [   # Appendix A's rows of part 2
@@ -320,22 +326,17 @@ TEXT = [
     "with $n_{it}$ = {part2.iterations:#DDP iteration} per step (a backward pass and the line "
     "search [#linesearch]), warm started "
     "from the previous window's plan shifted by one step (its last step repeated), with "
-    "its feedback gains. A window that ends before "
-    "$t_f$ aims, through its terminal cost, at the part-1 plan's state at its end; in the "
-    "last H steps the window shrinks onto the goal at $t_f$. A window covers only H of the "
-    "N steps. Aimed at the goal, the first window would have to cover the whole distance "
-    "from the start, and its optimum would differ from part 1's. The plan's state at the "
-    "window's end is where part 1's optimum is at that time, and the terminal cost pulls "
-    "the window there (softly, through $W_N$), so each window follows part 1's optimum over "
-    "the steps it covers. "
-    "With $x^\\star_t$ that reference (the "
-    "part-1 plan's state at step t, the goal from N on) and part 1's weights, the window "
-    "from the measured $\\hat x_t$ minimizes",
+    "its feedback gains; where those gains would take the warm start out of the model's "
+    "domain within the window, its controls are used open loop. A window covers H of the N "
+    "steps. Before $t_f$ its terminal cost pulls it, softly through $W_N$, to where part "
+    "1's optimum is at the window's end, the plan's state there; in the last H steps it "
+    "shrinks onto the goal at $t_f$. With $x^\\star_t$ that reference (the part-1 plan's "
+    "state at step t, the goal from N on) and part 1's weights, the window from the "
+    "measured $\\hat x_t$ minimizes",
     "$$J_t = \\sum_{j=0}^{H-1} \\left[\\frac{1}{2}\\|u_j - \\hat u_h\\|^2_{W_u} + \\frac{1}{2}"
     "\\|x_j - x^\\star_{t+H}\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_H - x^\\star_{t+H}"
     "\\|^2_{W_N}, \\qquad x_0 = \\hat x_t$$ #mpccost",
-    "Every step of the window is weighed against the same reference, the plan's state at "
-    "the window's end. The window's model has the estimated mass $\\hat m$ and force "
+    "The window's model has the estimated mass $\\hat m$ and force "
     "$\\hat f_e$ below, and its thrusts are weighed about their hover thrust $\\hat u_h = "
     "(\\hat m g - \\hat f_{e,z}) / 4$.",
     "The plant is not the model: its mass is {part2.disturbances.mass_scale} times the "
@@ -387,6 +388,9 @@ TABLES = [
          "{part2.mpc.final_speed_mps:.3cm}/s", "{part2.mpc.diverged_at_s:.2s}"],
         ["offset-free MPC, undisturbed plant", "{part2.mpc_nominal.final_position_error_m:.3cm}",
          "{part2.mpc_nominal.final_speed_mps:.3cm}/s", "{part2.mpc_nominal.diverged_at_s:.2s}"],
+        ["offset-free MPC aimed at the goal (window to $t_f$)",
+         "{part2.mpc_goal.final_position_error_m:.3cm}",
+         "{part2.mpc_goal.final_speed_mps:.3cm}/s", "{part2.mpc_goal.diverged_at_s:.2s}"],
         ["offset-free MPC, cold start (hover guess every step)",
          "{part2.mpc_cold.final_position_error_m:.1cm}",
          "{part2.mpc_cold.final_speed_mps:.1cm}/s", "{part2.mpc_cold.diverged_at_s:.2s}"]]),
@@ -405,25 +409,25 @@ TABLES = [
 
 def tables(s: Part2Summary) -> list:
     """The part's tables, Table 7 saying how its times were taken."""
-    twice = (" (each re-plan is timed twice, in this run and in its repeat as the first "
-             "seed of the next table, and the lesser time is kept: other load on the "
-             "machine only adds time)"
-             if s.timed_twice else "")
-    again = "; the lesser of the two runs' times" if s.timed_twice else ""
+    twice = (" (each re-plan is timed twice, here and where the next table runs it again "
+             "as its first seed; the lesser time is kept, as other load on the machine only "
+             "adds time)"
+             if s.timed_twice_ms else "")
+    again = "; the lesser of the two runs' times" if s.timed_twice_ms else ""
     out = [replace(t, rows=[[c.replace("TWICE", twice).replace("AGAIN", again) for c in r]
                             for r in t.rows]) for t in TABLES]
-    repeat = ("; the same re-plans took {part2.timed_twice.0:.2f} ms at the median in the "
-              "first run and {part2.timed_twice.1:.2f} ms in this one, as the machine's load "
-              "varied" if s.timed_twice and abs(s.timed_twice[0] / s.timed_twice[1] - 1) > 0.1
-              else "")
+    medians = s.timed_twice_ms
+    repeat = ("; the same re-plans took {part2.timed_twice_ms.0:.2f} ms at the median in the "
+              "first run and {part2.timed_twice_ms.1:.2f} ms in this one, as the machine's "
+              "load varied" if medians and abs(medians[0] / medians[1] - 1) > 0.1 else "")
     spread_table = replace(SPREAD_TABLE, caption=SPREAD_TABLE.caption.replace("REPEAT", repeat))
     return out + ([spread_table] if s.spread else [])
 
 
 SPREAD_TABLE = Table(
-    "The offset-free MPC over {part2.spread.count:#seed} of the measurement noise (seeds "
-    "{part2.spread.first} to {part2.spread.last}; the run above is the first, run again: "
-    "the same errors, its timings measured anewREPEAT): mean, sample "
+    "The offset-free MPC over {part2.spread.count:#draw} of the measurement noise (the run "
+    "above is the first, run again: the same errors, its timings measured anewREPEAT): mean, "
+    "sample "
     "standard deviation and the worst run",
     ["", "mean", "standard deviation", "worst"], [
         ["final position error", "{part2.spread.final_position_error_m.mean:.3cm}",
@@ -459,9 +463,9 @@ DISCUSSION = [
     "{part2.mpc.final_position_error_m:.3cm} from the goal on the disturbed plant and "
     "{part2.mpc_nominal.final_position_error_m:.3cm} on the undisturbed one. Along the way "
     "it strays up to {part2.mpc.max_plan_distance_m:.2cm} from the part-1 plan "
-    "({part2.mpc_nominal.max_plan_distance_m:.3cm} undisturbed): each window aims at the "
-    "plan's state at its end only, so in between the heavier plant in the wind takes its "
-    "own path ([#fig:part2_tracking_error]). A re-plan takes "
+    "({part2.mpc_nominal.max_plan_distance_m:.3cm} undisturbed): between the windows' ends "
+    "the heavier plant in the wind takes its own path ([#fig:part2_tracking_error]). A "
+    "re-plan takes "
     "{part2.mpc.step_time_ms.p50:.2f} ms at the median, against the 10 ms real-time budget "
     "([#fig:part2_step_times]); its states and thrusts are in [#fig:part2_states] and "
     "[#fig:part2_thrusts].",
@@ -523,6 +527,30 @@ def estimate_discussion(s: Part2Summary, model_mass: float, g: float) -> list:
             f"the weight of the rest, {missing:.3f} N. Near hover a heavier body and a "
             f"downward force ask for the same extra thrust, so the residual [#residual] tells "
             f"them apart only through the maneuvers, and the plan needs only their sum."]
+
+
+def goal_discussion(s: Part2Summary, dt: float) -> list:
+    """The MPC aimed at the goal with its window to t_f (part 1's problem from every
+    measured state) against the one aimed at the plan, worded from the two runs."""
+    g, m = s.mpc_goal, s.mpc
+    if g is None or g.diverged_at_s is not None or m.diverged_at_s is not None:
+        return []
+    close = g.final_position_error_m <= 2 * m.final_position_error_m
+    failed = (", with {part2.mpc_goal.replan_failures:#failed re-plan} (each keeping the "
+              "previous policy)" if g.replan_failures else "")
+    return ["Aimed at the goal instead, with the window to $t_f$ (H = N - t: part 1's "
+            "problem from every measured state), the same MPC ends "
+            "{part2.mpc_goal.final_position_error_m:.3cm} from the goal"
+            + (", as close as the window of H aimed at the plan, " if close else ", against ")
+            + "{part2.mpc.final_position_error_m:.3cm}" + (", " if close else " for the "
+                                                          "window of H aimed at the plan, ")
+            + "at {part2.mpc_goal.step_time_ms.p50:.2f} ms per re-plan (median, against "
+            "{part2.mpc.step_time_ms.p50:.2f} ms; largest {part2.mpc_goal.step_time_ms.max:.2f} "
+            "ms" + (f", over the {1e3 * dt:g} ms budget" if g.step_time_ms["max"] > 1e3 * dt
+                    else "") + ")" + failed + ". It strays up to "
+            "{part2.mpc_goal.max_plan_distance_m:.3gcm} "
+            "from the part-1 plan: each re-plan finds its own way to the goal from where the "
+            "plant is, where the window of H returns towards the plan."]
 
 
 def warm_discussion(s: Part2Summary) -> list:
@@ -605,27 +633,29 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
     prob, plan = part1.problem, part1.plan
     t = prob.t
     diverged = {k: getattr(s, k).diverged_at_s for k in ("open_loop", "feedback",
-                                                          "tracking_lqr", "mpc", "mpc_plain")}
+                                                          "tracking_lqr", "mpc", "mpc_plain",
+                                                          "mpc_goal")}
     X = {k: X for k, (X, _) in runs.items()}
+    drawn = {k: v for k, v in X.items() if k != "mpc_goal"}     # Fig. 8 draws it
     out = [
-        plots.paths({"plan": plan.X, **X}, prob.x0, prob.goal,
+        plots.paths({"plan": plan.X, **drawn}, prob.x0, prob.goal,
                     "Part 2: the controllers' paths", "part2_path3d",
                     "The paths of the controllers and of the plan (wide, light); the axes "
                     "follow the plan and the MPC runs, the others are clipped where they "
                     "leave them.", focus=["plan", "mpc", "mpc_nominal"], diverged=diverged,
                     margin=1.5),
-        plots.compare_positions(t, X, plan.X, "Part 2: positions against time",
+        plots.compare_positions(t, drawn, plan.X, "Part 2: positions against time",
                                 "part2_positions", "The position of each controller and of "
                                 "the plan against time; the axes follow the plan with a 2 m "
                                 "margin, and a run that leaves them is clipped with a "
                                 "marker.", diverged=diverged),
         plots.tracking_error(t, {k: X[k] for k in ("tracking_lqr", "mpc_plain", "mpc",
-                                                    "mpc_nominal")},
+                                                    "mpc_nominal", "mpc_goal")},
                              plan.X, prob.goal, "Part 2: distances to the plan and the goal",
                              "part2_tracking_error", "Distance of the true position to the "
                              "part-1 plan and to the goal (in m, log scale) for the plan with "
-                             "time-varying LQR gains and the three MPC runs, which lie on top "
-                             "of each other in the other figures"
+                             "time-varying LQR gains and the MPC runs, most of which lie on "
+                             "top of each other in the other figures"
                              + ("" if seeds_X is None else "; the shaded band is the range of "
                                 "the offset-free MPC over {part2.spread.count:#seed} of the "
                                 "noise, and the lowest panel draws each seed's distance to the "
@@ -650,7 +680,7 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
                          "(estimate, warm start, DDP, first control), on a log scale, against "
                          "the real-time budget of one step"
                          + (", each the lesser of its two timings ([#tab:mpc_numbers])"
-                            if s.timed_twice else "") + "."),
+                            if s.timed_twice_ms else "") + "."),
     ]
     if s.tradeoff:
         out.append(plots.tradeoff(s.tradeoff, s.horizon, s.iterations,

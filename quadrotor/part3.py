@@ -408,15 +408,17 @@ TEXT = [
     "with $\\alpha$ = {part3.alpha} and part 1's cost [#cost] as $c$ and $c_N$, so that "
     "$w$ is zero at the goal. The barrier function $B$ blows up at the surface ($h \\to "
     "0$), so a DDP step that would enter a sphere meets a rising cost. A rollout that does "
-    "enter one is rejected by the line search whatever $B$ is: the barrier state is set "
-    "undefined wherever some $h \\leq 0$ (for $B = 1/h$ alone the value inside would be "
-    "finite), so every state of an accepted path, at each time step, is strictly safe.",
+    "enter one is rejected by the line search whatever $B$ is: wherever some $h \\leq 0$ "
+    "the barrier state has no value, and a rollout through such a state fails (for $B = "
+    "1/h$ alone the value inside would be finite), so every state of an accepted path, at "
+    "each time step, is strictly safe. The augmented state $\\zeta_{t+1} = (f(x_t, u_t), "
+    "w_{t+1})$ is the sheet's $g(\\zeta_t, u_t)$, and DDP runs on it unchanged.",
     "The sheet's three barrier functions are $B = -\\log h$ (log), $B = 1/h$ (inverse) "
     "and $B = -\\log(h/(h+1))$ (log-ratio); the spheres enter through one barrier state "
     "on the product $h_1 h_2 h_3$ or through one state per sphere. The main solution uses "
     "the {part3.barrier} barrier with {part3.barrier_states:#barrier state} "
-    "({part3.combine}), full DDP with {part3.regularization} regularization (a solve that "
-    "stops at the largest $\\mu$ is repeated with the other regularization). Clearances are "
+    "({part3.combine}), full DDP with {part3.regularization} regularization (should $\\mu$ "
+    "reach its limit, the solve starts again with the other regularization). Clearances are "
     "distances to a sphere's surface, $\\|(x, y, z) - o_i\\| - \\rho_i$, in meters.",
 ]
 

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
-from matplotlib.ticker import FuncFormatter, MaxNLocator
+from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator
 
 from appkit.report import FIGURE_WIDTH_IN as W
 from appkit.report import PRINT_STYLE, legend_under
@@ -27,6 +27,7 @@ RUNS = {   # key: (label, color[, line style of its paths; default solid])
     "mpc": ("offset-free MPC, disturbed plant", "#2ca02c"),
     "mpc_nominal": ("offset-free MPC, undisturbed plant", "#bcbd22", "--"),
     "mpc_plain": ("MPC without the disturbance estimate", "#7f7f7f", "-."),
+    "mpc_goal": ("offset-free MPC aimed at the goal", "#d62728"),
     "inverse-product": ("DBaS, $B = 1/h$, one state on $\\prod h_i$", "#9467bd"),
     "inverse-each": ("DBaS, $B = 1/h$, one state per sphere", "#e377c2"),
     "log-product": ("DBaS, $B = -\\log h$, one state on $\\prod h_i$", "#17becf"),
@@ -178,10 +179,12 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
                     for c, r, _ in spheres], margin)
     lo, hi = np.array([a for a, _ in lim]), np.array([b for _, b in lim])
     fig = plt.figure(figsize=(W, 4.6), layout="constrained")
-    fig.get_layout_engine().set(h_pad=0.08, hspace=0.1)
-    grid = fig.add_gridspec(2, 2, width_ratios=(1.35, 1))
-    ax3 = fig.add_subplot(grid[:, 0], projection="3d")
-    top, side = fig.add_subplot(grid[0, 1]), fig.add_subplot(grid[1, 1])
+    fig.get_layout_engine().set(h_pad=0.04, hspace=0.02)
+    grid = fig.add_gridspec(2, 2)           # 3D and the legend above, the two views below
+    ax3 = fig.add_subplot(grid[0, 0], projection="3d")
+    key_ax = fig.add_subplot(grid[0, 1])
+    key_ax.axis("off")
+    top, side = fig.add_subplot(grid[1, 0]), fig.add_subplot(grid[1, 1])
     notes, marked = {}, set()
 
     def within(P, axes_):                 # the samples before P first leaves these axes
@@ -232,13 +235,12 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
     ax3.set_xlim(*lim[0])
     ax3.set_ylim(*lim[1])
     ax3.set_zlim(*lim[2])
-    ax3.set_box_aspect([b - a for a, b in lim])
+    ax3.set_box_aspect([b - a for a, b in lim], zoom=1.1)
     for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):     # few ticks: the 3D labels do not crowd
         axis.set_major_locator(MaxNLocator(4))
     ax3.set_xlabel("x (m)")
     ax3.set_ylabel("y (m)")
     ax3.set_zlabel("z (m)", labelpad=-1)
-    ax3.set_title("3D")
     wide = dict(lw=4.5, alpha=0.35) if len(runs) > 1 else dict(lw=2)     # as drawn
     handles = [Line2D([], [], color=color(k), ls=style(k), **(wide if k == "plan" else
                                                               dict(lw=2)),
@@ -250,9 +252,7 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
     if spheres:
         handles.append(Line2D([], [], color=OBSTACLE, lw=6, alpha=0.5,
                               label="obstacles (spheres h1, h2, h3)"))
-    long = max(len(h.get_label()) for h in handles) > 52
-    fig.legend(handles=handles, loc="outside lower center", ncol=1 if long else 2,
-               frameon=False)
+    key_ax.legend(handles=handles, loc="center", frameon=False)
     fig.suptitle(title)
     return name, fig, caption
 
@@ -304,7 +304,7 @@ def tracking_error(t, runs: dict, plan_X, goal, title, name, caption="", diverge
     the repeats part."""
     diverged = diverged or {}
     if bands:
-        fig, (*axes, zoom) = plt.subplots(3, 1, figsize=(W, 4.2),
+        fig, (*axes, zoom) = plt.subplots(3, 1, figsize=(W, 4.9),
                                           gridspec_kw={"height_ratios": (1, 1, 0.9)})
         axes[1].sharex(axes[0])
         axes[0].tick_params(labelbottom=False)
@@ -341,6 +341,7 @@ def tracking_error(t, runs: dict, plan_X, goal, title, name, caption="", diverge
     (zoom if bands else axes[1]).set_xlabel("time (s)")
     for ax in axes:
         ax.grid(alpha=0.3, which="both")
+        ax.yaxis.set_major_locator(LogLocator(base=10, numticks=12))   # every decade labelled
     handles = [Line2D([], [], color=color(k), ls=style(k), lw=2, label=label(k)
                       + (f" (diverged at {diverged[k]:.2f} s)" if diverged.get(k) is not None
                          else "")) for k in runs]
@@ -404,19 +405,30 @@ def convergence(results: dict, title, name, caption=""):
     return name, fig, caption
 
 
-def gains(t, K, title, name, caption="", key="plan"):
+GROUP_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")   # position .. body rates
+GAINS_ZOOM_S = 0.5      # s: the end of the flight the gains figure draws again, wider
+
+
+def gains(t, K, title, name, caption=""):
     """The norms of the gains K [N, m, n] acting on each group of states (`GROUPS`),
-    against t [N]; groups by line style, in the run's colour."""
-    fig, ax = plt.subplots(figsize=(W, 3.2))
-    for (group, idx, _, unit), ls, mk in zip(GROUPS, ROTOR_STYLES, "osD^"):
+    against t [N]: the whole flight, and its last GAINS_ZOOM_S beside it; a colour and a
+    line style per group, each group's last step marked."""
+    fig, (ax, end) = plt.subplots(1, 2, figsize=(W, 3.4), sharey=True,
+                                  gridspec_kw={"width_ratios": (2.3, 1)})
+    last = t >= t[-1] - GAINS_ZOOM_S
+    for (group, idx, _, unit), ls, mk, c in zip(GROUPS, ROTOR_STYLES, "osD^", GROUP_COLORS):
         norm = np.linalg.norm(K[:, :, list(idx)], axis=(1, 2))
         words = group if group.startswith("Euler") else group.lower()
-        ax.semilogy(t, norm, ls, color=color(key), label=f"{words} (N per {unit})",
-                    marker=mk, markevery=[len(t) - 1], ms=6, mfc="w")   # the last step marked
+        for a, keep in ((ax, slice(None)), (end, last)):
+            a.semilogy(t[keep], norm[keep], ls, color=c, label=f"{words} (N per {unit})",
+                       marker=mk, markevery=[len(t[keep]) - 1], ms=6, mfc="w")
     ax.set_xlabel("time (s)")
+    end.set_xlabel("time (s)")
     ax.set_ylabel(r"$\|K_t\|$ of the columns")
-    ax.grid(alpha=0.3, which="both")
-    ax.set_title(title)
+    end.set_title(f"the last {GAINS_ZOOM_S:g} s")
+    for a in (ax, end):
+        a.grid(alpha=0.3, which="both")
+    fig.suptitle(title)
     bottom = _legend(fig, ax.get_legend_handles_labels()[0], ncol=2)   # under: covers nothing
     fig.tight_layout(rect=(0, bottom, 1, 1))
     return name, fig, caption

@@ -11,7 +11,7 @@ import pytest
 
 from appkit.fields import apply
 from appkit.settings import parse_set
-from core_ddp import InfeasibleStart
+from core_ddp import InfeasibleStart, Policy
 from core_ddp import solve as core_solve
 from quadrotor import config, mpc, part1, part2
 
@@ -126,6 +126,32 @@ def test_the_spread_over_seeds_is_the_statistics_of_each_seeds_own_closed_loop(s
     assert part2.spread(apply(cfg, {"part2": {"seeds": 0}}), p1.problem, p1.plan) is None
 
 
+def test_the_mpc_aimed_at_the_goal_solves_part_1s_problem_and_retries_open_loop(short_run,
+                                                                               monkeypatch):
+    """With the window to t_f, the first re-plan from the plan's start on the nominal model
+    is part 1's problem warm started at its optimum: it returns the plan's first thrust. A
+    warm start whose rollout leaves the domain is solved again from its controls alone."""
+    cfg, p1 = short_run
+    prob, plan = p1.problem, p1.plan
+    N = plan.U.shape[0]
+    goal = apply(cfg, {"part2": {"horizon": N, "shrink": True}})
+    controller = mpc.RecursiveMPC(goal, prob, plan)
+    np.testing.assert_allclose(controller(0, prob.x0), plan.U[0], atol=1e-6)
+    assert controller.stats.failures == 0
+    guesses, real_solve = [], mpc.solve
+
+    def gains_blow_up(dynamics, cost, x0, guess, **kw):
+        guesses.append(guess)
+        if len(guesses) == 1:
+            raise InfeasibleStart("the warm start's rollout is not finite")
+        return real_solve(dynamics, cost, x0, guess, **kw)
+    monkeypatch.setattr(mpc, "solve", gains_blow_up)
+    u = controller(1, controller.prev_x)
+    assert controller.stats.failures == 0 and np.all(np.isfinite(u))
+    assert hasattr(guesses[0], "K") and isinstance(guesses[1], np.ndarray)
+    np.testing.assert_array_equal(guesses[1], guesses[0].feedforward())
+
+
 def test_without_disturbances_all_three_controllers_reach_the_goal(short_run):
     cfg, p1 = short_run
     cfg = apply(cfg, {"part2": {"disturbances": False}})
@@ -138,11 +164,13 @@ def test_failed_replans_keep_the_previous_policy_and_are_counted(short_run, monk
     cfg, p1 = short_run
     prob, plan = p1.problem, p1.plan
     real_solve = mpc.solve
-    calls = {"n": 0}
+    calls = {"n": 0, "injected": 0, "again": False}
 
-    def flaky_solve(*args, **kwargs):
+    def flaky_solve(*args, **kwargs):      # every 10th re-plan fails, its open-loop retry too
         calls["n"] += 1
-        if calls["n"] % 10 == 0:
+        if calls["again"] or calls["n"] % 10 == 0:
+            calls["injected"] += not calls["again"]
+            calls["again"] = not calls["again"]
             raise InfeasibleStart("injected failure")
         return real_solve(*args, **kwargs)
 
@@ -150,7 +178,7 @@ def test_failed_replans_keep_the_previous_policy_and_are_counted(short_run, monk
     controller = mpc.RecursiveMPC(cfg, prob, plan)
     X, U, diverged = mpc.simulate(controller, mpc.make_plant(cfg), prob.x0, plan.U.shape[0])
     assert diverged is None
-    assert controller.stats.failures == plan.U.shape[0] // 10
+    assert controller.stats.failures == calls["injected"] >= plan.U.shape[0] // 11
     assert "injected failure" in controller.stats.failure_reasons[0]
     assert np.linalg.norm(X[-1, :3] - prob.goal[:3]) < 0.05
 
@@ -167,13 +195,18 @@ def test_a_bug_in_a_replan_stops_the_run_and_too_many_failures_fail_the_part(sho
     with pytest.raises(ValueError, match="U0.k must have shape"):
         part2.run(cfg, p1, progress=False)
 
-    calls = {"n": 0}
+    calls = {"n": 0, "again": False}
 
-    def infeasible_every_20th(*args, **kwargs):
-        calls["n"] += 1
-        if calls["n"] % 20 == 0:
+    def infeasible_every_20th(dynamics, cost, x0, guess, **kwargs):   # and its retry
+        if calls["again"]:                 # the open-loop retry of a failed warm start
+            calls["again"] = False
             raise InfeasibleStart("the initial rollout from x0 with U0 is not finite")
-        return real_solve(*args, **kwargs)
+        if isinstance(guess, Policy):      # a warm start: a re-plan's first attempt
+            calls["n"] += 1
+            if calls["n"] % 20 == 0:
+                calls["again"] = True
+                raise InfeasibleStart("the initial rollout from x0 with U0 is not finite")
+        return real_solve(dynamics, cost, x0, guess, **kwargs)
 
     monkeypatch.setattr(mpc, "solve", infeasible_every_20th)
     r = part2.run(cfg, p1, progress=False)             # 5 % of re-plans fail: above 1 %

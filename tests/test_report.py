@@ -363,6 +363,28 @@ def test_part1s_late_manoeuvre_is_what_the_plan_does(written):
     assert ("collective thrust falls linearly" in text) == linear
 
 
+def test_part2s_goal_aimed_mpc_sentence_is_its_run(written):
+    """The MPC aimed at the goal against the one aimed at the plan: its numbers, and its
+    distance from the plan recomputed from the saved closed loop."""
+    s = json.loads((written / "summary.json").read_text())["part2"]
+    g, m = s["mpc_goal"], s["mpc"]
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+    said = "Aimed at the goal instead, with the window to"
+    assert (said in text) == (g["diverged_at_s"] is None and m["diverged_at_s"] is None)
+    if said not in text:
+        return
+    assert f"the same MPC ends {100 * g['final_position_error_m']:.3f} cm from the goal" in text
+    assert f"at {g['step_time_ms']['p50']:.2f} ms per re-plan (median, against " \
+           f"{m['step_time_ms']['p50']:.2f} ms" in text
+    budget = 1e3 * SHORT["model"]["dt"]            # ms: one step of the plant
+    assert (f"over the {budget:g} ms budget" in text) == (g["step_time_ms"]["max"] > budget)
+    with np.load(written / "trajectory_part2.npz") as z:
+        X, P = z["X_mpc_goal"], z["X_plan"]
+    far = np.linalg.norm(X[:, :3] - P[: len(X), :3], axis=1).max()
+    assert printed(f"It strays up to {100 * far:.3g} cm from the part-1 plan") in text
+
+
 def test_part2s_lean_into_the_wind_is_the_tilt_the_trajectories_show(written, parts):
     """The MPC's lean off the plan, from the saved trajectories with the sheet's thrust
     direction written out here, against the tilt that holds the wind on the plant."""
@@ -464,7 +486,7 @@ def test_equations_are_numbered_in_order_and_every_work_cited_is_listed(written)
     body, _, rest = text.partition("\nReferences\n")
     body = body.split("\nContents\n", 1)[-1]
     listed = re.findall(r"^\[(\d+)\] ", rest.split("Appendix A. Parameters")[0], re.M)
-    numbers = [int(n) for n in re.findall(r"\((\d+)\)$", body, re.M)]
+    numbers = [int(n) for n in re.findall(r"^\((\d+)\)$", body, re.M)]   # alone on a line
     assert displayed >= 15 and numbers == list(range(1, displayed + 1))
     assert "[#" not in text and "[@" not in text
     cited = [int(n) for n in re.findall(r"\[(\d+)\]", body)]
