@@ -118,10 +118,11 @@ PRINT_STYLE = {"font.size": 9.5, "axes.titlesize": 9.5, "axes.labelsize": 9.5,
                "figure.titlesize": 10, "lines.linewidth": 1.3}   # in pt, at full size
 
 
-def legend_under(fig, handles, ncol: int) -> float:
-    """The figure's legend under its panels; returns the share of the figure's height it
-    takes (rows of PRINT_STYLE's legend font), the bottom of the panels' layout rect."""
-    fig.legend(handles=handles, loc="lower center", ncol=ncol, frameon=False)
+def legend_under(fig, handles, ncol: int, **legend) -> float:
+    """The figure's legend under its panels (legend: more of fig.legend's arguments);
+    returns the share of the figure's height it takes (rows of PRINT_STYLE's legend font),
+    the bottom of the panels' layout rect."""
+    fig.legend(handles=handles, loc="lower center", ncol=ncol, frameon=False, **legend)
     rows = -(-len(handles) // ncol)
     return (0.19 * rows + 0.12) / fig.get_figheight()
 MAX_FIGURE_HEIGHT = 0.45  # of the text frame: a figure and its caption fill at most half

@@ -26,8 +26,9 @@ MODEL = [
     "$$I_{yy}\\dot q = \\frac{\\sqrt{2}}{2} l\\,(u_3 + u_4 - u_1 - u_2) "
     "+ (I_{zz} - I_{xx})\\,p r$$ #pitch",
     "$$I_{zz}\\dot r = k_\\tau\\,(u_1 + u_4 - u_2 - u_3)$$ #yaw",
-    "where $f_e$ is a constant external force (zero in the plan; the wind of part 2's plant), "
-    "$E$ is the Euler-rate matrix of the sheet's eq. 10, and the parameters are the sheet's: "
+    "where $e_3 = (0, 0, 1)$, $f_e$ is a constant external force (zero in the plan; the "
+    "wind of part 2's plant), $E$ is the Euler-rate matrix of the sheet's eq. 10, and the "
+    "parameters are the sheet's: "
     "mass $m$ = {part1.problem.params.m} kg, arm $l$ = {part1.problem.params.l} m, inertias "
     "$I_{xx}$ = {part1.problem.params.Ixx}, $I_{yy}$ = {part1.problem.params.Iyy} and "
     "$I_{zz}$ = {part1.problem.params.Izz} kg m$^2$, rotor torque constant $k_\\tau$ = "
@@ -122,13 +123,13 @@ COST_AND_DDP = [
 ]
 
 METHODS = {       # how the method named by part1.method treats a pass that fails
-    "hybrid": "The method used here, hybrid DDP, mixes full and Gauss-Newton passes: where "
-              "some $Q_{uu}$ fails "
-              "at the current $\\mu$, the pass is first repeated "
-              "without the second-order dynamics terms $V'_x \\cdot f_{xx}$, $V'_x \\cdot "
-              "f_{ux}$ and $V'_x \\cdot f_{uu}$ (a Gauss-Newton "
-              "pass), for as long as such a pass's step is accepted and reduces the cost by at "
-              "least HYBRID_PROGRESS of its value; after that every pass is full DDP.",
+    "hybrid": "The method used here, hybrid DDP, falls back on Gauss-Newton passes while "
+              "it must. A Gauss-Newton pass drops the second-order dynamics terms $V'_x "
+              "\\cdot f_{xx}$, $V'_x \\cdot f_{ux}$ and $V'_x \\cdot f_{uu}$. Where a full "
+              "pass finds some $Q_{uu}$ not positive definite at the current $\\mu$, it is "
+              "redone as a Gauss-Newton pass, and the passes stay Gauss-Newton while each "
+              "step is accepted and lowers the cost by at least HYBRID_PROGRESS of its value. "
+              "After that, every pass is full DDP.",
     "ddp": "Every pass keeps the second-order dynamics terms (full DDP).",
     "ilqr": "Every pass drops the second-order dynamics terms $V'_x \\cdot f_{xx}$, "
             "$V'_x \\cdot f_{ux}$ and $V'_x \\cdot f_{uu}$ (iLQR, a "

@@ -313,7 +313,7 @@ def integrator_discussion(rows: list, main: str = "euler") -> list:
             f"{q(e, 'flown_deviation_m:.3gcm')} from the path it planned; RK4's ends "
             f"{q(k, 'flown_final_error_m:.2cm')} away and strays {q(k, 'flown_deviation_m:.3gcm')}"
             f", for {q(k, 'time_vs_euler:.1f')} times Euler's solve time "
-            f"({q(k, 'solve_time_s:.3f')} against {q(e, 'solve_time_s:.3f')} s)." + kept]
+            f"({q(k, 'solve_time_s:.3g')} against {q(e, 'solve_time_s:.3g')} s)." + kept]
 
 
 METHOD_NAMES = {"hybrid": "hybrid DDP", "ddp": "full DDP", "ilqr": "iLQR"}

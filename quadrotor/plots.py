@@ -179,7 +179,7 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
                     for c, r, _ in spheres], margin)
     lo, hi = np.array([a for a, _ in lim]), np.array([b for _, b in lim])
     fig = plt.figure(figsize=(W, 4.6), layout="constrained")
-    fig.get_layout_engine().set(h_pad=0.04, hspace=0.02)
+    fig.get_layout_engine().set(h_pad=0.04, hspace=0.06)
     grid = fig.add_gridspec(2, 2)           # 3D and the legend above, the two views below
     ax3 = fig.add_subplot(grid[0, 0], projection="3d")
     key_ax = fig.add_subplot(grid[0, 1])
@@ -235,7 +235,7 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
     ax3.set_xlim(*lim[0])
     ax3.set_ylim(*lim[1])
     ax3.set_zlim(*lim[2])
-    ax3.set_box_aspect([b - a for a, b in lim], zoom=1.1)
+    ax3.set_box_aspect([b - a for a, b in lim], zoom=0.95)
     for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):     # few ticks: the 3D labels do not crowd
         axis.set_major_locator(MaxNLocator(4))
     ax3.set_xlabel("x (m)")
@@ -491,9 +491,9 @@ def tradeoff(rows, horizon, iterations, title, name, caption="", key="mpc"):
 
 
 def safety(t, runs: dict, spheres, title, name, caption=""):
-    """The clearance ||p - c_i|| - r_i (m, negative inside) against time, one panel per
-    sphere; runs: {key: X}."""
-    fig, axes = plt.subplots(len(spheres), 1, figsize=(W, 1.0 + 1.4 * len(spheres)),
+    """The clearance ||(x, y, z) - o_i|| - rho_i (m, negative inside) against time, one
+    panel per sphere (at most 4.5 in tall in all: printed at its size); runs: {key: X}."""
+    fig, axes = plt.subplots(len(spheres), 1, figsize=(W, min(4.5, 1.0 + 1.4 * len(spheres))),
                              sharex=True)
     for ax, (c, r, nm) in zip(axes, spheres):
         for key, X in runs.items():
@@ -508,7 +508,8 @@ def safety(t, runs: dict, spheres, title, name, caption=""):
         lo = min(ax.get_ylim()[0], -0.3)
         ax.axhspan(lo, 0.0, color=OBSTACLE, alpha=0.3)
         ax.set_ylim(lo, None)
-        ax.set_yticks([-0.1, 0.0, 0.1, 1.0, 10.0][: 4 + (ax.get_ylim()[1] > 10)])
+        top = ax.get_ylim()[1]
+        ax.set_yticks([v for v in (-0.1, 0.0, 0.1, 0.3, 1.0, 3.0, 10.0) if v <= top])
         ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.axhline(0.0, color="k", lw=1)
         ax.set_ylabel(f"to ${nm[0]}_{nm[1:]}$ (m)")

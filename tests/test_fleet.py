@@ -304,6 +304,15 @@ def test_the_consensus_of_four_robots_costs_what_the_joint_plan_costs():
     # margin, may cost less; it must not cost more than the joint plan, the reference.
     assert consensus.own_cost <= 1.05 * joint.own_cost
     assert min(joint.min_pair_distance_m, consensus.min_pair_distance_m) >= cfg.fleet.margin
+    # The report's sentence on the two: written where these rows show what it says
+    from robotarium_app.local.report import planners_discussion
+    said = planners_discussion("fleet", [joint, consensus])
+    assert bool(said) == (consensus.own_cost < joint.own_cost
+                          and consensus.min_pair_distance_m < joint.min_pair_distance_m)
+    assert planners_discussion("fleet", [joint]) == []
+    if said:
+        assert "{fleet.planners.1.own_cost:.1f} against {fleet.planners.0.own_cost:.1f}" \
+            in said[0]
 
 
 def test_a_pair_already_too_close_is_not_closed_further_and_the_others_drive_on():

@@ -14,6 +14,7 @@ import matplotlib.patches as patches
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.colors import to_rgb
+from matplotlib.legend_handler import HandlerTuple
 from matplotlib.lines import Line2D
 
 from appkit.report import FIGURE_WIDTH_IN as W
@@ -174,7 +175,10 @@ def tracking_error(logs, prefix, caption):
 def commands(logs, cfg, prefix, caption):
     """One robot's commanded v, omega and wheel speeds against the plan and the limits."""
     names = [n for n in ("ff", "ffb") if n in logs]
-    fig, axes = plt.subplots(3, len(names), figsize=(W, 4.5), sharex="col", squeeze=False)
+    fig, axes = plt.subplots(3, len(names), figsize=(W, 4.6), sharex="col", squeeze=False,
+                             gridspec_kw={"height_ratios": (1, 1, 1.5)})
+    wheels = [logs[n].wheels for n in names if logs[n].wheels.size]
+    low = min(min((w.min() for w in wheels), default=0.0) - 1.0, 0.0)
     for j, name in enumerate(names):
         log, c = logs[name], COLORS[name]
         t = log.t[:-1]
@@ -186,24 +190,28 @@ def commands(logs, cfg, prefix, caption):
         axes[1, j].set_ylabel(r"$\omega$ (rad/s)")
         axes[2, j].plot(t, log.wheels[:, 0], color=c, lw=1.3)
         axes[2, j].plot(t, log.wheels[:, 1], color=c, lw=1.3, ls="-.")
-        for s in (-1, 1):
-            axes[2, j].axhline(s * WHEEL_LIMIT, color="k", lw=1.5)
-            axes[2, j].axhline(s * cfg.plan.wheel_margin * WHEEL_LIMIT, color="k", ls=":",
-                               lw=1)
-        axes[2, j].set_ylim(-1.25 * WHEEL_LIMIT, 1.25 * WHEEL_LIMIT)   # limits off the frame
+        for s in (-1, 1):                  # the limits within the wheels' range
+            for level, kw in ((WHEEL_LIMIT, dict(color="k", lw=1.5)),
+                              (cfg.plan.wheel_margin * WHEEL_LIMIT, dict(color="k", ls=":",
+                                                                          lw=1))):
+                if low <= s * level:
+                    axes[2, j].axhline(s * level, **kw)
+        axes[2, j].set_ylim(low, 1.08 * WHEEL_LIMIT)     # the upper limit inside the frame
         axes[2, j].set_ylabel("wheels (rad/s)")
         axes[2, j].set_xlabel("time (s)")
         axes[0, j].set_title(label(name, 1))
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
-    extra = [Line2D([], [], color="0.3", lw=1.3,
-                    label=r"commanded, in the run's color ($v$, $\omega$; left wheel)"),
-             Line2D([], [], color="0.3", lw=1.3, ls="-.", label="commanded right wheel"),
-             Line2D([], [], color="k", lw=1.5, label=f"wheel-speed limit {WHEEL_LIMIT:g} rad/s"),
+    side = [tuple(Line2D([], [], color=COLORS[n], lw=1.3, ls=ls) for n in names)
+            for ls in ("-", "-.")]
+    extra = [Line2D([], [], color="k", lw=1.5, label=f"wheel-speed limit {WHEEL_LIMIT:g} rad/s"),
              Line2D([], [], color="k", ls=":", lw=1, label="planning limit")]
     handles = _run_handles(names, 1) + [
         Line2D([], [], label=r"planned $v$, $\omega$", **PLAN)] + extra
-    fig.tight_layout(rect=(0, legend_under(fig, handles, 2), 1, 1))
+    labels = [h.get_label() for h in handles] + ["left wheel", "right wheel"]
+    fig.tight_layout(rect=(0, legend_under(fig, handles + side, 2, labels=labels,
+                                           handler_map={tuple: HandlerTuple(ndivide=None)}),
+                           1, 1))
     fig.align_ylabels(axes[:, 0])
     return f"{prefix}_commands", fig, caption
 

@@ -158,7 +158,7 @@ CONSENSUS = [
     "consensus stops when the robots' paths and their copies agree (primal residual) and the "
     "copies have settled (dual residual), both within 5 mm; the plan is then checked "
     "against every pair's margin before any robot moves. All the robots' DDP problems have "
-    "one shape, so one backward pass over the robot axis serves them at once.",
+    "one shape, so each iteration solves them together, as one batch.",
 ]
 RUNS_TEXT = [
     "The same scenario runs two more ways, each in a fresh simulator under the same seeded "
@@ -301,6 +301,28 @@ def discussion(M: int, runs, disturbed: bool = True, clean: bool = False,
         SWAP_DISCUSSION if {"swap", "swap_certificates"} <= set(runs) else [])
 
 
+def planners_discussion(key: str, rows) -> list:
+    """The joint and consensus plans of `planner_table` against each other, where the
+    consensus plan costs the robots less at every size and keeps them closer."""
+    pairs = [(i, j) for i, r in enumerate(rows) for j, q in enumerate(rows)
+             if r.planner == "joint" and q.planner == "consensus" and r.robots == q.robots]
+    if not pairs or not all(rows[j].own_cost < rows[i].own_cost and rows[j].min_pair_distance_m
+                            < rows[i].min_pair_distance_m for i, j in pairs):
+        return []
+    said = "; ".join(
+        f"{{{key}.planners.{j}.own_cost:.1f}} against {{{key}.planners.{i}.own_cost:.1f}} for "
+        f"{{{key}.planners.{i}.robots}} robots, in {{{key}.planners.{j}.plan_time_s:.2f}} "
+        f"against {{{key}.planners.{i}.plan_time_s:.2f}} s" for i, j in pairs)
+    i, j = pairs[0]
+    return ["On the default layout ([#tab:planners]) the consensus plan costs the robots less "
+            f"than the joint one ({said}). The joint plan's pair barrier states weigh every "
+            "pair's distance along the whole path and push the robots apart, its closest pair "
+            f"{{{key}.planners.{i}.min_pair_distance_m:.3f}} m for "
+            f"{{{key}.planners.{i}.robots}} robots; the consensus only holds each pair at the "
+            f"margin, and its closest pair keeps {{{key}.planners.{j}.min_pair_distance_m:.3f}} "
+            "m."]
+
+
 def planner_table(key: str, rows) -> Table:
     """The joint and the consensus plans of the default layout side by side."""
     cells = []
@@ -314,7 +336,8 @@ def planner_table(key: str, rows) -> Table:
                  "costs summed (the joint plan's pair barriers left out), the closest pair, "
                  "DDP and consensus iterations", ["robots", "planner", "plan time",
                                                   "own cost", "closest pair", "iterations",
-                                                  "consensus iterations"], cells)
+                                                  "consensus iterations"], cells,
+                 label="planners")
 
 
 def table(key: str, M: int, summaries: dict) -> Table:
@@ -364,8 +387,9 @@ def captions(key: str, M: int, cfg, dt: float, runs) -> dict:
                 "states": "The measured pose (x, y and the heading) against time in each "
                           "experiment, over its own plan (black, dashed), made from the pose "
                           "measured at its start.",
-                "commands": "Commanded $v$, $\\omega$ and wheel speeds with the wheel-speed "
-                            "limit and the plan's own (dotted); the commands stay within the "
+                "commands": "Commanded $v$, $\\omega$ and wheel speeds (left solid, right "
+                            "dash-dot) with the wheel-speed limit and the lower limit the plan "
+                            "keeps to (dotted); the commands stay within the "
                             "wheel-speed limit (at most " + " and ".join(
                                 f"{{robotarium.{n}.max_wheel_speed_radps:.2f}} rad/s in {n}"
                                 for n in ("ff", "ffb") if n in runs) + ")."}

@@ -191,7 +191,8 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
                       discussion=report.discussion(
                           M, runs, cfg.disturbance.enabled, clean,
                           "ffb" in summaries
-                          and summaries["ffb"].max_wheel_speed_radps >= WHEEL_LIMIT),
+                          and summaries["ffb"].max_wheel_speed_radps >= WHEEL_LIMIT)
+                      + (report.planners_discussion(k, planner_rows) if planner_rows else []),
                       position=POSITION + (M > 1),
                       references=report.REFERENCES, answers=report.answers(M, runs, clean),
                       parameters=report.parameters(k) if M == 1 else [],
