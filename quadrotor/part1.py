@@ -340,19 +340,19 @@ def ablation_discussion(rows: list) -> list:
                     if rows[fast]["iterations"] != rows[slow]["iterations"] else
                     f", each in {key(fast, 'iterations:#iteration')}")
     if broke:
-        stops = {rows[i]["stop"] for i in broke}
-        why = f", each because {key(broke[0], 'stop')}" if len(stops) == 1 else ""
+        stops = {rows[i]["stop_short"] for i in broke}
+        why = f", each because {key(broke[0], 'stop_short')}" if len(stops) == 1 else ""
         first = [i for i in broke if rows[i]["iterations"] == 0]     # one stop, one cost
-        first = [i for i in first if (rows[i]["stop"], rows[i]["cost"]) ==
-                 (rows[first[0]]["stop"], rows[first[0]]["cost"])]
+        first = [i for i in first if (rows[i]["stop_short"], rows[i]["cost"]) ==
+                 (rows[first[0]]["stop_short"], rows[first[0]]["cost"])]
         parts = []
         if first:
             parts.append(" and ".join(name(i) for i in first)
                          + (" end at their" if len(first) > 1 else " ends at its")
                          + f" first pass, at the guess's cost {key(first[0], 'cost:.4g')}"
-                         + ("" if why else f", because {key(first[0], 'stop')}"))
+                         + ("" if why else f", because {key(first[0], 'stop_short')}"))
         parts += [f"{name(i)} stops after {key(i, 'iterations:#iteration')} at cost "
-                  f"{key(i, 'cost:.4g')}" + ("" if why else f", because {key(i, 'stop')}")
+                  f"{key(i, 'cost:.4g')}" + ("" if why else f", because {key(i, 'stop_short')}")
                   for i in broke if i not in first]
         said.append(f"{len(broke)} stop short of it{why}: " + "; ".join(parts))
     return ["[#tab:ablations] solves part 1 again without the line search, without "
@@ -412,9 +412,13 @@ def gain_facts(t, K) -> dict:
             "peak_ratio": float(norm[peak] / early) if early > 0 else None,
             "end_share": float(norm[-1] / norm[peak]) if norm[peak] > 0 else None,
             "end_percent": float(100 * norm[-1] / norm[peak]) if norm[peak] > 0 else None}
-    firsts = [g["doubled_s"] for g in out.values() if g["doubled_s"] is not None]
+    firsts = {k: g["doubled_s"] for k, g in out.items() if g["doubled_s"] is not None}
     peaks = [g["peak_s"] for g in out.values()]
-    out["first_doubled_s"] = min(firsts) if firsts else None
+    out["first_doubled_s"] = min(firsts.values()) if firsts else None
+    out["last_doubled_s"] = max(firsts.values()) if firsts else None
+    words = {n.lower().replace(" ", "_"): n if n.startswith("Euler") else n.lower()
+             for n, _, _, _ in plots.GROUPS}
+    out["first_doubled"] = words[min(firsts, key=firsts.get)] if firsts else None
     out["peaks_s"] = [min(peaks), max(peaks)]
     return out
 
@@ -430,7 +434,10 @@ def manoeuvre_facts(t, X, U, params: Params, rotation: str) -> dict:
     zero (s, None if it does not), the largest deviation of sum(u) - m g from its least-squares line
     (N), the first time the thrust direction b = R e3 tilts more than TILT_SAID_DEG from
     vertical (s, None if never), the largest tilt (deg) and its time (s), and the largest
-    spread max(u) - min(u) of the rotors over the last LAST_S and before t_f / 2 (N)."""
+    spread max(u) - min(u) of the rotors over the last LAST_S and before t_f / 2 (N); None
+    for a plan too short to say it of (under 1 s) or not finite."""
+    if t[-1] - t[0] < 1.0 or not (np.all(np.isfinite(X)) and np.all(np.isfinite(U))):
+        return None
     excess = U.sum(axis=1) - params.m * params.g
     line = np.polyval(np.polyfit(t, excess, 1), t)
     b_z = np.array([quad.thrust_direction(x, rotation)[2] for x in X[:-1]])
@@ -453,9 +460,9 @@ def manoeuvre_facts(t, X, U, params: Params, rotation: str) -> dict:
 def manoeuvre_words(m: dict, tf: float) -> str:
     """Why the plan moves sideways late, where its facts (`manoeuvre_facts`) show it: the
     tilt starting in the second half, after the collective thrust has fallen from above the
-    weight through it; empty otherwise."""
-    if m["crosses_s"] is None or m["tilted_from_s"] is None or m["above_start_N"] <= 0 \
-            or m["below_end_N"] <= 0 or m["tilted_from_s"] < tf / 2:
+    weight through it; empty otherwise (and without facts)."""
+    if m is None or m["crosses_s"] is None or m["tilted_from_s"] is None \
+            or m["above_start_N"] <= 0 or m["below_end_N"] <= 0 or m["tilted_from_s"] < tf / 2:
         return ""
     linear = m["line_residual_N"] <= LINEAR_SHARE * (m["above_start_N"] + m["below_end_N"])
     return (
@@ -593,7 +600,7 @@ def parameters() -> list:
         ["$g$", "gravity", q + "g}", "m/s$^2$"],
         ["$\\Delta t$", "time step", "{part1.problem.dt}", "s"],
         ["$N$, $t_f$", "steps, final time", "{part1.problem.N}, {part1.problem.tf_s}", "-, s"],
-        ["$x_0$, $x_g$", "start and goal positions (at rest)",
+        ["$x_0$, $x_g$", "positions of the start and goal states (at rest)",
          "({part1.problem.x0}), ({part1.problem.goal})", "m"],
         ["$W_x$", "running state weights (diagonal)", "{part1.problem.Q}", "-"],
         ["$W_u$", "control weights (diagonal)", "{part1.problem.R}", "1/N$^2$"],
@@ -639,9 +646,11 @@ DISCUSSION = [
     "iterations|no rejected iteration} (one whose line search accepted no step).SLOW_GN "
     "MU_WORDS",
     "The gains of the plan's feedback law $u_t = \\bar u_t + K_t (x_t - \\bar x_t)$, group "
-    "by group of states in [#tab:gains] and [#fig:part1_gains], first double at "
-    "{part1.gains.first_doubled_s:.1f} s and peak between {part1.gains.peaks_s.0:.2f} and "
-    "{part1.gains.peaks_s.1:.2f} s; at the last step GAIN_ENDS. These are the gains the "
+    "by group of states in [#tab:gains] and [#fig:part1_gains], start to double at "
+    "{part1.gains.first_doubled_s:.1f} s (those on {part1.gains.first_doubled}; the last group "
+    "doubles at {part1.gains.last_doubled_s:.1f} s) and peak between "
+    "{part1.gains.peaks_s.0:.2f} and {part1.gains.peaks_s.1:.2f} s; at the last step "
+    "GAIN_ENDS. These are the gains the "
     "plan carries into part 2.",
     "The largest pitch along the plan is {part1.max_pitch_deg:.1f} degrees. The Euler "
     "rates of eq. 10 are singular at $|\\theta| = 90$ degrees; as a guard, the model "

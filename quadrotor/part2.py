@@ -60,6 +60,19 @@ class Spread:
     diverged: int                  # runs
 
 
+SHORT_WINDOW = 20           # steps: the last re-plans, whose windows have shrunk this short
+
+
+def short_windows(step_time_s, horizon: int) -> dict | None:
+    """The median time (ms) of the re-plans of the last SHORT_WINDOW steps, whose windows
+    have at most that many steps, and of the others; None when the window is no longer."""
+    ms = 1e3 * np.asarray(step_time_s)
+    if horizon <= SHORT_WINDOW or len(ms) <= 2 * SHORT_WINDOW:
+        return None
+    return {"steps": SHORT_WINDOW, "median_ms": float(np.median(ms[-SHORT_WINDOW:])),
+            "rest_median_ms": float(np.median(ms[:-SHORT_WINDOW]))}
+
+
 LEAN_HELD_S = (1.0, 3.0)     # s: where the MPC's lean into the wind is read (settled)
 LEAN_START_S = 1.0           # s: the start-up, where it first leans
 
@@ -155,6 +168,7 @@ class Part2Summary:
     timed_twice_ms: list = None             # mpc's times, the lesser of its two timings:
     #                                         their medians (ms), the run's and its repeat's
     mpc_goal: mpc.MPCSummary = None         # the same MPC aimed at the goal, window to t_f
+    short_windows: dict = None              # the re-plans of the last SHORT_WINDOW steps
 
 
 def check(config: Config):
@@ -213,7 +227,8 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                      list(c.tracking_Q),
                      lean(m.X, plan.X, dt, config.model.rotation, c.wind,
                           prob.params.m * c.mass_scale, prob.params.g) if c.disturbances
-                     else None, repeated, goal.summary(to_goal, prob.goal, N))
+                     else None, repeated, goal.summary(to_goal, prob.goal, N),
+                     short_windows(m.controller.stats.step_time_s, c.horizon))
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
     for k, (X, U) in runs.items():
         arrays[f"X_{k}"], arrays[f"U_{k}"] = X, U
@@ -246,6 +261,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       + lean_discussion(s)
                       + warm_discussion(s)
                       + goal_discussion(s, dt)
+                      + short_window_discussion(s)
                       + (SPREAD_DISCUSSION if s.spread else [])
                       + (tradeoff_discussion(s) if s.tradeoff else []),
                       videos={"quadrotor_part2.mp4": lambda path: animation.animate(
@@ -320,22 +336,23 @@ TEXT = [
     "sheet's Algorithm 1. At every step $t$ it measures the state $\\hat x_t$, solves the "
     "DDP problem of part 1 over a window of H = {part2.horizon} steps from it, applies the "
     "first control and repeats:",
-    "$$(\\bar u^t_0, \\ldots, \\bar u^t_{H-1}) = \\mathrm{DDP}_{n_{it}}(\\hat x_t;\\ "
-    "\\bar u^{t-1}_1, \\ldots, \\bar u^{t-1}_{H-1}, \\bar u^{t-1}_{H-1}), \\qquad "
-    "u_t = \\bar u^t_0$$ #mpc",
+    "$$(\\bar u^t_0, \\ldots, \\bar u^t_{H_t-1}) = \\mathrm{DDP}_{n_{it}}(\\hat x_t;\\ "
+    "\\bar u^{t-1}_1, \\ldots, \\bar u^{t-1}_{H_t}), \\qquad H_t = \\min(H, N - t), "
+    "\\qquad u_t = \\bar u^t_0$$ #mpc",
     "with $n_{it}$ = {part2.iterations:#DDP iteration} per step (a backward pass and the line "
     "search [#linesearch]), warm started "
     "from the previous window's plan shifted by one step (its last step repeated), with "
     "its feedback gains; where those gains would take the warm start out of the model's "
-    "domain within the window, its controls are used open loop. A window covers H of the N "
-    "steps. Before $t_f$ its terminal cost pulls it, softly through $W_N$, to where part "
-    "1's optimum is at the window's end, the plan's state there; in the last H steps it "
-    "shrinks onto the goal at $t_f$. With $x^\\star_t$ that reference (the part-1 plan's "
-    "state at step t, the goal from N on) and part 1's weights, the window from the "
-    "measured $\\hat x_t$ minimizes",
-    "$$J_t = \\sum_{j=0}^{H-1} \\left[\\frac{1}{2}\\|u_j - \\hat u_h\\|^2_{W_u} + \\frac{1}{2}"
-    "\\|x_j - x^\\star_{t+H}\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_H - x^\\star_{t+H}"
-    "\\|^2_{W_N}, \\qquad x_0 = \\hat x_t$$ #mpccost",
+    "domain within the window, its controls are used open loop (the last control is "
+    "repeated where the previous window ends a step short). The window covers the next "
+    "$H_t$ steps. Until the last H steps its terminal cost pulls it, softly through $W_N$, "
+    "to the part-1 plan's state at the window's end, where part 1's optimum is at that "
+    "time; over the last H steps it shrinks and ends at the goal at $t_f$. With $x^\\star_t$ "
+    "the part-1 plan's state at step t ($x^\\star_N$ the goal) and part 1's weights, the "
+    "window from the measured $\\hat x_t$ minimizes",
+    "$$J_t = \\sum_{j=0}^{H_t-1} \\left[\\frac{1}{2}\\|u_j - \\hat u_h\\|^2_{W_u} + "
+    "\\frac{1}{2}\\|x_j - x^\\star_{t+H_t}\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_{H_t} - "
+    "x^\\star_{t+H_t}\\|^2_{W_N}, \\qquad x_0 = \\hat x_t$$ #mpccost",
     "The window's model has the estimated mass $\\hat m$ and force "
     "$\\hat f_e$ below, and its thrusts are weighed about their hover thrust $\\hat u_h = "
     "(\\hat m g - \\hat f_{e,z}) / 4$.",
@@ -529,6 +546,17 @@ def estimate_discussion(s: Part2Summary, model_mass: float, g: float) -> list:
             f"them apart only through the maneuvers, and the plan needs only their sum."]
 
 
+def short_window_discussion(s: Part2Summary) -> list:
+    """The fast group of Fig. 11, where the last re-plans' shrunk windows make one."""
+    w = s.short_windows
+    if not w or w["median_ms"] >= 0.8 * w["rest_median_ms"]:
+        return []
+    return ["The separate group of fast re-plans in [#fig:part2_step_times] is the last ones: "
+            "over the last {part2.short_windows.steps} steps the window has shrunk to at most "
+            "as many steps, and a re-plan takes {part2.short_windows.median_ms:.2f} ms at the "
+            "median, against {part2.short_windows.rest_median_ms:.2f} ms before."]
+
+
 def goal_discussion(s: Part2Summary, dt: float) -> list:
     """The MPC aimed at the goal with its window to t_f (part 1's problem from every
     measured state) against the one aimed at the plan, worded from the two runs."""
@@ -538,8 +566,8 @@ def goal_discussion(s: Part2Summary, dt: float) -> list:
     close = g.final_position_error_m <= 2 * m.final_position_error_m
     failed = (", with {part2.mpc_goal.replan_failures:#failed re-plan} (each keeping the "
               "previous policy)" if g.replan_failures else "")
-    return ["Aimed at the goal instead, with the window to $t_f$ (H = N - t: part 1's "
-            "problem from every measured state), the same MPC ends "
+    return ["Aimed at the goal instead, with the window to $t_f$ (H = N, so that $H_t$ = "
+            "N - t: part 1's problem from every measured state), the same MPC ends "
             "{part2.mpc_goal.final_position_error_m:.3cm} from the goal"
             + (", as close as the window of H aimed at the plan, " if close else ", against ")
             + "{part2.mpc.final_position_error_m:.3cm}" + (", " if close else " for the "

@@ -179,7 +179,7 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
                     for c, r, _ in spheres], margin)
     lo, hi = np.array([a for a, _ in lim]), np.array([b for _, b in lim])
     fig = plt.figure(figsize=(W, 4.6), layout="constrained")
-    fig.get_layout_engine().set(h_pad=0.04, hspace=0.06)
+    fig.get_layout_engine().set(h_pad=0.04, hspace=0.12)
     grid = fig.add_gridspec(2, 2)           # 3D and the legend above, the two views below
     ax3 = fig.add_subplot(grid[0, 0], projection="3d")
     key_ax = fig.add_subplot(grid[0, 1])
@@ -235,9 +235,9 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
     ax3.set_xlim(*lim[0])
     ax3.set_ylim(*lim[1])
     ax3.set_zlim(*lim[2])
-    ax3.set_box_aspect([b - a for a, b in lim], zoom=0.95)
+    ax3.set_box_aspect([b - a for a, b in lim], zoom=1.15)
     for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):     # few ticks: the 3D labels do not crowd
-        axis.set_major_locator(MaxNLocator(4))
+        axis.set_major_locator(MaxNLocator(3))
     ax3.set_xlabel("x (m)")
     ax3.set_ylabel("y (m)")
     ax3.set_zlabel("z (m)", labelpad=-1)
@@ -504,12 +504,12 @@ def safety(t, runs: dict, spheres, title, name, caption=""):
             ax.plot(t[k], d[k], "o", color=color(key), ms=5)
         # symmetric log: linear within 10 cm of the surface, logarithmic beyond it, so that
         # centimeters inside and meters of approach both read
-        ax.set_yscale("symlog", linthresh=0.1, linscale=0.4)
+        ax.set_yscale("symlog", linthresh=0.1, linscale=0.8)
         lo = min(ax.get_ylim()[0], -0.3)
         ax.axhspan(lo, 0.0, color=OBSTACLE, alpha=0.3)
         ax.set_ylim(lo, None)
         top = ax.get_ylim()[1]
-        ax.set_yticks([v for v in (-0.1, 0.0, 0.1, 0.3, 1.0, 3.0, 10.0) if v <= top])
+        ax.set_yticks([v for v in (0.0, 0.1, 1.0, 10.0) if v <= top])    # few: they read
         ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.axhline(0.0, color="k", lw=1)
         ax.set_ylabel(f"to ${nm[0]}_{nm[1:]}$ (m)")

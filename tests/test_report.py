@@ -295,14 +295,18 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
     groups = {"position": slice(0, 3), "velocity": slice(3, 6), "euler": slice(6, 9),
               "rates": slice(9, 12)}
     norm = {g: np.sqrt((K[:, :, c] ** 2).sum(axis=(1, 2))) for g, c in groups.items()}
-    doubled = min(t[np.argmax(v > 2 * np.median(v[: len(v) // 2]))] for v in norm.values())
+    when = {g: t[np.argmax(v > 2 * np.median(v[: len(v) // 2]))] for g, v in norm.items()}
+    doubled, first = min(when.values()), min(when, key=when.get)
+    names = {"position": "position", "velocity": "velocity", "euler": "Euler angles",
+             "rates": "body rates"}
     peaks = sorted(t[np.argmax(v)] for v in norm.values())
     share = {g: f"{100 * v[-1] / v.max():.2g}%" if 0 < v[-1] / v.max() < 0.01 else
              f"{v[-1] / v.max():.0%}" for g, v in norm.items()}
 
     def pair(a, b):                       # a pair at one share is said once
         return share[a] if share[a] == share[b] else f"{share[a]} and {share[b]}"
-    assert (f"first double at {doubled:.1f} s and peak between {peaks[0]:.2f} and "
+    assert (f"start to double at {doubled:.1f} s (those on {names[first]}; the last group "
+            f"doubles at {max(when.values()):.1f} s) and peak between {peaks[0]:.2f} and "
             f"{peaks[-1]:.2f} s; at the last step the gains on velocity and body rates are "
             f"at {pair('velocity', 'rates')} of their peaks, those on position and Euler "
             f"angles at {pair('position', 'euler')}") in text
@@ -383,6 +387,19 @@ def test_part2s_goal_aimed_mpc_sentence_is_its_run(written):
         X, P = z["X_mpc_goal"], z["X_plan"]
     far = np.linalg.norm(X[:, :3] - P[: len(X), :3], axis=1).max()
     assert printed(f"It strays up to {100 * far:.3g} cm from the part-1 plan") in text
+
+
+def test_part2s_fast_replans_are_the_shrunk_windows(written):
+    """The sentence on Fig. 11's fast group, from the saved re-plan times."""
+    with np.load(written / "trajectory_part2.npz") as z:
+        ms = 1e3 * z["mpc_step_time_s"]
+    n = part2.SHORT_WINDOW
+    last, rest = np.median(ms[-n:]), np.median(ms[:-n])
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+    said = (f"over the last {n} steps the window has shrunk to at most as many steps, and a "
+            f"re-plan takes {last:.2f} ms at the median, against {rest:.2f} ms before")
+    assert (said in text) == (SHORT["part2"]["horizon"] > n and last < 0.8 * rest)
 
 
 def test_part2s_lean_into_the_wind_is_the_tilt_the_trajectories_show(written, parts):

@@ -210,7 +210,8 @@ def commands(logs, cfg, prefix, caption):
         Line2D([], [], label=r"planned $v$, $\omega$", **PLAN)] + extra
     labels = [h.get_label() for h in handles] + ["left wheel", "right wheel"]
     fig.tight_layout(rect=(0, legend_under(fig, handles + side, 2, labels=labels,
-                                           handler_map={tuple: HandlerTuple(ndivide=None)}),
+                                           handler_map={tuple: HandlerTuple(ndivide=None)},
+                                           handlelength=4),
                            1, 1))
     fig.align_ylabels(axes[:, 0])
     return f"{prefix}_commands", fig, caption

@@ -56,10 +56,10 @@ ONE_ROBOT = [
     "with $h_{w3}$ and $h_{w4}$ the same in $y$. The wheel-speed box changes the backward "
     "pass of part 1 [@tassa2014]: the feed-forward gain solves a box QP, and the "
     "feedback gains act only through the wheels it leaves off their bounds,",
-    "$$k_t = \\arg\\min_{\\|\\bar u_t + k\\|_\\infty \\leq \\overline{u}} \\frac{1}{2}\\, "
-    "k^T Q^\\mu_{uu} k + Q_u^T k, \\qquad K_t^f = -\\left(Q^\\mu_{uu}\\right)_{ff}^{-1} "
+    "$$k_t = \\arg\\min_{\\|\\bar u_t + k\\|_\\infty \\leq \\Omega_{plan}} \\frac{1}{2}\\, "
+    "k^T Q^\\mu_{uu} k + Q_u^T k, \\qquad K_t^f = -\\left[(Q^\\mu_{uu})_{ff}\\right]^{-1} "
     "Q^\\mu_{ux,f}, \\qquad K_t^c = 0$$ #boxqp",
-    "with $\\overline{u}$ the planning limit, $f$ the wheels that $k_t$ leaves off their bounds "
+    "with $\\Omega_{plan}$ the planning limit, $f$ the wheels that $k_t$ leaves off their bounds "
     "and $c$ the others (the rows of $K_t$ and the block of $Q^\\mu_{uu}$ they select).",
     "The sheet's two experiments: feed-forward only (ff) replays the planned wheel speeds "
     "$\\bar u_t$; feed-forward plus feedback (ffb) adds the DDP gains,",
