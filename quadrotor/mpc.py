@@ -53,8 +53,12 @@ class Plant:
         return x + self.noise_std * self.rng.standard_normal(12)
 
 
-def make_plant(config: Config, seed_offset=0) -> Plant:
+def make_plant(config: Config, seed_offset=0, integrator: str | None = None) -> Plant:
+    """The disturbed plant of config.part2 (its noise seeded part2.seed + seed_offset),
+    stepped by `integrator` (one of the model's; None: the model's own)."""
     c = config.part2
+    if integrator is not None:
+        config = replace(config, model=replace(config.model, integrator=integrator))
     p = Params()
     if c.disturbances:
         p = replace(p, m=p.m * c.mass_scale, Ixx=p.Ixx * c.inertia_scale,
@@ -358,13 +362,16 @@ class MPCRun:
         return float(d.max()) if d.size else None
 
 
-def run_mpc(config: Config, problem: Problem, plan: Result, progress=True, **kw) -> MPCRun:
-    """Recursive MPC alone on the disturbed plant (kw: `augment`, `alpha` for barrier
-    states, `estimate`); a progress bar on a terminal."""
+def run_mpc(config: Config, problem: Problem, plan: Result, progress=True,
+            plant_integrator: str | None = None, **kw) -> MPCRun:
+    """Recursive MPC alone on the disturbed plant, stepped by plant_integrator (None: the
+    model's own; kw: `augment`, `alpha` for barrier states, `estimate`, `warm`); a progress
+    bar on a terminal."""
     from appkit.progress import progress as bar
     controller = RecursiveMPC(config, problem, plan, **kw)
     N = plan.U.shape[0]
     t0 = time.perf_counter()
     with bar(N, "recursive MPC", enabled=progress) as b:
-        X, U, diverged_at = simulate(controller, make_plant(config), problem.x0, N, b)
+        X, U, diverged_at = simulate(controller, make_plant(config, 0, plant_integrator),
+                                     problem.x0, N, b)
     return MPCRun(X, U, diverged_at, controller, time.perf_counter() - t0)

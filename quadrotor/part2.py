@@ -169,6 +169,7 @@ class Part2Summary:
     #                                         their medians (ms), the run's and its repeat's
     mpc_goal: mpc.MPCSummary = None         # the same MPC aimed at the goal, window to t_f
     short_windows: dict = None              # the re-plans of the last SHORT_WINDOW steps
+    mpc_rk4_plant: mpc.MPCSummary = None    # the same MPC on a plant stepped by RK4
 
 
 def check(config: Config):
@@ -214,6 +215,8 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
     to_goal = replace(config, part2=replace(c, horizon=N, shrink=True))
     goal = mpc.run_mpc(to_goal, prob, plan, progress)
     runs["mpc_goal"] = (goal.X, goal.U)
+    rk4 = None if config.model.integrator == "rk4" else \
+        mpc.run_mpc(config, prob, plan, progress, plant_integrator="rk4")
     seeded = seed_runs(config, prob, plan)
     repeated = least_times(m, seeded, c.seed)
     main = m.summary(config, prob.goal, N)
@@ -228,7 +231,8 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                      lean(m.X, plan.X, dt, config.model.rotation, c.wind,
                           prob.params.m * c.mass_scale, prob.params.g) if c.disturbances
                      else None, repeated, goal.summary(to_goal, prob.goal, N),
-                     short_windows(m.controller.stats.step_time_s, c.horizon))
+                     short_windows(m.controller.stats.step_time_s, c.horizon),
+                     None if rk4 is None else rk4.summary(config, prob.goal, N))
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
     for k, (X, U) in runs.items():
         arrays[f"X_{k}"], arrays[f"U_{k}"] = X, U
@@ -262,6 +266,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       + warm_discussion(s)
                       + goal_discussion(s, dt)
                       + short_window_discussion(s)
+                      + rk4_plant_discussion(s)
                       + (SPREAD_DISCUSSION if s.spread else [])
                       + (tradeoff_discussion(s) if s.tradeoff else []),
                       videos={"quadrotor_part2.mp4": lambda path: animation.animate(
@@ -405,6 +410,10 @@ TABLES = [
          "{part2.mpc.final_speed_mps:.3cm}/s", "{part2.mpc.diverged_at_s:.2s}"],
         ["offset-free MPC, undisturbed plant", "{part2.mpc_nominal.final_position_error_m:.3cm}",
          "{part2.mpc_nominal.final_speed_mps:.3cm}/s", "{part2.mpc_nominal.diverged_at_s:.2s}"],
+        ["offset-free MPC, plant stepped by RK4",
+         "{part2.mpc_rk4_plant.final_position_error_m:.3cm}",
+         "{part2.mpc_rk4_plant.final_speed_mps:.3cm}/s",
+         "{part2.mpc_rk4_plant.diverged_at_s:.2s}"],
         ["offset-free MPC aimed at the goal (window to $t_f$)",
          "{part2.mpc_goal.final_position_error_m:.3cm}",
          "{part2.mpc_goal.final_speed_mps:.3cm}/s", "{part2.mpc_goal.diverged_at_s:.2s}"],
@@ -431,8 +440,10 @@ def tables(s: Part2Summary) -> list:
              "adds time)"
              if s.timed_twice_ms else "")
     again = "; the lesser of the two runs' times" if s.timed_twice_ms else ""
+    absent = [] if s.mpc_rk4_plant is not None else ["part2.mpc_rk4_plant."]   # rk4 model
     out = [replace(t, rows=[[c.replace("TWICE", twice).replace("AGAIN", again) for c in r]
-                            for r in t.rows]) for t in TABLES]
+                            for r in t.rows if not any(a in c for a in absent for c in r)])
+           for t in TABLES]
     medians = s.timed_twice_ms
     repeat = ("; the same re-plans took {part2.timed_twice_ms.0:.2f} ms at the median in the "
               "first run and {part2.timed_twice_ms.1:.2f} ms in this one, as the machine's "
@@ -544,6 +555,21 @@ def estimate_discussion(s: Part2Summary, model_mass: float, g: float) -> list:
             f"the weight of the rest, {missing:.3f} N. Near hover a heavier body and a "
             f"downward force ask for the same extra thrust, so the residual [#residual] tells "
             f"them apart only through the maneuvers, and the plan needs only their sum."]
+
+
+def rk4_plant_discussion(s: Part2Summary) -> list:
+    """The MPC on a plant the model's Euler steps do not describe: RK4 steps of the same
+    continuous dynamics (outside the estimate's model too)."""
+    r, m = s.mpc_rk4_plant, s.mpc
+    if r is None or r.diverged_at_s is not None or m.diverged_at_s is not None:
+        return []
+    close = r.final_position_error_m <= 2 * m.final_position_error_m
+    return ["The plant so far steps like the model, by explicit Euler. Stepped by RK4 "
+            "instead, the continuous dynamics the Euler model only approximates, the same "
+            "offset-free MPC ends {part2.mpc_rk4_plant.final_position_error_m:.3cm} from the "
+            "goal, against {part2.mpc.final_position_error_m:.3cm} on the Euler plant"
+            + (": the estimate takes up the discretization's error with the mass and the wind."
+               if close else ".")]
 
 
 def short_window_discussion(s: Part2Summary) -> list:

@@ -152,6 +152,27 @@ def test_the_mpc_aimed_at_the_goal_solves_part_1s_problem_and_retries_open_loop(
     np.testing.assert_array_equal(guesses[1], guesses[0].feedforward())
 
 
+def test_the_rk4_plant_takes_rk4_steps_of_the_euler_plants_dynamics(short_run):
+    """make_plant's RK4 steps against RK4 written out here on F, read off the Euler plant
+    (same mass, wind and noise): F(x, u) = (step(x, u) - x) / dt."""
+    cfg, _ = short_run
+    euler, rk4 = mpc.make_plant(cfg), mpc.make_plant(cfg, 0, "rk4")
+    dt = cfg.model.dt
+    x, u = np.zeros(12), np.full(4, 1.3)
+    x[6:9] = (0.1, -0.2, 0.3)
+    x[9:12] = (0.2, -0.1, 0.05)
+
+    def F(y):
+        return (euler.dynamics.step(y, u) - y) / dt
+    k1 = F(x)
+    k2 = F(x + dt / 2 * k1)
+    k3 = F(x + dt / 2 * k2)
+    k4 = F(x + dt * k3)
+    np.testing.assert_allclose(rk4.dynamics.step(x, u), x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4),
+                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(rk4.noise_std, euler.noise_std)
+
+
 def test_without_disturbances_all_three_controllers_reach_the_goal(short_run):
     cfg, p1 = short_run
     cfg = apply(cfg, {"part2": {"disturbances": False}})
