@@ -174,6 +174,7 @@ class Part1Summary:
     ablations: list = None          # `ablations`: the solve without line search or
                                     # regularization, each method
     integrators: list = None        # `integrators`: the plan on each discretization, flown
+    weights: list = None            # `weight_sweep`: the plan under other weights
     manoeuvre: dict = None          # `manoeuvre_facts`: when the plan tilts, against its thrust
 
 
@@ -314,6 +315,81 @@ def integrator_discussion(rows: list, main: str = "euler") -> list:
             f"{q(k, 'flown_final_error_m:.2cm')} away and strays {q(k, 'flown_deviation_m:.3gcm')}"
             f", for {q(k, 'time_vs_euler:.1f')} times Euler's solve time "
             f"({q(k, 'solve_time_s:.3g')} against {q(e, 'solve_time_s:.3g')} s)." + kept]
+
+
+WEIGHT_VARIANTS = (   # (label, W_N's factor, a running weight W_x on the position)
+    ("part 1's weights", 1.0, 0.0), ("$W_N$ / 10", 0.1, 0.0), ("$W_N \\times$ 10", 10.0, 0.0),
+    ("$W_x$ = $10^{-3}$ on the position", 1.0, 1e-3),
+    ("$W_x$ = $10^{-2}$ on the position", 1.0, 1e-2))
+
+
+def weight_sweep(config: Config, prob: Problem, main: Result) -> list:
+    """Part 1 solved again under WEIGHT_VARIANTS' weights (the first: part 1's own, the
+    main solve): per variant its iterations, final errors, thrust effort sum_t 1/2 |u_t -
+    u_h|^2_{W_u} (the running part of J) and when it tilts (`manoeuvre_facts`)."""
+    c = config.part1
+    rows = []
+    for label, scale, w in WEIGHT_VARIANTS:
+        Q = np.array(c.Q, dtype=float)
+        Q[:3] += w
+        cfg = apply(config, {"part1": {"Q": Q.tolist(), "Qf": [scale * v for v in c.Qf]}})
+        p = prob if (scale, w) == (1.0, 0.0) else build(cfg)
+        r = main if p is prob else solve(p.dynamics, p.cost, p.x0, p.U0, method=c.method,
+                                          max_iter=c.max_iter)
+        e = final_errors(r.X, p.goal)
+        m = manoeuvre_facts(p.t[:-1], r.X, r.U, p.params, config.model.rotation) or {}
+        rows.append({"variant": label, "W_N_factor": scale, "W_x_position": w,
+                     "iterations": r.iterations, "converged": bool(r.converged),
+                     "final_position_error_m": e.final_position_error_m,
+                     "final_speed_mps": e.final_speed_mps,
+                     "effort": float(0.5 * np.einsum("ti,i,ti->", r.U - p.params.hover_thrust,
+                                                     np.array(c.R), r.U - p.params.hover_thrust)),
+                     "tilted_from_s": m.get("tilted_from_s"),
+                     "tilt_peak_deg": m.get("tilt_peak_deg")})
+    return rows
+
+
+def weight_table(rows: list) -> Table:
+    """The weight sweep's rows as a report table quoting summary.json."""
+    q = "{part1.weights."
+    cells = [[r["variant"], f"{q}{i}.iterations}}", f"{q}{i}.final_position_error_m:.3cm}}",
+              f"{q}{i}.final_speed_mps:.3cm}}/s", f"{q}{i}.effort:.4g}}",
+              f"{q}{i}.tilted_from_s:.2s}}", f"{q}{i}.tilt_peak_deg:.1f}}"]
+             for i, r in enumerate(rows)]
+    return Table("Part 1 under other weights: iterations, final errors, the thrust effort "
+                 "(the running part of $J$, $\\sum_t \\frac{1}{2}\\|u_t - u_h\\|^2_{W_u}$), "
+                 f"when the thrust first tilts more than {TILT_SAID_DEG:g} degrees and its "
+                 "largest tilt", ["weights", "iterations", "final error", "final speed",
+                                  "effort", "tilts from (s)", "largest tilt (deg)"], cells,
+                 label="weights")
+
+
+def weight_discussion(rows: list) -> list:
+    """The weight sweep in words, from its rows; empty where a solve did not converge."""
+    if len(rows) != len(WEIGHT_VARIANTS) or not all(r["converged"] for r in rows):
+        return []
+    main = rows[0]
+
+    def q(i, field):
+        return f"{{part1.weights.{i}.{field}}}"
+
+    def pct(i):
+        return abs(rows[i]["effort"] / main["effort"] - 1)
+    less, more = ("less" if rows[i]["effort"] < main["effort"] else "more" for i in (1, 2))
+    said = (f"[#tab:weights] solves part 1 under other weights. A tenth of $W_N$ ends "
+            f"{q(1, 'final_position_error_m:.3cm')} from the goal at "
+            f"{q(1, 'final_speed_mps:.3cm')}/s, for {pct(1):.1%} {less} thrust effort; ten times "
+            f"$W_N$ ends {q(2, 'final_position_error_m:.3cm')} away, for {pct(2):.1%} {more}: "
+            f"$W_N$ sets the final error, at little cost in effort. A running weight on the "
+            f"distance to the goal pulls the plan towards it from the start: with $W_x$ = "
+            f"$10^{{-3}}$ on the position the thrust tilts past {TILT_SAID_DEG:g} degrees at "
+            f"{q(3, 'tilted_from_s:.2f')} s, against {q(0, 'tilted_from_s:.2f')} s, and the "
+            f"effort is {rows[3]['effort'] / main['effort']:.1f} times that of part 1's "
+            "weights, "
+            f"{rows[4]['effort'] / main['effort']:.0f} times with $10^{{-2}}$. With $W_x$ = 0 "
+            "the plan spends its thrust only on reaching the goal at rest, and $W_N$ sets how "
+            "close.")
+    return [said]
 
 
 METHOD_NAMES = {"hybrid": "hybrid DDP", "ddp": "full DDP", "ilqr": "iLQR"}
@@ -550,6 +626,7 @@ def run(config: Config, verbose=False) -> Part1Result:
                                   config.model.rotation)
     s.ablations = ablations(config, prob, res)
     s.integrators = integrators(config, prob, res)
+    s.weights = weight_sweep(config, prob, res)
     settings = as_dict(config)
     lines = [f"part 1: {s.iterations} iterations, {s.solve_time_s:.3f} s, cost {s.cost:.6g}, "
              f"converged {s.converged} ({s.reason})"]
@@ -568,7 +645,8 @@ def run(config: Config, verbose=False) -> Part1Result:
         text=method_text(config),
         tables=tables("part1", config) + [gains_table("part1", s.gains),
                                           ablation_table(s.ablations),
-                                          integrator_table(s.integrators)],
+                                          integrator_table(s.integrators),
+                                          weight_table(s.weights)],
         discussion=discussion(s, config.model.integrator),
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
             path, prob.t, res.X, "plan", "Part 1: the DDP plan", rotation=config.model.rotation,
@@ -667,7 +745,7 @@ def discussion(s: Part1Summary, integrator: str) -> list:
              .replace("SLOW_GN", slow_gauss_newton(s.convergence)) for t in DISCUSSION]
     late = manoeuvre_words(s.manoeuvre, s.problem.tf_s)
     return (said[:1] + ([late] if late else []) + said[1:] + ablation_discussion(s.ablations)
-            + integrator_discussion(s.integrators, integrator))
+            + integrator_discussion(s.integrators, integrator) + weight_discussion(s.weights))
 
 
 def mu_words(convergence: dict) -> str:

@@ -335,6 +335,33 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
         assert np.abs(G[:, 6:9]).max() < 1e-6 * np.abs(G[:, 3:6]).max()
 
 
+def test_part1s_weight_sweep_is_what_its_solves_did(written, parts):
+    """The weight sweep's first row is the main solve: its effort plus the terminal cost of
+    the saved plan is J; a stronger W_N ends no farther from the goal, a weaker no nearer;
+    a running weight on the position tilts the plan earlier; the sentence quotes the rows."""
+    cfg, _ = parts
+    s = json.loads((written / "summary.json").read_text())["part1"]
+    rows = s["weights"]
+    with np.load(written / "trajectory_part1.npz") as z:
+        x_N = z["X"][-1]
+    goal = np.zeros(12)
+    goal[:3] = cfg.part1.goal
+    e = x_N - goal
+    assert rows[0]["effort"] + 0.5 * e @ (np.array(cfg.part1.Qf) * e) == \
+        pytest.approx(s["cost"], rel=1e-9)
+    err = [r["final_position_error_m"] for r in rows]
+    assert err[2] <= err[0] <= err[1]
+    assert rows[3]["tilted_from_s"] < rows[0]["tilted_from_s"]
+    assert rows[3]["effort"] > rows[0]["effort"] and rows[4]["effort"] > rows[3]["effort"]
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+    assert (f"A tenth of ends {100 * err[1]:.3f} cm from the goal at "
+            f"{100 * rows[1]['final_speed_mps']:.3f} cm/s, for "
+            f"{abs(rows[1]['effort'] / rows[0]['effort'] - 1):.1%}") in text
+    assert (f"effort is {rows[3]['effort'] / rows[0]['effort']:.1f} times that of part 1's "
+            f"weights, {rows[4]['effort'] / rows[0]['effort']:.0f} times") in text
+
+
 def test_part1s_late_manoeuvre_is_what_the_plan_does(written):
     """The sideways manoeuvre's sentence, from the saved plan with the thrust's tilt written
     out here (b = R e3 has vertical part cos(phi) cos(theta), the sheet's R with its typo
