@@ -61,6 +61,16 @@ class Spread:
 
 
 SHORT_WINDOW = 20           # steps: the last re-plans, whose windows have shrunk this short
+START_S = 0.5               # s: the start-up over which the MPC's thrust after step 0 is read
+
+
+def start_thrust(U, dt: float) -> dict | None:
+    """The mean rotor thrust (N) of the MPC's first control U[0] (no residual measured yet:
+    the estimate is the prior) and over the next START_S; None for a run that short."""
+    n = int(round(START_S / dt))
+    if len(U) <= n or not np.all(np.isfinite(U[: n + 1])):
+        return None
+    return {"first_N": float(U[0].mean()), "next_N": float(U[1: n + 1].mean())}
 
 
 def short_windows(step_time_s, horizon: int) -> dict | None:
@@ -170,6 +180,7 @@ class Part2Summary:
     mpc_goal: mpc.MPCSummary = None         # the same MPC aimed at the goal, window to t_f
     short_windows: dict = None              # the re-plans of the last SHORT_WINDOW steps
     mpc_rk4_plant: mpc.MPCSummary = None    # the same MPC on a plant stepped by RK4
+    start_thrust: dict = None               # the MPC's mean thrust at step 0 and after
 
 
 def check(config: Config):
@@ -232,7 +243,8 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                           prob.params.m * c.mass_scale, prob.params.g) if c.disturbances
                      else None, repeated, goal.summary(to_goal, prob.goal, N),
                      short_windows(m.controller.stats.step_time_s, c.horizon),
-                     None if rk4 is None else rk4.summary(config, prob.goal, N))
+                     None if rk4 is None else rk4.summary(config, prob.goal, N),
+                     start_thrust(m.U, dt))
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
     for k, (X, U) in runs.items():
         arrays[f"X_{k}"], arrays[f"U_{k}"] = X, U
@@ -262,6 +274,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       parameters=PARAMETERS, limits=LIMITS,
                       discussion=DISCUSSION[:2] + lqr_discussion(s) + DISCUSSION[2:]
                       + estimate_discussion(s, prob.params.m, prob.params.g)
+                      + start_discussion(s, prob.params.hover_thrust)
                       + lean_discussion(s)
                       + warm_discussion(s)
                       + goal_discussion(s, dt)
@@ -539,6 +552,22 @@ def lean_discussion(s: Part2Summary) -> list:
             "at which the plant's thrust holds the wind's sideways force, and it gets there "
             f"within the first {LEAN_START_S:g} s, overshooting to "
             "{part2.lean.peak:.3f} rad on the way."]
+
+
+def start_discussion(s: Part2Summary, hover: float) -> list:
+    """The jump of Fig. 10's thrusts at the start: the first re-plan has no residual yet and
+    flies the model's weight; from the next step the estimate carries the plant's."""
+    w, plant = s.start_thrust, hover * s.disturbances.mass_scale
+    if not w or not s.disturbances.enabled or abs(w["first_N"] - hover) > abs(w["next_N"] - hover) \
+            or abs(w["next_N"] / plant - 1) > 0.05:
+        return []
+    return ["The thrusts jump after the first step ([#fig:part2_thrusts]). The first re-plan "
+            "has no measured residual to estimate from, plans with the model's mass, and its "
+            "thrusts average {part2.start_thrust.first_N:.3f} N, near the model's hover "
+            f"thrust of {hover:.4f} N; from the second step on the estimate carries the "
+            f"heavier plant, and over the next {START_S:g} s they average "
+            "{part2.start_thrust.next_N:.3f} N, near the plant's hover thrust of "
+            f"{plant:.4f} N."]
 
 
 def estimate_discussion(s: Part2Summary, model_mass: float, g: float) -> list:

@@ -433,6 +433,23 @@ def test_part2s_fast_replans_are_the_shrunk_windows(written):
     assert (said in text) == (SHORT["part2"]["horizon"] > n and last < 0.8 * rest)
 
 
+def test_part2s_start_up_thrusts_are_the_runs(written, parts):
+    """The jump after the first step, from the saved thrusts of the offset-free MPC."""
+    cfg, _ = parts
+    with np.load(written / "trajectory_part2.npz") as z:
+        U = z["U_mpc"]
+    n = int(round(part2.START_S / cfg.model.dt))
+    first, after = U[0].mean(), U[1: n + 1].mean()
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+    hover, plant = 0.5 * 9.81 / 4, 0.5 * cfg.part2.mass_scale * 9.81 / 4
+    said = f"its thrusts average {first:.3f} N, near the model's hover thrust"
+    assert (said in text) == (abs(first - hover) <= abs(after - hover)
+                              and abs(after / plant - 1) <= 0.05)
+    if said in text:
+        assert f"they average {after:.3f} N, near the plant's hover thrust of {plant:.4f}" in text
+
+
 def test_part2s_lean_into_the_wind_is_the_tilt_the_trajectories_show(written, parts):
     """The MPC's lean off the plan, from the saved trajectories with the sheet's thrust
     direction written out here, against the tilt that holds the wind on the plant."""
