@@ -100,14 +100,16 @@ COST_AND_DDP = [
     "#regularization",
     "and the pass is accepted when $\\lambda_{min}(Q^\\mu_{uu}) > \\underline{\\lambda}$ = XI "
     "at every step: the Cholesky factorization of $Q^\\mu_{uu} - \\underline{\\lambda} I$ "
-    "succeeds. The schedule of $\\mu$ is Tassa, Erez and Todorov's [@tassa2012]: $\\mu$ "
-    "starts at MU_INIT; a failed pass sets "
-    "$\\delta \\leftarrow \\max(\\delta_0, \\delta\\,\\delta_0)$ and $\\mu \\leftarrow "
-    "\\max(\\mu_{min}, \\mu\\,\\delta)$ and repeats it; an accepted step sets $\\delta "
-    "\\leftarrow \\min(1/\\delta_0, \\delta/\\delta_0)$ and $\\mu \\leftarrow \\mu\\,\\delta$, "
-    "or 0 below $\\mu_{min}$; $\\delta_0$ = MU_FACTOR, $\\mu_{min}$ = MU_MIN, and the solve "
-    "stops past $\\mu_{max}$ = MU_MAX. METHOD_SENTENCE The pass also gives the reductions "
-    "the quadratic model expects,",
+    "succeeds. The schedule of $\\mu$ is Tassa, Erez and Todorov's [@tassa2012]. It starts "
+    "at $\\mu$ = MU_INIT and $\\delta$ = 1, with $\\delta_0$ = MU_FACTOR and $\\mu_{min}$ "
+    "= MU_MIN:",
+    "$$\\mathrm{fail:}\\ \\delta \\leftarrow \\max(\\delta_0, \\delta\\delta_0),\\ "
+    "\\mu \\leftarrow \\max(\\mu_{min}, \\mu\\delta) \\qquad \\mathrm{accept:}\\ \\delta "
+    "\\leftarrow \\min(\\delta_0^{-1}, \\delta/\\delta_0),\\ \\mu \\leftarrow \\mu\\delta\\ "
+    "\\mathrm{or}\\ 0$$ #schedule",
+    "where an accepted step sets $\\mu$ to 0 once $\\mu\\delta$ falls below $\\mu_{min}$. A "
+    "failed pass is repeated at the new $\\mu$, and the solve stops past $\\mu_{max}$ = "
+    "MU_MAX. METHOD_SENTENCE The pass also gives the reductions the quadratic model expects,",
     "$$\\Delta V_1 = \\sum_{t=0}^{N-1} k_t^T Q_u, \\qquad \\Delta V_2 = \\frac{1}{2} "
     "\\sum_{t=0}^{N-1} k_t^T Q_{uu} k_t$$ #expected",
     "The forward pass is the line search of the sheet's eq. 19 and Algorithm 2: for "
