@@ -133,7 +133,8 @@ FLEET = [
     "with the obstacle at the center. Each robot is kept off the walls and the obstacle by "
     "one barrier state on the product of its safety functions, and the plans keep every "
     "pair's centers more than {fleet.margin_m} m apart (a plan whose robots start closer "
-    "first takes them apart). The cost takes each robot to its goal.",
+    "first takes them apart). The cost takes each robot to its goal in N = {fleet.plan.N} "
+    "steps ({fleet.plan.horizon_s:.1f} s).",
     "On the robots, every experiment's commands pass through a safety layer: where they "
     "would bring two robots' centers within 15 cm of each other, a robot to the arena's edge "
     "or onto the obstacle, a small QP changes them as little as it can (a control barrier "
@@ -164,9 +165,9 @@ RUNS_TEXT = [
     "The same scenario runs two more ways, each in a fresh simulator under the same seeded "
     "disturbances: every robot planned as if alone, run with feedback (independent); and "
     "the Robotarium's own answer, its pose controller filtered at every step by its barrier "
-    "certificates [@wang2017] (a QP on the commands that aims to keep the robots "
-    "{fleet.margin_m} m apart "
-    "and inside the arena). The certificates do not know the floor obstacle, so in this "
+    "certificates [@wang2017] (a QP on the commands that keeps points a few centimeters "
+    "ahead of the robots {fleet.margin_m} m apart, so that their centers may come closer "
+    "than that, and inside the arena). The certificates do not know the floor obstacle, so in this "
     "scenario they solve a different problem; the robots also swap places across a circle "
     "with nothing on the floor, the certificates' own scenario, where both solve the same "
     "problem.",
@@ -227,7 +228,11 @@ def parameters(key: str) -> list:
             ["$\\rho_r$", "robot radius", f"{{{key}.model.robot_radius_m}}", "m"],
             ["$\\Delta_w$, $\\Delta_o$", "clearances kept from the walls and the obstacle, beyond "
              "$\\rho_r$", f"{{{key}.plan.wall_clearance_m}}, {{{key}.plan.obstacle_clearance_m}}",
-             "m"]]
+             "m"],
+            ["$N$", "steps of the plan", f"{{{key}.plan.N}}", "-"],
+            ["$W_x$, $W_u$, $W_N$", "running, control and terminal weights (diagonal)",
+             f"({{{key}.plan.Q}}), ({{{key}.plan.R}}), ({{{key}.plan.Qf}})", "-"],
+            ["$\\alpha$", "weight of the barrier states", f"{{{key}.plan.alpha}}", "-"]]
 
 
 def limits(disturbed: bool) -> list:
