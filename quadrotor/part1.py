@@ -365,8 +365,11 @@ def weight_table(rows: list) -> Table:
 
 
 def weight_discussion(rows: list) -> list:
-    """The weight sweep in words, from its rows; empty where a solve did not converge."""
-    if len(rows) != len(WEIGHT_VARIANTS) or not all(r["converged"] for r in rows):
+    """The weight sweep in words, from its rows; empty where a solve did not converge or
+    the plans are too short to say it of (no effort, no tilt)."""
+    if len(rows) != len(WEIGHT_VARIANTS) or not all(r["converged"] for r in rows) \
+            or not rows[0]["effort"] > 0 or None in (rows[0]["tilted_from_s"],
+                                                     rows[3]["tilted_from_s"]):
         return []
     main = rows[0]
 
@@ -542,10 +545,11 @@ def manoeuvre_words(m: dict, tf: float) -> str:
         return ""
     linear = m["line_residual_N"] <= LINEAR_SHARE * (m["above_start_N"] + m["below_end_N"])
     return (
-        "The plan moves sideways late ([#fig:part1_states]): its thrust tilts less than "
-        f"{TILT_SAID_DEG:g} degrees from vertical until {{part1.manoeuvre.tilted_from_s:.2f}} s "
-        "and most, {part1.manoeuvre.tilt_peak_deg:.1f} degrees, at "
-        "{part1.manoeuvre.tilt_peak_s:.2f} s. The cost weighs each rotor's thrust against "
+        "Most of the plan's tilting comes late ([#fig:part1_states]). Its thrust tilts less "
+        f"than {TILT_SAID_DEG:g} degrees from vertical until {{part1.manoeuvre.tilted_from_s:.2f}}"
+        " s, and on that small tilt the sideways speed builds slowly; it tilts most, "
+        "{part1.manoeuvre.tilt_peak_deg:.1f} degrees, at {part1.manoeuvre.tilt_peak_s:.2f} s, "
+        "braking. The cost weighs each rotor's thrust against "
         "hover, so a sideways force costs only through the thrust's size: a sideways force "
         "$F_h$ beside a vertical force $F_z$ raises the collective thrust $\\sum_i u_i$ by "
         "about $F_h^2 / (2 F_z)$, which changes the cost in proportion to "
@@ -555,11 +559,12 @@ def manoeuvre_words(m: dict, tf: float) -> str:
         "{part1.manoeuvre.below_end_N:.3f} N below it at the end ([#fig:part1_thrusts]), "
         "through the "
         "weight at {part1.manoeuvre.crosses_s:.2f} s: the price falls along the flight to "
-        "zero there, and the plan makes its sideways manoeuvre where it costs least. In the "
-        f"last {LAST_S:g} s the four thrusts part by up to "
-        "{part1.manoeuvre.spread_last_N:.3f} N, against {part1.manoeuvre.spread_first_half_N:.3f}"
-        " N in the first half: their differences are the torques that level the body and "
-        "stop its rotation at the goal.")
+        "zero there and below it after, where tilting even lowers the thrust term, and the "
+        "plan makes its large tilts, the last push and the braking, around and after that "
+        f"time. The rotors' differences are torques: in the last {LAST_S:g} s the thrusts "
+        "part by up to {part1.manoeuvre.spread_last_N:.3f} N, to level the body and stop its "
+        "rotation at the goal, against {part1.manoeuvre.spread_first_half_N:.3f} N in the "
+        "first half, where they set up the small early tilt.")
 
 
 def gains_table(key: str = "part1", gains: dict = None):

@@ -60,7 +60,6 @@ class Spread:
     diverged: int                  # runs
 
 
-SHORT_WINDOW = 20           # steps: the last re-plans, whose windows have shrunk this short
 START_S = 0.5               # s: the start-up over which the MPC's thrust after step 0 is read
 
 
@@ -74,13 +73,20 @@ def start_thrust(U, dt: float) -> dict | None:
 
 
 def short_windows(step_time_s, horizon: int) -> dict | None:
-    """The median time (ms) of the re-plans of the last SHORT_WINDOW steps, whose windows
-    have at most that many steps, and of the others; None when the window is no longer."""
+    """Fig. 11's fast re-plans: those of the last `horizon` steps (the window shrinking)
+    faster than every re-plan before it; their count, the first step among them and the
+    window it had, their median time and the others' (ms). None without such re-plans."""
     ms = 1e3 * np.asarray(step_time_s)
-    if horizon <= SHORT_WINDOW or len(ms) <= 2 * SHORT_WINDOW:
+    start = len(ms) - horizon
+    if start < 1:
         return None
-    return {"steps": SHORT_WINDOW, "median_ms": float(np.median(ms[-SHORT_WINDOW:])),
-            "rest_median_ms": float(np.median(ms[:-SHORT_WINDOW]))}
+    fast = start + np.flatnonzero(ms[start:] < ms[:start].min())
+    if fast.size < 5:
+        return None
+    rest = np.setdiff1d(np.arange(len(ms)), fast)
+    return {"shrink_from": int(start), "count": int(fast.size), "first": int(fast[0]),
+            "window": int(len(ms) - fast[0]), "median_ms": float(np.median(ms[fast])),
+            "rest_median_ms": float(np.median(ms[rest]))}
 
 
 LEAN_HELD_S = (1.0, 3.0)     # s: where the MPC's lean into the wind is read (settled)
@@ -178,7 +184,7 @@ class Part2Summary:
     timed_twice_ms: list = None             # mpc's times, the lesser of its two timings:
     #                                         their medians (ms), the run's and its repeat's
     mpc_goal: mpc.MPCSummary = None         # the same MPC aimed at the goal, window to t_f
-    short_windows: dict = None              # the re-plans of the last SHORT_WINDOW steps
+    short_windows: dict = None              # Fig. 11's fast re-plans, in the shrunk windows
     mpc_rk4_plant: mpc.MPCSummary = None    # the same MPC on a plant stepped by RK4
     start_thrust: dict = None               # the MPC's mean thrust at step 0 and after
 
@@ -602,14 +608,17 @@ def rk4_plant_discussion(s: Part2Summary) -> list:
 
 
 def short_window_discussion(s: Part2Summary) -> list:
-    """The fast group of Fig. 11, where the last re-plans' shrunk windows make one."""
+    """Fig. 11's fast re-plans, where the last steps' shrunk windows make them."""
     w = s.short_windows
-    if not w or w["median_ms"] >= 0.8 * w["rest_median_ms"]:
+    if not w:
         return []
-    return ["The separate group of fast re-plans in [#fig:part2_step_times] is the last ones: "
-            "over the last {part2.short_windows.steps} steps the window has shrunk to at most "
-            "as many steps, and a re-plan takes {part2.short_windows.median_ms:.2f} ms at the "
-            "median, against {part2.short_windows.rest_median_ms:.2f} ms before."]
+    return ["The fast re-plans at the left of [#fig:part2_step_times] are the last ones: the "
+            "{part2.short_windows.count} re-plans faster than every one before the window "
+            "starts to shrink (at step {part2.short_windows.shrink_from}) come from step "
+            "{part2.short_windows.first} on, where the window has at most "
+            "{part2.short_windows.window} steps, and take {part2.short_windows.median_ms:.2f} "
+            "ms at the median, against {part2.short_windows.rest_median_ms:.2f} ms for the "
+            "others."]
 
 
 def goal_discussion(s: Part2Summary, dt: float) -> list:

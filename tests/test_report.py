@@ -374,7 +374,7 @@ def test_part1s_late_manoeuvre_is_what_the_plan_does(written):
     tilted = t[np.argmax(tilt > part1.TILT_SAID_DEG)]
     with pdfplumber.open(written / "report.pdf") as pdf:
         text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
-    said = "The plan moves sideways late"
+    said = "Most of the plan's tilting comes late"
     expected = (i.size > 0 and excess[0] > 0 and excess[-1] < 0 and tilt.max() > 5
                 and tilted >= 4.0)
     assert (said in text) == expected
@@ -382,12 +382,13 @@ def test_part1s_late_manoeuvre_is_what_the_plan_does(written):
         return
     cross = t[i[0]] + (t[1] - t[0]) * excess[i[0]] / (excess[i[0]] - excess[i[0] + 1])
     spread = U.max(axis=1) - U.min(axis=1)
-    for number in (f"until {tilted:.2f} s and most, {tilt.max():.1f} degrees, at "
-                   f"{t[np.argmax(tilt)]:.2f} s",
+    for number in (f"until {tilted:.2f} s, and on that small tilt",
+                   f"it tilts most, {tilt.max():.1f} degrees, at {t[np.argmax(tilt)]:.2f} s",
                    f"from {excess[0]:.3f} N above the weight at the start to {-excess[-1]:.3f} "
                    f"N below it at the end", f"weight at {cross:.2f} s",
                    f"part by up to {spread[t >= t[-1] + t[1] - part1.LAST_S].max():.3f} N, "
-                   f"against {spread[t < t[-1] / 2].max():.3f} N in the first half"):
+                   f"to level the body", f"against {spread[t < t[-1] / 2].max():.3f} N in "
+                   f"the first half"):
         assert number in text, number
     line = np.polyval(np.polyfit(t, excess, 1), t)
     linear = np.abs(excess - line).max() <= 0.02 * (excess[0] - excess[-1])
@@ -421,16 +422,22 @@ def test_part2s_goal_aimed_mpc_sentence_is_its_run(written):
 
 
 def test_part2s_fast_replans_are_the_shrunk_windows(written):
-    """The sentence on Fig. 11's fast group, from the saved re-plan times."""
+    """The sentence on Fig. 11's fast re-plans, from the saved re-plan times: those of the
+    last H steps faster than every one before."""
     with np.load(written / "trajectory_part2.npz") as z:
         ms = 1e3 * z["mpc_step_time_s"]
-    n = part2.SHORT_WINDOW
-    last, rest = np.median(ms[-n:]), np.median(ms[:-n])
+    start = len(ms) - SHORT["part2"]["horizon"]
+    fast = [t for t in range(start, len(ms)) if ms[t] < ms[:start].min()]
     with pdfplumber.open(written / "report.pdf") as pdf:
         text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
-    said = (f"over the last {n} steps the window has shrunk to at most as many steps, and a "
-            f"re-plan takes {last:.2f} ms at the median, against {rest:.2f} ms before")
-    assert (said in text) == (SHORT["part2"]["horizon"] > n and last < 0.8 * rest)
+    said = "The fast re-plans at the left of"
+    assert (said in text) == (len(fast) >= 5)
+    if len(fast) >= 5:
+        rest = np.delete(ms, fast)
+        assert (f"the {len(fast)} re-plans faster than every one before the window starts to "
+                f"shrink (at step {start}) come from step {fast[0]} on, where the window has "
+                f"at most {len(ms) - fast[0]} steps, and take {np.median(ms[fast]):.2f} ms at "
+                f"the median, against {np.median(rest):.2f} ms") in text
 
 
 def test_part2s_start_up_thrusts_are_the_runs(written, parts):
