@@ -412,7 +412,7 @@ TEXT = [
     "the barrier state has no value, and a rollout through such a state fails (for $B = "
     "1/h$ alone the value inside would be finite), so every state of an accepted path, at "
     "each time step, is strictly safe. The augmented state $\\zeta_{t+1} = (f(x_t, u_t), "
-    "w_{t+1})$ is the sheet's $g(\\zeta_t, u_t)$, and DDP runs on it unchanged.",
+    "w_{t+1})$ is the sheet's augmented system, and DDP runs on it unchanged.",
     "The sheet's three barrier functions are $B = -\\log h$ (log), $B = 1/h$ (inverse) "
     "and $B = -\\log(h/(h+1))$ (log-ratio); the spheres enter through one barrier state "
     "on the product $h_1 h_2 h_3$ or through one state per sphere. The main solution uses "
@@ -602,8 +602,9 @@ def first_step_sentence(p: dict) -> str:
 VARIANT_DISCUSSION = [
     "The barrier functions differ far from the spheres ([#tab:variants] and "
     "[#fig:part3_barriers]). "
-    "$1/h$ and $-\\log(h/(h+1))$ tend to 0 as $h$ grows: their barrier states only act "
-    "near a sphere, and on the product both give nearly the same path (part-1 cost "
+    "$1/h$ and $-\\log(h/(h+1))$ tend to 0 as $h$ grows, so away from the spheres their "
+    "barrier states level off at $-B(h(x_g))$, which is small where $h(x_g)$ is large, as "
+    "on the product; there both give nearly the same path (part-1 cost "
     "{part3.variants.2.part1_cost:.4f} and {part3.variants.4.part1_cost:.4f}). $-\\log h$ "
     "has no such floor: its state $\\log(h(x_g)/h(x))$ is zero only where $h$ equals its "
     "value at the goal and grows both towards and away from the spheres, so the path is "
