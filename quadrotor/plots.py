@@ -230,14 +230,14 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
         ax.set_ylabel(f"{'xyz'[b]} (m)")
     top.set_title("top view (x, y)", pad=10)         # above the markers on the frame
     side.set_title("side view (x, z)", pad=10)
-    ax3.scatter(*start[:3], color="w", edgecolor="k", s=50, depthshade=False)
-    ax3.scatter(*goal[:3], color="k", marker="*", s=110, depthshade=False)
+    ax3.scatter(*start[:3], color="w", edgecolor="k", s=50, depthshade=False, clip_on=False)
+    ax3.scatter(*goal[:3], color="k", marker="*", s=110, depthshade=False, clip_on=False)
     ax3.set_xlim(*lim[0])
     ax3.set_ylim(*lim[1])
     ax3.set_zlim(*lim[2])
-    ax3.set_box_aspect([b - a for a, b in lim], zoom=1.15)
-    for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):     # few ticks: the 3D labels do not crowd
-        axis.set_major_locator(MaxNLocator(3))
+    ax3.set_box_aspect([b - a for a, b in lim], zoom=1.0)
+    for axis, n in ((ax3.xaxis, 3), (ax3.yaxis, 3), (ax3.zaxis, 4)):   # few: no crowding
+        axis.set_major_locator(MaxNLocator(n))
     ax3.set_xlabel("x (m)")
     ax3.set_ylabel("y (m)")
     ax3.set_zlabel("z (m)", labelpad=-1)
