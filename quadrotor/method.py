@@ -82,7 +82,8 @@ COST_AND_DDP = [
     "Each DDP iteration [@jacobson1970] expands the cost-to-go to second order along the current "
     "trajectory $(\\bar x_t, \\bar u_t)$. Backwards from $V_x = W_N (\\bar x_N - x_g)$, "
     "$V_{xx} = W_N$ at $t = N$, with $\\ell$ the running cost, every derivative taken at "
-    "step t and a prime marking step t+1:",
+    "step t and a prime marking step t+1 ($Q^\\mu$ in [#gains] are the regularized blocks "
+    "of [#regularization]):",
     "$$Q_x = \\ell_x + f_x^T V'_x, \\qquad Q_u = \\ell_u + f_u^T V'_x$$ #gradients",
     "$$Q_{xx} = \\ell_{xx} + f_x^T V'_{xx} f_x + V'_x \\cdot f_{xx}$$ #qxx",
     "$$Q_{ux} = \\ell_{ux} + f_u^T V'_{xx} f_x + V'_x \\cdot f_{ux}, \\qquad "

@@ -398,8 +398,9 @@ TEXT = [
     "$$\\kappa = \\frac{P \\chi_i^T}{\\gamma + \\chi_i P \\chi_i^T}, \\qquad "
     "d \\leftarrow d + \\kappa\\,(\\eta_i - \\chi_i d), \\qquad "
     "P \\leftarrow P - \\kappa\\,\\chi_i P$$ #rls",
-    "The next window "
-    "plans with $\\hat m = 1/(1/m + \\beta)$ and the force $\\hat f_e = \\hat m\\,a$. To tell "
+    "The next window plans with the estimated mass and force",
+    "$$\\hat m = \\frac{1}{1/m + \\beta}, \\qquad \\hat f_e = \\hat m\\,a$$ #estimated",
+    "To tell "
     "re-planning and estimation apart, the same MPC also runs without the estimate (its "
     "model the nominal one), and once on the undisturbed plant. The part-1 plan is applied "
     "on the same plant and noise open loop, and with its own DDP gains, $u_t = \\bar u_t + "

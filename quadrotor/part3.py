@@ -656,10 +656,11 @@ def route_discussion(s: Part3Summary) -> list:
         "The same task as a constrained problem, $h_i(x_t) \\geq 0$ at every state after "
         "the first and no barrier, is also solved by the solver's augmented-Lagrangian DDP "
         "(as in ALTRO [@howell2019]): each DDP solve minimizes part 1's cost plus, per "
-        "constraint, $\\frac{1}{2\\sigma}(\\max(0, \\nu - \\sigma h)^2 - \\nu^2)$, "
-        "the augmented Lagrangian of $h \\geq 0$ with multiplier $\\nu$ and penalty "
-        "$\\sigma$; after each solve $\\nu \\leftarrow \\max(0, \\nu - \\sigma h)$, and "
-        "$\\sigma$ grows unless the largest violation has fallen enough. From the hover "
+        "constraint, the augmented Lagrangian of $h \\geq 0$ with multiplier $\\nu$ and "
+        "penalty $\\sigma$, and after each solve the multiplier is updated:",
+        "$$\\frac{1}{2\\sigma}\\left(\\max(0, \\nu - \\sigma h)^2 - \\nu^2\\right), \\qquad "
+        "\\nu \\leftarrow \\max(0, \\nu - \\sigma h)$$ #augmented",
+        "while $\\sigma$ grows unless the largest violation has fallen enough. From the hover "
         "guess it ends at part-1 cost "
         "{part3.routes.1.part1_cost:.4f} after "
         "{part3.routes.1.iterations:#DDP iteration} in {part3.routes.1.solve_time_s:.2f} s: "
