@@ -109,18 +109,13 @@ def lean(X, plan_X, dt: float, rotation: str, wind, mass: float, g: float) -> di
             "needed": float(np.arctan(np.hypot(wind[0], wind[1]) / (mass * g)))}
 
 
-def least_times(main: mpc.MPCRun, seeded: list, seed: int) -> list | None:
-    """Time `main` by the lesser of its two timings where `seeded` repeats it (the same
-    seed, the same states): each re-plan's and the loop's wall time, as the machine's other
-    load only adds to them. The two timings' medians (ms) where it did, else None."""
+def repeat_medians(main: mpc.MPCRun, seeded: list, seed: int) -> list | None:
+    """The median re-plan times (ms) of `main` and of its repeat in `seeded` (the same seed,
+    the same states), each run timed once, as every other run is; None without a repeat."""
     again = next((r for k, r in seeded if k == seed), None)
     if again is None or not np.array_equal(again.X, main.X, equal_nan=True):
         return None
-    stats, other = main.controller.stats.step_time_s, again.controller.stats.step_time_s
-    medians = [1e3 * float(np.median(v)) for v in (stats, other)]
-    main.controller.stats.step_time_s = np.minimum(stats, other).tolist()
-    main.wall_s = min(main.wall_s, again.wall_s)
-    return medians
+    return [1e3 * float(np.median(r.controller.stats.step_time_s)) for r in (main, again)]
 
 
 def seed_runs(config: Config, problem, plan) -> list:
@@ -181,8 +176,8 @@ class Part2Summary:
     tracking_lqr: RunSummary = None         # the plan with time-varying LQR gains (Q > 0)
     tracking_Q: list = None                 # their state weights
     lean: dict = None                       # the MPC's tilt off the plan's into the wind
-    timed_twice_ms: list = None             # mpc's times, the lesser of its two timings:
-    #                                         their medians (ms), the run's and its repeat's
+    timed_twice_ms: list = None             # median re-plan times (ms) of mpc and of its
+    #                                         repeat as the spread's first seed
     mpc_goal: mpc.MPCSummary = None         # the same MPC aimed at the goal, window to t_f
     short_windows: dict = None              # Fig. 11's fast re-plans, in the shrunk windows
     mpc_rk4_plant: mpc.MPCSummary = None    # the same MPC on a plant stepped by RK4
@@ -235,7 +230,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
     rk4 = None if config.model.integrator == "rk4" else \
         mpc.run_mpc(config, prob, plan, progress, plant_integrator="rk4")
     seeded = seed_runs(config, prob, plan)
-    repeated = least_times(m, seeded, c.seed)
+    repeated = repeat_medians(m, seeded, c.seed)
     main = m.summary(config, prob.goal, N)
     s = Part2Summary(ends["open_loop"], ends["feedback"], main,
                      Disturbances(c.disturbances, c.mass_scale, c.inertia_scale, list(c.wind),
@@ -442,11 +437,10 @@ TABLES = [
          "{part2.mpc_cold.final_speed_mps:.1cm}/s", "{part2.mpc_cold.diverged_at_s:.2s}"]]),
     Table("The offset-free MPC in numbers", ["quantity", "value"], [
         ["time per re-plan", "median {part2.mpc.step_time_ms.p50:.2f} ms, 99th percentile "
-         "{part2.mpc.step_time_ms.p99:.2f} ms, largest {part2.mpc.step_time_ms.max:.2f} ms"
-         "TWICE"],
+         "{part2.mpc.step_time_ms.p99:.2f} ms, largest {part2.mpc.step_time_ms.max:.2f} ms"],
         ["real-time factor", "{part2.mpc.realtime_factor:.1f} (the simulated time over the "
          "wall time of the whole loop: re-plans, estimator, plant simulation and "
-         "bookkeepingAGAIN)"],
+         "bookkeeping)"],
         ["failed re-plans", "{part2.mpc.replan_failures} (each keeps the previous policy)"],
         ["estimated mass", "{part2.mpc.estimated_mass_kg:.4f} kg (the model's 0.5 kg times "
          "{part2.disturbances.mass_scale} is the plant's)"],
@@ -454,15 +448,9 @@ TABLES = [
 ]
 
 def tables(s: Part2Summary) -> list:
-    """The part's tables, Table 7 saying how its times were taken."""
-    twice = (" (each re-plan is timed twice, here and where the next table runs it again "
-             "as its first seed; the lesser time is kept, as other load on the machine only "
-             "adds time)"
-             if s.timed_twice_ms else "")
-    again = "; the lesser of the two runs' times" if s.timed_twice_ms else ""
+    """The part's tables, the spread's caption saying where its first seed's timing moved."""
     absent = [] if s.mpc_rk4_plant is not None else ["part2.mpc_rk4_plant."]   # rk4 model
-    out = [replace(t, rows=[[c.replace("TWICE", twice).replace("AGAIN", again) for c in r]
-                            for r in t.rows if not any(a in c for a in absent for c in r)])
+    out = [replace(t, rows=[r for r in t.rows if not any(a in c for a in absent for c in r)])
            for t in TABLES]
     medians = s.timed_twice_ms
     repeat = ("; the same re-plans took {part2.timed_twice_ms.0:.2f} ms at the median in the "
@@ -771,9 +759,7 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
                          "Part 2: MPC planning time per step", "part2_step_times",
                          "Histogram of the wall time of each re-plan of the offset-free MPC "
                          "(estimate, warm start, DDP, first control), on a log scale, against "
-                         "the real-time budget of one step"
-                         + (", each the lesser of its two timings ([#tab:mpc_numbers])"
-                            if s.timed_twice_ms else "") + "."),
+                         "the real-time budget of one step."),
     ]
     if s.tradeoff:
         out.append(plots.tradeoff(s.tradeoff, s.horizon, s.iterations,
