@@ -26,9 +26,9 @@ MODEL = [
     "$$I_{yy}\\dot q = \\frac{\\sqrt{2}}{2} l\\,(u_3 + u_4 - u_1 - u_2) "
     "+ (I_{zz} - I_{xx})\\,p r$$ #pitch",
     "$$I_{zz}\\dot r = k_\\tau\\,(u_1 + u_4 - u_2 - u_3)$$ #yaw",
-    "where $e_3 = (0, 0, 1)$, $f_e$ is a constant external force (zero in the plan; the "
-    "wind of part 2's plant), $E$ is the Euler-rate matrix of the sheet's eq. 10, and the "
-    "parameters are the sheet's: "
+    "where $e_3 = (0, 0, 1)$ and $E$ is the Euler-rate matrix of the sheet's eq. 10. The "
+    "force $f_e$ is a constant external force. It is zero in the plan, and it is the wind of "
+    "part 2's plant. The parameters are the sheet's: "
     "mass $m$ = {part1.problem.params.m} kg, arm $l$ = {part1.problem.params.l} m, inertias "
     "$I_{xx}$ = {part1.problem.params.Ixx}, $I_{yy}$ = {part1.problem.params.Iyy} and "
     "$I_{zz}$ = {part1.problem.params.Izz} kg m$^2$, rotor torque constant $k_\\tau$ = "
@@ -38,12 +38,13 @@ MODEL = [
 ROTATION = {
     "transposed":
         "The sheet prints the inertial-to-body matrix $C = R_1(\\phi) R_2(\\theta) "
-        "R_3(\\psi)$ and calls it $R$; its entry in row 3, column 2 has a typo ($\\sin\\phi "
-        "\\sin\\psi$ where $\\sin\\phi \\cos\\psi$ belongs). The body-to-inertial $R$ used "
-        "here is $C^T$ with the typo fixed, so the thrust points along $R e_3 = (\\cos\\phi "
+        "R_3(\\psi)$ and calls it $R$. Its entry in row 3, column 2 has a typo: $\\sin\\phi "
+        "\\sin\\psi$ where $\\sin\\phi \\cos\\psi$ belongs. The body-to-inertial $R$ used "
+        "here is $C^T$ with the typo fixed. This is the only reading that is orthonormal and "
+        "agrees with the sheet's Euler-rate equation. The thrust then points along "
+        "$R e_3 = (\\cos\\phi "
         "\\sin\\theta \\cos\\psi + \\sin\\phi \\sin\\psi,\\ \\cos\\phi \\sin\\theta "
-        "\\sin\\psi - \\sin\\phi \\cos\\psi,\\ \\cos\\phi \\cos\\theta)$: the only "
-        "reading that is orthonormal and agrees with the sheet's Euler-rate equation.",
+        "\\sin\\psi - \\sin\\phi \\cos\\psi,\\ \\cos\\phi \\cos\\theta)$.",
     "printed":
         "The rotation is the sheet's matrix $C = R_1(\\phi) R_2(\\theta) R_3(\\psi)$ exactly "
         "as printed, untransposed and with its typo in row 3, column 2 (a reading that is "
@@ -67,23 +68,24 @@ SEMI_WORDS = ("; $x^v$ are the velocity and body rates, $x^s$ the position and E
 COST_AND_DDP = [
     "The flight is discretized by {integration} of $\\Delta t$ = "
     "{part1.problem.dt} s over N = {part1.problem.N} steps ($t_f$ = "
-    "{part1.problem.tf_s} s), written $x_{t+1} = f(x_t, u_t)$ for $t = 0, \\ldots, N-1$, "
-    "with $F(x, u)$ the state's time derivative by [#translation] to [#yaw] (an $x$ with an "
-    "index, as $x_t$, $x_N$ or $x_g$, is the whole state; $x$ alone is the position's first "
-    "coordinate)SEMI:",
+    "{part1.problem.tf_s} s). An $x$ with an index, as $x_t$, $x_N$ or $x_g$, is the whole "
+    "state, while $x$ alone is the position's first coordinate. With $F(x, u)$ the state's "
+    "time derivative by [#translation] to [#yaw], a step is written $x_{t+1} = f(x_t, u_t)$ "
+    "for $t = 0, \\ldots, N-1$SEMI:",
     None,                                 # the integration scheme's equation
     "The plan minimizes, from the start ({part1.problem.x0}) m at rest to the goal "
     "$x_g$ at ({part1.problem.goal}) m at rest,",
     "$$J = \\sum_{t=0}^{N-1} \\left[\\frac{1}{2}\\|u_t - u_h\\|^2_{W_u} + \\frac{1}{2}"
     "\\|x_t - x_g\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_N - x_g\\|^2_{W_N}$$ #cost",
-    "with the diagonal weights $W_u$, $W_x$ and $W_N$ and $\\|\\cdot\\|^2_M$ the quadratic "
-    "form of $M$, with the hover thrust $u_h = m g / 4$ = {part1.problem.hover_thrust_N:.4f} N "
-    "per rotor as the control reference and hover thrust at every step as the first guess. "
-    "Each DDP iteration [@jacobson1970] expands the cost-to-go to second order along the current "
-    "trajectory $(\\bar x_t, \\bar u_t)$. Backwards from $V_x = W_N (\\bar x_N - x_g)$, "
-    "$V_{xx} = W_N$ at $t = N$, with $\\ell$ the running cost, every derivative taken at "
-    "step t and a prime marking step t+1 ($Q^\\mu$ in [#gains] are the regularized blocks "
-    "of [#regularization]):",
+    "Here $W_u$, $W_x$ and $W_N$ are diagonal weights, and $\\|\\cdot\\|^2_M$ is the "
+    "quadratic form of $M$. The control reference is the hover thrust $u_h = m g / 4$ = "
+    "{part1.problem.hover_thrust_N:.4f} N per rotor. The first guess is hover thrust at every "
+    "step.",
+    "Each DDP iteration [@jacobson1970] expands the cost-to-go to second order along the "
+    "current trajectory $(\\bar x_t, \\bar u_t)$. The backward pass starts from "
+    "$V_x = W_N (\\bar x_N - x_g)$ and $V_{xx} = W_N$ at $t = N$. In it, $\\ell$ is the "
+    "running cost, every derivative is taken at step t, and a prime marks step t+1. The "
+    "blocks $Q^\\mu$ in [#gains] are the regularized ones of [#regularization]:",
     "$$Q_x = \\ell_x + f_x^T V'_x, \\qquad Q_u = \\ell_u + f_u^T V'_x$$ #gradients",
     "$$Q_{xx} = \\ell_{xx} + f_x^T V'_{xx} f_x + V'_x \\cdot f_{xx}$$ #qxx",
     "$$Q_{ux} = \\ell_{ux} + f_u^T V'_{xx} f_x + V'_x \\cdot f_{ux}, \\qquad "
@@ -99,9 +101,11 @@ COST_AND_DDP = [
     "$$Q^\\mu_{uu} = Q_{uu} + \\mu I,\\ Q^\\mu_{ux} = Q_{ux} \\qquad \\mathrm{or} \\qquad "
     "Q^\\mu_{uu} = Q_{uu} + \\mu f_u^T f_u,\\ Q^\\mu_{ux} = Q_{ux} + \\mu f_u^T f_x$$ "
     "#regularization",
-    "and the pass is accepted when $\\lambda_{min}(Q^\\mu_{uu}) > \\underline{\\lambda}$ = XI "
-    "at every step: the Cholesky factorization of $Q^\\mu_{uu} - \\underline{\\lambda} I$ "
-    "succeeds. The schedule of $\\mu$ is Tassa, Erez and Todorov's [@tassa2012]. It starts "
+    "A pass is accepted when $\\lambda_{min}(Q^\\mu_{uu}) > \\underline{\\lambda}$ = XI "
+    "at every step. The test is a Cholesky factorization of "
+    "$Q^\\mu_{uu} - \\underline{\\lambda} I$, which succeeds exactly when this holds. The "
+    "schedule of "
+    "$\\mu$ is Tassa, Erez and Todorov's [@tassa2012]. It starts "
     "at $\\mu$ = MU_INIT and $\\delta$ = 1, with $\\delta_0$ = MU_FACTOR and $\\mu_{min}$ "
     "= MU_MIN:",
     "$$\\mathrm{fail:}\\ \\delta \\leftarrow \\max(\\delta_0, \\delta\\delta_0),\\ "
@@ -109,30 +113,35 @@ COST_AND_DDP = [
     "\\leftarrow \\min(\\delta_0^{-1}, \\delta/\\delta_0),\\ \\mu \\leftarrow \\mu\\delta\\ "
     "\\mathrm{or}\\ 0$$ #schedule",
     "where an accepted step sets $\\mu$ to 0 once $\\mu\\delta$ falls below $\\mu_{min}$. A "
-    "failed pass is repeated at the new $\\mu$, and the solve stops past $\\mu_{max}$ = "
-    "MU_MAX. METHOD_SENTENCE The pass also gives the reductions the quadratic model expects,",
+    "failed pass is repeated at the new $\\mu$. The solve stops when $\\mu$ passes "
+    "$\\mu_{max}$ = MU_MAX.",
+    "METHOD_SENTENCE",
+    "The backward pass also gives the reductions that its quadratic model expects:",
     "$$\\Delta V_1 = \\sum_{t=0}^{N-1} k_t^T Q_u, \\qquad \\Delta V_2 = \\frac{1}{2} "
     "\\sum_{t=0}^{N-1} k_t^T Q_{uu} k_t$$ #expected",
-    "The forward pass is the line search of the sheet's eq. 19 and Algorithm 2: for "
-    "$\\epsilon = 1, \\frac{1}{2}, \\frac{1}{4}, \\ldots, 2^{-EPS_LAST}$ in turn, roll out",
+    "The forward pass is the line search of the sheet's eq. 19 and Algorithm 2. For "
+    "$\\epsilon = 1, \\frac{1}{2}, \\frac{1}{4}, \\ldots, 2^{-EPS_LAST}$ in turn, it rolls "
+    "out",
     "$$\\tilde u_t = \\bar u_t + \\epsilon\\,k_t + K_t\\,(\\tilde x_t - \\bar x_t), \\qquad "
     "\\tilde x_{t+1} = f(\\tilde x_t, \\tilde u_t), \\qquad \\tilde x_0 = x_0$$ #linesearch",
-    "and accept the first step whose actual reduction $J(\\bar u) - J(\\tilde u)$ is more "
-    "than ACCEPT of the expected $-(\\epsilon \\Delta V_1 + \\epsilon^2 \\Delta V_2)$ from "
-    "[#expected]; when none is, $\\mu$ rises as after a failed pass. The iterations stop "
-    "when $\\mu$ is zero and the feed-forward step, the mean over $t$ of "
-    "$\\mathrm{max}_i\\, |k_{t,i}| / (|\\bar u_{t,i}| + 1)$, is below TOL_STEP, or when an "
-    "accepted step changes $J$ by less than TOL_COST of itself.",
+    "It accepts the first step whose actual reduction $J(\\bar u) - J(\\tilde u)$ is more "
+    "than ACCEPT of the expected one, $-(\\epsilon \\Delta V_1 + \\epsilon^2 \\Delta V_2)$ "
+    "from [#expected]. When it accepts none, $\\mu$ rises as after a failed pass.",
+    "The iterations stop in one of two ways. Either $\\mu$ is zero and the feed-forward "
+    "step is below TOL_STEP, the step being the mean over $t$ of "
+    "$\\mathrm{max}_i\\, |k_{t,i}| / (|\\bar u_{t,i}| + 1)$. Or an accepted step changes "
+    "$J$ by less than TOL_COST of itself.",
 ]
 
 METHODS = {       # how the method named by part1.method treats a pass that fails
-    "hybrid": "The method used here, hybrid DDP, falls back on Gauss-Newton passes while "
-              "it must. A Gauss-Newton pass drops the second-order dynamics terms $V'_x "
-              "\\cdot f_{xx}$, $V'_x \\cdot f_{ux}$ and $V'_x \\cdot f_{uu}$. Where a full "
-              "pass finds some $Q_{uu}$ not positive definite at the current $\\mu$, it is "
-              "redone as a Gauss-Newton pass, and the passes stay Gauss-Newton while each "
-              "step is accepted and lowers the cost by at least HYBRID_PROGRESS of its value. "
-              "After that, every pass is full DDP.",
+    "hybrid": "The method used here is hybrid DDP, which falls back on Gauss-Newton passes "
+              "while it must. A Gauss-Newton pass, the pass of iLQR, drops the second-order "
+              "dynamics terms $V'_x \\cdot f_{xx}$, $V'_x \\cdot f_{ux}$ and "
+              "$V'_x \\cdot f_{uu}$. When a full pass finds some $Q_{uu}$ that is not "
+              "positive definite at the current $\\mu$, the pass is redone as a Gauss-Newton "
+              "pass. The passes stay Gauss-Newton while each step is accepted and lowers the "
+              "cost by at least HYBRID_PROGRESS of its value. After that, every pass is full "
+              "DDP.",
     "ddp": "Every pass keeps the second-order dynamics terms (full DDP).",
     "ilqr": "Every pass drops the second-order dynamics terms $V'_x \\cdot f_{xx}$, "
             "$V'_x \\cdot f_{ux}$ and $V'_x \\cdot f_{uu}$ (iLQR, a "

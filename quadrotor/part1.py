@@ -299,22 +299,23 @@ def integrator_discussion(rows: list, main: str = "euler") -> list:
         "F_1 = F(x_t, u_t),\\ F_{2,3} = F(x_t + \\frac{\\Delta t}{2} F_{1,2}, u_t),\\ "
         "F_4 = F(x_t + \\Delta t\\, F_3, u_t)$$ #rk4"]
     kept = ("" if main != "euler" else
-            " Explicit Euler stays the model of the plan: part 2's plant takes the same steps, "
-            "so this drift is not in what parts 2 and 3 measure, and a flight on the continuous "
-            "dynamics would plan on RK4, or leave the drift to feedback as part 2's re-plans "
-            "do.")
-    return [f"[#tab:integrators] plans part 1 again on each discretization of $F$: explicit "
-            f"Euler{cite('euler')}; semi-implicit Euler{cite('semi-implicit')}, which steps "
-            f"the velocity and body rates first and the position and Euler angles from the new "
-            f"ones; and the classical fourth-order Runge-Kutta method (RK4){cite('rk4')}, each "
-            f"thrust held over its step" + (":" if rk4 else "."), *rk4,
-            f"It flies each plan's thrusts on RK4 with a step {FLOWN_SUBSTEPS} times finer, as "
-            f"close to the continuous dynamics as these plans need. Explicit Euler's plan, "
-            f"flown, ends {q(e, 'flown_final_error_m:.2cm')} from the goal and strays up to "
-            f"{q(e, 'flown_deviation_m:.3gcm')} from the path it planned; RK4's ends "
-            f"{q(k, 'flown_final_error_m:.2cm')} away and strays {q(k, 'flown_deviation_m:.3gcm')}"
-            f", for {q(k, 'time_vs_euler:.1f')} times Euler's solve time "
-            f"({q(k, 'solve_time_s:.3g')} against {q(e, 'solve_time_s:.3g')} s)." + kept]
+            " Explicit Euler stays the model of the plan, because part 2's plant takes the "
+            "same steps. So this drift is not in what parts 2 and 3 measure. A flight on the "
+            "continuous dynamics would plan on RK4, or leave the drift to feedback, as part 2's "
+            "re-plans do.")
+    return [f"[#tab:integrators] plans part 1 again on three discretizations of $F$, each "
+            f"holding the thrust over its step. The first is explicit Euler{cite('euler')}. "
+            f"The second is semi-implicit Euler{cite('semi-implicit')}, which steps the "
+            f"velocity and body rates first, and then the position and Euler angles from the "
+            f"new ones. The third is the classical fourth-order Runge-Kutta method (RK4)"
+            f"{cite('rk4')}" + (":" if rk4 else "."), *rk4,
+            f"Each plan's thrusts are then flown on RK4 with a step {FLOWN_SUBSTEPS} times "
+            f"finer, which is as close to the continuous dynamics as these plans need. Explicit "
+            f"Euler's plan, flown, ends {q(e, 'flown_final_error_m:.2cm')} from the goal and "
+            f"strays up to {q(e, 'flown_deviation_m:.3gcm')} from the path it planned. RK4's "
+            f"plan ends {q(k, 'flown_final_error_m:.2cm')} away and strays "
+            f"{q(k, 'flown_deviation_m:.3gcm')}, for {q(k, 'time_vs_euler:.1f')} times Euler's "
+            f"solve time." + kept]
 
 
 WEIGHT_VARIANTS = (   # (label, W_N's factor, a running weight W_x on the position)
@@ -381,17 +382,16 @@ def weight_discussion(rows: list) -> list:
     less, more = ("less" if rows[i]["effort"] < main["effort"] else "more" for i in (1, 2))
     said = (f"[#tab:weights] solves part 1 under other weights. A tenth of $W_N$ ends "
             f"{q(1, 'final_position_error_m:.3cm')} from the goal at "
-            f"{q(1, 'final_speed_mps:.3cm')}/s, for {pct(1):.1%} {less} thrust effort; ten times "
-            f"$W_N$ ends {q(2, 'final_position_error_m:.3cm')} away, for {pct(2):.1%} {more}: "
-            f"$W_N$ sets the final error, at little cost in effort. A running weight on the "
-            f"distance to the goal pulls the plan towards it from the start: with $W_x$ = "
-            f"$10^{{-3}}$ on the position the thrust tilts past {TILT_SAID_DEG:g} degrees at "
-            f"{q(3, 'tilted_from_s:.2f')} s, against {q(0, 'tilted_from_s:.2f')} s, and the "
+            f"{q(1, 'final_speed_mps:.3cm')}/s, for {pct(1):.1%} {less} thrust effort. Ten times "
+            f"$W_N$ ends {q(2, 'final_position_error_m:.3cm')} away, for {pct(2):.1%} {more}. So "
+            f"$W_N$ sets the final error, at little cost in effort. A running weight $W_x$ on "
+            f"the distance to the goal pulls the plan towards it from the start. With $W_x$ = "
+            f"$10^{{-3}}$ on the position, the thrust tilts past {TILT_SAID_DEG:g} degrees at "
+            f"{q(3, 'tilted_from_s:.2f')} s instead of {q(0, 'tilted_from_s:.2f')} s, and the "
             f"effort is {rows[3]['effort'] / main['effort']:.1f} times that of part 1's "
-            "weights, "
-            f"{rows[4]['effort'] / main['effort']:.0f} times with $10^{{-2}}$. With $W_x$ = 0 "
-            "the plan spends its thrust only on reaching the goal at rest, and $W_N$ sets how "
-            "close.")
+            f"weights. With $10^{{-2}}$ it is {rows[4]['effort'] / main['effort']:.0f} times. "
+            "With $W_x$ = 0, as in part 1, the plan spends its thrust only on reaching the goal "
+            "at rest, and $W_N$ sets how close.")
     return [said]
 
 
@@ -433,12 +433,14 @@ def ablation_discussion(rows: list) -> list:
         parts += [f"{name(i)} stops after {key(i, 'iterations:#iteration')} at cost "
                   f"{key(i, 'cost:.4g')}" + ("" if why else f", because {key(i, 'stop_short')}")
                   for i in broke if i not in first]
-        said.append(f"{len(broke)} stop short of it{why}: " + "; ".join(parts))
+        other = "The other " if len(same) + len(broke) == len(rows) - 1 else ""
+        said.append(f"{other}{len(broke)} stop short of it{why}")
+        said += [p[0].upper() + p[1:] for p in parts]
     return ["[#tab:ablations] solves part 1 again without the line search, without "
             "regularization and without both. " + ". ".join(said)
-            + ". Without the line search a rejected full step can only raise the "
-            "regularization; without regularization a $Q_{uu}$ that is not "
-            "positive definite, or a full step that does not decrease J, ends the solve."]
+            + ". Without the line search, a rejected full step can only raise the "
+            "regularization. Without regularization, a $Q_{uu}$ that is not positive definite "
+            "ends the solve, and so does a full step that does not lower J."]
 
 
 ORDER_WORDS = ((1.8, "about quadratic"), (1.15, "superlinear"), (0.0, "linear"))
@@ -547,24 +549,23 @@ def manoeuvre_words(m: dict, tf: float) -> str:
     return (
         "Most of the plan's tilting comes late ([#fig:part1_states]). Its thrust tilts less "
         f"than {TILT_SAID_DEG:g} degrees from vertical until {{part1.manoeuvre.tilted_from_s:.2f}}"
-        " s, and on that small tilt the sideways speed builds slowly; it tilts most, "
-        "{part1.manoeuvre.tilt_peak_deg:.1f} degrees, at {part1.manoeuvre.tilt_peak_s:.2f} s, "
-        "braking. The cost weighs each rotor's thrust against "
-        "hover, so a sideways force costs only through the thrust's size: a sideways force "
-        "$F_h$ beside a vertical force $F_z$ raises the collective thrust $\\sum_i u_i$ by "
-        "about $F_h^2 / (2 F_z)$, which changes the cost in proportion to "
+        " s. On that small tilt the sideways speed builds slowly. The largest tilt, "
+        "{part1.manoeuvre.tilt_peak_deg:.1f} degrees, comes at {part1.manoeuvre.tilt_peak_s:.2f}"
+        " s, while braking. The reason is in the cost. It weighs each rotor's thrust against "
+        "hover, so a sideways force costs only through the size of the thrust. A sideways "
+        "force $F_h$ beside a vertical force $F_z$ raises the collective thrust "
+        "$\\sum_i u_i$ by about $F_h^2 / (2 F_z)$. That changes the cost in proportion to "
         "$\\sum_i u_i - m g$. The plan's collective thrust falls "
         + ("linearly, " if linear else "")
         + "from {part1.manoeuvre.above_start_N:.3f} N above the weight at the start to "
-        "{part1.manoeuvre.below_end_N:.3f} N below it at the end ([#fig:part1_thrusts]), "
-        "through the "
-        "weight at {part1.manoeuvre.crosses_s:.2f} s: the price falls along the flight to "
-        "zero there and below it after, where tilting even lowers the thrust term, and the "
-        "plan makes its large tilts, the last push and the braking, around and after that "
-        f"time. The rotors' differences are torques: in the last {LAST_S:g} s the thrusts "
-        "part by up to {part1.manoeuvre.spread_last_N:.3f} N, to level the body and stop its "
-        "rotation at the goal, against {part1.manoeuvre.spread_first_half_N:.3f} N in the "
-        "first half, where they set up the small early tilt.")
+        "{part1.manoeuvre.below_end_N:.3f} N below it at the end ([#fig:part1_thrusts]). It "
+        "crosses the weight at {part1.manoeuvre.crosses_s:.2f} s. So the price of a tilt falls "
+        "along the flight and reaches zero at that time. After it, a tilt even lowers the "
+        "thrust term. The plan makes its large tilts, the last push and the braking, around "
+        "and after that time. The differences between the rotors are torques. In the last "
+        f"{LAST_S:g} s the thrusts part by up to {{part1.manoeuvre.spread_last_N:.3f}} N, to "
+        "level the body and stop its rotation at the goal. In the first half they part by at "
+        "most {part1.manoeuvre.spread_first_half_N:.3f} N, to set up the small early tilt.")
 
 
 def gains_table(key: str = "part1", gains: dict = None):
@@ -714,42 +715,43 @@ ANSWERS = [(   # the report's Conclusion: the sheet's task, what was found
 
 DISCUSSION = [
     "The solver stopped after {part1.iterations:#iteration} in {part1.solve_time_s:.3f} s, "
-    "because {part1.stop}, with $J$ = {part1.cost:.6g}. The plan ends "
-    "{part1.final_position_error_m:.3cm} from the goal with a speed of "
-    "{part1.final_speed_mps:.3cm}/s ([#fig:part1_path3d]; its states and thrusts in "
-    "[#fig:part1_states] and [#fig:part1_thrusts]): the goal is a soft terminal cost, and "
-    "$W_N$ trades the remaining error against thrust effort over the whole flight. In "
-    "[#fig:part1_convergence] the cost gap $J - J^*$ ($J^*$ the final cost) falls by factors of "
-    "{part1.convergence.gap_factors:.3g} over the last iterations (the final one has "
-    "no gap, by definition): "
-    "{part1.convergence.in_words}, with every step accepted at "
-    "$\\epsilon = 1$ from iteration {part1.convergence.full_steps_from} on, after "
+    "because {part1.stop}. The cost is $J$ = {part1.cost:.6g}. The plan ends "
+    "{part1.final_position_error_m:.3cm} from the goal, at a speed of "
+    "{part1.final_speed_mps:.3cm}/s ([#fig:part1_path3d]). Its states are in "
+    "[#fig:part1_states] and its thrusts in [#fig:part1_thrusts]. The goal enters only the "
+    "terminal cost, so $W_N$ trades this last error against the thrust effort of the whole "
+    "flight.",
+    "[#fig:part1_convergence] shows how the solve converged. It took "
     "{part1.convergence.gauss_newton_passes:#Gauss-Newton pass|Gauss-Newton passes|no "
     "Gauss-Newton pass} and {part1.convergence.rejected_steps:#rejected iteration|rejected "
-    "iterations|no rejected iteration} (one whose line search accepted no step).SLOW_GN "
-    "MU_WORDS",
-    "The gains of the plan's feedback law $u_t = \\bar u_t + K_t (x_t - \\bar x_t)$, group "
-    "by group of states in [#tab:gains] and [#fig:part1_gains], start to double at "
-    "{part1.gains.first_doubled_s:.1f} s (those on {part1.gains.first_doubled}; the last group "
-    "doubles at {part1.gains.last_doubled_s:.1f} s) and peak between "
-    "{part1.gains.peaks_s.0:.2f} and {part1.gains.peaks_s.1:.2f} s; at the last step "
-    "GAIN_ENDS. These are the gains the "
+    "iterations|no rejected iteration}, an iteration being rejected when its line search "
+    "accepts no step.SLOW_GN From iteration {part1.convergence.full_steps_from} on, every "
+    "step is the full one, $\\epsilon = 1$. Over the last iterations the cost gap "
+    "$J - J^*$, with $J^*$ the final cost, falls by factors of "
+    "{part1.convergence.gap_factors:.3g}. (The final iteration has no gap, by definition.) "
+    "This is {part1.convergence.in_words}. MU_WORDS",
+    "[#tab:gains] and [#fig:part1_gains] give the size of the plan's feedback gains $K_t$ "
+    "in the law $u_t = \\bar u_t + K_t (x_t - \\bar x_t)$, group by group of states. The "
+    "gains on {part1.gains.first_doubled} are the first to double, at "
+    "{part1.gains.first_doubled_s:.1f} s, and the last group doubles at "
+    "{part1.gains.last_doubled_s:.1f} s. All peak between {part1.gains.peaks_s.0:.2f} and "
+    "{part1.gains.peaks_s.1:.2f} s. At the last step GAIN_ENDS. These are the gains the "
     "plan carries into part 2.",
     "The largest pitch along the plan is {part1.max_pitch_deg:.1f} degrees. The Euler "
-    "rates of eq. 10 are singular at $|\\theta| = 90$ degrees; as a guard, the model "
+    "rates of eq. 10 are singular at $|\\theta| = 90$ degrees. As a guard, the model "
     "treats a pitch beyond $\\theta_{max}$ = {part1.theta_max_deg:.0f} degrees as leaving "
-    "its domain, far from anything the plan needs.",
+    "its domain. That is far from anything the plan needs.",
 ]
 
 
 def discussion(s: Part1Summary, integrator: str) -> list:
     """Part 1's results in words: DISCUSSION's paragraphs, the sideways manoeuvre after the
-    first, then the ablations and the integrators."""
+    convergence, then the ablations and the integrators."""
     said = [t.replace("GAIN_ENDS", gain_ends(s.gains, integrator, s.problem.Qf))
              .replace("MU_WORDS", mu_words(s.convergence))
              .replace("SLOW_GN", slow_gauss_newton(s.convergence)) for t in DISCUSSION]
     late = manoeuvre_words(s.manoeuvre, s.problem.tf_s)
-    return (said[:1] + ([late] if late else []) + said[1:] + ablation_discussion(s.ablations)
+    return (said[:2] + ([late] if late else []) + said[2:] + ablation_discussion(s.ablations)
             + integrator_discussion(s.integrators, integrator) + weight_discussion(s.weights))
 
 
@@ -761,14 +763,13 @@ def mu_words(convergence: dict) -> str:
         Options().regularization == "control" else \
         "state regularization of the sheet's eqs. 21 and 22"
     if convergence["largest_mu"] == 0 and convergence["gauss_newton_passes"]:
-        return (f"The solve ran with the {kind}, which never acted: in the iterations where "
-                f"the full DDP pass's $Q_{{uu}}$ was not positive definite, the hybrid method "
-                f"took the Gauss-Newton pass at $\\mu$ = 0 instead; part 3 shows the "
-                f"regularization at work.")
+        return (f"The solve used the {kind}, but $\\mu$ never left 0. Where a full DDP pass "
+                f"found a $Q_{{uu}}$ that was not positive definite, the hybrid method took a "
+                f"Gauss-Newton pass instead. Part 3 shows the regularization at work.")
     if convergence["largest_mu"] == 0:
-        return (f"The solve ran with the {kind}, which never acted: every $Q_{{uu}}$ was "
-                f"positive definite at $\\mu$ = 0; part 3 shows it at work.")
-    return (f"The solve ran with the {kind}; $\\mu$ reached "
+        return (f"The solve used the {kind}, but $\\mu$ never left 0: every $Q_{{uu}}$ was "
+                f"positive definite without it. Part 3 shows it at work.")
+    return (f"The solve used the {kind}, and $\\mu$ reached "
             "{part1.convergence.largest_mu:.3g}.")
 
 
@@ -782,8 +783,8 @@ def slow_gauss_newton(convergence: dict) -> str:
             "{part1.convergence.gauss_newton_gaps.0:.2g} to "
             "{part1.convergence.gauss_newton_gaps.1:.2g} (iterations "
             "{part1.convergence.gauss_newton_span.0} to {part1.convergence.gauss_newton_span.1}"
-            "), their line search cutting the steps to as little as $\\epsilon$ = "
-            "{part1.convergence.gauss_newton_smallest_eps:g}: without the second-order "
+            "). Their line search cuts the steps to as little as $\\epsilon$ = "
+            "{part1.convergence.gauss_newton_smallest_eps:g}. Without the second-order "
             "dynamics terms, their quadratic model predicts the reduction poorly here.")
 
 
@@ -811,20 +812,20 @@ def gain_ends(gains: dict, integrator: str = "euler", Qf=None) -> str:
         same = None not in (x, y) and share_text(x) == share_text(y)
         return ka if same else f"{ka} and {kb}"
     said = (f"the gains on velocity and body rates are at {pair('velocity', 'body_rates')} of "
-            f"their peaks, those on position and Euler angles at "
+            f"their peaks, and those on position and Euler angles at "
             f"{pair('position', 'euler_angles')}")
     if integrator == "euler" and gains["position"]["end_share"] == 0:
         said += (". An explicit Euler step moves the position by the velocity of the step "
-                 "before, so the last thrust reaches the final state only through its velocity "
-                 "and rates, and its gain on the position is zero")
+                 "before. So the last thrust reaches the final state only through the velocity "
+                 "and the rates, and its gain on the position is zero")
         angles = gains["euler_angles"]["end_share"]
         if Qf is not None and angles is not None and angles < 0.01 \
                 and len(set(Qf[3:6])) == 1:
             said += (". The last thrust moves the final velocity along the thrust direction "
-                     "$R e_3$, and the angles only turn $R e_3$, at right angles to itself: "
-                     "with equal weights on the three velocities in $W_N$ that turn does not "
-                     "change the terminal cost to first order, and what is left of the gain "
-                     "on the angles is the small second-order term $V'_x \\cdot f_{ux}$ of "
+                     "$R e_3$. The angles only turn $R e_3$, at right angles to itself. With "
+                     "equal weights on the three velocities in $W_N$, that turn does not "
+                     "change the terminal cost to first order. What is left of the gain on "
+                     "the angles is the small second-order term $V'_x \\cdot f_{ux}$ of "
                      "[#quu]")
     return said
 

@@ -273,21 +273,21 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
     gaps = np.array(res.costs[:-1]) - res.cost
     gaps = gaps[gaps > 1e-15 * abs(res.cost)][-4:]
     factors = ", ".join(f"{f:.3g}" for f in gaps[:-1] / gaps[1:])
-    assert printed(f"falls by factors of {factors} over the last iterations") in text
+    assert printed(f"the final cost, falls by factors of {factors}. (The final") in text
     q = np.log(gaps[-1] / gaps[-2]) / np.log(gaps[-2] / gaps[-3])
     words = "about quadratic" if q >= 1.8 else "superlinear" if q >= 1.15 else "linear"
     assert f"{words} convergence (an order of {q:.2f}" in text
     gn = sum(r.gauss_newton for r in res.log)
-    assert (f"after {gn} Gauss-Newton pass" if gn else "after no Gauss-Newton pass") in text
+    assert (f"took {gn} Gauss-Newton pass" if gn else "took no Gauss-Newton pass") in text
     # the plateau: the Gauss-Newton passes after the first, by the iterates and steps
     steps = [(i, r) for i, r in enumerate(res.log) if r.gauss_newton and r.accepted]
     every = np.array(res.costs) - res.cost
     if len(steps) >= 2 and every[steps[0][0] + 1] < 10 * every[steps[-1][0] + 1]:
         assert printed(f"lower the gap only from {every[steps[0][0] + 1]:.2g} to "
                        f"{every[steps[-1][0] + 1]:.2g} (iterations {steps[1][1].iteration} to "
-                       f"{steps[-1][1].iteration}), their line search cutting the steps to as "
+                       f"{steps[-1][1].iteration}). Their line search cuts the steps to as "
                        f"little as") in text
-        assert f"= {min(r.eps for _, r in steps[1:]):g}: without" in text
+        assert f"= {min(r.eps for _, r in steps[1:]):g}. Without" in text
     else:
         assert "The Gauss-Newton passes after the first" not in text
     with np.load(written / "trajectory_part1.npz") as z:
@@ -305,11 +305,11 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
 
     def pair(a, b):                       # a pair at one share is said once
         return share[a] if share[a] == share[b] else f"{share[a]} and {share[b]}"
-    assert (f"start to double at {doubled:.1f} s (those on {names[first]}; the last group "
-            f"doubles at {max(when.values()):.1f} s) and peak between {peaks[0]:.2f} and "
-            f"{peaks[-1]:.2f} s; at the last step the gains on velocity and body rates are "
-            f"at {pair('velocity', 'rates')} of their peaks, those on position and Euler "
-            f"angles at {pair('position', 'euler')}") in text
+    assert (f"gains on {names[first]} are the first to double, at {doubled:.1f} s, and the "
+            f"last group doubles at {max(when.values()):.1f} s. All peak between "
+            f"{peaks[0]:.2f} and {peaks[-1]:.2f} s. At the last step the gains on velocity and "
+            f"body rates are at {pair('velocity', 'rates')} of their peaks, and those on "
+            f"position and Euler angles at {pair('position', 'euler')}") in text
     # The angles' gain is small because, at the last step, f_u^T W_N f_x has no angle
     # columns: R e3 turns at right angles to itself, and W_N weighs the velocities alike.
     # Central differences of the model's step at the plan's last state and thrust:
@@ -359,7 +359,7 @@ def test_part1s_weight_sweep_is_what_its_solves_did(written, parts):
             f"{100 * rows[1]['final_speed_mps']:.3f} cm/s, for "
             f"{abs(rows[1]['effort'] / rows[0]['effort'] - 1):.1%}") in text
     assert (f"effort is {rows[3]['effort'] / rows[0]['effort']:.1f} times that of part 1's "
-            f"weights, {rows[4]['effort'] / rows[0]['effort']:.0f} times") in text
+            f"weights. With it is {rows[4]['effort'] / rows[0]['effort']:.0f} times") in text
 
 
 def test_part1s_late_manoeuvre_is_what_the_plan_does(written):
@@ -382,13 +382,14 @@ def test_part1s_late_manoeuvre_is_what_the_plan_does(written):
         return
     cross = t[i[0]] + (t[1] - t[0]) * excess[i[0]] / (excess[i[0]] - excess[i[0] + 1])
     spread = U.max(axis=1) - U.min(axis=1)
-    for number in (f"until {tilted:.2f} s, and on that small tilt",
-                   f"it tilts most, {tilt.max():.1f} degrees, at {t[np.argmax(tilt)]:.2f} s",
+    for number in (f"until {tilted:.2f} s. On that small tilt",
+                   f"The largest tilt, {tilt.max():.1f} degrees, comes at "
+                   f"{t[np.argmax(tilt)]:.2f} s",
                    f"from {excess[0]:.3f} N above the weight at the start to {-excess[-1]:.3f} "
                    f"N below it at the end", f"weight at {cross:.2f} s",
                    f"part by up to {spread[t >= t[-1] + t[1] - part1.LAST_S].max():.3f} N, "
-                   f"to level the body", f"against {spread[t < t[-1] / 2].max():.3f} N in "
-                   f"the first half"):
+                   f"to level the body", f"In the first half they part by at most "
+                   f"{spread[t < t[-1] / 2].max():.3f} N"):
         assert number in text, number
     line = np.polyval(np.polyfit(t, excess, 1), t)
     linear = np.abs(excess - line).max() <= 0.02 * (excess[0] - excess[-1])
