@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from appkit.document import Table
 
+from . import swap
 from .figures import label
 from .metrics import FINAL_TURN_S, GOAL_TOLERANCE
 
@@ -17,33 +18,35 @@ ONE_ROBOT = [
     "\\sin\\psi_t, \\quad \\psi_{t+1} = \\psi_t + \\Delta t\\,\\omega_t$$ #unicycle",
     "$$v = \\frac{r_w}{2}(\\Omega_R + \\Omega_L), \\qquad \\omega = \\frac{r_w}{L}(\\Omega_R - "
     "\\Omega_L)$$ #wheels",
-    "with the heading $\\psi$, and the wheel radius $r_w$ = {robotarium.model.wheel_radius_m} "
+    "with the heading $\\psi$. The wheel radius $r_w$ = {robotarium.model.wheel_radius_m} "
     "m, the axle length $L$ = {robotarium.model.axle_length_m} m and the step $\\Delta t$ = "
-    "{robotarium.model.time_step_s} s of the simulator the testbed runs (Robotarium 2.1.0). "
-    "The 2020 release used locally has an axle of 0.105 m; as both move the robot by the "
-    "commanded $(v, \\omega)$, the axle changes only which $(v, \\omega)$ the wheel-speed "
-    "limit allows. That limit, "
-    "{robotarium.model.wheel_limit_radps} rad/s, is a box on the controls, handled by the "
-    "control-limited backward pass [@tassa2014], and barrier states keep the robot off the "
+    "{robotarium.model.time_step_s} s are the constants of the simulator the testbed runs, "
+    "Robotarium 2.1.0. The program turns the wheel speeds into $(v, \\omega)$ by "
+    "[#wheels], with this $L$, and sends $(v, \\omega)$. Every wheel speed in this section "
+    "is such a command. The simulator turns each command back into wheel speeds with its own "
+    "axle, clips those at the limit, and moves the robot by the result. In the 2020 release "
+    "used locally, that axle is 0.105 m. The wheel-speed "
+    "limit, {robotarium.model.wheel_limit_radps} rad/s, is a box on the controls, handled by "
+    "the control-limited backward pass [@tassa2014]. Barrier states keep the robot off the "
     "four walls and the obstacle. Each experiment is planned from the pose measured at its "
-    "start, before the robot moves; DRAWN",
-    "The task chosen here: from the pose ({robotarium.starts.0}) to ({robotarium.goals.0}) "
-    "(x and y in m, the heading in rad) in N = {robotarium.plan.N} steps "
-    "({robotarium.plan.horizon_s:.1f} s), AROUND, at the cost",
+    "start, before the robot moves. DRAWN",
+    "The task chosen here goes from the pose ({robotarium.starts.0}) to "
+    "({robotarium.goals.0}), with x and y in m and the heading in rad, in N = "
+    "{robotarium.plan.N} steps ({robotarium.plan.horizon_s:.1f} s), AROUND. Its cost is",
     "$$J = \\sum_{t=0}^{N-1} \\left(\\frac{1}{2}\\|\\xi_t - \\xi_g\\|^2_{W_x} + \\frac{1}{2}"
     "\\|u_t\\|^2_{W_u} + \\alpha \\|w_t\\|^2\\right) + \\frac{1}{2}\\|\\xi_N - \\xi_g\\|^2_{W_N} + "
     "\\alpha \\|w_N\\|^2$$ #unicyclecost",
-    "with the pose $\\xi_t = (x_t, y_t, \\psi_t)$ and the goal's $\\xi_g$, $W_x$ = "
+    "with the pose $\\xi_t = (x_t, y_t, \\psi_t)$, the goal's pose $\\xi_g$, $W_x$ = "
     "diag({robotarium.plan.Q}), $W_u$ = diag({robotarium.plan.R}), $W_N$ = "
-    "diag({robotarium.plan.Qf}), $\\alpha$ = {robotarium.plan.alpha} and $w$ its barrier "
-    "states, zero at the goal. The plan keeps the wheel speeds within "
-    "{robotarium.plan.wheel_margin:.0%} of their limit and is found in two stages: "
-    "{robotarium.plan.warmup_iterations:#Gauss-Newton iteration} on the same cost with $W_N$ "
-    "scaled by {robotarium.plan.warmup_scale} (a softer pull to the goal, under which the "
-    "path finds its way around the obstacle), then at most "
+    "diag({robotarium.plan.Qf}) and $\\alpha$ = {robotarium.plan.alpha}. The barrier states "
+    "$w$ are zero at the goal. The plan keeps the wheel speeds within "
+    "{robotarium.plan.wheel_margin:.0%} of their limit. It is found in two stages. The first "
+    "is {robotarium.plan.warmup_iterations:#Gauss-Newton iteration} on the same cost with "
+    "$W_N$ scaled by {robotarium.plan.warmup_scale}. Under that softer pull to the goal, the "
+    "path finds its way around the obstacle. The second stage is at most "
     "{robotarium.plan.max_iter:#iteration} of the hybrid DDP of part 1 on the full cost, "
     "from there. Each barrier state is the {robotarium.plan.barrier} barrier $B(h)$ of part "
-    "3 on one safety function $h$: the four walls of "
+    "3 on one safety function $h$. The four walls of "
     "the arena $[x_{min}, x_{max}] \\times [y_{min}, y_{max}]$ = "
     "[{robotarium.model.arena_m.0}, {robotarium.model.arena_m.1}] m $\\times$ "
     "[{robotarium.model.arena_m.2}, {robotarium.model.arena_m.3}] m kept at the robot's "
@@ -54,75 +57,73 @@ ONE_ROBOT = [
     "\\Delta_w, \\qquad h_o = \\|(x, y) - o\\|^2 - (\\rho_o + \\rho_r + \\Delta_o)^2$$ "
     "#unicyclesafety",
     "with $h_{w3}$ and $h_{w4}$ the same in $y$. The wheel-speed box changes the backward "
-    "pass of part 1 [@tassa2014]: the feed-forward gain solves a box QP, and the "
-    "feedback gains act only through the wheels it leaves off their bounds,",
+    "pass of part 1 [@tassa2014]. The feed-forward gain solves a box QP, and the "
+    "feedback gains act only through the wheels it leaves off their bounds:",
     "$$k_t = \\arg\\min_{\\|\\bar u_t + k\\|_\\infty \\leq \\Omega_{plan}} \\frac{1}{2}\\, "
     "k^T Q^\\mu_{uu} k + Q_u^T k, \\qquad K_t^f = -\\left[(Q^\\mu_{uu})_{ff}\\right]^{-1} "
     "Q^\\mu_{ux,f}, \\qquad K_t^c = 0$$ #boxqp",
-    "with $\\Omega_{plan}$ the planning limit, $f$ the wheels that $k_t$ leaves off their bounds "
-    "and $c$ the others (the rows of $K_t$ and the block of $Q^\\mu_{uu}$ they select).",
-    "The sheet's two experiments: feed-forward only (ff) replays the planned wheel speeds "
-    "$\\bar u_t$; feed-forward plus feedback (ffb) adds the DDP gains,",
+    "Here $\\Omega_{plan}$ is the planning limit, $f$ the wheels that $k_t$ leaves off their "
+    "bounds and $c$ the others. They select the rows of $K_t$ and the block of "
+    "$Q^\\mu_{uu}$.",
+    "The sheet asks for two experiments. Feed-forward only (ff) replays the planned wheel "
+    "speeds $\\bar u_t$. Feed-forward plus feedback (ffb) adds the DDP gains:",
     "$$u_t = \\mathrm{clip}\\left(\\bar u_t + K_t\\,(\\xi_t - \\bar \\xi_t),\\ "
     "\\pm\\Omega_{max}\\right)$$ #feedback",
     "with the heading error wrapped to $(-\\pi, \\pi]$ and each wheel speed clipped at the "
-    "limit $\\Omega_{max}$. They run here in the Robotarium's own Python simulator.",
+    "limit $\\Omega_{max}$. Both run here in the Robotarium's own Python simulator.",
 ]
 BETWEEN = [
-    "One session runs ff, then drives the robot back to its start on a plan of its own, "
-    "tracked with feedback (the middle row of [#tab:robotarium_runs], not an experiment), "
-    "then runs ffb.",
+    "One session runs ff, then drives the robot back to its start, then runs ffb. The drive "
+    "back follows a plan of its own, tracked with feedback. It is the middle row of "
+    "[#tab:robotarium_runs], not an experiment.",
 ]
 DISTURBED = [
-    "A simulator is ideal, so the local run adds seeded imperfections: the wheel speeds "
+    "A simulator is ideal, so the local run adds seeded imperfections. The wheel speeds "
     "(left, right) are scaled by ({robotarium.disturbance.wheel_scale}) and biased by "
-    "({robotarium.disturbance.wheel_bias}) rad/s, $(v, \\omega)$ carry noise of standard "
-    "deviations {robotarium.disturbance.velocity_noise.0} m/s and "
-    "{robotarium.disturbance.velocity_noise.1} rad/s, and the robot starts "
+    "({robotarium.disturbance.wheel_bias}) rad/s. The commands $(v, \\omega)$ carry noise of "
+    "standard deviations {robotarium.disturbance.velocity_noise.0} m/s and "
+    "{robotarium.disturbance.velocity_noise.1} rad/s. The robot starts "
     "{robotarium.disturbance.pose_offset.0} m, {robotarium.disturbance.pose_offset.1} m and "
     "{robotarium.disturbance.pose_offset.2} rad away from the chosen start pose in x, y "
-    "and heading (the first plan starts where the robot is).",
+    "and heading, and the first plan starts where the robot is.",
 ]
 
 UNDISTURBED = [     # the first paragraph of ONE_ROBOT_DISCUSSION, disturbances off
     "Without the disturbances the simulator steps the very model the plan was made on, "
-    "from the planned start, so feed-forward alone follows the plan: the tracking error "
+    "from the planned start. So feed-forward alone follows the plan. Its tracking error "
     "reaches {robotarium.ff.max_tracking_error_m:.2cm} (RMS "
-    "{robotarium.ff.rms_tracking_error_m:.2cm}) and the robot ends "
-    "{robotarium.ff.final_position_error_m:.2cm} from the goal; with the DDP gains it ends "
+    "{robotarium.ff.rms_tracking_error_m:.2cm}), and the robot ends "
+    "{robotarium.ff.final_position_error_m:.2cm} from the goal. With the DDP gains it ends "
     "{robotarium.ffb.final_position_error_m:.2cm} from it.",
 ]
 ONE_ROBOT_DISCUSSION = [
     "Feed-forward alone cannot correct anything. The wheel asymmetry and bias turn the "
-    "heading a little at every step, and a heading error turns into a position error that "
-    "grows with the distance driven ([#fig:robotarium_paths] and "
-    "[#fig:robotarium_states]): the tracking error ([#fig:robotarium_tracking_error]) reaches "
-    "{robotarium.ff.max_tracking_error_m:.2cm} (RMS {robotarium.ff.rms_tracking_error_m:.2cm}) "
-    "and the robot ends {robotarium.ff.final_position_error_m:.2cm} from the goal. With the "
-    "DDP gains the same disturbances are corrected as they arise: the tracking error stays "
-    "at {robotarium.ffb.rms_tracking_error_m:.2cm} RMS and the robot ends "
-    "{robotarium.ffb.final_position_error_m:.2cm} from the goal.",
-    "The feedback costs wheel-speed margin ([#fig:robotarium_commands]). The plan keeps the "
-    "wheels within a share of "
-    "their {robotarium.model.wheel_limit_radps} rad/s limit (its largest wheel speed, "
-    "replayed by ff, is "
-    "{robotarium.ff.max_wheel_speed_radps:.2f} rad/s); the corrections of ffb use part of "
-    "the rest, up to {robotarium.ffb.max_wheel_speed_radps:.2f} rad/sCLIPPED. The simulator, which "
-    "counts a robot outside the arena, a collision and a wheel speed over its limit, "
-    "counted COUNTED. Its collision counter knows only robots, so the clearance from the "
-    "obstacle is measured on the path: "
-    "{robotarium.ffb.min_obstacle_clearance_m:.3f} m between the robot's edge and the "
-    "obstacle with feedback, {robotarium.ff.min_obstacle_clearance_m:.3f} m without.",
+    "heading a little at every step. A heading error turns into a position error that "
+    "grows with the distance driven ([#fig:robotarium_paths] and [#fig:robotarium_states]). "
+    "The tracking error of ff ([#fig:robotarium_tracking_error]) reaches "
+    "{robotarium.ff.max_tracking_error_m:.2cm}. With the DDP gains, ffb "
+    "corrects the same disturbances as they arise, and its tracking error stays at "
+    "{robotarium.ffb.rms_tracking_error_m:.2cm} RMS. [#tab:robotarium_runs] gives both final "
+    "errors.",
+    "The feedback costs wheel-speed margin ([#fig:robotarium_commands]). The plan's largest "
+    "wheel speed, which ff replays, is {robotarium.ff.max_wheel_speed_radps:.2f} rad/s, "
+    "against the {robotarium.model.wheel_limit_radps} rad/s limit. The corrections of ffb use "
+    "part of the rest, up to {robotarium.ffb.max_wheel_speed_radps:.2f} rad/sCLIPPED. The "
+    "simulator counts a robot outside the arena, a collision and a wheel speed over its "
+    "limit. It counted COUNTED. Its collision counter knows only robots, so the clearance "
+    "from the obstacle is measured on the path. Between the robot's edge and the obstacle "
+    "it is {robotarium.ffb.min_obstacle_clearance_m:.3f} m with feedback and "
+    "{robotarium.ff.min_obstacle_clearance_m:.3f} m without.",
     "The sharp turn at the end of both runs ([#fig:robotarium_states] and "
-    "[#fig:robotarium_commands]) is the plan's own: in its last "
-    f"{FINAL_TURN_S:g} s ffb's plan turns the heading by "
+    "[#fig:robotarium_commands]) is the plan's own. In its last "
+    f"{FINAL_TURN_S:g} s, ffb's plan turns the heading by "
     "{robotarium.ffb.plan_final_turn_rad:.2f} rad, at up to "
     "{robotarium.ffb.plan_final_turn_rate_radps:.2f} rad/s, to the goal's. The goal's "
-    "heading enters the cost at the end, through $W_N$, and a unicycle moves only along its "
-    "heading, so the plan keeps the heading its path needs while distance remains and turns "
-    "where little is left.",
+    "heading enters the cost only at the end, through $W_N$. A unicycle moves only along its "
+    "heading. So the plan keeps the heading its path needs while distance remains, and "
+    "turns where little is left.",
     "These are the simulator's numbers. The same upload runs on the testbed, whose wheels "
-    "and camera-measured poses this simulator does not model: the testbed's own run is not "
+    "and camera-measured poses this simulator does not model. The testbed's own run is not "
     "part of this report.",
 ]
 
@@ -195,9 +196,12 @@ RETURN_DISCUSSION = [
     "{fleet.return.min_pair_distance_m:.3f} m.",
 ]
 SWAP_DISCUSSION = [
-    "In the swap across a circle, where both solve the same problem, the planned robots keep "
+    "The swap across a circle is planned over {fleet.plan.swap_N} steps "
+    "({fleet.plan.swap_horizon_s:.1f} s), longer than the columns' N, because the robots "
+    f"pass one after another at the center ({swap.STEPS_PER_ROBOT} more steps per robot). "
+    "In that swap, where both solve the same problem, the planned robots keep "
     "{fleet.swap.min_pair_distance_m:.3f} m apart and end within "
-    "{fleet.swap.final_position_error_m:.2cm} of their goals; the certificates keep "
+    "{fleet.swap.final_position_error_m:.2cm} of their goals. The certificates keep "
     "{fleet.swap_certificates.min_pair_distance_m:.3f} m and end within "
     "{fleet.swap_certificates.final_position_error_m:.2cm}.",
 ]
@@ -239,7 +243,7 @@ def limits(disturbed: bool) -> list:
     """What the one-robot session does not show, for the Conclusion."""
     return ["The Robotarium runs here are in its Python simulator"
             + (", with wheel errors, noise and a pose offset added to it" if disturbed else "")
-            + "; the testbed runs the same planner from the uploaded program, outside this "
+            + ". The testbed runs the same planner from the uploaded program, outside this "
             "report."]
 
 
@@ -251,17 +255,17 @@ def answers(M: int, runs, clean: bool = False) -> list:
     return [("4. (bonus) DDP on the Robotarium: a unicycle, feed-forward only and "
              "feed-forward plus feedback, the planned path drawn on the floor",
              "Feed-forward alone ends {robotarium.ff.final_position_error_m:.2cm} from the "
-             "goal, with feedback {robotarium.ffb.final_position_error_m:.2cm}; the "
+             "goal, and with feedback {robotarium.ffb.final_position_error_m:.2cm}. The "
              f"simulator counted {COUNTED[clean]}. The upload draws the "
-             "planned path on the testbed's floor; this report draws the planned and "
-             "driven paths in its own figure, not the floor's.")]
+             "planned path on the testbed's floor. This report draws the planned and "
+             "driven paths in its own figure, not on the floor.")]
 
 
-DRAWN = {True: "the planned path, the start, the goal and the obstacle are drawn on the "
+DRAWN = {True: "The planned path, the start, the goal and the obstacle are drawn on the "
                "simulator's figure, which the testbed [@wilson2020] projects on the floor.",
-         False: "on the testbed [@wilson2020] the uploaded program draws the planned path, "
+         False: "On the testbed [@wilson2020] the uploaded program draws the planned path, "
                 "the start, the goal and the obstacle on the figure projected on the floor. "
-                "The runs of this report are in the simulator without its figure; the paths "
+                "The runs of this report are in the simulator without its figure. The paths "
                 "figure and the video draw the same path, start, goal and obstacle in their "
                 "own axes."}
 
@@ -286,9 +290,9 @@ COUNTED = {True: "no errors in either experiment",
                   "{robotarium.ffb.simulator_errors:errors} in ffb"}
 
 
-CLIPPED = {False: ", so the clip of [#feedback] never acts: each correction is the one its "
-                  "gains ask for",
-           True: ", at the limit, where the clip of [#feedback] cuts corrections short of "
+CLIPPED = {False: ". So the clip of [#feedback] never acts, and each correction is the one "
+                  "its gains ask for",
+           True: ", at the limit. There the clip of [#feedback] cuts corrections short of "
                  "what the gains ask"}
 
 
@@ -393,9 +397,9 @@ def captions(key: str, M: int, cfg, dt: float, runs) -> dict:
                           "experiment, over its own plan (black, dashed), made from the pose "
                           "measured at its start.",
                 "commands": "Commanded $v$, $\\omega$ and wheel speeds (left solid, right "
-                            "dash-dot) with the wheel-speed limit and the lower limit the plan "
-                            "keeps to (dotted); the commands stay within the "
-                            "wheel-speed limit (at most " + " and ".join(
+                            "dash-dot), with the wheel-speed limit and the planning limit, "
+                            "{robotarium.plan.wheel_margin:.0%} of it (dotted). The commands "
+                            "stay within the wheel-speed limit (at most " + " and ".join(
                                 f"{{robotarium.{n}.max_wheel_speed_radps:.2f}} rad/s in {n}"
                                 for n in ("ff", "ffb") if n in runs) + ")."}
     return {"paths": "Planned (dashed) and executed (solid) paths, each run in its color and "

@@ -49,7 +49,8 @@ class RobotariumSummary:
     model: dict                   # the unicycle's wheel radius, axle, step, wheel limit, the
     #                               robot's radius and the arena (xmin, xmax, ymin, ymax)
     plan: dict                    # the task chosen: N, horizon_s, Q, R, Qf, alpha, obstacles,
-    #                               the barrier and the clearances kept
+    #                               the barrier and the clearances kept; the swap's swap_N,
+    #                               swap_horizon_s where it ran
     experiments: dict = inline()  # {"ff" | "return" | "ffb" | "independent" |
     #                                "certificates": metrics.ExperimentSummary}
     margin_m: float | None = omit_if_none()   # between two robots' centres (several)
@@ -150,7 +151,9 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
               "warmup_iterations": cfg.plan.warmup_iterations,
               "max_iter": cfg.plan.max_iter, "wheel_margin": cfg.plan.wheel_margin,
               "barrier": cfg.plan.barrier, "wall_clearance_m": cfg.plan.wall_clearance,
-              "obstacle_clearance_m": cfg.plan.obstacle_clearance},
+              "obstacle_clearance_m": cfg.plan.obstacle_clearance,
+              **({"swap_N": swap.steps(cfg), "swap_horizon_s": swap.steps(cfg) * robot.time_step}
+                 if set(swap.RUNS) <= set(runs) else {})},
         experiments=summaries,
         margin_m=f.margin if M > 1 else None, planner=planner_of(cfg, M) if M > 1 else None,
         planners=planner_rows)
