@@ -828,3 +828,103 @@ def barrier_step(base, nx: int, P_base: int, h, n_h: int, P_h: int, barrier: int
                 out[nx + r] = w - p[P_group + n_h + r]
         _composed[key] = (base, h, step)
     return _composed[key][-1]
+
+
+
+
+@numba.njit(cache=True, error_model="numpy")
+def barrier_derivatives(Y, f_x, f_u, S, A, b, c, group_of, kind, second, R_ptr, R, cols_ptr,
+                        cols, base_ptr, base_a, base_e, base_pair, out_ptr, g_x, g_u, values):
+    """`core_ddp.barrier.BarrierDynamics.derivatives` for quadric safety functions h_i =
+    y^T A_i y + b_i . y + c_i of the support y = x+_S (Y [B, nx] the base's x+, S [s]),
+    written into g_x [B, n, n], g_u [B, n, m] and, where `second`, the barrier rows'
+    entries into values [B, E + out_ptr[q]] after the base model's E (already there).
+
+    Per step: each group's product H_r of its h_i (group_of [p]) with its gradient and
+    Hessian by the product rule; the rows beta_y (f_x, f_u)_S of B(H_r) (kind 0 log,
+    1 inverse, 2 log-ratio); each row's entries J_C^T beta_yy J_C + sum_a beta_y,a d2 f_a
+    over its columns C, in the layout of `BarrierDynamics._entry_layout` (by row r: R its
+    support rows, cols its columns in (x, u), the base entries on its rows with base_a
+    their row in S, base_e their column of values, base_pair their (j <= k) pair; its
+    pairs from E + out_ptr[r] on, the upper triangle by rows)."""
+    B, nx = Y.shape
+    s, p, m = S.shape[0], A.shape[0], f_u.shape[2]
+    q, E = g_x.shape[1] - nx, values.shape[1] - out_ptr[-1]
+    h = np.empty(p)
+    G = np.empty((p, s))
+    H = np.empty(q)
+    Hy = np.empty((q, s))
+    Hyy = np.empty((q, s, s))
+    beta_y = np.empty(s)
+    byy = np.empty((s, s))
+    J = np.empty((s, nx + m))
+    for t in range(B):
+        for a in range(s):
+            for j in range(nx):
+                J[a, j] = f_x[t, S[a], j]
+            for j in range(m):
+                J[a, nx + j] = f_u[t, S[a], j]
+        for i in range(nx):
+            for j in range(nx):
+                g_x[t, i, j] = f_x[t, i, j]
+            for j in range(m):
+                g_u[t, i, j] = f_u[t, i, j]
+        g_x[t, :, nx:] = 0.0
+        for i in range(p):
+            v = c[i]
+            for j in range(s):
+                Ay = 0.0
+                for k in range(s):
+                    Ay += A[i, j, k] * Y[t, S[k]]
+                v += (Ay + b[i, j]) * Y[t, S[j]]
+                G[i, j] = 2.0 * Ay + b[i, j]
+            h[i] = v
+        H[:] = 1.0
+        Hy[:] = 0.0
+        Hyy[:] = 0.0
+        for i in range(p):                        # (H h)'' = H'' h + H' G^T + G H'^T + H 2A
+            r = group_of[i]
+            for j in range(s):
+                for k in range(s):
+                    Hyy[r, j, k] = Hyy[r, j, k] * h[i] + Hy[r, j] * G[i, k] \
+                        + G[i, j] * Hy[r, k] + H[r] * 2.0 * A[i, j, k]
+            for j in range(s):
+                Hy[r, j] = Hy[r, j] * h[i] + H[r] * G[i, j]
+            H[r] *= h[i]
+        for r in range(q):
+            x = H[r]
+            if kind == 0:
+                d1, d2 = -1.0 / x, 1.0 / x ** 2
+            elif kind == 1:
+                d1, d2 = -1.0 / x ** 2, 2.0 / x ** 3
+            else:
+                d1, d2 = -1.0 / x + 1.0 / (x + 1.0), 1.0 / x ** 2 - 1.0 / (x + 1.0) ** 2
+            for j in range(s):
+                beta_y[j] = d1 * Hy[r, j]
+            for col in range(nx + m):
+                v = 0.0
+                for j in range(s):
+                    v += beta_y[j] * J[j, col]
+                if col < nx:
+                    g_x[t, nx + r, col] = v
+                else:
+                    g_u[t, nx + r, col - nx] = v
+            if not second:
+                continue
+            for j in range(s):
+                for k in range(s):
+                    byy[j, k] = d2 * Hy[r, j] * Hy[r, k] + d1 * Hyy[r, j, k]
+            c0, n_c, e = cols_ptr[r], cols_ptr[r + 1] - cols_ptr[r], E + out_ptr[r]
+            for jj in range(n_c):                # J_C^T beta_yy J_C, upper triangle
+                for kk in range(jj, n_c):
+                    v = 0.0
+                    for ia in range(R_ptr[r], R_ptr[r + 1]):
+                        Ja = J[R[ia], cols[c0 + jj]]
+                        if Ja != 0.0:
+                            for ib in range(R_ptr[r], R_ptr[r + 1]):
+                                v += Ja * byy[R[ia], R[ib]] * J[R[ib], cols[c0 + kk]]
+                    values[t, e] = v
+                    e += 1
+            for ie in range(base_ptr[r], base_ptr[r + 1]):   # + sum_a beta_y,a d2 f_a
+                values[t, E + out_ptr[r] + base_pair[ie]] += \
+                    beta_y[base_a[ie]] * values[t, base_e[ie]]

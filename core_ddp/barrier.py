@@ -38,11 +38,21 @@ from .models import CompiledStep, Cost, Dynamics, constant_rows, contract_entrie
 from .policy import Policy
 
 try:  # the compiled barrier step, where numba is installed (not in the Robotarium upload)
-    from ._compiled import barrier_step, compile_generated, concat_h, quadric_h, quadric_parameters
+    from ._compiled import (
+        barrier_derivatives,
+        barrier_step,
+        compile_generated,
+        concat_h,
+        quadric_h,
+        quadric_parameters,
+    )
 except ImportError:
-    barrier_step = compile_generated = concat_h = quadric_h = quadric_parameters = None
+    barrier_derivatives = barrier_step = compile_generated = concat_h = quadric_h = \
+        quadric_parameters = None
 
 BARRIERS = ("log", "inverse", "log-ratio")
+LAYOUT = ("R_ptr", "R", "cols_ptr", "cols", "base_ptr", "base_a", "base_e", "base_pair",
+          "out_ptr")         # `_entry_layout`'s arrays, in the order the compiled kernel takes
 COMBINES = ("product", "each")
 
 
@@ -486,6 +496,8 @@ class BarrierDynamics(Dynamics):
         nx, S = self.nx, self._S
         X = Z[:, :nx]
         f_x, f_u, index_f, values_f = self.base.derivatives(X, U, second_order, compiled)
+        if compiled and barrier_derivatives is not None and self._A is not None:
+            return self._compiled_derivatives(X, U, f_x, f_u, index_f, values_f, second_order)
         if second_order:
             _, beta_y, beta_yy = self._beta_derivatives(self.base.f(X, U))
         else:
@@ -499,6 +511,63 @@ class BarrierDynamics(Dynamics):
             return g_x, g_u, None, None
         index, values = self._entries(f_x, f_u, np.asarray(index_f), values_f, beta_y, beta_yy)
         return g_x, g_u, index, values
+
+    def _compiled_derivatives(self, X, U, f_x, f_u, index_f, values_f, second_order):
+        """`derivatives` by the compiled kernel `_compiled.barrier_derivatives` (quadric
+        safety functions): the same blocks and entries, in the layout `_entry_layout`."""
+        S, B = self._S, X.shape[0]
+        index_f = np.asarray(index_f)
+        layout = self._entry_layout(np.concatenate([np.any(f_x[:, S] != 0, axis=0), np.any(
+            f_u[:, S] != 0, axis=0)], axis=1), index_f) if second_order else None
+        g_x, g_u = np.empty((B, self.n, self.n)), np.empty((B, self.n, self.m))
+        E = values_f.shape[1] if second_order else 0
+        values = np.empty((B, E + (layout["out_ptr"][-1] if layout else 0)))
+        values[:, :E] = values_f if second_order else 0.0
+        empty = np.zeros(1, dtype=np.int64)
+        barrier_derivatives(self.base.f(X, U), f_x, f_u, S, self._A_S, self._b_S, self._c,
+                            self._group_of, BARRIERS.index(self.barrier), second_order,
+                            *(layout[k] for k in LAYOUT) if layout else (empty,) * len(LAYOUT),
+                            g_x, g_u, values)
+        return (g_x, g_u) + ((layout["index"], values) if second_order else (None, None))
+
+    def _entry_layout(self, touched, index_f) -> dict:
+        """Where each barrier row's Hessian entries lie (`_entries` computes them in numpy),
+        for the columns `touched` [s, nx + m] by the support's Jacobian rows and the base
+        model's entries index_f [E, 3]; kept per (touched, index_f). As flat int64 arrays,
+        by row r: R (its support rows, positions in S), cols (its (x, u) columns), the base
+        entries on its rows (base_a: row in S, base_e: column of the base's values,
+        base_pair: their (j <= k) pair of cols), out_ptr (its first pair), and the whole
+        index [E + pairs, 3] in z = (x, w, u)."""
+        key = (touched.tobytes(), index_f.tobytes())
+        cache = self.__dict__.setdefault("_layouts", {})
+        if key in cache:
+            return cache[key]
+        nx, S = self.nx, self._S
+        parts = {k: [] for k in ("R", "cols", "base_a", "base_e", "base_pair")}
+        ptr = {k: [0] for k in ("R_ptr", "cols_ptr", "base_ptr", "out_ptr")}
+        index = [index_f]
+        for r in range(self.q):
+            R = self._row_support[r]
+            on_R = np.flatnonzero(np.isin(index_f[:, 0], S[R]))
+            cols = np.union1d(np.flatnonzero(touched[R].any(axis=0)), index_f[on_R, 1:].ravel())
+            j, k = np.searchsorted(cols, index_f[on_R, 1]), np.searchsorted(cols, index_f[on_R, 2])
+            c = len(cols)
+            parts["R"].append(R)
+            parts["cols"].append(cols)
+            parts["base_a"].append(np.searchsorted(S, index_f[on_R, 0]))
+            parts["base_e"].append(on_R)
+            parts["base_pair"].append(j * c - j * (j - 1) // 2 + (k - j))
+            for name, n_r in (("R_ptr", len(R)), ("cols_ptr", c), ("base_ptr", len(on_R)),
+                              ("out_ptr", c * (c + 1) // 2)):
+                ptr[name].append(ptr[name][-1] + n_r)
+            jj, kk = np.triu_indices(c)
+            index.append(np.stack([np.full_like(jj, nx + r), cols[jj], cols[kk]], axis=1))
+        index = np.concatenate(index).astype(np.int64)
+        index[:, 1:] += self.q * (index[:, 1:] >= nx)                # (x, u) -> (x, w, u)
+        layout = {k: np.concatenate(v).astype(np.int64) for k, v in parts.items()}
+        layout.update({k: np.array(v, dtype=np.int64) for k, v in ptr.items()}, index=index)
+        cache[key] = layout
+        return layout
 
     def jacobians(self, Z, U):
         return self.derivatives(Z, U, second_order=False)[:2]

@@ -74,6 +74,34 @@ def test_augmented_derivatives_match_central_differences(barrier, combine, base)
     assert_derivatives(check_dynamics(g, Z, U, h=1e-6), tol=1e-6)
 
 
+@pytest.mark.parametrize("barrier", ["log", "inverse", "log-ratio"])
+@pytest.mark.parametrize("combine", ["product", "each", [[0, 2], [1]]])
+@pytest.mark.parametrize("second_order", [True, False])
+def test_compiled_barrier_rows_are_the_numpy_ones(barrier, combine, second_order, monkeypatch):
+    """The compiled derivatives (a product rule per step) against the numpy ones (each
+    product's leave-one-out and leave-two-out factors): the same index, the same blocks
+    and entries to rounding, for every barrier, way of combining and pass kind."""
+    import core_ddp.barrier as module
+    if module.barrier_derivatives is None:
+        pytest.skip("numba is not installed")
+    g = BarrierDynamics(POINT_MASS, [DISC, Ball((1.0, 1.0), 0.3, (0, 1), 4, "disc2"),
+                                     HalfSpace([0.0, -1.0, 0.0, 0.0], -3.0, "wall")],
+                        GOAL, barrier, combine)
+    X = np.column_stack([rng.uniform(-3, -1, 50), rng.uniform(-2, 2, 50),
+                         rng.standard_normal((50, 2))])
+    Z, U = np.hstack([X, rng.standard_normal((50, g.q))]), rng.standard_normal((50, 2))
+    compiled = g.derivatives(Z, U, second_order)
+    monkeypatch.setattr(module, "barrier_derivatives", None)
+    numpy_rows = g.derivatives(Z, U, second_order)
+    for a, b in zip(compiled, numpy_rows):
+        if b is None:
+            assert a is None
+        elif b.dtype.kind == "i":
+            assert np.array_equal(a, b)
+        else:
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max())
+
+
 def test_barrier_costs_have_exact_derivatives():
     Z = rng.standard_normal((5, 6))
     U = rng.standard_normal((5, 2))
