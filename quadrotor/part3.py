@@ -28,7 +28,7 @@ from core_ddp.backward import backward_pass
 from core_ddp.barrier import BARRIERS, COMBINES
 from core_ddp.options import Options
 from core_ddp.rollout import rollout
-from core_ddp.solver import expand, in_words
+from core_ddp.solver import _Mu, expand, in_words
 
 from . import animation, mpc, plots
 from .config import Config
@@ -138,6 +138,7 @@ class Variant:
     regularization: str
     min_h: list
     final_position_error_m: float
+    repeated: bool = False       # first stopped at mu_max, solved again (`solve_barrier`)
 
 
 @dataclass
@@ -232,6 +233,29 @@ class AlphaRow:
     iterations: int
     converged: bool
     solve_time_s: float
+    failed_passes: int = None    # of the solve that gave the path (`extra_work`)
+    rejected_steps: int = None
+
+
+def extra_work(log, regularization: str) -> tuple[int, int]:
+    """The work of a solve that its iteration count leaves out, replayed from its log with the
+    solver's mu schedule: (backward passes that failed, line-search step sizes rejected).
+    Each record's mu is that of its pass that succeeded; every rise of mu below it is one
+    failed pass. An accepted step at eps_j follows j rejected ones; a rejected iteration
+    tried them all."""
+    opts = Options(regularization=regularization)
+    mu, failed, rejected = _Mu(opts), 0, 0
+    for r in log:
+        while float(mu) < r.mu:
+            mu.increase(0)
+            failed += 1
+        if r.accepted:
+            rejected += opts.eps.index(r.eps)
+            mu.decrease(0)
+        else:
+            rejected += len(opts.eps)
+            mu.increase(0)
+    return failed, rejected
 
 
 def check(config: Config):
@@ -291,7 +315,8 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
                                                         prob)
             Xa = b.result.X[:, :12]
             s.alphas.append(AlphaRow(a, float(prob.cost.total(Xa, b.result.U)), min(clearance(Xa)),
-                                     b.result.iterations, b.result.converged, b.solve_time_s))
+                                     b.result.iterations, b.result.converged, b.solve_time_s,
+                                     *extra_work(b.result.log, b.regularization)))
     summaries = {"part3": s}
     arrays = {"trajectory_part3.npz": dict(t=prob.t, X=X, W=res.X[:, 12:], U=res.U)}
     constrained = None
@@ -343,6 +368,7 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
         references=REFERENCES, answers=answers(s), parameters=PARAMETERS,
         discussion=discussion(s) + (VARIANT_DISCUSSION if c.compare else [])
         + (alpha_discussion(s) if s.alphas else []) + (route_discussion(s) if s.routes else [])
+        + timing_discussion(s)
         + (MPC_DISCUSSION if c.mpc else []),
         videos={"quadrotor_part3.mp4": lambda path: animation.animate(
             path, prob.t, X, main_key, "Part 3: around the spheres with barrier states",
@@ -352,17 +378,19 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
 
 def limits(s) -> list:
     """What part 3's results do not show, for the Conclusion, from its summary."""
-    out = ["The spheres are known exactly and stand still; the barrier states hold them off "
-           "at the time steps, checked between them on the straight segments."]
+    out = ["The spheres are known exactly and stand still. The barrier states hold the path "
+           "off them at the time steps. Between the steps, the path is checked only on the "
+           "straight segments that join them."]
     same = [i for i, r in enumerate(s.routes or [])
             if r.route == "constraints" and r.start == "the barrier-state path"]
     if same:
         i = same[0]
         touches = min(s.routes[i].clearance_m) <= 1e-6
-        out.append("The barrier keeps a margin: the barrier-state path costs "
-                   "{part3.routes.0.part1_cost:.4f} against "
+        out.append("The barrier keeps a margin. The barrier-state path costs "
+                   "{part3.routes.0.part1_cost:.4f}, against "
                    f"{{part3.routes.{i}.part1_cost:.4f}} for the constrained optimum on the "
-                   "same side of the spheres" + (", which touches one." if touches else "."))
+                   "same side of the spheres." + (" That optimum touches a sphere." if touches
+                                                  else ""))
     return out
 
 
@@ -375,7 +403,8 @@ def _variant(b: BarrierSolve, barrier, combine, prob) -> Variant:
     r = b.result
     return Variant(barrier, combine, float(r.cost), float(prob.cost.total(r.X[:, :12], r.U)),
                    r.iterations, r.converged, r.reason, b.solve_time_s, b.regularization,
-                   r.info["min_h"], final_errors(r.X[:, :12], prob.goal).final_position_error_m)
+                   r.info["min_h"], final_errors(r.X[:, :12], prob.goal).final_position_error_m,
+                   bool(b.note))
 
 
 def lines(s: Part3Summary) -> list[str]:
@@ -393,33 +422,38 @@ def lines(s: Part3Summary) -> list[str]:
 
 
 TEXT = [
-    "Part 3 flies part 1's task (the same start, goal, horizon and step) around the sheet's "
-    "three spheres of radius $\\rho_i$ = 1 m, each safe set given by",
+    "Part 3 flies part 1's task around the sheet's three spheres. The start, goal, horizon "
+    "and step are part 1's. Each sphere has the radius $\\rho_i$ = 1 m, and its safe set is "
+    "given by",
     "$$h_i = \\|(x, y, z) - o_i\\|^2 - \\rho_i^2 > 0$$ #spheres",
-    "with centers $o_1$ = (2.2, 2.2, 1), $o_2$ = (0, -0.2, 0) and $o_3$ = (3, 0, 0.5) m. "
-    "(The sheet writes the second term of $h_1$ as $(q_y - 2.2)^2$; read here as $y$, the "
-    "position's second coordinate, as in $h_2$ and $h_3$.) The avoidance uses discrete "
-    "barrier states (DBaS [@almubarak2022]; the sheet's eqs. 15 to 17): a barrier state "
-    "$w$ is appended to the state, giving $\\zeta = (x, w)$, and propagated with the "
-    "dynamics, and the cost of every step, the last included, penalizes it,",
+    "with the centers $o_1$ = (2.2, 2.2, 1), $o_2$ = (0, -0.2, 0) and $o_3$ = (3, 0, 0.5) m. "
+    "The sheet writes the second term of $h_1$ as $(q_y - 2.2)^2$. It is read here as "
+    "$(y - 2.2)^2$, with $y$ the position's second coordinate, as in $h_2$ and $h_3$. "
+    "The avoidance uses discrete barrier states, DBaS [@almubarak2022], as in the sheet's "
+    "eqs. 15 to 17. A barrier state $w$ is appended to the state, which gives "
+    "$\\zeta = (x, w)$. The barrier state is propagated with the dynamics. The cost of "
+    "every step penalizes it, the last step included. The update and the costs are",
     "$$w_{t+1} = B(h(f(x_t, u_t))) - B(h(x_{g})), \\qquad "
     "\\ell(\\zeta_t, u_t) = c(x_t, u_t) + \\alpha\\,\\|w_t\\|^2, \\qquad "
     "\\ell_N(\\zeta_N) = c_N(x_N) + \\alpha\\,\\|w_N\\|^2$$ #barrierstate",
-    "with $\\alpha$ = {part3.alpha} and part 1's cost [#cost] as $c$ and $c_N$, so that "
-    "$w$ is zero at the goal. The barrier function $B$ blows up at the surface ($h \\to "
-    "0$), so a DDP step that would enter a sphere meets a rising cost. A rollout that does "
-    "enter one is rejected by the line search whatever $B$ is: wherever some $h \\leq 0$ "
-    "the barrier state has no value, and a rollout through such a state fails (for $B = "
-    "1/h$ alone the value inside would be finite), so every state of an accepted path, at "
-    "each time step, is strictly safe. The augmented state $\\zeta_{t+1} = (f(x_t, u_t), "
-    "w_{t+1})$ is the sheet's augmented system, and DDP runs on it unchanged.",
-    "The sheet's three barrier functions are $B = -\\log h$ (log), $B = 1/h$ (inverse) "
-    "and $B = -\\log(h/(h+1))$ (log-ratio); the spheres enter through one barrier state "
-    "on the product $h_1 h_2 h_3$ or through one state per sphere. The main solution uses "
-    "the {part3.barrier} barrier with {part3.barrier_states:#barrier state} "
-    "({part3.combine}), full DDP with {part3.regularization} regularization (should $\\mu$ "
-    "reach its limit, the solve starts again with the other regularization). Clearances are "
-    "distances to a sphere's surface, $\\|(x, y, z) - o_i\\| - \\rho_i$, in meters.",
+    "with $\\alpha$ = {part3.alpha}. Here $c$ and $c_N$ are part 1's cost [#cost], and $w$ "
+    "is zero at the goal. The barrier function $B$ blows up at a sphere's surface, where "
+    "$h \\to 0$. So a DDP step that would enter a sphere meets a rising cost. "
+    "The line search also rejects every rollout that enters a sphere, whatever $B$ is. "
+    "The barrier state has no value wherever some $h \\leq 0$, and a rollout through such "
+    "a state fails. This holds even for $B = 1/h$ alone, whose value inside a sphere would "
+    "be finite. So every state of an accepted path is strictly safe at its time step. "
+    "The augmented state $\\zeta_{t+1} = (f(x_t, u_t), w_{t+1})$ is the sheet's augmented "
+    "system, and DDP runs on it unchanged.",
+    "The sheet gives three barrier functions. They are $B = -\\log h$ (log), $B = 1/h$ "
+    "(inverse) and $B = -\\log(h/(h+1))$ (log-ratio). The spheres enter either through one "
+    "barrier state on the product $h_1 h_2 h_3$ (product) or through one state per sphere "
+    "(each). The main solution uses the {part3.barrier} barrier and the {part3.combine} "
+    "combination, with {part3.barrier_states:#barrier state}. It runs full DDP with "
+    "{part3.regularization} regularization. Should $\\mu$ reach its limit, the solve "
+    "starts again with the other kind of regularization. A clearance is a distance to a "
+    "sphere's surface, "
+    "$\\|(x, y, z) - o_i\\| - \\rho_i$, in meters.",
 ]
 
 def answers(s: Part3Summary) -> list:
@@ -427,9 +461,9 @@ def answers(s: Part3Summary) -> list:
     kept = "keeps every sphere clear at its time steps" if min(s.clearance_m) > 0 else \
         "enters a sphere"
     return [("3. Part 1's task around the sheet's three spheres with discrete barrier states",
-             f"The barrier-state path {kept}, at clearances ({{part3.clearance_m:.3f}}) m, "
-             "and ends {part3.final_position_error_m:.2cm} from the goal after "
-             "{part3.iterations:#iteration}.")]
+             f"The barrier-state path {kept}. Its clearances are "
+             "({part3.clearance_m:.3f}) m. It ends {part3.final_position_error_m:.2cm} from "
+             "the goal after {part3.iterations:#iteration}.")]
 
 
 PARAMETERS = [   # Appendix A's rows of part 3
@@ -519,22 +553,22 @@ def discussion(s: Part3Summary) -> list:
     closer = max(a - b for a, b in zip(s.clearance_m, s.segment_clearance_m))
     between = f"at most {closer * 1000:.1f} mm closer than at the steps"
     return [
-        f"The part-1 path {enters}: its clearances are "
-        "({part3.part1_clearance_m:.3f}) m, negative inside. The barrier-state path "
-        f"{kept}, ({{part3.clearance_m:.3f}}) m, and still ends "
-        "{part3.final_position_error_m:.3cm} from the goal, after "
-        "{part3.iterations:#iteration} in {part3.solve_time_s:.2f} s ({part3.stop}; each "
-        "iteration in [#fig:part3_convergence]), its states and thrusts in "
-        "[#fig:part3_states] and [#fig:part3_thrusts]." + overshoot_sentence(s) + " "
-        "Safety costs little: measured by part 1's cost, the safe path costs "
-        "{part3.part1_cost:.4f} against the unconstrained optimum {part3.part1_plan_cost:.4f}.",
-        "[#fig:part3_safety] draws each path's clearance to each sphere against time, and "
-        "[#fig:part3_barrier_states] the barrier states. "
-        "The barrier states see the path at its time steps only. On the straight segments "
-        "between consecutive steps (the path to first order; the longest is "
-        "{part3.longest_step_m:.2cm}) the clearances are "
-        + ("the same as at the steps to the millimeter." if closer < 5e-4 else
-           f"({{part3.segment_clearance_m:.3f}}) m, {between}."),
+        f"The part-1 path {enters}, as [#tab:spheres] shows. The barrier-state path {kept}. "
+        "It still ends {part3.final_position_error_m:.3cm} from the goal. The solve takes "
+        "{part3.iterations:#iteration} and {part3.solve_time_s:.2f} s. It stops because "
+        "{part3.stop}. [#fig:part3_convergence] shows each iteration. [#fig:part3_states] "
+        "and [#fig:part3_thrusts] show the path's states and thrusts." + overshoot_sentence(s)
+        + " Safety costs little. By part 1's cost, the safe path costs {part3.part1_cost:.4f}, "
+        "against {part3.part1_plan_cost:.4f} for the optimum that ignores the spheres.",
+        "[#fig:part3_safety] draws each path's clearance to each sphere against time. "
+        "[#fig:part3_barrier_states] draws the barrier states. The barrier states see the "
+        "path only at its time steps. To first order, the path between two consecutive steps "
+        "is the straight segment that joins them. The longest segment is "
+        "{part3.longest_step_m:.2cm}. "
+        + ("On the segments, the clearances are the same as at the steps, to the millimeter."
+           if closer < 5e-4 else
+           f"On the segments, the clearances are ({{part3.segment_clearance_m:.3f}}) m. "
+           f"That is {between}."),
         regularization_sentence(s),
     ]
 
@@ -549,31 +583,32 @@ def overshoot_sentence(s: Part3Summary) -> str:
     if abs(o["closest_s"][near] - o["at_s"]) > 0.5:
         return ""
     return (" Its y rises to {part3.overshoot.y_m:.2f} m at {part3.overshoot.at_s:.2f} s, "
-            "above the goal's, as it goes around $h_" + str(near + 1) + "$ (closest at "
-            "{part3.overshoot.closest_s." + str(near) + ":.2f} s) and comes back down to the "
-            "goal.")
+            "above the goal's. This happens as it goes around $h_" + str(near + 1) + "$, "
+            "to which it comes closest at {part3.overshoot.closest_s." + str(near) + ":.2f} "
+            "s. Then it comes back down to the goal.")
 
 
 def regularization_sentence(s: Part3Summary) -> str:
     """How the regularization ran, from `regularization_trace`."""
     rises = s.mu_rises or []
-    again = "it never rises again" if not rises else (
-        f"it rises again in iteration{'s' if len(rises) > 1 else ''} "
+    again = "It never rises again." if not rises else (
+        f"It rises again in iteration{'s' if len(rises) > 1 else ''} "
         f"{', '.join(map(str, rises[:-1]))}{' and ' if len(rises) > 1 else ''}{rises[-1]}, "
-        "where a pass failed below it")
-    zero = ("is zero from iteration {part3.mu_zero_from} of {part3.iterations} on"
-            if s.mu_zero_from is not None else "never returns to zero")
+        "because a pass failed below it there.")
+    zero = ("It is zero from iteration {part3.mu_zero_from} of {part3.iterations} on."
+            if s.mu_zero_from is not None else "It never returns to zero.")
     p = s.first_pass or {}
     cause = ("" if p.get("full_fails_at") is None or not p.get("gauss_newton_ok") else
-             " Along the hover guess, without regularization, the full pass finds $Q_{uu}$ "
+             " Without regularization, the full pass along the hover guess finds $Q_{uu}$ "
              "not positive definite at step {part3.first_pass.full_fails_at} of "
-             "{part3.first_pass.steps}, while a Gauss-Newton pass goes through: it is the "
-             "second-order term $\\sum_i V'_{x,i} \\nabla^2 f_i$ of the full pass that needs "
-             "the regularization.")
-    return ("The regularization does its work at the start ([#fig:part3_convergence], lower "
-            "panel): the backward passes of the first iteration find no positive-definite "
-            "$Q_{uu}$ until $\\mu$ reaches {part3.mu_peak:.2g}; from there $\\mu$ decays by "
-            f"the schedule's factor; {again}, and {zero}.{cause}{first_step_sentence(p)}")
+             "{part3.first_pass.steps}. A Gauss-Newton pass along the same guess goes "
+             "through. So it is the second-order term $\\sum_i V'_{x,i} \\nabla^2 f_i$ of the "
+             "full pass that needs the regularization.")
+    return ("The regularization does its work at the start, as the lower panel of "
+            "[#fig:part3_convergence] shows. In the first iteration, the backward passes find "
+            "no positive-definite $Q_{uu}$ until $\\mu$ reaches {part3.mu_peak:.2g}. From "
+            f"there, $\\mu$ decays by the schedule's factor. {again} {zero}{cause}"
+            f"{first_step_sentence(p)}")
 
 
 def first_step_sentence(p: dict) -> str:
@@ -582,38 +617,37 @@ def first_step_sentence(p: dict) -> str:
     if p.get("mu_over_quu") is None or p.get("expected") is None or p["mu_over_quu"] < 10:
         return ""
     near = abs(p["actual"] / p["expected"] - 1) <= 0.1
-    return (" At that $\\mu$, {part3.first_pass.mu_over_quu:.0f} times the largest eigenvalue "
-            "of $Q_{uu}$ along the guess, the first step is small: no thrust moves by more than "
-            "{part3.first_pass.step_max:.2g} N. Still $J$ falls from "
+    model = (" This is close to the {part3.first_pass.expected:.3g} that the quadratic model "
+             "[#expected] expected." if near else " The quadratic model [#expected] expected "
+             "{part3.first_pass.expected:.3g}.")
+    return (" The first iteration's $\\mu$ is {part3.first_pass.mu_over_quu:.0f} times the "
+            "largest eigenvalue "
+            "of $Q_{uu}$ along the guess. So the first step is small. No thrust moves by more "
+            "than {part3.first_pass.step_max:.2g} N. Still, $J$ falls from "
             "{part3.first_pass.cost_before:.2g} to {part3.first_pass.cost_after:.2g}, by "
-            "{part3.first_pass.actual:.3g}, " + ("close to" if near else "against")
-            + " the {part3.first_pass.expected:.3g} the quadratic model [#expected] "
-            "expected, because the cost is that steep in the thrusts: at this $\\mu$ the "
-            "step is $k_t \\approx -Q_u / \\mu$ by [#gains] and [#regularization], with $Q_u$ "
-            "reaching a norm of {part3.first_pass.q_u_max:.2g} per N at step "
-            "{part3.first_pass.q_u_at}, so that [#expected] gives about "
-            "$\\sum_t \\|Q_u\\|^2 / \\mu$ = {part3.first_pass.q_u_model:.3g}"
-            + (". Almost all of $Q_u$ is in the differences between the rotors (their sum "
-               "carries {part3.first_pass.q_u_collective:.2%} at that step): these tilt the "
-               "quadrotor, and a tilt carries through the velocity into the position for "
-               "the rest of the flight." if p["q_u_collective"] <= 0.1 else "."))
+            "{part3.first_pass.actual:.3g}." + model + " The step is small, but the quadratic "
+            "model is steep in the thrusts. At this $\\mu$, [#gains] and [#regularization] "
+            "make the step $k_t \\approx -Q_u / \\mu$. $Q_u$ reaches a norm of "
+            "{part3.first_pass.q_u_max:.2g} per N at step {part3.first_pass.q_u_at}. So "
+            "[#expected] gives about $\\sum_t \\|Q_u\\|^2 / \\mu$ = "
+            "{part3.first_pass.q_u_model:.3g}."
+            + (" Almost all of $Q_u$ is in the differences between the rotors. Their sum "
+               "carries only {part3.first_pass.q_u_collective:.2%} of it at that step. The "
+               "differences tilt the quadrotor. A tilt carries through the velocity into the "
+               "position for the rest of the flight." if p["q_u_collective"] <= 0.1 else ""))
 
 
 VARIANT_DISCUSSION = [
-    "The barrier functions differ far from the spheres ([#tab:variants] and "
-    "[#fig:part3_barriers]). "
-    "$1/h$ and $-\\log(h/(h+1))$ tend to 0 as $h$ grows, so away from the spheres their "
-    "barrier states level off at $-B(h(x_g))$, which is small where $h(x_g)$ is large, as "
-    "on the product; there both give nearly the same path (part-1 cost "
-    "{part3.variants.2.part1_cost:.4f} and {part3.variants.4.part1_cost:.4f}). $-\\log h$ "
-    "has no such floor: its state $\\log(h(x_g)/h(x))$ is zero only where $h$ equals its "
-    "value at the goal and grows both towards and away from the spheres, so the path is "
-    "pulled to keep $h$ near the goal's values: a long detour (part-1 cost "
-    "{part3.variants.0.part1_cost:.4g} on the product, {part3.variants.1.part1_cost:.4g} per "
-    "sphere). One state per sphere keeps every sphere's $h$ near its goal value separately "
-    "and detours more than the product with each barrier (part-1 cost "
-    "{part3.variants.3.part1_cost:.4f} per sphere for $1/h$, against "
-    "{part3.variants.2.part1_cost:.4f} on the product).",
+    "The barrier functions differ far from the spheres, as [#tab:variants] and "
+    "[#fig:part3_barriers] show. $1/h$ and $-\\log(h/(h+1))$ tend to 0 as $h$ grows. So "
+    "away from the spheres, their barrier states level off at $-B(h(x_g))$. That floor is "
+    "small where $h(x_g)$ is large, as on the product. On the product, the two barriers give "
+    "nearly the same path and nearly the same part-1 cost. $-\\log h$ has no such floor. Its state "
+    "is $\\log(h(x_g)/h(x))$, which is zero only where $h$ equals its value at the goal. That "
+    "state grows both towards the spheres and away from them. So the path is pulled to keep "
+    "$h$ near its value at the goal, and it makes a long detour. One state per sphere keeps "
+    "each sphere's $h$ near its goal value separately. With each barrier function, that "
+    "detours more than one state on the product.",
 ]
 
 MPC_DISCUSSION = [
@@ -637,41 +671,64 @@ def alpha_discussion(s: Part3Summary) -> list:
 
     def q(k, field):
         return f"{{part3.alphas.{k}.{field}}}"
-    return [f"The barrier weight trades clearance against cost ([#tab:alphas]): from "
-            f"$\\alpha$ = {q(i, 'alpha:g')} to {q(j, 'alpha:g')} the clearance goes from "
-            f"{q(i, 'clearance_m:.3f')} to {q(j, 'clearance_m:.3f')} m and the part-1 cost "
-            f"from {q(i, 'part1_cost:.4f')} to {q(j, 'part1_cost:.4f')}: a larger $\\alpha$ "
-            f"{trend}. Every weight gives a strictly safe path, since safety comes from $B$ "
-            f"blowing up at the surface, not from the size of $\\alpha$."]
+    return [f"The barrier weight trades clearance against cost. [#tab:alphas] solves the "
+            f"main barrier with $\\alpha$ from {q(i, 'alpha:g')} to {q(j, 'alpha:g')}. A "
+            f"larger $\\alpha$ {trend}. Every weight gives a strictly safe path. Safety comes "
+            f"from $B$ blowing up at the surface, not from the size of $\\alpha$."]
+
+
+def timing_discussion(s: Part3Summary) -> list:
+    """What the solve times of part 3's tables hold, from the rows of those tables."""
+    tabs = [t for t, rows in (("variants", s.variants), ("routes", s.routes),
+                              ("alphas", s.alphas)) if rows]
+    if not tabs:
+        return []
+    refs = [f"[#tab:{t}]" for t in tabs]
+    out = (f"The times in {', '.join(refs[:-1])}{' and ' if len(refs) > 1 else ''}{refs[-1]} "
+           "are for whole solves. They include the backward passes that failed and the step "
+           "sizes that the line search rejected. The iteration counts leave both out. So the "
+           "time per iteration differs from solve to solve.")
+    if s.alphas:
+        out += (" [#tab:alphas] counts the failed passes and the rejected step sizes of each "
+                "weight's solve.")
+    again = [f"{v.barrier} {'on the product' if v.combine == 'product' else 'per sphere'}"
+             for v in s.variants or [] if v.repeated]
+    if again:
+        out += (f" The solve{'s' if len(again) > 1 else ''} of "
+                f"{', '.join(again[:-1])}{' and ' if len(again) > 1 else ''}{again[-1]} in "
+                f"[#tab:variants] first stopped at the regularization's limit. "
+                f"{'Each' if len(again) > 1 else 'It'} then ran again with the other kind of "
+                f"regularization. {'Their times hold' if len(again) > 1 else 'Its time holds'} "
+                f"both solves, {'their' if len(again) > 1 else 'its'} iterations only the "
+                f"second.")
+    return [out]
 
 
 def route_discussion(s: Part3Summary) -> list:
     """The barrier-state route against the constrained one, quoted from the routes' rows."""
     dbas, hover, warm = s.routes
-    side = ("a cheaper local optimum on another side of the spheres"
+    side = ("a cheaper local optimum, on another side of the spheres"
             if hover.part1_cost < warm.part1_cost - 1e-6 else
             "the same optimum" if abs(hover.part1_cost - warm.part1_cost) < 1e-6 else
             "a costlier local optimum")
     return [
-        "The same task as a constrained problem, $h_i(x_t) \\geq 0$ at every state after "
-        "the first and no barrier, is also solved by the solver's augmented-Lagrangian DDP "
-        "(as in ALTRO [@howell2019]): each DDP solve minimizes part 1's cost plus, per "
-        "constraint, the augmented Lagrangian of $h \\geq 0$ with multiplier $\\nu$ and "
-        "penalty $\\sigma$, and after each solve the multiplier is updated:",
+        "The same task can be posed as a constrained problem, with $h_i(x_t) \\geq 0$ at "
+        "every state after the first and no barrier. The solver's augmented-Lagrangian DDP "
+        "solves it, as in ALTRO [@howell2019]. Each DDP solve minimizes part 1's cost plus "
+        "one term per constraint. That term is the augmented Lagrangian of $h \\geq 0$, with "
+        "the multiplier $\\nu$ and the penalty $\\sigma$. After each solve the multiplier is "
+        "updated. The term and the update are",
         "$$\\frac{1}{2\\sigma}\\left(\\max(0, \\nu - \\sigma h)^2 - \\nu^2\\right), \\qquad "
         "\\nu \\leftarrow \\max(0, \\nu - \\sigma h)$$ #augmented",
-        "while $\\sigma$ grows unless the largest violation has fallen enough. From the hover "
-        "guess it ends at part-1 cost "
-        "{part3.routes.1.part1_cost:.4f} after "
-        "{part3.routes.1.iterations:#DDP iteration} in {part3.routes.1.solve_time_s:.2f} s: "
-        f"{side} than the barrier-state path's. Started from the barrier-state path it "
-        "keeps that path's side and reaches that side's constrained optimum, "
-        "{part3.routes.2.part1_cost:.4f}, in {part3.routes.2.solve_time_s:.2f} s. The "
-        "barrier-state path costs {part3.routes.0.part1_cost:.4f}: the difference is the "
-        "margin the barrier keeps. The constrained paths touch a sphere (a clearance of "
-        "zero to the tolerance); the barrier-state path's smallest clearance is "
-        f"{min(dbas.clearance_m):.3f} m, room a tracking controller on a disturbed plant "
-        "needs, which is why part 3 flies the barrier-state path.",
+        "and $\\sigma$ grows unless the largest violation has fallen enough. [#tab:routes] "
+        "compares the routes. Started from the barrier-state path, the constrained solve "
+        "keeps that path's side of the spheres and reaches that side's constrained optimum. "
+        + ("The barrier-state path costs more than that optimum. The difference is the "
+           "margin the barrier keeps. " if dbas.part1_cost > warm.part1_cost else "")
+        + f"From the hover guess, the constrained solve ends at {side}. The constrained "
+        "paths touch a sphere, with a clearance of zero to the tolerance. The barrier-state "
+        f"path's smallest clearance is {min(dbas.clearance_m):.3f} m. A tracking controller "
+        "on a disturbed plant needs that room. That is why part 3 flies the barrier-state path.",
     ]
 
 
@@ -685,7 +742,7 @@ def tables(s: Part3Summary, with_mpc: bool):
                    f"({{part3.spheres.{i}.center}}), {{part3.spheres.{i}.radius}}",
                    f"{{part3.part1_clearance_m.{i}:.3f}} m", f"{{part3.clearance_m.{i}:.3f}} m"]
                   + ([f"{{part3_mpc.clearance_m.{i}:.3f}} m"] if with_mpc else [])
-                  for i in range(len(SPHERES))])]
+                  for i in range(len(SPHERES))], label="spheres")]
     if s.variants:
         out.append(Table(
             "The three barrier functions, each with one state on the product of the $h_i$ "
@@ -710,13 +767,18 @@ def tables(s: Part3Summary, with_mpc: bool):
               f"{{part3.routes.{i}.part1_cost:.4f}}", f"{{part3.routes.{i}.clearance_m:.3f}} m",
               f"{{part3.routes.{i}.iterations}}" + (f" ({{part3.routes.{i}.outer_iterations}}"
                                                   f" outer)" if r.outer_iterations else ""),
-              f"{{part3.routes.{i}.solve_time_s:.2f}} s"] for i, r in enumerate(s.routes)]))
+              f"{{part3.routes.{i}.solve_time_s:.2f}} s"] for i, r in enumerate(s.routes)],
+            label="routes"))
     if s.alphas:
         out.append(Table(
-            "The main barrier solved with each weight $\\alpha$",
-            ["$\\alpha$", "part-1 cost", "clearance", "iterations", "time"],
+            "The main barrier solved with each weight $\\alpha$: the smallest clearance over "
+            "the spheres, the iterations, the backward passes that failed and the line-search "
+            "step sizes rejected (neither counted in the iterations) and the solve time",
+            ["$\\alpha$", "part-1 cost", "clearance", "iterations", "failed passes",
+             "rejected steps", "time"],
             [[f"{{part3.alphas.{i}.alpha:g}}", f"{{part3.alphas.{i}.part1_cost:.4f}}",
               f"{{part3.alphas.{i}.clearance_m:.3f}} m", f"{{part3.alphas.{i}.iterations}}",
+              f"{{part3.alphas.{i}.failed_passes}}", f"{{part3.alphas.{i}.rejected_steps}}",
               f"{{part3.alphas.{i}.solve_time_s:.2f}} s"] for i in range(len(s.alphas))],
             label="alphas"))
     return out
@@ -741,8 +803,11 @@ def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X, constrain
     figs = [
         plots.paths(runs, prob.x0, prob.goal, "Part 3: around the spheres", "part3_path3d",
                     "The part-1 path (wide, light), the barrier-state paths, the MPC path "
-                    "and the constrained optimum from hover around the three spheres: in 3D, "
-                    "from the top and from the side.",
+                    "and the constrained optimum from hover around the three spheres, in 3D, "
+                    "from the top and from the side. In the two flat views each sphere is "
+                    "drawn as its projection, a disc. A path that crosses a disc can still "
+                    "miss the sphere along the axis the view hides." + overlap_sentence()
+                    + " The clearances are in [#tab:spheres] and [#fig:part3_safety].",
                     spheres=spheres),
         plots.safety(t, runs, SPHERES, "Part 3: clearance to each sphere along each path",
                      "part3_safety", "The distance to each sphere's surface against time, "
@@ -775,6 +840,21 @@ def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X, constrain
             "the others, which may coincide with it). Right: part 1's cost of each path (log "
             "scale).", main=variant_key(config.part3.barrier, config.part3.combine)))
     return figs
+
+
+def overlap_sentence() -> str:
+    """The spheres whose discs overlap in the top (x, y) or side (x, z) view while the
+    spheres themselves stay apart, from SPHERES."""
+    said = []
+    for view, axes in (("top", [0, 1]), ("side", [0, 2])):
+        pairs = [f"$h_{i + 1}$ and $h_{j + 1}$" for i, (a, ra, _) in enumerate(SPHERES)
+                 for j, (b, rb, _) in enumerate(SPHERES) if i < j
+                 and np.linalg.norm(np.subtract(a, b)[axes]) < ra + rb
+                 < np.linalg.norm(np.subtract(a, b))]
+        if pairs:
+            said.append(f" In the {view} view the discs of {' and of '.join(pairs)} overlap, "
+                        "though the spheres do not touch.")
+    return "".join(said)
 
 
 def augmenter(config: Config, goal):

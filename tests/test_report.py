@@ -171,14 +171,14 @@ def test_part3s_regularization_sentence_is_what_the_solve_did(written):
     with pdfplumber.open(written / "report.pdf") as pdf:
         text = " ".join((p.extract_text(y_tolerance=4) or "").replace("\n", " ")
                         for p in pdf.pages)
-    assert printed(f"reaches {max(mu):.2g}; from there") in text
+    assert printed(f"reaches {max(mu):.2g}. From there") in text
     rises = [log[i].iteration for i in range(1, len(mu)) if mu[i] > mu[i - 1]]
     if rises:
         said = ", ".join(map(str, rises[:-1])) + (" and " if len(rises) > 1 else "") + \
             str(rises[-1])
         assert f"rises again in iteration{'s' if len(rises) > 1 else ''} {said}," in text
     else:
-        assert "it never rises again" in text
+        assert "It never rises again" in text
     zero = [i for i in range(len(mu)) if not any(mu[i:])]
     assert (f"is zero from iteration {log[zero[0]].iteration} of {len(log)} on" if zero else
             "never returns to zero") in text
@@ -188,29 +188,119 @@ def test_part3s_regularization_sentence_is_what_the_solve_did(written):
     full, gn = (backward_pass(exp, 0.0, opts, second, None, U, np.zeros_like(U))
                 for second in (True, False))
     if not full.ok and gn.ok:
-        assert f"not positive definite at step {full.failed_at} of {len(U)}, while a " \
-               f"Gauss-Newton pass goes through" in text
+        assert f"not positive definite at step {full.failed_at} of {len(U)}." in text
+        assert "A Gauss-Newton pass along the same guess goes through" in text
     else:
-        assert "while a Gauss-Newton pass goes through" not in text
+        assert "A Gauss-Newton pass along the same guess goes through" not in text
     # the first step at its mu and its Q_u = -Q^mu_uu k, by the numpy recursion
     at = backward_pass(exp, log[0].mu, opts, True, None, U, np.zeros_like(U))
     top = log[0].mu / np.linalg.eigvalsh(at.Q_uu - log[0].mu * np.eye(4))[:, -1].max() \
         if at.ok and log[0].mu > 0 and b.regularization == "control" else 0.0
     if top < 10:
-        assert "the step is" not in text
+        assert "So the first step is small" not in text
         return
-    assert f", {top:.0f} times the largest eigenvalue of" in text          # maths: not text
-    assert printed(f"no thrust moves by more than {np.abs(at.k).max():.2g} N") in text
+    assert f"is {top:.0f} times the largest eigenvalue of" in text         # maths: not text
+    assert printed(f"No thrust moves by more than {np.abs(at.k).max():.2g} N") in text
     Q_u = -np.einsum("tij,tj->ti", at.Q_uu, at.k)
     size = np.linalg.norm(Q_u, axis=1)
     t = int(size.argmax())
-    assert printed(f"reaching a norm of {size[t]:.2g} per N at step {t}, so that") in text
+    assert printed(f"reaches a norm of {size[t]:.2g} per N at step {t}. So") in text
     # k ~ -Q_u / mu: the model's reduction (eq. 13 with eps = 1) is about sum |Q_u|^2 / mu
     model = (size ** 2).sum() / log[0].mu
     assert printed(f"= {model:.3g}") in text
     assert model == pytest.approx(-(at.dV[0] + at.dV[1]), rel=0.05)
     share = abs(Q_u[t].sum()) / 2 / size[t]
-    assert (f"carries {share:.2%} at that step" in text) == (share <= 0.1)
+    assert (f"carries only {share:.2%} of it at that step" in text) == (share <= 0.1)
+
+
+def test_part3s_alpha_table_counts_the_failed_passes_and_rejected_steps(parts, monkeypatch):
+    """Table 10's failed backward passes and rejected step sizes (replayed from the solver's
+    log) against a count made here: each alpha solved again with the regularization that
+    gave its path, the backward passes that fail and the line search's rollouts counted as
+    the solver calls them."""
+    import core_ddp.solver as solver
+    from core_ddp import barrier_problem, solve
+    cfg, ps = parts
+    s, c = ps[2].summaries["part3"], cfg.part3
+    prob = part1.build(cfg)
+    count = {"failed": 0, "rows": 0, "widest": 0}
+    one, many, roll = solver.backward_pass, solver.backward_agents, solver.rollout
+
+    def backward_pass(*a, **k):
+        r = one(*a, **k)
+        count["failed"] += not r.ok
+        return r
+
+    def backward_agents(*a, **k):
+        rs = many(*a, **k)
+        count["failed"] += sum(not r.ok for r in rs)
+        return rs
+
+    def rollout(dynamics, x0, *a, **k):
+        rows = np.shape(x0)[0] if np.ndim(x0) == 2 else 1
+        count["rows"] += rows
+        count["widest"] = max(count["widest"], rows)
+        return roll(dynamics, x0, *a, **k)
+    monkeypatch.setattr(solver, "backward_pass", backward_pass)
+    monkeypatch.setattr(solver, "backward_agents", backward_agents)
+    monkeypatch.setattr(solver, "rollout", rollout)
+    for row in s.alphas:
+        g, cost, z0 = barrier_problem(prob.dynamics, prob.cost, part3.safety_functions(),
+                                      prob.x0, prob.goal, row.alpha, barrier=c.barrier,
+                                      combine=c.combine)
+        regularization = part3.solve_barrier(replace(cfg, part3=replace(c, alpha=row.alpha)),
+                                             prob).regularization
+        count.update(failed=0, rows=0, widest=0)
+        res = solve(g, cost, z0, prob.U0, method=c.method, regularization=regularization,
+                    max_iter=c.max_iter)
+        assert res.iterations == row.iterations
+        assert count["failed"] == row.failed_passes, row.alpha
+        tried = count["rows"] - 1                                # the first rollout: the guess
+        accepted = sum(r.accepted for r in res.log)
+        if count["widest"] == 1:                                 # one step size a call
+            assert tried - accepted == row.rejected_steps, row.alpha
+        else:                  # in batches: the rows after the accepted one are tried too
+            assert tried - accepted >= row.rejected_steps, row.alpha
+
+
+def test_part3s_timing_paragraph_names_the_solves_that_ran_twice(written, parts):
+    """The barrier kinds said to have stopped at mu_max and run again: each solved here once
+    with part 3's own regularization, the ones that stop at mu_max."""
+    from core_ddp import barrier_problem, solve
+    cfg, ps = parts
+    c = cfg.part3
+    prob = part1.build(cfg)
+    again = []
+    for v in ps[2].summaries["part3"].variants:
+        g, cost, z0 = barrier_problem(prob.dynamics, prob.cost, part3.safety_functions(),
+                                      prob.x0, prob.goal, c.alpha, barrier=v.barrier,
+                                      combine=v.combine)
+        res = solve(g, cost, z0, prob.U0, method=c.method, regularization=c.regularization,
+                    max_iter=c.max_iter)
+        if res.reason.startswith("mu_max"):
+            again.append(f"{v.barrier} "
+                         f"{'on the product' if v.combine == 'product' else 'per sphere'}")
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+    said = "first stopped at the regularization's limit"
+    assert (said in text) == bool(again)
+    if again:
+        names = ", ".join(again[:-1]) + (" and " if len(again) > 1 else "") + again[-1]
+        assert f"of {names} in Table" in text
+
+
+def test_part3s_path_figure_names_overlapping_discs_only_where_they_overlap(written):
+    """The caption's sentence on discs that overlap in a flat view, from the sheet's spheres
+    written out here: h1 and h3 overlap from the side (x, z), no pair from the top."""
+    spheres = [((2.2, 2.2, 1.0), 1.0), ((0.0, -0.2, 0.0), 1.0), ((3.0, 0.0, 0.5), 1.0)]
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+    for view, axes in (("top", [0, 1]), ("side", [0, 2])):
+        overlap = any(np.linalg.norm(np.subtract(a, b)[axes]) < 2.0 < np.linalg.norm(
+            np.subtract(a, b)) for i, (a, _) in enumerate(spheres)
+            for b, _ in spheres[i + 1:])
+        assert (f"In the {view} view the discs of" in text) == overlap, view
+    assert "each sphere is drawn as its projection, a disc" in text
 
 
 def test_no_compare_means_no_variants(parts):
@@ -500,7 +590,7 @@ def test_part3s_rise_above_the_goal_is_what_the_path_does(written):
     said = f"Its y rises to {X[k, 1]:.2f} m at {t[k]:.2f} s, above the goal's"
     assert (said in text) == (abs(closest - t[k]) <= 0.5), said
     if said in text:
-        assert f"(closest at {closest:.2f} s)" in text
+        assert f"to which it comes closest at {closest:.2f} s" in text
 
 
 def test_every_time_the_prose_states_is_a_time_summary_json_holds(written):
