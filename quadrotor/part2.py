@@ -351,59 +351,61 @@ PARAMETERS = [   # Appendix A's rows of part 2
 ]
 
 TEXT = [
-    "Part 2 flies part 1's task again with a controller that re-plans: recursive MPC, the "
-    "sheet's Algorithm 1. At every step $t$ it measures the state $\\hat x_t$, solves the "
-    "DDP problem of part 1 over a window of H = {part2.horizon} steps from it, applies the "
-    "first control and repeats:",
+    "Part 2 flies part 1's task again with recursive MPC, the sheet's Algorithm 1. The "
+    "controller re-plans at every step $t$. It measures the state $\\hat x_t$ and solves "
+    "part 1's DDP problem from that state over a window of H = {part2.horizon} steps. It "
+    "applies the first control of that plan, and repeats:",
     "$$(\\bar u^t_0, \\ldots, \\bar u^t_{H_t-1}) = \\mathrm{DDP}_{n_{it}}(\\hat x_t;\\ "
     "\\bar u^{t-1}_1, \\ldots, \\bar u^{t-1}_{H_t}), \\qquad H_t = \\min(H, N - t), "
     "\\qquad u_t = \\bar u^t_0$$ #mpc",
-    "with $n_{it}$ = {part2.iterations:#DDP iteration} per step (a backward pass and the line "
-    "search [#linesearch]), warm started "
-    "from the previous window's plan shifted by one step (its last step repeated), with "
-    "its feedback gains; where those gains would take the warm start out of the model's "
-    "domain within the window, its controls are used open loop (the last control is "
-    "repeated where the previous window ends a step short). The window covers the next "
-    "$H_t$ steps. Until the last H steps its terminal cost pulls it, softly through $W_N$, "
-    "to the part-1 plan's state at the window's end, where part 1's optimum is at that "
-    "time; over the last H steps it shrinks and ends at the goal at $t_f$. With $x^\\star_t$ "
-    "the part-1 plan's state at step t ($x^\\star_N$ the goal) and part 1's weights, the "
-    "window from the measured $\\hat x_t$ minimizes",
+    "Each re-plan runs $n_{it}$ = {part2.iterations:#DDP iteration}. An iteration is one "
+    "backward pass and the line search [#linesearch]. The re-plan is warm started from the "
+    "previous window's plan, shifted by one step, with its feedback gains. Where the shifted "
+    "plan is a step short of the window, its last step is repeated. If its gains would take "
+    "the warm start out of the model's domain within the window, the re-plan starts from its "
+    "controls alone, applied open loop. "
+    "The window covers the next $H_t$ steps. Its terminal cost, weighted by $W_N$, pulls the "
+    "window's end softly towards the part-1 plan's state at that time, which is part 1's "
+    "optimum there. Over the last H steps the window shrinks, and its end is the goal at "
+    "$t_f$. Let $x^\\star_t$ be the part-1 plan's state at step t, so that $x^\\star_N$ is "
+    "the goal. With part 1's weights, the window from the measured state $\\hat x_t$ "
+    "minimizes",
     "$$J_t = \\sum_{j=0}^{H_t-1} \\left[\\frac{1}{2}\\|u_j - \\hat u_h\\|^2_{W_u} + "
     "\\frac{1}{2}\\|x_j - x^\\star_{t+H_t}\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_{H_t} - "
     "x^\\star_{t+H_t}\\|^2_{W_N}, \\qquad x_0 = \\hat x_t$$ #mpccost",
-    "The window's model has the estimated mass $\\hat m$ and force "
-    "$\\hat f_e$ below, and its thrusts are weighed about their hover thrust $\\hat u_h = "
+    "The window's model uses the estimated mass $\\hat m$ and force $\\hat f_e$ defined "
+    "below. Its thrusts are weighed about that model's hover thrust, $\\hat u_h = "
     "(\\hat m g - \\hat f_{e,z}) / 4$.",
-    "The plant is not the model: its mass is {part2.disturbances.mass_scale} times the "
-    "model's, a constant wind of ({part2.disturbances.wind_N}) N pushes it, and the "
-    "measured state carries Gaussian noise of standard deviations "
+    "The plant differs from the model. Its mass is {part2.disturbances.mass_scale} times the "
+    "model's, and a constant wind of ({part2.disturbances.wind_N}) N pushes it. The "
+    "measured state carries Gaussian noise. Its standard deviations are "
     "({part2.disturbances.noise_std}) in position (m), velocity (m/s), angles (rad) and "
-    "rates (rad/s). The MPC is offset-free (it removes the steady error that a constant "
-    "model error leaves): at every step a recursive least-squares fit, "
-    "with forgetting factor $\\gamma$ = {part2.disturbances.forgetting}, of the measured "
-    "velocity's residual against the model,",
+    "rates (rad/s). The MPC is offset-free, which means it removes the steady error that a "
+    "constant model error would leave. To do so, it fits the measured velocity's residual "
+    "against the model at every step, by recursive least squares with forgetting factor "
+    "$\\gamma$ = {part2.disturbances.forgetting}. The fit models the residual as",
     "$$\\frac{\\hat v_t - \\hat v_{t-1}}{\\Delta t} - \\left(\\frac{u_{\\Sigma,t-1}}{m} "
     "b_{t-1} - g\\,e_3\\right) = \\beta\\,u_{\\Sigma,t-1} b_{t-1} + a, \\qquad u_\\Sigma = "
     "\\sum_i u_i, \\quad b = R\\,e_3$$ #residual",
-    "estimates the error $\\beta$ of $1/m$ and a constant acceleration $a$, together $d = "
-    "(\\beta, a)$. Each row $i$ of [#residual], $\\eta_i = \\chi_i d$ with $\\chi_i = "
-    "(u_{\\Sigma,t-1} b_{t-1,i},\\ e_i^T)$, updates the estimate and its covariance $P$ in "
-    "turn, and $P$ is divided by $\\gamma$ once the three rows are in:",
+    "It estimates the error $\\beta$ of $1/m$ and a constant acceleration $a$. Together "
+    "they form $d = (\\beta, a)$. Row $i$ of [#residual] reads $\\eta_i = \\chi_i d$, with "
+    "$\\chi_i = (u_{\\Sigma,t-1} b_{t-1,i},\\ e_i^T)$. Each row in turn updates the "
+    "estimate and its covariance $P$:",
     "$$\\kappa = \\frac{P \\chi_i^T}{\\gamma + \\chi_i P \\chi_i^T}, \\qquad "
     "d \\leftarrow d + \\kappa\\,(\\eta_i - \\chi_i d), \\qquad "
     "P \\leftarrow P - \\kappa\\,\\chi_i P$$ #rls",
-    "The next window plans with the estimated mass and force",
+    "Once the three rows are in, $P$ is divided by $\\gamma$. The next window then plans "
+    "with the estimated mass and force",
     "$$\\hat m = \\frac{1}{1/m + \\beta}, \\qquad \\hat f_e = \\hat m\\,a$$ #estimated",
-    "To tell "
-    "re-planning and estimation apart, the same MPC also runs without the estimate (its "
-    "model the nominal one), and once on the undisturbed plant. The part-1 plan is applied "
-    "on the same plant and noise open loop, and with its own DDP gains, $u_t = \\bar u_t + "
-    "K_t (x_t - \\bar x_t)$. A third fixed law about the plan is the time-varying LQR: the "
-    "same law with gains $K^{lqr}_t$ from the Riccati recursion of the model linearized "
-    "along the plan ($f_x$ and $f_u$ at $(\\bar x_t, \\bar u_t)$), weighing the deviation "
-    "from the plan by $W_{lqr}$ at every step, part 1's $W_u$ on the thrusts and $W_N$ at "
-    "the end:",
+    "To tell re-planning and estimation apart, the same MPC runs twice more. It runs once "
+    "without the estimate, on the nominal model, and once on the undisturbed plant. For "
+    "comparison, the part-1 plan is flown on the same plant with the same noise. It is flown "
+    "open loop, and with its own DDP gains, $u_t = \\bar u_t + K_t (x_t - \\bar x_t)$. A "
+    "third fixed law about the plan is the time-varying LQR. It is the same law with gains "
+    "$K^{lqr}_t$ from a Riccati recursion. The recursion uses the model linearized along the "
+    "plan, with $f_x$ and $f_u$ taken at $(\\bar x_t, \\bar u_t)$. It weighs the deviation "
+    "from the plan by $W_{lqr}$ at every step, the thrusts by part 1's $W_u$, and the final "
+    "state by $W_N$:",
     "$$S_N = W_N, \\qquad K^{lqr}_t = -(W_u + f_u^T S_{t+1} f_u)^{-1} f_u^T S_{t+1} f_x, "
     "\\qquad S_t = W_{lqr} + f_x^T S_{t+1} (f_x + f_u K^{lqr}_t)$$ #lqr",
 ]
