@@ -707,6 +707,24 @@ def tradeoff_discussion(s: Part2Summary) -> list:
     return [text]
 
 
+BAND_SHARE = 0.02      # of the plan's extent: a run this close to the plan lies on its band
+
+
+def on_plan_band(X: dict, plan_X) -> bool:
+    """Whether the LQR run and the offset-free MPC runs in X stay within BAND_SHARE of the
+    plan's largest extent from it at every step (too close to tell apart on Fig. 6's scale)."""
+    keys = [k for k in ("tracking_lqr", "mpc", "mpc_nominal") if k in X]
+    P = plan_X[:, :3]
+    extent = np.ptp(P, axis=0).max()
+    for k in keys:
+        Y = X[k][:, :3]
+        if len(Y) != len(P) or not np.all(np.isfinite(Y)):
+            return False
+        if np.linalg.norm(Y - P, axis=1).max() > BAND_SHARE * extent:
+            return False
+    return bool(keys)
+
+
 SMOOTH_STEPS = 10       # the moving average of the MPC's thrusts in their figure
 
 
@@ -720,54 +738,60 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
                                                           "mpc_goal")}
     X = {k: X for k, (X, _) in runs.items()}
     drawn = {k: v for k, v in X.items() if k != "mpc_goal"}     # Fig. 8 draws it
+    on_band = ("" if not on_plan_band(drawn, plan.X) else " The LQR run and the offset-free "
+               "MPC runs lie on the plan's band and cannot be told apart at this scale. "
+               "[#fig:part2_tracking_error] draws their distance to the plan.")
     out = [
         plots.paths({"plan": plan.X, **drawn}, prob.x0, prob.goal,
                     "Part 2: the controllers' paths", "part2_path3d",
-                    "The paths of the controllers and of the plan (wide, light); the axes "
-                    "follow the plan and the MPC runs, the others are clipped where they "
-                    "leave them.", focus=["plan", "mpc", "mpc_nominal"], diverged=diverged,
+                    "The paths of the controllers and of the plan, which is drawn wide and "
+                    "light. The axes follow the plan and the MPC runs. The other runs are "
+                    "clipped where they leave the axes." + on_band,
+                    focus=["plan", "mpc", "mpc_nominal"], diverged=diverged,
                     margin=1.5),
         plots.compare_positions(t, drawn, plan.X, "Part 2: positions against time",
                                 "part2_positions", "The position of each controller and of "
-                                "the plan against time; the axes follow the plan with a 2 m "
-                                "margin, and a run that leaves them is clipped with a "
-                                "marker.", diverged=diverged),
+                                "the plan against time. The axes follow the plan with a 2 m "
+                                "margin. A run that leaves them is clipped, with a marker.",
+                                diverged=diverged),
         plots.tracking_error(t, {k: X[k] for k in ("tracking_lqr", "mpc_plain", "mpc",
                                                     "mpc_nominal", "mpc_goal")},
                              plan.X, prob.goal, "Part 2: distances to the plan and the goal",
                              "part2_tracking_error", "Distance of the true position to the "
-                             "part-1 plan and to the goal (in m, log scale) for the plan with "
-                             "time-varying LQR gains and the MPC runs, most of which lie on "
-                             "top of each other in the other figures"
-                             + ("" if seeds_X is None else "; the shaded band is the range of "
+                             "part-1 plan and to the goal, in m on a log scale. It is drawn "
+                             "for the plan with time-varying LQR gains and for the MPC runs, "
+                             "most of which lie on top of each other in the other figures."
+                             + ("" if seeds_X is None else " The shaded band is the range of "
                                 "the offset-free MPC over {part2.spread.count:#seed} of the "
-                                "noise, and the lowest panel draws each seed's distance to the "
+                                "noise. The lowest panel draws each seed's distance to the "
                                 f"goal over the last {plots.ZOOM_S:g} s, in "
-                                "cm on a linear scale")
-                             + ".", diverged=diverged,
+                                "cm on a linear scale."), diverged=diverged,
                              bands=None if seeds_X is None else {"mpc": seeds_X}),
         plots.states(t, {"mpc": X["mpc"]}, "Part 2: the twelve states under offset-free MPC",
                      "part2_states", "The states of the offset-free MPC on the disturbed "
                      "plant; their distance to the plan is in [#fig:part2_tracking_error]."),
         plots.thrusts(t, {"mpc": runs["mpc"][1], "feedback": runs["feedback"][1]},
                       prob.params.hover_thrust, "Part 2: rotor thrusts", "part2_thrusts",
-                      "The thrusts the offset-free MPC applies on the disturbed plant, above "
-                      "the model's hover thrust (gray) to carry the heavier body: thin, every "
-                      "step's (the measurement noise passes through the re-plans), bold, "
-                      f"their {SMOOTH_STEPS * config.model.dt:.1f} s moving average; below, "
-                      "those of the plan with its DDP gains until it diverges.",
+                      "The upper panel shows the thrusts the offset-free MPC applies on the "
+                      "disturbed plant. They stay above the model's hover thrust, in gray, to "
+                      "carry the heavier body. The thin lines are every step's thrusts, and "
+                      "the measurement noise passes through the re-plans into them. The bold "
+                      f"lines are their {SMOOTH_STEPS * config.model.dt:.1f} s moving average. "
+                      "The lower panel shows the thrusts of the plan with its DDP gains, until "
+                      "it diverges.",
                       smooth={"mpc": SMOOTH_STEPS}),
         plots.step_times(stats.step_time_s, config.model.dt,
                          "Part 2: MPC planning time per step", "part2_step_times",
-                         "Histogram of the wall time of each re-plan of the offset-free MPC "
-                         "(estimate, warm start, DDP, first control), on a log scale, against "
-                         "the real-time budget of one step."),
+                         "Histogram of the wall time of each re-plan of the offset-free MPC, on "
+                         "a log scale, against the real-time budget of one step. A re-plan's "
+                         "time covers the estimate, the warm start, DDP and the first "
+                         "control."),
     ]
     if s.tradeoff:
         out.append(plots.tradeoff(s.tradeoff, s.horizon, s.iterations,
                                   "Part 2: window against iterations per step",
                                   "part2_tradeoff", "Final distance to the goal against the "
-                                  "median time per re-plan of the offset-free MPC on the "
-                                  "disturbed plant, for each window (label, in steps) and "
-                                  "number of iterations per step (marker)."))
+                                  "median time per re-plan, for the offset-free MPC on the "
+                                  "disturbed plant. Each label gives the window in steps, and "
+                                  "each marker the number of iterations per step."))
     return out

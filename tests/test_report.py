@@ -255,6 +255,13 @@ def test_the_pdf_reads_as_prose_and_its_figures_print_at_size(written):
     assert not repeated, repeated
 
 
+def body_text(pdf) -> str:
+    """The pages' text above their footers, joined by spaces: a sentence split by a page
+    break reads on as one."""
+    return " ".join((p.crop((0, 0, p.width, p.height - 40)).extract_text() or "")
+                    .replace("\n", " ") for p in pdf.pages)
+
+
 def printed(text: str) -> str:
     """text as the PDF reads back: 7.58e+03 printed 7.58×10 with a superscript 3."""
     return SCIENTIFIC.sub(lambda m: f"{m.group(1)}×10{'-' if m.group(2) == '-' else ''}"
@@ -481,6 +488,21 @@ def test_part2s_lean_into_the_wind_is_the_tilt_the_trajectories_show(written, pa
     if said in text:
         peak = angle[t[:n] <= part2.LEAN_START_S].max()
         assert f"overshooting to {peak:.3f} rad" in text
+
+
+def test_part2s_paths_caption_says_which_runs_lie_on_the_plan(written):
+    """Fig. 6's caption says the LQR and offset-free MPC runs lie on the plan's band only
+    when the saved paths stay within 2 % of the plan's extent from it."""
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = body_text(pdf)
+    with np.load(written / "trajectory_part2.npz") as z:
+        P = z["X_plan"][:, :3]
+        runs = [z[f"X_{k}"][:, :3] for k in ("tracking_lqr", "mpc", "mpc_nominal")]
+    scale = max(P[:, i].max() - P[:, i].min() for i in range(3))
+    on = all(len(Y) == len(P) and np.isfinite(Y).all()
+             and np.sqrt(((Y - P) ** 2).sum(axis=1)).max() <= 0.02 * scale for Y in runs)
+    said = "The LQR run and the offset-free MPC runs lie on the plan's band"
+    assert (said in text) == on
 
 
 def test_part3s_rise_above_the_goal_is_what_the_path_does(written):
