@@ -270,7 +270,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       {"trajectory_part2.npz": arrays},
                       {k: settings[k] for k in ("model", "part1", "part2")}, lines(s),
                       errors=failures, text=TEXT,
-                      tables=tables(s),
+                      tables=tables(s, prob.params.m),
                       answers=answers(s),
                       parameters=PARAMETERS, limits=LIMITS,
                       discussion=DISCUSSION[:2] + lqr_discussion(s) + DISCUSSION[2:]
@@ -411,14 +411,15 @@ TEXT = [
 ]
 
 TABLES = [
-    Table("The controllers on the disturbed plant: final errors at $t_f$, or at the last "
-          "valid state of a run that diverged", ["controller", "final position error",
-                                                 "final speed", "diverged at"], [
+    Table("The final errors of the controllers at $t_f$, or at the last valid state of a run "
+          "that diverged. Every run is on the disturbed plant except the one marked "
+          "undisturbed.", ["controller", "final position error", "final speed",
+                           "diverged at"], [
         ["part-1 plan, open loop", "{part2.open_loop.final_position_error_m:.0cm}",
          "{part2.open_loop.final_speed_mps:.0cm}/s", "{part2.open_loop.diverged_at_s:.2s}"],
         ["plan with its DDP gains", "{part2.feedback.final_position_error_m:.0cm}",
          "{part2.feedback.final_speed_mps:.0cm}/s", "{part2.feedback.diverged_at_s:.2s}"],
-        ["plan with time-varying LQR gains ($W_{lqr} > 0$)",
+        ["plan with time-varying LQR gains",
          "{part2.tracking_lqr.final_position_error_m:.2cm}",
          "{part2.tracking_lqr.final_speed_mps:.2cm}/s", "{part2.tracking_lqr.diverged_at_s:.2s}"],
         ["MPC without the disturbance estimate", "{part2.mpc_plain.final_position_error_m:.2cm}",
@@ -431,42 +432,46 @@ TABLES = [
          "{part2.mpc_rk4_plant.final_position_error_m:.3cm}",
          "{part2.mpc_rk4_plant.final_speed_mps:.3cm}/s",
          "{part2.mpc_rk4_plant.diverged_at_s:.2s}"],
-        ["offset-free MPC aimed at the goal (window to $t_f$)",
+        ["offset-free MPC aimed at the goal, window to $t_f$",
          "{part2.mpc_goal.final_position_error_m:.3cm}",
          "{part2.mpc_goal.final_speed_mps:.3cm}/s", "{part2.mpc_goal.diverged_at_s:.2s}"],
-        ["offset-free MPC, cold start (hover guess every step)",
+        ["offset-free MPC, cold start from hover at every step",
          "{part2.mpc_cold.final_position_error_m:.1cm}",
-         "{part2.mpc_cold.final_speed_mps:.1cm}/s", "{part2.mpc_cold.diverged_at_s:.2s}"]]),
-    Table("The offset-free MPC in numbers", ["quantity", "value"], [
+         "{part2.mpc_cold.final_speed_mps:.1cm}/s", "{part2.mpc_cold.diverged_at_s:.2s}"]],
+          label="part2_runs"),
+    Table("The offset-free MPC in numbers. The real-time factor is the simulated time over "
+          "the wall time of the whole loop, which holds the re-plans, the estimator, the plant "
+          "simulation and the bookkeeping. A failed re-plan keeps the previous policy. The "
+          "plant's mass is {part2.disturbances.mass_scale} times the model's MODEL_MASS.",
+          ["quantity", "value"], [
         ["time per re-plan", "median {part2.mpc.step_time_ms.p50:.2f} ms, 99th percentile "
          "{part2.mpc.step_time_ms.p99:.2f} ms, largest {part2.mpc.step_time_ms.max:.2f} ms"],
-        ["real-time factor", "{part2.mpc.realtime_factor:.1f} (the simulated time over the "
-         "wall time of the whole loop: re-plans, estimator, plant simulation and "
-         "bookkeeping)"],
-        ["failed re-plans", "{part2.mpc.replan_failures} (each keeps the previous policy)"],
-        ["estimated mass", "{part2.mpc.estimated_mass_kg:.4f} kg (the model's 0.5 kg times "
-         "{part2.disturbances.mass_scale} is the plant's)"],
+        ["real-time factor", "{part2.mpc.realtime_factor:.1f}"],
+        ["failed re-plans", "{part2.mpc.replan_failures}"],
+        ["estimated mass", "{part2.mpc.estimated_mass_kg:.4f} kg"],
         ["estimated force", "({part2.mpc.estimated_force_N:.3f}) N"]], label="mpc_numbers"),
 ]
 
-def tables(s: Part2Summary) -> list:
-    """The part's tables, the spread's caption saying where its first seed's timing moved."""
+def tables(s: Part2Summary, model_mass: float) -> list:
+    """The part's tables, the spread's caption saying where its first seed's timing moved,
+    the numbers' caption the model's mass (kg)."""
     absent = [] if s.mpc_rk4_plant is not None else ["part2.mpc_rk4_plant."]   # rk4 model
-    out = [replace(t, rows=[r for r in t.rows if not any(a in c for a in absent for c in r)])
+    out = [replace(t, caption=t.caption.replace("MODEL_MASS", f"{model_mass:g} kg"),
+                   rows=[r for r in t.rows if not any(a in c for a in absent for c in r)])
            for t in TABLES]
     medians = s.timed_twice_ms
-    repeat = ("; the same re-plans took {part2.timed_twice_ms.0:.2f} ms at the median in the "
-              "first run and {part2.timed_twice_ms.1:.2f} ms in this one, as the machine's "
-              "load varied" if medians and abs(medians[0] / medians[1] - 1) > 0.1 else "")
+    repeat = (" Its re-plans took {part2.timed_twice_ms.0:.2f} ms at the median the first "
+              "time and {part2.timed_twice_ms.1:.2f} ms the second, as the machine's load "
+              "varied." if medians and abs(medians[0] / medians[1] - 1) > 0.1 else "")
     spread_table = replace(SPREAD_TABLE, caption=SPREAD_TABLE.caption.replace("REPEAT", repeat))
     return out + ([spread_table] if s.spread else [])
 
 
 SPREAD_TABLE = Table(
-    "The offset-free MPC over {part2.spread.count:#draw} of the measurement noise (the run "
-    "above is the first, run again: the same errors, its timings measured anewREPEAT): mean, "
-    "sample "
-    "standard deviation and the worst run",
+    "The mean, the sample standard deviation and the worst run of the offset-free MPC over "
+    "{part2.spread.count:#draw} of the measurement noise. The first draw is the run of "
+    "[#tab:part2_runs], run again. Its errors are the same, and its timings are measured "
+    "anew.REPEAT",
     ["", "mean", "standard deviation", "worst"], [
         ["final position error", "{part2.spread.final_position_error_m.mean:.3cm}",
          "{part2.spread.final_position_error_m.sd:.3cm}",
@@ -475,7 +480,7 @@ SPREAD_TABLE = Table(
          "{part2.spread.final_speed_mps.sd:.3cm}/s", "{part2.spread.final_speed_mps.max:.3cm}/s"],
         ["median re-plan time", "{part2.spread.step_time_p50_ms.mean:.3f} ms",
          "{part2.spread.step_time_p50_ms.sd:.3f} ms",
-         "{part2.spread.step_time_p50_ms.max:.3f} ms"]])
+         "{part2.spread.step_time_p50_ms.max:.3f} ms"]], label="part2_spread")
 
 SPREAD_DISCUSSION = [
     "One draw of the noise is one sample. Over {part2.spread.count:#seed} the offset-free "
