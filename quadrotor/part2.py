@@ -273,7 +273,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       tables=tables(s, prob.params.m),
                       answers=answers(s),
                       parameters=PARAMETERS, limits=LIMITS,
-                      discussion=DISCUSSION[:2] + lqr_discussion(s) + DISCUSSION[2:]
+                      discussion=DISCUSSION + lqr_discussion(s) + main_discussion(s, dt)
                       + estimate_discussion(s, prob.params.m, prob.params.g)
                       + start_discussion(s, prob.params.hover_thrust)
                       + lean_discussion(s)
@@ -319,21 +319,23 @@ def answers(s: Part2Summary) -> list:
     def run(key, words):
         if getattr(s, key).diverged_at_s is not None:
             return f"{words} diverges at {{part2.{key}.diverged_at_s:.2f}} s"
-        return f"{words} ends {{part2.{key}.final_position_error_m:.2f}} m from it"
+        return f"{words} ends {{part2.{key}.final_position_error_m:.2f}} m from the goal"
     return [("2. Part 1's task by recursive MPC",
              "On the disturbed plant the offset-free MPC ends "
-             "{part2.mpc.final_position_error_m:.2cm} from the goal; the plan "
-             + run("open_loop", "open loop") + ", and " + run("feedback", "with its gains")
-             + "; a re-plan takes {part2.mpc.step_time_ms.p50:.2f} ms (median).")]
+             "{part2.mpc.final_position_error_m:.2cm} from the goal, with a median re-plan "
+             "time of {part2.mpc.step_time_ms.p50:.2f} ms. The plan flown "
+             + run("open_loop", "open loop") + ". " + run("feedback", "With its own gains it")
+             + ".")]
 
 
 LIMITS = [   # what part 2's results do not show, for the Conclusion
-    "The MPC is tried on one disturbed plant ({part2.disturbances.mass_scale} times the "
-    "mass, a constant wind of ({part2.disturbances.wind_N}) N) over "
-    "{part2.spread.count:#seed} of the measurement noise; a wind that changes, other "
-    "inertias or delays are not tried. Each window of H steps aims at the part-1 plan's "
-    "state at its end, so a plant driven far off the plan re-plans towards the plan; aimed "
-    "at the goal, with the window to $t_f$, the same MPC needs more time per re-plan.",
+    "The MPC is tried on one disturbed plant, with {part2.disturbances.mass_scale} times the "
+    "mass and a constant wind of ({part2.disturbances.wind_N}) N, over "
+    "{part2.spread.count:#seed} of the measurement noise. A wind that changes, other "
+    "inertias and delays are not tried. Each window of H steps aims at the part-1 plan's "
+    "state at its end. A plant driven far off the plan therefore re-plans back towards the "
+    "plan. Aimed at the goal with the window to $t_f$, the same MPC needs more time per "
+    "re-plan.",
 ]
 
 PARAMETERS = [   # Appendix A's rows of part 2
@@ -483,62 +485,67 @@ SPREAD_TABLE = Table(
          "{part2.spread.step_time_p50_ms.max:.3f} ms"]], label="part2_spread")
 
 SPREAD_DISCUSSION = [
-    "One draw of the noise is one sample. Over {part2.spread.count:#seed} the offset-free "
-    "MPC ends {part2.spread.final_position_error_m.mean:.3cm} from the goal on average "
-    "(standard deviation {part2.spread.final_position_error_m.sd:.3cm}, worst "
-    "{part2.spread.final_position_error_m.max:.3cm}), with "
+    "One draw of the noise is one sample. [#tab:part2_spread] repeats the offset-free MPC "
+    "over {part2.spread.count:#seed} of the noise, with the mean, the spread and the worst "
+    "of its final errors. Over all the seeds the runs have "
     "{part2.spread.replan_failures:#failed re-plan|failed re-plans|no failed re-plan} and "
-    "{part2.spread.diverged:#diverged run|diverged runs|no diverged run} in all.",
+    "{part2.spread.diverged:#diverged run|diverged runs|no diverged run}.",
 ]
 
 DISCUSSION = [
-    "Open loop, the plan's thrust is sized for the model's mass: on a plant "
-    "{part2.disturbances.mass_scale} times heavier it sinks, and ends "
-    "{part2.open_loop.final_position_error_m:.1m} from the goal ([#fig:part2_path3d] and "
-    "[#fig:part2_positions]).",
+    "[#tab:part2_runs] gives the final errors of every run. Open loop, the plan's thrust is "
+    "sized for the model's mass. On a plant {part2.disturbances.mass_scale} times heavier "
+    "it sinks, and it ends {part2.open_loop.final_position_error_m:.1m} from the goal "
+    "([#fig:part2_path3d] and [#fig:part2_positions]).",
     "The plan's own DDP gains do not save it. With $W_x = 0$ the running cost does not "
-    "penalize leaving the path, so the gains are weak until the terminal cost takes over "
-    "near $t_f$ ([#fig:part1_gains]), and they are the gains of the nominal model, "
-    "linearized along a path the disturbed plant leaves. The run tilts, the correction "
-    "comes late and too large, and it flips over: the state leaves the model's domain "
-    "($|\\theta|$ past $\\theta_{max}$) at {part2.feedback.diverged_at_s:.2f} s.",
-    "With the estimate the offset goes: the offset-free MPC ends "
-    "{part2.mpc.final_position_error_m:.3cm} from the goal on the disturbed plant and "
-    "{part2.mpc_nominal.final_position_error_m:.3cm} on the undisturbed one. Along the way "
-    "it strays up to {part2.mpc.max_plan_distance_m:.2cm} from the part-1 plan "
-    "({part2.mpc_nominal.max_plan_distance_m:.3cm} undisturbed): between the windows' ends "
-    "the heavier plant in the wind takes its own path ([#fig:part2_tracking_error]). A "
-    "re-plan takes "
-    "{part2.mpc.step_time_ms.p50:.2f} ms at the median, against the 10 ms real-time budget "
-    "([#fig:part2_step_times]); its states and thrusts are in [#fig:part2_states] and "
-    "[#fig:part2_thrusts].",
+    "penalize leaving the path. So the gains are weak until the terminal cost takes over "
+    "near $t_f$ ([#fig:part1_gains]). They are also the gains of the nominal model, "
+    "linearized along a path that the disturbed plant leaves. The run tilts, the correction "
+    "comes late and too large, and the quadrotor flips over. Its tilt $|\\theta|$ passes "
+    "$\\theta_{max}$, out of the model's domain, at {part2.feedback.diverged_at_s:.2f} s.",
 ]
+
+
+def main_discussion(s: Part2Summary, dt: float) -> list:
+    """The offset-free MPC's own results: its errors, its distance to the plan, its time per
+    re-plan against the real-time budget of one step (dt, s)."""
+    return ["With the estimate, the offset goes. The offset-free MPC ends "
+            "{part2.mpc.final_position_error_m:.3cm} from the goal on the disturbed plant, "
+            "and {part2.mpc_nominal.final_position_error_m:.3cm} on the undisturbed one. Along "
+            "the way it strays up to {part2.mpc.max_plan_distance_m:.2cm} from the part-1 "
+            "plan, and up to {part2.mpc_nominal.max_plan_distance_m:.3cm} on the undisturbed "
+            "plant ([#fig:part2_tracking_error]). Between the windows' ends, the heavier plant "
+            "in the wind takes its own path. A re-plan takes {part2.mpc.step_time_ms.p50:.2f} "
+            f"ms at the median, against a real-time budget of {1e3 * dt:g} ms for one step "
+            "([#fig:part2_step_times]). [#tab:mpc_numbers] gives more of its timings and its "
+            "estimates. Its states and thrusts are in [#fig:part2_states] and "
+            "[#fig:part2_thrusts]."]
 
 def lqr_discussion(s: Part2Summary) -> list:
     """The tracking LQR and the MPC without the estimate against each other, worded from
     the runs: what a tracking cost does, and what re-planning adds to it."""
     lqr, plain = s.tracking_lqr, s.mpc_plain
     if lqr.diverged_at_s is not None:
-        first = ("A tracking cost alone does not save a fixed law: the time-varying LQR about "
-                 "the plan, with weights $W_{lqr} > 0$ on the deviation from it (listed with the "
-                 "parameters), diverges too, at {part2.tracking_lqr.diverged_at_s:.2f} s.")
+        first = ("A tracking cost alone does not save a fixed law. The time-varying LQR about "
+                 "the plan weighs the deviation from it by $W_{lqr} > 0$, listed with the "
+                 "parameters. It diverges too, at {part2.tracking_lqr.diverged_at_s:.2f} s.")
     else:
-        first = ("A tracking cost changes that: the time-varying LQR [#lqr], with weights "
-                 "$W_{lqr} > 0$ on the deviation from the plan, stays in the model's domain and "
+        first = ("A tracking cost changes that. The time-varying LQR [#lqr] weighs the "
+                 "deviation from the plan by $W_{lqr} > 0$. It stays in the model's domain and "
                  "ends {part2.tracking_lqr.final_position_error_m:.2cm} from the goal. Its gains "
-                 "are fixed too, and computed on the same nominal model: what makes the DDP "
-                 "gains fail is not that they are fixed, but their cost, which puts no weight "
-                 "on the path.")
+                 "are fixed too, and they come from the same nominal model. So the DDP gains do "
+                 "not fail because they are fixed. They fail because of their cost, which puts "
+                 "no weight on the path.")
     if plain.diverged_at_s is not None or lqr.diverged_at_s is not None:
         return [first]
     ratio = plain.final_position_error_m / lqr.final_position_error_m
     near = 0.5 <= ratio <= 2.0
     second = (" Re-planning without the disturbance estimate ends "
               "{part2.mpc_plain.final_position_error_m:.2cm} from the goal, "
-              + ("about where the LQR ends: " if near else
-                 "farther than the LQR: " if ratio > 2 else "closer than the LQR: ")
-              + "each corrects deviations with a model that lacks the plant's extra weight and "
-              "the wind, and neither removes the steady offset that leaves.")
+              + ("about where the LQR ends. " if near else
+                 "farther than the LQR. " if ratio > 2 else "closer than the LQR. ")
+              + "Both correct deviations with a model that lacks the plant's extra weight and "
+              "the wind. Neither removes the steady offset that this leaves.")
     return [first + second]
 
 
@@ -548,10 +555,11 @@ def lean_discussion(s: Part2Summary) -> list:
     w = s.lean
     if not w or abs(w["held"] / w["needed"] - 1) > 0.25:
         return []
-    return [f"The offset-free MPC's states start off the plan's ([#fig:part2_states]): from "
-            f"{LEAN_HELD_S[0]:g} to {LEAN_HELD_S[1]:g} s its thrust leans "
+    return [f"The offset-free MPC's states start off the plan's ([#fig:part2_states]), "
+            f"because the MPC leans into the wind. From {LEAN_HELD_S[0]:g} to "
+            f"{LEAN_HELD_S[1]:g} s its thrust leans "
             "{part2.lean.held:.3f} rad from the plan's, about the {part2.lean.needed:.3f} rad "
-            "at which the plant's thrust holds the wind's sideways force, and it gets there "
+            "at which the plant's thrust holds the wind's sideways force. It reaches that lean "
             f"within the first {LEAN_START_S:g} s, overshooting to "
             "{part2.lean.peak:.3f} rad on the way."]
 
@@ -564,10 +572,10 @@ def start_discussion(s: Part2Summary, hover: float) -> list:
             or abs(w["next_N"] / plant - 1) > 0.05:
         return []
     return ["The thrusts jump after the first step ([#fig:part2_thrusts]). The first re-plan "
-            "has no measured residual to estimate from, plans with the model's mass, and its "
-            "thrusts average {part2.start_thrust.first_N:.3f} N, near the model's hover "
-            f"thrust of {hover:.4f} N; from the second step on the estimate carries the "
-            f"heavier plant, and over the next {START_S:g} s they average "
+            "has no measured residual to estimate from, so it plans with the model's mass. "
+            "Its thrusts average {part2.start_thrust.first_N:.3f} N, near the model's hover "
+            f"thrust of {hover:.4f} N. From the second step on, the estimate carries the "
+            f"heavier plant. Over the next {START_S:g} s the thrusts average "
             "{part2.start_thrust.next_N:.3f} N, near the plant's hover thrust of "
             f"{plant:.4f} N."]
 
@@ -580,12 +588,13 @@ def estimate_discussion(s: Part2Summary, model_mass: float, g: float) -> list:
     fz = s.mpc.estimated_force_N[2]
     if abs(missing) < 1e-3 or abs(fz - missing) > 0.3 * abs(missing):
         return []
-    return [f"The estimate splits the plant's extra weight between its two terms: "
-            f"{{part2.mpc.estimated_mass_kg:.4f}} kg of the plant's {plant:.4f} kg in the "
-            f"mass, and a vertical force of {{part2.mpc.estimated_force_N.2:.3f}} N, close to "
-            f"the weight of the rest, {missing:.3f} N. Near hover a heavier body and a "
-            f"downward force ask for the same extra thrust, so the residual [#residual] tells "
-            f"them apart only through the maneuvers, and the plan needs only their sum."]
+    return [f"The estimate splits the plant's extra weight between its two terms "
+            f"([#tab:mpc_numbers]). Its mass is {{part2.mpc.estimated_mass_kg:.4f}} kg, "
+            f"against the plant's {plant:.4f} kg. Its vertical force is "
+            f"{{part2.mpc.estimated_force_N.2:.3f}} N, close to the weight of the missing "
+            f"mass, {missing:.3f} N. Near hover, a heavier body and a downward force ask for "
+            f"the same extra thrust. So the residual [#residual] tells them apart only through "
+            f"the maneuvers, and the plan needs only their sum."]
 
 
 def rk4_plant_discussion(s: Part2Summary) -> list:
@@ -595,12 +604,13 @@ def rk4_plant_discussion(s: Part2Summary) -> list:
     if r is None or r.diverged_at_s is not None or m.diverged_at_s is not None:
         return []
     close = r.final_position_error_m <= 2 * m.final_position_error_m
-    return ["The plant so far steps like the model, by explicit Euler. Stepped by RK4 "
-            "instead, the continuous dynamics the Euler model only approximates, the same "
+    return ["So far the plant steps like the model, by explicit Euler. The Euler model only "
+            "approximates the continuous dynamics. A plant stepped by RK4 stands for those "
+            "dynamics. On it, the same "
             "offset-free MPC ends {part2.mpc_rk4_plant.final_position_error_m:.3cm} from the "
-            "goal, against {part2.mpc.final_position_error_m:.3cm} on the Euler plant"
-            + (": the estimate takes up the discretization's error with the mass and the wind."
-               if close else ".")]
+            "goal, against {part2.mpc.final_position_error_m:.3cm} on the Euler plant."
+            + (" The estimate takes up the discretization's error along with the mass and the "
+               "wind." if close else "")]
 
 
 def short_window_discussion(s: Part2Summary) -> list:
@@ -608,11 +618,11 @@ def short_window_discussion(s: Part2Summary) -> list:
     w = s.short_windows
     if not w:
         return []
-    return ["The fast re-plans at the left of [#fig:part2_step_times] are the last ones: the "
-            "{part2.short_windows.count} re-plans faster than every one before the window "
-            "starts to shrink (at step {part2.short_windows.shrink_from}) come from step "
-            "{part2.short_windows.first} on, where the window has at most "
-            "{part2.short_windows.window} steps, and take {part2.short_windows.median_ms:.2f} "
+    return ["The fast re-plans at the left of [#fig:part2_step_times] are the last ones. The "
+            "window starts to shrink at step {part2.short_windows.shrink_from}. From that step on, "
+            "{part2.short_windows.count} re-plans are faster than every re-plan before it. "
+            "They come from step {part2.short_windows.first} on, where the window has at most "
+            "{part2.short_windows.window} steps. They take {part2.short_windows.median_ms:.2f} "
             "ms at the median, against {part2.short_windows.rest_median_ms:.2f} ms for the "
             "others."]
 
@@ -624,21 +634,21 @@ def goal_discussion(s: Part2Summary, dt: float) -> list:
     if g is None or g.diverged_at_s is not None or m.diverged_at_s is not None:
         return []
     close = g.final_position_error_m <= 2 * m.final_position_error_m
-    failed = (", with {part2.mpc_goal.replan_failures:#failed re-plan} (each keeping the "
-              "previous policy)" if g.replan_failures else "")
-    return ["Aimed at the goal instead, with the window to $t_f$ (H = N, so that $H_t$ = "
-            "N - t: part 1's problem from every measured state), the same MPC ends "
-            "{part2.mpc_goal.final_position_error_m:.3cm} from the goal"
-            + (", as close as the window of H aimed at the plan, " if close else ", against ")
-            + "{part2.mpc.final_position_error_m:.3cm}" + (", " if close else " for the "
-                                                          "window of H aimed at the plan, ")
-            + "at {part2.mpc_goal.step_time_ms.p50:.2f} ms per re-plan (median, against "
-            "{part2.mpc.step_time_ms.p50:.2f} ms; largest {part2.mpc_goal.step_time_ms.max:.2f} "
-            "ms" + (f", over the {1e3 * dt:g} ms budget" if g.step_time_ms["max"] > 1e3 * dt
-                    else "") + ")" + failed + ". It strays up to "
-            "{part2.mpc_goal.max_plan_distance_m:.3gcm} "
-            "from the part-1 plan: each re-plan finds its own way to the goal from where the "
-            "plant is, where the window of H returns towards the plan."]
+    budget = 1e3 * dt
+    return ["Aimed at the goal instead, the MPC takes its window to $t_f$. Then H = N and "
+            "$H_t$ = N - t, so each re-plan solves part 1's problem from the measured state. "
+            "This way, the same MPC ends {part2.mpc_goal.final_position_error_m:.3cm} "
+            "from the goal, "
+            + ("as close as" if close else "farther than") + " the window of H aimed at the "
+            "plan. It takes {part2.mpc_goal.step_time_ms.p50:.2f} ms per re-plan at the median, "
+            "against {part2.mpc.step_time_ms.p50:.2f} ms. Its slowest re-plan takes "
+            "{part2.mpc_goal.step_time_ms.max:.2f} ms"
+            + (f", over the {budget:g} ms budget" if g.step_time_ms["max"] > budget else "")
+            + "." + (" It has {part2.mpc_goal.replan_failures:#failed re-plan}."
+                     if g.replan_failures else "")
+            + " It strays up to {part2.mpc_goal.max_plan_distance_m:.3gcm} from the part-1 "
+            "plan. Each of its re-plans finds its own way to the goal from where the plant is. "
+            "The window of H instead returns towards the plan."]
 
 
 def warm_discussion(s: Part2Summary) -> list:
@@ -651,48 +661,64 @@ def warm_discussion(s: Part2Summary) -> list:
         what = "ends {part2.mpc_cold.final_position_error_m:.3cm} from the goal"
     helps = cold.diverged_at_s is not None or \
         cold.final_position_error_m > 10 * warm.final_position_error_m
-    said = [("Warm starting is what lets one iteration per step keep up" if helps else
-             "Warm starting matters little here") + ": started cold at every step, from part "
-            f"1's hover guess with no policy, the same MPC {what}, where warm started "
-            "it ends {part2.mpc.final_position_error_m:.3cm} from the goal."]
+    said = [("Warm starting is what lets one iteration per step keep up." if helps else
+             "Warm starting matters little here.") + " Started cold at every step, from part "
+            f"1's hover guess and with no policy, the same MPC {what}."]
     if cold.replan_failures:
         blown = "not finite" in " ".join(cold.replan_failure_examples[:1])
-        said.append("Its re-plans fail from {part2.mpc_cold.first_replan_failure_s:.2f} s on "
-                    "({part2.mpc_cold.replan_failures:#failed re-plan}, each keeping the "
-                    "previous plan)" + (": the hover guess, flown from the measured state, "
-                                        "leaves the model's domain within the window."
-                                        if blown else "."))
+        said.append("Its re-plans start to fail at {part2.mpc_cold.first_replan_failure_s:.2f} "
+                    "s, and it has {part2.mpc_cold.replan_failures:#failed re-plan} in all. "
+                    "Each failed re-plan keeps the previous plan."
+                    + (" The hover guess, flown from the measured state, leaves the model's "
+                       "domain within the window." if blown else ""))
     p_cold, p_warm = cold.step_time_ms["p50"], warm.step_time_ms["p50"]
-    said.append("A cold re-plan takes about as long as a warm one (median "
-                "{part2.mpc_cold.step_time_ms.p50:.2f} against "
-                "{part2.mpc.step_time_ms.p50:.2f} ms): warm starting makes the one iteration's "
-                "plan good, not the iteration faster." if abs(p_cold - p_warm) <= 0.2 * p_warm else
+    said.append("A cold re-plan takes about as long as a warm one, "
+                "{part2.mpc_cold.step_time_ms.p50:.2f} ms at the median against "
+                "{part2.mpc.step_time_ms.p50:.2f} ms. So warm starting makes the one "
+                "iteration's plan good, not the iteration faster."
+                if abs(p_cold - p_warm) <= 0.2 * p_warm else
                 "A cold re-plan takes {part2.mpc_cold.step_time_ms.p50:.2f} ms at the median, "
-                "a warm one {part2.mpc.step_time_ms.p50:.2f} ms.")
+                "against {part2.mpc.step_time_ms.p50:.2f} ms for a warm one.")
     return [" ".join(said)]
 
 
 def tradeoff_discussion(s: Part2Summary) -> list:
-    """The trade-off's paragraph: the extremes of window and iterations, quoted."""
+    """The trade-off's paragraph: the extremes of window and iterations, quoted; the most
+    accurate run's window with fewer iterations; what more iterations buy and cost."""
     rows = s.tradeoff
     q = "{{part2.tradeoff.{}.{}}}"
 
-    def run(i):
+    def pair(i):
         r = rows[i]
         return (f"a window of {r.horizon} steps with {r.iterations} "
-                f"{'iteration' if r.iterations == 1 else 'iterations'} per step ends "
-                + q.format(i, "final_position_error_m:.2cm") + " from the goal at "
-                + q.format(i, "step_p50_ms:.2f") + " ms per re-plan")
+                f"{'iteration' if r.iterations == 1 else 'iterations'} per step")
+
+    def ends(i):
+        return (" It ends " + q.format(i, "final_position_error_m:.2cm") + " from the goal at "
+                + q.format(i, "step_p50_ms:.2f") + " ms per re-plan.")
 
     fast = min(range(len(rows)), key=lambda i: rows[i].step_p50_ms)
     best = min(range(len(rows)), key=lambda i: rows[i].final_position_error_m)
     text = (f"[#fig:part2_tradeoff] repeats the disturbed run for {len(rows)} pairs of window "
-            f"and iterations per step. The fastest, {run(fast)}; the most accurate, "
-            f"{run(best)}.")
+            f"and iterations per step.")
     if fast == best:
-        text = (f"[#fig:part2_tradeoff] repeats the disturbed run for {len(rows)} pairs of "
-                f"window and iterations per step; {run(fast)}, the fastest and the most "
-                f"accurate.")
+        text += f" The fastest run is also the most accurate, {pair(fast)}." + ends(fast)
+    else:
+        text += (f" The fastest is {pair(fast)}." + ends(fast)
+                 + f" The most accurate is {pair(best)}." + ends(best))
+        # the most accurate run's window with its fewest iterations per step
+        fewer = min((r.iterations, i) for i, r in enumerate(rows)
+                    if r.horizon == rows[best].horizon)[1]
+        if rows[fewer].iterations < rows[best].iterations:
+            near = rows[fewer].final_position_error_m - rows[best].final_position_error_m \
+                <= 0.05 * rows[best].final_position_error_m
+            text += (f" With {rows[fewer].iterations} "
+                     f"{'iteration' if rows[fewer].iterations == 1 else 'iterations'} per step, "
+                     f"the same window takes " + q.format(fewer, "step_p50_ms:.2f")
+                     + " ms per re-plan" + (", and it is almost as accurate." if near else
+                                            ", and it ends " + q.format(
+                                                fewer, "final_position_error_m:.2cm")
+                                            + " from the goal."))
     # what more iterations per step buy: the same window with its fewest and most
     pairs = []
     for h in dict.fromkeys(r.horizon for r in rows):
@@ -704,11 +730,11 @@ def tradeoff_discussion(s: Part2Summary) -> list:
                    for a, b in pairs)
         cost = min(rows[b].step_p50_ms / rows[a].step_p50_ms for a, b in pairs)
         errors = [r.final_position_error_m for r in rows]
-        window = ("; the window is what moves the error" if max(errors) - min(errors)
-                  > 10 * gain else "")
-        text += (f" More iterations per step change the final error by at most "
-                 f"{gain * 1e6:.2g} µm at any window, and cost at least {cost:.1f} times "
-                 f"the time per re-plan{window}.")
+        text += (f" At any window, more iterations per step change the final error by at most "
+                 f"{gain * 1e6:.2g} µm. They cost at least {cost:.1f} times the time per "
+                 f"re-plan.")
+        if max(errors) - min(errors) > 10 * gain:
+            text += " The window is what moves the error."
     return [text]
 
 

@@ -126,6 +126,36 @@ def test_the_spread_over_seeds_is_the_statistics_of_each_seeds_own_closed_loop(s
     assert part2.spread(apply(cfg, {"part2": {"seeds": 0}}), p1.problem, p1.plan) is None
 
 
+def test_the_tradeoff_paragraph_names_the_most_accurate_windows_cheaper_run():
+    """The trade-off's paragraph on rows of a full run: the fastest and the most accurate
+    pairs, the most accurate window with 1 iteration (almost as accurate within 5 %, else
+    its own error), and what more iterations buy and cost, recomputed here."""
+    from types import SimpleNamespace
+
+    from quadrotor.tradeoff import TradeoffRow
+    data = [(25, 1, 9.0157e-3, 0.2198), (25, 3, 9.0149e-3, 0.4092), (50, 1, 4.9239e-3, 0.2631),
+            (50, 3, 4.9234e-3, 0.5207), (100, 1, 1.1641e-3, 0.4707), (100, 3, 1.1628e-3, 0.7564),
+            (200, 1, 9.5064e-4, 0.4681), (200, 3, 9.4900e-4, 1.1041)]
+    rows = [TradeoffRow(h, it, e, t, 2 * t, 0, None) for h, it, e, t in data]
+    text, = part2.tradeoff_discussion(SimpleNamespace(tradeoff=rows))
+    assert "The fastest is a window of 25 steps with 1 iteration per step. It ends " \
+           "{part2.tradeoff.0.final_position_error_m:.2cm} from the goal" in text
+    assert "The most accurate is a window of 200 steps with 3 iterations per step. It ends " \
+           "{part2.tradeoff.7.final_position_error_m:.2cm} from the goal" in text
+    assert (9.5064e-4 - 9.4900e-4) <= 0.05 * 9.4900e-4
+    assert "With 1 iteration per step, the same window takes " \
+           "{part2.tradeoff.6.step_p50_ms:.2f} ms per re-plan, and it is almost as accurate." \
+           in text
+    gain = max(abs(data[i][2] - data[i + 1][2]) for i in range(0, 8, 2))
+    cost = min(data[i + 1][3] / data[i][3] for i in range(0, 8, 2))
+    assert f"change the final error by at most {gain * 1e6:.2g} µm. They cost at least " \
+           f"{cost:.1f} times the time per re-plan. The window is what moves the error." in text
+    rows[6].final_position_error_m = 2e-3          # the cheaper run no longer near
+    text, = part2.tradeoff_discussion(SimpleNamespace(tradeoff=rows))
+    assert "per re-plan, and it ends {part2.tradeoff.6.final_position_error_m:.2cm} from the " \
+           "goal." in text and "almost as accurate" not in text
+
+
 def test_the_mpc_aimed_at_the_goal_solves_part_1s_problem_and_retries_open_loop(short_run,
                                                                                monkeypatch):
     """With the window to t_f, the first re-plan from the plan's start on the nominal model

@@ -408,13 +408,13 @@ def test_part2s_goal_aimed_mpc_sentence_is_its_run(written):
     s = json.loads((written / "summary.json").read_text())["part2"]
     g, m = s["mpc_goal"], s["mpc"]
     with pdfplumber.open(written / "report.pdf") as pdf:
-        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
-    said = "Aimed at the goal instead, with the window to"
+        text = body_text(pdf)
+    said = "Aimed at the goal instead, the MPC takes its window to"
     assert (said in text) == (g["diverged_at_s"] is None and m["diverged_at_s"] is None)
     if said not in text:
         return
     assert f"the same MPC ends {100 * g['final_position_error_m']:.3f} cm from the goal" in text
-    assert f"at {g['step_time_ms']['p50']:.2f} ms per re-plan (median, against " \
+    assert f"It takes {g['step_time_ms']['p50']:.2f} ms per re-plan at the median, against " \
            f"{m['step_time_ms']['p50']:.2f} ms" in text
     budget = 1e3 * SHORT["model"]["dt"]            # ms: one step of the plant
     assert (f"over the {budget:g} ms budget" in text) == (g["step_time_ms"]["max"] > budget)
@@ -436,15 +436,16 @@ def test_part2s_fast_replans_are_the_shrunk_windows(written):
     start = len(ms) - SHORT["part2"]["horizon"]
     fast = [t for t in range(start, len(ms)) if ms[t] < ms[:start].min()]
     with pdfplumber.open(written / "report.pdf") as pdf:
-        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+        text = body_text(pdf)
     said = "The fast re-plans at the left of"
     assert (said in text) == (len(fast) >= 5)
     if len(fast) >= 5:
         rest = np.delete(ms, fast)
-        assert (f"the {len(fast)} re-plans faster than every one before the window starts to "
-                f"shrink (at step {start}) come from step {fast[0]} on, where the window has "
-                f"at most {len(ms) - fast[0]} steps, and take {np.median(ms[fast]):.2f} ms at "
-                f"the median, against {np.median(rest):.2f} ms") in text
+        assert (f"The window starts to shrink at step {start}. From that step on, {len(fast)} "
+                f"re-plans are faster than every re-plan before it. They come from step "
+                f"{fast[0]} on, where the window has at most {len(ms) - fast[0]} steps. They "
+                f"take {np.median(ms[fast]):.2f} ms at the median, against "
+                f"{np.median(rest):.2f} ms") in text
 
 
 def test_part2s_start_up_thrusts_are_the_runs(written, parts):
@@ -455,13 +456,14 @@ def test_part2s_start_up_thrusts_are_the_runs(written, parts):
     n = int(round(part2.START_S / cfg.model.dt))
     first, after = U[0].mean(), U[1: n + 1].mean()
     with pdfplumber.open(written / "report.pdf") as pdf:
-        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+        text = body_text(pdf)
     hover, plant = 0.5 * 9.81 / 4, 0.5 * cfg.part2.mass_scale * 9.81 / 4
-    said = f"its thrusts average {first:.3f} N, near the model's hover thrust"
+    said = f"Its thrusts average {first:.3f} N, near the model's hover thrust"
     assert (said in text) == (abs(first - hover) <= abs(after - hover)
                               and abs(after / plant - 1) <= 0.05)
     if said in text:
-        assert f"they average {after:.3f} N, near the plant's hover thrust of {plant:.4f}" in text
+        assert (f"the thrusts average {after:.3f} N, near the plant's hover thrust of "
+                f"{plant:.4f}") in text
 
 
 def test_part2s_lean_into_the_wind_is_the_tilt_the_trajectories_show(written, parts):
@@ -482,12 +484,23 @@ def test_part2s_lean_into_the_wind_is_the_tilt_the_trajectories_show(written, pa
     c = cfg.part2
     needed = np.arctan(np.hypot(*c.wind[:2]) / (0.5 * c.mass_scale * 9.81))
     with pdfplumber.open(written / "report.pdf") as pdf:
-        text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
+        text = body_text(pdf)
     said = f"its thrust leans {held:.3f} rad from the plan's, about the {needed:.3f} rad"
     assert (said in text) == (abs(held / needed - 1) <= 0.25), said
     if said in text:
         peak = angle[t[:n] <= part2.LEAN_START_S].max()
         assert f"overshooting to {peak:.3f} rad" in text
+
+
+def test_part2s_budget_and_the_models_mass_are_the_settings(written, parts):
+    """The real-time budget is one step of the plant; the numbers' caption gives the sheet's
+    mass."""
+    cfg, _ = parts
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = body_text(pdf)
+    budget = 1e3 * SHORT["model"]["dt"]            # ms: one step of the plant
+    assert f"against a real-time budget of {budget:g} ms for one step" in text
+    assert f"The plant's mass is {cfg.part2.mass_scale} times the model's 0.5 kg." in text
 
 
 def test_part2s_paths_caption_says_which_runs_lie_on_the_plan(written):
