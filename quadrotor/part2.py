@@ -270,10 +270,10 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       {"trajectory_part2.npz": arrays},
                       {k: settings[k] for k in ("model", "part1", "part2")}, lines(s),
                       errors=failures, text=TEXT,
-                      tables=tables(s),
+                      tables=tables(s, prob.params.m),
                       answers=answers(s),
                       parameters=PARAMETERS, limits=LIMITS,
-                      discussion=DISCUSSION[:2] + lqr_discussion(s) + DISCUSSION[2:]
+                      discussion=DISCUSSION + lqr_discussion(s) + main_discussion(s, dt)
                       + estimate_discussion(s, prob.params.m, prob.params.g)
                       + start_discussion(s, prob.params.hover_thrust)
                       + lean_discussion(s)
@@ -319,21 +319,23 @@ def answers(s: Part2Summary) -> list:
     def run(key, words):
         if getattr(s, key).diverged_at_s is not None:
             return f"{words} diverges at {{part2.{key}.diverged_at_s:.2f}} s"
-        return f"{words} ends {{part2.{key}.final_position_error_m:.2f}} m from it"
+        return f"{words} ends {{part2.{key}.final_position_error_m:.2f}} m from the goal"
     return [("2. Part 1's task by recursive MPC",
              "On the disturbed plant the offset-free MPC ends "
-             "{part2.mpc.final_position_error_m:.2cm} from the goal; the plan "
-             + run("open_loop", "open loop") + ", and " + run("feedback", "with its gains")
-             + "; a re-plan takes {part2.mpc.step_time_ms.p50:.2f} ms (median).")]
+             "{part2.mpc.final_position_error_m:.2cm} from the goal, with a median re-plan "
+             "time of {part2.mpc.step_time_ms.p50:.2f} ms. The plan flown "
+             + run("open_loop", "open loop") + ". " + run("feedback", "With its own gains it")
+             + ".")]
 
 
 LIMITS = [   # what part 2's results do not show, for the Conclusion
-    "The MPC is tried on one disturbed plant ({part2.disturbances.mass_scale} times the "
-    "mass, a constant wind of ({part2.disturbances.wind_N}) N) over "
-    "{part2.spread.count:#seed} of the measurement noise; a wind that changes, other "
-    "inertias or delays are not tried. Each window of H steps aims at the part-1 plan's "
-    "state at its end, so a plant driven far off the plan re-plans towards the plan; aimed "
-    "at the goal, with the window to $t_f$, the same MPC needs more time per re-plan.",
+    "The MPC is tried on one disturbed plant, with {part2.disturbances.mass_scale} times the "
+    "mass and a constant wind of ({part2.disturbances.wind_N}) N, over "
+    "{part2.spread.count:#seed} of the measurement noise. A wind that changes, other "
+    "inertias and delays are not tried. Each window of H steps aims at the part-1 plan's "
+    "state at its end. A plant driven far off the plan therefore re-plans back towards the "
+    "plan. Aimed at the goal with the window to $t_f$, the same MPC needs more time per "
+    "re-plan.",
 ]
 
 PARAMETERS = [   # Appendix A's rows of part 2
@@ -351,72 +353,75 @@ PARAMETERS = [   # Appendix A's rows of part 2
 ]
 
 TEXT = [
-    "Part 2 flies part 1's task again with a controller that re-plans: recursive MPC, the "
-    "sheet's Algorithm 1. At every step $t$ it measures the state $\\hat x_t$, solves the "
-    "DDP problem of part 1 over a window of H = {part2.horizon} steps from it, applies the "
-    "first control and repeats:",
+    "Part 2 flies part 1's task again with recursive MPC, the sheet's Algorithm 1. The "
+    "controller re-plans at every step $t$. It measures the state $\\hat x_t$ and solves "
+    "part 1's DDP problem from that state over a window of H = {part2.horizon} steps. It "
+    "applies the first control of that plan, and repeats:",
     "$$(\\bar u^t_0, \\ldots, \\bar u^t_{H_t-1}) = \\mathrm{DDP}_{n_{it}}(\\hat x_t;\\ "
     "\\bar u^{t-1}_1, \\ldots, \\bar u^{t-1}_{H_t}), \\qquad H_t = \\min(H, N - t), "
     "\\qquad u_t = \\bar u^t_0$$ #mpc",
-    "with $n_{it}$ = {part2.iterations:#DDP iteration} per step (a backward pass and the line "
-    "search [#linesearch]), warm started "
-    "from the previous window's plan shifted by one step (its last step repeated), with "
-    "its feedback gains; where those gains would take the warm start out of the model's "
-    "domain within the window, its controls are used open loop (the last control is "
-    "repeated where the previous window ends a step short). The window covers the next "
-    "$H_t$ steps. Until the last H steps its terminal cost pulls it, softly through $W_N$, "
-    "to the part-1 plan's state at the window's end, where part 1's optimum is at that "
-    "time; over the last H steps it shrinks and ends at the goal at $t_f$. With $x^\\star_t$ "
-    "the part-1 plan's state at step t ($x^\\star_N$ the goal) and part 1's weights, the "
-    "window from the measured $\\hat x_t$ minimizes",
+    "Each re-plan runs $n_{it}$ = {part2.iterations:#DDP iteration}. An iteration is one "
+    "backward pass and the line search [#linesearch]. The re-plan is warm started from the "
+    "previous window's plan, shifted by one step, with its feedback gains. Where the shifted "
+    "plan is a step short of the window, its last step is repeated. If its gains would take "
+    "the warm start out of the model's domain within the window, the re-plan starts from its "
+    "controls alone, applied open loop. "
+    "The window covers the next $H_t$ steps. Its terminal cost, weighted by $W_N$, pulls the "
+    "window's end softly towards the part-1 plan's state at that time, which is part 1's "
+    "optimum there. Over the last H steps the window shrinks, and its end is the goal at "
+    "$t_f$. Let $x^\\star_t$ be the part-1 plan's state at step t, so that $x^\\star_N$ is "
+    "the goal. With part 1's weights, the window from the measured state $\\hat x_t$ "
+    "minimizes",
     "$$J_t = \\sum_{j=0}^{H_t-1} \\left[\\frac{1}{2}\\|u_j - \\hat u_h\\|^2_{W_u} + "
     "\\frac{1}{2}\\|x_j - x^\\star_{t+H_t}\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_{H_t} - "
     "x^\\star_{t+H_t}\\|^2_{W_N}, \\qquad x_0 = \\hat x_t$$ #mpccost",
-    "The window's model has the estimated mass $\\hat m$ and force "
-    "$\\hat f_e$ below, and its thrusts are weighed about their hover thrust $\\hat u_h = "
+    "The window's model uses the estimated mass $\\hat m$ and force $\\hat f_e$ defined "
+    "below. Its thrusts are weighed about that model's hover thrust, $\\hat u_h = "
     "(\\hat m g - \\hat f_{e,z}) / 4$.",
-    "The plant is not the model: its mass is {part2.disturbances.mass_scale} times the "
-    "model's, a constant wind of ({part2.disturbances.wind_N}) N pushes it, and the "
-    "measured state carries Gaussian noise of standard deviations "
+    "The plant differs from the model. Its mass is {part2.disturbances.mass_scale} times the "
+    "model's, and a constant wind of ({part2.disturbances.wind_N}) N pushes it. The "
+    "measured state carries Gaussian noise. Its standard deviations are "
     "({part2.disturbances.noise_std}) in position (m), velocity (m/s), angles (rad) and "
-    "rates (rad/s). The MPC is offset-free (it removes the steady error that a constant "
-    "model error leaves): at every step a recursive least-squares fit, "
-    "with forgetting factor $\\gamma$ = {part2.disturbances.forgetting}, of the measured "
-    "velocity's residual against the model,",
+    "rates (rad/s). The MPC is offset-free, which means it removes the steady error that a "
+    "constant model error would leave. To do so, it fits the measured velocity's residual "
+    "against the model at every step, by recursive least squares with forgetting factor "
+    "$\\gamma$ = {part2.disturbances.forgetting}. The fit models the residual as",
     "$$\\frac{\\hat v_t - \\hat v_{t-1}}{\\Delta t} - \\left(\\frac{u_{\\Sigma,t-1}}{m} "
     "b_{t-1} - g\\,e_3\\right) = \\beta\\,u_{\\Sigma,t-1} b_{t-1} + a, \\qquad u_\\Sigma = "
     "\\sum_i u_i, \\quad b = R\\,e_3$$ #residual",
-    "estimates the error $\\beta$ of $1/m$ and a constant acceleration $a$, together $d = "
-    "(\\beta, a)$. Each row $i$ of [#residual], $\\eta_i = \\chi_i d$ with $\\chi_i = "
-    "(u_{\\Sigma,t-1} b_{t-1,i},\\ e_i^T)$, updates the estimate and its covariance $P$ in "
-    "turn, and $P$ is divided by $\\gamma$ once the three rows are in:",
+    "It estimates the error $\\beta$ of $1/m$ and a constant acceleration $a$. Together "
+    "they form $d = (\\beta, a)$. Row $i$ of [#residual] reads $\\eta_i = \\chi_i d$, with "
+    "$\\chi_i = (u_{\\Sigma,t-1} b_{t-1,i},\\ e_i^T)$. Each row in turn updates the "
+    "estimate and its covariance $P$:",
     "$$\\kappa = \\frac{P \\chi_i^T}{\\gamma + \\chi_i P \\chi_i^T}, \\qquad "
     "d \\leftarrow d + \\kappa\\,(\\eta_i - \\chi_i d), \\qquad "
     "P \\leftarrow P - \\kappa\\,\\chi_i P$$ #rls",
-    "The next window plans with the estimated mass and force",
+    "Once the three rows are in, $P$ is divided by $\\gamma$. The next window then plans "
+    "with the estimated mass and force",
     "$$\\hat m = \\frac{1}{1/m + \\beta}, \\qquad \\hat f_e = \\hat m\\,a$$ #estimated",
-    "To tell "
-    "re-planning and estimation apart, the same MPC also runs without the estimate (its "
-    "model the nominal one), and once on the undisturbed plant. The part-1 plan is applied "
-    "on the same plant and noise open loop, and with its own DDP gains, $u_t = \\bar u_t + "
-    "K_t (x_t - \\bar x_t)$. A third fixed law about the plan is the time-varying LQR: the "
-    "same law with gains $K^{lqr}_t$ from the Riccati recursion of the model linearized "
-    "along the plan ($f_x$ and $f_u$ at $(\\bar x_t, \\bar u_t)$), weighing the deviation "
-    "from the plan by $W_{lqr}$ at every step, part 1's $W_u$ on the thrusts and $W_N$ at "
-    "the end:",
+    "To tell re-planning and estimation apart, the same MPC runs twice more. It runs once "
+    "without the estimate, on the nominal model, and once on the undisturbed plant. For "
+    "comparison, the part-1 plan is flown on the same plant with the same noise. It is flown "
+    "open loop, and with its own DDP gains, $u_t = \\bar u_t + K_t (x_t - \\bar x_t)$. A "
+    "third fixed law about the plan is the time-varying LQR. It is the same law with gains "
+    "$K^{lqr}_t$ from a Riccati recursion. The recursion uses the model linearized along the "
+    "plan, with $f_x$ and $f_u$ taken at $(\\bar x_t, \\bar u_t)$. It weighs the deviation "
+    "from the plan by $W_{lqr}$ at every step, the thrusts by part 1's $W_u$, and the final "
+    "state by $W_N$:",
     "$$S_N = W_N, \\qquad K^{lqr}_t = -(W_u + f_u^T S_{t+1} f_u)^{-1} f_u^T S_{t+1} f_x, "
     "\\qquad S_t = W_{lqr} + f_x^T S_{t+1} (f_x + f_u K^{lqr}_t)$$ #lqr",
 ]
 
 TABLES = [
-    Table("The controllers on the disturbed plant: final errors at $t_f$, or at the last "
-          "valid state of a run that diverged", ["controller", "final position error",
-                                                 "final speed", "diverged at"], [
+    Table("The final errors of the controllers at $t_f$, or at the last valid state of a run "
+          "that diverged. Every run is on the disturbed plant except the one marked "
+          "undisturbed.", ["controller", "final position error", "final speed",
+                           "diverged at"], [
         ["part-1 plan, open loop", "{part2.open_loop.final_position_error_m:.0cm}",
          "{part2.open_loop.final_speed_mps:.0cm}/s", "{part2.open_loop.diverged_at_s:.2s}"],
         ["plan with its DDP gains", "{part2.feedback.final_position_error_m:.0cm}",
          "{part2.feedback.final_speed_mps:.0cm}/s", "{part2.feedback.diverged_at_s:.2s}"],
-        ["plan with time-varying LQR gains ($W_{lqr} > 0$)",
+        ["plan with time-varying LQR gains",
          "{part2.tracking_lqr.final_position_error_m:.2cm}",
          "{part2.tracking_lqr.final_speed_mps:.2cm}/s", "{part2.tracking_lqr.diverged_at_s:.2s}"],
         ["MPC without the disturbance estimate", "{part2.mpc_plain.final_position_error_m:.2cm}",
@@ -429,42 +434,46 @@ TABLES = [
          "{part2.mpc_rk4_plant.final_position_error_m:.3cm}",
          "{part2.mpc_rk4_plant.final_speed_mps:.3cm}/s",
          "{part2.mpc_rk4_plant.diverged_at_s:.2s}"],
-        ["offset-free MPC aimed at the goal (window to $t_f$)",
+        ["offset-free MPC aimed at the goal, window to $t_f$",
          "{part2.mpc_goal.final_position_error_m:.3cm}",
          "{part2.mpc_goal.final_speed_mps:.3cm}/s", "{part2.mpc_goal.diverged_at_s:.2s}"],
-        ["offset-free MPC, cold start (hover guess every step)",
+        ["offset-free MPC, cold start from hover at every step",
          "{part2.mpc_cold.final_position_error_m:.1cm}",
-         "{part2.mpc_cold.final_speed_mps:.1cm}/s", "{part2.mpc_cold.diverged_at_s:.2s}"]]),
-    Table("The offset-free MPC in numbers", ["quantity", "value"], [
+         "{part2.mpc_cold.final_speed_mps:.1cm}/s", "{part2.mpc_cold.diverged_at_s:.2s}"]],
+          label="part2_runs"),
+    Table("The offset-free MPC in numbers. The real-time factor is the simulated time over "
+          "the wall time of the whole loop, which holds the re-plans, the estimator, the plant "
+          "simulation and the bookkeeping. A failed re-plan keeps the previous policy. The "
+          "plant's mass is {part2.disturbances.mass_scale} times the model's MODEL_MASS.",
+          ["quantity", "value"], [
         ["time per re-plan", "median {part2.mpc.step_time_ms.p50:.2f} ms, 99th percentile "
          "{part2.mpc.step_time_ms.p99:.2f} ms, largest {part2.mpc.step_time_ms.max:.2f} ms"],
-        ["real-time factor", "{part2.mpc.realtime_factor:.1f} (the simulated time over the "
-         "wall time of the whole loop: re-plans, estimator, plant simulation and "
-         "bookkeeping)"],
-        ["failed re-plans", "{part2.mpc.replan_failures} (each keeps the previous policy)"],
-        ["estimated mass", "{part2.mpc.estimated_mass_kg:.4f} kg (the model's 0.5 kg times "
-         "{part2.disturbances.mass_scale} is the plant's)"],
+        ["real-time factor", "{part2.mpc.realtime_factor:.1f}"],
+        ["failed re-plans", "{part2.mpc.replan_failures}"],
+        ["estimated mass", "{part2.mpc.estimated_mass_kg:.4f} kg"],
         ["estimated force", "({part2.mpc.estimated_force_N:.3f}) N"]], label="mpc_numbers"),
 ]
 
-def tables(s: Part2Summary) -> list:
-    """The part's tables, the spread's caption saying where its first seed's timing moved."""
+def tables(s: Part2Summary, model_mass: float) -> list:
+    """The part's tables, the spread's caption saying where its first seed's timing moved,
+    the numbers' caption the model's mass (kg)."""
     absent = [] if s.mpc_rk4_plant is not None else ["part2.mpc_rk4_plant."]   # rk4 model
-    out = [replace(t, rows=[r for r in t.rows if not any(a in c for a in absent for c in r)])
+    out = [replace(t, caption=t.caption.replace("MODEL_MASS", f"{model_mass:g} kg"),
+                   rows=[r for r in t.rows if not any(a in c for a in absent for c in r)])
            for t in TABLES]
     medians = s.timed_twice_ms
-    repeat = ("; the same re-plans took {part2.timed_twice_ms.0:.2f} ms at the median in the "
-              "first run and {part2.timed_twice_ms.1:.2f} ms in this one, as the machine's "
-              "load varied" if medians and abs(medians[0] / medians[1] - 1) > 0.1 else "")
+    repeat = (" Its re-plans took {part2.timed_twice_ms.0:.2f} ms at the median the first "
+              "time and {part2.timed_twice_ms.1:.2f} ms the second, as the machine's load "
+              "varied." if medians and abs(medians[0] / medians[1] - 1) > 0.1 else "")
     spread_table = replace(SPREAD_TABLE, caption=SPREAD_TABLE.caption.replace("REPEAT", repeat))
     return out + ([spread_table] if s.spread else [])
 
 
 SPREAD_TABLE = Table(
-    "The offset-free MPC over {part2.spread.count:#draw} of the measurement noise (the run "
-    "above is the first, run again: the same errors, its timings measured anewREPEAT): mean, "
-    "sample "
-    "standard deviation and the worst run",
+    "The mean, the sample standard deviation and the worst run of the offset-free MPC over "
+    "{part2.spread.count:#draw} of the measurement noise. The first draw is the run of "
+    "[#tab:part2_runs], run again. Its errors are the same, and its timings are measured "
+    "anew.REPEAT",
     ["", "mean", "standard deviation", "worst"], [
         ["final position error", "{part2.spread.final_position_error_m.mean:.3cm}",
          "{part2.spread.final_position_error_m.sd:.3cm}",
@@ -473,65 +482,70 @@ SPREAD_TABLE = Table(
          "{part2.spread.final_speed_mps.sd:.3cm}/s", "{part2.spread.final_speed_mps.max:.3cm}/s"],
         ["median re-plan time", "{part2.spread.step_time_p50_ms.mean:.3f} ms",
          "{part2.spread.step_time_p50_ms.sd:.3f} ms",
-         "{part2.spread.step_time_p50_ms.max:.3f} ms"]])
+         "{part2.spread.step_time_p50_ms.max:.3f} ms"]], label="part2_spread")
 
 SPREAD_DISCUSSION = [
-    "One draw of the noise is one sample. Over {part2.spread.count:#seed} the offset-free "
-    "MPC ends {part2.spread.final_position_error_m.mean:.3cm} from the goal on average "
-    "(standard deviation {part2.spread.final_position_error_m.sd:.3cm}, worst "
-    "{part2.spread.final_position_error_m.max:.3cm}), with "
+    "One draw of the noise is one sample. [#tab:part2_spread] repeats the offset-free MPC "
+    "over {part2.spread.count:#seed} of the noise, with the mean, the spread and the worst "
+    "of its final errors. Over all the seeds the runs have "
     "{part2.spread.replan_failures:#failed re-plan|failed re-plans|no failed re-plan} and "
-    "{part2.spread.diverged:#diverged run|diverged runs|no diverged run} in all.",
+    "{part2.spread.diverged:#diverged run|diverged runs|no diverged run}.",
 ]
 
 DISCUSSION = [
-    "Open loop, the plan's thrust is sized for the model's mass: on a plant "
-    "{part2.disturbances.mass_scale} times heavier it sinks, and ends "
-    "{part2.open_loop.final_position_error_m:.1m} from the goal ([#fig:part2_path3d] and "
-    "[#fig:part2_positions]).",
+    "[#tab:part2_runs] gives the final errors of every run. Open loop, the plan's thrust is "
+    "sized for the model's mass. On a plant {part2.disturbances.mass_scale} times heavier "
+    "it sinks, and it ends {part2.open_loop.final_position_error_m:.1m} from the goal "
+    "([#fig:part2_path3d] and [#fig:part2_positions]).",
     "The plan's own DDP gains do not save it. With $W_x = 0$ the running cost does not "
-    "penalize leaving the path, so the gains are weak until the terminal cost takes over "
-    "near $t_f$ ([#fig:part1_gains]), and they are the gains of the nominal model, "
-    "linearized along a path the disturbed plant leaves. The run tilts, the correction "
-    "comes late and too large, and it flips over: the state leaves the model's domain "
-    "($|\\theta|$ past $\\theta_{max}$) at {part2.feedback.diverged_at_s:.2f} s.",
-    "With the estimate the offset goes: the offset-free MPC ends "
-    "{part2.mpc.final_position_error_m:.3cm} from the goal on the disturbed plant and "
-    "{part2.mpc_nominal.final_position_error_m:.3cm} on the undisturbed one. Along the way "
-    "it strays up to {part2.mpc.max_plan_distance_m:.2cm} from the part-1 plan "
-    "({part2.mpc_nominal.max_plan_distance_m:.3cm} undisturbed): between the windows' ends "
-    "the heavier plant in the wind takes its own path ([#fig:part2_tracking_error]). A "
-    "re-plan takes "
-    "{part2.mpc.step_time_ms.p50:.2f} ms at the median, against the 10 ms real-time budget "
-    "([#fig:part2_step_times]); its states and thrusts are in [#fig:part2_states] and "
-    "[#fig:part2_thrusts].",
+    "penalize leaving the path. So the gains are weak until the terminal cost takes over "
+    "near $t_f$ ([#fig:part1_gains]). They are also the gains of the nominal model, "
+    "linearized along a path that the disturbed plant leaves. The run tilts, the correction "
+    "comes late and too large, and the quadrotor flips over. Its tilt $|\\theta|$ passes "
+    "$\\theta_{max}$, out of the model's domain, at {part2.feedback.diverged_at_s:.2f} s.",
 ]
+
+
+def main_discussion(s: Part2Summary, dt: float) -> list:
+    """The offset-free MPC's own results: its errors, its distance to the plan, its time per
+    re-plan against the real-time budget of one step (dt, s)."""
+    return ["With the estimate, the offset goes. The offset-free MPC ends "
+            "{part2.mpc.final_position_error_m:.3cm} from the goal on the disturbed plant, "
+            "and {part2.mpc_nominal.final_position_error_m:.3cm} on the undisturbed one. Along "
+            "the way it strays up to {part2.mpc.max_plan_distance_m:.2cm} from the part-1 "
+            "plan, and up to {part2.mpc_nominal.max_plan_distance_m:.3cm} on the undisturbed "
+            "plant ([#fig:part2_tracking_error]). Between the windows' ends, the heavier plant "
+            "in the wind takes its own path. A re-plan takes {part2.mpc.step_time_ms.p50:.2f} "
+            f"ms at the median, against a real-time budget of {1e3 * dt:g} ms for one step "
+            "([#fig:part2_step_times]). [#tab:mpc_numbers] gives more of its timings and its "
+            "estimates. Its states and thrusts are in [#fig:part2_states] and "
+            "[#fig:part2_thrusts]."]
 
 def lqr_discussion(s: Part2Summary) -> list:
     """The tracking LQR and the MPC without the estimate against each other, worded from
     the runs: what a tracking cost does, and what re-planning adds to it."""
     lqr, plain = s.tracking_lqr, s.mpc_plain
     if lqr.diverged_at_s is not None:
-        first = ("A tracking cost alone does not save a fixed law: the time-varying LQR about "
-                 "the plan, with weights $W_{lqr} > 0$ on the deviation from it (listed with the "
-                 "parameters), diverges too, at {part2.tracking_lqr.diverged_at_s:.2f} s.")
+        first = ("A tracking cost alone does not save a fixed law. The time-varying LQR about "
+                 "the plan weighs the deviation from it by $W_{lqr} > 0$, listed with the "
+                 "parameters. It diverges too, at {part2.tracking_lqr.diverged_at_s:.2f} s.")
     else:
-        first = ("A tracking cost changes that: the time-varying LQR [#lqr], with weights "
-                 "$W_{lqr} > 0$ on the deviation from the plan, stays in the model's domain and "
+        first = ("A tracking cost changes that. The time-varying LQR [#lqr] weighs the "
+                 "deviation from the plan by $W_{lqr} > 0$. It stays in the model's domain and "
                  "ends {part2.tracking_lqr.final_position_error_m:.2cm} from the goal. Its gains "
-                 "are fixed too, and computed on the same nominal model: what makes the DDP "
-                 "gains fail is not that they are fixed, but their cost, which puts no weight "
-                 "on the path.")
+                 "are fixed too, and they come from the same nominal model. So the DDP gains do "
+                 "not fail because they are fixed. They fail because of their cost, which puts "
+                 "no weight on the path.")
     if plain.diverged_at_s is not None or lqr.diverged_at_s is not None:
         return [first]
     ratio = plain.final_position_error_m / lqr.final_position_error_m
     near = 0.5 <= ratio <= 2.0
     second = (" Re-planning without the disturbance estimate ends "
               "{part2.mpc_plain.final_position_error_m:.2cm} from the goal, "
-              + ("about where the LQR ends: " if near else
-                 "farther than the LQR: " if ratio > 2 else "closer than the LQR: ")
-              + "each corrects deviations with a model that lacks the plant's extra weight and "
-              "the wind, and neither removes the steady offset that leaves.")
+              + ("about where the LQR ends. " if near else
+                 "farther than the LQR. " if ratio > 2 else "closer than the LQR. ")
+              + "Both correct deviations with a model that lacks the plant's extra weight and "
+              "the wind. Neither removes the steady offset that this leaves.")
     return [first + second]
 
 
@@ -541,10 +555,11 @@ def lean_discussion(s: Part2Summary) -> list:
     w = s.lean
     if not w or abs(w["held"] / w["needed"] - 1) > 0.25:
         return []
-    return [f"The offset-free MPC's states start off the plan's ([#fig:part2_states]): from "
-            f"{LEAN_HELD_S[0]:g} to {LEAN_HELD_S[1]:g} s its thrust leans "
+    return [f"The offset-free MPC's states start off the plan's ([#fig:part2_states]), "
+            f"because the MPC leans into the wind. From {LEAN_HELD_S[0]:g} to "
+            f"{LEAN_HELD_S[1]:g} s its thrust leans "
             "{part2.lean.held:.3f} rad from the plan's, about the {part2.lean.needed:.3f} rad "
-            "at which the plant's thrust holds the wind's sideways force, and it gets there "
+            "at which the plant's thrust holds the wind's sideways force. It reaches that lean "
             f"within the first {LEAN_START_S:g} s, overshooting to "
             "{part2.lean.peak:.3f} rad on the way."]
 
@@ -557,10 +572,10 @@ def start_discussion(s: Part2Summary, hover: float) -> list:
             or abs(w["next_N"] / plant - 1) > 0.05:
         return []
     return ["The thrusts jump after the first step ([#fig:part2_thrusts]). The first re-plan "
-            "has no measured residual to estimate from, plans with the model's mass, and its "
-            "thrusts average {part2.start_thrust.first_N:.3f} N, near the model's hover "
-            f"thrust of {hover:.4f} N; from the second step on the estimate carries the "
-            f"heavier plant, and over the next {START_S:g} s they average "
+            "has no measured residual to estimate from, so it plans with the model's mass. "
+            "Its thrusts average {part2.start_thrust.first_N:.3f} N, near the model's hover "
+            f"thrust of {hover:.4f} N. From the second step on, the estimate carries the "
+            f"heavier plant. Over the next {START_S:g} s the thrusts average "
             "{part2.start_thrust.next_N:.3f} N, near the plant's hover thrust of "
             f"{plant:.4f} N."]
 
@@ -573,12 +588,13 @@ def estimate_discussion(s: Part2Summary, model_mass: float, g: float) -> list:
     fz = s.mpc.estimated_force_N[2]
     if abs(missing) < 1e-3 or abs(fz - missing) > 0.3 * abs(missing):
         return []
-    return [f"The estimate splits the plant's extra weight between its two terms: "
-            f"{{part2.mpc.estimated_mass_kg:.4f}} kg of the plant's {plant:.4f} kg in the "
-            f"mass, and a vertical force of {{part2.mpc.estimated_force_N.2:.3f}} N, close to "
-            f"the weight of the rest, {missing:.3f} N. Near hover a heavier body and a "
-            f"downward force ask for the same extra thrust, so the residual [#residual] tells "
-            f"them apart only through the maneuvers, and the plan needs only their sum."]
+    return [f"The estimate splits the plant's extra weight between its two terms "
+            f"([#tab:mpc_numbers]). Its mass is {{part2.mpc.estimated_mass_kg:.4f}} kg, "
+            f"against the plant's {plant:.4f} kg. Its vertical force is "
+            f"{{part2.mpc.estimated_force_N.2:.3f}} N, close to the weight of the missing "
+            f"mass, {missing:.3f} N. Near hover, a heavier body and a downward force ask for "
+            f"the same extra thrust. So the residual [#residual] tells them apart only through "
+            f"the maneuvers, and the plan needs only their sum."]
 
 
 def rk4_plant_discussion(s: Part2Summary) -> list:
@@ -588,12 +604,13 @@ def rk4_plant_discussion(s: Part2Summary) -> list:
     if r is None or r.diverged_at_s is not None or m.diverged_at_s is not None:
         return []
     close = r.final_position_error_m <= 2 * m.final_position_error_m
-    return ["The plant so far steps like the model, by explicit Euler. Stepped by RK4 "
-            "instead, the continuous dynamics the Euler model only approximates, the same "
+    return ["So far the plant steps like the model, by explicit Euler. The Euler model only "
+            "approximates the continuous dynamics. A plant stepped by RK4 stands for those "
+            "dynamics. On it, the same "
             "offset-free MPC ends {part2.mpc_rk4_plant.final_position_error_m:.3cm} from the "
-            "goal, against {part2.mpc.final_position_error_m:.3cm} on the Euler plant"
-            + (": the estimate takes up the discretization's error with the mass and the wind."
-               if close else ".")]
+            "goal, against {part2.mpc.final_position_error_m:.3cm} on the Euler plant."
+            + (" The estimate takes up the discretization's error along with the mass and the "
+               "wind." if close else "")]
 
 
 def short_window_discussion(s: Part2Summary) -> list:
@@ -601,11 +618,11 @@ def short_window_discussion(s: Part2Summary) -> list:
     w = s.short_windows
     if not w:
         return []
-    return ["The fast re-plans at the left of [#fig:part2_step_times] are the last ones: the "
-            "{part2.short_windows.count} re-plans faster than every one before the window "
-            "starts to shrink (at step {part2.short_windows.shrink_from}) come from step "
-            "{part2.short_windows.first} on, where the window has at most "
-            "{part2.short_windows.window} steps, and take {part2.short_windows.median_ms:.2f} "
+    return ["The fast re-plans at the left of [#fig:part2_step_times] are the last ones. The "
+            "window starts to shrink at step {part2.short_windows.shrink_from}. From that step on, "
+            "{part2.short_windows.count} re-plans are faster than every re-plan before it. "
+            "They come from step {part2.short_windows.first} on, where the window has at most "
+            "{part2.short_windows.window} steps. They take {part2.short_windows.median_ms:.2f} "
             "ms at the median, against {part2.short_windows.rest_median_ms:.2f} ms for the "
             "others."]
 
@@ -617,21 +634,21 @@ def goal_discussion(s: Part2Summary, dt: float) -> list:
     if g is None or g.diverged_at_s is not None or m.diverged_at_s is not None:
         return []
     close = g.final_position_error_m <= 2 * m.final_position_error_m
-    failed = (", with {part2.mpc_goal.replan_failures:#failed re-plan} (each keeping the "
-              "previous policy)" if g.replan_failures else "")
-    return ["Aimed at the goal instead, with the window to $t_f$ (H = N, so that $H_t$ = "
-            "N - t: part 1's problem from every measured state), the same MPC ends "
-            "{part2.mpc_goal.final_position_error_m:.3cm} from the goal"
-            + (", as close as the window of H aimed at the plan, " if close else ", against ")
-            + "{part2.mpc.final_position_error_m:.3cm}" + (", " if close else " for the "
-                                                          "window of H aimed at the plan, ")
-            + "at {part2.mpc_goal.step_time_ms.p50:.2f} ms per re-plan (median, against "
-            "{part2.mpc.step_time_ms.p50:.2f} ms; largest {part2.mpc_goal.step_time_ms.max:.2f} "
-            "ms" + (f", over the {1e3 * dt:g} ms budget" if g.step_time_ms["max"] > 1e3 * dt
-                    else "") + ")" + failed + ". It strays up to "
-            "{part2.mpc_goal.max_plan_distance_m:.3gcm} "
-            "from the part-1 plan: each re-plan finds its own way to the goal from where the "
-            "plant is, where the window of H returns towards the plan."]
+    budget = 1e3 * dt
+    return ["Aimed at the goal instead, the MPC takes its window to $t_f$. Then H = N and "
+            "$H_t$ = N - t, so each re-plan solves part 1's problem from the measured state. "
+            "This way, the same MPC ends {part2.mpc_goal.final_position_error_m:.3cm} "
+            "from the goal, "
+            + ("as close as" if close else "farther than") + " the window of H aimed at the "
+            "plan. It takes {part2.mpc_goal.step_time_ms.p50:.2f} ms per re-plan at the median, "
+            "against {part2.mpc.step_time_ms.p50:.2f} ms. Its slowest re-plan takes "
+            "{part2.mpc_goal.step_time_ms.max:.2f} ms"
+            + (f", over the {budget:g} ms budget" if g.step_time_ms["max"] > budget else "")
+            + "." + (" It has {part2.mpc_goal.replan_failures:#failed re-plan}."
+                     if g.replan_failures else "")
+            + " It strays up to {part2.mpc_goal.max_plan_distance_m:.3gcm} from the part-1 "
+            "plan. Each of its re-plans finds its own way to the goal from where the plant is. "
+            "The window of H instead returns towards the plan."]
 
 
 def warm_discussion(s: Part2Summary) -> list:
@@ -644,48 +661,64 @@ def warm_discussion(s: Part2Summary) -> list:
         what = "ends {part2.mpc_cold.final_position_error_m:.3cm} from the goal"
     helps = cold.diverged_at_s is not None or \
         cold.final_position_error_m > 10 * warm.final_position_error_m
-    said = [("Warm starting is what lets one iteration per step keep up" if helps else
-             "Warm starting matters little here") + ": started cold at every step, from part "
-            f"1's hover guess with no policy, the same MPC {what}, where warm started "
-            "it ends {part2.mpc.final_position_error_m:.3cm} from the goal."]
+    said = [("Warm starting is what lets one iteration per step keep up." if helps else
+             "Warm starting matters little here.") + " Started cold at every step, from part "
+            f"1's hover guess and with no policy, the same MPC {what}."]
     if cold.replan_failures:
         blown = "not finite" in " ".join(cold.replan_failure_examples[:1])
-        said.append("Its re-plans fail from {part2.mpc_cold.first_replan_failure_s:.2f} s on "
-                    "({part2.mpc_cold.replan_failures:#failed re-plan}, each keeping the "
-                    "previous plan)" + (": the hover guess, flown from the measured state, "
-                                        "leaves the model's domain within the window."
-                                        if blown else "."))
+        said.append("Its re-plans start to fail at {part2.mpc_cold.first_replan_failure_s:.2f} "
+                    "s, and it has {part2.mpc_cold.replan_failures:#failed re-plan} in all. "
+                    "Each failed re-plan keeps the previous plan."
+                    + (" The hover guess, flown from the measured state, leaves the model's "
+                       "domain within the window." if blown else ""))
     p_cold, p_warm = cold.step_time_ms["p50"], warm.step_time_ms["p50"]
-    said.append("A cold re-plan takes about as long as a warm one (median "
-                "{part2.mpc_cold.step_time_ms.p50:.2f} against "
-                "{part2.mpc.step_time_ms.p50:.2f} ms): warm starting makes the one iteration's "
-                "plan good, not the iteration faster." if abs(p_cold - p_warm) <= 0.2 * p_warm else
+    said.append("A cold re-plan takes about as long as a warm one, "
+                "{part2.mpc_cold.step_time_ms.p50:.2f} ms at the median against "
+                "{part2.mpc.step_time_ms.p50:.2f} ms. So warm starting makes the one "
+                "iteration's plan good, not the iteration faster."
+                if abs(p_cold - p_warm) <= 0.2 * p_warm else
                 "A cold re-plan takes {part2.mpc_cold.step_time_ms.p50:.2f} ms at the median, "
-                "a warm one {part2.mpc.step_time_ms.p50:.2f} ms.")
+                "against {part2.mpc.step_time_ms.p50:.2f} ms for a warm one.")
     return [" ".join(said)]
 
 
 def tradeoff_discussion(s: Part2Summary) -> list:
-    """The trade-off's paragraph: the extremes of window and iterations, quoted."""
+    """The trade-off's paragraph: the extremes of window and iterations, quoted; the most
+    accurate run's window with fewer iterations; what more iterations buy and cost."""
     rows = s.tradeoff
     q = "{{part2.tradeoff.{}.{}}}"
 
-    def run(i):
+    def pair(i):
         r = rows[i]
         return (f"a window of {r.horizon} steps with {r.iterations} "
-                f"{'iteration' if r.iterations == 1 else 'iterations'} per step ends "
-                + q.format(i, "final_position_error_m:.2cm") + " from the goal at "
-                + q.format(i, "step_p50_ms:.2f") + " ms per re-plan")
+                f"{'iteration' if r.iterations == 1 else 'iterations'} per step")
+
+    def ends(i):
+        return (" It ends " + q.format(i, "final_position_error_m:.2cm") + " from the goal at "
+                + q.format(i, "step_p50_ms:.2f") + " ms per re-plan.")
 
     fast = min(range(len(rows)), key=lambda i: rows[i].step_p50_ms)
     best = min(range(len(rows)), key=lambda i: rows[i].final_position_error_m)
     text = (f"[#fig:part2_tradeoff] repeats the disturbed run for {len(rows)} pairs of window "
-            f"and iterations per step. The fastest, {run(fast)}; the most accurate, "
-            f"{run(best)}.")
+            f"and iterations per step.")
     if fast == best:
-        text = (f"[#fig:part2_tradeoff] repeats the disturbed run for {len(rows)} pairs of "
-                f"window and iterations per step; {run(fast)}, the fastest and the most "
-                f"accurate.")
+        text += f" The fastest run is also the most accurate, {pair(fast)}." + ends(fast)
+    else:
+        text += (f" The fastest is {pair(fast)}." + ends(fast)
+                 + f" The most accurate is {pair(best)}." + ends(best))
+        # the most accurate run's window with its fewest iterations per step
+        fewer = min((r.iterations, i) for i, r in enumerate(rows)
+                    if r.horizon == rows[best].horizon)[1]
+        if rows[fewer].iterations < rows[best].iterations:
+            near = rows[fewer].final_position_error_m - rows[best].final_position_error_m \
+                <= 0.05 * rows[best].final_position_error_m
+            text += (f" With {rows[fewer].iterations} "
+                     f"{'iteration' if rows[fewer].iterations == 1 else 'iterations'} per step, "
+                     f"the same window takes " + q.format(fewer, "step_p50_ms:.2f")
+                     + " ms per re-plan" + (", and it is almost as accurate." if near else
+                                            ", and it ends " + q.format(
+                                                fewer, "final_position_error_m:.2cm")
+                                            + " from the goal."))
     # what more iterations per step buy: the same window with its fewest and most
     pairs = []
     for h in dict.fromkeys(r.horizon for r in rows):
@@ -697,12 +730,30 @@ def tradeoff_discussion(s: Part2Summary) -> list:
                    for a, b in pairs)
         cost = min(rows[b].step_p50_ms / rows[a].step_p50_ms for a, b in pairs)
         errors = [r.final_position_error_m for r in rows]
-        window = ("; the window is what moves the error" if max(errors) - min(errors)
-                  > 10 * gain else "")
-        text += (f" More iterations per step change the final error by at most "
-                 f"{gain * 1e6:.2g} µm at any window, and cost at least {cost:.1f} times "
-                 f"the time per re-plan{window}.")
+        text += (f" At any window, more iterations per step change the final error by at most "
+                 f"{gain * 1e6:.2g} µm. They cost at least {cost:.1f} times the time per "
+                 f"re-plan.")
+        if max(errors) - min(errors) > 10 * gain:
+            text += " The window is what moves the error."
     return [text]
+
+
+BAND_SHARE = 0.02      # of the plan's extent: a run this close to the plan lies on its band
+
+
+def on_plan_band(X: dict, plan_X) -> bool:
+    """Whether the LQR run and the offset-free MPC runs in X stay within BAND_SHARE of the
+    plan's largest extent from it at every step (too close to tell apart on Fig. 6's scale)."""
+    keys = [k for k in ("tracking_lqr", "mpc", "mpc_nominal") if k in X]
+    P = plan_X[:, :3]
+    extent = np.ptp(P, axis=0).max()
+    for k in keys:
+        Y = X[k][:, :3]
+        if len(Y) != len(P) or not np.all(np.isfinite(Y)):
+            return False
+        if np.linalg.norm(Y - P, axis=1).max() > BAND_SHARE * extent:
+            return False
+    return bool(keys)
 
 
 SMOOTH_STEPS = 10       # the moving average of the MPC's thrusts in their figure
@@ -718,54 +769,60 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
                                                           "mpc_goal")}
     X = {k: X for k, (X, _) in runs.items()}
     drawn = {k: v for k, v in X.items() if k != "mpc_goal"}     # Fig. 8 draws it
+    on_band = ("" if not on_plan_band(drawn, plan.X) else " The LQR run and the offset-free "
+               "MPC runs lie on the plan's band and cannot be told apart at this scale. "
+               "[#fig:part2_tracking_error] draws their distance to the plan.")
     out = [
         plots.paths({"plan": plan.X, **drawn}, prob.x0, prob.goal,
                     "Part 2: the controllers' paths", "part2_path3d",
-                    "The paths of the controllers and of the plan (wide, light); the axes "
-                    "follow the plan and the MPC runs, the others are clipped where they "
-                    "leave them.", focus=["plan", "mpc", "mpc_nominal"], diverged=diverged,
+                    "The paths of the controllers and of the plan, which is drawn wide and "
+                    "light. The axes follow the plan and the MPC runs. The other runs are "
+                    "clipped where they leave the axes." + on_band,
+                    focus=["plan", "mpc", "mpc_nominal"], diverged=diverged,
                     margin=1.5),
         plots.compare_positions(t, drawn, plan.X, "Part 2: positions against time",
                                 "part2_positions", "The position of each controller and of "
-                                "the plan against time; the axes follow the plan with a 2 m "
-                                "margin, and a run that leaves them is clipped with a "
-                                "marker.", diverged=diverged),
+                                "the plan against time. The axes follow the plan with a 2 m "
+                                "margin. A run that leaves them is clipped, with a marker.",
+                                diverged=diverged),
         plots.tracking_error(t, {k: X[k] for k in ("tracking_lqr", "mpc_plain", "mpc",
                                                     "mpc_nominal", "mpc_goal")},
                              plan.X, prob.goal, "Part 2: distances to the plan and the goal",
                              "part2_tracking_error", "Distance of the true position to the "
-                             "part-1 plan and to the goal (in m, log scale) for the plan with "
-                             "time-varying LQR gains and the MPC runs, most of which lie on "
-                             "top of each other in the other figures"
-                             + ("" if seeds_X is None else "; the shaded band is the range of "
+                             "part-1 plan and to the goal, in m on a log scale. It is drawn "
+                             "for the plan with time-varying LQR gains and for the MPC runs, "
+                             "most of which lie on top of each other in the other figures."
+                             + ("" if seeds_X is None else " The shaded band is the range of "
                                 "the offset-free MPC over {part2.spread.count:#seed} of the "
-                                "noise, and the lowest panel draws each seed's distance to the "
+                                "noise. The lowest panel draws each seed's distance to the "
                                 f"goal over the last {plots.ZOOM_S:g} s, in "
-                                "cm on a linear scale")
-                             + ".", diverged=diverged,
+                                "cm on a linear scale."), diverged=diverged,
                              bands=None if seeds_X is None else {"mpc": seeds_X}),
         plots.states(t, {"mpc": X["mpc"]}, "Part 2: the twelve states under offset-free MPC",
                      "part2_states", "The states of the offset-free MPC on the disturbed "
                      "plant; their distance to the plan is in [#fig:part2_tracking_error]."),
         plots.thrusts(t, {"mpc": runs["mpc"][1], "feedback": runs["feedback"][1]},
                       prob.params.hover_thrust, "Part 2: rotor thrusts", "part2_thrusts",
-                      "The thrusts the offset-free MPC applies on the disturbed plant, above "
-                      "the model's hover thrust (gray) to carry the heavier body: thin, every "
-                      "step's (the measurement noise passes through the re-plans), bold, "
-                      f"their {SMOOTH_STEPS * config.model.dt:.1f} s moving average; below, "
-                      "those of the plan with its DDP gains until it diverges.",
+                      "The upper panel shows the thrusts the offset-free MPC applies on the "
+                      "disturbed plant. They stay above the model's hover thrust, in gray, to "
+                      "carry the heavier body. The thin lines are every step's thrusts, and "
+                      "the measurement noise passes through the re-plans into them. The bold "
+                      f"lines are their {SMOOTH_STEPS * config.model.dt:.1f} s moving average. "
+                      "The lower panel shows the thrusts of the plan with its DDP gains, until "
+                      "it diverges.",
                       smooth={"mpc": SMOOTH_STEPS}),
         plots.step_times(stats.step_time_s, config.model.dt,
                          "Part 2: MPC planning time per step", "part2_step_times",
-                         "Histogram of the wall time of each re-plan of the offset-free MPC "
-                         "(estimate, warm start, DDP, first control), on a log scale, against "
-                         "the real-time budget of one step."),
+                         "Histogram of the wall time of each re-plan of the offset-free MPC, on "
+                         "a log scale, against the real-time budget of one step. A re-plan's "
+                         "time covers the estimate, the warm start, DDP and the first "
+                         "control."),
     ]
     if s.tradeoff:
         out.append(plots.tradeoff(s.tradeoff, s.horizon, s.iterations,
                                   "Part 2: window against iterations per step",
                                   "part2_tradeoff", "Final distance to the goal against the "
-                                  "median time per re-plan of the offset-free MPC on the "
-                                  "disturbed plant, for each window (label, in steps) and "
-                                  "number of iterations per step (marker)."))
+                                  "median time per re-plan, for the offset-free MPC on the "
+                                  "disturbed plant. Each label gives the window in steps, and "
+                                  "each marker the number of iterations per step."))
     return out
