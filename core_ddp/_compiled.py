@@ -592,26 +592,31 @@ def backward_compiled(l_x, l_u, l_xx, l_ux, l_uu, f_x, f_u, T_index, T_values, V
         # Value update with the unregularised blocks (Tassa, Erez and Todorov 2012, II-F):
         # V_x = Q_x + K^T Q_uu k + K^T Q_u + Q_ux^T k,
         # V_xx = Q_xx + K^T Q_uu K + K^T Q_ux + Q_ux^T K.
+        # Row by row, so that the inner loops run along rows; each entry's sum is taken in
+        # the same order (q, then i ascending) as written entry by entry.
         for i in range(m):                 # W = Q_uu [k, K] + [Q_u, Q_ux]
-            for j in range(1 + n):
-                s = Qz[n + i] if j == 0 else Qzz[n + i, j - 1]
-                for q in range(m):
-                    s += Qzz[n + i, n + q] * G[q, j]
-                W[i, j] = s
+            W[i, 0] = Qz[n + i]
+            for j in range(n):
+                W[i, 1 + j] = Qzz[n + i, j]
+            for q in range(m):
+                c = Qzz[n + i, n + q]
+                for j in range(1 + n):
+                    W[i, j] += c * G[q, j]
             dV1 += G[i, 0] * Qz[n + i]
             dV2 += 0.5 * G[i, 0] * (W[i, 0] - Qz[n + i])
         for a in range(n):
-            s = Qz[a]
-            for i in range(m):
-                s += G[i, 1 + a] * W[i, 0] + Qzz[n + i, a] * G[i, 0]
-            Vx[a] = s
-        for a in range(n):
+            Vx[a] = Qz[a]
             for b in range(a, n):
-                s = Qzz[a, b]
-                for i in range(m):
-                    s += G[i, 1 + a] * W[i, 1 + b] + Qzz[n + i, a] * G[i, 1 + b]
-                Vxx[a, b] = s
-                Vxx[b, a] = s
+                Vxx[a, b] = Qzz[a, b]
+        for i in range(m):
+            for a in range(n):
+                Ka, Qa = G[i, 1 + a], Qzz[n + i, a]
+                Vx[a] += Ka * W[i, 0] + Qa * G[i, 0]
+                for b in range(a, n):
+                    Vxx[a, b] += Ka * W[i, 1 + b] + Qa * G[i, 1 + b]
+        for a in range(n):
+            for b in range(a + 1, n):
+                Vxx[b, a] = Vxx[a, b]
     return True, -1, dV1, dV2, K, k, Quu_store
 
 
