@@ -169,8 +169,7 @@ def test_part3s_regularization_sentence_is_what_the_solve_did(written):
     log = b.result.log
     mu = [r.mu for r in log]
     with pdfplumber.open(written / "report.pdf") as pdf:
-        text = " ".join((p.extract_text(y_tolerance=4) or "").replace("\n", " ")
-                        for p in pdf.pages)
+        text = body_text(pdf, y_tolerance=4)
     assert printed(f"reaches {max(mu):.2g}. From there") in text
     rises = [log[i].iteration for i in range(1, len(mu)) if mu[i] > mu[i - 1]]
     if rises:
@@ -345,11 +344,11 @@ def test_the_pdf_reads_as_prose_and_its_figures_print_at_size(written):
     assert not repeated, repeated
 
 
-def body_text(pdf) -> str:
+def body_text(pdf, y_tolerance=3) -> str:
     """The pages' text above their footers, joined by spaces: a sentence split by a page
-    break reads on as one."""
-    return " ".join((p.crop((0, 0, p.width, p.height - 40)).extract_text() or "")
-                    .replace("\n", " ") for p in pdf.pages)
+    break reads on as one (y_tolerance 4: a superscript within its line)."""
+    return " ".join((p.crop((0, 0, p.width, p.height - 40)).extract_text(
+        y_tolerance=y_tolerance) or "").replace("\n", " ") for p in pdf.pages)
 
 
 def printed(text: str) -> str:
@@ -649,6 +648,8 @@ def test_every_time_the_prose_states_is_a_time_summary_json_holds(written):
     with pdfplumber.open(written / "report.pdf") as pdf:
         text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
     body = text.split("Contents", 1)[1].rsplit("Appendix A. Parameters", 1)[0]
+    # a table's columns read line by line: "Figures 6 to 12" beside a cell's last "ms."
+    body = re.sub(r"\b(Figures?|Tables?) \d+((, | and | to )\d+)*", "(a reference)", body)
     claims = re.findall(r"(?<![\w.])(\d+(?:\.(\d+))?) (ms|s)\b", body)
     assert len(claims) >= 10
     for number, decimals, unit in claims:
