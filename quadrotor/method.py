@@ -69,9 +69,9 @@ COST_AND_DDP = [
     "The flight is discretized by {integration} of $\\Delta t$ = "
     "{part1.problem.dt} s over N = {part1.problem.N} steps ($t_f$ = "
     "{part1.problem.tf_s} s). An $x$ with an index, as $x_t$, $x_N$ or $x_g$, is the whole "
-    "state, while $x$ alone is the position's first coordinate. With $F(x, u)$ the state's "
-    "time derivative by [#translation] to [#yaw], a step is written $x_{t+1} = f(x_t, u_t)$ "
-    "for $t = 0, \\ldots, N-1$SEMI:",
+    "state. The letters $x$, $y$ and $z$ alone are the position's coordinates, as in the "
+    "sheet. With $F$ the state's time derivative by [#translation] to [#yaw], a step is "
+    "written $x_{t+1} = f(x_t, u_t)$ for $t = 0, \\ldots, N-1$SEMI:",
     None,                                 # the integration scheme's equation
     "The plan minimizes, from the start ({part1.problem.x0}) m at rest to the goal "
     "$x_g$ at ({part1.problem.goal}) m at rest,",

@@ -138,6 +138,10 @@ class MPCStats:
     failure_steps: list = field(default_factory=list)     # t of each failed re-plan
 
 
+PRIOR_INV_MASS_SHARE = 0.2   # the estimate's prior std: on 1/m, this share of it
+PRIOR_ACCEL_MPS2 = 1.0       # and on each component of the constant acceleration (m/s^2)
+
+
 class DisturbanceEstimator:
     """Recursive least squares for theta = (c, d) in a_res = c T b + d (see module doc).
 
@@ -152,8 +156,8 @@ class DisturbanceEstimator:
         self.params, self.dt, self.lam = params, dt, forgetting
         self.mass_weight = 1.0 if estimate_mass else 0.0     # phi's first column: T b or 0
         self._theta = [0.0] * 4
-        # Prior std: 1/m off by 20 %, accelerations of 1 m/s^2.
-        prior = [self.mass_weight * (0.2 / params.m) ** 2, 1.0, 1.0, 1.0]
+        prior = [self.mass_weight * (PRIOR_INV_MASS_SHARE / params.m) ** 2] + \
+            [PRIOR_ACCEL_MPS2 ** 2] * 3
         self._P = [[prior[r] if r == c else 0.0 for c in range(4)] for r in range(4)]
         self.rotation = rotation
 

@@ -296,13 +296,13 @@ def integrator_discussion(rows: list, main: str = "euler") -> list:
         return " [#step]" if name == main else ""
     rk4 = [] if main == "rk4" else [
         "$$x_{t+1} = x_t + \\frac{\\Delta t}{6}(F_1 + 2F_2 + 2F_3 + F_4), \\quad "
-        "F_1 = F(x_t, u_t),\\ F_{2,3} = F(x_t + \\frac{\\Delta t}{2} F_{1,2}, u_t),\\ "
-        "F_4 = F(x_t + \\Delta t\\, F_3, u_t)$$ #rk4"]
+        "F_1 = F(x_t, u_t),\\ F_2 = F(x_t + \\frac{\\Delta t}{2} F_1, u_t),\\ "
+        "F_3 = F(x_t + \\frac{\\Delta t}{2} F_2, u_t),\\ F_4 = F(x_t + \\Delta t\\, F_3, u_t)$$ "
+        "#rk4"]
     kept = ("" if main != "euler" else
-            " Explicit Euler stays the model of the plan, because part 2's plant takes the "
-            "same steps. So this drift is not in what parts 2 and 3 measure. A flight on the "
-            "continuous dynamics would plan on RK4, or leave the drift to feedback, as part 2's "
-            "re-plans do.")
+            " Explicit Euler stays the model of the plan. A flight on the continuous dynamics "
+            "would plan on RK4, or leave the drift to feedback. Part 2's MPC does the latter, "
+            "on a plant stepped by RK4 as well as on the Euler plant.")
     return [f"[#tab:integrators] plans part 1 again on three discretizations of $F$, each "
             f"holding the thrust over its step. The first is explicit Euler{cite('euler')}. "
             f"The second is semi-implicit Euler{cite('semi-implicit')}, which steps the "
@@ -358,7 +358,8 @@ def weight_table(rows: list) -> Table:
               f"{q}{i}.tilted_from_s:.2s}}", f"{q}{i}.tilt_peak_deg:.1f}}"]
              for i, r in enumerate(rows)]
     return Table("Part 1 under other weights: iterations, final errors, the thrust effort "
-                 "(the running part of $J$, $\\sum_t \\frac{1}{2}\\|u_t - u_h\\|^2_{W_u}$), "
+                 "$\\Sigma_t \\frac{1}{2}\\|u_t - u_h\\|^2_{W_u}$ (the thrust term of $J$ "
+                 "alone, without the running state term of the rows with a $W_x$), "
                  f"when the thrust first tilts more than {TILT_SAID_DEG:g} degrees and its "
                  "largest tilt", ["weights", "iterations", "final error", "final speed",
                                   "effort", "tilts from (s)", "largest tilt (deg)"], cells,
@@ -554,8 +555,8 @@ def manoeuvre_words(m: dict, tf: float) -> str:
         " s, while braking. The reason is in the cost. It weighs each rotor's thrust against "
         "hover, so a sideways force costs only through the size of the thrust. A sideways "
         "force $F_h$ beside a vertical force $F_z$ raises the collective thrust "
-        "$\\sum_i u_i$ by about $F_h^2 / (2 F_z)$. That changes the cost in proportion to "
-        "$\\sum_i u_i - m g$. The plan's collective thrust falls "
+        "$\\Sigma_i u_i$ by about $F_h^2 / (2 F_z)$. That changes the cost in proportion to "
+        "$\\Sigma_i u_i - m g$. The plan's collective thrust falls "
         + ("linearly, " if linear else "")
         + "from {part1.manoeuvre.above_start_N:.3f} N above the weight at the start to "
         "{part1.manoeuvre.below_end_N:.3f} N below it at the end ([#fig:part1_thrusts]). It "
@@ -714,13 +715,10 @@ ANSWERS = [(   # the report's Conclusion: the sheet's task, what was found
 
 
 DISCUSSION = [
-    "The solver stopped after {part1.iterations:#iteration} in {part1.solve_time_s:.3f} s, "
-    "because {part1.stop}. The cost is $J$ = {part1.cost:.6g}. The plan ends "
-    "{part1.final_position_error_m:.3cm} from the goal, at a speed of "
-    "{part1.final_speed_mps:.3cm}/s ([#fig:part1_path3d]). Its states are in "
-    "[#fig:part1_states] and its thrusts in [#fig:part1_thrusts]. The goal enters only the "
-    "terminal cost, so $W_N$ trades this last error against the thrust effort of the whole "
-    "flight.",
+    "[#tab:part1_result] sums up the solve. [#fig:part1_path3d] draws the plan's path, "
+    "[#fig:part1_states] its states and [#fig:part1_thrusts] its thrusts. The plan does not "
+    "reach the goal exactly. The goal enters only the terminal cost, so $W_N$ trades the last "
+    "error against the thrust effort of the whole flight.",
     "[#fig:part1_convergence] shows how the solve converged. It took "
     "{part1.convergence.gauss_newton_passes:#Gauss-Newton pass|Gauss-Newton passes|no "
     "Gauss-Newton pass} and {part1.convergence.rejected_steps:#rejected iteration|rejected "
@@ -855,7 +853,7 @@ def tables(key: str, config: Config):
             ["cost J", f"{{{key}.cost:.6g}}"],
             ["solve time", f"{{{key}.solve_time_s:.3f}} s"],
             ["final position error", f"{{{key}.final_position_error_m:.3cm}}"],
-            ["final speed", f"{{{key}.final_speed_mps:.3cm}}/s"]]),
+            ["final speed", f"{{{key}.final_speed_mps:.3cm}}/s"]], label=f"{key}_result"),
     ]
 
 
@@ -875,8 +873,7 @@ def figures(config, prob, res, s: Part1Summary):
         plots.convergence({"plan": res}, "Part 1: convergence", "part1_convergence",
                           "Per iteration: the cost above the final cost $J^*$ and the "
                           "accepted step size $\\epsilon$; circles are full DDP passes, "
-                          "crosses Gauss-Newton passes. {part1.iterations:#iteration} in "
-                          "{part1.solve_time_s:.3f} s."),
+                          "crosses Gauss-Newton passes."),
         plots.gains(t[:-1], res.K, "Part 1: the DDP feedback gains", "part1_gains",
                     "The size of the plan's feedback gains $K_t$ against time, over the "
                     f"flight (left) and its last {plots.GAINS_ZOOM_S:g} s (right): the norm "

@@ -43,6 +43,9 @@ class Disturbances:
     noise_std: list
     seed: int
     forgetting: float = 1.0     # the estimator's forgetting factor gamma
+    residual_noise_mps2: float = None   # the std of each residual component from the
+    #                                     velocity noise differenced, sqrt(2) sigma_v / dt
+    memory_steps: float = None  # the steps the forgetting averages over, 1 / (1 - gamma)
 
 
 @dataclass
@@ -234,7 +237,10 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
     main = m.summary(config, prob.goal, N)
     s = Part2Summary(ends["open_loop"], ends["feedback"], main,
                      Disturbances(c.disturbances, c.mass_scale, c.inertia_scale, list(c.wind),
-                                  list(c.noise_std), c.seed, c.estimator_forgetting),
+                                  list(c.noise_std), c.seed, c.estimator_forgetting,
+                                  float(np.sqrt(2.0) * c.noise_std[1] / dt),
+                                  1.0 / (1.0 - c.estimator_forgetting)
+                                  if c.estimator_forgetting < 1 else None),
                      c.horizon, c.iterations, c.shrink,
                      m0.summary(nominal, prob.goal, N), plain.summary(config, prob.goal, N),
                      tradeoff.run(config, prob, plan, main), spread(config, prob, plan, seeded),
@@ -273,7 +279,9 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       tables=tables(s, prob.params.m),
                       answers=answers(s),
                       parameters=PARAMETERS, limits=LIMITS,
-                      discussion=DISCUSSION + lqr_discussion(s) + main_discussion(s, dt)
+                      discussion=[t.replace("WIND ", WIND if c.disturbances and any(c.wind)
+                                            else "") for t in DISCUSSION]
+                      + lqr_discussion(s) + main_discussion(s, dt)
                       + estimate_discussion(s, prob.params.m, prob.params.g)
                       + start_discussion(s, prob.params.hover_thrust)
                       + lean_discussion(s)
@@ -389,15 +397,22 @@ TEXT = [
     "$$\\frac{\\hat v_t - \\hat v_{t-1}}{\\Delta t} - \\left(\\frac{u_{\\Sigma,t-1}}{m} "
     "b_{t-1} - g\\,e_3\\right) = \\beta\\,u_{\\Sigma,t-1} b_{t-1} + a, \\qquad u_\\Sigma = "
     "\\sum_i u_i, \\quad b = R\\,e_3$$ #residual",
-    "It estimates the error $\\beta$ of $1/m$ and a constant acceleration $a$. Together "
-    "they form $d = (\\beta, a)$. Row $i$ of [#residual] reads $\\eta_i = \\chi_i d$, with "
-    "$\\chi_i = (u_{\\Sigma,t-1} b_{t-1,i},\\ e_i^T)$. Each row in turn updates the "
-    "estimate and its covariance $P$:",
+    "Here $\\hat v_t$ is the measured velocity at step t, and $b_{t-1}$ the thrust direction "
+    "at the measured angles of step t-1. The fit estimates the error $\\beta$ of $1/m$ and "
+    "a constant acceleration $a$. Together they form $d = (\\beta, a)$. Row $i$ of "
+    "[#residual] reads $\\eta_i = \\chi_i d$, with $\\eta_i$ the left-hand side's "
+    "component $i$ and $\\chi_i = (u_{\\Sigma,t-1} b_{t-1,i},\\ e_i^T)$. The estimate "
+    "starts at $d = 0$ with a diagonal $P$, whose prior standard deviations are "
+    f"{mpc.PRIOR_INV_MASS_SHARE:.0%} of $1/m$ on $\\beta$ and {mpc.PRIOR_ACCEL_MPS2:g} m/s$^2$ on "
+    "each component of $a$. Each row in turn updates the estimate and $P$:",
     "$$\\kappa = \\frac{P \\chi_i^T}{\\gamma + \\chi_i P \\chi_i^T}, \\qquad "
     "d \\leftarrow d + \\kappa\\,(\\eta_i - \\chi_i d), \\qquad "
     "P \\leftarrow P - \\kappa\\,\\chi_i P$$ #rls",
-    "Once the three rows are in, $P$ is divided by $\\gamma$. The next window then plans "
-    "with the estimated mass and force",
+    "Once the three rows are in, $P$ is divided by $\\gamma$. Differencing the measured "
+    "velocity makes each residual noisy, with a standard deviation of about "
+    "{part2.disturbances.residual_noise_mps2:.2f} m/s$^2$ per component. The forgetting "
+    "factor averages the residuals over about {part2.disturbances.memory_steps:.0f} steps. "
+    "The next window then plans with the estimated mass and force",
     "$$\\hat m = \\frac{1}{1/m + \\beta}, \\qquad \\hat f_e = \\hat m\\,a$$ #estimated",
     "To tell re-planning and estimation apart, the same MPC runs twice more. It runs once "
     "without the estimate, on the nominal model, and once on the undisturbed plant. For "
@@ -492,10 +507,11 @@ SPREAD_DISCUSSION = [
     "{part2.spread.diverged:#diverged run|diverged runs|no diverged run}.",
 ]
 
+WIND = "The wind pushes it sideways. "      # said where the plant has a wind
 DISCUSSION = [
     "[#tab:part2_runs] gives the final errors of every run. Open loop, the plan's thrust is "
     "sized for the model's mass. On a plant {part2.disturbances.mass_scale} times heavier "
-    "it sinks, and it ends {part2.open_loop.final_position_error_m:.1m} from the goal "
+    "it sinks. WIND It ends {part2.open_loop.final_position_error_m:.1m} from the goal "
     "([#fig:part2_path3d] and [#fig:part2_positions]).",
     "The plan's own DDP gains do not save it. With $W_x = 0$ the running cost does not "
     "penalize leaving the path. So the gains are weak until the terminal cost takes over "
@@ -620,7 +636,8 @@ def short_window_discussion(s: Part2Summary) -> list:
         return []
     return ["The fast re-plans at the left of [#fig:part2_step_times] are the last ones. The "
             "window starts to shrink at step {part2.short_windows.shrink_from}. From that step on, "
-            "{part2.short_windows.count} re-plans are faster than every re-plan before it. "
+            "{part2.short_windows.count} re-plans are faster than every re-plan before step "
+            "{part2.short_windows.shrink_from}. "
             "They come from step {part2.short_windows.first} on, where the window has at most "
             "{part2.short_windows.window} steps. They take {part2.short_windows.median_ms:.2f} "
             "ms at the median, against {part2.short_windows.rest_median_ms:.2f} ms for the "
@@ -641,7 +658,8 @@ def goal_discussion(s: Part2Summary, dt: float) -> list:
             "from the goal, "
             + ("as close as" if close else "farther than") + " the window of H aimed at the "
             "plan. It takes {part2.mpc_goal.step_time_ms.p50:.2f} ms per re-plan at the median, "
-            "against {part2.mpc.step_time_ms.p50:.2f} ms. Its slowest re-plan takes "
+            f"{g.step_time_ms['p50'] / m.step_time_ms['p50']:.1f} times the window of H's. "
+            "Its slowest re-plan takes "
             "{part2.mpc_goal.step_time_ms.max:.2f} ms"
             + (f", over the {budget:g} ms budget" if g.step_time_ms["max"] > budget else "")
             + "." + (" It has {part2.mpc_goal.replan_failures:#failed re-plan}."
@@ -673,9 +691,9 @@ def warm_discussion(s: Part2Summary) -> list:
                        "domain within the window." if blown else ""))
     p_cold, p_warm = cold.step_time_ms["p50"], warm.step_time_ms["p50"]
     said.append("A cold re-plan takes about as long as a warm one, "
-                "{part2.mpc_cold.step_time_ms.p50:.2f} ms at the median against "
-                "{part2.mpc.step_time_ms.p50:.2f} ms. So warm starting makes the one "
-                "iteration's plan good, not the iteration faster."
+                "{part2.mpc_cold.step_time_ms.p50:.2f} ms at the median ([#tab:mpc_numbers] "
+                "for the warm). So warm starting makes the one iteration's plan good, not the "
+                "iteration faster."
                 if abs(p_cold - p_warm) <= 0.2 * p_warm else
                 "A cold re-plan takes {part2.mpc_cold.step_time_ms.p50:.2f} ms at the median, "
                 "against {part2.mpc.step_time_ms.p50:.2f} ms for a warm one.")

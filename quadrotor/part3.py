@@ -366,7 +366,7 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
         {k: settings[k] for k in ("model", "part1", "part3")}, out, [],
         errors + ([failure] if failure else []), text=TEXT, tables=tables(s, c.mpc),
         references=REFERENCES, answers=answers(s), parameters=PARAMETERS,
-        discussion=discussion(s) + (VARIANT_DISCUSSION if c.compare else [])
+        discussion=discussion(s) + (variant_discussion(s.variants) if c.compare else [])
         + (alpha_discussion(s) if s.alphas else []) + (route_discussion(s) if s.routes else [])
         + timing_discussion(s)
         + (MPC_DISCUSSION if c.mpc else []),
@@ -431,7 +431,7 @@ TEXT = [
     "$(y - 2.2)^2$, with $y$ the position's second coordinate, as in $h_2$ and $h_3$. "
     "The avoidance uses discrete barrier states, DBaS [@almubarak2022], as in the sheet's "
     "eqs. 15 to 17. A barrier state $w$ is appended to the state, which gives "
-    "$\\zeta = (x, w)$. The barrier state is propagated with the dynamics. The cost of "
+    "$\\zeta_t = (x_t, w_t)$. The barrier state is propagated with the dynamics. The cost of "
     "every step penalizes it, the last step included. The update and the costs are",
     "$$w_{t+1} = B(h(f(x_t, u_t))) - B(h(x_{g})), \\qquad "
     "\\ell(\\zeta_t, u_t) = c(x_t, u_t) + \\alpha\\,\\|w_t\\|^2, \\qquad "
@@ -523,14 +523,25 @@ def first_pass(g, cost, z0, U0, regularization: str, first, cost0: float) -> dic
     return out
 
 
-def convergence_caption(shown: dict) -> str:
-    """The convergence figure's caption, saying which passes it has (the figure adds what
-    its panels draw)."""
+REGULARIZATION_WORDS = {"control": "the control regularization of eq. 20",
+                        "state": "the state regularization of eqs. 21 and 22"}
+
+
+def convergence_caption(shown: dict, regularization: dict = None) -> str:
+    """The convergence figure's caption, saying which passes it has and, where its solves
+    ran with different kinds ({key: "control" | "state"}), which mu each panel's line is
+    (the figure adds what its panels draw)."""
     kinds = ("circles are full DDP passes, crosses Gauss-Newton passes" if any(
         r.gauss_newton for res in shown.values() for r in res.log) else
         "every pass is a full DDP pass (circles)")
-    return ("Per iteration: each solve's cost above its own final cost $J^*$ and the "
+    said = ("Per iteration: each solve's cost above its own final cost $J^*$ and the "
             f"accepted step size; {kinds}.")
+    regularization = {k: v for k, v in (regularization or {}).items() if k in shown}
+    if len(set(regularization.values())) > 1:
+        said += " The solves' $\\mu$ are of two kinds: " + ", ".join(
+            f"{plots.label(k)} ran with {REGULARIZATION_WORDS[v]}"
+            for k, v in regularization.items()) + "."
+    return said
 
 
 def regularization_trace(log) -> dict:
@@ -602,7 +613,7 @@ def regularization_sentence(s: Part3Summary) -> str:
              " Without regularization, the full pass along the hover guess finds $Q_{uu}$ "
              "not positive definite at step {part3.first_pass.full_fails_at} of "
              "{part3.first_pass.steps}. A Gauss-Newton pass along the same guess goes "
-             "through. So it is the second-order term $\\sum_i V'_{x,i} \\nabla^2 f_i$ of the "
+             "through. So it is the second-order term $\\Sigma_i V'_{x,i} \\nabla^2 f_i$ of the "
              "full pass that needs the regularization.")
     return ("The regularization does its work at the start, as the lower panel of "
             "[#fig:part3_convergence] shows. In the first iteration, the backward passes find "
@@ -629,7 +640,7 @@ def first_step_sentence(p: dict) -> str:
             "model is steep in the thrusts. At this $\\mu$, [#gains] and [#regularization] "
             "make the step $k_t \\approx -Q_u / \\mu$. $Q_u$ reaches a norm of "
             "{part3.first_pass.q_u_max:.2g} per N at step {part3.first_pass.q_u_at}. So "
-            "[#expected] gives about $\\sum_t \\|Q_u\\|^2 / \\mu$ = "
+            "[#expected] gives about $\\Sigma_t \\|Q_u\\|^2 / \\mu$ = "
             "{part3.first_pass.q_u_model:.3g}."
             + (" Almost all of $Q_u$ is in the differences between the rotors. Their sum "
                "carries only {part3.first_pass.q_u_collective:.2%} of it at that step. The "
@@ -643,17 +654,33 @@ VARIANT_DISCUSSION = [
     "away from the spheres, their barrier states level off at $-B(h(x_g))$. That floor is "
     "small where $h(x_g)$ is large, as on the product. On the product, the two barriers give "
     "nearly the same path and nearly the same part-1 cost. $-\\log h$ has no such floor. Its state "
-    "is $\\log(h(x_g)/h(x))$, which is zero only where $h$ equals its value at the goal. That "
+    "is $\\log(h(x_g)/h(x_t))$, which is zero only where $h$ equals its value at the goal. That "
     "state grows both towards the spheres and away from them. So the path is pulled to keep "
-    "$h$ near its value at the goal, and it makes a long detour. One state per sphere keeps "
-    "each sphere's $h$ near its goal value separately. With each barrier function, that "
-    "detours more than one state on the product.",
+    "$h$ near its value at the goal all alongLOG_COST. One state per sphere keeps each "
+    "sphere's $h$ near its goal value separately.EACH",
 ]
+
+
+def variant_discussion(variants: list) -> list:
+    """VARIANT_DISCUSSION with what the variants' part-1 costs show: the log barrier's far
+    above the others' (tenfold), and one state per sphere above one on the product."""
+    cost = {(v.barrier, v.combine): v.part1_cost for v in variants if v.converged}
+    log = [c for (b, _), c in cost.items() if b == "log"]
+    rest = [c for (b, _), c in cost.items() if b != "log"]
+    far = bool(log and rest) and min(log) > 10 * max(rest)
+    kinds = sorted({b for b, _ in cost if (b, "each") in cost and (b, "product") in cost})
+    more = [b for b in kinds if cost[(b, "each")] > cost[(b, "product")]]
+    each = (" With every barrier function, that costs more by part 1's cost than one state "
+            "on the product." if kinds and more == kinds else
+            " With " + " and ".join(more) + ", that costs more by part 1's cost than one state "
+            "on the product." if more else "")
+    return [t.replace("LOG_COST", ", and part 1's cost of its path is far higher" if far
+                      else "").replace("EACH", each) for t in VARIANT_DISCUSSION]
 
 MPC_DISCUSSION = [
     "Run as recursive MPC on part 2's disturbed plant (each window's barrier states "
     "computed from the measured state at its start), the path stays clear of the spheres "
-    "(clearances ({part3_mpc.clearance_m:.3f}) m) and ends "
+    "([#tab:spheres]) and ends "
     "{part3_mpc.final_position_error_m:.3cm} from the goal, with "
     "{part3_mpc.replan_failures:#failed re-plan|failed re-plans|no failed re-plan}.",
 ]
@@ -673,8 +700,9 @@ def alpha_discussion(s: Part3Summary) -> list:
         return f"{{part3.alphas.{k}.{field}}}"
     return [f"The barrier weight trades clearance against cost. [#tab:alphas] solves the "
             f"main barrier with $\\alpha$ from {q(i, 'alpha:g')} to {q(j, 'alpha:g')}. A "
-            f"larger $\\alpha$ {trend}. Every weight gives a strictly safe path. Safety comes "
-            f"from $B$ blowing up at the surface, not from the size of $\\alpha$."]
+            f"larger $\\alpha$ {trend}. Every weight gives a strictly safe path. Safety does "
+            f"not depend on $\\alpha$, because the line search rejects every rollout that "
+            f"enters a sphere."]
 
 
 def timing_discussion(s: Part3Summary) -> list:
@@ -827,7 +855,9 @@ def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X, constrain
                       "part3_thrusts", "The rotor thrusts of the barrier-state solution; "
                       "the thin gray line is the hover thrust."),
         plots.convergence(shown, "Part 3: convergence", "part3_convergence",
-                          convergence_caption(shown)),
+                          convergence_caption(shown, {main: s.regularization, **{
+                              variant_key(v.barrier, v.combine): v.regularization
+                              for v in s.variants or [] if v.combine != c.combine}})),
     ]
     if s.variants:
         rows = [(variant_key(v.barrier, v.combine), v.part1_cost, min(v.min_h))

@@ -167,6 +167,10 @@ def limits(arrays, margin=0.3):
     return [(lo - margin, hi + margin) for lo, hi in zip(allp.min(0), allp.max(0))]
 
 
+PATHS_3D_WIDTH = (1.6, 1.0)   # the 3D view's share of the upper row, beside the legend
+PATHS_3D_ZOOM = 1.1           # its box within its axes (1: matplotlib's, with room to spare)
+
+
 def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=None,
           diverged=None, margin=0.3):
     """Positions in three views: 3D, top (x, y) and side (x, z); runs: {key: X}; spheres:
@@ -179,12 +183,14 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
                     for c, r, _ in spheres], margin)
     lo, hi = np.array([a for a, _ in lim]), np.array([b for _, b in lim])
     fig = plt.figure(figsize=(W, 4.6), layout="constrained")
-    fig.get_layout_engine().set(h_pad=0.04, hspace=0.12)
-    grid = fig.add_gridspec(2, 2)           # 3D and the legend above, the two views below
-    ax3 = fig.add_subplot(grid[0, 0], projection="3d")
-    key_ax = fig.add_subplot(grid[0, 1])
+    fig.get_layout_engine().set(h_pad=0.04, hspace=0.2)
+    grid = fig.add_gridspec(2, 1, height_ratios=(1.15, 1))   # 3D and the legend, the views
+    upper = grid[0].subgridspec(1, 2, width_ratios=PATHS_3D_WIDTH)
+    ax3 = fig.add_subplot(upper[0], projection="3d")
+    key_ax = fig.add_subplot(upper[1])
     key_ax.axis("off")
-    top, side = fig.add_subplot(grid[1, 0]), fig.add_subplot(grid[1, 1])
+    lower = grid[1].subgridspec(1, 2)
+    top, side = fig.add_subplot(lower[0]), fig.add_subplot(lower[1])
     notes, marked = {}, set()
 
     def within(P, axes_):                 # the samples before P first leaves these axes
@@ -235,7 +241,7 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
     ax3.set_xlim(*lim[0])
     ax3.set_ylim(*lim[1])
     ax3.set_zlim(*lim[2])
-    ax3.set_box_aspect([b - a for a, b in lim], zoom=1.0)
+    ax3.set_box_aspect([b - a for a, b in lim], zoom=PATHS_3D_ZOOM)
     for axis, n in ((ax3.xaxis, 3), (ax3.yaxis, 3), (ax3.zaxis, 4)):   # few: no crowding
         axis.set_major_locator(MaxNLocator(n))
     ax3.set_xlabel("x (m)")
@@ -378,6 +384,8 @@ def convergence(results: dict, title, name, caption=""):
             ax.plot(iters[gn], y[gn], "x", color=c, ms=6)
             ax.plot(iters[~gn], y[~gn], "o", color=c, ms=4, mfc="none")
     axes[0].set_ylabel(r"$J - J^*$")
+    axes[0].yaxis.set_major_locator(LogLocator(base=10, numticks=8))   # every 2nd decade or so
+    axes[0].yaxis.set_minor_locator(LogLocator(base=10, subs=(1.0,), numticks=40))
     axes[1].set_ylabel(r"step $\epsilon$")
     axes[1].set_ylim(5e-5, 2)
     caption += (" A rejected iteration's step is drawn at $10^{-4}$"
@@ -534,7 +542,7 @@ def barrier_states(t, W_runs: dict, title, name, caption=""):
             ax.plot(t[: Wk.shape[0]], Wk[:, i], COMPONENT_STYLES[i % 3], color=color(key))
     ax.set_yscale("symlog", linthresh=1e-3, linscale=0.5)   # small and large states both
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("$w = B(h(x)) - B(h(x_g))$")
+    ax.set_ylabel("$w_t = B(h(x_t)) - B(h(x_g))$")
     ax.set_title(title)
     ax.grid(alpha=0.3)
     handles = _run_handles(W_runs) + [

@@ -72,7 +72,7 @@ def test_every_page_is_one_size_and_holds_its_text(written):
         assert title in text
     # The numbers of this run, as summary.json holds them.
     s = json.loads((written / "summary.json").read_text())
-    assert f"The solver stopped after {s['part1']['iterations']} iterations" in text
+    assert f"iterations {s['part1']['iterations']} ({s['part1']['stop']})" in text
     assert f"{s['part2']['mpc']['final_position_error_m'] * 100:.3f} cm" in text
 
 
@@ -504,8 +504,8 @@ def test_part2s_goal_aimed_mpc_sentence_is_its_run(written):
     if said not in text:
         return
     assert f"the same MPC ends {100 * g['final_position_error_m']:.3f} cm from the goal" in text
-    assert f"It takes {g['step_time_ms']['p50']:.2f} ms per re-plan at the median, against " \
-           f"{m['step_time_ms']['p50']:.2f} ms" in text
+    assert f"It takes {g['step_time_ms']['p50']:.2f} ms per re-plan at the median, " \
+           f"{g['step_time_ms']['p50'] / m['step_time_ms']['p50']:.1f} times the window" in text
     budget = 1e3 * SHORT["model"]["dt"]            # ms: one step of the plant
     assert (f"over the {budget:g} ms budget" in text) == (g["step_time_ms"]["max"] > budget)
     r = s["mpc_rk4_plant"]                      # and the plant stepped by RK4
@@ -516,6 +516,23 @@ def test_part2s_goal_aimed_mpc_sentence_is_its_run(written):
         X, P = z["X_mpc_goal"], z["X_plan"]
     far = np.linalg.norm(X[:, :3] - P[: len(X), :3], axis=1).max()
     assert printed(f"It strays up to {100 * far:.3g} cm from the part-1 plan") in text
+
+
+def test_part3s_barrier_comparison_is_what_the_variants_cost(written):
+    """The comparison of barrier functions against the variants' part-1 costs in
+    summary.json: the log barrier's cost far above (tenfold) the others' where it says
+    so, and one state per sphere costing more than one on the product for every function."""
+    v = json.loads((written / "summary.json").read_text())["part3"]["variants"]
+    cost = {(r["barrier"], r["combine"]): r["part1_cost"] for r in v if r["converged"]}
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = body_text(pdf)
+    log = [c for (b, _), c in cost.items() if b == "log"]
+    rest = [c for (b, _), c in cost.items() if b != "log"]
+    assert ("part 1's cost of its path is far higher" in text) == \
+        (bool(log and rest) and min(log) > 10 * max(rest))
+    kinds = {b for b, _ in cost if (b, "each") in cost and (b, "product") in cost}
+    every = bool(kinds) and all(cost[(b, "each")] > cost[(b, "product")] for b in kinds)
+    assert ("With every barrier function, that costs more by part 1's cost" in text) == every
 
 
 def test_part2s_fast_replans_are_the_shrunk_windows(written):
@@ -532,7 +549,7 @@ def test_part2s_fast_replans_are_the_shrunk_windows(written):
     if len(fast) >= 5:
         rest = np.delete(ms, fast)
         assert (f"The window starts to shrink at step {start}. From that step on, {len(fast)} "
-                f"re-plans are faster than every re-plan before it. They come from step "
+                f"re-plans are faster than every re-plan before step {start}. They come from step "
                 f"{fast[0]} on, where the window has at most {len(ms) - fast[0]} steps. They "
                 f"take {np.median(ms[fast]):.2f} ms at the median, against "
                 f"{np.median(rest):.2f} ms") in text

@@ -25,7 +25,9 @@ ONE_ROBOT = [
     "[#wheels], with this $L$, and sends $(v, \\omega)$. Every wheel speed in this section "
     "is such a command. The simulator turns each command back into wheel speeds with its own "
     "axle, clips those at the limit, and moves the robot by the result. In the 2020 release "
-    "used locally, that axle is 0.105 m. The wheel-speed "
+    "used locally, the package registry's robotarium-python-simulator (its metadata says "
+    "version 0.0.0), that axle is 0.105 m. So the axle does not change how the robot moves, "
+    "only the wheel speeds the simulator clips and counts as actuator errors. The wheel-speed "
     "limit, {robotarium.model.wheel_limit_radps} rad/s, is a box on the controls, handled by "
     "the control-limited backward pass [@tassa2014]. Barrier states keep the robot off the "
     "four walls and the obstacle. Each experiment is planned from the pose measured at its "
@@ -60,11 +62,12 @@ ONE_ROBOT = [
     "pass of part 1 [@tassa2014]. The feed-forward gain solves a box QP, and the "
     "feedback gains act only through the wheels it leaves off their bounds:",
     "$$k_t = \\arg\\min_{\\|\\bar u_t + k\\|_\\infty \\leq \\Omega_{plan}} \\frac{1}{2}\\, "
-    "k^T Q^\\mu_{uu} k + Q_u^T k, \\qquad K_t^f = -\\left[(Q^\\mu_{uu})_{ff}\\right]^{-1} "
-    "Q^\\mu_{ux,f}, \\qquad K_t^c = 0$$ #boxqp",
-    "Here $\\Omega_{plan}$ is the planning limit, $f$ the wheels that $k_t$ leaves off their "
-    "bounds and $c$ the others. They select the rows of $K_t$ and the block of "
-    "$Q^\\mu_{uu}$.",
+    "k^T Q^\\mu_{uu} k + Q_u^T k, \\qquad K_t^\\mathcal{F} = "
+    "-\\left[(Q^\\mu_{uu})_{\\mathcal{F}\\mathcal{F}}\\right]^{-1} "
+    "Q^\\mu_{ux,\\mathcal{F}}, \\qquad K_t^\\mathcal{C} = 0$$ #boxqp",
+    "Here $\\Omega_{plan}$ is the planning limit, $\\mathcal{F}$ the wheels that $k_t$ leaves "
+    "off their bounds and $\\mathcal{C}$ the others. They select the rows of $K_t$ and the "
+    "block of $Q^\\mu_{uu}$.",
     "The sheet asks for two experiments. Feed-forward only (ff) replays the planned wheel "
     "speeds $\\bar u_t$. Feed-forward plus feedback (ffb) adds the DDP gains:",
     "$$u_t = \\mathrm{clip}\\left(\\bar u_t + K_t\\,(\\xi_t - \\bar \\xi_t),\\ "
