@@ -535,6 +535,20 @@ def test_part3s_barrier_comparison_is_what_the_variants_cost(written):
     assert ("With every barrier function, that costs more by part 1's cost" in text) == every
 
 
+def test_part2s_residual_noise_is_the_velocity_noise_differenced(written, parts):
+    """The estimator's residual noise: two independent velocity measurements of standard
+    deviation sigma_v, differenced over one step, have sqrt(2) sigma_v / dt; the forgetting
+    factor's memory 1 / (1 - gamma), as the report says them."""
+    cfg, _ = parts
+    sigma = np.std(np.diff(np.random.default_rng(0).normal(0.0, cfg.part2.noise_std[1],
+                                                           200_000))) / cfg.model.dt
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = body_text(pdf)
+    said = re.search(r"a standard deviation of about (\d+\.\d+) m/s", text)
+    assert said and float(said.group(1)) == pytest.approx(sigma, abs=0.005 + 0.01 * sigma)
+    assert f"over about {1 / (1 - cfg.part2.estimator_forgetting):.0f} steps" in text
+
+
 def test_part2s_fast_replans_are_the_shrunk_windows(written):
     """The sentence on Fig. 11's fast re-plans, from the saved re-plan times: those of the
     last H steps faster than every one before."""
