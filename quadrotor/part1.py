@@ -554,8 +554,8 @@ def manoeuvre_words(m: dict, tf: float) -> str:
         "{part1.manoeuvre.tilt_peak_deg:.1f} degrees, comes at {part1.manoeuvre.tilt_peak_s:.2f}"
         " s, while braking. The reason is in the cost. It weighs each rotor's thrust against "
         "hover, so a sideways force costs only through the size of the thrust. A sideways "
-        "force $F_h$ beside a vertical force $F_z$ raises the collective thrust "
-        "$\\Sigma_i u_i$ by about $F_h^2 / (2 F_z)$. That changes the cost in proportion to "
+        "thrust $T_h$ beside a vertical thrust $T_z$ raises the collective thrust "
+        "$\\Sigma_i u_i$ by about $T_h^2 / (2 T_z)$. That changes the cost in proportion to "
         "$\\Sigma_i u_i - m g$. The plan's collective thrust falls "
         + ("linearly, " if linear else "")
         + "from {part1.manoeuvre.above_start_N:.3f} N above the weight at the start to "
@@ -736,7 +736,7 @@ DISCUSSION = [
     "{part1.gains.peaks_s.1:.2f} s. At the last step GAIN_ENDS. These are the gains the "
     "plan carries into part 2.",
     "The largest pitch along the plan is {part1.max_pitch_deg:.1f} degrees. The Euler "
-    "rates of eq. 10 are singular at $|\\theta| = 90$ degrees. As a guard, the model "
+    "rates of the sheet's eq. 10 are singular at $|\\theta| = 90$ degrees. As a guard, the model "
     "treats a pitch beyond $\\theta_{max}$ = {part1.theta_max_deg:.0f} degrees as leaving "
     "its domain. That is far from anything the plan needs.",
 ]

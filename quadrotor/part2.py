@@ -377,9 +377,9 @@ TEXT = [
     "The window covers the next $H_t$ steps. Its terminal cost, weighted by $W_N$, pulls the "
     "window's end softly towards the part-1 plan's state at that time, which is part 1's "
     "optimum there. Over the last H steps the window shrinks, and its end is the goal at "
-    "$t_f$. Let $x^\\star_t$ be the part-1 plan's state at step t, so that $x^\\star_N$ is "
-    "the goal. With part 1's weights, the window from the measured state $\\hat x_t$ "
-    "minimizes",
+    "$t_f$. Let $x^\\star_t$ be the part-1 plan's state at step t, the $\\bar x_t$ of its "
+    "feedback law below, so that $x^\\star_N$ is the goal. With part 1's weights, the "
+    "window from the measured state $\\hat x_t$ minimizes",
     "$$J_t = \\sum_{j=0}^{H_t-1} \\left[\\frac{1}{2}\\|u_j - \\hat u_h\\|^2_{W_u} + "
     "\\frac{1}{2}\\|x_j - x^\\star_{t+H_t}\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_{H_t} - "
     "x^\\star_{t+H_t}\\|^2_{W_N}, \\qquad x_0 = \\hat x_t$$ #mpccost",
@@ -571,7 +571,7 @@ def lean_discussion(s: Part2Summary) -> list:
     w = s.lean
     if not w or abs(w["held"] / w["needed"] - 1) > 0.25:
         return []
-    return [f"The offset-free MPC's states start off the plan's ([#fig:part2_states]), "
+    return [f"The offset-free MPC's states start off the plan's ([#fig:part2_tracking_error]), "
             f"because the MPC leans into the wind. From {LEAN_HELD_S[0]:g} to "
             f"{LEAN_HELD_S[1]:g} s its thrust leans "
             "{part2.lean.held:.3f} rad from the plan's, about the {part2.lean.needed:.3f} rad "

@@ -523,8 +523,8 @@ def first_pass(g, cost, z0, U0, regularization: str, first, cost0: float) -> dic
     return out
 
 
-REGULARIZATION_WORDS = {"control": "the control regularization of eq. 20",
-                        "state": "the state regularization of eqs. 21 and 22"}
+REGULARIZATION_WORDS = {"control": "the control regularization of the sheet's eq. 20",
+                        "state": "the state regularization of the sheet's eqs. 21 and 22"}
 
 
 def convergence_caption(shown: dict, regularization: dict = None) -> str:
@@ -633,15 +633,17 @@ def first_step_sentence(p: dict) -> str:
              "{part3.first_pass.expected:.3g}.")
     return (" The first iteration's $\\mu$ is {part3.first_pass.mu_over_quu:.0f} times the "
             "largest eigenvalue "
-            "of $Q_{uu}$ along the guess. So the first step is small. No thrust moves by more "
+            "of $Q_{uu}$ along the guess. So the first step moves the thrusts little. No "
+            "thrust moves by more "
             "than {part3.first_pass.step_max:.2g} N. Still, $J$ falls from "
             "{part3.first_pass.cost_before:.2g} to {part3.first_pass.cost_after:.2g}, by "
-            "{part3.first_pass.actual:.3g}." + model + " The step is small, but the quadratic "
-            "model is steep in the thrusts. At this $\\mu$, [#gains] and [#regularization] "
+            "{part3.first_pass.actual:.3g}." + model + " The thrusts move little, but the "
+            "quadratic model is steep in them. At this $\\mu$, [#gains] and [#regularization] "
             "make the step $k_t \\approx -Q_u / \\mu$. $Q_u$ reaches a norm of "
-            "{part3.first_pass.q_u_max:.2g} per N at step {part3.first_pass.q_u_at}. So "
-            "[#expected] gives about $\\Sigma_t \\|Q_u\\|^2 / \\mu$ = "
-            "{part3.first_pass.q_u_model:.3g}."
+            "{part3.first_pass.q_u_max:.2g} per N at step {part3.first_pass.q_u_at}. With that "
+            "step, the expected reduction of [#expected] is about "
+            "$\\Sigma_t \\|Q_u\\|^2 / \\mu$ = {part3.first_pass.q_u_model:.3g}, near its "
+            "exact value."
             + (" Almost all of $Q_u$ is in the differences between the rotors. Their sum "
                "carries only {part3.first_pass.q_u_collective:.2%} of it at that step. The "
                "differences tilt the quadrotor. A tilt carries through the velocity into the "

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
-from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator
+from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, NullFormatter
 
 from appkit.report import FIGURE_WIDTH_IN as W
 from appkit.report import PRINT_STYLE, legend_under
@@ -364,8 +364,9 @@ def convergence(results: dict, title, name, caption=""):
     step size and, when some run raised it, mu, each run in its colour; the pass kind as
     the marker."""
     show_mu = any(r.mu > 0 for res in results.values() for r in res.log)
-    fig, axes = plt.subplots(3 if show_mu else 2, 1, figsize=(W, 4.5 if show_mu else 3.6),
-                             sharex=True)
+    fig, axes = plt.subplots(3 if show_mu else 2, 1, figsize=(W, 4.8 if show_mu else 3.8),
+                             sharex=True, gridspec_kw={"height_ratios": (
+                                 (1.8, 1, 1) if show_mu else (1.8, 1))})   # the gap's decades
     for key, res in results.items():       # each against its own final cost J*, whose
         c = color(key)                     # own gap (0 by construction) is left out
         it = np.arange(len(res.costs) - 1)
@@ -384,8 +385,9 @@ def convergence(results: dict, title, name, caption=""):
             ax.plot(iters[gn], y[gn], "x", color=c, ms=6)
             ax.plot(iters[~gn], y[~gn], "o", color=c, ms=4, mfc="none")
     axes[0].set_ylabel(r"$J - J^*$")
-    axes[0].yaxis.set_major_locator(LogLocator(base=10, numticks=8))   # every 2nd decade or so
+    axes[0].yaxis.set_major_locator(LogLocator(base=10, numticks=7))   # every 2nd decade or so
     axes[0].yaxis.set_minor_locator(LogLocator(base=10, subs=(1.0,), numticks=40))
+    axes[0].yaxis.set_minor_formatter(NullFormatter())                 # the rest unlabelled
     axes[1].set_ylabel(r"step $\epsilon$")
     axes[1].set_ylim(5e-5, 2)
     caption += (" A rejected iteration's step is drawn at $10^{-4}$"

@@ -203,7 +203,7 @@ def test_part3s_regularization_sentence_is_what_the_solve_did(written):
     Q_u = -np.einsum("tij,tj->ti", at.Q_uu, at.k)
     size = np.linalg.norm(Q_u, axis=1)
     t = int(size.argmax())
-    assert printed(f"reaches a norm of {size[t]:.2g} per N at step {t}. So") in text
+    assert printed(f"reaches a norm of {size[t]:.2g} per N at step {t}. With that step") in text
     # k ~ -Q_u / mu: the model's reduction (eq. 13 with eps = 1) is about sum |Q_u|^2 / mu
     model = (size ** 2).sum() / log[0].mu
     assert printed(f"= {model:.3g}") in text

@@ -13,7 +13,8 @@ ONE_ROBOT = [
     "One Robotarium robot, a unicycle driven by its two wheel speeds, drives from its start "
     "pose to a goal pose around a disc on the arena floor. The path is planned with the same "
     "DDP core as the quadrotor, on the simulator's own Euler step of the unicycle with the "
-    "wheel speeds $u = (\\Omega_R, \\Omega_L)$ as controls:",
+    "wheel speeds $u = (\\Omega_R, \\Omega_L)$ as controls. In this section the state is "
+    "the pose $\\xi_t = (x_t, y_t, \\psi_t)$, with $x_t$ and $y_t$ its coordinates:",
     "$$x_{t+1} = x_t + \\Delta t\\,v_t \\cos\\psi_t, \\quad y_{t+1} = y_t + \\Delta t\\,v_t "
     "\\sin\\psi_t, \\quad \\psi_{t+1} = \\psi_t + \\Delta t\\,\\omega_t$$ #unicycle",
     "$$v = \\frac{r_w}{2}(\\Omega_R + \\Omega_L), \\qquad \\omega = \\frac{r_w}{L}(\\Omega_R - "
@@ -48,13 +49,13 @@ ONE_ROBOT = [
     "path finds its way around the obstacle. The second stage is at most "
     "{robotarium.plan.max_iter:#iteration} of the hybrid DDP of part 1 on the full cost, "
     "from there. Each barrier state is the {robotarium.plan.barrier} barrier $B(h)$ of part "
-    "3 on one safety function $h$. The four walls of "
+    "3 on one safety function $h$. The safety functions keep the four walls of "
     "the arena $[x_{min}, x_{max}] \\times [y_{min}, y_{max}]$ = "
     "[{robotarium.model.arena_m.0}, {robotarium.model.arena_m.1}] m $\\times$ "
-    "[{robotarium.model.arena_m.2}, {robotarium.model.arena_m.3}] m kept at the robot's "
+    "[{robotarium.model.arena_m.2}, {robotarium.model.arena_m.3}] m at the robot's "
     "radius $\\rho_r$ = {robotarium.model.robot_radius_m} m plus a clearance $\\Delta_w$ = "
     "{robotarium.plan.wall_clearance_m} m, and the disc of center $o$ and radius $\\rho_o$ "
-    "kept at $\\rho_r$ plus $\\Delta_o$ = {robotarium.plan.obstacle_clearance_m} m:",
+    "at $\\rho_r$ plus $\\Delta_o$ = {robotarium.plan.obstacle_clearance_m} m:",
     "$$h_{w1} = x - x_{min} - \\rho_r - \\Delta_w, \\qquad h_{w2} = x_{max} - x - \\rho_r - "
     "\\Delta_w, \\qquad h_o = \\|(x, y) - o\\|^2 - (\\rho_o + \\rho_r + \\Delta_o)^2$$ "
     "#unicyclesafety",
@@ -326,9 +327,13 @@ def planners_discussion(key: str, rows) -> list:
         f"{{{key}.planners.{i}.robots}} robots, in {{{key}.planners.{j}.plan_time_s:.2f}} "
         f"against {{{key}.planners.{i}.plan_time_s:.2f}} s" for i, j in pairs)
     i, j = pairs[0]
-    return ["On the default layout ([#tab:planners]) the consensus plan costs the robots less "
-            f"than the joint one ({said}). The joint plan's pair barrier states weigh every "
-            "pair's distance along the whole path and push the robots apart, its closest pair "
+    sizes = " and ".join(str(n) for n in sorted({rows[i].robots for i, _ in pairs}))
+    return [f"[#tab:planners] plans the columns of this section with {sizes} robots both "
+            "ways. The joint planner plans the robots as one system: one DDP on their stacked "
+            "poses, with a barrier state on every pair's distance. The consensus plan costs the "
+            f"robots less than the joint one ({said}). The joint plan's pair barrier states "
+            "weigh every pair's distance along the whole path and push the robots apart, its "
+            "closest pair "
             f"{{{key}.planners.{i}.min_pair_distance_m:.3f}} m for "
             f"{{{key}.planners.{i}.robots}} robots; the consensus only holds each pair at the "
             f"margin, and its closest pair keeps {{{key}.planners.{j}.min_pair_distance_m:.3f}} "
@@ -344,7 +349,8 @@ def planner_table(key: str, rows) -> Table:
                       f"{{{e}.own_cost:.1f}}", f"{{{e}.min_pair_distance_m:.3f}} m",
                       f"{{{e}.iterations}}",
                       "-" if r.consensus_iterations is None else f"{{{e}.consensus_iterations}}"])
-    return Table("The two planners on the default layout, planning only: the robots' own "
+    return Table("The two planners on the columns of this section, planning only: the "
+                 "robots' own "
                  "costs summed (the joint plan's pair barriers left out), the closest pair, "
                  "DDP and consensus iterations", ["robots", "planner", "plan time",
                                                   "own cost", "closest pair", "iterations",
@@ -384,7 +390,7 @@ def table(key: str, M: int, summaries: dict) -> Table:
          "the largest final distance to a goal, the RMS distance to the planned path, the "
          "closest approach of a robot's edge to the obstacle")
         + ", the simulator's own error counts (boundary, collision, actuator) and the plan's "
-        "time and DDP iterations")
+        "time and DDP iterations (its two stages together)")
     return Table(caption, header, rows, label=f"{key}_runs")
 
 
