@@ -310,12 +310,10 @@ def integrator_discussion(rows: list, main: str = "euler") -> list:
             f"new ones. The third is the classical fourth-order Runge-Kutta method (RK4)"
             f"{cite('rk4')}" + (":" if rk4 else "."), *rk4,
             f"Each plan's thrusts are then flown on RK4 with a step {FLOWN_SUBSTEPS} times "
-            f"finer, which is as close to the continuous dynamics as these plans need. Explicit "
-            f"Euler's plan, flown, ends {q(e, 'flown_final_error_m:.2cm')} from the goal and "
-            f"strays up to {q(e, 'flown_deviation_m:.3gcm')} from the path it planned. RK4's "
-            f"plan ends {q(k, 'flown_final_error_m:.2cm')} away and strays "
-            f"{q(k, 'flown_deviation_m:.3gcm')}, for {q(k, 'time_vs_euler:.1f')} times Euler's "
-            f"solve time." + kept]
+            f"finer, which is as close to the continuous dynamics as these plans need. Flown, "
+            f"explicit Euler's plan strays up to {q(e, 'flown_deviation_m:.3gcm')} from the path "
+            f"it planned, and RK4's only {q(k, 'flown_deviation_m:.3gcm')}, for "
+            f"{q(k, 'time_vs_euler:.1f')} times Euler's solve time." + kept]
 
 
 WEIGHT_VARIANTS = (   # (label, W_N's factor, a running weight W_x on the position)
@@ -381,10 +379,11 @@ def weight_discussion(rows: list) -> list:
     def pct(i):
         return abs(rows[i]["effort"] / main["effort"] - 1)
     less, more = ("less" if rows[i]["effort"] < main["effort"] else "more" for i in (1, 2))
+    far = rows[1]["final_position_error_m"] / main["final_position_error_m"]
+    near = main["final_position_error_m"] / max(rows[2]["final_position_error_m"], 1e-300)
     said = (f"[#tab:weights] solves part 1 under other weights. A tenth of $W_N$ ends "
-            f"{q(1, 'final_position_error_m:.3cm')} from the goal at "
-            f"{q(1, 'final_speed_mps:.3cm')}/s, for {pct(1):.1%} {less} thrust effort. Ten times "
-            f"$W_N$ ends {q(2, 'final_position_error_m:.3cm')} away, for {pct(2):.1%} {more}. So "
+            f"{far:.0f} times as far from the goal, for {pct(1):.1%} {less} thrust effort. Ten "
+            f"times $W_N$ ends {near:.0f} times nearer, for {pct(2):.1%} {more}. So "
             f"$W_N$ sets the final error, at little cost in effort. A running weight $W_x$ on "
             f"the distance to the goal pulls the plan towards it from the start. With $W_x$ = "
             f"$10^{{-3}}$ on the position, the thrust tilts past {TILT_SAID_DEG:g} degrees at "
@@ -799,6 +798,9 @@ def share_field(key: str, share) -> str:
     return f"{{{key}.end_share:.0%}}"
 
 
+AT_PEAK, NEAR_ZERO = 0.995, 0.01   # a gain group's end share said "at its peak", "near zero"
+
+
 def gain_ends(gains: dict, integrator: str = "euler", Qf=None) -> str:
     """Where each pair of gain groups ends against its peak, in words: "the gains on
     velocity and body rates are at 100% of their peaks, those on position and Euler angles
@@ -809,9 +811,17 @@ def gain_ends(gains: dict, integrator: str = "euler", Qf=None) -> str:
         ka, kb = (share_field(f"part1.gains.{g}", v) for g, v in ((a, x), (b, y)))
         same = None not in (x, y) and share_text(x) == share_text(y)
         return ka if same else f"{ka} and {kb}"
-    said = (f"the gains on velocity and body rates are at {pair('velocity', 'body_rates')} of "
-            f"their peaks, and those on position and Euler angles at "
-            f"{pair('position', 'euler_angles')}")
+    def share(g):
+        return gains[g]["end_share"]
+    said = ("the gains on velocity and body rates are at their peaks"
+            if None not in (share("velocity"), share("body_rates"))
+            and min(share("velocity"), share("body_rates")) >= AT_PEAK else
+            f"the gains on velocity and body rates are at {pair('velocity', 'body_rates')} of "
+            f"their peaks") + (
+        ", and those on position and Euler angles near zero ([#tab:gains])"
+        if None not in (share("position"), share("euler_angles"))
+        and max(share("position"), share("euler_angles")) < NEAR_ZERO else
+        f", and those on position and Euler angles at {pair('position', 'euler_angles')}")
     if integrator == "euler" and gains["position"]["end_share"] == 0:
         said += (". An explicit Euler step moves the position by the velocity of the step "
                  "before. So the last thrust reaches the final state only through the velocity "

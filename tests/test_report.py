@@ -401,11 +401,15 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
 
     def pair(a, b):                       # a pair at one share is said once
         return share[a] if share[a] == share[b] else f"{share[a]} and {share[b]}"
+    end = {g: v[-1] / v.max() for g, v in norm.items()}
+    top = "at their peaks" if min(end["velocity"], end["rates"]) >= 0.995 else \
+        f"at {pair('velocity', 'rates')} of their peaks"
+    low = "near zero" if max(end["position"], end["euler"]) < 0.01 else \
+        f"at {pair('position', 'euler')}"
     assert (f"gains on {names[first]} are the first to double, at {doubled:.1f} s, and the "
             f"last group doubles at {max(when.values()):.1f} s. All peak between "
             f"{peaks[0]:.2f} and {peaks[-1]:.2f} s. At the last step the gains on velocity and "
-            f"body rates are at {pair('velocity', 'rates')} of their peaks, and those on "
-            f"position and Euler angles at {pair('position', 'euler')}") in text
+            f"body rates are {top}, and those on position and Euler angles {low}") in text
     # The angles' gain is small because, at the last step, f_u^T W_N f_x has no angle
     # columns: R e3 turns at right angles to itself, and W_N weighs the velocities alike.
     # Central differences of the model's step at the plan's last state and thrust:
@@ -451,9 +455,9 @@ def test_part1s_weight_sweep_is_what_its_solves_did(written, parts):
     assert rows[3]["effort"] > rows[0]["effort"] and rows[4]["effort"] > rows[3]["effort"]
     with pdfplumber.open(written / "report.pdf") as pdf:
         text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
-    assert (f"A tenth of ends {100 * err[1]:.3f} cm from the goal at "
-            f"{100 * rows[1]['final_speed_mps']:.3f} cm/s, for "
+    assert (f"A tenth of ends {err[1] / err[0]:.0f} times as far from the goal, for "
             f"{abs(rows[1]['effort'] / rows[0]['effort'] - 1):.1%}") in text
+    assert f"Ten times ends {err[0] / err[2]:.0f} times nearer, for" in text
     assert (f"effort is {rows[3]['effort'] / rows[0]['effort']:.1f} times that of part 1's "
             f"weights. With it is {rows[4]['effort'] / rows[0]['effort']:.0f} times") in text
 
