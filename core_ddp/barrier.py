@@ -425,9 +425,11 @@ class BarrierDynamics(Dynamics):
         return np.concatenate([y, self._beta(y[None])[0] - self.beta_eq])
 
     def __getstate__(self):
-        """Pickled without its composed step (a compiled function: rebuilt where it runs)."""
+        """Pickled without its composed step (a compiled function: rebuilt where it runs)
+        and without the layouts of its compiled derivatives (a cache, rebuilt on use)."""
         state = dict(self.__dict__)
         state["_spec"] = None
+        state.pop("_layouts", None)
         return state
 
     def prepare(self) -> float:
