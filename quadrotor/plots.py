@@ -167,7 +167,7 @@ def limits(arrays, margin=0.3):
     return [(lo - margin, hi + margin) for lo, hi in zip(allp.min(0), allp.max(0))]
 
 
-PATHS_3D_WIDTH = (1.6, 1.0)   # the 3D view's share of the upper row, beside the legend
+PATHS_3D_WIDTH = (1.35, 1.0)   # the 3D view's share of the upper row, beside the legend
 PATHS_3D_ZOOM = 1.1           # its box within its axes (1: matplotlib's, with room to spare)
 
 
@@ -258,7 +258,8 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
     if spheres:
         handles.append(Line2D([], [], color=OBSTACLE, lw=6, alpha=0.5,
                               label="obstacles (spheres h1, h2, h3)"))
-    key_ax.legend(handles=handles, loc="center", frameon=False)
+    key_ax.legend(handles=handles, loc="center right", frameon=False, borderaxespad=0,
+                  fontsize="small")               # beside the 3D view, clear of its z label
     fig.suptitle(title)
     return name, fig, caption
 
