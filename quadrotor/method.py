@@ -137,11 +137,12 @@ METHODS = {       # how the method named by part1.method treats a pass that fail
     "hybrid": "The method used here is hybrid DDP, which falls back on Gauss-Newton passes "
               "while it must. A Gauss-Newton pass, the pass of iLQR, drops the second-order "
               "dynamics terms $V'_x \\cdot f_{xx}$, $V'_x \\cdot f_{ux}$ and "
-              "$V'_x \\cdot f_{uu}$. When a full pass finds some $Q_{uu}$ that is not "
-              "positive definite at the current $\\mu$, the pass is redone as a Gauss-Newton "
-              "pass. The passes stay Gauss-Newton while each step is accepted and lowers the "
-              "cost by at least HYBRID_PROGRESS of its value. After that, every pass is full "
-              "DDP.",
+              "$V'_x \\cdot f_{uu}$. Each iteration tries the full pass first. When it finds "
+              "some $Q_{uu}$ that is not positive definite at the current $\\mu$, the pass is "
+              "redone as a Gauss-Newton pass at that $\\mu$, instead of raising $\\mu$. This "
+              "fallback stays allowed while every Gauss-Newton step is accepted and lowers the "
+              "cost by at least HYBRID_PROGRESS of its value. After the first that does not, a "
+              "failed full pass raises $\\mu$, as in full DDP.",
     "ddp": "Every pass keeps the second-order dynamics terms (full DDP).",
     "ilqr": "Every pass drops the second-order dynamics terms $V'_x \\cdot f_{xx}$, "
             "$V'_x \\cdot f_{ux}$ and $V'_x \\cdot f_{uu}$ (iLQR, a "

@@ -377,8 +377,8 @@ TEXT = [
     "The window covers the next $H_t$ steps. Its terminal cost, weighted by $W_N$, pulls the "
     "window's end softly towards the part-1 plan's state at that time, which is part 1's "
     "optimum there. Over the last H steps the window shrinks, and its end is the goal at "
-    "$t_f$. Let $x^\\star_t$ be the part-1 plan's state at step t, the $\\bar x_t$ of its "
-    "feedback law below, so that $x^\\star_N$ is the goal. With part 1's weights, the "
+    "$t_f$. Let $x^\\star_t$ be the part-1 plan's state at step t < N, the $\\bar x_t$ of "
+    "its feedback law below, and $x^\\star_t = x_g$ from t = N on. With part 1's weights, the "
     "window from the measured state $\\hat x_t$ minimizes",
     "$$J_t = \\sum_{j=0}^{H_t-1} \\left[\\frac{1}{2}\\|u_j - \\hat u_h\\|^2_{W_u} + "
     "\\frac{1}{2}\\|x_j - x^\\star_{t+H_t}\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_{H_t} - "
@@ -517,8 +517,8 @@ DISCUSSION = [
     "penalize leaving the path. So the gains are weak until the terminal cost takes over "
     "near $t_f$ ([#fig:part1_gains]). They are also the gains of the nominal model, "
     "linearized along a path that the disturbed plant leaves. The run tilts, the correction "
-    "comes late and too large, and the quadrotor flips over. Its tilt $|\\theta|$ passes "
-    "$\\theta_{max}$, out of the model's domain, at {part2.feedback.diverged_at_s:.2f} s.",
+    "comes late and too large. Its pitch $|\\theta|$ passes $\\theta_{max}$, out of the "
+    "model's domain, at {part2.feedback.diverged_at_s:.2f} s.",
 ]
 
 

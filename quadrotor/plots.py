@@ -396,6 +396,9 @@ def convergence(results: dict, title, name, caption=""):
                    "$10^{-9}$." if show_mu else "."))
     if show_mu:
         axes[2].set_ylabel(r"$\mu$")
+        axes[2].yaxis.set_major_locator(LogLocator(base=10, numticks=5))   # every 4-5 decades
+        axes[2].yaxis.set_minor_locator(LogLocator(base=10, subs=(1.0,), numticks=40))
+        axes[2].yaxis.set_minor_formatter(NullFormatter())
     else:
         passes = sum(r.gauss_newton for res in results.values() for r in res.log)
         axes[1].set_title(r"$\mu$ stayed zero: every $Q_{uu}$ was positive definite"
