@@ -64,7 +64,7 @@ def _no_kernel() -> Kernel:
 
 
 NONE = Kernel(None, _none.address)
-_kernels: dict = {}
+_kernels: dict = {}     # (shape, bytes) of a pattern -> its kernel; id -> (pattern, kernel)
 # Where numba keeps this module's compiled code (its __pycache__, or NUMBA_CACHE_DIR).
 FOLDER = Path(getattr(getattr(_none, "_cache", None), "_cache_path", tempfile.gettempdir())) \
     / "q_kernels"
@@ -88,10 +88,15 @@ def kernel(pattern, folder=None) -> Kernel | None:
     then)."""
     if pattern is None:
         return None
+    seen = _kernels.get(id(pattern))     # the same pattern object as before: no tobytes
+    if seen is not None and seen[0] is pattern:
+        return seen[1]
     key = (pattern.shape, pattern.tobytes())
     if key not in _kernels:
         _kernels[key] = _built(pattern, FOLDER if folder is None else folder) \
             if work(pattern) <= Q_KERNEL_MAX_WORK else None
+    if len(_kernels) < 256:              # (a model that makes a new pattern per call)
+        _kernels[id(pattern)] = (pattern, _kernels[key])
     return _kernels[key]
 
 

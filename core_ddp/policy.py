@@ -61,11 +61,8 @@ class Policy:
         def shift(a):
             if a is None:
                 return None
-            out = np.empty_like(a)
             k = min(steps, a.shape[0])
-            out[: a.shape[0] - k] = a[k:]
-            out[a.shape[0] - k:] = a[-1]
-            return out
+            return np.concatenate([a[k:], np.repeat(a[-1:], k, axis=0)])
         return Policy(shift(self.X), shift(self.U), shift(self.K), shift(self.k),
                       self.difference, None if self.bounds is None else tuple(
                           b if np.ndim(b) < 2 else shift(b) for b in self.bounds))

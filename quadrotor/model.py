@@ -131,7 +131,18 @@ def dynamics(rotation="transposed", integrator="euler", dt=0.01, params: Params 
 
 def thrust_direction(x, rotation="transposed") -> np.ndarray:
     """b = R e3 [3] for one state x [12]: the inertial direction of the thrust."""
-    return rotation_matrix(x[6], x[7], x[8], rotation)[:, 2].astype(float)
+    return np.array(thrust_components(float(x[6]), float(x[7]), float(x[8]), rotation))
+
+
+def thrust_components(phi: float, theta: float, psi: float, rotation="transposed") -> tuple:
+    """R e3 of eq. 6 as three floats: the third column of `rotation_matrix`, which is C's
+    third row when R = C^T ("transposed") and C's third column when R = C ("printed").
+    Plain floats: a control loop's estimator calls it at every step."""
+    cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+    if rotation != "transposed":
+        return -st, sf * ct, ct * cf
+    cp, sp = math.cos(psi), math.sin(psi)
+    return sf * sp + cf * st * cp, st * sp * cf - sf * cp, ct * cf
 
 
 def check_state(x, name="x", theta_max: float = math.radians(85.0)):

@@ -175,7 +175,7 @@ class DisturbanceEstimator:
         """One RLS step with the residual of the step x_prev -> x_now under u_prev."""
         p, lam, theta, P = self.params, self.lam, self._theta, self._P
         T = float(u_prev.sum())
-        b = quad.thrust_direction(x_prev, self.rotation).tolist()
+        b = quad.thrust_components(*x_prev[6:9].tolist(), self.rotation)
         v_prev, v_now = x_prev[3:6].tolist(), x_now[3:6].tolist()
         for i in range(3):                     # row i: phi_i = (w T b_i, e_i)
             a = (v_now[i] - v_prev[i]) / self.dt - T * b[i] / p.m + (p.g if i == 2 else 0.0)

@@ -43,6 +43,15 @@ def test_the_printed_matrix_is_not_orthonormal_but_its_third_column_is_the_print
     np.testing.assert_allclose(rotation_matrix(phi, theta, psi), C_fixed.T, atol=1e-15)
 
 
+@pytest.mark.parametrize("rotation", ["transposed", "printed"])
+def test_the_thrust_direction_is_the_third_column_of_the_rotation_matrix(rotation):
+    for angles in ANGLES:
+        x = np.r_[np.zeros(6), angles, np.zeros(3)]
+        np.testing.assert_allclose(quad.thrust_direction(x, rotation),
+                                   rotation_matrix(*angles, rotation) @ [0.0, 0.0, 1.0],
+                                   atol=1e-15)
+
+
 @pytest.mark.parametrize("angles", ANGLES[:8])
 def test_euler_rates_of_eq10_give_dR_dt_equal_R_times_skew_omega(angles):
     omega = rng.standard_normal(3)
