@@ -205,7 +205,8 @@ def test_robots_planned_alone_are_the_one_robot_plans_side_by_side():
         one = planner.plan(starts[r], goals[r], CFG.plan)
         np.testing.assert_array_equal(alone.X[:, 3 * r: 3 * r + 3], one.X)
         np.testing.assert_array_equal(alone.K[:, 2 * r: 2 * r + 2, 3 * r: 3 * r + 3], one.K)
-    assert not alone.K[:, 0:2, 3:].any()         # no robot reacts to another
+    off = np.kron(1 - np.eye(3), np.ones((2, 3))).astype(bool)
+    assert not alone.K[:, off].any()             # no robot reacts to another
 
 
 def test_every_planner_is_called_as_the_planner_protocol_says():

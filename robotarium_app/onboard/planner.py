@@ -111,9 +111,7 @@ def safety_functions(cfg: PlanConfig, arena: Arena, M: int = 1, margin: float | 
         who = "" if M == 1 else f"robot {r + 1}: "
 
         def unit(i, sign):
-            a = np.zeros(n)
-            a[i] = sign
-            return a
+            return np.where(np.arange(n) == i, sign, 0.0)
         out += [HalfSpace(unit(x, 1.0), arena.xmin + m, f"{who}left wall"),
                 HalfSpace(unit(x, -1.0), -(arena.xmax - m), f"{who}right wall"),
                 HalfSpace(unit(y, 1.0), arena.ymin + m, f"{who}bottom wall"),
@@ -291,9 +289,10 @@ def stages(cfg: PlanConfig, iterations: int) -> list:
 
 def side_by_side(K) -> np.ndarray:
     """The gains [N, 2M, 3M] of M robots' own gains K [M, N, 2, 3]: none reacts to another."""
-    K = np.asarray(K)
-    M, N = K.shape[:2]
-    return np.einsum("rs,rtij->trisj", np.eye(M), K).reshape(N, 2 * M, 3 * M)
+    K, M = np.asarray(K), len(K)
+    out = np.zeros((K.shape[1], M, 2, M, 3))
+    out[:, np.arange(M), :, np.arange(M), :] = K     # robot r's block at (r, r), written once
+    return out.reshape(K.shape[1], 2 * M, 3 * M)
 
 
 def misses(ends, goals):
