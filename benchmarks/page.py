@@ -271,13 +271,26 @@ def _swarm(sw):
     dask = (f"On Dask: skipped ({_skipped(d)})." if _skipped(d) else
             f"M = {d['M']} on a Dask LocalCluster: {d['workers_1']['plan_time_s']:.1f} s with "
             f"1 worker, {d['workers_2']['plan_time_s']:.1f} s with 2 "
-            f"({d['speedup_2_workers']:.2f}x).")
+            f"({d['speedup_2_workers']:.2f}x). " + _engine_overhead(sw))
     return ([f"## Swarms beyond the testbed (consensus, a grid of robots swapping places two "
              f"by two, N = {sw['N']})", ""]
             + table(("M", "coupled pairs", "plan (s)", "consensus iterations",
                      "per iteration (ms)", "cost", "closest pair (m)"), rows)
             + [f"Time per consensus iteration against M: fitted exponent "
                f"{sw['per_iteration_exponent']:.2f}. " + dask, ""])
+
+
+def _engine_overhead(sw) -> str:
+    """The Dask engine's time per consensus round: 1 worker's round against the same M's
+    round in this process (the same iterates, so the same rounds)."""
+    d = sw["dask"]
+    here = next((r for r in sw["rows"] if r["M"] == d["M"]), None)
+    if here is None:
+        return ""
+    extra = d["workers_1"]["per_iteration_s"] - here["per_iteration_s"]
+    return (f"The engine's overhead per consensus round: {extra * 1e3:.0f} ms (1 worker's "
+            f"{d['workers_1']['per_iteration_s'] * 1e3:.0f} ms a round against "
+            f"{here['per_iteration_s'] * 1e3:.0f} ms in this process).")
 
 
 def _sweep(sw):
