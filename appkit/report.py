@@ -214,6 +214,59 @@ def _powers(m) -> str:
     return f"{m.group(1)}&#215;10<super>{sign}{m.group(3)}</super>"
 
 
+def maths_cache(tex: str, size: float, dpi: int) -> Path:
+    """Where the typeset image of tex is kept between runs: a file under the project's cache
+    folder (core_ddp.codegen.CACHE_DIR, $CORE_DDP_CACHE) named by a hash of the formula,
+    its size, the resolution, matplotlib's version and its mathtext and font settings."""
+    import hashlib
+
+    import matplotlib
+
+    from core_ddp import codegen
+    settings = sorted((k, str(v)) for k, v in matplotlib.rcParams.items()
+                      if k.startswith(("mathtext.", "font.")))
+    key = repr((tex, float(size), dpi, matplotlib.__version__, settings))
+    return Path(codegen.CACHE_DIR) / "maths" / f"{hashlib.sha256(key.encode()).hexdigest()}.png"
+
+
+def _from_cache(cached: Path, png: Path):
+    """(width, height, depth) of the cached image, copied to png; None when it is absent or
+    cannot be read (a damaged file is typeset again and replaced)."""
+    import shutil
+
+    from PIL import Image
+    try:
+        with Image.open(cached) as im:
+            im.load()
+            found = (im.size[0], im.size[1], float(im.text["depth"]))
+        shutil.copyfile(cached, png)
+        return found
+    except (OSError, KeyError, ValueError, SyntaxError, AttributeError):
+        return None
+
+
+def _into_cache(png: Path, depth: float, cached: Path):
+    """Keep the typeset png with its depth in the cache (written whole, then renamed: two
+    runs at once each land a whole file); a cache that cannot be written is skipped.
+    Returns (width, height, depth)."""
+    import os
+
+    from PIL import Image, PngImagePlugin
+    with Image.open(png) as im:
+        im.load()
+        size = im.size
+        try:
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            info = PngImagePlugin.PngInfo()
+            info.add_text("depth", repr(float(depth)))
+            part = cached.with_name(f".{cached.stem}-{os.getpid()}.png")
+            im.save(part, pnginfo=info)
+            os.replace(part, cached)
+        except OSError:
+            pass
+    return size[0], size[1], float(depth)
+
+
 class _Maths:
     """Maths typeset by matplotlib's mathtext as images in `folder`: "$...$" inline in a
     paragraph, a paragraph "$$...$$" displayed on its own line."""
@@ -224,14 +277,19 @@ class _Maths:
         self.folder, self.count, self.width = folder, 0, width     # width: of the text, pt
 
     def _render(self, tex: str, size: float):
+        """(the image of tex at size pt, its width and height in pt, its depth below the
+        baseline), from the cache (`maths_cache`) or typeset and kept there."""
         from matplotlib import mathtext
         from matplotlib.font_manager import FontProperties
-        from PIL import Image
         self.count += 1
         png = self.folder / f"m{self.count}.png"
-        depth = mathtext.math_to_image(f"${tex}$", png, prop=FontProperties(size=size),
-                                       dpi=self.DPI, format="png")
-        w, h = Image.open(png).size
+        cached = maths_cache(tex, size, self.DPI)
+        found = _from_cache(cached, png)
+        if found is None:
+            depth = mathtext.math_to_image(f"${tex}$", png, prop=FontProperties(size=size),
+                                           dpi=self.DPI, format="png")
+            found = _into_cache(png, depth, cached)
+        w, h, depth = found
         return png, w * 72 / self.DPI, h * 72 / self.DPI, depth
 
     def paragraph(self, text: str, style):

@@ -217,3 +217,46 @@ def test_a_bad_equation_label_or_citation_names_itself(texts, message):
     from appkit.document import Numbering
     with pytest.raises(ValueError, match=message):
         Numbering([{"text": texts, "references": {"a": "A."}}])
+
+
+def test_typeset_maths_is_kept_between_runs_and_a_damaged_copy_is_typeset_again(
+        tmp_path, monkeypatch):
+    """The report's maths from the cache is matplotlib's own image, pixel for pixel, with
+    its depth; a damaged cached file is typeset again and replaced; a cache that cannot be
+    written only skips the keeping."""
+    from matplotlib import mathtext
+    from matplotlib.font_manager import FontProperties
+    from PIL import Image
+
+    from appkit import report
+    from core_ddp import codegen
+    monkeypatch.setattr(codegen, "CACHE_DIR", tmp_path / "cache")
+    tex, size = r"V_{xx} = Q_{xx} + K^T Q_{uu} K", 10.0
+    ref = tmp_path / "ref.png"
+    depth = mathtext.math_to_image(f"${tex}$", ref, prop=FontProperties(size=size),
+                                   dpi=report._Maths.DPI, format="png")
+    pixels = np.asarray(Image.open(ref))
+
+    def typeset(folder):
+        folder.mkdir()
+        png, w, h, d = report._Maths(folder, 400.0)._render(tex, size)
+        assert np.array_equal(np.asarray(Image.open(png)), pixels)
+        assert d == depth and (w, h) == (pixels.shape[1] * 72 / report._Maths.DPI,
+                                         pixels.shape[0] * 72 / report._Maths.DPI)
+    typeset(tmp_path / "a")
+    cached = report.maths_cache(tex, size, report._Maths.DPI)
+    assert cached.is_file()
+    real = mathtext.math_to_image
+
+    def refused(*args, **kwargs):
+        raise AssertionError("typeset again although it is in the cache")
+    monkeypatch.setattr(mathtext, "math_to_image", refused)
+    typeset(tmp_path / "b")
+    cached.write_bytes(b"damaged")
+    monkeypatch.setattr(mathtext, "math_to_image", real)
+    typeset(tmp_path / "c")
+    assert Image.open(cached).text["depth"] == repr(float(depth))
+    (tmp_path / "a file").write_text("")   # a cache folder that cannot be made: not kept
+    monkeypatch.setattr(codegen, "CACHE_DIR", tmp_path / "a file")
+    typeset(tmp_path / "d")
+    assert (tmp_path / "a file").read_text() == ""
