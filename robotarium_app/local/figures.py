@@ -98,15 +98,28 @@ def _run_handles(names, M):
     return [Line2D([], [], color=COLORS[n], lw=2, label=label(n, M)) for n in names]
 
 
+# Several robots: thin lines and small markers, so that twenty robots stay apart at print
+# size (one robot keeps the bold ones).
+MANY_PLAN = dict(ls="--", lw=0.8, alpha=0.9)
+MANY_EXECUTED = dict(ls="-", lw=1.1)
+MANY_START = dict(ms=4.5, mew=0.9)
+MANY_GOAL = dict(ms=7.5)
+ZOOM_MARGIN = 0.1        # m around every path, the view of an empty floor
+
+
 def paths(logs, arena, cfg, prefix, caption, panels=PANELS):
     """One panel per run of `panels`: every robot's planned and executed path, its start
-    and goal; with several robots, red crosses where two collided."""
+    and goal; with several robots, red crosses where two collided, and on an empty floor
+    the view cut to the paths (the walls are far from them)."""
     runs = [n for n in panels if n in logs]
     M = logs[runs[0]].M
     cols = min(len(runs), 2)
     rows = -(-len(runs) // cols)
-    height = 3.3 if M == 1 else 3.4 if rows == 1 else 4.5
-    fig, axes = plt.subplots(rows, cols, figsize=(W, height), squeeze=False)
+    if M == 1:
+        fig, axes = plt.subplots(rows, cols, figsize=(W, 3.3), squeeze=False)
+    else:
+        fig, axes = plt.subplots(rows, cols, figsize=(W, 3.8 if rows == 1 else 4.5),
+                                 squeeze=False, sharex=True, sharey=True)
     for ax, name in zip(axes.flat, runs):
         log = logs[name]
         draw_arena(ax, arena, cfg)
@@ -114,18 +127,21 @@ def paths(logs, arena, cfg, prefix, caption, panels=PANELS):
         plan = None if log.plan is None else _poses(log.plan.X)
         for i in range(M):
             c = COLORS[name] if M == 1 else shade(name, i, M)
-            if plan is not None:
-                ax.plot(plan[:, i, 0], plan[:, i, 1], **(PLAN if M == 1 else
-                                                         dict(ls="--", color=c, lw=1.2,
-                                                              alpha=0.8)))
-            ax.plot(P[:, i, 0], P[:, i, 1], "-", color=c, lw=2)
             start = plan[0, i, :2] if plan is not None else P[0, i, :2]
-            ax.plot(*start, "o", color="k" if M == 1 else c, mfc="w", ms=9 if M == 1 else 8,
-                    mew=1.5, zorder=6)
-            ax.plot(*log.goals[i, :2], "*", color="k" if M == 1 else c,
-                    ms=15 if M == 1 else 13, zorder=6)
-        final = log.final_errors()[0].max()
+            if M == 1:
+                if plan is not None:
+                    ax.plot(plan[:, i, 0], plan[:, i, 1], **PLAN)
+                ax.plot(P[:, i, 0], P[:, i, 1], "-", color=c, lw=2)
+                ax.plot(*start, "o", color="k", mfc="w", ms=9, mew=1.5, zorder=6)
+                ax.plot(*log.goals[i, :2], "*", color="k", ms=15, zorder=6)
+                continue
+            if plan is not None:
+                ax.plot(plan[:, i, 0], plan[:, i, 1], color=c, **MANY_PLAN)
+            ax.plot(P[:, i, 0], P[:, i, 1], color=c, **MANY_EXECUTED)
+            ax.plot(*start, "o", color=c, mfc="w", zorder=6, **MANY_START)
+            ax.plot(*log.goals[i, :2], "*", color=c, zorder=6, **MANY_GOAL)
         if M == 1:
+            final = log.final_errors()[0].max()
             ax.set_title(f"{label(name, M)}\nfinal error {final * 100:.2f} cm")  # fits
             continue
         d = closest_pair(log.X)
@@ -133,24 +149,37 @@ def paths(logs, arena, cfg, prefix, caption, panels=PANELS):
             dist = np.linalg.norm(P[k, :, None, :2] - P[k, None, :, :2], axis=2)
             dist[np.diag_indices_from(dist)] = np.inf
             a, b = np.unravel_index(np.argmin(dist), dist.shape)
-            ax.plot(*(P[k, a, :2] + P[k, b, :2]) / 2, "x", color="red", ms=9, mew=2, zorder=7)
-        ax.set_title(f"{label(name, M)}\nclosest pair {d.min():.3f} m, collision steps "
-                     f"{log.errors.get('collision', 0)}")
+            ax.plot(*(P[k, a, :2] + P[k, b, :2]) / 2, "x", color="red", ms=6, mew=1.5,
+                    zorder=7)
+        ax.set_title(label(name, M))        # its numbers are in the section's table
     for ax in axes.flat[len(runs):]:
         ax.set_visible(False)
-    for ax in axes[:-1].flat:
-        ax.set_xlabel("")                    # the row below has it; room for its titles
     if M == 1:
+        for ax in axes[:-1].flat:
+            ax.set_xlabel("")                # the row below has it; room for its titles
         handles = _run_handles(runs, M) + [Line2D([], [], label="planned path", **PLAN)] + \
             list(ENDPOINTS)
         fig.tight_layout(rect=(0, legend_under(fig, handles, 2), 1, 1))
-    else:
-        handles = _run_handles(runs, M) + [
-            Line2D([], [], color="k", ls="--", lw=1.2, label="planned"),
-            Line2D([], [], color="k", lw=2, label="executed"),
-            Line2D([], [], marker="x", color="red", ls="", mew=2, label="collision"),
-            *ENDPOINTS[:2]]
-        fig.tight_layout(rect=(0, legend_under(fig, handles, 3), 1, 1))
+        return f"{prefix}_paths", fig, caption
+    if not cfg.plan.obstacles:               # an empty floor: the view of the paths alone
+        xy = np.concatenate([_poses(logs[n].X)[..., :2].reshape(-1, 2) for n in runs] + [
+            _poses(logs[n].plan.X)[..., :2].reshape(-1, 2) for n in runs
+            if logs[n].plan is not None])
+        low, high = xy.min(axis=0) - ZOOM_MARGIN, xy.max(axis=0) + ZOOM_MARGIN
+        axes[0, 0].set_xlim(max(low[0], arena.xmin - 0.05), min(high[0], arena.xmax + 0.05))
+        axes[0, 0].set_ylim(max(low[1], arena.ymin - 0.05), min(high[1], arena.ymax + 0.05))
+    for ax in axes.flat:
+        ax.label_outer()                     # the shared axes labelled once
+    collided = any((closest_pair(logs[n].X) <= COLLISION).any() for n in runs)
+    handles = [Line2D([], [], color="k", lw=MANY_PLAN["lw"], ls="--", label="planned"),
+               Line2D([], [], color="k", lw=MANY_EXECUTED["lw"], label="executed")] + [
+               Line2D([], [], marker="x", color="red", ls="", ms=6, mew=1.5,
+                      label="collision")] * collided + [
+               Line2D([], [], marker="o", color="k", mfc="w", ls="", label="start",
+                      **MANY_START),
+               Line2D([], [], marker="*", color="k", ls="", label="goal", **MANY_GOAL)]
+    fig.tight_layout(rect=(0, legend_under(fig, handles, len(handles)), 1, 1), w_pad=0.6,
+                     h_pad=1.2)
     return f"{prefix}_paths", fig, caption
 
 
