@@ -78,7 +78,9 @@ def start_thrust(U, dt: float) -> dict | None:
 def short_windows(step_time_s, horizon: int) -> dict | None:
     """Fig. 11's fast re-plans: those of the last `horizon` steps (the window shrinking)
     faster than every re-plan before it; their count, the first step among them and the
-    window it had, their median time and the others' (ms). None without such re-plans."""
+    window it had, their median time and the others' (ms); and a line fitted to the times
+    of the last `horizon` re-plans against their windows' lengths: its time at no step
+    (fixed_ms) and per step (per_step_us). None without such re-plans."""
     ms = 1e3 * np.asarray(step_time_s)
     start = len(ms) - horizon
     if start < 1:
@@ -87,9 +89,13 @@ def short_windows(step_time_s, horizon: int) -> dict | None:
     if fast.size < 5:
         return None
     rest = np.setdiff1d(np.arange(len(ms)), fast)
+    # the shrinking windows' times against their lengths (H down to 1): a fixed part per
+    # re-plan and a part per step of the window, fitted as a line
+    per_step, fixed = np.polyfit(len(ms) - np.arange(start, len(ms)), ms[start:], 1)
     return {"shrink_from": int(start), "count": int(fast.size), "first": int(fast[0]),
             "window": int(len(ms) - fast[0]), "median_ms": float(np.median(ms[fast])),
-            "rest_median_ms": float(np.median(ms[rest]))}
+            "rest_median_ms": float(np.median(ms[rest])), "fixed_ms": float(fixed),
+            "per_step_us": float(1e3 * per_step)}
 
 
 LEAN_HELD_S = (1.0, 3.0)     # s: where the MPC's lean into the wind is read (settled)
@@ -276,7 +282,7 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                       {"trajectory_part2.npz": arrays},
                       {k: settings[k] for k in ("model", "part1", "part2")}, lines(s),
                       errors=failures, text=TEXT,
-                      tables=tables(s, prob.params.m),
+                      tables=tables(s),
                       answers=answers(s),
                       parameters=PARAMETERS, limits=LIMITS,
                       discussion=[t.replace("WIND ", WIND if c.disturbances and any(c.wind)
@@ -337,9 +343,8 @@ def answers(s: Part2Summary) -> list:
 
 
 LIMITS = [   # what part 2's results do not show, for the Conclusion
-    "The MPC is tried on one disturbed plant, with {part2.disturbances.mass_scale} times the "
-    "mass and a constant wind of ({part2.disturbances.wind_N}) N, over "
-    "{part2.spread.count:#seed} of the measurement noise. A wind that changes, other "
+    "The MPC is tried on one disturbed plant, with one added mass, one constant wind and "
+    "one level of measurement noise. A wind that changes, other "
     "inertias and delays are not tried. Each window of H steps aims at the part-1 plan's "
     "state at its end. A plant driven far off the plan therefore re-plans back towards the "
     "plan. Aimed at the goal with the window to $t_f$, the same MPC needs more time per "
@@ -458,8 +463,7 @@ TABLES = [
           label="part2_runs"),
     Table("The offset-free MPC in numbers. The real-time factor is the simulated time over "
           "the wall time of the whole loop, which holds the re-plans, the estimator, the plant "
-          "simulation and the bookkeeping. A failed re-plan keeps the previous policy. The "
-          "plant's mass is {part2.disturbances.mass_scale} times the model's MODEL_MASS.",
+          "simulation and the bookkeeping. A failed re-plan keeps the previous policy.",
           ["quantity", "value"], [
         ["time per re-plan", "median {part2.mpc.step_time_ms.p50:.2f} ms, 99th percentile "
          "{part2.mpc.step_time_ms.p99:.2f} ms, largest {part2.mpc.step_time_ms.max:.2f} ms"],
@@ -469,12 +473,10 @@ TABLES = [
         ["estimated force", "({part2.mpc.estimated_force_N:.3f}) N"]], label="mpc_numbers"),
 ]
 
-def tables(s: Part2Summary, model_mass: float) -> list:
-    """The part's tables, the spread's caption saying where its first seed's timing moved,
-    the numbers' caption the model's mass (kg)."""
+def tables(s: Part2Summary) -> list:
+    """The part's tables, the spread's caption saying where its first seed's timing moved."""
     absent = [] if s.mpc_rk4_plant is not None else ["part2.mpc_rk4_plant."]   # rk4 model
-    out = [replace(t, caption=t.caption.replace("MODEL_MASS", f"{model_mass:g} kg"),
-                   rows=[r for r in t.rows if not any(a in c for a in absent for c in r)])
+    out = [replace(t, rows=[r for r in t.rows if not any(a in c for a in absent for c in r)])
            for t in TABLES]
     medians = s.timed_twice_ms
     repeat = (" Its re-plans took {part2.timed_twice_ms.0:.2f} ms at the median the first "
@@ -510,9 +512,9 @@ SPREAD_DISCUSSION = [
 WIND = "The wind pushes it sideways. "      # said where the plant has a wind
 DISCUSSION = [
     "[#tab:part2_runs] gives the final errors of every run. Open loop, the plan's thrust is "
-    "sized for the model's mass. On a plant {part2.disturbances.mass_scale} times heavier "
-    "it sinks. WIND It ends {part2.open_loop.final_position_error_m:.1m} from the goal "
-    "([#fig:part2_path3d] and [#fig:part2_positions]).",
+    "sized for the model's mass. On the heavier plant it sinks. WIND It ends "
+    "{part2.open_loop.final_position_error_m:.1m} from the goal ([#fig:part2_path3d] and "
+    "[#fig:part2_positions]).",
     "The plan's own DDP gains do not save it. With $W_x = 0$ the running cost does not "
     "penalize leaving the path. So the gains are weak until the terminal cost takes over "
     "near $t_f$ ([#fig:part1_gains]). They are also the gains of the nominal model, "
@@ -624,13 +626,14 @@ def rk4_plant_discussion(s: Part2Summary) -> list:
             "approximates the continuous dynamics. A plant stepped by RK4 stands for those "
             "dynamics. On it, the same "
             "offset-free MPC ends {part2.mpc_rk4_plant.final_position_error_m:.3cm} from the "
-            "goal, against {part2.mpc.final_position_error_m:.3cm} on the Euler plant."
-            + (" The estimate takes up the discretization's error along with the mass and the "
-               "wind." if close else "")]
+            "goal, " + ("within twice its miss on the Euler plant. The estimate takes up the "
+                        "discretization's error along with the mass and the wind." if close
+                        else "more than twice its miss on the Euler plant.")]
 
 
 def short_window_discussion(s: Part2Summary) -> list:
-    """Fig. 11's fast re-plans, where the last steps' shrunk windows make them."""
+    """Fig. 11's fast re-plans, where the last steps' shrunk windows make them, and why
+    they are faster by little: the fixed part of a re-plan's time."""
     w = s.short_windows
     if not w:
         return []
@@ -641,7 +644,10 @@ def short_window_discussion(s: Part2Summary) -> list:
             "They come from step {part2.short_windows.first} on, where the window has at most "
             "{part2.short_windows.window} steps. They take {part2.short_windows.median_ms:.2f} "
             "ms at the median, against {part2.short_windows.rest_median_ms:.2f} ms for the "
-            "others."]
+            "others. They are faster by little, because most of a re-plan's time does not "
+            "depend on its window. Over the last H steps, a line through the re-plan times "
+            "against the window's length gives {part2.short_windows.fixed_ms:.2f} ms per "
+            "re-plan plus {part2.short_windows.per_step_us:.1f} µs per step of the window."]
 
 
 def goal_discussion(s: Part2Summary, dt: float) -> list:
@@ -753,7 +759,37 @@ def tradeoff_discussion(s: Part2Summary) -> list:
                  f"re-plan.")
         if max(errors) - min(errors) > 10 * gain:
             text += " The window is what moves the error."
-    return [text]
+    return [text + fitted_times(s)]
+
+
+def fitted_times(s: Part2Summary) -> str:
+    """The trade-off's times against the line of the shrinking windows (`short_windows`):
+    what that line gives the shortest and the longest window at the run's iterations per
+    step (the median over a run, its last windows shrunk), and how far the runs are off it."""
+    w, rows = s.short_windows, s.tradeoff
+    same = [r for r in rows if r.iterations == s.iterations]
+    if not w or len(same) < 2:
+        return ""
+    N = w["shrink_from"] + s.horizon
+    line = {r.horizon: fitted_median(w, r.horizon, N) for r in same}
+    lo, hi = min(line), max(line)
+    off = max(abs(r.step_p50_ms - line[r.horizon]) for r in same)
+    m = s.timed_twice_ms
+    shown = m is not None and abs(m[0] / m[1] - 1) > 0.1        # as `tables` says it
+    word = "iteration" if s.iterations == 1 else "iterations"
+    return (f" By the line of the shrinking windows, a re-plan with {s.iterations} {word} per "
+            f"step takes {line[lo]:.2f} ms at the median over a window of {lo} steps, and "
+            f"{line[hi]:.2f} ms over {hi} steps. The runs of [#fig:part2_tradeoff] with "
+            f"{s.iterations} {word} per step are off that line by up to {off:.2f} ms. Each "
+            "run is timed once, and the load of the shared machine moves its times"
+            + (", as this run timed twice shows ([#tab:part2_spread])." if shown else "."))
+
+
+def fitted_median(w: dict, H: int, N: int) -> float:
+    """The median re-plan time (ms) the line of `short_windows` gives a run of N steps
+    whose window of H steps shrinks over its last H steps."""
+    lengths = np.minimum(H, N - np.arange(N))
+    return float(np.median(w["fixed_ms"] + 1e-3 * w["per_step_us"] * lengths))
 
 
 BAND_SHARE = 0.02      # of the plan's extent: a run this close to the plan lies on its band

@@ -573,6 +573,38 @@ def test_part2s_fast_replans_are_the_shrunk_windows(written):
                 f"{np.median(rest):.2f} ms") in text
 
 
+def test_part2s_fixed_replan_time_is_the_line_through_the_shrinking_windows(written):
+    """The fixed part of a re-plan's time and its part per window step, a least-squares line
+    through the saved times of the last H re-plans against their windows (H down to 1); and
+    what that line gives the trade-off's windows, against the trade-off's own medians in
+    summary.json."""
+    H = SHORT["part2"]["horizon"]
+    with np.load(written / "trajectory_part2.npz") as z:
+        ms = 1e3 * z["mpc_step_time_s"]
+    N = len(ms)
+    lengths = np.arange(H, 0, -1)                    # the windows of steps N - H .. N - 1
+    A = np.stack([np.ones(H), lengths], axis=1)
+    fixed, per_step = np.linalg.lstsq(A, ms[N - H:], rcond=None)[0]
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = body_text(pdf)
+    said = "most of a re-plan's time does not depend on its window"
+    assert (said in text) == ("The fast re-plans at the left of" in text)
+    if said not in text:
+        return
+    assert (f"gives {fixed:.2f} ms per re-plan plus {1e3 * per_step:.1f} µs per step of the "
+            f"window") in text
+    s = json.loads((written / "summary.json").read_text())["part2"]
+    rows = [r for r in s["tradeoff"] if r["iterations"] == s["iterations"]]
+    line = {r["horizon"]: np.median(fixed + per_step * np.minimum(r["horizon"],
+                                                                  N - np.arange(N)))
+            for r in rows}
+    lo, hi = min(line), max(line)
+    off = max(abs(r["step_p50_ms"] - line[r["horizon"]]) for r in rows)
+    assert (f"takes {line[lo]:.2f} ms at the median over a window of {lo} steps, and "
+            f"{line[hi]:.2f} ms over {hi} steps") in text
+    assert f"are off that line by up to {off:.2f} ms" in text
+
+
 def test_part2s_start_up_thrusts_are_the_runs(written, parts):
     """The jump after the first step, from the saved thrusts of the offset-free MPC."""
     cfg, _ = parts
@@ -617,15 +649,21 @@ def test_part2s_lean_into_the_wind_is_the_tilt_the_trajectories_show(written, pa
         assert f"overshooting to {peak:.3f} rad" in text
 
 
-def test_part2s_budget_and_the_models_mass_are_the_settings(written, parts):
-    """The real-time budget is one step of the plant; the numbers' caption gives the sheet's
-    mass."""
+def test_part2s_budget_and_the_plants_mass_are_the_settings(written, parts):
+    """The real-time budget is one step of the plant; the plant's mass and wind are said
+    once, where the plant is described, as the settings give them."""
     cfg, _ = parts
     with pdfplumber.open(written / "report.pdf") as pdf:
         text = body_text(pdf)
     budget = 1e3 * SHORT["model"]["dt"]            # ms: one step of the plant
     assert f"against a real-time budget of {budget:g} ms for one step" in text
-    assert f"The plant's mass is {cfg.part2.mass_scale} times the model's 0.5 kg." in text
+    c = cfg.part2
+    said = f"Its mass is {c.mass_scale} times the model's, and a constant wind of"
+    assert said in text
+    body = text[:text.rindex("Appendix A. Parameters")]      # the parameters' table apart
+    assert body.count(f"{c.mass_scale} times the") == 1
+    wind = f"({', '.join(f'{w:g}' for w in c.wind)}) N"
+    assert body.count(wind) == 1, wind
 
 
 def test_part2s_paths_caption_says_which_runs_lie_on_the_plan(written):
