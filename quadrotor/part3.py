@@ -386,11 +386,11 @@ def limits(s) -> list:
     if same:
         i = same[0]
         touches = min(s.routes[i].clearance_m) <= 1e-6
-        out.append("The barrier keeps a margin. The barrier-state path costs "
-                   "{part3.routes.0.part1_cost:.4f}, against "
-                   f"{{part3.routes.{i}.part1_cost:.4f}} for the constrained optimum on the "
-                   "same side of the spheres." + (" That optimum touches a sphere." if touches
-                                                  else ""))
+        dearer = s.routes[0].part1_cost > s.routes[i].part1_cost
+        out.append(("The barrier keeps a margin. The barrier-state path costs more than"
+                    if dearer else "The barrier-state path costs no more than")
+                   + " the constrained optimum on the same side of the spheres "
+                   "([#tab:routes])." + (" That optimum touches a sphere." if touches else ""))
     return out
 
 
@@ -756,9 +756,12 @@ def route_discussion(s: Part3Summary) -> list:
         + ("The barrier-state path costs more than that optimum. The difference is the "
            "margin the barrier keeps. " if dbas.part1_cost > warm.part1_cost else "")
         + f"From the hover guess, the constrained solve ends at {side}. The constrained "
-        "paths touch a sphere, with a clearance of zero to the tolerance. The barrier-state "
-        f"path's smallest clearance is {min(dbas.clearance_m):.3f} m. A tracking controller "
-        "on a disturbed plant needs that room. That is why part 3 flies the barrier-state path.",
+        "paths touch a sphere, with a clearance of zero to the tolerance. "
+        + ("The barrier-state path keeps room from every sphere, as its row of [#tab:routes] "
+           "shows. A "
+           "tracking controller on a disturbed plant needs that room. That is why part 3 "
+           "flies the barrier-state path." if min(dbas.clearance_m) > 0 else
+           "The barrier-state path enters a sphere, as its row of [#tab:routes] shows."),
     ]
 
 
