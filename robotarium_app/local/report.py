@@ -64,12 +64,12 @@ ONE_ROBOT = [
     "pass of part 1 [@tassa2014]. The feed-forward gain solves a box QP, and the "
     "feedback gains act only through the wheels it leaves off their bounds:",
     "$$k_t = \\arg\\min_{\\|\\bar u_t + k\\|_\\infty \\leq \\Omega_{plan}} \\frac{1}{2}\\, "
-    "k^T Q^\\mu_{uu} k + Q_u^T k, \\qquad K_t^\\mathcal{F} = "
-    "-\\left[(Q^\\mu_{uu})_{\\mathcal{F}\\mathcal{F}}\\right]^{-1} "
-    "Q^\\mu_{ux,\\mathcal{F}}, \\qquad K_t^\\mathcal{C} = 0$$ #boxqp",
-    "Here $\\Omega_{plan}$ is the planning limit, $\\mathcal{F}$ the wheels that $k_t$ leaves "
-    "off their bounds and $\\mathcal{C}$ the others. They select the rows of $K_t$ and the "
-    "block of $Q^\\mu_{uu}$.",
+    "k^T Q^\\mu_{uu} k + Q_u^T k, \\qquad K_t^{\\mathrm{free}} = "
+    "-\\left[(Q^\\mu_{uu})_{\\mathrm{free}}\\right]^{-1} "
+    "Q^\\mu_{ux,\\mathrm{free}}, \\qquad K_t^{\\mathrm{clamped}} = 0$$ #boxqp",
+    "Here $\\Omega_{plan}$ is the planning limit. A wheel is free where $k_t$ leaves it off "
+    "its bounds. It is clamped where $k_t$ holds it at a bound. The mark free or clamped "
+    "keeps the rows and columns of those wheels.",
     "The sheet asks for two experiments. Feed-forward only (ff) replays the planned wheel "
     "speeds $\\bar u_t$. Feed-forward plus feedback (ffb) adds the DDP gains:",
     "$$u_t = \\mathrm{clip}\\left(\\bar u_t + K_t\\,(\\xi_t - \\bar \\xi_t),\\ "
