@@ -4,6 +4,7 @@ session's summary.json entry (`key`: "robotarium" for one robot, "fleet" for sev
 from __future__ import annotations
 
 from appkit.document import Table
+from robotarium_app.onboard.safety import PROJECTION, SEPARATION
 
 from . import swap
 from .figures import label
@@ -133,79 +134,81 @@ ONE_ROBOT_DISCUSSION = [
 ]
 
 FLEET = [
-    "{fleet.robots} robots start in columns at least 0.5 m apart, spread out so that the "
-    "testbed's initializer can bring them there from their chargers, and the two robots of "
-    "each column swap places across the arena's horizontal center line, passing each other, "
-    "with the obstacle at the center. Each robot is kept off the walls and the obstacle by "
-    "one barrier state on the product of its safety functions, and the plans keep every "
-    "pair's centers more than {fleet.margin_m} m apart (a plan whose robots start closer "
-    "first takes them apart). The cost takes each robot to its goal in N = {fleet.plan.N} "
-    "steps ({fleet.plan.horizon_s:.1f} s).",
-    "On the robots, every experiment's commands pass through a safety layer: where they "
-    "would bring two robots' centers within 15 cm of each other, a robot to the arena's edge "
-    "or onto the obstacle, a small QP changes them as little as it can (a control barrier "
-    "function on points 1 cm ahead of the robots, within the wheel-speed limit); "
-    "elsewhere they are sent as planned, so the feed-forward run stays feed-forward where "
-    "the layer is idle. The table counts the steps in which it acted.",
+    "{fleet.robots} robots start in columns, at least 0.5 m apart. That spread lets the "
+    "testbed's initializer bring them there from their chargers. The two robots of each "
+    "column swap places across the arena's horizontal center line. They pass each other, "
+    "with the obstacle at the center. One barrier state on the product of a robot's safety "
+    "functions keeps it off the walls and the obstacle. The plans keep the centers of every "
+    "pair more than {fleet.margin_m} m apart. A plan whose robots start closer first takes "
+    "them apart. The cost takes each robot to its goal in N = {fleet.plan.N} steps "
+    "({fleet.plan.horizon_s:.1f} s).",
+    "On the robots, a safety layer filters every experiment's commands. It acts where the "
+    f"commands would bring two robots' centers within {100 * (SEPARATION - 2 * PROJECTION):.0f}"
+    " cm of each other, or a robot to the arena's edge or onto the obstacle. There a small QP "
+    "changes the commands as little as it can, within the wheel-speed limit. The QP is a "
+    f"control barrier function on points {100 * PROJECTION:.0f} cm ahead of the robots. "
+    "Elsewhere the commands go out as planned. So the feed-forward run stays feed-forward "
+    "where the layer is idle. The table counts the steps in which the layer acted.",
 ]
 JOINT = [
-    "They are planned jointly with the same DDP core as one system: the state stacks every "
-    "robot's pose $(x, y, \\psi)$, the controls every robot's two wheel speeds, and every "
-    "pair of robots has one barrier state on its squared center distance, so that the "
-    "state of M robots has $3M + M + M(M-1)/2$ entries and the backward pass grows as its "
-    "cube. This planner serves a few robots; by default it plans up to four.",
+    "They are planned jointly with the same DDP core, as one system. The state stacks every "
+    "robot's pose $(x, y, \\psi)$. The controls stack every robot's two wheel speeds. Every "
+    "pair of robots has one barrier state on its squared center distance. So the state of M "
+    "robots has $3M + M + M(M-1)/2$ entries, and the backward pass grows as its cube. This "
+    "planner serves a few robots. By default it plans up to four.",
 ]
 CONSENSUS = [
-    "They are planned by consensus: one small DDP per robot (its pose and its one barrier "
-    "state), coordinated by ADMM [@boyd2011] on the pairs of robots that can come within "
-    "reach of each "
-    "other over the horizon (a bound from their speed, starts and goals). Each pair holds "
-    "copies of its two robots' paths kept the margin apart (the separation linearized about "
-    "the robots' arrangement), each robot's DDP pulls its path towards its copies, and the "
-    "consensus stops when the robots' paths and their copies agree (primal residual) and the "
-    "copies have settled (dual residual), both within 5 mm; the plan is then checked "
-    "against every pair's margin before any robot moves. All the robots' DDP problems have "
-    "one shape, so each iteration solves them together, as one batch.",
+    "They are planned by consensus. Each robot has one small DDP, on its pose and its one "
+    "barrier state. ADMM [@boyd2011] coordinates these DDPs on the pairs of robots that can "
+    "come within reach of each other over the horizon. A bound from the robots' speed, "
+    "starts and goals finds those pairs. Each pair holds copies of its two robots' paths, "
+    "kept the margin apart. That separation is linearized about the robots' arrangement. "
+    "Each robot's DDP pulls its path towards its copies. The primal residual measures how "
+    "far the paths and their copies disagree. The dual residual measures how far the copies "
+    "still move. The consensus stops when both are within 5 mm. Before any robot moves, the "
+    "plan is checked against every pair's margin. All the robots' DDP problems have one "
+    "shape. So each iteration solves them together, as one batch.",
 ]
 RUNS_TEXT = [
-    "The same scenario runs two more ways, each in a fresh simulator under the same seeded "
-    "disturbances: every robot planned as if alone, run with feedback (independent); and "
-    "the Robotarium's own answer, its pose controller filtered at every step by its barrier "
-    "certificates [@wang2017] (a QP on the commands that keeps points a few centimeters "
-    "ahead of the robots {fleet.margin_m} m apart, so that their centers may come closer "
-    "than that, and inside the arena). The certificates do not know the floor obstacle, so in this "
-    "scenario they solve a different problem; the robots also swap places across a circle "
-    "with nothing on the floor, the certificates' own scenario, where both solve the same "
+    "The same scenario runs two more ways. Each runs in a fresh simulator under the same "
+    "seeded disturbances. In the first, every robot is planned as if alone and run with "
+    "feedback (independent). The second is the Robotarium's own answer. Its pose controller "
+    "is filtered at every step by its barrier certificates [@wang2017]. The certificates "
+    "are a QP on the commands. The QP keeps points a few centimeters ahead of the robots "
+    "{fleet.margin_m} m apart, and inside the arena. So the robots' centers may come closer "
+    "than that. The certificates do not know the floor obstacle. In this scenario they "
+    "therefore solve a different problem. The robots also swap places across a circle with "
+    "nothing on the floor. That is the certificates' own scenario, where both solve the same "
     "problem.",
 ]
 
 FLEET_DISCUSSION = [
-    "Planned alone, the robots meet in the middle: the closest pair comes within "
-    "{fleet.independent.min_pair_distance_m:.3f} m and the simulator counts "
+    "Planned alone, the robots meet in the middle. Their closest pair comes within "
+    "{fleet.independent.min_pair_distance_m:.3f} m, and the simulator counts "
     "{fleet.independent.simulator_errors.collision} collision steps. Planned together, the "
-    "closest pair keeps {fleet.ffb.min_pair_distance_m:.3f} m with feedback "
-    "({fleet.ff.min_pair_distance_m:.3f} m without), with "
-    "{fleet.ffb.simulator_errors.collision} collisions, and every robot ends within "
-    "{fleet.ffb.final_position_error_m:.2cm} of its goal with feedback "
-    "({fleet.ff.final_position_error_m:.2cm} without). Under the barrier certificates the "
-    "closest pair comes {fleet.certificates.min_pair_distance_m:.4f} m apart and the robot "
-    "farthest from its goal ends {fleet.certificates.final_position_error_m:.2cm} from it; "
-    "the obstacle is not in their model: their closest approach to it is "
+    "closest pair keeps {fleet.ffb.min_pair_distance_m:.3f} m with feedback and "
+    "{fleet.ff.min_pair_distance_m:.3f} m without. With feedback the simulator counts "
+    "{fleet.ffb.simulator_errors.collision} collisions. With feedback every robot ends "
+    "within {fleet.ffb.final_position_error_m:.2cm} of its goal, and without it within "
+    "{fleet.ff.final_position_error_m:.2cm}. Under the barrier certificates the closest "
+    "pair comes {fleet.certificates.min_pair_distance_m:.4f} m apart. The robot farthest "
+    "from its goal ends {fleet.certificates.final_position_error_m:.2cm} from it. The "
+    "obstacle is not in the certificates' model. Their closest approach to it is "
     "{fleet.certificates.min_obstacle_clearance_m:.3f} m, against "
-    "{fleet.ffb.min_obstacle_clearance_m:.3f} m for the planned robots with feedback (a "
-    "negative clearance is a robot over the obstacle).",
+    "{fleet.ffb.min_obstacle_clearance_m:.3f} m for the planned robots with feedback. A "
+    "negative clearance is a robot over the obstacle.",
 ]
 RETURN_DISCUSSION = [
-    "The drive back starts where the feed-forward run left the robots, the closest pair "
-    "{fleet.return.start_pair_distance_m:.3f} m apart, and its closest pair on the way is "
-    "{fleet.return.min_pair_distance_m:.3f} m.",
+    "The drive back starts where the feed-forward run left the robots. There the closest "
+    "pair is {fleet.return.start_pair_distance_m:.3f} m apart. On the way back the closest "
+    "pair keeps {fleet.return.min_pair_distance_m:.3f} m.",
 ]
 SWAP_DISCUSSION = [
     "The swap across a circle is planned over {fleet.plan.swap_N} steps "
-    "({fleet.plan.swap_horizon_s:.1f} s), longer than the columns' N, because the robots "
-    f"pass one after another at the center ({swap.STEPS_PER_ROBOT} more steps per robot). "
-    "In that swap, where both solve the same problem, the planned robots keep "
-    "{fleet.swap.min_pair_distance_m:.3f} m apart and end within "
+    "({fleet.plan.swap_horizon_s:.1f} s). That is longer than the columns' N, because the "
+    "robots pass one after another at the center. Each robot adds "
+    f"{swap.STEPS_PER_ROBOT} steps. In that swap both solve the same problem. The planned "
+    "robots keep {fleet.swap.min_pair_distance_m:.3f} m apart and end within "
     "{fleet.swap.final_position_error_m:.2cm} of their goals. The certificates keep "
     "{fleet.swap_certificates.min_pair_distance_m:.3f} m and end within "
     "{fleet.swap_certificates.final_position_error_m:.2cm}.",
@@ -330,15 +333,14 @@ def planners_discussion(key: str, rows) -> list:
     i, j = pairs[0]
     sizes = " and ".join(str(n) for n in sorted({rows[i].robots for i, _ in pairs}))
     return [f"[#tab:planners] plans the columns of this section with {sizes} robots both "
-            "ways. The joint planner plans the robots as one system: one DDP on their stacked "
-            "poses, with a barrier state on every pair's distance. The consensus plan costs the "
-            f"robots less than the joint one ({said}). The joint plan's pair barrier states "
-            "weigh every pair's distance along the whole path and push the robots apart, its "
-            "closest pair "
-            f"{{{key}.planners.{i}.min_pair_distance_m:.3f}} m for "
-            f"{{{key}.planners.{i}.robots}} robots; the consensus only holds each pair at the "
-            f"margin, and its closest pair keeps {{{key}.planners.{j}.min_pair_distance_m:.3f}} "
-            "m."]
+            "ways. The joint planner plans the robots as one system. It runs one DDP on their "
+            "stacked poses, with a barrier state on every pair's distance. The consensus plan "
+            f"costs the robots less than the joint one ({said}). The joint plan's pair barrier "
+            "states weigh every pair's distance along the whole path. So they push the robots "
+            f"apart. For {{{key}.planners.{i}.robots}} robots the joint plan's closest pair keeps "
+            f"{{{key}.planners.{i}.min_pair_distance_m:.3f}} m. The consensus only holds each "
+            "pair at the margin. Its closest pair keeps "
+            f"{{{key}.planners.{j}.min_pair_distance_m:.3f}} m."]
 
 
 def planner_table(key: str, rows) -> Table:
@@ -350,12 +352,11 @@ def planner_table(key: str, rows) -> Table:
                       f"{{{e}.own_cost:.1f}}", f"{{{e}.min_pair_distance_m:.3f}} m",
                       f"{{{e}.iterations}}",
                       "-" if r.consensus_iterations is None else f"{{{e}.consensus_iterations}}"])
-    return Table("The two planners on the columns of this section, planning only: the "
-                 "robots' own "
-                 "costs summed (the joint plan's pair barriers left out), the closest pair, "
-                 "DDP and consensus iterations", ["robots", "planner", "plan time",
-                                                  "own cost", "closest pair", "iterations",
-                                                  "consensus iterations"], cells,
+    return Table("The two planners on the columns of this section, planning only. The own "
+                 "cost sums the robots' own costs, without the joint plan's pair barriers. The "
+                 "table also gives the closest pair and the DDP and consensus iterations.",
+                 ["robots", "planner", "plan time", "own cost", "closest pair", "iterations",
+                  "consensus iterations"], cells,
                  label="planners")
 
 
@@ -383,15 +384,15 @@ def table(key: str, M: int, summaries: dict) -> Table:
     if M > 1:
         header += ["time to goals", "closest pair", "safety layer steps"]
     header += ["simulator errors", "plan"]
-    caption = ("The experiments (the drive back is planned and tracked with feedback): "
-               if M == 1 else f"The runs (time to goals: the first time every robot is "
-               f"within {GOAL_TOLERANCE * 100:.0f} cm of its goal): ") + (
-        ("the final distance to the goal, the RMS distance to the planned path, the closest "
-         "approach of the robot's edge to the obstacle" if M == 1 else
-         "the largest final distance to a goal, the RMS distance to the planned path, the "
-         "closest approach of a robot's edge to the obstacle")
-        + ", the simulator's own error counts (boundary, collision, actuator) and the plan's "
-        "time and DDP iterations (its two stages together)")
+    caption = ("The experiments. The drive back is planned and tracked with feedback. The "
+               "columns give the final distance to the goal, the RMS distance to the planned "
+               "path and the closest approach of the robot's edge to the obstacle. "
+               if M == 1 else "The runs. Time to goals is the first time every robot is "
+               f"within {GOAL_TOLERANCE * 100:.0f} cm of its goal. The columns give the "
+               "largest final distance to a goal, the RMS distance to the planned path and "
+               "the closest approach of a robot's edge to the obstacle. ") + (
+        "Then come the simulator's own error counts (boundary, collision, actuator). The "
+        "last column gives the plan's time and DDP iterations, its two stages together.")
     return Table(caption, header, rows, label=f"{key}_runs")
 
 
@@ -412,13 +413,13 @@ def captions(key: str, M: int, cfg, dt: float, runs) -> dict:
                             "stay within the wheel-speed limit (at most " + " and ".join(
                                 f"{{robotarium.{n}.max_wheel_speed_radps:.2f}} rad/s in {n}"
                                 for n in ("ff", "ffb") if n in runs) + ")."}
-    return {"paths": "Planned (dashed) and executed (solid) paths, each run in its color and "
-                     "its robots in shades of it; circles: starts, stars: goals; red crosses: "
-                     "where two robots' centers came closer than the simulator's robot "
-                     "diameter.",
+    return {"paths": "Planned (dashed) and executed (solid) paths. Each run has its color, and "
+                     "its robots have shades of it. Circles mark the starts and stars the "
+                     "goals. A red cross marks where two robots' centers came closer than the "
+                     "simulator's robot diameter.",
             "tracking_error": "The largest distance of a robot from its planned position.",
             "swap_paths": "The swap across a circle with nothing on the floor, planned and "
-                          "with the barrier certificates.",
+                          "with the barrier certificates. The view is cut to the paths.",
             "pair_distance": f"The closest pair of robots over time in each run, against the "
                              f"margin of {cfg.fleet.margin} m the plans keep and the 0.15 m "
                              f"the safety layer keeps on the robots."}
