@@ -644,10 +644,18 @@ def short_window_discussion(s: Part2Summary) -> list:
             "They come from step {part2.short_windows.first} on, where the window has at most "
             "{part2.short_windows.window} steps. They take {part2.short_windows.median_ms:.2f} "
             "ms at the median, against {part2.short_windows.rest_median_ms:.2f} ms for the "
-            "others. They are faster by little, because most of a re-plan's time does not "
-            "depend on its window. Over the last H steps, a line through the re-plan times "
-            "against the window's length gives {part2.short_windows.fixed_ms:.2f} ms per "
-            "re-plan plus {part2.short_windows.per_step_us:.1f} µs per step of the window."]
+            "others. Over the last H steps, a line through the re-plan times against the "
+            "window's length gives {part2.short_windows.fixed_ms:.2f} ms per re-plan plus "
+            "{part2.short_windows.per_step_us:.1f} µs per step of the window. "
+            + ("So most of a re-plan's time does not depend on its window." if fixed_share(s)
+               > 0.5 else "So most of a re-plan's time grows with its window.")]
+
+
+def fixed_share(s: Part2Summary) -> float:
+    """The share of a full window's re-plan time that the line of `short_windows` gives
+    its fixed part."""
+    w = s.short_windows
+    return w["fixed_ms"] / (w["fixed_ms"] + 1e-3 * w["per_step_us"] * s.horizon)
 
 
 def goal_discussion(s: Part2Summary, dt: float) -> list:

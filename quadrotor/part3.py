@@ -389,8 +389,8 @@ def limits(s) -> list:
         dearer = s.routes[0].part1_cost > s.routes[i].part1_cost
         out.append(("The barrier keeps a margin. The barrier-state path costs more than"
                     if dearer else "The barrier-state path costs no more than")
-                   + " the constrained optimum on the same side of the spheres "
-                   "([#tab:routes])." + (" That optimum touches a sphere." if touches else ""))
+                   + " the constrained optimum on the same side of the spheres."
+                   + (" That optimum touches a sphere." if touches else ""))
     return out
 
 

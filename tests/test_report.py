@@ -587,12 +587,14 @@ def test_part2s_fixed_replan_time_is_the_line_through_the_shrinking_windows(writ
     fixed, per_step = np.linalg.lstsq(A, ms[N - H:], rcond=None)[0]
     with pdfplumber.open(written / "report.pdf") as pdf:
         text = body_text(pdf)
-    said = "most of a re-plan's time does not depend on its window"
+    said = "Over the last H steps, a line through the re-plan times"
     assert (said in text) == ("The fast re-plans at the left of" in text)
     if said not in text:
         return
     assert (f"gives {fixed:.2f} ms per re-plan plus {1e3 * per_step:.1f} µs per step of the "
-            f"window") in text
+            f"window. So most of a re-plan's time "
+            + ("does not depend on" if fixed > 0.5 * (fixed + per_step * H) else "grows with")
+            + " its window.") in text
     s = json.loads((written / "summary.json").read_text())["part2"]
     rows = [r for r in s["tradeoff"] if r["iterations"] == s["iterations"]]
     line = {r["horizon"]: np.median(fixed + per_step * np.minimum(r["horizon"],

@@ -178,7 +178,7 @@ def paths(logs, arena, cfg, prefix, caption, panels=PANELS):
                Line2D([], [], marker="o", color="k", mfc="w", ls="", label="start",
                       **MANY_START),
                Line2D([], [], marker="*", color="k", ls="", label="goal", **MANY_GOAL)]
-    fig.tight_layout(rect=(0, legend_under(fig, handles, len(handles)), 1, 1), w_pad=0.6,
+    fig.tight_layout(rect=(0, legend_under(fig, handles, len(handles)), 1, 1), w_pad=2.0,
                      h_pad=1.2)
     return f"{prefix}_paths", fig, caption
 
