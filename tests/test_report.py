@@ -513,9 +513,10 @@ def test_part2s_goal_aimed_mpc_sentence_is_its_run(written):
     budget = 1e3 * SHORT["model"]["dt"]            # ms: one step of the plant
     assert (f"over the {budget:g} ms budget" in text) == (g["step_time_ms"]["max"] > budget)
     r = s["mpc_rk4_plant"]                      # and the plant stepped by RK4
+    twice = r["final_position_error_m"] <= 2 * m["final_position_error_m"]
     assert (f"the same offset-free MPC ends {100 * r['final_position_error_m']:.3f} cm from "
-            f"the goal, against {100 * m['final_position_error_m']:.3f} cm on the Euler "
-            f"plant") in text
+            f"the goal, " + ("within" if twice else "more than") + " twice its miss on the "
+            "Euler plant.") in text
     with np.load(written / "trajectory_part2.npz") as z:
         X, P = z["X_mpc_goal"], z["X_plan"]
     far = np.linalg.norm(X[:, :3] - P[: len(X), :3], axis=1).max()
