@@ -1,4 +1,4 @@
-"""python -m benchmarks [--quick] [--out FILE] [--page FILE] [--page-from FILE]
+"""python -m benchmarks [--quick] [--out FILE] [--page FILE] [--page-from FILE [FILE ...]]
     [--only CASE[,CASE]]
 
 Speed, side by side with IPOPT and Crocoddyl, and the consensus planner of many robots
@@ -46,8 +46,10 @@ def main(argv=None):
     ap.add_argument("--page", type=Path, default=Path("docs/performance.md"),
                     help="the Markdown page rendered from the results (default "
                          "docs/performance.md)")
-    ap.add_argument("--page-from", type=Path, metavar="JSON",
-                    help="only render --page from this benchmarks.json, run nothing")
+    ap.add_argument("--page-from", type=Path, metavar="JSON", nargs="+",
+                    help="only render --page from this benchmarks.json, run nothing; with "
+                         "more than one, the page is the first's, headed by every run's "
+                         "headline figures side by side")
     ap.add_argument("--only", metavar="CASE[,CASE]",
                     help="run these cases alone and update them in --out (" + ", ".join(CASES)
                     + ")")
@@ -55,11 +57,17 @@ def main(argv=None):
                     help="skip core_ddp.allocator.tune_allocator() (which the project's CLIs call)")
     args = ap.parse_args(argv)
     if args.page_from is not None:
+        runs = []
+        for path in args.page_from:
+            try:
+                runs.append((json.loads(path.read_text()), str(path)))
+            except (OSError, ValueError) as exc:
+                print(f"error: --page-from {path}: cannot read it ({exc})", file=sys.stderr)
+                return 2
         try:
-            r = json.loads(args.page_from.read_text())
-            write_page(args.page, page.render(r, str(args.page_from)))
-        except (OSError, ValueError, KeyError) as exc:
-            print(f"error: cannot render {args.page_from}: {exc}", file=sys.stderr)
+            write_page(args.page, page.render(*runs[0], others=tuple(runs[1:])))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            print(f"error: cannot render {args.page_from[0]}: {exc!r}", file=sys.stderr)
             return 2
         print(f"wrote {args.page}")
         return 0

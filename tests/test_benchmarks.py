@@ -83,3 +83,36 @@ def test_mim_solvers_runs_the_short_mpc_loop(quick):
     assert mim["diverged_at"] is None and mim["steps"] == 100      # short in a quick run
     assert mim["p50_ratio_peer_over_ours"] > 0 and mim["p99_ratio_peer_over_ours"] > 0
     assert "mim_solvers / core_ddp per re-plan" in text
+
+
+def test_several_runs_head_the_page_with_their_headline_figures_and_median(quick, tmp_path):
+    """--page-from with three runs: each headline figure of each run and their median (by
+    statistics.median), against its goal; a run whose peer was skipped shows "-"."""
+    import statistics
+    r, _, _ = quick
+    paths, ratios = [], [9.0, 12.0, 10.5]
+    for i, ratio in enumerate(ratios):
+        run = json.loads(json.dumps(r))
+        run["part1"]["fatrop"]["time_ratio_fatrop_over_ours"] = ratio
+        if i == 2:
+            run["mpc"]["default"]["mim_solvers"] = {"skipped": "not installed"}
+        paths.append(tmp_path / f"run{i + 1}.json")
+        paths[-1].write_text(json.dumps(run))
+    page = tmp_path / "p.md"
+    proc = subprocess.run([sys.executable, "-m", "benchmarks", "--page-from", *map(str, paths),
+                           "--page", str(page)], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    rows = {line.split(" | ")[0].strip("| "): [c.strip() for c in line.strip("|").split("|")]
+            for line in page.read_text().splitlines() if line.startswith("| ")}
+    part1 = rows["part 1: fatrop / ours"]
+    assert part1[1:4] == [f"{v:.2f}" for v in ratios]
+    assert part1[4] == f"{statistics.median(ratios):.2f}" and part1[5:] == [">= 10", "yes"]
+    p50 = rows["MPC re-plan p50: mim_solvers / ours"]
+    assert p50[3] == "-"
+    if "skipped" not in r["mpc"]["default"]["mim_solvers"]:
+        got = [r["mpc"]["default"]["mim_solvers"]["p50_ratio_peer_over_ours"]] * 2
+        assert p50[4] == f"{statistics.median(got):.2f}"
+    bad = subprocess.run([sys.executable, "-m", "benchmarks", "--page-from", str(paths[0]),
+                          str(tmp_path / "missing.json"), "--page", str(page)], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "missing.json: cannot read it" in bad.stderr
