@@ -60,10 +60,16 @@ def main(argv=None):
         runs = []
         for path in args.page_from:
             try:
-                runs.append((json.loads(path.read_text()), str(path)))
+                r = json.loads(path.read_text())
             except (OSError, ValueError) as exc:
                 print(f"error: --page-from {path}: cannot read it ({exc})", file=sys.stderr)
                 return 2
+            if not (isinstance(r, dict) and isinstance(r.get("machine"), dict)
+                    and isinstance(r.get("part1"), dict)):
+                print(f"error: --page-from {path}: not the results of python -m benchmarks "
+                      f"(no machine and part1 entries)", file=sys.stderr)
+                return 2
+            runs.append((r, str(path)))
         try:
             write_page(args.page, page.render(*runs[0], others=tuple(runs[1:])))
         except (OSError, ValueError, KeyError, TypeError) as exc:

@@ -116,3 +116,9 @@ def test_several_runs_head_the_page_with_their_headline_figures_and_median(quick
                           str(tmp_path / "missing.json"), "--page", str(page)], cwd=ROOT,
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "missing.json: cannot read it" in bad.stderr
+    (tmp_path / "list.json").write_text("[]")
+    bad = subprocess.run([sys.executable, "-m", "benchmarks", "--page-from", str(paths[0]),
+                          str(tmp_path / "list.json"), "--page", str(page)], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1, bad.stderr
+    assert "list.json: not the results of python -m benchmarks" in bad.stderr
