@@ -321,7 +321,9 @@ def _swarm(sw):
     dask = (f"On Dask: skipped ({_skipped(d)})." if _skipped(d) else
             f"M = {d['M']} on a Dask LocalCluster: {d['workers_1']['plan_time_s']:.1f} s with "
             f"1 worker, {d['workers_2']['plan_time_s']:.1f} s with 2 "
-            f"({d['speedup_2_workers']:.2f}x). " + _engine_overhead(sw))
+            f"({d['speedup_2_workers']:.2f}x"
+            + (f"; medians of {d['rounds']} plans on each, the two clusters taking turns"
+               if d.get("rounds") else "") + "). " + _engine_overhead(sw))
     return ([f"## Swarms beyond the testbed (consensus, a grid of robots swapping places two "
              f"by two, N = {sw['N']})", ""]
             + table(("M", "coupled pairs", "plan (s)", "consensus iterations",

@@ -122,14 +122,22 @@ def swarm(runs, quick):
         return out
     M = sizes[-1]
     starts, goals, arena = grid_swap(M)
-    dask = {}
-    for workers in (1, 2):
-        with cluster(workers=workers) as client:
-            ex = executor(client)
-            plan_consensus(starts, goals, cfg.plan, arena, 0.033, N, margin, ex)   # warm
-            t0 = time.perf_counter()
-            p = plan_consensus(starts, goals, cfg.plan, arena, 0.033, N, margin, ex)
-            dask[workers] = _row(M, p, time.perf_counter() - t0)
-    out["dask"] = {"M": M, "workers_1": dask[1], "workers_2": dask[2],
+    rows = {1: [], 2: []}
+    with cluster(workers=1) as one, cluster(workers=2) as two:
+        engines = {1: executor(one), 2: executor(two)}
+        for ex in engines.values():                                              # warm
+            plan_consensus(starts, goals, cfg.plan, arena, 0.033, N, margin, ex)
+        for _ in range(DASK_ROUNDS):      # taking turns, so that a slow spell falls on both
+            for workers, ex in engines.items():
+                t0 = time.perf_counter()
+                p = plan_consensus(starts, goals, cfg.plan, arena, 0.033, N, margin, ex)
+                rows[workers].append(_row(M, p, time.perf_counter() - t0))
+    dask = {w: {**r[-1], "plan_time_s": float(np.median([x["plan_time_s"] for x in r])),
+                "per_iteration_s": float(np.median([x["per_iteration_s"] for x in r])),
+                "plan_times_s": [x["plan_time_s"] for x in r]} for w, r in rows.items()}
+    out["dask"] = {"M": M, "rounds": DASK_ROUNDS, "workers_1": dask[1], "workers_2": dask[2],
                    "speedup_2_workers": dask[1]["plan_time_s"] / dask[2]["plan_time_s"]}
     return out
+
+
+DASK_ROUNDS = 3   # plans of M robots on each cluster, the two taking turns; medians kept
