@@ -34,8 +34,8 @@ HEADLINES = (
     ("MPC re-plan p99: mim_solvers / ours",
      lambda r: r["mpc"]["default"]["mim_solvers"]["p99_ratio_peer_over_ours"], 4.0, "min"),
     ("20 robots by consensus, in one-robot plans", lambda r: next(
-        row["consensus_s"]["median"] for row in r["planners"]["rows"] if row["M"] == 20)
-     / r["robotarium"]["plan_time_s"]["median"], 40.0, "max"),
+        row["consensus_s"]["median"] / row.get("one_robot_s", r["robotarium"]["plan_time_s"])
+        ["median"] for row in r["planners"]["rows"] if row["M"] == 20), 40.0, "max"),
     ("M = 200 on Dask: 1 worker / 2 workers",
      lambda r: r["swarm"]["dask"]["speedup_2_workers"], 1.7, "min"),
 )
@@ -297,7 +297,13 @@ def _planners(pl, one=None):
                       "joint own cost", "consensus own cost", "consensus / joint",
                       "joint closest pair (m)", "consensus closest pair (m)"), rows))
     most = max(pl["rows"], key=lambda r: r["M"])
-    if one is not None:
+    if "one_robot_s" in most:
+        single = most["one_robot_s"]["median"]
+        lines += [f"{most['M']} robots by consensus cost "
+                  f"{most['consensus_s']['median'] / single:.0f} one-robot plans "
+                  f"({ms(most['consensus_s'])} ms against {ms(most['one_robot_s'])} ms for "
+                  f"the Robotarium case's one robot, the two taking turns).", ""]
+    elif one is not None:
         single = one["plan_time_s"]["median"]
         lines += [f"{most['M']} robots by consensus cost "
                   f"{most['consensus_s']['median'] / single:.0f} one-robot plans "

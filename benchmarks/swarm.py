@@ -70,16 +70,21 @@ def planners(runs, quick):
     from robotarium_app.onboard.consensus import plan_consensus
     from robotarium_app.onboard.fleet import layout
 
-    from .cases import measure
+    from .cases import measure, measure_in_turn
     cfg = AppConfig()
     arena, dt, N, margin = planner.Arena(), 0.033, cfg.plan.N, cfg.fleet.margin
     rows = []
     for M in (4,) if quick else (4, 8, 20):
         starts, goals = layout(M)
         reps = max(1, runs // 3)
-        t, c = measure(lambda: plan_consensus(starts, goals, cfg.plan, arena, dt, N, margin),
-                       reps)
-        row = {"M": M, "consensus_s": t, "consensus_cost": own_cost(c, goals, cfg, arena, dt),
+        # the consensus and the Robotarium case's one-robot plan taking turns, so that their
+        # ratio is of one spell of the machine (measured minutes apart it swung 21x to 47x)
+        timed = measure_in_turn({
+            "consensus": lambda: plan_consensus(starts, goals, cfg.plan, arena, dt, N, margin),
+            "one_robot": lambda: planner.plan(cfg.plan.start, cfg.plan.goal, cfg.plan)}, reps)
+        t, c = timed["consensus"]
+        row = {"M": M, "consensus_s": t, "one_robot_s": timed["one_robot"][0],
+               "consensus_cost": own_cost(c, goals, cfg, arena, dt),
                "consensus_iterations": c.consensus["iterations"],
                "consensus_min_pair_m": c.min_pair_distance()}
         if M <= 8:
