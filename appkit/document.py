@@ -121,6 +121,8 @@ class Quoting(string.Formatter):
             return "–"                     # a dash: not applicable, never happened
         if isinstance(value, bool):
             return "yes" if value else "no"
+        if spec.endswith("sig") and isinstance(value, (int, float)):   # ".3sig": 3 figures,
+            return format(value, f"#{spec[:-3]}g").rstrip(".")       # 0.450, 13.0, 257
         for unit, (scale, suffix, default) in UNITS.items():
             if spec.endswith(unit) and isinstance(value, (int, float)):
                 num = spec[: -len(unit)] or default

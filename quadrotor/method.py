@@ -134,9 +134,10 @@ COST_AND_DDP = [
 ]
 
 METHODS = {       # how the method named by part1.method treats a pass that fails
-    "hybrid": "The method used here is hybrid DDP, which falls back on Gauss-Newton passes "
-              "while it must. A Gauss-Newton pass, the pass of iLQR, drops the second-order "
-              "dynamics terms $V'_x \\cdot f_{xx}$, $V'_x \\cdot f_{ux}$ and "
+    "hybrid": "The method used here is hybrid DDP. It runs full DDP passes, and a "
+              "Gauss-Newton pass in place of a full one that fails. A Gauss-Newton pass, the "
+              "pass of iLQR, drops the second-order dynamics terms $V'_x \\cdot f_{xx}$, "
+              "$V'_x \\cdot f_{ux}$ and "
               "$V'_x \\cdot f_{uu}$. Each iteration tries the full pass first. When it finds "
               "some $Q_{uu}$ that is not positive definite at the current $\\mu$, the pass is "
               "redone as a Gauss-Newton pass at that $\\mu$, instead of raising $\\mu$. This "

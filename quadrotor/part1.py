@@ -218,7 +218,7 @@ def ablation_table(rows: list) -> Table:
     cells = [[f"{METHOD_NAMES[r['method']]}, {r['variant']}",
               f"{{part1.ablations.{i}.iterations}}",
               f"{{part1.ablations.{i}.rejected}}", f"{{part1.ablations.{i}.cost:.4g}}",
-              f"{{part1.ablations.{i}.final_position_error_m:.2cm}}",
+              f"{{part1.ablations.{i}.final_position_error_m:.3cm}}",
               f"{{part1.ablations.{i}.stop_short}}"] for i, r in enumerate(rows)]
     return Table("Part 1 without the line search (every step the full one), without "
                  "regularization ($\\mu$ held at 0) and without both, by each method: "
@@ -272,8 +272,8 @@ def integrator_table(rows: list) -> Table:
     """The integrators' rows as a report table quoting summary.json."""
     q = "{part1.integrators."
     cells = [[r["name"], f"{q}{i}.iterations}}", f"{q}{i}.solve_time_s:.3f}} s",
-              f"{q}{i}.cost:.6g}}", f"{q}{i}.final_position_error_m:.2cm}}",
-              f"{q}{i}.flown_final_error_m:.2cm}}", f"{q}{i}.flown_deviation_m:.3gcm}}"]
+              f"{q}{i}.cost:.6g}}", f"{q}{i}.final_position_error_m:.3cm}}",
+              f"{q}{i}.flown_final_error_m:.3cm}}", f"{q}{i}.flown_deviation_m:.3gcm}}"]
              for i, r in enumerate(rows)]
     return Table("Part 1 planned on each discretization of the model, and each plan's "
                  f"thrusts flown on RK4 at $\\Delta t$ / {FLOWN_SUBSTEPS}: iterations, solve "
@@ -295,25 +295,35 @@ def integrator_discussion(rows: list, main: str = "euler") -> list:
     def cite(name):
         return " [#step]" if name == main else ""
     rk4 = [] if main == "rk4" else [
-        "$$x_{t+1} = x_t + \\frac{\\Delta t}{6}(F_1 + 2F_2 + 2F_3 + F_4), \\quad "
-        "F_1 = F(x_t, u_t),\\ F_2 = F(x_t + \\frac{\\Delta t}{2} F_1, u_t),\\ "
-        "F_3 = F(x_t + \\frac{\\Delta t}{2} F_2, u_t),\\ F_4 = F(x_t + \\Delta t\\, F_3, u_t)$$ "
-        "#rk4"]
+        "with the four stages",
+        "$$F_1 = F(x_t, u_t), \\qquad F_2 = F(x_t + \\frac{\\Delta t}{2} F_1, u_t)$$ "
+        "#rk4stages",
+        "$$F_3 = F(x_t + \\frac{\\Delta t}{2} F_2, u_t), \\qquad F_4 = F(x_t + \\Delta t\\, "
+        "F_3, u_t)$$ #rk4stages2",
+        "and then their combination",
+        "$$x_{t+1} = x_t + \\frac{\\Delta t}{6}(F_1 + 2F_2 + 2F_3 + F_4)$$ #rk4"]
     kept = ("" if main != "euler" else
-            " Explicit Euler stays the model of the plan. A flight on the continuous dynamics "
-            "would plan on RK4, or leave the drift to feedback. Part 2's MPC does the latter, "
-            "on a plant stepped by RK4 as well as on the Euler plant.")
+            " The rest of this report still plans on explicit Euler. A flight on the "
+            "continuous dynamics would plan on RK4, or leave the drift to feedback. Part 2's "
+            "MPC does the latter, on a plant stepped by RK4 as well as on the Euler plant.")
+    # RK4 at dt against RK4 at dt / FLOWN_SUBSTEPS: where they agree far more closely than
+    # Euler's plan strays, the finer flight stands for the continuous dynamics
+    close = rows[k]["flown_deviation_m"] < 0.01 * rows[e]["flown_deviation_m"]
+    converged = (" That last distance is RK4 against itself at a step "
+                 f"{FLOWN_SUBSTEPS} times finer. So the finer flight is far closer to the "
+                 "continuous dynamics than the distance by which explicit Euler's plan "
+                 "strays." if close else "")
     return [f"[#tab:integrators] plans part 1 again on three discretizations of $F$, each "
             f"holding the thrust over its step. The first is explicit Euler{cite('euler')}. "
             f"The second is semi-implicit Euler{cite('semi-implicit')}, which steps the "
             f"velocity and body rates first, and then the position and Euler angles from the "
             f"new ones. The third is the classical fourth-order Runge-Kutta method (RK4)"
-            f"{cite('rk4')}" + (":" if rk4 else "."), *rk4,
+            f"{cite('rk4')}" + ("," if rk4 else "."), *rk4,
             f"Each plan's thrusts are then flown on RK4 with a step {FLOWN_SUBSTEPS} times "
-            f"finer, which is as close to the continuous dynamics as these plans need. Flown, "
-            f"explicit Euler's plan strays up to {q(e, 'flown_deviation_m:.3gcm')} from the path "
-            f"it planned, and RK4's only {q(k, 'flown_deviation_m:.3gcm')}, for "
-            f"{q(k, 'time_vs_euler:.1f')} times Euler's solve time." + kept]
+            f"finer. Flown so, explicit Euler's plan strays up to "
+            f"{q(e, 'flown_deviation_m:.3gcm')} from the path it planned, and RK4's only "
+            f"{q(k, 'flown_deviation_m:.3gcm')}, for {q(k, 'time_vs_euler:.1f')} times "
+            f"Euler's solve time." + converged + kept]
 
 
 WEIGHT_VARIANTS = (   # (label, W_N's factor, a running weight W_x on the position)
@@ -439,8 +449,10 @@ def ablation_discussion(rows: list) -> list:
     return ["[#tab:ablations] solves part 1 again without the line search, without "
             "regularization and without both. " + ". ".join(said)
             + ". Without the line search, a rejected full step can only raise the "
-            "regularization. Without regularization, a $Q_{uu}$ that is not positive definite "
-            "ends the solve, and so does a full step that does not lower J."]
+            "regularization. Without regularization, $\\mu$ stays at 0. Full DDP then stops "
+            "at the first $Q_{uu}$ that is not positive definite. Hybrid DDP redoes such a "
+            "pass as a Gauss-Newton pass, while its fallback is allowed. It stops at a pass "
+            "that fails even so. Either method stops where the line search accepts no step."]
 
 
 ORDER_WORDS = ((1.8, "about quadratic"), (1.15, "superlinear"), (0.0, "linear"))
@@ -577,8 +589,8 @@ def gains_table(key: str = "part1", gains: dict = None):
         group = name.lower().replace(" ", "_")
         g = f"{key}.gains.{group}"
         rows.append([name if name.startswith("Euler") else name.lower(),   # a proper name
-                     f"{{{g}.early:.3g}}", f"{{{g}.doubled_s:.2f}}",
-                     f"{{{g}.peak_s:.2f}}", f"{{{g}.peak_ratio:.3g}}",
+                     f"{{{g}.early:.3sig}}", f"{{{g}.doubled_s:.2f}}",
+                     f"{{{g}.peak_s:.2f}}", f"{{{g}.peak_ratio:.3sig}}",
                      share_field(g, (gains or {}).get(group, {}).get("end_share"))])
     return Table("The feedback gains by group of states (the norm of the gains on the "
                  "group, as in [#fig:part1_gains]; early size: its median over the first half "
@@ -684,7 +696,8 @@ def parameters() -> list:
         ["$g$", "gravity", q + "g}", "m/s$^2$"],
         ["$\\Delta t$", "time step", "{part1.problem.dt}", "s"],
         ["$N$, $t_f$", "steps, final time", "{part1.problem.N}, {part1.problem.tf_s}", "-, s"],
-        ["$x_0$, $x_g$", "positions of the start and goal states (at rest)",
+        ["$x_0$, $x_g$", "start and goal states, at rest: their positions (every other "
+         "entry 0)",
          "({part1.problem.x0}), ({part1.problem.goal})", "m"],
         ["$W_x$", "running state weights (diagonal)", "{part1.problem.Q}", "-"],
         ["$W_u$", "control weights (diagonal)", "{part1.problem.R}", "1/N$^2$"],
@@ -708,7 +721,7 @@ ANSWERS = [(   # the report's Conclusion: the sheet's task, what was found
     "1. DDP from ({part1.problem.x0}) to ({part1.problem.goal}) m at rest, $t_f$ = "
     "{part1.problem.tf_s} s, $\\Delta t$ = {part1.problem.dt} s, with line search and "
     "regularization; the states, the inputs and the 3D path plotted",
-    "The plan ends {part1.final_position_error_m:.2cm} from the goal at "
+    "The plan ends {part1.final_position_error_m:.3cm} from the goal at "
     "{part1.final_speed_mps:.2cm}/s, found in {part1.iterations:#iteration} "
     "({part1.solve_time_s:.2f} s).")]
 
