@@ -51,7 +51,8 @@ class Disturbances:
 @dataclass
 class Spread:
     """The offset-free MPC over `count` seeds of the noise, from `first`: each metric's
-    {"mean", "sd", "max"} (sd: the sample standard deviation), and the runs' totals."""
+    {"mean", "sd", "median", "min", "max"} (sd: the sample standard deviation), and the
+    runs' totals."""
 
     count: int
     first: int
@@ -158,7 +159,7 @@ def spread(config: Config, problem, plan, runs=None) -> Spread | None:
     def stats(key):
         v = np.array([r[key] for r in rows], dtype=float)
         return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if len(v) > 1 else 0.0,
-                "max": float(v.max())}
+                "median": float(np.median(v)), "min": float(v.min()), "max": float(v.max())}
     return Spread(len(rows), seeds[0], seeds[-1], stats("final_position_error_m"),
                   stats("final_speed_mps"), stats("step_time_p50_ms"),
                   int(sum(r["replan_failures"] for r in rows)),
@@ -336,8 +337,11 @@ def answers(s: Part2Summary) -> list:
         return f"{words} ends {{part2.{key}.final_position_error_m:.2f}} m from the goal"
     return [("2. Part 1's task by recursive MPC",
              "On the disturbed plant the offset-free MPC ends "
-             "{part2.mpc.final_position_error_m:.2cm} from the goal, with a median re-plan "
-             "time of {part2.mpc.step_time_ms.p50:.2f} ms. The plan flown "
+             "{part2.mpc.final_position_error_m:.2cm} from the goal. " + (
+                 "Over {part2.spread.count:#draw} of the noise, its re-plans take "
+                 "{part2.spread.step_time_p50_ms.median:.2f} ms at the median. "
+                 if s.spread else "Its re-plans take {part2.mpc.step_time_ms.p50:.2f} ms at "
+                 "the median. ") + "The plan flown "
              + run("open_loop", "open loop") + ". " + run("feedback", "With its own gains it")
              + ".")]
 
@@ -380,14 +384,17 @@ TEXT = [
     "the warm start out of the model's domain within the window, the re-plan starts from its "
     "controls alone, applied open loop. "
     "The window covers the next $H_t$ steps. Its terminal cost, weighted by $W_N$, pulls the "
-    "window's end softly towards the part-1 plan's state at that time, which is part 1's "
-    "optimum there. Over the last H steps the window shrinks, and its end is the goal at "
+    "window's end softly towards the part-1 plan's state at that time. From that state "
+    "on, the rest of the part-1 plan is optimal for part 1's problem. Over the last H steps "
+    "the window shrinks, and its end is the goal at "
     "$t_f$. Let $x^\\star_t$ be the part-1 plan's state at step t < N, the $\\bar x_t$ of "
-    "its feedback law below, and $x^\\star_t = x_g$ from t = N on. With part 1's weights, the "
-    "window from the measured state $\\hat x_t$ minimizes",
-    "$$J_t = \\sum_{j=0}^{H_t-1} \\left[\\frac{1}{2}\\|u_j - \\hat u_h\\|^2_{W_u} + "
-    "\\frac{1}{2}\\|x_j - x^\\star_{t+H_t}\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_{H_t} - "
-    "x^\\star_{t+H_t}\\|^2_{W_N}, \\qquad x_0 = \\hat x_t$$ #mpccost",
+    "its feedback law below, and $x^\\star_t = x_g$ from t = N on. The window's own "
+    "step j = 0, ..., $H_t$ is the plant's step t + j. Its states and controls are "
+    "$x^t_j$ and $u^t_j$, and its first state is the measured $x^t_0 = \\hat x_t$. With "
+    "part 1's weights, the window minimizes",
+    "$$J_t = \\sum_{j=0}^{H_t-1} \\left[\\frac{1}{2}\\|u^t_j - \\hat u_h\\|^2_{W_u} + "
+    "\\frac{1}{2}\\|x^t_j - x^\\star_{t+H_t}\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x^t_{H_t} - "
+    "x^\\star_{t+H_t}\\|^2_{W_N}, \\qquad x^t_0 = \\hat x_t$$ #mpccost",
     "The window's model uses the estimated mass $\\hat m$ and force $\\hat f_e$ defined "
     "below. Its thrusts are weighed about that model's hover thrust, $\\hat u_h = "
     "(\\hat m g - \\hat f_{e,z}) / 4$.",
@@ -487,19 +494,18 @@ def tables(s: Part2Summary) -> list:
 
 
 SPREAD_TABLE = Table(
-    "The mean, the sample standard deviation and the worst run of the offset-free MPC over "
-    "{part2.spread.count:#draw} of the measurement noise. The first draw is the run of "
+    "The mean, the median, the sample standard deviation, the best and the worst run of the "
+    "offset-free MPC over {part2.spread.count:#draw} of the measurement noise. The first "
+    "draw is the run of "
     "[#tab:part2_runs], run again. Its errors are the same, and its timings are measured "
     "anew.REPEAT",
-    ["", "mean", "standard deviation", "worst"], [
-        ["final position error", "{part2.spread.final_position_error_m.mean:.3cm}",
-         "{part2.spread.final_position_error_m.sd:.3cm}",
-         "{part2.spread.final_position_error_m.max:.3cm}"],
-        ["final speed", "{part2.spread.final_speed_mps.mean:.3cm}/s",
-         "{part2.spread.final_speed_mps.sd:.3cm}/s", "{part2.spread.final_speed_mps.max:.3cm}/s"],
-        ["median re-plan time", "{part2.spread.step_time_p50_ms.mean:.3f} ms",
-         "{part2.spread.step_time_p50_ms.sd:.3f} ms",
-         "{part2.spread.step_time_p50_ms.max:.3f} ms"]], label="part2_spread")
+    ["", "mean", "median", "standard deviation", "best", "worst"], [
+        [name, *(f"{{part2.spread.{key}.{stat}:{spec}}}{unit}"
+                 for stat in ("mean", "median", "sd", "min", "max"))]
+        for name, key, spec, unit in (
+            ("final position error", "final_position_error_m", ".3cm", ""),
+            ("final speed", "final_speed_mps", ".3cm", "/s"),
+            ("median re-plan time", "step_time_p50_ms", ".3f", " ms"))], label="part2_spread")
 
 SPREAD_DISCUSSION = [
     "One draw of the noise is one sample. [#tab:part2_spread] repeats the offset-free MPC "
@@ -532,12 +538,25 @@ def main_discussion(s: Part2Summary, dt: float) -> list:
             "and {part2.mpc_nominal.final_position_error_m:.3cm} on the undisturbed one. Along "
             "the way it strays up to {part2.mpc.max_plan_distance_m:.2cm} from the part-1 "
             "plan, and up to {part2.mpc_nominal.max_plan_distance_m:.3cm} on the undisturbed "
-            "plant ([#fig:part2_tracking_error]). Between the windows' ends, the heavier plant "
-            "in the wind takes its own path. A re-plan takes {part2.mpc.step_time_ms.p50:.2f} "
-            f"ms at the median, against a real-time budget of {1e3 * dt:g} ms for one step "
-            "([#fig:part2_step_times]). [#tab:mpc_numbers] gives more of its timings and its "
-            "estimates. Its states and thrusts are in [#fig:part2_states] and "
-            "[#fig:part2_thrusts]."]
+            "plant ([#fig:part2_tracking_error]). The MPC pulls only each window's end "
+            "towards the plan. In between, the path of the heavier plant in the wind departs "
+            "from the plan. " + TIMING[s.spread is not None].replace("BUDGET", f"{1e3 * dt:g}")
+            + " [#tab:mpc_numbers] gives more of its timings and its estimates. Its states and "
+            "thrusts are in [#fig:part2_states] and [#fig:part2_thrusts]."]
+
+
+TIMING = {   # the re-plan time: over the seeds where they ran (one run is one sample)
+    True: "Over {part2.spread.count:#draw} of the noise, a re-plan takes "
+          "{part2.spread.step_time_p50_ms.median:.2f} ms at the median, the median of the "
+          "draws' own medians. Those range from {part2.spread.step_time_p50_ms.min:.2f} to "
+          "{part2.spread.step_time_p50_ms.max:.2f} ms, against a real-time budget of BUDGET "
+          "ms for one step. The run of the figures is one sample, timed on its own. Its "
+          "re-plans take {part2.mpc.step_time_ms.p50:.2f} ms at the median "
+          "([#fig:part2_step_times]).",
+    False: "A re-plan takes {part2.mpc.step_time_ms.p50:.2f} ms at the median, against a "
+           "real-time budget of BUDGET ms for one step ([#fig:part2_step_times]).",
+}
+
 
 def lqr_discussion(s: Part2Summary) -> list:
     """The tracking LQR and the MPC without the estimate against each other, worded from

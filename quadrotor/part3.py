@@ -432,7 +432,11 @@ TEXT = [
     "The avoidance uses discrete barrier states, DBaS [@almubarak2022], as in the sheet's "
     "eqs. 15 to 17. A barrier state $w$ is appended to the state, which gives "
     "$\\zeta_t = (x_t, w_t)$. The barrier state is propagated with the dynamics. The cost of "
-    "every step penalizes it, the last step included. The update and the costs are",
+    "every step penalizes it, the last step included. A barrier state watches one safety "
+    "function $h$. That is the product $h = h_1 h_2 h_3$, or one $h_i$ per state when each "
+    "sphere has its own. The sheet writes the barrier of a state as $B_h(x)$. This report "
+    "writes it $B(h(x))$, the barrier function $B$ of the safety function's value. The "
+    "update and the costs are",
     "$$w_{t+1} = B(h(f(x_t, u_t))) - B(h(x_{g})), \\qquad "
     "\\ell(\\zeta_t, u_t) = c(x_t, u_t) + \\alpha\\,\\|w_t\\|^2, \\qquad "
     "\\ell_N(\\zeta_N) = c_N(x_N) + \\alpha\\,\\|w_N\\|^2$$ #barrierstate",
@@ -440,14 +444,14 @@ TEXT = [
     "is zero at the goal. The barrier function $B$ blows up at a sphere's surface, where "
     "$h \\to 0$. So a DDP step that would enter a sphere meets a rising cost. "
     "The line search also rejects every rollout that enters a sphere, whatever $B$ is. "
-    "The barrier state has no value wherever some $h \\leq 0$, and a rollout through such "
-    "a state fails. This holds even for $B = 1/h$ alone, whose value inside a sphere would "
+    "The barrier state is undefined wherever some $h \\leq 0$, and a rollout through "
+    "such a state fails. This holds even for $B = 1/h$ alone, whose value inside a sphere would "
     "be finite. So every state of an accepted path is strictly safe at its time step. "
     "The augmented state $\\zeta_{t+1} = (f(x_t, u_t), w_{t+1})$ is the sheet's augmented "
     "system, and DDP runs on it unchanged.",
     "The sheet gives three barrier functions. They are $B = -\\log h$ (log), $B = 1/h$ "
     "(inverse) and $B = -\\log(h/(h+1))$ (log-ratio). The spheres enter either through one "
-    "barrier state on the product $h_1 h_2 h_3$ (product) or through one state per sphere "
+    "barrier state on the product of the $h_i$ (product) or through one state per sphere "
     "(each). The main solution uses the {part3.barrier} barrier and the {part3.combine} "
     "combination, with {part3.barrier_states:#barrier state}. It runs full DDP with "
     "{part3.regularization} regularization. Should $\\mu$ reach its limit, the solve "
@@ -462,7 +466,7 @@ def answers(s: Part3Summary) -> list:
         "enters a sphere"
     return [("3. Part 1's task around the sheet's three spheres with discrete barrier states",
              f"The barrier-state path {kept}. Its clearances are "
-             "({part3.clearance_m:.3f}) m. It ends {part3.final_position_error_m:.2cm} from "
+             "({part3.clearance_m:.3f}) m. It ends {part3.final_position_error_m:.3cm} from "
              "the goal after {part3.iterations:#iteration}.")]
 
 
@@ -743,8 +747,8 @@ def route_discussion(s: Part3Summary) -> list:
             "a costlier local optimum")
     return [
         "The same task can be posed as a constrained problem, with $h_i(x_t) \\geq 0$ at "
-        "every state after the first and no barrier. The solver's augmented-Lagrangian DDP "
-        "solves it, as in ALTRO [@howell2019]. Each DDP solve minimizes part 1's cost plus "
+        "every state after the first and no barrier. An augmented-Lagrangian DDP, as in "
+        "ALTRO [@howell2019], solves it. Each DDP solve minimizes part 1's cost plus "
         "one term per constraint. That term is the augmented Lagrangian of $h \\geq 0$, with "
         "the multiplier $\\nu$ and the penalty $\\sigma$. After each solve the multiplier is "
         "updated. The term and the update are",
@@ -844,9 +848,10 @@ def figures(config, prob, plan1, solved: dict, s: Part3Summary, mpc_X, constrain
                     spheres=spheres),
         plots.safety(t, runs, SPHERES, "Part 3: clearance to each sphere along each path",
                      "part3_safety", "The distance to each sphere's surface against time, "
-                     "on a scale linear within 0.1 m of the surface and logarithmic beyond; "
-                     "the shaded band is inside the sphere, a dot marks each run's closest "
-                     "approach."),
+                     f"on a scale linear within {plots.SAFETY_LINEAR_M:g} m of the surface and "
+                     "logarithmic beyond. The shaded band is inside the sphere. A dot marks "
+                     "each run's closest approach. A closest approach inside a sphere is "
+                     "labelled with its clearance."),
         plots.barrier_states(t, {k: solved[k].X[:, 12:] for k in (main, other) if k in solved},
                              "Part 3: barrier states", "part3_barrier_states",
                              "The barrier states $w$ along the main solution and along the "

@@ -303,6 +303,19 @@ def compare_positions(t, runs: dict, plan_X, title, name, caption="", diverged=N
 ZOOM_S = 0.2        # tracking_error's last panel: the final seconds, where the seeds part
 
 
+TRACKING_FLOOR_M = 1e-5    # tracking_error's log panels start here (the runs start at 0)
+OVERLAPPING = {"tracking_lqr": "o", "mpc_plain": "s"}   # drawn over the others, with marks
+
+
+def _overlap_style(key, n, legend=False) -> dict:
+    """tracking_error's line of a run: the runs that lie on others' lines drawn on top,
+    with hollow marks every n / 14 samples, and the others under them, wider."""
+    if key not in OVERLAPPING:
+        return dict(lw=2.4 if legend else 2.0, zorder=2)
+    return dict(lw=1.8, zorder=3, marker=OVERLAPPING[key], ms=5, mfc="white",
+                markevery=None if legend else max(1, n // 14))
+
+
 def tracking_error(t, runs: dict, plan_X, goal, title, name, caption="", diverged=None,
                    bands=None):
     """The distance of each run's position to the plan and to the goal against time (log
@@ -311,8 +324,8 @@ def tracking_error(t, runs: dict, plan_X, goal, title, name, caption="", diverge
     the repeats part."""
     diverged = diverged or {}
     if bands:
-        fig, (*axes, zoom) = plt.subplots(3, 1, figsize=(W, 4.9),
-                                          gridspec_kw={"height_ratios": (1, 1, 0.9)})
+        fig, (*axes, zoom) = plt.subplots(3, 1, figsize=(W, 5.4),
+                                          gridspec_kw={"height_ratios": (1.5, 1.5, 0.8)})
         axes[1].sharex(axes[0])
         axes[0].tick_params(labelbottom=False)
     else:
@@ -340,16 +353,19 @@ def tracking_error(t, runs: dict, plan_X, goal, title, name, caption="", diverge
         e_plan = np.linalg.norm(X[:, :3] - plan_X[:n, :3], axis=1) + 1e-6
         e_goal = np.linalg.norm(X[:, :3] - goal[:3], axis=1) + 1e-6
         for ax, e in ((axes[0], e_plan), (axes[1], e_goal)):
-            ax.semilogy(t[:n], e, color=color(key), ls=style(key), lw=1.5)
+            ax.semilogy(t[:n], e, color=color(key), ls=style(key), **_overlap_style(key, n))
             if diverged.get(key) is not None:
                 ax.plot(t[n - 1], e[-1], "X", color=color(key), ms=9, mec="k")
     axes[0].set_ylabel("plan (m)" if bands else "to the plan (m)")
     axes[1].set_ylabel("goal (m)" if bands else "to the goal (m)")
     (zoom if bands else axes[1]).set_xlabel("time (s)")
     for ax in axes:
-        ax.grid(alpha=0.3, which="both")
+        ax.grid(alpha=0.3, which="major")
+        ax.set_ylim(bottom=max(ax.get_ylim()[0], TRACKING_FLOOR_M))   # a few decades only
         ax.yaxis.set_major_locator(LogLocator(base=10, numticks=12))   # every decade labelled
-    handles = [Line2D([], [], color=color(k), ls=style(k), lw=2, label=label(k)
+        ax.yaxis.set_minor_formatter(NullFormatter())
+    handles = [Line2D([], [], color=color(k), ls=style(k), **_overlap_style(k, 1, legend=True),
+                      label=label(k)
                       + (f" (diverged at {diverged[k]:.2f} s)" if diverged.get(k) is not None
                          else "")) for k in runs]
     handles += [Patch(color=color(k), alpha=0.3, label=f"{label(k)}: range over "
@@ -504,28 +520,42 @@ def tradeoff(rows, horizon, iterations, title, name, caption="", key="mpc"):
     return name, fig, caption
 
 
+SAFETY_LINEAR_M = 1.0   # the clearance figure's scale: linear within this of the surface
+
+
 def safety(t, runs: dict, spheres, title, name, caption=""):
     """The clearance ||(x, y, z) - o_i|| - rho_i (m, negative inside) against time, one
-    panel per sphere (at most 4.5 in tall in all: printed at its size); runs: {key: X}."""
-    fig, axes = plt.subplots(len(spheres), 1, figsize=(W, min(4.5, 1.0 + 1.4 * len(spheres))),
+    panel per sphere (at most 4.6 in tall in all: printed at its size); runs: {key: X}.
+    Each closest approach inside a sphere is labelled with its value."""
+    fig, axes = plt.subplots(len(spheres), 1, figsize=(W, min(4.6, 1.1 + 1.2 * len(spheres))),
                              sharex=True)
     for ax, (c, r, nm) in zip(axes, spheres):
+        closest = []
         for key, X in runs.items():
             d = np.linalg.norm(X[:, :3] - np.asarray(c), axis=1) - r
             kw = dict(lw=4.5, alpha=0.35) if key == "plan" else dict(lw=1.6)
             ax.plot(t[: X.shape[0]], d, color=color(key), ls=style(key), **kw)
             k = int(np.argmin(d))
-            ax.plot(t[k], d[k], "o", color=color(key), ms=5)
-        # symmetric log: linear within 10 cm of the surface, logarithmic beyond it, so that
-        # centimeters inside and meters of approach both read
-        ax.set_yscale("symlog", linthresh=0.1, linscale=0.8)
+            ax.plot(t[k], d[k], "o", color=color(key), ms=5, zorder=5)
+            closest.append((d[k], t[k], key))
+        # symmetric log: linear within SAFETY_LINEAR_M of the surface, logarithmic beyond
+        # it, so that centimeters inside and meters of approach both read
+        ax.set_yscale("symlog", linthresh=SAFETY_LINEAR_M, linscale=2.0)
         lo = min(ax.get_ylim()[0], -0.3)
         ax.axhspan(lo, 0.0, color=OBSTACLE, alpha=0.3)
         ax.set_ylim(lo, None)
         top = ax.get_ylim()[1]
-        ax.set_yticks([v for v in (0.0, 0.1, 1.0, 10.0) if v <= top])    # few: they read
+        ax.set_yticks([v for v in (-1.0, 0.0, 0.5, 1.0, 10.0)
+                       if lo <= v <= top])                       # every tick labelled
+        ax.yaxis.set_minor_locator(plt.NullLocator())
         ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.axhline(0.0, color="k", lw=1)
+        # a closest approach inside the sphere, labelled with its value in its run's color
+        for dk, tk, key in closest:
+            if dk < -5e-4:
+                ax.annotate(f"{dk:.3f} m", (tk, dk), xytext=(10, -2), textcoords="offset points",
+                            color=color(key), va="center", ha="left", zorder=6,
+                            bbox=dict(fc="white", ec=color(key), lw=0.6, pad=1.5))
         ax.set_ylabel(f"to ${nm[0]}_{nm[1:]}$ (m)")
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time (s)")
