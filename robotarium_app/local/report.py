@@ -12,8 +12,8 @@ from .metrics import FINAL_TURN_S, GOAL_TOLERANCE
 
 ONE_ROBOT = [
     "One Robotarium robot, a unicycle driven by its two wheel speeds, drives from its start "
-    "pose to a goal pose around a disc on the arena floor. The path is planned with the same "
-    "DDP core as the quadrotor, on the simulator's own Euler step of the unicycle with the "
+    "pose to a goal pose around a disc on the arena floor. The path is planned with the DDP "
+    "solver of the quadrotor's parts, on the simulator's own Euler step of the unicycle with the "
     "wheel speeds $u = (\\Omega_R, \\Omega_L)$ as controls. In this section the state is "
     "the pose $\\xi_t = (x_t, y_t, \\psi_t)$, with $x_t$ and $y_t$ its coordinates:",
     "$$x_{t+1} = x_t + \\Delta t\\,v_t \\cos\\psi_t, \\quad y_{t+1} = y_t + \\Delta t\\,v_t "
@@ -26,12 +26,11 @@ ONE_ROBOT = [
     "Robotarium 2.1.0. The program turns the wheel speeds into $(v, \\omega)$ by "
     "[#wheels], with this $L$, and sends $(v, \\omega)$. Every wheel speed in this section "
     "is such a command. The simulator turns each command back into wheel speeds with its own "
-    "axle, clips those at the limit, and moves the robot by the result. In the 2020 release "
-    "used locally, the package registry's robotarium-python-simulator (its metadata says "
-    "version 0.0.0), that axle is 0.105 m. So the axle changes how the robot moves only where "
-    "it clips a wheel speed, which the simulator also counts as an actuator error. The "
-    "wheel-speed "
-    "limit, {robotarium.model.wheel_limit_radps} rad/s, is a box on the controls, handled by "
+    "axle, clips those at the limit, and moves the robot by the result. In the "
+    "simulator's 2020 release, used here, that axle is 0.105 m. So the axle changes how "
+    "the robot moves only where it clips a wheel speed, which the simulator also counts "
+    "as an actuator error. The wheel-speed limit, {robotarium.model.wheel_limit_radps} "
+    "rad/s, is a box on the controls, handled by "
     "the control-limited backward pass [@tassa2014]. Barrier states keep the robot off the "
     "four walls and the obstacle. Each experiment is planned from the pose measured at its "
     "start, before the robot moves. DRAWN",
@@ -76,7 +75,7 @@ ONE_ROBOT = [
     "$$u_t = \\mathrm{clip}\\left(\\bar u_t + K_t\\,(\\xi_t - \\bar \\xi_t),\\ "
     "\\pm\\Omega_{max}\\right)$$ #feedback",
     "with the heading error wrapped to $(-\\pi, \\pi]$ and each wheel speed clipped at the "
-    "limit $\\Omega_{max}$. Both run here in the Robotarium's own Python simulator.",
+    "limit $\\Omega_{max}$.",
 ]
 BETWEEN = [
     "One session runs ff, then drives the robot back to its start, then runs ffb. The drive "
@@ -115,7 +114,8 @@ ONE_ROBOT_DISCUSSION = [
     "wheel speed, which ff replays, is {robotarium.ff.max_wheel_speed_radps:.2f} rad/s, "
     "against the {robotarium.model.wheel_limit_radps} rad/s limit. The corrections of ffb use "
     "part of the rest, up to {robotarium.ffb.max_wheel_speed_radps:.2f} rad/sCLIPPED. The "
-    "simulator counts a robot outside the arena, a collision and a wheel speed over its "
+    "simulator counts three kinds of error. A boundary error is a robot outside the arena, "
+    "a collision error two robots too close, and an actuator error a wheel speed over its "
     "limit. It counted COUNTED. Its collision counter knows only robots, so the clearance "
     "from the obstacle is measured on the path. Between the robot's edge and the obstacle "
     "it is {robotarium.ffb.min_obstacle_clearance_m:.3f} m with feedback and "
@@ -128,9 +128,6 @@ ONE_ROBOT_DISCUSSION = [
     "heading enters the cost only at the end, through $W_N$. A unicycle moves only along its "
     "heading. So the plan keeps the heading its path needs while distance remains, and "
     "turns where little is left.",
-    "These are the simulator's numbers. The same upload runs on the testbed, whose wheels "
-    "and camera-measured poses this simulator does not model. The testbed's own run is not "
-    "part of this report.",
 ]
 
 FLEET = [
@@ -151,7 +148,8 @@ FLEET = [
     "where the layer is idle. The table counts the steps in which the layer acted.",
 ]
 JOINT = [
-    "They are planned jointly with the same DDP core, as one system. The state stacks every "
+    "They are planned jointly with the DDP solver of the one-robot plan, as one system. The "
+    "state stacks every "
     "robot's pose $(x, y, \\psi)$. The controls stack every robot's two wheel speeds. Every "
     "pair of robots has one barrier state on its squared center distance. So the state of M "
     "robots has $3M + M + M(M-1)/2$ entries, and the backward pass grows as its cube. This "
@@ -237,7 +235,10 @@ def parameters(key: str) -> list:
     return [["$r_w$", "wheel radius", f"{{{key}.model.wheel_radius_m}}", "m"],
             ["$L$", "axle length", f"{{{key}.model.axle_length_m}}", "m"],
             ["$\\Delta t$", "the simulator's step", f"{{{key}.model.time_step_s}}", "s"],
-            ["", "wheel-speed limit", f"{{{key}.model.wheel_limit_radps}}", "rad/s"],
+            ["$\\Omega_{max}$", "wheel-speed limit", f"{{{key}.model.wheel_limit_radps}}",
+             "rad/s"],
+            ["$\\Omega_{plan}$", "planning limit on the wheel speeds, as a share of "
+             "$\\Omega_{max}$", f"{{{key}.plan.wheel_margin}}", "-"],
             ["$\\rho_r$", "robot radius", f"{{{key}.model.robot_radius_m}}", "m"],
             ["$\\Delta_w$, $\\Delta_o$", "clearances kept from the walls and the obstacle, beyond "
              "$\\rho_r$", f"{{{key}.plan.wall_clearance_m}}, {{{key}.plan.obstacle_clearance_m}}",
@@ -266,17 +267,17 @@ def answers(M: int, runs, clean: bool = False) -> list:
              "Feed-forward alone ends {robotarium.ff.final_position_error_m:.2cm} from the "
              "goal, and with feedback {robotarium.ffb.final_position_error_m:.2cm}. The "
              f"simulator counted {COUNTED[clean]}. The upload draws the "
-             "planned path on the testbed's floor. This report draws the planned and "
-             "driven paths in its own figure, not on the floor.")]
+             "planned path on the testbed's floor.")]
 
 
 DRAWN = {True: "The planned path, the start, the goal and the obstacle are drawn on the "
                "simulator's figure, which the testbed [@wilson2020] projects on the floor.",
          False: "On the testbed [@wilson2020] the uploaded program draws the planned path, "
                 "the start, the goal and the obstacle on the figure projected on the floor. "
-                "The runs of this report are in the simulator without its figure. The paths "
-                "figure and the video draw the same path, start, goal and obstacle in their "
-                "own axes."}
+                "The runs of this report are in the Robotarium's own Python simulator, without "
+                "its figure. That simulator does not model the testbed's wheels or its "
+                "camera-measured poses. The paths figure and the video draw the same path, "
+                "start, goal and obstacle in their own axes."}
 
 
 def text(M: int, planner: str | None = None, disturbed: bool = True, runs=(),
@@ -384,16 +385,15 @@ def table(key: str, M: int, summaries: dict) -> Table:
     header = ["run", "final error", "RMS error", "obstacle clearance"]
     if M > 1:
         header += ["time to goals", "closest pair", "safety layer steps"]
-    header += ["simulator errors", "plan"]
+    header += ["simulator errors (boundary, collision, actuator)",
+               "plan: time, DDP iterations of both stages"]
     caption = ("The experiments. The drive back is planned and tracked with feedback. The "
                "columns give the final distance to the goal, the RMS distance to the planned "
-               "path and the closest approach of the robot's edge to the obstacle. "
+               "path and the closest approach of the robot's edge to the obstacle."
                if M == 1 else "The runs. Time to goals is the first time every robot is "
                f"within {GOAL_TOLERANCE * 100:.0f} cm of its goal. The columns give the "
                "largest final distance to a goal, the RMS distance to the planned path and "
-               "the closest approach of a robot's edge to the obstacle. ") + (
-        "Then come the simulator's own error counts (boundary, collision, actuator). The "
-        "last column gives the plan's time and DDP iterations, its two stages together.")
+               "the closest approach of a robot's edge to the obstacle.")
     return Table(caption, header, rows, label=f"{key}_runs")
 
 
