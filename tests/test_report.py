@@ -851,3 +851,70 @@ def test_appendix_a_lists_the_parameters_as_summary_json_holds_them(written):
     assert rows["moments of inertia"] == ", ".join(f"{p[k]:g}" for k in ("Ixx", "Iyy", "Izz"))
     assert rows["time step"] == f"{s['part1']['problem']['dt']:g}"
     assert rows["MPC window"] == str(s["part2"]["horizon"])
+
+
+def test_part2s_headline_replan_time_is_the_seeds_median_and_range(written):
+    """The re-plan time the discussion leads with: the median over the seeds of each seed's
+    median, with their range, as summary.json holds them; the run of the figures quoted
+    after them as one sample, and the spread table's median column."""
+    s = json.loads((written / "summary.json").read_text())["part2"]
+    t = s["spread"]["step_time_p50_ms"]
+    assert t["min"] <= t["median"] <= t["max"] and t["min"] <= t["mean"] <= t["max"]
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = body_text(pdf)
+    n = s["spread"]["count"]
+    assert (f"Over {n} draws of the noise, a re-plan takes {t['median']:.2f} ms at the median, "
+            f"the median of the draws' own medians. Those range from {t['min']:.2f} to "
+            f"{t['max']:.2f} ms") in text
+    assert ("The run of the figures is one sample, timed on its own. Its re-plans take "
+            f"{s['mpc']['step_time_ms']['p50']:.2f} ms at the median") in text
+    assert f"{t['median']:.3f} ms" in text and f"{t['min']:.3f} ms" in text   # the table
+
+
+def test_part1s_reference_flight_sentence_follows_the_rk4_gap(written):
+    """The finer RK4 flight is said to stand for the continuous dynamics only where RK4 at
+    dt and at dt / 10 agree to a hundredth of Euler's deviation (Table 5's rows)."""
+    rows = {r["integrator"]: r for r in
+            json.loads((written / "summary.json").read_text())["part1"]["integrators"]}
+    close = rows["rk4"]["flown_deviation_m"] < 0.01 * rows["euler"]["flown_deviation_m"]
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = body_text(pdf)
+    assert ("So the finer flight is far closer to the continuous dynamics" in text) == close
+    assert "as close to the continuous dynamics as these plans need" not in text
+
+
+def test_part3s_clearance_figure_labels_the_part1_paths_entries_into_the_spheres(parts):
+    """Fig. 14 labels each closest approach inside a sphere with its clearance: for the
+    part-1 path, the negative ones of part3.part1_clearance_m, read from the figure."""
+    cfg, ps = parts
+    s = ps[2].summaries["part3"]
+    name, fig, caption = next(f for f in ps[2].figures if f[0] == "part3_safety")
+    labels = [[t.get_text() for t in ax.texts] for ax in fig.axes[:3]]
+    for said, c in zip(labels, s.part1_clearance_m):
+        if c < -5e-4:
+            assert f"{c:.3f} m" in said, (said, c)
+    every = [t for panel in labels for t in panel]
+    assert all(float(t.split()[0]) < 0 for t in every), every      # only those inside
+
+
+def test_the_robotarium_tables_and_captions_say_no_sentence_twice():
+    """The repeated-sentence check of the PDF reads only the quadrotor's sections; the
+    one-robot and the fleet sections share table code, so their captions and the fleet's
+    text are read here, filled as the report fills them: no sentence in two places."""
+    from types import SimpleNamespace
+
+    from robotarium_app.local import report as rr
+    run = SimpleNamespace(plan_iterations=3, min_obstacle_clearance_m=0.2, time_to_goals_s=1.0,
+                          safety_layer=None)
+    strings = []
+    for key, M in (("robotarium", 1), ("fleet", 20)):
+        t = rr.table(key, M, {"ff": run, "ffb": run})
+        strings += [t.caption, *t.header]
+        cfg = SimpleNamespace(fleet=SimpleNamespace(margin=0.2))
+        strings += list(rr.captions(key, M, cfg, 0.033, ("ff", "ffb")).values())
+        strings += rr.text(M, "consensus", runs=("ff", "ffb", "return")) + rr.discussion(
+            M, ("ff", "ffb", "return", "swap", "swap_certificates"))
+    sentences = [s for s in re.split(r"(?<=[.!?])\s+", " ".join(" ".join(strings).split()))
+                 if len(s) > 40]
+    repeated = {s for s in sentences if sentences.count(s) > 1}
+    assert not repeated, repeated
