@@ -793,9 +793,11 @@ def fitted_times(s: Part2Summary) -> str:
     """The trade-off's times against the line of the shrinking windows (`short_windows`):
     what that line gives the shortest and the longest window at the run's iterations per
     step (the median over a run, its last windows shrunk), and how far the runs are off it."""
-    w, rows = s.short_windows, s.tradeoff
-    same = [r for r in rows if r.iterations == s.iterations]
-    if not w or len(same) < 2:
+    w = s.short_windows
+    if not w:
+        return ""
+    same = [r for r in s.tradeoff if r.iterations == s.iterations]
+    if len(same) < 2:
         return ""
     N = w["shrink_from"] + s.horizon
     line = {r.horizon: fitted_median(w, r.horizon, N) for r in same}
