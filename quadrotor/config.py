@@ -7,7 +7,7 @@ refused with the key named; `appkit.settings`).
 
     [model]   rotation, integrator, dt, theta_max_deg
     [part1]   N, x0, goal, Q, R, Qf, method, max_iter, goal_tolerance
-    [part2]   horizon, iterations, shrink, disturbances, mass_scale, inertia_scale,
+    [part2]   horizon, iterations, cold_iterations, shrink, disturbances, mass_scale, inertia_scale,
               wind, noise_std, seed, estimate_mass, estimator_forgetting,
               max_failed_share, tradeoff_horizons, tradeoff_iterations
     [part3]   barrier, combine, alpha, method, regularization, max_iter, compare, mpc,
@@ -75,6 +75,9 @@ class Part1Config:
 class Part2Config:
     horizon: int = setting(100, "MPC window, steps", positive=True)
     iterations: int = setting(1, "DDP iterations per re-plan (warm started)", positive=True)
+    cold_iterations: int = setting(200, "iteration limit per re-plan of the cold-started MPC "
+                                   "run to convergence (the baseline of the warm start)",
+                                   positive=True)
     shrink: bool = setting(True, "the window shrinks onto tf in the last `horizon` steps")
     disturbances: bool = setting(True, "the plant differs from the model (below)")
     mass_scale: float = setting(1.1, "plant mass / model mass", positive=True)

@@ -136,6 +136,8 @@ class MPCStats:
     failures: int = 0
     failure_reasons: list = field(default_factory=list)
     failure_steps: list = field(default_factory=list)     # t of each failed re-plan
+    iterations: list = field(default_factory=list)        # DDP iterations of each re-plan
+    converged: int = 0                                    # re-plans that met a tolerance
 
 
 PRIOR_INV_MASS_SHARE = 0.2   # the estimate's prior std: on 1/m, this share of it
@@ -283,6 +285,8 @@ class RecursiveMPC:
         except InfeasibleStart as exc:     # a noisy measurement inside an obstacle, a blow-up
             res, failed = None, True
             reason = str(exc)
+        self.stats.iterations.append(res.iterations if res is not None else 0)
+        self.stats.converged += bool(res is not None and res.converged)
         if res is not None and options.check:    # checked once: later steps skip the check
             self.options = self.options.updated(check=False)
             self.barrier_options = self.barrier_options.updated(check=False)
@@ -319,6 +323,8 @@ class MPCSummary:
     estimated_force_N: list
     first_replan_failure_s: float | None = None     # when the first re-plan failed
     max_plan_distance_m: float | None = None        # largest distance from the part-1 plan
+    iterations: dict = None                         # DDP iterations per re-plan: p50, max
+    converged_share: float | None = None            # share of re-plans that converged
 
 
 @dataclass
@@ -354,7 +360,10 @@ class MPCRun:
             float(params.m), force.tolist(),
             self.controller.stats.failure_steps[0] * config.model.dt
             if self.controller.stats.failure_steps else None,
-            self.plan_distance())
+            self.plan_distance(),
+            {"p50": float(np.median(self.controller.stats.iterations)),
+             "max": int(max(self.controller.stats.iterations))},
+            self.controller.stats.converged / len(self.controller.stats.iterations))
 
     def plan_distance(self) -> float | None:
         """The largest distance of the true position from the part-1 plan's (m), over the

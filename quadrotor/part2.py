@@ -192,6 +192,8 @@ class Part2Summary:
     short_windows: dict = None              # Fig. 11's fast re-plans, in the shrunk windows
     mpc_rk4_plant: mpc.MPCSummary = None    # the same MPC on a plant stepped by RK4
     start_thrust: dict = None               # the MPC's mean thrust at step 0 and after
+    mpc_cold_converged: mpc.MPCSummary = None   # started cold, each re-plan run to convergence
+    cold_iterations: int = None             # its iteration limit per re-plan
 
 
 def check(config: Config):
@@ -234,6 +236,8 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
     plain = mpc.run_mpc(config, prob, plan, progress, estimate=False)
     runs["mpc_plain"] = (plain.X, plain.U)
     cold = mpc.run_mpc(config, prob, plan, progress, warm=False)
+    converge = replace(config, part2=replace(c, iterations=c.cold_iterations))
+    cold_full = mpc.run_mpc(converge, prob, plan, progress, warm=False)
     to_goal = replace(config, part2=replace(c, horizon=N, shrink=True))
     goal = mpc.run_mpc(to_goal, prob, plan, progress)
     runs["mpc_goal"] = (goal.X, goal.U)
@@ -258,7 +262,9 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                      else None, repeated, goal.summary(to_goal, prob.goal, N),
                      short_windows(m.controller.stats.step_time_s, c.horizon),
                      None if rk4 is None else rk4.summary(config, prob.goal, N),
-                     start_thrust(m.U, dt))
+                     start_thrust(m.U, dt),
+                     mpc_cold_converged=cold_full.summary(converge, prob.goal, N),
+                     cold_iterations=c.cold_iterations)
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
     for k, (X, U) in runs.items():
         arrays[f"X_{k}"], arrays[f"U_{k}"] = X, U
@@ -360,6 +366,8 @@ PARAMETERS = [   # Appendix A's rows of part 2
     ["$W_{lqr}$", "state weights of the time-varying LQR baseline (with part 1's $W_u$, $W_N$)",
      "{part2.tracking_Q}", "-"],
     ["$n_{it}$", "DDP iterations per re-plan", "{part2.iterations}", "-"],
+    ["", "iteration limit per re-plan of the cold start run to convergence",
+     "{part2.cold_iterations}", "-"],
     ["", "plant mass over the model's", "{part2.disturbances.mass_scale}", "-"],
     ["", "constant wind force", "({part2.disturbances.wind_N})", "N"],
     ["", "measurement noise (standard deviation) of position, velocity, angles, rates",
@@ -470,14 +478,23 @@ TABLES = [
           label="part2_runs"),
     Table("The offset-free MPC in numbers. The real-time factor is the simulated time over "
           "the wall time of the whole loop, which holds the re-plans, the estimator, the plant "
-          "simulation and the bookkeeping. A failed re-plan keeps the previous policy.",
+          "simulation and the bookkeeping. A failed re-plan keeps the previous policy. The "
+          "last two rows are the same MPC started cold at every step, each re-plan iterated "
+          "until it converges.",
           ["quantity", "value"], [
         ["time per re-plan", "median {part2.mpc.step_time_ms.p50:.2f} ms, 99th percentile "
          "{part2.mpc.step_time_ms.p99:.2f} ms, largest {part2.mpc.step_time_ms.max:.2f} ms"],
         ["real-time factor", "{part2.mpc.realtime_factor:.1f}"],
         ["failed re-plans", "{part2.mpc.replan_failures}"],
         ["estimated mass", "{part2.mpc.estimated_mass_kg:.4f} kg"],
-        ["estimated force", "({part2.mpc.estimated_force_N:.3f}) N"]], label="mpc_numbers"),
+        ["estimated force", "({part2.mpc.estimated_force_N:.3f}) N"],
+        ["cold started, run to convergence: iterations per re-plan",
+         "median {part2.mpc_cold_converged.iterations.p50:.3g}, largest "
+         "{part2.mpc_cold_converged.iterations.max}"],
+        ["cold started, run to convergence: time per re-plan",
+         "median {part2.mpc_cold_converged.step_time_ms.p50:.2f} ms, 99th percentile "
+         "{part2.mpc_cold_converged.step_time_ms.p99:.2f} ms, largest "
+         "{part2.mpc_cold_converged.step_time_ms.max:.2f} ms"]], label="mpc_numbers"),
 ]
 
 def tables(s: Part2Summary) -> list:
@@ -723,13 +740,35 @@ def warm_discussion(s: Part2Summary) -> list:
                     + (" The hover guess, flown from the measured state, leaves the model's "
                        "domain within the window." if blown else ""))
     p_cold, p_warm = cold.step_time_ms["p50"], warm.step_time_ms["p50"]
-    said.append("A cold re-plan takes about as long as a warm one, "
-                "{part2.mpc_cold.step_time_ms.p50:.2f} ms at the median ([#tab:mpc_numbers] "
-                "for the warm). So warm starting makes the one iteration's plan good, not the "
-                "iteration faster."
+    said.append("A cold re-plan of one iteration takes about as long as a warm one, "
+                "{part2.mpc_cold.step_time_ms.p50:.2f} ms at the median."
                 if abs(p_cold - p_warm) <= 0.2 * p_warm else
-                "A cold re-plan takes {part2.mpc_cold.step_time_ms.p50:.2f} ms at the median, "
-                "against {part2.mpc.step_time_ms.p50:.2f} ms for a warm one.")
+                "A cold re-plan of one iteration takes {part2.mpc_cold.step_time_ms.p50:.2f} ms "
+                "at the median.")
+    full = s.mpc_cold_converged
+    if full is not None:
+        share = full.converged_share
+        said.append(
+            "Run to convergence instead, with up to {part2.cold_iterations:#iteration} "
+            "each, the cold re-plans make the comparison of equal plans. "
+            + ("Every one converges" if share == 1 else
+               f"{100 * share:.0f} % of them converge")
+            + " in a median of {part2.mpc_cold_converged.iterations.p50:.3g} "
+            + ("iteration" if full.iterations["p50"] == 1 else "iterations")
+            + " and at most {part2.mpc_cold_converged.iterations.max}.")
+        if full.diverged_at_s is not None:
+            said.append("It still diverges, at {part2.mpc_cold_converged.diverged_at_s:.2f} s.")
+        else:
+            close = full.final_position_error_m <= 1.1 * warm.final_position_error_m
+            said.append("It ends {part2.mpc_cold_converged.final_position_error_m:.3cm} from "
+                        "the goal, " + ("as close as" if close else "against")
+                        + " the warm start's {part2.mpc.final_position_error_m:.3cm}.")
+        ratio = full.step_time_ms["p50"] / p_warm
+        said.append("Its re-plans take {part2.mpc_cold_converged.step_time_ms.p50:.2f} ms at "
+                    f"the median, {ratio:.1f} times as long as a warm re-plan of one "
+                    "iteration ([#tab:mpc_numbers]). So the warm start saves "
+                    + ("the iterations a cold re-plan needs to converge, and their time."
+                       if ratio > 1.2 else "little time here."))
     return [" ".join(said)]
 
 

@@ -918,3 +918,26 @@ def test_the_robotarium_tables_and_captions_say_no_sentence_twice():
                  if len(s) > 40]
     repeated = {s for s in sentences if sentences.count(s) > 1}
     assert not repeated, repeated
+
+
+def test_part2s_cold_start_run_to_convergence_is_its_run(written):
+    """The warm/cold paragraph's cold start run to convergence: its iterations per re-plan
+    (median, largest) within the limit, its final error and its median re-plan time against
+    the warm one-iteration MPC's, as summary.json holds them."""
+    s = json.loads((written / "summary.json").read_text())["part2"]
+    full, warm = s["mpc_cold_converged"], s["mpc"]
+    assert full["iterations"]["max"] <= s["cold_iterations"]
+    assert warm["iterations"]["max"] == s["iterations"]
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = body_text(pdf)
+    its = full["iterations"]
+    assert (f"in a median of {its['p50']:.3g} "
+            f"{'iteration' if its['p50'] == 1 else 'iterations'} and at most {its['max']}."
+            ) in text
+    if full["diverged_at_s"] is None:
+        assert (f"It ends {100 * full['final_position_error_m']:.3f} cm from the goal"
+                in text)
+    ratio = full["step_time_ms"]["p50"] / warm["step_time_ms"]["p50"]
+    assert (f"Its re-plans take {full['step_time_ms']['p50']:.2f} ms at the median, "
+            f"{ratio:.1f} times as long as a warm re-plan of one iteration") in text
+    assert (f"median {its['p50']:.3g}, largest {its['max']}" in text)
