@@ -160,6 +160,16 @@ def build(run) -> Path:
         def para(template, style="body"):
             return maths.paragraph(quote.format(template), st[style])
 
+        def paras(templates) -> list:
+            """The paragraphs of `templates`, a short lead-in (at most LEAD_IN_CHARS: a
+            longer one may break) kept on the page of the displayed equation after it."""
+            out = [para(t) for t in templates]
+            for p, t, after in zip(out, templates, templates[1:]):
+                if after.strip().startswith("$$") and not t.strip().startswith("$$") \
+                        and len(t) <= LEAD_IN_CHARS:
+                    p.keepWithNext = 1          # the document keeps it with the equation
+            return out
+
         story = _cover(cfg, st, width)
         toc = TableOfContents()
         toc.levelStyles = [st["toc1"], st["toc2"]]
@@ -170,7 +180,7 @@ def build(run) -> Path:
         def section(number: str, heading, sec):
             nonlocal story
             story += [CondPageBreak(0.3 * frame_h), _heading(heading, st["h1"], 0)]
-            story += [para(t) for t in sec.get("text", [])]
+            story += paras(sec.get("text", []))
             where[number] = ([], [])
             for table in sec.get("tables", []):
                 counters["table"] += 1
@@ -178,7 +188,7 @@ def build(run) -> Path:
                 story += _table(table, quote, counters["table"], st, width, maths)
             if sec.get("discussion"):
                 story.append(_heading(f"{number}.1 Results", st["h2"], None))   # not listed
-                story += [para(t) for t in sec["discussion"]]
+                story += paras(sec["discussion"])
             for fig in sec.get("figures", []):
                 png = _staged_or_committed(run, fig["png"])
                 if png is None:
@@ -204,6 +214,8 @@ def build(run) -> Path:
         doc.multiBuild(story)
     return path
 
+
+LEAD_IN_CHARS = 300    # a paragraph this short is kept on the page of the equation it leads into
 
 # A number in e-notation ("4.9e+04", "1e-06"): printed as 4.9×10^4, 10^-6 a superscript.
 SCIENTIFIC = re.compile(r"(?<![\w.])(\d+(?:\.\d+)?)e([+-]?)0*(\d+)(?!\w|\.\d)")
@@ -295,7 +307,7 @@ class _Maths:
     def paragraph(self, text: str, style):
         """A Paragraph (or a displayed equation, "$$...$$(n)" numbered n at the right) of
         `text`, its maths typeset."""
-        from reportlab.platypus import Image, KeepTogether, Paragraph, Spacer
+        from reportlab.platypus import Image, Paragraph
         from reportlab.platypus import Table as RLTable
         t = text.strip()
         shown = DISPLAYED.match(t)
@@ -310,7 +322,10 @@ class _Maths:
                           ("VALIGN", (0, 0), (-1, -1), "MIDDLE"),
                           ("LEFTPADDING", (0, 0), (-1, -1), 0),
                           ("RIGHTPADDING", (0, 0), (-1, -1), 0)])
-            return KeepTogether([Spacer(1, 2), row, Spacer(1, style.spaceAfter + 2)])
+            # a flowable of its own, not a KeepTogether (one row never splits), so that a
+            # lead-in's keepWithNext can keep it on the lead-in's page
+            row.spaceBefore, row.spaceAfter = 2, style.spaceAfter + 2
+            return row
         out = []
         for i, part in enumerate(MATHS.split(text)):
             if i % 2 == 0:
@@ -433,7 +448,7 @@ def _widths(cells, quote, st, width) -> list:
     """Column widths that fill `width`: each column at least as wide as its longest word
     (no word broken), the rest shared in proportion to how much wider its longest cell is."""
     from reportlab.pdfbase.pdfmetrics import stringWidth
-    pad = 6.0
+    pad = 12.5       # the cells' left and right padding, 6 each, and a hair
 
     def size(text, bold):
         style = st["cellhead" if bold else "cell"]
@@ -586,13 +601,16 @@ def _appendix(secs, summary, st, width, frame_h, letters):
         story += [Spacer(1, 12), _heading(f"Appendix {next(letters)}. How to reproduce",
                                           st["h1"], 0),
                   Paragraph("From the project's folder, on a machine with Python 3.11 or "
-                            "later, these commands wrote the results of this report (make "
-                            "demo runs them, after setting up the environment), each with "
-                            "the apps' default settings except where its options change them; "
-                            "every setting's value is saved with the results:", st["body"])]
+                            "later, these commands wrote the results of this report. Each ran "
+                            "with the apps' default settings except where its options change "
+                            "them, and saved the value of every setting with the results.",
+                            st["body"])]
         for r in runs.values():
             story.append(Paragraph(f"<font face='Courier'>{escape(r.get('command', '?'))}"
                                    f"</font>", st["body"]))
+        story += [Paragraph("One command sets up the environment and runs them all:",
+                            st["body"]),
+                  Paragraph("<font face='Courier'>make demo</font>", st["body"])]
         versions = {}
         for r in runs.values():
             versions.update(r.get("versions", {}))

@@ -75,11 +75,12 @@ COST_AND_DDP = [
     None,                                 # the integration scheme's equation
     "The plan minimizes, from the start ({part1.problem.x0}) m at rest to the goal "
     "$x_g$ at ({part1.problem.goal}) m at rest,",
-    "$$J = \\sum_{t=0}^{N-1} \\left[\\frac{1}{2}\\|u_t - u_h\\|^2_{W_u} + \\frac{1}{2}"
+    "$$J = \\sum_{t=0}^{N-1} \\left[\\frac{1}{2}\\|u_t - u_h \\mathbf{1}\\|^2_{W_u} + \\frac{1}{2}"
     "\\|x_t - x_g\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x_N - x_g\\|^2_{W_N}$$ #cost",
     "Here $W_u$, $W_x$ and $W_N$ are diagonal weights, and $\\|\\cdot\\|^2_M$ is the "
     "quadratic form of $M$. The control reference is the hover thrust $u_h = m g / 4$ = "
-    "{part1.problem.hover_thrust_N:.4f} N per rotor. The first guess is hover thrust at every "
+    "{part1.problem.hover_thrust_N:.4f} N on every rotor, with $\\mathbf{1}$ = (1, 1, 1, 1) "
+    "the ones vector. The first guess is hover thrust at every "
     "step.",
     "Each DDP iteration [@jacobson1970] expands the cost-to-go to second order along the "
     "current trajectory $(\\bar x_t, \\bar u_t)$. The backward pass starts from "

@@ -310,8 +310,8 @@ def integrator_discussion(rows: list, main: str = "euler") -> list:
     # Euler's plan strays, the finer flight stands for the continuous dynamics
     close = rows[k]["flown_deviation_m"] < 0.01 * rows[e]["flown_deviation_m"]
     converged = (" That last distance is RK4 against itself at a step "
-                 f"{FLOWN_SUBSTEPS} times finer. So the finer flight is far closer to the "
-                 "continuous dynamics than the distance by which explicit Euler's plan "
+                 f"{FLOWN_SUBSTEPS} times finer. So RK4 at the finer step matches the "
+                 "continuous dynamics to within far less than explicit Euler's plan "
                  "strays." if close else "")
     return [f"[#tab:integrators] plans part 1 again on three discretizations of $F$, each "
             f"holding the thrust over its step. The first is explicit Euler{cite('euler')}. "
@@ -366,8 +366,8 @@ def weight_table(rows: list) -> Table:
               f"{q}{i}.tilted_from_s:.2s}}", f"{q}{i}.tilt_peak_deg:.1f}}"]
              for i, r in enumerate(rows)]
     return Table("Part 1 under other weights: iterations, final errors, the thrust effort "
-                 "$\\Sigma_t \\frac{1}{2}\\|u_t - u_h\\|^2_{W_u}$ (the thrust term of $J$ "
-                 "alone, without the running state term of the rows with a $W_x$), "
+                 "$\\Sigma_t \\frac{1}{2}\\|u_t - u_h \\mathbf{1}\\|^2_{W_u}$ (the thrust term "
+                 "of $J$ alone, without the running state term of the rows with a $W_x$), "
                  f"when the thrust first tilts more than {TILT_SAID_DEG:g} degrees and its "
                  "largest tilt", ["weights", "iterations", "final error", "final speed",
                                   "effort", "tilts from (s)", "largest tilt (deg)"], cells,
@@ -682,6 +682,11 @@ def limits(config: Config) -> list:
             "error its feedback (or a re-plan) must take up."]
 
 
+# the units of a state weight, block by block of the state (position, velocity, angles,
+# rates), so that each term of the cost has none
+STATE_WEIGHT_UNITS = "1/m$^2$, s$^2$/m$^2$, 1/rad$^2$, s$^2$/rad$^2$ by blocks of three"
+
+
 def parameters() -> list:
     """Appendix A's rows of part 1: the model, the task, the cost and the solver (its
     thresholds are core_ddp.Options' defaults, as the method states them)."""
@@ -699,9 +704,10 @@ def parameters() -> list:
         ["$x_0$, $x_g$", "start and goal states, at rest: their positions (every other "
          "entry 0)",
          "({part1.problem.x0}), ({part1.problem.goal})", "m"],
-        ["$W_x$", "running state weights (diagonal)", "{part1.problem.Q}", "-"],
+        ["$W_x$", "running state weights (diagonal)", "{part1.problem.Q}", STATE_WEIGHT_UNITS],
         ["$W_u$", "control weights (diagonal)", "{part1.problem.R}", "1/N$^2$"],
-        ["$W_N$", "terminal state weights (diagonal)", "{part1.problem.Qf}", "-"],
+        ["$W_N$", "terminal state weights (diagonal)", "{part1.problem.Qf}",
+         STATE_WEIGHT_UNITS],
         ["$u_h$", "hover thrust per rotor", "{part1.problem.hover_thrust_N:.4f}", "N"],
         ["$\\underline{\\lambda}$", "smallest accepted eigenvalue of $Q^\\mu_{uu}$", tex(o.xi),
          "-"],

@@ -22,7 +22,7 @@ from core_ddp import check_memory
 from . import animation, mpc, plots, tradeoff
 from . import model as quad
 from .config import Config
-from .part1 import Part1Result, final_errors, missed
+from .part1 import STATE_WEIGHT_UNITS, Part1Result, final_errors, missed
 
 
 @dataclass
@@ -364,7 +364,7 @@ LIMITS = [   # what part 2's results do not show, for the Conclusion
 PARAMETERS = [   # Appendix A's rows of part 2
     ["$H$", "MPC window", "{part2.horizon}", "steps"],
     ["$W_{lqr}$", "state weights of the time-varying LQR baseline (with part 1's $W_u$, $W_N$)",
-     "{part2.tracking_Q}", "-"],
+     "{part2.tracking_Q}", STATE_WEIGHT_UNITS],
     ["$n_{it}$", "DDP iterations per re-plan", "{part2.iterations}", "-"],
     ["", "iteration limit per re-plan of the cold start run to convergence",
      "{part2.cold_iterations}", "-"],
@@ -400,7 +400,7 @@ TEXT = [
     "step j = 0, ..., $H_t$ is the plant's step t + j. Its states and controls are "
     "$x^t_j$ and $u^t_j$, and its first state is the measured $x^t_0 = \\hat x_t$. With "
     "part 1's weights, the window minimizes",
-    "$$J_t = \\sum_{j=0}^{H_t-1} \\left[\\frac{1}{2}\\|u^t_j - \\hat u_h\\|^2_{W_u} + "
+    "$$J_t = \\sum_{j=0}^{H_t-1} \\left[\\frac{1}{2}\\|u^t_j - \\hat u_h \\mathbf{1}\\|^2_{W_u} + "
     "\\frac{1}{2}\\|x^t_j - x^\\star_{t+H_t}\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x^t_{H_t} - "
     "x^\\star_{t+H_t}\\|^2_{W_N}, \\qquad x^t_0 = \\hat x_t$$ #mpccost",
     "The window's model uses the estimated mass $\\hat m$ and force $\\hat f_e$ defined "
@@ -541,8 +541,8 @@ DISCUSSION = [
     "The plan's own DDP gains do not save it. With $W_x = 0$ the running cost does not "
     "penalize leaving the path. So the gains are weak until the terminal cost takes over "
     "near $t_f$ ([#fig:part1_gains]). They are also the gains of the nominal model, "
-    "linearized along a path that the disturbed plant leaves. The run tilts, the correction "
-    "comes late and too large. Its pitch $|\\theta|$ passes $\\theta_{max}$, out of the "
+    "linearized along a path that the disturbed plant leaves. The run tilts. The correction "
+    "comes late and is too large. Its pitch $|\\theta|$ passes $\\theta_{max}$, out of the "
     "model's domain, at {part2.feedback.diverged_at_s:.2f} s.",
 ]
 
@@ -567,8 +567,7 @@ TIMING = {   # the re-plan time: over the seeds where they ran (one run is one s
           "{part2.spread.step_time_p50_ms.median:.2f} ms at the median, the median of the "
           "draws' own medians. Those range from {part2.spread.step_time_p50_ms.min:.2f} to "
           "{part2.spread.step_time_p50_ms.max:.2f} ms, against a real-time budget of BUDGET "
-          "ms for one step. The run of the figures is one sample, timed on its own. Its "
-          "re-plans take {part2.mpc.step_time_ms.p50:.2f} ms at the median "
+          "ms for one step. The run of the figures is one sample, timed on its own "
           "([#fig:part2_step_times]).",
     False: "A re-plan takes {part2.mpc.step_time_ms.p50:.2f} ms at the median, against a "
            "real-time budget of BUDGET ms for one step ([#fig:part2_step_times]).",
@@ -662,9 +661,9 @@ def rk4_plant_discussion(s: Part2Summary) -> list:
             "approximates the continuous dynamics. A plant stepped by RK4 stands for those "
             "dynamics. On it, the same "
             "offset-free MPC ends {part2.mpc_rk4_plant.final_position_error_m:.3cm} from the "
-            "goal, " + ("within twice its miss on the Euler plant. The estimate takes up the "
-                        "discretization's error along with the mass and the wind." if close
-                        else "more than twice its miss on the Euler plant.")]
+            f"goal, {r.final_position_error_m / m.final_position_error_m:.2f} times its miss on "
+            "the Euler plant." + (" The estimate takes up the discretization's error along "
+                                  "with the mass and the wind." if close else "")]
 
 
 def short_window_discussion(s: Part2Summary) -> list:
@@ -940,7 +939,7 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
     ]
     if s.tradeoff:
         out.append(plots.tradeoff(s.tradeoff, s.horizon, s.iterations,
-                                  "Part 2: window against iterations per step",
+                                  "Part 2: final distance against time per re-plan",
                                   "part2_tradeoff", "Final distance to the goal against the "
                                   "median time per re-plan, for the offset-free MPC on the "
                                   "disturbed plant. Each label gives the window in steps, and "

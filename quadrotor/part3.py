@@ -26,7 +26,7 @@ from core_ddp import (
 )
 from core_ddp.backward import backward_pass
 from core_ddp.barrier import BARRIERS, COMBINES
-from core_ddp.options import Options
+from core_ddp.options import ALOptions, Options
 from core_ddp.rollout import rollout
 from core_ddp.solver import _Mu, expand, in_words
 
@@ -178,6 +178,7 @@ class Part3Summary:
     variants: list | None = omit_if_none()
     alphas: list | None = omit_if_none()     # [AlphaRow]: the weight's effect
     routes: list | None = omit_if_none()     # [Route]: barrier states against constraints
+    constrained_options: dict | None = omit_if_none()   # the constrained solves' AL schedule
 
 
 @dataclass
@@ -203,6 +204,10 @@ class Route:
     solve_time_s: float
 
 
+AL_OPTIONS = ALOptions()     # the constrained solves' outer loop: the solver's defaults
+AL_QUOTED = ("rho_init", "rho_factor", "progress", "tol_violation", "max_outer")
+
+
 def solve_routes(prob: Problem, main: BarrierSolve) -> tuple[list, Result]:
     """The constrained problem h_i(x_k) >= 0 (k = 1..N, no barrier) by the augmented-
     Lagrangian DDP, from hover and from the barrier-state path, beside the barrier-state
@@ -214,7 +219,7 @@ def solve_routes(prob: Problem, main: BarrierSolve) -> tuple[list, Result]:
     first = None
     for start, U0 in (("hover", prob.U0), ("the barrier-state path", res.U)):
         r = solve_constrained(prob.dynamics, prob.cost, prob.x0, U0,
-                              state_constraints=safety_functions())
+                              state_constraints=safety_functions(), al=AL_OPTIONS)
         first = first or r
         touching = [0.0 if abs(v) < 1e-6 else v for v in clearance(r.X)]   # to tolerance
         rows.append(Route("constraints", start, float(r.cost), touching, r.iterations,
@@ -322,6 +327,7 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
     constrained = None
     if c.constrained:
         s.routes, constrained = solve_routes(prob, main)
+        s.constrained_options = {k: getattr(AL_OPTIONS, k) for k in AL_QUOTED}
         arrays["trajectory_part3_constrained.npz"] = dict(t=prob.t, X=constrained.X,
                                                            U=constrained.U)
     out = [n for n in notes if n] + lines(s)
@@ -542,9 +548,10 @@ def convergence_caption(shown: dict, regularization: dict = None) -> str:
             f"accepted step size; {kinds}.")
     regularization = {k: v for k, v in (regularization or {}).items() if k in shown}
     if len(set(regularization.values())) > 1:
-        said += " The solves' $\\mu$ are of two kinds: " + ", ".join(
-            f"{plots.label(k)} ran with {REGULARIZATION_WORDS[v]}"
-            for k, v in regularization.items()) + "."
+        said += " The solves' $\\mu$ are of two kinds." + "".join(
+            f" {REGULARIZATION_WORDS[v][0].upper()}{REGULARIZATION_WORDS[v][1:]} is used for "
+            f"{'; '.join(plots.label(k) for k, w in regularization.items() if w == v)}."
+            for v in dict.fromkeys(regularization.values()))
     return said
 
 
@@ -621,7 +628,7 @@ def regularization_sentence(s: Part3Summary) -> str:
              "full pass that needs the regularization.")
     return ("The regularization does its work at the start, as the lower panel of "
             "[#fig:part3_convergence] shows. In the first iteration, the backward passes find "
-            "no positive-definite $Q_{uu}$ until $\\mu$ reaches {part3.mu_peak:.2g}. From "
+            "no positive-definite $Q^\\mu_{uu}$ until $\\mu$ reaches {part3.mu_peak:.2g}. From "
             f"there, $\\mu$ decays by the schedule's factor. {again} {zero}{cause}"
             f"{first_step_sentence(p)}")
 
@@ -751,14 +758,23 @@ def route_discussion(s: Part3Summary) -> list:
         "ALTRO [@howell2019], solves it. Each DDP solve minimizes part 1's cost plus "
         "one term per constraint. That term is the augmented Lagrangian of $h \\geq 0$, with "
         "the multiplier $\\nu$ and the penalty $\\sigma$. After each solve the multiplier is "
-        "updated. The term and the update are",
-        "$$\\frac{1}{2\\sigma}\\left(\\max(0, \\nu - \\sigma h)^2 - \\nu^2\\right), \\qquad "
-        "\\nu \\leftarrow \\max(0, \\nu - \\sigma h)$$ #augmented",
-        "and $\\sigma$ grows unless the largest violation has fallen enough. [#tab:routes] "
+        "updated. The term $\\psi$ and the update are",
+        "$$\\psi(h; \\nu, \\sigma) = \\frac{1}{2\\sigma}\\left(\\max(0, \\nu - \\sigma h)^2 - "
+        "\\nu^2\\right), \\qquad \\nu \\leftarrow \\max(0, \\nu - \\sigma h)$$ #augmented",
+        "Let $v_k$ be the largest violation $\\max_j \\max(0, -h_j)$ after solve k, with "
+        "$v_0 = \\infty$. The penalty starts at $\\sigma_0$ and is updated after each solve by",
+        "$$\\sigma \\leftarrow \\kappa \\sigma \\quad \\mathrm{if} \\quad v_k > \\max(\\tau, "
+        "p\\, v_{k-1}), \\qquad \\mathrm{else} \\quad \\sigma \\leftarrow \\sigma$$ #penalty",
+        "The solver's defaults set $\\sigma_0$ = {part3.constrained_options.rho_init:g}, "
+        "$\\kappa$ = {part3.constrained_options.rho_factor:g}, $p$ = "
+        "{part3.constrained_options.progress:g} and $\\tau$ = "
+        "{part3.constrained_options.tol_violation:g} m$^2$. The solves stop when $v_k \\leq "
+        "\\tau$, or after {part3.constrained_options.max_outer} solves. [#tab:routes] "
         "compares the routes. Started from the barrier-state path, the constrained solve "
         "keeps that path's side of the spheres and reaches that side's constrained optimum. "
         + ("The barrier-state path costs more than that optimum. The difference is the "
-           "margin the barrier keeps. " if dbas.part1_cost > warm.part1_cost else "")
+           "price of the room the barrier keeps from the spheres. "
+           if dbas.part1_cost > warm.part1_cost else "")
         + f"From the hover guess, the constrained solve ends at {side}. The constrained "
         "paths touch a sphere, with a clearance of zero to the tolerance. "
         + ("The barrier-state path keeps room from every sphere, as its row of [#tab:routes] "

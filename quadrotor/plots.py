@@ -417,8 +417,9 @@ def convergence(results: dict, title, name, caption=""):
         axes[2].yaxis.set_minor_formatter(NullFormatter())
     else:
         passes = sum(r.gauss_newton for res in results.values() for r in res.log)
-        axes[1].set_title(r"$\mu$ stayed zero: every $Q_{uu}$ was positive definite"
-                          if passes == 0 else r"$\mu$ stayed zero")     # the crosses: GN
+        caption += (" The regularization $\\mu$ stayed zero in every pass"   # the crosses: GN
+                    + (", every $Q_{uu}$ positive definite" if passes == 0 else "")
+                    + ", so it has no panel.")
     axes[-1].set_xlabel("iteration")
     for ax in axes:
         ax.grid(alpha=0.3, which="both")
@@ -540,13 +541,13 @@ def safety(t, runs: dict, spheres, title, name, caption=""):
             closest.append((d[k], t[k], key))
         # symmetric log: linear within SAFETY_LINEAR_M of the surface, logarithmic beyond
         # it, so that centimeters inside and meters of approach both read
-        ax.set_yscale("symlog", linthresh=SAFETY_LINEAR_M, linscale=2.0)
+        ax.set_yscale("symlog", linthresh=SAFETY_LINEAR_M, linscale=0.6)
         lo = min(ax.get_ylim()[0], -0.3)
         ax.axhspan(lo, 0.0, color=OBSTACLE, alpha=0.3)
         ax.set_ylim(lo, None)
         top = ax.get_ylim()[1]
-        ax.set_yticks([v for v in (-1.0, 0.0, 0.5, 1.0, 10.0)
-                       if lo <= v <= top])                       # every tick labelled
+        ax.set_yticks([v for v in (-1.0, 0.0, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
+                       if lo <= v <= top])          # every tick labelled, the log part too
         ax.yaxis.set_minor_locator(plt.NullLocator())
         ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.axhline(0.0, color="k", lw=1)

@@ -515,8 +515,9 @@ def test_part2s_goal_aimed_mpc_sentence_is_its_run(written):
     r = s["mpc_rk4_plant"]                      # and the plant stepped by RK4
     twice = r["final_position_error_m"] <= 2 * m["final_position_error_m"]
     assert (f"the same offset-free MPC ends {100 * r['final_position_error_m']:.3f} cm from "
-            f"the goal, " + ("within" if twice else "more than") + " twice its miss on the "
-            "Euler plant.") in text
+            f"the goal, {r['final_position_error_m'] / m['final_position_error_m']:.2f} times "
+            "its miss on the Euler plant.") in text
+    assert ("The estimate takes up the discretization's error" in text) == twice
     with np.load(written / "trajectory_part2.npz") as z:
         X, P = z["X_mpc_goal"], z["X_plan"]
     far = np.linalg.norm(X[:, :3] - P[: len(X), :3], axis=1).max()
@@ -866,8 +867,8 @@ def test_part2s_headline_replan_time_is_the_seeds_median_and_range(written):
     assert (f"Over {n} draws of the noise, a re-plan takes {t['median']:.2f} ms at the median, "
             f"the median of the draws' own medians. Those range from {t['min']:.2f} to "
             f"{t['max']:.2f} ms") in text
-    assert ("The run of the figures is one sample, timed on its own. Its re-plans take "
-            f"{s['mpc']['step_time_ms']['p50']:.2f} ms at the median") in text
+    assert "The run of the figures is one sample, timed on its own (Figure" in text
+    assert "timed on its own. Its re-plans take" not in text      # its median: Table 8
     assert f"{t['median']:.3f} ms" in text and f"{t['min']:.3f} ms" in text   # the table
 
 
@@ -879,7 +880,8 @@ def test_part1s_reference_flight_sentence_follows_the_rk4_gap(written):
     close = rows["rk4"]["flown_deviation_m"] < 0.01 * rows["euler"]["flown_deviation_m"]
     with pdfplumber.open(written / "report.pdf") as pdf:
         text = body_text(pdf)
-    assert ("So the finer flight is far closer to the continuous dynamics" in text) == close
+    assert ("So RK4 at the finer step matches the continuous dynamics to within far less "
+            "than explicit Euler's plan strays." in text) == close
     assert "as close to the continuous dynamics as these plans need" not in text
 
 

@@ -33,7 +33,7 @@ MANY = {"independent": "each planned alone (ffb)",
         "ff": "planned together (ff)",
         "ffb": "planned together (ffb)",
         "return": "planned together, drive back",
-        "certificates": "barrier certificates (no obstacle)",
+        "certificates": "barrier certificates, obstacle not modelled",
         "swap": "swap, planned together (ffb)",
         "swap_certificates": "swap, barrier certificates"}
 COLORS = {"ff": "#a50f15", "ffb": "#006d2c", "return": "#3182bd", "independent": "#fd8d3c",

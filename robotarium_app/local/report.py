@@ -22,12 +22,14 @@ ONE_ROBOT = [
     "\\Omega_L)$$ #wheels",
     "with the heading $\\psi$. The wheel radius $r_w$ = {robotarium.model.wheel_radius_m} "
     "m, the axle length $L$ = {robotarium.model.axle_length_m} m and the step $\\Delta t$ = "
-    "{robotarium.model.time_step_s} s are the constants of the simulator the testbed runs, "
-    "Robotarium 2.1.0. The program turns the wheel speeds into $(v, \\omega)$ by "
-    "[#wheels], with this $L$, and sends $(v, \\omega)$. Every wheel speed in this section "
-    "is such a command. The simulator turns each command back into wheel speeds with its own "
-    "axle, clips those at the limit, and moves the robot by the result. In the "
-    "simulator's 2020 release, used here, that axle is 0.105 m. So the axle changes how "
+    "{robotarium.model.time_step_s} s are those of Robotarium 2.1.0, the version the "
+    "testbed runs. The runs of this report are in the Robotarium's Python simulator as the "
+    "package registry ships it, its 2020 release (its package is listed with the versions "
+    "of the last appendix). The program plans and tracks in wheel speeds. It turns them "
+    "into $(v, \\omega)$ by [#wheels], with the testbed's $L$, and sends $(v, \\omega)$. "
+    "The simulator turns each command back into wheel speeds with its own axle, "
+    "{robotarium.model.simulator_axle_length_m} m in its 2020 release, clips those at the "
+    "limit, and moves the robot by the result. So the axle changes how "
     "the robot moves only where it clips a wheel speed, which the simulator also counts "
     "as an actuator error. The wheel-speed limit, {robotarium.model.wheel_limit_radps} "
     "rad/s, is a box on the controls, handled by "
@@ -68,8 +70,8 @@ ONE_ROBOT = [
     "-\\left[(Q^\\mu_{uu})_{\\mathrm{free}}\\right]^{-1} "
     "Q^\\mu_{ux,\\mathrm{free}}, \\qquad K_t^{\\mathrm{clamped}} = 0$$ #boxqp",
     "Here $\\Omega_{plan}$ is the planning limit. A wheel is free where $k_t$ leaves it off "
-    "its bounds. It is clamped where $k_t$ holds it at a bound. The mark free or clamped "
-    "keeps the rows and columns of those wheels.",
+    "its bounds. It is clamped where $k_t$ holds it at a bound. The subscript free selects "
+    "the rows and columns of the free wheels.",
     "The sheet asks for two experiments. Feed-forward only (ff) replays the planned wheel "
     "speeds $\\bar u_t$. Feed-forward plus feedback (ffb) adds the DDP gains:",
     "$$u_t = \\mathrm{clip}\\left(\\bar u_t + K_t\\,(\\xi_t - \\bar \\xi_t),\\ "
@@ -139,7 +141,10 @@ FLEET = [
     "pair more than {fleet.margin_m} m apart. A plan whose robots start closer first takes "
     "them apart. The cost takes each robot to its goal in N = {fleet.plan.N} steps "
     "({fleet.plan.horizon_s:.1f} s).",
-    "On the robots, a safety layer filters every experiment's commands. It acts where the "
+    "On the robots, a safety layer filters the commands of the uploaded program's "
+    "experiments, the runs planned together (ff and ffb) and the drive back. The other runs "
+    "are comparisons in the simulator alone, without the layer, which the table marks by a "
+    "dash in its column. The layer acts where the "
     f"commands would bring two robots' centers within {100 * (SEPARATION - 2 * PROJECTION):.0f}"
     " cm of each other, or a robot to the arena's edge or onto the obstacle. There a small QP "
     "changes the commands as little as it can, within the wheel-speed limit. The QP is a "
@@ -233,12 +238,16 @@ REFERENCES = {
 def parameters(key: str) -> list:
     """Appendix A's rows of a session: the unicycle."""
     return [["$r_w$", "wheel radius", f"{{{key}.model.wheel_radius_m}}", "m"],
-            ["$L$", "axle length", f"{{{key}.model.axle_length_m}}", "m"],
+            ["$L$", "axle length (Robotarium 2.1.0, the testbed's; used to plan and to "
+             "send the commands)", f"{{{key}.model.axle_length_m}}", "m"],
+            ["", "the simulator's own axle length (its 2020 release; used to move the "
+             "robot)", f"{{{key}.model.simulator_axle_length_m}}", "m"],
             ["$\\Delta t$", "the simulator's step", f"{{{key}.model.time_step_s}}", "s"],
             ["$\\Omega_{max}$", "wheel-speed limit", f"{{{key}.model.wheel_limit_radps}}",
              "rad/s"],
-            ["$\\Omega_{plan}$", "planning limit on the wheel speeds, as a share of "
-             "$\\Omega_{max}$", f"{{{key}.plan.wheel_margin}}", "-"],
+            ["$\\Omega_{plan}$", "planning limit on the wheel speeds, "
+             f"{{{key}.plan.wheel_margin:.0%}} of $\\Omega_{{max}}$",
+             f"{{{key}.model.plan_limit_radps:.4g}}", "rad/s"],
             ["$\\rho_r$", "robot radius", f"{{{key}.model.robot_radius_m}}", "m"],
             ["$\\Delta_w$, $\\Delta_o$", "clearances kept from the walls and the obstacle, beyond "
              "$\\rho_r$", f"{{{key}.plan.wall_clearance_m}}, {{{key}.plan.obstacle_clearance_m}}",
@@ -266,8 +275,9 @@ def answers(M: int, runs, clean: bool = False) -> list:
              "feed-forward plus feedback, the planned path drawn on the floor",
              "Feed-forward alone ends {robotarium.ff.final_position_error_m:.2cm} from the "
              "goal, and with feedback {robotarium.ffb.final_position_error_m:.2cm}. The "
-             f"simulator counted {COUNTED[clean]}. The upload draws the "
-             "planned path on the testbed's floor.")]
+             f"simulator counted {COUNTED[clean]}. The upload is written to draw the "
+             "planned path on the testbed's floor, which these runs in the simulator do not "
+             "show.")]
 
 
 DRAWN = {True: "The planned path, the start, the goal and the obstacle are drawn on the "

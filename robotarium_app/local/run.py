@@ -127,6 +127,13 @@ def _comparison(cfg, f, say) -> dict:
     return logs
 
 
+def simulator_axle(robot) -> float | None:
+    """The axle length by which the simulator turns a command back into wheel speeds (its
+    Robotarium's `base_length`, m); None where its class has none."""
+    value = getattr(robot.r, "base_length", None)
+    return None if value is None else float(value)
+
+
 def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) -> PartResult:
     """The session's summary, its figures with captions, report text, arrays and printout
     (planner_rows: `planners.compare`, several robots)."""
@@ -143,7 +150,9 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
         session_wall_time_s=wall, model={
             "wheel_radius_m": WHEEL_RADIUS, "axle_length_m": AXLE_LENGTH,
             "time_step_s": robot.time_step, "wheel_limit_radps": WHEEL_LIMIT,
-            "robot_radius_m": ROBOT_RADIUS, "arena_m": list(asdict(robot.arena).values())},
+            "robot_radius_m": ROBOT_RADIUS, "arena_m": list(asdict(robot.arena).values()),
+            "plan_limit_radps": cfg.plan.wheel_margin * WHEEL_LIMIT,
+            "simulator_axle_length_m": simulator_axle(robot)},
         plan={"N": cfg.plan.N, "horizon_s": cfg.plan.N * robot.time_step,
               "Q": list(cfg.plan.Q), "R": list(cfg.plan.R), "Qf": list(cfg.plan.Qf),
               "alpha": cfg.plan.alpha, "obstacles": [list(o) for o in cfg.plan.obstacles],
