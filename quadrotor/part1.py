@@ -683,8 +683,10 @@ def limits(config: Config) -> list:
 
 
 # the units of a state weight, block by block of the state (position, velocity, angles,
-# rates), so that each term of the cost has none
-STATE_WEIGHT_UNITS = "1/m$^2$, s$^2$/m$^2$, 1/rad$^2$, s$^2$/rad$^2$ by blocks of three"
+# rates), so that each term of the cost has none; plain text, so that a cell breaks between
+# the units only
+STATE_WEIGHT_UNITS = "1/m\u00b2, s\u00b2/m\u00b2, 1/rad\u00b2, s\u00b2/rad\u00b2"
+BY_BLOCKS = "; the units by the state's blocks of three"
 
 
 def parameters() -> list:
@@ -704,9 +706,10 @@ def parameters() -> list:
         ["$x_0$, $x_g$", "start and goal states, at rest: their positions (every other "
          "entry 0)",
          "({part1.problem.x0}), ({part1.problem.goal})", "m"],
-        ["$W_x$", "running state weights (diagonal)", "{part1.problem.Q}", STATE_WEIGHT_UNITS],
+        ["$W_x$", "running state weights (diagonal" + BY_BLOCKS + ")", "{part1.problem.Q}",
+         STATE_WEIGHT_UNITS],
         ["$W_u$", "control weights (diagonal)", "{part1.problem.R}", "1/N$^2$"],
-        ["$W_N$", "terminal state weights (diagonal)", "{part1.problem.Qf}",
+        ["$W_N$", "terminal state weights (diagonal" + BY_BLOCKS + ")", "{part1.problem.Qf}",
          STATE_WEIGHT_UNITS],
         ["$u_h$", "hover thrust per rotor", "{part1.problem.hover_thrust_N:.4f}", "N"],
         ["$\\underline{\\lambda}$", "smallest accepted eigenvalue of $Q^\\mu_{uu}$", tex(o.xi),

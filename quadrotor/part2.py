@@ -22,7 +22,7 @@ from core_ddp import check_memory
 from . import animation, mpc, plots, tradeoff
 from . import model as quad
 from .config import Config
-from .part1 import STATE_WEIGHT_UNITS, Part1Result, final_errors, missed
+from .part1 import BY_BLOCKS, STATE_WEIGHT_UNITS, Part1Result, final_errors, missed
 
 
 @dataclass
@@ -363,7 +363,8 @@ LIMITS = [   # what part 2's results do not show, for the Conclusion
 
 PARAMETERS = [   # Appendix A's rows of part 2
     ["$H$", "MPC window", "{part2.horizon}", "steps"],
-    ["$W_{lqr}$", "state weights of the time-varying LQR baseline (with part 1's $W_u$, $W_N$)",
+    ["$W_{lqr}$", "state weights of the time-varying LQR baseline (with part 1's $W_u$, $W_N$"
+     + BY_BLOCKS + ")",
      "{part2.tracking_Q}", STATE_WEIGHT_UNITS],
     ["$n_{it}$", "DDP iterations per re-plan", "{part2.iterations}", "-"],
     ["", "iteration limit per re-plan of the cold start run to convergence",
@@ -748,8 +749,8 @@ def warm_discussion(s: Part2Summary) -> list:
     if full is not None:
         share = full.converged_share
         said.append(
-            "Run to convergence instead, with up to {part2.cold_iterations:#iteration} "
-            "each, the cold re-plans make the comparison of equal plans. "
+            "A fair comparison runs each cold re-plan to convergence instead, with up to "
+            "{part2.cold_iterations:#iteration}. "
             + ("Every one converges" if share == 1 else
                f"{100 * share:.0f} % of them converge")
             + " in a median of {part2.mpc_cold_converged.iterations.p50:.3g} "

@@ -761,7 +761,8 @@ def route_discussion(s: Part3Summary) -> list:
         "updated. The term $\\psi$ and the update are",
         "$$\\psi(h; \\nu, \\sigma) = \\frac{1}{2\\sigma}\\left(\\max(0, \\nu - \\sigma h)^2 - "
         "\\nu^2\\right), \\qquad \\nu \\leftarrow \\max(0, \\nu - \\sigma h)$$ #augmented",
-        "Let $v_k$ be the largest violation $\\max_j \\max(0, -h_j)$ after solve k, with "
+        "Let $v_k$ be the largest violation $\\max(0, -h_j)$ over the constraints j after "
+        "solve k, with "
         "$v_0 = \\infty$. The penalty starts at $\\sigma_0$ and is updated after each solve by",
         "$$\\sigma \\leftarrow \\kappa \\sigma \\quad \\mathrm{if} \\quad v_k > \\max(\\tau, "
         "p\\, v_{k-1}), \\qquad \\mathrm{else} \\quad \\sigma \\leftarrow \\sigma$$ #penalty",

@@ -546,7 +546,7 @@ def safety(t, runs: dict, spheres, title, name, caption=""):
         ax.axhspan(lo, 0.0, color=OBSTACLE, alpha=0.3)
         ax.set_ylim(lo, None)
         top = ax.get_ylim()[1]
-        ax.set_yticks([v for v in (-1.0, 0.0, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
+        ax.set_yticks([v for v in (-1.0, 0.0, 1.0, 3.0, 10.0, 30.0)
                        if lo <= v <= top])          # every tick labelled, the log part too
         ax.yaxis.set_minor_locator(plt.NullLocator())
         ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))

@@ -254,7 +254,8 @@ def parameters(key: str) -> list:
              "m"],
             ["$N$", "steps of the plan", f"{{{key}.plan.N}}", "-"],
             ["$W_x$, $W_u$, $W_N$", "running, control and terminal weights (diagonal)",
-             f"({{{key}.plan.Q}}), ({{{key}.plan.R}}), ({{{key}.plan.Qf}})", "-"],
+             f"({{{key}.plan.Q}}), ({{{key}.plan.R}}), ({{{key}.plan.Qf}})",
+             "1/m\u00b2, 1/m\u00b2, 1/rad\u00b2 (states); s\u00b2/rad\u00b2 (wheels)"],
             ["$\\alpha$", "weight of the barrier states", f"{{{key}.plan.alpha}}", "-"]]
 
 
