@@ -385,11 +385,14 @@ TEXT = [
     "applies the first control of that plan, and repeats:",
     "$$(\\bar u^t_0, \\ldots, \\bar u^t_{H_t-1}) = \\mathrm{DDP}_{n_{it}}(\\hat x_t;\\ "
     "\\bar u^{t-1}_1, \\ldots, \\bar u^{t-1}_{H_t}), \\qquad H_t = \\min(H, N - t), "
-    "\\qquad u_t = \\bar u^t_0$$ #mpc",
+    "\\qquad u_t = \\bar u^t_0, \\qquad \\bar u^{t-1}_{H_{t-1}} := \\bar u^{t-1}_{H_{t-1}-1}$$ "
+    "#mpc",
+    "The last definition pads the previous plan, whose controls run from 0 to $H_{t-1} - 1$: "
+    "where the window keeps its length ($H_t = H_{t-1}$), its last step, control and gains, "
+    "is repeated.",
     "Each re-plan runs $n_{it}$ = {part2.iterations:#DDP iteration}. An iteration is one "
     "backward pass and the line search [#linesearch]. The re-plan is warm started from the "
-    "previous window's plan, shifted by one step, with its feedback gains. Where the shifted "
-    "plan is a step short of the window, its last step is repeated. If its gains would take "
+    "previous window's plan, shifted by one step, with its feedback gains. If its gains would take "
     "the warm start out of the model's domain within the window, the re-plan starts from its "
     "controls alone, applied open loop. "
     "The window covers the next $H_t$ steps. Its terminal cost, weighted by $W_N$, pulls the "

@@ -137,7 +137,8 @@ def test_the_tradeoff_paragraph_names_the_most_accurate_windows_cheaper_run():
             (50, 3, 4.9234e-3, 0.5207), (100, 1, 1.1641e-3, 0.4707), (100, 3, 1.1628e-3, 0.7564),
             (200, 1, 9.5064e-4, 0.4681), (200, 3, 9.4900e-4, 1.1041)]
     rows = [TradeoffRow(h, it, e, t, 2 * t, 0, None) for h, it, e, t in data]
-    text, = part2.tradeoff_discussion(SimpleNamespace(tradeoff=rows))
+    text, = part2.tradeoff_discussion(SimpleNamespace(tradeoff=rows, short_windows=None,
+                                                      iterations=1))   # no fitted line
     assert "The fastest is a window of 25 steps with 1 iteration per step. It ends " \
            "{part2.tradeoff.0.final_position_error_m:.2cm} from the goal" in text
     assert "The most accurate is a window of 200 steps with 3 iterations per step. It ends " \
@@ -151,7 +152,8 @@ def test_the_tradeoff_paragraph_names_the_most_accurate_windows_cheaper_run():
     assert f"change the final error by at most {gain * 1e6:.2g} µm. They cost at least " \
            f"{cost:.1f} times the time per re-plan. The window is what moves the error." in text
     rows[6].final_position_error_m = 2e-3          # the cheaper run no longer near
-    text, = part2.tradeoff_discussion(SimpleNamespace(tradeoff=rows))
+    text, = part2.tradeoff_discussion(SimpleNamespace(tradeoff=rows, short_windows=None,
+                                                      iterations=1))
     assert "per re-plan, and it ends {part2.tradeoff.6.final_position_error_m:.2cm} from the " \
            "goal." in text and "almost as accurate" not in text
 

@@ -943,3 +943,20 @@ def test_part2s_cold_start_run_to_convergence_is_its_run(written):
     assert (f"Its re-plans take {full['step_time_ms']['p50']:.2f} ms at the median, "
             f"{ratio:.1f} times as long as a warm re-plan of one iteration") in text
     assert (f"median {its['p50']:.3g}, largest {its['max']}" in text)
+
+
+def test_part3s_penalty_rule_quotes_the_constrained_solvers_own_constants(written):
+    """The augmented-Lagrangian schedule the text states (start, factor, progress share,
+    tolerance, outer limit) is the one the constrained solves ran with: the solver's
+    defaults, as summary.json holds them."""
+    from core_ddp.options import ALOptions
+    s = json.loads((written / "summary.json").read_text())["part3"]
+    if "routes" not in s:
+        return
+    o, al = s["constrained_options"], ALOptions()
+    assert o == {k: getattr(al, k) for k in part3.AL_QUOTED}
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = body_text(pdf)
+    assert (f"The solver's defaults set = {o['rho_init']:g}, = {o['rho_factor']:g}, = "
+            f"{o['progress']:g} and = ") in text
+    assert f"or after {o['max_outer']} solves." in text

@@ -47,6 +47,16 @@ def test_cli_writes_every_promised_file_and_key(tmp_path):
         text = " ".join((p.extract_text() or "").replace("\n", " ") for p in pdf.pages)
     assert (f"ffb's plan turns the heading by {turn:.2f} rad, at up to "
             f"{abs(omega).max():.2f} rad/s, to the goal's") in text
+    # the planning limit in rad/s, and the simulator's own axle as its Robotarium class has it
+    import inspect
+
+    import rps.robotarium_abc as abc
+    m = s["model"]
+    assert m["plan_limit_radps"] == pytest.approx(s["plan"]["wheel_margin"]
+                                                  * m["wheel_limit_radps"], rel=1e-12)
+    assert f"self.base_length = {m['simulator_axle_length_m']}" in inspect.getsource(abc)
+    assert f"its own axle, {m['simulator_axle_length_m']} m in its 2020 release" in text
+    assert f"{m['plan_limit_radps']:.4g} rad/s" in text
 
 
 def test_cli_refuses_a_bad_start(tmp_path):
