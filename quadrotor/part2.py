@@ -760,10 +760,11 @@ def warm_discussion(s: Part2Summary) -> list:
             + ("iteration" if full.iterations["p50"] == 1 else "iterations")
             + " and at most {part2.mpc_cold_converged.iterations.max}.")
         if full.diverged_at_s is not None:
-            said.append("It still diverges, at {part2.mpc_cold_converged.diverged_at_s:.2f} s.")
+            said.append("This MPC still diverges, at "
+                        "{part2.mpc_cold_converged.diverged_at_s:.2f} s.")
         else:
             close = full.final_position_error_m <= 1.1 * warm.final_position_error_m
-            said.append("It ends {part2.mpc_cold_converged.final_position_error_m:.3cm} from "
+            said.append("This MPC ends {part2.mpc_cold_converged.final_position_error_m:.3cm} from "
                         "the goal, " + ("as close as" if close else "against")
                         + " the warm start's {part2.mpc.final_position_error_m:.3cm}.")
         ratio = full.step_time_ms["p50"] / p_warm

@@ -937,7 +937,7 @@ def test_part2s_cold_start_run_to_convergence_is_its_run(written):
             f"{'iteration' if its['p50'] == 1 else 'iterations'} and at most {its['max']}."
             ) in text
     if full["diverged_at_s"] is None:
-        assert (f"It ends {100 * full['final_position_error_m']:.3f} cm from the goal"
+        assert (f"This MPC ends {100 * full['final_position_error_m']:.3f} cm from the goal"
                 in text)
     ratio = full["step_time_ms"]["p50"] / warm["step_time_ms"]["p50"]
     assert (f"Its re-plans take {full['step_time_ms']['p50']:.2f} ms at the median, "
