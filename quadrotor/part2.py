@@ -22,7 +22,7 @@ from core_ddp import check_memory
 from . import animation, mpc, plots, tradeoff
 from . import model as quad
 from .config import Config
-from .part1 import Part1Result, final_errors, missed
+from .part1 import BY_BLOCKS, STATE_WEIGHT_UNITS, Part1Result, final_errors, missed
 
 
 @dataclass
@@ -192,6 +192,8 @@ class Part2Summary:
     short_windows: dict = None              # Fig. 11's fast re-plans, in the shrunk windows
     mpc_rk4_plant: mpc.MPCSummary = None    # the same MPC on a plant stepped by RK4
     start_thrust: dict = None               # the MPC's mean thrust at step 0 and after
+    mpc_cold_converged: mpc.MPCSummary = None   # started cold, each re-plan run to convergence
+    cold_iterations: int = None             # its iteration limit per re-plan
 
 
 def check(config: Config):
@@ -234,6 +236,8 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
     plain = mpc.run_mpc(config, prob, plan, progress, estimate=False)
     runs["mpc_plain"] = (plain.X, plain.U)
     cold = mpc.run_mpc(config, prob, plan, progress, warm=False)
+    converge = replace(config, part2=replace(c, iterations=c.cold_iterations))
+    cold_full = mpc.run_mpc(converge, prob, plan, progress, warm=False)
     to_goal = replace(config, part2=replace(c, horizon=N, shrink=True))
     goal = mpc.run_mpc(to_goal, prob, plan, progress)
     runs["mpc_goal"] = (goal.X, goal.U)
@@ -258,7 +262,9 @@ def run(config: Config, part1: Part1Result, progress=True) -> PartResult:
                      else None, repeated, goal.summary(to_goal, prob.goal, N),
                      short_windows(m.controller.stats.step_time_s, c.horizon),
                      None if rk4 is None else rk4.summary(config, prob.goal, N),
-                     start_thrust(m.U, dt))
+                     start_thrust(m.U, dt),
+                     mpc_cold_converged=cold_full.summary(converge, prob.goal, N),
+                     cold_iterations=c.cold_iterations)
     arrays = {"t": prob.t, "X_plan": plan.X, "U_plan": plan.U}
     for k, (X, U) in runs.items():
         arrays[f"X_{k}"], arrays[f"U_{k}"] = X, U
@@ -357,9 +363,12 @@ LIMITS = [   # what part 2's results do not show, for the Conclusion
 
 PARAMETERS = [   # Appendix A's rows of part 2
     ["$H$", "MPC window", "{part2.horizon}", "steps"],
-    ["$W_{lqr}$", "state weights of the time-varying LQR baseline (with part 1's $W_u$, $W_N$)",
-     "{part2.tracking_Q}", "-"],
+    ["$W_{lqr}$", "state weights of the time-varying LQR baseline (with part 1's $W_u$, $W_N$"
+     + BY_BLOCKS + ")",
+     "{part2.tracking_Q}", STATE_WEIGHT_UNITS],
     ["$n_{it}$", "DDP iterations per re-plan", "{part2.iterations}", "-"],
+    ["", "iteration limit per re-plan of the cold start run to convergence",
+     "{part2.cold_iterations}", "-"],
     ["", "plant mass over the model's", "{part2.disturbances.mass_scale}", "-"],
     ["", "constant wind force", "({part2.disturbances.wind_N})", "N"],
     ["", "measurement noise (standard deviation) of position, velocity, angles, rates",
@@ -376,11 +385,14 @@ TEXT = [
     "applies the first control of that plan, and repeats:",
     "$$(\\bar u^t_0, \\ldots, \\bar u^t_{H_t-1}) = \\mathrm{DDP}_{n_{it}}(\\hat x_t;\\ "
     "\\bar u^{t-1}_1, \\ldots, \\bar u^{t-1}_{H_t}), \\qquad H_t = \\min(H, N - t), "
-    "\\qquad u_t = \\bar u^t_0$$ #mpc",
+    "\\qquad u_t = \\bar u^t_0, \\qquad \\bar u^{t-1}_{H_{t-1}} := \\bar u^{t-1}_{H_{t-1}-1}$$ "
+    "#mpc",
+    "The last definition pads the previous plan, whose controls run from 0 to $H_{t-1} - 1$: "
+    "where the window keeps its length ($H_t = H_{t-1}$), its last step, control and gains, "
+    "is repeated.",
     "Each re-plan runs $n_{it}$ = {part2.iterations:#DDP iteration}. An iteration is one "
     "backward pass and the line search [#linesearch]. The re-plan is warm started from the "
-    "previous window's plan, shifted by one step, with its feedback gains. Where the shifted "
-    "plan is a step short of the window, its last step is repeated. If its gains would take "
+    "previous window's plan, shifted by one step, with its feedback gains. If its gains would take "
     "the warm start out of the model's domain within the window, the re-plan starts from its "
     "controls alone, applied open loop. "
     "The window covers the next $H_t$ steps. Its terminal cost, weighted by $W_N$, pulls the "
@@ -392,7 +404,7 @@ TEXT = [
     "step j = 0, ..., $H_t$ is the plant's step t + j. Its states and controls are "
     "$x^t_j$ and $u^t_j$, and its first state is the measured $x^t_0 = \\hat x_t$. With "
     "part 1's weights, the window minimizes",
-    "$$J_t = \\sum_{j=0}^{H_t-1} \\left[\\frac{1}{2}\\|u^t_j - \\hat u_h\\|^2_{W_u} + "
+    "$$J_t = \\sum_{j=0}^{H_t-1} \\left[\\frac{1}{2}\\|u^t_j - \\hat u_h \\mathbf{1}\\|^2_{W_u} + "
     "\\frac{1}{2}\\|x^t_j - x^\\star_{t+H_t}\\|^2_{W_x}\\right] + \\frac{1}{2}\\|x^t_{H_t} - "
     "x^\\star_{t+H_t}\\|^2_{W_N}, \\qquad x^t_0 = \\hat x_t$$ #mpccost",
     "The window's model uses the estimated mass $\\hat m$ and force $\\hat f_e$ defined "
@@ -470,14 +482,23 @@ TABLES = [
           label="part2_runs"),
     Table("The offset-free MPC in numbers. The real-time factor is the simulated time over "
           "the wall time of the whole loop, which holds the re-plans, the estimator, the plant "
-          "simulation and the bookkeeping. A failed re-plan keeps the previous policy.",
+          "simulation and the bookkeeping. A failed re-plan keeps the previous policy. The "
+          "last two rows are the same MPC started cold at every step, each re-plan iterated "
+          "until it converges.",
           ["quantity", "value"], [
         ["time per re-plan", "median {part2.mpc.step_time_ms.p50:.2f} ms, 99th percentile "
          "{part2.mpc.step_time_ms.p99:.2f} ms, largest {part2.mpc.step_time_ms.max:.2f} ms"],
         ["real-time factor", "{part2.mpc.realtime_factor:.1f}"],
         ["failed re-plans", "{part2.mpc.replan_failures}"],
         ["estimated mass", "{part2.mpc.estimated_mass_kg:.4f} kg"],
-        ["estimated force", "({part2.mpc.estimated_force_N:.3f}) N"]], label="mpc_numbers"),
+        ["estimated force", "({part2.mpc.estimated_force_N:.3f}) N"],
+        ["cold started, run to convergence: iterations per re-plan",
+         "median {part2.mpc_cold_converged.iterations.p50:.3g}, largest "
+         "{part2.mpc_cold_converged.iterations.max}"],
+        ["cold started, run to convergence: time per re-plan",
+         "median {part2.mpc_cold_converged.step_time_ms.p50:.2f} ms, 99th percentile "
+         "{part2.mpc_cold_converged.step_time_ms.p99:.2f} ms, largest "
+         "{part2.mpc_cold_converged.step_time_ms.max:.2f} ms"]], label="mpc_numbers"),
 ]
 
 def tables(s: Part2Summary) -> list:
@@ -524,8 +545,8 @@ DISCUSSION = [
     "The plan's own DDP gains do not save it. With $W_x = 0$ the running cost does not "
     "penalize leaving the path. So the gains are weak until the terminal cost takes over "
     "near $t_f$ ([#fig:part1_gains]). They are also the gains of the nominal model, "
-    "linearized along a path that the disturbed plant leaves. The run tilts, the correction "
-    "comes late and too large. Its pitch $|\\theta|$ passes $\\theta_{max}$, out of the "
+    "linearized along a path that the disturbed plant leaves. The run tilts. The correction "
+    "comes late and is too large. Its pitch $|\\theta|$ passes $\\theta_{max}$, out of the "
     "model's domain, at {part2.feedback.diverged_at_s:.2f} s.",
 ]
 
@@ -550,8 +571,7 @@ TIMING = {   # the re-plan time: over the seeds where they ran (one run is one s
           "{part2.spread.step_time_p50_ms.median:.2f} ms at the median, the median of the "
           "draws' own medians. Those range from {part2.spread.step_time_p50_ms.min:.2f} to "
           "{part2.spread.step_time_p50_ms.max:.2f} ms, against a real-time budget of BUDGET "
-          "ms for one step. The run of the figures is one sample, timed on its own. Its "
-          "re-plans take {part2.mpc.step_time_ms.p50:.2f} ms at the median "
+          "ms for one step. The run of the figures is one sample, timed on its own "
           "([#fig:part2_step_times]).",
     False: "A re-plan takes {part2.mpc.step_time_ms.p50:.2f} ms at the median, against a "
            "real-time budget of BUDGET ms for one step ([#fig:part2_step_times]).",
@@ -645,9 +665,9 @@ def rk4_plant_discussion(s: Part2Summary) -> list:
             "approximates the continuous dynamics. A plant stepped by RK4 stands for those "
             "dynamics. On it, the same "
             "offset-free MPC ends {part2.mpc_rk4_plant.final_position_error_m:.3cm} from the "
-            "goal, " + ("within twice its miss on the Euler plant. The estimate takes up the "
-                        "discretization's error along with the mass and the wind." if close
-                        else "more than twice its miss on the Euler plant.")]
+            f"goal, {r.final_position_error_m / m.final_position_error_m:.2f} times its miss on "
+            "the Euler plant." + (" The estimate takes up the discretization's error along "
+                                  "with the mass and the wind." if close else "")]
 
 
 def short_window_discussion(s: Part2Summary) -> list:
@@ -723,13 +743,36 @@ def warm_discussion(s: Part2Summary) -> list:
                     + (" The hover guess, flown from the measured state, leaves the model's "
                        "domain within the window." if blown else ""))
     p_cold, p_warm = cold.step_time_ms["p50"], warm.step_time_ms["p50"]
-    said.append("A cold re-plan takes about as long as a warm one, "
-                "{part2.mpc_cold.step_time_ms.p50:.2f} ms at the median ([#tab:mpc_numbers] "
-                "for the warm). So warm starting makes the one iteration's plan good, not the "
-                "iteration faster."
+    said.append("A cold re-plan of one iteration takes about as long as a warm one, "
+                "{part2.mpc_cold.step_time_ms.p50:.2f} ms at the median."
                 if abs(p_cold - p_warm) <= 0.2 * p_warm else
-                "A cold re-plan takes {part2.mpc_cold.step_time_ms.p50:.2f} ms at the median, "
-                "against {part2.mpc.step_time_ms.p50:.2f} ms for a warm one.")
+                "A cold re-plan of one iteration takes {part2.mpc_cold.step_time_ms.p50:.2f} ms "
+                "at the median.")
+    full = s.mpc_cold_converged
+    if full is not None:
+        share = full.converged_share
+        said.append(
+            "A fair comparison runs each cold re-plan to convergence instead, with up to "
+            "{part2.cold_iterations:#iteration}. "
+            + ("Every one converges" if share == 1 else
+               f"{100 * share:.0f} % of them converge")
+            + " in a median of {part2.mpc_cold_converged.iterations.p50:.3g} "
+            + ("iteration" if full.iterations["p50"] == 1 else "iterations")
+            + " and at most {part2.mpc_cold_converged.iterations.max}.")
+        if full.diverged_at_s is not None:
+            said.append("This MPC still diverges, at "
+                        "{part2.mpc_cold_converged.diverged_at_s:.2f} s.")
+        else:
+            close = full.final_position_error_m <= 1.1 * warm.final_position_error_m
+            said.append("This MPC ends {part2.mpc_cold_converged.final_position_error_m:.3cm} from "
+                        "the goal, " + ("as close as" if close else "against")
+                        + " the warm start's {part2.mpc.final_position_error_m:.3cm}.")
+        ratio = full.step_time_ms["p50"] / p_warm
+        said.append("Its re-plans take {part2.mpc_cold_converged.step_time_ms.p50:.2f} ms at "
+                    f"the median, {ratio:.1f} times as long as a warm re-plan of one "
+                    "iteration ([#tab:mpc_numbers]). So the warm start saves "
+                    + ("the iterations a cold re-plan needs to converge, and their time."
+                       if ratio > 1.2 else "little time here."))
     return [" ".join(said)]
 
 
@@ -903,7 +946,7 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
     ]
     if s.tradeoff:
         out.append(plots.tradeoff(s.tradeoff, s.horizon, s.iterations,
-                                  "Part 2: window against iterations per step",
+                                  "Part 2: final distance against time per re-plan",
                                   "part2_tradeoff", "Final distance to the goal against the "
                                   "median time per re-plan, for the offset-free MPC on the "
                                   "disturbed plant. Each label gives the window in steps, and "

@@ -515,8 +515,9 @@ def test_part2s_goal_aimed_mpc_sentence_is_its_run(written):
     r = s["mpc_rk4_plant"]                      # and the plant stepped by RK4
     twice = r["final_position_error_m"] <= 2 * m["final_position_error_m"]
     assert (f"the same offset-free MPC ends {100 * r['final_position_error_m']:.3f} cm from "
-            f"the goal, " + ("within" if twice else "more than") + " twice its miss on the "
-            "Euler plant.") in text
+            f"the goal, {r['final_position_error_m'] / m['final_position_error_m']:.2f} times "
+            "its miss on the Euler plant.") in text
+    assert ("The estimate takes up the discretization's error" in text) == twice
     with np.load(written / "trajectory_part2.npz") as z:
         X, P = z["X_mpc_goal"], z["X_plan"]
     far = np.linalg.norm(X[:, :3] - P[: len(X), :3], axis=1).max()
@@ -866,8 +867,8 @@ def test_part2s_headline_replan_time_is_the_seeds_median_and_range(written):
     assert (f"Over {n} draws of the noise, a re-plan takes {t['median']:.2f} ms at the median, "
             f"the median of the draws' own medians. Those range from {t['min']:.2f} to "
             f"{t['max']:.2f} ms") in text
-    assert ("The run of the figures is one sample, timed on its own. Its re-plans take "
-            f"{s['mpc']['step_time_ms']['p50']:.2f} ms at the median") in text
+    assert "The run of the figures is one sample, timed on its own (Figure" in text
+    assert "timed on its own. Its re-plans take" not in text      # its median: Table 8
     assert f"{t['median']:.3f} ms" in text and f"{t['min']:.3f} ms" in text   # the table
 
 
@@ -879,7 +880,8 @@ def test_part1s_reference_flight_sentence_follows_the_rk4_gap(written):
     close = rows["rk4"]["flown_deviation_m"] < 0.01 * rows["euler"]["flown_deviation_m"]
     with pdfplumber.open(written / "report.pdf") as pdf:
         text = body_text(pdf)
-    assert ("So the finer flight is far closer to the continuous dynamics" in text) == close
+    assert ("So RK4 at the finer step matches the continuous dynamics to within far less "
+            "than explicit Euler's plan strays." in text) == close
     assert "as close to the continuous dynamics as these plans need" not in text
 
 
@@ -918,3 +920,43 @@ def test_the_robotarium_tables_and_captions_say_no_sentence_twice():
                  if len(s) > 40]
     repeated = {s for s in sentences if sentences.count(s) > 1}
     assert not repeated, repeated
+
+
+def test_part2s_cold_start_run_to_convergence_is_its_run(written):
+    """The warm/cold paragraph's cold start run to convergence: its iterations per re-plan
+    (median, largest) within the limit, its final error and its median re-plan time against
+    the warm one-iteration MPC's, as summary.json holds them."""
+    s = json.loads((written / "summary.json").read_text())["part2"]
+    full, warm = s["mpc_cold_converged"], s["mpc"]
+    assert full["iterations"]["max"] <= s["cold_iterations"]
+    assert warm["iterations"]["max"] == s["iterations"]
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = body_text(pdf)
+    its = full["iterations"]
+    assert (f"in a median of {its['p50']:.3g} "
+            f"{'iteration' if its['p50'] == 1 else 'iterations'} and at most {its['max']}."
+            ) in text
+    if full["diverged_at_s"] is None:
+        assert (f"This MPC ends {100 * full['final_position_error_m']:.3f} cm from the goal"
+                in text)
+    ratio = full["step_time_ms"]["p50"] / warm["step_time_ms"]["p50"]
+    assert (f"Its re-plans take {full['step_time_ms']['p50']:.2f} ms at the median, "
+            f"{ratio:.1f} times as long as a warm re-plan of one iteration") in text
+    assert (f"median {its['p50']:.3g}, largest {its['max']}" in text)
+
+
+def test_part3s_penalty_rule_quotes_the_constrained_solvers_own_constants(written):
+    """The augmented-Lagrangian schedule the text states (start, factor, progress share,
+    tolerance, outer limit) is the one the constrained solves ran with: the solver's
+    defaults, as summary.json holds them."""
+    from core_ddp.options import ALOptions
+    s = json.loads((written / "summary.json").read_text())["part3"]
+    if "routes" not in s:
+        return
+    o, al = s["constrained_options"], ALOptions()
+    assert o == {k: getattr(al, k) for k in part3.AL_QUOTED}
+    with pdfplumber.open(written / "report.pdf") as pdf:
+        text = body_text(pdf)
+    assert (f"The solver's defaults set = {o['rho_init']:g}, = {o['rho_factor']:g}, = "
+            f"{o['progress']:g} and = ") in text
+    assert f"or after {o['max_outer']} solves." in text
