@@ -493,7 +493,7 @@ def step_times(step_time_s, dt, title, name, caption="", key="mpc"):
 def tradeoff(rows, horizon, iterations, title, name, caption="", key="mpc"):
     """Final error against the median time per step, one point per row (window as label,
     iterations as marker); the run of part 2 itself circled."""
-    fig, ax = plt.subplots(figsize=(W, 3.4))
+    fig, ax = plt.subplots(figsize=(W, 3.7))
     markers = dict(zip(sorted({r.iterations for r in rows}), "os^Dv<>p"))
     for it, mk in markers.items():
         pts = sorted((r.step_p50_ms, r.final_position_error_m * 100, r.horizon)
@@ -515,9 +515,10 @@ def tradeoff(rows, horizon, iterations, title, name, caption="", key="mpc"):
     ax.set_xlabel("median time per re-plan (ms)")
     ax.set_ylabel("final distance to the goal (cm)")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(loc="best")
+    # below the axes: wherever the timings put the points, it covers none of their labels
+    fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=3, frameon=False)
     ax.set_title(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     return name, fig, caption
 
 
