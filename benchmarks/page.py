@@ -1,10 +1,13 @@
 """docs/performance.md from a benchmarks.json: the numbers of one run, as tables.
 
 `python -m benchmarks` writes both; `python -m benchmarks --page-from FILE` renders the
-page again from a JSON file without running anything.
+page again from a JSON file without running anything, and with several files heads it with
+every run's headline figures side by side (`spread`).
 """
 
 from __future__ import annotations
+
+import statistics
 
 
 def ms(t) -> str:
@@ -52,9 +55,8 @@ def spread(runs: list, sources: list) -> list[str]:
     rows = []
     for what, fn, goal, kind in HEADLINES:
         values = [value(fn, r) for r in runs]
-        have = sorted(v for v in values if v is not None)
-        med = None if not have else (have[len(have) // 2] if len(have) % 2 else
-                                     0.5 * (have[len(have) // 2 - 1] + have[len(have) // 2]))
+        have = [v for v in values if v is not None]
+        med = statistics.median(have) if have else None
         met = "-" if med is None else ("yes" if (med >= goal if kind == "min" else med <= goal)
                                        else "no")
         rows.append((what, *("-" if v is None else f"{v:.2f}" for v in values),

@@ -14,6 +14,8 @@ import numpy as np
 
 from appkit.fields import apply
 
+DASK_ROUNDS = 3   # plans of M robots on each cluster, the two taking turns; medians kept
+
 # The upload's machine: numba absent (core_ddp then runs numpy only, as on the testbed).
 NUMPY_ONLY = """
 import sys, time, json
@@ -144,5 +146,3 @@ def swarm(runs, quick):
                    "speedup_2_workers": dask[1]["plan_time_s"] / dask[2]["plan_time_s"]}
     return out
 
-
-DASK_ROUNDS = 3   # plans of M robots on each cluster, the two taking turns; medians kept
