@@ -4,7 +4,9 @@ quoted from summary.json, and the report's own settings (the [report] section).
 Text and table cells are templates: "{solve.iterations} iterations" quotes the entry
 solve.iterations of summary.json; after a colon comes a format ("{solve.cost:.6g}") or
 a unit: "m", "cm" and "mm" (a value in m), "s" and "ms" (a value in s), "pct" (a fraction), each
-optionally after a number of decimals (".1cm"); "#word" quotes a count with its noun,
+optionally after a number of decimals (".1cm"); "length" (a value in m, in the unit that
+suits its size, ".3length" to 3 significant figures: 9.90 m, 2.60 cm, 1.95 nm);
+"#word" quotes a count with its noun,
 singular or plural ("{solve.iterations:#iteration}", "{n:#index|indices}"). A list is
 formatted entry by entry, a truth value as yes or no; a missing key is an error naming
 it, so the report never quotes what summary.json does not hold. Maths between dollar
@@ -123,6 +125,8 @@ class Quoting(string.Formatter):
             return "yes" if value else "no"
         if spec.endswith("sig") and isinstance(value, (int, float)):   # ".3sig": 3 figures,
             return format(value, f"#{spec[:-3]}g").rstrip(".")       # 0.450, 13.0, 257
+        if spec.endswith("length") and isinstance(value, (int, float)):   # ".3length": m
+            return length(value, int(spec[1:-6] or 3))      # in the unit that suits its size
         for unit, (scale, suffix, default) in UNITS.items():
             if spec.endswith(unit) and isinstance(value, (int, float)):
                 num = spec[: -len(unit)] or default
@@ -131,6 +135,18 @@ class Quoting(string.Formatter):
         if isinstance(value, float) and not spec:
             return f"{value:.4g}" if math.isfinite(value) else str(value)
         return format(value, spec)
+
+
+LENGTHS = ((1.0, "m"), (1e-2, "cm"), (1e-3, "mm"), (1e-6, "µm"), (1e-9, "nm"))
+
+
+def length(metres: float, figures: int = 3) -> str:
+    """A length in the unit of LENGTHS that puts its leading digit at or above 1, with
+    `figures` significant figures: 9.90 m, 2.60 cm, 1.95 nm (0 as "0 m")."""
+    if not math.isfinite(metres) or metres == 0:
+        return f"{metres:g} m"
+    scale, unit = next(((s, u) for s, u in LENGTHS if abs(metres) >= s), LENGTHS[-1])
+    return format(metres / scale, f"#.{figures}g").rstrip(".") + " " + unit
 
 
 def fill(template: str, summary: dict) -> str:

@@ -403,8 +403,7 @@ class BarrierDynamics(Dynamics):
 
     def summary(self, Z, U) -> dict:
         """What `solve` reports in `result.info`."""
-        return {"min_h": self.min_h(Z).tolist(),
-                "safety_functions": [s.name for s in self.safety]}
+        return {"min_h": self.min_h(Z).tolist(), "safety_functions": [s.name for s in self.safety]}
 
     # -- Dynamics interface -------------------------------------------------------
     def f(self, Z, U):

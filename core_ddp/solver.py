@@ -68,6 +68,7 @@ class IterationRecord:
     time_s: float          # wall time since solve() started
     accepted: bool
     gauss_newton: bool     # this iteration's backward pass dropped the second-order term
+    non_finite: int = 0    # line-search trials rejected as not finite (unsafe, overflowed)
 
 
 @dataclass
@@ -172,10 +173,10 @@ class _Each:
 class _Loop:
     """What the iterations carry for A agents (`solve`: A = 1), agent by agent: the problem
     (one model, the agents' costs, x0 [A, n], bounds (lower [N, m], upper [N, m]) or None);
-    each nominal X_a [N+1, n], U_a [N, m] and its cost J_a; its derivatives (absent after an
-    accepted step); its last gains K_a [N, m, n], k_a [N, m]; its mu; whether it goes on
-    (`live`), converged and why it stopped; its costs and log. The lists hold one entry per
-    agent, so that an accepted step or a new gain replaces a reference, not a copy."""
+    each nominal X_a [N+1, n], U_a [N, m], its cost J_a, its derivatives (absent after an
+    accepted step), its last gains K_a [N, m, n], k_a [N, m], its mu, whether it goes on
+    (`live`), converged and why it stopped, its costs and log: one list entry per agent,
+    so that an accepted step or a new gain replaces a reference, not a copy."""
 
     dynamics: Dynamics
     costs: object
@@ -223,6 +224,7 @@ class _Trial:
     eps: float
     expected: float
     actual: float
+    non_finite: int = 0     # trials before it whose rollout was not finite
 
 
 def solve(dynamics: Dynamics, cost: Cost, x0, U0, *, control_bounds=None, callback=None,
@@ -470,9 +472,8 @@ def try_step(loop: _Loop, searching: list, passes: dict) -> dict:
     """Lines 5-10 of Algorithm 2 for the agents `searching`: roll out eq. 19 for eps =
     eps_1 = 1 > eps_2 > ... and accept each agent's first step whose actual reduction is
     more than accept_ratio of the expected -(eps dV_1 + eps^2 dV_2). Compiled, one step size
-    at a time for the agents still searching; in numpy eps_batch step sizes at a time, each
-    (agent, step size) a row of one rollout. An accepted trial is the agent's new nominal
-    (X, U, J). Returns {agent: _Trial}."""
+    at a time; in numpy eps_batch at a time, each (agent, step size) a row of one rollout.
+    An accepted trial is the agent's new nominal (X, U, J). Returns {agent: _Trial}."""
     t0 = time.perf_counter()
     opts = loop.opts
     trials = {}
@@ -482,8 +483,7 @@ def try_step(loop: _Loop, searching: list, passes: dict) -> dict:
         agents = [a for a in searching for _ in eps]             # an agent's rows, by eps
         Xt, Ut, finite = rollout(loop.dynamics, loop.x0[agents], Policy(
             loop.rows(loop.X, agents), loop.rows(loop.U, agents), loop.rows(loop.K, agents),
-            loop.rows(loop.k, agents)), np.array(eps * len(searching)), loop.bounds,
-            opts.compiled)
+            loop.rows(loop.k, agents)), np.array(eps * len(searching)), loop.bounds, opts.compiled)
         with np.errstate(over="ignore", invalid="ignore"):       # a trial that blows up
             if finite.all():
                 Jt = loop.costs.select(agents).totals(Xt, Ut)
@@ -502,13 +502,14 @@ def try_step(loop: _Loop, searching: list, passes: dict) -> dict:
                 row += 1
                 if accepted:
                     continue
+                bad = trials[a].non_finite if a in trials else 0
                 if not math.isfinite(J_new):                     # rejected
-                    trials[a] = _Trial(False, step, expected, 0.0)
+                    trials[a] = _Trial(False, step, expected, 0.0, bad + 1)
                     continue
                 actual = J - J_new
                 ratio = actual / expected if expected > 0 else np.sign(actual)
                 accepted = bool(ratio > opts.accept_ratio)
-                trials[a] = _Trial(accepted, step, expected, actual)
+                trials[a] = _Trial(accepted, step, expected, actual, bad)
                 if accepted:                                     # the largest step accepted
                     loop.X[a], loop.U[a], loop.J[a] = Xt[row - 1], Ut[row - 1], J_new
             if not accepted:
@@ -552,7 +553,8 @@ def _record(loop: _Loop, a: int, it: int, trial: _Trial, mu_used: float, gauss_n
     J = loop.J[a]
     record = IterationRecord(it, J, trial.expected, trial.actual if trial.accepted else 0.0,
                              trial.eps if trial.accepted else 0.0, mu_used,
-                             time.perf_counter() - loop.t_start, trial.accepted, gauss_newton)
+                             time.perf_counter() - loop.t_start, trial.accepted,
+                             gauss_newton, trial.non_finite)
     loop.log[a].append(record)
     loop.costs_log[a].append(J)
     if loop.opts.verbose:

@@ -9,7 +9,8 @@ refused with the key named; `appkit.settings`).
     [part1]   N, x0, goal, Q, R, Qf, method, max_iter, goal_tolerance
     [part2]   horizon, iterations, cold_iterations, shrink, disturbances, mass_scale, inertia_scale,
               wind, noise_std, seed, estimate_mass, estimator_forgetting,
-              max_failed_share, tradeoff_horizons, tradeoff_iterations
+              max_failed_share, tradeoff_horizons, tradeoff_iterations,
+              tradeoff_repeats
     [part3]   barrier, combine, alpha, method, regularization, max_iter, compare, mpc,
               constrained, alphas
     [report]  title, course, team, page_size (the cover page of report.pdf)
@@ -105,6 +106,8 @@ class Part2Config:
                                        check=_steps)
     tradeoff_iterations: tuple = setting((1, 3), "DDP iterations per step of the trade-off "
                                          "runs", check=_steps)
+    tradeoff_repeats: int = setting(3, "times each trade-off run is timed, the runs taking "
+                                    "turns (its median and range are reported)", positive=True)
 
 
 @dataclass(frozen=True)

@@ -154,6 +154,9 @@ METHODS = {       # how the method named by part1.method treats a pass that fail
 REFERENCES = {
     "jacobson1970": "D. H. Jacobson and D. Q. Mayne. Differential Dynamic Programming. "
                     "American Elsevier, New York, 1970.",
+    "liao1991": "L.-Z. Liao and C. A. Shoemaker. Convergence in unconstrained discrete-time "
+                "differential dynamic programming. IEEE Transactions on Automatic Control, "
+                "36(6):692-706, 1991.",
     "tassa2012": "Y. Tassa, T. Erez and E. Todorov. Synthesis and stabilization of complex "
                  "behaviors through online trajectory optimization. IEEE/RSJ International "
                  "Conference on Intelligent Robots and Systems (IROS), 2012.",

@@ -218,7 +218,7 @@ def ablation_table(rows: list) -> Table:
     cells = [[f"{METHOD_NAMES[r['method']]}, {r['variant']}",
               f"{{part1.ablations.{i}.iterations}}",
               f"{{part1.ablations.{i}.rejected}}", f"{{part1.ablations.{i}.cost:.4g}}",
-              f"{{part1.ablations.{i}.final_position_error_m:.3cm}}",
+              f"{{part1.ablations.{i}.final_position_error_m:.3length}}",
               f"{{part1.ablations.{i}.stop_short}}"] for i, r in enumerate(rows)]
     return Table("Part 1 without the line search (every step the full one), without "
                  "regularization ($\\mu$ held at 0) and without both, by each method: "
@@ -272,8 +272,8 @@ def integrator_table(rows: list) -> Table:
     """The integrators' rows as a report table quoting summary.json."""
     q = "{part1.integrators."
     cells = [[r["name"], f"{q}{i}.iterations}}", f"{q}{i}.solve_time_s:.3f}} s",
-              f"{q}{i}.cost:.6g}}", f"{q}{i}.final_position_error_m:.3cm}}",
-              f"{q}{i}.flown_final_error_m:.3cm}}", f"{q}{i}.flown_deviation_m:.3gcm}}"]
+              f"{q}{i}.cost:.6g}}", f"{q}{i}.final_position_error_m:.3length}}",
+              f"{q}{i}.flown_final_error_m:.3length}}", f"{q}{i}.flown_deviation_m:.3length}}"]
              for i, r in enumerate(rows)]
     return Table("Part 1 planned on each discretization of the model, and each plan's "
                  f"thrusts flown on RK4 at $\\Delta t$ / {FLOWN_SUBSTEPS}: iterations, solve "
@@ -361,8 +361,8 @@ def weight_sweep(config: Config, prob: Problem, main: Result) -> list:
 def weight_table(rows: list) -> Table:
     """The weight sweep's rows as a report table quoting summary.json."""
     q = "{part1.weights."
-    cells = [[r["variant"], f"{q}{i}.iterations}}", f"{q}{i}.final_position_error_m:.3cm}}",
-              f"{q}{i}.final_speed_mps:.3cm}}/s", f"{q}{i}.effort:.4g}}",
+    cells = [[r["variant"], f"{q}{i}.iterations}}", f"{q}{i}.final_position_error_m:.3length}}",
+              f"{q}{i}.final_speed_mps:.3length}}/s", f"{q}{i}.effort:.4g}}",
               f"{q}{i}.tilted_from_s:.2s}}", f"{q}{i}.tilt_peak_deg:.1f}}"]
              for i, r in enumerate(rows)]
     return Table("Part 1 under other weights: iterations, final errors, the thrust effort "
@@ -455,24 +455,19 @@ def ablation_discussion(rows: list) -> list:
             "that fails even so. Either method stops where the line search accepts no step."]
 
 
-ORDER_WORDS = ((1.8, "about quadratic"), (1.15, "superlinear"), (0.0, "linear"))
-
-
 def convergence_facts(res: Result) -> dict:
-    """What the iterates show: the factors [<= 3] by which J - J* fell in the last
-    iterations with a gap (J* the final cost, so the last iterate's gap is 0 by
-    construction), the order q = log(e3 / e2) / log(e2 / e1) of the last three gaps, in
-    words too (ORDER_WORDS), the first iteration from which every step was accepted at eps = 1,
-    and how many Gauss-Newton passes and rejected steps there were."""
+    """What the iterates show: the last reductions [<= 4] of the cost, J_{i-1} - J_i
+    (measured between iterates, so no reference cost enters), the factors [<= 3] by which
+    each is smaller than the one before, whether those factors grow (a linear rate keeps
+    them about constant, a superlinear one makes them grow), the first iteration from which
+    every step was accepted at eps = 1 and how many full steps that is, and how many
+    Gauss-Newton passes and rejected steps there were."""
     gaps = np.asarray(res.costs[:-1]) - res.cost
-    e = gaps[gaps > 1e-15 * max(abs(res.cost), 1.0)][-4:]
-    factors = (e[:-1] / e[1:]).tolist()
-    order = float(np.log(e[-1] / e[-2]) / np.log(e[-2] / e[-3])) if len(e) >= 3 else None
+    drops = -np.diff(np.asarray(res.costs))
+    d = drops[drops > 1e-15 * max(abs(res.cost), 1.0)][-4:]
+    factors = (d[:-1] / d[1:]).tolist()
     full = [r.eps == 1.0 for r in res.log]
     since = next((i + 1 for i in range(len(full)) if all(full[i:])), None)
-    words = ("too few iterations with a gap to read an order from" if order is None else
-             next(w for q, w in ORDER_WORDS if order >= q) + f" convergence (an order of "
-             f"{order:.2f} from the last three gaps)")
     gn = [i for i, r in enumerate(res.log) if r.gauss_newton and r.accepted]
     slow = {}
     if len(gn) >= 2 and gn == list(range(gn[0], gn[-1] + 1)):    # consecutive passes
@@ -480,8 +475,10 @@ def convergence_facts(res: Result) -> dict:
                 if gn[-1] + 1 < len(gaps) else None,
                 "gauss_newton_smallest_eps": float(min(res.log[i].eps for i in gn[1:])),
                 "gauss_newton_span": [res.log[gn[1]].iteration, res.log[gn[-1]].iteration]}
-    return {"gap_factors": factors, "order": order, "in_words": words,
-            "full_steps_from": since, **slow,
+    return {"reductions": d.tolist(), "factors": factors,
+            "factors_grow": len(factors) >= 2 and all(b > a for a, b in zip(factors, factors[1:])),
+            "full_steps_from": since, "full_steps": 0 if since is None else len(full) - since + 1,
+            **slow,
             "gauss_newton_passes": sum(r.gauss_newton for r in res.log),
             "rejected_steps": sum(not r.accepted for r in res.log),
             "largest_mu": max((r.mu for r in res.log), default=0.0)}
@@ -745,10 +742,10 @@ DISCUSSION = [
     "Gauss-Newton pass} and {part1.convergence.rejected_steps:#rejected iteration|rejected "
     "iterations|no rejected iteration}, an iteration being rejected when its line search "
     "accepts no step.SLOW_GN From iteration {part1.convergence.full_steps_from} on, every "
-    "step is the full one, $\\epsilon = 1$. Over the last iterations the cost gap "
-    "$J - J^*$, with $J^*$ the final cost, falls by factors of "
-    "{part1.convergence.gap_factors:.3g}. (The final iteration has no gap, by definition.) "
-    "This is {part1.convergence.in_words}. MU_WORDS",
+    "step is the full one, $\\epsilon = 1$. The last iterations lower the cost by "
+    "{part1.convergence.reductions:.3g}. Each of these reductions $J_{i-1} - J_i$ is "
+    "measured between two iterates, so no reference cost enters them. Each is "
+    "{part1.convergence.factors:.3g} times smaller than the one before. RATE_WORDS MU_WORDS",
     "[#tab:gains] and [#fig:part1_gains] give the size of the plan's feedback gains $K_t$ "
     "in the law $u_t = \\bar u_t + K_t (x_t - \\bar x_t)$, group by group of states. The "
     "gains on {part1.gains.first_doubled} are the first to double, at "
@@ -768,10 +765,27 @@ def discussion(s: Part1Summary, integrator: str) -> list:
     convergence, then the ablations and the integrators."""
     said = [t.replace("GAIN_ENDS", gain_ends(s.gains, integrator, s.problem.Qf))
              .replace("MU_WORDS", mu_words(s.convergence))
-             .replace("SLOW_GN", slow_gauss_newton(s.convergence)) for t in DISCUSSION]
+             .replace("SLOW_GN", slow_gauss_newton(s.convergence))
+             .replace("RATE_WORDS", rate_words(s.convergence)) for t in DISCUSSION]
     late = manoeuvre_words(s.manoeuvre, s.problem.tf_s)
     return (said[:2] + ([late] if late else []) + said[2:] + ablation_discussion(s.ablations)
             + integrator_discussion(s.integrators, integrator) + weight_discussion(s.weights))
+
+
+def rate_words(convergence: dict) -> str:
+    """What the reductions' factors say of the rate (`convergence_facts`), and what they
+    cannot: the order of a rate needs more full steps than a short solve makes."""
+    c = convergence
+    if len(c["factors"]) < 2:
+        return "The solve is too short to read a rate from its reductions."
+    if not c["factors_grow"]:
+        return ("The factors do not grow from one iteration to the next, as under a linear "
+                "rate.")
+    return (f"The factors grow, as under a superlinear rate: a linear rate would shrink the "
+            f"reductions by a roughly constant factor. The solve makes only {c['full_steps']} "
+            f"full steps, too few to measure the order of the rate. Near a minimum, full DDP "
+            f"converges "
+            f"quadratically [@liao1991].")
 
 
 def mu_words(convergence: dict) -> str:

@@ -340,7 +340,7 @@ def answers(s: Part2Summary) -> list:
     def run(key, words):
         if getattr(s, key).diverged_at_s is not None:
             return f"{words} diverges at {{part2.{key}.diverged_at_s:.2f}} s"
-        return f"{words} ends {{part2.{key}.final_position_error_m:.2f}} m from the goal"
+        return f"{words} ends {{part2.{key}.final_position_error_m:.3length}} from the goal"
     return [("2. Part 1's task by recursive MPC",
              "On the disturbed plant the offset-free MPC ends "
              "{part2.mpc.final_position_error_m:.2cm} from the goal. " + (
@@ -388,15 +388,15 @@ TEXT = [
     "\\qquad u_t = \\bar u^t_0, \\qquad \\bar u^{t-1}_{H_{t-1}} := \\bar u^{t-1}_{H_{t-1}-1}$$ "
     "#mpc",
     "The last definition pads the previous plan, whose controls run from 0 to $H_{t-1} - 1$: "
-    "where the window keeps its length ($H_t = H_{t-1}$), its last step, control and gains, "
-    "is repeated.",
+    "where the window keeps its length ($H_t = H_{t-1}$), the control and gains of its last "
+    "step are repeated.",
     "Each re-plan runs $n_{it}$ = {part2.iterations:#DDP iteration}. An iteration is one "
     "backward pass and the line search [#linesearch]. The re-plan is warm started from the "
     "previous window's plan, shifted by one step, with its feedback gains. If its gains would take "
     "the warm start out of the model's domain within the window, the re-plan starts from its "
     "controls alone, applied open loop. "
-    "The window covers the next $H_t$ steps. Its terminal cost, weighted by $W_N$, pulls the "
-    "window's end softly towards the part-1 plan's state at that time. From that state "
+    "The window covers the next $H_t$ steps. Its terminal cost pulls the window's end softly "
+    "towards the part-1 plan's state at that time, with the weight $W_N$. From that state "
     "on, the rest of the part-1 plan is optimal for part 1's problem. Over the last H steps "
     "the window shrinks, and its end is the goal at "
     "$t_f$. Let $x^\\star_t$ be the part-1 plan's state at step t < N, the $\\bar x_t$ of "
@@ -439,7 +439,8 @@ TEXT = [
     "The next window then plans with the estimated mass and force",
     "$$\\hat m = \\frac{1}{1/m + \\beta}, \\qquad \\hat f_e = \\hat m\\,a$$ #estimated",
     "To tell re-planning and estimation apart, the same MPC runs twice more. It runs once "
-    "without the estimate, on the nominal model, and once on the undisturbed plant. For "
+    "without the estimate, on the nominal model, and once on the undisturbed plant: the "
+    "nominal mass, no wind and no measurement noise. For "
     "comparison, the part-1 plan is flown on the same plant with the same noise. It is flown "
     "open loop, and with its own DDP gains, $u_t = \\bar u_t + K_t (x_t - \\bar x_t)$. A "
     "third fixed law about the plan is the time-varying LQR. It is the same law with gains "
@@ -454,31 +455,35 @@ TEXT = [
 TABLES = [
     Table("The final errors of the controllers at $t_f$, or at the last valid state of a run "
           "that diverged. Every run is on the disturbed plant except the one marked "
-          "undisturbed.", ["controller", "final position error", "final speed",
+          "undisturbed (nominal mass, no wind, no measurement noise).",
+          ["controller", "final position error", "final speed",
                            "diverged at"], [
-        ["part-1 plan, open loop", "{part2.open_loop.final_position_error_m:.0cm}",
-         "{part2.open_loop.final_speed_mps:.0cm}/s", "{part2.open_loop.diverged_at_s:.2s}"],
-        ["plan with its DDP gains", "{part2.feedback.final_position_error_m:.0cm}",
-         "{part2.feedback.final_speed_mps:.0cm}/s", "{part2.feedback.diverged_at_s:.2s}"],
+        ["part-1 plan, open loop", "{part2.open_loop.final_position_error_m:.3length}",
+         "{part2.open_loop.final_speed_mps:.3length}/s", "{part2.open_loop.diverged_at_s:.2s}"],
+        ["plan with its DDP gains", "{part2.feedback.final_position_error_m:.3length}",
+         "{part2.feedback.final_speed_mps:.3length}/s", "{part2.feedback.diverged_at_s:.2s}"],
         ["plan with time-varying LQR gains",
-         "{part2.tracking_lqr.final_position_error_m:.2cm}",
-         "{part2.tracking_lqr.final_speed_mps:.2cm}/s", "{part2.tracking_lqr.diverged_at_s:.2s}"],
-        ["MPC without the disturbance estimate", "{part2.mpc_plain.final_position_error_m:.2cm}",
-         "{part2.mpc_plain.final_speed_mps:.2cm}/s", "{part2.mpc_plain.diverged_at_s:.2s}"],
-        ["offset-free MPC", "{part2.mpc.final_position_error_m:.3cm}",
-         "{part2.mpc.final_speed_mps:.3cm}/s", "{part2.mpc.diverged_at_s:.2s}"],
-        ["offset-free MPC, undisturbed plant", "{part2.mpc_nominal.final_position_error_m:.3cm}",
-         "{part2.mpc_nominal.final_speed_mps:.3cm}/s", "{part2.mpc_nominal.diverged_at_s:.2s}"],
+         "{part2.tracking_lqr.final_position_error_m:.3length}",
+         "{part2.tracking_lqr.final_speed_mps:.3length}/s",
+         "{part2.tracking_lqr.diverged_at_s:.2s}"],
+        ["MPC without the disturbance estimate",
+         "{part2.mpc_plain.final_position_error_m:.3length}",
+         "{part2.mpc_plain.final_speed_mps:.3length}/s", "{part2.mpc_plain.diverged_at_s:.2s}"],
+        ["offset-free MPC", "{part2.mpc.final_position_error_m:.3length}",
+         "{part2.mpc.final_speed_mps:.3length}/s", "{part2.mpc.diverged_at_s:.2s}"],
+        ["offset-free MPC, undisturbed plant",
+         "{part2.mpc_nominal.final_position_error_m:.3length}",
+         "{part2.mpc_nominal.final_speed_mps:.3length}/s", "{part2.mpc_nominal.diverged_at_s:.2s}"],
         ["offset-free MPC, plant stepped by RK4",
-         "{part2.mpc_rk4_plant.final_position_error_m:.3cm}",
-         "{part2.mpc_rk4_plant.final_speed_mps:.3cm}/s",
+         "{part2.mpc_rk4_plant.final_position_error_m:.3length}",
+         "{part2.mpc_rk4_plant.final_speed_mps:.3length}/s",
          "{part2.mpc_rk4_plant.diverged_at_s:.2s}"],
         ["offset-free MPC aimed at the goal, window to $t_f$",
-         "{part2.mpc_goal.final_position_error_m:.3cm}",
-         "{part2.mpc_goal.final_speed_mps:.3cm}/s", "{part2.mpc_goal.diverged_at_s:.2s}"],
+         "{part2.mpc_goal.final_position_error_m:.3length}",
+         "{part2.mpc_goal.final_speed_mps:.3length}/s", "{part2.mpc_goal.diverged_at_s:.2s}"],
         ["offset-free MPC, cold start from hover at every step",
-         "{part2.mpc_cold.final_position_error_m:.1cm}",
-         "{part2.mpc_cold.final_speed_mps:.1cm}/s", "{part2.mpc_cold.diverged_at_s:.2s}"]],
+         "{part2.mpc_cold.final_position_error_m:.3length}",
+         "{part2.mpc_cold.final_speed_mps:.3length}/s", "{part2.mpc_cold.diverged_at_s:.2s}"]],
           label="part2_runs"),
     Table("The offset-free MPC in numbers. The real-time factor is the simulated time over "
           "the wall time of the whole loop, which holds the re-plans, the estimator, the plant "
@@ -540,7 +545,7 @@ WIND = "The wind pushes it sideways. "      # said where the plant has a wind
 DISCUSSION = [
     "[#tab:part2_runs] gives the final errors of every run. Open loop, the plan's thrust is "
     "sized for the model's mass. On the heavier plant it sinks. WIND It ends "
-    "{part2.open_loop.final_position_error_m:.1m} from the goal ([#fig:part2_path3d] and "
+    "{part2.open_loop.final_position_error_m:.3length} from the goal ([#fig:part2_path3d] and "
     "[#fig:part2_positions]).",
     "The plan's own DDP gains do not save it. With $W_x = 0$ the running cost does not "
     "penalize leaving the path. So the gains are weak until the terminal cost takes over "
@@ -719,7 +724,8 @@ def goal_discussion(s: Part2Summary, dt: float) -> list:
                      if g.replan_failures else "")
             + " It strays up to {part2.mpc_goal.max_plan_distance_m:.3gcm} from the part-1 "
             "plan. Each of its re-plans finds its own way to the goal from where the plant is. "
-            "The window of H instead returns towards the plan."]
+            "The window of H instead returns towards the plan. Its states and thrusts are "
+            "drawn beside the window of H's in [#fig:part2_states] and [#fig:part2_thrusts]."]
 
 
 def warm_discussion(s: Part2Summary) -> list:
@@ -793,12 +799,24 @@ def tradeoff_discussion(s: Part2Summary) -> list:
 
     fast = min(range(len(rows)), key=lambda i: rows[i].step_p50_ms)
     best = min(range(len(rows)), key=lambda i: rows[i].final_position_error_m)
+    timed = [r.step_p50_runs_ms or [r.step_p50_ms] for r in rows]
+    repeats = min(len(t) for t in timed)
     text = (f"[#fig:part2_tradeoff] repeats the disturbed run for {len(rows)} pairs of window "
-            f"and iterations per step.")
+            f"and iterations per step." + (
+                f" Each pair is timed {repeats} times, the pairs taking turns. Its time is the "
+                f"median of those timings, and the figure draws their range." if repeats > 1
+                else ""))
+    # the runs whose timings reach below the fastest's slowest: not told apart from it
+    tied = [i for i in range(len(rows)) if i != fast and min(timed[i]) <= max(timed[fast])]
+    overlap = ("" if not tied else " Its timings overlap those of "
+               + " and of ".join(pair(i) for i in tied)
+               + (", so the two are not told apart by speed." if len(tied) == 1 else
+                  ", so these are not told apart by speed."))
     if fast == best:
-        text += f" The fastest run is also the most accurate, {pair(fast)}." + ends(fast)
+        text += (f" The fastest run is also the most accurate, {pair(fast)}." + ends(fast)
+                 + overlap)
     else:
-        text += (f" The fastest is {pair(fast)}." + ends(fast)
+        text += (f" The fastest is {pair(fast)}." + ends(fast) + overlap
                  + f" The most accurate is {pair(best)}." + ends(best))
         # the most accurate run's window with its fewest iterations per step
         fewer = min((r.iterations, i) for i, r in enumerate(rows)
@@ -825,8 +843,8 @@ def tradeoff_discussion(s: Part2Summary) -> list:
         cost = min(rows[b].step_p50_ms / rows[a].step_p50_ms for a, b in pairs)
         errors = [r.final_position_error_m for r in rows]
         text += (f" At any window, more iterations per step change the final error by at most "
-                 f"{gain * 1e6:.2g} µm. They cost at least {cost:.1f} times the time per "
-                 f"re-plan.")
+                 f"{gain * 1e6:.2g} µm. By the medians, they cost at least {cost:.1f} times the "
+                 f"time per re-plan.")
         if max(errors) - min(errors) > 10 * gain:
             text += " The window is what moves the error."
     return [text + fitted_times(s)]
@@ -848,13 +866,19 @@ def fitted_times(s: Part2Summary) -> str:
     off = max(abs(r.step_p50_ms - line[r.horizon]) for r in same)
     m = s.timed_twice_ms
     shown = m is not None and abs(m[0] / m[1] - 1) > 0.1        # as `tables` says it
+    runs = [r.step_p50_runs_ms for r in s.tradeoff if r.step_p50_runs_ms and
+            len(r.step_p50_runs_ms) > 1]
+    spread = 100 * max(max(t) / min(t) - 1 for t in runs) if runs else None
     word = "iteration" if s.iterations == 1 else "iterations"
     return (f" By the line of the shrinking windows, a re-plan with {s.iterations} {word} per "
             f"step takes {line[lo]:.2f} ms at the median over a window of {lo} steps, and "
             f"{line[hi]:.2f} ms over {hi} steps. The runs of [#fig:part2_tradeoff] with "
-            f"{s.iterations} {word} per step are off that line by up to {off:.2f} ms. Each "
-            "run is timed once, and the load of the shared machine moves its times"
-            + (", as this run timed twice shows ([#tab:part2_spread])." if shown else "."))
+            f"{s.iterations} {word} per step are off that line by up to {off:.2f} ms." + (
+                f" The load of the shared machine moves the timings: the repeats of one pair "
+                f"differ by up to {spread:.0f} %." if spread is not None else
+                " Each run is timed once, and the load of the shared machine moves its times")
+            + (" The offset-free MPC timed twice shows the same ([#tab:part2_spread])."
+               if shown else ""))
 
 
 def fitted_median(w: dict, H: int, N: int) -> float:
@@ -924,19 +948,24 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
                                 f"goal over the last {plots.ZOOM_S:g} s, in "
                                 "cm on a linear scale."), diverged=diverged,
                              bands=None if seeds_X is None else {"mpc": seeds_X}),
-        plots.states(t, {"mpc": X["mpc"]}, "Part 2: the twelve states under offset-free MPC",
+        plots.states(t, {"mpc": X["mpc"], "mpc_goal": X["mpc_goal"]},
+                     "Part 2: the twelve states under offset-free MPC",
                      "part2_states", "The states of the offset-free MPC on the disturbed "
-                     "plant; their distance to the plan is in [#fig:part2_tracking_error]."),
-        plots.thrusts(t, {"mpc": runs["mpc"][1], "feedback": runs["feedback"][1]},
+                     "plant, and of the same MPC aimed at the goal with its window to $t_f$. "
+                     "Their distances to the plan and to the goal are in "
+                     "[#fig:part2_tracking_error]."),
+        plots.thrusts(t, {"mpc": runs["mpc"][1], "mpc_goal": runs["mpc_goal"][1],
+                          "feedback": runs["feedback"][1]},
                       prob.params.hover_thrust, "Part 2: rotor thrusts", "part2_thrusts",
                       "The upper panel shows the thrusts the offset-free MPC applies on the "
-                      "disturbed plant. They stay above the model's hover thrust, in gray, to "
-                      "carry the heavier body. The thin lines are every step's thrusts, and "
-                      "the measurement noise passes through the re-plans into them. The bold "
+                      "disturbed plant, and the middle one those of the same MPC aimed at the "
+                      "goal. They stay above the model's hover thrust, in gray, to carry the "
+                      "heavier body. The thin lines are every step's thrusts, and the "
+                      "measurement noise passes through the re-plans into them. The bold "
                       f"lines are their {SMOOTH_STEPS * config.model.dt:.1f} s moving average. "
                       "The lower panel shows the thrusts of the plan with its DDP gains, until "
                       "it diverges.",
-                      smooth={"mpc": SMOOTH_STEPS}),
+                      smooth={"mpc": SMOOTH_STEPS, "mpc_goal": SMOOTH_STEPS}),
         plots.step_times(stats.step_time_s, config.model.dt,
                          "Part 2: MPC planning time per step", "part2_step_times",
                          "Histogram of the wall time of each re-plan of the offset-free MPC, on "
@@ -950,5 +979,6 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
                                   "part2_tradeoff", "Final distance to the goal against the "
                                   "median time per re-plan, for the offset-free MPC on the "
                                   "disturbed plant. Each label gives the window in steps, and "
-                                  "each marker the number of iterations per step."))
+                                  "each marker the number of iterations per step. A bar spans "
+                                  "the medians of a pair's repeated timings."))
     return out

@@ -174,6 +174,7 @@ class Part3Summary:
     mu_rises: list = None              # the iterations (after the first) where mu rose
     mu_zero_from: int | None = None    # the iteration from which mu stays 0 (None: never)
     first_pass: dict = None            # the first backward pass at mu = 0 (`first_pass`)
+    rejections: dict = None            # the line search's trials that entered a sphere
     overshoot: dict = None             # where the path's y passes the goal's (`overshoot`)
     variants: list | None = omit_if_none()
     alphas: list | None = omit_if_none()     # [AlphaRow]: the weight's effect
@@ -296,7 +297,7 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
                      clearance(X), clearance(part1.plan.X), in_words(res.reason),
                      segment_clearance_m=segment_clearance(X),
                      longest_step_m=float(np.linalg.norm(np.diff(X[:, :3], axis=0), axis=1).max()),
-                     **regularization_trace(res.log),
+                     **regularization_trace(res.log), rejections=rejections(res.log),
                      first_pass=first_pass(g, main.cost, main.z0, prob.U0, main.regularization,
                                            res.log[0] if res.log else None, res.costs[0]),
                      overshoot=overshoot(X, prob.t, prob.goal))
@@ -529,7 +530,9 @@ def first_pass(g, cost, z0, U0, regularization: str, first, cost0: float) -> dic
            "q_u_model": float((size ** 2).sum() / mu) if mu > 0 else None}
     if first is not None:
         out.update(cost_after=float(first.cost), expected=float(first.expected),
-                   actual=float(first.actual))
+                   actual=float(first.actual),
+                   model_gap=abs(float(first.actual) / float(first.expected) - 1.0)
+                   if first.expected else None)
     return out
 
 
@@ -565,6 +568,35 @@ def regularization_trace(log) -> dict:
             "mu_zero_from": None if zero is None else log[zero].iteration}
 
 
+def rejections(log, eps=Options().eps) -> dict:
+    """Of a solve's log: the step sizes its line searches tried (an accepted iteration
+    tries eps[0], eps[1], ... down to the one it took, a rejected one all of eps), the
+    trials whose rollout entered a sphere (not finite: a barrier state outside the safe
+    set), the iterations they were in, and whether each of those iterations then
+    accepted a shorter step."""
+    tried = sum(eps.index(r.eps) + 1 if r.accepted else len(eps) for r in log)
+    hit = [r for r in log if r.non_finite]
+    return {"trials": tried, "unsafe": sum(r.non_finite for r in log),
+            "iterations": [r.iteration for r in hit],
+            "recovered": all(r.accepted for r in hit)}
+
+
+def rejection_sentence(s: Part3Summary) -> str:
+    """What the line search's rejections did in the main solve (`rejections`)."""
+    r = s.rejections
+    if not r["unsafe"]:
+        return (" Over the solve, the line search tried {part3.rejections.trials} step sizes, "
+                "and no rollout of them entered a sphere. The barrier state's cost alone kept "
+                "every trial step out, and the rejection never acted.")
+    return (" Over the solve, the line search tried {part3.rejections.trials} step sizes. "
+            "{part3.rejections.unsafe} of those rollouts entered a sphere and were rejected, "
+            "in iterations {part3.rejections.iterations}." + (
+                " Each of those iterations then took a shorter step that stays outside."
+                if r["recovered"] else "") +
+            " So the barrier state's cost alone does not keep every trial step out of the "
+            "spheres. It is the rejection that makes every accepted path strictly safe.")
+
+
 def discussion(s: Part3Summary) -> list:
     """The first paragraphs, worded from the data: whether the paths enter a sphere, and
     how much closer the path comes between its time steps than at them."""
@@ -590,7 +622,7 @@ def discussion(s: Part3Summary) -> list:
         + ("On the segments, the clearances are the same as at the steps, to the millimeter."
            if closer < 5e-4 else
            f"On the segments, the clearances are ({{part3.segment_clearance_m:.3f}}) m. "
-           f"That is {between}."),
+           f"That is {between}.") + rejection_sentence(s),
         regularization_sentence(s),
     ]
 
@@ -639,22 +671,19 @@ def first_step_sentence(p: dict) -> str:
     if p.get("mu_over_quu") is None or p.get("expected") is None or p["mu_over_quu"] < 10:
         return ""
     near = abs(p["actual"] / p["expected"] - 1) <= 0.1
-    model = (" This is close to the {part3.first_pass.expected:.3g} that the quadratic model "
-             "[#expected] expected." if near else " The quadratic model [#expected] expected "
-             "{part3.first_pass.expected:.3g}.")
+    model = (" The quadratic model [#expected] predicted that fall to within "
+             "{part3.first_pass.model_gap:.2pct}." if near else " The quadratic model "
+             "[#expected] predicted a fall of {part3.first_pass.expected:.3g}.")
     return (" The first iteration's $\\mu$ is {part3.first_pass.mu_over_quu:.0f} times the "
-            "largest eigenvalue "
-            "of $Q_{uu}$ along the guess. So the first step moves the thrusts little. No "
-            "thrust moves by more "
-            "than {part3.first_pass.step_max:.2g} N. Still, $J$ falls from "
-            "{part3.first_pass.cost_before:.2g} to {part3.first_pass.cost_after:.2g}, by "
-            "{part3.first_pass.actual:.3g}." + model + " The thrusts move little, but the "
-            "quadratic model is steep in them. At this $\\mu$, [#gains] and [#regularization] "
-            "make the step $k_t \\approx -Q_u / \\mu$. $Q_u$ reaches a norm of "
-            "{part3.first_pass.q_u_max:.2g} per N at step {part3.first_pass.q_u_at}. With that "
-            "step, the expected reduction of [#expected] is about "
-            "$\\Sigma_t \\|Q_u\\|^2 / \\mu$ = {part3.first_pass.q_u_model:.3g}, near its "
-            "exact value."
+            "largest eigenvalue of $Q_{uu}$ along the guess. So the first step moves the "
+            "thrusts little: none by more than {part3.first_pass.step_max:.2g} N. Still, $J$ "
+            "falls from {part3.first_pass.cost_before:.2g} to "
+            "{part3.first_pass.cost_after:.2g}." + model + " The thrusts move little, but $J$ "
+            "is steep in them. At this $\\mu$, [#gains] and [#regularization] make the step "
+            "$k_t \\approx -Q_u / \\mu$, and [#expected] then predicts a fall of about "
+            "$\\Sigma_t \\|Q_u\\|^2 / \\mu$. That sum is "
+            "{part3.first_pass.q_u_model:.2g}. $Q_u$ is largest at step "
+            "{part3.first_pass.q_u_at}, with a norm of {part3.first_pass.q_u_max:.2g} per N."
             + (" Almost all of $Q_u$ is in the differences between the rotors. Their sum "
                "carries only {part3.first_pass.q_u_collective:.2%} of it at that step. The "
                "differences tilt the quadrotor. A tilt carries through the velocity into the "

@@ -125,9 +125,9 @@ def thrusts(t, runs: dict, hover, title, name, caption="", smooth=None):
     """Rotor thrusts, one panel per run (named in its title), each rotor in its own color
     and line style (the four often lie close together); runs: {key: U}; smooth: {key:
     steps}, those runs' thrusts drawn thin and their centered moving average over `steps`
-    bold on top (a feedback on noisy measurements)."""
-    fig, axes = plt.subplots(len(runs), 1, figsize=(W, 1.1 + 1.6 * len(runs)), sharex=True,
-                             squeeze=False)
+    bold on top (a feedback on noisy measurements). At most 4.6 in tall in all."""
+    fig, axes = plt.subplots(len(runs), 1, figsize=(W, min(4.6, 1.1 + 1.6 * len(runs))),
+                             sharex=True, squeeze=False)      # at most 4.6 in: printed at size
     for ax, (key, U) in zip(axes[:, 0], runs.items()):
         steps = (smooth or {}).get(key)
         for j, ls in enumerate(ROTOR_STYLES):
@@ -492,16 +492,20 @@ def step_times(step_time_s, dt, title, name, caption="", key="mpc"):
 
 def tradeoff(rows, horizon, iterations, title, name, caption="", key="mpc"):
     """Final error against the median time per step, one point per row (window as label,
-    iterations as marker); the run of part 2 itself circled."""
+    iterations as marker), the range of its repeated timings as a bar; the run of part 2
+    itself circled."""
     fig, ax = plt.subplots(figsize=(W, 3.7))
     markers = dict(zip(sorted({r.iterations for r in rows}), "os^Dv<>p"))
     for it, mk in markers.items():
-        pts = sorted((r.step_p50_ms, r.final_position_error_m * 100, r.horizon)
-                     for r in rows if r.iterations == it)
+        pts = sorted((r.step_p50_ms, r.final_position_error_m * 100, r.horizon,
+                      r.step_p50_runs_ms or [r.step_p50_ms]) for r in rows if r.iterations == it)
         ax.plot([p[0] for p in pts], [p[1] for p in pts], marker=mk, color=color(key),
                 ls=":", lw=0.8, label=f"{it} {'iteration' if it == 1 else 'iterations'} "
                 "per step")
-        for x, y, H in pts:     # up and right, off the line falling from left to right
+        ax.errorbar([p[0] for p in pts], [p[1] for p in pts], fmt="none", ecolor=color(key),
+                    elinewidth=1.2, capsize=3, xerr=[[p[0] - min(p[3]) for p in pts],
+                                                     [max(p[3]) - p[0] for p in pts]])
+        for x, y, H, _ in pts:     # up and right, off the line falling from left to right
             ax.annotate(f"H = {H}", (x, y), textcoords="offset points", xytext=(10, 6),
                         fontsize=8.75, annotation_clip=False,
                         bbox=dict(fc="white", ec="none", alpha=0.85, pad=0.6))

@@ -208,6 +208,15 @@ def test_a_template_says_counts_in_words(template, values, expected):
     assert fill(template, values) == expected
 
 
+@pytest.mark.parametrize("metres, expected", [
+    (9.89949, "9.90 m"), (33.42, "33.4 m"), (0.026, "2.60 cm"), (0.0099999, "10.0 mm"),
+    (0.005, "5.00 mm"), (1.95e-9, "1.95 nm"), (-0.17, "-17.0 cm"), (0.0, "0 m"),
+    ([1.0, 0.01], "1.00 m, 1.00 cm")])
+def test_a_length_prints_in_the_unit_that_suits_its_size(metres, expected):
+    from appkit.document import fill
+    assert fill("{d:.3length}", {"d": metres}) == expected
+
+
 @pytest.mark.parametrize("texts, message", [
     (["$$a$$ #x", "$$b$$ #x"], "labels two equations #x"),
     (["as [#y] shows"], r"refers to equation \[#y\]"),

@@ -92,3 +92,38 @@ def test_the_clearance_between_time_steps_is_the_segments_densely_sampled():
     for g, w in zip(got, want):
         assert g <= w + 1e-12 and w - g <= longest / 2000
     assert got[0] == pytest.approx(-0.03, abs=1e-9) and clearance(X)[0] > 0.009
+
+
+def test_the_line_searchs_rejected_trials_are_the_rollouts_that_enter_a_sphere():
+    """Each iteration's count of rejected trials (IterationRecord.non_finite) against the
+    trials rolled out again here: the step sizes of Options().eps down to the one it took,
+    from the previous iterate with the iteration's gains, each flown on the quadrotor's own
+    step and checked against the spheres' surfaces (not the barrier states)."""
+    from core_ddp import Options, solve
+    cfg = config.load()
+    prob = part1.build(cfg)
+    c = cfg.part3
+    main = part3.solve_barrier(cfg, prob)
+    seen = []
+    res = solve(main.dynamics, main.cost, main.z0, prob.U0, method=c.method,
+                regularization=main.regularization, max_iter=c.max_iter,
+                callback=lambda info: seen.append(info))
+    assert sum(r.non_finite for r in res.log) > 0      # the case this test is about
+    g, eps = main.dynamics, Options().eps
+    guess = [main.z0]                                  # the first iteration's nominal
+    for t in range(len(prob.U0)):
+        guess.append(g.step(guess[-1], prob.U0[t], t))
+    for i, (info, rec) in enumerate(zip(seen, res.log)):
+        Zn, Un = (np.array(guess), prob.U0) if i == 0 else (seen[i - 1].X, seen[i - 1].U)
+        tried = eps[: eps.index(rec.eps) + 1] if rec.accepted else eps
+        entered = 0
+        for e in tried[:-1] if rec.accepted else tried:
+            z = Zn[0].copy()
+            for t in range(len(Un)):
+                u = Un[t] + e * info.k[t] + info.K[t] @ (z - Zn[t])
+                x = prob.dynamics.step(z[:12], u, t)
+                if min(part3.clearance(x[None])) <= 0:
+                    entered += 1
+                    break
+                z = g.step(z, u, t)
+        assert rec.non_finite == entered, rec.iteration

@@ -136,10 +136,13 @@ def test_the_tradeoff_paragraph_names_the_most_accurate_windows_cheaper_run():
     data = [(25, 1, 9.0157e-3, 0.2198), (25, 3, 9.0149e-3, 0.4092), (50, 1, 4.9239e-3, 0.2631),
             (50, 3, 4.9234e-3, 0.5207), (100, 1, 1.1641e-3, 0.4707), (100, 3, 1.1628e-3, 0.7564),
             (200, 1, 9.5064e-4, 0.4681), (200, 3, 9.4900e-4, 1.1041)]
-    rows = [TradeoffRow(h, it, e, t, 2 * t, 0, None) for h, it, e, t in data]
+    rows = [TradeoffRow(h, it, e, t, 2 * t, 0, None, [0.98 * t, t, 1.02 * t])
+            for h, it, e, t in data]
     text, = part2.tradeoff_discussion(SimpleNamespace(tradeoff=rows, short_windows=None))
+    assert "Each pair is timed 3 times, the pairs taking turns." in text
     assert "The fastest is a window of 25 steps with 1 iteration per step. It ends " \
            "{part2.tradeoff.0.final_position_error_m:.2cm} from the goal" in text
+    assert "overlap" not in text               # 0.2242 ms at most, against 0.2578 at least
     assert "The most accurate is a window of 200 steps with 3 iterations per step. It ends " \
            "{part2.tradeoff.7.final_position_error_m:.2cm} from the goal" in text
     assert (9.5064e-4 - 9.4900e-4) <= 0.05 * 9.4900e-4
@@ -148,10 +151,14 @@ def test_the_tradeoff_paragraph_names_the_most_accurate_windows_cheaper_run():
            in text
     gain = max(abs(data[i][2] - data[i + 1][2]) for i in range(0, 8, 2))
     cost = min(data[i + 1][3] / data[i][3] for i in range(0, 8, 2))
-    assert f"change the final error by at most {gain * 1e6:.2g} µm. They cost at least " \
-           f"{cost:.1f} times the time per re-plan. The window is what moves the error." in text
+    assert f"change the final error by at most {gain * 1e6:.2g} µm. By the medians, they cost " \
+           f"at least {cost:.1f} times the time per re-plan. The window is what moves the " \
+           f"error." in text
     rows[6].final_position_error_m = 2e-3          # the cheaper run no longer near
+    rows[2].step_p50_runs_ms = [0.2240, 0.2631, 0.27]    # reaches below the fastest's slowest
     text, = part2.tradeoff_discussion(SimpleNamespace(tradeoff=rows, short_windows=None))
+    assert "Its timings overlap those of a window of 50 steps with 1 iteration per step, so " \
+           "the two are not told apart by speed." in text
     assert "per re-plan, and it ends {part2.tradeoff.6.final_position_error_m:.2cm} from the " \
            "goal." in text and "almost as accurate" not in text
 

@@ -171,6 +171,18 @@ def test_part3s_regularization_sentence_is_what_the_solve_did(written):
     with pdfplumber.open(written / "report.pdf") as pdf:
         text = body_text(pdf, y_tolerance=4)
     assert printed(f"reaches {max(mu):.2g}. From there") in text
+    # the line search's trials: each accepted iteration down to its step size, a rejected
+    # one all of them; those that entered a sphere by the count the test of part 3 checks
+    eps = Options().eps
+    tried = sum(eps.index(r.eps) + 1 if r.accepted else len(eps) for r in log)
+    unsafe = [r for r in log if r.non_finite]
+    assert f"the line search tried {tried} step sizes" in text
+    if unsafe:
+        said = ", ".join(str(r.iteration) for r in unsafe)
+        assert (f"{sum(r.non_finite for r in unsafe)} of those rollouts entered a sphere and "
+                f"were rejected, in iterations {said}.") in text
+    else:
+        assert "and no rollout of them entered a sphere" in text
     rises = [log[i].iteration for i in range(1, len(mu)) if mu[i] > mu[i - 1]]
     if rises:
         said = ", ".join(map(str, rises[:-1])) + (" and " if len(rises) > 1 else "") + \
@@ -196,17 +208,20 @@ def test_part3s_regularization_sentence_is_what_the_solve_did(written):
     top = log[0].mu / np.linalg.eigvalsh(at.Q_uu - log[0].mu * np.eye(4))[:, -1].max() \
         if at.ok and log[0].mu > 0 and b.regularization == "control" else 0.0
     if top < 10:
-        assert "So the first step is small" not in text
+        assert "So the first step moves the thrusts little" not in text
         return
     assert f"is {top:.0f} times the largest eigenvalue of" in text         # maths: not text
-    assert printed(f"No thrust moves by more than {np.abs(at.k).max():.2g} N") in text
+    assert printed(f"moves the thrusts little: none by more than {np.abs(at.k).max():.2g} N") \
+        in text
     Q_u = -np.einsum("tij,tj->ti", at.Q_uu, at.k)
     size = np.linalg.norm(Q_u, axis=1)
     t = int(size.argmax())
-    assert printed(f"reaches a norm of {size[t]:.2g} per N at step {t}. With that step") in text
+    assert printed(f"is largest at step {t}, with a norm of {size[t]:.2g} per N.") in text
+    gap = abs(log[0].actual / log[0].expected - 1)
+    assert (f"predicted that fall to within {100 * gap:.2f} %" in text) == (gap <= 0.1)
     # k ~ -Q_u / mu: the model's reduction (eq. 13 with eps = 1) is about sum |Q_u|^2 / mu
     model = (size ** 2).sum() / log[0].mu
-    assert printed(f"= {model:.3g}") in text
+    assert printed(f"That sum is {model:.2g}.") in text
     assert model == pytest.approx(-(at.dV[0] + at.dV[1]), rel=0.05)
     share = abs(Q_u[t].sum()) / 2 / size[t]
     assert (f"carries only {share:.2%} of it at that step" in text) == (share <= 0.1)
@@ -366,13 +381,20 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
     with pdfplumber.open(written / "report.pdf") as pdf:   # a superscript within 4 pt: its line
         text = " ".join((p.extract_text(y_tolerance=4) or "").replace("\n", " ")
                         for p in pdf.pages)
-    gaps = np.array(res.costs[:-1]) - res.cost
-    gaps = gaps[gaps > 1e-15 * abs(res.cost)][-4:]
-    factors = ", ".join(f"{f:.3g}" for f in gaps[:-1] / gaps[1:])
-    assert printed(f"the final cost, falls by factors of {factors}. (The final") in text
-    q = np.log(gaps[-1] / gaps[-2]) / np.log(gaps[-2] / gaps[-3])
-    words = "about quadratic" if q >= 1.8 else "superlinear" if q >= 1.15 else "linear"
-    assert f"{words} convergence (an order of {q:.2f}" in text
+    drops = np.array(res.costs[:-1]) - np.array(res.costs[1:])
+    drops = drops[drops > 1e-15 * abs(res.cost)][-4:]
+    reductions = ", ".join(f"{d:.3g}" for d in drops)
+    assert printed(f"The last iterations lower the cost by {reductions}.") in text
+    factors = drops[:-1] / drops[1:]
+    said = ", ".join(f"{f:.3g}" for f in factors)
+    assert printed(f"Each is {said} times smaller than the one before.") in text
+    full = len(res.log) - next(i for i in range(len(res.log))
+                               if all(r.eps == 1.0 for r in res.log[i:]))
+    if np.all(np.diff(factors) > 0):
+        assert "The factors grow, as under a superlinear rate" in text
+        assert f"The solve makes only {full} full steps" in text
+    else:
+        assert "The factors do not grow" in text
     gn = sum(r.gauss_newton for r in res.log)
     assert (f"took {gn} Gauss-Newton pass" if gn else "took no Gauss-Newton pass") in text
     # the plateau: the Gauss-Newton passes after the first, by the iterates and steps

@@ -12,9 +12,9 @@ from .metrics import FINAL_TURN_S, GOAL_TOLERANCE
 
 ONE_ROBOT = [
     "One Robotarium robot, a unicycle driven by its two wheel speeds, drives from its start "
-    "pose to a goal pose around a disc on the arena floor. The path is planned with the DDP "
-    "solver of the quadrotor's parts, on the simulator's own Euler step of the unicycle with the "
-    "wheel speeds $u = (\\Omega_R, \\Omega_L)$ as controls. In this section the state is "
+    "pose to a goal pose around a disc on the arena floor. The same DDP solver as in parts 1 "
+    "to 3 plans its path. The model is the simulator's own Euler step of the unicycle, and "
+    "the controls are the wheel speeds $u = (\\Omega_R, \\Omega_L)$. In this section the state is "
     "the pose $\\xi_t = (x_t, y_t, \\psi_t)$, with $x_t$ and $y_t$ its coordinates:",
     "$$x_{t+1} = x_t + \\Delta t\\,v_t \\cos\\psi_t, \\quad y_{t+1} = y_t + \\Delta t\\,v_t "
     "\\sin\\psi_t, \\quad \\psi_{t+1} = \\psi_t + \\Delta t\\,\\omega_t$$ #unicycle",
@@ -24,8 +24,9 @@ ONE_ROBOT = [
     "m, the axle length $L$ = {robotarium.model.axle_length_m} m and the step $\\Delta t$ = "
     "{robotarium.model.time_step_s} s are those of Robotarium 2.1.0, the version the "
     "testbed runs. The runs of this report are in the Robotarium's Python simulator as the "
-    "package registry ships it, its 2020 release (its package is listed with the versions "
-    "of the last appendix). The program plans and tracks in wheel speeds. It turns them "
+    "package registry ships it: its only release there, numbered 0.0.0 and uploaded on 4 "
+    "March 2020 (the Python Package Index's record of the package). The program plans and "
+    "tracks in wheel speeds. It turns them "
     "into $(v, \\omega)$ by [#wheels], with the testbed's $L$, and sends $(v, \\omega)$. "
     "The simulator turns each command back into wheel speeds with its own axle, "
     "{robotarium.model.simulator_axle_length_m} m in its 2020 release, clips those at the "
@@ -164,8 +165,9 @@ CONSENSUS = [
     "They are planned by consensus. Each robot has one small DDP, on its pose and its one "
     "barrier state. ADMM [@boyd2011] coordinates these DDPs on the pairs of robots that can "
     "come within reach of each other over the horizon. A bound from the robots' speed, "
-    "starts and goals finds those pairs. Each pair holds copies of its two robots' paths, "
-    "kept the margin apart. That separation is linearized about the robots' arrangement. "
+    "starts and goals finds those pairs. For each such pair, the consensus keeps a copy of "
+    "each of the two robots' paths, and keeps the two copies at least the margin apart. That "
+    "separation is linearized about the robots' arrangement. "
     "Each robot's DDP pulls its path towards its copies. The primal residual measures how "
     "far the paths and their copies disagree. The dual residual measures how far the copies "
     "still move. The consensus stops when both are within 5 mm. Before any robot moves, the "
@@ -339,21 +341,29 @@ def planners_discussion(key: str, rows) -> list:
     if not pairs or not all(rows[j].own_cost < rows[i].own_cost and rows[j].min_pair_distance_m
                             < rows[i].min_pair_distance_m for i, j in pairs):
         return []
-    said = "; ".join(
-        f"{{{key}.planners.{j}.own_cost:.1f}} against {{{key}.planners.{i}.own_cost:.1f}} for "
-        f"{{{key}.planners.{i}.robots}} robots, in {{{key}.planners.{j}.plan_time_s:.2f}} "
-        f"against {{{key}.planners.{i}.plan_time_s:.2f}} s" for i, j in pairs)
     i, j = pairs[0]
     sizes = " and ".join(str(n) for n in sorted({rows[i].robots for i, _ in pairs}))
+    less = " and ".join(f"{100 * (1 - rows[j].own_cost / rows[i].own_cost):.0f} %"
+                        for i, j in pairs)
+    times = [rows[i].plan_time_s / rows[j].plan_time_s for i, j in pairs]
+    faster = ("" if min(times) <= 1 else
+              " It is also the faster to plan, and its lead grows with the robots: the joint "
+              "plan takes " + " and ".join(f"{r:.1f}" for r in times) + " times as long. "
+              "The joint plan's state grows with the number of pairs, while the consensus "
+              "solves one small problem per robot."
+              if len(times) > 1 and all(b > a for a, b in zip(times, times[1:])) else
+              " It is also the faster to plan.")
     return [f"[#tab:planners] plans the columns of this section with {sizes} robots both "
             "ways. The joint planner plans the robots as one system. It runs one DDP on their "
-            "stacked poses, with a barrier state on every pair's distance. The consensus plan "
-            f"costs the robots less than the joint one ({said}). The joint plan's pair barrier "
-            "states weigh every pair's distance along the whole path. So they push the robots "
-            f"apart. For {{{key}.planners.{i}.robots}} robots the joint plan's closest pair keeps "
-            f"{{{key}.planners.{i}.min_pair_distance_m:.3f}} m. The consensus only holds each "
-            "pair at the margin. Its closest pair keeps "
-            f"{{{key}.planners.{j}.min_pair_distance_m:.3f}} m."]
+            "stacked poses, with a barrier state on every pair's distance. By the robots' own "
+            f"costs, the consensus plan is the better one, by {less} for {sizes} robots."
+            + faster + " The joint plan pays for its pair barrier states. They weigh "
+            "every pair's distance along the whole path, so they push the robots apart "
+            f"further than the margin asks: its closest pair keeps "
+            f"{{{key}.planners.{i}.min_pair_distance_m:.3f}} m for "
+            f"{{{key}.planners.{i}.robots}} robots. The consensus holds each pair only at the "
+            f"margin, and its closest pair keeps {{{key}.planners.{j}.min_pair_distance_m:.3f}} "
+            "m."]
 
 
 def planner_table(key: str, rows) -> Table:
