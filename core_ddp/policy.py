@@ -21,9 +21,11 @@ import numpy as np
 class Policy:
     """u_t = U_t + eps k_t + K_t difference(x, X_t), clipped into bounds.
 
-    X: [N+1, n] nominal states; U: [N, m] nominal controls; K: [N, m, n] gains; k: [N, m]
-    feed-forward step (None: zero); difference: (x [..., n], X_t [..., n]) -> dx [..., n]
-    on rows (None: x - X_t); bounds: (lower, upper), each a scalar, [m] or [N, m] (None: unbounded).
+    X: [N+1, n] nominal states; U: [N, m] nominal controls; K: [N, m, n] gains, or [N, B,
+    m / B, n / B] for B agents that do not react to each other (block diagonal: the
+    controls and states are the agents' in turn); k: [N, m] feed-forward step (None: zero);
+    difference: (x [..., n], X_t [..., n]) -> dx [..., n] on rows (None: x - X_t); bounds:
+    (lower, upper), each a scalar, [m] or [N, m] (None: unbounded).
     """
 
     X: np.ndarray
@@ -41,7 +43,8 @@ class Policy:
         """u_t [m] at the state x [n] (eq. 19 with step size eps)."""
         u = self.U[t] if self.k is None else self.U[t] + eps * self.k[t]
         dx = x - self.X[t] if self.difference is None else self.difference(x, self.X[t])
-        u = u + self.K[t] @ dx
+        K = self.K[t].reshape(-1, *self.K.shape[-2:])                # [B, m / B, n / B]
+        u = u + (K @ dx.reshape(len(K), -1, 1)).reshape(-1)
         if self.bounds is not None:
             lower, upper = self.bounds
             u = np.minimum(np.maximum(u, _row(lower, t)), _row(upper, t))

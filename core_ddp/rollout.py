@@ -46,7 +46,8 @@ def rollout(dynamics, x0, controls, eps=1.0, bounds=None, compiled=True):
         own = [np.broadcast_to(b, (N, m)) for b in policy.bounds]
         bounds = own if bounds is None else (np.maximum(own[0], bounds[0]),
                                              np.minimum(own[1], bounds[1]))
-    if compiled and rollout_compiled is not None and difference is None:
+    if compiled and rollout_compiled is not None and difference is None and (
+            K is None or K.ndim == 4):                       # block gains: in numpy
         spec = dynamics.compiled_step()
         if spec is not None:
             return _squeezed(one, *_compiled(spec, x0, U_ff, K, X_bar, bounds))
@@ -74,7 +75,8 @@ def _numpy(dynamics, x0, U_ff, K, X_bar, difference, bounds):
             u = U_ff[:, t]
             if K is not None:
                 dx = x - X_bar[:, t] if difference is None else difference(x, X_bar[:, t])
-                u = u + (K[:, t] @ dx[:, :, None])[:, :, 0]
+                Kt = K[:, t].reshape(A, -1, *K.shape[-2:])      # [A, B, m / B, n / B]
+                u = u + (Kt @ dx.reshape(A, Kt.shape[1], -1, 1)).reshape(A, -1)
             if lower is not None:
                 u = np.minimum(np.maximum(u, lower[t]), upper[t])
             x = dynamics.step(x[0], u[0], t)[None] if A == 1 else dynamics.f(x, u)

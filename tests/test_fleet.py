@@ -186,7 +186,8 @@ def test_the_fleet_data_files_carry_every_robot(session):
     cfg, part = session
     for name in ("ff", "return", "ffb", "independent"):
         z = part.arrays[f"fleet_{name}.npz"]
-        assert z["X"].shape[1] == 12 and z["wheels"].shape[1] == 8 and z["K"].shape[1:] == (8, 12)
+        gains = (4, 2, 3) if name == "independent" else (8, 12)   # each robot's own; joint
+        assert z["X"].shape[1] == 12 and z["wheels"].shape[1] == 8 and z["K"].shape[1:] == gains
 
 
 def test_a_robot_aimed_at_the_obstacle_centre_plans_from_the_roundabout_guess():
@@ -204,9 +205,30 @@ def test_robots_planned_alone_are_the_one_robot_plans_side_by_side():
     for r in range(3):
         one = planner.plan(starts[r], goals[r], CFG.plan)
         np.testing.assert_array_equal(alone.X[:, 3 * r: 3 * r + 3], one.X)
-        np.testing.assert_array_equal(alone.K[:, 2 * r: 2 * r + 2, 3 * r: 3 * r + 3], one.K)
-    off = np.kron(1 - np.eye(3), np.ones((2, 3))).astype(bool)
-    assert not alone.K[:, off].any()             # no robot reacts to another
+        np.testing.assert_array_equal(alone.K[:, r], one.K)       # no robot reacts to another
+
+
+def test_block_gains_act_as_the_block_diagonal_matrix_they_stand_for():
+    """A plan of robots that do not react to each other carries their own gains [N, M, 2,
+    3]: its policy's actions, and its rollout, are those of the dense [N, 2 M, 3 M] gains
+    that scipy's block_diag builds of them."""
+    from scipy.linalg import block_diag
+
+    from core_ddp import Policy
+    from core_ddp.rollout import rollout
+    from robotarium_app.onboard.model import pose_difference
+    M, N = 3, 6
+    X = rng.standard_normal((N + 1, 3 * M))
+    U = rng.uniform(-4, 4, (N, 2 * M))
+    K = rng.standard_normal((N, M, 2, 3))
+    dense = np.stack([block_diag(*K[t]) for t in range(N)])               # [N, 6, 9]
+    block, full = (Policy(X, U, G, difference=pose_difference) for G in (K, dense))
+    x = X[2] + 0.1 * rng.standard_normal(3 * M)
+    np.testing.assert_allclose(block.action(2, x), full.action(2, x), rtol=1e-14, atol=1e-14)
+    dyn = Stacked(WheelUnicycle(), M)
+    for compiled in (True, False):      # the dense gains compiled where numba is, the blocks not
+        a, b = (rollout(dyn, X[0] + 0.05, Policy(X, U, G), compiled=compiled) for G in (K, dense))
+        np.testing.assert_allclose(a[0], b[0], rtol=1e-12, atol=1e-12)
 
 
 def test_every_planner_is_called_as_the_planner_protocol_says():
@@ -312,8 +334,10 @@ def test_the_consensus_of_four_robots_costs_what_the_joint_plan_costs():
                           and consensus.min_pair_distance_m < joint.min_pair_distance_m)
     assert planners_discussion("fleet", [joint]) == []
     if said:
-        assert "{fleet.planners.1.own_cost:.1f} against {fleet.planners.0.own_cost:.1f}" \
-            in said[0]
+        less = 100 * (1 - consensus.own_cost / joint.own_cost)
+        assert f"the consensus plan is the better one, by {less:.0f} % for 4 robots." in said[0]
+        times = joint.plan_time_s / consensus.plan_time_s
+        assert ("It is also the faster to plan." in said[0]) == (times > 1)
 
 
 def test_a_pair_already_too_close_is_not_closed_further_and_the_others_drive_on():

@@ -7,7 +7,7 @@ import numpy as np
 
 from robotarium_app.onboard.config import PlanConfig
 from robotarium_app.onboard.model import TIME_STEP
-from robotarium_app.onboard.planner import Arena, Plan, checked_poses, plan, side_by_side
+from robotarium_app.onboard.planner import Arena, Plan, checked_poses, plan
 
 
 def plan_alone(starts, goals, cfg: PlanConfig, arena: Arena = Arena(), dt: float = TIME_STEP,
@@ -20,7 +20,7 @@ def plan_alone(starts, goals, cfg: PlanConfig, arena: Arena = Arena(), dt: float
                                   key)
     plans = [plan(s, g, cfg, arena, dt, N, key=key) for s, g in zip(starts, goals)]
     return Plan(np.hstack([p.X for p in plans]), np.hstack([p.U for p in plans]),
-                side_by_side([p.K for p in plans]),
+                np.stack([p.K for p in plans], axis=1),
                 float(sum(p.cost for p in plans)), sum(p.iterations for p in plans), True,
                 "; ".join(sorted({p.reason for p in plans})),
                 float(sum(p.plan_time_s for p in plans)),

@@ -45,7 +45,6 @@ from .planner import (
     misses,
     reached,
     safety_functions,
-    side_by_side,
     stages,
 )
 
@@ -89,7 +88,7 @@ def plan_consensus(starts, goals, cfg: PlanConfig, arena: Arena, dt: float, N: i
     a = res.agents
     Xs = a.X[:, :, :3].transpose(1, 0, 2).reshape(N + 1, 3 * M)
     Us = a.U.transpose(1, 0, 2).reshape(N, 2 * M)
-    Ks = side_by_side([g.gains_on_x(a.K[r], a.X[r]) for r in range(M)])
+    Ks = np.stack([g.gains_on_x(a.K[r], a.X[r]) for r in range(M)], axis=1)  # [N, M, 2, 3]
     p = Plan(Xs, Us, Ks, float(costs(cfg, zg, N).totals(a.X, a.U).sum()),
              int(iterations + res.iterations * c.inner_iter), True, res.reason, 0.0,
              [float(h) for r in range(M) for h in g.min_h(a.X[r])],

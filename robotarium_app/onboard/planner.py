@@ -62,8 +62,9 @@ class Arena:
 
 @dataclass
 class Plan:
-    """A joint plan of M robots: X [N+1, 3 M] poses, U [N, 2 M] wheel speeds, K [N, 2 M,
-    3 M] feedback gains on the poses (robot r at columns 3 r.. and 2 r..)."""
+    """A joint plan of M robots: X [N+1, 3 M] poses, U [N, 2 M] wheel speeds (robot r at
+    columns 3 r.. and 2 r..), K the feedback gains on the poses: [N, 2 M, 3 M], or [N, M,
+    2, 3] for robots that do not react to each other (a `Policy`'s block gains)."""
 
     X: np.ndarray
     U: np.ndarray
@@ -285,14 +286,6 @@ def stages(cfg: PlanConfig, iterations: int) -> list:
     """Every planner's stages (terminal weights' scale, method, iterations at most): Gauss-
     Newton on a softer terminal cost finds the way around the obstacles, then DDP."""
     return [(cfg.warmup_scale, "ilqr", cfg.warmup_iterations), (1.0, "hybrid", iterations)]
-
-
-def side_by_side(K) -> np.ndarray:
-    """The gains [N, 2M, 3M] of M robots' own gains K [M, N, 2, 3]: none reacts to another."""
-    K, M = np.asarray(K), len(K)
-    out = np.zeros((K.shape[1], M, 2, M, 3))
-    out[:, np.arange(M), :, np.arange(M), :] = K     # robot r's block at (r, r), written once
-    return out.reshape(K.shape[1], 2 * M, 3 * M)
 
 
 def misses(ends, goals):
