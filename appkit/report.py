@@ -125,8 +125,10 @@ def legend_under(fig, handles, ncol: int, **legend) -> float:
     fig.legend(handles=handles, loc="lower center", ncol=ncol, frameon=False, **legend)
     rows = -(-len(handles) // ncol)
     return (0.19 * rows + 0.12) / fig.get_figheight()
-MAX_FIGURE_HEIGHT = 0.45  # of the text frame: a figure and its caption fill at most half
-                          # a page, so no page is left more than half empty before one
+
+
+MAX_FIGURE_HEIGHT = 0.45  # of the text frame: a figure and its caption fill at most this
+                          # share, so two fit on a page and none leaves one half empty
 
 
 def build(run) -> Path:
@@ -474,13 +476,16 @@ def _widths(cells, quote, st, width) -> list:
 
 def _figure(png, caption, width, max_height):
     """The figure at its natural size (the PNG's pixels at its dpi), scaled down only to fit
-    the text width or `max_height`, or what is left of a page (to MIN_FIGURE_SCALE, where
-    PRINT_STYLE's smallest font still prints at 7 pt), over its caption."""
+    the text width or `max_height` with its caption, or what is left of a page (never
+    below MIN_FIGURE_SCALE, where PRINT_STYLE's smallest font still prints at 7 pt), over
+    its caption."""
     from PIL import Image as PILImage
     with PILImage.open(png) as im:
         (w, h), dpi = im.size, im.info.get("dpi", (72, 72))[0]
     w_pt, h_pt = w * 72 / dpi, h * 72 / dpi
-    return _Figure(str(png), w_pt, h_pt, min(1.0, width / w_pt, max_height / h_pt), caption)
+    room = max_height - caption.wrap(width, max_height)[1] - 4 - _Figure.AFTER
+    return _Figure(str(png), w_pt, h_pt,
+                   min(1.0, width / w_pt, max(room / h_pt, MIN_FIGURE_SCALE)), caption)
 
 
 MIN_FIGURE_SCALE = 0.8      # 8.75 pt ticks (PRINT_STYLE) print at 7 pt

@@ -19,6 +19,7 @@ mass 1 / (1/m + c) and the force (that mass) * d added to its model.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -137,6 +138,8 @@ class MPCStats:
     failure_reasons: list = field(default_factory=list)
     failure_steps: list = field(default_factory=list)     # t of each failed re-plan
     iterations: list = field(default_factory=list)        # DDP iterations of each re-plan
+    costs: list = field(default_factory=list)             # each re-plan's window cost J (NaN:
+                                                          # none, a start that failed)
     converged: int = 0                                    # re-plans that met a tolerance
 
 
@@ -286,6 +289,7 @@ class RecursiveMPC:
             res, failed = None, True
             reason = str(exc)
         self.stats.iterations.append(res.iterations if res is not None else 0)
+        self.stats.costs.append(res.cost if res is not None else math.nan)
         self.stats.converged += bool(res is not None and res.converged)
         if res is not None and options.check:    # checked once: later steps skip the check
             self.options = self.options.updated(check=False)
@@ -325,6 +329,7 @@ class MPCSummary:
     max_plan_distance_m: float | None = None        # largest distance from the part-1 plan
     iterations: dict = None                         # DDP iterations per re-plan: p50, max
     converged_share: float | None = None            # share of re-plans that converged
+    window_cost: dict = None                        # the re-plans' window costs (`settling`)
 
 
 @dataclass
@@ -363,7 +368,8 @@ class MPCRun:
             self.plan_distance(),
             {"p50": float(np.median(self.controller.stats.iterations)),
              "max": int(max(self.controller.stats.iterations))},
-            self.controller.stats.converged / len(self.controller.stats.iterations))
+            self.controller.stats.converged / len(self.controller.stats.iterations),
+            settling(self.controller.stats.costs, config.model.dt, self.U))
 
     def plan_distance(self) -> float | None:
         """The largest distance of the true position from the part-1 plan's (m), over the
@@ -373,6 +379,36 @@ class MPCRun:
         d = np.linalg.norm(P[:n] - plan[:n], axis=1)
         d = d[np.isfinite(d)]
         return float(d.max()) if d.size else None
+
+
+SETTLE_STEPS = 5     # a window cost that halves within this many re-plans is still settling
+
+
+def settling(costs, dt: float, U=None) -> dict:
+    """Of the re-plans' window costs J_t [T] over the first half of the flight: the
+    largest (its time, s), and the last time t at which J_t fell below half of J_{t - SETTLE_STEPS}
+    ("settled_s", None: never), with the costs SETTLE_STEPS re-plans before it and at it
+    ("settled_from", "settled_to"). (Later, a window of a few steps left has a cost of a
+    few of its steps, which halves with the noise.) With the applied thrusts U [T, 4]:
+    the time of their largest change of sum over SETTLE_STEPS in that half, after the
+    first SETTLE_STEPS ("thrust_step_s")."""
+    J = np.asarray(costs, dtype=float)[: len(costs) // 2]
+    ok = np.isfinite(J)
+    if not ok.any():
+        return {"peak": None, "peak_s": None, "settled_s": None}
+    k = int(np.nanargmax(J))
+    out = {"peak": float(J[k]), "peak_s": k * dt, "settled_s": None}
+    if U is not None and len(J) > 3 * SETTLE_STEPS:
+        total = np.asarray(U)[: len(J)].sum(axis=1)
+        change = np.abs(total[2 * SETTLE_STEPS:] - total[SETTLE_STEPS:-SETTLE_STEPS])
+        out["thrust_step_s"] = float((int(np.nanargmax(change)) + 2 * SETTLE_STEPS) * dt)
+    with np.errstate(invalid="ignore"):
+        halved = np.flatnonzero(J[SETTLE_STEPS:] < 0.5 * J[:-SETTLE_STEPS])
+    if halved.size:
+        t = int(halved[-1]) + SETTLE_STEPS
+        out.update(settled_s=t * dt, settled_from=float(J[t - SETTLE_STEPS]),
+                   settled_to=float(J[t]))
+    return out
 
 
 def run_mpc(config: Config, problem: Problem, plan: Result, progress=True,

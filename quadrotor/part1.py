@@ -14,7 +14,7 @@ import numpy as np
 from appkit.document import Table
 from appkit.fields import apply, as_dict
 from appkit.results import PartResult
-from core_ddp import QuadraticCost, Result, check_memory, solve
+from core_ddp import Options, QuadraticCost, Result, check_memory, solve
 from core_ddp.generated import GeneratedDynamics
 from core_ddp.rollout import rollout
 from core_ddp.solver import in_words
@@ -474,7 +474,10 @@ def convergence_facts(res: Result) -> dict:
         slow = {"gauss_newton_gaps": [float(gaps[gn[0] + 1]), float(gaps[gn[-1] + 1])]
                 if gn[-1] + 1 < len(gaps) else None,
                 "gauss_newton_smallest_eps": float(min(res.log[i].eps for i in gn[1:])),
-                "gauss_newton_span": [res.log[gn[1]].iteration, res.log[gn[-1]].iteration]}
+                "gauss_newton_span": [res.log[gn[1]].iteration, res.log[gn[-1]].iteration],
+                "gauss_newton_model_share": [  # actual / expected reduction of their steps
+                    float(min(res.log[i].actual / res.log[i].expected for i in gn[1:])),
+                    float(max(res.log[i].actual / res.log[i].expected for i in gn[1:]))]}
     return {"reductions": d.tolist(), "factors": factors,
             "factors_grow": len(factors) >= 2 and all(b > a for a, b in zip(factors, factors[1:])),
             "full_steps_from": since, "full_steps": 0 if since is None else len(full) - since + 1,
@@ -727,8 +730,8 @@ ANSWERS = [(   # the report's Conclusion: the sheet's task, what was found
     "1. DDP from ({part1.problem.x0}) to ({part1.problem.goal}) m at rest, $t_f$ = "
     "{part1.problem.tf_s} s, $\\Delta t$ = {part1.problem.dt} s, with line search and "
     "regularization; the states, the inputs and the 3D path plotted",
-    "The plan ends {part1.final_position_error_m:.3cm} from the goal at "
-    "{part1.final_speed_mps:.2cm}/s, found in {part1.iterations:#iteration} "
+    "The plan ends {part1.final_position_error_m:.3length} from the goal at "
+    "{part1.final_speed_mps:.3length}/s, found in {part1.iterations:#iteration} "
     "({part1.solve_time_s:.2f} s).")]
 
 
@@ -818,7 +821,12 @@ def slow_gauss_newton(convergence: dict) -> str:
             "{part1.convergence.gauss_newton_span.0} to {part1.convergence.gauss_newton_span.1}"
             "). Their line search cuts the steps to as little as $\\epsilon$ = "
             "{part1.convergence.gauss_newton_smallest_eps:g}. Without the second-order "
-            "dynamics terms, their quadratic model predicts the reduction poorly here.")
+            "dynamics terms, their quadratic model predicts the reduction poorly here. At the "
+            "steps they took, the cost fell by only "
+            "{part1.convergence.gauss_newton_model_share.0:.0pct} to "
+            "{part1.convergence.gauss_newton_model_share.1:.0pct} of what the model expected, "
+            f"and none of the longer steps they tried lowered it by more than "
+            f"{tex(Options().accept_ratio)} of the model's expectation.")
 
 
 def share_text(share: float) -> str:
@@ -898,8 +906,8 @@ def tables(key: str, config: Config):
             ["iterations", f"{{{key}.iterations}} ({{{key}.stop}})"],
             ["cost J", f"{{{key}.cost:.6g}}"],
             ["solve time", f"{{{key}.solve_time_s:.3f}} s"],
-            ["final position error", f"{{{key}.final_position_error_m:.3cm}}"],
-            ["final speed", f"{{{key}.final_speed_mps:.3cm}}/s"]], label=f"{key}_result"),
+            ["final position error", f"{{{key}.final_position_error_m:.3length}}"],
+            ["final speed", f"{{{key}.final_speed_mps:.3length}}/s"]], label=f"{key}_result"),
     ]
 
 

@@ -10,6 +10,7 @@ noisy measurements (`[part2]` of the config).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -397,7 +398,11 @@ TEXT = [
     "controls alone, applied open loop. "
     "The window covers the next $H_t$ steps. Its terminal cost pulls the window's end softly "
     "towards the part-1 plan's state at that time, with the weight $W_N$. From that state "
-    "on, the rest of the part-1 plan is optimal for part 1's problem. Over the last H steps "
+    "on, the rest of the part-1 plan is optimal for part 1's problem, on the model it was "
+    "planned on. On the heavier plant in the wind it is not, and the pull is a choice: "
+    "each short window aims at a path known to reach the goal. The MPC aimed at the goal, "
+    "in the results, drops that choice and solves the sheet's problem from every "
+    "measured state. Over the last H steps "
     "the window shrinks, and its end is the goal at "
     "$t_f$. Let $x^\\star_t$ be the part-1 plan's state at step t < N, the $\\bar x_t$ of "
     "its feedback law below, and $x^\\star_t = x_g$ from t = N on. The window's own "
@@ -725,7 +730,8 @@ def goal_discussion(s: Part2Summary, dt: float) -> list:
             + " It strays up to {part2.mpc_goal.max_plan_distance_m:.3gcm} from the part-1 "
             "plan. Each of its re-plans finds its own way to the goal from where the plant is. "
             "The window of H instead returns towards the plan. Its states and thrusts are "
-            "drawn beside the window of H's in [#fig:part2_states] and [#fig:part2_thrusts]."]
+            "drawn beside the window of H's in [#fig:part2_states] and [#fig:part2_thrusts]."
+            + settling_words(g)]
 
 
 def warm_discussion(s: Part2Summary) -> list:
@@ -780,6 +786,28 @@ def warm_discussion(s: Part2Summary) -> list:
                     + ("the iterations a cold re-plan needs to converge, and their time."
                        if ratio > 1.2 else "little time here."))
     return [" ".join(said)]
+
+
+def settling_words(g) -> str:
+    """How long the goal-aimed MPC's re-plans take to settle (`mpc.settling`), where they
+    do so after the first steps."""
+    w = g.window_cost or {}
+    if w.get("settled_s") is None or w.get("peak") is None or w["settled_s"] < 0.1:
+        return ""
+    return (" Its first warm start is the part-1 plan, made for the nominal model. Flown on "
+            "the estimated model, which already holds part of the extra mass and the wind, "
+            "the rest of that plan ends far from the goal: the window's cost peaks at "
+            "{part2.mpc_goal.window_cost.peak:.2g} at "
+            "{part2.mpc_goal.window_cost.peak_s:.2f} s. At {part2.iterations:#iteration} per "
+            "re-plan, the window's plan then settles by "
+            "{part2.mpc_goal.window_cost.settled_s:.2f} s. "
+            f"That is the last time in the first half of the flight that its cost halves "
+            f"within {mpc.SETTLE_STEPS} re-plans, from "
+            "{part2.mpc_goal.window_cost.settled_from:.3g} to "
+            "{part2.mpc_goal.window_cost.settled_to:.3g}."
+            + (" Its thrusts change most at about that time, at "
+               "{part2.mpc_goal.window_cost.thrust_step_s:.2f} s."
+               if abs(w.get("thrust_step_s", -1.0) - w["settled_s"]) <= 0.1 else ""))
 
 
 def tradeoff_discussion(s: Part2Summary) -> list:
@@ -843,8 +871,8 @@ def tradeoff_discussion(s: Part2Summary) -> list:
         cost = min(rows[b].step_p50_ms / rows[a].step_p50_ms for a, b in pairs)
         errors = [r.final_position_error_m for r in rows]
         text += (f" At any window, more iterations per step change the final error by at most "
-                 f"{gain * 1e6:.2g} µm. By the medians, they cost at least {cost:.1f} times the "
-                 f"time per re-plan.")
+                 f"{gain * 1e6:.2g} µm. By the medians, they cost at least "
+                 f"{math.floor(10 * cost) / 10:.1f} times the time per re-plan.")
         if max(errors) - min(errors) > 10 * gain:
             text += " The window is what moves the error."
     return [text + fitted_times(s)]
@@ -980,5 +1008,7 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
                                   "median time per re-plan, for the offset-free MPC on the "
                                   "disturbed plant. Each label gives the window in steps, and "
                                   "each marker the number of iterations per step. A bar spans "
-                                  "the medians of a pair's repeated timings."))
+                                  "the medians of a pair's repeated timings. The circle marks "
+                                  "the pair of this part's own run, whose first timing is the "
+                                  "one of [#tab:mpc_numbers]."))
     return out

@@ -794,9 +794,9 @@ def route_discussion(s: Part3Summary) -> list:
         "solve k, with "
         "$v_0 = \\infty$. The penalty starts at $\\sigma_0$ and is updated after each solve by",
         "$$\\sigma \\leftarrow \\kappa \\sigma \\quad \\mathrm{if} \\quad v_k > \\max(\\tau, "
-        "p\\, v_{k-1}), \\qquad \\mathrm{else} \\quad \\sigma \\leftarrow \\sigma$$ #penalty",
+        "\\eta\\, v_{k-1}), \\qquad \\mathrm{else} \\quad \\sigma \\leftarrow \\sigma$$ #penalty",
         "The solver's defaults set $\\sigma_0$ = {part3.constrained_options.rho_init:g}, "
-        "$\\kappa$ = {part3.constrained_options.rho_factor:g}, $p$ = "
+        "$\\kappa$ = {part3.constrained_options.rho_factor:g}, $\\eta$ = "
         "{part3.constrained_options.progress:g} and $\\tau$ = "
         "{part3.constrained_options.tol_violation:g} m$^2$. The solves stop when $v_k \\leq "
         "\\tau$, or after {part3.constrained_options.max_outer} solves. [#tab:routes] "
@@ -831,7 +831,9 @@ def tables(s: Part3Summary, with_mpc: bool):
             "The three barrier functions, each with one state on the product of the $h_i$ "
             "and with one state per sphere: part 1's cost of the path (the price of safety; "
             "part 1's own optimum is {part3.part1_plan_cost:.4f}), the DBaS cost, "
-            "iterations, solve time and the smallest $h$ of each sphere (m$^2$)",
+            "iterations, solve time and the smallest $h$ of each sphere (m$^2$). A solve that "
+            "stopped at $\\mu_{max}$ and ran again with the other kind of regularization "
+            "counts the time of both solves and the iterations of the second",
             ["barrier, combination", "part-1 cost", "DBaS cost", "iterations", "time",
              "smallest $h_1, h_2, h_3$"],
             [[f"{{part3.variants.{i}.barrier}}, {{part3.variants.{i}.combine}}",

@@ -167,7 +167,8 @@ def limits(arrays, margin=0.3):
     return [(lo - margin, hi + margin) for lo, hi in zip(allp.min(0), allp.max(0))]
 
 
-PATHS_3D_WIDTH = (1.35, 1.0)   # the 3D view's share of the upper row, beside the legend
+PATHS_3D_WIDTH = (1.35, 1.0)   # the 3D view's share of the upper row, beside the legend ...
+PATHS_3D_WIDE = (2.4, 1.0)     # ... and beside a short one (one run, start and goal)
 PATHS_3D_ZOOM = 1.1           # its box within its axes (1: matplotlib's, with room to spare)
 
 
@@ -182,10 +183,11 @@ def paths(runs: dict, start, goal, title, name, caption="", spheres=(), focus=No
                  + [np.array(c)[None] + r * np.array([[1, 1, 1], [-1, -1, -1]])
                     for c, r, _ in spheres], margin)
     lo, hi = np.array([a for a, _ in lim]), np.array([b for _, b in lim])
-    fig = plt.figure(figsize=(W, 4.6), layout="constrained")
+    short = len(runs) == 1 and not spheres               # a legend of three entries
+    fig = plt.figure(figsize=(W, 5.1 if short else 4.6), layout="constrained")
     fig.get_layout_engine().set(h_pad=0.04, hspace=0.2)
-    grid = fig.add_gridspec(2, 1, height_ratios=(1.15, 1))   # 3D and the legend, the views
-    upper = grid[0].subgridspec(1, 2, width_ratios=PATHS_3D_WIDTH)
+    grid = fig.add_gridspec(2, 1, height_ratios=(1.5 if short else 1.15, 1))  # 3D, the views
+    upper = grid[0].subgridspec(1, 2, width_ratios=PATHS_3D_WIDE if short else PATHS_3D_WIDTH)
     ax3 = fig.add_subplot(upper[0], projection="3d")
     key_ax = fig.add_subplot(upper[1])
     key_ax.axis("off")
@@ -512,7 +514,7 @@ def tradeoff(rows, horizon, iterations, title, name, caption="", key="mpc"):
     for r in rows:
         if (r.horizon, r.iterations) == (horizon, iterations):
             ax.plot(r.step_p50_ms, r.final_position_error_m * 100, "o", ms=13, mfc="none",
-                    color="k", label="the run of this part")
+                    color="k", label="the pair of this part's run")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.margins(x=0.2, y=0.15)             # room for the last point's label

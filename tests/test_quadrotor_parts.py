@@ -372,3 +372,19 @@ def test_disturbance_estimate_is_the_forgetting_weighted_least_squares_fit():
         info, rhs = lam * info + Phi.T @ Phi, lam * rhs + Phi.T @ a
     np.testing.assert_allclose(est.theta, np.linalg.solve(info, rhs), rtol=1e-8)
     np.testing.assert_allclose(est.P, np.linalg.inv(info), rtol=1e-8, atol=1e-14)
+
+
+def test_the_window_cost_settles_where_it_last_halves_in_the_first_half():
+    """`mpc.settling` on a made-up record: a peak, a fall that halves within five re-plans
+    for the last time at step 15 (0.78 < 2.0 / 2; at 16, 0.76 is not below 1.5 / 2), a
+    slow drift after, and the halvings of a short window late in the flight (ignored)."""
+    from quadrotor.mpc import SETTLE_STEPS, settling
+    J = [1.0, 100.0, 80, 50, 30, 20, 12, 8, 5, 3, 2, 1.5, 0.9, 0.85, 0.8, 0.78, 0.76, 0.75,
+         0.74, 0.73] + [0.7] * 20 + [0.1, 0.01] * 10
+    U = np.ones((len(J), 4))
+    U[14:, :] = 1.1                     # the thrusts step up at step 14
+    w = settling(J, 0.01, U)
+    assert SETTLE_STEPS == 5 and (w["peak"], w["peak_s"]) == (100.0, 0.01)
+    assert w["settled_s"] == pytest.approx(0.15)
+    assert (w["settled_from"], w["settled_to"]) == (2.0, 0.78)
+    assert w["thrust_step_s"] == pytest.approx(0.14)

@@ -406,6 +406,9 @@ def test_part1s_convergence_and_gain_sentences_are_what_the_iterates_and_gains_s
                        f"{steps[-1][1].iteration}). Their line search cuts the steps to as "
                        f"little as") in text
         assert f"= {min(r.eps for _, r in steps[1:]):g}. Without" in text
+        share = [r.actual / r.expected for _, r in steps[1:]]
+        assert (f"the cost fell by only {100 * min(share):.0f} % to {100 * max(share):.0f} % of "
+                f"what the model expected") in text
     else:
         assert "The Gauss-Newton passes after the first" not in text
     with np.load(written / "trajectory_part1.npz") as z:

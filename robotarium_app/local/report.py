@@ -22,8 +22,9 @@ ONE_ROBOT = [
     "\\Omega_L)$$ #wheels",
     "with the heading $\\psi$. The wheel radius $r_w$ = {robotarium.model.wheel_radius_m} "
     "m, the axle length $L$ = {robotarium.model.axle_length_m} m and the step $\\Delta t$ = "
-    "{robotarium.model.time_step_s} s are those of Robotarium 2.1.0, the version the "
-    "testbed runs. The runs of this report are in the Robotarium's Python simulator as the "
+    "{robotarium.model.time_step_s} s are the constants of Robotarium 2.1.0, the version the "
+    "testbed runs [@robotarium210]. There the axle length and the robot's diameter are both "
+    "0.11 m. The runs of this report are in the Robotarium's Python simulator as the "
     "package registry ships it: its only release there, numbered 0.0.0 and uploaded on 4 "
     "March 2020 (the Python Package Index's record of the package). The program plans and "
     "tracks in wheel speeds. It turns them "
@@ -222,6 +223,10 @@ SWAP_DISCUSSION = [
 
 
 REFERENCES = {
+    "robotarium210": "The Robotarium Python simulator, version 2.1.0, the version the testbed "
+                     "runs (upstream commit b23069e4, April 2026): the physical constants of "
+                     "its simulator's base class (time step 0.033 s, wheel radius 0.016 m, "
+                     "base length 0.11 m, robot diameter 0.11 m).",
     "tassa2014": "Y. Tassa, N. Mansard and E. Todorov. Control-limited differential dynamic "
                  "programming. IEEE International Conference on Robotics and Automation "
                  "(ICRA), 2014.",
