@@ -97,10 +97,28 @@ class BarrierSolve:
     z0: np.ndarray = None         # its initial state (x0 with its barrier states)
 
 
+class Unguarded(BarrierDynamics):
+    """The barrier states without their guard: B(h) evaluated inside the spheres too (finite
+    for B = 1/h, away from h = 0), so that the line search rejects no rollout for entering
+    a sphere. Part 3's ablation of the rejection (`unguarded`), stepped in numpy."""
+
+    def _beta(self, X):
+        with np.errstate(all="ignore"):
+            return self.B(self._combined(self._h(X)))
+
+    def step(self, z, u, t: int = 0):
+        y = self.base.step(z[: self.nx], u, t)
+        return np.concatenate([y, self._beta(y[None])[0] - self.beta_eq])
+
+    def compiled_step(self):
+        return None                          # the compiled step has the guard
+
+
 def solve_barrier(config: Config, prob: Problem, combine=None, verbose=False,
-                  barrier=None) -> BarrierSolve:
+                  barrier=None, callback=None, guarded=True) -> BarrierSolve:
     """Solve the barrier-state problem with part 3's settings (`combine` and `barrier`
-    overriding its own).
+    overriding its own); callback: the solver's, each iteration; guarded: False for the
+    `Unguarded` barrier states.
 
     A solve that stops at mu_max (Q_uu not positive definite up to mu_max) is
     repeated once with the other regularization kind.
@@ -109,16 +127,18 @@ def solve_barrier(config: Config, prob: Problem, combine=None, verbose=False,
     combine, barrier = combine or c.combine, barrier or c.barrier
     g, cost, z0 = barrier_problem(prob.dynamics, prob.cost, safety_functions(), prob.x0,
                                   prob.goal, c.alpha, barrier=barrier, combine=combine)
+    if not guarded:
+        g = Unguarded(prob.dynamics, safety_functions(), prob.goal, barrier, combine)
     regularization = c.regularization
     res = solve(g, cost, z0, prob.U0, method=c.method, regularization=regularization,
-                max_iter=c.max_iter, verbose=verbose)
+                max_iter=c.max_iter, verbose=verbose, callback=callback)
     elapsed, note = res.timings["total"], ""
     if res.reason.startswith("mu_max"):
         regularization = "state" if regularization == "control" else "control"
         note = (f"part 3 ({barrier}, {combine}): {res.reason}; repeating with "
                 f"{regularization} regularization")
         res = solve(g, cost, z0, prob.U0, method=c.method, regularization=regularization,
-                    max_iter=c.max_iter, verbose=verbose)
+                    max_iter=c.max_iter, verbose=verbose, callback=callback)
         elapsed += res.timings["total"]
     return BarrierSolve(g, res, elapsed, regularization, note, cost, z0)
 
@@ -175,6 +195,7 @@ class Part3Summary:
     mu_zero_from: int | None = None    # the iteration from which mu stays 0 (None: never)
     first_pass: dict = None            # the first backward pass at mu = 0 (`first_pass`)
     rejections: dict = None            # the line search's trials that entered a sphere
+    unguarded: dict | None = None      # the solve without the rejection (`unguarded`)
     overshoot: dict = None             # where the path's y passes the goal's (`overshoot`)
     variants: list | None = omit_if_none()
     alphas: list | None = omit_if_none()     # [AlphaRow]: the weight's effect
@@ -298,6 +319,7 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
                      segment_clearance_m=segment_clearance(X),
                      longest_step_m=float(np.linalg.norm(np.diff(X[:, :3], axis=0), axis=1).max()),
                      **regularization_trace(res.log), rejections=rejections(res.log),
+                     unguarded=unguarded(config, prob),
                      first_pass=first_pass(g, main.cost, main.z0, prob.U0, main.regularization,
                                            res.log[0] if res.log else None, res.costs[0]),
                      overshoot=overshoot(X, prob.t, prob.goal))
@@ -581,6 +603,27 @@ def rejections(log, eps=Options().eps) -> dict:
             "recovered": all(r.accepted for r in hit)}
 
 
+def unguarded(config: Config, prob: Problem) -> dict:
+    """The main solve again with `Unguarded` barrier states (only where B = 1/h, finite
+    inside a sphere), repeated as `solve_barrier` repeats it: how its last solve stops, its
+    path's clearances (m, per sphere), whether the first solve stopped at mu_max and the
+    last ran with the other regularization, and the first iterate of the first solve, if
+    any, whose path passes through a sphere, with its clearance."""
+    if config.part3.barrier != "inverse":
+        return None
+    seen = []                            # (iteration, the path's smallest clearance)
+    b = solve_barrier(config, prob, guarded=False, callback=lambda info: seen.append(
+        (info.record.iteration, min(clearance(info.X[:, :12])))))
+    first = seen[: next((i for i in range(1, len(seen)) if seen[i][0] == 1), len(seen))]
+    inside = [(it, d) for it, d in first if d < 0]
+    return {"iterations": b.result.iterations, "converged": b.result.converged,
+            "stop": in_words(b.result.reason), "regularization": b.regularization,
+            "repeated": b.regularization != config.part3.regularization,
+            "clearance_m": clearance(b.result.X[:, :12]),
+            "first_inside": inside[0][0] if inside else None,
+            "first_inside_clearance_m": inside[0][1] if inside else None}
+
+
 def rejection_sentence(s: Part3Summary) -> str:
     """What the line search's rejections did in the main solve (`rejections`)."""
     r = s.rejections
@@ -594,7 +637,32 @@ def rejection_sentence(s: Part3Summary) -> str:
                 " Each of those iterations then took a shorter step that stays outside."
                 if r["recovered"] else "") +
             " So the barrier state's cost alone does not keep every trial step out of the "
-            "spheres. It is the rejection that makes every accepted path strictly safe.")
+            "spheres. It is the rejection that makes every accepted path strictly safe."
+            + unguarded_sentence(s.unguarded))
+
+
+def unguarded_sentence(u: dict | None) -> str:
+    """What the solve does without the rejection (`unguarded`)."""
+    if u is None:
+        return ""
+    if u["first_inside"] is None:
+        return (" Solved again with $B = 1/h$ evaluated inside the spheres too, so that no "
+                "rollout is rejected, no iterate enters a sphere: the barrier state alone "
+                "keeps this solve safe. It ends after {part3.unguarded.iterations:#iteration}, "
+                "because {part3.unguarded.stop}.")
+    return (" Solved again with $B = 1/h$ evaluated inside the spheres too, so that no "
+            "rollout is rejected, iteration {part3.unguarded.first_inside} steps into a "
+            "sphere: its path comes {part3.unguarded.first_inside_clearance_m:.3length} inside "
+            "the surface. The barrier state's cost is large only near the surface, where $h$ "
+            "is near 0. Inside, away from it, $1/h$ is finite again, and one step can carry the "
+            "whole path across the surface, without any iterate near it."
+            + (" That solve stops at $\\mu_{max}$. Solved once more with {part3.unguarded."
+               "regularization} regularization, as the main solve would be, it" if u["repeated"]
+               else " The solve") + " ends after {part3.unguarded.iterations:#iteration}, "
+            "because {part3.unguarded.stop}, "
+            + ("on a path outside the spheres." if min(u["clearance_m"]) > 0 else
+               "on a path that passes through a sphere: its clearances are "
+               "({part3.unguarded.clearance_m:.3f}) m."))
 
 
 def discussion(s: Part3Summary) -> list:

@@ -127,3 +127,24 @@ def test_the_line_searchs_rejected_trials_are_the_rollouts_that_enter_a_sphere()
                     break
                 z = g.step(z, u, t)
         assert rec.non_finite == entered, rec.iteration
+
+
+def test_unguarded_barrier_states_are_the_inverse_barrier_inside_the_spheres_too():
+    """The ablation's barrier state inside sphere 2 (at its centre, 0.5 m off): finite and
+    1/(h1 h2 h3) - 1/(h1 h2 h3)(goal), with the sheet's h_i written out here; the guarded
+    state there is NaN (the line search rejects it)."""
+    prob = part1.build(config.load())
+    h = [lambda p: (p[0] - 2.2) ** 2 + (p[1] - 2.2) ** 2 + (p[2] - 1) ** 2 - 1,
+         lambda p: p[0] ** 2 + (p[1] + 0.2) ** 2 + p[2] ** 2 - 1,
+         lambda p: (p[0] - 3) ** 2 + p[1] ** 2 + (p[2] - 0.5) ** 2 - 1]
+    args = (prob.dynamics, part3.safety_functions(), prob.goal, "inverse", "product")
+    free, guarded = part3.Unguarded(*args), BarrierDynamics(*args)
+    z = np.zeros(13)
+    z[:3] = (0.0, -0.2, 0.5)
+    u = np.full(4, 1.2263)
+    y = prob.dynamics.step(z[:12], u)
+    H = np.prod([f(y[:3]) for f in h])
+    Hg = np.prod([f(prob.goal[:3]) for f in h])
+    assert H < 0
+    np.testing.assert_allclose(free.step(z, u)[12], 1 / H - 1 / Hg, rtol=1e-9)
+    assert np.isnan(guarded.step(z, u)[12])

@@ -183,6 +183,11 @@ def test_part3s_regularization_sentence_is_what_the_solve_did(written):
                 f"were rejected, in iterations {said}.") in text
     else:
         assert "and no rollout of them entered a sphere" in text
+    # the same solve without the rejection, by the clearances of its own path
+    u = json.loads((written / "summary.json").read_text())["part3"]["unguarded"]
+    inside = min(u["clearance_m"]) < 0
+    assert ("on a path that passes through a sphere" in text) == inside
+    assert ("on a path outside the spheres" in text) == (not inside)
     rises = [log[i].iteration for i in range(1, len(mu)) if mu[i] > mu[i - 1]]
     if rises:
         said = ", ".join(map(str, rises[:-1])) + (" and " if len(rises) > 1 else "") + \
