@@ -496,7 +496,12 @@ def answers(s: Part3Summary) -> list:
     return [("3. Part 1's task around the sheet's three spheres with discrete barrier states",
              f"The barrier-state path {kept}. Its clearances are "
              "({part3.clearance_m:.3f}) m. It ends {part3.final_position_error_m:.3cm} from "
-             "the goal after {part3.iterations:#iteration}.")]
+             "the goal after {part3.iterations:#iteration}." + (
+                 "" if s.unguarded is None else
+                 " The line search's rejection of unsafe rollouts is part of that: without "
+                 "it, the same solve " + ("ends on a path through a sphere."
+                                          if min(s.unguarded["clearance_m"]) < 0 else
+                                          "still ends outside the spheres.")))]
 
 
 PARAMETERS = [   # Appendix A's rows of part 3
@@ -608,7 +613,7 @@ def unguarded(config: Config, prob: Problem) -> dict:
     inside a sphere), repeated as `solve_barrier` repeats it: how its last solve stops, its
     path's clearances (m, per sphere), whether the first solve stopped at mu_max and the
     last ran with the other regularization, and the first iterate of the first solve, if
-    any, whose path passes through a sphere, with its clearance."""
+    any, whose path passes through a sphere, with how deep it goes (m)."""
     if config.part3.barrier != "inverse":
         return None
     seen = []                            # (iteration, the path's smallest clearance)
@@ -621,7 +626,7 @@ def unguarded(config: Config, prob: Problem) -> dict:
             "repeated": b.regularization != config.part3.regularization,
             "clearance_m": clearance(b.result.X[:, :12]),
             "first_inside": inside[0][0] if inside else None,
-            "first_inside_clearance_m": inside[0][1] if inside else None}
+            "first_inside_depth_m": -inside[0][1] if inside else None}
 
 
 def rejection_sentence(s: Part3Summary) -> str:
@@ -646,16 +651,17 @@ def unguarded_sentence(u: dict | None) -> str:
     if u is None:
         return ""
     if u["first_inside"] is None:
-        return (" Solved again with $B = 1/h$ evaluated inside the spheres too, so that no "
-                "rollout is rejected, no iterate enters a sphere: the barrier state alone "
-                "keeps this solve safe. It ends after {part3.unguarded.iterations:#iteration}, "
-                "because {part3.unguarded.stop}.")
-    return (" Solved again with $B = 1/h$ evaluated inside the spheres too, so that no "
-            "rollout is rejected, iteration {part3.unguarded.first_inside} steps into a "
-            "sphere: its path comes {part3.unguarded.first_inside_clearance_m:.3length} inside "
-            "the surface. The barrier state's cost is large only near the surface, where $h$ "
-            "is near 0. Inside, away from it, $1/h$ is finite again, and one step can carry the "
-            "whole path across the surface, without any iterate near it."
+        return (" An ablation solves it again with $B = 1/h$ evaluated inside the spheres "
+                "too, so that no rollout is rejected. No iterate enters a sphere: the barrier "
+                "state alone keeps this solve safe. It ends after "
+                "{part3.unguarded.iterations:#iteration}, because {part3.unguarded.stop}.")
+    return (" An ablation solves it again with $B = 1/h$ evaluated inside the spheres too, "
+            "so that no rollout is rejected. Its iteration {part3.unguarded.first_inside} "
+            "steps into a sphere: its path comes "
+            "{part3.unguarded.first_inside_depth_m:.3length} inside the surface. The barrier "
+            "state's cost is large only near the surface, where $h$ is near 0. Inside, away "
+            "from it, $1/h$ is finite again, and one step can carry the whole path across the "
+            "surface, without any iterate near it."
             + (" That solve stops at $\\mu_{max}$. Solved once more with {part3.unguarded."
                "regularization} regularization, as the main solve would be, it" if u["repeated"]
                else " The solve") + " ends after {part3.unguarded.iterations:#iteration}, "
