@@ -55,7 +55,11 @@ def test_cli_writes_every_promised_file_and_key(tmp_path):
     assert m["plan_limit_radps"] == pytest.approx(s["plan"]["wheel_margin"]
                                                   * m["wheel_limit_radps"], rel=1e-12)
     assert f"self.base_length = {m['simulator_axle_length_m']}" in inspect.getsource(abc)
-    assert f"its own axle, {m['simulator_axle_length_m']} m in its 2020 release" in text
+    assert f"its own axle, {m['simulator_axle_length_m']} m, only to count" in text
+    r = abc.RobotariumABC.__init__.__code__.co_consts            # the class's own numbers
+    v, w = m["simulator_limits"]
+    assert v in r and w == pytest.approx(2 * (0.016 / 0.11) * (v / 0.016), rel=1e-12)
+    assert f"clips the speed at {v:.3g} m/s and the turn rate at {w:.3g} rad/s" in text
     assert f"{m['plan_limit_radps']:.4g} rad/s" in text
 
 

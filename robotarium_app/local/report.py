@@ -29,12 +29,16 @@ ONE_ROBOT = [
     "March 2020 (the Python Package Index's record of the package). The program plans and "
     "tracks in wheel speeds. It turns them "
     "into $(v, \\omega)$ by [#wheels], with the testbed's $L$, and sends $(v, \\omega)$. "
-    "The simulator turns each command back into wheel speeds with its own axle, "
-    "{robotarium.model.simulator_axle_length_m} m in its 2020 release, clips those at the "
-    "limit, and moves the robot by the result. So the axle changes how "
-    "the robot moves only where it clips a wheel speed, which the simulator also counts "
-    "as an actuator error. The wheel-speed limit, {robotarium.model.wheel_limit_radps} "
-    "rad/s, is a box on the controls, handled by "
+    "The simulator of the 2020 release clips the speed at "
+    "{robotarium.model.simulator_limits.0:.3g} m/s and the turn rate at "
+    "{robotarium.model.simulator_limits.1:.3g} rad/s, each on its own, and moves the robot "
+    "by what is left. It turns each command back into wheel speeds with its own axle, "
+    "{robotarium.model.simulator_axle_length_m} m, only to count a wheel speed over its "
+    "limit as an actuator error. The testbed's 2.1.0 clips the wheel speeds themselves, "
+    "with its axle of 0.11 m [@robotarium210]. So in the 2020 release the axle never changes "
+    "how the robot moves. In 2.1.0 it does so only where a wheel speed reaches its limit, "
+    "and there it is the program's own $L$. The wheel-speed limit, "
+    "{robotarium.model.wheel_limit_radps} rad/s, is a box on the controls, handled by "
     "the control-limited backward pass [@tassa2014]. Barrier states keep the robot off the "
     "four walls and the obstacle. Each experiment is planned from the pose measured at its "
     "start, before the robot moves. DRAWN",
@@ -247,8 +251,8 @@ def parameters(key: str) -> list:
     return [["$r_w$", "wheel radius", f"{{{key}.model.wheel_radius_m}}", "m"],
             ["$L$", "axle length (Robotarium 2.1.0, the testbed's; used to plan and to "
              "send the commands)", f"{{{key}.model.axle_length_m}}", "m"],
-            ["", "the simulator's own axle length (its 2020 release; used to move the "
-             "robot)", f"{{{key}.model.simulator_axle_length_m}}", "m"],
+            ["", "the simulator's own axle length (its 2020 release; used only to count "
+             "actuator errors)", f"{{{key}.model.simulator_axle_length_m}}", "m"],
             ["$\\Delta t$", "the simulator's step", f"{{{key}.model.time_step_s}}", "s"],
             ["$\\Omega_{max}$", "wheel-speed limit", f"{{{key}.model.wheel_limit_radps}}",
              "rad/s"],

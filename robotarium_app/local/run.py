@@ -134,6 +134,14 @@ def simulator_axle(robot) -> float | None:
     return None if value is None else float(value)
 
 
+def simulator_limits(robot) -> list | None:
+    """The limits at which the 2020 release's simulator clips a command, each on its own
+    (its `max_linear_velocity`, m/s, and `max_angular_velocity`, rad/s); None where its
+    class has none (2.1.0 clips the wheel speeds instead)."""
+    v, w = (getattr(robot.r, a, None) for a in ("max_linear_velocity", "max_angular_velocity"))
+    return None if v is None or w is None else [float(v), float(w)]
+
+
 def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) -> PartResult:
     """The session's summary, its figures with captions, report text, arrays and printout
     (planner_rows: `planners.compare`, several robots)."""
@@ -152,7 +160,8 @@ def result(cfg: AppConfig, robot, logs: dict, wall: float, planner_rows=None) ->
             "time_step_s": robot.time_step, "wheel_limit_radps": WHEEL_LIMIT,
             "robot_radius_m": ROBOT_RADIUS, "arena_m": list(asdict(robot.arena).values()),
             "plan_limit_radps": cfg.plan.wheel_margin * WHEEL_LIMIT,
-            "simulator_axle_length_m": simulator_axle(robot)},
+            "simulator_axle_length_m": simulator_axle(robot),
+            "simulator_limits": simulator_limits(robot)},
         plan={"N": cfg.plan.N, "horizon_s": cfg.plan.N * robot.time_step,
               "Q": list(cfg.plan.Q), "R": list(cfg.plan.R), "Qf": list(cfg.plan.Qf),
               "alpha": cfg.plan.alpha, "obstacles": [list(o) for o in cfg.plan.obstacles],
