@@ -669,7 +669,7 @@ def run(config: Config, verbose=False) -> Part1Result:
         videos={"quadrotor_part1.mp4": lambda path: animation.animate(
             path, prob.t, res.X, "plan", "Part 1: the DDP plan", rotation=config.model.rotation,
             params=prob.params)},
-        position=10, references=REFERENCES, answers=ANSWERS, parameters=parameters(),
+        position=10, references=REFERENCES, answers=answers(s), parameters=parameters(),
         limits=limits(config), problem=prob, plan=res)
 
 
@@ -732,7 +732,7 @@ ANSWERS = [(   # the report's Conclusion: the sheet's task, what was found
     "regularization; the states, the inputs and the 3D path plotted",
     "The plan ends {part1.final_position_error_m:.3length} from the goal at "
     "{part1.final_speed_mps:.3length}/s, found in {part1.iterations:#iteration} "
-    "({part1.solve_time_s:.2f} s).")]
+    "({part1.solve_time_s:.2f} s) by METHOD_NAME.FULL_DDP")]
 
 
 DISCUSSION = [
@@ -761,6 +761,19 @@ DISCUSSION = [
     "treats a pitch beyond $\\theta_{max}$ = {part1.theta_max_deg:.0f} degrees as leaving "
     "its domain. That is far from anything the plan needs.",
 ]
+
+
+def answers(s: Part1Summary) -> list:
+    """ANSWERS with the method that ran, and, where that is not full DDP, what full DDP
+    alone does on the same problem (the ablations' "with both" row)."""
+    full = next((i for i, r in enumerate(s.ablations or []) if r["method"] == "ddp"
+                 and r["variant"] == "with both" and r["converged"]), None)
+    same = full is not None and s.method != "ddp" and \
+        abs(s.ablations[full]["cost"] - s.cost) <= 1e-6 * abs(s.cost)
+    more = (f". Full DDP alone reaches the same cost in "
+            f"{{part1.ablations.{full}.iterations:#iteration}}" if same else "")
+    return [(task, text.replace("METHOD_NAME", METHOD_NAMES[s.method]).replace(
+        ".FULL_DDP", more + ".")) for task, text in ANSWERS]
 
 
 def discussion(s: Part1Summary, integrator: str) -> list:

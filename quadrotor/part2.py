@@ -946,7 +946,7 @@ def figures(config, part1, runs, s: Part2Summary, stats, seeds_X=None):
                                                           "tracking_lqr", "mpc", "mpc_plain",
                                                           "mpc_goal")}
     X = {k: X for k, (X, _) in runs.items()}
-    drawn = {k: v for k, v in X.items() if k != "mpc_goal"}     # Fig. 8 draws it
+    drawn = dict(X)
     on_band = ("" if not on_plan_band(drawn, plan.X) else " The LQR run and the offset-free "
                "MPC runs lie on the plan's band and cannot be told apart at this scale. "
                "[#fig:part2_tracking_error] draws their distance to the plan.")

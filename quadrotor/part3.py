@@ -398,7 +398,7 @@ def run(config: Config, part1: Part1Result, verbose=False, progress=True) -> Par
         discussion=discussion(s) + (variant_discussion(s.variants) if c.compare else [])
         + (alpha_discussion(s) if s.alphas else []) + (route_discussion(s) if s.routes else [])
         + timing_discussion(s)
-        + (MPC_DISCUSSION if c.mpc else []),
+        + (mpc_discussion(config) if c.mpc else []),
         videos={"quadrotor_part3.mp4": lambda path: animation.animate(
             path, prob.t, X, main_key, "Part 3: around the spheres with barrier states",
             spheres=SPHERES, others=others, rotation=config.model.rotation,
@@ -793,13 +793,23 @@ def variant_discussion(variants: list) -> list:
     return [t.replace("LOG_COST", ", and part 1's cost of its path is far higher" if far
                       else "").replace("EACH", each) for t in VARIANT_DISCUSSION]
 
-MPC_DISCUSSION = [
-    "Run as recursive MPC on part 2's disturbed plant (each window's barrier states "
-    "computed from the measured state at its start), the path stays clear of the spheres "
-    "([#tab:spheres]) and ends "
-    "{part3_mpc.final_position_error_m:.3cm} from the goal, with "
-    "{part3_mpc.replan_failures:#failed re-plan|failed re-plans|no failed re-plan}.",
-]
+def mpc_discussion(config: Config) -> list:
+    """The recursive MPC with barrier states: its setup (part 2's, `config.part2`) and its
+    results, quoted."""
+    c = config.part2
+    return [
+        "Part 3's path is then flown by part 2's recursive MPC, on the same disturbed plant, "
+        f"with its window of H = {c.horizon} steps, "
+        f"{c.iterations} DDP {'iteration' if c.iterations == 1 else 'iterations'} per "
+        "re-plan and its disturbance estimate. Its windows aim at the barrier-state path "
+        "instead of the part-1 plan, and carry the barrier states: each window's barrier "
+        "state starts from the measured state. A measured state inside a sphere, which the "
+        "noise could give, has no barrier state. Its re-plan then fails and keeps the "
+        "previous policy. The path stays clear of the spheres ([#tab:spheres]) and ends "
+        "{part3_mpc.final_position_error_m:.3cm} from the goal, with "
+        "{part3_mpc.replan_failures:#failed re-plan|failed re-plans|no failed re-plan}. Its "
+        "re-plans take {part3_mpc.step_time_ms.p50:.2f} ms at the median, and "
+        "{part3_mpc.step_time_ms.max:.2f} ms at most."]
 
 
 def alpha_discussion(s: Part3Summary) -> list:
