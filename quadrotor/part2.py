@@ -832,7 +832,9 @@ def tradeoff_discussion(s: Part2Summary) -> list:
     text = (f"[#fig:part2_tradeoff] repeats the disturbed run for {len(rows)} pairs of window "
             f"and iterations per step." + (
                 f" Each pair is timed {repeats} times, the pairs taking turns. Its time is the "
-                f"median of those timings, and the figure draws their range." if repeats > 1
+                f"median of those timings, and the figure draws their range. The load of the "
+                f"shared machine moves the timings: the repeats of one pair differ by up to "
+                f"{100 * max(max(t) / min(t) - 1 for t in timed):.0f} %." if repeats > 1
                 else ""))
     # the runs whose timings reach below the fastest's slowest: not told apart from it
     tied = [i for i in range(len(rows)) if i != fast and min(timed[i]) <= max(timed[fast])]
@@ -894,19 +896,13 @@ def fitted_times(s: Part2Summary) -> str:
     off = max(abs(r.step_p50_ms - line[r.horizon]) for r in same)
     m = s.timed_twice_ms
     shown = m is not None and abs(m[0] / m[1] - 1) > 0.1        # as `tables` says it
-    runs = [r.step_p50_runs_ms for r in s.tradeoff if r.step_p50_runs_ms and
-            len(r.step_p50_runs_ms) > 1]
-    spread = 100 * max(max(t) / min(t) - 1 for t in runs) if runs else None
     word = "iteration" if s.iterations == 1 else "iterations"
     return (f" By the line of the shrinking windows, a re-plan with {s.iterations} {word} per "
             f"step takes {line[lo]:.2f} ms at the median over a window of {lo} steps, and "
             f"{line[hi]:.2f} ms over {hi} steps. The runs of [#fig:part2_tradeoff] with "
-            f"{s.iterations} {word} per step are off that line by up to {off:.2f} ms." + (
-                f" The load of the shared machine moves the timings: the repeats of one pair "
-                f"differ by up to {spread:.0f} %." if spread is not None else
-                " Each run is timed once, and the load of the shared machine moves its times")
-            + (" The offset-free MPC timed twice shows the same ([#tab:part2_spread])."
-               if shown else ""))
+            f"{s.iterations} {word} per step are off that line by up to {off:.2f} ms."
+            + (" The machine's load moves a timing as much: the offset-free MPC timed twice "
+               "shows it ([#tab:part2_spread])." if shown else ""))
 
 
 def fitted_median(w: dict, H: int, N: int) -> float:

@@ -140,6 +140,7 @@ def test_the_tradeoff_paragraph_names_the_most_accurate_windows_cheaper_run():
             for h, it, e, t in data]
     text, = part2.tradeoff_discussion(SimpleNamespace(tradeoff=rows, short_windows=None))
     assert "Each pair is timed 3 times, the pairs taking turns." in text
+    assert f"the repeats of one pair differ by up to {100 * (1.02 / 0.98 - 1):.0f} %." in text
     assert "The fastest is a window of 25 steps with 1 iteration per step. It ends " \
            "{part2.tradeoff.0.final_position_error_m:.2cm} from the goal" in text
     assert "overlap" not in text               # 0.2242 ms at most, against 0.2578 at least
