@@ -721,7 +721,8 @@ def goal_discussion(s: Part2Summary, dt: float) -> list:
             "from the goal, "
             + ("as close as" if close else "farther than") + " the window of H aimed at the "
             "plan. It takes {part2.mpc_goal.step_time_ms.p50:.2f} ms per re-plan at the median, "
-            f"{g.step_time_ms['p50'] / m.step_time_ms['p50']:.1f} times the window of H's. "
+            f"{g.step_time_ms['p50'] / warm_ms(s)[0]:.1f} times the window of H's "
+            f"{warm_ms(s)[1]}. "
             "Its slowest re-plan takes "
             "{part2.mpc_goal.step_time_ms.max:.2f} ms"
             + (f", over the {budget:g} ms budget" if g.step_time_ms["max"] > budget else "")
@@ -732,6 +733,17 @@ def goal_discussion(s: Part2Summary, dt: float) -> list:
             "The window of H instead returns towards the plan. Its states and thrusts are "
             "drawn beside the window of H's in [#fig:part2_states] and [#fig:part2_thrusts]."
             + settling_words(g)]
+
+
+def warm_ms(s: Part2Summary) -> tuple:
+    """The warm one-iteration re-plan's median time (ms) that other runs are compared
+    with, and where it comes from: the median over the draws of the noise where there are
+    some (a single run's timing moves with the machine's load and its first runs' warm-up),
+    else the offset-free MPC's own run."""
+    if s.spread is not None:
+        return (s.spread.step_time_p50_ms["median"],
+                "(the median over the draws, [#tab:part2_spread])")
+    return s.mpc.step_time_ms["p50"], "([#tab:mpc_numbers])"
 
 
 def warm_discussion(s: Part2Summary) -> list:
@@ -779,10 +791,10 @@ def warm_discussion(s: Part2Summary) -> list:
             said.append("This MPC ends {part2.mpc_cold_converged.final_position_error_m:.3cm} from "
                         "the goal, " + ("as close as" if close else "against")
                         + " the warm start's {part2.mpc.final_position_error_m:.3cm}.")
-        ratio = full.step_time_ms["p50"] / p_warm
+        ratio = full.step_time_ms["p50"] / warm_ms(s)[0]
         said.append("Its re-plans take {part2.mpc_cold_converged.step_time_ms.p50:.2f} ms at "
                     f"the median, {ratio:.1f} times as long as a warm re-plan of one "
-                    "iteration ([#tab:mpc_numbers]). So the warm start saves "
+                    f"iteration {warm_ms(s)[1]}. So the warm start saves "
                     + ("the iterations a cold re-plan needs to converge, and their time."
                        if ratio > 1.2 else "little time here."))
     return [" ".join(said)]

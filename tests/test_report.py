@@ -969,7 +969,9 @@ def test_part2s_cold_start_run_to_convergence_is_its_run(written):
     if full["diverged_at_s"] is None:
         assert (f"This MPC ends {100 * full['final_position_error_m']:.3f} cm from the goal"
                 in text)
-    ratio = full["step_time_ms"]["p50"] / warm["step_time_ms"]["p50"]
+    warm_p50 = s["spread"]["step_time_p50_ms"]["median"] if s.get("spread") else \
+        warm["step_time_ms"]["p50"]                 # the draws' median, robust to one run
+    ratio = full["step_time_ms"]["p50"] / warm_p50
     assert (f"Its re-plans take {full['step_time_ms']['p50']:.2f} ms at the median, "
             f"{ratio:.1f} times as long as a warm re-plan of one iteration") in text
     assert (f"median {its['p50']:.3g}, largest {its['max']}" in text)
