@@ -538,8 +538,10 @@ def test_part2s_goal_aimed_mpc_sentence_is_its_run(written):
     if said not in text:
         return
     assert f"the same MPC ends {100 * g['final_position_error_m']:.3f} cm from the goal" in text
+    warm_p50 = s["spread"]["step_time_p50_ms"]["median"] if s.get("spread") else \
+        m["step_time_ms"]["p50"]                    # the draws' median, robust to one run
     assert f"It takes {g['step_time_ms']['p50']:.2f} ms per re-plan at the median, " \
-           f"{g['step_time_ms']['p50'] / m['step_time_ms']['p50']:.1f} times the window" in text
+           f"{g['step_time_ms']['p50'] / warm_p50:.1f} times the window" in text
     budget = 1e3 * SHORT["model"]["dt"]            # ms: one step of the plant
     assert (f"over the {budget:g} ms budget" in text) == (g["step_time_ms"]["max"] > budget)
     r = s["mpc_rk4_plant"]                      # and the plant stepped by RK4
